@@ -1,0 +1,68 @@
+//! The `vtrn` command line: one module per subcommand. `main.rs` only calls [`main`].
+//!
+//! Raw arguments are parsed by clap, validated and resolved into library calls; errors
+//! come back as [`crate::Error`] and are printed as one line, `error: …`, with exit
+//! code 1 (2 for usage errors, from clap).
+
+pub mod run;
+pub mod terrain;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Vision-based terrain-referenced navigation for UAVs without GPS.
+///
+/// vtrn fuses homography visual odometry from a downward camera, a radar altimeter
+/// and a stored elevation map (DTED, SRTM HGT, GeoTIFF, Esri ASCII) in a grid
+/// point-mass filter that runs on the GPU (wgpu) or the CPU.
+#[derive(Debug, Parser)]
+#[command(name = "vtrn", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Inspect, sample, generate and render elevation models.
+    #[command(subcommand)]
+    Terrain(terrain::TerrainCommand),
+    /// Fly one simulated flight (default: the built-in paper-rough scenario).
+    Run(run::RunArgs),
+}
+
+/// Parses the process arguments, runs the command and maps the result to an exit code.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", error_chain(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs a parsed command.
+pub fn dispatch(cli: Cli) -> crate::Result<()> {
+    match cli.command {
+        Command::Terrain(c) => terrain::execute(c),
+        Command::Run(a) => run::execute(a),
+    }
+}
+
+/// The error and its sources on one line, separated by `: `.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(inner) = src {
+        let t = inner.to_string();
+        if !s.contains(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        src = inner.source();
+    }
+    s
+}

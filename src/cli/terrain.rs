@@ -1,0 +1,268 @@
+//! `vtrn terrain info|sample|generate|render`.
+
+use crate::error::{Error, Result};
+use crate::terrain::{io, render, synth, Crs, Dem};
+use clap::{Args, Subcommand, ValueEnum};
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// Terrain subcommands.
+#[derive(Debug, Subcommand)]
+pub enum TerrainCommand {
+    /// Print format, size, georeference, spacing, height range, voids and roughness.
+    Info(InfoArgs),
+    /// Print the bilinear height at each point, one per line (`nan` outside or at voids).
+    ///
+    /// For geographic DEMs (DTED, HGT, geographic GeoTIFF) each point is
+    /// LAT,LON in degrees; for projected DEMs it is X,Y in map units.
+    Sample(SampleArgs),
+    /// Generate deterministic fractal terrain and write it as .asc or .tif.
+    Generate(GenerateArgs),
+    /// Render a shaded-relief colour map (PNG or SVG).
+    Render(RenderArgs),
+}
+
+/// `vtrn terrain info`.
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// DEM file (.hgt, .dt0/.dt1/.dt2, .tif/.tiff, .asc).
+    pub file: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `vtrn terrain sample`.
+#[derive(Debug, Args)]
+pub struct SampleArgs {
+    /// DEM file.
+    pub file: PathBuf,
+    /// Points as A,B: LAT,LON (degrees) for geographic DEMs, X,Y for projected ones.
+    #[arg(required = true, allow_hyphen_values = true, value_name = "A,B")]
+    pub points: Vec<String>,
+}
+
+/// Terrain presets.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum PresetArg {
+    /// Gentle terrain: height std of tens of metres, mean slope below 2°.
+    Smooth,
+    /// Mountainous terrain: height std of hundreds of metres, mean slope above 15°.
+    Rough,
+}
+
+/// `vtrn terrain generate`.
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Roughness preset.
+    #[arg(long, value_enum)]
+    pub preset: PresetArg,
+    /// Size in metres: W or W,H.
+    #[arg(long, default_value = "5000", value_name = "W[,H]")]
+    pub size_m: String,
+    /// Post spacing in metres (3″ DTED is about 90 m north–south).
+    #[arg(long, default_value_t = 90.0)]
+    pub cell_m: f64,
+    /// Seed: the same seed gives the same terrain on any machine.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output file, .asc or .tif.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `vtrn terrain render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// DEM file.
+    pub file: PathBuf,
+    /// Output image, .png or .svg.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs a terrain subcommand.
+pub fn execute(cmd: TerrainCommand) -> Result<()> {
+    match cmd {
+        TerrainCommand::Info(a) => info(a),
+        TerrainCommand::Sample(a) => sample(a),
+        TerrainCommand::Generate(a) => generate(a),
+        TerrainCommand::Render(a) => {
+            let dem = io::open(&a.file)?;
+            render::render(&dem, &a.out)?;
+            println!("wrote {}", a.out.display());
+            Ok(())
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Info<'a> {
+    file: String,
+    format: &'a str,
+    rows: usize,
+    cols: usize,
+    crs: &'a Crs,
+    vertical_datum: &'a str,
+    /// Native coordinates of the north-west post and the post spacing (native units).
+    first_post: [f64; 2],
+    spacing_native: [f64; 2],
+    spacing_m: [f64; 2],
+    /// Native bounds of the posts: [west, south, east, north].
+    bounds_native: [f64; 4],
+    local_frame_origin: Option<[f64; 2]>,
+    stats: crate::terrain::DemStats,
+}
+
+fn info(a: InfoArgs) -> Result<()> {
+    let dem = io::open(&a.file)?;
+    let (x0, y0, dx, dy) = dem.native_geometry();
+    let (sx, sy) = dem.spacing_m();
+    let (x1, y1) = dem.native_of((dem.cols() - 1) as f64, (dem.rows() - 1) as f64);
+    let info = Info {
+        file: a.file.display().to_string(),
+        format: &dem.format,
+        rows: dem.rows(),
+        cols: dem.cols(),
+        crs: dem.crs(),
+        vertical_datum: &dem.vertical_datum,
+        first_post: [x0, y0],
+        spacing_native: [dx, dy],
+        spacing_m: [sx, sy],
+        bounds_native: [x0, y1, x1, y0],
+        local_frame_origin: dem.frame().map(|f| [f.lat0_deg, f.lon0_deg]),
+        stats: dem.stats(),
+    };
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&info).expect("plain data serialises")
+        );
+        return Ok(());
+    }
+    let s = &info.stats;
+    println!("file            {}", info.file);
+    println!("format          {}", info.format);
+    println!("size            {} rows × {} cols", info.rows, info.cols);
+    match dem.crs() {
+        Crs::Geographic => {
+            println!("crs             geographic (WGS84 lon/lat, degrees)");
+            println!(
+                "bounds (posts)  {:.6}..{:.6} N, {:.6}..{:.6} E",
+                y1, y0, x0, x1
+            );
+            println!(
+                "spacing         {:.3}″ × {:.3}″ (lon × lat)",
+                dx * 3600.0,
+                dy * 3600.0
+            );
+            if let Some(f) = dem.frame() {
+                println!(
+                    "local frame     origin {:.6} N {:.6} E (east/north metres)",
+                    f.lat0_deg, f.lon0_deg
+                );
+            }
+        }
+        Crs::Projected { epsg, description } => {
+            let code = epsg.map(|e| format!("EPSG:{e}")).unwrap_or_else(|| "no EPSG code".into());
+            println!("crs             projected ({code}; {description})");
+            println!("bounds (posts)  x {:.3}..{:.3}, y {:.3}..{:.3}", x0, x1, y1, y0);
+        }
+    }
+    println!("spacing (m)     {:.2} east × {:.2} north", sx, sy);
+    println!("vertical datum  {}", info.vertical_datum);
+    println!(
+        "height (m)      min {:.1}  max {:.1}  mean {:.1}",
+        s.min_m, s.max_m, s.mean_m
+    );
+    println!("voids           {:.3} %", s.void_fraction * 100.0);
+    println!(
+        "roughness       height std {:.1} m, mean slope {:.2}°",
+        s.std_m, s.mean_slope_deg
+    );
+    Ok(())
+}
+
+/// Parses `A,B` into two finite numbers.
+fn parse_pair(s: &str) -> Result<(f64, f64)> {
+    let bad = || Error::invalid("point", format!("`{s}`: expected two numbers as A,B"));
+    let (a, b) = s.split_once(',').ok_or_else(bad)?;
+    let a: f64 = a.trim().parse().map_err(|_| bad())?;
+    let b: f64 = b.trim().parse().map_err(|_| bad())?;
+    if !(a.is_finite() && b.is_finite()) {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// Height at a CLI point: LAT,LON for geographic DEMs, X,Y for projected ones.
+pub fn sample_point(dem: &Dem, a: f64, b: f64) -> f64 {
+    if dem.is_geographic() {
+        dem.height_at_native(b, a)
+    } else {
+        dem.height_at_native(a, b)
+    }
+}
+
+fn sample(a: SampleArgs) -> Result<()> {
+    // Validate every point before printing anything.
+    let pts = a
+        .points
+        .iter()
+        .map(|p| parse_pair(p))
+        .collect::<Result<Vec<_>>>()?;
+    let dem = io::open(&a.file)?;
+    let mut out = String::new();
+    for (x, y) in pts {
+        let h = sample_point(&dem, x, y);
+        if h.is_nan() {
+            out.push_str("nan\n");
+        } else {
+            out.push_str(&format!("{h:.3}\n"));
+        }
+    }
+    print!("{out}");
+    Ok(())
+}
+
+fn generate(a: GenerateArgs) -> Result<()> {
+    let (w, h) = match a.size_m.split_once(',') {
+        Some(_) => parse_pair(&a.size_m)?,
+        None => {
+            let w: f64 = a.size_m.trim().parse().map_err(|_| {
+                Error::invalid("--size-m", format!("`{}`: expected W or W,H in metres", a.size_m))
+            })?;
+            (w, w)
+        }
+    };
+    let preset = match a.preset {
+        PresetArg::Smooth => synth::Preset::Smooth,
+        PresetArg::Rough => synth::Preset::Rough,
+    };
+    let dem = synth::generate(preset, w, h, a.cell_m, a.seed)?;
+    io::save(&dem, &a.out)?;
+    let s = dem.stats();
+    println!(
+        "wrote {} ({}×{} posts, {} m; height std {:.1} m, mean slope {:.2}°)",
+        a.out.display(),
+        dem.rows(),
+        dem.cols(),
+        a.cell_m,
+        s.std_m,
+        s.mean_slope_deg
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_pair;
+
+    #[test]
+    fn pairs() {
+        assert_eq!(parse_pair("47.2,-9.5").unwrap(), (47.2, -9.5));
+        assert!(parse_pair("47.2").is_err());
+        assert!(parse_pair("a,b").is_err());
+        assert!(parse_pair("nan,1").is_err());
+    }
+}

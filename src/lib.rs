@@ -1,0 +1,32 @@
+//! # vtrn — vision-based terrain-referenced navigation
+//!
+//! A UAV without GPS estimates its horizontal position from a downward camera
+//! (homography visual odometry), a radar altimeter and a stored elevation map, fused by
+//! a grid point-mass filter (PMF) whose heavy stages run as WGSL compute shaders on
+//! wgpu, with a nalgebra CPU reference backend.
+//!
+//! ```text
+//! terrain (DEM files, synthetic)  ─┐
+//! sim (scenario → truth → sensors) ─┼─> sensor log ─> vision (homography VO) ─┐
+//!                                   │                                          ├─> pmf (grid filter, Backend) ─> report
+//!                                   └──────────────────────────────────────────┘
+//! ```
+//!
+//! Where to start reading: [`terrain::Dem`] (the map and its frames), [`geo`] (the
+//! local east/north frame of geographic DEMs), then the filter in [`pmf`].
+//!
+//! ## Frames and units
+//! - Map frame: x east, y north, z up, metres ([`terrain`] explains projected and
+//!   geographic DEMs).
+//! - Camera frame: x right, y down, z along the optical axis; `X2 = R X1 + T`,
+//!   `Nᵀ X1 = d` ([`vision`]).
+//! - SI units everywhere inside; names carry units where ambiguous.
+
+pub mod cli;
+pub mod error;
+pub mod geo;
+pub mod pmf;
+pub mod terrain;
+pub mod vision;
+
+pub use error::{Error, FormatKind, Location, Result};

@@ -1,0 +1,1 @@
+//! The grid point-mass filter. (Being written.)

@@ -1,0 +1,1 @@
+//! Camera model, ground features and homography visual odometry. (Being written.)

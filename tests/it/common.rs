@@ -1,0 +1,49 @@
+//! Shared fixtures: where the real DEMs live and the skip/require policy.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// Directory of the real DEM files: `VTRN_DATA_DIR`, default `../shared/data`
+/// (relative to the crate root).
+pub fn data_dir() -> PathBuf {
+    match std::env::var_os("VTRN_DATA_DIR") {
+        Some(d) => {
+            let p = PathBuf::from(d);
+            if p.is_absolute() {
+                p
+            } else {
+                PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+            }
+        }
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
+    }
+}
+
+/// The path of a real data file, or `None` (with a printed reason) when it is absent
+/// and `VTRN_REQUIRE_DATA` is unset. Panics (fails the test) when it is absent and
+/// `VTRN_REQUIRE_DATA=1`.
+pub fn data_file(name: &str) -> Option<PathBuf> {
+    let p = data_dir().join(name);
+    if p.is_file() {
+        return Some(p);
+    }
+    if std::env::var("VTRN_REQUIRE_DATA").as_deref() == Ok("1") {
+        panic!(
+            "VTRN_REQUIRE_DATA=1 but {} is missing (set VTRN_DATA_DIR)",
+            p.display()
+        );
+    }
+    eprintln!(
+        "SKIP: {} not found (set VTRN_DATA_DIR to the shared data folder)",
+        p.display()
+    );
+    None
+}
+
+/// A fresh scratch directory under the target directory, unique per test name.
+pub fn scratch(name: &str) -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&p);
+    std::fs::create_dir_all(&p).expect("create scratch dir");
+    p
+}

@@ -1,0 +1,3 @@
+//! vtrn's integration tests: one binary, one module per concern, shared fixtures in
+//! `common`.
+mod common;
