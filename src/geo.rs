@@ -85,8 +85,16 @@ mod tests {
         let (lat, lon) = f.to_geographic(e, n);
         assert!((lat - 47.26).abs() < 1e-12 && (lon - 9.35).abs() < 1e-12);
         // One degree of latitude at 47° is 111.2 km; of longitude 75.8 km (WGS84 tables).
-        assert!((f.m_per_deg_lat - 111_198.0).abs() < 100.0, "{}", f.m_per_deg_lat);
-        assert!((f.m_per_deg_lon - 75_655.0).abs() < 300.0, "{}", f.m_per_deg_lon);
+        assert!(
+            (f.m_per_deg_lat - 111_198.0).abs() < 100.0,
+            "{}",
+            f.m_per_deg_lat
+        );
+        assert!(
+            (f.m_per_deg_lon - 75_655.0).abs() < 300.0,
+            "{}",
+            f.m_per_deg_lon
+        );
         // The equator: 110.574 km per degree of latitude, 111.320 km of longitude.
         let q = LocalFrame::new(0.0, 0.0);
         assert!((q.m_per_deg_lat - 110_574.3).abs() < 1.0);

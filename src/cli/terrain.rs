@@ -164,9 +164,14 @@ fn info(a: InfoArgs) -> Result<()> {
             }
         }
         Crs::Projected { epsg, description } => {
-            let code = epsg.map(|e| format!("EPSG:{e}")).unwrap_or_else(|| "no EPSG code".into());
+            let code = epsg
+                .map(|e| format!("EPSG:{e}"))
+                .unwrap_or_else(|| "no EPSG code".into());
             println!("crs             projected ({code}; {description})");
-            println!("bounds (posts)  x {:.3}..{:.3}, y {:.3}..{:.3}", x0, x1, y1, y0);
+            println!(
+                "bounds (posts)  x {:.3}..{:.3}, y {:.3}..{:.3}",
+                x0, x1, y1, y0
+            );
         }
     }
     println!("spacing (m)     {:.2} east × {:.2} north", sx, sy);
@@ -230,7 +235,10 @@ fn generate(a: GenerateArgs) -> Result<()> {
         Some(_) => parse_pair(&a.size_m)?,
         None => {
             let w: f64 = a.size_m.trim().parse().map_err(|_| {
-                Error::invalid("--size-m", format!("`{}`: expected W or W,H in metres", a.size_m))
+                Error::invalid(
+                    "--size-m",
+                    format!("`{}`: expected W or W,H in metres", a.size_m),
+                )
             })?;
             (w, w)
         }

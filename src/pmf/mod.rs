@@ -1,1 +1,25 @@
-//! The grid point-mass filter. (Being written.)
+//! The grid point-mass filter (the paper's eqs. 7–13, done as DESIGN §3 describes).
+//!
+//! - [`grid`]: grid geometry (centre, spacing, odd counts, rotation).
+//! - [`kernel`]: cell-integrated Gaussian diffusion kernels.
+//! - [`backend`]: the [`backend::Backend`] trait and the f64 CPU reference backend.
+//! - [`filter`]: the backend-independent recursion, re-gridding and health flags.
+//! - [`config`]: the TOML filter configuration.
+//! - [`replay`]: running the filter over a sensor log and writing the estimates.
+//!
+//! The model: `x_{t+1} = x_t + u_t + w_t`, `w_t ~ N(0, Q_t)` (horizontal position,
+//! map frame, metres); `y_t = h(x_t) + v_t`, `v_t ~ N(0, σ_alt² + σ_map²)` with h the
+//! DEM's bilinear height and y_t the measured terrain height
+//! `alt − (agl − altimeter_bias)`.
+
+pub mod backend;
+pub mod config;
+pub mod filter;
+pub mod grid;
+pub mod kernel;
+pub mod replay;
+
+pub use backend::{Backend, DiffusionMethod, Measurement, Moments};
+pub use config::FilterConfig;
+pub use filter::{Estimate, Filter, Flags, Step};
+pub use grid::Grid;

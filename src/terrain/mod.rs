@@ -155,10 +155,8 @@ impl Dem {
             format: "memory".into(),
         };
         if dem.is_geographic() {
-            let (lon_c, lat_c) = dem.native_of(
-                (dem.cols - 1) as f64 / 2.0,
-                (dem.rows - 1) as f64 / 2.0,
-            );
+            let (lon_c, lat_c) =
+                dem.native_of((dem.cols - 1) as f64 / 2.0, (dem.rows - 1) as f64 / 2.0);
             if !(-90.0..=90.0).contains(&lat_c) || lat_c.abs() > 89.9 {
                 return Err(Error::invalid(
                     "geographic DEM",
@@ -464,7 +462,10 @@ mod tests {
             let (h, gx, gy) = d.height_and_gradient(x, y);
             let want = 100.0 + 0.2 * x - 0.3 * y;
             assert!((h - want).abs() < 1e-3, "{h} vs {want}");
-            assert!((gx - 0.2).abs() < 1e-4 && (gy + 0.3).abs() < 1e-4, "{gx} {gy}");
+            assert!(
+                (gx - 0.2).abs() < 1e-4 && (gy + 0.3).abs() < 1e-4,
+                "{gx} {gy}"
+            );
         }
         assert!(d.height_at(999.9, 1990.0).is_nan());
         assert!(d.height_at(1030.0, 1959.9).is_nan());

@@ -5,5 +5,8 @@ use std::path::Path;
 
 /// Reads a DTED file.
 pub fn read(path: &Path) -> Result<Dem> {
-    Err(Error::invalid("format", format!("{}: DTED reader not written yet", path.display())))
+    Err(Error::invalid(
+        "format",
+        format!("{}: DTED reader not written yet", path.display()),
+    ))
 }

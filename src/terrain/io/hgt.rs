@@ -5,5 +5,8 @@ use std::path::Path;
 
 /// Reads an SRTM HGT file.
 pub fn read(path: &Path) -> Result<Dem> {
-    Err(Error::invalid("format", format!("{}: HGT reader not written yet", path.display())))
+    Err(Error::invalid(
+        "format",
+        format!("{}: HGT reader not written yet", path.display()),
+    ))
 }

@@ -1,0 +1,76 @@
+//! `vtrn replay`: the point-mass filter over a recorded sensor log.
+
+use crate::error::Result;
+use crate::pmf::backend::{self, BackendKind};
+use crate::pmf::{replay, FilterConfig};
+use crate::sim::log;
+use crate::terrain::io;
+use clap::Args;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `vtrn replay`.
+///
+/// The log is CSV with a header: t (s, strictly increasing), dx, dy (odometry east and
+/// north since the previous row, m), alt (vehicle altitude above the DEM datum, m),
+/// agl (radar altimeter, m; empty = no reading), optionally true_x, true_y (truth, map
+/// frame) and q_xx, q_xy, q_yy (per-step odometry covariance, m²). Extra columns are
+/// ignored. Positions are in the DEM's map frame: projected DEMs use their own
+/// coordinates, geographic DEMs the local east/north frame centred on the DEM (see
+/// `vtrn terrain info`).
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Elevation model (.hgt, .dt0/.dt1/.dt2, .tif, .asc).
+    #[arg(long)]
+    pub dem: PathBuf,
+    /// Sensor log CSV.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Filter configuration TOML ([prior], [grid], [noise]; see the README).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Compute backend.
+    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
+    pub backend: BackendKind,
+    /// GPU adapter to use (substring of its name; see `vtrn devices`).
+    #[arg(long)]
+    pub adapter: Option<String>,
+    /// Output estimate CSV: t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags,...
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `vtrn replay`.
+pub fn execute(a: ReplayArgs) -> Result<()> {
+    // Validate every input before any work or output.
+    let cfg = FilterConfig::load(&a.config)?;
+    let rows = log::read(&a.log)?;
+    let dem = Arc::new(io::open(&a.dem)?);
+    let be = backend::select(a.backend, a.adapter.as_deref())?;
+    let name = be.name();
+    let est = replay::run(be, dem.clone(), cfg, &rows)?;
+    io::write_atomic(&a.out, replay::estimates_csv(&est, &rows, &dem).as_bytes())?;
+    let last = est.last().expect("a log has at least one row");
+    let flagged = est.iter().filter(|e| e.flags.0 != 0).count();
+    println!(
+        "replayed {} rows on {} → {}",
+        est.len(),
+        name,
+        a.out.display()
+    );
+    println!(
+        "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {} rows flagged",
+        last.moments.mean[0],
+        last.moments.mean[1],
+        last.moments.cov[0][0].sqrt(),
+        last.moments.cov[1][1].sqrt(),
+        flagged
+    );
+    if let Some(s) = replay::error_summary(&est, &rows) {
+        println!(
+            "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
+            s.final_m, s.rms_m, s.max_m
+        );
+    }
+    Ok(())
+}

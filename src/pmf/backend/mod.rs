@@ -1,0 +1,189 @@
+//! The compute backends of the point-mass filter.
+//!
+//! # Design
+//!
+//! A [`Backend`] owns the density on its grid and the terrain, and performs one filter
+//! stage per method; the driver ([`crate::pmf::filter`]) owns the recursion and the
+//! decisions (when to re-grid, what to flag) and never sees how a backend stores its
+//! data. Results come back as f64 whatever the backend computes in. The CPU backend
+//! ([`cpu::CpuBackend`]) is the f64 reference; a GPU backend must match it within the
+//! parity tolerances of the test suite. The same test bodies run on every backend.
+//!
+//! Stage contract (all positions in the map frame, metres):
+//! - [`Backend::update`]: `p_k ← p_k · exp(ℓ_k − m) / S` with
+//!   `ℓ_k = −½ (y − h(x_k))² / σ²`, h the bilinear DEM height, `m = max ℓ` over cells
+//!   with mass, S the sum. Cells outside the DEM or touching a void have ℓ = −∞ (zero
+//!   likelihood). When no cell with mass has finite likelihood (or S underflows) the
+//!   density is left unchanged and [`UpdateOutcome::applied`] is false.
+//!   `log_evidence = m + ln S − ½ ln(2πσ²)` is `ln p(y | Y_{t−1})`.
+//! - [`Backend::predict`]: translates the grid centre by `shift` and convolves the
+//!   density with the cell-integrated Gaussian of covariance `Q` (zero padding), then
+//!   renormalises; returns the mass that left the grid.
+//! - [`Backend::estimate`]: the [`Moments`] of the current density.
+//! - [`Backend::regrid`]: bilinear resampling onto a new grid, zero outside the old one,
+//!   negatives clamped, renormalised.
+
+pub mod cpu;
+
+use crate::error::Result;
+use crate::pmf::grid::Grid;
+use crate::terrain::Dem;
+use serde::Serialize;
+use std::sync::Arc;
+
+/// One terrain-height measurement: `y = alt − (agl − bias)` and its standard deviation
+/// `σ = √(σ_alt² + σ_map²)` (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Measured terrain height below the vehicle (m, DEM vertical datum).
+    pub terrain_height_m: f64,
+    /// Standard deviation of the terrain-height residual (m, > 0).
+    pub sigma_m: f64,
+}
+
+/// What an update did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateOutcome {
+    /// False when the evidence collapsed and the density was left unchanged.
+    pub applied: bool,
+    /// `ln p(y | Y_{t−1})` (natural log of a density in 1/m); −∞ when not applied.
+    pub log_evidence: f64,
+    /// The largest log-likelihood over cells with mass, `m` above (≤ 0). Below about
+    /// −12.5 (5σ) no cell explains the measurement well.
+    pub max_log_likelihood: f64,
+}
+
+/// How the prediction's diffusion is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum DiffusionMethod {
+    /// Separable passes for diagonal (in grid axes) covariances with kernels of at
+    /// most [`MAX_SEPARABLE_RADIUS`] taps per side; the FFT otherwise.
+    #[default]
+    Auto,
+    /// Two 1-D passes (grid x then y). Errors for a correlated covariance.
+    Separable,
+    /// Zero-padded 2-D FFT convolution (any covariance).
+    Fft,
+    /// The literal O(N²) double sum of the paper's eq. 11; a test oracle for small
+    /// grids (refused above [`MAX_DIRECT_CELLS`]).
+    Direct,
+}
+
+/// The largest half-width (taps per side) for which `Auto` uses separable passes.
+pub const MAX_SEPARABLE_RADIUS: usize = 20;
+/// The largest grid the direct O(N²) prediction accepts.
+pub const MAX_DIRECT_CELLS: usize = 20_000;
+
+/// The moments of the density.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Moments {
+    /// MMSE estimate (posterior mean), map frame (m).
+    pub mean: [f64; 2],
+    /// Covariance in the map frame (m²), `[[var_x, cov_xy], [cov_xy, var_y]]`.
+    pub cov: [[f64; 2]; 2],
+    /// Centre of the most probable cell (m).
+    pub map: [f64; 2],
+    /// Probability mass in the outer [`BORDER_CELLS`] rings of the grid.
+    pub border_mass: f64,
+    /// Total mass before normalisation (1 after update/predict; < 1 means loss).
+    pub mass: f64,
+}
+
+/// Width (cells) of the border ring whose mass [`Moments::border_mass`] reports.
+pub const BORDER_CELLS: usize = 2;
+
+/// A point-mass filter compute backend (see the module docs for the contract).
+pub trait Backend: Send {
+    /// Human-readable name, e.g. `cpu (f64, 2 threads)` or the GPU adapter's name.
+    fn name(&self) -> String;
+    /// Sets the terrain (the DEM in its map frame). Called once per flight.
+    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()>;
+    /// Replaces the grid and the density (cell masses, `grid.len()` values ≥ 0).
+    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()>;
+    /// The current grid.
+    fn grid(&self) -> &Grid;
+    /// Measurement update (log domain, max shift, normalised).
+    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome>;
+    /// Prediction: translate by `shift` (m, map frame), diffuse by `q` (m², map frame).
+    /// Returns the mass lost over the border before renormalisation.
+    fn predict(
+        &mut self,
+        shift: [f64; 2],
+        q: [[f64; 2]; 2],
+        method: DiffusionMethod,
+    ) -> Result<f64>;
+    /// Moments of the current density.
+    fn estimate(&mut self) -> Result<Moments>;
+    /// Resamples the density onto `grid`.
+    fn regrid(&mut self, grid: Grid) -> Result<()>;
+    /// The density as cell masses in flat-index order (tests and plots only).
+    fn read_density(&mut self) -> Result<Vec<f64>>;
+}
+
+impl Backend for Box<dyn Backend> {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
+        (**self).set_terrain(dem)
+    }
+    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
+        (**self).set_density(grid, density)
+    }
+    fn grid(&self) -> &Grid {
+        (**self).grid()
+    }
+    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
+        (**self).update(m)
+    }
+    fn predict(
+        &mut self,
+        shift: [f64; 2],
+        q: [[f64; 2]; 2],
+        method: DiffusionMethod,
+    ) -> Result<f64> {
+        (**self).predict(shift, q, method)
+    }
+    fn estimate(&mut self) -> Result<Moments> {
+        (**self).estimate()
+    }
+    fn regrid(&mut self, grid: Grid) -> Result<()> {
+        (**self).regrid(grid)
+    }
+    fn read_density(&mut self) -> Result<Vec<f64>> {
+        (**self).read_density()
+    }
+}
+
+/// Which backend a command uses.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// A GPU adapter when one exists, else the CPU with one warning line.
+    #[default]
+    Auto,
+    /// The f64 CPU reference backend.
+    Cpu,
+    /// The wgpu backend; an error when no adapter exists.
+    Gpu,
+}
+
+/// Builds the backend for `kind` (`adapter`: a substring of the GPU adapter's name).
+pub fn select(kind: BackendKind, adapter: Option<&str>) -> crate::error::Result<Box<dyn Backend>> {
+    match kind {
+        BackendKind::Cpu => Ok(Box::new(cpu::CpuBackend::new())),
+        BackendKind::Gpu => Err(crate::error::Error::Gpu(format!(
+            "the GPU backend is not available in this build yet{}; use --backend cpu",
+            adapter
+                .map(|a| format!(" (asked for adapter `{a}`)"))
+                .unwrap_or_default()
+        ))),
+        BackendKind::Auto => {
+            eprintln!("warning: no GPU backend in this build; using the CPU backend");
+            Ok(Box::new(cpu::CpuBackend::new()))
+        }
+    }
+}

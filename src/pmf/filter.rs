@@ -1,0 +1,285 @@
+//! The filter driver: the Bayesian recursion of the paper's eqs. 7–13 over a stream of
+//! [`Step`]s, independent of the backend.
+//!
+//! Per step: the first step applies the prior (a Gaussian grid) and the update; every
+//! later step predicts (translate by the odometry `u_t`, diffuse by `Q_t`) and then
+//! updates with the measured terrain height when there is one. After the update the
+//! driver estimates the moments and decides whether to **re-grid** (DESIGN §3.4): when
+//! the border mass exceeds `grid.regrid_border_mass`, or the grid's half-span along an
+//! axis is more than 2× or less than ½× the `span_sigma` standard deviations it should
+//! cover (the posterior σ inflated by one step of process noise). The new grid is
+//! centred on the mean, spans ±`span_sigma` σ (at least `min_cells` points per axis),
+//! and keeps the configured spacing unless `max_cells` forces it coarser.
+//!
+//! Nothing here produces NaN silently: a collapsed update is skipped and flagged, and a
+//! non-finite moment is an error.
+
+use crate::error::{Error, Result};
+use crate::pmf::backend::{Backend, Measurement, Moments};
+use crate::pmf::config::FilterConfig;
+use crate::pmf::grid::Grid;
+use crate::pmf::kernel::normal_cdf;
+use crate::terrain::Dem;
+use std::fmt;
+use std::sync::Arc;
+
+/// Health flags of one step (a bit set).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Flags(pub u32);
+
+impl Flags {
+    /// The row had no altimeter reading: prediction only.
+    pub const NO_MEASUREMENT: Flags = Flags(1);
+    /// The update's evidence collapsed (no cell with mass has a terrain height): skipped.
+    pub const UPDATE_SKIPPED: Flags = Flags(2);
+    /// No cell explains the measurement within 5σ (possible outlier or divergence).
+    pub const LARGE_INNOVATION: Flags = Flags(4);
+    /// More than `regrid_border_mass` sat in the border rings.
+    pub const BORDER_MASS: Flags = Flags(8);
+    /// The prediction lost more than 1e-3 of the mass over the border.
+    pub const MASS_LOST: Flags = Flags(16);
+    /// The grid was re-gridded after this step.
+    pub const REGRIDDED: Flags = Flags(32);
+    /// Re-gridding had to coarsen the spacing to respect `max_cells`.
+    pub const COARSENED: Flags = Flags(64);
+
+    const NAMES: [(Flags, &'static str); 7] = [
+        (Flags::NO_MEASUREMENT, "no_measurement"),
+        (Flags::UPDATE_SKIPPED, "update_skipped"),
+        (Flags::LARGE_INNOVATION, "large_innovation"),
+        (Flags::BORDER_MASS, "border_mass"),
+        (Flags::MASS_LOST, "mass_lost"),
+        (Flags::REGRIDDED, "regridded"),
+        (Flags::COARSENED, "coarsened"),
+    ];
+
+    /// Whether every bit of `other` is set.
+    pub fn contains(self, other: Flags) -> bool {
+        self.0 & other.0 == other.0
+    }
+    /// Sets the bits of `other`.
+    pub fn insert(&mut self, other: Flags) {
+        self.0 |= other.0;
+    }
+}
+
+impl fmt::Display for Flags {
+    /// `|`-separated names, empty when no flag is set.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mut first = true;
+        for (flag, name) in Flags::NAMES {
+            if self.contains(flag) {
+                if !first {
+                    f.write_str("|")?;
+                }
+                f.write_str(name)?;
+                first = false;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One filter step's input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// Time (s).
+    pub t: f64,
+    /// Odometry displacement since the previous step, map frame (m); ignored on the
+    /// first step.
+    pub shift: [f64; 2],
+    /// Process-noise covariance of this step (m²); `None` uses
+    /// `noise.odometry_sigma²·I`.
+    pub q: Option<[[f64; 2]; 2]>,
+    /// Measured terrain height `alt − (agl − bias)` (m), or `None`.
+    pub terrain_height_m: Option<f64>,
+}
+
+/// One filter step's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub t: f64,
+    /// Moments of the posterior after this step's update (before any re-grid).
+    pub moments: Moments,
+    /// `ln p(y_t | Y_{t−1})`, `None` when no update was applied.
+    pub log_evidence: Option<f64>,
+    /// Cells of the grid the update ran on.
+    pub cells: usize,
+    pub flags: Flags,
+}
+
+/// The point-mass filter over a backend.
+pub struct Filter<B: Backend> {
+    backend: B,
+    cfg: FilterConfig,
+    started: bool,
+}
+
+/// Cell masses of an axis-aligned Gaussian `N(mean, diag(sx², sy²))` on `grid`,
+/// integrated over each cell (exact product of 1-D cell integrals).
+pub fn gaussian_density(grid: &Grid, mean: [f64; 2], sx: f64, sy: f64) -> Vec<f64> {
+    let (ex, ey) = grid.axes();
+    let (mx, my) = (mean[0] - grid.center[0], mean[1] - grid.center[1]);
+    let (mu, mv) = (mx * ex[0] + my * ex[1], mx * ey[0] + my * ey[1]);
+    let cell = |n: usize, d: f64, m: f64, s: f64| -> Vec<f64> {
+        let h = ((n - 1) / 2) as f64;
+        (0..n)
+            .map(|i| {
+                let c = (i as f64 - h) * d - m;
+                normal_cdf((c + 0.5 * d) / s) - normal_cdf((c - 0.5 * d) / s)
+            })
+            .collect()
+    };
+    let px = cell(grid.nx, grid.dx, mu, sx);
+    let py = cell(grid.ny, grid.dy, mv, sy);
+    let mut out = Vec::with_capacity(grid.len());
+    for &b in &py {
+        for &a in &px {
+            out.push(a * b);
+        }
+    }
+    out
+}
+
+impl<B: Backend> Filter<B> {
+    /// A filter over `dem` with a Gaussian prior at `prior_mean` (map frame, m; the
+    /// configuration's `[prior]` sigmas). Refuses, before allocating, a prior grid
+    /// larger than `grid.max_cells`.
+    pub fn new(
+        mut backend: B,
+        dem: Arc<Dem>,
+        cfg: FilterConfig,
+        prior_mean: [f64; 2],
+    ) -> Result<Self> {
+        let p = &cfg.prior;
+        let g = Grid::covering(
+            prior_mean,
+            cfg.grid.span_sigma * p.sigma_x,
+            cfg.grid.span_sigma * p.sigma_y,
+            cfg.grid.spacing,
+            cfg.grid.max_cells,
+        )?;
+        let d = gaussian_density(&g, prior_mean, p.sigma_x, p.sigma_y);
+        backend.set_terrain(dem)?;
+        backend.set_density(g, &d)?;
+        Ok(Filter {
+            backend,
+            cfg,
+            started: false,
+        })
+    }
+
+    /// The backend (for tests and plots).
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &FilterConfig {
+        &self.cfg
+    }
+
+    /// Runs one step of the recursion.
+    pub fn step(&mut self, s: &Step) -> Result<Estimate> {
+        let mut flags = Flags::default();
+        let sig = self.cfg.noise.odometry_sigma;
+        let q = s.q.unwrap_or([[sig * sig, 0.0], [0.0, sig * sig]]);
+        if self.started {
+            let lost = self.backend.predict(s.shift, q, self.cfg.grid.diffusion)?;
+            if lost > 1e-3 {
+                flags.insert(Flags::MASS_LOST);
+            }
+        }
+        self.started = true;
+        let cells = self.backend.grid().len();
+        let mut log_evidence = None;
+        match s.terrain_height_m {
+            None => flags.insert(Flags::NO_MEASUREMENT),
+            Some(y) => {
+                let out = self.backend.update(&Measurement {
+                    terrain_height_m: y,
+                    sigma_m: self.cfg.noise.measurement_sigma(),
+                })?;
+                if out.applied {
+                    log_evidence = Some(out.log_evidence);
+                } else {
+                    flags.insert(Flags::UPDATE_SKIPPED);
+                }
+                if out.max_log_likelihood < -12.5 {
+                    flags.insert(Flags::LARGE_INNOVATION);
+                }
+            }
+        }
+        let m = self.backend.estimate()?;
+        if !(m
+            .mean
+            .iter()
+            .chain(m.cov.iter().flatten())
+            .all(|v| v.is_finite()))
+        {
+            return Err(Error::Numerical {
+                stage: "estimate".into(),
+                why: format!("non-finite moments at t = {} s", s.t),
+            });
+        }
+        if m.border_mass > self.cfg.grid.regrid_border_mass {
+            flags.insert(Flags::BORDER_MASS);
+        }
+        self.maybe_regrid(&m, q, &mut flags)?;
+        Ok(Estimate {
+            t: s.t,
+            moments: m,
+            log_evidence,
+            cells,
+            flags,
+        })
+    }
+
+    /// Re-grids from the moments when the policy in the module docs says so.
+    fn maybe_regrid(&mut self, m: &Moments, q: [[f64; 2]; 2], flags: &mut Flags) -> Result<()> {
+        let gc = &self.cfg.grid;
+        let g = *self.backend.grid();
+        let rotation = if gc.rotate {
+            0.5 * (2.0 * m.cov[0][1]).atan2(m.cov[0][0] - m.cov[1][1])
+        } else {
+            g.rotation_rad
+        };
+        // Posterior plus one step of process noise, in the axes of the new grid.
+        let probe = Grid {
+            rotation_rad: rotation,
+            ..g
+        };
+        let c = probe.cov_to_grid([
+            [m.cov[0][0] + q[0][0], m.cov[0][1] + q[0][1]],
+            [m.cov[1][0] + q[1][0], m.cov[1][1] + q[1][1]],
+        ]);
+        let min_half = ((gc.min_cells - 1) / 2) as f64 * gc.spacing;
+        let want_x = (gc.span_sigma * c[0][0].max(0.0).sqrt()).max(min_half);
+        let want_y = (gc.span_sigma * c[1][1].max(0.0).sqrt()).max(min_half);
+        let (hx, hy) = g.half();
+        let (have_x, have_y) = (hx as f64 * g.dx, hy as f64 * g.dy);
+        let off = |have: f64, want: f64| have > 2.0 * want || have < 0.5 * want;
+        let rotated = (rotation - g.rotation_rad).abs() > 0.05;
+        if !(flags.contains(Flags::BORDER_MASS)
+            || off(have_x, want_x)
+            || off(have_y, want_y)
+            || rotated)
+        {
+            return Ok(());
+        }
+        let mut spacing = gc.spacing;
+        let mut nx = Grid::odd_count(want_x, spacing);
+        let mut ny = Grid::odd_count(want_y, spacing);
+        if nx.saturating_mul(ny) > gc.max_cells {
+            let f = ((nx * ny) as f64 / gc.max_cells as f64).sqrt() * 1.01;
+            spacing *= f;
+            nx = Grid::odd_count(want_x, spacing);
+            ny = Grid::odd_count(want_y, spacing);
+            flags.insert(Flags::COARSENED);
+        }
+        let new = Grid::new(nx as usize, ny as usize, spacing, spacing, m.mean, rotation)?;
+        self.backend.regrid(new)?;
+        flags.insert(Flags::REGRIDDED);
+        Ok(())
+    }
+}

@@ -1,0 +1,175 @@
+//! Diffusion kernels of the prediction step, in grid-cell units.
+//!
+//! The process noise `w_t ~ N(0, Q)` spreads each cell's mass over its neighbours. A
+//! point-sampled Gaussian `N(iδ; 0, σ²)·δ` collapses to a delta when σ < δ and the
+//! diffusion silently vanishes, so the kernel is **cell-integrated**:
+//!
+//! ```text
+//! k_i = Φ((i + ½)/s) − Φ((i − ½)/s),    s = σ/δ (cells),  i = −R..R,  R = ⌈6 s⌉
+//! ```
+//!
+//! renormalised to sum 1 after truncation (the mass beyond 6σ is < 2e-9). For a
+//! correlated covariance the 2-D kernel integrates the Gaussian over each cell: exactly
+//! along y given x (`N(x, y) = N(x; 0, s_x²)·N(y; β x, s²_{y|x})`, with
+//! `β = c_xy / c_xx` and `s²_{y|x} = c_yy − c_xy²/c_xx`), and by 8-point Gauss–Legendre
+//! quadrature along x in each cell.
+
+/// Standard normal CDF Φ(x).
+#[inline]
+pub fn normal_cdf(x: f64) -> f64 {
+    0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
+}
+
+/// Truncation of kernels, in standard deviations.
+pub const KERNEL_SIGMAS: f64 = 6.0;
+
+/// Kernel half-width in cells for a standard deviation of `s` cells.
+pub fn radius(s: f64) -> usize {
+    if s <= 0.0 {
+        0
+    } else {
+        (KERNEL_SIGMAS * s).ceil() as usize
+    }
+}
+
+/// The cell-integrated 1-D Gaussian kernel for a standard deviation of `s` cells:
+/// `2R+1` taps centred on index R, summing to 1. `s = 0` gives the identity `[1]`.
+pub fn gaussian_1d(s: f64) -> Vec<f64> {
+    let r = radius(s) as i64;
+    if r == 0 {
+        return vec![1.0];
+    }
+    let mut k: Vec<f64> = (-r..=r)
+        .map(|i| normal_cdf((i as f64 + 0.5) / s) - normal_cdf((i as f64 - 0.5) / s))
+        .collect();
+    let sum: f64 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= sum);
+    k
+}
+
+/// A 2-D kernel, row-major `(2ry+1) × (2rx+1)`, centre at (rx, ry).
+#[derive(Debug, Clone)]
+pub struct Kernel2d {
+    pub rx: usize,
+    pub ry: usize,
+    pub taps: Vec<f64>,
+}
+
+impl Kernel2d {
+    /// Tap at integer offset (di, dj); 0 outside the support.
+    #[inline]
+    pub fn at(&self, di: i64, dj: i64) -> f64 {
+        let (rx, ry) = (self.rx as i64, self.ry as i64);
+        if di.abs() > rx || dj.abs() > ry {
+            return 0.0;
+        }
+        self.taps[((dj + ry) * (2 * rx + 1) + di + rx) as usize]
+    }
+}
+
+/// Whether a covariance in cell units is diagonal to working precision.
+pub fn is_diagonal(c: [[f64; 2]; 2]) -> bool {
+    c[0][1].abs() <= 1e-12 * (c[0][0] * c[1][1]).sqrt().max(f64::MIN_POSITIVE)
+}
+
+/// The cell-integrated 2-D Gaussian kernel of covariance `c` (cells², symmetric,
+/// positive semi-definite). Diagonal covariances give the exact outer product of two
+/// [`gaussian_1d`] kernels (so the separable and FFT paths agree to rounding).
+pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
+    let (sx, sy) = (c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt());
+    if is_diagonal(c) || sx == 0.0 || sy == 0.0 {
+        let kx = gaussian_1d(sx);
+        let ky = gaussian_1d(sy);
+        let mut taps = Vec::with_capacity(kx.len() * ky.len());
+        for &b in &ky {
+            for &a in &kx {
+                taps.push(a * b);
+            }
+        }
+        return Kernel2d {
+            rx: kx.len() / 2,
+            ry: ky.len() / 2,
+            taps,
+        };
+    }
+    let (rx, ry) = (radius(sx), radius(sy));
+    let beta = c[0][1] / c[0][0];
+    let s_cond = (c[1][1] - c[0][1] * c[0][1] / c[0][0]).max(0.0).sqrt();
+    // 8-point Gauss–Legendre nodes and weights on [−1, 1].
+    const GL: [(f64, f64); 8] = [
+        (-0.960_289_856_497_536_3, 0.101_228_536_290_376_26),
+        (-0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
+        (-0.525_532_409_916_329_0, 0.313_706_645_877_887_3),
+        (-0.183_434_642_495_649_8, 0.362_683_783_378_362_0),
+        (0.183_434_642_495_649_8, 0.362_683_783_378_362_0),
+        (0.525_532_409_916_329_0, 0.313_706_645_877_887_3),
+        (0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
+        (0.960_289_856_497_536_3, 0.101_228_536_290_376_26),
+    ];
+    let nxk = 2 * rx + 1;
+    let mut taps = vec![0.0; nxk * (2 * ry + 1)];
+    let norm_x = 1.0 / (sx * (2.0 * std::f64::consts::PI).sqrt());
+    for di in -(rx as i64)..=rx as i64 {
+        for &(node, w) in &GL {
+            let x = di as f64 + 0.5 * node;
+            let px = norm_x * (-0.5 * (x / sx).powi(2)).exp() * 0.5 * w;
+            let mu = beta * x;
+            for dj in -(ry as i64)..=ry as i64 {
+                let py = if s_cond > 0.0 {
+                    normal_cdf((dj as f64 + 0.5 - mu) / s_cond)
+                        - normal_cdf((dj as f64 - 0.5 - mu) / s_cond)
+                } else if (dj as f64 - 0.5..dj as f64 + 0.5).contains(&mu) {
+                    1.0
+                } else {
+                    0.0
+                };
+                taps[((dj + ry as i64) as usize) * nxk + (di + rx as i64) as usize] += px * py;
+            }
+        }
+    }
+    let sum: f64 = taps.iter().sum();
+    taps.iter_mut().for_each(|v| *v /= sum);
+    Kernel2d { rx, ry, taps }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_moments() {
+        // Cell-integrated variance = s² + 1/12 (a Gaussian convolved with a unit box).
+        for &s in &[1.0, 1.7, 2.5] {
+            let k = gaussian_1d(s);
+            let r = (k.len() / 2) as f64;
+            let var: f64 = k
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v * (i as f64 - r).powi(2))
+                .sum();
+            assert!((var - (s * s + 1.0 / 12.0)).abs() < 1e-6, "s={s} var={var}");
+        }
+        assert_eq!(gaussian_1d(0.0), vec![1.0]);
+    }
+
+    #[test]
+    fn correlated_kernel_covariance() {
+        let c = [[4.0, 1.5], [1.5, 2.0]];
+        let k = gaussian_2d(c);
+        let (mut m, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0);
+        for dj in -(k.ry as i64)..=k.ry as i64 {
+            for di in -(k.rx as i64)..=k.rx as i64 {
+                let w = k.at(di, dj);
+                m += w;
+                sxx += w * (di * di) as f64;
+                sxy += w * (di * dj) as f64;
+                syy += w * (dj * dj) as f64;
+            }
+        }
+        assert!((m - 1.0).abs() < 1e-12);
+        // Box-integration adds 1/12 per axis, nothing to the cross term.
+        assert!((sxx - (4.0 + 1.0 / 12.0)).abs() < 1e-3, "{sxx}");
+        assert!((syy - (2.0 + 1.0 / 12.0)).abs() < 1e-3, "{syy}");
+        assert!((sxy - 1.5).abs() < 1e-3, "{sxy}");
+    }
+}
