@@ -121,6 +121,42 @@ pub trait Backend: Send {
     fn read_density(&mut self) -> Result<Vec<f64>>;
 }
 
+/// A backend borrowed mutably is a backend (lets tests keep ownership).
+impl<B: Backend + ?Sized> Backend for &mut B {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
+        (**self).set_terrain(dem)
+    }
+    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
+        (**self).set_density(grid, density)
+    }
+    fn grid(&self) -> &Grid {
+        (**self).grid()
+    }
+    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
+        (**self).update(m)
+    }
+    fn predict(
+        &mut self,
+        shift: [f64; 2],
+        q: [[f64; 2]; 2],
+        method: DiffusionMethod,
+    ) -> Result<f64> {
+        (**self).predict(shift, q, method)
+    }
+    fn estimate(&mut self) -> Result<Moments> {
+        (**self).estimate()
+    }
+    fn regrid(&mut self, grid: Grid) -> Result<()> {
+        (**self).regrid(grid)
+    }
+    fn read_density(&mut self) -> Result<Vec<f64>> {
+        (**self).read_density()
+    }
+}
+
 impl Backend for Box<dyn Backend> {
     fn name(&self) -> String {
         (**self).name()

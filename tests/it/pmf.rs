@@ -1,0 +1,556 @@
+//! Point-mass filter tests (DESIGN §3.7), written against the `Backend` trait so the
+//! same bodies run on every backend (`backends()` lists those available).
+
+use crate::common;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::sync::Arc;
+use vtrn::pmf::backend::cpu::CpuBackend;
+use vtrn::pmf::{
+    filter, Backend, DiffusionMethod, Filter, FilterConfig, Flags, Grid, Measurement, Step,
+};
+use vtrn::sim::log::LogRow;
+use vtrn::terrain::{Crs, Dem};
+
+fn projected() -> Crs {
+    Crs::Projected {
+        epsg: None,
+        description: "test".into(),
+    }
+}
+
+/// A DEM sampled from `f(x, y)` with posts every `cell` m, lower-left post at (x0, y0).
+pub fn analytic_dem(
+    f: impl Fn(f64, f64) -> f64,
+    x0: f64,
+    y0: f64,
+    w: f64,
+    h: f64,
+    cell: f64,
+) -> Dem {
+    let cols = (w / cell).round() as usize + 1;
+    let rows = (h / cell).round() as usize + 1;
+    let ytop = y0 + (rows - 1) as f64 * cell;
+    let mut v = Vec::with_capacity(rows * cols);
+    for r in 0..rows {
+        for c in 0..cols {
+            v.push(f(x0 + c as f64 * cell, ytop - r as f64 * cell) as f32);
+        }
+    }
+    Dem::new(rows, cols, v, projected(), x0, ytop, cell, cell).unwrap()
+}
+
+/// Rough analytic terrain: a few hundred metres of relief at kilometre wavelengths.
+pub fn rough(x: f64, y: f64) -> f64 {
+    1000.0
+        + 300.0 * (x / 400.0).sin() * (y / 530.0).cos()
+        + 150.0 * ((x + 0.7 * y) / 210.0).sin()
+        + 60.0 * (x / 97.0).cos() * (y / 131.0).sin()
+}
+
+/// A straight flight over `dem`: truth from `start` with `vel` (m/s) at 1 Hz, odometry
+/// and altimeter noise from `seed`.
+pub fn fly(
+    dem: &Dem,
+    start: [f64; 2],
+    vel: [f64; 2],
+    steps: usize,
+    odo_sigma: f64,
+    alt_sigma: f64,
+    bias: f64,
+    seed: u64,
+) -> Vec<LogRow> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let no = Normal::new(0.0, odo_sigma.max(1e-300)).unwrap();
+    let na = Normal::new(0.0, alt_sigma).unwrap();
+    let alt = 3000.0;
+    let mut rows = Vec::new();
+    for k in 0..steps {
+        let tx = start[0] + vel[0] * k as f64;
+        let ty = start[1] + vel[1] * k as f64;
+        let h = dem.height_at(tx, ty);
+        assert!(h.is_finite(), "flight leaves the test DEM");
+        let (dx, dy) = if k == 0 {
+            (0.0, 0.0)
+        } else {
+            (vel[0] + no.sample(&mut rng), vel[1] + no.sample(&mut rng))
+        };
+        rows.push(LogRow {
+            line: k + 2,
+            t: k as f64,
+            dx,
+            dy,
+            alt,
+            agl: Some(alt - h + bias + na.sample(&mut rng)),
+            truth: Some([tx, ty]),
+            q: None,
+        });
+    }
+    rows
+}
+
+fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterConfig {
+    let mut c = FilterConfig::default();
+    c.prior.x = Some(x);
+    c.prior.y = Some(y);
+    c.prior.sigma_x = sigma;
+    c.prior.sigma_y = sigma;
+    c.grid.spacing = spacing;
+    c
+}
+
+/// Every backend available in this process (the CPU always).
+fn backends() -> Vec<Box<dyn Backend>> {
+    vec![Box::new(CpuBackend::new())]
+}
+
+fn seeded_density(n: usize, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.random::<f64>()).collect()
+}
+
+#[test]
+fn planar_terrain_matches_kalman_filter() {
+    // h = 500 + 0.08 x − 0.05 y: the update is linear-Gaussian, so the PMF must follow
+    // the Kalman filter. The cell-integrated prior and kernels add δ²/12 of variance per
+    // axis (Sheppard's correction); the KF below includes those terms, so what remains
+    // is discretisation error of order δ²/σ².
+    let (gx, gy) = (0.08, -0.05);
+    let dem = Arc::new(analytic_dem(
+        |x, y| 500.0 + gx * x + gy * y,
+        0.0,
+        0.0,
+        8000.0,
+        8000.0,
+        50.0,
+    ));
+    let sigma_alt: f64 = 5.0;
+    let q = 4.0f64;
+    for mut be in backends() {
+        let d = 2.0;
+        let mut cfg = config(3000.0, 3000.0, 60.0, d);
+        cfg.noise.altimeter_sigma = sigma_alt;
+        cfg.noise.odometry_sigma = q.sqrt();
+        let mut f = Filter::new(&mut be, dem.clone(), cfg, [3000.0, 3000.0]).unwrap();
+        let mut m = nalgebra::Vector2::new(3000.0, 3000.0);
+        let box_var = d * d / 12.0;
+        let mut p = nalgebra::Matrix2::new(3600.0 + box_var, 0.0, 0.0, 3600.0 + box_var);
+        let g = nalgebra::Vector2::new(gx, gy);
+        let truth = nalgebra::Vector2::new(3040.0, 2975.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for k in 0..12 {
+            let u = if k == 0 {
+                nalgebra::Vector2::zeros()
+            } else {
+                nalgebra::Vector2::new(20.0, 10.0)
+            };
+            if k > 0 {
+                m += u;
+                p += nalgebra::Matrix2::new(q + box_var, 0.0, 0.0, q + box_var);
+            }
+            let y = 500.0 + g.dot(&(truth + u * k as f64)) + rng.random_range(-5.0..5.0);
+            let s = (g.transpose() * p * g)[0] + sigma_alt * sigma_alt;
+            let kg = p * g / s;
+            m += kg * (y - 500.0 - g.dot(&m));
+            p -= kg * g.transpose() * p;
+            let e = f
+                .step(&Step {
+                    t: k as f64,
+                    shift: [u[0], u[1]],
+                    q: None,
+                    terrain_height_m: Some(y),
+                })
+                .unwrap();
+            let mm = e.moments;
+            assert!(
+                (mm.mean[0] - m[0]).abs() < 0.05 * d && (mm.mean[1] - m[1]).abs() < 0.05 * d,
+                "step {k}: PMF mean {:?} vs KF {:?}",
+                mm.mean,
+                m
+            );
+            for a in 0..2 {
+                for b in 0..2 {
+                    let tol = 0.01 * (p[(a, a)] * p[(b, b)]).sqrt();
+                    assert!(
+                        (mm.cov[a][b] - p[(a, b)]).abs() < tol,
+                        "step {k} cov[{a}][{b}] PMF {} vs KF {}",
+                        mm.cov[a][b],
+                        p[(a, b)]
+                    );
+                }
+            }
+        }
+    }
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn separable_fft_and_direct_agree() {
+    // Odd, non-square small grids; diagonal noise: all three paths; correlated: FFT and
+    // direct. Tolerance 1e-12 absolute on masses that sum to 1 (rounding only).
+    for (nx, ny) in [(17, 17), (31, 21), (45, 19)] {
+        let g = Grid::new(nx, ny, 5.0, 4.0, [100.0, -50.0], 0.0).unwrap();
+        let d0 = seeded_density(g.len(), nx as u64);
+        let run = |method, q| {
+            let mut b = CpuBackend::new();
+            b.set_density(g, &d0).unwrap();
+            b.predict([0.0, 0.0], q, method).unwrap();
+            b.read_density().unwrap()
+        };
+        let q = [[60.0, 0.0], [0.0, 20.0]];
+        let s = run(DiffusionMethod::Separable, q);
+        let f = run(DiffusionMethod::Fft, q);
+        let d = run(DiffusionMethod::Direct, q);
+        assert!(
+            max_abs_diff(&s, &f) < 1e-12,
+            "separable vs fft {}",
+            max_abs_diff(&s, &f)
+        );
+        assert!(
+            max_abs_diff(&s, &d) < 1e-12,
+            "separable vs direct {}",
+            max_abs_diff(&s, &d)
+        );
+        let qc = [[60.0, 25.0], [25.0, 20.0]];
+        let f = run(DiffusionMethod::Fft, qc);
+        let d = run(DiffusionMethod::Direct, qc);
+        assert!(max_abs_diff(&f, &d) < 1e-12, "fft vs direct (correlated)");
+        // And correlation really changes the result.
+        assert!(max_abs_diff(&f, &s) > 1e-6);
+    }
+}
+
+#[test]
+fn integer_cell_shift_is_an_index_shift() {
+    let g = Grid::new(21, 15, 3.0, 3.0, [0.0, 0.0], 0.0).unwrap();
+    let mut d0 = vec![0.0; g.len()];
+    // Support away from the borders so nothing leaves the grid.
+    for j in 4..10 {
+        for i in 5..14 {
+            d0[j * 21 + i] = (i * 7 + j * 3) as f64;
+        }
+    }
+    let mut b = CpuBackend::new();
+    b.set_density(g, &d0).unwrap();
+    let before = b.read_density().unwrap();
+    // Shift by (+2, −1) cells without noise, then resample onto the original grid.
+    b.predict([6.0, -3.0], [[0.0, 0.0], [0.0, 0.0]], DiffusionMethod::Auto)
+        .unwrap();
+    assert_eq!(b.grid().center, [6.0, -3.0]);
+    b.regrid(g).unwrap();
+    let after = b.read_density().unwrap();
+    for j in 0..15usize {
+        for i in 0..21usize {
+            let src = if i >= 2 && j + 1 < 15 {
+                before[(j + 1) * 21 + i - 2]
+            } else {
+                0.0
+            };
+            assert!((after[j * 21 + i] - src).abs() < 1e-15, "cell ({i},{j})");
+        }
+    }
+}
+
+#[test]
+fn zero_time_prediction_is_identity() {
+    let g = Grid::new(33, 29, 5.0, 5.0, [10.0, 20.0], 0.4).unwrap();
+    let d0 = seeded_density(g.len(), 9);
+    for mut b in backends() {
+        b.set_density(g, &d0).unwrap();
+        let before = b.read_density().unwrap();
+        let lost = b
+            .predict([0.0, 0.0], [[0.0, 0.0], [0.0, 0.0]], DiffusionMethod::Auto)
+            .unwrap();
+        assert_eq!(lost, 0.0);
+        let after = b.read_density().unwrap();
+        assert!(max_abs_diff(&before, &after) < 1e-15);
+        assert_eq!(b.grid(), &g);
+    }
+}
+
+#[test]
+fn diffusion_adds_the_process_covariance() {
+    // Mean unchanged, covariance grows by Q (+ δ²/12 from cell integration), rotation
+    // included (the kernel works in grid axes).
+    let g = Grid::new(101, 101, 2.0, 2.0, [0.0, 0.0], 0.3).unwrap();
+    let d0 = filter::gaussian_density(&g, [3.0, -2.0], 15.0, 10.0);
+    let mut b = CpuBackend::new();
+    b.set_density(g, &d0).unwrap();
+    let m0 = b.estimate().unwrap();
+    let q = [[16.0, 4.0], [4.0, 9.0]];
+    b.predict([0.0, 0.0], q, DiffusionMethod::Auto).unwrap();
+    let m1 = b.estimate().unwrap();
+    let box_map = g.cov_to_map([[4.0 / 12.0, 0.0], [0.0, 4.0 / 12.0]]);
+    for a in 0..2 {
+        // 1e-6 m: the grid edge at 6.5σ truncates ~1e-10 of the mass.
+        assert!(
+            (m1.mean[a] - m0.mean[a]).abs() < 1e-6,
+            "mean {:?} -> {:?}",
+            m0.mean,
+            m1.mean
+        );
+        for c in 0..2 {
+            let want = m0.cov[a][c] + q[a][c] + box_map[a][c];
+            assert!(
+                (m1.cov[a][c] - want).abs() < 1e-3,
+                "[{a}][{c}] {} vs {want}",
+                m1.cov[a][c]
+            );
+        }
+    }
+}
+
+#[test]
+fn huge_innovation_stays_finite() {
+    // σ = 5 m and a 1000 m innovation: every likelihood underflows in linear space.
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
+    for mut be in backends() {
+        let cfg = config(3000.0, 3000.0, 100.0, 5.0);
+        let mut f = Filter::new(&mut be, dem.clone(), cfg, [3000.0, 3000.0]).unwrap();
+        let h = dem.height_at(3000.0, 3000.0);
+        let e = f
+            .step(&Step {
+                t: 0.0,
+                shift: [0.0, 0.0],
+                q: None,
+                terrain_height_m: Some(h + 1000.0 + 900.0),
+            })
+            .unwrap();
+        assert!(e.log_evidence.unwrap().is_finite());
+        assert!(e.moments.mean.iter().all(|v| v.is_finite()));
+        assert!(e.flags.contains(Flags::LARGE_INNOVATION), "{}", e.flags);
+        let d = f.backend_mut().read_density().unwrap();
+        assert!(d.iter().all(|v| v.is_finite()));
+        assert!((d.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn out_of_map_cells_get_zero_mass_and_collapse_is_skipped() {
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 2000.0, 2000.0, 25.0));
+    assert_eq!(dem.map_extent().1, 2000.0);
+    // The grid straddles the DEM's east edge at x = 2000.
+    let g = Grid::new(41, 21, 10.0, 10.0, [2000.0, 1000.0], 0.0).unwrap();
+    let mut b = CpuBackend::new();
+    b.set_terrain(dem.clone()).unwrap();
+    b.set_density(g, &vec![1.0; g.len()]).unwrap();
+    let y = dem.height_at(1990.0, 1000.0);
+    let out = b
+        .update(&Measurement {
+            terrain_height_m: y,
+            sigma_m: 5.0,
+        })
+        .unwrap();
+    assert!(out.applied);
+    let d = b.read_density().unwrap();
+    for j in 0..21 {
+        for i in 21..41 {
+            assert_eq!(d[j * 41 + i], 0.0, "cell ({i},{j}) is outside the map");
+        }
+    }
+    // Entirely outside: skipped, density untouched.
+    let g2 = g.translated([5000.0, 0.0]);
+    b.set_density(g2, &vec![1.0; g.len()]).unwrap();
+    let before = b.read_density().unwrap();
+    let out = b
+        .update(&Measurement {
+            terrain_height_m: y,
+            sigma_m: 5.0,
+        })
+        .unwrap();
+    assert!(!out.applied);
+    assert_eq!(b.read_density().unwrap(), before);
+    // Through the driver: flagged, finite.
+    let cfg = config(9000.0, 1000.0, 50.0, 10.0);
+    let mut f = Filter::new(CpuBackend::new(), dem, cfg, [9000.0, 1000.0]).unwrap();
+    let e = f
+        .step(&Step {
+            t: 0.0,
+            shift: [0.0, 0.0],
+            q: None,
+            terrain_height_m: Some(y),
+        })
+        .unwrap();
+    assert!(e.flags.contains(Flags::UPDATE_SKIPPED));
+    assert!(e.log_evidence.is_none());
+    assert!(e.moments.mean.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn regrid_preserves_moments_and_refuses_disjoint() {
+    let g = Grid::new(201, 161, 2.0, 2.0, [0.0, 0.0], 0.0).unwrap();
+    let d0 = filter::gaussian_density(&g, [10.0, -5.0], 20.0, 12.0);
+    let mut b = CpuBackend::new();
+    b.set_density(g, &d0).unwrap();
+    let m0 = b.estimate().unwrap();
+    let new = Grid::new(121, 101, 1.5, 1.5, [10.0, -5.0], 0.2).unwrap();
+    b.regrid(new).unwrap();
+    let m1 = b.estimate().unwrap();
+    assert!((m1.mean[0] - m0.mean[0]).abs() < 0.01 && (m1.mean[1] - m0.mean[1]).abs() < 0.01);
+    // Bilinear resampling adds a little variance (at most ~δ²/6 per axis).
+    assert!(
+        (m1.cov[0][0] - m0.cov[0][0]).abs() < 1.0,
+        "{} {}",
+        m1.cov[0][0],
+        m0.cov[0][0]
+    );
+    assert!((m1.cov[1][1] - m0.cov[1][1]).abs() < 1.0);
+    assert!(b.regrid(new.translated([1e5, 0.0])).is_err());
+}
+
+#[test]
+fn oversized_configuration_refused_before_allocation() {
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 2000.0, 2000.0, 30.0));
+    let mut cfg = config(1000.0, 1000.0, 5000.0, 0.5);
+    cfg.grid.max_cells = 1 << 20;
+    let e = Filter::new(CpuBackend::new(), dem, cfg, [1000.0, 1000.0])
+        .err()
+        .expect("must refuse");
+    assert!(matches!(e, vtrn::Error::TooLarge { .. }), "{e}");
+    assert!(e.to_string().contains("1048576"), "{e}");
+}
+
+fn replay_rows(rows: &[LogRow], dem: &Arc<Dem>, cfg: &FilterConfig) -> Vec<vtrn::pmf::Estimate> {
+    vtrn::pmf::replay::run(CpuBackend::new(), dem.clone(), cfg.clone(), rows).unwrap()
+}
+
+#[test]
+fn rough_terrain_converges_and_is_consistent() {
+    // 40 seeded flights over rough analytic terrain: the filter converges well below
+    // the prior σ (100 m) and its covariance is consistent: the mean NEES of the final
+    // error, χ²(2) with mean 2 for a consistent filter, lies within [1, 3.5] (the mean
+    // of 40 χ²(2) draws has a standard deviation of 0.32).
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 8000.0, 8000.0, 30.0));
+    let mut nees = Vec::new();
+    let mut finals = Vec::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    for run in 0..40u64 {
+        let truth0 = [3000.0, 2000.0];
+        let off = Normal::new(0.0, 100.0).unwrap();
+        let prior = [
+            truth0[0] + off.sample(&mut rng),
+            truth0[1] + off.sample(&mut rng),
+        ];
+        let rows = fly(&dem, truth0, [0.0, 30.0], 40, 3.0, 5.0, 0.7, 1000 + run);
+        let cfg = config(prior[0], prior[1], 100.0, 5.0);
+        let est = replay_rows(&rows, &dem, &cfg);
+        let e = est.last().unwrap();
+        let t = rows.last().unwrap().truth.unwrap();
+        let ex = e.moments.mean[0] - t[0];
+        let ey = e.moments.mean[1] - t[1];
+        let c = e.moments.cov;
+        let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+        nees.push((c[1][1] * ex * ex - 2.0 * c[0][1] * ex * ey + c[0][0] * ey * ey) / det);
+        finals.push(ex.hypot(ey));
+        assert!(est
+            .iter()
+            .all(|e| e.moments.mean.iter().all(|v| v.is_finite())));
+    }
+    let mean_nees = nees.iter().sum::<f64>() / nees.len() as f64;
+    finals.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let median = finals[finals.len() / 2];
+    eprintln!("rough analytic terrain, 40 runs: median final error {median:.2} m, mean NEES {mean_nees:.2}");
+    assert!(median < 15.0, "median final error {median} m");
+    assert!((1.0..3.5).contains(&mean_nees), "mean NEES {mean_nees}");
+}
+
+#[test]
+fn same_numbers_on_one_and_two_threads() {
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
+    let rows = fly(&dem, [2500.0, 2000.0], [10.0, 25.0], 25, 3.0, 5.0, 0.7, 5);
+    let cfg = config(2550.0, 1960.0, 100.0, 4.0);
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| replay_rows(&rows, &dem, &cfg))
+    };
+    let a = run(1);
+    let b = run(2);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.moments.mean, y.moments.mean);
+        assert_eq!(x.moments.cov, y.moments.cov);
+        assert_eq!(x.log_evidence, y.log_evidence);
+    }
+}
+
+#[test]
+fn replay_cli_on_real_terrain() {
+    // Säntis (rough): fly 60 s north over the real HGT and replay through the binary.
+    let Some(hgt) = common::data_file("N47E009.hgt") else {
+        return;
+    };
+    let dem = vtrn::terrain::io::open(&hgt).unwrap();
+    let f = *dem.frame().unwrap();
+    let (x0, y0) = f.to_local(47.24, 9.34);
+    let rows = fly(&dem, [x0, y0], [0.0, 30.0], 60, 3.0, 5.0, 0.7, 77);
+    let dir = common::scratch("replay_cli");
+    let log = dir.join("log.csv");
+    vtrn::sim::log::write(&log, &rows).unwrap();
+    let cfg = dir.join("filter.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[prior]\nlat = 47.2405\nlon = 9.3395\nsigma_x = 100.0\nsigma_y = 100.0\n[grid]\nspacing = 5.0\n[noise]\nodometry_sigma = 3.0\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.join("est.csv");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(["replay", "--backend", "cpu", "--dem"])
+        .arg(&hgt)
+        .arg("--log")
+        .arg(&log)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("error vs truth"), "{stdout}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags"));
+    assert!(header.contains(",lat,lon"));
+    let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
+    let cols: Vec<&str> = header.split(',').collect();
+    let err: f64 = last[cols.iter().position(|c| *c == "err_m").unwrap()]
+        .parse()
+        .unwrap();
+    assert_eq!(text.lines().count(), rows.len() + 1);
+    assert!(err < 30.0, "final error {err} m over Säntis");
+    // A bad log is refused with its line and column, and no output is written.
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, "t,dx,dy,alt,agl\n0,0,0,3000,1000\n1,x,0,3000,1000\n").unwrap();
+    let out2 = dir.join("est2.csv");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(["replay", "--backend", "cpu", "--dem"])
+        .arg(&hgt)
+        .arg("--log")
+        .arg(&bad)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("line 3, column `dx`"), "{err}");
+    assert!(!out2.exists());
+}
