@@ -2,3 +2,4 @@
 //! `common`.
 mod common;
 mod pmf;
+mod terrain_io_tiff;
