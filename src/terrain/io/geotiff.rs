@@ -118,19 +118,6 @@ fn at_tag(code: u16) -> Location {
 
 /// Reads a GeoTIFF DEM (see the module documentation for what is accepted).
 pub fn read(path: &Path) -> Result<Dem> {
-<<<<<<< HEAD
-    Err(Error::invalid(
-        "format",
-        format!("{}: GeoTIFF reader not written yet", path.display()),
-    ))
-}
-/// Writes a float32 GeoTIFF.
-pub fn write(_dem: &Dem, path: &Path) -> Result<()> {
-    Err(Error::invalid(
-        "format",
-        format!("{}: GeoTIFF writer not written yet", path.display()),
-    ))
-=======
     let bytes = read_bytes(path)?;
     decode(path, &bytes)
 }
@@ -954,5 +941,4 @@ mod tests {
             "mean sea level"
         );
     }
->>>>>>> io-tiff
 }
