@@ -1,0 +1,430 @@
+//! Scenario files (TOML): everything a simulated flight needs.
+//!
+//! ```toml
+//! name = "paper-rough"
+//! description = "…"
+//!
+//! [terrain]                # synthetic …
+//! preset = "rough"         # smooth | rough
+//! seed = 7                 # terrain seed (the map is the same in every Monte Carlo run)
+//! size_m = [5000.0, 5000.0]
+//! cell_m = 90.0            # (0, 10000]
+//! # … or a DEM file (then preset/seed/size_m/cell_m are not allowed):
+//! # file = "data:N47E009.hgt"   # "data:" = $VTRN_DATA_DIR (default ../shared/data);
+//! #                              # other relative paths are relative to the scenario file
+//! # center_lat = 47.25 ; center_lon = 9.34     (geographic DEMs)
+//! # center_x = … ; center_y = …               (projected DEMs)
+//! # window_m = [7000.0, 7000.0]               # crop around the centre
+//!
+//! [trajectory]
+//! start_m = [0.0, -1800.0] # start, east/north offset from the terrain centre (m)
+//! heading_deg = 0.0        # clockwise from north, [0, 360)
+//! speed_mps = 30.0         # (0, 400]
+//! altitude_m = 2000.0      # above the mean terrain height of the map (0, 20000]
+//! duration_s = 120.0       # (0, 36000]
+//! # waypoints_m = [[0, -1800], [0, 1800]]   # instead of heading/duration
+//!
+//! [camera]
+//! width_px = 640 ; height_px = 480 ; fov_deg = 45.0 ; rate_hz = 1.0
+//! pixel_sigma_px = 0.5
+//! feature_density_per_km2 = 500.0   # the paper: 5 per 100 m × 100 m
+//!
+//! [altimeter]
+//! sigma_m = 5.0 ; bias_m = 0.7
+//!
+//! [attitude]
+//! source = "homography"   # homography (chained, as the paper) | ahrs
+//! ahrs_sigma_deg = 0.1
+//!
+//! [ins]                   # the paper's Table 1 IMU (see `sim::ins`)
+//!
+//! [filter]                # a `pmf::FilterConfig` without the prior position
+//! [filter.prior]          # sigma_x, sigma_y: initial position error (drawn per run)
+//! [filter.grid]
+//! [filter.noise]          # odometry_sigma is added in quadrature to the VO covariance
+//!
+//! [montecarlo]
+//! runs = 200 ; seed = 1
+//! ```
+//!
+//! Unknown keys are errors; every value is range-checked with an error naming its key.
+
+use crate::error::{Error, FormatKind, Location, Result};
+use crate::geo::LocalFrame;
+use crate::pmf::config::{check_range, parse_toml, FilterConfig};
+use crate::sim::ins::ImuSpec;
+use crate::terrain::{io, synth, Dem};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A whole scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    #[serde(default)]
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub terrain: TerrainConfig,
+    #[serde(default)]
+    pub trajectory: TrajectoryConfig,
+    #[serde(default)]
+    pub camera: CameraConfig,
+    #[serde(default)]
+    pub altimeter: AltimeterConfig,
+    #[serde(default)]
+    pub attitude: AttitudeConfig,
+    #[serde(default)]
+    pub ins: ImuSpec,
+    #[serde(default)]
+    pub filter: FilterConfig,
+    #[serde(default)]
+    pub montecarlo: MonteCarloConfig,
+    /// Directory that relative terrain paths resolve against (not in the file).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+/// `[terrain]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainConfig {
+    pub preset: Option<String>,
+    pub seed: Option<u64>,
+    pub size_m: Option<[f64; 2]>,
+    pub cell_m: Option<f64>,
+    pub file: Option<String>,
+    pub center_lat: Option<f64>,
+    pub center_lon: Option<f64>,
+    pub center_x: Option<f64>,
+    pub center_y: Option<f64>,
+    pub window_m: Option<[f64; 2]>,
+}
+
+/// `[trajectory]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajectoryConfig {
+    pub start_m: [f64; 2],
+    pub heading_deg: f64,
+    pub speed_mps: f64,
+    pub altitude_m: f64,
+    pub duration_s: f64,
+    pub waypoints_m: Option<Vec<[f64; 2]>>,
+}
+
+impl Default for TrajectoryConfig {
+    fn default() -> Self {
+        TrajectoryConfig {
+            start_m: [0.0, -1800.0],
+            heading_deg: 0.0,
+            speed_mps: 30.0,
+            altitude_m: 2000.0,
+            duration_s: 120.0,
+            waypoints_m: None,
+        }
+    }
+}
+
+/// `[camera]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    pub width_px: u32,
+    pub height_px: u32,
+    pub fov_deg: f64,
+    pub rate_hz: f64,
+    pub pixel_sigma_px: f64,
+    pub feature_density_per_km2: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            width_px: 640,
+            height_px: 480,
+            fov_deg: 45.0,
+            rate_hz: 1.0,
+            pixel_sigma_px: 0.5,
+            feature_density_per_km2: 500.0,
+        }
+    }
+}
+
+/// `[altimeter]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AltimeterConfig {
+    pub sigma_m: f64,
+    pub bias_m: f64,
+}
+
+impl Default for AltimeterConfig {
+    fn default() -> Self {
+        AltimeterConfig {
+            sigma_m: 5.0,
+            bias_m: 0.7,
+        }
+    }
+}
+
+/// Where the VO gets its attitude.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum AttitudeSource {
+    /// Chained from the homography rotations (the paper).
+    #[default]
+    Homography,
+    /// An attitude sensor with `ahrs_sigma_deg` noise per axis.
+    Ahrs,
+}
+
+/// `[attitude]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AttitudeConfig {
+    pub source: AttitudeSource,
+    pub ahrs_sigma_deg: f64,
+}
+
+impl Default for AttitudeConfig {
+    fn default() -> Self {
+        AttitudeConfig {
+            source: AttitudeSource::Homography,
+            ahrs_sigma_deg: 0.1,
+        }
+    }
+}
+
+/// `[montecarlo]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonteCarloConfig {
+    pub runs: usize,
+    pub seed: u64,
+}
+
+impl Default for MonteCarloConfig {
+    fn default() -> Self {
+        MonteCarloConfig { runs: 200, seed: 1 }
+    }
+}
+
+/// The built-in scenarios, by name (the files in `scenarios/`).
+pub const BUILTIN: [(&str, &str); 2] = [
+    ("paper-rough", include_str!("../../scenarios/paper-rough.toml")),
+    ("paper-smooth", include_str!("../../scenarios/paper-smooth.toml")),
+];
+
+/// The terrain of a scenario: the DEM and its map-frame centre.
+#[derive(Debug, Clone)]
+pub struct Terrain {
+    pub dem: Dem,
+    /// Map-frame centre of the scenario's window (m).
+    pub center: [f64; 2],
+    /// Mean terrain height of the map (m), the reference of `trajectory.altitude_m`.
+    pub mean_height_m: f64,
+}
+
+impl Scenario {
+    /// Parses and validates scenario TOML; `path` names it in errors and is the base
+    /// for relative terrain paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Scenario> {
+        let mut s: Scenario = parse_toml(text, path)?;
+        s.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        s.validate(path)?;
+        Ok(s)
+    }
+
+    /// Reads a scenario file, or a built-in scenario by name (`paper-rough`,
+    /// `paper-smooth`) when no file of that name exists.
+    pub fn load(path: &Path) -> Result<Scenario> {
+        if !path.exists() {
+            if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| Path::new(n) == path) {
+                return Scenario::parse(text, Path::new("scenarios").join(format!("{}.toml", path.display())).as_path());
+            }
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Scenario::parse(&text, path)
+    }
+
+    /// The built-in paper-rough scenario.
+    pub fn builtin_default() -> Scenario {
+        Scenario::parse(BUILTIN[0].1, Path::new("scenarios/paper-rough.toml"))
+            .expect("the built-in scenario is valid")
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let key = |k: &str, why: String| {
+            Error::format(path, Location::Key(k.into()), FormatKind::BadValue, why)
+        };
+        let t = &self.terrain;
+        match (&t.file, &t.preset) {
+            (Some(_), None) => {
+                if t.seed.is_some() || t.size_m.is_some() || t.cell_m.is_some() {
+                    return Err(key(
+                        "terrain",
+                        "seed/size_m/cell_m are for synthetic terrain; a file has its own".into(),
+                    ));
+                }
+                let geo = t.center_lat.is_some() || t.center_lon.is_some();
+                let proj = t.center_x.is_some() || t.center_y.is_some();
+                if geo && proj {
+                    return Err(key("terrain", "give center_lat/lon or center_x/y, not both".into()));
+                }
+                if let Some(la) = t.center_lat {
+                    check_range(path, "terrain.center_lat", la, -89.9, 89.9, false, "degrees")?;
+                }
+                if let Some(w) = t.window_m {
+                    check_range(path, "terrain.window_m", w[0], 100.0, 1e6, false, "m")?;
+                    check_range(path, "terrain.window_m", w[1], 100.0, 1e6, false, "m")?;
+                }
+            }
+            (None, Some(p)) => {
+                if p != "smooth" && p != "rough" {
+                    return Err(key("terrain.preset", format!("`{p}`: expected smooth or rough")));
+                }
+                let [w, h] = t.size_m.unwrap_or([5000.0, 5000.0]);
+                check_range(path, "terrain.size_m", w, 100.0, 1e6, false, "m")?;
+                check_range(path, "terrain.size_m", h, 100.0, 1e6, false, "m")?;
+                check_range(path, "terrain.cell_m", t.cell_m.unwrap_or(90.0), 0.0, 1e4, true, "m")?;
+            }
+            _ => {
+                return Err(Error::format(
+                    path,
+                    Location::Key("terrain".into()),
+                    FormatKind::Missing,
+                    "give either `preset` (synthetic) or `file` (a DEM)",
+                ))
+            }
+        }
+        let tr = &self.trajectory;
+        check_range(path, "trajectory.heading_deg", tr.heading_deg, 0.0, 360.0, false, "degrees")?;
+        check_range(path, "trajectory.speed_mps", tr.speed_mps, 0.0, 400.0, true, "m/s")?;
+        check_range(path, "trajectory.altitude_m", tr.altitude_m, 0.0, 20_000.0, true, "m")?;
+        check_range(path, "trajectory.duration_s", tr.duration_s, 0.0, 36_000.0, true, "s")?;
+        if let Some(w) = &tr.waypoints_m {
+            if w.len() < 2 {
+                return Err(key("trajectory.waypoints_m", "need at least 2 waypoints".into()));
+            }
+        }
+        let c = &self.camera;
+        check_range(path, "camera.width_px", c.width_px as f64, 16.0, 16384.0, false, "px")?;
+        check_range(path, "camera.height_px", c.height_px as f64, 16.0, 16384.0, false, "px")?;
+        check_range(path, "camera.fov_deg", c.fov_deg, 1.0, 150.0, false, "degrees")?;
+        check_range(path, "camera.rate_hz", c.rate_hz, 0.0, 100.0, true, "Hz")?;
+        check_range(path, "camera.pixel_sigma_px", c.pixel_sigma_px, 0.0, 20.0, false, "px")?;
+        check_range(path, "camera.feature_density_per_km2", c.feature_density_per_km2, 0.0, 1e5, true, "per km²")?;
+        check_range(path, "altimeter.sigma_m", self.altimeter.sigma_m, 0.0, 1000.0, true, "m")?;
+        check_range(path, "altimeter.bias_m", self.altimeter.bias_m, -1000.0, 1000.0, false, "m")?;
+        check_range(path, "attitude.ahrs_sigma_deg", self.attitude.ahrs_sigma_deg, 0.0, 30.0, false, "degrees")?;
+        self.ins.validate()?;
+        if self.filter.prior.x.is_some()
+            || self.filter.prior.y.is_some()
+            || self.filter.prior.lat.is_some()
+            || self.filter.prior.lon.is_some()
+        {
+            return Err(key(
+                "filter.prior",
+                "the prior mean is drawn per run around the true start; give only sigma_x, sigma_y".into(),
+            ));
+        }
+        let mut f = self.filter.clone();
+        f.prior.x = Some(0.0);
+        f.prior.y = Some(0.0);
+        f.validate(path)?;
+        check_range(path, "montecarlo.runs", self.montecarlo.runs as f64, 1.0, 1e6, false, "runs")?;
+        Ok(())
+    }
+
+    /// Resolves a terrain file name: `data:NAME` in `$VTRN_DATA_DIR` (default
+    /// `../shared/data`), an absolute path as is, anything else relative to the
+    /// scenario file's directory.
+    pub fn resolve_file(&self, f: &str) -> PathBuf {
+        if let Some(name) = f.strip_prefix("data:") {
+            let dir = std::env::var_os("VTRN_DATA_DIR")
+                .map(PathBuf::from)
+                .unwrap_or_else(|| PathBuf::from("../shared/data"));
+            return dir.join(name);
+        }
+        let p = PathBuf::from(f);
+        if p.is_absolute() {
+            p
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+
+    /// Builds (synthetic) or reads and crops (file) the terrain.
+    pub fn terrain(&self) -> Result<Terrain> {
+        let t = &self.terrain;
+        let dem = if let Some(preset) = &t.preset {
+            let p = if preset == "smooth" {
+                synth::Preset::Smooth
+            } else {
+                synth::Preset::Rough
+            };
+            let [w, h] = t.size_m.unwrap_or([5000.0, 5000.0]);
+            synth::generate(p, w, h, t.cell_m.unwrap_or(90.0), t.seed.unwrap_or(1))?
+        } else {
+            let file = self.resolve_file(t.file.as_deref().unwrap_or_default());
+            let dem = io::open(&file)?;
+            let [w, h] = t.window_m.unwrap_or([7000.0, 7000.0]);
+            let (dem, c) = match (t.center_lat, t.center_lon, t.center_x, t.center_y) {
+                (Some(lat), Some(lon), None, None) => {
+                    let dem = dem.with_frame(LocalFrame::new(lat, lon))?;
+                    (dem, [0.0, 0.0])
+                }
+                (None, None, Some(x), Some(y)) => (dem, [x, y]),
+                (None, None, None, None) => {
+                    let (xa, xb, ya, yb) = dem.map_extent();
+                    (dem, [(xa + xb) / 2.0, (ya + yb) / 2.0])
+                }
+                _ => {
+                    return Err(Error::invalid(
+                        "terrain centre",
+                        "give both center_lat and center_lon, or both center_x and center_y",
+                    ))
+                }
+            };
+            dem.crop(c[0], c[1], w / 2.0, h / 2.0)?
+        };
+        let (xa, xb, ya, yb) = dem.map_extent();
+        let stats = dem.stats();
+        if stats.void_fraction > 0.5 {
+            return Err(Error::invalid(
+                "terrain",
+                format!("{:.0} % of the window is void", stats.void_fraction * 100.0),
+            ));
+        }
+        Ok(Terrain {
+            center: [(xa + xb) / 2.0, (ya + yb) / 2.0],
+            mean_height_m: stats.mean_m,
+            dem,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_parse_and_errors_name_keys() {
+        for (name, text) in BUILTIN {
+            let s = Scenario::parse(text, Path::new(name)).unwrap();
+            assert!(s.camera.fov_deg == 45.0, "{name}");
+        }
+        let p = Path::new("s.toml");
+        let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[camera]\nfov_deg = 500\n", p).unwrap_err();
+        assert!(e.to_string().contains("camera.fov_deg"), "{e}");
+        let e = Scenario::parse("[terrain]\npreset = \"bumpy\"\n", p).unwrap_err();
+        assert!(e.to_string().contains("terrain.preset"), "{e}");
+        let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[camera]\nzoom = 2\n", p).unwrap_err();
+        assert!(e.to_string().contains("zoom") && e.to_string().contains("line 4"), "{e}");
+        let e = Scenario::parse("[trajectory]\nspeed_mps = 30\n", p).unwrap_err();
+        assert!(e.to_string().contains("terrain"), "{e}");
+        let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[filter.prior]\nx = 1\ny = 2\n", p).unwrap_err();
+        assert!(e.to_string().contains("filter.prior"), "{e}");
+    }
+}
