@@ -1,9 +1,377 @@
-//! Shaded-relief rendering. (Being written.)
+//! Shaded-relief rendering of a DEM to PNG or SVG, for people to look at.
+//!
+//! Each post gets a **hypsometric colour** from a ramp scaled to the DEM's min/max
+//! (dark green low → light green → tan → brown → grey → white high), multiplied by a
+//! **Lambertian hillshade**: sun at azimuth 315° (north-west), altitude 45°, surface
+//! normals from central differences in metres ([`Dem::spacing_m`]; one-sided next to
+//! edges and voids), without vertical exaggeration. The shade factor is
+//! `AMBIENT + (1 − AMBIENT)·cos(i)/sin(45°)` (capped at [`MAX_SHADE`]), so flat ground
+//! shows the ramp colour itself, slopes facing the sun are brighter and slopes facing
+//! away darker, never black. Voids are drawn in [`VOID_RGB`] (magenta).
+//!
+//! The image has square pixels in metres: a pixel covers
+//! `p = max(min(dx, dy), max(cols·dx, rows·dy) / MAX_SIDE_PX)` metres, so the image
+//! is `round(cols·dx/p) × round(rows·dy/p)` pixels ([`image_size`]): one pixel per post
+//! for a projected DEM with square posts and at most [`MAX_SIDE_PX`] posts a side,
+//! box-averaged down for bigger DEMs, and stretched along the coarser axis for
+//! geographic DEMs whose posts are not square in metres. A pixel whose block holds a
+//! void is drawn as a void: a void spoils its neighbourhood, as it does in
+//! [`Dem::height_at`].
+//!
+//! Output by extension: `.png` (RGB8) or `.svg` (SVG 1.1 with the same PNG embedded
+//! as a base64 data URI, a title and a colour-bar legend with the min/max heights;
+//! its text needs no fonts installed to be valid). Files are written atomically.
+
 use crate::error::{Error, Result};
+use crate::terrain::io::write_atomic;
 use crate::terrain::Dem;
+use rayon::prelude::*;
+use std::fmt::Write as _;
 use std::path::Path;
 
-/// Renders `dem` as a shaded-relief colour map to a .png or .svg file.
-pub fn render(_dem: &Dem, path: &Path) -> Result<()> {
-    Err(Error::invalid("render", format!("{}: not written yet", path.display())))
+/// The colour of voids.
+pub const VOID_RGB: [u8; 3] = [255, 0, 255];
+/// The longest side of a rendered image, in pixels.
+pub const MAX_SIDE_PX: u32 = 2048;
+/// Share of the ramp colour a slope turned fully away from the sun keeps.
+pub const AMBIENT: f64 = 0.3;
+/// Cap on the shade factor (slopes facing the sun).
+pub const MAX_SHADE: f64 = 1.3;
+const SUN_AZIMUTH_DEG: f64 = 315.0;
+const SUN_ALTITUDE_DEG: f64 = 45.0;
+
+/// The hypsometric ramp: (fraction of the height range, sRGB).
+const RAMP: [(f64, [u8; 3]); 7] = [
+    (0.00, [38, 98, 62]),
+    (0.18, [92, 150, 84]),
+    (0.38, [186, 190, 112]),
+    (0.58, [176, 136, 84]),
+    (0.76, [128, 98, 76]),
+    (0.90, [170, 166, 160]),
+    (1.00, [250, 250, 250]),
+];
+
+/// Ramp colour at `t` in [0, 1] (clamped).
+pub fn ramp_rgb(t: f64) -> [u8; 3] {
+    let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
+    for w in RAMP.windows(2) {
+        let ((t0, c0), (t1, c1)) = (w[0], w[1]);
+        if t <= t1 {
+            let f = (t - t0) / (t1 - t0);
+            return std::array::from_fn(|i| {
+                (c0[i] as f64 + (c1[i] as f64 - c0[i] as f64) * f).round() as u8
+            });
+        }
+    }
+    RAMP[RAMP.len() - 1].1
+}
+
+/// Pixel size (width, height) of the image [`render`] writes for `dem`.
+pub fn image_size(dem: &Dem) -> (u32, u32) {
+    let (dx, dy) = dem.spacing_m();
+    let (wm, hm) = (dem.cols() as f64 * dx, dem.rows() as f64 * dy);
+    let p = dx.min(dy).max(wm.max(hm) / MAX_SIDE_PX as f64);
+    let side = |m: f64| ((m / p).round() as u32).clamp(1, MAX_SIDE_PX);
+    (side(wm), side(hm))
+}
+
+/// The shaded-relief image of `dem` (see the module documentation), row 0 north.
+pub fn shaded_relief(dem: &Dem) -> image::RgbImage {
+    let (w, h) = image_size(dem);
+    let (rows, cols) = (dem.rows(), dem.cols());
+    let stats = dem.stats();
+    let (lo, hi) = (stats.min_m, stats.max_m);
+    let span = hi - lo;
+    let (dx, dy) = dem.spacing_m();
+    let az = SUN_AZIMUTH_DEG.to_radians();
+    let alt = SUN_ALTITUDE_DEG.to_radians();
+    // Unit vector towards the sun: x east, y north, z up.
+    let sun = [az.sin() * alt.cos(), az.cos() * alt.cos(), alt.sin()];
+
+    // Shaded colour of one post, None for a void.
+    let post_rgb = |r: usize, c: usize| -> Option<[f64; 3]> {
+        let h0 = dem.post(r, c) as f64;
+        if h0.is_nan() {
+            return None;
+        }
+        let at = |rr: usize, cc: usize| {
+            let v = dem.post(rr, cc) as f64;
+            (!v.is_nan()).then_some(v)
+        };
+        let diff = |a: Option<f64>, b: Option<f64>, step: f64| match (a, b) {
+            (Some(a), Some(b)) => (a - b) / (2.0 * step),
+            (Some(a), None) => (a - h0) / step,
+            (None, Some(b)) => (h0 - b) / step,
+            (None, None) => 0.0,
+        };
+        let east = if c + 1 < cols { at(r, c + 1) } else { None };
+        let west = if c > 0 { at(r, c - 1) } else { None };
+        let north = if r > 0 { at(r - 1, c) } else { None };
+        let south = if r + 1 < rows { at(r + 1, c) } else { None };
+        let gx = diff(east, west, dx);
+        let gy = diff(north, south, dy);
+        let norm = (gx * gx + gy * gy + 1.0).sqrt();
+        let lambert = ((-gx * sun[0] - gy * sun[1] + sun[2]) / norm).max(0.0);
+        let shade = (AMBIENT + (1.0 - AMBIENT) * lambert / sun[2]).min(MAX_SHADE);
+        let t = if span > 0.0 { (h0 - lo) / span } else { 0.5 };
+        let base = ramp_rgb(t);
+        Some(std::array::from_fn(|i| base[i] as f64 * shade))
+    };
+
+    // Post range [lo, hi) of output pixel i of n over m posts (at least one post).
+    let block = |i: usize, n: usize, m: usize| {
+        let a = (i * m / n).min(m - 1);
+        let b = ((i + 1) * m / n).clamp(a + 1, m);
+        (a, b)
+    };
+
+    let (wu, hu) = (w as usize, h as usize);
+    let mut buf = vec![0u8; wu * hu * 3];
+    buf.par_chunks_mut(wu * 3)
+        .enumerate()
+        .for_each(|(py, line)| {
+            let (r0, r1) = block(py, hu, rows);
+            for px in 0..wu {
+                let (c0, c1) = block(px, wu, cols);
+                let mut acc = [0.0f64; 3];
+                let mut void = false;
+                'block: for r in r0..r1 {
+                    for c in c0..c1 {
+                        match post_rgb(r, c) {
+                            Some(v) => (0..3).for_each(|k| acc[k] += v[k]),
+                            None => {
+                                void = true;
+                                break 'block;
+                            }
+                        }
+                    }
+                }
+                let n = ((r1 - r0) * (c1 - c0)) as f64;
+                let rgb: [u8; 3] = if void {
+                    VOID_RGB
+                } else {
+                    std::array::from_fn(|k| (acc[k] / n).round().clamp(0.0, 255.0) as u8)
+                };
+                line[px * 3..px * 3 + 3].copy_from_slice(&rgb);
+            }
+        });
+    image::RgbImage::from_raw(w, h, buf).expect("buffer sized to the image")
+}
+
+/// Renders `dem` as a shaded-relief colour map to `path`: `.png` or `.svg` (case
+/// insensitive); any other extension is [`Error::Invalid`].
+pub fn render(dem: &Dem, path: &Path) -> Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    if ext != "png" && ext != "svg" {
+        return Err(Error::invalid(
+            "render output",
+            format!("{}: expected a .png or .svg extension", path.display()),
+        ));
+    }
+    let img = shaded_relief(dem);
+    let png = encode_png(&img)?;
+    let bytes = if ext == "png" {
+        png
+    } else {
+        svg_document(dem, &img, &png).into_bytes()
+    };
+    write_atomic(path, &bytes)
+}
+
+fn encode_png(img: &image::RgbImage) -> Result<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| Error::invalid("PNG encoding", e.to_string()))?;
+    Ok(out)
+}
+
+/// A standalone SVG 1.1 document: title, the PNG scaled to 800 px on its long side,
+/// a colour bar with the min/max heights and, when there are voids, a void swatch.
+fn svg_document(dem: &Dem, img: &image::RgbImage, png: &[u8]) -> String {
+    const DISPLAY: f64 = 800.0;
+    const MARGIN: f64 = 20.0;
+    const TOP: f64 = 64.0;
+    const BAR_W: f64 = 18.0;
+    const RIGHT: f64 = 120.0;
+    let (iw, ih) = (img.width() as f64, img.height() as f64);
+    let scale = DISPLAY / iw.max(ih);
+    let (dw, dh) = (iw * scale, ih * scale);
+    let total_w = MARGIN + dw + RIGHT;
+    let total_h = TOP + dh + MARGIN + 20.0;
+    let stats = dem.stats();
+    let (dx, dy) = dem.spacing_m();
+    let fmt_h = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.0} m")
+        } else {
+            "n/a".into()
+        }
+    };
+
+    let mut s = String::with_capacity(png.len() * 4 / 3 + 4096);
+    s.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\" standalone=\"no\"?>\n");
+    s.push_str("<!DOCTYPE svg PUBLIC \"-//W3C//DTD SVG 1.1//EN\" \"http://www.w3.org/Graphics/SVG/1.1/DTD/svg11.dtd\">\n");
+    let _ = writeln!(
+        s,
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" xmlns:xlink=\"http://www.w3.org/1999/xlink\" version=\"1.1\" width=\"{total_w:.0}\" height=\"{total_h:.0}\" viewBox=\"0 0 {total_w:.0} {total_h:.0}\">"
+    );
+    let _ = writeln!(
+        s,
+        "<rect x=\"0\" y=\"0\" width=\"{total_w:.0}\" height=\"{total_h:.0}\" fill=\"white\"/>"
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{MARGIN}\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\" fill=\"black\">Shaded relief: {}</text>",
+        xml_escape(&dem.format)
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{MARGIN}\" y=\"50\" font-family=\"sans-serif\" font-size=\"13\" fill=\"#444\">{} × {} posts, {:.1} m × {:.1} m spacing, height std {:.1} m, mean slope {:.2}°, voids {:.2} %, sun 315°/45°</text>",
+        dem.cols(),
+        dem.rows(),
+        dx,
+        dy,
+        stats.std_m,
+        stats.mean_slope_deg,
+        stats.void_fraction * 100.0
+    );
+    let rendering = if scale >= 2.0 {
+        " image-rendering=\"optimizeSpeed\""
+    } else {
+        ""
+    };
+    let _ = write!(
+        s,
+        "<image x=\"{MARGIN}\" y=\"{TOP}\" width=\"{dw:.1}\" height=\"{dh:.1}\" preserveAspectRatio=\"none\"{rendering} xlink:href=\"data:image/png;base64,"
+    );
+    base64_into(png, &mut s);
+    s.push_str("\"/>\n");
+    let _ = writeln!(
+        s,
+        "<rect x=\"{MARGIN}\" y=\"{TOP}\" width=\"{dw:.1}\" height=\"{dh:.1}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1\"/>"
+    );
+
+    // Colour bar: the unshaded ramp, min at the bottom, max at the top.
+    let bx = MARGIN + dw + 24.0;
+    s.push_str("<defs><linearGradient id=\"ramp\" x1=\"0\" y1=\"1\" x2=\"0\" y2=\"0\">");
+    for (t, c) in RAMP {
+        let _ = write!(
+            s,
+            "<stop offset=\"{t:.2}\" stop-color=\"#{:02x}{:02x}{:02x}\"/>",
+            c[0], c[1], c[2]
+        );
+    }
+    s.push_str("</linearGradient></defs>\n");
+    let _ = writeln!(
+        s,
+        "<rect x=\"{bx:.1}\" y=\"{TOP}\" width=\"{BAR_W}\" height=\"{dh:.1}\" fill=\"url(#ramp)\" stroke=\"#333\" stroke-width=\"1\"/>"
+    );
+    let lx = bx + BAR_W + 6.0;
+    let _ = writeln!(
+        s,
+        "<text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">{}</text>",
+        TOP + 12.0,
+        fmt_h(stats.max_m)
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">{}</text>",
+        TOP + dh,
+        fmt_h(stats.min_m)
+    );
+    if stats.void_fraction > 0.0 {
+        let vy = TOP + dh + 6.0;
+        let _ = writeln!(
+            s,
+            "<rect x=\"{bx:.1}\" y=\"{vy:.1}\" width=\"{BAR_W}\" height=\"12\" fill=\"#{:02x}{:02x}{:02x}\" stroke=\"#333\" stroke-width=\"1\"/><text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">void</text>",
+            VOID_RGB[0],
+            VOID_RGB[1],
+            VOID_RGB[2],
+            vy + 11.0
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+/// Escapes text for XML character data and attribute values.
+fn xml_escape(t: &str) -> String {
+    let mut o = String::with_capacity(t.len());
+    for ch in t.chars() {
+        match ch {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&apos;"),
+            // Characters XML 1.0 forbids.
+            c if (c as u32) < 0x20 && !matches!(c, '\t' | '\n' | '\r') => o.push('?'),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+/// Standard base64 (RFC 4648, with padding) of `data`, appended to `out`.
+pub fn base64_into(data: &[u8], out: &mut String) {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    out.reserve(data.len().div_ceil(3) * 4);
+    for chunk in data.chunks(3) {
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
+        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+        let chars = [(n >> 18) & 63, (n >> 12) & 63, (n >> 6) & 63, n & 63];
+        for (i, &c) in chars.iter().enumerate() {
+            if i <= chunk.len() {
+                out.push(ALPHABET[c as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_rfc4648_vectors() {
+        for (input, want) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            let mut s = String::new();
+            base64_into(input.as_bytes(), &mut s);
+            assert_eq!(s, want, "{input}");
+        }
+    }
+
+    #[test]
+    fn ramp_ends_and_escape() {
+        assert_eq!(ramp_rgb(0.0), RAMP[0].1);
+        assert_eq!(ramp_rgb(1.0), [250, 250, 250]);
+        assert_eq!(ramp_rgb(2.0), [250, 250, 250]);
+        assert_eq!(ramp_rgb(f64::NAN), RAMP[0].1);
+        assert_eq!(xml_escape("a<b&\"c\""), "a&lt;b&amp;&quot;c&quot;");
+    }
 }
