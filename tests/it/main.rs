@@ -3,3 +3,4 @@
 mod common;
 mod pmf;
 mod terrain_io_tiff;
+mod terrain_synth;
