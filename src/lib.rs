@@ -26,6 +26,7 @@ pub mod cli;
 pub mod error;
 pub mod geo;
 pub mod pmf;
+pub mod report;
 pub mod sim;
 pub mod terrain;
 pub mod vision;

@@ -67,11 +67,19 @@ pub fn method_metrics(
     }
     let k = terminal.len().max(1) as f64;
     MethodMetrics {
-        rms_m: if n > 0 { (ss / n as f64).sqrt() } else { f64::NAN },
+        rms_m: if n > 0 {
+            (ss / n as f64).sqrt()
+        } else {
+            f64::NAN
+        },
         cep_m: quantile(&terminal, 0.5),
         r95_m: quantile(&terminal, 0.95),
         terminal_mean_m: [mean[0] / k, mean[1] / k],
-        divergence_rate: terminal.iter().filter(|&&r| r > divergence_threshold_m).count() as f64 / k,
+        divergence_rate: terminal
+            .iter()
+            .filter(|&&r| r > divergence_threshold_m)
+            .count() as f64
+            / k,
         runs: terminal.len(),
     }
 }
@@ -81,7 +89,10 @@ pub fn rms_curve(errors: &[Vec<[f64; 2]>]) -> Vec<f64> {
     let steps = errors.iter().map(|r| r.len()).min().unwrap_or(0);
     (0..steps)
         .map(|t| {
-            let s: f64 = errors.iter().map(|r| r[t][0].powi(2) + r[t][1].powi(2)).sum();
+            let s: f64 = errors
+                .iter()
+                .map(|r| r[t][0].powi(2) + r[t][1].powi(2))
+                .sum();
             (s / errors.len() as f64).sqrt()
         })
         .collect()
@@ -105,7 +116,9 @@ mod tests {
     fn quantiles_and_metrics() {
         assert_eq!(quantile(&[3.0, 1.0, 2.0], 0.5), 2.0);
         assert_eq!(quantile(&[1.0, 2.0], 0.5), 1.5);
-        assert!((quantile(&(0..=100).map(f64::from).collect::<Vec<_>>(), 0.95) - 95.0).abs() < 1e-12);
+        assert!(
+            (quantile(&(0..=100).map(f64::from).collect::<Vec<_>>(), 0.95) - 95.0).abs() < 1e-12
+        );
         let errs = vec![vec![[0.0, 0.0], [3.0, 4.0]], vec![[0.0, 0.0], [0.0, -1.0]]];
         let m = method_metrics(&errs, &[0.0, 20.0], 10.0, 4.0);
         assert!((m.rms_m - (26.0f64 / 2.0).sqrt()).abs() < 1e-12);

@@ -44,15 +44,17 @@ pub fn pcrb_rms(
     let mut j = m2(p0).try_inverse().unwrap_or_else(Matrix2::zeros);
     for (t, &x) in track.iter().enumerate() {
         if t > 0 {
-            let p = j.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e12);
-            j = (m2(q[t]) + p)
+            let p = j
                 .try_inverse()
-                .unwrap_or_else(Matrix2::zeros);
+                .unwrap_or_else(|| Matrix2::identity() * 1e12);
+            j = (m2(q[t]) + p).try_inverse().unwrap_or_else(Matrix2::zeros);
         }
         if measured.get(t).copied().unwrap_or(true) {
             j += info(x);
         }
-        let c = j.try_inverse().unwrap_or_else(|| Matrix2::identity() * f64::INFINITY);
+        let c = j
+            .try_inverse()
+            .unwrap_or_else(|| Matrix2::identity() * f64::INFINITY);
         out.push(c.trace().max(0.0).sqrt());
     }
     out
@@ -73,11 +75,21 @@ mod tests {
                 h[r * n + c] = (0.1 * (c as f64 * 10.0)) as f32;
             }
         }
-        let crs = Crs::Projected { epsg: None, description: "t".into() };
+        let crs = Crs::Projected {
+            epsg: None,
+            description: "t".into(),
+        };
         let dem = Dem::new(n, n, h, crs, 0.0, 1000.0, 10.0, 10.0).unwrap();
         let track = vec![[500.0, 500.0]; 5];
         let q = vec![[[1.0, 0.0], [0.0, 1.0]]; 5];
-        let b = pcrb_rms(&dem, &track, &[true; 5], [[100.0, 0.0], [0.0, 100.0]], &q, 5.0);
+        let b = pcrb_rms(
+            &dem,
+            &track,
+            &[true; 5],
+            [[100.0, 0.0], [0.0, 100.0]],
+            &q,
+            5.0,
+        );
         // KF along x: P ← (P⁻¹ + 0.01/25)⁻¹ then +1; along y: +1 per step.
         let (mut px, mut py) = (100.0f64, 100.0f64);
         for (t, v) in b.iter().enumerate() {
@@ -86,7 +98,11 @@ mod tests {
                 py += 1.0;
             }
             px = 1.0 / (1.0 / px + 0.01 / 25.0);
-            assert!((v - (px + py).sqrt()).abs() < 1e-6, "{v} vs {}", (px + py).sqrt());
+            assert!(
+                (v - (px + py).sqrt()).abs() < 1e-6,
+                "{v} vs {}",
+                (px + py).sqrt()
+            );
         }
     }
 }

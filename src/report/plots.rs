@@ -5,6 +5,7 @@
 //! Every plot is rendered into memory and written atomically.
 
 use crate::error::{Error, Result};
+use crate::terrain::render::ramp_rgb;
 use crate::terrain::Dem;
 use plotters::prelude::*;
 use std::path::Path;
@@ -49,7 +50,13 @@ fn write_svg(path: &Path, svg: String) -> Result<()> {
 }
 
 /// Line chart of `series` against time.
-pub fn lines(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
+pub fn lines(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<()> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (800, 480)).into_drawing_area();
@@ -70,7 +77,12 @@ pub fn lines(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[S
             .draw()
             .map_err(plot_err)?;
         for s in series {
-            let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.1.is_finite()).collect();
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|p| p.1.is_finite())
+                .collect();
             let style = ShapeStyle::from(&s.color).stroke_width(2);
             let c = s.color;
             if s.dashed {
@@ -98,23 +110,6 @@ pub fn lines(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[S
     write_svg(path, svg)
 }
 
-/// Colour of a height on a hypsometric ramp (green → brown → white), `f` in [0, 1].
-pub fn hypsometric(f: f64) -> RGBColor {
-    const STOPS: [(f64, [f64; 3]); 5] = [
-        (0.0, [60.0, 130.0, 70.0]),
-        (0.3, [150.0, 180.0, 90.0]),
-        (0.6, [180.0, 140.0, 90.0]),
-        (0.85, [140.0, 110.0, 90.0]),
-        (1.0, [245.0, 245.0, 245.0]),
-    ];
-    let f = f.clamp(0.0, 1.0);
-    let k = STOPS.iter().position(|s| s.0 >= f).unwrap_or(STOPS.len() - 1).max(1);
-    let (a, b) = (STOPS[k - 1], STOPS[k]);
-    let w = (f - a.0) / (b.0 - a.0);
-    let c = |i: usize| (a.1[i] + w * (b.1[i] - a.1[i])) as u8;
-    RGBColor(c(0), c(1), c(2))
-}
-
 /// The terrain (coloured cells, at most ~160 per side) with tracks on top, in map
 /// coordinates relative to `origin` (km).
 pub fn track_map(
@@ -135,7 +130,10 @@ pub fn track_map(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(km(xa, origin[0])..km(xb, origin[0]), km(ya, origin[1])..km(yb, origin[1]))
+            .build_cartesian_2d(
+                km(xa, origin[0])..km(xb, origin[0]),
+                km(ya, origin[1])..km(yb, origin[1]),
+            )
             .map_err(plot_err)?;
         chart
             .configure_mesh()
@@ -154,7 +152,8 @@ pub fn track_map(
                 let color = if h.is_nan() {
                     RGBColor(255, 0, 255)
                 } else {
-                    hypsometric((h - s.min_m) / (s.max_m - s.min_m).max(1e-9))
+                    let [r, g, b] = ramp_rgb((h - s.min_m) / (s.max_m - s.min_m).max(1e-9));
+                    RGBColor(r, g, b)
                 };
                 let (x0, y0) = g.to_map(c as f64, r as f64);
                 let (x1, y1) = g.to_map((c + step) as f64, (r + step) as f64);
@@ -218,7 +217,11 @@ pub fn terminal_scatter(path: &Path, title: &str, points: &[[f64; 2]], cep_m: f6
             .draw()
             .map_err(plot_err)?;
         chart
-            .draw_series(points.iter().map(|p| Circle::new((p[0], p[1]), 2, TRN_COLOR.filled())))
+            .draw_series(
+                points
+                    .iter()
+                    .map(|p| Circle::new((p[0], p[1]), 2, TRN_COLOR.filled())),
+            )
             .map_err(plot_err)?
             .label("terminal error")
             .legend(|(x, y)| Circle::new((x + 10, y), 3, TRN_COLOR.filled()));
@@ -229,7 +232,10 @@ pub fn terminal_scatter(path: &Path, title: &str, points: &[[f64; 2]], cep_m: f6
             })
             .collect();
         chart
-            .draw_series(LineSeries::new(circle, ShapeStyle::from(&BLACK).stroke_width(2)))
+            .draw_series(LineSeries::new(
+                circle,
+                ShapeStyle::from(&BLACK).stroke_width(2),
+            ))
             .map_err(plot_err)?
             .label(format!("CEP {cep_m:.1} m"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));

@@ -71,7 +71,12 @@ impl ImuSpec {
                 ))
             }
         };
-        chk("accel_noise_mps_rthr", self.accel_noise_mps_rthr, 0.0, 100.0)?;
+        chk(
+            "accel_noise_mps_rthr",
+            self.accel_noise_mps_rthr,
+            0.0,
+            100.0,
+        )?;
         chk("accel_bias_mg", self.accel_bias_mg, 0.0, 100.0)?;
         chk("gyro_noise_deg_rthr", self.gyro_noise_deg_rthr, 0.0, 100.0)?;
         chk("gyro_bias_deg_hr", self.gyro_bias_deg_hr, 0.0, 1000.0)?;
@@ -81,12 +86,19 @@ impl ImuSpec {
 
 /// INS horizontal position error `[east, north]` (m) at each of `times` (s, starting
 /// at 0, non-decreasing), one error realisation drawn from `rng`.
-pub fn position_errors<R: Rng + ?Sized>(spec: &ImuSpec, times: &[f64], rng: &mut R) -> Vec<[f64; 2]> {
+pub fn position_errors<R: Rng + ?Sized>(
+    spec: &ImuSpec,
+    times: &[f64],
+    rng: &mut R,
+) -> Vec<[f64; 2]> {
     let dt = 1.0 / spec.rate_hz;
     let vrw = spec.accel_noise_mps_rthr / 60.0; // m/s/√s
     let arw = spec.gyro_noise_deg_rthr.to_radians() / 60.0; // rad/√s
     let mut n = || -> f64 { StandardNormal.sample(rng) };
-    let ba = [n() * spec.accel_bias_mg * 1e-3 * G, n() * spec.accel_bias_mg * 1e-3 * G];
+    let ba = [
+        n() * spec.accel_bias_mg * 1e-3 * G,
+        n() * spec.accel_bias_mg * 1e-3 * G,
+    ];
     let bg = [
         n() * spec.gyro_bias_deg_hr.to_radians() / 3600.0,
         n() * spec.gyro_bias_deg_hr.to_radians() / 3600.0,
@@ -132,7 +144,11 @@ mod tests {
         let b: f64 = StandardNormal.sample(&mut rng);
         let want = 0.5 * b * 1e-3 * G * 100.0 * 100.0;
         assert_eq!(e[0], [0.0, 0.0]);
-        assert!((e[2][0] - want).abs() < 0.01 * want.abs() + 0.05, "{} vs {want}", e[2][0]);
+        assert!(
+            (e[2][0] - want).abs() < 0.01 * want.abs() + 0.05,
+            "{} vs {want}",
+            e[2][0]
+        );
     }
 
     #[test]

@@ -212,8 +212,14 @@ impl Default for MonteCarloConfig {
 
 /// The built-in scenarios, by name (the files in `scenarios/`).
 pub const BUILTIN: [(&str, &str); 2] = [
-    ("paper-rough", include_str!("../../scenarios/paper-rough.toml")),
-    ("paper-smooth", include_str!("../../scenarios/paper-smooth.toml")),
+    (
+        "paper-rough",
+        include_str!("../../scenarios/paper-rough.toml"),
+    ),
+    (
+        "paper-smooth",
+        include_str!("../../scenarios/paper-smooth.toml"),
+    ),
 ];
 
 /// The terrain of a scenario: the DEM and its map-frame centre.
@@ -241,7 +247,12 @@ impl Scenario {
     pub fn load(path: &Path) -> Result<Scenario> {
         if !path.exists() {
             if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| Path::new(n) == path) {
-                return Scenario::parse(text, Path::new("scenarios").join(format!("{}.toml", path.display())).as_path());
+                return Scenario::parse(
+                    text,
+                    Path::new("scenarios")
+                        .join(format!("{}.toml", path.display()))
+                        .as_path(),
+                );
             }
         }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
@@ -270,10 +281,21 @@ impl Scenario {
                 let geo = t.center_lat.is_some() || t.center_lon.is_some();
                 let proj = t.center_x.is_some() || t.center_y.is_some();
                 if geo && proj {
-                    return Err(key("terrain", "give center_lat/lon or center_x/y, not both".into()));
+                    return Err(key(
+                        "terrain",
+                        "give center_lat/lon or center_x/y, not both".into(),
+                    ));
                 }
                 if let Some(la) = t.center_lat {
-                    check_range(path, "terrain.center_lat", la, -89.9, 89.9, false, "degrees")?;
+                    check_range(
+                        path,
+                        "terrain.center_lat",
+                        la,
+                        -89.9,
+                        89.9,
+                        false,
+                        "degrees",
+                    )?;
                 }
                 if let Some(w) = t.window_m {
                     check_range(path, "terrain.window_m", w[0], 100.0, 1e6, false, "m")?;
@@ -282,12 +304,23 @@ impl Scenario {
             }
             (None, Some(p)) => {
                 if p != "smooth" && p != "rough" {
-                    return Err(key("terrain.preset", format!("`{p}`: expected smooth or rough")));
+                    return Err(key(
+                        "terrain.preset",
+                        format!("`{p}`: expected smooth or rough"),
+                    ));
                 }
                 let [w, h] = t.size_m.unwrap_or([5000.0, 5000.0]);
                 check_range(path, "terrain.size_m", w, 100.0, 1e6, false, "m")?;
                 check_range(path, "terrain.size_m", h, 100.0, 1e6, false, "m")?;
-                check_range(path, "terrain.cell_m", t.cell_m.unwrap_or(90.0), 0.0, 1e4, true, "m")?;
+                check_range(
+                    path,
+                    "terrain.cell_m",
+                    t.cell_m.unwrap_or(90.0),
+                    0.0,
+                    1e4,
+                    true,
+                    "m",
+                )?;
             }
             _ => {
                 return Err(Error::format(
@@ -299,25 +332,124 @@ impl Scenario {
             }
         }
         let tr = &self.trajectory;
-        check_range(path, "trajectory.heading_deg", tr.heading_deg, 0.0, 360.0, false, "degrees")?;
-        check_range(path, "trajectory.speed_mps", tr.speed_mps, 0.0, 400.0, true, "m/s")?;
-        check_range(path, "trajectory.altitude_m", tr.altitude_m, 0.0, 20_000.0, true, "m")?;
-        check_range(path, "trajectory.duration_s", tr.duration_s, 0.0, 36_000.0, true, "s")?;
+        check_range(
+            path,
+            "trajectory.heading_deg",
+            tr.heading_deg,
+            0.0,
+            360.0,
+            false,
+            "degrees",
+        )?;
+        check_range(
+            path,
+            "trajectory.speed_mps",
+            tr.speed_mps,
+            0.0,
+            400.0,
+            true,
+            "m/s",
+        )?;
+        check_range(
+            path,
+            "trajectory.altitude_m",
+            tr.altitude_m,
+            0.0,
+            20_000.0,
+            true,
+            "m",
+        )?;
+        check_range(
+            path,
+            "trajectory.duration_s",
+            tr.duration_s,
+            0.0,
+            36_000.0,
+            true,
+            "s",
+        )?;
         if let Some(w) = &tr.waypoints_m {
             if w.len() < 2 {
-                return Err(key("trajectory.waypoints_m", "need at least 2 waypoints".into()));
+                return Err(key(
+                    "trajectory.waypoints_m",
+                    "need at least 2 waypoints".into(),
+                ));
             }
         }
         let c = &self.camera;
-        check_range(path, "camera.width_px", c.width_px as f64, 16.0, 16384.0, false, "px")?;
-        check_range(path, "camera.height_px", c.height_px as f64, 16.0, 16384.0, false, "px")?;
-        check_range(path, "camera.fov_deg", c.fov_deg, 1.0, 150.0, false, "degrees")?;
+        check_range(
+            path,
+            "camera.width_px",
+            c.width_px as f64,
+            16.0,
+            16384.0,
+            false,
+            "px",
+        )?;
+        check_range(
+            path,
+            "camera.height_px",
+            c.height_px as f64,
+            16.0,
+            16384.0,
+            false,
+            "px",
+        )?;
+        check_range(
+            path,
+            "camera.fov_deg",
+            c.fov_deg,
+            1.0,
+            150.0,
+            false,
+            "degrees",
+        )?;
         check_range(path, "camera.rate_hz", c.rate_hz, 0.0, 100.0, true, "Hz")?;
-        check_range(path, "camera.pixel_sigma_px", c.pixel_sigma_px, 0.0, 20.0, false, "px")?;
-        check_range(path, "camera.feature_density_per_km2", c.feature_density_per_km2, 0.0, 1e5, true, "per km²")?;
-        check_range(path, "altimeter.sigma_m", self.altimeter.sigma_m, 0.0, 1000.0, true, "m")?;
-        check_range(path, "altimeter.bias_m", self.altimeter.bias_m, -1000.0, 1000.0, false, "m")?;
-        check_range(path, "attitude.ahrs_sigma_deg", self.attitude.ahrs_sigma_deg, 0.0, 30.0, false, "degrees")?;
+        check_range(
+            path,
+            "camera.pixel_sigma_px",
+            c.pixel_sigma_px,
+            0.0,
+            20.0,
+            false,
+            "px",
+        )?;
+        check_range(
+            path,
+            "camera.feature_density_per_km2",
+            c.feature_density_per_km2,
+            0.0,
+            1e5,
+            true,
+            "per km²",
+        )?;
+        check_range(
+            path,
+            "altimeter.sigma_m",
+            self.altimeter.sigma_m,
+            0.0,
+            1000.0,
+            true,
+            "m",
+        )?;
+        check_range(
+            path,
+            "altimeter.bias_m",
+            self.altimeter.bias_m,
+            -1000.0,
+            1000.0,
+            false,
+            "m",
+        )?;
+        check_range(
+            path,
+            "attitude.ahrs_sigma_deg",
+            self.attitude.ahrs_sigma_deg,
+            0.0,
+            30.0,
+            false,
+            "degrees",
+        )?;
         self.ins.validate()?;
         if self.filter.prior.x.is_some()
             || self.filter.prior.y.is_some()
@@ -326,14 +458,23 @@ impl Scenario {
         {
             return Err(key(
                 "filter.prior",
-                "the prior mean is drawn per run around the true start; give only sigma_x, sigma_y".into(),
+                "the prior mean is drawn per run around the true start; give only sigma_x, sigma_y"
+                    .into(),
             ));
         }
         let mut f = self.filter.clone();
         f.prior.x = Some(0.0);
         f.prior.y = Some(0.0);
         f.validate(path)?;
-        check_range(path, "montecarlo.runs", self.montecarlo.runs as f64, 1.0, 1e6, false, "runs")?;
+        check_range(
+            path,
+            "montecarlo.runs",
+            self.montecarlo.runs as f64,
+            1.0,
+            1e6,
+            false,
+            "runs",
+        )?;
         Ok(())
     }
 
@@ -416,15 +557,27 @@ mod tests {
             assert!(s.camera.fov_deg == 45.0, "{name}");
         }
         let p = Path::new("s.toml");
-        let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[camera]\nfov_deg = 500\n", p).unwrap_err();
+        let e = Scenario::parse(
+            "[terrain]\npreset = \"rough\"\n[camera]\nfov_deg = 500\n",
+            p,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("camera.fov_deg"), "{e}");
         let e = Scenario::parse("[terrain]\npreset = \"bumpy\"\n", p).unwrap_err();
         assert!(e.to_string().contains("terrain.preset"), "{e}");
-        let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[camera]\nzoom = 2\n", p).unwrap_err();
-        assert!(e.to_string().contains("zoom") && e.to_string().contains("line 4"), "{e}");
+        let e =
+            Scenario::parse("[terrain]\npreset = \"rough\"\n[camera]\nzoom = 2\n", p).unwrap_err();
+        assert!(
+            e.to_string().contains("zoom") && e.to_string().contains("line 4"),
+            "{e}"
+        );
         let e = Scenario::parse("[trajectory]\nspeed_mps = 30\n", p).unwrap_err();
         assert!(e.to_string().contains("terrain"), "{e}");
-        let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[filter.prior]\nx = 1\ny = 2\n", p).unwrap_err();
+        let e = Scenario::parse(
+            "[terrain]\npreset = \"rough\"\n[filter.prior]\nx = 1\ny = 2\n",
+            p,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("filter.prior"), "{e}");
     }
 }
