@@ -1,0 +1,272 @@
+//! One simulated flight: truth, sensors, the three navigation solutions.
+//!
+//! Per camera frame k (times `t_k = k / rate`):
+//! - **truth**: a constant-altitude track (straight line from `start_m` along
+//!   `heading_deg`, or waypoints) at `speed_mps`; level flight, yaw = track direction;
+//! - **radar altimeter**: `agl_k = alt − h(x_k) + bias + N(0, σ²)` with h the DEM;
+//! - **camera + VO**: the features seen in frames k−1 and k with pixel noise, the
+//!   homography VO of [`crate::vision::odometry`] (attitude chained from the
+//!   homographies as in the paper, or from a noisy AHRS), scaled by the altimeter's
+//!   range (bias removed); its map-frame displacement `u_k` and covariance. A frame
+//!   pair the VO cannot solve (too few features, degenerate geometry) repeats the
+//!   previous displacement with a 100 m² per-axis covariance and is counted;
+//! - **vision only**: `x̂_k = x_0 + Σ u_i` from the true start;
+//! - **pure INS**: truth + the error of [`crate::sim::ins`] at 100 Hz;
+//! - **TRN**: the point-mass filter driven by `u_k` (process noise: the VO covariance
+//!   plus `filter.noise.odometry_sigma²·I` for the terrain-model error) and updated by
+//!   the measured terrain height `alt − (agl − bias)`, from a prior drawn around the
+//!   true start with the `[filter.prior]` sigmas.
+//!
+//! Random draws come from one ChaCha8 generator per run, seeded from the Monte Carlo
+//! seed and the run index ([`run_seed`]); each sensor gets its own sub-stream, so a run
+//! is reproducible on any machine and in any thread order.
+
+use crate::error::{Error, Result};
+use crate::pmf::backend::Backend;
+use crate::pmf::filter::Estimate;
+use crate::report::pcrb;
+use crate::sim::ins;
+use crate::sim::log::LogRow;
+use crate::sim::scenario::{AttitudeSource, Scenario, Terrain};
+use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
+use crate::vision::features::{FeatureField, World};
+use crate::vision::odometry::{VisualOdometry, VoOptions};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::sync::Arc;
+
+/// The seed of run `index` of a Monte Carlo with seed `seed` (SplitMix64 mixing, so
+/// neighbouring runs get unrelated streams).
+pub fn run_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The true track: camera times and horizontal positions (map frame, m).
+pub fn truth_track(scn: &Scenario, terrain: &Terrain) -> Result<(Vec<f64>, Vec<[f64; 2]>)> {
+    let tr = &scn.trajectory;
+    let rate = scn.camera.rate_hz;
+    let c = terrain.center;
+    let pts: Vec<[f64; 2]> = match &tr.waypoints_m {
+        Some(w) => w.iter().map(|p| [c[0] + p[0], c[1] + p[1]]).collect(),
+        None => {
+            let h = tr.heading_deg.to_radians();
+            let len = tr.speed_mps * tr.duration_s;
+            let s = [c[0] + tr.start_m[0], c[1] + tr.start_m[1]];
+            vec![s, [s[0] + len * h.sin(), s[1] + len * h.cos()]]
+        }
+    };
+    let seg: Vec<f64> = pts.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).collect();
+    let total: f64 = seg.iter().sum();
+    let duration = total / tr.speed_mps;
+    let n = (duration * rate + 1e-9).floor() as usize;
+    if n < 2 {
+        return Err(Error::invalid("trajectory", "shorter than two camera frames"));
+    }
+    let mut times = Vec::with_capacity(n + 1);
+    let mut track = Vec::with_capacity(n + 1);
+    for k in 0..=n {
+        let t = k as f64 / rate;
+        let mut d = (t * tr.speed_mps).min(total);
+        let mut i = 0;
+        while i + 1 < seg.len() && d > seg[i] {
+            d -= seg[i];
+            i += 1;
+        }
+        let f = if seg[i] > 0.0 { d / seg[i] } else { 0.0 };
+        let (a, b) = (pts[i], pts[i + 1]);
+        times.push(t);
+        track.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+    }
+    let (xa, xb, ya, yb) = terrain.dem.map_extent();
+    if let Some(p) = track.iter().find(|p| !(p[0] > xa && p[0] < xb && p[1] > ya && p[1] < yb)) {
+        return Err(Error::invalid(
+            "trajectory",
+            format!(
+                "the track leaves the map at ({:.0}, {:.0}) m (map spans x {xa:.0}..{xb:.0}, y {ya:.0}..{yb:.0})",
+                p[0], p[1]
+            ),
+        ));
+    }
+    Ok((times, track))
+}
+
+/// A simulated flight before filtering.
+#[derive(Debug, Clone)]
+pub struct Flight {
+    pub times: Vec<f64>,
+    pub truth: Vec<[f64; 2]>,
+    /// Pure-INS positions.
+    pub ins: Vec<[f64; 2]>,
+    /// Vision-only positions.
+    pub vo: Vec<[f64; 2]>,
+    /// The sensor log (dx, dy and q from the VO; agl from the altimeter; truth).
+    pub log: Vec<LogRow>,
+    /// Frame pairs the VO could not solve.
+    pub vo_failures: usize,
+    /// The TRN prior mean drawn for this run (m).
+    pub prior_mean: [f64; 2],
+}
+
+/// Yaw (heading, rad clockwise from north) of the track at each frame.
+fn headings(track: &[[f64; 2]]) -> Vec<f64> {
+    (0..track.len())
+        .map(|k| {
+            let (a, b) = if k + 1 < track.len() { (track[k], track[k + 1]) } else { (track[k - 1], track[k]) };
+            (b[0] - a[0]).atan2(b[1] - a[1])
+        })
+        .collect()
+}
+
+fn vision_err(e: impl std::fmt::Display) -> Error {
+    Error::invalid("vision", e.to_string())
+}
+
+/// Simulates the sensors of run `seed` (see the module docs).
+pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> {
+    let (times, truth) = truth_track(scn, terrain)?;
+    let mut master = ChaCha8Rng::seed_from_u64(seed);
+    let mut sub = || ChaCha8Rng::seed_from_u64(master.random::<u64>());
+    let (mut r_feat, mut r_pix, mut r_alt, mut r_ins, mut r_prior, mut r_ahrs) =
+        (sub(), sub(), sub(), sub(), sub(), sub());
+    let dem = &terrain.dem;
+    let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
+    let cam = &scn.camera;
+    let camera = PinholeCamera::from_fov(cam.width_px as f64, cam.height_px as f64, cam.fov_deg.to_radians())
+        .map_err(vision_err)?;
+    let field = FeatureField::new(r_feat.random::<u64>(), cam.feature_density_per_km2 * 1e-6, FeatureField::DEFAULT_TILE_M)
+        .map_err(vision_err)?;
+    let world = World::new(dem, field).map_err(vision_err)?;
+    let yaw = headings(&truth);
+    let pose = |k: usize| {
+        CameraPose::nadir(
+            Vector3::new(truth[k][0], truth[k][1], alt),
+            &Attitude { roll: 0.0, pitch: 0.0, yaw: yaw[k] },
+        )
+    };
+    let bias = scn.altimeter.bias_m;
+    let mut agl = Vec::with_capacity(truth.len());
+    for p in &truth {
+        let h = dem.height_at(p[0], p[1]);
+        if !h.is_finite() {
+            return Err(Error::invalid("trajectory", format!("no terrain height at ({:.0}, {:.0})", p[0], p[1])));
+        }
+        if alt - h < 50.0 {
+            return Err(Error::invalid(
+                "trajectory",
+                format!("altitude {alt:.0} m is within 50 m of the terrain ({h:.0} m)"),
+            ));
+        }
+        let z: f64 = StandardNormal.sample(&mut r_alt);
+        agl.push(alt - h + bias + scn.altimeter.sigma_m * z);
+    }
+    let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
+    let mut perturb = |r: &Matrix3<f64>| -> Matrix3<f64> {
+        let mut g = || -> f64 { StandardNormal.sample(&mut r_ahrs) };
+        let w = Vector3::new(g(), g(), g()) * ahrs_sigma;
+        Rotation3::new(w).matrix() * r
+    };
+    let p0 = pose(0);
+    let vo_opts = VoOptions {
+        pixel_sigma_px: Some(cam.pixel_sigma_px.max(1e-3)),
+        altimeter_sigma_m: scn.altimeter.sigma_m,
+        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+        ..VoOptions::default()
+    };
+    let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
+    let mut log = Vec::with_capacity(truth.len());
+    let mut vo_track = vec![truth[0]];
+    let mut vo_failures = 0;
+    let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], [[100.0, 0.0], [0.0, 100.0]]);
+    let mut ahrs_prev = perturb(&p0.r_map_from_cam);
+    for k in 0..truth.len() {
+        let (dx, dy, q) = if k == 0 {
+            (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
+        } else {
+            let (pa, pb) = (pose(k - 1), pose(k));
+            let ahrs_next = perturb(&pb.r_map_from_cam);
+            let ahrs = match scn.attitude.source {
+                AttitudeSource::Ahrs => Some((ahrs_prev, ahrs_next)),
+                AttitudeSource::Homography => None,
+            };
+            ahrs_prev = ahrs_next;
+            let step = world
+                .observe_pair(&camera, &pa, &pb, cam.pixel_sigma_px, &mut r_pix)
+                .and_then(|obs| vo.step(&obs.p0, &obs.p1, &camera.intrinsics, agl[k - 1] - bias, ahrs));
+            match step {
+                Ok(d) => {
+                    let c = d.cov_map;
+                    last = ([d.delta_map.x, d.delta_map.y], [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]);
+                }
+                Err(_) => {
+                    vo_failures += 1;
+                    // Dead-reckon the VO on the repeated displacement too.
+                    vo.position += Vector3::new(last.0[0], last.0[1], 0.0);
+                    last.1 = [[100.0, 0.0], [0.0, 100.0]];
+                }
+            }
+            vo_track.push([vo.position.x, vo.position.y]);
+            (last.0[0], last.0[1], last.1)
+        };
+        log.push(LogRow {
+            line: k + 2,
+            t: times[k],
+            dx,
+            dy,
+            alt,
+            agl: Some(agl[k]),
+            truth: Some(truth[k]),
+            q: Some(q),
+        });
+    }
+    let ins_err = ins::position_errors(&scn.ins, &times, &mut r_ins);
+    let ins_track = truth.iter().zip(&ins_err).map(|(t, e)| [t[0] + e[0], t[1] + e[1]]).collect();
+    let p = &scn.filter.prior;
+    let (zx, zy): (f64, f64) = (StandardNormal.sample(&mut r_prior), StandardNormal.sample(&mut r_prior));
+    Ok(Flight {
+        prior_mean: [truth[0][0] + p.sigma_x * zx, truth[0][1] + p.sigma_y * zy],
+        times,
+        truth,
+        ins: ins_track,
+        vo: vo_track,
+        log,
+        vo_failures,
+    })
+}
+
+/// Runs the TRN filter over a simulated flight.
+pub fn filter<B: Backend>(scn: &Scenario, terrain: &Terrain, flight: &Flight, backend: B) -> Result<Vec<Estimate>> {
+    let mut cfg = scn.filter.clone();
+    cfg.prior.x = Some(flight.prior_mean[0]);
+    cfg.prior.y = Some(flight.prior_mean[1]);
+    crate::pmf::replay::run(backend, Arc::new(terrain.dem.clone()), cfg, &flight.log)
+}
+
+/// The PCRB RMS radius along the flight's true track (see [`pcrb`]), with the
+/// flight's VO covariances plus the odometry floor as process noise.
+pub fn bound(scn: &Scenario, terrain: &Terrain, flight: &Flight) -> Vec<f64> {
+    let s2 = scn.filter.noise.odometry_sigma.powi(2);
+    let q: Vec<[[f64; 2]; 2]> = flight
+        .log
+        .iter()
+        .map(|r| {
+            let c = r.q.unwrap_or([[0.0; 2]; 2]);
+            [[c[0][0] + s2, c[0][1]], [c[1][0], c[1][1] + s2]]
+        })
+        .collect();
+    let p = &scn.filter.prior;
+    pcrb::pcrb_rms(
+        &terrain.dem,
+        &flight.truth,
+        &vec![true; flight.truth.len()],
+        [[p.sigma_x.powi(2), 0.0], [0.0, p.sigma_y.powi(2)]],
+        &q,
+        scn.filter.noise.measurement_sigma(),
+    )
+}
