@@ -1,0 +1,121 @@
+//! The `vtrn terrain` commands on the real DEMs and on a corrupted file.
+
+use crate::common;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn vtrn(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(args)
+        .output()
+        .expect("run the vtrn binary")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}
+
+#[test]
+fn info_json_on_hgt() {
+    let Some(p) = common::data_file("N47E009.hgt") else {
+        return;
+    };
+    let out = vtrn(&["terrain", "info", s(&p), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(v["rows"], 1201);
+    assert_eq!(v["cols"], 1201);
+    assert_eq!(v["crs"], "Geographic");
+    assert_eq!(v["format"], "SRTM HGT");
+    assert_eq!(v["vertical_datum"], "EGM96");
+    assert_eq!(v["first_post"][0], 9.0);
+    assert_eq!(v["first_post"][1], 48.0);
+    assert_eq!(v["stats"]["max_m"], 2937.0);
+    assert_eq!(v["stats"]["void_fraction"], 0.0);
+}
+
+#[test]
+fn info_json_on_dted() {
+    let Some(p) = common::data_file("n00_e006_3arc_v2.dt1") else {
+        return;
+    };
+    let out = vtrn(&["terrain", "info", s(&p), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(v["format"], "DTED1");
+    assert_eq!(v["crs"], "Geographic");
+    assert_eq!(
+        (v["rows"].as_u64(), v["cols"].as_u64()),
+        (Some(1201), Some(1201))
+    );
+    let vf = v["stats"]["void_fraction"].as_f64().unwrap();
+    assert!((vf - 4072.0 / (1201.0 * 1201.0)).abs() < 1e-12, "{vf}");
+}
+
+#[test]
+fn sample_on_hgt() {
+    let Some(p) = common::data_file("N47E009.hgt") else {
+        return;
+    };
+    let out = vtrn(&["terrain", "sample", s(&p), "47.25,9.34", "0,0"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    let h: f64 = lines[0].parse().expect("a number");
+    assert!(
+        h.is_finite() && (1000.0..2600.0).contains(&h),
+        "Säntis area: {h}"
+    );
+    assert_eq!(lines[1], "nan");
+}
+
+#[test]
+fn corrupted_file_fails_with_one_line() {
+    let dir = common::scratch("cli_corrupted");
+    let p = dir.join("N47E009.hgt");
+    std::fs::write(&p, vec![0u8; 12345]).unwrap();
+    for args in [
+        vec!["terrain", "info", s(&p)],
+        vec!["terrain", "info", s(&p), "--json"],
+        vec!["terrain", "sample", s(&p), "47.25,9.34"],
+    ] {
+        let out = vtrn(&args);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(out.stdout.is_empty(), "{args:?}: nothing on stdout");
+        let err = String::from_utf8(out.stderr).unwrap();
+        let lines: Vec<&str> = err.lines().collect();
+        assert_eq!(lines.len(), 1, "{err}");
+        assert!(lines[0].starts_with("error:"), "{err}");
+        assert!(lines[0].contains(s(&p)), "{err}");
+        assert!(lines[0].contains("wrong size"), "{err}");
+    }
+    // A corrupted DTED too (bad UHL sentinel).
+    let Some(src) = common::data_file("n00_e006_3arc_v2.dt1") else {
+        return;
+    };
+    let mut b = std::fs::read(src).unwrap();
+    b[0] = b'Z';
+    let q = dir.join("bad.dt1");
+    std::fs::write(&q, b).unwrap();
+    let out = vtrn(&["terrain", "info", s(&q)]);
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with("error:") && err.contains(s(&q)) && err.contains("UHL"),
+        "{err}"
+    );
+}
