@@ -142,7 +142,8 @@ pub fn parse(bytes: &[u8], path: &Path, crs: Crs) -> Result<Dem> {
                 )
             })?;
         // `NODATA_value nan` (written by some tools) is allowed: NaN tokens are voids.
-        if !v.is_finite() && !(key == "nodata_value" && v.is_nan()) {
+        let nan_nodata = key == "nodata_value" && v.is_nan();
+        if !(v.is_finite() || nan_nodata) {
             return Err(at(
                 line,
                 FormatKind::BadValue,
