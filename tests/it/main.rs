@@ -1,6 +1,8 @@
 //! vtrn's integration tests: one binary, one module per concern, shared fixtures in
 //! `common`.
+mod cli_terrain;
 mod common;
 mod pmf;
+mod terrain_io_dem;
 mod terrain_io_tiff;
 mod terrain_synth;
