@@ -45,7 +45,11 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     // Validate every input before any work or output.
     let cfg = FilterConfig::load(&a.config)?;
     let rows = log::read(&a.log)?;
-    let dem = Arc::new(io::open(&a.dem)?);
+    let mut dem = io::open(&a.dem)?;
+    if let Some(f) = &cfg.frame {
+        dem = dem.with_frame(crate::geo::LocalFrame::new(f.origin_lat, f.origin_lon))?;
+    }
+    let dem = Arc::new(dem);
     let be = backend::select(a.backend, a.adapter.as_deref())?;
     let name = be.name();
     let est = replay::run(be, dem.clone(), cfg, &rows)?;

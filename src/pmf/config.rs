@@ -19,6 +19,9 @@
 //! altimeter_sigma = 5.0  # 1σ of agl (m), (0, 1000], default 5
 //! altimeter_bias = 0.7   # known agl bias (m), [−1000, 1000], default 0.7
 //! map_sigma = 0.0        # DEM vertical error, added in quadrature (m), [0, 1000], default 0
+//! [frame]                # optional, geographic DEMs only
+//! origin_lat = 47.25     # origin of the local east/north frame (default: DEM centre)
+//! origin_lon = 9.34
 //! ```
 //!
 //! Every table and key is optional except the prior position. Unknown keys and values
@@ -36,6 +39,20 @@ pub struct FilterConfig {
     pub prior: PriorConfig,
     pub grid: GridConfig,
     pub noise: NoiseConfig,
+    /// `[frame]`: the local east/north frame of a geographic DEM (optional).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<FrameConfig>,
+}
+
+/// `[frame]`: origin of the local east/north frame for geographic DEMs (default: the
+/// DEM's centre). Positions in the log, the prior and the output are in this frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameConfig {
+    /// Origin latitude (degrees), [−89.9, 89.9].
+    pub origin_lat: f64,
+    /// Origin longitude (degrees), [−360, 360].
+    pub origin_lon: f64,
 }
 
 /// `[prior]`: the Gaussian prior at the first row.
@@ -242,6 +259,26 @@ impl FilterConfig {
             true,
             "",
         )?;
+        if let Some(f) = &self.frame {
+            check_range(
+                path,
+                "frame.origin_lat",
+                f.origin_lat,
+                -89.9,
+                89.9,
+                false,
+                "degrees",
+            )?;
+            check_range(
+                path,
+                "frame.origin_lon",
+                f.origin_lon,
+                -360.0,
+                360.0,
+                false,
+                "degrees",
+            )?;
+        }
         let n = &self.noise;
         check_range(
             path,

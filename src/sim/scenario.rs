@@ -455,6 +455,7 @@ impl Scenario {
             || self.filter.prior.y.is_some()
             || self.filter.prior.lat.is_some()
             || self.filter.prior.lon.is_some()
+            || self.filter.frame.is_some()
         {
             return Err(key(
                 "filter.prior",
