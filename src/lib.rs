@@ -22,6 +22,7 @@
 //!   `Nᵀ X1 = d` ([`vision`]).
 //! - SI units everywhere inside; names carry units where ambiguous.
 
+pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod geo;

@@ -4,6 +4,7 @@
 //! come back as [`crate::Error`] and are printed as one line, `error: …`, with exit
 //! code 1 (2 for usage errors, from clap).
 
+pub mod bench;
 pub mod replay;
 pub mod run;
 pub mod terrain;
@@ -29,6 +30,8 @@ pub enum Command {
     /// Inspect, sample, generate and render elevation models.
     #[command(subcommand)]
     Terrain(terrain::TerrainCommand),
+    /// Time one filter step on an N×N grid (CPU or GPU).
+    Bench(bench::BenchArgs),
     /// Run the point-mass filter over a recorded sensor log.
     Replay(replay::ReplayArgs),
     /// Fly one simulated flight (default: the built-in paper-rough scenario).
@@ -51,6 +54,7 @@ pub fn main() -> ExitCode {
 pub fn dispatch(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Command::Terrain(c) => terrain::execute(c),
+        Command::Bench(a) => bench::execute(a),
         Command::Replay(a) => replay::execute(a),
         Command::Run(a) => run::execute(a),
     }

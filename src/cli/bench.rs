@@ -1,0 +1,69 @@
+//! `vtrn bench`: the median time of one filter step on an N×N grid.
+
+use crate::error::Result;
+use crate::pmf::backend::{self, BackendKind};
+use clap::Args;
+
+/// Arguments of `vtrn bench`.
+///
+/// Times K filter steps (after one warm-up) on an N×N grid over synthetic rough
+/// terrain: bilinear DEM lookup + log-likelihood + max-shift normalisation (update),
+/// separable Gaussian diffusion with σ = 2 cells (predict), mean and covariance
+/// (estimate). Prints the median milliseconds per step and per stage.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Grid points per side (an even N is rounded up to the next odd number).
+    #[arg(long, default_value_t = 1024)]
+    pub grid: usize,
+    /// Timed steps.
+    #[arg(long, default_value_t = 20)]
+    pub steps: usize,
+    /// Backend.
+    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
+    pub backend: BackendKind,
+    /// GPU adapter (substring of its name).
+    #[arg(long)]
+    pub adapter: Option<String>,
+    /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "stages"}.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `vtrn bench`.
+pub fn execute(a: BenchArgs) -> Result<()> {
+    if !(3..=16385).contains(&a.grid) {
+        return Err(crate::Error::invalid(
+            "--grid",
+            format!("{}: expected 3..=16385", a.grid),
+        ));
+    }
+    let mut be = backend::select(a.backend, a.adapter.as_deref())?;
+    let name = be.name();
+    let t = crate::bench::run(&mut be, a.grid, a.steps)?;
+    let kind = if name.starts_with("cpu") {
+        "cpu"
+    } else {
+        "gpu"
+    };
+    if a.json {
+        let j = serde_json::json!({
+            "grid": a.grid,
+            "backend": kind,
+            "adapter": name,
+            "steps": a.steps,
+            "ms_per_step": t.step,
+            "stages": {"update": t.update, "predict": t.predict, "estimate": t.estimate},
+        });
+        println!("{j}");
+    } else {
+        println!(
+            "grid {0}×{0} on {name}: median {1:.3} ms per step over {2} steps",
+            a.grid, t.step, a.steps
+        );
+        println!(
+            "  update {:.3} ms, predict {:.3} ms, estimate {:.3} ms",
+            t.update, t.predict, t.estimate
+        );
+    }
+    Ok(())
+}
