@@ -4,6 +4,7 @@
 //! come back as [`crate::Error`] and are printed as one line, `error: …`, with exit
 //! code 1 (2 for usage errors, from clap).
 
+pub mod homography;
 pub mod run;
 pub mod terrain;
 
@@ -30,6 +31,9 @@ pub enum Command {
     Terrain(terrain::TerrainCommand),
     /// Fly one simulated flight (default: the built-in paper-rough scenario).
     Run(run::RunArgs),
+    /// Estimate and decompose homographies of point correspondences (JSON in, JSON out).
+    #[command(long_about = homography::LONG_HELP)]
+    Homography(homography::HomographyArgs),
 }
 
 /// Parses the process arguments, runs the command and maps the result to an exit code.
@@ -49,6 +53,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
     match cli.command {
         Command::Terrain(c) => terrain::execute(c),
         Command::Run(a) => run::execute(a),
+        Command::Homography(a) => homography::execute(a),
     }
 }
 

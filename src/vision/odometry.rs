@@ -1,0 +1,760 @@
+//! Visual odometry: from a frame pair to the camera's displacement in the map.
+//!
+//! # From `H` to a map displacement
+//!
+//! With `X2 = R X1 + T` the centre of camera 2 (`X2 = 0`) is `C = −Rᵀ T` in camera-1
+//! coordinates, so the displacement of the camera centre in the map (east, north, up) is
+//! `Δ = R_map←cam1 · (−Rᵀ T)`, and camera 2's attitude is `R_map←cam2 = R_map←cam1 Rᵀ`.
+//!
+//! The homography gives `T/d`; the metric scale comes from the radar altimeter. It
+//! measures the vertical range `h` from the camera to the terrain below. For a plane
+//! `Nᵀ X1 = d` through that point (`X1 = h · down`, `down` the map's down direction in
+//! camera-1 coordinates), `d = h · Nᵀ down`: exact on sloped planar ground, and equal
+//! to `h` on level ground. On real terrain the plane is a fit through the visible
+//! points and its distance differs from the range below: the paper's model error,
+//! which grows with roughness.
+//!
+//! # Attitude
+//!
+//! - [`AttitudeInput::Chained`] (the paper): camera 1's attitude is known (from the
+//!   previous step); `R` and `N` come from the homography, and camera 2's attitude is
+//!   chained, `R_map←cam2 = R_map←cam1 Rᵀ`. Rotation errors accumulate, and because
+//!   small rotations and translations give nearly the same image flow at a narrow
+//!   field of view, `T` errors are ~4 m per pair with 100 points at 2 km.
+//! - [`AttitudeInput::Ahrs`]: both attitudes come from an attitude reference, so `R`
+//!   and the nominal (level) ground normal `N` are known and only `T/d` is estimated:
+//!   linear least squares on `x1 × ((R + t Nᵀ) x0) = 0`, then Gauss–Newton on the
+//!   Sampson error. Much more accurate (sub-metre with exact attitudes), limited by the
+//!   AHRS's relative-rotation noise (`d · σ_θ` per axis) and by the level-ground
+//!   assumption.
+//!
+//! # Covariance
+//!
+//! [`Displacement::cov_map`] linearises the estimate: the covariance of the homography
+//! entries (or of `T/d`) from the Sampson residuals' Jacobian, scaled by the pixel
+//! noise (given in [`VoOptions::pixel_sigma_px`] or estimated from the residuals),
+//! propagated through decomposition, selection and the rotation to the map by
+//! central differences; plus the altimeter's range noise (`Δ/d · σ_d`) and, with an
+//! AHRS, its relative-rotation noise. It does not contain the terrain model error. The
+//! filter can use it as the process noise of the step.
+
+use super::camera::{CameraPose, Intrinsics, PinholeCamera};
+use super::decompose::{decompose, select_solution, HomographySolution};
+use super::features::{ObservedPair, World};
+use super::homography::{estimate, EstimateOptions, HomographyEstimate, Matrix9, Vector9};
+use super::{VResult, VisionError};
+use nalgebra::{Matrix2, Matrix3, Rotation3, Vector2, Vector3};
+use rand_distr::{Distribution, StandardNormal};
+
+/// Where the attitudes of the two cameras come from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AttitudeInput {
+    /// Only camera 1's camera-to-map rotation is known; camera 2's is chained from the
+    /// homography's `R`.
+    Chained { r_map_from_cam1: Matrix3<f64> },
+    /// Both cameras' camera-to-map rotations are measured (AHRS); `R` and the level
+    /// ground normal are taken as known.
+    Ahrs {
+        r_map_from_cam1: Matrix3<f64>,
+        r_map_from_cam2: Matrix3<f64>,
+    },
+}
+
+impl AttitudeInput {
+    fn r_map_from_cam1(&self) -> &Matrix3<f64> {
+        match self {
+            AttitudeInput::Chained { r_map_from_cam1 } => r_map_from_cam1,
+            AttitudeInput::Ahrs {
+                r_map_from_cam1, ..
+            } => r_map_from_cam1,
+        }
+    }
+}
+
+/// Options of [`measure_displacement`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VoOptions {
+    /// Homography estimation (refinement, RANSAC, minimum inliers). In AHRS mode only
+    /// its RANSAC options are used (to find the inliers); at least 4 points are needed.
+    pub estimate: EstimateOptions,
+    /// Smallest `|T/d|` accepted (baseline over height), ≥ 0. Below it the pair is a
+    /// near-pure rotation and [`VisionError::NearPureRotation`] is returned. Default
+    /// 1e-3 (2 m at 2 km).
+    pub min_t_over_d: f64,
+    /// Pixel noise (px, 1σ per coordinate, > 0) for the covariance; `None` (default)
+    /// estimates it from the residuals.
+    pub pixel_sigma_px: Option<f64>,
+    /// Altimeter range noise (m, 1σ, ≥ 0) for the covariance. Default 0.
+    pub altimeter_sigma_m: f64,
+    /// AHRS attitude noise (degrees, 1σ per axis per frame, ≥ 0) for the covariance in
+    /// AHRS mode. Default 0.
+    pub ahrs_sigma_deg: f64,
+}
+
+impl Default for VoOptions {
+    fn default() -> Self {
+        VoOptions {
+            estimate: EstimateOptions::default(),
+            min_t_over_d: 1e-3,
+            pixel_sigma_px: None,
+            altimeter_sigma_m: 0.0,
+            ahrs_sigma_deg: 0.0,
+        }
+    }
+}
+
+impl VoOptions {
+    /// Checks the ranges documented on the fields.
+    pub fn validate(&self) -> VResult<()> {
+        self.estimate.validate()?;
+        if !(self.min_t_over_d.is_finite() && self.min_t_over_d >= 0.0) {
+            return Err(VisionError::param(
+                "minimum T/d",
+                format!("{}: must be finite and ≥ 0", self.min_t_over_d),
+            ));
+        }
+        if let Some(s) = self.pixel_sigma_px {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(VisionError::param(
+                    "pixel sigma",
+                    format!("{s} px: must be finite and > 0"),
+                ));
+            }
+        }
+        for (what, v) in [
+            ("altimeter sigma", self.altimeter_sigma_m),
+            ("AHRS sigma", self.ahrs_sigma_deg),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(VisionError::param(
+                    what,
+                    format!("{v}: must be finite and ≥ 0"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One visual-odometry measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Displacement {
+    /// Displacement of the camera centre from frame 1 to frame 2 in the map frame (m):
+    /// east, north, up.
+    pub delta_map: Vector3<f64>,
+    /// Covariance of `delta_map` (m²), see the module docs.
+    pub cov_map: Matrix3<f64>,
+    /// Rotation from camera 1 to camera 2.
+    pub r: Matrix3<f64>,
+    /// Metric translation `T` (m, camera-2 frame).
+    pub t: Vector3<f64>,
+    /// Plane normal used (camera-1 frame).
+    pub n: Vector3<f64>,
+    /// Plane distance used (m).
+    pub d_m: f64,
+    /// Camera 2's camera-to-map rotation (chained or the AHRS's).
+    pub r_map_from_cam2: Matrix3<f64>,
+    /// Correspondences used.
+    pub n_inliers: usize,
+    /// RMS Sampson distance of the inliers (px).
+    pub rms_px: f64,
+    /// The calibrated homography (σ₂ = 1; in AHRS mode `R + (T/d) Nᵀ` scaled likewise).
+    pub h: Matrix3<f64>,
+}
+
+fn calibrate(k: &Intrinsics, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
+    let kinv = k.inverse();
+    p.iter()
+        .map(|p| {
+            let x = kinv * Vector3::new(p.x, p.y, 1.0);
+            Vector2::new(x.x / x.z, x.y / x.z)
+        })
+        .collect()
+}
+
+fn check_rotation(r: &Matrix3<f64>, what: &str) -> VResult<()> {
+    if r.iter().any(|v| !v.is_finite()) {
+        return Err(VisionError::NonFinite {
+            what: what.into(),
+            index: 0,
+        });
+    }
+    let e = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if e > 1e-6 || (r.determinant() - 1.0).abs() > 1e-6 {
+        return Err(VisionError::param(what, "not a rotation matrix"));
+    }
+    Ok(())
+}
+
+/// The map displacement and camera-2 attitude of a candidate and a plane distance.
+fn map_motion(
+    r_mc1: &Matrix3<f64>,
+    sol: &HomographySolution,
+    d: f64,
+) -> (Vector3<f64>, Vector3<f64>, Matrix3<f64>) {
+    let t = sol.t_over_d * d;
+    let c = -(sol.r.transpose() * t);
+    (r_mc1 * c, t, r_mc1 * sol.r.transpose())
+}
+
+/// The plane distance `d = h · Nᵀ down` (see the module docs).
+fn plane_distance(agl_m: f64, n: &Vector3<f64>, down: &Vector3<f64>) -> VResult<f64> {
+    let c = n.dot(down);
+    if !(c > 0.1) {
+        return Err(VisionError::NoValidSolution {
+            why: format!(
+                "plane normal is {:.1}° from the vertical",
+                c.clamp(-1.0, 1.0).acos().to_degrees()
+            ),
+        });
+    }
+    Ok(agl_m * c)
+}
+
+/// Measures the displacement of the camera between two frames from pixel
+/// correspondences `p0 ↔ p1` (intrinsics `k`), the altimeter's vertical range
+/// `agl_m` (m, > 0) below camera 1, and the attitude input (see the module docs).
+///
+/// Errors: the [`super::homography::estimate`] errors, a near-pure rotation
+/// (`|T/d| < min_t_over_d`), no candidate with positive depth, invalid options or
+/// rotations.
+pub fn measure_displacement(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    agl_m: f64,
+    attitude: &AttitudeInput,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
+    opts.validate()?;
+    if !(agl_m.is_finite() && agl_m > 0.0) {
+        return Err(VisionError::param(
+            "altimeter range",
+            format!("{agl_m} m: must be finite and > 0"),
+        ));
+    }
+    let r_mc1 = *attitude.r_map_from_cam1();
+    check_rotation(&r_mc1, "camera-1 attitude")?;
+    let down = r_mc1.transpose() * Vector3::new(0.0, 0.0, -1.0);
+    match attitude {
+        AttitudeInput::Chained { .. } => {
+            let est = estimate(p0, p1, k, &opts.estimate)?;
+            chained(p0, p1, k, agl_m, &r_mc1, &down, &est, opts)
+        }
+        AttitudeInput::Ahrs {
+            r_map_from_cam2, ..
+        } => {
+            check_rotation(r_map_from_cam2, "camera-2 attitude")?;
+            ahrs(p0, p1, k, agl_m, &r_mc1, r_map_from_cam2, &down, opts)
+        }
+    }
+}
+
+fn inlier_subset(x: &[Vector2<f64>], mask: &[bool]) -> Vec<Vector2<f64>> {
+    x.iter()
+        .zip(mask)
+        .filter(|(_, &m)| m)
+        .map(|(p, _)| *p)
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn chained(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    agl_m: f64,
+    r_mc1: &Matrix3<f64>,
+    down: &Vector3<f64>,
+    est: &HomographyEstimate,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
+    let x0 = inlier_subset(&calibrate(k, p0), &est.inliers);
+    let x1 = inlier_subset(&calibrate(k, p1), &est.inliers);
+    let sols = decompose(&est.h)?;
+    let idx = select_solution(&sols, &x0, &x1, Some(down))?;
+    let sol = sols[idx];
+    let tn = sol.t_over_d.norm();
+    if tn < opts.min_t_over_d {
+        return Err(VisionError::NearPureRotation {
+            t_over_d: tn,
+            min: opts.min_t_over_d,
+        });
+    }
+    let d = plane_distance(agl_m, &sol.n, down)?;
+    let (delta, t, r_mc2) = map_motion(r_mc1, &sol, d);
+
+    // Covariance: Δ as a function of the homography entries, by central differences,
+    // following the candidate nearest to the selected one.
+    let f = |h: &Matrix3<f64>| -> Option<Vector3<f64>> {
+        let cands = decompose(h).ok()?;
+        let near = cands.iter().min_by(|a, b| {
+            let da = (a.n - sol.n).norm() + (a.r - sol.r).norm();
+            let db = (b.n - sol.n).norm() + (b.r - sol.r).norm();
+            da.partial_cmp(&db).unwrap_or(std::cmp::Ordering::Equal)
+        })?;
+        let d = agl_m * near.n.dot(down);
+        Some(map_motion(r_mc1, near, d).0)
+    };
+    let sigma = opts.pixel_sigma_px.or(est.sigma_px).unwrap_or(0.0);
+    let mut jac = nalgebra::SMatrix::<f64, 3, 9>::zeros();
+    let hv = Vector9::from_iterator(est.h.transpose().iter().copied());
+    let eps = 1e-6 * hv.norm();
+    let mut ok = true;
+    for q in 0..9 {
+        let mut hp = hv;
+        let mut hm = hv;
+        hp[q] += eps;
+        hm[q] -= eps;
+        let to_m = |v: &Vector9| Matrix3::from_row_slice(v.as_slice());
+        match (f(&to_m(&hp)), f(&to_m(&hm))) {
+            (Some(a), Some(b)) => jac.set_column(q, &((a - b) / (2.0 * eps))),
+            _ => ok = false,
+        }
+    }
+    let cov_h: Matrix9 = est.cov_h_per_px2 * (sigma * sigma);
+    let mut cov = if ok {
+        jac * cov_h * jac.transpose()
+    } else {
+        Matrix3::from_diagonal_element(f64::MAX.sqrt())
+    };
+    let dd = delta / agl_m * opts.altimeter_sigma_m;
+    cov += dd * dd.transpose();
+    Ok(Displacement {
+        delta_map: delta,
+        cov_map: 0.5 * (cov + cov.transpose()),
+        r: sol.r,
+        t,
+        n: sol.n,
+        d_m: d,
+        r_map_from_cam2: r_mc2,
+        n_inliers: est.n_inliers,
+        rms_px: est.rms_px,
+        h: est.h,
+    })
+}
+
+/// Linear least squares for `t = T/d` with `H = R + t nᵀ` known up to `t`.
+fn solve_t_linear(
+    r: &Matrix3<f64>,
+    n: &Vector3<f64>,
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+) -> Option<Vector3<f64>> {
+    let mut ata = Matrix3::zeros();
+    let mut atb = Vector3::zeros();
+    for (a, b) in x0.iter().zip(x1) {
+        let xa = Vector3::new(a.x, a.y, 1.0);
+        let s = n.dot(&xa);
+        let y = r * xa;
+        let (u, v) = (b.x, b.y);
+        // e1 = v·y3 − y2 + s(v t3 − t2);  e2 = y1 − u·y3 + s(t1 − u t3).
+        let rows = [
+            (Vector3::new(0.0, -s, s * v), -(v * y.z - y.y)),
+            (Vector3::new(s, 0.0, -s * u), -(y.x - u * y.z)),
+        ];
+        for (row, rhs) in rows {
+            ata += row * row.transpose();
+            atb += row * rhs;
+        }
+    }
+    ata.cholesky().map(|c| c.solve(&atb))
+}
+
+/// Sampson residuals' normal equations for `t` (3 parameters, forward differences).
+fn t_normal_equations(
+    r: &Matrix3<f64>,
+    n: &Vector3<f64>,
+    t: &Vector3<f64>,
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+    jp: &Matrix2<f64>,
+) -> (Matrix3<f64>, Vector3<f64>, f64) {
+    const EPS: f64 = 1e-8;
+    let h = r + t * n.transpose();
+    let hk: Vec<Matrix3<f64>> = (0..3)
+        .map(|q| {
+            let mut tq = *t;
+            tq[q] += EPS;
+            r + tq * n.transpose()
+        })
+        .collect();
+    let mut jtj = Matrix3::zeros();
+    let mut jtr = Vector3::zeros();
+    let mut cost = 0.0;
+    for (a, b) in x0.iter().zip(x1) {
+        let res = super::homography::sampson_residual(&h, a, b, jp);
+        cost += res[0] * res[0] + res[1] * res[1];
+        let mut j1 = Vector3::zeros();
+        let mut j2 = Vector3::zeros();
+        for q in 0..3 {
+            let rq = super::homography::sampson_residual(&hk[q], a, b, jp);
+            j1[q] = (rq[0] - res[0]) / EPS;
+            j2[q] = (rq[1] - res[1]) / EPS;
+        }
+        jtj += j1 * j1.transpose() + j2 * j2.transpose();
+        jtr += j1 * res[0] + j2 * res[1];
+    }
+    (jtj, jtr, cost)
+}
+
+/// `t = T/d` by linear least squares then Gauss–Newton on the Sampson error; returns
+/// `t`, `JᵀJ` and the cost.
+fn solve_t(
+    r: &Matrix3<f64>,
+    n: &Vector3<f64>,
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+    jp: &Matrix2<f64>,
+) -> VResult<(Vector3<f64>, Matrix3<f64>, f64)> {
+    let mut t = solve_t_linear(r, n, x0, x1).ok_or(VisionError::Degenerate {
+        why: "T/d least squares is singular".into(),
+    })?;
+    let (mut jtj, mut jtr, mut cost) = t_normal_equations(r, n, &t, x0, x1, jp);
+    for _ in 0..10 {
+        let Some(step) = jtj.cholesky().map(|c| c.solve(&(-jtr))) else {
+            break;
+        };
+        let cand = t + step;
+        let (j2, r2, c2) = t_normal_equations(r, n, &cand, x0, x1, jp);
+        if !(c2 < cost) {
+            break;
+        }
+        let rel = (cost - c2) / cost.max(1e-300);
+        t = cand;
+        jtj = j2;
+        jtr = r2;
+        cost = c2;
+        if rel < 1e-12 {
+            break;
+        }
+    }
+    Ok((t, jtj, cost))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn ahrs(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    agl_m: f64,
+    r_mc1: &Matrix3<f64>,
+    r_mc2: &Matrix3<f64>,
+    down: &Vector3<f64>,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
+    let x0_all = calibrate(k, p0);
+    let x1_all = calibrate(k, p1);
+    let mask = if opts.estimate.ransac.is_some() {
+        let mut eo = opts.estimate;
+        eo.refine = false;
+        estimate(p0, p1, k, &eo)?.inliers
+    } else {
+        if p0.len() != p1.len() {
+            return Err(VisionError::LengthMismatch {
+                p0: p0.len(),
+                p1: p1.len(),
+            });
+        }
+        if let Some(i) = x0_all
+            .iter()
+            .chain(&x1_all)
+            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
+            return Err(VisionError::NonFinite {
+                what: if i < x0_all.len() { "p0" } else { "p1" }.into(),
+                index: i % x0_all.len().max(1),
+            });
+        }
+        vec![true; p0.len()]
+    };
+    let x0 = inlier_subset(&x0_all, &mask);
+    let x1 = inlier_subset(&x1_all, &mask);
+    let m = x0.len();
+    if m < 4 {
+        return Err(VisionError::TooFewPoints { got: m, need: 4 });
+    }
+    let r = r_mc2.transpose() * r_mc1;
+    let n = *down;
+    let jp = k.inverse_jacobian();
+    let (t_over_d, jtj, cost) = solve_t(&r, &n, &x0, &x1, &jp)?;
+    let tn = t_over_d.norm();
+    if tn < opts.min_t_over_d {
+        return Err(VisionError::NearPureRotation {
+            t_over_d: tn,
+            min: opts.min_t_over_d,
+        });
+    }
+    let sol = HomographySolution { r, t_over_d, n };
+    let d = agl_m; // n = down exactly
+    let (delta, t, _) = map_motion(r_mc1, &sol, d);
+    // Covariance: pixel noise through t, the altimeter, and the AHRS's relative rotation.
+    let sigma = opts
+        .pixel_sigma_px
+        .or_else(|| (m > 3).then(|| (cost / (2 * m - 3) as f64).sqrt()))
+        .unwrap_or(0.0);
+    let a = -(r_mc1 * r.transpose()) * d; // ∂Δ/∂t
+    let cov_t = jtj
+        .try_inverse()
+        .map(|i| i * sigma * sigma)
+        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::MAX.sqrt()));
+    let mut cov = a * cov_t * a.transpose();
+    let dd = delta / agl_m * opts.altimeter_sigma_m;
+    cov += dd * dd.transpose();
+    if opts.ahrs_sigma_deg > 0.0 {
+        // R = R2ᵀ R1 with independent errors in both: relative rotation noise σ√2 per
+        // axis. Propagated through the linear solve by central differences.
+        let s_rel = opts.ahrs_sigma_deg.to_radians() * std::f64::consts::SQRT_2;
+        let eps = 1e-6;
+        for q in 0..3 {
+            let mut w = Vector3::zeros();
+            w[q] = eps;
+            let rp = Rotation3::new(w).matrix() * r;
+            let rm = Rotation3::new(-w).matrix() * r;
+            if let (Some(tp), Some(tm)) = (
+                solve_t_linear(&rp, &n, &x0, &x1),
+                solve_t_linear(&rm, &n, &x0, &x1),
+            ) {
+                let fp = map_motion(
+                    r_mc1,
+                    &HomographySolution {
+                        r: rp,
+                        t_over_d: tp,
+                        n,
+                    },
+                    d,
+                )
+                .0;
+                let fm = map_motion(
+                    r_mc1,
+                    &HomographySolution {
+                        r: rm,
+                        t_over_d: tm,
+                        n,
+                    },
+                    d,
+                )
+                .0;
+                let g = (fp - fm) / (2.0 * eps) * s_rel;
+                cov += g * g.transpose();
+            }
+        }
+    }
+    let h = r + t_over_d * n.transpose();
+    let h = h / super::homography::singular_values3(&h)[1];
+    Ok(Displacement {
+        delta_map: delta,
+        cov_map: 0.5 * (cov + cov.transpose()),
+        r,
+        t,
+        n,
+        d_m: d,
+        r_map_from_cam2: *r_mc2,
+        n_inliers: m,
+        rms_px: (cost / m as f64).sqrt(),
+        h,
+    })
+}
+
+/// Dead reckoning from visual odometry alone: the position and attitude of the camera
+/// advanced by one [`measure_displacement`] per frame pair.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisualOdometry {
+    /// Estimated camera centre (map, m).
+    pub position: Vector3<f64>,
+    /// Estimated camera-to-map rotation (chained between AHRS-less steps).
+    pub r_map_from_cam: Matrix3<f64>,
+    /// Sum of the steps' covariances (m²): the dead-reckoning covariance ignoring the
+    /// attitude-error growth.
+    pub cov_map: Matrix3<f64>,
+    /// Steps taken.
+    pub steps: usize,
+    pub options: VoOptions,
+}
+
+impl VisualOdometry {
+    /// Starts at a known camera centre and attitude.
+    pub fn new(position: Vector3<f64>, r_map_from_cam: Matrix3<f64>, options: VoOptions) -> Self {
+        VisualOdometry {
+            position,
+            r_map_from_cam,
+            cov_map: Matrix3::zeros(),
+            steps: 0,
+            options,
+        }
+    }
+
+    /// Advances by the frame pair `p0 ↔ p1` with the altimeter's range below camera 1.
+    /// With `ahrs = Some((R_map←cam1, R_map←cam2))` the attitudes are the AHRS's;
+    /// otherwise camera 1's is the current estimate and camera 2's is chained. On error
+    /// the state is unchanged.
+    pub fn step(
+        &mut self,
+        p0: &[Vector2<f64>],
+        p1: &[Vector2<f64>],
+        k: &Intrinsics,
+        agl_m: f64,
+        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
+    ) -> VResult<Displacement> {
+        let att = match ahrs {
+            Some((r1, r2)) => AttitudeInput::Ahrs {
+                r_map_from_cam1: r1,
+                r_map_from_cam2: r2,
+            },
+            None => AttitudeInput::Chained {
+                r_map_from_cam1: self.r_map_from_cam,
+            },
+        };
+        let d = measure_displacement(p0, p1, k, agl_m, &att, &self.options)?;
+        self.position += d.delta_map;
+        // Re-orthonormalise the chained attitude so rounding cannot accumulate.
+        self.r_map_from_cam = *Rotation3::from_matrix(&d.r_map_from_cam2).matrix();
+        self.cov_map += d.cov_map;
+        self.steps += 1;
+        Ok(d)
+    }
+}
+
+/// How [`simulate_displacement`] senses a frame pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairSimOptions {
+    /// Pixel noise (px, 1σ per coordinate, ≥ 0). Default 0.5 (the paper).
+    pub sigma_px: f64,
+    /// Altimeter range noise (m, 1σ, ≥ 0) added to the true range. Default 0.
+    pub altimeter_sigma_m: f64,
+    /// Altimeter bias (m) added to the true range. Default 0.
+    pub altimeter_bias_m: f64,
+    /// `None` (default): chained attitude, camera 1's true attitude given. `Some(σ)`:
+    /// AHRS attitudes for both frames, each the truth rotated by independent Gaussian
+    /// angles of σ degrees per axis (σ ≥ 0).
+    pub ahrs_sigma_deg: Option<f64>,
+    /// The estimator's options.
+    pub vo: VoOptions,
+}
+
+impl Default for PairSimOptions {
+    fn default() -> Self {
+        PairSimOptions {
+            sigma_px: 0.5,
+            altimeter_sigma_m: 0.0,
+            altimeter_bias_m: 0.0,
+            ahrs_sigma_deg: None,
+            vo: VoOptions::default(),
+        }
+    }
+}
+
+/// A simulated frame pair and what the odometry made of it.
+#[derive(Debug, Clone)]
+pub struct SimulatedPair {
+    /// The correspondences (with pixel noise) and the true points.
+    pub observed: ObservedPair,
+    /// True displacement of the camera centre (map, m).
+    pub truth_delta_map: Vector3<f64>,
+    /// True vertical range from camera 1 to the terrain below (m).
+    pub agl_true_m: f64,
+    /// Range given to the estimator (m).
+    pub agl_measured_m: f64,
+    /// The attitudes given to the estimator.
+    pub attitude: AttitudeInput,
+    /// The measurement.
+    pub displacement: Displacement,
+}
+
+impl SimulatedPair {
+    /// Error of the measured displacement (m, map frame).
+    pub fn error(&self) -> Vector3<f64> {
+        self.displacement.delta_map - self.truth_delta_map
+    }
+}
+
+/// A small rotation by Gaussian angles of `sigma_rad` per axis, applied in the map
+/// frame on the left: `exp(ω̂) · r`.
+fn perturb<R: rand::Rng + ?Sized>(r: &Matrix3<f64>, sigma_rad: f64, rng: &mut R) -> Matrix3<f64> {
+    if sigma_rad == 0.0 {
+        return *r;
+    }
+    let mut g = || -> f64 { StandardNormal.sample(rng) };
+    let w = Vector3::new(g(), g(), g()) * sigma_rad;
+    Rotation3::new(w).matrix() * r
+}
+
+/// Simulates one frame pair of a camera over `world` at `pose1` then `pose2` and
+/// measures it: the features seen in both frames with pixel noise, the altimeter's
+/// range below camera 1 (truth + bias + noise), the attitudes (camera 1's truth for
+/// chained attitude, or noisy AHRS attitudes for both), then
+/// [`measure_displacement`]. The random draws, in order: the pixel noise (see
+/// [`World::observe_pair`]), the altimeter noise, the AHRS noise of frame 1 then 2.
+///
+/// This is the sensor model the flight simulation uses for the VO input `u_t`.
+/// Errors: the observation's and the measurement's errors, and a camera centre whose
+/// ground height is not defined (outside the DEM or over a void).
+pub fn simulate_displacement<R: rand::Rng + ?Sized>(
+    world: &World<'_>,
+    camera: &PinholeCamera,
+    pose1: &CameraPose,
+    pose2: &CameraPose,
+    opts: &PairSimOptions,
+    rng: &mut R,
+) -> VResult<SimulatedPair> {
+    for (what, v) in [
+        ("altimeter sigma", opts.altimeter_sigma_m),
+        ("AHRS sigma", opts.ahrs_sigma_deg.unwrap_or(0.0)),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(VisionError::param(
+                what,
+                format!("{v}: must be finite and ≥ 0"),
+            ));
+        }
+    }
+    if !opts.altimeter_bias_m.is_finite() {
+        return Err(VisionError::param("altimeter bias", "must be finite"));
+    }
+    let observed = world.observe_pair(camera, pose1, pose2, opts.sigma_px, rng)?;
+    let ground = world.dem.height_at(pose1.position.x, pose1.position.y);
+    if !ground.is_finite() {
+        return Err(VisionError::param(
+            "camera position",
+            "no terrain height below camera 1 (outside the DEM or a void)",
+        ));
+    }
+    let agl_true_m = pose1.position.z - ground;
+    let noise: f64 = if opts.altimeter_sigma_m > 0.0 {
+        let z: f64 = StandardNormal.sample(rng);
+        z * opts.altimeter_sigma_m
+    } else {
+        0.0
+    };
+    let agl_measured_m = agl_true_m + opts.altimeter_bias_m + noise;
+    let attitude = match opts.ahrs_sigma_deg {
+        None => AttitudeInput::Chained {
+            r_map_from_cam1: pose1.r_map_from_cam,
+        },
+        Some(s) => {
+            let s = s.to_radians();
+            let r1 = perturb(&pose1.r_map_from_cam, s, rng);
+            let r2 = perturb(&pose2.r_map_from_cam, s, rng);
+            AttitudeInput::Ahrs {
+                r_map_from_cam1: r1,
+                r_map_from_cam2: r2,
+            }
+        }
+    };
+    let displacement = measure_displacement(
+        &observed.p0,
+        &observed.p1,
+        &camera.intrinsics,
+        agl_measured_m,
+        &attitude,
+        &opts.vo,
+    )?;
+    Ok(SimulatedPair {
+        truth_delta_map: pose2.position - pose1.position,
+        observed,
+        agl_true_m,
+        agl_measured_m,
+        attitude,
+        displacement,
+    })
+}
