@@ -5,8 +5,11 @@
 //! code 1 (2 for usage errors, from clap).
 
 pub mod bench;
+pub mod homography;
+pub mod montecarlo;
 pub mod replay;
 pub mod run;
+pub mod simulate;
 pub mod terrain;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +39,13 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Fly one simulated flight (default: the built-in paper-rough scenario).
     Run(run::RunArgs),
+    /// Write the sensor log of one simulated flight (replayable with `vtrn replay`).
+    Simulate(simulate::SimulateArgs),
+    /// Many seeded flights in parallel: RMS, CEP, R95, divergence, NEES, PCRB, plots.
+    Montecarlo(montecarlo::MonteCarloArgs),
+    /// Estimate and decompose homographies of point correspondences (JSON in, JSON out).
+    #[command(long_about = homography::LONG_HELP)]
+    Homography(homography::HomographyArgs),
 }
 
 /// Parses the process arguments, runs the command and maps the result to an exit code.
@@ -57,6 +67,9 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Bench(a) => bench::execute(a),
         Command::Replay(a) => replay::execute(a),
         Command::Run(a) => run::execute(a),
+        Command::Simulate(a) => simulate::execute(a),
+        Command::Montecarlo(a) => montecarlo::execute(a),
+        Command::Homography(a) => homography::execute(a),
     }
 }
 

@@ -62,12 +62,18 @@ pub fn truth_track(scn: &Scenario, terrain: &Terrain) -> Result<(Vec<f64>, Vec<[
             vec![s, [s[0] + len * h.sin(), s[1] + len * h.cos()]]
         }
     };
-    let seg: Vec<f64> = pts.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).collect();
+    let seg: Vec<f64> = pts
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .collect();
     let total: f64 = seg.iter().sum();
     let duration = total / tr.speed_mps;
     let n = (duration * rate + 1e-9).floor() as usize;
     if n < 2 {
-        return Err(Error::invalid("trajectory", "shorter than two camera frames"));
+        return Err(Error::invalid(
+            "trajectory",
+            "shorter than two camera frames",
+        ));
     }
     let mut times = Vec::with_capacity(n + 1);
     let mut track = Vec::with_capacity(n + 1);
@@ -85,7 +91,10 @@ pub fn truth_track(scn: &Scenario, terrain: &Terrain) -> Result<(Vec<f64>, Vec<[
         track.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
     }
     let (xa, xb, ya, yb) = terrain.dem.map_extent();
-    if let Some(p) = track.iter().find(|p| !(p[0] > xa && p[0] < xb && p[1] > ya && p[1] < yb)) {
+    if let Some(p) = track
+        .iter()
+        .find(|p| !(p[0] > xa && p[0] < xb && p[1] > ya && p[1] < yb))
+    {
         return Err(Error::invalid(
             "trajectory",
             format!(
@@ -118,7 +127,11 @@ pub struct Flight {
 fn headings(track: &[[f64; 2]]) -> Vec<f64> {
     (0..track.len())
         .map(|k| {
-            let (a, b) = if k + 1 < track.len() { (track[k], track[k + 1]) } else { (track[k - 1], track[k]) };
+            let (a, b) = if k + 1 < track.len() {
+                (track[k], track[k + 1])
+            } else {
+                (track[k - 1], track[k])
+            };
             (b[0] - a[0]).atan2(b[1] - a[1])
         })
         .collect()
@@ -138,16 +151,28 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
     let dem = &terrain.dem;
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
     let cam = &scn.camera;
-    let camera = PinholeCamera::from_fov(cam.width_px as f64, cam.height_px as f64, cam.fov_deg.to_radians())
-        .map_err(vision_err)?;
-    let field = FeatureField::new(r_feat.random::<u64>(), cam.feature_density_per_km2 * 1e-6, FeatureField::DEFAULT_TILE_M)
-        .map_err(vision_err)?;
+    let camera = PinholeCamera::from_fov(
+        cam.width_px as f64,
+        cam.height_px as f64,
+        cam.fov_deg.to_radians(),
+    )
+    .map_err(vision_err)?;
+    let field = FeatureField::new(
+        r_feat.random::<u64>(),
+        cam.feature_density_per_km2 * 1e-6,
+        FeatureField::DEFAULT_TILE_M,
+    )
+    .map_err(vision_err)?;
     let world = World::new(dem, field).map_err(vision_err)?;
     let yaw = headings(&truth);
     let pose = |k: usize| {
         CameraPose::nadir(
             Vector3::new(truth[k][0], truth[k][1], alt),
-            &Attitude { roll: 0.0, pitch: 0.0, yaw: yaw[k] },
+            &Attitude {
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: yaw[k],
+            },
         )
     };
     let bias = scn.altimeter.bias_m;
@@ -155,7 +180,10 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
     for p in &truth {
         let h = dem.height_at(p[0], p[1]);
         if !h.is_finite() {
-            return Err(Error::invalid("trajectory", format!("no terrain height at ({:.0}, {:.0})", p[0], p[1])));
+            return Err(Error::invalid(
+                "trajectory",
+                format!("no terrain height at ({:.0}, {:.0})", p[0], p[1]),
+            ));
         }
         if alt - h < 50.0 {
             return Err(Error::invalid(
@@ -198,11 +226,22 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
             ahrs_prev = ahrs_next;
             let step = world
                 .observe_pair(&camera, &pa, &pb, cam.pixel_sigma_px, &mut r_pix)
-                .and_then(|obs| vo.step(&obs.p0, &obs.p1, &camera.intrinsics, agl[k - 1] - bias, ahrs));
+                .and_then(|obs| {
+                    vo.step(
+                        &obs.p0,
+                        &obs.p1,
+                        &camera.intrinsics,
+                        agl[k - 1] - bias,
+                        ahrs,
+                    )
+                });
             match step {
                 Ok(d) => {
                     let c = d.cov_map;
-                    last = ([d.delta_map.x, d.delta_map.y], [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]);
+                    last = (
+                        [d.delta_map.x, d.delta_map.y],
+                        [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]],
+                    );
                 }
                 Err(_) => {
                     vo_failures += 1;
@@ -226,9 +265,16 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         });
     }
     let ins_err = ins::position_errors(&scn.ins, &times, &mut r_ins);
-    let ins_track = truth.iter().zip(&ins_err).map(|(t, e)| [t[0] + e[0], t[1] + e[1]]).collect();
+    let ins_track = truth
+        .iter()
+        .zip(&ins_err)
+        .map(|(t, e)| [t[0] + e[0], t[1] + e[1]])
+        .collect();
     let p = &scn.filter.prior;
-    let (zx, zy): (f64, f64) = (StandardNormal.sample(&mut r_prior), StandardNormal.sample(&mut r_prior));
+    let (zx, zy): (f64, f64) = (
+        StandardNormal.sample(&mut r_prior),
+        StandardNormal.sample(&mut r_prior),
+    );
     Ok(Flight {
         prior_mean: [truth[0][0] + p.sigma_x * zx, truth[0][1] + p.sigma_y * zy],
         times,
@@ -241,7 +287,12 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
 }
 
 /// Runs the TRN filter over a simulated flight.
-pub fn filter<B: Backend>(scn: &Scenario, terrain: &Terrain, flight: &Flight, backend: B) -> Result<Vec<Estimate>> {
+pub fn filter<B: Backend>(
+    scn: &Scenario,
+    terrain: &Terrain,
+    flight: &Flight,
+    backend: B,
+) -> Result<Vec<Estimate>> {
     let mut cfg = scn.filter.clone();
     cfg.prior.x = Some(flight.prior_mean[0]);
     cfg.prior.y = Some(flight.prior_mean[1]);

@@ -34,15 +34,26 @@ pub struct RunResult {
 }
 
 /// One run: simulate, filter, score.
-pub fn run_one(scn: &Scenario, terrain: &Terrain, seed: u64, index: u64, kind: BackendKind) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
+pub fn run_one(
+    scn: &Scenario,
+    terrain: &Terrain,
+    seed: u64,
+    index: u64,
+    kind: BackendKind,
+) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
     let f = flight::simulate(scn, terrain, run_seed(seed, index))?;
     let be = backend::select(kind, None)?;
     let est = flight::filter(scn, terrain, &f, be)?;
     let err = |a: &[[f64; 2]]| -> Vec<[f64; 2]> {
-        a.iter().zip(&f.truth).map(|(p, t)| [p[0] - t[0], p[1] - t[1]]).collect()
+        a.iter()
+            .zip(&f.truth)
+            .map(|(p, t)| [p[0] - t[0], p[1] - t[1]])
+            .collect()
     };
     let trn: Vec<[f64; 2]> = est.iter().map(|e| e.moments.mean).collect();
-    let last = est.last().ok_or_else(|| Error::invalid("flight", "no steps"))?;
+    let last = est
+        .last()
+        .ok_or_else(|| Error::invalid("flight", "no steps"))?;
     let t = *f.truth.last().expect("non-empty track");
     let e = [last.moments.mean[0] - t[0], last.moments.mean[1] - t[1]];
     let r = RunResult {
@@ -114,15 +125,30 @@ pub fn run_many(
     let vo: Vec<Vec<[f64; 2]>> = results.iter().map(|r| r.vision_only.clone()).collect();
     let ins: Vec<Vec<[f64; 2]>> = results.iter().map(|r| r.ins.clone()).collect();
     let trn_cep = quantile(
-        &trn.iter().filter_map(|r| r.last().map(|e| e[0].hypot(e[1]))).collect::<Vec<_>>(),
+        &trn.iter()
+            .filter_map(|r| r.last().map(|e| e[0].hypot(e[1])))
+            .collect::<Vec<_>>(),
         0.5,
     );
     let thr = DIVERGENCE_CEPS * trn_cep;
     let mut methods = BTreeMap::new();
-    methods.insert("trn".to_string(), method_metrics(&trn, &times, RMS_SKIP_S, thr));
-    methods.insert("vision_only".to_string(), method_metrics(&vo, &times, RMS_SKIP_S, thr));
-    methods.insert("ins".to_string(), method_metrics(&ins, &times, RMS_SKIP_S, thr));
-    let nees_v: Vec<f64> = results.iter().map(|r| r.final_nees).filter(|v| v.is_finite()).collect();
+    methods.insert(
+        "trn".to_string(),
+        method_metrics(&trn, &times, RMS_SKIP_S, thr),
+    );
+    methods.insert(
+        "vision_only".to_string(),
+        method_metrics(&vo, &times, RMS_SKIP_S, thr),
+    );
+    methods.insert(
+        "ins".to_string(),
+        method_metrics(&ins, &times, RMS_SKIP_S, thr),
+    );
+    let nees_v: Vec<f64> = results
+        .iter()
+        .map(|r| r.final_nees)
+        .filter(|v| v.is_finite())
+        .collect();
     let (mut pss, mut pn) = (0.0, 0usize);
     for r in &results {
         for (b, &t) in r.pcrb.iter().zip(&times) {
@@ -138,7 +164,9 @@ pub fn run_many(
     let ri = rms_curve(&ins);
     let curves: Curves = (0..times.len())
         .map(|k| {
-            let pb = (results.iter().map(|r| r.pcrb[k].powi(2)).sum::<f64>() / results.len() as f64).sqrt();
+            let pb = (results.iter().map(|r| r.pcrb[k].powi(2)).sum::<f64>()
+                / results.len() as f64)
+                .sqrt();
             [times[k], rt[k], rv[k], ri[k], pb]
         })
         .collect();
@@ -150,9 +178,15 @@ pub fn run_many(
         methods,
         trn_mean_nees: nees_v.iter().sum::<f64>() / nees_v.len().max(1) as f64,
         trn_median_nees: quantile(&nees_v, 0.5),
-        pcrb_rms_m: if pn > 0 { (pss / pn as f64).sqrt() } else { f64::NAN },
-        vo_failure_rate: results.iter().map(|r| r.vo_failures).sum::<usize>() as f64 / (runs * steps) as f64,
-        mean_flagged_steps: results.iter().map(|r| r.flagged_steps).sum::<usize>() as f64 / runs as f64,
+        pcrb_rms_m: if pn > 0 {
+            (pss / pn as f64).sqrt()
+        } else {
+            f64::NAN
+        },
+        vo_failure_rate: results.iter().map(|r| r.vo_failures).sum::<usize>() as f64
+            / (runs * steps) as f64,
+        mean_flagged_steps: results.iter().map(|r| r.flagged_steps).sum::<usize>() as f64
+            / runs as f64,
         steps_per_run: times.len(),
     };
     Ok((summary, curves, results))
@@ -165,14 +199,21 @@ pub fn resolve(kind: BackendKind) -> Result<BackendKind> {
         return Ok(kind);
     }
     let name = backend::select(BackendKind::Auto, None)?.name();
-    Ok(if name.starts_with("cpu") { BackendKind::Cpu } else { BackendKind::Gpu })
+    Ok(if name.starts_with("cpu") {
+        BackendKind::Cpu
+    } else {
+        BackendKind::Gpu
+    })
 }
 
 /// The per-step RMS curves as CSV.
 pub fn curves_csv(c: &Curves) -> String {
     let mut s = String::from("t,trn_rms_m,vision_only_rms_m,ins_rms_m,pcrb_rms_m\n");
     for r in c {
-        s.push_str(&format!("{},{:.4},{:.4},{:.4},{:.4}\n", r[0], r[1], r[2], r[3], r[4]));
+        s.push_str(&format!(
+            "{},{:.4},{:.4},{:.4},{:.4}\n",
+            r[0], r[1], r[2], r[3], r[4]
+        ));
     }
     s
 }

@@ -6,3 +6,4 @@ mod pmf;
 mod terrain_io_dem;
 mod terrain_io_tiff;
 mod terrain_synth;
+mod vision;
