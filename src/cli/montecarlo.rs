@@ -152,8 +152,8 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         );
     }
     println!(
-        "TRN NEES mean {:.2} (median {:.2}; 2 is consistent); PCRB RMS {:.1} m; VO failure rate {:.2}%",
-        summary.trn_mean_nees, summary.trn_median_nees, summary.pcrb_rms_m, summary.vo_failure_rate * 100.0
+        "TRN NEES mean {:.2} over converged runs (all runs: mean {:.2}, median {:.2}; 2 is consistent); PCRB RMS {:.1} m; VO failure rate {:.2}%",
+        summary.trn_mean_nees_converged, summary.trn_mean_nees, summary.trn_median_nees, summary.pcrb_rms_m, summary.vo_failure_rate * 100.0
     );
     println!(
         "wrote {}/{{summary.json, rms.csv, terminal.csv, rms_vs_time.svg, terminal_scatter.svg}}",

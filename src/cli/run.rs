@@ -25,6 +25,10 @@ pub struct RunArgs {
     /// Seed (the same seed gives the same flight on any machine).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Which run of a Monte Carlo with this seed to fly (reproduces `vtrn montecarlo`'s
+    /// run of that index, e.g. one listed in its terminal.csv).
+    #[arg(long, default_value_t = 0)]
+    pub run_index: u64,
     /// Output directory (created if missing).
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
@@ -44,14 +48,15 @@ pub fn execute(a: RunArgs) -> Result<()> {
     let kind = montecarlo::resolve(a.backend)?;
     let terrain = scn.terrain()?;
     let started = std::time::Instant::now();
-    let (r, f, est) = montecarlo::run_one(&scn, &terrain, a.seed, 0, kind)?;
+    let (r, f, est) = montecarlo::run_one(&scn, &terrain, a.seed, a.run_index, kind)?;
     let secs = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&a.out).map_err(|e| crate::Error::io(&a.out, e))?;
     println!(
-        "vtrn run — scenario {} ({}), seed {}, {} frames, {:.1} s of compute",
+        "vtrn run — scenario {} ({}), seed {}, run {}, {} frames, {:.1} s of compute",
         scn.name,
         scn.description,
         a.seed,
+        a.run_index,
         f.times.len(),
         secs
     );

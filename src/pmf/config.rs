@@ -15,7 +15,8 @@
 //! diffusion = "auto"   # auto | separable | fft | direct
 //! rotate = false       # re-grid along the covariance's principal axes
 //! [noise]
-//! odometry_sigma = 3.0   # 1σ per axis of each step's dx, dy (m), [0, 1000], default 3
+//! odometry_sigma = 3.0   # 1σ per axis of each step's dx, dy (m), [0, 1000], default 3;
+//!                        # added in quadrature to the log's q_xx, q_xy, q_yy when present
 //! altimeter_sigma = 5.0  # 1σ of agl (m), (0, 1000], default 5
 //! altimeter_bias = 0.7   # known agl bias (m), [−1000, 1000], default 0.7
 //! map_sigma = 0.0        # DEM vertical error, added in quadrature (m), [0, 1000], default 0

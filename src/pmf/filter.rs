@@ -6,10 +6,12 @@
 //! updates with the measured terrain height when there is one. After the update the
 //! driver estimates the moments and decides whether to **re-grid** (DESIGN §3.4): when
 //! the border mass exceeds `grid.regrid_border_mass`, or the grid's half-span along an
-//! axis is more than 2× or less than ½× the `span_sigma` standard deviations it should
-//! cover (the posterior σ inflated by one step of process noise). The new grid is
-//! centred on the mean, spans ±`span_sigma` σ (at least `min_cells` points per axis),
-//! and keeps the configured spacing unless `max_cells` forces it coarser.
+//! axis is more than 2.5× or less than ½× the `span_sigma` standard deviations it
+//! should cover (the posterior σ inflated by one step of process noise). The new grid
+//! is centred on the mean and spans ±`span_sigma` σ (at least `min_cells` points per
+//! axis), but shrinks by at most half per re-grid and never shrinks on border mass, so
+//! that a weak mode survives while the posterior is multimodal; it keeps the
+//! configured spacing unless `max_cells` forces it coarser.
 //!
 //! Nothing here produces NaN silently: a collapsed update is skipped and flagged, and a
 //! non-finite moment is an error.
@@ -88,8 +90,8 @@ pub struct Step {
     /// Odometry displacement since the previous step, map frame (m); ignored on the
     /// first step.
     pub shift: [f64; 2],
-    /// Process-noise covariance of this step (m²); `None` uses
-    /// `noise.odometry_sigma²·I`.
+    /// Odometry covariance of this step (m²), e.g. the VO's; the process noise is this
+    /// plus `noise.odometry_sigma²·I` (the model error floor). `None` counts as zero.
     pub q: Option<[[f64; 2]; 2]>,
     /// Measured terrain height `alt − (agl − bias)` (m), or `None`.
     pub terrain_height_m: Option<f64>,
@@ -183,7 +185,11 @@ impl<B: Backend> Filter<B> {
     pub fn step(&mut self, s: &Step) -> Result<Estimate> {
         let mut flags = Flags::default();
         let sig = self.cfg.noise.odometry_sigma;
-        let q = s.q.unwrap_or([[sig * sig, 0.0], [0.0, sig * sig]]);
+        let q0 = s.q.unwrap_or([[0.0; 2]; 2]);
+        let q = [
+            [q0[0][0] + sig * sig, q0[0][1]],
+            [q0[1][0], q0[1][1] + sig * sig],
+        ];
         if self.started {
             let lost = self.backend.predict(s.shift, q, self.cfg.grid.diffusion)?;
             if lost > 1e-3 {
@@ -258,15 +264,31 @@ impl<B: Backend> Filter<B> {
         let want_y = (gc.span_sigma * c[1][1].max(0.0).sqrt()).max(min_half);
         let (hx, hy) = g.half();
         let (have_x, have_y) = (hx as f64 * g.dx, hy as f64 * g.dy);
-        let off = |have: f64, want: f64| have > 2.0 * want || have < 0.5 * want;
+        // Shrink only when far too large, and at most by half per re-grid, so that a
+        // weak second mode is not cut off while the posterior is still multimodal;
+        // grow as soon as the grid is too small; on border mass re-centre without
+        // shrinking.
+        let shrink = |have: f64, want: f64| have > 2.5 * want;
+        let grow = |have: f64, want: f64| have < 0.5 * want;
         let rotated = (rotation - g.rotation_rad).abs() > 0.05;
-        if !(flags.contains(Flags::BORDER_MASS)
-            || off(have_x, want_x)
-            || off(have_y, want_y)
+        let border = flags.contains(Flags::BORDER_MASS);
+        if !(border
+            || shrink(have_x, want_x)
+            || shrink(have_y, want_y)
+            || grow(have_x, want_x)
+            || grow(have_y, want_y)
             || rotated)
         {
             return Ok(());
         }
+        let half = |have: f64, want: f64| {
+            if border {
+                want.max(have)
+            } else {
+                want.max(0.5 * have)
+            }
+        };
+        let (want_x, want_y) = (half(have_x, want_x), half(have_y, want_y));
         let mut spacing = gc.spacing;
         let mut nx = Grid::odd_count(want_x, spacing);
         let mut ny = Grid::odd_count(want_y, spacing);

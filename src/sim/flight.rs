@@ -27,7 +27,8 @@ use crate::pmf::filter::Estimate;
 use crate::report::pcrb;
 use crate::sim::ins;
 use crate::sim::log::LogRow;
-use crate::sim::scenario::{AttitudeSource, Scenario, Terrain};
+use crate::sim::scenario::{AttitudeSource, Scenario, Terrain, VoScale};
+use crate::terrain::Dem;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
 use crate::vision::features::{FeatureField, World};
 use crate::vision::odometry::{VisualOdometry, VoOptions};
@@ -137,6 +138,45 @@ fn headings(track: &[[f64; 2]]) -> Vec<f64> {
         .collect()
 }
 
+/// Mean DEM height (m) over the footprint of a level nadir camera at `pos` (map, m)
+/// and altitude `alt` (m) with yaw `yaw` (rad, clockwise from north): 9×9 samples on
+/// the ground rectangle `±(alt − h)·tan(fov/2)` (horizontal and vertical half-angles),
+/// with h the height below, refined once with the mean. NaN when no sample has a
+/// height.
+pub fn footprint_mean_height(
+    dem: &Dem,
+    pos: [f64; 2],
+    alt: f64,
+    yaw: f64,
+    tan_h: f64,
+    tan_v: f64,
+) -> f64 {
+    let (s, c) = yaw.sin_cos();
+    let mut h = dem.height_at(pos[0], pos[1]);
+    for _ in 0..2 {
+        if !h.is_finite() {
+            return f64::NAN;
+        }
+        let r = (alt - h).max(1.0);
+        let (hw, hh) = (r * tan_h, r * tan_v);
+        let (mut sum, mut n) = (0.0, 0usize);
+        for i in 0..9 {
+            for j in 0..9 {
+                // Across-track a, along-track b; heading (s, c) is the along-track axis.
+                let a = (i as f64 / 4.0 - 1.0) * hw;
+                let b = (j as f64 / 4.0 - 1.0) * hh;
+                let v = dem.height_at(pos[0] + a * c + b * s, pos[1] - a * s + b * c);
+                if v.is_finite() {
+                    sum += v;
+                    n += 1;
+                }
+            }
+        }
+        h = if n > 0 { sum / n as f64 } else { f64::NAN };
+    }
+    h
+}
+
 fn vision_err(e: impl std::fmt::Display) -> Error {
     Error::invalid("vision", e.to_string())
 }
@@ -208,6 +248,32 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         ..VoOptions::default()
     };
     let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
+    let k = &camera.intrinsics;
+    let (tan_h, tan_v) = (
+        0.5 * cam.width_px as f64 / k.a,
+        0.5 * cam.height_px as f64 / k.b,
+    );
+    // The plane distance the VO scales T/d with (see `VoScale`).
+    let range = |vo: &VisualOdometry, k: usize| -> f64 {
+        match cam.scale {
+            VoScale::Altimeter => agl[k] - bias,
+            VoScale::Footprint => {
+                let h = footprint_mean_height(
+                    dem,
+                    [vo.position.x, vo.position.y],
+                    alt,
+                    yaw[k],
+                    tan_h,
+                    tan_v,
+                );
+                if h.is_finite() {
+                    alt - h
+                } else {
+                    agl[k] - bias
+                }
+            }
+        }
+    };
     let mut log = Vec::with_capacity(truth.len());
     let mut vo_track = vec![truth[0]];
     let mut vo_failures = 0;
@@ -224,17 +290,10 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
                 AttitudeSource::Homography => None,
             };
             ahrs_prev = ahrs_next;
+            let d_range = range(&vo, k - 1);
             let step = world
                 .observe_pair(&camera, &pa, &pb, cam.pixel_sigma_px, &mut r_pix)
-                .and_then(|obs| {
-                    vo.step(
-                        &obs.p0,
-                        &obs.p1,
-                        &camera.intrinsics,
-                        agl[k - 1] - bias,
-                        ahrs,
-                    )
-                });
+                .and_then(|obs| vo.step(&obs.p0, &obs.p1, &camera.intrinsics, d_range, ahrs));
             match step {
                 Ok(d) => {
                     let c = d.cov_map;

@@ -10,7 +10,7 @@
 //! | `alt` | m | vehicle altitude above the DEM's vertical datum |
 //! | `agl` | m | radar-altimeter height above ground; empty = no measurement this step |
 //! | `true_x`, `true_y` | m | optional truth in the map frame, for scoring (both or neither) |
-//! | `q_xx`, `q_xy`, `q_yy` | m² | optional per-step odometry covariance (all three or none); overrides `noise.odometry_sigma` |
+//! | `q_xx`, `q_xy`, `q_yy` | m² | optional per-step odometry covariance (all three or none); the filter adds `noise.odometry_sigma²` to it |
 //!
 //! The measured terrain height of a row is `alt − (agl − altimeter_bias)`. A log with a
 //! missing column, a non-numeric, NaN or infinite field, or a non-increasing `t` is

@@ -28,6 +28,8 @@
 //! width_px = 640 ; height_px = 480 ; fov_deg = 45.0 ; rate_hz = 1.0
 //! pixel_sigma_px = 0.5
 //! feature_density_per_km2 = 500.0   # the paper: 5 per 100 m × 100 m
+//! scale = "footprint"      # VO plane distance: footprint (DEM mean over the footprint
+//!                          # at the VO's estimate, default) | altimeter (the paper)
 //!
 //! [altimeter]
 //! sigma_m = 5.0 ; bias_m = 0.7
@@ -136,6 +138,21 @@ pub struct CameraConfig {
     pub rate_hz: f64,
     pub pixel_sigma_px: f64,
     pub feature_density_per_km2: f64,
+    /// Where the VO's metric scale (the plane distance d) comes from.
+    pub scale: VoScale,
+}
+
+/// The VO's metric scale source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum VoScale {
+    /// `d = alt − h̄`, h̄ the mean DEM height over the camera footprint around the VO's
+    /// own position estimate: the plane the homography actually fits (default).
+    #[default]
+    Footprint,
+    /// `d` = the radar altimeter's range below the camera (the paper): biased by the
+    /// difference between the terrain below and the mean of the visible terrain.
+    Altimeter,
 }
 
 impl Default for CameraConfig {
@@ -147,6 +164,7 @@ impl Default for CameraConfig {
             rate_hz: 1.0,
             pixel_sigma_px: 0.5,
             feature_density_per_km2: 500.0,
+            scale: VoScale::Footprint,
         }
     }
 }
