@@ -151,6 +151,12 @@ pub fn run_many(
         .map(|r| r.final_nees)
         .filter(|v| v.is_finite())
         .collect();
+    let nees_ok: Vec<f64> = results
+        .iter()
+        .filter(|r| r.trn.last().is_some_and(|e| e[0].hypot(e[1]) <= thr))
+        .map(|r| r.final_nees)
+        .filter(|v| v.is_finite())
+        .collect();
     let (mut pss, mut pn) = (0.0, 0usize);
     for r in &results {
         for (b, &t) in r.pcrb.iter().zip(&times) {
