@@ -3,6 +3,7 @@
 mod cli_terrain;
 mod common;
 mod pmf;
+mod sim;
 mod terrain_io_dem;
 mod terrain_io_tiff;
 mod terrain_synth;

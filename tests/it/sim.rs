@@ -1,0 +1,245 @@
+//! The paper's experiment: scenarios, flights, Monte Carlo, the CLI around them.
+
+use crate::common;
+use std::path::Path;
+use std::process::Command;
+use vtrn::pmf::backend::BackendKind;
+use vtrn::sim::montecarlo::run_many;
+use vtrn::sim::scenario::Scenario;
+
+fn short(name: &str, seconds: f64) -> Scenario {
+    let mut s = Scenario::load(Path::new(name)).unwrap();
+    s.trajectory.duration_s = seconds;
+    s
+}
+
+#[test]
+fn monte_carlo_is_reproducible_whatever_the_thread_count() {
+    let s = short("paper-rough", 30.0);
+    let a = run_many(&s, 6, 11, 1, BackendKind::Cpu, &|_| {}).unwrap();
+    let b = run_many(&s, 6, 11, 2, BackendKind::Cpu, &|_| {}).unwrap();
+    let ja = serde_json::to_string(&a.0).unwrap();
+    let jb = serde_json::to_string(&b.0).unwrap();
+    assert_eq!(ja, jb);
+    assert_eq!(a.1, b.1, "per-step curves differ");
+    // And a different seed gives different flights.
+    let c = run_many(&s, 6, 12, 2, BackendKind::Cpu, &|_| {}).unwrap();
+    assert_ne!(ja, serde_json::to_string(&c.0).unwrap());
+}
+
+#[test]
+fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
+    // 50 runs of the paper's rough scenario (120 s flights).
+    let s = Scenario::load(Path::new("paper-rough")).unwrap();
+    let (sum, curves, _) = run_many(&s, 50, 3, 0, BackendKind::Cpu, &|_| {}).unwrap();
+    let (trn, vo, ins) = (
+        &sum.methods["trn"],
+        &sum.methods["vision_only"],
+        &sum.methods["ins"],
+    );
+    eprintln!(
+        "paper-rough 50 runs: TRN RMS {:.1} CEP {:.1} R95 {:.1}; VO RMS {:.1} CEP {:.1}; INS RMS {:.1} CEP {:.1}; NEES {:.2}; PCRB {:.1}",
+        trn.rms_m, trn.cep_m, trn.r95_m, vo.rms_m, vo.cep_m, ins.rms_m, ins.cep_m, sum.trn_mean_nees_converged, sum.pcrb_rms_m
+    );
+    assert!(trn.rms_m < vo.rms_m && trn.rms_m < ins.rms_m);
+    assert!(trn.cep_m < vo.cep_m && trn.cep_m < ins.cep_m);
+    // The paper's rough-terrain result is RMS 25 m, CEP 7 m.
+    assert!(trn.rms_m <= 25.0 && trn.cep_m <= 7.0, "{trn:?}");
+    assert!(trn.divergence_rate <= 0.04);
+    // Mean of 50 χ²(2) draws: 2 ± 0.28 for a consistent filter; the odometry floor
+    // makes it slightly conservative.
+    assert!(
+        (0.6..3.0).contains(&sum.trn_mean_nees_converged),
+        "NEES {}",
+        sum.trn_mean_nees_converged
+    );
+    // INS drifts: its RMS at the end is several times its RMS at 20 s.
+    assert!(curves.last().unwrap()[3] > 5.0 * curves[20][3]);
+    assert_eq!(sum.runs, 50);
+    assert_eq!(curves.len(), sum.steps_per_run);
+}
+
+fn vtrn(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn simulate_then_replay_reproduces_the_in_process_filter() {
+    let dir = common::scratch("simulate_replay");
+    let log = dir.join("flight.csv");
+    let o = vtrn(&[
+        "simulate",
+        "paper-rough",
+        "--seed",
+        "5",
+        "--out",
+        log.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg = dir.join("flight.filter.toml");
+    let dem = dir.join("flight.dem.tif");
+    assert!(cfg.is_file() && dem.is_file());
+    let est = dir.join("est.csv");
+    let o = vtrn(&[
+        "replay",
+        "--backend",
+        "cpu",
+        "--dem",
+        dem.to_str().unwrap(),
+        "--log",
+        log.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The same flight in process.
+    let s = Scenario::load(Path::new("paper-rough")).unwrap();
+    let t = s.terrain().unwrap();
+    let (_, _, e) = vtrn::sim::montecarlo::run_one(&s, &t, 5, 0, BackendKind::Cpu).unwrap();
+    let text = std::fs::read_to_string(&est).unwrap();
+    let last: Vec<f64> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .take(3)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let m = e.last().unwrap().moments.mean;
+    assert!(
+        (last[1] - m[0]).abs() < 1e-3 && (last[2] - m[1]).abs() < 1e-3,
+        "{last:?} vs {m:?}"
+    );
+}
+
+#[test]
+fn run_default_writes_table_csv_and_plots() {
+    let dir = common::scratch("run_default");
+    let o = vtrn(&["run", "--backend", "cpu", "--out", dir.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for name in ["pure INS", "vision only", "TRN"] {
+        assert!(out.contains(name), "{out}");
+    }
+    for f in [
+        "flight.csv",
+        "log.csv",
+        "map.svg",
+        "north_error.svg",
+        "east_error.svg",
+        "range_error.svg",
+    ] {
+        let p = dir.join(f);
+        let text = std::fs::read_to_string(&p).unwrap();
+        if f.ends_with(".svg") {
+            assert!(
+                text.starts_with("<svg") && text.trim_end().ends_with("</svg>"),
+                "{f}"
+            );
+            assert!(
+                text.contains("<polyline") || text.contains("<path") || text.contains("<line"),
+                "{f}"
+            );
+        } else {
+            assert!(text.lines().count() > 100, "{f}");
+        }
+    }
+}
+
+#[test]
+fn montecarlo_cli_writes_summary() {
+    let dir = common::scratch("mc_cli");
+    let scn = dir.join("short.toml");
+    let text = vtrn::sim::scenario::BUILTIN[0]
+        .1
+        .replace("duration_s = 120.0", "duration_s = 20.0");
+    std::fs::write(&scn, text).unwrap();
+    let o = vtrn(&[
+        "montecarlo",
+        scn.to_str().unwrap(),
+        "--runs",
+        "4",
+        "--jobs",
+        "2",
+        "--backend",
+        "cpu",
+        "--out",
+        dir.join("mc").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("mc/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["runs"], 4);
+    for m in ["trn", "vision_only", "ins"] {
+        for k in ["rms_m", "cep_m", "r95_m", "divergence_rate"] {
+            assert!(j["methods"][m][k].is_number(), "{m}.{k}");
+        }
+        assert_eq!(
+            j["methods"][m]["terminal_mean_m"].as_array().unwrap().len(),
+            2
+        );
+    }
+    assert!(j["pcrb_rms_m"].as_f64().unwrap() > 0.0);
+    assert!(j["trn_mean_nees"].is_number());
+    let rms = std::fs::read_to_string(dir.join("mc/rms.csv")).unwrap();
+    assert!(rms.starts_with("t,trn_rms_m,vision_only_rms_m,ins_rms_m,pcrb_rms_m"));
+    assert!(
+        dir.join("mc/rms_vs_time.svg").is_file() && dir.join("mc/terminal_scatter.svg").is_file()
+    );
+    // A bad scenario names its key and writes nothing.
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[terrain]\npreset = \"rough\"\n[camera]\nrate_hz = -1\n",
+    )
+    .unwrap();
+    let o = vtrn(&[
+        "montecarlo",
+        bad.to_str().unwrap(),
+        "--out",
+        dir.join("bad").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("camera.rate_hz"));
+    assert!(!dir.join("bad").exists());
+}
+
+#[test]
+fn real_terrain_scenarios_load() {
+    let Some(_) = common::data_file("N47E009.hgt") else {
+        return;
+    };
+    let data = common::data_dir();
+    for name in ["santis-rough", "rhine-smooth"] {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenarios")
+            .join(format!("{name}.toml"));
+        let text = std::fs::read_to_string(&p)
+            .unwrap()
+            .replace("data:", &format!("{}/", data.display()));
+        let s = Scenario::parse(&text, &p).unwrap();
+        let t = s.terrain().unwrap();
+        let st = t.dem.stats();
+        eprintln!(
+            "{name}: std {:.1} m, slope {:.2}°",
+            st.std_m, st.mean_slope_deg
+        );
+        if name == "santis-rough" {
+            assert!(st.std_m > 200.0 && st.mean_slope_deg > 15.0);
+        } else {
+            assert!(st.std_m < 30.0 && st.mean_slope_deg < 2.0);
+        }
+        let f = vtrn::sim::flight::simulate(&s, &t, 1).unwrap();
+        assert_eq!(f.truth.len(), 121);
+    }
+}
