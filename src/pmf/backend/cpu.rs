@@ -24,6 +24,10 @@ pub struct CpuBackend {
     scratch: DMatrix<f64>,
     dem: Option<Arc<Dem>>,
     planner: FftPlanner<f64>,
+    /// Total of `density`: the density is kept unnormalised between stages and this
+    /// factor carried instead (saves a full pass per stage); renormalised when it
+    /// drifts far from 1.
+    mass: f64,
 }
 
 impl Default for CpuBackend {
@@ -42,6 +46,7 @@ impl CpuBackend {
             scratch: DMatrix::zeros(3, 3),
             dem: None,
             planner: FftPlanner::new(),
+            mass: 1.0,
         }
     }
 
@@ -68,48 +73,47 @@ impl CpuBackend {
             .for_each(|row| row.iter_mut().for_each(|v| *v *= f));
     }
 
-    fn separable(&mut self, kx: &[f64], ky: &[f64]) {
+    /// Two 1-D passes with zero padding, each written as one `axpy` per tap so the
+    /// inner loops vectorise. Returns the total of the result.
+    fn separable(&mut self, kx: &[f64], ky: &[f64]) -> f64 {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
-        let (rx, ry) = (kx.len() / 2, ky.len() / 2);
+        let ry = ky.len() / 2;
         // Pass 1 along grid x: density → scratch.
         {
             let src = self.density.as_slice();
             self.scratch
                 .as_mut_slice()
                 .par_chunks_mut(nx)
-                .enumerate()
-                .for_each(|(j, out)| {
-                    let row = &src[j * nx..(j + 1) * nx];
-                    for (i, o) in out.iter_mut().enumerate() {
-                        let lo = i.saturating_sub(rx);
-                        let hi = (i + rx).min(nx - 1);
-                        let mut acc = 0.0;
-                        for s in lo..=hi {
-                            acc += kx[s + rx - i] * row[s];
-                        }
-                        *o = acc;
-                    }
-                });
+                .zip(src.par_chunks(nx))
+                .for_each(|(out, row)| simd::convolve_row(out, row, kx));
         }
         // Pass 2 along grid y: scratch → density, one output row at a time (axpy).
-        {
-            let src = self.scratch.as_slice();
-            self.density
-                .as_mut_slice()
-                .par_chunks_mut(nx)
-                .enumerate()
-                .for_each(|(j, out)| {
-                    out.iter_mut().for_each(|v| *v = 0.0);
-                    let lo = j.saturating_sub(ry);
-                    let hi = (j + ry).min(ny - 1);
-                    for s in lo..=hi {
-                        let w = ky[s + ry - j];
-                        let row = &src[s * nx..(s + 1) * nx];
-                        for (o, &v) in out.iter_mut().zip(row) {
-                            *o += w * v;
-                        }
-                    }
-                });
+        let src = self.scratch.as_slice();
+        let sums: Vec<f64> = self
+            .density
+            .as_mut_slice()
+            .par_chunks_mut(nx)
+            .enumerate()
+            .map(|(j, out)| {
+                out.iter_mut().for_each(|v| *v = 0.0);
+                let lo = j.saturating_sub(ry);
+                let hi = (j + ry).min(ny - 1);
+                for s in lo..=hi {
+                    simd::axpy(out, ky[s + ry - j], &src[s * nx..(s + 1) * nx]);
+                }
+                out.iter().sum::<f64>()
+            })
+            .collect();
+        sums.iter().sum()
+    }
+
+    /// Rescales the density to total 1 when its carried mass has drifted beyond
+    /// [1e-100, 1e100] (far from under- or overflow, rarely taken).
+    fn keep_in_range(&mut self) {
+        if !(1e-100..=1e100).contains(&self.mass) {
+            let f = 1.0 / self.mass;
+            self.scale(f);
+            self.mass = 1.0;
         }
     }
 
@@ -194,6 +198,71 @@ pub fn dem_affine(grid: &Grid, dem: &Dem) -> [f64; 6] {
     ]
 }
 
+/// Vectorised inner loops. Each has a portable body and, on x86-64 CPUs with AVX2, the
+/// same body compiled for AVX2 and chosen at run time. Only element-wise additions and
+/// multiplications are vectorised (Rust never contracts them into FMA), so both
+/// versions give bit-identical results.
+mod simd {
+    #[inline(always)]
+    fn axpy_body(out: &mut [f64], w: f64, src: &[f64]) {
+        for (o, &v) in out.iter_mut().zip(src) {
+            *o += w * v;
+        }
+    }
+
+    #[inline(always)]
+    fn convolve_body(out: &mut [f64], row: &[f64], k: &[f64]) {
+        let (n, r) = (row.len(), k.len() / 2);
+        out.iter_mut().for_each(|v| *v = 0.0);
+        for (t, &w) in k.iter().enumerate() {
+            // out[i] += w · row[i + t − r] for the i where that index exists.
+            let (lo, hi) = (r.saturating_sub(t), (n + r).saturating_sub(t).min(n));
+            if lo < hi {
+                axpy_body(&mut out[lo..hi], w, &row[lo + t - r..hi + t - r]);
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn axpy_avx2(out: &mut [f64], w: f64, src: &[f64]) {
+        axpy_body(out, w, src)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn convolve_avx2(out: &mut [f64], row: &[f64], k: &[f64]) {
+        convolve_body(out, row, k)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn has_avx2() -> bool {
+        use std::sync::OnceLock;
+        static AVX2: OnceLock<bool> = OnceLock::new();
+        *AVX2.get_or_init(|| std::arch::is_x86_feature_detected!("avx2"))
+    }
+
+    /// `out[i] += w · src[i]`.
+    pub fn axpy(out: &mut [f64], w: f64, src: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { axpy_avx2(out, w, src) };
+        }
+        axpy_body(out, w, src)
+    }
+
+    /// `out = row ∗ k` (centred kernel, zero padding).
+    pub fn convolve_row(out: &mut [f64], row: &[f64], k: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { convolve_avx2(out, row, k) };
+        }
+        convolve_body(out, row, k)
+    }
+}
+
 /// Per-row sums of a row-major buffer of row length `nx`, in row order.
 fn row_sums(v: &[f64], nx: usize) -> Vec<f64> {
     v.par_chunks(nx).map(|r| r.iter().sum::<f64>()).collect()
@@ -224,6 +293,10 @@ fn fft2d(planner: &mut FftPlanner<f64>, a: &mut [Complex<f64>], w: usize, h: usi
 
 /// Log-likelihoods of one grid row j into `out` (−∞ where the DEM has no height), and
 /// the largest finite one among cells with mass (−∞ if none).
+///
+/// The DEM lookup is [`Dem::bilinear`]'s arithmetic inlined for the row: the same
+/// support rule (NaN outside `[0, cols−1] × [0, rows−1]` or next to a void, the last
+/// cell closed), so results are identical.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn row_log_likelihood(
@@ -235,16 +308,33 @@ fn row_log_likelihood(
     p: &[f64],
     out: &mut [f64],
 ) -> f64 {
+    let h = dem.heights();
+    let (cols, rows) = (dem.cols(), dem.rows());
+    let (cmax, rmax) = ((cols - 1) as f64, (rows - 1) as f64);
     let mut best = f64::NEG_INFINITY;
     let cj = aff[0] + j as f64 * aff[2];
     let rj = aff[3] + j as f64 * aff[5];
     for (i, (o, &pi)) in out.iter_mut().zip(p).enumerate() {
-        let h = dem.bilinear(cj + i as f64 * aff[1], rj + i as f64 * aff[4]);
-        let l = if h.is_nan() {
-            f64::NEG_INFINITY
-        } else {
-            -(y - h) * (y - h) * inv_2s2
-        };
+        let c = cj + i as f64 * aff[1];
+        let r = rj + i as f64 * aff[4];
+        let mut l = f64::NEG_INFINITY;
+        // `!(a >= b)` is also true for NaN.
+        if c >= 0.0 && c <= cmax && r >= 0.0 && r <= rmax {
+            // Non-negative, so `as usize` is the floor.
+            let c0 = (c as usize).min(cols - 2);
+            let r0 = (r as usize).min(rows - 2);
+            let (fc, fr) = (c - c0 as f64, r - r0 as f64);
+            let k = r0 * cols + c0;
+            let (h00, h01) = (h[k] as f64, h[k + 1] as f64);
+            let (h10, h11) = (h[k + cols] as f64, h[k + cols + 1] as f64);
+            let top = h00 + (h01 - h00) * fc;
+            let bot = h10 + (h11 - h10) * fc;
+            let z = top + (bot - top) * fr;
+            // A void among the four posts makes z NaN.
+            if !z.is_nan() {
+                l = -(y - z) * (y - z) * inv_2s2;
+            }
+        }
         *o = l;
         if pi > 0.0 && l > best {
             best = l;
@@ -289,6 +379,7 @@ impl Backend for CpuBackend {
             return Err(Error::invalid("density", "total mass must be > 0"));
         }
         self.scale(1.0 / s);
+        self.mass = 1.0;
         Ok(())
     }
 
@@ -314,17 +405,45 @@ impl Backend for CpuBackend {
         let aff = self.dem_affine(&dem);
         let inv_2s2 = 0.5 / (m.sigma_m * m.sigma_m);
         let y = m.terrain_height_m;
-        let p = self.density.as_slice();
-        let maxes: Vec<f64> = self
-            .scratch
-            .as_mut_slice()
-            .par_chunks_mut(nx)
-            .enumerate()
-            .map(|(j, out)| {
-                row_log_likelihood(&dem, &aff, j, y, inv_2s2, &p[j * nx..(j + 1) * nx], out)
-            })
-            .collect();
-        let mx = maxes.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let half_log_2pi_s2 = 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
+        // One fused pass with shift `shift`: w_k = p_k · exp(ℓ_k − shift) into the
+        // scratch buffer; per row the sum and the largest ℓ over cells with mass.
+        let pass = |density: &DMatrix<f64>, scratch: &mut DMatrix<f64>, shift: f64| -> (f64, f64) {
+            let p = density.as_slice();
+            let rows: Vec<(f64, f64)> = scratch
+                .as_mut_slice()
+                .par_chunks_mut(nx)
+                .enumerate()
+                .map(|(j, out)| {
+                    let best = row_log_likelihood(
+                        &dem,
+                        &aff,
+                        j,
+                        y,
+                        inv_2s2,
+                        &p[j * nx..(j + 1) * nx],
+                        out,
+                    );
+                    let mut sum = 0.0;
+                    for (w, &pv) in out.iter_mut().zip(&p[j * nx..(j + 1) * nx]) {
+                        let v = if pv > 0.0 {
+                            pv * (*w - shift).exp()
+                        } else {
+                            0.0
+                        };
+                        *w = v;
+                        sum += v;
+                    }
+                    (best, sum)
+                })
+                .collect();
+            let mx = rows.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
+            (mx, rows.iter().map(|r| r.1).sum())
+        };
+        // ℓ ≤ 0, so exp(ℓ) cannot overflow: try without a shift and redo the pass
+        // shifted by the maximum only when the likelihoods are small enough to lose
+        // precision (max ℓ < −40, i.e. an innovation of ~9σ or more).
+        let (mx, mut sum) = pass(&self.density, &mut self.scratch, 0.0);
         let not_applied = UpdateOutcome {
             applied: false,
             log_evidence: f64::NEG_INFINITY,
@@ -333,42 +452,23 @@ impl Backend for CpuBackend {
         if !mx.is_finite() {
             return Ok(not_applied);
         }
-        // w_k = p_k · exp(ℓ_k − m), written over ℓ in the scratch buffer.
-        let sums: Vec<f64> = self
-            .scratch
-            .as_mut_slice()
-            .par_chunks_mut(nx)
-            .zip(p.par_chunks(nx))
-            .map(|(l, p)| {
-                let mut s = 0.0;
-                for (lv, &pv) in l.iter_mut().zip(p) {
-                    let w = if pv > 0.0 { pv * (*lv - mx).exp() } else { 0.0 };
-                    *lv = w;
-                    s += w;
-                }
-                s
-            })
-            .collect();
-        let mut shift = mx;
-        let mut sum: f64 = sums.iter().sum();
-        if sum < 1e-250 {
-            // The most likely cells carry almost no mass: redo the shift exactly with
+        let mut shift = 0.0;
+        if mx < -40.0 {
+            shift = mx;
+            sum = pass(&self.density, &mut self.scratch, shift).1;
+        }
+        if sum < 1e-250 * self.mass {
+            // The most likely cells carry almost no mass: shift exactly by
             // m = max(ln p_k + ℓ_k) so that the sum cannot underflow.
+            let p = self.density.as_slice();
             let ll: Vec<f64> = (0..self.grid.ny)
                 .into_par_iter()
                 .flat_map_iter(|j| {
+                    let row = &p[j * nx..(j + 1) * nx];
                     let mut out = vec![0.0; nx];
-                    row_log_likelihood(
-                        &dem,
-                        &aff,
-                        j,
-                        y,
-                        inv_2s2,
-                        &p[j * nx..(j + 1) * nx],
-                        &mut out,
-                    );
+                    row_log_likelihood(&dem, &aff, j, y, inv_2s2, row, &mut out);
                     out.into_iter()
-                        .zip(&p[j * nx..(j + 1) * nx])
+                        .zip(row)
                         .map(|(l, &pv)| {
                             if pv > 0.0 {
                                 l + pv.ln()
@@ -387,16 +487,29 @@ impl Backend for CpuBackend {
             s.par_iter_mut()
                 .zip(&ll)
                 .for_each(|(w, &l)| *w = (l - m2).exp());
-            sum = row_sums(s, nx).iter().sum();
-            shift = m2; // now relative to ln p included: evidence = m2 + ln S
+            let sum2: f64 = row_sums(s, nx).iter().sum();
+            if !(sum2 > 0.0 && sum2.is_finite()) {
+                return Ok(not_applied);
+            }
+            // Σ p ℓ-weights = exp(m2)·sum2, relative to the carried mass.
+            std::mem::swap(&mut self.density, &mut self.scratch);
+            let log_evidence = m2 + sum2.ln() - self.mass.ln() - half_log_2pi_s2;
+            self.mass = sum2;
+            self.keep_in_range();
+            return Ok(UpdateOutcome {
+                applied: true,
+                log_evidence,
+                max_log_likelihood: mx,
+            });
         }
         if !(sum > 0.0 && sum.is_finite()) {
             return Ok(not_applied);
         }
         std::mem::swap(&mut self.density, &mut self.scratch);
-        self.scale(1.0 / sum);
-        let log_evidence =
-            shift + sum.ln() - 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
+        // log p(y | Y) = ln Σ_k (p_k / mass) · exp(ℓ_k) − ½ ln(2πσ²).
+        let log_evidence = shift + sum.ln() - self.mass.ln() - half_log_2pi_s2;
+        self.mass = sum;
+        self.keep_in_range();
         Ok(UpdateOutcome {
             applied: true,
             log_evidence,
@@ -429,7 +542,10 @@ impl Backend for CpuBackend {
             ));
         }
         self.grid = self.grid.translated(shift);
-        let before = self.total();
+        let before = self.mass;
+        if c[0][0] == 0.0 && c[1][1] == 0.0 {
+            return Ok(0.0); // zero noise: the translation alone, exactly
+        }
         let diagonal = kernel::is_diagonal(c);
         let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
         match method {
@@ -438,7 +554,7 @@ impl Backend for CpuBackend {
                     && kernel::radius(sx) <= MAX_SEPARABLE_RADIUS
                     && kernel::radius(sy) <= MAX_SEPARABLE_RADIUS =>
             {
-                self.separable(&kernel::gaussian_1d(sx), &kernel::gaussian_1d(sy))
+                self.separable(&kernel::gaussian_1d(sx), &kernel::gaussian_1d(sy));
             }
             DiffusionMethod::Separable => {
                 if !diagonal {
@@ -447,7 +563,7 @@ impl Backend for CpuBackend {
                         "the process noise is correlated in grid axes; use `fft` or `auto`",
                     ));
                 }
-                self.separable(&kernel::gaussian_1d(sx), &kernel::gaussian_1d(sy))
+                self.separable(&kernel::gaussian_1d(sx), &kernel::gaussian_1d(sy));
             }
             DiffusionMethod::Auto | DiffusionMethod::Fft => self.fft(&kernel::gaussian_2d(c)),
             DiffusionMethod::Direct => self.direct(&kernel::gaussian_2d(c))?,
@@ -459,7 +575,8 @@ impl Backend for CpuBackend {
                 why: "all probability mass left the grid".into(),
             });
         }
-        self.scale(1.0 / after);
+        self.mass = after;
+        self.keep_in_range();
         Ok(((before - after) / before).max(0.0))
     }
 
@@ -569,6 +686,7 @@ impl Backend for CpuBackend {
     }
 
     fn read_density(&mut self) -> Result<Vec<f64>> {
-        Ok(self.density.as_slice().to_vec())
+        let f = 1.0 / self.mass;
+        Ok(self.density.as_slice().iter().map(|v| v * f).collect())
     }
 }
