@@ -4,6 +4,7 @@
 //! come back as [`crate::Error`] and are printed as one line, `error: …`, with exit
 //! code 1 (2 for usage errors, from clap).
 
+pub mod devices;
 pub mod replay;
 pub mod run;
 pub mod terrain;
@@ -33,6 +34,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Fly one simulated flight (default: the built-in paper-rough scenario).
     Run(run::RunArgs),
+    /// List the GPU adapters (name, backend, type, driver, key limits).
+    Devices(devices::DevicesArgs),
 }
 
 /// Parses the process arguments, runs the command and maps the result to an exit code.
@@ -53,6 +56,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Terrain(c) => terrain::execute(c),
         Command::Replay(a) => replay::execute(a),
         Command::Run(a) => run::execute(a),
+        Command::Devices(a) => devices::execute(a),
     }
 }
 

@@ -90,7 +90,7 @@ pub fn fly(
     rows
 }
 
-fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterConfig {
+pub fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterConfig {
     let mut c = FilterConfig::default();
     c.prior.x = Some(x);
     c.prior.y = Some(y);
@@ -100,12 +100,17 @@ fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterConfig {
     c
 }
 
-/// Every backend available in this process (the CPU always).
-fn backends() -> Vec<Box<dyn Backend>> {
-    vec![Box::new(CpuBackend::new())]
+/// Every backend available in this process (the CPU always, the GPU when an adapter
+/// exists, see `common::gpu`).
+pub fn backends() -> Vec<Box<dyn Backend>> {
+    let mut v: Vec<Box<dyn Backend>> = vec![Box::new(CpuBackend::new())];
+    if let Some(g) = common::gpu() {
+        v.push(Box::new(g.backend()));
+    }
+    v
 }
 
-fn seeded_density(n: usize, seed: u64) -> Vec<f64> {
+pub fn seeded_density(n: usize, seed: u64) -> Vec<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n).map(|_| rng.random::<f64>()).collect()
 }

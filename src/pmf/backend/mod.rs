@@ -24,6 +24,7 @@
 //!   negatives clamped, renormalised.
 
 pub mod cpu;
+pub mod gpu;
 
 use crate::error::Result;
 use crate::pmf::grid::Grid;
@@ -207,19 +208,28 @@ pub enum BackendKind {
     Gpu,
 }
 
-/// Builds the backend for `kind` (`adapter`: a substring of the GPU adapter's name).
+/// Builds the backend for `kind` (`adapter`: a case-insensitive substring of the GPU
+/// adapter's name, see `vtrn devices`).
+///
+/// - `Cpu`: the f64 reference backend.
+/// - `Gpu`: the wgpu backend on the process's shared device; [`Error::Gpu`] when no
+///   adapter exists or none matches `adapter` (the message lists the adapters).
+/// - `Auto`: the GPU backend when an adapter exists (lavapipe counts), otherwise the
+///   CPU backend with **one** warning line on stderr. A named `adapter` that matches
+///   nothing is an error here too: the caller asked for that device.
+///
+/// [`Error::Gpu`]: crate::error::Error::Gpu
 pub fn select(kind: BackendKind, adapter: Option<&str>) -> crate::error::Result<Box<dyn Backend>> {
     match kind {
         BackendKind::Cpu => Ok(Box::new(cpu::CpuBackend::new())),
-        BackendKind::Gpu => Err(crate::error::Error::Gpu(format!(
-            "the GPU backend is not available in this build yet{}; use --backend cpu",
-            adapter
-                .map(|a| format!(" (asked for adapter `{a}`)"))
-                .unwrap_or_default()
-        ))),
-        BackendKind::Auto => {
-            eprintln!("warning: no GPU backend in this build; using the CPU backend");
-            Ok(Box::new(cpu::CpuBackend::new()))
-        }
+        BackendKind::Gpu => Ok(Box::new(gpu::GpuBackend::shared(adapter)?)),
+        BackendKind::Auto => match gpu::GpuBackend::shared(adapter) {
+            Ok(b) => Ok(Box::new(b)),
+            Err(e) if adapter.is_some() => Err(e),
+            Err(e) => {
+                eprintln!("warning: {e}; using the CPU backend");
+                Ok(Box::new(cpu::CpuBackend::new()))
+            }
+        },
     }
 }

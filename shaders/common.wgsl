@@ -1,0 +1,182 @@
+// vtrn shared WGSL: constants, uniform structs and small pure functions.
+//
+// This file is prepended to every shader in this folder at load time (see
+// `src/pmf/backend/gpu/shaders.rs`). Each shader file holds exactly one entry point,
+// `main`, and has a same-named line-by-line f32 port in
+// `src/pmf/backend/gpu/reference.rs`.
+//
+// Conventions: the density is a row-major f32 array, flat index k = j·nx + i (grid row j
+// contiguous). Every kernel is a grid-stride loop over its items, dispatched with a few
+// hundred workgroups of WG invocations (lavapipe pays ~7 µs per workgroup). Reductions
+// are two-pass trees: each workgroup writes one partial, then a single workgroup reduces
+// the partials. No atomics, no subgroups, no f64.
+
+// Invocations per workgroup (all shaders). Keep in sync with `WG` in params.rs.
+const WG: u32 = 256u;
+
+// "No likelihood": outside the DEM or next to a void. Valid log-likelihoods are
+// clamped to LL_FLOOR, so any value > NO_LL is valid.
+const NO_LL: f32 = -3.0e38;
+const LL_FLOOR: f32 = -1.0e37;
+
+// Void posts of the uploaded DEM are VOID_POST; any post below VOID_TEST is a void.
+const VOID_TEST: f32 = -1.0e29;
+
+// "No index" (u32::MAX).
+const NONE: u32 = 0xffffffffu;
+
+// Tap limits of the convolution shaders (keep in sync with params.rs).
+const MAX_SEP_RADIUS: u32 = 64u;
+const CONV_Y_COLS: u32 = 16u;
+const CONV_Y_ROWS: u32 = 64u;
+const CONV2D_TILE: u32 = 16u;
+const CONV2D_SHARED: u32 = 3600u;
+
+// Keep in sync with `LoglikParams` in src/pmf/backend/gpu/params.rs.
+// DEM (col, row) of cell (i, j): base + frac + di·(ci, ri) + dj·(cj, rj), with
+// di = i − hx, dj = j − hy the offsets from the grid's centre cell.
+struct LoglikParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    dem_cols: u32,
+    dem_rows: u32,
+    base_col: i32,
+    base_row: i32,
+    frac_col: f32,
+    frac_row: f32,
+    ci: f32,
+    cj: f32,
+    ri: f32,
+    rj: f32,
+    // Measured terrain height minus the DEM's reference height (m).
+    y: f32,
+    // 1 / (2σ²) (1/m²).
+    inv_2s2: f32,
+}
+
+// Keep in sync with `WeightParams` in src/pmf/backend/gpu/params.rs.
+struct WeightParams {
+    n: u32,
+    // 0: w = p·exp(ℓ − scalars[shift_index]); 1: w = exp(ℓ + ln p − scalars[shift_index]).
+    mode: u32,
+    shift_index: u32,
+    _pad: u32,
+}
+
+// Keep in sync with `ReduceParams` in src/pmf/backend/gpu/params.rs.
+struct ReduceParams {
+    // Number of partials to reduce (the first pass's workgroup count).
+    n_partials: u32,
+    // Where in `scalars` the result goes.
+    out_index: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Keep in sync with `SumParams` in src/pmf/backend/gpu/params.rs.
+struct SumParams {
+    n: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// Keep in sync with `NormParams` in src/pmf/backend/gpu/params.rs.
+struct NormParams {
+    n: u32,
+    // The sum S to divide by is scalars[sum_index]; nothing is written unless
+    // min_sum < S < 3e38 and (guard_index == NONE or scalars[guard_index] > NO_LL).
+    sum_index: u32,
+    guard_index: u32,
+    min_sum: f32,
+}
+
+// Keep in sync with `MomentParams` in src/pmf/backend/gpu/params.rs.
+struct MomentParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    border: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// Keep in sync with `ConvParams` in src/pmf/backend/gpu/params.rs.
+struct ConvParams {
+    nx: u32,
+    ny: u32,
+    // Half-widths (taps per side) along x and y; the 1-D passes use rx only.
+    rx: u32,
+    ry: u32,
+    // Index of the first tap in the taps buffer.
+    tap_offset: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// Keep in sync with `RegridParams` in src/pmf/backend/gpu/params.rs.
+// Old fractional cell of new cell (i, j): base + frac + di·(ai, bi) + dj·(aj, bj), with
+// di = i − hx, dj = j − hy the offsets from the new grid's centre cell.
+struct RegridParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    old_nx: u32,
+    old_ny: u32,
+    base_i: i32,
+    base_j: i32,
+    frac_i: f32,
+    frac_j: f32,
+    ai: f32,
+    aj: f32,
+    bi: f32,
+    bj: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// One workgroup's (or the final) moment sums, in cell units relative to the centre
+// cell. Keep in sync with `MomentPartial` in src/pmf/backend/gpu/params.rs.
+struct MomentPartial {
+    s0: f32,
+    su: f32,
+    sv: f32,
+    suu: f32,
+    suv: f32,
+    svv: f32,
+    border: f32,
+    pmax: f32,
+    imax: u32,
+}
+
+fn moment_zero() -> MomentPartial {
+    return MomentPartial(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, NONE);
+}
+
+// Sums add; the argmax keeps the larger value, the smaller flat index on ties.
+fn moment_merge(a: MomentPartial, b: MomentPartial) -> MomentPartial {
+    var r = a;
+    r.s0 = a.s0 + b.s0;
+    r.su = a.su + b.su;
+    r.sv = a.sv + b.sv;
+    r.suu = a.suu + b.suu;
+    r.suv = a.suv + b.suv;
+    r.svv = a.svv + b.svv;
+    r.border = a.border + b.border;
+    if (b.pmax > a.pmax || (b.pmax == a.pmax && b.imax < a.imax)) {
+        r.pmax = b.pmax;
+        r.imax = b.imax;
+    }
+    return r;
+}
+
+// Signed offset of index `i` from the centre index `h`, as f32 (exact below 2^24).
+fn offset_of(i: u32, h: u32) -> f32 {
+    return f32(i32(i) - i32(h));
+}

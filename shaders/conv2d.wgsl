@@ -1,0 +1,57 @@
+// conv2d: direct 2-D convolution with zero padding for correlated diffusion kernels,
+// dst(i, j) = Σ_{dj=−ry..ry} Σ_{di=−rx..rx} k(di, dj) · src(i − di, j − dj), taps
+// row-major (2ry+1) × (2rx+1) at taps[tap_offset ..], centre (rx, ry). Each tile is
+// CONV2D_TILE² outputs; its (TILE + 2rx) × (TILE + 2ry) inputs (≤ CONV2D_SHARED values)
+// are staged in workgroup memory. CPU port: reference::conv2d.
+
+@group(0) @binding(0) var<uniform> P: ConvParams;
+@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(3) var<storage, read> taps: array<f32>;
+
+var<workgroup> tile: array<f32, CONV2D_SHARED>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let lx = lid % CONV2D_TILE;
+    let ly = lid / CONV2D_TILE;
+    let tw = CONV2D_TILE + 2u * P.rx;
+    let th = CONV2D_TILE + 2u * P.ry;
+    let kw = 2u * P.rx + 1u;
+    let tiles_x = (P.nx + CONV2D_TILE - 1u) / CONV2D_TILE;
+    let tiles_y = (P.ny + CONV2D_TILE - 1u) / CONV2D_TILE;
+    let ntiles = tiles_x * tiles_y;
+    for (var t = wid.x; t < ntiles; t += nwg.x) {
+        let x0 = (t % tiles_x) * CONV2D_TILE;
+        let y0 = (t / tiles_x) * CONV2D_TILE;
+        for (var s = lid; s < tw * th; s += WG) {
+            let x = i32(x0 + s % tw) - i32(P.rx);
+            let y = i32(y0 + s / tw) - i32(P.ry);
+            var v = 0.0;
+            if (x >= 0 && x < i32(P.nx) && y >= 0 && y < i32(P.ny)) {
+                v = src[u32(y) * P.nx + u32(x)];
+            }
+            tile[s] = v;
+        }
+        workgroupBarrier();
+        let x = x0 + lx;
+        let y = y0 + ly;
+        if (x < P.nx && y < P.ny) {
+            var acc = 0.0;
+            for (var a = 0u; a <= 2u * P.ry; a++) {
+                // Kernel row a is dj = a − ry; the source row is y − dj, tile row ly + 2ry − a.
+                let trow = (ly + 2u * P.ry - a) * tw;
+                let krow = P.tap_offset + a * kw;
+                for (var b = 0u; b <= 2u * P.rx; b++) {
+                    acc += taps[krow + b] * tile[trow + lx + 2u * P.rx - b];
+                }
+            }
+            dst[y * P.nx + x] = acc;
+        }
+        workgroupBarrier();
+    }
+}

@@ -1,0 +1,45 @@
+// conv_x: the separable diffusion's pass along grid x with zero padding,
+// dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i + d, j), R = rx ≤ MAX_SEP_RADIUS, taps at
+// taps[tap_offset ..]. Each tile is WG outputs of one row; its WG + 2R inputs are
+// staged in workgroup memory. CPU port: reference::conv_x.
+
+@group(0) @binding(0) var<uniform> P: ConvParams;
+@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(3) var<storage, read> taps: array<f32>;
+
+var<workgroup> tile: array<f32, WG + 2u * MAX_SEP_RADIUS>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let r = P.rx;
+    let tiles_per_row = (P.nx + WG - 1u) / WG;
+    let ntiles = tiles_per_row * P.ny;
+    for (var t = wid.x; t < ntiles; t += nwg.x) {
+        let j = t / tiles_per_row;
+        let x0 = (t % tiles_per_row) * WG;
+        let row = j * P.nx;
+        for (var s = lid; s < WG + 2u * r; s += WG) {
+            let x = i32(x0 + s) - i32(r);
+            var v = 0.0;
+            if (x >= 0 && x < i32(P.nx)) {
+                v = src[row + u32(x)];
+            }
+            tile[s] = v;
+        }
+        workgroupBarrier();
+        let i = x0 + lid;
+        if (i < P.nx) {
+            var acc = 0.0;
+            for (var d = 0u; d <= 2u * r; d++) {
+                acc += taps[P.tap_offset + d] * tile[lid + d];
+            }
+            dst[row + i] = acc;
+        }
+        workgroupBarrier();
+    }
+}

@@ -1,0 +1,95 @@
+// loglik: per-cell log-likelihood ℓ_k = −½ (y − h(x_k))² / σ² of one terrain-height
+// measurement, h the bilinear DEM height; NO_LL outside the DEM or next to a void.
+// Writes ℓ to `ll` and, per workgroup, (max ℓ, max ℓ + ln p) over the cells with mass
+// (p > 0) to `partials` (NO_LL where none). CPU port: reference::loglik.
+
+@group(0) @binding(0) var<uniform> P: LoglikParams;
+@group(0) @binding(1) var<storage, read> dem: array<f32>;
+@group(0) @binding(2) var<storage, read> density: array<f32>;
+@group(0) @binding(3) var<storage, read_write> ll: array<f32>;
+@group(0) @binding(4) var<storage, read_write> partials: array<vec2<f32>>;
+
+var<workgroup> red: array<vec2<f32>, WG>;
+
+// Bilinear DEM height (relative to the reference height) at cell (i, j), or NO_LL.
+// Same semantics as Dem::bilinear: valid on [0, cols−1] × [0, rows−1] only.
+fn cell_loglik(i: u32, j: u32) -> f32 {
+    let di = offset_of(i, P.hx);
+    let dj = offset_of(j, P.hy);
+    let fc_all = P.frac_col + di * P.ci + dj * P.cj;
+    let fr_all = P.frac_row + di * P.ri + dj * P.rj;
+    if (abs(fc_all) > 1.0e9 || abs(fr_all) > 1.0e9) {
+        return NO_LL;
+    }
+    let fcf = floor(fc_all);
+    let frf = floor(fr_all);
+    var c0 = P.base_col + i32(fcf);
+    var r0 = P.base_row + i32(frf);
+    var fc = fc_all - fcf;
+    var fr = fr_all - frf;
+    let cmax = i32(P.dem_cols) - 1;
+    let rmax = i32(P.dem_rows) - 1;
+    if (c0 < 0 || r0 < 0 || c0 > cmax || r0 > rmax) {
+        return NO_LL;
+    }
+    if (c0 == cmax) {
+        if (fc > 0.0) {
+            return NO_LL;
+        }
+        c0 = cmax - 1;
+        fc = 1.0;
+    }
+    if (r0 == rmax) {
+        if (fr > 0.0) {
+            return NO_LL;
+        }
+        r0 = rmax - 1;
+        fr = 1.0;
+    }
+    let k00 = u32(r0) * P.dem_cols + u32(c0);
+    let h00 = dem[k00];
+    let h01 = dem[k00 + 1u];
+    let h10 = dem[k00 + P.dem_cols];
+    let h11 = dem[k00 + P.dem_cols + 1u];
+    if (min(min(h00, h01), min(h10, h11)) < VOID_TEST) {
+        return NO_LL;
+    }
+    let top = h00 + (h01 - h00) * fc;
+    let bot = h10 + (h11 - h10) * fc;
+    let h = top + (bot - top) * fr;
+    let r = P.y - h;
+    return max(-(r * r) * P.inv_2s2, LL_FLOOR);
+}
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let n = P.nx * P.ny;
+    let stride = nwg.x * WG;
+    var best = vec2<f32>(NO_LL, NO_LL);
+    for (var k = wid.x * WG + lid; k < n; k += stride) {
+        let i = k % P.nx;
+        let j = k / P.nx;
+        let l = cell_loglik(i, j);
+        ll[k] = l;
+        let p = density[k];
+        if (p > 0.0 && l > NO_LL) {
+            best.x = max(best.x, l);
+            best.y = max(best.y, l + log(p));
+        }
+    }
+    red[lid] = best;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red[lid] = max(red[lid], red[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        partials[wid.x] = red[0];
+    }
+}

@@ -1,0 +1,54 @@
+// moments: first pass of the moment reduction. Per workgroup: Σp, Σp·u, Σp·v, Σp·u²,
+// Σp·u·v, Σp·v² with (u, v) = (i − hx, j − hy) in cells from the centre cell, the mass
+// in the outer `border` rings, and the largest p with its flat index (smallest index
+// on ties). CPU port: reference::moments.
+
+@group(0) @binding(0) var<uniform> P: MomentParams;
+@group(0) @binding(1) var<storage, read> density: array<f32>;
+@group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;
+
+var<workgroup> red: array<MomentPartial, WG>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let n = P.nx * P.ny;
+    let stride = nwg.x * WG;
+    var a = moment_zero();
+    for (var k = wid.x * WG + lid; k < n; k += stride) {
+        let i = k % P.nx;
+        let j = k / P.nx;
+        let p = density[k];
+        let u = offset_of(i, P.hx);
+        let v = offset_of(j, P.hy);
+        let pu = p * u;
+        let pv = p * v;
+        a.s0 += p;
+        a.su += pu;
+        a.sv += pv;
+        a.suu += pu * u;
+        a.suv += pu * v;
+        a.svv += pv * v;
+        if (i < P.border || i + P.border >= P.nx || j < P.border || j + P.border >= P.ny) {
+            a.border += p;
+        }
+        if (p > a.pmax) {
+            a.pmax = p;
+            a.imax = k;
+        }
+    }
+    red[lid] = a;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red[lid] = moment_merge(red[lid], red[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        partials[wid.x] = red[0];
+    }
+}

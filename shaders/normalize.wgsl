@@ -1,0 +1,29 @@
+// normalize: data_k ← data_k · (1 / S), S = scalars[sum_index], in place; writes
+// nothing unless min_sum < S < 3e38 and (guard_index == NONE or
+// scalars[guard_index] > NO_LL), so a collapsed update or an empty grid leaves the
+// buffer as it was. CPU port: reference::normalize.
+
+@group(0) @binding(0) var<uniform> P: NormParams;
+@group(0) @binding(1) var<storage, read_write> data: array<f32>;
+@group(0) @binding(2) var<storage, read> scalars: array<f32>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let s = scalars[P.sum_index];
+    var ok = s > P.min_sum && s < 3.0e38;
+    if (P.guard_index != NONE) {
+        ok = ok && scalars[P.guard_index] > NO_LL;
+    }
+    if (!ok) {
+        return;
+    }
+    let inv = 1.0 / s;
+    let stride = nwg.x * WG;
+    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
+        data[k] = data[k] * inv;
+    }
+}

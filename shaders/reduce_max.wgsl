@@ -1,0 +1,29 @@
+// reduce_max: second pass of the (max ℓ, max ℓ + ln p) reduction. One workgroup folds
+// the first pass's partials into scalars[out_index] and scalars[out_index + 1].
+// CPU port: reference::reduce_max.
+
+@group(0) @binding(0) var<uniform> P: ReduceParams;
+@group(0) @binding(1) var<storage, read> partials: array<vec2<f32>>;
+@group(0) @binding(2) var<storage, read_write> scalars: array<f32>;
+
+var<workgroup> red: array<vec2<f32>, WG>;
+
+@compute @workgroup_size(WG)
+fn main(@builtin(local_invocation_index) lid: u32) {
+    var best = vec2<f32>(NO_LL, NO_LL);
+    for (var k = lid; k < P.n_partials; k += WG) {
+        best = max(best, partials[k]);
+    }
+    red[lid] = best;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red[lid] = max(red[lid], red[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        scalars[P.out_index] = red[0].x;
+        scalars[P.out_index + 1u] = red[0].y;
+    }
+}

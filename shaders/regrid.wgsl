@@ -1,0 +1,48 @@
+// regrid: bilinear resampling of the old density onto a new grid, zero outside the old
+// grid, negatives clamped to 0 (no renormalisation here). New cell (i, j) reads the old
+// fractional cell (fi, fj) = base + frac + di·(ai, bi) + dj·(aj, bj), di = i − hx,
+// dj = j − hy. CPU port: reference::regrid.
+
+@group(0) @binding(0) var<uniform> P: RegridParams;
+@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+
+fn at(i: i32, j: i32) -> f32 {
+    if (i < 0 || j < 0 || i >= i32(P.old_nx) || j >= i32(P.old_ny)) {
+        return 0.0;
+    }
+    return src[u32(j) * P.old_nx + u32(i)];
+}
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let n = P.nx * P.ny;
+    let stride = nwg.x * WG;
+    for (var k = wid.x * WG + lid; k < n; k += stride) {
+        let di = offset_of(k % P.nx, P.hx);
+        let dj = offset_of(k / P.nx, P.hy);
+        let fi = P.frac_i + di * P.ai + dj * P.aj;
+        let fj = P.frac_j + di * P.bi + dj * P.bj;
+        var v = 0.0;
+        if (abs(fi) < 1.0e9 && abs(fj) < 1.0e9) {
+            let fif = floor(fi);
+            let fjf = floor(fj);
+            let i0 = P.base_i + i32(fif);
+            let j0 = P.base_j + i32(fjf);
+            if (i0 >= -1 && j0 >= -1 && i0 < i32(P.old_nx) && j0 < i32(P.old_ny)) {
+                let a = fi - fif;
+                let b = fj - fjf;
+                v = (1.0 - a) * (1.0 - b) * at(i0, j0)
+                    + a * (1.0 - b) * at(i0 + 1, j0)
+                    + (1.0 - a) * b * at(i0, j0 + 1)
+                    + a * b * at(i0 + 1, j0 + 1);
+                v = max(v, 0.0);
+            }
+        }
+        dst[k] = v;
+    }
+}

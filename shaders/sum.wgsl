@@ -1,0 +1,32 @@
+// sum: first pass of a sum reduction; one partial sum of `src` per workgroup.
+// CPU port: reference::sum.
+
+@group(0) @binding(0) var<uniform> P: SumParams;
+@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(2) var<storage, read_write> partials: array<f32>;
+
+var<workgroup> red: array<f32, WG>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let stride = nwg.x * WG;
+    var acc = 0.0;
+    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
+        acc += src[k];
+    }
+    red[lid] = acc;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red[lid] = red[lid] + red[lid + s];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        partials[wid.x] = red[0];
+    }
+}

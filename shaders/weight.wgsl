@@ -1,0 +1,48 @@
+// weight: the unnormalised posterior of the update, in place over the log-likelihoods:
+// mode 0: w_k = p_k · exp(ℓ_k − m), mode 1: w_k = exp(ℓ_k + ln p_k − m), with
+// m = scalars[shift_index]; w_k = 0 where p_k = 0 or ℓ_k = NO_LL. Writes one partial
+// sum of w per workgroup. CPU port: reference::weight.
+
+@group(0) @binding(0) var<uniform> P: WeightParams;
+@group(0) @binding(1) var<storage, read> density: array<f32>;
+@group(0) @binding(2) var<storage, read_write> w: array<f32>;
+@group(0) @binding(3) var<storage, read> scalars: array<f32>;
+@group(0) @binding(4) var<storage, read_write> partials: array<f32>;
+
+var<workgroup> red: array<f32, WG>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let shift = scalars[P.shift_index];
+    let stride = nwg.x * WG;
+    var acc = 0.0;
+    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
+        let l = w[k];
+        let p = density[k];
+        var v = 0.0;
+        if (p > 0.0 && l > NO_LL) {
+            if (P.mode == 0u) {
+                v = p * exp(l - shift);
+            } else {
+                v = exp(l + log(p) - shift);
+            }
+        }
+        w[k] = v;
+        acc += v;
+    }
+    red[lid] = acc;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red[lid] = red[lid] + red[lid + s];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        partials[wid.x] = red[0];
+    }
+}

@@ -1,0 +1,663 @@
+//! Adapters, the shared device, the pipelines, and the wgpu [`Engine`].
+//!
+//! One `wgpu::Instance` per process (created from the environment, so
+//! `WGPU_BACKEND=vulkan` and friends apply), its adapters enumerated once, and at most
+//! one device per adapter, shared by every backend in the process through a
+//! `OnceLock` (tests create backends freely; they never create devices in a loop).
+//! Pipelines are built once per device, labelled `vtrn.<shader>`, inside error scopes,
+//! so an invalid shader is a typed [`Error::Gpu`] rather than a panic. Every
+//! submission runs inside a validation error scope too.
+
+use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::params::{MomentPartial, N_SCALARS, WG};
+use super::shaders::{BindingKind, Shader};
+use super::TARGET_GROUPS;
+use crate::error::{Error, Result};
+use serde::Serialize;
+use std::borrow::Cow;
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// One adapter as `vtrn devices` lists it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct AdapterReport {
+    /// Adapter name, e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`.
+    pub name: String,
+    /// Graphics API backend, e.g. `vulkan`.
+    pub backend: String,
+    /// `discrete_gpu`, `integrated_gpu`, `virtual_gpu`, `cpu` or `other`.
+    pub device_type: String,
+    /// Driver name and version information.
+    pub driver: String,
+    pub driver_info: String,
+    /// Largest storage-buffer binding (bytes): bounds the grid (÷ 4 cells) and the DEM.
+    pub max_storage_buffer_binding_size: u64,
+    /// Largest buffer (bytes).
+    pub max_buffer_size: u64,
+    /// Largest workgroup count per dispatch dimension.
+    pub max_compute_workgroups_per_dimension: u32,
+    /// Largest workgroup (invocations); vtrn needs 256.
+    pub max_compute_invocations_per_workgroup: u32,
+    /// Workgroup memory (bytes); vtrn needs 16 384.
+    pub max_compute_workgroup_storage_size: u32,
+}
+
+fn device_type_name(t: wgpu::DeviceType) -> &'static str {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => "discrete_gpu",
+        wgpu::DeviceType::IntegratedGpu => "integrated_gpu",
+        wgpu::DeviceType::VirtualGpu => "virtual_gpu",
+        wgpu::DeviceType::Cpu => "cpu",
+        wgpu::DeviceType::Other => "other",
+    }
+}
+
+fn report(a: &wgpu::Adapter) -> AdapterReport {
+    let i = a.get_info();
+    let l = a.limits();
+    AdapterReport {
+        name: i.name,
+        backend: i.backend.to_str().to_string(),
+        device_type: device_type_name(i.device_type).to_string(),
+        driver: i.driver,
+        driver_info: i.driver_info,
+        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
+        max_buffer_size: l.max_buffer_size,
+        max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+        max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+        max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
+    }
+}
+
+/// Preference order: discrete, integrated, virtual, CPU (lavapipe), other; native APIs
+/// before GL.
+fn rank(a: &wgpu::Adapter) -> (u8, u8) {
+    let i = a.get_info();
+    let t = match i.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    };
+    let b = u8::from(i.backend == wgpu::Backend::Gl);
+    (t, b)
+}
+
+struct Registry {
+    adapters: Vec<wgpu::Adapter>,
+    devices: Mutex<Vec<Option<Arc<GpuContext>>>>,
+}
+
+static REGISTRY: OnceLock<Registry> = OnceLock::new();
+
+fn registry() -> &'static Registry {
+    REGISTRY.get_or_init(|| {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle().with_env());
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        adapters.sort_by_key(rank);
+        let n = adapters.len();
+        Registry {
+            adapters,
+            devices: Mutex::new(vec![None; n]),
+        }
+    })
+}
+
+/// The adapters of this process's instance, best first (see [`GpuContext::shared`]).
+pub fn adapters() -> Vec<AdapterReport> {
+    registry().adapters.iter().map(report).collect()
+}
+
+/// Minimum limits the shaders need.
+const NEED_INVOCATIONS: u32 = WG;
+const NEED_WORKGROUP_STORAGE: u32 = 16 * 1024;
+
+/// A device with its queue and pipelines (one per adapter per process).
+pub struct GpuContext {
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    layouts: Vec<wgpu::BindGroupLayout>,
+    pipelines: Vec<wgpu::ComputePipeline>,
+    uncaptured: Arc<Mutex<Vec<String>>>,
+}
+
+impl std::fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.info.name)
+            .field("backend", &self.info.backend)
+            .finish()
+    }
+}
+
+impl GpuContext {
+    /// The shared context of the adapter whose name contains `adapter`
+    /// (case-insensitive; `None`: `WGPU_ADAPTER_NAME` if set, else the best adapter,
+    /// lavapipe included). Created on first use and then reused by the whole process.
+    ///
+    /// Errors ([`Error::Gpu`]): no adapter at all; no adapter matching the name (the
+    /// message lists the adapters); an adapter below the limits the shaders need
+    /// (256 invocations and 16 KiB of workgroup memory); device or pipeline creation
+    /// failed.
+    pub fn shared(adapter: Option<&str>) -> Result<Arc<GpuContext>> {
+        let reg = registry();
+        if reg.adapters.is_empty() {
+            return Err(Error::Gpu(format!(
+                "no GPU adapter found (WGPU_BACKEND={}); install a Vulkan driver (e.g. Mesa's lavapipe: mesa-vulkan-drivers) or use --backend cpu",
+                std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "unset".into())
+            )));
+        }
+        let env_name = std::env::var("WGPU_ADAPTER_NAME").ok();
+        let wanted = adapter.or(env_name.as_deref()).filter(|s| !s.is_empty());
+        let idx = match wanted {
+            None => 0,
+            Some(w) => {
+                let wl = w.to_lowercase();
+                reg.adapters
+                    .iter()
+                    .position(|a| a.get_info().name.to_lowercase().contains(&wl))
+                    .ok_or_else(|| {
+                        let list: Vec<String> = reg
+                            .adapters
+                            .iter()
+                            .map(|a| {
+                                let i = a.get_info();
+                                format!("`{}` ({})", i.name, i.backend.to_str())
+                            })
+                            .collect();
+                        Error::Gpu(format!(
+                            "no GPU adapter matches `{w}`; available: {}",
+                            list.join(", ")
+                        ))
+                    })?
+            }
+        };
+        let mut devices = reg
+            .devices
+            .lock()
+            .map_err(|_| Error::Gpu("the device registry was poisoned by a panic".into()))?;
+        if let Some(c) = &devices[idx] {
+            return Ok(c.clone());
+        }
+        let ctx = Arc::new(GpuContext::create(&reg.adapters[idx])?);
+        devices[idx] = Some(ctx.clone());
+        Ok(ctx)
+    }
+
+    fn create(adapter: &wgpu::Adapter) -> Result<GpuContext> {
+        let info = adapter.get_info();
+        let al = adapter.limits();
+        let name = &info.name;
+        if al.max_compute_invocations_per_workgroup < NEED_INVOCATIONS
+            || al.max_compute_workgroup_size_x < NEED_INVOCATIONS
+        {
+            return Err(Error::Gpu(format!(
+                "adapter `{name}` allows {} invocations per workgroup (x size {}); vtrn's shaders need {NEED_INVOCATIONS}",
+                al.max_compute_invocations_per_workgroup, al.max_compute_workgroup_size_x
+            )));
+        }
+        if al.max_compute_workgroup_storage_size < NEED_WORKGROUP_STORAGE {
+            return Err(Error::Gpu(format!(
+                "adapter `{name}` has {} bytes of workgroup memory (max_compute_workgroup_storage_size); vtrn's shaders need {NEED_WORKGROUP_STORAGE}",
+                al.max_compute_workgroup_storage_size
+            )));
+        }
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("vtrn"),
+            required_features: wgpu::Features::empty(),
+            required_limits: al.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| Error::Gpu(format!("adapter `{name}`: cannot create a device: {e}")))?;
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        {
+            let sink = uncaptured.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut v) = sink.lock() {
+                    v.push(e.to_string());
+                }
+            }));
+        }
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut layouts = Vec::new();
+        let mut pipelines = Vec::new();
+        for sh in Shader::ALL {
+            let label = sh.label();
+            let entries: Vec<wgpu::BindGroupLayoutEntry> = sh
+                .bindings()
+                .iter()
+                .enumerate()
+                .map(|(b, kind)| wgpu::BindGroupLayoutEntry {
+                    binding: b as u32,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: match kind {
+                            BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                            BindingKind::Read => {
+                                wgpu::BufferBindingType::Storage { read_only: true }
+                            }
+                            BindingKind::ReadWrite => {
+                                wgpu::BufferBindingType::Storage { read_only: false }
+                            }
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                })
+                .collect();
+            let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(&label),
+                entries: &entries,
+            });
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(&label),
+                source: wgpu::ShaderSource::Wgsl(Cow::Borrowed(sh.source())),
+            });
+            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(&label),
+                bind_group_layouts: &[Some(&bgl)],
+                immediate_size: 0,
+            });
+            let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&label),
+                layout: Some(&layout),
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+            layouts.push(bgl);
+            pipelines.push(pipeline);
+        }
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu(format!(
+                "adapter `{name}`: building the vtrn pipelines failed: {e}"
+            )));
+        }
+        Ok(GpuContext {
+            info,
+            limits: device.limits(),
+            device,
+            queue,
+            layouts,
+            pipelines,
+            uncaptured,
+        })
+    }
+
+    /// The adapter's name.
+    pub fn adapter_name(&self) -> &str {
+        &self.info.name
+    }
+
+    /// The adapter as `vtrn devices` reports it (with the device's limits).
+    pub fn report(&self) -> AdapterReport {
+        let l = &self.limits;
+        AdapterReport {
+            name: self.info.name.clone(),
+            backend: self.info.backend.to_str().to_string(),
+            device_type: device_type_name(self.info.device_type).to_string(),
+            driver: self.info.driver.clone(),
+            driver_info: self.info.driver_info.clone(),
+            max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
+            max_buffer_size: l.max_buffer_size,
+            max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+            max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+            max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
+        }
+    }
+
+    /// The engine limits of this device.
+    pub fn engine_limits(&self) -> EngineLimits {
+        EngineLimits {
+            max_storage_binding_bytes: self
+                .limits
+                .max_storage_buffer_binding_size
+                .min(self.limits.max_buffer_size),
+            max_groups: self.limits.max_compute_workgroups_per_dimension,
+        }
+    }
+
+    /// Fails with the first error no scope captured, if any.
+    fn check_uncaptured(&self) -> Result<()> {
+        let mut v = self
+            .uncaptured
+            .lock()
+            .map_err(|_| Error::Gpu("error sink poisoned".into()))?;
+        if let Some(e) = v.drain(..).next() {
+            return Err(Error::Gpu(format!("uncaptured wgpu error: {e}")));
+        }
+        Ok(())
+    }
+
+    /// Runs `f` inside out-of-memory and validation error scopes.
+    fn scoped<T>(&self, what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let r = f();
+        let ve = pollster::block_on(val.pop());
+        let oe = pollster::block_on(oom.pop());
+        if let Some(e) = ve {
+            return Err(Error::Gpu(format!("{what}: {e}")));
+        }
+        if let Some(e) = oe {
+            return Err(Error::Gpu(format!("{what}: out of GPU memory: {e}")));
+        }
+        self.check_uncaptured()?;
+        r
+    }
+
+    fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.max(16).next_multiple_of(4),
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_DST
+                | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// Maps `staging` (already filled by a finished submission) and copies `bytes`.
+    fn read_staging(
+        &self,
+        staging: &wgpu::Buffer,
+        bytes: u64,
+        idx: wgpu::SubmissionIndex,
+    ) -> Result<Vec<u8>> {
+        let slice = staging.slice(0..bytes);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(idx),
+                timeout: None,
+            })
+            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("the buffer map callback never ran".into()))?
+            .map_err(|e| Error::Gpu(format!("mapping a read-back buffer: {e}")))?;
+        let out = {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?;
+            view.to_vec()
+        };
+        staging.unmap();
+        Ok(out)
+    }
+}
+
+/// Bytes read back per [`Engine::run`]: the scalars then the moments.
+const SCALAR_BYTES: u64 = (N_SCALARS * 4) as u64;
+const MOMENT_BYTES: u64 = std::mem::size_of::<MomentPartial>() as u64;
+
+/// The wgpu [`Engine`]: buffers on one [`GpuContext`], reused across steps.
+pub struct WgpuEngine {
+    ctx: Arc<GpuContext>,
+    slots: [(wgpu::Buffer, usize); 2],
+    dem: wgpu::Buffer,
+    taps: (wgpu::Buffer, usize),
+    partials: wgpu::Buffer,
+    scalars: wgpu::Buffer,
+    moments: wgpu::Buffer,
+    uniforms: (wgpu::Buffer, usize),
+    uniform_stride: u64,
+    staging: wgpu::Buffer,
+}
+
+impl WgpuEngine {
+    /// Small initial buffers on `ctx`; they grow on demand.
+    pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
+        let c = ctx.clone();
+        c.scoped("allocating the vtrn buffers", move || {
+            let align = ctx.limits.min_uniform_buffer_offset_alignment.max(64) as u64;
+            let groups = TARGET_GROUPS.min(ctx.limits.max_compute_workgroups_per_dimension);
+            let e = WgpuEngine {
+                slots: [
+                    (ctx.storage("vtrn.density_a", 64), 16),
+                    (ctx.storage("vtrn.density_b", 64), 16),
+                ],
+                dem: ctx.storage("vtrn.dem", 16),
+                taps: (ctx.storage("vtrn.taps", 1024), 256),
+                partials: ctx.storage("vtrn.partials", groups as u64 * MOMENT_BYTES),
+                scalars: ctx.storage("vtrn.scalars", SCALAR_BYTES),
+                moments: ctx.storage("vtrn.moments", MOMENT_BYTES),
+                uniforms: (uniform_buffer(&ctx, 16 * align), 16),
+                uniform_stride: align,
+                staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("vtrn.readback"),
+                    size: (SCALAR_BYTES + MOMENT_BYTES).next_multiple_of(16),
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }),
+                ctx,
+            };
+            Ok(e)
+        })
+    }
+
+    /// The context this engine runs on.
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    fn buffer(&self, r: Res) -> &wgpu::Buffer {
+        match r {
+            Res::Slot(s) => &self.slots[s.index()].0,
+            Res::Dem => &self.dem,
+            Res::Partials => &self.partials,
+            Res::Scalars => &self.scalars,
+            Res::Moments => &self.moments,
+            Res::Taps => &self.taps.0,
+        }
+    }
+}
+
+fn uniform_buffer(ctx: &GpuContext, bytes: u64) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("vtrn.uniforms"),
+        size: bytes,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+impl Engine for WgpuEngine {
+    fn name(&self) -> String {
+        format!(
+            "gpu (f32, {} via {})",
+            self.ctx.info.name,
+            self.ctx.info.backend.to_str()
+        )
+    }
+
+    fn limits(&self) -> EngineLimits {
+        self.ctx.engine_limits()
+    }
+
+    fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
+        if self.slots[slot.index()].1 >= cells {
+            return Ok(());
+        }
+        let l = self.limits();
+        if cells as u64 > l.max_values() {
+            return Err(Error::Gpu(format!(
+                "{cells} f32 values exceed the adapter's storage-binding limit of {} bytes",
+                l.max_storage_binding_bytes
+            )));
+        }
+        let ctx = self.ctx.clone();
+        let label = format!("vtrn.density_{}", ["a", "b"][slot.index()]);
+        let buf = ctx.scoped("allocating the density", || {
+            Ok(ctx.storage(&label, cells as u64 * 4))
+        })?;
+        self.slots[slot.index()] = (buf, cells);
+        Ok(())
+    }
+
+    fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
+        let (buf, cap) = &self.slots[slot.index()];
+        if data.len() > *cap {
+            return Err(Error::Gpu(format!(
+                "slot {slot:?} holds {cap} values, {} written",
+                data.len()
+            )));
+        }
+        self.ctx
+            .queue
+            .write_buffer(buf, 0, bytemuck::cast_slice(data));
+        Ok(())
+    }
+
+    fn write_dem(&mut self, posts: &[f32]) -> Result<()> {
+        let l = self.limits();
+        if posts.len() as u64 > l.max_values() {
+            return Err(Error::Gpu(format!(
+                "{} DEM posts exceed the adapter's storage-binding limit of {} bytes",
+                posts.len(),
+                l.max_storage_binding_bytes
+            )));
+        }
+        let ctx = self.ctx.clone();
+        self.dem = ctx.scoped("uploading the DEM", || {
+            let b = ctx.storage("vtrn.dem", posts.len() as u64 * 4);
+            ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(posts));
+            Ok(b)
+        })?;
+        Ok(())
+    }
+
+    fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
+        if taps.len() > self.taps.1 {
+            let ctx = self.ctx.clone();
+            let n = taps.len().next_power_of_two();
+            let b = ctx.scoped("allocating the taps", || {
+                Ok(ctx.storage("vtrn.taps", n as u64 * 4))
+            })?;
+            self.taps = (b, n);
+        }
+        self.ctx
+            .queue
+            .write_buffer(&self.taps.0, 0, bytemuck::cast_slice(taps));
+        Ok(())
+    }
+
+    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+        let src = self.buffer(res);
+        let bytes = (n as u64 * 4).max(4);
+        if bytes > src.size() {
+            return Err(Error::Gpu(format!(
+                "{res:?} holds {} bytes, {bytes} requested",
+                src.size()
+            )));
+        }
+        let ctx = self.ctx.clone();
+        let out = ctx.scoped("reading a buffer back", || {
+            let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("vtrn.readback_large"),
+                size: bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut enc = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("vtrn.read"),
+                });
+            enc.copy_buffer_to_buffer(src, 0, &staging, 0, bytes);
+            let idx = ctx.queue.submit(Some(enc.finish()));
+            ctx.read_staging(&staging, bytes, idx)
+        })?;
+        Ok(bytemuck::cast_slice::<u8, u32>(&out)[..n].to_vec())
+    }
+
+    fn run(&mut self, ops: &[Op]) -> Result<Readback> {
+        let max_groups = self.limits().max_groups;
+        if let Some(op) = ops
+            .iter()
+            .find(|o| o.groups() == 0 || o.groups() > max_groups)
+        {
+            return Err(Error::Gpu(format!(
+                "{} workgroups for {} (the adapter allows 1..={max_groups})",
+                op.groups(),
+                op.shader().label()
+            )));
+        }
+        let stride = self.uniform_stride;
+        if ops.len() > self.uniforms.1 {
+            let n = ops.len().next_power_of_two();
+            let ctx = self.ctx.clone();
+            let b = ctx.scoped("allocating uniforms", || {
+                Ok(uniform_buffer(&ctx, n as u64 * stride))
+            })?;
+            self.uniforms = (b, n);
+        }
+        let ctx = self.ctx.clone();
+        let bytes = ctx.scoped("running the vtrn shaders", || {
+            let mut arena = vec![0u8; ops.len() * stride as usize];
+            for (i, op) in ops.iter().enumerate() {
+                let p = op.params_bytes();
+                let at = i * stride as usize;
+                arena[at..at + p.len()].copy_from_slice(p);
+            }
+            ctx.queue.write_buffer(&self.uniforms.0, 0, &arena);
+            let groups: Vec<wgpu::BindGroup> = ops
+                .iter()
+                .enumerate()
+                .map(|(i, op)| {
+                    let sh = op.shader();
+                    let mut entries = vec![wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                            buffer: &self.uniforms.0,
+                            offset: i as u64 * stride,
+                            size: wgpu::BufferSize::new(op.params_bytes().len() as u64),
+                        }),
+                    }];
+                    for (b, r) in op.resources().into_iter().enumerate() {
+                        entries.push(wgpu::BindGroupEntry {
+                            binding: b as u32 + 1,
+                            resource: self.buffer(r).as_entire_binding(),
+                        });
+                    }
+                    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                        label: Some(&sh.label()),
+                        layout: &ctx.layouts[sh.index()],
+                        entries: &entries,
+                    })
+                })
+                .collect();
+            let mut enc = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("vtrn.stage"),
+                });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("vtrn.stage"),
+                    timestamp_writes: None,
+                });
+                for (op, bg) in ops.iter().zip(&groups) {
+                    pass.set_pipeline(&ctx.pipelines[op.shader().index()]);
+                    pass.set_bind_group(0, bg, &[]);
+                    pass.dispatch_workgroups(op.groups(), 1, 1);
+                }
+            }
+            enc.copy_buffer_to_buffer(&self.scalars, 0, &self.staging, 0, SCALAR_BYTES);
+            enc.copy_buffer_to_buffer(&self.moments, 0, &self.staging, SCALAR_BYTES, MOMENT_BYTES);
+            let idx = ctx.queue.submit(Some(enc.finish()));
+            ctx.read_staging(&self.staging, SCALAR_BYTES + MOMENT_BYTES, idx)
+        })?;
+        let mut scalars = [0.0f32; N_SCALARS];
+        scalars.copy_from_slice(bytemuck::cast_slice(&bytes[..SCALAR_BYTES as usize]));
+        let moments: MomentPartial = bytemuck::pod_read_unaligned(&bytes[SCALAR_BYTES as usize..]);
+        Ok(Readback { scalars, moments })
+    }
+}

@@ -1,0 +1,218 @@
+//! Rust copies of the shaders' uniform structs and constants (`shaders/common.wgsl`).
+//!
+//! Every struct here is `#[repr(C)]`, made of 4-byte scalars only, and padded to a
+//! multiple of 16 bytes, so its WGSL uniform layout is the plain field order. Each says
+//! which WGSL struct it mirrors: keep the two in sync (the naga test checks the sizes).
+
+use bytemuck::{Pod, Zeroable};
+
+/// Invocations per workgroup of every shader. Keep in sync with `WG` in
+/// `shaders/common.wgsl`.
+pub const WG: u32 = 256;
+/// "No likelihood" (outside the DEM or next to a void). Keep in sync with `NO_LL`.
+pub const NO_LL: f32 = -3.0e38;
+/// Valid log-likelihoods are clamped to at least this. Keep in sync with `LL_FLOOR`.
+pub const LL_FLOOR: f32 = -1.0e37;
+/// Sentinel of a void DEM post after upload. Any post below [`VOID_TEST`] is a void.
+pub const VOID_POST: f32 = -1.0e30;
+/// Keep in sync with `VOID_TEST`.
+pub const VOID_TEST: f32 = -1.0e29;
+/// "No index". Keep in sync with `NONE`.
+pub const NONE: u32 = u32::MAX;
+/// Largest half-width of the separable passes (taps per side). Keep in sync with
+/// `MAX_SEP_RADIUS`.
+pub const MAX_SEP_RADIUS: usize = 64;
+/// Columns × rows of one `conv_y` output tile. Keep in sync with `CONV_Y_COLS/ROWS`.
+pub const CONV_Y_COLS: u32 = 16;
+/// See [`CONV_Y_COLS`].
+pub const CONV_Y_ROWS: u32 = 64;
+/// Side of one `conv2d` output tile. Keep in sync with `CONV2D_TILE`.
+pub const CONV2D_TILE: u32 = 16;
+/// Workgroup-memory values of one `conv2d` input tile: `(TILE + 2rx)·(TILE + 2ry)` must
+/// not exceed this (radius 22 for a round kernel). Keep in sync with `CONV2D_SHARED`.
+pub const CONV2D_SHARED: usize = 3600;
+
+/// Indices into the scalars buffer (f32 × [`N_SCALARS`]).
+pub mod slot {
+    /// max ℓ over cells with mass (written with [`MAX_LL_PLUS_LN_P`] by `reduce_max`).
+    pub const MAX_LL: u32 = 0;
+    /// max (ℓ + ln p) over cells with mass.
+    pub const MAX_LL_PLUS_LN_P: u32 = 1;
+    /// Σ w of the update.
+    pub const UPDATE_SUM: u32 = 2;
+    /// Σ p before the prediction's convolution.
+    pub const SUM_BEFORE: u32 = 3;
+    /// Σ p after the prediction's convolution, or of a re-gridded density.
+    pub const SUM_AFTER: u32 = 4;
+}
+/// Length of the scalars buffer.
+pub const N_SCALARS: usize = 8;
+
+/// Mirrors `LoglikParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct LoglikParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub hx: u32,
+    pub hy: u32,
+    pub dem_cols: u32,
+    pub dem_rows: u32,
+    pub base_col: i32,
+    pub base_row: i32,
+    pub frac_col: f32,
+    pub frac_row: f32,
+    pub ci: f32,
+    pub cj: f32,
+    pub ri: f32,
+    pub rj: f32,
+    pub y: f32,
+    pub inv_2s2: f32,
+}
+
+/// Mirrors `WeightParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct WeightParams {
+    pub n: u32,
+    pub mode: u32,
+    pub shift_index: u32,
+    pub _pad: u32,
+}
+
+/// Mirrors `ReduceParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ReduceParams {
+    pub n_partials: u32,
+    pub out_index: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// Mirrors `SumParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct SumParams {
+    pub n: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+}
+
+/// Mirrors `NormParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct NormParams {
+    pub n: u32,
+    pub sum_index: u32,
+    pub guard_index: u32,
+    pub min_sum: f32,
+}
+
+/// Mirrors `MomentParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct MomentParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub hx: u32,
+    pub hy: u32,
+    pub border: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+}
+
+/// Mirrors `ConvParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ConvParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub rx: u32,
+    pub ry: u32,
+    pub tap_offset: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+}
+
+/// Mirrors `RegridParams` in `shaders/common.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct RegridParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub hx: u32,
+    pub hy: u32,
+    pub old_nx: u32,
+    pub old_ny: u32,
+    pub base_i: i32,
+    pub base_j: i32,
+    pub frac_i: f32,
+    pub frac_j: f32,
+    pub ai: f32,
+    pub aj: f32,
+    pub bi: f32,
+    pub bj: f32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// Mirrors `MomentPartial` in `shaders/common.wgsl` (keep in sync): moment sums in
+/// cell units relative to the centre cell, border mass, and the argmax.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct MomentPartial {
+    pub s0: f32,
+    pub su: f32,
+    pub sv: f32,
+    pub suu: f32,
+    pub suv: f32,
+    pub svv: f32,
+    pub border: f32,
+    pub pmax: f32,
+    pub imax: u32,
+}
+
+impl MomentPartial {
+    /// The identity of [`MomentPartial::merge`] (`moment_zero` in WGSL).
+    pub fn zero() -> Self {
+        MomentPartial {
+            s0: 0.0,
+            su: 0.0,
+            sv: 0.0,
+            suu: 0.0,
+            suv: 0.0,
+            svv: 0.0,
+            border: 0.0,
+            pmax: -1.0,
+            imax: NONE,
+        }
+    }
+
+    /// Sums add; the argmax keeps the larger value, the smaller index on ties
+    /// (`moment_merge` in WGSL).
+    pub fn merge(a: Self, b: Self) -> Self {
+        let mut r = a;
+        r.s0 = a.s0 + b.s0;
+        r.su = a.su + b.su;
+        r.sv = a.sv + b.sv;
+        r.suu = a.suu + b.suu;
+        r.suv = a.suv + b.suv;
+        r.svv = a.svv + b.svv;
+        r.border = a.border + b.border;
+        if b.pmax > a.pmax || (b.pmax == a.pmax && b.imax < a.imax) {
+            r.pmax = b.pmax;
+            r.imax = b.imax;
+        }
+        r
+    }
+}
+
+/// `offset_of` in WGSL: signed offset of index `i` from the centre index `h`, as f32.
+#[inline]
+pub fn offset_of(i: u32, h: u32) -> f32 {
+    (i as i32 - h as i32) as f32
+}

@@ -1,0 +1,694 @@
+//! Line-by-line f32 CPU ports of the WGSL shaders, one function per shader file with
+//! the shader's name, and [`ReferenceEngine`], an [`Engine`] that runs them.
+//!
+//! Each port simulates the shader's dispatch exactly: the same grid-stride loop per
+//! invocation, the same per-invocation accumulation order and the same workgroup tree,
+//! in f32. The only differences from a GPU are the last bits of `exp`/`log`, fused
+//! multiply-adds the GPU compiler may form, and denormals a GPU may flush; the per-op
+//! parity tests bound those. Invocations of one workgroup that communicate through
+//! workgroup memory are simulated phase by phase between the barriers.
+
+use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::params::*;
+use crate::error::{Error, Result};
+
+const W: usize = WG as usize;
+
+/// One workgroup's tree over `red` (length WG) with `f`, as in every shader.
+fn tree<T: Copy>(red: &mut [T], f: impl Fn(T, T) -> T) -> T {
+    let mut s = W / 2;
+    while s > 0 {
+        for lid in 0..s {
+            red[lid] = f(red[lid], red[lid + s]);
+        }
+        s >>= 1;
+    }
+    red[0]
+}
+
+fn vmax(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
+    [a[0].max(b[0]), a[1].max(b[1])]
+}
+
+/// `cell_loglik` of `loglik.wgsl`.
+fn cell_loglik(p: &LoglikParams, dem: &[f32], i: u32, j: u32) -> f32 {
+    let di = offset_of(i, p.hx);
+    let dj = offset_of(j, p.hy);
+    let fc_all = p.frac_col + di * p.ci + dj * p.cj;
+    let fr_all = p.frac_row + di * p.ri + dj * p.rj;
+    if fc_all.abs() > 1.0e9 || fr_all.abs() > 1.0e9 {
+        return NO_LL;
+    }
+    let fcf = fc_all.floor();
+    let frf = fr_all.floor();
+    let mut c0 = p.base_col + fcf as i32;
+    let mut r0 = p.base_row + frf as i32;
+    let mut fc = fc_all - fcf;
+    let mut fr = fr_all - frf;
+    let cmax = p.dem_cols as i32 - 1;
+    let rmax = p.dem_rows as i32 - 1;
+    if c0 < 0 || r0 < 0 || c0 > cmax || r0 > rmax {
+        return NO_LL;
+    }
+    if c0 == cmax {
+        if fc > 0.0 {
+            return NO_LL;
+        }
+        c0 = cmax - 1;
+        fc = 1.0;
+    }
+    if r0 == rmax {
+        if fr > 0.0 {
+            return NO_LL;
+        }
+        r0 = rmax - 1;
+        fr = 1.0;
+    }
+    let k00 = (r0 as u32 * p.dem_cols + c0 as u32) as usize;
+    let cols = p.dem_cols as usize;
+    let h00 = dem[k00];
+    let h01 = dem[k00 + 1];
+    let h10 = dem[k00 + cols];
+    let h11 = dem[k00 + cols + 1];
+    if h00.min(h01).min(h10.min(h11)) < VOID_TEST {
+        return NO_LL;
+    }
+    let top = h00 + (h01 - h00) * fc;
+    let bot = h10 + (h11 - h10) * fc;
+    let h = top + (bot - top) * fr;
+    let r = p.y - h;
+    (-(r * r) * p.inv_2s2).max(LL_FLOOR)
+}
+
+/// Port of `loglik.wgsl`.
+pub fn loglik(
+    p: &LoglikParams,
+    dem: &[f32],
+    density: &[f32],
+    ll: &mut [f32],
+    partials: &mut [[f32; 2]],
+    groups: u32,
+) {
+    let n = p.nx * p.ny;
+    let stride = groups * WG;
+    let mut red = vec![[0.0f32; 2]; W];
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut best = [NO_LL, NO_LL];
+            let mut k = wid * WG + lid;
+            while k < n {
+                let i = k % p.nx;
+                let j = k / p.nx;
+                let l = cell_loglik(p, dem, i, j);
+                ll[k as usize] = l;
+                let pk = density[k as usize];
+                if pk > 0.0 && l > NO_LL {
+                    best[0] = best[0].max(l);
+                    best[1] = best[1].max(l + pk.ln());
+                }
+                k += stride;
+            }
+            red[lid as usize] = best;
+        }
+        partials[wid as usize] = tree(&mut red, vmax);
+    }
+}
+
+/// Port of `reduce_max.wgsl`.
+pub fn reduce_max(p: &ReduceParams, partials: &[[f32; 2]], scalars: &mut [f32]) {
+    let mut red = vec![[0.0f32; 2]; W];
+    for lid in 0..WG {
+        let mut best = [NO_LL, NO_LL];
+        let mut k = lid;
+        while k < p.n_partials {
+            best = vmax(best, partials[k as usize]);
+            k += WG;
+        }
+        red[lid as usize] = best;
+    }
+    let r = tree(&mut red, vmax);
+    scalars[p.out_index as usize] = r[0];
+    scalars[p.out_index as usize + 1] = r[1];
+}
+
+/// Port of `weight.wgsl`.
+pub fn weight(
+    p: &WeightParams,
+    density: &[f32],
+    w: &mut [f32],
+    scalars: &[f32],
+    partials: &mut [f32],
+    groups: u32,
+) {
+    let shift = scalars[p.shift_index as usize];
+    let stride = groups * WG;
+    let mut red = vec![0.0f32; W];
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut acc = 0.0f32;
+            let mut k = wid * WG + lid;
+            while k < p.n {
+                let l = w[k as usize];
+                let pk = density[k as usize];
+                let mut v = 0.0f32;
+                if pk > 0.0 && l > NO_LL {
+                    if p.mode == 0 {
+                        v = pk * (l - shift).exp();
+                    } else {
+                        v = (l + pk.ln() - shift).exp();
+                    }
+                }
+                w[k as usize] = v;
+                acc += v;
+                k += stride;
+            }
+            red[lid as usize] = acc;
+        }
+        partials[wid as usize] = tree(&mut red, |a, b| a + b);
+    }
+}
+
+/// Port of `sum.wgsl`.
+pub fn sum(p: &SumParams, src: &[f32], partials: &mut [f32], groups: u32) {
+    let stride = groups * WG;
+    let mut red = vec![0.0f32; W];
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut acc = 0.0f32;
+            let mut k = wid * WG + lid;
+            while k < p.n {
+                acc += src[k as usize];
+                k += stride;
+            }
+            red[lid as usize] = acc;
+        }
+        partials[wid as usize] = tree(&mut red, |a, b| a + b);
+    }
+}
+
+/// Port of `reduce_sum.wgsl`.
+pub fn reduce_sum(p: &ReduceParams, partials: &[f32], scalars: &mut [f32]) {
+    let mut red = vec![0.0f32; W];
+    for lid in 0..WG {
+        let mut acc = 0.0f32;
+        let mut k = lid;
+        while k < p.n_partials {
+            acc += partials[k as usize];
+            k += WG;
+        }
+        red[lid as usize] = acc;
+    }
+    scalars[p.out_index as usize] = tree(&mut red, |a, b| a + b);
+}
+
+/// Port of `normalize.wgsl`.
+pub fn normalize(p: &NormParams, data: &mut [f32], scalars: &[f32], groups: u32) {
+    let s = scalars[p.sum_index as usize];
+    let mut ok = s > p.min_sum && s < 3.0e38;
+    if p.guard_index != NONE {
+        ok = ok && scalars[p.guard_index as usize] > NO_LL;
+    }
+    if !ok {
+        return;
+    }
+    let inv = 1.0f32 / s;
+    let stride = groups * WG;
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut k = wid * WG + lid;
+            while k < p.n {
+                data[k as usize] *= inv;
+                k += stride;
+            }
+        }
+    }
+}
+
+/// Port of `moments.wgsl`.
+pub fn moments(p: &MomentParams, density: &[f32], partials: &mut [MomentPartial], groups: u32) {
+    let n = p.nx * p.ny;
+    let stride = groups * WG;
+    let mut red = vec![MomentPartial::zero(); W];
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut a = MomentPartial::zero();
+            let mut k = wid * WG + lid;
+            while k < n {
+                let i = k % p.nx;
+                let j = k / p.nx;
+                let pk = density[k as usize];
+                let u = offset_of(i, p.hx);
+                let v = offset_of(j, p.hy);
+                let pu = pk * u;
+                let pv = pk * v;
+                a.s0 += pk;
+                a.su += pu;
+                a.sv += pv;
+                a.suu += pu * u;
+                a.suv += pu * v;
+                a.svv += pv * v;
+                if i < p.border || i + p.border >= p.nx || j < p.border || j + p.border >= p.ny {
+                    a.border += pk;
+                }
+                if pk > a.pmax {
+                    a.pmax = pk;
+                    a.imax = k;
+                }
+                k += stride;
+            }
+            red[lid as usize] = a;
+        }
+        partials[wid as usize] = tree(&mut red, MomentPartial::merge);
+    }
+}
+
+/// Port of `reduce_moments.wgsl`.
+pub fn reduce_moments(p: &ReduceParams, partials: &[MomentPartial], result: &mut [MomentPartial]) {
+    let mut red = vec![MomentPartial::zero(); W];
+    for lid in 0..WG {
+        let mut a = MomentPartial::zero();
+        let mut k = lid;
+        while k < p.n_partials {
+            a = MomentPartial::merge(a, partials[k as usize]);
+            k += WG;
+        }
+        red[lid as usize] = a;
+    }
+    result[p.out_index as usize] = tree(&mut red, MomentPartial::merge);
+}
+
+/// Port of `conv_x.wgsl` (each tile: load phase, barrier, compute phase).
+pub fn conv_x(p: &ConvParams, src: &[f32], dst: &mut [f32], taps: &[f32], groups: u32) {
+    let r = p.rx;
+    let tiles_per_row = p.nx.div_ceil(WG);
+    let ntiles = tiles_per_row * p.ny;
+    let mut tile = vec![0.0f32; W + 2 * MAX_SEP_RADIUS];
+    for wid in 0..groups {
+        let mut t = wid;
+        while t < ntiles {
+            let j = t / tiles_per_row;
+            let x0 = (t % tiles_per_row) * WG;
+            let row = j * p.nx;
+            for lid in 0..WG {
+                let mut s = lid;
+                while s < WG + 2 * r {
+                    let x = (x0 + s) as i32 - r as i32;
+                    let mut v = 0.0f32;
+                    if x >= 0 && x < p.nx as i32 {
+                        v = src[(row + x as u32) as usize];
+                    }
+                    tile[s as usize] = v;
+                    s += WG;
+                }
+            }
+            for lid in 0..WG {
+                let i = x0 + lid;
+                if i < p.nx {
+                    let mut acc = 0.0f32;
+                    for d in 0..=2 * r {
+                        acc += taps[(p.tap_offset + d) as usize] * tile[(lid + d) as usize];
+                    }
+                    dst[(row + i) as usize] = acc;
+                }
+            }
+            t += groups;
+        }
+    }
+}
+
+/// Port of `conv_y.wgsl`.
+pub fn conv_y(p: &ConvParams, src: &[f32], dst: &mut [f32], taps: &[f32], groups: u32) {
+    let r = p.rx;
+    let tiles_x = p.nx.div_ceil(CONV_Y_COLS);
+    let tiles_y = p.ny.div_ceil(CONV_Y_ROWS);
+    let ntiles = tiles_x * tiles_y;
+    let rows_in = CONV_Y_ROWS + 2 * r;
+    let mut tile =
+        vec![0.0f32; (CONV_Y_COLS as usize) * (CONV_Y_ROWS as usize + 2 * MAX_SEP_RADIUS)];
+    for wid in 0..groups {
+        let mut t = wid;
+        while t < ntiles {
+            let x0 = (t % tiles_x) * CONV_Y_COLS;
+            let y0 = (t / tiles_x) * CONV_Y_ROWS;
+            for lid in 0..WG {
+                let mut s = lid;
+                while s < CONV_Y_COLS * rows_in {
+                    let x = x0 + s % CONV_Y_COLS;
+                    let y = (y0 + s / CONV_Y_COLS) as i32 - r as i32;
+                    let mut v = 0.0f32;
+                    if x < p.nx && y >= 0 && y < p.ny as i32 {
+                        v = src[(y as u32 * p.nx + x) as usize];
+                    }
+                    tile[s as usize] = v;
+                    s += WG;
+                }
+            }
+            for lid in 0..WG {
+                let lx = lid % CONV_Y_COLS;
+                let ly = lid / CONV_Y_COLS;
+                let x = x0 + lx;
+                let mut q = 0;
+                while q < CONV_Y_ROWS {
+                    let ry = ly + q;
+                    let y = y0 + ry;
+                    if x < p.nx && y < p.ny {
+                        let mut acc = 0.0f32;
+                        for d in 0..=2 * r {
+                            acc += taps[(p.tap_offset + d) as usize]
+                                * tile[((ry + d) * CONV_Y_COLS + lx) as usize];
+                        }
+                        dst[(y * p.nx + x) as usize] = acc;
+                    }
+                    q += WG / CONV_Y_COLS;
+                }
+            }
+            t += groups;
+        }
+    }
+}
+
+/// Port of `conv2d.wgsl`.
+pub fn conv2d(p: &ConvParams, src: &[f32], dst: &mut [f32], taps: &[f32], groups: u32) {
+    let tw = CONV2D_TILE + 2 * p.rx;
+    let th = CONV2D_TILE + 2 * p.ry;
+    let kw = 2 * p.rx + 1;
+    let tiles_x = p.nx.div_ceil(CONV2D_TILE);
+    let tiles_y = p.ny.div_ceil(CONV2D_TILE);
+    let ntiles = tiles_x * tiles_y;
+    let mut tile = vec![0.0f32; CONV2D_SHARED];
+    for wid in 0..groups {
+        let mut t = wid;
+        while t < ntiles {
+            let x0 = (t % tiles_x) * CONV2D_TILE;
+            let y0 = (t / tiles_x) * CONV2D_TILE;
+            for lid in 0..WG {
+                let mut s = lid;
+                while s < tw * th {
+                    let x = (x0 + s % tw) as i32 - p.rx as i32;
+                    let y = (y0 + s / tw) as i32 - p.ry as i32;
+                    let mut v = 0.0f32;
+                    if x >= 0 && x < p.nx as i32 && y >= 0 && y < p.ny as i32 {
+                        v = src[(y as u32 * p.nx + x as u32) as usize];
+                    }
+                    tile[s as usize] = v;
+                    s += WG;
+                }
+            }
+            for lid in 0..WG {
+                let lx = lid % CONV2D_TILE;
+                let ly = lid / CONV2D_TILE;
+                let x = x0 + lx;
+                let y = y0 + ly;
+                if x < p.nx && y < p.ny {
+                    let mut acc = 0.0f32;
+                    for a in 0..=2 * p.ry {
+                        let trow = (ly + 2 * p.ry - a) * tw;
+                        let krow = p.tap_offset + a * kw;
+                        for b in 0..=2 * p.rx {
+                            acc += taps[(krow + b) as usize]
+                                * tile[(trow + lx + 2 * p.rx - b) as usize];
+                        }
+                    }
+                    dst[(y * p.nx + x) as usize] = acc;
+                }
+            }
+            t += groups;
+        }
+    }
+}
+
+/// `at` of `regrid.wgsl`.
+fn regrid_at(p: &RegridParams, src: &[f32], i: i32, j: i32) -> f32 {
+    if i < 0 || j < 0 || i >= p.old_nx as i32 || j >= p.old_ny as i32 {
+        return 0.0;
+    }
+    src[(j as u32 * p.old_nx + i as u32) as usize]
+}
+
+/// Port of `regrid.wgsl`.
+pub fn regrid(p: &RegridParams, src: &[f32], dst: &mut [f32], groups: u32) {
+    let n = p.nx * p.ny;
+    let stride = groups * WG;
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut k = wid * WG + lid;
+            while k < n {
+                let di = offset_of(k % p.nx, p.hx);
+                let dj = offset_of(k / p.nx, p.hy);
+                let fi = p.frac_i + di * p.ai + dj * p.aj;
+                let fj = p.frac_j + di * p.bi + dj * p.bj;
+                let mut v = 0.0f32;
+                if fi.abs() < 1.0e9 && fj.abs() < 1.0e9 {
+                    let fif = fi.floor();
+                    let fjf = fj.floor();
+                    let i0 = p.base_i + fif as i32;
+                    let j0 = p.base_j + fjf as i32;
+                    if i0 >= -1 && j0 >= -1 && i0 < p.old_nx as i32 && j0 < p.old_ny as i32 {
+                        let a = fi - fif;
+                        let b = fj - fjf;
+                        v = (1.0 - a) * (1.0 - b) * regrid_at(p, src, i0, j0)
+                            + a * (1.0 - b) * regrid_at(p, src, i0 + 1, j0)
+                            + (1.0 - a) * b * regrid_at(p, src, i0, j0 + 1)
+                            + a * b * regrid_at(p, src, i0 + 1, j0 + 1);
+                        v = v.max(0.0);
+                    }
+                }
+                dst[k as usize] = v;
+                k += stride;
+            }
+        }
+    }
+}
+
+/// Partials capacity in 32-bit words: [`MomentPartial`] per workgroup.
+fn partial_words(max_groups: u32) -> usize {
+    max_groups as usize * std::mem::size_of::<MomentPartial>() / 4
+}
+
+/// An [`Engine`] that runs the CPU ports on host vectors: the f32 backend without a
+/// GPU. Deterministic; single-threaded (a correctness reference, not a fast path).
+pub struct ReferenceEngine {
+    limits: EngineLimits,
+    slots: [Vec<f32>; 2],
+    dem: Vec<f32>,
+    taps: Vec<f32>,
+    partials: Vec<u32>,
+    scalars: [f32; N_SCALARS],
+    moments: [MomentPartial; 1],
+}
+
+impl ReferenceEngine {
+    /// A reference engine enforcing `limits` (e.g. an adapter's, to test refusals).
+    pub fn new(limits: EngineLimits) -> Self {
+        ReferenceEngine {
+            limits,
+            slots: [Vec::new(), Vec::new()],
+            dem: vec![0.0; 4],
+            taps: vec![1.0],
+            partials: vec![0; partial_words(limits.max_groups.min(super::TARGET_GROUPS))],
+            scalars: [0.0; N_SCALARS],
+            moments: [MomentPartial::zero()],
+        }
+    }
+}
+
+impl Default for ReferenceEngine {
+    /// The WebGPU default limits: 128 MiB bindings, 65 535 workgroups.
+    fn default() -> Self {
+        Self::new(EngineLimits {
+            max_storage_binding_bytes: 128 << 20,
+            max_groups: 65_535,
+        })
+    }
+}
+
+impl Engine for ReferenceEngine {
+    fn name(&self) -> String {
+        "reference (f32 CPU ports of the WGSL shaders)".into()
+    }
+
+    fn limits(&self) -> EngineLimits {
+        self.limits
+    }
+
+    fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
+        if cells as u64 > self.limits.max_values() {
+            return Err(Error::Gpu(format!(
+                "{cells} values exceed the storage-binding limit of {} bytes",
+                self.limits.max_storage_binding_bytes
+            )));
+        }
+        let v = &mut self.slots[slot.index()];
+        if v.len() < cells {
+            v.resize(cells, 0.0);
+        }
+        Ok(())
+    }
+
+    fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
+        let v = &mut self.slots[slot.index()];
+        if v.len() < data.len() {
+            return Err(Error::Gpu(format!(
+                "slot {slot:?} holds {} values, {} written",
+                v.len(),
+                data.len()
+            )));
+        }
+        v[..data.len()].copy_from_slice(data);
+        Ok(())
+    }
+
+    fn write_dem(&mut self, posts: &[f32]) -> Result<()> {
+        self.dem = posts.to_vec();
+        Ok(())
+    }
+
+    fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
+        self.taps = taps.to_vec();
+        Ok(())
+    }
+
+    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+        let words: Vec<u32> = match res {
+            Res::Slot(s) => bytemuck::cast_slice(&self.slots[s.index()]).to_vec(),
+            Res::Dem => bytemuck::cast_slice(&self.dem).to_vec(),
+            Res::Partials => self.partials.clone(),
+            Res::Scalars => bytemuck::cast_slice(&self.scalars).to_vec(),
+            Res::Moments => bytemuck::cast_slice(&self.moments).to_vec(),
+            Res::Taps => bytemuck::cast_slice(&self.taps).to_vec(),
+        };
+        if words.len() < n {
+            return Err(Error::Gpu(format!(
+                "{res:?} holds {} words, {n} requested",
+                words.len()
+            )));
+        }
+        Ok(words[..n].to_vec())
+    }
+
+    fn run(&mut self, ops: &[Op]) -> Result<Readback> {
+        for op in ops {
+            if op.groups() > self.limits.max_groups || op.groups() == 0 {
+                return Err(Error::Gpu(format!(
+                    "{} workgroups for {}",
+                    op.groups(),
+                    op.shader().label()
+                )));
+            }
+            match *op {
+                Op::Loglik {
+                    p,
+                    density,
+                    ll,
+                    groups,
+                } => {
+                    let (d, l) = two(&mut self.slots, density, ll)?;
+                    loglik(
+                        &p,
+                        &self.dem,
+                        d,
+                        l,
+                        bytemuck::cast_slice_mut(&mut self.partials),
+                        groups,
+                    )
+                }
+                Op::ReduceMax { p } => {
+                    reduce_max(&p, bytemuck::cast_slice(&self.partials), &mut self.scalars)
+                }
+                Op::Weight {
+                    p,
+                    density,
+                    w,
+                    groups,
+                } => {
+                    let (d, wv) = two(&mut self.slots, density, w)?;
+                    weight(
+                        &p,
+                        d,
+                        wv,
+                        &self.scalars,
+                        bytemuck::cast_slice_mut(&mut self.partials),
+                        groups,
+                    )
+                }
+                Op::Sum { p, src, groups } => sum(
+                    &p,
+                    &self.slots[src.index()],
+                    bytemuck::cast_slice_mut(&mut self.partials),
+                    groups,
+                ),
+                Op::ReduceSum { p } => {
+                    reduce_sum(&p, bytemuck::cast_slice(&self.partials), &mut self.scalars)
+                }
+                Op::Normalize { p, data, groups } => {
+                    normalize(&p, &mut self.slots[data.index()], &self.scalars, groups)
+                }
+                Op::Moments { p, density, groups } => moments(
+                    &p,
+                    &self.slots[density.index()],
+                    bytemuck::cast_slice_mut(&mut self.partials),
+                    groups,
+                ),
+                Op::ReduceMoments { p } => {
+                    reduce_moments(&p, bytemuck::cast_slice(&self.partials), &mut self.moments)
+                }
+                Op::ConvX {
+                    p,
+                    src,
+                    dst,
+                    groups,
+                } => {
+                    let (s, d) = two(&mut self.slots, src, dst)?;
+                    conv_x(&p, s, d, &self.taps, groups)
+                }
+                Op::ConvY {
+                    p,
+                    src,
+                    dst,
+                    groups,
+                } => {
+                    let (s, d) = two(&mut self.slots, src, dst)?;
+                    conv_y(&p, s, d, &self.taps, groups)
+                }
+                Op::Conv2d {
+                    p,
+                    src,
+                    dst,
+                    groups,
+                } => {
+                    let (s, d) = two(&mut self.slots, src, dst)?;
+                    conv2d(&p, s, d, &self.taps, groups)
+                }
+                Op::Regrid {
+                    p,
+                    src,
+                    dst,
+                    groups,
+                } => {
+                    let (s, d) = two(&mut self.slots, src, dst)?;
+                    regrid(&p, s, d, groups)
+                }
+            }
+        }
+        Ok(Readback {
+            scalars: self.scalars,
+            moments: self.moments[0],
+        })
+    }
+}
+
+/// A read view of slot `r` and a write view of slot `w` (which must differ, as a GPU
+/// cannot bind one buffer both ways in one dispatch).
+fn two(slots: &mut [Vec<f32>; 2], r: Slot, w: Slot) -> Result<(&[f32], &mut [f32])> {
+    if r == w {
+        return Err(Error::Gpu(format!(
+            "slot {r:?} bound as both input and output of one dispatch"
+        )));
+    }
+    let [a, b] = slots;
+    Ok(if r == Slot::A {
+        (&a[..], &mut b[..])
+    } else {
+        (&b[..], &mut a[..])
+    })
+}
