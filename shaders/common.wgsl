@@ -34,7 +34,8 @@ const CONV2D_SHARED: u32 = 3600u;
 
 // Keep in sync with `LoglikParams` in src/pmf/backend/gpu/params.rs.
 // DEM (col, row) of cell (i, j): base + frac + di·(ci, ri) + dj·(cj, rj), with
-// di = i − hx, dj = j − hy the offsets from the grid's centre cell.
+// di = i − hx, dj = j − hy the offsets from the grid's centre cell and each step split
+// into a 12-bit head and a tail (see `cell_coord`).
 struct LoglikParams {
     nx: u32,
     ny: u32,
@@ -46,14 +47,20 @@ struct LoglikParams {
     base_row: i32,
     frac_col: f32,
     frac_row: f32,
-    ci: f32,
-    cj: f32,
-    ri: f32,
-    rj: f32,
+    ci_hi: f32,
+    ci_lo: f32,
+    cj_hi: f32,
+    cj_lo: f32,
+    ri_hi: f32,
+    ri_lo: f32,
+    rj_hi: f32,
+    rj_lo: f32,
     // Measured terrain height minus the DEM's reference height (m).
     y: f32,
     // 1 / (2σ²) (1/m²).
     inv_2s2: f32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 // Keep in sync with `WeightParams` in src/pmf/backend/gpu/params.rs.
@@ -121,7 +128,8 @@ struct ConvParams {
 
 // Keep in sync with `RegridParams` in src/pmf/backend/gpu/params.rs.
 // Old fractional cell of new cell (i, j): base + frac + di·(ai, bi) + dj·(aj, bj), with
-// di = i − hx, dj = j − hy the offsets from the new grid's centre cell.
+// di = i − hx, dj = j − hy the offsets from the new grid's centre cell and each step
+// split into a 12-bit head and a tail (see `cell_coord`).
 struct RegridParams {
     nx: u32,
     ny: u32,
@@ -133,10 +141,14 @@ struct RegridParams {
     base_j: i32,
     frac_i: f32,
     frac_j: f32,
-    ai: f32,
-    aj: f32,
-    bi: f32,
-    bj: f32,
+    ai_hi: f32,
+    ai_lo: f32,
+    aj_hi: f32,
+    aj_lo: f32,
+    bi_hi: f32,
+    bi_lo: f32,
+    bj_hi: f32,
+    bj_lo: f32,
     _pad0: u32,
     _pad1: u32,
 }
@@ -179,4 +191,18 @@ fn moment_merge(a: MomentPartial, b: MomentPartial) -> MomentPartial {
 // Signed offset of index `i` from the centre index `h`, as f32 (exact below 2^24).
 fn offset_of(i: u32, h: u32) -> f32 {
     return f32(i32(i) - i32(h));
+}
+
+// frac + di·(s_hi + s_lo) + dj·(t_hi + t_lo) as (integer part, fraction in [0, 1)),
+// without losing the fraction's bits to the integer part's magnitude: s_hi and t_hi
+// carry at most 12 significant bits, so di·s_hi and dj·t_hi are exact for |di|, |dj| <
+// 4096, and their integer parts are split off before anything is added.
+fn cell_coord(frac: f32, di: f32, dj: f32, s_hi: f32, s_lo: f32, t_hi: f32, t_lo: f32) -> vec2<f32> {
+    let a = di * s_hi;
+    let b = dj * t_hi;
+    let ia = floor(a);
+    let ib = floor(b);
+    let f = frac + (a - ia) + (b - ib) + (di * s_lo + dj * t_lo);
+    let ff = floor(f);
+    return vec2<f32>(ia + ib + ff, f - ff);
 }

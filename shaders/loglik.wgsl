@@ -16,17 +16,15 @@ var<workgroup> red: array<vec2<f32>, WG>;
 fn cell_loglik(i: u32, j: u32) -> f32 {
     let di = offset_of(i, P.hx);
     let dj = offset_of(j, P.hy);
-    let fc_all = P.frac_col + di * P.ci + dj * P.cj;
-    let fr_all = P.frac_row + di * P.ri + dj * P.rj;
-    if (abs(fc_all) > 1.0e9 || abs(fr_all) > 1.0e9) {
+    let cc = cell_coord(P.frac_col, di, dj, P.ci_hi, P.ci_lo, P.cj_hi, P.cj_lo);
+    let rr = cell_coord(P.frac_row, di, dj, P.ri_hi, P.ri_lo, P.rj_hi, P.rj_lo);
+    if (abs(cc.x) > 1.0e9 || abs(rr.x) > 1.0e9) {
         return NO_LL;
     }
-    let fcf = floor(fc_all);
-    let frf = floor(fr_all);
-    var c0 = P.base_col + i32(fcf);
-    var r0 = P.base_row + i32(frf);
-    var fc = fc_all - fcf;
-    var fr = fr_all - frf;
+    var c0 = P.base_col + i32(cc.x);
+    var r0 = P.base_row + i32(rr.x);
+    var fc = cc.y;
+    var fr = rr.y;
     let cmax = i32(P.dem_cols) - 1;
     let rmax = i32(P.dem_rows) - 1;
     if (c0 < 0 || r0 < 0 || c0 > cmax || r0 > rmax) {

@@ -25,17 +25,15 @@ fn main(
     for (var k = wid.x * WG + lid; k < n; k += stride) {
         let di = offset_of(k % P.nx, P.hx);
         let dj = offset_of(k / P.nx, P.hy);
-        let fi = P.frac_i + di * P.ai + dj * P.aj;
-        let fj = P.frac_j + di * P.bi + dj * P.bj;
+        let ci = cell_coord(P.frac_i, di, dj, P.ai_hi, P.ai_lo, P.aj_hi, P.aj_lo);
+        let cj = cell_coord(P.frac_j, di, dj, P.bi_hi, P.bi_lo, P.bj_hi, P.bj_lo);
         var v = 0.0;
-        if (abs(fi) < 1.0e9 && abs(fj) < 1.0e9) {
-            let fif = floor(fi);
-            let fjf = floor(fj);
-            let i0 = P.base_i + i32(fif);
-            let j0 = P.base_j + i32(fjf);
+        if (abs(ci.x) < 1.0e9 && abs(cj.x) < 1.0e9) {
+            let i0 = P.base_i + i32(ci.x);
+            let j0 = P.base_j + i32(cj.x);
             if (i0 >= -1 && j0 >= -1 && i0 < i32(P.old_nx) && j0 < i32(P.old_ny)) {
-                let a = fi - fif;
-                let b = fj - fjf;
+                let a = ci.y;
+                let b = cj.y;
                 v = (1.0 - a) * (1.0 - b) * at(i0, j0)
                     + a * (1.0 - b) * at(i0 + 1, j0)
                     + (1.0 - a) * b * at(i0, j0 + 1)

@@ -94,6 +94,46 @@ fn assert_close(name: &str, g: &Grid, a: &[f64], b: &[f64], rel: f64, abs: f64) 
     errs(a, b, 1e-3 * m)
 }
 
+/// Like [`assert_close`] for interpolated values, whose error is a position error times
+/// the local variation: `|a − b| ≤ rel·max₃ₓ₃|b| + abs·max|b|` with max₃ₓ₃ over the
+/// cell's 3×3 neighbourhood. Returns (max abs error, max error / max₃ₓ₃).
+fn assert_close_local(
+    name: &str,
+    g: &Grid,
+    a: &[f64],
+    b: &[f64],
+    rel: f64,
+    abs: f64,
+) -> (f64, f64) {
+    let m = max_abs(b);
+    let (nx, ny) = (g.nx as i64, g.ny as i64);
+    let (mut ea, mut er) = (0.0f64, 0.0f64);
+    for (k, (x, y)) in a.iter().zip(b).enumerate() {
+        let (i, j) = ((k % g.nx) as i64, (k / g.nx) as i64);
+        let mut local = 0.0f64;
+        for dj in -1..=1 {
+            for di in -1..=1 {
+                let (u, v) = (i + di, j + dj);
+                if u >= 0 && v >= 0 && u < nx && v < ny {
+                    local = local.max(b[(v * nx + u) as usize].abs());
+                }
+            }
+        }
+        let d = (x - y).abs();
+        if d > rel * local + abs * m {
+            let dir = dump(name, g, a, b);
+            panic!(
+                "{name}: cell {k} ({i}, {j}): {x} vs {y} (rel tol {rel:e} × local max {local:e}, abs tol {abs:e} × max {m:e}); densities in {dir}"
+            );
+        }
+        ea = ea.max(d);
+        if local > 1e-3 * m {
+            er = er.max(d / local);
+        }
+    }
+    (ea, er)
+}
+
 /// A positive random density with a Gaussian bump and some exact zeros, rounded to
 /// f32 (so that the f64 CPU and the f32 GPU start from identical values).
 fn random_density(g: &Grid, seed: u64) -> Vec<f64> {
@@ -237,4 +277,534 @@ fn every_shader_validates_with_naga() {
             .map(|(_, t)| t.inner.size(module.to_ctx()) as usize);
         assert_eq!(mp, Some(std::mem::size_of::<MomentPartial>()));
     }
+}
+
+// ---------------------------------------------------------------------------------
+// Stage parity (shared by the reference backend and the GPU backend)
+
+/// Shapes of the stage tests: odd, square and not, up to 2049² (4.2 M cells).
+const SHAPES: [(usize, usize); 5] = [(17, 17), (33, 65), (257, 129), (1025, 513), (2049, 2049)];
+
+/// Largest errors seen by one stage test, printed for the report.
+#[derive(Debug, Default)]
+struct Seen {
+    update: (f64, f64),
+    evidence: f64,
+    predict_sep: (f64, f64),
+    predict_2d: (f64, f64),
+    lost: f64,
+    mean_cells: f64,
+    cov_rel: f64,
+    border: f64,
+    regrid: (f64, f64),
+}
+
+fn upd(a: &mut (f64, f64), e: (f64, f64)) {
+    a.0 = a.0.max(e.0);
+    a.1 = a.1.max(e.1);
+}
+
+/// Runs every stage on `b` and on the f64 CPU backend from identical f32-rounded
+/// inputs and checks the element-wise and moment tolerances. Each stage starts from the
+/// same density (set on both), so errors do not compound across stages.
+fn stage_parity(b: &mut dyn Backend, nx: usize, ny: usize, seed: u64, seen: &mut Seen) {
+    let name = format!("{}x{}", nx, ny);
+    let dem = terrain(seed, true);
+    let g = Grid::new(nx, ny, 5.0, 4.0, [6000.3, 4500.7], 0.0).unwrap();
+    let d0 = random_density(&g, seed);
+    let mut c = CpuBackend::new();
+    c.set_terrain(dem.clone()).unwrap();
+    b.set_terrain(dem.clone()).unwrap();
+
+    // --- update: a measurement matching the terrain near the bump, σ = 5.1 m.
+    // The f32 bilinear height and the f32 cell→DEM coordinates carry ~1e-4 m of error
+    // (a few ulp of heights within ±500 m of the reference, slopes up to ~2); through
+    // ∂ℓ/∂h = r/σ² that is ≤ 4e-5 in ℓ at r = 2σ, so the weights of cells that carry
+    // mass would differ by ~1e-4 relative if the coordinates were plain f32 (measured
+    // 3.6e-4 at 2049²); with the exact head/tail split of `cell_coord` what remains is
+    // the bilinear height's few ulps (~3e-5 m): element-wise 5e-5 relative plus 1e-7 ×
+    // max (DESIGN §5's absolute part; measured 1.0e-5 on cells above 1e-3 of the max).
+    let href = dem.stats().mean_m.round();
+    let y = dem.height_at(g.center[0] + 40.0, g.center[1] - 30.0);
+    let m = measurement(href, y, 5.1);
+    for be in [&mut c as &mut dyn Backend, b] {
+        be.set_density(g, &d0).unwrap();
+    }
+    let oc = c.update(&m).unwrap();
+    let ob = b.update(&m).unwrap();
+    assert!(oc.applied && ob.applied);
+    let (dc, db) = (c.read_density().unwrap(), b.read_density().unwrap());
+    upd(
+        &mut seen.update,
+        assert_close(&format!("update_{name}"), &g, &db, &dc, 5e-5, 1e-7),
+    );
+    // Evidence: ln S of an f32 tree sum, whose relative error grows like log₂N ulps,
+    // plus the f32 max shift (~1e-6): `red_tol(N)` absolute (measured ≤ 4e-7).
+    let de = (ob.log_evidence - oc.log_evidence).abs();
+    seen.evidence = seen.evidence.max(de);
+    assert!(
+        de < red_tol(g.len()),
+        "{name}: log evidence {} vs {}",
+        ob.log_evidence,
+        oc.log_evidence
+    );
+    assert!((ob.max_log_likelihood - oc.max_log_likelihood).abs() < 1e-5);
+
+    // --- predict, separable: σ = (7, 5) m on a 5 × 4 m grid (radius 9 × 8 taps).
+    // f32 taps (rel. 6e-8) and 2·(2R+1) multiply-adds per cell, then one f32 sum
+    // (rel. error ~log₂N ulps) and a scale: 5e-6 relative plus 1e-7 × max (tighter
+    // than DESIGN §5's 1e-5; measured ≤ 4.2e-7 relative).
+    let q = [[49.0, 0.0], [0.0, 25.0]];
+    for be in [&mut c as &mut dyn Backend, b] {
+        be.set_density(g, &d0).unwrap();
+    }
+    let lc = c.predict([3.0, -2.0], q, DiffusionMethod::Auto).unwrap();
+    let lb = b.predict([3.0, -2.0], q, DiffusionMethod::Auto).unwrap();
+    assert_eq!(b.grid(), c.grid());
+    let (dc, db) = (c.read_density().unwrap(), b.read_density().unwrap());
+    upd(
+        &mut seen.predict_sep,
+        assert_close(&format!("predict_sep_{name}"), &g, &db, &dc, 5e-6, 1e-7),
+    );
+    // Lost mass: a difference of two f32 tree sums near 1: `red_tol(N)` (measured
+    // ≤ 6e-8).
+    seen.lost = seen.lost.max((lb - lc).abs());
+    assert!(
+        (lb - lc).abs() < red_tol(g.len()),
+        "{name}: lost {lb} vs {lc}"
+    );
+
+    // --- predict, correlated (CPU: FFT; GPU: the direct 2-D kernel). The kernel sums
+    // (2rx+1)(2ry+1) = 187 products per cell: 5e-6 relative + 1e-7 × max (measured
+    // ≤ 1e-6).
+    let qc = [[30.0, 12.0], [12.0, 16.0]];
+    for be in [&mut c as &mut dyn Backend, b] {
+        be.set_density(g, &d0).unwrap();
+    }
+    c.predict([0.0, 0.0], qc, DiffusionMethod::Auto).unwrap();
+    b.predict([0.0, 0.0], qc, DiffusionMethod::Auto).unwrap();
+    let (dc, db) = (c.read_density().unwrap(), b.read_density().unwrap());
+    upd(
+        &mut seen.predict_2d,
+        assert_close(&format!("predict_2d_{name}"), &g, &db, &dc, 5e-6, 1e-7),
+    );
+
+    // --- estimate on a rotated grid. Sums in cell units (tree sums, errors ~log₂N
+    // ulps): mean within 2e-5 cell (brief: 0.01 cell; measured 2.7e-6), covariance
+    // within 1e-6 of its largest entry (brief: 1e-3 relative; measured 6.4e-8), border
+    // mass within 1e-7 (measured 1.5e-9), the GPU's own mass 1 within `red_tol(N)`.
+    let gr = Grid {
+        rotation_rad: 0.4,
+        ..g
+    };
+    for be in [&mut c as &mut dyn Backend, b] {
+        be.set_density(gr, &d0).unwrap();
+    }
+    let (mc, mb) = (c.estimate().unwrap(), b.estimate().unwrap());
+    let dmean =
+        ((mb.mean[0] - mc.mean[0]).abs() / g.dx).max((mb.mean[1] - mc.mean[1]).abs() / g.dy);
+    let scale = mc.cov[0][0].abs().max(mc.cov[1][1].abs());
+    let dcov = (0..4)
+        .map(|k| (mb.cov[k / 2][k % 2] - mc.cov[k / 2][k % 2]).abs() / scale)
+        .fold(0.0, f64::max);
+    seen.mean_cells = seen.mean_cells.max(dmean);
+    seen.cov_rel = seen.cov_rel.max(dcov);
+    seen.border = seen.border.max((mb.border_mass - mc.border_mass).abs());
+    assert!(dmean < 2e-5, "{name}: mean {:?} vs {:?}", mb.mean, mc.mean);
+    assert!(dcov < 1e-6, "{name}: cov {:?} vs {:?}", mb.cov, mc.cov);
+    assert!((mb.border_mass - mc.border_mass).abs() < 1e-7);
+    assert!(
+        (mb.mass - 1.0).abs() < red_tol(g.len()),
+        "{name}: GPU mass {}",
+        mb.mass
+    );
+    // The MAP cell: the same cell, or one whose CPU mass ties the CPU's MAP to f32
+    // precision.
+    if mb.map != mc.map {
+        let (fi, fj) = gr.map_to_cell(mb.map[0], mb.map[1]);
+        let k = fj.round() as usize * nx + fi.round() as usize;
+        let best = dc_max(&c.read_density().unwrap());
+        assert!(
+            c.read_density().unwrap()[k] >= best * (1.0 - 1e-6),
+            "{name}: MAP {:?} vs {:?}",
+            mb.map,
+            mc.map
+        );
+    }
+
+    // --- regrid onto a rotated, shifted, finer grid. Interpolation error is position
+    // error × local variation: relative to the 3×3 neighbourhood maximum, 2e-6 + 1e-7 ×
+    // max (measured 3.2e-7; plain f32 coordinates gave 1.2e-3 on 1025×513, hence the
+    // head/tail split of `cell_coord`).
+    let gn = Grid::new(
+        (nx * 3 / 4) | 1,
+        (ny * 5 / 4) | 1,
+        4.0,
+        3.5,
+        [g.center[0] + 11.0, g.center[1] - 7.0],
+        0.3,
+    )
+    .unwrap();
+    for be in [&mut c as &mut dyn Backend, b] {
+        be.set_density(g, &d0).unwrap();
+        be.regrid(gn).unwrap();
+    }
+    let (dc, db) = (c.read_density().unwrap(), b.read_density().unwrap());
+    upd(
+        &mut seen.regrid,
+        assert_close_local(&format!("regrid_{name}"), &gn, &db, &dc, 2e-6, 1e-7),
+    );
+    assert!(db.iter().all(|v| v.is_finite() && *v >= 0.0));
+}
+
+/// Tolerance of a quantity formed from f32 tree sums over `n` values: the rounding of a
+/// sum grows like log₂N ulps (2·log₂N·ε_f32: 2e-6 at 17², 5.3e-6 at 2049²).
+fn red_tol(n: usize) -> f64 {
+    2.0 * (n as f64).log2() * f32::EPSILON as f64
+}
+
+fn dc_max(v: &[f64]) -> f64 {
+    v.iter().copied().fold(0.0, f64::max)
+}
+
+#[test]
+fn reference_backend_matches_cpu_f64() {
+    // CPU only: the host logic and the shaders' f32 ports against the f64 CPU backend,
+    // on the small shapes (the ports are single-threaded).
+    let mut seen = Seen::default();
+    for (k, &(nx, ny)) in SHAPES[..3].iter().enumerate() {
+        let mut b = ReferenceBackend::reference();
+        stage_parity(&mut b, nx, ny, 10 + k as u64, &mut seen);
+    }
+    eprintln!("PARITY reference vs cpu f64: {seen:?}");
+}
+
+#[test]
+fn gpu_stages_match_cpu_f64_from_17_to_2049() {
+    let Some(gpu) = common::gpu() else { return };
+    let mut seen = Seen::default();
+    for (k, &(nx, ny)) in SHAPES.iter().enumerate() {
+        let t = Instant::now();
+        let mut b = gpu.backend();
+        stage_parity(&mut b, nx, ny, 20 + k as u64, &mut seen);
+        eprintln!(
+            "{nx}x{ny}: all stages on GPU and CPU in {:.2} s",
+            t.elapsed().as_secs_f64()
+        );
+    }
+    eprintln!("PARITY gpu vs cpu f64: {seen:?}");
+}
+
+// ---------------------------------------------------------------------------------
+// Per op: the GPU against the line-by-line f32 ports (same f32 inputs)
+
+/// Sets up a GPU and a reference backend holding the same terrain and density.
+fn twin(gpu: &common::Gpu, g: Grid, seed: u64) -> (gpu::GpuBackend, ReferenceBackend, Arc<Dem>) {
+    let dem = terrain(seed, true);
+    let d0 = random_density(&g, seed);
+    let mut a = gpu.backend();
+    let mut b = ReferenceBackend::reference();
+    for be in [&mut a as &mut dyn Backend, &mut b] {
+        be.set_terrain(dem.clone()).unwrap();
+        be.set_density(g, &d0).unwrap();
+    }
+    (a, b, dem)
+}
+
+/// Runs `ops` on both engines and returns (GPU, port) contents of `res`.
+fn both<E1: Engine, E2: Engine>(
+    a: &mut F32Backend<E1>,
+    b: &mut F32Backend<E2>,
+    ops: &[Op],
+    res: Res,
+    n: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    a.engine_mut().run(ops).unwrap();
+    b.engine_mut().run(ops).unwrap();
+    (
+        read_f32(a.engine_mut(), res, n),
+        read_f32(b.engine_mut(), res, n),
+    )
+}
+
+fn reduce(n_partials: u32, out_index: u32) -> ReduceParams {
+    ReduceParams {
+        n_partials,
+        out_index,
+        _pad0: 0,
+        _pad1: 0,
+    }
+}
+
+fn conv(g: &Grid, rx: usize, ry: usize) -> ConvParams {
+    ConvParams {
+        nx: g.nx as u32,
+        ny: g.ny as u32,
+        rx: rx as u32,
+        ry: ry as u32,
+        tap_offset: 0,
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    }
+}
+
+/// Max |a − b| / (|b| + floor·max|b|) over cells: the element-wise error measure of the
+/// per-op test (floor 1e-2: relative on everything above 1 % of the maximum).
+fn op_err(a: &[f64], b: &[f64]) -> f64 {
+    let m = max_abs(b).max(f64::MIN_POSITIVE);
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / (y.abs() + 1e-2 * m))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn gpu_ops_match_their_f32_ports() {
+    // Every shader on the GPU against its CPU port from identical f32 inputs. The only
+    // differences are the last bits of exp/log and contractions into FMAs the GPU
+    // compiler may form, so the bound is a few f32 ulps, relative to max(|x|, 1 % of
+    // max). Per-op tolerances are the measured maxima on lavapipe with a margin of 3-5×
+    // (printed at the end); ops that are bit-identical on lavapipe get 1e-6.
+    let Some(gpu) = common::gpu() else { return };
+    let mut worst: Vec<(&str, f64)> = Vec::new();
+    let mut note = |name: &'static str, e: f64, tol: f64, shape: &str| {
+        assert!(e <= tol, "{name} on {shape}: error {e:e} > {tol:e}");
+        match worst.iter_mut().find(|w| w.0 == name) {
+            Some(w) => w.1 = w.1.max(e),
+            None => worst.push((name, e)),
+        }
+    };
+    for (k, &(nx, ny)) in SHAPES[..4].iter().enumerate() {
+        let shape = format!("{nx}x{ny}");
+        let g = Grid::new(nx, ny, 5.0, 4.0, [6000.3, 4500.7], 0.2).unwrap();
+        let n = g.len();
+        let (mut a, mut b, dem) = twin(&gpu, g, 40 + k as u64);
+        let cur = a.density_slot();
+        assert_eq!(cur, b.density_slot());
+        let oth = cur.other();
+        let groups = (n as u32).div_ceil(WG).min(256);
+        let m = measurement(a.dem_reference_m(), dem.height_at(6040.0, 4470.0), 5.1);
+        let lp = a.loglik_params(&dem, &m);
+        assert_eq!(lp, b.loglik_params(&dem, &m));
+
+        // loglik + reduce_max: ℓ element-wise and the two maxima.
+        let ops = [
+            Op::Loglik {
+                p: lp,
+                density: cur,
+                ll: oth,
+                groups,
+            },
+            Op::ReduceMax {
+                p: reduce(groups, slot::MAX_LL),
+            },
+        ];
+        let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
+        assert_eq!(
+            x.iter().filter(|v| **v <= NO_LL as f64).count(),
+            y.iter().filter(|v| **v <= NO_LL as f64).count(),
+            "the same cells are off the map or next to voids"
+        );
+        note("loglik", op_err(&x, &y), 5e-6, &shape); // measured 1.6e-6
+        let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, 2);
+        note("reduce_max", op_err(&x, &y), 1e-6, &shape); // measured 7.5e-8
+
+        // weight (both modes) + reduce_sum, then normalize.
+        for mode in [0u32, 1] {
+            let shift = [slot::MAX_LL, slot::MAX_LL_PLUS_LN_P][mode as usize];
+            let wp = WeightParams {
+                n: n as u32,
+                mode,
+                shift_index: shift,
+                _pad: 0,
+            };
+            let ops = [
+                Op::Loglik {
+                    p: lp,
+                    density: cur,
+                    ll: oth,
+                    groups,
+                },
+                Op::ReduceMax {
+                    p: reduce(groups, slot::MAX_LL),
+                },
+                Op::Weight {
+                    p: wp,
+                    density: cur,
+                    w: oth,
+                    groups,
+                },
+                Op::ReduceSum {
+                    p: reduce(groups, slot::UPDATE_SUM),
+                },
+            ];
+            let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
+            note("weight", op_err(&x, &y), 3e-5, &shape); // exp(ℓ): |ℓ| ≲ 10 times loglik's error; measured 8.1e-6
+            let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, 3);
+            note("reduce_sum", op_err(&x[2..], &y[2..]), 2e-6, &shape); // measured 4.4e-7
+            let np = NormParams {
+                n: n as u32,
+                sum_index: slot::UPDATE_SUM,
+                guard_index: shift,
+                min_sum: 0.0,
+            };
+            let (x, y) = both(
+                &mut a,
+                &mut b,
+                &[Op::Normalize {
+                    p: np,
+                    data: oth,
+                    groups,
+                }],
+                Res::Slot(oth),
+                n,
+            );
+            note("normalize", op_err(&x, &y), 3e-5, &shape); // inherits weight's error
+            let s: f64 = x.iter().sum();
+            assert!((s - 1.0).abs() < 1e-5, "normalised sum {s}");
+        }
+
+        // sum of the density.
+        let sp = SumParams {
+            n: n as u32,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+        };
+        let ops = [
+            Op::Sum {
+                p: sp,
+                src: cur,
+                groups,
+            },
+            Op::ReduceSum {
+                p: reduce(groups, slot::SUM_BEFORE),
+            },
+        ];
+        let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
+        note("sum", op_err(&x[3..4], &y[3..4]), 1e-6, &shape); // bit-identical on lavapipe
+
+        // moments + reduce_moments (sums in cell units; exact argmax).
+        let (hx, hy) = g.half();
+        let mp = MomentParams {
+            nx: nx as u32,
+            ny: ny as u32,
+            hx: hx as u32,
+            hy: hy as u32,
+            border: 2,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+        };
+        let ops = [
+            Op::Moments {
+                p: mp,
+                density: cur,
+                groups,
+            },
+            Op::ReduceMoments {
+                p: reduce(groups, 0),
+            },
+        ];
+        let ra = a.engine_mut().run(&ops).unwrap().moments;
+        let rb = b.engine_mut().run(&ops).unwrap().moments;
+        assert_eq!(ra.imax, rb.imax, "argmax");
+        assert_eq!(ra.pmax, rb.pmax, "max");
+        let fa = [ra.s0, ra.su, ra.sv, ra.suu, ra.suv, ra.svv, ra.border].map(|v| v as f64);
+        let fb = [rb.s0, rb.su, rb.sv, rb.suu, rb.suv, rb.svv, rb.border].map(|v| v as f64);
+        // First moments may be near 0 (cancellation): relative to the second moments' scale.
+        let scale = fb[3].abs().max(fb[5].abs()).sqrt() * fb[0];
+        let e = (0..7)
+            .map(|q| {
+                (fa[q] - fb[q]).abs()
+                    / fb[q]
+                        .abs()
+                        .max(if q == 1 || q == 2 || q == 4 {
+                            scale
+                        } else {
+                            0.0
+                        })
+                        .max(1e-30)
+            })
+            .fold(0.0, f64::max);
+        note("moments", e, 1e-6, &shape); // bit-identical on lavapipe
+
+        // Convolutions: separable taps (σ = 1.7 and 2.6 cells) and a correlated kernel.
+        let kx: Vec<f32> = vtrn::pmf::kernel::gaussian_1d(1.7)
+            .iter()
+            .map(|v| *v as f32)
+            .collect();
+        let k2 = vtrn::pmf::kernel::gaussian_2d([[2.0, 1.1], [1.1, 1.5]]);
+        let k2f: Vec<f32> = k2.taps.iter().map(|v| *v as f32).collect();
+        let rx = kx.len() / 2;
+        let tiles = |c: u32, r: u32| ((nx as u32).div_ceil(c) * (ny as u32).div_ceil(r)).min(256);
+        for (name, op, taps) in [
+            (
+                "conv_x",
+                Op::ConvX {
+                    p: conv(&g, rx, 0),
+                    src: cur,
+                    dst: oth,
+                    groups: tiles(WG, 1),
+                },
+                &kx,
+            ),
+            (
+                "conv_y",
+                Op::ConvY {
+                    p: conv(&g, rx, 0),
+                    src: cur,
+                    dst: oth,
+                    groups: tiles(CONV_Y_COLS, CONV_Y_ROWS),
+                },
+                &kx,
+            ),
+            (
+                "conv2d",
+                Op::Conv2d {
+                    p: conv(&g, k2.rx, k2.ry),
+                    src: cur,
+                    dst: oth,
+                    groups: tiles(CONV2D_TILE, CONV2D_TILE),
+                },
+                &k2f,
+            ),
+        ] {
+            a.engine_mut().write_taps(taps).unwrap();
+            b.engine_mut().write_taps(taps).unwrap();
+            let (x, y) = both(&mut a, &mut b, &[op], Res::Slot(oth), n);
+            note(name, op_err(&x, &y), 1e-6, &shape);
+        }
+
+        // regrid onto a rotated, shifted grid (the largest target that fits the slot).
+        let gn = Grid::new(
+            nx,
+            ny,
+            4.0,
+            3.5,
+            [g.center[0] + 9.0, g.center[1] - 13.0],
+            -0.3,
+        )
+        .unwrap();
+        let rp = a.regrid_params(&gn);
+        let (x, y) = both(
+            &mut a,
+            &mut b,
+            &[Op::Regrid {
+                p: rp,
+                src: cur,
+                dst: oth,
+                groups,
+            }],
+            Res::Slot(oth),
+            n,
+        );
+        // Interpolation: a last-bit difference in a cell coordinate moves the value by
+        // that much times the local variation, so the error is relative to the 3×3
+        // neighbourhood's maximum (see `assert_close_local`).
+        let (_, e) = assert_close_local(&format!("op_regrid_{shape}"), &gn, &x, &y, 2e-6, 1e-7);
+        note("regrid", e, 2e-6, &shape); // measured 4.1e-7
+    }
+    eprintln!("PARITY gpu ops vs f32 ports (max error per op): {worst:?}");
 }

@@ -394,6 +394,9 @@ impl GpuContext {
     }
 }
 
+/// Bytes reserved per dispatch for its uniform (at least).
+const UNIFORM_SLOT: u64 = 256;
+
 /// Bytes read back per [`Engine::run`]: the scalars then the moments.
 const SCALAR_BYTES: u64 = (N_SCALARS * 4) as u64;
 const MOMENT_BYTES: u64 = std::mem::size_of::<MomentPartial>() as u64;
@@ -417,7 +420,12 @@ impl WgpuEngine {
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            let align = ctx.limits.min_uniform_buffer_offset_alignment.max(64) as u64;
+            // Every uniform struct is at most 96 bytes (the naga test checks their
+            // sizes); slots are 256 bytes or the adapter's alignment if larger.
+            let align = (ctx.limits.min_uniform_buffer_offset_alignment as u64)
+                .max(1)
+                .next_power_of_two()
+                .max(UNIFORM_SLOT);
             let groups = TARGET_GROUPS.min(ctx.limits.max_compute_workgroups_per_dimension);
             let e = WgpuEngine {
                 slots: [
@@ -604,6 +612,13 @@ impl Engine for WgpuEngine {
             let mut arena = vec![0u8; ops.len() * stride as usize];
             for (i, op) in ops.iter().enumerate() {
                 let p = op.params_bytes();
+                if p.len() as u64 > stride {
+                    return Err(Error::Gpu(format!(
+                        "{}: {}-byte uniform exceeds the {stride}-byte slot",
+                        op.shader().label(),
+                        p.len()
+                    )));
+                }
                 let at = i * stride as usize;
                 arena[at..at + p.len()].copy_from_slice(p);
             }

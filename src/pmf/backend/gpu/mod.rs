@@ -212,6 +212,8 @@ impl<E: Engine> F32Backend<E> {
         let rc = aff[3] + hx as f64 * aff[4] + hy as f64 * aff[5];
         let (base_col, frac_col) = split(cc);
         let (base_row, frac_row) = split(rc);
+        let (ci, cj) = (split_step(aff[1]), split_step(aff[2]));
+        let (ri, rj) = (split_step(aff[4]), split_step(aff[5]));
         LoglikParams {
             nx: g.nx as u32,
             ny: g.ny as u32,
@@ -223,12 +225,18 @@ impl<E: Engine> F32Backend<E> {
             base_row,
             frac_col,
             frac_row,
-            ci: aff[1] as f32,
-            cj: aff[2] as f32,
-            ri: aff[4] as f32,
-            rj: aff[5] as f32,
+            ci_hi: ci.0,
+            ci_lo: ci.1,
+            cj_hi: cj.0,
+            cj_lo: cj.1,
+            ri_hi: ri.0,
+            ri_lo: ri.1,
+            rj_hi: rj.0,
+            rj_lo: rj.1,
             y: (m.terrain_height_m - self.dem_ref_m) as f32,
             inv_2s2: (0.5 / (m.sigma_m * m.sigma_m)) as f32,
+            _pad0: 0,
+            _pad1: 0,
         }
     }
 
@@ -242,6 +250,10 @@ impl<E: Engine> F32Backend<E> {
         let (base_i, frac_i) = split(fic);
         let (base_j, frac_j) = split(fjc);
         let (hx, hy) = new.half();
+        let ai = split_step(dot(ex, nex) * new.dx / old.dx);
+        let aj = split_step(dot(ex, ney) * new.dy / old.dx);
+        let bi = split_step(dot(ey, nex) * new.dx / old.dy);
+        let bj = split_step(dot(ey, ney) * new.dy / old.dy);
         RegridParams {
             nx: new.nx as u32,
             ny: new.ny as u32,
@@ -253,10 +265,14 @@ impl<E: Engine> F32Backend<E> {
             base_j,
             frac_i,
             frac_j,
-            ai: (dot(ex, nex) * new.dx / old.dx) as f32,
-            aj: (dot(ex, ney) * new.dy / old.dx) as f32,
-            bi: (dot(ey, nex) * new.dx / old.dy) as f32,
-            bj: (dot(ey, ney) * new.dy / old.dy) as f32,
+            ai_hi: ai.0,
+            ai_lo: ai.1,
+            aj_hi: aj.0,
+            aj_lo: aj.1,
+            bi_hi: bi.0,
+            bi_lo: bi.1,
+            bj_hi: bj.0,
+            bj_lo: bj.1,
             _pad0: 0,
             _pad1: 0,
         }

@@ -62,12 +62,18 @@ pub struct LoglikParams {
     pub base_row: i32,
     pub frac_col: f32,
     pub frac_row: f32,
-    pub ci: f32,
-    pub cj: f32,
-    pub ri: f32,
-    pub rj: f32,
+    pub ci_hi: f32,
+    pub ci_lo: f32,
+    pub cj_hi: f32,
+    pub cj_lo: f32,
+    pub ri_hi: f32,
+    pub ri_lo: f32,
+    pub rj_hi: f32,
+    pub rj_lo: f32,
     pub y: f32,
     pub inv_2s2: f32,
+    pub _pad0: u32,
+    pub _pad1: u32,
 }
 
 /// Mirrors `WeightParams` in `shaders/common.wgsl` (keep in sync).
@@ -152,10 +158,14 @@ pub struct RegridParams {
     pub base_j: i32,
     pub frac_i: f32,
     pub frac_j: f32,
-    pub ai: f32,
-    pub aj: f32,
-    pub bi: f32,
-    pub bj: f32,
+    pub ai_hi: f32,
+    pub ai_lo: f32,
+    pub aj_hi: f32,
+    pub aj_lo: f32,
+    pub bi_hi: f32,
+    pub bi_lo: f32,
+    pub bj_hi: f32,
+    pub bj_lo: f32,
     pub _pad0: u32,
     pub _pad1: u32,
 }
@@ -215,4 +225,37 @@ impl MomentPartial {
 #[inline]
 pub fn offset_of(i: u32, h: u32) -> f32 {
     (i as i32 - h as i32) as f32
+}
+
+/// `cell_coord` in WGSL: `frac + di·(s_hi + s_lo) + dj·(t_hi + t_lo)` as (integer part,
+/// fraction in [0, 1)).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn cell_coord(
+    frac: f32,
+    di: f32,
+    dj: f32,
+    s_hi: f32,
+    s_lo: f32,
+    t_hi: f32,
+    t_lo: f32,
+) -> [f32; 2] {
+    let a = di * s_hi;
+    let b = dj * t_hi;
+    let ia = a.floor();
+    let ib = b.floor();
+    let f = frac + (a - ia) + (b - ib) + (di * s_lo + dj * t_lo);
+    let ff = f.floor();
+    [ia + ib + ff, f - ff]
+}
+
+/// Splits a per-cell step into a head of at most 12 significant bits (so that its
+/// products with cell offsets below 4096 are exact in f32) and an f32 tail.
+pub fn split_step(x: f64) -> (f32, f32) {
+    if !x.is_finite() || x.abs() < 1e-30 {
+        return (0.0, x as f32);
+    }
+    let q = 2f64.powi(x.abs().log2().floor() as i32 - 11);
+    let hi = (x / q).round() * q;
+    (hi as f32, (x - hi) as f32)
 }

@@ -34,17 +34,15 @@ fn vmax(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
 fn cell_loglik(p: &LoglikParams, dem: &[f32], i: u32, j: u32) -> f32 {
     let di = offset_of(i, p.hx);
     let dj = offset_of(j, p.hy);
-    let fc_all = p.frac_col + di * p.ci + dj * p.cj;
-    let fr_all = p.frac_row + di * p.ri + dj * p.rj;
-    if fc_all.abs() > 1.0e9 || fr_all.abs() > 1.0e9 {
+    let cc = cell_coord(p.frac_col, di, dj, p.ci_hi, p.ci_lo, p.cj_hi, p.cj_lo);
+    let rr = cell_coord(p.frac_row, di, dj, p.ri_hi, p.ri_lo, p.rj_hi, p.rj_lo);
+    if cc[0].abs() > 1.0e9 || rr[0].abs() > 1.0e9 {
         return NO_LL;
     }
-    let fcf = fc_all.floor();
-    let frf = fr_all.floor();
-    let mut c0 = p.base_col + fcf as i32;
-    let mut r0 = p.base_row + frf as i32;
-    let mut fc = fc_all - fcf;
-    let mut fr = fr_all - frf;
+    let mut c0 = p.base_col + cc[0] as i32;
+    let mut r0 = p.base_row + rr[0] as i32;
+    let mut fc = cc[1];
+    let mut fr = rr[1];
     let cmax = p.dem_cols as i32 - 1;
     let rmax = p.dem_rows as i32 - 1;
     if c0 < 0 || r0 < 0 || c0 > cmax || r0 > rmax {
@@ -435,17 +433,15 @@ pub fn regrid(p: &RegridParams, src: &[f32], dst: &mut [f32], groups: u32) {
             while k < n {
                 let di = offset_of(k % p.nx, p.hx);
                 let dj = offset_of(k / p.nx, p.hy);
-                let fi = p.frac_i + di * p.ai + dj * p.aj;
-                let fj = p.frac_j + di * p.bi + dj * p.bj;
+                let ci = cell_coord(p.frac_i, di, dj, p.ai_hi, p.ai_lo, p.aj_hi, p.aj_lo);
+                let cj = cell_coord(p.frac_j, di, dj, p.bi_hi, p.bi_lo, p.bj_hi, p.bj_lo);
                 let mut v = 0.0f32;
-                if fi.abs() < 1.0e9 && fj.abs() < 1.0e9 {
-                    let fif = fi.floor();
-                    let fjf = fj.floor();
-                    let i0 = p.base_i + fif as i32;
-                    let j0 = p.base_j + fjf as i32;
+                if ci[0].abs() < 1.0e9 && cj[0].abs() < 1.0e9 {
+                    let i0 = p.base_i + ci[0] as i32;
+                    let j0 = p.base_j + cj[0] as i32;
                     if i0 >= -1 && j0 >= -1 && i0 < p.old_nx as i32 && j0 < p.old_ny as i32 {
-                        let a = fi - fif;
-                        let b = fj - fjf;
+                        let a = ci[1];
+                        let b = cj[1];
                         v = (1.0 - a) * (1.0 - b) * regrid_at(p, src, i0, j0)
                             + a * (1.0 - b) * regrid_at(p, src, i0 + 1, j0)
                             + (1.0 - a) * b * regrid_at(p, src, i0, j0 + 1)
