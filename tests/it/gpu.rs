@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::time::Instant;
 use vtrn::pmf::backend::cpu::CpuBackend;
-use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res, Slot};
+use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
 use vtrn::pmf::backend::gpu::{self, F32Backend, ReferenceBackend, ReferenceEngine};
@@ -807,4 +807,400 @@ fn gpu_ops_match_their_f32_ports() {
         note("regrid", e, 2e-6, &shape); // measured 4.1e-7
     }
     eprintln!("PARITY gpu ops vs f32 ports (max error per op): {worst:?}");
+}
+
+// ---------------------------------------------------------------------------------
+// Host logic and limits (CPU only, on the reference backend; the GPU shares the code)
+
+/// The likely cells carry almost no mass: the f32 sum `Σ p·exp(ℓ − m)` underflows
+/// (1e-30 < 1e-20) and the update is redone with the shift `max(ℓ + ln p)`; the f64 CPU
+/// needs no redo. Both must give the same posterior and evidence. Then a grid off the
+/// map: not applied, density untouched.
+fn fallback_and_collapse(b: &mut dyn Backend) {
+    let dem = Arc::new(analytic_dem(|x, _| 0.5 * x, 0.0, 0.0, 2000.0, 2000.0, 10.0));
+    let g = Grid::new(33, 33, 5.0, 5.0, [1000.0, 1000.0], 0.0).unwrap();
+    let mut d = vec![0.0; g.len()];
+    d[16 * 33 + 5] = 1.0;
+    d[16 * 33 + 27] = 1e-30;
+    let mut c = CpuBackend::new();
+    let y = dem.height_at(g.cell_to_map(27, 16)[0], 1000.0);
+    for be in [&mut c as &mut dyn Backend, &mut *b] {
+        be.set_terrain(dem.clone()).unwrap();
+        be.set_density(g, &d).unwrap();
+    }
+    let m = Measurement {
+        terrain_height_m: y,
+        sigma_m: 1.0,
+    };
+    let oc = c.update(&m).unwrap();
+    let ob = b.update(&m).unwrap();
+    assert!(oc.applied && ob.applied);
+    assert!(
+        (ob.log_evidence - oc.log_evidence).abs() < 1e-5,
+        "{} vs {}",
+        ob.log_evidence,
+        oc.log_evidence
+    );
+    let (dc, db) = (c.read_density().unwrap(), b.read_density().unwrap());
+    assert!((dc[16 * 33 + 27] - 1.0).abs() < 1e-12);
+    assert!(
+        (db[16 * 33 + 27] - 1.0).abs() < 1e-6,
+        "{}",
+        db[16 * 33 + 27]
+    );
+    assert_eq!(db.iter().filter(|v| **v > 0.0).count(), 1);
+    // Off the map: skipped, nothing changed.
+    let g2 = g.translated([1e4, 0.0]);
+    b.set_density(g2, &vec![1.0; g2.len()]).unwrap();
+    let before = b.read_density().unwrap();
+    let o = b.update(&m).unwrap();
+    assert!(!o.applied && o.log_evidence == f64::NEG_INFINITY);
+    assert_eq!(o.max_log_likelihood, f64::NEG_INFINITY);
+    assert_eq!(b.read_density().unwrap(), before);
+}
+
+#[test]
+fn reference_underflow_fallback_and_collapse() {
+    fallback_and_collapse(&mut ReferenceBackend::reference());
+}
+
+#[test]
+fn gpu_underflow_fallback_and_collapse() {
+    let Some(gpu) = common::gpu() else { return };
+    fallback_and_collapse(&mut gpu.backend());
+}
+
+#[test]
+fn limits_refused_before_allocation_with_typed_errors() {
+    // An engine with a 4 KiB binding limit (1024 f32 values).
+    let small = ReferenceEngine::new(gpu::EngineLimits {
+        max_storage_binding_bytes: 4096,
+        max_groups: 256,
+    });
+    let mut b = F32Backend::with_engine(small).unwrap();
+    let g = Grid::new(33, 33, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
+    let e = b.set_density(g, &vec![1.0; g.len()]).unwrap_err();
+    match &e {
+        vtrn::Error::TooLarge { needed, limit, .. } => assert_eq!((*needed, *limit), (1089, 1024)),
+        other => panic!("{other}"),
+    }
+    assert!(e.to_string().contains("4096 bytes"), "{e}");
+    let e = b.regrid(g).unwrap_err();
+    assert!(matches!(e, vtrn::Error::TooLarge { .. }), "{e}");
+    assert_eq!(b.grid().nx, 3, "the refused grid was not adopted");
+    let dem = Arc::new(analytic_dem(|_, _| 0.0, 0.0, 0.0, 400.0, 400.0, 10.0));
+    let e = b.set_terrain(dem).unwrap_err();
+    assert!(
+        matches!(e, vtrn::Error::TooLarge { needed: 1681, .. }),
+        "{e}"
+    );
+
+    // Diffusion kernels beyond the shaders' tiles.
+    let mut b = ReferenceBackend::reference();
+    let g = Grid::new(41, 41, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
+    b.set_density(g, &vec![1.0; g.len()]).unwrap();
+    let big = [[400.0, 0.0], [0.0, 400.0]]; // σ = 20 cells: radius 120 > 64
+    let e = b
+        .predict([0.0, 0.0], big, DiffusionMethod::Separable)
+        .unwrap_err();
+    assert!(matches!(e, vtrn::Error::TooLarge { limit: 129, .. }), "{e}");
+    let e = b
+        .predict([0.0, 0.0], big, DiffusionMethod::Auto)
+        .unwrap_err();
+    assert!(
+        matches!(e, vtrn::Error::TooLarge { limit: 3600, .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("radius 22"), "{e}");
+    let corr = [[4.0, 1.0], [1.0, 3.0]];
+    let e = b
+        .predict([0.0, 0.0], corr, DiffusionMethod::Separable)
+        .unwrap_err();
+    assert!(matches!(e, vtrn::Error::Invalid { .. }), "{e}");
+    // Refusals leave the grid where it was.
+    assert_eq!(b.grid(), &g);
+    // Fft and Direct run the 2-D kernel and agree with each other exactly.
+    let d0 = random_density(&g, 5);
+    let run = |m| {
+        let mut b = ReferenceBackend::reference();
+        b.set_density(g, &d0).unwrap();
+        b.predict([0.0, 0.0], corr, m).unwrap();
+        b.read_density().unwrap()
+    };
+    assert_eq!(run(DiffusionMethod::Fft), run(DiffusionMethod::Direct));
+    assert_eq!(run(DiffusionMethod::Fft), run(DiffusionMethod::Auto));
+}
+
+#[test]
+fn gpu_refuses_grids_beyond_the_storage_binding() {
+    let Some(gpu) = common::gpu() else { return };
+    let mut b = gpu.backend();
+    let lim = gpu.0.engine_limits();
+    let side = (((lim.max_values() as f64).sqrt() as usize) + 2) | 1;
+    let g = Grid::new(101, 101, 5.0, 5.0, [0.0, 0.0], 0.0).unwrap();
+    let d0 = random_density(&g, 2);
+    b.set_density(g, &d0).unwrap();
+    let huge = Grid::new(side, side, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
+    let e = b.regrid(huge).unwrap_err();
+    match &e {
+        vtrn::Error::TooLarge { needed, limit, .. } => {
+            assert_eq!(*needed, (side * side) as u64);
+            assert_eq!(*limit, lim.max_values());
+        }
+        other => panic!("{other}"),
+    }
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&lim.max_storage_binding_bytes.to_string()),
+        "{msg}"
+    );
+    assert!(msg.contains("max_storage_buffer_binding_size"), "{msg}");
+    eprintln!("refused: {msg}");
+    // Nothing changed.
+    assert_eq!(b.grid(), &g);
+    let d = b.read_density().unwrap();
+    assert!(d.iter().zip(&d0).all(|(a, c)| (a - c).abs() < 1e-9));
+}
+
+// ---------------------------------------------------------------------------------
+// Device selection and the CLI
+
+#[test]
+fn select_honours_backend_and_adapter() {
+    let cpu = select(BackendKind::Cpu, None).unwrap();
+    assert!(cpu.name().starts_with("cpu"), "{}", cpu.name());
+    let Some(_gpu) = common::gpu() else { return };
+    let list = gpu::adapters();
+    let first = &list[0].name;
+    // Auto takes the GPU when an adapter exists; Gpu too; names match
+    // case-insensitively by substring.
+    let auto = select(BackendKind::Auto, None).unwrap();
+    assert!(
+        auto.name().starts_with("gpu") && auto.name().contains(first.as_str()),
+        "{}",
+        auto.name()
+    );
+    let part: String = first.chars().take(5).collect::<String>().to_uppercase();
+    let g = select(BackendKind::Gpu, Some(&part)).unwrap();
+    assert!(g.name().contains(first.as_str()));
+    // No match: a typed error listing the adapters (Auto too: a named adapter is a
+    // requirement).
+    for kind in [BackendKind::Gpu, BackendKind::Auto] {
+        let e = select(kind, Some("no-such-adapter-zz9"))
+            .err()
+            .expect("must fail");
+        assert!(matches!(e, vtrn::Error::Gpu(_)), "{e}");
+        let m = e.to_string();
+        assert!(
+            m.contains("no-such-adapter-zz9") && m.contains(first.as_str()),
+            "{m}"
+        );
+    }
+}
+
+#[test]
+fn devices_subcommand_lists_adapters_as_text_and_json() {
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let json: serde_json::Value = serde_json::from_str(&run(&["devices", "--json"])).unwrap();
+    let arr = json.as_array().expect("a JSON array");
+    let list = gpu::adapters();
+    assert_eq!(arr.len(), list.len());
+    for (j, r) in arr.iter().zip(&list) {
+        assert_eq!(j["name"], r.name.as_str());
+        assert_eq!(j["backend"], r.backend.as_str());
+        assert_eq!(
+            j["max_storage_buffer_binding_size"],
+            r.max_storage_buffer_binding_size
+        );
+        assert!(j["max_compute_workgroups_per_dimension"].as_u64().unwrap() > 0);
+        assert!(j["max_compute_invocations_per_workgroup"].as_u64().unwrap() > 0);
+        assert!(j["driver"].is_string() && j["device_type"].is_string());
+    }
+    let text = run(&["devices"]);
+    if list.is_empty() {
+        assert!(text.contains("no GPU adapters"), "{text}");
+    } else {
+        assert!(
+            text.contains(&list[0].name) && text.contains("max storage buffer binding"),
+            "{text}"
+        );
+        assert!(
+            text.contains("max compute workgroups per dimension"),
+            "{text}"
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------
+// Whole flights
+
+/// Replays `rows` on the GPU and the CPU and compares every step and the final
+/// densities: means within 0.01 cell, covariances within 1e-3 relative, evidence within
+/// 1e-3, mass 1, no NaN; the same grids; total variation ≤ 1e-4 at the end.
+fn flight_parity(
+    gpu: &common::Gpu,
+    name: &str,
+    dem: &Arc<Dem>,
+    rows: &[vtrn::sim::log::LogRow],
+    cfg: &vtrn::pmf::FilterConfig,
+) {
+    let t = Instant::now();
+    let mut gb = gpu.backend();
+    let eg = vtrn::pmf::replay::run(&mut gb, dem.clone(), cfg.clone(), rows).unwrap();
+    let tg = t.elapsed().as_secs_f64();
+    let mut cb = CpuBackend::new();
+    let ec = vtrn::pmf::replay::run(&mut cb, dem.clone(), cfg.clone(), rows).unwrap();
+    let (mut dm, mut dc, mut dev) = (0.0f64, 0.0f64, 0.0f64);
+    for (k, (a, b)) in eg.iter().zip(&ec).enumerate() {
+        let (ma, mb) = (&a.moments, &b.moments);
+        assert!(ma
+            .mean
+            .iter()
+            .chain(ma.cov.iter().flatten())
+            .all(|v| v.is_finite()));
+        assert!(
+            (ma.mass - 1.0).abs() < red_tol(a.cells),
+            "{name} step {k}: mass {}",
+            ma.mass
+        );
+        assert_eq!(a.cells, b.cells, "{name} step {k}: grids diverged");
+        assert_eq!(a.flags, b.flags, "{name} step {k}: flags");
+        let cell = cfg.grid.spacing;
+        let e = (ma.mean[0] - mb.mean[0])
+            .abs()
+            .max((ma.mean[1] - mb.mean[1]).abs())
+            / cell;
+        dm = dm.max(e);
+        assert!(
+            e < 0.01,
+            "{name} step {k}: mean {:?} vs {:?}",
+            ma.mean,
+            mb.mean
+        );
+        let scale = mb.cov[0][0].max(mb.cov[1][1]);
+        for q in 0..4 {
+            let e = (ma.cov[q / 2][q % 2] - mb.cov[q / 2][q % 2]).abs() / scale;
+            dc = dc.max(e);
+            assert!(
+                e < 1e-3,
+                "{name} step {k}: cov {:?} vs {:?}",
+                ma.cov,
+                mb.cov
+            );
+        }
+        if let (Some(x), Some(y)) = (a.log_evidence, b.log_evidence) {
+            dev = dev.max((x - y).abs());
+            assert!((x - y).abs() < 1e-3, "{name} step {k}: evidence {x} vs {y}");
+        }
+    }
+    // Re-grids centre on the mean, so the final grids agree in shape and to the mean's
+    // precision in position.
+    let (ga, gc) = (gb.grid(), cb.grid());
+    assert_eq!(
+        (ga.nx, ga.ny, ga.dx, ga.dy, ga.rotation_rad),
+        (gc.nx, gc.ny, gc.dx, gc.dy, gc.rotation_rad)
+    );
+    assert!(
+        (ga.center[0] - gc.center[0])
+            .abs()
+            .max((ga.center[1] - gc.center[1]).abs())
+            < 0.01 * ga.dx
+    );
+    let (pa, pb) = (gb.read_density().unwrap(), cb.read_density().unwrap());
+    assert!(pa.iter().all(|v| v.is_finite() && *v >= 0.0));
+    let d = tv(&pa, &pb);
+    if d > 1e-4 {
+        let dir = dump(&format!("flight_{name}"), gb.grid(), &pa, &pb);
+        panic!("{name}: total variation {d:e} > 1e-4; densities in {dir}");
+    }
+    eprintln!(
+        "PARITY flight {name}: {} steps on {} cells, GPU {tg:.2} s; max mean error {dm:.1e} cell, cov {dc:.1e} rel, evidence {dev:.1e}, final TV {d:.1e}",
+        rows.len(),
+        gb.grid().len()
+    );
+}
+
+#[test]
+fn gpu_flights_match_cpu_on_planar_and_rough_terrain() {
+    let Some(gpu) = common::gpu() else { return };
+    let planar = Arc::new(analytic_dem(
+        |x, y| 500.0 + 0.08 * x - 0.05 * y,
+        0.0,
+        0.0,
+        8000.0,
+        8000.0,
+        50.0,
+    ));
+    let rows = fly(
+        &planar,
+        [3000.0, 2500.0],
+        [5.0, 30.0],
+        30,
+        2.0,
+        5.0,
+        0.7,
+        11,
+    );
+    let mut cfg = config(3030.0, 2480.0, 60.0, 2.0);
+    cfg.noise.odometry_sigma = 2.0;
+    flight_parity(&gpu, "planar", &planar, &rows, &cfg);
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 8000.0, 8000.0, 30.0));
+    for seed in 0..3u64 {
+        let rows = fly(
+            &dem,
+            [3000.0, 2000.0],
+            [0.0, 30.0],
+            40,
+            3.0,
+            5.0,
+            0.7,
+            100 + seed,
+        );
+        let cfg = config(3060.0 - 40.0 * seed as f64, 1950.0, 100.0, 5.0);
+        flight_parity(&gpu, &format!("rough{seed}"), &dem, &rows, &cfg);
+    }
+}
+
+#[test]
+fn replay_gpu_matches_cpu_to_0_1_m() {
+    // `vtrn replay --backend gpu` vs `--backend cpu` (the library path the binary
+    // takes: `select` then `replay::run` then the estimate CSV), on a rough flight.
+    let Some(_gpu) = common::gpu() else { return };
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 8000.0, 8000.0, 30.0));
+    let rows = fly(&dem, [2500.0, 2000.0], [10.0, 25.0], 50, 3.0, 5.0, 0.7, 5);
+    let cfg = config(2550.0, 1960.0, 100.0, 4.0);
+    let csv = |kind| {
+        let be = select(kind, None).unwrap();
+        let est = vtrn::pmf::replay::run(be, dem.clone(), cfg.clone(), &rows).unwrap();
+        vtrn::pmf::replay::estimates_csv(&est, &rows, &dem)
+    };
+    let (g, c) = (csv(BackendKind::Gpu), csv(BackendKind::Cpu));
+    let parse = |s: &str| -> Vec<[f64; 2]> {
+        s.lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                [f[1].parse().unwrap(), f[2].parse().unwrap()]
+            })
+            .collect()
+    };
+    let (pg, pc) = (parse(&g), parse(&c));
+    assert_eq!(pg.len(), rows.len());
+    let worst = pg
+        .iter()
+        .zip(&pc)
+        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+        .fold(0.0, f64::max);
+    eprintln!(
+        "PARITY replay gpu vs cpu: worst estimate difference {worst:.2e} m over {} rows",
+        rows.len()
+    );
+    assert!(worst < 0.1, "GPU and CPU replays differ by {worst} m");
 }
