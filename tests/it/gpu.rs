@@ -969,7 +969,16 @@ fn gpu_refuses_grids_beyond_the_storage_binding() {
 fn select_honours_backend_and_adapter() {
     let cpu = select(BackendKind::Cpu, None).unwrap();
     assert!(cpu.name().starts_with("cpu"), "{}", cpu.name());
-    let Some(_gpu) = common::gpu() else { return };
+    let Some(_gpu) = common::gpu() else {
+        // No adapter: auto falls back to the CPU (with one warning line on stderr) and
+        // gpu is a typed error that says so.
+        let a = select(BackendKind::Auto, None).unwrap();
+        assert!(a.name().starts_with("cpu"), "{}", a.name());
+        let e = select(BackendKind::Gpu, None).err().expect("no adapter");
+        assert!(matches!(e, vtrn::Error::Gpu(_)), "{e}");
+        assert!(e.to_string().contains("no GPU adapter"), "{e}");
+        return;
+    };
     let list = gpu::adapters();
     let first = &list[0].name;
     // Auto takes the GPU when an adapter exists; Gpu too; names match

@@ -84,6 +84,8 @@ fn rank(a: &wgpu::Adapter) -> (u8, u8) {
 }
 
 struct Registry {
+    /// Kept for the life of the process with the adapters it enumerated.
+    _instance: wgpu::Instance,
     adapters: Vec<wgpu::Adapter>,
     devices: Mutex<Vec<Option<Arc<GpuContext>>>>,
 }
@@ -98,6 +100,7 @@ fn registry() -> &'static Registry {
         adapters.sort_by_key(rank);
         let n = adapters.len();
         Registry {
+            _instance: instance,
             adapters,
             devices: Mutex::new(vec![None; n]),
         }

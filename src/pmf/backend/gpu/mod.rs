@@ -372,6 +372,8 @@ fn sum_ok(s: f32, min_sum: f32) -> bool {
     s > min_sum && s < 3.0e38
 }
 
+// `!(x > y)` is deliberate throughout: it is also true for NaN.
+#[allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
 impl<E: Engine> Backend for F32Backend<E> {
     fn name(&self) -> String {
         self.engine.name()
