@@ -5,6 +5,7 @@
 //! code 1 (2 for usage errors, from clap).
 
 pub mod bench;
+pub mod devices;
 pub mod homography;
 pub mod montecarlo;
 pub mod replay;
@@ -46,6 +47,8 @@ pub enum Command {
     /// Estimate and decompose homographies of point correspondences (JSON in, JSON out).
     #[command(long_about = homography::LONG_HELP)]
     Homography(homography::HomographyArgs),
+    /// List the GPU adapters (name, backend, type, driver, key limits).
+    Devices(devices::DevicesArgs),
 }
 
 /// Parses the process arguments, runs the command and maps the result to an exit code.
@@ -70,6 +73,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Simulate(a) => simulate::execute(a),
         Command::Montecarlo(a) => montecarlo::execute(a),
         Command::Homography(a) => homography::execute(a),
+        Command::Devices(a) => devices::execute(a),
     }
 }
 

@@ -2,6 +2,7 @@
 //! `common`.
 mod cli_terrain;
 mod common;
+mod gpu;
 mod pmf;
 mod sim;
 mod terrain_io_dem;

@@ -24,6 +24,7 @@
 //!   negatives clamped, renormalised.
 
 pub mod cpu;
+pub mod gpu;
 
 use crate::error::Result;
 use crate::pmf::grid::Grid;
@@ -198,7 +199,8 @@ impl Backend for Box<dyn Backend> {
 )]
 #[serde(rename_all = "lowercase")]
 pub enum BackendKind {
-    /// A GPU adapter when one exists, else the CPU with one warning line.
+    /// A hardware GPU adapter when one exists, else the CPU with one warning line (a
+    /// software adapter such as lavapipe is slower than the CPU backend).
     #[default]
     Auto,
     /// The f64 CPU reference backend.
@@ -207,19 +209,37 @@ pub enum BackendKind {
     Gpu,
 }
 
-/// Builds the backend for `kind` (`adapter`: a substring of the GPU adapter's name).
+/// Builds the backend for `kind` (`adapter`: a case-insensitive substring of the GPU
+/// adapter's name, see `vtrn devices`).
+///
+/// - `Cpu`: the f64 reference backend.
+/// - `Gpu`: the wgpu backend on the process's shared device; [`Error::Gpu`] when no
+///   adapter exists or none matches `adapter` (the message lists the adapters).
+/// - `Auto`: the GPU backend when an adapter exists (lavapipe counts), otherwise the
+///   CPU backend with **one** warning line on stderr. A named `adapter` that matches
+///   nothing is an error here too: the caller asked for that device.
+///
+/// [`Error::Gpu`]: crate::error::Error::Gpu
 pub fn select(kind: BackendKind, adapter: Option<&str>) -> crate::error::Result<Box<dyn Backend>> {
     match kind {
         BackendKind::Cpu => Ok(Box::new(cpu::CpuBackend::new())),
-        BackendKind::Gpu => Err(crate::error::Error::Gpu(format!(
-            "the GPU backend is not available in this build yet{}; use --backend cpu",
-            adapter
-                .map(|a| format!(" (asked for adapter `{a}`)"))
-                .unwrap_or_default()
-        ))),
-        BackendKind::Auto => {
-            eprintln!("warning: no GPU backend in this build; using the CPU backend");
-            Ok(Box::new(cpu::CpuBackend::new()))
-        }
+        BackendKind::Gpu => Ok(Box::new(gpu::GpuBackend::shared(adapter)?)),
+        BackendKind::Auto => match gpu::GpuContext::shared(adapter) {
+            // A software adapter (lavapipe, device type "cpu") is slower than the CPU
+            // backend: `auto` only takes it when it was asked for by name.
+            Ok(ctx) if adapter.is_none() && ctx.report().device_type == "cpu" => {
+                eprintln!(
+                    "warning: only a software GPU adapter ({}) was found; using the CPU backend (`--backend gpu` uses the adapter anyway)",
+                    ctx.adapter_name()
+                );
+                Ok(Box::new(cpu::CpuBackend::new()))
+            }
+            Ok(ctx) => Ok(Box::new(gpu::GpuBackend::new(ctx)?)),
+            Err(e) if adapter.is_some() => Err(e),
+            Err(e) => {
+                eprintln!("warning: {e}; using the CPU backend");
+                Ok(Box::new(cpu::CpuBackend::new()))
+            }
+        },
     }
 }
