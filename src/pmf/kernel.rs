@@ -20,6 +20,55 @@ pub fn normal_cdf(x: f64) -> f64 {
     0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
 }
 
+/// `exp(x)` for `x ≤ 0`, to within 2 ulp of the correctly rounded value, with
+/// arithmetic that vectorises and that is the same on every machine (unlike the
+/// platform's libm). Inputs above 0 are treated as 0; results below `exp(−708)`
+/// (≈ 3e-308, the edge of the normal range) are flushed to 0, as is −∞.
+///
+/// Method: `x = k·ln 2 + r` with `k = round(x / ln 2)` (by the 1.5·2⁵² rounding trick,
+/// which also yields k as an integer), `|r| ≤ ½ ln 2`, `ln 2` split in a high part with
+/// trailing zero bits and a low part (Cody–Waite) so `k·ln2_hi` is exact; `e^r` by
+/// its Taylor polynomial of degree 12 (remainder < 2e-16 relative); `2^k` built from
+/// its exponent bits.
+#[inline(always)]
+pub fn exp_nonpositive(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²
+    let xc = x.min(0.0).max(-708.0);
+    let t = xc * LOG2E + MAGIC;
+    let k = t - MAGIC;
+    let ki = t.to_bits().wrapping_sub(MAGIC.to_bits());
+    let r = (xc - k * LN2_HI) - k * LN2_LO;
+    // Taylor coefficients 1/n!, n = 12 down to 0.
+    const C: [f64; 13] = [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
+    let mut p = C[0];
+    for &c in &C[1..] {
+        p = p * r + c;
+    }
+    let scale = f64::from_bits(ki.wrapping_add(1023) << 52);
+    if x < -708.0 {
+        0.0
+    } else {
+        p * scale
+    }
+}
+
 /// Truncation of kernels, in standard deviations.
 pub const KERNEL_SIGMAS: f64 = 6.0;
 
@@ -135,6 +184,21 @@ pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn exp_matches_std_within_2_ulp() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -707.9 * i as f64 / 200_000.0 - 1e-7 * (i % 7) as f64;
+            let (a, b) = (exp_nonpositive(x), x.exp());
+            worst = worst.max(((a - b) / b).abs());
+        }
+        assert!(worst < 4.5e-16, "worst relative error {worst}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(3.0), 1.0);
+        assert_eq!(exp_nonpositive(-709.0), 0.0);
+        assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+    }
 
     #[test]
     fn kernel_moments() {

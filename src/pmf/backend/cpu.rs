@@ -85,7 +85,9 @@ impl CpuBackend {
                 .as_mut_slice()
                 .par_chunks_mut(nx)
                 .zip(src.par_chunks(nx))
-                .for_each(|(out, row)| simd::convolve_row(out, row, kx));
+                .for_each_init(Vec::new, |pad, (out, row)| {
+                    simd::convolve_row(out, row, kx, pad)
+                });
         }
         // Pass 2 along grid y: scratch → density, one output row at a time (axpy).
         let src = self.scratch.as_slice();
@@ -95,11 +97,19 @@ impl CpuBackend {
             .par_chunks_mut(nx)
             .enumerate()
             .map(|(j, out)| {
-                out.iter_mut().for_each(|v| *v = 0.0);
-                let lo = j.saturating_sub(ry);
-                let hi = (j + ry).min(ny - 1);
-                for s in lo..=hi {
-                    simd::axpy(out, ky[s + ry - j], &src[s * nx..(s + 1) * nx]);
+                // Symmetric taps: rows j−t and j+t share k[ry+t]; a missing row is zero.
+                let row = |s: usize| &src[s * nx..(s + 1) * nx];
+                for (o, &v) in out.iter_mut().zip(row(j)) {
+                    *o = ky[ry] * v;
+                }
+                for t in 1..=ry {
+                    let w = ky[ry + t];
+                    match (j.checked_sub(t), j + t < ny) {
+                        (Some(a), true) => simd::axpy2(out, w, row(a), row(j + t)),
+                        (Some(a), false) => simd::axpy(out, w, row(a)),
+                        (None, true) => simd::axpy(out, w, row(j + t)),
+                        (None, false) => {}
+                    }
                 }
                 out.iter().sum::<f64>()
             })
@@ -211,16 +221,56 @@ mod simd {
     }
 
     #[inline(always)]
-    fn convolve_body(out: &mut [f64], row: &[f64], k: &[f64]) {
-        let (n, r) = (row.len(), k.len() / 2);
-        out.iter_mut().for_each(|v| *v = 0.0);
-        for (t, &w) in k.iter().enumerate() {
-            // out[i] += w · row[i + t − r] for the i where that index exists.
-            let (lo, hi) = (r.saturating_sub(t), (n + r).saturating_sub(t).min(n));
-            if lo < hi {
-                axpy_body(&mut out[lo..hi], w, &row[lo + t - r..hi + t - r]);
-            }
+    fn axpy2_body(out: &mut [f64], w: f64, a: &[f64], b: &[f64]) {
+        for ((o, &u), &v) in out.iter_mut().zip(a).zip(b) {
+            *o += w * (u + v);
         }
+    }
+
+    /// `out = row ∗ k` for a symmetric kernel (`k[r−t] = k[r+t]`, as every Gaussian
+    /// here): the row is zero-padded into `pad`, then `out[i] = k[r]·row[i] +
+    /// Σ_t k[r+t]·(row[i−t] + row[i+t])`, half the multiplications of the plain sum.
+    #[inline(always)]
+    fn convolve_body(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
+        let (n, r) = (row.len(), k.len() / 2);
+        pad.clear();
+        pad.resize(n + 2 * r, 0.0);
+        pad[r..r + n].copy_from_slice(row);
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o = k[r] * v;
+        }
+        for t in 1..=r {
+            axpy2_body(
+                out,
+                k[r + t],
+                &pad[r - t..r - t + n],
+                &pad[r + t..r + t + n],
+            );
+        }
+    }
+
+    #[inline(always)]
+    fn weights_body(l: &mut [f64], p: &[f64], shift: f64) {
+        // p ≥ 0 and finite, so p · e is 0 where p is; e ∈ [0, 1].
+        for (w, &pv) in l.iter_mut().zip(p) {
+            *w = pv * crate::pmf::kernel::exp_nonpositive(*w - shift);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn weights_avx2(l: &mut [f64], p: &[f64], shift: f64) {
+        weights_body(l, p, shift)
+    }
+
+    /// `l[i] ← p[i] · exp(l[i] − shift)` (the update's weights; ℓ = −∞ gives 0).
+    pub fn weights(l: &mut [f64], p: &[f64], shift: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { weights_avx2(l, p, shift) };
+        }
+        weights_body(l, p, shift)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -231,8 +281,24 @@ mod simd {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn convolve_avx2(out: &mut [f64], row: &[f64], k: &[f64]) {
-        convolve_body(out, row, k)
+    fn convolve_avx2(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
+        convolve_body(out, row, k, pad)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn axpy2_avx2(out: &mut [f64], w: f64, a: &[f64], b: &[f64]) {
+        axpy2_body(out, w, a, b)
+    }
+
+    /// `out[i] += w · (a[i] + b[i])`.
+    pub fn axpy2(out: &mut [f64], w: f64, a: &[f64], b: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { axpy2_avx2(out, w, a, b) };
+        }
+        axpy2_body(out, w, a, b)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -252,14 +318,14 @@ mod simd {
         axpy_body(out, w, src)
     }
 
-    /// `out = row ∗ k` (centred kernel, zero padding).
-    pub fn convolve_row(out: &mut [f64], row: &[f64], k: &[f64]) {
+    /// `out = row ∗ k` (centred symmetric kernel, zero padding; `pad` is scratch).
+    pub fn convolve_row(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
         #[cfg(target_arch = "x86_64")]
         if has_avx2() {
             // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { convolve_avx2(out, row, k) };
+            return unsafe { convolve_avx2(out, row, k, pad) };
         }
-        convolve_body(out, row, k)
+        convolve_body(out, row, k, pad)
     }
 }
 
@@ -294,9 +360,12 @@ fn fft2d(planner: &mut FftPlanner<f64>, a: &mut [Complex<f64>], w: usize, h: usi
 /// Log-likelihoods of one grid row j into `out` (−∞ where the DEM has no height), and
 /// the largest finite one among cells with mass (−∞ if none).
 ///
-/// The DEM lookup is [`Dem::bilinear`]'s arithmetic inlined for the row: the same
-/// support rule (NaN outside `[0, cols−1] × [0, rows−1]` or next to a void, the last
-/// cell closed), so results are identical.
+/// The DEM lookup is [`Dem::bilinear`] inlined for the row, with the same support rule
+/// (no height outside `[0, cols−1] × [0, rows−1]` or next to a void, the last cell
+/// closed). For an unrotated grid the DEM row coordinate is constant along a grid
+/// row, so the two DEM rows are blended once per DEM column (`buf`) and each cell
+/// interpolates between two blended values: equal to `Dem::bilinear` up to rounding
+/// (~1e-13 m).
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn row_log_likelihood(
@@ -307,6 +376,7 @@ fn row_log_likelihood(
     inv_2s2: f64,
     p: &[f64],
     out: &mut [f64],
+    buf: &mut Vec<f64>,
 ) -> f64 {
     let h = dem.heights();
     let (cols, rows) = (dem.cols(), dem.rows());
@@ -314,6 +384,46 @@ fn row_log_likelihood(
     let mut best = f64::NEG_INFINITY;
     let cj = aff[0] + j as f64 * aff[2];
     let rj = aff[3] + j as f64 * aff[5];
+    if aff[4] == 0.0 {
+        let r = rj;
+        if !(r >= 0.0 && r <= rmax) {
+            out.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
+            return best;
+        }
+        let r0 = (r as usize).min(rows - 2);
+        let fr = r - r0 as f64;
+        let c_end = cj + (out.len() - 1) as f64 * aff[1];
+        let (c_lo, c_hi) = (cj.min(c_end).max(0.0), cj.max(c_end).min(cmax));
+        if !(c_lo <= c_hi) {
+            out.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
+            return best;
+        }
+        let lo = (c_lo as usize).min(cols - 2);
+        let hi = (c_hi as usize + 1).min(cols - 1);
+        buf.clear();
+        buf.extend((lo..=hi).map(|c| {
+            let (a, b) = (h[r0 * cols + c] as f64, h[(r0 + 1) * cols + c] as f64);
+            a + (b - a) * fr
+        }));
+        for (i, (o, &pi)) in out.iter_mut().zip(p).enumerate() {
+            let c = cj + i as f64 * aff[1];
+            let mut l = f64::NEG_INFINITY;
+            if c >= 0.0 && c <= cmax {
+                let c0 = (c as usize).min(cols - 2);
+                let fc = c - c0 as f64;
+                let (b0, b1) = (buf[c0 - lo], buf[c0 + 1 - lo]);
+                let z = b0 + (b1 - b0) * fc;
+                if !z.is_nan() {
+                    l = -(y - z) * (y - z) * inv_2s2;
+                }
+            }
+            *o = l;
+            if pi > 0.0 && l > best {
+                best = l;
+            }
+        }
+        return best;
+    }
     for (i, (o, &pi)) in out.iter_mut().zip(p).enumerate() {
         let c = cj + i as f64 * aff[1];
         let r = rj + i as f64 * aff[4];
@@ -414,27 +524,11 @@ impl Backend for CpuBackend {
                 .as_mut_slice()
                 .par_chunks_mut(nx)
                 .enumerate()
-                .map(|(j, out)| {
-                    let best = row_log_likelihood(
-                        &dem,
-                        &aff,
-                        j,
-                        y,
-                        inv_2s2,
-                        &p[j * nx..(j + 1) * nx],
-                        out,
-                    );
-                    let mut sum = 0.0;
-                    for (w, &pv) in out.iter_mut().zip(&p[j * nx..(j + 1) * nx]) {
-                        let v = if pv > 0.0 {
-                            pv * (*w - shift).exp()
-                        } else {
-                            0.0
-                        };
-                        *w = v;
-                        sum += v;
-                    }
-                    (best, sum)
+                .map_init(Vec::new, |buf, (j, out)| {
+                    let row = &p[j * nx..(j + 1) * nx];
+                    let best = row_log_likelihood(&dem, &aff, j, y, inv_2s2, row, out, buf);
+                    simd::weights(out, row, shift);
+                    (best, out.iter().sum::<f64>())
                 })
                 .collect();
             let mx = rows.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
@@ -466,7 +560,7 @@ impl Backend for CpuBackend {
                 .flat_map_iter(|j| {
                     let row = &p[j * nx..(j + 1) * nx];
                     let mut out = vec![0.0; nx];
-                    row_log_likelihood(&dem, &aff, j, y, inv_2s2, row, &mut out);
+                    row_log_likelihood(&dem, &aff, j, y, inv_2s2, row, &mut out, &mut Vec::new());
                     out.into_iter()
                         .zip(row)
                         .map(|(l, &pv)| {
