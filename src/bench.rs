@@ -81,16 +81,68 @@ pub fn median(v: &mut [f64]) -> f64 {
     crate::report::metrics::quantile(v, 0.5)
 }
 
+/// A `/proc/self/status` field in MiB (Linux; None elsewhere).
+fn proc_status_mib(field: &str) -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with(field))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Host memory of a benchmark (MiB; Linux only).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Memory {
+    /// One f64 density buffer, N²·8 bytes.
+    pub density_mib: f64,
+    /// Resident memory before the backend was set up (terrain included).
+    pub before_mib: f64,
+    /// Peak resident memory during the timed steps (the peak is reset after setup).
+    pub peak_mib: f64,
+    /// `(peak − before) / density`: the backend's buffers plus what a step allocates,
+    /// in density buffers (2 for the CPU backend's density + scratch).
+    pub peak_over_density: f64,
+}
+
+/// Medians over `steps` timed steps after one warm-up step, and the memory used.
+pub fn run_with_memory<B: Backend>(
+    backend: &mut B,
+    n: usize,
+    steps: usize,
+) -> Result<(StepTimes, Option<Memory>)> {
+    let dem = terrain(n)?;
+    let before = proc_status_mib("VmRSS:");
+    let m = prepare(backend, &dem, n)?;
+    // Reset the peak to the current resident size (Linux ≥ 4.0), so that the peak
+    // below is that of the steps, not of the set-up's temporary prior.
+    let reset = std::fs::write("/proc/self/clear_refs", "5").is_ok();
+    let t = timed(backend, &m, steps)?;
+    let density_mib = (n * n) as f64 * 8.0 / (1024.0 * 1024.0);
+    let mem = match (before, proc_status_mib("VmHWM:"), reset) {
+        (Some(b), Some(p), true) => Some(Memory {
+            density_mib,
+            before_mib: b,
+            peak_mib: p,
+            peak_over_density: (p - b) / density_mib,
+        }),
+        _ => None,
+    };
+    Ok((t, mem))
+}
+
 /// Medians over `steps` timed steps after one warm-up step.
 pub fn run<B: Backend>(backend: &mut B, n: usize, steps: usize) -> Result<StepTimes> {
     let dem = terrain(n)?;
     let m = prepare(backend, &dem, n)?;
-    step(backend, &m)?;
+    timed(backend, &m, steps)
+}
+
+fn timed<B: Backend>(backend: &mut B, m: &Measurement, steps: usize) -> Result<StepTimes> {
+    step(backend, m)?;
+    // The cost of every stage is independent of the density's values, so the same
+    // measurement is applied at every step.
     let mut all = Vec::with_capacity(steps);
     for _ in 0..steps.max(1) {
-        // Re-prepare when the density has collapsed far enough to matter? The cost of
-        // every stage is independent of the values, so no.
-        all.push(step(backend, &m)?);
+        all.push(step(backend, m)?);
     }
     let col = |f: fn(&StepTimes) -> f64| median(&mut all.iter().map(f).collect::<Vec<_>>());
     Ok(StepTimes {

@@ -39,7 +39,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     }
     let mut be = backend::select(a.backend, a.adapter.as_deref())?;
     let name = be.name();
-    let t = crate::bench::run(&mut be, a.grid, a.steps)?;
+    let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
     let kind = if name.starts_with("cpu") {
         "cpu"
     } else {
@@ -53,6 +53,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "steps": a.steps,
             "ms_per_step": t.step,
             "stages": {"update": t.update, "predict": t.predict, "estimate": t.estimate},
+            "memory": mem,
         });
         println!("{j}");
     } else {
@@ -64,6 +65,14 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "  update {:.3} ms, predict {:.3} ms, estimate {:.3} ms",
             t.update, t.predict, t.estimate
         );
+        if let Some(m) = mem {
+            println!(
+                "  host memory: density buffer {:.1} MiB; backend + step peak {:.1} MiB = {:.2} density buffers",
+                m.density_mib,
+                m.peak_mib - m.before_mib,
+                m.peak_over_density
+            );
+        }
     }
     Ok(())
 }
