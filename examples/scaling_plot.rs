@@ -21,7 +21,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let cells: f64 = r[3].parse()?;
         for (k, stage) in [(4, "step"), (5, "update"), (6, "predict"), (7, "estimate")] {
             let ms: f64 = r[k].parse()?;
-            series.entry((backend.clone(), stage.to_string())).or_default().push((cells, ms));
+            series
+                .entry((backend.clone(), stage.to_string()))
+                .or_default()
+                .push((cells, ms));
         }
     }
     let (mut xmin, mut xmax, mut ymin, mut ymax) = (f64::MAX, 0f64, f64::MAX, 0f64);
@@ -40,7 +43,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d((xmin * 0.8..xmax * 1.25).log_scale(), (ymin * 0.8..ymax * 1.25).log_scale())?;
+        .build_cartesian_2d(
+            (xmin * 0.8..xmax * 1.25).log_scale(),
+            (ymin * 0.8..ymax * 1.25).log_scale(),
+        )?;
     chart
         .configure_mesh()
         .x_desc("grid cells")
@@ -48,7 +54,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .x_label_formatter(&|v| format!("{v:.0e}"))
         .y_label_formatter(&|v| format!("{v}"))
         .draw()?;
-    let colors = [RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(31, 119, 180)];
+    let colors = [
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(31, 119, 180),
+    ];
     let backends: Vec<String> = {
         let mut b: Vec<String> = series.keys().map(|k| k.0.clone()).collect();
         b.dedup();
@@ -63,7 +73,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             chart
                 .draw_series(LineSeries::new(pts.clone(), style))?
                 .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], ShapeStyle::from(&c).stroke_width(3)));
+                .legend(move |(x, y)| {
+                    PathElement::new(
+                        vec![(x, y), (x + 20, y)],
+                        ShapeStyle::from(&c).stroke_width(3),
+                    )
+                });
         } else {
             chart
                 .draw_series(DashedLineSeries::new(pts.clone(), 5, 4, style))?
@@ -71,7 +86,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
         }
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     println!("wrote {output}");
     Ok(())

@@ -79,14 +79,14 @@ pub fn execute(a: RunArgs) -> Result<()> {
     );
     // CSV of the flight.
     let mut csv = String::from("t,true_x,true_y,ins_x,ins_y,vo_x,vo_y,trn_x,trn_y,trn_var_x,trn_cov_xy,trn_var_y,ins_err_m,vo_err_m,trn_err_m,pcrb_m,flags\n");
-    for k in 0..f.times.len() {
-        let m = &est[k].moments;
+    for (k, e) in est.iter().enumerate() {
+        let m = &e.moments;
         let (t, i, v) = (f.truth[k], f.ins[k], f.vo[k]);
         csv.push_str(&format!(
             "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{}\n",
             f.times[k], t[0], t[1], i[0], i[1], v[0], v[1], m.mean[0], m.mean[1], m.cov[0][0], m.cov[0][1], m.cov[1][1],
             r.ins[k][0].hypot(r.ins[k][1]), r.vision_only[k][0].hypot(r.vision_only[k][1]), r.trn[k][0].hypot(r.trn[k][1]),
-            r.pcrb[k], est[k].flags
+            r.pcrb[k], e.flags
         ));
     }
     write_atomic(&a.out.join("flight.csv"), csv.as_bytes())?;

@@ -5,7 +5,7 @@ use crate::sim::flight::{self, run_seed};
 use crate::sim::scenario::Scenario;
 use crate::terrain::io;
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `vtrn simulate`.
 ///
@@ -60,9 +60,9 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
 fn finish(
     a: &SimulateArgs,
     f: &flight::Flight,
-    cfg_path: &PathBuf,
+    cfg_path: &Path,
     toml: &str,
-    dem: &PathBuf,
+    dem: &Path,
 ) -> Result<()> {
     io::write_atomic(cfg_path, toml.as_bytes())?;
     crate::sim::log::write(&a.out, &f.log)?;

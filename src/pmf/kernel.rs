@@ -31,11 +31,14 @@ pub fn normal_cdf(x: f64) -> f64 {
 /// its Taylor polynomial of degree 12 (remainder < 2e-16 relative); `2^k` built from
 /// its exponent bits.
 #[inline(always)]
+#[allow(clippy::excessive_precision)] // the constants are the exact decimal expansions
 pub fn exp_nonpositive(x: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²
+                                                // min/max rather than clamp: NaN-safe (a NaN input gives 0, never a NaN).
+    #[allow(clippy::manual_clamp)]
     let xc = x.min(0.0).max(-708.0);
     let t = xc * LOG2E + MAGIC;
     let k = t - MAGIC;
@@ -124,6 +127,7 @@ pub fn is_diagonal(c: [[f64; 2]; 2]) -> bool {
 /// The cell-integrated 2-D Gaussian kernel of covariance `c` (cells², symmetric,
 /// positive semi-definite). Diagonal covariances give the exact outer product of two
 /// [`gaussian_1d`] kernels (so the separable and FFT paths agree to rounding).
+#[allow(clippy::excessive_precision)] // Gauss–Legendre nodes to full published precision
 pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
     let (sx, sy) = (c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt());
     if is_diagonal(c) || sx == 0.0 || sy == 0.0 {

@@ -107,6 +107,7 @@ pub struct Dem {
 impl Dem {
     /// A DEM from row-major heights (row 0 north, NaN = void) and its georeference:
     /// native coordinates of post (0, 0) and positive post spacings.
+    #[allow(clippy::too_many_arguments)] // shape, data, CRS and the four affine terms
     pub fn new(
         rows: usize,
         cols: usize,

@@ -49,6 +49,7 @@ pub fn rough(x: f64, y: f64) -> f64 {
         + 60.0 * (x / 97.0).cos() * (y / 131.0).sin()
 }
 
+#[allow(clippy::too_many_arguments)]
 /// A straight flight over `dem`: truth from `start` with `vel` (m/s) at 1 Hz, odometry
 /// and altimeter noise from `seed`.
 pub fn fly(
@@ -503,9 +504,7 @@ fn replay_cli_on_real_terrain() {
     let cfg = dir.join("filter.toml");
     std::fs::write(
         &cfg,
-        format!(
-            "[prior]\nlat = 47.2405\nlon = 9.3395\nsigma_x = 100.0\nsigma_y = 100.0\n[grid]\nspacing = 5.0\n[noise]\nodometry_sigma = 3.0\n"
-        ),
+        "[prior]\nlat = 47.2405\nlon = 9.3395\nsigma_x = 100.0\nsigma_y = 100.0\n[grid]\nspacing = 5.0\n[noise]\nodometry_sigma = 3.0\n",
     )
     .unwrap();
     let out = dir.join("est.csv");

@@ -394,7 +394,7 @@ fn row_log_likelihood(
         let fr = r - r0 as f64;
         let c_end = cj + (out.len() - 1) as f64 * aff[1];
         let (c_lo, c_hi) = (cj.min(c_end).max(0.0), cj.max(c_end).min(cmax));
-        if !(c_lo <= c_hi) {
+        if c_lo > c_hi || c_lo.is_nan() || c_hi.is_nan() {
             out.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
             return best;
         }
@@ -627,9 +627,10 @@ impl Backend for CpuBackend {
             [qg[1][0] / (dx * dy), qg[1][1] / (dy * dy)],
         ];
         let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
-        if !(c[0][0] >= 0.0 && c[1][1] >= 0.0 && det >= -1e-12 * (c[0][0] * c[1][1]).max(1e-300))
-            || !c.iter().flatten().all(|v| v.is_finite())
-        {
+        let finite = c.iter().flatten().all(|v| v.is_finite());
+        let psd =
+            c[0][0] >= 0.0 && c[1][1] >= 0.0 && det >= -1e-12 * (c[0][0] * c[1][1]).max(1e-300);
+        if !(finite && psd) {
             return Err(Error::invalid(
                 "process noise",
                 format!("{q:?} m² is not a finite positive semi-definite covariance"),
