@@ -14,6 +14,8 @@
 //! regrid_border_mass = 0.001  # re-grid when this much mass is in the outer 2 rings, (0, 0.5]
 //! diffusion = "auto"   # auto | separable | fft | direct
 //! rotate = false       # re-grid along the covariance's principal axes
+//! reacquire = true     # on a 5σ innovation for every cell, reset to twice the prior's spread
+//!                      # around the estimate (recovers from locking onto a wrong mode)
 //! [noise]
 //! odometry_sigma = 3.0   # 1σ per axis of each step's dx, dy (m), [0, 1000], default 3;
 //!                        # added in quadrature to the log's q_xx, q_xy, q_yy when present
@@ -98,6 +100,7 @@ pub struct GridConfig {
     pub regrid_border_mass: f64,
     pub diffusion: DiffusionMethod,
     pub rotate: bool,
+    pub reacquire: bool,
 }
 
 impl Default for GridConfig {
@@ -110,6 +113,7 @@ impl Default for GridConfig {
             regrid_border_mass: 1e-3,
             diffusion: DiffusionMethod::Auto,
             rotate: false,
+            reacquire: true,
         }
     }
 }

@@ -13,6 +13,13 @@
 //! that a weak mode survives while the posterior is multimodal; it keeps the
 //! configured spacing unless `max_cells` forces it coarser.
 //!
+//! **Re-acquisition** (`grid.reacquire`, on by default): when no cell with mass
+//! explains a reading within 5σ, the posterior has most likely locked onto a wrong
+//! mode of a multimodal likelihood; the density is then reset to a Gaussian with twice
+//! the prior's sigmas around the current estimate and the update applied again (flag
+//! `reacquired`). With a consistent map and altimeter this happens with probability
+//! ~6e-7 per step when the filter is right.
+//!
 //! Nothing here produces NaN silently: a collapsed update is skipped and flagged, and a
 //! non-finite moment is an error.
 
@@ -44,8 +51,11 @@ impl Flags {
     pub const REGRIDDED: Flags = Flags(32);
     /// Re-gridding had to coarsen the spacing to respect `max_cells`.
     pub const COARSENED: Flags = Flags(64);
+    /// A large innovation made the filter re-acquire: the density was reset to twice
+    /// the prior's spread around the current estimate and the update applied again.
+    pub const REACQUIRED: Flags = Flags(128);
 
-    const NAMES: [(Flags, &'static str); 7] = [
+    const NAMES: [(Flags, &'static str); 8] = [
         (Flags::NO_MEASUREMENT, "no_measurement"),
         (Flags::UPDATE_SKIPPED, "update_skipped"),
         (Flags::LARGE_INNOVATION, "large_innovation"),
@@ -53,6 +63,7 @@ impl Flags {
         (Flags::MASS_LOST, "mass_lost"),
         (Flags::REGRIDDED, "regridded"),
         (Flags::COARSENED, "coarsened"),
+        (Flags::REACQUIRED, "reacquired"),
     ];
 
     /// Whether every bit of `other` is set.
@@ -81,6 +92,14 @@ impl fmt::Display for Flags {
         Ok(())
     }
 }
+
+/// Below this largest log-likelihood (−½·5², a 5σ innovation for every cell with
+/// mass) a reading is flagged as a large innovation.
+pub const LARGE_INNOVATION_LOG_LIKELIHOOD: f64 = -12.5;
+
+/// Re-acquisition spreads the density over this many prior sigmas (a filter that has
+/// lost lock knows less than it did at the start).
+pub const REACQUIRE_SPREAD: f64 = 2.0;
 
 /// One filter step's input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -199,20 +218,42 @@ impl<B: Backend> Filter<B> {
         self.started = true;
         let cells = self.backend.grid().len();
         let mut log_evidence = None;
+        let mut cells = cells;
         match s.terrain_height_m {
             None => flags.insert(Flags::NO_MEASUREMENT),
             Some(y) => {
-                let out = self.backend.update(&Measurement {
+                let meas = Measurement {
                     terrain_height_m: y,
                     sigma_m: self.cfg.noise.measurement_sigma(),
-                })?;
+                };
+                let mut out = self.backend.update(&meas)?;
+                if out.max_log_likelihood < LARGE_INNOVATION_LOG_LIKELIHOOD {
+                    flags.insert(Flags::LARGE_INNOVATION);
+                    if self.cfg.grid.reacquire && out.applied {
+                        // No cell with mass explains the reading within 5σ: the
+                        // posterior has most likely locked onto a wrong mode. Re-acquire
+                        // around the current estimate with the prior's spread.
+                        let mean = self.backend.estimate()?.mean;
+                        let p = &self.cfg.prior;
+                        let (sx, sy) = (REACQUIRE_SPREAD * p.sigma_x, REACQUIRE_SPREAD * p.sigma_y);
+                        let g = Grid::covering(
+                            mean,
+                            self.cfg.grid.span_sigma * sx,
+                            self.cfg.grid.span_sigma * sy,
+                            self.cfg.grid.spacing,
+                            self.cfg.grid.max_cells,
+                        )?;
+                        self.backend
+                            .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
+                        cells = g.len();
+                        out = self.backend.update(&meas)?;
+                        flags.insert(Flags::REACQUIRED);
+                    }
+                }
                 if out.applied {
                     log_evidence = Some(out.log_evidence);
                 } else {
                     flags.insert(Flags::UPDATE_SKIPPED);
-                }
-                if out.max_log_likelihood < -12.5 {
-                    flags.insert(Flags::LARGE_INNOVATION);
                 }
             }
         }

@@ -558,3 +558,53 @@ fn replay_cli_on_real_terrain() {
     assert!(err.contains("line 3, column `dx`"), "{err}");
     assert!(!out2.exists());
 }
+
+#[test]
+fn a_filter_locked_on_a_wrong_mode_reacquires() {
+    // Converge, then force a confident density 335 m off the truth (a false lock):
+    // the next readings no cell explains within 5σ, the driver re-acquires around its
+    // estimate with the prior's spread, and the filter converges back to the truth.
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 8000.0, 8000.0, 30.0));
+    let rows = fly(&dem, [3000.0, 2000.0], [0.0, 30.0], 60, 1.0, 5.0, 0.7, 9);
+    for reacquire in [true, false] {
+        let mut cfg = config(3000.0, 2000.0, 100.0, 5.0);
+        cfg.noise.odometry_sigma = 1.0;
+        cfg.grid.reacquire = reacquire;
+        let mut f = Filter::new(CpuBackend::new(), dem.clone(), cfg, [3000.0, 2000.0]).unwrap();
+        let mut flags = Flags::default();
+        let mut last = None;
+        for (k, r) in rows.iter().enumerate() {
+            if k == 20 {
+                let t = r.truth.unwrap();
+                let wrong = [t[0] + 300.0, t[1] - 150.0];
+                let g = Grid::new(41, 41, 5.0, 5.0, wrong, 0.0).unwrap();
+                f.backend_mut()
+                    .set_density(g, &filter::gaussian_density(&g, wrong, 8.0, 8.0))
+                    .unwrap();
+            }
+            let e = f
+                .step(&Step {
+                    t: r.t,
+                    shift: [r.dx, r.dy],
+                    q: None,
+                    terrain_height_m: r.terrain_height(0.7),
+                })
+                .unwrap();
+            flags.insert(e.flags);
+            last = Some(e);
+        }
+        let e = last.unwrap();
+        let t = rows.last().unwrap().truth.unwrap();
+        let err = (e.moments.mean[0] - t[0]).hypot(e.moments.mean[1] - t[1]);
+        if reacquire {
+            assert!(flags.contains(Flags::REACQUIRED), "{flags}");
+            assert!(err < 20.0, "after re-acquisition the error is {err} m");
+        } else {
+            assert!(!flags.contains(Flags::REACQUIRED));
+            assert!(
+                err > 100.0,
+                "without re-acquisition the false lock should persist ({err} m)"
+            );
+        }
+    }
+}
