@@ -464,23 +464,7 @@ impl Backend for CpuBackend {
     }
 
     fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
-        if density.len() != grid.len() {
-            return Err(Error::invalid(
-                "density",
-                format!(
-                    "{} values for a {}×{} grid",
-                    density.len(),
-                    grid.nx,
-                    grid.ny
-                ),
-            ));
-        }
-        if let Some(k) = density.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
-            return Err(Error::invalid(
-                "density",
-                format!("cell {k} is {}: masses must be finite and ≥ 0", density[k]),
-            ));
-        }
+        super::validate_density(&grid, density)?;
         self.grid = grid;
         self.density = DMatrix::from_column_slice(grid.nx, grid.ny, density);
         self.scratch = DMatrix::zeros(grid.nx, grid.ny);

@@ -122,6 +122,29 @@ pub trait Backend: Send {
     fn read_density(&mut self) -> Result<Vec<f64>>;
 }
 
+/// Checks a density for [`Backend::set_density`]: one value per cell, each finite and
+/// ≥ 0 (the total is checked by the backend, which computes it anyway).
+pub fn validate_density(grid: &Grid, density: &[f64]) -> Result<()> {
+    if density.len() != grid.len() {
+        return Err(crate::error::Error::invalid(
+            "density",
+            format!(
+                "{} values for a {}×{} grid",
+                density.len(),
+                grid.nx,
+                grid.ny
+            ),
+        ));
+    }
+    if let Some(k) = density.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(crate::error::Error::invalid(
+            "density",
+            format!("cell {k} is {}: masses must be finite and ≥ 0", density[k]),
+        ));
+    }
+    Ok(())
+}
+
 /// A backend borrowed mutably is a backend (lets tests keep ownership).
 impl<B: Backend + ?Sized> Backend for &mut B {
     fn name(&self) -> String {

@@ -427,23 +427,7 @@ impl<E: Engine> Backend for F32Backend<E> {
     }
 
     fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
-        if density.len() != grid.len() {
-            return Err(Error::invalid(
-                "density",
-                format!(
-                    "{} values for a {}×{} grid",
-                    density.len(),
-                    grid.nx,
-                    grid.ny
-                ),
-            ));
-        }
-        if let Some(k) = density.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
-            return Err(Error::invalid(
-                "density",
-                format!("cell {k} is {}: masses must be finite and ≥ 0", density[k]),
-            ));
-        }
+        crate::pmf::backend::validate_density(&grid, density)?;
         let s: f64 = density.iter().sum();
         if !(s > 0.0 && s.is_finite()) {
             return Err(Error::invalid("density", "total mass must be > 0"));
