@@ -32,6 +32,10 @@ pub struct MonteCarloArgs {
     /// Compute backend of the filter.
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
+    /// GPU adapter to use (substring of its name; see `vtrn devices`). With a GPU
+    /// backend, use --jobs 1 or 2: the runs share one device.
+    #[arg(long)]
+    pub adapter: Option<String>,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -64,8 +68,15 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         }
     };
     let started = std::time::Instant::now();
-    let (summary, curves, results) =
-        montecarlo::run_many(&scn, runs, seed, a.jobs, a.backend, &progress)?;
+    let (summary, curves, results) = montecarlo::run_many(
+        &scn,
+        runs,
+        seed,
+        a.jobs,
+        a.backend,
+        a.adapter.as_deref(),
+        &progress,
+    )?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }

@@ -22,6 +22,9 @@ pub struct RunArgs {
     /// Compute backend of the filter.
     #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
     pub backend: BackendKind,
+    /// GPU adapter to use (substring of its name; see `vtrn devices`).
+    #[arg(long)]
+    pub adapter: Option<String>,
     /// Seed (the same seed gives the same flight on any machine).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -45,10 +48,17 @@ pub fn load_scenario(p: &Option<PathBuf>) -> Result<Scenario> {
 /// Runs `vtrn run`.
 pub fn execute(a: RunArgs) -> Result<()> {
     let scn = load_scenario(&a.scenario)?;
-    let kind = montecarlo::resolve(a.backend)?;
+    let kind = montecarlo::resolve(a.backend, a.adapter.as_deref())?;
     let terrain = scn.terrain()?;
     let started = std::time::Instant::now();
-    let (r, f, est) = montecarlo::run_one(&scn, &terrain, a.seed, a.run_index, kind)?;
+    let (r, f, est) = montecarlo::run_one(
+        &scn,
+        &terrain,
+        a.seed,
+        a.run_index,
+        kind,
+        a.adapter.as_deref(),
+    )?;
     let secs = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&a.out).map_err(|e| crate::Error::io(&a.out, e))?;
     println!(

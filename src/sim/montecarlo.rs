@@ -40,9 +40,10 @@ pub fn run_one(
     seed: u64,
     index: u64,
     kind: BackendKind,
+    adapter: Option<&str>,
 ) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
     let f = flight::simulate(scn, terrain, run_seed(seed, index))?;
-    let be = backend::select(kind, None)?;
+    let be = backend::select(kind, adapter)?;
     let est = flight::filter(scn, terrain, &f, be)?;
     let err = |a: &[[f64; 2]]| -> Vec<[f64; 2]> {
         a.iter()
@@ -95,7 +96,8 @@ pub struct Summary {
 /// Per-step RMS curves: `(t, trn, vision_only, ins, pcrb)`.
 pub type Curves = Vec<[f64; 5]>;
 
-/// Runs `runs` flights of `scn` on `jobs` threads (0 = all cores); `progress` is called
+/// Runs `runs` flights of `scn` on `jobs` threads (0 = all cores) on the backend
+/// `kind` (`adapter`: a GPU adapter name substring); `progress` is called
 /// after each finished run with the number done.
 pub fn run_many(
     scn: &Scenario,
@@ -103,11 +105,12 @@ pub fn run_many(
     seed: u64,
     jobs: usize,
     kind: BackendKind,
+    adapter: Option<&str>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<(Summary, Curves, Vec<RunResult>)> {
     let terrain = scn.terrain()?;
     let (times, _) = flight::truth_track(scn, &terrain)?;
-    let kind = resolve(kind)?;
+    let kind = resolve(kind, adapter)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .build()
@@ -117,7 +120,7 @@ pub fn run_many(
         (0..runs as u64)
             .into_par_iter()
             .map(|i| {
-                let r = run_one(scn, &terrain, seed, i, kind).map(|x| x.0);
+                let r = run_one(scn, &terrain, seed, i, kind, adapter).map(|x| x.0);
                 progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 r
             })
@@ -203,11 +206,11 @@ pub fn run_many(
 
 /// Resolves `auto` once (printing its one warning line when it falls back to the CPU),
 /// so that the runs do not each print it.
-pub fn resolve(kind: BackendKind) -> Result<BackendKind> {
+pub fn resolve(kind: BackendKind, adapter: Option<&str>) -> Result<BackendKind> {
     if kind != BackendKind::Auto {
         return Ok(kind);
     }
-    let name = backend::select(BackendKind::Auto, None)?.name();
+    let name = backend::select(BackendKind::Auto, adapter)?.name();
     Ok(if name.starts_with("cpu") {
         BackendKind::Cpu
     } else {

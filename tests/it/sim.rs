@@ -16,14 +16,14 @@ fn short(name: &str, seconds: f64) -> Scenario {
 #[test]
 fn monte_carlo_is_reproducible_whatever_the_thread_count() {
     let s = short("paper-rough", 30.0);
-    let a = run_many(&s, 6, 11, 1, BackendKind::Cpu, &|_| {}).unwrap();
-    let b = run_many(&s, 6, 11, 2, BackendKind::Cpu, &|_| {}).unwrap();
+    let a = run_many(&s, 6, 11, 1, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let b = run_many(&s, 6, 11, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
     let ja = serde_json::to_string(&a.0).unwrap();
     let jb = serde_json::to_string(&b.0).unwrap();
     assert_eq!(ja, jb);
     assert_eq!(a.1, b.1, "per-step curves differ");
     // And a different seed gives different flights.
-    let c = run_many(&s, 6, 12, 2, BackendKind::Cpu, &|_| {}).unwrap();
+    let c = run_many(&s, 6, 12, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
     assert_ne!(ja, serde_json::to_string(&c.0).unwrap());
 }
 
@@ -31,7 +31,7 @@ fn monte_carlo_is_reproducible_whatever_the_thread_count() {
 fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
     // 50 runs of the paper's rough scenario (120 s flights).
     let s = Scenario::load(Path::new("paper-rough")).unwrap();
-    let (sum, curves, _) = run_many(&s, 50, 3, 0, BackendKind::Cpu, &|_| {}).unwrap();
+    let (sum, curves, _) = run_many(&s, 50, 3, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
     let (trn, vo, ins) = (
         &sum.methods["trn"],
         &sum.methods["vision_only"],
@@ -100,7 +100,7 @@ fn simulate_then_replay_reproduces_the_in_process_filter() {
     // The same flight in process.
     let s = Scenario::load(Path::new("paper-rough")).unwrap();
     let t = s.terrain().unwrap();
-    let (_, _, e) = vtrn::sim::montecarlo::run_one(&s, &t, 5, 0, BackendKind::Cpu).unwrap();
+    let (_, _, e) = vtrn::sim::montecarlo::run_one(&s, &t, 5, 0, BackendKind::Cpu, None).unwrap();
     let text = std::fs::read_to_string(&est).unwrap();
     let last: Vec<f64> = text
         .lines()
