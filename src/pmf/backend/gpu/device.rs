@@ -94,8 +94,12 @@ static REGISTRY: OnceLock<Registry> = OnceLock::new();
 
 fn registry() -> &'static Registry {
     REGISTRY.get_or_init(|| {
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle().with_env());
+        // The primary backends (Vulkan, Metal, DX12) by default: the GL backend has no
+        // compute advantage here and its EGL start-up prints loader noise on headless
+        // machines. WGPU_BACKEND (read by `with_env`) still overrides.
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = wgpu::Backends::PRIMARY;
+        let instance = wgpu::Instance::new(desc.with_env());
         let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
         adapters.sort_by_key(rank);
         let n = adapters.len();
