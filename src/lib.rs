@@ -13,7 +13,12 @@
 //! ```
 //!
 //! Where to start reading: [`terrain::Dem`] (the map and its frames), [`geo`] (the
-//! local east/north frame of geographic DEMs), then the filter in [`pmf`].
+//! local east/north frame of geographic DEMs), the filter in [`pmf`] (its
+//! [`pmf::Backend`] trait, the f64 CPU backend and the wgpu backend), the homography
+//! VO in [`vision`], then [`sim`] (scenarios, one flight in [`sim::flight`] — truth,
+//! sensors and the three navigation solutions together, since they share one seeded
+//! stream per run — and the Monte Carlo) and [`report`] (metrics, PCRB, plots).
+//! [`mod@bench`] is the benchmark step shared by `vtrn bench` and the criterion benches.
 //!
 //! ## Frames and units
 //! - Map frame: x east, y north, z up, metres ([`terrain`] explains projected and

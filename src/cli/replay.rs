@@ -26,7 +26,7 @@ pub struct ReplayArgs {
     /// Sensor log CSV.
     #[arg(long)]
     pub log: PathBuf,
-    /// Filter configuration TOML ([prior], [grid], [noise]; see the README).
+    /// Filter configuration TOML (`[prior]`, `[grid]`, `[noise]`; see the README).
     #[arg(long)]
     pub config: PathBuf,
     /// Compute backend.

@@ -192,8 +192,8 @@ impl CpuBackend {
     }
 }
 
-/// Per-cell affine map of `grid` into `dem` grid coordinates (see
-/// [`CpuBackend::dem_affine`]): `[c0, ci, cj, r0, ri, rj]`.
+/// Per-cell affine map of `grid` into `dem` grid coordinates, `[c0, ci, cj, r0, ri, rj]`:
+/// cell (i, j) lies at DEM column `c0 + i·ci + j·cj` and row `r0 + i·ri + j·rj`.
 pub fn dem_affine(grid: &Grid, dem: &Dem) -> [f64; 6] {
     let mg = dem.map_grid();
     let (ex, ey) = grid.axes();

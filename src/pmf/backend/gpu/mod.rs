@@ -5,7 +5,7 @@
 //! - `shaders/*.wgsl` (crate root): one entry point per file plus `common.wgsl`;
 //!   [`shaders`] embeds them and names their bindings; [`params`] holds the Rust copies
 //!   of their uniform structs.
-//! - [`engine`]: the [`Op`](engine::Op) list the host logic emits and the
+//! - [`engine`]: the [`engine::Op`] list the host logic emits and the
 //!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`]) and by
 //!   the line-by-line f32 CPU ports of the shaders ([`reference::ReferenceEngine`]).
 //! - [`F32Backend`] (this module): the [`Backend`] contract in f32 over any engine.
