@@ -205,6 +205,15 @@ impl<B: Backend> Filter<B> {
         let mut flags = Flags::default();
         let sig = self.cfg.noise.odometry_sigma;
         let q0 = s.q.unwrap_or([[0.0; 2]; 2]);
+        if !(q0.iter().flatten().all(|v| v.is_finite()) && s.shift.iter().all(|v| v.is_finite())) {
+            return Err(Error::invalid(
+                "filter step",
+                format!(
+                    "t = {} s: odometry {:?} m, covariance {:?} m² must be finite",
+                    s.t, s.shift, q0
+                ),
+            ));
+        }
         let q = [
             [q0[0][0] + sig * sig, q0[0][1]],
             [q0[1][0], q0[1][1] + sig * sig],
@@ -236,12 +245,14 @@ impl<B: Backend> Filter<B> {
                         let mean = self.backend.estimate()?.mean;
                         let p = &self.cfg.prior;
                         let (sx, sy) = (REACQUIRE_SPREAD * p.sigma_x, REACQUIRE_SPREAD * p.sigma_y);
-                        let g = Grid::covering(
+                        let span = self.cfg.grid.span_sigma;
+                        let g = sized_grid(
+                            &self.cfg.grid,
                             mean,
-                            self.cfg.grid.span_sigma * sx,
-                            self.cfg.grid.span_sigma * sy,
-                            self.cfg.grid.spacing,
-                            self.cfg.grid.max_cells,
+                            span * sx,
+                            span * sy,
+                            0.0,
+                            &mut flags,
                         )?;
                         self.backend
                             .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
@@ -311,7 +322,17 @@ impl<B: Backend> Filter<B> {
         // shrinking.
         let shrink = |have: f64, want: f64| have > 2.5 * want;
         let grow = |have: f64, want: f64| have < 0.5 * want;
-        let rotated = (rotation - g.rotation_rad).abs() > 0.05;
+        // Axes are defined modulo π; an almost isotropic posterior has no axes at all.
+        let d = (rotation - g.rotation_rad + std::f64::consts::FRAC_PI_2)
+            .rem_euclid(std::f64::consts::PI)
+            - std::f64::consts::FRAC_PI_2;
+        let (tr, det) = (
+            m.cov[0][0] + m.cov[1][1],
+            m.cov[0][0] * m.cov[1][1] - m.cov[0][1] * m.cov[0][1],
+        );
+        let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
+        let anisotropic = 0.5 * tr + disc > 1.2 * (0.5 * tr - disc).max(1e-300);
+        let rotated = gc.rotate && anisotropic && d.abs() > 0.05;
         let border = flags.contains(Flags::BORDER_MASS);
         if !(border
             || shrink(have_x, want_x)
@@ -330,19 +351,52 @@ impl<B: Backend> Filter<B> {
             }
         };
         let (want_x, want_y) = (half(have_x, want_x), half(have_y, want_y));
-        let mut spacing = gc.spacing;
-        let mut nx = Grid::odd_count(want_x, spacing);
-        let mut ny = Grid::odd_count(want_y, spacing);
-        if nx.saturating_mul(ny) > gc.max_cells {
-            let f = ((nx * ny) as f64 / gc.max_cells as f64).sqrt() * 1.01;
-            spacing *= f;
-            nx = Grid::odd_count(want_x, spacing);
-            ny = Grid::odd_count(want_y, spacing);
-            flags.insert(Flags::COARSENED);
-        }
-        let new = Grid::new(nx as usize, ny as usize, spacing, spacing, m.mean, rotation)?;
+        let new = sized_grid(gc, m.mean, want_x, want_y, rotation, flags)?;
         self.backend.regrid(new)?;
         flags.insert(Flags::REGRIDDED);
         Ok(())
     }
+}
+
+/// A grid centred on `center` covering ±`want_x` × ±`want_y` (m, grid axes) at the
+/// configured spacing, or at the smallest coarser spacing that respects
+/// `grid.max_cells` (flagging [`Flags::COARSENED`]).
+fn sized_grid(
+    gc: &crate::pmf::config::GridConfig,
+    center: [f64; 2],
+    want_x: f64,
+    want_y: f64,
+    rotation: f64,
+    flags: &mut Flags,
+) -> Result<Grid> {
+    if !(want_x.is_finite() && want_y.is_finite()) {
+        return Err(Error::Numerical {
+            stage: "re-grid".into(),
+            why: format!("the grid would need a span of ±{want_x} × ±{want_y} m"),
+        });
+    }
+    let mut spacing = gc.spacing;
+    let mut nx = Grid::odd_count(want_x, spacing);
+    let mut ny = Grid::odd_count(want_y, spacing);
+    let mut tries = 0;
+    while nx.saturating_mul(ny) > gc.max_cells {
+        let f = (nx.saturating_mul(ny) as f64 / gc.max_cells as f64)
+            .sqrt()
+            .max(1.0)
+            * 1.01;
+        spacing *= f;
+        nx = Grid::odd_count(want_x, spacing);
+        ny = Grid::odd_count(want_y, spacing);
+        flags.insert(Flags::COARSENED);
+        tries += 1;
+        if tries > 64 {
+            return Err(Error::TooLarge {
+                what: format!("a grid of ±{want_x:.0} × ±{want_y:.0} m"),
+                needed: nx.saturating_mul(ny),
+                limit: gc.max_cells,
+                hint: "raise grid.max_cells".into(),
+            });
+        }
+    }
+    Grid::new(nx as usize, ny as usize, spacing, spacing, center, rotation)
 }

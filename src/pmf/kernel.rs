@@ -37,7 +37,8 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²
-                                                // min/max rather than clamp: NaN-safe (a NaN input gives 0, never a NaN).
+                                                // min/max rather than clamp, which would pass a NaN through: a NaN input is treated
+                                                // as 0 here (result 1); callers never pass one (ℓ is finite or −∞).
     #[allow(clippy::manual_clamp)]
     let xc = x.min(0.0).max(-708.0);
     let t = xc * LOG2E + MAGIC;
@@ -99,6 +100,20 @@ pub fn gaussian_1d(s: f64) -> Vec<f64> {
     k
 }
 
+/// [`gaussian_1d`] truncated to at most `max_r` taps per side. When that cuts the
+/// kernel (it reaches beyond a grid of `max_r + 1` points), the taps stay the exact
+/// cell integrals, not renormalised, so the mass that would diffuse past the grid's
+/// far edge leaves it as it should.
+pub fn gaussian_1d_within(s: f64, max_r: usize) -> Vec<f64> {
+    if radius(s) <= max_r {
+        return gaussian_1d(s);
+    }
+    let r = max_r as i64;
+    (-r..=r)
+        .map(|i| normal_cdf((i as f64 + 0.5) / s) - normal_cdf((i as f64 - 0.5) / s))
+        .collect()
+}
+
 /// A 2-D kernel, row-major `(2ry+1) × (2rx+1)`, centre at (rx, ry).
 #[derive(Debug, Clone)]
 pub struct Kernel2d {
@@ -127,12 +142,18 @@ pub fn is_diagonal(c: [[f64; 2]; 2]) -> bool {
 /// The cell-integrated 2-D Gaussian kernel of covariance `c` (cells², symmetric,
 /// positive semi-definite). Diagonal covariances give the exact outer product of two
 /// [`gaussian_1d`] kernels (so the separable and FFT paths agree to rounding).
-#[allow(clippy::excessive_precision)] // Gauss–Legendre nodes to full published precision
 pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
+    gaussian_2d_within(c, usize::MAX, usize::MAX)
+}
+
+/// [`gaussian_2d`] with at most `max_rx` × `max_ry` taps per side (see
+/// [`gaussian_1d_within`]: a cut kernel is not renormalised).
+#[allow(clippy::excessive_precision)] // Gauss–Legendre nodes to full published precision
+pub fn gaussian_2d_within(c: [[f64; 2]; 2], max_rx: usize, max_ry: usize) -> Kernel2d {
     let (sx, sy) = (c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt());
     if is_diagonal(c) || sx == 0.0 || sy == 0.0 {
-        let kx = gaussian_1d(sx);
-        let ky = gaussian_1d(sy);
+        let kx = gaussian_1d_within(sx, max_rx);
+        let ky = gaussian_1d_within(sy, max_ry);
         let mut taps = Vec::with_capacity(kx.len() * ky.len());
         for &b in &ky {
             for &a in &kx {
@@ -145,7 +166,8 @@ pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
             taps,
         };
     }
-    let (rx, ry) = (radius(sx), radius(sy));
+    let cut = radius(sx) > max_rx || radius(sy) > max_ry;
+    let (rx, ry) = (radius(sx).min(max_rx), radius(sy).min(max_ry));
     let beta = c[0][1] / c[0][0];
     let s_cond = (c[1][1] - c[0][1] * c[0][1] / c[0][0]).max(0.0).sqrt();
     // 8-point Gauss–Legendre nodes and weights on [−1, 1].
@@ -180,8 +202,10 @@ pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
             }
         }
     }
-    let sum: f64 = taps.iter().sum();
-    taps.iter_mut().for_each(|v| *v /= sum);
+    if !cut {
+        let sum: f64 = taps.iter().sum();
+        taps.iter_mut().for_each(|v| *v /= sum);
+    }
     Kernel2d { rx, ry, taps }
 }
 

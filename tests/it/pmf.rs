@@ -608,3 +608,54 @@ fn a_filter_locked_on_a_wrong_mode_reacquires() {
         }
     }
 }
+
+#[test]
+fn extreme_process_noise_neither_panics_nor_allocates_without_bound() {
+    // Kernels are cut at the grid's extent: q = 1e8 m² (σ = 10 km on a 100 m grid)
+    // spreads the mass beyond the grid, q = 1e300 is finite too; neither may panic.
+    let g = Grid::new(21, 21, 5.0, 5.0, [0.0, 0.0], 0.0).unwrap();
+    for q in [1e8, 1e300] {
+        for method in [
+            DiffusionMethod::Auto,
+            DiffusionMethod::Fft,
+            DiffusionMethod::Direct,
+        ] {
+            let mut b = CpuBackend::new();
+            b.set_density(g, &filter::gaussian_density(&g, [0.0, 0.0], 10.0, 10.0))
+                .unwrap();
+            match b.predict([0.0, 0.0], [[q, 0.0], [0.0, q]], method) {
+                Ok(lost) => {
+                    assert!(lost > 0.99, "{method:?} q={q}: lost {lost}");
+                    assert!(b.read_density().unwrap().iter().all(|v| v.is_finite()));
+                }
+                Err(e) => assert!(matches!(e, vtrn::Error::Numerical { .. }), "{e}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn a_refused_prediction_leaves_the_state_unchanged() {
+    let g = Grid::new(201, 201, 5.0, 5.0, [0.0, 0.0], 0.0).unwrap();
+    let mut b = CpuBackend::new();
+    b.set_density(g, &filter::gaussian_density(&g, [0.0, 0.0], 50.0, 50.0))
+        .unwrap();
+    let before = b.read_density().unwrap();
+    // Correlated noise with the separable method, and the O(N²) oracle on 40 401 cells.
+    assert!(b
+        .predict(
+            [30.0, 0.0],
+            [[9.0, 4.0], [4.0, 9.0]],
+            DiffusionMethod::Separable
+        )
+        .is_err());
+    assert!(b
+        .predict(
+            [30.0, 0.0],
+            [[9.0, 0.0], [0.0, 9.0]],
+            DiffusionMethod::Direct
+        )
+        .is_err());
+    assert_eq!(b.grid(), &g);
+    assert_eq!(b.read_density().unwrap(), before);
+}

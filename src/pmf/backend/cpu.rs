@@ -14,7 +14,7 @@ use crate::terrain::Dem;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 use rustfft::num_complex::Complex;
-use rustfft::FftPlanner;
+use rustfft::FftPlannerScalar as FftPlanner;
 use std::sync::Arc;
 
 /// The f64 CPU backend (see the module docs).
@@ -120,9 +120,13 @@ impl CpuBackend {
     /// Rescales the density to total 1 when its carried mass has drifted beyond
     /// [1e-100, 1e100] (far from under- or overflow, rarely taken).
     fn keep_in_range(&mut self) {
-        if !(1e-100..=1e100).contains(&self.mass) {
-            let f = 1.0 / self.mass;
-            self.scale(f);
+        if !(1e-30..=1e30).contains(&self.mass) {
+            let m = self.mass;
+            let nx = self.nx();
+            self.density
+                .as_mut_slice()
+                .par_chunks_mut(nx)
+                .for_each(|row| row.iter_mut().for_each(|v| *v /= m));
             self.mass = 1.0;
         }
     }
@@ -150,26 +154,22 @@ impl CpuBackend {
         a.iter_mut().zip(&b).for_each(|(x, y)| *x *= y);
         fft2d(&mut self.planner, &mut a, mx, my, true);
         let norm = 1.0 / (mx * my) as f64;
+        let peak = a.iter().map(|z| z.re).fold(0.0f64, f64::max) * norm;
+        // FFT round-off leaves ±1e-16 × peak everywhere: zero it rather than let it act
+        // as probability mass in every cell.
+        let floor = 1e-12 * peak;
         let out = self.density.as_mut_slice();
         for j in 0..ny {
             for i in 0..nx {
-                // Round-off can leave tiny negatives where the density is ~0.
-                out[j * nx + i] = (a[j * mx + i].re * norm).max(0.0);
+                let v = a[j * mx + i].re * norm;
+                out[j * nx + i] = if v > floor { v } else { 0.0 };
             }
         }
     }
 
-    fn direct(&mut self, k: &Kernel2d) -> Result<()> {
+    /// The literal O(N²) sum (`predict` refuses grids above [`MAX_DIRECT_CELLS`]).
+    fn direct(&mut self, k: &Kernel2d) {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
-        if nx * ny > MAX_DIRECT_CELLS {
-            return Err(Error::invalid(
-                "diffusion method `direct`",
-                format!(
-                    "the O(N²) oracle accepts at most {MAX_DIRECT_CELLS} cells, the grid has {}",
-                    nx * ny
-                ),
-            ));
-        }
         let src = self.density.as_slice();
         // The literal double sum over every (target, source) pair of eq. 11.
         self.scratch
@@ -188,7 +188,6 @@ impl CpuBackend {
                 }
             });
         std::mem::swap(&mut self.density, &mut self.scratch);
-        Ok(())
     }
 }
 
@@ -535,7 +534,7 @@ impl Backend for CpuBackend {
             shift = mx;
             sum = pass(&self.density, &mut self.scratch, shift).1;
         }
-        if sum < 1e-250 * self.mass {
+        if sum / self.mass < 1e-250 {
             // The most likely cells carry almost no mass: shift exactly by
             // m = max(ln p_k + ℓ_k) so that the sum cannot underflow.
             let p = self.density.as_slice();
@@ -564,7 +563,7 @@ impl Backend for CpuBackend {
             let s = self.scratch.as_mut_slice();
             s.par_iter_mut()
                 .zip(&ll)
-                .for_each(|(w, &l)| *w = (l - m2).exp());
+                .for_each(|(w, &l)| *w = kernel::exp_nonpositive(l - m2));
             let sum2: f64 = row_sums(s, nx).iter().sum();
             if !(sum2 > 0.0 && sum2.is_finite()) {
                 return Ok(not_applied);
@@ -612,12 +611,31 @@ impl Backend for CpuBackend {
         ];
         let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
         let finite = c.iter().flatten().all(|v| v.is_finite());
+        // The same tolerance as the sensor log's covariance check.
         let psd =
-            c[0][0] >= 0.0 && c[1][1] >= 0.0 && det >= -1e-12 * (c[0][0] * c[1][1]).max(1e-300);
+            c[0][0] >= 0.0 && c[1][1] >= 0.0 && det >= -1e-9 * (c[0][0] * c[1][1]).max(1e-300);
         if !(finite && psd) {
             return Err(Error::invalid(
                 "process noise",
                 format!("{q:?} m² is not a finite positive semi-definite covariance"),
+            ));
+        }
+        let diagonal = kernel::is_diagonal(c);
+        let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
+        // Refuse before touching the state, so a failed call changes nothing.
+        if method == DiffusionMethod::Separable && !diagonal {
+            return Err(Error::invalid(
+                "diffusion method `separable`",
+                "the process noise is correlated in grid axes; use `fft` or `auto`",
+            ));
+        }
+        if method == DiffusionMethod::Direct && self.grid.len() > MAX_DIRECT_CELLS {
+            return Err(Error::invalid(
+                "diffusion method `direct`",
+                format!(
+                    "the O(N²) oracle accepts at most {MAX_DIRECT_CELLS} cells, the grid has {}",
+                    self.grid.len()
+                ),
             ));
         }
         self.grid = self.grid.translated(shift);
@@ -625,27 +643,20 @@ impl Backend for CpuBackend {
         if c[0][0] == 0.0 && c[1][1] == 0.0 {
             return Ok(0.0); // zero noise: the translation alone, exactly
         }
-        let diagonal = kernel::is_diagonal(c);
-        let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
-        match method {
-            DiffusionMethod::Auto
-                if diagonal
-                    && kernel::radius(sx) <= MAX_SEPARABLE_RADIUS
-                    && kernel::radius(sy) <= MAX_SEPARABLE_RADIUS =>
-            {
-                self.separable(&kernel::gaussian_1d(sx), &kernel::gaussian_1d(sy));
-            }
-            DiffusionMethod::Separable => {
-                if !diagonal {
-                    return Err(Error::invalid(
-                        "diffusion method `separable`",
-                        "the process noise is correlated in grid axes; use `fft` or `auto`",
-                    ));
-                }
-                self.separable(&kernel::gaussian_1d(sx), &kernel::gaussian_1d(sy));
-            }
-            DiffusionMethod::Auto | DiffusionMethod::Fft => self.fft(&kernel::gaussian_2d(c)),
-            DiffusionMethod::Direct => self.direct(&kernel::gaussian_2d(c))?,
+        // Taps beyond the grid's extent never land on it (zero padding).
+        let (mrx, mry) = (self.grid.nx - 1, self.grid.ny - 1);
+        let separable = diagonal
+            && kernel::radius(sx).min(mrx) <= MAX_SEPARABLE_RADIUS
+            && kernel::radius(sy).min(mry) <= MAX_SEPARABLE_RADIUS;
+        if method == DiffusionMethod::Separable || (method == DiffusionMethod::Auto && separable) {
+            self.separable(
+                &kernel::gaussian_1d_within(sx, mrx),
+                &kernel::gaussian_1d_within(sy, mry),
+            );
+        } else if method == DiffusionMethod::Direct {
+            self.direct(&kernel::gaussian_2d_within(c, mrx, mry));
+        } else {
+            self.fft(&kernel::gaussian_2d_within(c, mrx, mry));
         }
         let after = self.total();
         if !(after > 0.0 && after.is_finite()) {
@@ -765,7 +776,7 @@ impl Backend for CpuBackend {
     }
 
     fn read_density(&mut self) -> Result<Vec<f64>> {
-        let f = 1.0 / self.mass;
-        Ok(self.density.as_slice().iter().map(|v| v * f).collect())
+        let m = self.mass;
+        Ok(self.density.as_slice().iter().map(|v| v / m).collect())
     }
 }
