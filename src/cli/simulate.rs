@@ -11,8 +11,9 @@ use std::path::{Path, PathBuf};
 ///
 /// Writes the sensor log of one flight (t, dx, dy from the VO, alt, agl, truth, and the
 /// VO covariance q_xx, q_xy, q_yy) and, beside it, the filter configuration
-/// (`<log>.filter.toml`, with the prior drawn for this run) and, for synthetic terrain,
-/// the map (`<log>.dem.tif`), then prints the `vtrn replay` command that filters it.
+/// (`<log>.filter.toml`, with the prior drawn for this run and, for geographic DEMs, the
+/// local frame) and the map the flight used (`<log>.dem.tif`: the synthetic map or the
+/// DEM file's window), then prints the `vtrn replay` command that filters it.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
@@ -35,23 +36,17 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
     let mut cfg = scn.filter.clone();
     cfg.prior.x = Some(f.prior_mean[0]);
     cfg.prior.y = Some(f.prior_mean[1]);
-    let dem_path = match &scn.terrain.file {
-        Some(file) => {
-            if let Some(fr) = terrain.dem.frame() {
-                // The log is in the scenario's local frame: tell the replay.
-                cfg.frame = Some(crate::pmf::config::FrameConfig {
-                    origin_lat: fr.lat0_deg,
-                    origin_lon: fr.lon0_deg,
-                });
-            }
-            scn.resolve_file(file)
-        }
-        None => {
-            let p = PathBuf::from(format!("{}.dem.tif", stem.display()));
-            io::save(&terrain.dem, &p)?;
-            p
-        }
-    };
+    // The map the flight was simulated on (a file's window, or the synthetic map),
+    // so that the replay sees the same terrain support; for a geographic DEM the log
+    // is in the scenario's local frame, which the configuration's [frame] names.
+    if let Some(fr) = terrain.dem.frame() {
+        cfg.frame = Some(crate::pmf::config::FrameConfig {
+            origin_lat: fr.lat0_deg,
+            origin_lon: fr.lon0_deg,
+        });
+    }
+    let dem_path = PathBuf::from(format!("{}.dem.tif", stem.display()));
+    io::save(&terrain.dem, &dem_path)?;
     let toml =
         toml::to_string(&cfg).map_err(|e| crate::Error::invalid("filter config", e.to_string()))?;
     finish(&a, &f, &cfg_path, &toml, &dem_path)

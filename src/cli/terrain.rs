@@ -232,7 +232,12 @@ fn sample(a: SampleArgs) -> Result<()> {
 
 fn generate(a: GenerateArgs) -> Result<()> {
     let (w, h) = match a.size_m.split_once(',') {
-        Some(_) => parse_pair(&a.size_m)?,
+        Some(_) => parse_pair(&a.size_m).map_err(|_| {
+            Error::invalid(
+                "--size-m",
+                format!("`{}`: expected W or W,H in metres", a.size_m),
+            )
+        })?,
         None => {
             let w: f64 = a.size_m.trim().parse().map_err(|_| {
                 Error::invalid(

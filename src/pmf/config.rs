@@ -10,16 +10,17 @@
 //! spacing = 5.0        # m between grid points, (0, 10000], default 5
 //! span_sigma = 5.0     # the grid covers ±span_sigma sigmas, [2, 10], default 5
 //! max_cells = 4194304  # cap on grid cells, [9, 268435456], default 2048²
-//! min_cells = 21       # fewest points per axis after re-gridding (odd), [3, 4097], default 21
+//! min_cells = 21       # fewest points per axis after re-gridding (odd), [7, 4097], default 21
 //! regrid_border_mass = 0.001  # re-grid when this much mass is in the outer 2 rings, (0, 0.5]
 //! diffusion = "auto"   # auto | separable | fft | direct
 //! rotate = false       # re-grid along the covariance's principal axes
 //! reacquire = true     # on a 5σ innovation for every cell, reset to twice the prior's spread
 //!                      # around the estimate (recovers from locking onto a wrong mode)
 //! [noise]
-//! odometry_sigma = 3.0   # 1σ per axis of each step's dx, dy (m), [0, 1000], default 3;
+//! odometry_sigma = 3.0   # 1σ per axis of each step's dx, dy (m), [0, 1000], default 3
+//!                        # (the cell-integrated kernel adds spacing²/12 per axis on top);
 //!                        # added in quadrature to the log's q_xx, q_xy, q_yy when present
-//! altimeter_sigma = 5.0  # 1σ of agl (m), (0, 1000], default 5
+//! altimeter_sigma = 5.0  # 1σ of agl (m), [0.001, 1000], default 5
 //! altimeter_bias = 0.7   # known agl bias (m), [−1000, 1000], default 0.7
 //! map_sigma = 0.0        # DEM vertical error, added in quadrature (m), [0, 1000], default 0
 //! [frame]                # optional, geographic DEMs only
@@ -203,6 +204,25 @@ impl FilterConfig {
         Ok(cfg)
     }
 
+    /// Checks every range with keys prefixed by `prefix` in errors (e.g. `filter.` when
+    /// the configuration is a scenario's `[filter]` table).
+    pub fn validate_prefixed(&self, path: &Path, prefix: &str) -> Result<()> {
+        self.validate(path).map_err(|e| match e {
+            Error::Format {
+                path,
+                at: Location::Key(k),
+                kind,
+                detail,
+            } => Error::Format {
+                path,
+                at: Location::Key(format!("{prefix}{k}")),
+                kind,
+                detail,
+            },
+            e => e,
+        })
+    }
+
     /// Checks every range; `path` is only used to name the source in errors.
     pub fn validate(&self, path: &Path) -> Result<()> {
         let p = &self.prior;
@@ -242,7 +262,7 @@ impl FilterConfig {
             path,
             "grid.min_cells",
             g.min_cells as f64,
-            3.0,
+            7.0,
             4097.0,
             false,
             "points",
@@ -298,9 +318,9 @@ impl FilterConfig {
             path,
             "noise.altimeter_sigma",
             n.altimeter_sigma,
-            0.0,
+            1e-3,
             1e3,
-            true,
+            false,
             "m",
         )?;
         check_range(

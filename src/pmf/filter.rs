@@ -4,7 +4,8 @@
 //! Per step: the first step applies the prior (a Gaussian grid) and the update; every
 //! later step predicts (translate by the odometry `u_t`, diffuse by `Q_t`) and then
 //! updates with the measured terrain height when there is one. After the update the
-//! driver estimates the moments and decides whether to **re-grid** (DESIGN §3.4): when
+//! driver estimates the moments and decides whether to **re-grid** (from the moments, not every step: each resampling
+//! diffuses): when
 //! the border mass exceeds `grid.regrid_border_mass`, or the grid's half-span along an
 //! axis is more than 2.5× or less than ½× the `span_sigma` standard deviations it
 //! should cover (the posterior σ inflated by one step of process noise). The new grid
@@ -122,7 +123,9 @@ pub struct Estimate {
     pub t: f64,
     /// Moments of the posterior after this step's update (before any re-grid).
     pub moments: Moments,
-    /// `ln p(y_t | Y_{t−1})`, `None` when no update was applied.
+    /// `ln p(y_t | Y_{t−1})`, `None` when no update was applied. After a
+    /// re-acquisition it is taken against the re-acquisition density, not the predicted
+    /// one.
     pub log_evidence: Option<f64>,
     /// Cells of the grid the update ran on.
     pub cells: usize,

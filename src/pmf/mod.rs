@@ -1,4 +1,6 @@
-//! The grid point-mass filter (the paper's eqs. 7–13, done as DESIGN §3 describes).
+//! The grid point-mass filter (the paper's eqs. 7–13): translate the grid rather than
+//! resample it, diffuse with cell-integrated kernels, update in the log domain,
+//! re-grid from the moments.
 //!
 //! - [`grid`]: grid geometry (centre, spacing, odd counts, rotation).
 //! - [`kernel`]: cell-integrated Gaussian diffusion kernels.

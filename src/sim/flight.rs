@@ -358,10 +358,12 @@ pub fn filter<B: Backend>(
     crate::pmf::replay::run(backend, Arc::new(terrain.dem.clone()), cfg, &flight.log)
 }
 
-/// The PCRB RMS radius along the flight's true track (see [`pcrb`]), with the
-/// flight's VO covariances plus the odometry floor as process noise.
+/// The PCRB RMS radius along the flight's true track (see [`pcrb`]), with the filter's
+/// process noise (VO covariance, odometry floor, spacing²/12 of the kernel).
 pub fn bound(scn: &Scenario, terrain: &Terrain, flight: &Flight) -> Vec<f64> {
-    let s2 = scn.filter.noise.odometry_sigma.powi(2);
+    // The filter's process noise: VO covariance + odometry floor + the cell-integrated
+    // kernel's spacing²/12 per axis.
+    let s2 = scn.filter.noise.odometry_sigma.powi(2) + scn.filter.grid.spacing.powi(2) / 12.0;
     let q: Vec<[[f64; 2]; 2]> = flight
         .log
         .iter()

@@ -84,6 +84,9 @@ pub struct Summary {
     pub trn_median_nees: f64,
     /// Mean NEES over the runs that did not diverge.
     pub trn_mean_nees_converged: f64,
+    /// Runs whose final covariance was not positive definite (NEES undefined; left out
+    /// of the NEES statistics).
+    pub trn_nees_undefined_runs: usize,
     /// RMS over runs and steps after 10 s of the PCRB radius: the TRN's `rms_m` limit.
     pub pcrb_rms_m: f64,
     /// Share of VO frame pairs that could not be solved.
@@ -189,6 +192,7 @@ pub fn run_many(
         methods,
         trn_mean_nees: nees_v.iter().sum::<f64>() / nees_v.len().max(1) as f64,
         trn_median_nees: quantile(&nees_v, 0.5),
+        trn_nees_undefined_runs: results.iter().filter(|r| !r.final_nees.is_finite()).count(),
         trn_mean_nees_converged: nees_ok.iter().sum::<f64>() / nees_ok.len().max(1) as f64,
         pcrb_rms_m: if pn > 0 {
             (pss / pn as f64).sqrt()

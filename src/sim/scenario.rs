@@ -18,7 +18,7 @@
 //!
 //! [trajectory]
 //! start_m = [0.0, -1800.0] # start, east/north offset from the terrain centre (m)
-//! heading_deg = 0.0        # clockwise from north, [0, 360)
+//! heading_deg = 0.0        # clockwise from north, [0, 360]
 //! speed_mps = 30.0         # (0, 400]
 //! altitude_m = 2000.0      # above the mean terrain height of the map (0, 20000]
 //! duration_s = 120.0       # (0, 36000]
@@ -473,7 +473,6 @@ impl Scenario {
             || self.filter.prior.y.is_some()
             || self.filter.prior.lat.is_some()
             || self.filter.prior.lon.is_some()
-            || self.filter.frame.is_some()
         {
             return Err(key(
                 "filter.prior",
@@ -481,10 +480,16 @@ impl Scenario {
                     .into(),
             ));
         }
+        if self.filter.frame.is_some() {
+            return Err(key(
+                "filter.frame",
+                "the local frame of a scenario is its terrain's (center_lat/center_lon)".into(),
+            ));
+        }
         let mut f = self.filter.clone();
         f.prior.x = Some(0.0);
         f.prior.y = Some(0.0);
-        f.validate(path)?;
+        f.validate_prefixed(path, "filter.")?;
         check_range(
             path,
             "montecarlo.runs",

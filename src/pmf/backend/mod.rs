@@ -87,7 +87,9 @@ pub struct Moments {
     pub map: [f64; 2],
     /// Probability mass in the outer [`BORDER_CELLS`] rings of the grid.
     pub border_mass: f64,
-    /// Total mass before normalisation (1 after update/predict; < 1 means loss).
+    /// Backend-specific total of the unnormalised density (the CPU backend carries a
+    /// scale factor instead of normalising; the GPU's f32 sum): diagnostic only, the
+    /// other moments are normalised by it.
     pub mass: f64,
 }
 
@@ -238,8 +240,9 @@ pub enum BackendKind {
 /// - `Cpu`: the f64 reference backend.
 /// - `Gpu`: the wgpu backend on the process's shared device; [`Error::Gpu`] when no
 ///   adapter exists or none matches `adapter` (the message lists the adapters).
-/// - `Auto`: the GPU backend when an adapter exists (lavapipe counts), otherwise the
-///   CPU backend with **one** warning line on stderr. A named `adapter` that matches
+/// - `Auto`: the GPU backend on a hardware adapter; with only a software adapter
+///   (device type `cpu`, e.g. lavapipe, slower than the CPU backend) or none, the CPU
+///   backend with **one** warning line on stderr. A named `adapter` is always used. A named `adapter` that matches
 ///   nothing is an error here too: the caller asked for that device.
 ///
 /// [`Error::Gpu`]: crate::error::Error::Gpu
