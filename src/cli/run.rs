@@ -25,7 +25,7 @@ pub struct RunArgs {
     /// GPU adapter to use (substring of its name; see `vtrn devices`).
     #[arg(long)]
     pub adapter: Option<String>,
-    /// Seed (the same seed gives the same flight on any machine).
+    /// Seed (the same seed gives the same random draws on any machine and thread count).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Which run of a Monte Carlo with this seed to fly (reproduces `vtrn montecarlo`'s

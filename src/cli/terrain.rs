@@ -63,7 +63,7 @@ pub struct GenerateArgs {
     /// Post spacing in metres (3″ DTED is about 90 m north–south).
     #[arg(long, default_value_t = 90.0)]
     pub cell_m: f64,
-    /// Seed: the same seed gives the same terrain on any machine.
+    /// Seed: the same seed gives the same terrain (bit-identical on a given platform).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Output file, .asc or .tif.
