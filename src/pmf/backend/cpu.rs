@@ -485,15 +485,7 @@ impl Backend for CpuBackend {
             .dem
             .clone()
             .ok_or_else(|| Error::invalid("update", "no terrain set"))?;
-        if !(m.sigma_m > 0.0 && m.sigma_m.is_finite() && m.terrain_height_m.is_finite()) {
-            return Err(Error::invalid(
-                "measurement",
-                format!(
-                    "height {} m, sigma {} m: must be finite, sigma > 0",
-                    m.terrain_height_m, m.sigma_m
-                ),
-            ));
-        }
+        super::validate_measurement(m)?;
         let nx = self.nx();
         let aff = self.dem_affine(&dem);
         let inv_2s2 = 0.5 / (m.sigma_m * m.sigma_m);

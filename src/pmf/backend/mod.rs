@@ -147,6 +147,20 @@ pub fn validate_density(grid: &Grid, density: &[f64]) -> Result<()> {
     Ok(())
 }
 
+/// Checks a measurement for [`Backend::update`]: a finite height and a finite σ > 0.
+pub fn validate_measurement(m: &Measurement) -> Result<()> {
+    if !(m.sigma_m > 0.0 && m.sigma_m.is_finite() && m.terrain_height_m.is_finite()) {
+        return Err(crate::error::Error::invalid(
+            "measurement",
+            format!(
+                "height {} m, sigma {} m: must be finite, sigma > 0",
+                m.terrain_height_m, m.sigma_m
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A backend borrowed mutably is a backend (lets tests keep ownership).
 impl<B: Backend + ?Sized> Backend for &mut B {
     fn name(&self) -> String {

@@ -451,15 +451,7 @@ impl<E: Engine> Backend for F32Backend<E> {
             .dem
             .clone()
             .ok_or_else(|| Error::invalid("update", "no terrain set"))?;
-        if !(m.sigma_m > 0.0 && m.sigma_m.is_finite() && m.terrain_height_m.is_finite()) {
-            return Err(Error::invalid(
-                "measurement",
-                format!(
-                    "height {} m, sigma {} m: must be finite, sigma > 0",
-                    m.terrain_height_m, m.sigma_m
-                ),
-            ));
-        }
+        crate::pmf::backend::validate_measurement(m)?;
         let lp = self.loglik_params(&dem, m);
         let rb = self.engine.run(&self.update_ops(lp, 0, true))?;
         let mx = rb.scalars[slot::MAX_LL as usize];
