@@ -37,7 +37,7 @@ pub fn terrain(n: usize) -> Result<Arc<Dem>> {
 pub fn prepare<B: Backend>(backend: &mut B, dem: &Arc<Dem>, n: usize) -> Result<Measurement> {
     let (xa, xb, ya, yb) = dem.map_extent();
     let c = [(xa + xb) / 2.0, (ya + yb) / 2.0];
-    let n = if n % 2 == 0 { n + 1 } else { n };
+    let n = if n.is_multiple_of(2) { n + 1 } else { n };
     let g = Grid::new(n, n, SPACING_M, SPACING_M, c, 0.0)?;
     let s = n as f64 * SPACING_M / 6.0;
     backend.set_terrain(dem.clone())?;

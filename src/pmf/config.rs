@@ -267,7 +267,7 @@ impl FilterConfig {
             false,
             "points",
         )?;
-        if g.min_cells % 2 == 0 {
+        if g.min_cells.is_multiple_of(2) {
             return Err(Error::format(
                 path,
                 Location::Key("grid.min_cells".into()),

@@ -45,7 +45,7 @@ impl Grid {
         center: [f64; 2],
         rotation_rad: f64,
     ) -> Result<Grid> {
-        if nx < 3 || ny < 3 || nx % 2 == 0 || ny % 2 == 0 {
+        if nx < 3 || ny < 3 || nx.is_multiple_of(2) || ny.is_multiple_of(2) {
             return Err(Error::invalid(
                 "grid shape",
                 format!("{nx}×{ny}: point counts must be odd and ≥ 3"),
