@@ -592,26 +592,7 @@ impl Backend for CpuBackend {
         q: [[f64; 2]; 2],
         method: DiffusionMethod,
     ) -> Result<f64> {
-        if !(shift[0].is_finite() && shift[1].is_finite()) {
-            return Err(Error::invalid("prediction shift", format!("{shift:?}")));
-        }
-        let qg = self.grid.cov_to_grid(q);
-        let (dx, dy) = (self.grid.dx, self.grid.dy);
-        let c = [
-            [qg[0][0] / (dx * dx), qg[0][1] / (dx * dy)],
-            [qg[1][0] / (dx * dy), qg[1][1] / (dy * dy)],
-        ];
-        let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
-        let finite = c.iter().flatten().all(|v| v.is_finite());
-        // The same tolerance as the sensor log's covariance check.
-        let psd =
-            c[0][0] >= 0.0 && c[1][1] >= 0.0 && det >= -1e-9 * (c[0][0] * c[1][1]).max(1e-300);
-        if !(finite && psd) {
-            return Err(Error::invalid(
-                "process noise",
-                format!("{q:?} m² is not a finite positive semi-definite covariance"),
-            ));
-        }
+        let c = super::noise_in_cells(&self.grid, shift, q)?;
         let diagonal = kernel::is_diagonal(c);
         let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
         // Refuse before touching the state, so a failed call changes nothing.

@@ -147,6 +147,32 @@ pub fn validate_density(grid: &Grid, density: &[f64]) -> Result<()> {
     Ok(())
 }
 
+/// Checks [`Backend::predict`]'s inputs and returns the process noise in grid-cell
+/// units (`Rᵀ Q R` divided by the spacings): a finite shift, and a finite, positive
+/// semi-definite `q` (determinant ≥ −1e-9 · q_xx q_yy, the sensor log's tolerance).
+pub fn noise_in_cells(grid: &Grid, shift: [f64; 2], q: [[f64; 2]; 2]) -> Result<[[f64; 2]; 2]> {
+    use crate::error::Error;
+    if !(shift[0].is_finite() && shift[1].is_finite()) {
+        return Err(Error::invalid("prediction shift", format!("{shift:?}")));
+    }
+    let qg = grid.cov_to_grid(q);
+    let (dx, dy) = (grid.dx, grid.dy);
+    let c = [
+        [qg[0][0] / (dx * dx), qg[0][1] / (dx * dy)],
+        [qg[1][0] / (dx * dy), qg[1][1] / (dy * dy)],
+    ];
+    let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+    let finite = c.iter().flatten().all(|v| v.is_finite());
+    let psd = c[0][0] >= 0.0 && c[1][1] >= 0.0 && det >= -1e-9 * (c[0][0] * c[1][1]).max(1e-300);
+    if !(finite && psd) {
+        return Err(Error::invalid(
+            "process noise",
+            format!("{q:?} m² is not a finite positive semi-definite covariance"),
+        ));
+    }
+    Ok(c)
+}
+
 /// Checks a measurement for [`Backend::update`]: a finite height and a finite σ > 0.
 pub fn validate_measurement(m: &Measurement) -> Result<()> {
     if !(m.sigma_m > 0.0 && m.sigma_m.is_finite() && m.terrain_height_m.is_finite()) {
@@ -161,75 +187,52 @@ pub fn validate_measurement(m: &Measurement) -> Result<()> {
     Ok(())
 }
 
-/// A backend borrowed mutably is a backend (lets tests keep ownership).
-impl<B: Backend + ?Sized> Backend for &mut B {
-    fn name(&self) -> String {
-        (**self).name()
-    }
-    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
-        (**self).set_terrain(dem)
-    }
-    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
-        (**self).set_density(grid, density)
-    }
-    fn grid(&self) -> &Grid {
-        (**self).grid()
-    }
-    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
-        (**self).update(m)
-    }
-    fn predict(
-        &mut self,
-        shift: [f64; 2],
-        q: [[f64; 2]; 2],
-        method: DiffusionMethod,
-    ) -> Result<f64> {
-        (**self).predict(shift, q, method)
-    }
-    fn estimate(&mut self) -> Result<Moments> {
-        (**self).estimate()
-    }
-    fn regrid(&mut self, grid: Grid) -> Result<()> {
-        (**self).regrid(grid)
-    }
-    fn read_density(&mut self) -> Result<Vec<f64>> {
-        (**self).read_density()
-    }
+/// Forwards every [`Backend`] method through one dereference.
+macro_rules! forward_backend {
+    () => {
+        fn name(&self) -> String {
+            (**self).name()
+        }
+        fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
+            (**self).set_terrain(dem)
+        }
+        fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
+            (**self).set_density(grid, density)
+        }
+        fn grid(&self) -> &Grid {
+            (**self).grid()
+        }
+        fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
+            (**self).update(m)
+        }
+        fn predict(
+            &mut self,
+            shift: [f64; 2],
+            q: [[f64; 2]; 2],
+            method: DiffusionMethod,
+        ) -> Result<f64> {
+            (**self).predict(shift, q, method)
+        }
+        fn estimate(&mut self) -> Result<Moments> {
+            (**self).estimate()
+        }
+        fn regrid(&mut self, grid: Grid) -> Result<()> {
+            (**self).regrid(grid)
+        }
+        fn read_density(&mut self) -> Result<Vec<f64>> {
+            (**self).read_density()
+        }
+    };
 }
 
+/// A backend borrowed mutably is a backend (lets tests keep ownership).
+impl<B: Backend + ?Sized> Backend for &mut B {
+    forward_backend!();
+}
+
+/// A boxed backend (what [`select`] returns) is a backend.
 impl Backend for Box<dyn Backend> {
-    fn name(&self) -> String {
-        (**self).name()
-    }
-    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
-        (**self).set_terrain(dem)
-    }
-    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
-        (**self).set_density(grid, density)
-    }
-    fn grid(&self) -> &Grid {
-        (**self).grid()
-    }
-    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
-        (**self).update(m)
-    }
-    fn predict(
-        &mut self,
-        shift: [f64; 2],
-        q: [[f64; 2]; 2],
-        method: DiffusionMethod,
-    ) -> Result<f64> {
-        (**self).predict(shift, q, method)
-    }
-    fn estimate(&mut self) -> Result<Moments> {
-        (**self).estimate()
-    }
-    fn regrid(&mut self, grid: Grid) -> Result<()> {
-        (**self).regrid(grid)
-    }
-    fn read_density(&mut self) -> Result<Vec<f64>> {
-        (**self).read_density()
-    }
+    forward_backend!();
 }
 
 /// Which backend a command uses.
