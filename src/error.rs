@@ -113,6 +113,11 @@ pub enum Error {
     /// The GPU backend is unavailable or failed.
     #[error("GPU: {0}")]
     Gpu(String),
+    /// The visual odometry failed (carried as it is: match on the [`VisionError`]).
+    ///
+    /// [`VisionError`]: crate::vision::VisionError
+    #[error("vision: {0}")]
+    Vision(#[from] crate::vision::VisionError),
     /// A numerical failure the caller must know about (never a silent NaN).
     #[error("numerical failure in {stage}: {why}")]
     Numerical { stage: String, why: String },

@@ -29,10 +29,13 @@
 
 pub mod bench;
 pub mod cli;
+pub mod config;
 pub mod error;
+pub mod fsio;
 pub mod geo;
 pub mod pmf;
 pub mod report;
+pub mod sensor_log;
 pub mod sim;
 pub mod terrain;
 pub mod vision;

@@ -6,7 +6,7 @@ use crate::report::plots::{
     self, Series, BOUND_COLOR, INS_COLOR, SENSOR_BOUND_COLOR, TRN_COLOR, VO_COLOR,
 };
 use crate::sim::montecarlo;
-use crate::terrain::io::write_atomic;
+use crate::fsio::write_atomic;
 use clap::Args;
 use std::io::IsTerminal;
 use std::path::PathBuf;

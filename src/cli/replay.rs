@@ -2,8 +2,9 @@
 
 use crate::error::Result;
 use crate::pmf::backend::{self, BackendKind};
-use crate::pmf::{replay, FilterConfig};
-use crate::sim::log;
+use crate::pmf::{replay, FilterFile};
+use crate::report::estimates;
+use crate::sensor_log as log;
 use crate::terrain::io;
 use clap::Args;
 use std::path::PathBuf;
@@ -43,7 +44,7 @@ pub struct ReplayArgs {
 /// Runs `vtrn replay`.
 pub fn execute(a: ReplayArgs) -> Result<()> {
     // Validate every input before any work or output.
-    let cfg = FilterConfig::load(&a.config)?;
+    let cfg = FilterFile::load(&a.config)?;
     let rows = log::read(&a.log)?;
     let mut dem = io::open(&a.dem)?;
     if let Some(f) = &cfg.frame {
@@ -52,8 +53,9 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     let dem = Arc::new(dem);
     let be = backend::select(a.backend, a.adapter.as_deref())?;
     let name = be.name();
-    let est = replay::run(be, dem.clone(), cfg, &rows)?;
-    io::write_atomic(&a.out, replay::estimates_csv(&est, &rows, &dem).as_bytes())?;
+    let prior = cfg.prior_on(&dem)?;
+    let est = replay::run(be, dem.clone(), cfg.tuning(), prior, &rows)?;
+    crate::fsio::write_atomic(&a.out, estimates::estimates_csv(&est, &rows, &dem).as_bytes())?;
     let last = est.last().expect("a log has at least one row");
     let flagged = est.iter().filter(|e| e.flags.0 != 0).count();
     println!(
@@ -70,7 +72,7 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
         last.moments.cov[1][1].sqrt(),
         flagged
     );
-    if let Some(s) = replay::error_summary(&est, &rows) {
+    if let Some(s) = estimates::error_summary(&est, &rows) {
         println!(
             "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
             s.final_m, s.rms_m, s.max_m

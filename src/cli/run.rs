@@ -7,7 +7,7 @@ use crate::report::metrics::method_metrics;
 use crate::report::plots::{self, Series, BOUND_COLOR, INS_COLOR, TRN_COLOR, TRUE_COLOR, VO_COLOR};
 use crate::sim::montecarlo::{self, RMS_SKIP_S};
 use crate::sim::scenario::{BaselineStart, Scenario};
-use crate::terrain::io::write_atomic;
+use crate::fsio::write_atomic;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -113,7 +113,7 @@ pub fn execute(a: RunArgs) -> Result<()> {
         ));
     }
     write_atomic(&a.out.join("flight.csv"), csv.as_bytes())?;
-    crate::sim::log::write(&a.out.join("log.csv"), &f.log)?;
+    crate::sensor_log::write(&a.out.join("log.csv"), &f.log)?;
     let pts = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
     let trn_pts: Vec<[f64; 2]> = est.iter().map(|e| e.moments.mean).collect();
     let s = |name, color, points, dashed| Series {

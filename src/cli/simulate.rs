@@ -59,8 +59,8 @@ fn finish(
     toml: &str,
     dem: &Path,
 ) -> Result<()> {
-    io::write_atomic(cfg_path, toml.as_bytes())?;
-    crate::sim::log::write(&a.out, &f.log)?;
+    crate::fsio::write_atomic(cfg_path, toml.as_bytes())?;
+    crate::sensor_log::write(&a.out, &f.log)?;
     println!(
         "wrote {} ({} rows, {} VO failures) and {}",
         a.out.display(),

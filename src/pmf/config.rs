@@ -1,4 +1,6 @@
-//! Filter configuration (TOML).
+//! Filter configuration: the filter's tuning ([`FilterConfig`]: `[grid]`, `[noise]`),
+//! the per-flight prior ([`Prior`]), and the replay file that holds both plus the
+//! local frame ([`FilterFile`]).
 //!
 //! ```toml
 //! [prior]              # Gaussian prior at the first log row, map frame
@@ -29,17 +31,40 @@
 //! ```
 //!
 //! Every table and key is optional except the prior position. Unknown keys and values
-//! out of range are errors naming the key (and the line, for syntax errors).
+//! out of range are errors naming the key (and the line, for syntax errors). Each range
+//! is stated once, as a `Range` constant beside its field.
 
+use crate::config::{parse_toml, prefix_key, Range};
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::pmf::backend::DiffusionMethod;
+use crate::terrain::Dem;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The whole filter configuration.
+/// The filter's tuning: grid geometry and re-gridding, and the noise model. The same
+/// for every flight of a scenario; the per-flight part is the [`Prior`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
+    pub grid: GridConfig,
+    pub noise: NoiseConfig,
+}
+
+/// The Gaussian prior of one flight: mean and per-axis 1σ, map frame (m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Prior {
+    /// Mean (m, map frame).
+    pub mean: [f64; 2],
+    /// 1σ east and north (m), each in [`PriorConfig::SIGMA`].
+    pub sigma: [f64; 2],
+}
+
+/// The filter file of `vtrn replay` (`[prior]`, `[grid]`, `[noise]`, `[frame]`), and the
+/// `[filter]` table of a scenario (which gives only the prior's sigmas: its mean is
+/// drawn per run, and its frame is the terrain's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterFile {
     pub prior: PriorConfig,
     pub grid: GridConfig,
     pub noise: NoiseConfig,
@@ -53,28 +78,43 @@ pub struct FilterConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrameConfig {
-    /// Origin latitude (degrees), [−89.9, 89.9].
+    /// Origin latitude (degrees), [`FrameConfig::LAT`].
     pub origin_lat: f64,
-    /// Origin longitude (degrees), [−360, 360].
+    /// Origin longitude (degrees), [`FrameConfig::LON`].
     pub origin_lon: f64,
+}
+
+impl FrameConfig {
+    /// Latitudes of a local frame: the east/north tangent frame degenerates at the poles.
+    pub const LAT: Range = Range::closed(-89.9, 89.9, "degrees");
+    /// Longitudes: one turn either way of the meridian.
+    pub const LON: Range = Range::closed(-360.0, 360.0, "degrees");
 }
 
 /// `[prior]`: the Gaussian prior at the first row.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PriorConfig {
-    /// Map-frame x of the prior mean (m).
+    /// Map-frame x of the prior mean (m), [`PriorConfig::XY`].
     pub x: Option<f64>,
-    /// Map-frame y of the prior mean (m).
+    /// Map-frame y of the prior mean (m), [`PriorConfig::XY`].
     pub y: Option<f64>,
-    /// Latitude of the prior mean (degrees; geographic DEMs, instead of x/y).
+    /// Latitude of the prior mean (degrees; geographic DEMs, instead of x/y),
+    /// [`FrameConfig::LAT`].
     pub lat: Option<f64>,
-    /// Longitude of the prior mean (degrees).
+    /// Longitude of the prior mean (degrees), [`FrameConfig::LON`].
     pub lon: Option<f64>,
-    /// 1σ east (m).
+    /// 1σ east (m), [`PriorConfig::SIGMA`], default 100.
     pub sigma_x: f64,
-    /// 1σ north (m).
+    /// 1σ north (m), [`PriorConfig::SIGMA`], default 100.
     pub sigma_y: f64,
+}
+
+impl PriorConfig {
+    /// Prior sigmas: positive, at most 100 km (a fix worse than that is no fix).
+    pub const SIGMA: Range = Range::above(0.0, 1e5, "m");
+    /// Map coordinates of the prior mean: ±1e8 m holds any projected coordinate on Earth.
+    pub const XY: Range = Range::closed(-1e8, 1e8, "m");
 }
 
 impl Default for PriorConfig {
@@ -94,14 +134,39 @@ impl Default for PriorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GridConfig {
+    /// Distance between grid points (m), [`GridConfig::SPACING`], default 5.
     pub spacing: f64,
+    /// The grid covers ±`span_sigma` standard deviations, [`GridConfig::SPAN_SIGMA`],
+    /// default 5.
     pub span_sigma: f64,
+    /// Cap on grid cells, [`GridConfig::MAX_CELLS`], default 2048².
     pub max_cells: u64,
+    /// Fewest points per axis after re-gridding (odd), [`GridConfig::MIN_CELLS`],
+    /// default 21.
     pub min_cells: usize,
+    /// Re-grid when this much mass is in the outer 2 rings,
+    /// [`GridConfig::REGRID_BORDER_MASS`], default 1e-3.
     pub regrid_border_mass: f64,
+    /// How the prediction diffuses (default `auto`).
     pub diffusion: DiffusionMethod,
+    /// Re-grid along the covariance's principal axes (default false).
     pub rotate: bool,
+    /// Re-acquire after a 5σ innovation for every cell (default true).
     pub reacquire: bool,
+}
+
+impl GridConfig {
+    /// Grid spacing: positive, at most 10 km (coarser than any DEM worth filtering on).
+    pub const SPACING: Range = Range::above(0.0, 1e4, "m");
+    /// Span in sigmas: below 2σ the grid cuts off real mass, above 10σ it only costs.
+    pub const SPAN_SIGMA: Range = Range::closed(2.0, 10.0, "");
+    /// Grid cells: at least 3 × 3; at most 2²⁸ (1 GiB of f32 density on a GPU).
+    pub const MAX_CELLS: Range = Range::closed(9.0, 268_435_456.0, "cells");
+    /// Points per axis after a re-grid: at least 7 (the 2 border rings and a core),
+    /// at most 4097.
+    pub const MIN_CELLS: Range = Range::closed(7.0, 4097.0, "points");
+    /// Border mass that triggers a re-grid: positive, at most half the mass.
+    pub const REGRID_BORDER_MASS: Range = Range::above(0.0, 0.5, "");
 }
 
 impl Default for GridConfig {
@@ -123,10 +188,32 @@ impl Default for GridConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseConfig {
+    /// 1σ per axis of each step's odometry (m), [`NoiseConfig::ODOMETRY_SIGMA`],
+    /// default 3; added in quadrature to the log's covariance.
     pub odometry_sigma: f64,
+    /// 1σ of the radar altimeter (m), [`NoiseConfig::ALTIMETER_SIGMA`], default 5.
     pub altimeter_sigma: f64,
+    /// Known altimeter bias (m), [`NoiseConfig::ALTIMETER_BIAS`], default 0.7.
     pub altimeter_bias: f64,
+    /// DEM vertical error, added in quadrature (m), [`NoiseConfig::MAP_SIGMA`],
+    /// default 0.
     pub map_sigma: f64,
+}
+
+impl NoiseConfig {
+    /// Odometry σ per step: none up to 1 km.
+    pub const ODOMETRY_SIGMA: Range = Range::closed(0.0, 1e3, "m");
+    /// Altimeter σ: at least 1 mm (the log-likelihood divides by σ²), at most 1 km.
+    pub const ALTIMETER_SIGMA: Range = Range::closed(1e-3, 1e3, "m");
+    /// Altimeter bias: ±1 km.
+    pub const ALTIMETER_BIAS: Range = Range::closed(-1e3, 1e3, "m");
+    /// Map σ: none up to 1 km.
+    pub const MAP_SIGMA: Range = Range::closed(0.0, 1e3, "m");
+
+    /// σ of the terrain-height residual, `√(σ_alt² + σ_map²)` (m).
+    pub fn measurement_sigma(&self) -> f64 {
+        self.altimeter_sigma.hypot(self.map_sigma)
+    }
 }
 
 impl Default for NoiseConfig {
@@ -140,133 +227,15 @@ impl Default for NoiseConfig {
     }
 }
 
-impl NoiseConfig {
-    /// σ of the terrain-height residual, `√(σ_alt² + σ_map²)` (m).
-    pub fn measurement_sigma(&self) -> f64 {
-        self.altimeter_sigma.hypot(self.map_sigma)
-    }
-}
-
-/// 1-based line of a byte offset in `text`.
-pub fn line_of(text: &str, offset: usize) -> usize {
-    text.as_bytes()[..offset.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-/// Parses TOML into `T`, mapping syntax and type errors to a line of `path`.
-pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T> {
-    toml::from_str(text).map_err(|e| {
-        let at = e
-            .span()
-            .map(|s| Location::Line(line_of(text, s.start)))
-            .unwrap_or(Location::Whole);
-        Error::format(
-            path,
-            at,
-            FormatKind::BadValue,
-            e.message().trim().to_string(),
-        )
-    })
-}
-
-/// Checks `lo ≤ v ≤ hi` (or `lo < v` when `open_lo`), naming `key` in the error.
-pub fn check_range(
-    path: &Path,
-    key: &str,
-    v: f64,
-    lo: f64,
-    hi: f64,
-    open_lo: bool,
-    unit: &str,
-) -> Result<()> {
-    let ok = v.is_finite() && (if open_lo { v > lo } else { v >= lo }) && v <= hi;
-    if ok {
-        return Ok(());
-    }
-    let lb = if open_lo { "(" } else { "[" };
-    Err(Error::format(
-        path,
-        Location::Key(key.into()),
-        FormatKind::BadValue,
-        format!("{v} is outside {lb}{lo}, {hi}] {unit}"),
-    ))
-}
-
 impl FilterConfig {
-    /// Reads and validates a configuration file.
-    pub fn load(path: &Path) -> Result<FilterConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let cfg: FilterConfig = parse_toml(&text, path)?;
-        cfg.validate(path)?;
-        Ok(cfg)
-    }
-
-    /// Checks every range with keys prefixed by `prefix` in errors (e.g. `filter.` when
-    /// the configuration is a scenario's `[filter]` table).
-    pub fn validate_prefixed(&self, path: &Path, prefix: &str) -> Result<()> {
-        self.validate(path).map_err(|e| match e {
-            Error::Format {
-                path,
-                at: Location::Key(k),
-                kind,
-                detail,
-            } => Error::Format {
-                path,
-                at: Location::Key(format!("{prefix}{k}")),
-                kind,
-                detail,
-            },
-            e => e,
-        })
-    }
-
-    /// Checks every range; `path` is only used to name the source in errors.
+    /// Checks every range of `[grid]` and `[noise]`; `path` only names the source in
+    /// errors.
     pub fn validate(&self, path: &Path) -> Result<()> {
-        let p = &self.prior;
-        check_range(path, "prior.sigma_x", p.sigma_x, 0.0, 1e5, true, "m")?;
-        check_range(path, "prior.sigma_y", p.sigma_y, 0.0, 1e5, true, "m")?;
-        match (p.x, p.y, p.lat, p.lon) {
-            (Some(x), Some(y), None, None) => {
-                check_range(path, "prior.x", x, -1e8, 1e8, false, "m")?;
-                check_range(path, "prior.y", y, -1e8, 1e8, false, "m")?;
-            }
-            (None, None, Some(lat), Some(lon)) => {
-                check_range(path, "prior.lat", lat, -89.9, 89.9, false, "degrees")?;
-                check_range(path, "prior.lon", lon, -360.0, 360.0, false, "degrees")?;
-            }
-            _ => {
-                return Err(Error::format(
-                    path,
-                    Location::Key("prior".into()),
-                    FormatKind::Missing,
-                    "give the prior mean as x and y (map frame, m) or as lat and lon (degrees), not both",
-                ))
-            }
-        }
         let g = &self.grid;
-        check_range(path, "grid.spacing", g.spacing, 0.0, 1e4, true, "m")?;
-        check_range(path, "grid.span_sigma", g.span_sigma, 2.0, 10.0, false, "")?;
-        check_range(
-            path,
-            "grid.max_cells",
-            g.max_cells as f64,
-            9.0,
-            268_435_456.0,
-            false,
-            "cells",
-        )?;
-        check_range(
-            path,
-            "grid.min_cells",
-            g.min_cells as f64,
-            7.0,
-            4097.0,
-            false,
-            "points",
-        )?;
+        GridConfig::SPACING.check(path, "grid.spacing", g.spacing)?;
+        GridConfig::SPAN_SIGMA.check(path, "grid.span_sigma", g.span_sigma)?;
+        GridConfig::MAX_CELLS.check(path, "grid.max_cells", g.max_cells as f64)?;
+        GridConfig::MIN_CELLS.check(path, "grid.min_cells", g.min_cells as f64)?;
         if g.min_cells.is_multiple_of(2) {
             return Err(Error::format(
                 path,
@@ -275,91 +244,152 @@ impl FilterConfig {
                 format!("{} must be odd", g.min_cells),
             ));
         }
-        check_range(
+        GridConfig::REGRID_BORDER_MASS.check(
             path,
             "grid.regrid_border_mass",
             g.regrid_border_mass,
-            0.0,
-            0.5,
-            true,
-            "",
         )?;
-        if let Some(f) = &self.frame {
-            check_range(
-                path,
-                "frame.origin_lat",
-                f.origin_lat,
-                -89.9,
-                89.9,
-                false,
-                "degrees",
-            )?;
-            check_range(
-                path,
-                "frame.origin_lon",
-                f.origin_lon,
-                -360.0,
-                360.0,
-                false,
-                "degrees",
-            )?;
-        }
         let n = &self.noise;
-        check_range(
-            path,
-            "noise.odometry_sigma",
-            n.odometry_sigma,
-            0.0,
-            1e3,
-            false,
-            "m",
-        )?;
-        check_range(
-            path,
-            "noise.altimeter_sigma",
-            n.altimeter_sigma,
-            1e-3,
-            1e3,
-            false,
-            "m",
-        )?;
-        check_range(
-            path,
-            "noise.altimeter_bias",
-            n.altimeter_bias,
-            -1e3,
-            1e3,
-            false,
-            "m",
-        )?;
-        check_range(path, "noise.map_sigma", n.map_sigma, 0.0, 1e3, false, "m")?;
+        NoiseConfig::ODOMETRY_SIGMA.check(path, "noise.odometry_sigma", n.odometry_sigma)?;
+        NoiseConfig::ALTIMETER_SIGMA.check(path, "noise.altimeter_sigma", n.altimeter_sigma)?;
+        NoiseConfig::ALTIMETER_BIAS.check(path, "noise.altimeter_bias", n.altimeter_bias)?;
+        NoiseConfig::MAP_SIGMA.check(path, "noise.map_sigma", n.map_sigma)?;
         Ok(())
+    }
+}
+
+impl PriorConfig {
+    /// Checks the sigmas; `path` only names the source in errors.
+    pub fn validate_sigmas(&self, path: &Path) -> Result<()> {
+        PriorConfig::SIGMA.check(path, "prior.sigma_x", self.sigma_x)?;
+        PriorConfig::SIGMA.check(path, "prior.sigma_y", self.sigma_y)
+    }
+
+    /// Whether any part of the mean (x, y, lat, lon) is given.
+    pub fn has_mean(&self) -> bool {
+        self.x.is_some() || self.y.is_some() || self.lat.is_some() || self.lon.is_some()
+    }
+
+    /// Checks the sigmas and that the mean is given once, as x and y or as lat and
+    /// lon, in range.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        self.validate_sigmas(path)?;
+        match (self.x, self.y, self.lat, self.lon) {
+            (Some(x), Some(y), None, None) => {
+                PriorConfig::XY.check(path, "prior.x", x)?;
+                PriorConfig::XY.check(path, "prior.y", y)
+            }
+            (None, None, Some(lat), Some(lon)) => {
+                FrameConfig::LAT.check(path, "prior.lat", lat)?;
+                FrameConfig::LON.check(path, "prior.lon", lon)
+            }
+            _ => Err(Error::format(
+                path,
+                Location::Key("prior".into()),
+                FormatKind::Missing,
+                "give the prior mean as x and y (map frame, m) or as lat and lon (degrees), not both",
+            )),
+        }
+    }
+
+    /// The prior of a flight whose mean is `mean` (map frame, m), with these sigmas.
+    pub fn at(&self, mean: [f64; 2]) -> Prior {
+        Prior {
+            mean,
+            sigma: [self.sigma_x, self.sigma_y],
+        }
+    }
+
+    /// The prior mean in the map frame: `x, y`, or `lat, lon` converted with the DEM's
+    /// local frame (geographic DEMs only).
+    pub fn mean_on(&self, dem: &Dem) -> Result<[f64; 2]> {
+        match (self.x, self.y, self.lat, self.lon) {
+            (Some(x), Some(y), _, _) => Ok([x, y]),
+            (_, _, Some(lat), Some(lon)) => match dem.frame() {
+                Some(f) => {
+                    let (e, n) = f.to_local(lat, lon);
+                    Ok([e, n])
+                }
+                None => Err(Error::invalid(
+                    "prior",
+                    "lat/lon needs a geographic DEM; give x and y in the DEM's map units",
+                )),
+            },
+            _ => Err(Error::invalid(
+                "prior",
+                "no prior position (x, y or lat, lon)",
+            )),
+        }
+    }
+}
+
+impl FilterFile {
+    /// Reads and validates a filter file (the prior mean is required).
+    pub fn load(path: &Path) -> Result<FilterFile> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let f: FilterFile = parse_toml(&text, path)?;
+        f.validate(path)?;
+        Ok(f)
+    }
+
+    /// Checks every range, the prior mean included.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        self.prior.validate(path)?;
+        self.tuning().validate(path)?;
+        if let Some(f) = &self.frame {
+            FrameConfig::LAT.check(path, "frame.origin_lat", f.origin_lat)?;
+            FrameConfig::LON.check(path, "frame.origin_lon", f.origin_lon)?;
+        }
+        Ok(())
+    }
+
+    /// Checks the tuning and the prior's sigmas with keys prefixed by `prefix` (a
+    /// scenario's `filter.`); the mean and frame are the caller's to forbid or check.
+    pub fn validate_tuning_prefixed(&self, path: &Path, prefix: &str) -> Result<()> {
+        self.prior
+            .validate_sigmas(path)
+            .and_then(|()| self.tuning().validate(path))
+            .map_err(|e| prefix_key(e, prefix))
+    }
+
+    /// The tuning part (`[grid]`, `[noise]`).
+    pub fn tuning(&self) -> FilterConfig {
+        FilterConfig {
+            grid: self.grid.clone(),
+            noise: self.noise.clone(),
+        }
+    }
+
+    /// The prior on `dem` (its mean converted from lat/lon when given so).
+    pub fn prior_on(&self, dem: &Dem) -> Result<Prior> {
+        Ok(self.prior.at(self.prior.mean_on(dem)?))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::parse_toml;
 
     #[test]
     fn defaults_unknown_keys_and_ranges() {
         let p = Path::new("f.toml");
-        let c: FilterConfig = parse_toml("[prior]\nx = 1.0\ny = 2.0\n", p).unwrap();
+        let c: FilterFile = parse_toml("[prior]\nx = 1.0\ny = 2.0\n", p).unwrap();
         c.validate(p).unwrap();
         assert_eq!(c.noise.altimeter_sigma, 5.0);
         assert_eq!(c.grid.spacing, 5.0);
         let e =
-            parse_toml::<FilterConfig>("[prior]\nx = 1.0\n\n[noise]\nbogus = 1\n", p).unwrap_err();
+            parse_toml::<FilterFile>("[prior]\nx = 1.0\n\n[noise]\nbogus = 1\n", p).unwrap_err();
         assert!(e.to_string().contains("line 5"), "{e}");
         assert!(e.to_string().contains("bogus"), "{e}");
-        let c: FilterConfig = parse_toml(
+        let c: FilterFile = parse_toml(
             "[prior]\nx = 1.0\ny = 2.0\n[noise]\naltimeter_sigma = -1\n",
             p,
         )
         .unwrap();
         let e = c.validate(p).unwrap_err();
         assert!(e.to_string().contains("noise.altimeter_sigma"), "{e}");
-        let c: FilterConfig = parse_toml("[prior]\nx = 1.0\n", p).unwrap();
+        let c: FilterFile = parse_toml("[prior]\nx = 1.0\n", p).unwrap();
         assert_eq!(
             c.validate(p).unwrap_err().format_kind(),
             Some(FormatKind::Missing)

@@ -29,7 +29,7 @@
 
 use crate::error::{Error, Result};
 use crate::pmf::backend::{Backend, Measurement, Moments};
-use crate::pmf::config::FilterConfig;
+use crate::pmf::config::{FilterConfig, GridConfig, Prior};
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel::normal_cdf;
 use crate::terrain::Dem;
@@ -139,6 +139,8 @@ pub struct Estimate {
 pub struct Filter<B: Backend> {
     backend: B,
     cfg: FilterConfig,
+    /// The flight's prior (its sigmas also size a re-acquisition).
+    prior: Prior,
     started: bool,
     /// Steps to wait before the next shrink is considered, after one was refused.
     shrink_hold: usize,
@@ -177,29 +179,24 @@ pub fn gaussian_density(grid: &Grid, mean: [f64; 2], sx: f64, sy: f64) -> Vec<f6
 }
 
 impl<B: Backend> Filter<B> {
-    /// A filter over `dem` with a Gaussian prior at `prior_mean` (map frame, m; the
-    /// configuration's `[prior]` sigmas). Refuses, before allocating, a prior grid
-    /// larger than `grid.max_cells`.
-    pub fn new(
-        mut backend: B,
-        dem: Arc<Dem>,
-        cfg: FilterConfig,
-        prior_mean: [f64; 2],
-    ) -> Result<Self> {
-        let p = &cfg.prior;
+    /// A filter over `dem` tuned by `cfg` with the Gaussian `prior` (map frame, m).
+    /// Refuses, before allocating, a prior grid larger than `grid.max_cells`.
+    pub fn new(mut backend: B, dem: Arc<Dem>, cfg: FilterConfig, prior: Prior) -> Result<Self> {
+        let [sx, sy] = prior.sigma;
         let g = Grid::covering(
-            prior_mean,
-            cfg.grid.span_sigma * p.sigma_x,
-            cfg.grid.span_sigma * p.sigma_y,
+            prior.mean,
+            cfg.grid.span_sigma * sx,
+            cfg.grid.span_sigma * sy,
             cfg.grid.spacing,
             cfg.grid.max_cells,
         )?;
-        let d = gaussian_density(&g, prior_mean, p.sigma_x, p.sigma_y);
+        let d = gaussian_density(&g, prior.mean, sx, sy);
         backend.set_terrain(dem)?;
         backend.set_density(g, &d)?;
         Ok(Filter {
             backend,
             cfg,
+            prior,
             started: false,
             shrink_hold: 0,
         })
@@ -213,6 +210,11 @@ impl<B: Backend> Filter<B> {
     /// The configuration in use.
     pub fn config(&self) -> &FilterConfig {
         &self.cfg
+    }
+
+    /// The flight's prior.
+    pub fn prior(&self) -> &Prior {
+        &self.prior
     }
 
     /// Runs one step of the recursion.
@@ -258,8 +260,8 @@ impl<B: Backend> Filter<B> {
                         // posterior has most likely locked onto a wrong mode. Re-acquire
                         // around the current estimate with the prior's spread.
                         let mean = self.backend.estimate()?.mean;
-                        let p = &self.cfg.prior;
-                        let (sx, sy) = (REACQUIRE_SPREAD * p.sigma_x, REACQUIRE_SPREAD * p.sigma_y);
+                        let [px, py] = self.prior.sigma;
+                        let (sx, sy) = (REACQUIRE_SPREAD * px, REACQUIRE_SPREAD * py);
                         let span = self.cfg.grid.span_sigma;
                         let g = sized_grid(
                             &self.cfg.grid,
@@ -422,7 +424,7 @@ fn mass_outside<B: Backend>(backend: &mut B, keep: &Grid, half_x: f64, half_y: f
 /// configured spacing, or at the smallest coarser spacing that respects
 /// `grid.max_cells` (flagging [`Flags::COARSENED`]).
 fn sized_grid(
-    gc: &crate::pmf::config::GridConfig,
+    gc: &GridConfig,
     center: [f64; 2],
     want_x: f64,
     want_y: f64,

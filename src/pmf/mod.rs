@@ -6,8 +6,8 @@
 //! - [`kernel`]: cell-integrated Gaussian diffusion kernels.
 //! - [`backend`]: the [`backend::Backend`] trait and the f64 CPU reference backend.
 //! - [`filter`]: the backend-independent recursion, re-gridding and health flags.
-//! - [`config`]: the TOML filter configuration.
-//! - [`replay`]: running the filter over a sensor log and writing the estimates.
+//! - [`config`]: the filter's tuning, the per-flight prior, and the TOML filter file.
+//! - [`replay`]: running the filter over a [`crate::sensor_log`].
 //!
 //! The model: `x_{t+1} = x_t + u_t + w_t`, `w_t ~ N(0, Q_t)` (horizontal position,
 //! map frame, metres); `y_t = h(x_t) + v_t`, `v_t ~ N(0, σ_alt² + σ_map²)` with h the
@@ -22,6 +22,6 @@ pub mod kernel;
 pub mod replay;
 
 pub use backend::{Backend, DiffusionMethod, Measurement, Moments};
-pub use config::FilterConfig;
+pub use config::{FilterConfig, FilterFile, Prior};
 pub use filter::{Estimate, Filter, Flags, Step};
 pub use grid::Grid;

@@ -1,6 +1,7 @@
 //! Scoring and output: error metrics (RMS, CEP, R95, NEES, divergence), the posterior
-//! Cramér–Rao bound, SVG plots, GeoJSON tracks.
+//! Cramér–Rao bound, SVG plots, GeoJSON tracks, the estimate CSV of a replay.
 
+pub mod estimates;
 pub mod geojson;
 pub mod metrics;
 pub mod pcrb;

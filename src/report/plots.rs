@@ -47,7 +47,7 @@ fn finite_range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 fn write_svg(path: &Path, svg: String) -> Result<()> {
-    crate::terrain::io::write_atomic(path, svg.as_bytes())
+    crate::fsio::write_atomic(path, svg.as_bytes())
 }
 
 /// Line chart of `series` against time.

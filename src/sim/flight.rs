@@ -30,7 +30,7 @@ use crate::pmf::backend::Backend;
 use crate::pmf::filter::Estimate;
 use crate::report::pcrb;
 use crate::sim::ins;
-use crate::sim::log::LogRow;
+use crate::sensor_log::LogRow;
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
 use crate::terrain::Dem;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
@@ -40,7 +40,6 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use std::sync::Arc;
 
 /// The seed of run `index` of a Monte Carlo with seed `seed` (SplitMix64 mixing, so
 /// neighbouring runs get unrelated streams).
@@ -181,10 +180,6 @@ pub fn footprint_mean_height(
     h
 }
 
-fn vision_err(e: impl std::fmt::Display) -> Error {
-    Error::invalid("vision", e.to_string())
-}
-
 /// Simulates the sensors of run `seed` (see the module docs).
 pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> {
     let (times, truth) = truth_track(scn, terrain)?;
@@ -212,14 +207,14 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         cam.height_px as f64,
         cam.fov_deg.to_radians(),
     )
-    .map_err(vision_err)?;
+    ?;
     let field = FeatureField::new(
         r_feat.random::<u64>(),
         cam.feature_density_per_km2 * 1e-6,
         FeatureField::DEFAULT_TILE_M,
     )
-    .map_err(vision_err)?;
-    let world = World::new(dem, field).map_err(vision_err)?;
+    ?;
+    let world = World::new(dem, field)?;
     let yaw = headings(&truth);
     let pose = |k: usize| {
         CameraPose::nadir(
@@ -323,12 +318,13 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
                         [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]],
                     );
                 }
-                Err(_) => {
+                Err(e) if e.is_degenerate_pair() => {
                     vo_failures += 1;
                     // Dead-reckon the VO on the repeated displacement too.
                     vo.position += Vector3::new(last.0[0], last.0[1], 0.0);
                     last.1 = [[100.0, 0.0], [0.0, 100.0]];
                 }
+                Err(e) => return Err(e.into()),
             }
             vo_track.push([vo.position.x + start_err[0], vo.position.y + start_err[1]]);
             (last.0[0], last.0[1], last.1)
@@ -368,10 +364,13 @@ pub fn filter<B: Backend>(
     flight: &Flight,
     backend: B,
 ) -> Result<Vec<Estimate>> {
-    let mut cfg = scn.filter.clone();
-    cfg.prior.x = Some(flight.prior_mean[0]);
-    cfg.prior.y = Some(flight.prior_mean[1]);
-    crate::pmf::replay::run(backend, Arc::new(terrain.dem.clone()), cfg, &flight.log)
+    crate::pmf::replay::run(
+        backend,
+        terrain.dem.clone(),
+        scn.filter.tuning(),
+        scn.filter.prior.at(flight.prior_mean),
+        &flight.log,
+    )
 }
 
 /// The PCRB RMS radius along the flight's true track (see [`pcrb`]), with the filter's

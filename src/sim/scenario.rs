@@ -43,7 +43,7 @@
 //!
 //! [ins]                   # the paper's Table 1 IMU (see `sim::ins`)
 //!
-//! [filter]                # a `pmf::FilterConfig` without the prior position
+//! [filter]                # a `pmf::FilterFile` without the prior mean and frame
 //! [filter.prior]          # sigma_x, sigma_y: initial position error (drawn per run)
 //! [filter.grid]
 //! [filter.noise]          # odometry_sigma is added in quadrature to the VO covariance
@@ -60,11 +60,13 @@
 
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::geo::LocalFrame;
-use crate::pmf::config::{check_range, parse_toml, FilterConfig};
+use crate::config::{check_range, parse_toml};
+use crate::pmf::config::FilterFile;
 use crate::sim::ins::ImuSpec;
 use crate::terrain::{io, synth, Dem};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// A whole scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -86,7 +88,7 @@ pub struct Scenario {
     #[serde(default)]
     pub ins: ImuSpec,
     #[serde(default)]
-    pub filter: FilterConfig,
+    pub filter: FilterFile,
     #[serde(default)]
     pub baselines: BaselinesConfig,
     #[serde(default)]
@@ -277,10 +279,12 @@ pub const BUILTIN: [(&str, &str); 2] = [
     ),
 ];
 
-/// The terrain of a scenario: the DEM and its map-frame centre.
+/// The terrain of a scenario: the DEM and its map-frame centre. The DEM is shared
+/// (`Arc`): every run of a Monte Carlo and every backend uses the same one, so a GPU
+/// uploads it once per process.
 #[derive(Debug, Clone)]
 pub struct Terrain {
-    pub dem: Dem,
+    pub dem: Arc<Dem>,
     /// Map-frame centre of the scenario's window (m).
     pub center: [f64; 2],
     /// Mean terrain height of the map (m), the reference of `trajectory.altitude_m`.
@@ -524,11 +528,7 @@ impl Scenario {
             "degrees",
         )?;
         self.ins.validate()?;
-        if self.filter.prior.x.is_some()
-            || self.filter.prior.y.is_some()
-            || self.filter.prior.lat.is_some()
-            || self.filter.prior.lon.is_some()
-        {
+        if self.filter.prior.has_mean() {
             return Err(key(
                 "filter.prior",
                 "the prior mean is drawn per run around the true start; give only sigma_x, sigma_y"
@@ -541,10 +541,7 @@ impl Scenario {
                 "the local frame of a scenario is its terrain's (center_lat/center_lon)".into(),
             ));
         }
-        let mut f = self.filter.clone();
-        f.prior.x = Some(0.0);
-        f.prior.y = Some(0.0);
-        f.validate_prefixed(path, "filter.")?;
+        self.filter.validate_tuning_prefixed(path, "filter.")?;
         check_range(
             path,
             "montecarlo.runs",
@@ -630,7 +627,7 @@ impl Scenario {
         Ok(Terrain {
             center: [(xa + xb) / 2.0, (ya + yb) / 2.0],
             mean_height_m: stats.mean_m,
-            dem,
+            dem: Arc::new(dem),
         })
     }
 }

@@ -23,7 +23,7 @@
 //! its text needs no fonts installed to be valid). Files are written atomically.
 
 use crate::error::{Error, Result};
-use crate::terrain::io::write_atomic;
+use crate::fsio::write_atomic;
 use crate::terrain::Dem;
 use rayon::prelude::*;
 use std::fmt::Write as _;

@@ -37,7 +37,7 @@
 //!
 //! Degenerate input is reported as a [`VisionError`] (too few points, non-finite values,
 //! collinear points, a rank-deficient system, a near-pure rotation, no candidate with
-//! positive depth); it converts into [`crate::Error`] with `?`.
+//! positive depth); `?` carries it into [`crate::Error::Vision`].
 
 // `!(a > b)` is deliberate throughout: it is also true when a value is NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -98,27 +98,29 @@ pub enum VisionError {
 }
 
 impl VisionError {
+    /// Whether the error says only that this frame pair cannot give a displacement (too
+    /// few or degenerate correspondences, too few inliers, near-pure rotation, no
+    /// physically valid decomposition, a singular normalisation from coincident
+    /// points): a flight counts and flags such a pair and dead-reckons over it. Every
+    /// other error (mismatched lists, non-finite values, invalid parameters) is a bug
+    /// or a bad configuration and must stop the caller.
+    pub fn is_degenerate_pair(&self) -> bool {
+        matches!(
+            self,
+            VisionError::TooFewPoints { .. }
+                | VisionError::Collinear { .. }
+                | VisionError::Degenerate { .. }
+                | VisionError::NearPureRotation { .. }
+                | VisionError::NoValidSolution { .. }
+                | VisionError::TooFewInliers { .. }
+                | VisionError::Singular { .. }
+        )
+    }
+
     pub(crate) fn param(what: impl Into<String>, why: impl Into<String>) -> Self {
         VisionError::InvalidParameter {
             what: what.into(),
             why: why.into(),
-        }
-    }
-}
-
-impl From<VisionError> for crate::Error {
-    fn from(e: VisionError) -> Self {
-        match e {
-            VisionError::InvalidParameter { what, why } => crate::Error::invalid(what, why),
-            VisionError::TooFewPoints { .. }
-            | VisionError::LengthMismatch { .. }
-            | VisionError::NonFinite { .. } => {
-                crate::Error::invalid("correspondences", e.to_string())
-            }
-            other => crate::Error::Numerical {
-                stage: "homography".into(),
-                why: other.to_string(),
-            },
         }
     }
 }

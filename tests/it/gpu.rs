@@ -1070,15 +1070,15 @@ fn flight_parity(
     gpu: &common::Gpu,
     name: &str,
     dem: &Arc<Dem>,
-    rows: &[vtrn::sim::log::LogRow],
-    cfg: &vtrn::pmf::FilterConfig,
+    rows: &[vtrn::sensor_log::LogRow],
+    cfg: &vtrn::pmf::FilterFile,
 ) {
     let t = Instant::now();
     let mut gb = gpu.backend();
-    let eg = vtrn::pmf::replay::run(&mut gb, dem.clone(), cfg.clone(), rows).unwrap();
+    let eg = vtrn::pmf::replay::run(&mut gb, dem.clone(), cfg.tuning(), cfg.prior_on(dem).unwrap(), rows).unwrap();
     let tg = t.elapsed().as_secs_f64();
     let mut cb = CpuBackend::new();
-    let ec = vtrn::pmf::replay::run(&mut cb, dem.clone(), cfg.clone(), rows).unwrap();
+    let ec = vtrn::pmf::replay::run(&mut cb, dem.clone(), cfg.tuning(), cfg.prior_on(dem).unwrap(), rows).unwrap();
     let (mut dm, mut dc, mut dev) = (0.0f64, 0.0f64, 0.0f64);
     for (k, (a, b)) in eg.iter().zip(&ec).enumerate() {
         let (ma, mb) = (&a.moments, &b.moments);
@@ -1200,8 +1200,8 @@ fn replay_gpu_matches_cpu_to_0_1_m() {
     let cfg = config(2550.0, 1960.0, 100.0, 4.0);
     let csv = |kind| {
         let be = select(kind, None).unwrap();
-        let est = vtrn::pmf::replay::run(be, dem.clone(), cfg.clone(), &rows).unwrap();
-        vtrn::pmf::replay::estimates_csv(&est, &rows, &dem)
+        let est = vtrn::pmf::replay::run(be, dem.clone(), cfg.tuning(), cfg.prior_on(&dem).unwrap(), &rows).unwrap();
+        vtrn::report::estimates::estimates_csv(&est, &rows, &dem)
     };
     let (g, c) = (csv(BackendKind::Gpu), csv(BackendKind::Cpu));
     let parse = |s: &str| -> Vec<[f64; 2]> {
@@ -1243,7 +1243,7 @@ fn replay_binary_gpu_matches_cpu_on_real_terrain() {
     let rows = fly(&dem, [x0, y0], [5.0, 30.0], 60, 3.0, 5.0, 0.7, 123);
     let dir = common::scratch("replay_gpu_cpu");
     let log = dir.join("log.csv");
-    vtrn::sim::log::write(&log, &rows).unwrap();
+    vtrn::sensor_log::write(&log, &rows).unwrap();
     let cfg = dir.join("filter.toml");
     std::fs::write(
         &cfg,

@@ -8,9 +8,9 @@ use rand_distr::{Distribution, Normal};
 use std::sync::Arc;
 use vtrn::pmf::backend::cpu::CpuBackend;
 use vtrn::pmf::{
-    filter, Backend, DiffusionMethod, Filter, FilterConfig, Flags, Grid, Measurement, Step,
+    filter, Backend, DiffusionMethod, Filter, FilterFile, Flags, Grid, Measurement, Step,
 };
-use vtrn::sim::log::LogRow;
+use vtrn::sensor_log::LogRow;
 use vtrn::terrain::{Crs, Dem};
 
 fn projected() -> Crs {
@@ -91,8 +91,8 @@ pub fn fly(
     rows
 }
 
-pub fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterConfig {
-    let mut c = FilterConfig::default();
+pub fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterFile {
+    let mut c = FilterFile::default();
     c.prior.x = Some(x);
     c.prior.y = Some(y);
     c.prior.sigma_x = sigma;
@@ -138,7 +138,7 @@ fn planar_terrain_matches_kalman_filter() {
         let mut cfg = config(3000.0, 3000.0, 60.0, d);
         cfg.noise.altimeter_sigma = sigma_alt;
         cfg.noise.odometry_sigma = q.sqrt();
-        let mut f = Filter::new(&mut be, dem.clone(), cfg, [3000.0, 3000.0]).unwrap();
+        let mut f = Filter::new(&mut be, dem.clone(), cfg.tuning(), cfg.prior.at([3000.0, 3000.0])).unwrap();
         let mut m = nalgebra::Vector2::new(3000.0, 3000.0);
         let box_var = d * d / 12.0;
         let mut p = nalgebra::Matrix2::new(3600.0 + box_var, 0.0, 0.0, 3600.0 + box_var);
@@ -319,7 +319,7 @@ fn huge_innovation_stays_finite() {
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
     for mut be in backends() {
         let cfg = config(3000.0, 3000.0, 100.0, 5.0);
-        let mut f = Filter::new(&mut be, dem.clone(), cfg, [3000.0, 3000.0]).unwrap();
+        let mut f = Filter::new(&mut be, dem.clone(), cfg.tuning(), cfg.prior.at([3000.0, 3000.0])).unwrap();
         let h = dem.height_at(3000.0, 3000.0);
         let e = f
             .step(&Step {
@@ -375,7 +375,7 @@ fn out_of_map_cells_get_zero_mass_and_collapse_is_skipped() {
     assert_eq!(b.read_density().unwrap(), before);
     // Through the driver: flagged, finite.
     let cfg = config(9000.0, 1000.0, 50.0, 10.0);
-    let mut f = Filter::new(CpuBackend::new(), dem, cfg, [9000.0, 1000.0]).unwrap();
+    let mut f = Filter::new(CpuBackend::new(), dem, cfg.tuning(), cfg.prior.at([9000.0, 1000.0])).unwrap();
     let e = f
         .step(&Step {
             t: 0.0,
@@ -416,15 +416,15 @@ fn oversized_configuration_refused_before_allocation() {
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 2000.0, 2000.0, 30.0));
     let mut cfg = config(1000.0, 1000.0, 5000.0, 0.5);
     cfg.grid.max_cells = 1 << 20;
-    let e = Filter::new(CpuBackend::new(), dem, cfg, [1000.0, 1000.0])
+    let e = Filter::new(CpuBackend::new(), dem, cfg.tuning(), cfg.prior.at([1000.0, 1000.0]))
         .err()
         .expect("must refuse");
     assert!(matches!(e, vtrn::Error::TooLarge { .. }), "{e}");
     assert!(e.to_string().contains("1048576"), "{e}");
 }
 
-fn replay_rows(rows: &[LogRow], dem: &Arc<Dem>, cfg: &FilterConfig) -> Vec<vtrn::pmf::Estimate> {
-    vtrn::pmf::replay::run(CpuBackend::new(), dem.clone(), cfg.clone(), rows).unwrap()
+fn replay_rows(rows: &[LogRow], dem: &Arc<Dem>, cfg: &FilterFile) -> Vec<vtrn::pmf::Estimate> {
+    vtrn::pmf::replay::run(CpuBackend::new(), dem.clone(), cfg.tuning(), cfg.prior_on(dem).unwrap(), rows).unwrap()
 }
 
 #[test]
@@ -500,7 +500,7 @@ fn replay_cli_on_real_terrain() {
     let rows = fly(&dem, [x0, y0], [0.0, 30.0], 60, 3.0, 5.0, 0.7, 77);
     let dir = common::scratch("replay_cli");
     let log = dir.join("log.csv");
-    vtrn::sim::log::write(&log, &rows).unwrap();
+    vtrn::sensor_log::write(&log, &rows).unwrap();
     let cfg = dir.join("filter.toml");
     std::fs::write(
         &cfg,
@@ -570,7 +570,7 @@ fn a_filter_locked_on_a_wrong_mode_reacquires() {
         let mut cfg = config(3000.0, 2000.0, 100.0, 5.0);
         cfg.noise.odometry_sigma = 1.0;
         cfg.grid.reacquire = reacquire;
-        let mut f = Filter::new(CpuBackend::new(), dem.clone(), cfg, [3000.0, 2000.0]).unwrap();
+        let mut f = Filter::new(CpuBackend::new(), dem.clone(), cfg.tuning(), cfg.prior.at([3000.0, 2000.0])).unwrap();
         let mut flags = Flags::default();
         let mut last = None;
         for (k, r) in rows.iter().enumerate() {
@@ -679,7 +679,7 @@ fn a_shrinking_regrid_keeps_a_weak_mode_that_may_still_win() {
             let name = b.name();
             let mut cfg = config(0.0, 0.0, 100.0, 5.0);
             cfg.noise.odometry_sigma = 0.0;
-            let mut f = Filter::new(&mut b, dem.clone(), cfg, [0.0, 0.0]).unwrap();
+            let mut f = Filter::new(&mut b, dem.clone(), cfg.tuning(), cfg.prior.at([0.0, 0.0])).unwrap();
             let g = *f.backend_mut().grid();
             let main = filter::gaussian_density(&g, [0.0, 0.0], 8.0, 8.0);
             let weak = filter::gaussian_density(&g, [200.0, 0.0], 8.0, 8.0);

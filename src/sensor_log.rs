@@ -247,7 +247,7 @@ pub fn to_csv(rows: &[LogRow]) -> String {
 
 /// Writes rows as a sensor log, atomically.
 pub fn write(path: &Path, rows: &[LogRow]) -> Result<()> {
-    crate::terrain::io::write_atomic(path, to_csv(rows).as_bytes())
+    crate::fsio::write_atomic(path, to_csv(rows).as_bytes())
 }
 
 #[cfg(test)]

@@ -1,0 +1,120 @@
+//! Configuration helpers shared by every TOML reader (filter configuration,
+//! scenarios, camera files): parsing with errors that name the line, and range checks
+//! that name the key.
+
+use crate::error::{Error, FormatKind, Location, Result};
+use std::path::Path;
+
+/// 1-based line of a byte offset in `text`.
+pub fn line_of(text: &str, offset: usize) -> usize {
+    text.as_bytes()[..offset.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
+}
+
+/// Parses TOML into `T`, mapping syntax and type errors to a line of `path`.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T> {
+    toml::from_str(text).map_err(|e| {
+        let at = e
+            .span()
+            .map(|s| Location::Line(line_of(text, s.start)))
+            .unwrap_or(Location::Whole);
+        Error::format(
+            path,
+            at,
+            FormatKind::BadValue,
+            e.message().trim().to_string(),
+        )
+    })
+}
+
+/// Checks `lo ≤ v ≤ hi` (or `lo < v` when `open_lo`), naming `key` in the error.
+pub fn check_range(
+    path: &Path,
+    key: &str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+    open_lo: bool,
+    unit: &str,
+) -> Result<()> {
+    let ok = v.is_finite() && (if open_lo { v > lo } else { v >= lo }) && v <= hi;
+    if ok {
+        return Ok(());
+    }
+    let lb = if open_lo { "(" } else { "[" };
+    Err(Error::format(
+        path,
+        Location::Key(key.into()),
+        FormatKind::BadValue,
+        format!("{v} is outside {lb}{lo}, {hi}] {unit}"),
+    ))
+}
+
+/// A range of valid values for one configuration key, stated once beside the field it
+/// bounds (the field's doc names it) and read by the check: `[lo, hi]`, or `(lo, hi]`
+/// when `open_lo`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Range {
+    /// Lower bound.
+    pub lo: f64,
+    /// Upper bound (inclusive).
+    pub hi: f64,
+    /// Whether `lo` itself is excluded.
+    pub open_lo: bool,
+    /// Unit named in errors (empty for dimensionless values).
+    pub unit: &'static str,
+}
+
+impl Range {
+    /// `[lo, hi]`.
+    pub const fn closed(lo: f64, hi: f64, unit: &'static str) -> Range {
+        Range {
+            lo,
+            hi,
+            open_lo: false,
+            unit,
+        }
+    }
+
+    /// `(lo, hi]`.
+    pub const fn above(lo: f64, hi: f64, unit: &'static str) -> Range {
+        Range {
+            lo,
+            hi,
+            open_lo: true,
+            unit,
+        }
+    }
+
+    /// Whether `v` is finite and inside the range.
+    pub fn contains(&self, v: f64) -> bool {
+        v.is_finite() && (if self.open_lo { v > self.lo } else { v >= self.lo }) && v <= self.hi
+    }
+
+    /// Checks `v`, naming `key` of `path` in the error (see [`check_range`]).
+    pub fn check(&self, path: &Path, key: &str, v: f64) -> Result<()> {
+        check_range(path, key, v, self.lo, self.hi, self.open_lo, self.unit)
+    }
+}
+
+/// Re-labels the key of a [`Location::Key`] error with `prefix` (e.g. `filter.` when a
+/// table is nested in a scenario); other errors pass through.
+pub fn prefix_key(e: Error, prefix: &str) -> Error {
+    match e {
+        Error::Format {
+            path,
+            at: Location::Key(k),
+            kind,
+            detail,
+        } => Error::Format {
+            path,
+            at: Location::Key(format!("{prefix}{k}")),
+            kind,
+            detail,
+        },
+        e => e,
+    }
+}

@@ -1,0 +1,84 @@
+//! The estimate CSV of a replay, and its error statistics against the log's truth.
+
+use crate::pmf::filter::Estimate;
+use crate::sensor_log::LogRow;
+use crate::terrain::Dem;
+
+/// The estimate CSV: `t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags`,
+/// then `border_mass`, then `lat,lon` for geographic DEMs, then `err_m` when the log
+/// has truth. An empty `log_evidence` means no update was applied.
+pub fn estimates_csv(est: &[Estimate], rows: &[LogRow], dem: &Dem) -> String {
+    let geo = dem.frame().copied();
+    let truth = rows.iter().all(|r| r.truth.is_some());
+    let mut s =
+        String::from("t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags,border_mass");
+    if geo.is_some() {
+        s.push_str(",lat,lon");
+    }
+    if truth {
+        s.push_str(",err_m");
+    }
+    s.push('\n');
+    for (e, r) in est.iter().zip(rows) {
+        let m = &e.moments;
+        s.push_str(&format!(
+            "{},{:.4},{:.4},{:.6},{:.6},{:.6},{:.4},{:.4},{},{},{},{:.3e}",
+            e.t,
+            m.mean[0],
+            m.mean[1],
+            m.cov[0][0],
+            m.cov[0][1],
+            m.cov[1][1],
+            m.map[0],
+            m.map[1],
+            e.log_evidence
+                .map(|v| format!("{v:.6}"))
+                .unwrap_or_default(),
+            e.cells,
+            e.flags,
+            m.border_mass
+        ));
+        if let Some(f) = geo {
+            let (lat, lon) = f.to_geographic(m.mean[0], m.mean[1]);
+            s.push_str(&format!(",{lat:.8},{lon:.8}"));
+        }
+        if truth {
+            let t = r.truth.expect("checked");
+            s.push_str(&format!(
+                ",{:.4}",
+                (m.mean[0] - t[0]).hypot(m.mean[1] - t[1])
+            ));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Error statistics of a replay against the log's truth.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ErrorSummary {
+    /// Radial error at the last row (m).
+    pub final_m: f64,
+    /// Radial RMS over all rows (m).
+    pub rms_m: f64,
+    /// Largest radial error (m).
+    pub max_m: f64,
+}
+
+/// Radial errors against truth, `None` when the log has none.
+pub fn error_summary(est: &[Estimate], rows: &[LogRow]) -> Option<ErrorSummary> {
+    let errs: Vec<f64> = est
+        .iter()
+        .zip(rows)
+        .map(|(e, r)| {
+            r.truth
+                .map(|t| (e.moments.mean[0] - t[0]).hypot(e.moments.mean[1] - t[1]))
+        })
+        .collect::<Option<Vec<_>>>()?;
+    let n = errs.len() as f64;
+    Some(ErrorSummary {
+        final_m: *errs.last()?,
+        rms_m: (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+        max_m: errs.iter().copied().fold(0.0, f64::max),
+    })
+}
