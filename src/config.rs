@@ -91,7 +91,13 @@ impl Range {
 
     /// Whether `v` is finite and inside the range.
     pub fn contains(&self, v: f64) -> bool {
-        v.is_finite() && (if self.open_lo { v > self.lo } else { v >= self.lo }) && v <= self.hi
+        v.is_finite()
+            && (if self.open_lo {
+                v > self.lo
+            } else {
+                v >= self.lo
+            })
+            && v <= self.hi
     }
 
     /// Checks `v`, naming `key` of `path` in the error (see [`check_range`]).

@@ -18,12 +18,8 @@ pub struct BenchArgs {
     /// Timed steps.
     #[arg(long, default_value_t = 20)]
     pub steps: usize,
-    /// Backend.
-    #[arg(long, value_enum, default_value_t = BackendKind::Cpu)]
-    pub backend: BackendKind,
-    /// GPU adapter (substring of its name).
-    #[arg(long)]
-    pub adapter: Option<String>,
+    #[command(flatten)]
+    pub device: super::BackendArgs,
     /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "stages"}.
     #[arg(long)]
     pub json: bool,
@@ -37,7 +33,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             format!("{}: expected 3..=16385", a.grid),
         ));
     }
-    let mut be = backend::select(a.backend, a.adapter.as_deref())?;
+    let mut be = backend::select(a.device.kind(BackendKind::Cpu), a.device.adapter.as_deref())?;
     let name = be.name();
     let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
     let kind = if name.starts_with("cpu") {

@@ -13,6 +13,7 @@ pub mod run;
 pub mod simulate;
 pub mod terrain;
 
+use crate::pmf::backend::BackendKind;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -51,8 +52,38 @@ pub enum Command {
     Devices(devices::DevicesArgs),
 }
 
-/// Parses the process arguments, runs the command and maps the result to an exit code.
+/// `--backend` and `--adapter`, shared by every command that runs the filter.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BackendArgs {
+    /// Compute backend of the filter [default: auto; `vtrn bench`: cpu]. `auto` takes
+    /// the GPU when an adapter exists and falls back to the CPU with a warning; `gpu`
+    /// fails with an error when there is none.
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendKind>,
+    /// GPU adapter to use (substring of its name; see `vtrn devices`). Several
+    /// Monte Carlo jobs share the one device.
+    #[arg(long)]
+    pub adapter: Option<String>,
+}
+
+impl BackendArgs {
+    /// The backend asked for, or the command's `default`.
+    pub fn kind(&self, default: BackendKind) -> BackendKind {
+        self.backend.unwrap_or(default)
+    }
+
+    /// The backend asked for, or `auto`.
+    pub fn kind_or_auto(&self) -> BackendKind {
+        self.kind(BackendKind::Auto)
+    }
+}
+
+/// Parses the process arguments, runs the command and maps the result to an exit code:
+/// 0 on success, 1 on an error (printed as one line), 2 on a usage error (from clap).
+/// A closed pipe on stdout (`vtrn terrain sample … | head -1`) ends the process quietly,
+/// as it does any Unix filter, rather than with a panic.
 pub fn main() -> ExitCode {
+    quiet_on_closed_pipe();
     let cli = Cli::parse();
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -90,4 +121,16 @@ pub fn error_chain(e: &dyn std::error::Error) -> String {
         src = inner.source();
     }
     s
+}
+
+/// Restores the default action of SIGPIPE (Rust ignores it, so a write to a closed pipe
+/// would become a panic in `println!`): the process ends silently when the reader of its
+/// stdout goes away.
+fn quiet_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: called once at start-up, before any other thread exists; `signal` with
+    // SIG_DFL installs no handler code.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
 }

@@ -1,7 +1,7 @@
 //! `vtrn replay`: the point-mass filter over a recorded sensor log.
 
 use crate::error::Result;
-use crate::pmf::backend::{self, BackendKind};
+use crate::pmf::backend;
 use crate::pmf::{replay, FilterFile};
 use crate::report::estimates;
 use crate::sensor_log as log;
@@ -30,12 +30,8 @@ pub struct ReplayArgs {
     /// Filter configuration TOML (`[prior]`, `[grid]`, `[noise]`; see the README).
     #[arg(long)]
     pub config: PathBuf,
-    /// Compute backend.
-    #[arg(long, value_enum, default_value_t = BackendKind::Auto)]
-    pub backend: BackendKind,
-    /// GPU adapter to use (substring of its name; see `vtrn devices`).
-    #[arg(long)]
-    pub adapter: Option<String>,
+    #[command(flatten)]
+    pub device: super::BackendArgs,
     /// Output estimate CSV: t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags,...
     #[arg(long)]
     pub out: PathBuf,
@@ -51,11 +47,14 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
         dem = dem.with_frame(crate::geo::LocalFrame::new(f.origin_lat, f.origin_lon))?;
     }
     let dem = Arc::new(dem);
-    let be = backend::select(a.backend, a.adapter.as_deref())?;
+    let be = backend::select(a.device.kind_or_auto(), a.device.adapter.as_deref())?;
     let name = be.name();
     let prior = cfg.prior_on(&dem)?;
     let est = replay::run(be, dem.clone(), cfg.tuning(), prior, &rows)?;
-    crate::fsio::write_atomic(&a.out, estimates::estimates_csv(&est, &rows, &dem).as_bytes())?;
+    crate::fsio::write_atomic(
+        &a.out,
+        estimates::estimates_csv(&est, &rows, &dem).as_bytes(),
+    )?;
     let last = est.last().expect("a log has at least one row");
     let flagged = est.iter().filter(|e| e.flags.0 != 0).count();
     println!(

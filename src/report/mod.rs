@@ -2,7 +2,9 @@
 //! Cramér–Rao bound, SVG plots, GeoJSON tracks, the estimate CSV of a replay.
 
 pub mod estimates;
+pub mod flight;
 pub mod geojson;
 pub mod metrics;
+pub mod montecarlo;
 pub mod pcrb;
 pub mod plots;

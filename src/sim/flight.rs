@@ -29,8 +29,8 @@ use crate::error::{Error, Result};
 use crate::pmf::backend::Backend;
 use crate::pmf::filter::Estimate;
 use crate::report::pcrb;
-use crate::sim::ins;
 use crate::sensor_log::LogRow;
+use crate::sim::ins;
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
 use crate::terrain::Dem;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
@@ -206,14 +206,12 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         cam.width_px as f64,
         cam.height_px as f64,
         cam.fov_deg.to_radians(),
-    )
-    ?;
+    )?;
     let field = FeatureField::new(
         r_feat.random::<u64>(),
         cam.feature_density_per_km2 * 1e-6,
         FeatureField::DEFAULT_TILE_M,
-    )
-    ?;
+    )?;
     let world = World::new(dem, field)?;
     let yaw = headings(&truth);
     let pose = |k: usize| {

@@ -58,9 +58,9 @@
 //!
 //! Unknown keys are errors; every value is range-checked with an error naming its key.
 
+use crate::config::{check_range, parse_toml};
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::geo::LocalFrame;
-use crate::config::{check_range, parse_toml};
 use crate::pmf::config::FilterFile;
 use crate::sim::ins::ImuSpec;
 use crate::terrain::{io, synth, Dem};

@@ -162,3 +162,52 @@ fn generate_with_parameter_overrides() {
     assert!(err.contains("Hurst") && err.contains("(0, 2]"), "{err}");
     assert!(!c.exists());
 }
+
+#[test]
+fn closed_pipe_and_exit_codes() {
+    // `vtrn terrain sample … | head -1`: the reader goes away after one line of ~180 kB
+    // of output (more than a pipe holds): vtrn ends quietly, without a panic message.
+    let dir = common::scratch("cli_closed_pipe");
+    let dem = dir.join("dem.asc");
+    let o = vtrn(&[
+        "terrain",
+        "generate",
+        "--preset",
+        "smooth",
+        "--size-m",
+        "2000",
+        "--out",
+        s(&dem),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let pts: Vec<String> = (0..20_000)
+        .map(|i| format!("{},{}", i % 1000, 500))
+        .collect();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(["terrain", "sample", s(&dem)])
+        .args(&pts)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run the vtrn binary");
+    let mut first = String::new();
+    {
+        use std::io::BufRead;
+        let mut r = std::io::BufReader::new(child.stdout.take().expect("piped"));
+        r.read_line(&mut first).unwrap();
+    } // the read end closes here
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(first.trim().parse::<f64>().is_ok(), "{first:?}");
+    assert!(err.is_empty(), "stderr after a closed pipe: {err}");
+    assert_ne!(out.status.code(), Some(101), "panicked");
+    // A usage error exits 2, a runtime error 1.
+    assert_eq!(vtrn(&["terrain", "sample"]).status.code(), Some(2));
+    let missing = dir.join("missing.asc");
+    assert_eq!(
+        vtrn(&["terrain", "sample", s(&missing), "1,2"])
+            .status
+            .code(),
+        Some(1)
+    );
+}

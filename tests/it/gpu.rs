@@ -1075,10 +1075,24 @@ fn flight_parity(
 ) {
     let t = Instant::now();
     let mut gb = gpu.backend();
-    let eg = vtrn::pmf::replay::run(&mut gb, dem.clone(), cfg.tuning(), cfg.prior_on(dem).unwrap(), rows).unwrap();
+    let eg = vtrn::pmf::replay::run(
+        &mut gb,
+        dem.clone(),
+        cfg.tuning(),
+        cfg.prior_on(dem).unwrap(),
+        rows,
+    )
+    .unwrap();
     let tg = t.elapsed().as_secs_f64();
     let mut cb = CpuBackend::new();
-    let ec = vtrn::pmf::replay::run(&mut cb, dem.clone(), cfg.tuning(), cfg.prior_on(dem).unwrap(), rows).unwrap();
+    let ec = vtrn::pmf::replay::run(
+        &mut cb,
+        dem.clone(),
+        cfg.tuning(),
+        cfg.prior_on(dem).unwrap(),
+        rows,
+    )
+    .unwrap();
     let (mut dm, mut dc, mut dev) = (0.0f64, 0.0f64, 0.0f64);
     for (k, (a, b)) in eg.iter().zip(&ec).enumerate() {
         let (ma, mb) = (&a.moments, &b.moments);
@@ -1200,7 +1214,14 @@ fn replay_gpu_matches_cpu_to_0_1_m() {
     let cfg = config(2550.0, 1960.0, 100.0, 4.0);
     let csv = |kind| {
         let be = select(kind, None).unwrap();
-        let est = vtrn::pmf::replay::run(be, dem.clone(), cfg.tuning(), cfg.prior_on(&dem).unwrap(), &rows).unwrap();
+        let est = vtrn::pmf::replay::run(
+            be,
+            dem.clone(),
+            cfg.tuning(),
+            cfg.prior_on(&dem).unwrap(),
+            &rows,
+        )
+        .unwrap();
         vtrn::report::estimates::estimates_csv(&est, &rows, &dem)
     };
     let (g, c) = (csv(BackendKind::Gpu), csv(BackendKind::Cpu));

@@ -138,7 +138,13 @@ fn planar_terrain_matches_kalman_filter() {
         let mut cfg = config(3000.0, 3000.0, 60.0, d);
         cfg.noise.altimeter_sigma = sigma_alt;
         cfg.noise.odometry_sigma = q.sqrt();
-        let mut f = Filter::new(&mut be, dem.clone(), cfg.tuning(), cfg.prior.at([3000.0, 3000.0])).unwrap();
+        let mut f = Filter::new(
+            &mut be,
+            dem.clone(),
+            cfg.tuning(),
+            cfg.prior.at([3000.0, 3000.0]),
+        )
+        .unwrap();
         let mut m = nalgebra::Vector2::new(3000.0, 3000.0);
         let box_var = d * d / 12.0;
         let mut p = nalgebra::Matrix2::new(3600.0 + box_var, 0.0, 0.0, 3600.0 + box_var);
@@ -319,7 +325,13 @@ fn huge_innovation_stays_finite() {
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
     for mut be in backends() {
         let cfg = config(3000.0, 3000.0, 100.0, 5.0);
-        let mut f = Filter::new(&mut be, dem.clone(), cfg.tuning(), cfg.prior.at([3000.0, 3000.0])).unwrap();
+        let mut f = Filter::new(
+            &mut be,
+            dem.clone(),
+            cfg.tuning(),
+            cfg.prior.at([3000.0, 3000.0]),
+        )
+        .unwrap();
         let h = dem.height_at(3000.0, 3000.0);
         let e = f
             .step(&Step {
@@ -375,7 +387,13 @@ fn out_of_map_cells_get_zero_mass_and_collapse_is_skipped() {
     assert_eq!(b.read_density().unwrap(), before);
     // Through the driver: flagged, finite.
     let cfg = config(9000.0, 1000.0, 50.0, 10.0);
-    let mut f = Filter::new(CpuBackend::new(), dem, cfg.tuning(), cfg.prior.at([9000.0, 1000.0])).unwrap();
+    let mut f = Filter::new(
+        CpuBackend::new(),
+        dem,
+        cfg.tuning(),
+        cfg.prior.at([9000.0, 1000.0]),
+    )
+    .unwrap();
     let e = f
         .step(&Step {
             t: 0.0,
@@ -416,15 +434,27 @@ fn oversized_configuration_refused_before_allocation() {
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 2000.0, 2000.0, 30.0));
     let mut cfg = config(1000.0, 1000.0, 5000.0, 0.5);
     cfg.grid.max_cells = 1 << 20;
-    let e = Filter::new(CpuBackend::new(), dem, cfg.tuning(), cfg.prior.at([1000.0, 1000.0]))
-        .err()
-        .expect("must refuse");
+    let e = Filter::new(
+        CpuBackend::new(),
+        dem,
+        cfg.tuning(),
+        cfg.prior.at([1000.0, 1000.0]),
+    )
+    .err()
+    .expect("must refuse");
     assert!(matches!(e, vtrn::Error::TooLarge { .. }), "{e}");
     assert!(e.to_string().contains("1048576"), "{e}");
 }
 
 fn replay_rows(rows: &[LogRow], dem: &Arc<Dem>, cfg: &FilterFile) -> Vec<vtrn::pmf::Estimate> {
-    vtrn::pmf::replay::run(CpuBackend::new(), dem.clone(), cfg.tuning(), cfg.prior_on(dem).unwrap(), rows).unwrap()
+    vtrn::pmf::replay::run(
+        CpuBackend::new(),
+        dem.clone(),
+        cfg.tuning(),
+        cfg.prior_on(dem).unwrap(),
+        rows,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -570,7 +600,13 @@ fn a_filter_locked_on_a_wrong_mode_reacquires() {
         let mut cfg = config(3000.0, 2000.0, 100.0, 5.0);
         cfg.noise.odometry_sigma = 1.0;
         cfg.grid.reacquire = reacquire;
-        let mut f = Filter::new(CpuBackend::new(), dem.clone(), cfg.tuning(), cfg.prior.at([3000.0, 2000.0])).unwrap();
+        let mut f = Filter::new(
+            CpuBackend::new(),
+            dem.clone(),
+            cfg.tuning(),
+            cfg.prior.at([3000.0, 2000.0]),
+        )
+        .unwrap();
         let mut flags = Flags::default();
         let mut last = None;
         for (k, r) in rows.iter().enumerate() {
@@ -679,7 +715,8 @@ fn a_shrinking_regrid_keeps_a_weak_mode_that_may_still_win() {
             let name = b.name();
             let mut cfg = config(0.0, 0.0, 100.0, 5.0);
             cfg.noise.odometry_sigma = 0.0;
-            let mut f = Filter::new(&mut b, dem.clone(), cfg.tuning(), cfg.prior.at([0.0, 0.0])).unwrap();
+            let mut f =
+                Filter::new(&mut b, dem.clone(), cfg.tuning(), cfg.prior.at([0.0, 0.0])).unwrap();
             let g = *f.backend_mut().grid();
             let main = filter::gaussian_density(&g, [0.0, 0.0], 8.0, 8.0);
             let weak = filter::gaussian_density(&g, [200.0, 0.0], 8.0, 8.0);

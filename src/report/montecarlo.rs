@@ -1,0 +1,315 @@
+//! Monte Carlo statistics and outputs: per-run errors in, the summary (RMS, CEP, R95,
+//! divergence, NEES, PCRB), the RMS curves, and the files of `vtrn montecarlo` out.
+
+use crate::error::Result;
+use crate::fsio::write_atomic;
+use crate::report::metrics::{method_metrics, quantile, rms_curve, MethodMetrics};
+use crate::report::plots::{
+    self, Series, BOUND_COLOR, INS_COLOR, SENSOR_BOUND_COLOR, TRN_COLOR, VO_COLOR,
+};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Steps before this time (s) are left out of the RMS (the filter's transient).
+pub const RMS_SKIP_S: f64 = 10.0;
+/// A run diverged when its terminal error exceeds this many TRN CEPs.
+pub const DIVERGENCE_CEPS: f64 = 5.0;
+
+/// The errors of one run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub trn: Vec<[f64; 2]>,
+    pub vision_only: Vec<[f64; 2]>,
+    pub ins: Vec<[f64; 2]>,
+    /// NEES of the TRN's final estimate.
+    pub final_nees: f64,
+    /// PCRB RMS radius per step (m), for the filter's model
+    /// ([`crate::sim::flight::bound`]).
+    pub pcrb: Vec<f64>,
+    /// PCRB RMS radius per step (m) with the sensors' own noise
+    /// ([`crate::sim::flight::sensor_bound`]).
+    pub pcrb_sensor: Vec<f64>,
+    pub vo_failures: usize,
+    /// Steps with any health flag.
+    pub flagged_steps: usize,
+}
+
+/// The Monte Carlo summary (`summary.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub runs: usize,
+    pub seed: u64,
+    pub backend: String,
+    /// `trn`, `vision_only`, `ins`.
+    pub methods: BTreeMap<String, MethodMetrics>,
+    /// Mean NEES of the TRN's final estimates (2 for a consistent 2-D filter).
+    pub trn_mean_nees: f64,
+    /// Median NEES (robust to the heavy tail of diverged runs).
+    pub trn_median_nees: f64,
+    /// Mean NEES over the runs that did not diverge.
+    pub trn_mean_nees_converged: f64,
+    /// Runs whose final covariance was not positive definite (NEES undefined; left out
+    /// of the NEES statistics).
+    pub trn_nees_undefined_runs: usize,
+    /// RMS over runs and steps after 10 s of the PCRB radius for the filter's model
+    /// (its process noise and measurement σ): the TRN's `rms_m` limit under that model.
+    pub pcrb_rms_m: f64,
+    /// RMS over runs of that bound's radius at the last step (compare `cep_m`: a
+    /// circular Gaussian's CEP is 0.833 times its RMS radius).
+    pub pcrb_terminal_m: f64,
+    /// As `pcrb_rms_m` with the sensors' own noise (the VO's reported covariance, the
+    /// altimeter σ; no model-error floor, no grid): the limit for any estimator given
+    /// these sensors and this map. The TRN can beat `pcrb_rms_m` when its model is
+    /// conservative, not this one (save for VO error the VO does not report).
+    pub pcrb_sensor_rms_m: f64,
+    /// As `pcrb_terminal_m` with the sensors' own noise.
+    pub pcrb_sensor_terminal_m: f64,
+    /// Share of VO frame pairs that could not be solved.
+    pub vo_failure_rate: f64,
+    /// Mean filter steps with a health flag per run.
+    pub mean_flagged_steps: f64,
+    pub steps_per_run: usize,
+}
+
+/// Per-step RMS curves: `(t, trn, vision_only, ins, pcrb, pcrb_sensor)`.
+pub type Curves = Vec<[f64; 6]>;
+
+/// The summary and RMS curves of `results` (in run order) at step times `times` (s);
+/// `backend` labels the summary. Every statistic is a function of the ordered results,
+/// so it does not depend on how many threads produced them.
+pub fn summarize(
+    scenario: &str,
+    seed: u64,
+    backend: &str,
+    times: &[f64],
+    results: &[RunResult],
+) -> (Summary, Curves) {
+    let runs = results.len();
+    let trn: Vec<Vec<[f64; 2]>> = results.iter().map(|r| r.trn.clone()).collect();
+    let vo: Vec<Vec<[f64; 2]>> = results.iter().map(|r| r.vision_only.clone()).collect();
+    let ins: Vec<Vec<[f64; 2]>> = results.iter().map(|r| r.ins.clone()).collect();
+    let trn_cep = quantile(
+        &trn.iter()
+            .filter_map(|r| r.last().map(|e| e[0].hypot(e[1])))
+            .collect::<Vec<_>>(),
+        0.5,
+    );
+    let thr = DIVERGENCE_CEPS * trn_cep;
+    let mut methods = BTreeMap::new();
+    methods.insert(
+        "trn".to_string(),
+        method_metrics(&trn, times, RMS_SKIP_S, thr),
+    );
+    methods.insert(
+        "vision_only".to_string(),
+        method_metrics(&vo, times, RMS_SKIP_S, thr),
+    );
+    methods.insert(
+        "ins".to_string(),
+        method_metrics(&ins, times, RMS_SKIP_S, thr),
+    );
+    let nees_v: Vec<f64> = results
+        .iter()
+        .map(|r| r.final_nees)
+        .filter(|v| v.is_finite())
+        .collect();
+    let nees_ok: Vec<f64> = results
+        .iter()
+        .filter(|r| r.trn.last().is_some_and(|e| e[0].hypot(e[1]) <= thr))
+        .map(|r| r.final_nees)
+        .filter(|v| v.is_finite())
+        .collect();
+    // RMS over runs and steps after RMS_SKIP_S, and over runs at the last step.
+    let bound_rms = |b: &dyn Fn(&RunResult) -> &Vec<f64>| -> (f64, f64) {
+        let (mut ss, mut n) = (0.0, 0usize);
+        for r in results {
+            for (v, &t) in b(r).iter().zip(times) {
+                if t >= RMS_SKIP_S {
+                    ss += v * v;
+                    n += 1;
+                }
+            }
+        }
+        let last = (results
+            .iter()
+            .filter_map(|r| b(r).last().map(|v| v * v))
+            .sum::<f64>()
+            / results.len().max(1) as f64)
+            .sqrt();
+        (
+            if n > 0 {
+                (ss / n as f64).sqrt()
+            } else {
+                f64::NAN
+            },
+            last,
+        )
+    };
+    let (pcrb_rms_m, pcrb_terminal_m) = bound_rms(&|r| &r.pcrb);
+    let (pcrb_sensor_rms_m, pcrb_sensor_terminal_m) = bound_rms(&|r| &r.pcrb_sensor);
+    let steps = times.len().saturating_sub(1).max(1);
+    let rt = rms_curve(&trn);
+    let rv = rms_curve(&vo);
+    let ri = rms_curve(&ins);
+    let curves: Curves = (0..times.len())
+        .map(|k| {
+            let at = |b: fn(&RunResult) -> &Vec<f64>| {
+                (results.iter().map(|r| b(r)[k].powi(2)).sum::<f64>() / results.len() as f64).sqrt()
+            };
+            [
+                times[k],
+                rt[k],
+                rv[k],
+                ri[k],
+                at(|r| &r.pcrb),
+                at(|r| &r.pcrb_sensor),
+            ]
+        })
+        .collect();
+    let summary = Summary {
+        scenario: scenario.to_string(),
+        runs,
+        seed,
+        backend: backend.to_string(),
+        methods,
+        trn_mean_nees: nees_v.iter().sum::<f64>() / nees_v.len().max(1) as f64,
+        trn_median_nees: quantile(&nees_v, 0.5),
+        trn_nees_undefined_runs: results.iter().filter(|r| !r.final_nees.is_finite()).count(),
+        trn_mean_nees_converged: nees_ok.iter().sum::<f64>() / nees_ok.len().max(1) as f64,
+        pcrb_rms_m,
+        pcrb_terminal_m,
+        pcrb_sensor_rms_m,
+        pcrb_sensor_terminal_m,
+        vo_failure_rate: results.iter().map(|r| r.vo_failures).sum::<usize>() as f64
+            / (runs * steps) as f64,
+        mean_flagged_steps: results.iter().map(|r| r.flagged_steps).sum::<usize>() as f64
+            / runs as f64,
+        steps_per_run: times.len(),
+    };
+    (summary, curves)
+}
+
+/// The per-step RMS curves as CSV.
+pub fn curves_csv(c: &Curves) -> String {
+    let mut s =
+        String::from("t,trn_rms_m,vision_only_rms_m,ins_rms_m,pcrb_rms_m,pcrb_sensor_rms_m\n");
+    for r in c {
+        s.push_str(&format!(
+            "{},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
+            r[0], r[1], r[2], r[3], r[4], r[5]
+        ));
+    }
+    s
+}
+
+/// The per-run terminal errors as CSV (`terminal.csv`): east/north error of each method
+/// at the last step (m), the TRN's final NEES and the run's VO failures.
+pub fn terminal_csv(results: &[RunResult]) -> String {
+    let mut term = String::from(
+        "run,trn_e,trn_n,vision_only_e,vision_only_n,ins_e,ins_n,trn_nees,vo_failures\n",
+    );
+    for (i, r) in results.iter().enumerate() {
+        let last = |v: &[[f64; 2]]| v.last().copied().unwrap_or_default();
+        let (t, v, n) = (last(&r.trn), last(&r.vision_only), last(&r.ins));
+        term.push_str(&format!(
+            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.4},{}\n",
+            t[0], t[1], v[0], v[1], n[0], n[1], r.final_nees, r.vo_failures
+        ));
+    }
+    term
+}
+
+/// The files [`write_outputs`] writes, in the order it writes them.
+pub const OUTPUT_FILES: [&str; 5] = [
+    "summary.json",
+    "rms.csv",
+    "terminal.csv",
+    "rms_vs_time.svg",
+    "terminal_scatter.svg",
+];
+
+/// Writes [`OUTPUT_FILES`] into the existing directory `out`: the summary as JSON, the
+/// RMS curves and terminal errors as CSV, the RMS-versus-time plot and the TRN's
+/// terminal scatter (titled with `scenario`). Each file is written atomically.
+pub fn write_outputs(
+    out: &Path,
+    scenario: &str,
+    summary: &Summary,
+    curves: &Curves,
+    results: &[RunResult],
+) -> Result<()> {
+    let runs = results.len();
+    let json = serde_json::to_string_pretty(summary).expect("plain data serialises");
+    write_atomic(&out.join("summary.json"), json.as_bytes())?;
+    write_atomic(&out.join("rms.csv"), curves_csv(curves).as_bytes())?;
+    write_atomic(&out.join("terminal.csv"), terminal_csv(results).as_bytes())?;
+    let col = |k: usize| curves.iter().map(|c| (c[0], c[k])).collect::<Vec<_>>();
+    let s = |name, color, points, dashed| Series {
+        name,
+        color,
+        points,
+        dashed,
+    };
+    plots::lines(
+        &out.join("rms_vs_time.svg"),
+        &format!("{scenario}: radial RMS over {runs} runs"),
+        "time (s)",
+        "RMS error (m)",
+        &[
+            s("pure INS", INS_COLOR, col(3), false),
+            s("vision only", VO_COLOR, col(2), false),
+            s("TRN", TRN_COLOR, col(1), false),
+            s("PCRB (filter model)", BOUND_COLOR, col(4), true),
+            s("PCRB (sensor noise)", SENSOR_BOUND_COLOR, col(5), true),
+        ],
+    )?;
+    let pts: Vec<[f64; 2]> = results
+        .iter()
+        .filter_map(|r| r.trn.last().copied())
+        .collect();
+    plots::terminal_scatter(
+        &out.join("terminal_scatter.svg"),
+        &format!("{scenario}: TRN terminal error, {runs} runs"),
+        &pts,
+        summary.methods["trn"].cep_m,
+    )
+}
+
+impl Summary {
+    /// The summary as the table `vtrn montecarlo` prints: one row per method (RMS, CEP,
+    /// R95, terminal mean, divergence), then the TRN's NEES and VO failure rate, then
+    /// both PCRBs. Lines end with `\n`.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "{:<12} {:>8} {:>8} {:>8} {:>18} {:>10}\n",
+            "method", "RMS m", "CEP m", "R95 m", "terminal mean m", "diverged"
+        );
+        for (name, key) in [
+            ("pure INS", "ins"),
+            ("vision only", "vision_only"),
+            ("TRN", "trn"),
+        ] {
+            let m = &self.methods[key];
+            s.push_str(&format!(
+                "{name:<12} {:>8.1} {:>8.1} {:>8.1} {:>8.1},{:>8.1} {:>9.1}%\n",
+                m.rms_m,
+                m.cep_m,
+                m.r95_m,
+                m.terminal_mean_m[0],
+                m.terminal_mean_m[1],
+                m.divergence_rate * 100.0
+            ));
+        }
+        s.push_str(&format!(
+            "TRN NEES mean {:.2} over converged runs (all runs: mean {:.2}, median {:.2}; 2 is consistent); VO failure rate {:.2}%\n",
+            self.trn_mean_nees_converged, self.trn_mean_nees, self.trn_median_nees, self.vo_failure_rate * 100.0
+        ));
+        s.push_str(&format!(
+            "PCRB RMS {:.1} m, at the end {:.1} m (the filter's model); with the sensors' own noise {:.1} m, at the end {:.1} m\n",
+            self.pcrb_rms_m, self.pcrb_terminal_m, self.pcrb_sensor_rms_m, self.pcrb_sensor_terminal_m
+        ));
+        s
+    }
+}
