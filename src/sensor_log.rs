@@ -67,141 +67,12 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Vec<LogRow>> {
         Error::format(path, at, FormatKind::BadValue, e.to_string())
     };
     let headers = rdr.headers().map_err(csv_err)?.clone();
-    let col = |name: &str| headers.iter().position(|h| h == name);
-    let mut idx = [0usize; 5];
-    for (k, name) in REQUIRED.iter().enumerate() {
-        idx[k] = col(name).ok_or_else(|| {
-            Error::format(
-                path,
-                Location::Line(1),
-                FormatKind::Missing,
-                format!(
-                    "no `{name}` column in the header (need t, dx, dy, alt, agl; optional true_x, true_y, q_xx, q_xy, q_yy)"
-                ),
-            )
-        })?;
-    }
-    let pair = |a: &str, b: &str| -> Result<Option<(usize, usize)>> {
-        match (col(a), col(b)) {
-            (Some(x), Some(y)) => Ok(Some((x, y))),
-            (None, None) => Ok(None),
-            _ => Err(Error::format(
-                path,
-                Location::Line(1),
-                FormatKind::Missing,
-                format!("`{a}` and `{b}` must both be present or both absent"),
-            )),
-        }
-    };
-    let truth_idx = pair("true_x", "true_y")?;
-    let q_idx = match (col("q_xx"), col("q_xy"), col("q_yy")) {
-        (Some(a), Some(b), Some(c)) => Some([a, b, c]),
-        (None, None, None) => None,
-        _ => {
-            return Err(Error::format(
-                path,
-                Location::Line(1),
-                FormatKind::Missing,
-                "`q_xx`, `q_xy` and `q_yy` must all be present or all absent",
-            ))
-        }
-    };
+    let cols = Columns::from_header(&headers, path)?;
     let mut rows: Vec<LogRow> = Vec::new();
     for rec in rdr.records() {
         let rec = rec.map_err(csv_err)?;
-        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
-        let field = |k: usize, name: &str, optional: bool| -> Result<Option<f64>> {
-            let s = rec.get(k).unwrap_or("");
-            if s.is_empty() {
-                if optional {
-                    return Ok(None);
-                }
-                return Err(Error::format(
-                    path,
-                    Location::LineColumn(line, name.into()),
-                    FormatKind::Missing,
-                    "empty field: expected a number",
-                ));
-            }
-            let v: f64 = s.parse().map_err(|_| {
-                Error::format(
-                    path,
-                    Location::LineColumn(line, name.into()),
-                    FormatKind::NotNumeric,
-                    format!("`{s}` is not a number"),
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(Error::format(
-                    path,
-                    Location::LineColumn(line, name.into()),
-                    FormatKind::BadValue,
-                    format!("`{s}`: expected a finite number"),
-                ));
-            }
-            Ok(Some(v))
-        };
-        let req = |k: usize| -> Result<f64> {
-            Ok(field(idx[k], REQUIRED[k], false)?.expect("required field is Some"))
-        };
-        let t = req(0)?;
-        if let Some(prev) = rows.last() {
-            if t <= prev.t {
-                return Err(Error::format(
-                    path,
-                    Location::LineColumn(line, "t".into()),
-                    FormatKind::BadValue,
-                    format!("t = {t} s does not increase (previous row: {} s)", prev.t),
-                ));
-            }
-        }
-        let agl = field(idx[4], "agl", true)?;
-        let truth = match truth_idx {
-            Some((a, b)) => {
-                let x = field(a, "true_x", true)?;
-                let y = field(b, "true_y", true)?;
-                match (x, y) {
-                    (Some(x), Some(y)) => Some([x, y]),
-                    (None, None) => None,
-                    _ => {
-                        return Err(Error::format(
-                            path,
-                            Location::LineColumn(line, "true_x".into()),
-                            FormatKind::Missing,
-                            "true_x and true_y must both be given or both empty",
-                        ))
-                    }
-                }
-            }
-            None => None,
-        };
-        let q = match q_idx {
-            Some([a, b, c]) => {
-                let xx = field(a, "q_xx", false)?.expect("required");
-                let xy = field(b, "q_xy", false)?.expect("required");
-                let yy = field(c, "q_yy", false)?.expect("required");
-                if !(xx >= 0.0 && yy >= 0.0 && xx * yy - xy * xy >= -1e-9 * xx * yy) {
-                    return Err(Error::format(
-                        path,
-                        Location::LineColumn(line, "q_xx".into()),
-                        FormatKind::BadValue,
-                        "q_xx, q_xy, q_yy do not form a positive semi-definite covariance",
-                    ));
-                }
-                Some([[xx, xy], [xy, yy]])
-            }
-            None => None,
-        };
-        rows.push(LogRow {
-            line,
-            t,
-            dx: req(1)?,
-            dy: req(2)?,
-            alt: req(3)?,
-            agl,
-            truth,
-            q,
-        });
+        let row = cols.row(&rec, rows.last().map(|r| r.t), path)?;
+        rows.push(row);
     }
     if rows.is_empty() {
         return Err(Error::format(
@@ -212,6 +83,157 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Vec<LogRow>> {
         ));
     }
     Ok(rows)
+}
+
+/// Where each column of a log is: the required ones, and the optional truth and
+/// covariance groups (all of a group or none).
+struct Columns {
+    required: [usize; 5],
+    truth: Option<(usize, usize)>,
+    q: Option<[usize; 3]>,
+}
+
+impl Columns {
+    /// Finds the columns of a header (line 1 of `path`).
+    fn from_header(headers: &csv::StringRecord, path: &Path) -> Result<Columns> {
+        let col = |name: &str| headers.iter().position(|h| h == name);
+        let header_err =
+            |why: String| Error::format(path, Location::Line(1), FormatKind::Missing, why);
+        let mut required = [0usize; 5];
+        for (k, name) in REQUIRED.iter().enumerate() {
+            required[k] = col(name).ok_or_else(|| {
+                header_err(format!(
+                    "no `{name}` column in the header (need t, dx, dy, alt, agl; optional true_x, true_y, q_xx, q_xy, q_yy)"
+                ))
+            })?;
+        }
+        let truth = match (col("true_x"), col("true_y")) {
+            (Some(x), Some(y)) => Some((x, y)),
+            (None, None) => None,
+            _ => {
+                return Err(header_err(
+                    "`true_x` and `true_y` must both be present or both absent".into(),
+                ))
+            }
+        };
+        let q = match (col("q_xx"), col("q_xy"), col("q_yy")) {
+            (Some(a), Some(b), Some(c)) => Some([a, b, c]),
+            (None, None, None) => None,
+            _ => {
+                return Err(header_err(
+                    "`q_xx`, `q_xy` and `q_yy` must all be present or all absent".into(),
+                ))
+            }
+        };
+        Ok(Columns { required, truth, q })
+    }
+
+    /// Parses one record; `prev_t` is the previous row's time (t must increase).
+    fn row(&self, rec: &csv::StringRecord, prev_t: Option<f64>, path: &Path) -> Result<LogRow> {
+        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
+        let field =
+            |k: usize, name: &str, optional: bool| field(rec, k, name, optional, line, path);
+        let at = |name: &str| Location::LineColumn(line, name.into());
+        let req = |k: usize| -> Result<f64> {
+            Ok(field(self.required[k], REQUIRED[k], false)?.expect("required field is Some"))
+        };
+        let t = req(0)?;
+        if let Some(prev) = prev_t {
+            if t <= prev {
+                return Err(Error::format(
+                    path,
+                    at("t"),
+                    FormatKind::BadValue,
+                    format!("t = {t} s does not increase (previous row: {prev} s)"),
+                ));
+            }
+        }
+        let agl = field(self.required[4], "agl", true)?;
+        let truth = match self.truth {
+            Some((a, b)) => match (field(a, "true_x", true)?, field(b, "true_y", true)?) {
+                (Some(x), Some(y)) => Some([x, y]),
+                (None, None) => None,
+                _ => {
+                    return Err(Error::format(
+                        path,
+                        at("true_x"),
+                        FormatKind::Missing,
+                        "true_x and true_y must both be given or both empty",
+                    ))
+                }
+            },
+            None => None,
+        };
+        let q = match self.q {
+            Some([a, b, c]) => {
+                let xx = field(a, "q_xx", false)?.expect("required");
+                let xy = field(b, "q_xy", false)?.expect("required");
+                let yy = field(c, "q_yy", false)?.expect("required");
+                if !(xx >= 0.0 && yy >= 0.0 && xx * yy - xy * xy >= -1e-9 * xx * yy) {
+                    return Err(Error::format(
+                        path,
+                        at("q_xx"),
+                        FormatKind::BadValue,
+                        "q_xx, q_xy, q_yy do not form a positive semi-definite covariance",
+                    ));
+                }
+                Some([[xx, xy], [xy, yy]])
+            }
+            None => None,
+        };
+        Ok(LogRow {
+            line,
+            t,
+            dx: req(1)?,
+            dy: req(2)?,
+            alt: req(3)?,
+            agl,
+            truth,
+            q,
+        })
+    }
+}
+
+/// Field `k` (column `name`) of a record on `line`: `None` when empty and `optional`,
+/// else a finite number or an error naming the line and column.
+fn field(
+    rec: &csv::StringRecord,
+    k: usize,
+    name: &str,
+    optional: bool,
+    line: usize,
+    path: &Path,
+) -> Result<Option<f64>> {
+    let at = || Location::LineColumn(line, name.into());
+    let s = rec.get(k).unwrap_or("");
+    if s.is_empty() {
+        if optional {
+            return Ok(None);
+        }
+        return Err(Error::format(
+            path,
+            at(),
+            FormatKind::Missing,
+            "empty field: expected a number",
+        ));
+    }
+    let v: f64 = s.parse().map_err(|_| {
+        Error::format(
+            path,
+            at(),
+            FormatKind::NotNumeric,
+            format!("`{s}` is not a number"),
+        )
+    })?;
+    if !v.is_finite() {
+        return Err(Error::format(
+            path,
+            at(),
+            FormatKind::BadValue,
+            format!("`{s}`: expected a finite number"),
+        ));
+    }
+    Ok(Some(v))
 }
 
 /// Formats rows as sensor-log CSV (with truth and covariance columns when every row

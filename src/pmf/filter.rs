@@ -7,7 +7,8 @@
 //! driver estimates the moments and decides whether to **re-grid** (from the moments, not every step: each resampling
 //! diffuses): when
 //! the border mass exceeds `grid.regrid_border_mass`, or the grid's half-span along an
-//! axis is more than 2.5× or less than ½× the `span_sigma` standard deviations it
+//! axis is more than [`SHRINK_WHEN_OVER`] (2.5) or less than [`GROW_WHEN_UNDER`] (½)
+//! times the `span_sigma` standard deviations it
 //! should cover (the posterior σ inflated by one step of process noise). The new grid
 //! is centred on the mean and spans ±`span_sigma` σ (at least `min_cells` points per
 //! axis), but shrinks by at most half per re-grid, never shrinks on border mass, and
@@ -49,7 +50,7 @@ impl Flags {
     pub const LARGE_INNOVATION: Flags = Flags(4);
     /// More than `regrid_border_mass` sat in the border rings.
     pub const BORDER_MASS: Flags = Flags(8);
-    /// The prediction lost more than 1e-3 of the mass over the border.
+    /// The prediction lost more than [`MASS_LOST_FLAG`] of the mass over the border.
     pub const MASS_LOST: Flags = Flags(16);
     /// The grid was re-gridded after this step.
     pub const REGRIDDED: Flags = Flags(32);
@@ -151,6 +152,32 @@ pub struct Filter<B: Backend> {
 pub const SHRINK_MAX_CUT: f64 = 1e-6;
 /// Steps between shrink attempts after one was refused (each attempt reads the density).
 pub const SHRINK_HOLD_STEPS: usize = 10;
+/// Mass a prediction may push over the border before the step is flagged
+/// [`Flags::MASS_LOST`]: a thousandth is below what the re-grid policy lets pile up in
+/// the border rings (`grid.regrid_border_mass`, default 1e-3) before it re-centres.
+pub const MASS_LOST_FLAG: f64 = 1e-3;
+/// A grid is shrunk when its half-span exceeds this many times what the posterior needs
+/// (hysteresis: a shrink every few steps would re-sample, and so diffuse, every few
+/// steps).
+pub const SHRINK_WHEN_OVER: f64 = 2.5;
+/// A shrinking re-grid keeps at least this share of the half-span (at most halves it),
+/// so that a weak mode is not cut off while the posterior is still multimodal.
+pub const SHRINK_MAX_STEP: f64 = 0.5;
+/// A grid grows as soon as its half-span is below this share of what it needs (mass
+/// would soon reach the border).
+pub const GROW_WHEN_UNDER: f64 = 0.5;
+/// A rotating grid (`grid.rotate`) turns to new principal axes only when they differ by
+/// more than this (rad, ≈ 3°): smaller turns cost a re-sampling for no gain.
+pub const ROTATE_MIN_RAD: f64 = 0.05;
+/// A posterior is anisotropic (has principal axes worth following) when its larger
+/// eigenvalue exceeds the smaller by this factor.
+pub const ANISOTROPY_RATIO: f64 = 1.2;
+/// Each coarsening round of [`sized_grid`] widens the spacing by a further 1 % beyond the
+/// cell ratio, so that rounding to odd counts cannot stall the loop.
+const COARSEN_MARGIN: f64 = 1.01;
+/// Coarsening rounds before giving up (each multiplies the spacing by at least
+/// [`COARSEN_MARGIN`]; 64 rounds are a factor of ≥ 1.9 even when the ratio is 1).
+const COARSEN_MAX_ROUNDS: usize = 64;
 
 /// Cell masses of an axis-aligned Gaussian `N(mean, diag(sx², sy²))` on `grid`,
 /// integrated over each cell (exact product of 1-D cell integrals).
@@ -237,7 +264,7 @@ impl<B: Backend> Filter<B> {
         ];
         if self.started {
             let lost = self.backend.predict(s.shift, q, self.cfg.grid.diffusion)?;
-            if lost > 1e-3 {
+            if lost > MASS_LOST_FLAG {
                 flags.insert(Flags::MASS_LOST);
             }
         }
@@ -337,8 +364,8 @@ impl<B: Backend> Filter<B> {
         // weak second mode is not cut off while the posterior is still multimodal;
         // grow as soon as the grid is too small; on border mass re-centre without
         // shrinking.
-        let shrink = |have: f64, want: f64| have > 2.5 * want;
-        let grow = |have: f64, want: f64| have < 0.5 * want;
+        let shrink = |have: f64, want: f64| have > SHRINK_WHEN_OVER * want;
+        let grow = |have: f64, want: f64| have < GROW_WHEN_UNDER * want;
         // Axes are defined modulo π; an almost isotropic posterior has no axes at all.
         let d = (rotation - g.rotation_rad + std::f64::consts::FRAC_PI_2)
             .rem_euclid(std::f64::consts::PI)
@@ -348,8 +375,8 @@ impl<B: Backend> Filter<B> {
             m.cov[0][0] * m.cov[1][1] - m.cov[0][1] * m.cov[0][1],
         );
         let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
-        let anisotropic = 0.5 * tr + disc > 1.2 * (0.5 * tr - disc).max(1e-300);
-        let rotated = gc.rotate && anisotropic && d.abs() > 0.05;
+        let anisotropic = 0.5 * tr + disc > ANISOTROPY_RATIO * (0.5 * tr - disc).max(1e-300);
+        let rotated = gc.rotate && anisotropic && d.abs() > ROTATE_MIN_RAD;
         let border = flags.contains(Flags::BORDER_MASS);
         if !(border
             || shrink(have_x, want_x)
@@ -364,7 +391,7 @@ impl<B: Backend> Filter<B> {
             if border {
                 want.max(have)
             } else {
-                want.max(0.5 * have)
+                want.max(SHRINK_MAX_STEP * have)
             }
         };
         let (mut want_x, mut want_y) = (half(have_x, want_x), half(have_y, want_y));
@@ -445,13 +472,13 @@ fn sized_grid(
         let f = (nx.saturating_mul(ny) as f64 / gc.max_cells as f64)
             .sqrt()
             .max(1.0)
-            * 1.01;
+            * COARSEN_MARGIN;
         spacing *= f;
         nx = Grid::odd_count(want_x, spacing);
         ny = Grid::odd_count(want_y, spacing);
         flags.insert(Flags::COARSENED);
         tries += 1;
-        if tries > 64 {
+        if tries > COARSEN_MAX_ROUNDS {
             return Err(Error::TooLarge {
                 what: format!("a grid of ±{want_x:.0} × ±{want_y:.0} m"),
                 needed: nx.saturating_mul(ny),

@@ -9,7 +9,9 @@
 //!   homographies as in the paper, or from a noisy AHRS), scaled by the altimeter's
 //!   range (bias removed); its map-frame displacement `u_k` and covariance. A frame
 //!   pair the VO cannot solve (too few features, degenerate geometry) repeats the
-//!   previous displacement with a 100 m² per-axis covariance and is counted;
+//!   previous displacement with a [`VO_FAILED_VARIANCE_M2`] (100 m²) per-axis
+//!   covariance and is counted (any other VO error stops the flight: it is a bug or a
+//!   bad configuration);
 //! - **initial fix**: `x̂_0 = x_0 + (σx·z1, σy·z2)`, z standard normal, σ the
 //!   `[filter.prior]` sigmas: the position the navigators are given at the start;
 //! - **vision only**: `x̂_k = x̂_0 + Σ u_i`, from the fix (`[baselines] start = "fix"`,
@@ -180,18 +182,51 @@ pub fn footprint_mean_height(
     h
 }
 
+/// A run's independent random streams, one per sensor (drawn from the run's master
+/// generator in this order, so adding draws to one stream changes no other).
+struct Streams {
+    features: ChaCha8Rng,
+    pixels: ChaCha8Rng,
+    altimeter: ChaCha8Rng,
+    ins: ChaCha8Rng,
+    prior: ChaCha8Rng,
+    ahrs: ChaCha8Rng,
+}
+
+impl Streams {
+    fn new(seed: u64) -> Streams {
+        let mut master = ChaCha8Rng::seed_from_u64(seed);
+        let mut sub = || ChaCha8Rng::seed_from_u64(master.random::<u64>());
+        Streams {
+            features: sub(),
+            pixels: sub(),
+            altimeter: sub(),
+            ins: sub(),
+            prior: sub(),
+            ahrs: sub(),
+        }
+    }
+}
+
+/// Closest the flight may come to the terrain (m): below it the nadir camera's
+/// footprint is a few metres wide and the altimeter model (no beam width) is wrong.
+pub const MIN_CLEARANCE_M: f64 = 50.0;
+/// Per-axis variance (m²) given to a frame pair the VO could not solve: its repeated
+/// displacement is a guess worth ±10 m at 1 Hz and 30 m/s.
+pub const VO_FAILED_VARIANCE_M2: f64 = 100.0;
+/// Smallest pixel σ the VO is told (px): a noise-free simulation still needs a finite
+/// weight in the VO's covariance.
+pub const MIN_PIXEL_SIGMA_PX: f64 = 1e-3;
+
 /// Simulates the sensors of run `seed` (see the module docs).
 pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> {
     let (times, truth) = truth_track(scn, terrain)?;
-    let mut master = ChaCha8Rng::seed_from_u64(seed);
-    let mut sub = || ChaCha8Rng::seed_from_u64(master.random::<u64>());
-    let (mut r_feat, mut r_pix, mut r_alt, mut r_ins, mut r_prior, mut r_ahrs) =
-        (sub(), sub(), sub(), sub(), sub(), sub());
+    let mut rng = Streams::new(seed);
     // The initial fix (its own sub-stream, so drawing it first changes no other draw).
     let p = &scn.filter.prior;
     let (zx, zy): (f64, f64) = (
-        StandardNormal.sample(&mut r_prior),
-        StandardNormal.sample(&mut r_prior),
+        StandardNormal.sample(&mut rng.prior),
+        StandardNormal.sample(&mut rng.prior),
     );
     let fix = [truth[0][0] + p.sigma_x * zx, truth[0][1] + p.sigma_y * zy];
     // Where the baselines start, as an offset from the true start.
@@ -199,146 +234,11 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         BaselineStart::Fix => [fix[0] - truth[0][0], fix[1] - truth[0][1]],
         BaselineStart::Truth => [0.0, 0.0],
     };
-    let dem = &terrain.dem;
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
-    let cam = &scn.camera;
-    let camera = PinholeCamera::from_fov(
-        cam.width_px as f64,
-        cam.height_px as f64,
-        cam.fov_deg.to_radians(),
-    )?;
-    let field = FeatureField::new(
-        r_feat.random::<u64>(),
-        cam.feature_density_per_km2 * 1e-6,
-        FeatureField::DEFAULT_TILE_M,
-    )?;
-    let world = World::new(dem, field)?;
-    let yaw = headings(&truth);
-    let pose = |k: usize| {
-        CameraPose::nadir(
-            Vector3::new(truth[k][0], truth[k][1], alt),
-            &Attitude {
-                roll: 0.0,
-                pitch: 0.0,
-                yaw: yaw[k],
-            },
-        )
-    };
-    let bias = scn.altimeter.bias_m;
-    let mut agl = Vec::with_capacity(truth.len());
-    for p in &truth {
-        let h = dem.height_at(p[0], p[1]);
-        if !h.is_finite() {
-            return Err(Error::invalid(
-                "trajectory",
-                format!("no terrain height at ({:.0}, {:.0})", p[0], p[1]),
-            ));
-        }
-        if alt - h < 50.0 {
-            return Err(Error::invalid(
-                "trajectory",
-                format!("altitude {alt:.0} m is within 50 m of the terrain ({h:.0} m)"),
-            ));
-        }
-        let z: f64 = StandardNormal.sample(&mut r_alt);
-        agl.push(alt - h + bias + scn.altimeter.sigma_m * z);
-    }
-    let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
-    let mut perturb = |r: &Matrix3<f64>| -> Matrix3<f64> {
-        let mut g = || -> f64 { StandardNormal.sample(&mut r_ahrs) };
-        let w = Vector3::new(g(), g(), g()) * ahrs_sigma;
-        Rotation3::new(w).matrix() * r
-    };
-    let p0 = pose(0);
-    let vo_opts = VoOptions {
-        pixel_sigma_px: Some(cam.pixel_sigma_px.max(1e-3)),
-        altimeter_sigma_m: scn.altimeter.sigma_m,
-        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
-        ..VoOptions::default()
-    };
-    // The VO integrates from the true start; the vision-only baseline is this track
-    // shifted by `start_err`. With `scale = "footprint"` the DEM footprint is therefore
-    // looked up at the VO's drift-only position, standing in for the TRN-aided position a
-    // real system would look it up at (both within metres of the truth once the TRN has
-    // converged; the fix error itself, ~100 m, would bias the scale over rough relief).
-    let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
-    let k = &camera.intrinsics;
-    let (tan_h, tan_v) = (
-        0.5 * cam.width_px as f64 / k.a,
-        0.5 * cam.height_px as f64 / k.b,
-    );
-    // The plane distance the VO scales T/d with (see `VoScale`).
-    let range = |vo: &VisualOdometry, k: usize| -> f64 {
-        match cam.scale {
-            VoScale::Altimeter => agl[k] - bias,
-            VoScale::Footprint => {
-                let h = footprint_mean_height(
-                    dem,
-                    [vo.position.x, vo.position.y],
-                    alt,
-                    yaw[k],
-                    tan_h,
-                    tan_v,
-                );
-                if h.is_finite() {
-                    alt - h
-                } else {
-                    agl[k] - bias
-                }
-            }
-        }
-    };
-    let mut log = Vec::with_capacity(truth.len());
-    let mut vo_track = vec![[truth[0][0] + start_err[0], truth[0][1] + start_err[1]]];
-    let mut vo_failures = 0;
-    let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], [[100.0, 0.0], [0.0, 100.0]]);
-    let mut ahrs_prev = perturb(&p0.r_map_from_cam);
-    for k in 0..truth.len() {
-        let (dx, dy, q) = if k == 0 {
-            (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
-        } else {
-            let (pa, pb) = (pose(k - 1), pose(k));
-            let ahrs_next = perturb(&pb.r_map_from_cam);
-            let ahrs = match scn.attitude.source {
-                AttitudeSource::Ahrs => Some((ahrs_prev, ahrs_next)),
-                AttitudeSource::Homography => None,
-            };
-            ahrs_prev = ahrs_next;
-            let d_range = range(&vo, k - 1);
-            let step = world
-                .observe_pair(&camera, &pa, &pb, cam.pixel_sigma_px, &mut r_pix)
-                .and_then(|obs| vo.step(&obs.p0, &obs.p1, &camera.intrinsics, d_range, ahrs));
-            match step {
-                Ok(d) => {
-                    let c = d.cov_map;
-                    last = (
-                        [d.delta_map.x, d.delta_map.y],
-                        [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]],
-                    );
-                }
-                Err(e) if e.is_degenerate_pair() => {
-                    vo_failures += 1;
-                    // Dead-reckon the VO on the repeated displacement too.
-                    vo.position += Vector3::new(last.0[0], last.0[1], 0.0);
-                    last.1 = [[100.0, 0.0], [0.0, 100.0]];
-                }
-                Err(e) => return Err(e.into()),
-            }
-            vo_track.push([vo.position.x + start_err[0], vo.position.y + start_err[1]]);
-            (last.0[0], last.0[1], last.1)
-        };
-        log.push(LogRow {
-            line: k + 2,
-            t: times[k],
-            dx,
-            dy,
-            alt,
-            agl: Some(agl[k]),
-            truth: Some(truth[k]),
-            q: Some(q),
-        });
-    }
-    let ins_err = ins::position_errors(&scn.ins, &times, &mut r_ins);
+    let agl = altimeter_readings(scn, &terrain.dem, &truth, alt, &mut rng.altimeter)?;
+    let camera = CameraRun::new(scn, terrain, &truth, alt, &mut rng)?;
+    let (log, vo_track, vo_failures) = camera.fly(&times, &agl, start_err, &mut rng)?;
+    let ins_err = ins::position_errors(&scn.ins, &times, &mut rng.ins);
     let ins_track = truth
         .iter()
         .zip(&ins_err)
@@ -353,6 +253,206 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         log,
         vo_failures,
     })
+}
+
+/// The radar altimeter along the true track: `agl_k = alt − h(x_k) + bias + σ·z_k`.
+/// Refuses a track over a void or closer than [`MIN_CLEARANCE_M`] to the terrain.
+fn altimeter_readings(
+    scn: &Scenario,
+    dem: &Dem,
+    truth: &[[f64; 2]],
+    alt: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<f64>> {
+    let mut agl = Vec::with_capacity(truth.len());
+    for p in truth {
+        let h = dem.height_at(p[0], p[1]);
+        if !h.is_finite() {
+            return Err(Error::invalid(
+                "trajectory",
+                format!("no terrain height at ({:.0}, {:.0})", p[0], p[1]),
+            ));
+        }
+        if alt - h < MIN_CLEARANCE_M {
+            return Err(Error::invalid(
+                "trajectory",
+                format!("altitude {alt:.0} m is within {MIN_CLEARANCE_M:.0} m of the terrain ({h:.0} m)"),
+            ));
+        }
+        let z: f64 = StandardNormal.sample(rng);
+        agl.push(alt - h + scn.altimeter.bias_m + scn.altimeter.sigma_m * z);
+    }
+    Ok(agl)
+}
+
+/// The camera, the feature world and the VO of one flight.
+struct CameraRun<'a> {
+    scn: &'a Scenario,
+    dem: &'a Dem,
+    truth: &'a [[f64; 2]],
+    yaw: Vec<f64>,
+    alt: f64,
+    camera: PinholeCamera,
+    world: World<'a>,
+}
+
+impl<'a> CameraRun<'a> {
+    fn new(
+        scn: &'a Scenario,
+        terrain: &'a Terrain,
+        truth: &'a [[f64; 2]],
+        alt: f64,
+        rng: &mut Streams,
+    ) -> Result<CameraRun<'a>> {
+        let cam = &scn.camera;
+        let camera = PinholeCamera::from_fov(
+            cam.width_px as f64,
+            cam.height_px as f64,
+            cam.fov_deg.to_radians(),
+        )?;
+        let field = FeatureField::new(
+            rng.features.random::<u64>(),
+            cam.feature_density_per_km2 * 1e-6,
+            FeatureField::DEFAULT_TILE_M,
+        )?;
+        let world = World::new(&terrain.dem, field)?;
+        Ok(CameraRun {
+            scn,
+            dem: &terrain.dem,
+            truth,
+            yaw: headings(truth),
+            alt,
+            camera,
+            world,
+        })
+    }
+
+    /// The level nadir camera pose of frame k on the true track.
+    fn pose(&self, k: usize) -> CameraPose {
+        CameraPose::nadir(
+            Vector3::new(self.truth[k][0], self.truth[k][1], self.alt),
+            &Attitude {
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: self.yaw[k],
+            },
+        )
+    }
+
+    /// The plane distance the VO scales T/d with at frame k (see `VoScale`).
+    fn range(&self, vo: &VisualOdometry, agl: &[f64], k: usize) -> f64 {
+        let cam = &self.scn.camera;
+        let bias = self.scn.altimeter.bias_m;
+        match cam.scale {
+            VoScale::Altimeter => agl[k] - bias,
+            VoScale::Footprint => {
+                let i = &self.camera.intrinsics;
+                let h = footprint_mean_height(
+                    self.dem,
+                    [vo.position.x, vo.position.y],
+                    self.alt,
+                    self.yaw[k],
+                    0.5 * cam.width_px as f64 / i.a,
+                    0.5 * cam.height_px as f64 / i.b,
+                );
+                if h.is_finite() {
+                    self.alt - h
+                } else {
+                    agl[k] - bias
+                }
+            }
+        }
+    }
+
+    /// Flies the VO over every frame pair: the sensor log, the vision-only track
+    /// (shifted by `start_err`) and the number of pairs it could not solve.
+    ///
+    /// The VO integrates from the true start; the vision-only baseline is this track
+    /// shifted by `start_err`. With `scale = "footprint"` the DEM footprint is
+    /// therefore looked up at the VO's drift-only position, standing in for the
+    /// TRN-aided position a real system would look it up at (both within metres of the
+    /// truth once the TRN has converged; the fix error itself, ~100 m, would bias the
+    /// scale over rough relief).
+    fn fly(
+        &self,
+        times: &[f64],
+        agl: &[f64],
+        start_err: [f64; 2],
+        rng: &mut Streams,
+    ) -> Result<(Vec<LogRow>, Vec<[f64; 2]>, usize)> {
+        let scn = self.scn;
+        let cam = &scn.camera;
+        let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
+        let mut perturb = |r: &Matrix3<f64>| -> Matrix3<f64> {
+            let mut g = || -> f64 { StandardNormal.sample(&mut rng.ahrs) };
+            let w = Vector3::new(g(), g(), g()) * ahrs_sigma;
+            Rotation3::new(w).matrix() * r
+        };
+        let p0 = self.pose(0);
+        let vo_opts = VoOptions {
+            pixel_sigma_px: Some(cam.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
+            altimeter_sigma_m: scn.altimeter.sigma_m,
+            ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+            ..VoOptions::default()
+        };
+        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
+        let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];
+        let truth = self.truth;
+        let mut log = Vec::with_capacity(truth.len());
+        let mut vo_track = vec![[truth[0][0] + start_err[0], truth[0][1] + start_err[1]]];
+        let mut vo_failures = 0;
+        let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], failed_cov);
+        let mut ahrs_prev = perturb(&p0.r_map_from_cam);
+        for k in 0..truth.len() {
+            let (dx, dy, q) = if k == 0 {
+                (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
+            } else {
+                let (pa, pb) = (self.pose(k - 1), self.pose(k));
+                let ahrs_next = perturb(&pb.r_map_from_cam);
+                let ahrs = match scn.attitude.source {
+                    AttitudeSource::Ahrs => Some((ahrs_prev, ahrs_next)),
+                    AttitudeSource::Homography => None,
+                };
+                ahrs_prev = ahrs_next;
+                let d_range = self.range(&vo, agl, k - 1);
+                let step = self
+                    .world
+                    .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
+                    .and_then(|obs| {
+                        vo.step(&obs.p0, &obs.p1, &self.camera.intrinsics, d_range, ahrs)
+                    });
+                match step {
+                    Ok(d) => {
+                        let c = d.cov_map;
+                        last = (
+                            [d.delta_map.x, d.delta_map.y],
+                            [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]],
+                        );
+                    }
+                    Err(e) if e.is_degenerate_pair() => {
+                        vo_failures += 1;
+                        // Dead-reckon the VO on the repeated displacement too.
+                        vo.position += Vector3::new(last.0[0], last.0[1], 0.0);
+                        last.1 = failed_cov;
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+                vo_track.push([vo.position.x + start_err[0], vo.position.y + start_err[1]]);
+                (last.0[0], last.0[1], last.1)
+            };
+            log.push(LogRow {
+                line: k + 2,
+                t: times[k],
+                dx,
+                dy,
+                alt: self.alt,
+                agl: Some(agl[k]),
+                truth: Some(truth[k]),
+                q: Some(q),
+            });
+        }
+        Ok((log, vo_track, vo_failures))
+    }
 }
 
 /// Runs the TRN filter over a simulated flight.

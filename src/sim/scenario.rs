@@ -58,10 +58,10 @@
 //!
 //! Unknown keys are errors; every value is range-checked with an error naming its key.
 
-use crate::config::{check_range, parse_toml};
+use crate::config::{parse_toml, Range};
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::geo::LocalFrame;
-use crate::pmf::config::FilterFile;
+use crate::pmf::config::{FilterFile, FrameConfig};
 use crate::sim::ins::ImuSpec;
 use crate::terrain::{io, synth, Dem};
 use serde::{Deserialize, Serialize};
@@ -325,233 +325,33 @@ impl Scenario {
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
-        let key = |k: &str, why: String| {
-            Error::format(path, Location::Key(k.into()), FormatKind::BadValue, why)
-        };
-        let t = &self.terrain;
-        match (&t.file, &t.preset) {
-            (Some(_), None) => {
-                if t.seed.is_some()
-                    || t.size_m.is_some()
-                    || t.cell_m.is_some()
-                    || t.hurst.is_some()
-                    || t.rolloff_m.is_some()
-                    || t.std_m.is_some()
-                    || t.base_m.is_some()
-                {
-                    return Err(key(
-                        "terrain",
-                        "seed/size_m/cell_m/hurst/rolloff_m/std_m/base_m are for synthetic terrain; a file has its own"
-                            .into(),
-                    ));
-                }
-                let geo = t.center_lat.is_some() || t.center_lon.is_some();
-                let proj = t.center_x.is_some() || t.center_y.is_some();
-                if geo && proj {
-                    return Err(key(
-                        "terrain",
-                        "give center_lat/lon or center_x/y, not both".into(),
-                    ));
-                }
-                if let Some(la) = t.center_lat {
-                    check_range(
-                        path,
-                        "terrain.center_lat",
-                        la,
-                        -89.9,
-                        89.9,
-                        false,
-                        "degrees",
-                    )?;
-                }
-                if let Some(w) = t.window_m {
-                    check_range(path, "terrain.window_m", w[0], 100.0, 1e6, false, "m")?;
-                    check_range(path, "terrain.window_m", w[1], 100.0, 1e6, false, "m")?;
-                }
-            }
-            (None, Some(p)) => {
-                if p != "smooth" && p != "rough" {
-                    return Err(key(
-                        "terrain.preset",
-                        format!("`{p}`: expected smooth or rough"),
-                    ));
-                }
-                for (k, v, lo, hi, open, unit) in [
-                    ("terrain.hurst", t.hurst, 0.0, 2.0, true, ""),
-                    ("terrain.rolloff_m", t.rolloff_m, 1.0, 1e7, false, "m"),
-                    ("terrain.std_m", t.std_m, 0.0, 1e4, true, "m"),
-                    ("terrain.base_m", t.base_m, -1e4, 1e4, false, "m"),
-                ] {
-                    if let Some(v) = v {
-                        check_range(path, k, v, lo, hi, open, unit)?;
-                    }
-                }
-                let [w, h] = t.size_m.unwrap_or([5000.0, 5000.0]);
-                check_range(path, "terrain.size_m", w, 100.0, 1e6, false, "m")?;
-                check_range(path, "terrain.size_m", h, 100.0, 1e6, false, "m")?;
-                check_range(
-                    path,
-                    "terrain.cell_m",
-                    t.cell_m.unwrap_or(90.0),
-                    0.0,
-                    1e4,
-                    true,
-                    "m",
-                )?;
-            }
-            _ => {
-                return Err(Error::format(
-                    path,
-                    Location::Key("terrain".into()),
-                    FormatKind::Missing,
-                    "give either `preset` (synthetic) or `file` (a DEM)",
-                ))
-            }
-        }
-        let tr = &self.trajectory;
-        check_range(
-            path,
-            "trajectory.heading_deg",
-            tr.heading_deg,
-            0.0,
-            360.0,
-            false,
-            "degrees",
-        )?;
-        check_range(
-            path,
-            "trajectory.speed_mps",
-            tr.speed_mps,
-            0.0,
-            400.0,
-            true,
-            "m/s",
-        )?;
-        check_range(
-            path,
-            "trajectory.altitude_m",
-            tr.altitude_m,
-            0.0,
-            20_000.0,
-            true,
-            "m",
-        )?;
-        check_range(
-            path,
-            "trajectory.duration_s",
-            tr.duration_s,
-            0.0,
-            36_000.0,
-            true,
-            "s",
-        )?;
-        if let Some(w) = &tr.waypoints_m {
-            if w.len() < 2 {
-                return Err(key(
-                    "trajectory.waypoints_m",
-                    "need at least 2 waypoints".into(),
-                ));
-            }
-        }
-        let c = &self.camera;
-        check_range(
-            path,
-            "camera.width_px",
-            c.width_px as f64,
-            16.0,
-            16384.0,
-            false,
-            "px",
-        )?;
-        check_range(
-            path,
-            "camera.height_px",
-            c.height_px as f64,
-            16.0,
-            16384.0,
-            false,
-            "px",
-        )?;
-        check_range(
-            path,
-            "camera.fov_deg",
-            c.fov_deg,
-            1.0,
-            150.0,
-            false,
-            "degrees",
-        )?;
-        check_range(path, "camera.rate_hz", c.rate_hz, 0.0, 100.0, true, "Hz")?;
-        check_range(
-            path,
-            "camera.pixel_sigma_px",
-            c.pixel_sigma_px,
-            0.0,
-            20.0,
-            false,
-            "px",
-        )?;
-        check_range(
-            path,
-            "camera.feature_density_per_km2",
-            c.feature_density_per_km2,
-            0.0,
-            1e5,
-            true,
-            "per km²",
-        )?;
-        check_range(
-            path,
-            "altimeter.sigma_m",
-            self.altimeter.sigma_m,
-            0.0,
-            1000.0,
-            true,
-            "m",
-        )?;
-        check_range(
-            path,
-            "altimeter.bias_m",
-            self.altimeter.bias_m,
-            -1000.0,
-            1000.0,
-            false,
-            "m",
-        )?;
-        check_range(
+        self.terrain.validate(path)?;
+        self.trajectory.validate(path)?;
+        self.camera.validate(path)?;
+        AltimeterConfig::SIGMA.check(path, "altimeter.sigma_m", self.altimeter.sigma_m)?;
+        AltimeterConfig::BIAS.check(path, "altimeter.bias_m", self.altimeter.bias_m)?;
+        AttitudeConfig::AHRS_SIGMA.check(
             path,
             "attitude.ahrs_sigma_deg",
             self.attitude.ahrs_sigma_deg,
-            0.0,
-            30.0,
-            false,
-            "degrees",
         )?;
         self.ins.validate()?;
         if self.filter.prior.has_mean() {
-            return Err(key(
+            return Err(key_error(
+                path,
                 "filter.prior",
-                "the prior mean is drawn per run around the true start; give only sigma_x, sigma_y"
-                    .into(),
+                "the prior mean is drawn per run around the true start; give only sigma_x, sigma_y",
             ));
         }
         if self.filter.frame.is_some() {
-            return Err(key(
+            return Err(key_error(
+                path,
                 "filter.frame",
-                "the local frame of a scenario is its terrain's (center_lat/center_lon)".into(),
+                "the local frame of a scenario is its terrain's (center_lat/center_lon)",
             ));
         }
         self.filter.validate_tuning_prefixed(path, "filter.")?;
-        check_range(
-            path,
-            "montecarlo.runs",
-            self.montecarlo.runs as f64,
-            1.0,
-            1e6,
-            false,
-            "runs",
-        )?;
-        Ok(())
+        MonteCarloConfig::RUNS.check(path, "montecarlo.runs", self.montecarlo.runs as f64)
     }
 
     /// Resolves a terrain file name: `data:NAME` in `$VTRN_DATA_DIR` (default
@@ -581,7 +381,7 @@ impl Scenario {
             } else {
                 synth::Preset::Rough
             };
-            let [w, h] = t.size_m.unwrap_or([5000.0, 5000.0]);
+            let [w, h] = t.size_m.unwrap_or(TerrainConfig::DEFAULT_SIZE_M);
             let params = p
                 .params()
                 .with_overrides(t.hurst, t.rolloff_m, t.std_m, t.base_m);
@@ -590,13 +390,13 @@ impl Scenario {
                 &params,
                 w,
                 h,
-                t.cell_m.unwrap_or(90.0),
+                t.cell_m.unwrap_or(TerrainConfig::DEFAULT_CELL_M),
                 t.seed.unwrap_or(1),
             )?
         } else {
             let file = self.resolve_file(t.file.as_deref().unwrap_or_default());
             let dem = io::open(&file)?;
-            let [w, h] = t.window_m.unwrap_or([7000.0, 7000.0]);
+            let [w, h] = t.window_m.unwrap_or(TerrainConfig::DEFAULT_WINDOW_M);
             let (dem, c) = match (t.center_lat, t.center_lon, t.center_x, t.center_y) {
                 (Some(lat), Some(lon), None, None) => {
                     let dem = dem.with_frame(LocalFrame::new(lat, lon))?;
@@ -630,6 +430,178 @@ impl Scenario {
             dem: Arc::new(dem),
         })
     }
+}
+
+/// A bad value of `key` in `path`.
+fn key_error(path: &Path, key: &str, why: impl Into<String>) -> Error {
+    Error::format(path, Location::Key(key.into()), FormatKind::BadValue, why)
+}
+
+impl TerrainConfig {
+    /// Synthetic map sizes: 100 m (a few DEM cells) to 1000 km per side.
+    pub const SIZE: Range = Range::closed(100.0, 1e6, "m");
+    /// Synthetic cell size: positive, at most 10 km.
+    pub const CELL: Range = Range::above(0.0, 1e4, "m");
+    /// Default synthetic map size (m), east and north.
+    pub const DEFAULT_SIZE_M: [f64; 2] = [5000.0, 5000.0];
+    /// Default synthetic cell size (m): the paper's 3″ DTED.
+    pub const DEFAULT_CELL_M: f64 = 90.0;
+    /// Default crop window around the centre of a DEM file (m).
+    pub const DEFAULT_WINDOW_M: [f64; 2] = [7000.0, 7000.0];
+    /// fBm Hurst exponent: positive (fractal), at most 2 (smoother is no longer fBm).
+    pub const HURST: Range = Range::above(0.0, 2.0, "");
+    /// fBm roll-off wavelength.
+    pub const ROLLOFF: Range = Range::closed(1.0, 1e7, "m");
+    /// Height standard deviation.
+    pub const STD: Range = Range::above(0.0, 1e4, "m");
+    /// Base height.
+    pub const BASE: Range = Range::closed(-1e4, 1e4, "m");
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        match (&self.file, &self.preset) {
+            (Some(_), None) => self.validate_file(path),
+            (None, Some(p)) => self.validate_synthetic(path, p),
+            _ => Err(Error::format(
+                path,
+                Location::Key("terrain".into()),
+                FormatKind::Missing,
+                "give either `preset` (synthetic) or `file` (a DEM)",
+            )),
+        }
+    }
+
+    fn validate_file(&self, path: &Path) -> Result<()> {
+        if self.seed.is_some()
+            || self.size_m.is_some()
+            || self.cell_m.is_some()
+            || self.hurst.is_some()
+            || self.rolloff_m.is_some()
+            || self.std_m.is_some()
+            || self.base_m.is_some()
+        {
+            return Err(key_error(
+                path,
+                "terrain",
+                "seed/size_m/cell_m/hurst/rolloff_m/std_m/base_m are for synthetic terrain; a file has its own",
+            ));
+        }
+        let geo = self.center_lat.is_some() || self.center_lon.is_some();
+        let proj = self.center_x.is_some() || self.center_y.is_some();
+        if geo && proj {
+            return Err(key_error(
+                path,
+                "terrain",
+                "give center_lat/lon or center_x/y, not both",
+            ));
+        }
+        if let Some(la) = self.center_lat {
+            FrameConfig::LAT.check(path, "terrain.center_lat", la)?;
+        }
+        if let Some(w) = self.window_m {
+            TerrainConfig::SIZE.check(path, "terrain.window_m", w[0])?;
+            TerrainConfig::SIZE.check(path, "terrain.window_m", w[1])?;
+        }
+        Ok(())
+    }
+
+    fn validate_synthetic(&self, path: &Path, preset: &str) -> Result<()> {
+        if preset != "smooth" && preset != "rough" {
+            return Err(key_error(
+                path,
+                "terrain.preset",
+                format!("`{preset}`: expected smooth or rough"),
+            ));
+        }
+        for (k, v, range) in [
+            ("terrain.hurst", self.hurst, TerrainConfig::HURST),
+            ("terrain.rolloff_m", self.rolloff_m, TerrainConfig::ROLLOFF),
+            ("terrain.std_m", self.std_m, TerrainConfig::STD),
+            ("terrain.base_m", self.base_m, TerrainConfig::BASE),
+        ] {
+            if let Some(v) = v {
+                range.check(path, k, v)?;
+            }
+        }
+        let [w, h] = self.size_m.unwrap_or(TerrainConfig::DEFAULT_SIZE_M);
+        TerrainConfig::SIZE.check(path, "terrain.size_m", w)?;
+        TerrainConfig::SIZE.check(path, "terrain.size_m", h)?;
+        TerrainConfig::CELL.check(
+            path,
+            "terrain.cell_m",
+            self.cell_m.unwrap_or(TerrainConfig::DEFAULT_CELL_M),
+        )
+    }
+}
+
+impl TrajectoryConfig {
+    /// Heading, clockwise from north.
+    pub const HEADING: Range = Range::closed(0.0, 360.0, "degrees");
+    /// Ground speed: positive, at most 400 m/s (beyond any UAV).
+    pub const SPEED: Range = Range::above(0.0, 400.0, "m/s");
+    /// Altitude above the map's mean height: positive, at most 20 km.
+    pub const ALTITUDE: Range = Range::above(0.0, 20_000.0, "m");
+    /// Duration: positive, at most 10 h.
+    pub const DURATION: Range = Range::above(0.0, 36_000.0, "s");
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        TrajectoryConfig::HEADING.check(path, "trajectory.heading_deg", self.heading_deg)?;
+        TrajectoryConfig::SPEED.check(path, "trajectory.speed_mps", self.speed_mps)?;
+        TrajectoryConfig::ALTITUDE.check(path, "trajectory.altitude_m", self.altitude_m)?;
+        TrajectoryConfig::DURATION.check(path, "trajectory.duration_s", self.duration_s)?;
+        if let Some(w) = &self.waypoints_m {
+            if w.len() < 2 {
+                return Err(key_error(
+                    path,
+                    "trajectory.waypoints_m",
+                    "need at least 2 waypoints",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl CameraConfig {
+    /// Image width and height: 16 px (enough for a homography) to 16384 px.
+    pub const SIZE: Range = Range::closed(16.0, 16384.0, "px");
+    /// Horizontal field of view.
+    pub const FOV: Range = Range::closed(1.0, 150.0, "degrees");
+    /// Frame rate: positive, at most 100 Hz.
+    pub const RATE: Range = Range::above(0.0, 100.0, "Hz");
+    /// Pixel noise 1σ: none up to 20 px.
+    pub const PIXEL_SIGMA: Range = Range::closed(0.0, 20.0, "px");
+    /// Feature density: positive, at most 1e5 per km² (one per 10 m²).
+    pub const FEATURE_DENSITY: Range = Range::above(0.0, 1e5, "per km²");
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        CameraConfig::SIZE.check(path, "camera.width_px", self.width_px as f64)?;
+        CameraConfig::SIZE.check(path, "camera.height_px", self.height_px as f64)?;
+        CameraConfig::FOV.check(path, "camera.fov_deg", self.fov_deg)?;
+        CameraConfig::RATE.check(path, "camera.rate_hz", self.rate_hz)?;
+        CameraConfig::PIXEL_SIGMA.check(path, "camera.pixel_sigma_px", self.pixel_sigma_px)?;
+        CameraConfig::FEATURE_DENSITY.check(
+            path,
+            "camera.feature_density_per_km2",
+            self.feature_density_per_km2,
+        )
+    }
+}
+
+impl AltimeterConfig {
+    /// Altimeter noise 1σ: positive, at most 1 km.
+    pub const SIGMA: Range = Range::above(0.0, 1000.0, "m");
+    /// Altimeter bias: ±1 km.
+    pub const BIAS: Range = Range::closed(-1000.0, 1000.0, "m");
+}
+
+impl AttitudeConfig {
+    /// AHRS noise 1σ per axis: none up to 30°.
+    pub const AHRS_SIGMA: Range = Range::closed(0.0, 30.0, "degrees");
+}
+
+impl MonteCarloConfig {
+    /// Runs: at least 1, at most a million.
+    pub const RUNS: Range = Range::closed(1.0, 1e6, "runs");
 }
 
 #[cfg(test)]
