@@ -25,7 +25,8 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Re
             path,
             at,
             FormatKind::BadValue,
-            e.message().trim().to_string(),
+            // serde says "field" for what a TOML file calls a key.
+            e.message().trim().replace("unknown field", "unknown key"),
         )
     })
 }

@@ -21,6 +21,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "out".into());
+    if !dir.is_dir() {
+        return Err(Error::invalid(
+            "output",
+            format!(
+                "{}: the output directory {} does not exist",
+                path.display(),
+                dir.display()
+            ),
+        ));
+    }
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
@@ -33,4 +43,48 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         return Err(Error::io(path, e));
     }
     Ok(())
+}
+
+/// Creates the output directory `dir` and its parents if missing (what `--out DIR`
+/// means). An existing file of that name is an error saying it is not a directory.
+pub fn create_dir(dir: &Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::invalid(
+            "output directory",
+            format!("{} exists and is not a directory", dir.display()),
+        ));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// Creates the directory an output file `path` goes into, if missing (what
+/// `--out DIR/FILE` means).
+pub fn create_parent_dir(path: &Path) -> Result<()> {
+    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(dir) => create_dir(dir),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_directories() {
+        let base = std::env::temp_dir().join(format!("vtrn-fsio-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        // A missing directory is named, nothing is written.
+        let f = base.join("a/b/out.csv");
+        let e = write_atomic(&f, b"x").unwrap_err().to_string();
+        assert!(e.contains("does not exist") && e.contains("a/b"), "{e}");
+        // Created on request, then written.
+        create_parent_dir(&f).unwrap();
+        write_atomic(&f, b"x").unwrap();
+        assert_eq!(std::fs::read(&f).unwrap(), b"x");
+        // A file where a directory should be.
+        let e = create_dir(&f).unwrap_err().to_string();
+        assert!(e.contains("is not a directory"), "{e}");
+        std::fs::remove_dir_all(&base).unwrap();
+    }
 }

@@ -12,10 +12,10 @@ use clap::Args;
 /// (estimate). Prints the median milliseconds per step and per stage.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Grid points per side (an even N is rounded up to the next odd number).
+    /// Grid points per side, [3, 16385]: the grid is N×N as given.
     #[arg(long, default_value_t = 1024)]
     pub grid: usize,
-    /// Timed steps.
+    /// Timed steps (at least 1; one untimed warm-up step runs first).
     #[arg(long, default_value_t = 20)]
     pub steps: usize,
     #[command(flatten)]
@@ -31,6 +31,12 @@ pub fn execute(a: BenchArgs) -> Result<()> {
         return Err(crate::Error::invalid(
             "--grid",
             format!("{}: expected 3..=16385", a.grid),
+        ));
+    }
+    if a.steps == 0 {
+        return Err(crate::Error::invalid(
+            "--steps",
+            "0: expected at least 1 timed step",
         ));
     }
     let mut be = backend::select(a.device.kind(BackendKind::Cpu), a.device.adapter.as_deref())?;

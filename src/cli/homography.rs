@@ -365,6 +365,7 @@ pub fn execute(args: HomographyArgs) -> Result<()> {
         serde_json::to_string_pretty(&outs[0])
     }
     .map_err(|e| Error::invalid("output", e.to_string()))?;
+    crate::fsio::create_parent_dir(&args.out)?;
     crate::fsio::write_atomic(&args.out, json.as_bytes())?;
     println!(
         "vtrn homography: {} item{} → {}",

@@ -84,6 +84,7 @@ impl BackendArgs {
 /// as it does any Unix filter, rather than with a panic.
 pub fn main() -> ExitCode {
     quiet_on_closed_pipe();
+    private_runtime_dir();
     let cli = Cli::parse();
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -132,5 +133,32 @@ fn quiet_on_closed_pipe() {
     // SIG_DFL installs no handler code.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// Mesa's Vulkan drivers print `error: XDG_RUNTIME_DIR is invalid or not set` on every
+/// run where that variable is unset, with the same `error:` prefix as vtrn's own
+/// errors. When it is unset (or not a directory), point it at a private folder
+/// `$TMPDIR/vtrn-runtime-<uid>` (mode 0700), which is what the variable is for.
+fn private_runtime_dir() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+        let ok = std::env::var_os("XDG_RUNTIME_DIR")
+            .map(std::path::PathBuf::from)
+            .is_some_and(|p| p.is_dir());
+        if ok {
+            return;
+        }
+        // SAFETY: getuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::getuid() };
+        let dir = std::env::temp_dir().join(format!("vtrn-runtime-{uid}"));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        let private = std::fs::metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.permissions().mode() & 0o077 == 0);
+        if private {
+            // Called at start-up, before any other thread exists.
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
     }
 }

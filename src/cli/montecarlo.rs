@@ -42,7 +42,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         return Err(crate::Error::invalid("--runs", "must be at least 1"));
     }
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
-    std::fs::create_dir_all(&a.out).map_err(|e| crate::Error::io(&a.out, e))?;
+    crate::fsio::create_dir(&a.out)?;
     let bar = if std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(runs as u64);
         b.set_style(

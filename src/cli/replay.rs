@@ -1,6 +1,6 @@
 //! `vtrn replay`: the point-mass filter over a recorded sensor log.
 
-use crate::error::Result;
+use crate::error::{FormatKind, Location, Result};
 use crate::pmf::backend;
 use crate::pmf::{replay, FilterFile};
 use crate::report::estimates;
@@ -44,13 +44,38 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     let rows = log::read(&a.log)?;
     let mut dem = io::open(&a.dem)?;
     if let Some(f) = &cfg.frame {
+        if !dem.is_geographic() {
+            return Err(crate::Error::format(
+                &a.config,
+                Location::Key("frame".into()),
+                FormatKind::BadValue,
+                format!(
+                    "the DEM {} is projected (map coordinates in its own units); [frame] is for geographic DEMs only: remove it",
+                    a.dem.display()
+                ),
+            ));
+        }
         dem = dem.with_frame(crate::geo::LocalFrame::new(f.origin_lat, f.origin_lon))?;
     }
     let dem = Arc::new(dem);
+    let prior = cfg.prior_on(&dem)?;
+    let (xa, xb, ya, yb) = dem.map_extent();
+    let [px, py] = prior.mean;
+    if !(px >= xa && px <= xb && py >= ya && py <= yb) {
+        return Err(crate::Error::format(
+            &a.config,
+            Location::Key("prior".into()),
+            FormatKind::BadValue,
+            format!(
+                "the prior mean ({px:.1}, {py:.1}) lies outside the DEM {} (x {xa:.1}..{xb:.1}, y {ya:.1}..{yb:.1} in its map frame; `vtrn terrain info` prints it)",
+                a.dem.display()
+            ),
+        ));
+    }
     let be = backend::select(a.device.kind_or_auto(), a.device.adapter.as_deref())?;
     let name = be.name();
-    let prior = cfg.prior_on(&dem)?;
     let est = replay::run(be, dem.clone(), cfg.tuning(), prior, &rows)?;
+    crate::fsio::create_parent_dir(&a.out)?;
     crate::fsio::write_atomic(
         &a.out,
         estimates::estimates_csv(&est, &rows, &dem).as_bytes(),

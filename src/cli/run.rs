@@ -45,6 +45,7 @@ pub fn execute(a: RunArgs) -> Result<()> {
     let scn = load_scenario(&a.scenario)?;
     let kind = montecarlo::resolve(a.device.kind_or_auto(), a.device.adapter.as_deref())?;
     let terrain = scn.terrain()?;
+    crate::fsio::create_dir(&a.out)?;
     let started = std::time::Instant::now();
     let (r, f, est) = montecarlo::run_one(
         &scn,
@@ -55,7 +56,6 @@ pub fn execute(a: RunArgs) -> Result<()> {
         a.device.adapter.as_deref(),
     )?;
     let secs = started.elapsed().as_secs_f64();
-    std::fs::create_dir_all(&a.out).map_err(|e| crate::Error::io(&a.out, e))?;
     println!(
         "vtrn run — scenario {} ({}), seed {}, run {}, {} frames, {:.1} s of compute",
         scn.name,

@@ -46,6 +46,7 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
         });
     }
     let dem_path = PathBuf::from(format!("{}.dem.tif", stem.display()));
+    crate::fsio::create_parent_dir(&a.out)?;
     io::save(&terrain.dem, &dem_path)?;
     let toml =
         toml::to_string(&cfg).map_err(|e| crate::Error::invalid("filter config", e.to_string()))?;
@@ -62,17 +63,20 @@ fn finish(
     crate::fsio::write_atomic(cfg_path, toml.as_bytes())?;
     crate::sensor_log::write(&a.out, &f.log)?;
     println!(
-        "wrote {} ({} rows, {} VO failures) and {}",
+        "wrote {} ({} rows, {} VO failures), {} and {}",
         a.out.display(),
         f.log.len(),
         f.vo_failures,
-        cfg_path.display()
+        cfg_path.display(),
+        dem.display()
     );
+    let est = PathBuf::from(format!("{}.est.csv", a.out.with_extension("").display()));
     println!(
-        "replay it: vtrn replay --dem {} --log {} --config {} --out est.csv",
+        "replay it: vtrn replay --dem {} --log {} --config {} --out {}",
         dem.display(),
         a.out.display(),
-        cfg_path.display()
+        cfg_path.display(),
+        est.display()
     );
     Ok(())
 }

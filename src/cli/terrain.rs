@@ -57,7 +57,9 @@ pub struct GenerateArgs {
     /// Roughness preset.
     #[arg(long, value_enum)]
     pub preset: PresetArg,
-    /// Size in metres: W or W,H.
+    /// Size in metres: W or W,H. Each side is rounded to whole posts,
+    /// `round(W / cell) · cell` (5000 m at 90 m posts is 56 cells, 5040 m); the printed
+    /// line gives the size made.
     #[arg(long, default_value = "5000", value_name = "W[,H]")]
     pub size_m: String,
     /// Post spacing in metres (3″ DTED is about 90 m north–south).
@@ -104,6 +106,7 @@ pub fn execute(cmd: TerrainCommand) -> Result<()> {
         TerrainCommand::Generate(a) => generate(a),
         TerrainCommand::Render(a) => {
             let dem = io::open(&a.file)?;
+            crate::fsio::create_parent_dir(&a.out)?;
             render::render(&dem, &a.out)?;
             println!("wrote {}", a.out.display());
             Ok(())
@@ -271,14 +274,17 @@ fn generate(a: GenerateArgs) -> Result<()> {
         .params()
         .with_overrides(a.hurst, a.rolloff_m, a.std_m, a.base_m);
     let dem = synth::generate_from(preset, &params, w, h, a.cell_m, a.seed)?;
+    crate::fsio::create_parent_dir(&a.out)?;
     io::save(&dem, &a.out)?;
     let s = dem.stats();
     println!(
-        "wrote {} ({}×{} posts, {} m; height std {:.1} m, mean slope {:.2}°)",
+        "wrote {} ({}×{} posts, {} m, {:.0} m × {:.0} m; height std {:.1} m, mean slope {:.2}°)",
         a.out.display(),
         dem.rows(),
         dem.cols(),
         a.cell_m,
+        (dem.cols() - 1) as f64 * a.cell_m,
+        (dem.rows() - 1) as f64 * a.cell_m,
         s.std_m,
         s.mean_slope_deg
     );

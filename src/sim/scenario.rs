@@ -13,7 +13,8 @@
 //! #                        # optional overrides of the preset's fBm parameters
 //! #                        # (Hurst (0, 2], roll-off [1, 1e7] m, std (0, 1e4] m, base ±1e4 m)
 //! # … or a DEM file (then preset/seed/size_m/cell_m are not allowed):
-//! # file = "data:N47E009.hgt"   # "data:" = $VTRN_DATA_DIR (default ../shared/data);
+//! # file = "data:N47E009.hgt"   # "data:" = $VTRN_DATA_DIR (default ../shared/data beside
+//! #                              # the working directory or the scenario's repository);
 //! #                              # other relative paths are relative to the scenario file
 //! # center_lat = 47.25 ; center_lon = 9.34     (geographic DEMs)
 //! # center_x = … ; center_y = …               (projected DEMs)
@@ -314,6 +315,17 @@ impl Scenario {
                 );
             }
         }
+        if !path.exists() && path.extension().is_none() && path.components().count() == 1 {
+            let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+            return Err(Error::invalid(
+                "scenario",
+                format!(
+                    "`{}` is neither a file nor a built-in scenario ({})",
+                    path.display(),
+                    names.join(", ")
+                ),
+            ));
+        }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Scenario::parse(&text, path)
     }
@@ -354,22 +366,44 @@ impl Scenario {
         MonteCarloConfig::RUNS.check(path, "montecarlo.runs", self.montecarlo.runs as f64)
     }
 
-    /// Resolves a terrain file name: `data:NAME` in `$VTRN_DATA_DIR` (default
-    /// `../shared/data`), an absolute path as is, anything else relative to the
-    /// scenario file's directory.
-    pub fn resolve_file(&self, f: &str) -> PathBuf {
-        if let Some(name) = f.strip_prefix("data:") {
-            let dir = std::env::var_os("VTRN_DATA_DIR")
-                .map(PathBuf::from)
-                .unwrap_or_else(|| PathBuf::from("../shared/data"));
-            return dir.join(name);
+    /// Resolves a terrain file name: `data:NAME` in `$VTRN_DATA_DIR` when it is set;
+    /// otherwise in `../shared/data` beside the working directory, then beside the
+    /// repository the scenario file sits in (`<scenario dir>/../../shared/data`), the
+    /// first that has the file. An absolute path is taken as is, anything else relative
+    /// to the scenario file's directory. A `data:` file found nowhere is an error that
+    /// lists where it looked and names `VTRN_DATA_DIR`.
+    pub fn resolve_file(&self, f: &str) -> Result<PathBuf> {
+        let Some(name) = f.strip_prefix("data:") else {
+            let p = PathBuf::from(f);
+            return Ok(if p.is_absolute() {
+                p
+            } else {
+                self.base_dir.join(p)
+            });
+        };
+        let tried: Vec<PathBuf> = match std::env::var_os("VTRN_DATA_DIR") {
+            Some(d) => vec![PathBuf::from(d).join(name)],
+            None => vec![
+                PathBuf::from("../shared/data").join(name),
+                self.base_dir.join("../../shared/data").join(name),
+            ],
+        };
+        if let Some(p) = tried.iter().find(|p| p.is_file()) {
+            return Ok(p.clone());
         }
-        let p = PathBuf::from(f);
-        if p.is_absolute() {
-            p
-        } else {
-            self.base_dir.join(p)
-        }
+        let list: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+        Err(Error::invalid(
+            "terrain.file",
+            format!(
+                "`{f}`: no such file in {}{}; set VTRN_DATA_DIR to the folder that holds {name}",
+                list.join(" or "),
+                if std::env::var_os("VTRN_DATA_DIR").is_some() {
+                    " (from VTRN_DATA_DIR)"
+                } else {
+                    ""
+                }
+            ),
+        ))
     }
 
     /// Builds (synthetic) or reads and crops (file) the terrain.
@@ -394,7 +428,7 @@ impl Scenario {
                 t.seed.unwrap_or(1),
             )?
         } else {
-            let file = self.resolve_file(t.file.as_deref().unwrap_or_default());
+            let file = self.resolve_file(t.file.as_deref().unwrap_or_default())?;
             let dem = io::open(&file)?;
             let [w, h] = t.window_m.unwrap_or(TerrainConfig::DEFAULT_WINDOW_M);
             let (dem, c) = match (t.center_lat, t.center_lon, t.center_x, t.center_y) {
@@ -461,7 +495,12 @@ impl TerrainConfig {
         match (&self.file, &self.preset) {
             (Some(_), None) => self.validate_file(path),
             (None, Some(p)) => self.validate_synthetic(path, p),
-            _ => Err(Error::format(
+            (Some(_), Some(_)) => Err(key_error(
+                path,
+                "terrain",
+                "give either `preset` (synthetic) or `file` (a DEM), not both",
+            )),
+            (None, None) => Err(Error::format(
                 path,
                 Location::Key("terrain".into()),
                 FormatKind::Missing,
