@@ -36,6 +36,10 @@ use crate::error::{Error, FormatKind, Location, Result};
 use crate::terrain::{Crs, Dem};
 use std::path::Path;
 
+/// Length of a tape label (`VOL…`/`HDR…`) that may precede the UHL: one 80-byte card.
+const TAPE_LABEL_LEN: usize = 80;
+/// The starts of the tape labels skipped before the UHL (the ones GDAL skips).
+const TAPE_LABEL_PREFIXES: [&[u8]; 2] = [b"VOL", b"HDR"];
 /// Length of the UHL record.
 const UHL_LEN: usize = 80;
 /// Length of the DSI record.
@@ -44,10 +48,112 @@ const DSI_LEN: usize = 648;
 const ACC_LEN: usize = 2700;
 /// Bytes of UHL + DSI + ACC.
 const HEADERS_LEN: usize = UHL_LEN + DSI_LEN + ACC_LEN;
+
+/// A fixed-width ASCII field of a header record, at a **1-based** position as the
+/// specification (and GDAL's `DTEDGetField`) numbers them.
+#[derive(Clone, Copy)]
+struct Field {
+    pos: usize,
+    len: usize,
+}
+
+impl Field {
+    /// The field's 0-based byte offset in the file, in the record starting at `rec_off`.
+    const fn start(self, rec_off: usize) -> usize {
+        rec_off + self.pos - 1
+    }
+
+    /// The field's bytes, in the record starting at `rec_off`.
+    fn of(self, bytes: &[u8], rec_off: usize) -> &[u8] {
+        let start = self.start(rec_off);
+        &bytes[start..start + self.len]
+    }
+}
+
+/// A record's 3-byte sentinel (`UHL`, `DSI`, `ACC`), at the record's start.
+const SENTINEL: Field = Field { pos: 1, len: 3 };
+
+/// One axis of the UHL's south-west origin: a `DDDMMSSH` field, H its hemisphere letter.
+struct OriginAxis {
+    field: Field,
+    /// The field's name in errors.
+    what: &'static str,
+    /// The hemisphere letters of positive and negative angles.
+    positive: u8,
+    negative: u8,
+    /// The largest angle, degrees.
+    max_deg: f64,
+}
+
+impl OriginAxis {
+    fn is_hemisphere(&self, h: u8) -> bool {
+        h == self.positive || h == self.negative
+    }
+}
+
+/// UHL longitude of the origin: E or W, at most 180°.
+const LON: OriginAxis = OriginAxis {
+    field: Field { pos: 5, len: 8 },
+    what: "UHL origin longitude",
+    positive: b'E',
+    negative: b'W',
+    max_deg: 180.0,
+};
+/// UHL latitude of the origin: N or S, at most 90° (also the bound of the northern
+/// posts).
+const LAT: OriginAxis = OriginAxis {
+    field: Field { pos: 13, len: 8 },
+    what: "UHL origin latitude",
+    positive: b'N',
+    negative: b'S',
+    max_deg: 90.0,
+};
+/// UHL longitude interval, tenths of an arc-second.
+const UHL_LON_INTERVAL: Field = Field { pos: 21, len: 4 };
+/// UHL latitude interval, tenths of an arc-second.
+const UHL_LAT_INTERVAL: Field = Field { pos: 25, len: 4 };
+/// UHL number of longitude lines (columns, data records).
+const UHL_N_LON: Field = Field { pos: 48, len: 4 };
+/// UHL number of latitude points per longitude line (rows).
+const UHL_N_LAT: Field = Field { pos: 52, len: 4 };
+/// DSI product level, `DTED0`/`DTED1`/`DTED2`.
+const DSI_LEVEL: Field = Field { pos: 60, len: 5 };
+/// DSI vertical datum, e.g. `E96` or `MSL`.
+const DSI_VERTICAL_DATUM: Field = Field { pos: 142, len: 3 };
+
+/// The product levels that name [`Dem::format`]; any other level reads as `"DTED"`.
+const LEVELS: [&[u8]; 3] = [b"DTED0", b"DTED1", b"DTED2"];
+/// The fewest posts along each axis: a grid needs two to have a spacing.
+const MIN_POSTS: usize = 2;
+/// Tenths of an arc-second per degree: the unit of the UHL intervals.
+const INTERVAL_UNITS_PER_DEGREE: f64 = 36000.0;
+/// Slack on the northern posts' 90° check: the rounding of
+/// origin + (n_lat − 1)·Δlat in f64, not a real overshoot.
+const POLE_SLACK_DEG: f64 = 1e-9;
+/// Minutes and seconds of a `DDDMMSS` angle are below this.
+const SEXAGESIMAL_BASE: f64 = 60.0;
+
 /// Sentinel byte of a data record.
 const RECORD_SENTINEL: u8 = 0xAA;
+/// Offset in a data record of its longitude count (big-endian u16): after the
+/// sentinel (1 byte) and the block count (3 bytes).
+const RECORD_LON_COUNT: usize = 4;
+/// Offset in a data record of its latitude count (big-endian u16).
+const RECORD_LAT_COUNT: usize = 6;
+/// Bytes of a data record before its heights: sentinel, block, longitude and latitude
+/// counts.
+const RECORD_HEAD_LEN: usize = 8;
+/// Bytes of the checksum that closes a data record.
+const CHECKSUM_LEN: usize = 4;
+/// Bytes of a data record besides its 2-byte heights (the 12 of `12 + 2·n_lat`).
+const RECORD_OVERHEAD: usize = RECORD_HEAD_LEN + CHECKSUM_LEN;
+
 /// The void (null) value.
 const VOID: i32 = -32767;
+/// The lowest signed-magnitude decode taken as a real height: nothing on Earth is
+/// anywhere near 16 km below the geoid, so a lower value (other than [`VOID`]) is a
+/// two's-complement negative height (see the module docs).
+const LOWEST_HEIGHT_M: i32 = -16000;
 
 /// Reads a DTED file.
 pub fn read(path: &Path) -> Result<Dem> {
@@ -57,203 +163,278 @@ pub fn read(path: &Path) -> Result<Dem> {
 
 /// Parses DTED bytes; `path` only names the source in errors.
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Dem> {
-    let err = |off: usize, kind: FormatKind, detail: String| {
-        Error::format(path, Location::Byte(off as u64), kind, detail)
-    };
+    let src = Src { bytes, path };
+    let base = tape_labels_len(bytes);
+    src.check_headers_fit(base)?;
+    let uhl = src.uhl(base)?;
+    let dsi = base + UHL_LEN;
+    let (format, vertical_datum) = src.dsi(dsi)?;
+    let acc = dsi + DSI_LEN;
+    src.sentinel(acc, "ACC")?;
+    let data = acc + ACC_LEN;
+    src.check_size(base, data, &uhl)?;
+    let heights = src.records(data, &uhl)?;
+    let mut dem = src.georeference(base, &uhl, heights)?;
+    dem.format = format;
+    dem.vertical_datum = vertical_datum;
+    Ok(dem)
+}
 
-    // Optional 80-byte tape labels.
+/// Bytes of the leading tape labels (none, or several 80-byte `VOL`/`HDR` cards).
+fn tape_labels_len(bytes: &[u8]) -> usize {
     let mut base = 0usize;
-    while bytes.len() >= base + 80
-        && (bytes[base..].starts_with(b"VOL") || bytes[base..].starts_with(b"HDR"))
+    while bytes.len() >= base + TAPE_LABEL_LEN
+        && TAPE_LABEL_PREFIXES
+            .iter()
+            .any(|p| bytes[base..].starts_with(p))
     {
-        base += 80;
+        base += TAPE_LABEL_LEN;
     }
-    if bytes.len() < base + HEADERS_LEN {
-        return Err(err(
-            bytes.len(),
+    base
+}
+
+/// What the UHL says about the grid.
+struct Uhl {
+    /// South-west origin, degrees (west and south negative).
+    lon0: f64,
+    lat0: f64,
+    /// File offset of the latitude origin field (named by the 90° check).
+    lat_off: usize,
+    /// Post intervals, tenths of an arc-second.
+    lon_int: usize,
+    lat_int: usize,
+    /// Longitude lines (columns) and latitude points (rows).
+    n_lon: usize,
+    n_lat: usize,
+}
+
+impl Uhl {
+    /// Length of one data record.
+    fn record_len(&self) -> usize {
+        RECORD_OVERHEAD + 2 * self.n_lat
+    }
+}
+
+/// The file being parsed: its bytes, and its path for the errors.
+struct Src<'a> {
+    bytes: &'a [u8],
+    path: &'a Path,
+}
+
+impl Src<'_> {
+    fn err(&self, off: usize, kind: FormatKind, detail: String) -> Error {
+        Error::format(self.path, Location::Byte(off as u64), kind, detail)
+    }
+
+    /// The three headers must fit before anything in them is read.
+    fn check_headers_fit(&self, base: usize) -> Result<()> {
+        let len = self.bytes.len();
+        if len >= base + HEADERS_LEN {
+            return Ok(());
+        }
+        Err(self.err(
+            len,
             FormatKind::Truncated,
             format!(
-                "file is {} bytes, too short for the DTED headers (UHL + DSI + ACC = {HEADERS_LEN} bytes{})",
-                bytes.len(),
+                "file is {len} bytes, too short for the DTED headers (UHL + DSI + ACC = {HEADERS_LEN} bytes{})",
                 if base > 0 { format!(" after {base} bytes of tape labels") } else { String::new() }
             ),
-        ));
+        ))
     }
 
-    // ---- UHL ----
-    let uhl = &bytes[base..base + UHL_LEN];
-    if &uhl[0..3] != b"UHL" {
-        return Err(err(
-            base,
+    /// The record at `off` must start with its sentinel `name`.
+    fn sentinel(&self, off: usize, name: &str) -> Result<()> {
+        let found = SENTINEL.of(self.bytes, off);
+        if found == name.as_bytes() {
+            return Ok(());
+        }
+        Err(self.err(
+            off,
             FormatKind::Header,
             format!(
-                "expected the UHL sentinel `UHL`, found `{}`",
-                show(&uhl[0..3])
+                "expected the {name} sentinel `{name}`, found `{}`",
+                show(found)
             ),
-        ));
+        ))
     }
-    // Field helper: 1-based spec positions.
-    let field = |rec_off: usize, pos: usize, len: usize| -> (&[u8], usize) {
-        let start = rec_off + pos - 1;
-        (&bytes[start..start + len], start)
-    };
-    let (lon_f, lon_off) = field(base, 5, 8);
-    let (lat_f, lat_off) = field(base, 13, 8);
-    let mut lon = parse_angle(lon_f, lon_off, "UHL origin longitude", path)?;
-    let mut lat = parse_angle(lat_f, lat_off, "UHL origin latitude", path)?;
-    // Early MIL-D-89020 products swapped the two fields: detect by hemisphere letter.
-    if matches!(lon.1, b'N' | b'S') && matches!(lat.1, b'E' | b'W') {
-        std::mem::swap(&mut lon, &mut lat);
-    }
-    let (lon_deg, lon_h) = lon;
-    let (lat_deg, lat_h) = lat;
-    if !matches!(lon_h, b'E' | b'W') || lon_deg > 180.0 {
-        return Err(err(
-            lon_off,
-            FormatKind::BadValue,
-            format!(
-                "UHL origin longitude `{}`: expected DDDMMSS then E or W, at most 180°",
-                show(lon_f)
-            ),
-        ));
-    }
-    if !matches!(lat_h, b'N' | b'S') || lat_deg > 90.0 {
-        return Err(err(
+
+    /// The UHL at `base`: origin, intervals and counts, checked.
+    fn uhl(&self, base: usize) -> Result<Uhl> {
+        self.sentinel(base, "UHL")?;
+        let (lon0, lat0, lat_off) = self.origin(base)?;
+        let count = |f: Field, what: &str| parse_count(self.bytes, base, f, what, self.path);
+        let lon_int = count(UHL_LON_INTERVAL, "UHL longitude interval (0.1″)")?;
+        let lat_int = count(UHL_LAT_INTERVAL, "UHL latitude interval (0.1″)")?;
+        let n_lon = count(UHL_N_LON, "UHL number of longitude lines")?;
+        let n_lat = count(UHL_N_LAT, "UHL number of latitude points")?;
+        if lon_int == 0 || lat_int == 0 {
+            return Err(self.err(
+                UHL_LON_INTERVAL.start(base),
+                FormatKind::BadValue,
+                format!("UHL intervals {lon_int} × {lat_int} (0.1″): must be > 0"),
+            ));
+        }
+        if n_lon < MIN_POSTS || n_lat < MIN_POSTS {
+            return Err(self.err(
+                UHL_N_LON.start(base),
+                FormatKind::BadValue,
+                format!(
+                    "UHL counts {n_lon} longitude lines × {n_lat} latitude points: need at least {MIN_POSTS} × {MIN_POSTS}"
+                ),
+            ));
+        }
+        Ok(Uhl {
+            lon0,
+            lat0,
             lat_off,
-            FormatKind::BadValue,
-            format!(
-                "UHL origin latitude `{}`: expected DDDMMSS then N or S, at most 90°",
-                show(lat_f)
-            ),
-        ));
-    }
-    let lon0 = if lon_h == b'W' { -lon_deg } else { lon_deg };
-    let lat0 = if lat_h == b'S' { -lat_deg } else { lat_deg };
-
-    let lon_int = parse_count(bytes, base, 21, 4, "UHL longitude interval (0.1″)", path)?;
-    let lat_int = parse_count(bytes, base, 25, 4, "UHL latitude interval (0.1″)", path)?;
-    let n_lon = parse_count(bytes, base, 48, 4, "UHL number of longitude lines", path)?;
-    let n_lat = parse_count(bytes, base, 52, 4, "UHL number of latitude points", path)?;
-    if lon_int == 0 || lat_int == 0 {
-        return Err(err(
-            base + 20,
-            FormatKind::BadValue,
-            format!("UHL intervals {lon_int} × {lat_int} (0.1″): must be > 0"),
-        ));
-    }
-    if n_lon < 2 || n_lat < 2 {
-        return Err(err(
-            base + 47,
-            FormatKind::BadValue,
-            format!(
-                "UHL counts {n_lon} longitude lines × {n_lat} latitude points: need at least 2 × 2"
-            ),
-        ));
+            lon_int,
+            lat_int,
+            n_lon,
+            n_lat,
+        })
     }
 
-    // ---- DSI ----
-    let dsi = base + UHL_LEN;
-    if &bytes[dsi..dsi + 3] != b"DSI" {
-        return Err(err(
-            dsi,
-            FormatKind::Header,
-            format!(
-                "expected the DSI sentinel `DSI`, found `{}`",
-                show(&bytes[dsi..dsi + 3])
-            ),
-        ));
-    }
-    let (level, _) = field(dsi, 60, 5);
-    let format = match level {
-        b"DTED0" | b"DTED1" | b"DTED2" => String::from_utf8_lossy(level).into_owned(),
-        _ => "DTED".to_string(),
-    };
-    let (vd, _) = field(dsi, 142, 3);
-    let vertical_datum = match String::from_utf8_lossy(vd).trim() {
-        "E96" => "EGM96".to_string(),
-        "MSL" => "MSL".to_string(),
-        "" => "unknown".to_string(),
-        other => other.to_string(),
-    };
-
-    // ---- ACC ----
-    let acc = dsi + DSI_LEN;
-    if &bytes[acc..acc + 3] != b"ACC" {
-        return Err(err(
-            acc,
-            FormatKind::Header,
-            format!(
-                "expected the ACC sentinel `ACC`, found `{}`",
-                show(&bytes[acc..acc + 3])
-            ),
-        ));
+    /// The UHL's south-west origin (lon0, lat0) in signed degrees, and the file offset of
+    /// its latitude field.
+    fn origin(&self, base: usize) -> Result<(f64, f64, usize)> {
+        let angle = |axis: &OriginAxis| {
+            let f = axis.field;
+            parse_angle(f.of(self.bytes, base), f.start(base), axis.what, self.path)
+        };
+        let mut lon = angle(&LON)?;
+        let mut lat = angle(&LAT)?;
+        // Early MIL-D-89020 products swapped the two fields: detect by hemisphere letter.
+        if LAT.is_hemisphere(lon.1) && LON.is_hemisphere(lat.1) {
+            std::mem::swap(&mut lon, &mut lat);
+        }
+        let lon0 = self.signed(base, &LON, lon)?;
+        let lat0 = self.signed(base, &LAT, lat)?;
+        Ok((lon0, lat0, LAT.field.start(base)))
     }
 
-    // ---- size ----
-    let data = acc + ACC_LEN;
-    let rec_len = 12 + 2 * n_lat;
-    let expected = data + n_lon * rec_len;
-    if bytes.len() != expected {
+    /// An origin angle `(degrees, hemisphere)` read from `axis`'s field, checked against
+    /// the axis (errors name that field), as signed degrees.
+    fn signed(&self, base: usize, axis: &OriginAxis, (deg, h): (f64, u8)) -> Result<f64> {
+        if !axis.is_hemisphere(h) || deg > axis.max_deg {
+            let f = axis.field;
+            return Err(self.err(
+                f.start(base),
+                FormatKind::BadValue,
+                format!(
+                    "{} `{}`: expected DDDMMSS then {} or {}, at most {}°",
+                    axis.what,
+                    show(f.of(self.bytes, base)),
+                    axis.positive as char,
+                    axis.negative as char,
+                    axis.max_deg
+                ),
+            ));
+        }
+        Ok(if h == axis.negative { -deg } else { deg })
+    }
+
+    /// The DSI at `dsi`: ([`Dem::format`], [`Dem::vertical_datum`]).
+    fn dsi(&self, dsi: usize) -> Result<(String, String)> {
+        self.sentinel(dsi, "DSI")?;
+        let level = DSI_LEVEL.of(self.bytes, dsi);
+        let format = if LEVELS.contains(&level) {
+            String::from_utf8_lossy(level).into_owned()
+        } else {
+            "DTED".to_string()
+        };
+        let vd = DSI_VERTICAL_DATUM.of(self.bytes, dsi);
+        let vertical_datum = match String::from_utf8_lossy(vd).trim() {
+            "E96" => "EGM96".to_string(),
+            "MSL" => "MSL".to_string(),
+            "" => "unknown".to_string(),
+            other => other.to_string(),
+        };
+        Ok((format, vertical_datum))
+    }
+
+    /// The UHL counts are trusted: the file must hold exactly `n_lon` data records.
+    fn check_size(&self, base: usize, data: usize, uhl: &Uhl) -> Result<()> {
+        let (n_lon, n_lat) = (uhl.n_lon, uhl.n_lat);
+        let len = self.bytes.len();
+        let rec_len = uhl.record_len();
+        let expected = data + n_lon * rec_len;
+        if len == expected {
+            return Ok(());
+        }
         let layout = format!(
-            "{}{HEADERS_LEN} header bytes + {n_lon} records × (12 + 2·{n_lat}) = {expected} bytes (UHL: {n_lon} longitude lines × {n_lat} latitude points)",
+            "{}{HEADERS_LEN} header bytes + {n_lon} records × ({RECORD_OVERHEAD} + 2·{n_lat}) = {expected} bytes (UHL: {n_lon} longitude lines × {n_lat} latitude points)",
             if base > 0 { format!("{base} label bytes + ") } else { String::new() }
         );
-        return Err(if bytes.len() < expected {
-            let rec = (bytes.len() - data) / rec_len;
-            err(
-                bytes.len(),
+        Err(if len < expected {
+            let rec = (len - data) / rec_len;
+            self.err(
+                len,
                 FormatKind::Truncated,
                 format!(
-                    "file is {} bytes and ends inside the data record of column {rec}; expected {layout}",
-                    bytes.len()
+                    "file is {len} bytes and ends inside the data record of column {rec}; expected {layout}"
                 ),
             )
         } else {
-            err(
+            self.err(
                 expected,
                 FormatKind::WrongSize,
                 format!(
-                    "file is {} bytes, {} more than expected: {layout}",
-                    bytes.len(),
-                    bytes.len() - expected
+                    "file is {len} bytes, {} more than expected: {layout}",
+                    len - expected
                 ),
             )
-        });
+        })
     }
 
-    // ---- data records ----
-    let mut heights = vec![f32::NAN; n_lon * n_lat];
-    for col in 0..n_lon {
-        let off = data + col * rec_len;
-        let rec = &bytes[off..off + rec_len];
+    /// All data records, from `data` on, transposed to the north-up row-major grid.
+    fn records(&self, data: usize, uhl: &Uhl) -> Result<Vec<f32>> {
+        let (n_lon, n_lat) = (uhl.n_lon, uhl.n_lat);
+        let rec_len = uhl.record_len();
+        let mut heights = vec![f32::NAN; n_lon * n_lat];
+        for col in 0..n_lon {
+            let off = data + col * rec_len;
+            let body = self.record(col, off, rec_len)?;
+            for (j, hl) in body.chunks_exact(2).enumerate() {
+                let row = n_lat - 1 - j;
+                heights[row * n_lon + col] = decode_height(hl[0], hl[1]);
+            }
+        }
+        Ok(heights)
+    }
+
+    /// The data record of column `col` at `off`, checked (sentinel, counts, checksum):
+    /// its heights' bytes, south → north.
+    fn record(&self, col: usize, off: usize, rec_len: usize) -> Result<&[u8]> {
+        let rec = &self.bytes[off..off + rec_len];
         if rec[0] != RECORD_SENTINEL {
-            return Err(err(
+            return Err(self.err(
                 off,
                 FormatKind::Header,
                 format!(
-                    "data record of column {col}: expected the sentinel 0xAA, found 0x{:02X}",
+                    "data record of column {col}: expected the sentinel 0x{RECORD_SENTINEL:02X}, found 0x{:02X}",
                     rec[0]
                 ),
             ));
         }
-        let lon_count = u16::from_be_bytes([rec[4], rec[5]]) as usize;
-        let lat_count = u16::from_be_bytes([rec[6], rec[7]]) as usize;
+        let be16 = |at: usize| u16::from_be_bytes([rec[at], rec[at + 1]]) as usize;
+        let lon_count = be16(RECORD_LON_COUNT);
+        let lat_count = be16(RECORD_LAT_COUNT);
         if lon_count != col || lat_count != 0 {
-            return Err(err(
-                off + 4,
+            return Err(self.err(
+                off + RECORD_LON_COUNT,
                 FormatKind::BadValue,
                 format!(
                     "data record of column {col}: longitude count {lon_count} and latitude count {lat_count}, expected {col} and 0 (files with missing columns are not supported)"
                 ),
             ));
         }
-        let body = 8 + 2 * n_lat;
+        let body = rec_len - CHECKSUM_LEN;
         let computed = rec[..body]
             .iter()
             .fold(0u32, |s, &b| s.wrapping_add(b as u32));
         let stored = u32::from_be_bytes([rec[body], rec[body + 1], rec[body + 2], rec[body + 3]]);
         if computed != stored {
-            return Err(err(
+            return Err(self.err(
                 off,
                 FormatKind::Checksum,
                 format!(
@@ -262,33 +443,39 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Dem> {
                 ),
             ));
         }
-        for j in 0..n_lat {
-            let hi = rec[8 + 2 * j];
-            let lo = rec[9 + 2 * j];
-            let h = decode_height(hi, lo);
-            let row = n_lat - 1 - j;
-            heights[row * n_lon + col] = h;
-        }
+        Ok(&rec[RECORD_HEAD_LEN..body])
     }
 
-    let dx = lon_int as f64 / 36000.0;
-    let dy = lat_int as f64 / 36000.0;
-    let y0 = lat0 + (n_lat - 1) as f64 * dy;
-    if y0 > 90.0 + 1e-9 {
-        return Err(err(
-            lat_off,
-            FormatKind::BadValue,
-            format!(
-                "UHL origin latitude {lat0}° + {} × {dy}° puts the northern posts at {y0}°, beyond 90°",
-                n_lat - 1
-            ),
-        ));
+    /// The pixel-is-point geographic DEM: spacings from the intervals, `y0` the northern
+    /// posts, which must not lie beyond the pole.
+    fn georeference(&self, base: usize, uhl: &Uhl, heights: Vec<f32>) -> Result<Dem> {
+        let dx = uhl.lon_int as f64 / INTERVAL_UNITS_PER_DEGREE;
+        let dy = uhl.lat_int as f64 / INTERVAL_UNITS_PER_DEGREE;
+        let (lat0, n_lat) = (uhl.lat0, uhl.n_lat);
+        let y0 = lat0 + (n_lat - 1) as f64 * dy;
+        if y0 > LAT.max_deg + POLE_SLACK_DEG {
+            return Err(self.err(
+                uhl.lat_off,
+                FormatKind::BadValue,
+                format!(
+                    "UHL origin latitude {lat0}° + {} × {dy}° puts the northern posts at {y0}°, beyond {}°",
+                    n_lat - 1,
+                    LAT.max_deg
+                ),
+            ));
+        }
+        Dem::new(
+            n_lat,
+            uhl.n_lon,
+            heights,
+            Crs::Geographic,
+            uhl.lon0,
+            y0,
+            dx,
+            dy,
+        )
+        .map_err(|e| self.err(base, FormatKind::BadValue, format!("UHL georeference: {e}")))
     }
-    let mut dem = Dem::new(n_lat, n_lon, heights, Crs::Geographic, lon0, y0, dx, dy)
-        .map_err(|e| err(base, FormatKind::BadValue, format!("UHL georeference: {e}")))?;
-    dem.format = format;
-    dem.vertical_datum = vertical_datum;
-    Ok(dem)
 }
 
 /// Decodes one signed-magnitude height (NaN for the void), with the two's-complement
@@ -299,7 +486,7 @@ fn decode_height(hi: u8, lo: u8) -> f32 {
     let v = if hi & 0x80 != 0 { -mag } else { mag };
     if v == VOID {
         f32::NAN
-    } else if v < -16000 {
+    } else if v < LOWEST_HEIGHT_M {
         i16::from_be_bytes([hi, lo]) as f32
     } else {
         v as f32
@@ -326,7 +513,7 @@ fn parse_angle(f: &[u8], off: usize, what: &str, path: &Path) -> Result<(f64, u8
             .fold(0u32, |s, &d| s * 10 + (d - b'0') as u32) as f64
     };
     let (d, m, s) = (num(0, 3), num(3, 5), num(5, 7));
-    if m >= 60.0 || s >= 60.0 {
+    if m >= SEXAGESIMAL_BASE || s >= SEXAGESIMAL_BASE {
         return Err(Error::format(
             path,
             Location::Byte(off as u64),
@@ -334,21 +521,21 @@ fn parse_angle(f: &[u8], off: usize, what: &str, path: &Path) -> Result<(f64, u8
             format!("{what} `{}`: minutes and seconds must be below 60", show(f)),
         ));
     }
-    Ok((d + m / 60.0 + s / 3600.0, f[7].to_ascii_uppercase()))
+    let base = SEXAGESIMAL_BASE;
+    Ok((d + m / base + s / (base * base), f[7].to_ascii_uppercase()))
 }
 
-/// Parses a fixed-width unsigned decimal field (1-based spec position; blanks around the
-/// digits allowed).
+/// Parses a fixed-width unsigned decimal field of the record at `rec_off` (blanks around
+/// the digits allowed).
 fn parse_count(
     bytes: &[u8],
     rec_off: usize,
-    pos: usize,
-    len: usize,
+    field: Field,
     what: &str,
     path: &Path,
 ) -> Result<usize> {
-    let start = rec_off + pos - 1;
-    let f = &bytes[start..start + len];
+    let (start, len) = (field.start(rec_off), field.len);
+    let f = field.of(bytes, rec_off);
     let text = std::str::from_utf8(f).unwrap_or("").trim();
     if text.is_empty() || !text.bytes().all(|b| b.is_ascii_digit()) {
         return Err(Error::format(
