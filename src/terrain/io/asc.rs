@@ -65,67 +65,180 @@ pub fn read(path: &Path) -> Result<Dem> {
     parse(&bytes, path, crs)
 }
 
+/// The UTF-8 byte-order mark some editors put first; skipped.
+const UTF8_BOM: &[u8] = b"\xEF\xBB\xBF";
+/// Valid `ncols`/`nrows`: whole numbers, at least 2 (a grid needs two posts along an
+/// axis to have a spacing), at most 10⁹ (so that the value converts to `usize` and the
+/// product is checked against [`MAX_VALUES`] without overflow).
+const COUNT_RANGE: std::ops::RangeInclusive<f64> = 2.0..=1e9;
+/// The most values `nrows × ncols` may announce (2³¹, 8 GiB of f32 heights): a bigger
+/// header is refused before anything is allocated.
+const MAX_VALUES: usize = 1 << 31;
+/// Every value takes at least this many bytes (a digit and a separator), which bounds
+/// the allocation by the file's size whatever the header says.
+const MIN_VALUE_BYTES: usize = 2;
+
 /// Parses Esri ASCII grid bytes with the given CRS; `path` only names the source.
 pub fn parse(bytes: &[u8], path: &Path, crs: Crs) -> Result<Dem> {
-    let at = |line: usize, kind: FormatKind, detail: String| {
-        Error::format(path, Location::Line(line), kind, detail)
-    };
-
+    let src = Src { path };
     // Tokens with their 1-based line numbers, lazily (a UTF-8 byte-order mark is skipped).
-    let mut tokens = Tokens::new(bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes));
+    let mut tokens = Tokens::new(bytes.strip_prefix(UTF8_BOM).unwrap_or(bytes));
+    let (header, first_data) = src.header(&mut tokens)?;
+    let g = src.geometry(&header)?;
+    let heights = src.values(&mut tokens, first_data, &g, bytes.len())?;
+    let mut dem = Dem::new(g.nrows, g.ncols, heights, crs, g.x0, g.y0, g.dx, g.dy)
+        .map_err(|e| src.at(1, FormatKind::BadValue, format!("georeference: {e}")))?;
+    dem.format = "Esri ASCII grid".into();
+    Ok(dem)
+}
 
-    // ---- header ----
-    let mut h = Header::default();
-    let mut header_lines = 0usize;
-    let first_data = loop {
-        let Some((line, tok)) = tokens.next() else {
-            break None;
-        };
-        // A header line starts with a key: letters (and `_`), not a number.
-        let is_key = tok.first().is_some_and(u8::is_ascii_alphabetic)
-            && std::str::from_utf8(tok).map_or(true, |t| t.parse::<f64>().is_err());
-        if !is_key {
-            break Some((line, tok));
-        }
-        let key = String::from_utf8_lossy(tok).to_ascii_lowercase();
-        let slot = match key.as_str() {
-            "ncols" => &mut h.ncols,
-            "nrows" => &mut h.nrows,
-            "xllcorner" => &mut h.xllcorner,
-            "xllcenter" | "xllcentre" => &mut h.xllcenter,
-            "yllcorner" => &mut h.yllcorner,
-            "yllcenter" | "yllcentre" => &mut h.yllcenter,
-            "cellsize" => &mut h.cellsize,
-            "dx" => &mut h.dx,
-            "dy" => &mut h.dy,
-            "nodata_value" => &mut h.nodata,
-            _ => {
-                return Err(at(
-                    line,
-                    FormatKind::Header,
-                    format!(
-                        "unknown header key `{}`: expected ncols, nrows, xllcorner|xllcenter, yllcorner|yllcenter, cellsize (or dx, dy), NODATA_value",
-                        show(tok)
-                    ),
-                ))
+/// A token and its 1-based line.
+type Token<'a> = (usize, &'a [u8]);
+
+/// The header keys as read: each with its line and value.
+#[derive(Default)]
+struct Header {
+    ncols: Option<(usize, f64)>,
+    nrows: Option<(usize, f64)>,
+    xllcorner: Option<(usize, f64)>,
+    xllcenter: Option<(usize, f64)>,
+    yllcorner: Option<(usize, f64)>,
+    yllcenter: Option<(usize, f64)>,
+    cellsize: Option<(usize, f64)>,
+    dx: Option<(usize, f64)>,
+    dy: Option<(usize, f64)>,
+    nodata: Option<(usize, f64)>,
+    /// The line of the last header key (0 before any).
+    last_line: usize,
+}
+
+impl Header {
+    /// Where the value of a (lower-case) key goes; None for an unknown key.
+    fn slot(&mut self, key: &str) -> Option<&mut Option<(usize, f64)>> {
+        Some(match key {
+            "ncols" => &mut self.ncols,
+            "nrows" => &mut self.nrows,
+            "xllcorner" => &mut self.xllcorner,
+            "xllcenter" | "xllcentre" => &mut self.xllcenter,
+            "yllcorner" => &mut self.yllcorner,
+            "yllcenter" | "yllcentre" => &mut self.yllcenter,
+            "cellsize" => &mut self.cellsize,
+            "dx" => &mut self.dx,
+            "dy" => &mut self.dy,
+            "nodata_value" => &mut self.nodata,
+            _ => return None,
+        })
+    }
+}
+
+/// The grid the header describes: counts, post centres and spacings, nodata.
+struct Geometry {
+    nrows: usize,
+    ncols: usize,
+    /// The north-west post's centre.
+    x0: f64,
+    y0: f64,
+    dx: f64,
+    dy: f64,
+    nodata: Option<f32>,
+    /// The line after the header (named by errors about what the header lacks).
+    after: usize,
+}
+
+/// Whether a token starts a header line: a key (letters and `_`), not a number.
+fn is_key(tok: &[u8]) -> bool {
+    tok.first().is_some_and(u8::is_ascii_alphabetic)
+        && std::str::from_utf8(tok).map_or(true, |t| t.parse::<f64>().is_err())
+}
+
+/// The file being parsed, for the errors.
+struct Src<'a> {
+    path: &'a Path,
+}
+
+impl Src<'_> {
+    fn at(&self, line: usize, kind: FormatKind, detail: String) -> Error {
+        Error::format(self.path, Location::Line(line), kind, detail)
+    }
+
+    /// The header lines, up to the first token that is not a key (returned: the first
+    /// value, if any).
+    fn header<'a>(&self, tokens: &mut Tokens<'a>) -> Result<(Header, Option<Token<'a>>)> {
+        let mut h = Header::default();
+        let first_data = loop {
+            let Some((line, tok)) = tokens.next() else {
+                break None;
+            };
+            if !is_key(tok) {
+                break Some((line, tok));
             }
+            self.header_line(&mut h, tokens, line, tok)?;
+        };
+        if h.last_line == 0 {
+            let line = first_data.as_ref().map_or(1, |(l, _)| *l);
+            return Err(self.at(
+                line,
+                FormatKind::Header,
+                "not an Esri ASCII grid: the file does not start with a header key (ncols, nrows, xllcorner, …)".into(),
+            ));
+        }
+        Ok((h, first_data))
+    }
+
+    /// One `key value` line whose key `tok` is on `line`, stored into `h`.
+    fn header_line(
+        &self,
+        h: &mut Header,
+        tokens: &mut Tokens,
+        line: usize,
+        tok: &[u8],
+    ) -> Result<()> {
+        let key = String::from_utf8_lossy(tok).to_ascii_lowercase();
+        let Some(slot) = h.slot(&key) else {
+            return Err(self.at(
+                line,
+                FormatKind::Header,
+                format!(
+                    "unknown header key `{}`: expected ncols, nrows, xllcorner|xllcenter, yllcorner|yllcenter, cellsize (or dx, dy), NODATA_value",
+                    show(tok)
+                ),
+            ));
         };
         if slot.is_some() {
-            return Err(at(
+            return Err(self.at(
                 line,
                 FormatKind::Header,
                 format!("header key `{key}` given twice"),
             ));
         }
+        *slot = Some((line, self.header_value(tokens, line, &key)?));
+        h.last_line = line;
+        if tokens.peek_line() == Some(line) {
+            let (_, extra) = tokens.next().expect("peeked");
+            return Err(self.at(
+                line,
+                FormatKind::Header,
+                format!(
+                    "header line `{key}` has an extra token `{}`: expected `key value`",
+                    show(extra)
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The value of header `key` (on `line`): a number on the same line, finite (or NaN
+    /// for `NODATA_value`).
+    fn header_value(&self, tokens: &mut Tokens, line: usize, key: &str) -> Result<f64> {
         let Some((vline, vtok)) = tokens.next() else {
-            return Err(at(
+            return Err(self.at(
                 line,
                 FormatKind::Missing,
                 format!("header key `{key}` has no value"),
             ));
         };
         if vline != line {
-            return Err(at(
+            return Err(self.at(
                 line,
                 FormatKind::Missing,
                 format!("header key `{key}` has no value on its line"),
@@ -135,7 +248,7 @@ pub fn parse(bytes: &[u8], path: &Path, crs: Crs) -> Result<Dem> {
             .ok()
             .and_then(|t| t.parse::<f64>().ok())
             .ok_or_else(|| {
-                at(
+                self.at(
                     line,
                     FormatKind::NotNumeric,
                     format!("header `{key}`: `{}` is not a number", show(vtok)),
@@ -144,177 +257,209 @@ pub fn parse(bytes: &[u8], path: &Path, crs: Crs) -> Result<Dem> {
         // `NODATA_value nan` (written by some tools) is allowed: NaN tokens are voids.
         let nan_nodata = key == "nodata_value" && v.is_nan();
         if !(v.is_finite() || nan_nodata) {
-            return Err(at(
+            return Err(self.at(
                 line,
                 FormatKind::BadValue,
                 format!("header `{key}` = {v}: must be finite"),
             ));
         }
-        *slot = Some((line, v));
-        header_lines = line;
-        if tokens.peek_line() == Some(line) {
-            let (_, extra) = tokens.next().expect("peeked");
-            return Err(at(
-                line,
-                FormatKind::Header,
-                format!(
-                    "header line `{key}` has an extra token `{}`: expected `key value`",
-                    show(extra)
-                ),
-            ));
-        }
-    };
-    if header_lines == 0 {
-        let line = first_data.as_ref().map_or(1, |(l, _)| *l);
-        return Err(at(
-            line,
-            FormatKind::Header,
-            "not an Esri ASCII grid: the file does not start with a header key (ncols, nrows, xllcorner, …)".into(),
-        ));
+        Ok(v)
     }
-    let after = header_lines + 1;
-    let need = |v: Option<(usize, f64)>, key: &str| {
-        v.ok_or_else(|| {
-            at(
-                after,
-                FormatKind::Missing,
-                format!("header key `{key}` is missing (the header ends before this line)"),
-            )
+
+    /// The error for a header key that is missing.
+    fn missing(&self, after: usize, key: &str) -> Error {
+        self.at(
+            after,
+            FormatKind::Missing,
+            format!("header key `{key}` is missing (the header ends before this line)"),
+        )
+    }
+
+    /// The grid from the header keys: each quantity given exactly one way, in range.
+    fn geometry(&self, h: &Header) -> Result<Geometry> {
+        let after = h.last_line + 1;
+        let ncols = self.count(
+            h.ncols.ok_or_else(|| self.missing(after, "ncols"))?,
+            "ncols",
+        )?;
+        let nrows = self.count(
+            h.nrows.ok_or_else(|| self.missing(after, "nrows"))?,
+            "nrows",
+        )?;
+        let (dx, dy) = self.cell_size(h, after)?;
+        let x0 = self.centre(h.xllcorner, h.xllcenter, "x", dx, after)?;
+        let yll = self.centre(h.yllcorner, h.yllcenter, "y", dy, after)?;
+        Ok(Geometry {
+            nrows,
+            ncols,
+            x0,
+            y0: yll + (nrows - 1) as f64 * dy,
+            dx,
+            dy,
+            nodata: h.nodata.map(|(_, v)| v as f32),
+            after,
         })
-    };
-    let count = |v: (usize, f64), key: &str| -> Result<usize> {
-        let (line, x) = v;
-        if x.fract() != 0.0 || !(2.0..=1e9).contains(&x) {
-            return Err(at(
+    }
+
+    /// `ncols` or `nrows` (its line and value), checked against [`COUNT_RANGE`].
+    fn count(&self, (line, x): (usize, f64), key: &str) -> Result<usize> {
+        if x.fract() != 0.0 || !COUNT_RANGE.contains(&x) {
+            return Err(self.at(
                 line,
                 FormatKind::BadValue,
-                format!("`{key}` = {x}: must be an integer ≥ 2"),
+                format!(
+                    "`{key}` = {x}: must be an integer ≥ {}",
+                    COUNT_RANGE.start()
+                ),
             ));
         }
         Ok(x as usize)
-    };
-    let ncols = count(need(h.ncols, "ncols")?, "ncols")?;
-    let nrows = count(need(h.nrows, "nrows")?, "nrows")?;
-    let (dx, dy) = match (h.cellsize, h.dx, h.dy) {
-        (Some(c), None, None) => (c, c),
-        (None, Some(x), Some(y)) => (x, y),
-        (None, None, None) => return Err(need(None, "cellsize").unwrap_err()),
-        (None, Some(_), None) => return Err(need(None, "dy").unwrap_err()),
-        (None, None, Some(_)) => return Err(need(None, "dx").unwrap_err()),
-        (Some((line, _)), _, _) => {
-            return Err(at(
+    }
+
+    /// (dx, dy) from `cellsize` or from both `dx` and `dy`, each > 0.
+    fn cell_size(&self, h: &Header, after: usize) -> Result<(f64, f64)> {
+        let (dx, dy) = match (h.cellsize, h.dx, h.dy) {
+            (Some(c), None, None) => (c, c),
+            (None, Some(x), Some(y)) => (x, y),
+            (None, None, None) => return Err(self.missing(after, "cellsize")),
+            (None, Some(_), None) => return Err(self.missing(after, "dy")),
+            (None, None, Some(_)) => return Err(self.missing(after, "dx")),
+            (Some((line, _)), _, _) => {
+                return Err(self.at(
+                    line,
+                    FormatKind::Header,
+                    "both `cellsize` and `dx`/`dy` given: use one".into(),
+                ))
+            }
+        };
+        for ((line, v), key) in [(dx, "cell width"), (dy, "cell height")] {
+            if v <= 0.0 {
+                return Err(self.at(
+                    line,
+                    FormatKind::BadValue,
+                    format!("{key} {v}: must be > 0"),
+                ));
+            }
+        }
+        Ok((dx.1, dy.1))
+    }
+
+    /// The lower-left cell's centre along `axis` (`x` or `y`), from exactly one of
+    /// `{axis}llcorner` (+ ½ cell `d`) and `{axis}llcenter`.
+    fn centre(
+        &self,
+        corner: Option<(usize, f64)>,
+        center: Option<(usize, f64)>,
+        axis: &str,
+        d: f64,
+        after: usize,
+    ) -> Result<f64> {
+        match (corner, center) {
+            (Some((_, c)), None) => Ok(c + 0.5 * d),
+            (None, Some((_, c))) => Ok(c),
+            (None, None) => {
+                Err(self.missing(after, &format!("{axis}llcorner` or `{axis}llcenter")))
+            }
+            (Some(_), Some((line, _))) => Err(self.at(
                 line,
                 FormatKind::Header,
-                "both `cellsize` and `dx`/`dy` given: use one".into(),
-            ))
-        }
-    };
-    for ((line, v), key) in [(dx, "cell width"), (dy, "cell height")] {
-        if v <= 0.0 {
-            return Err(at(
-                line,
-                FormatKind::BadValue,
-                format!("{key} {v}: must be > 0"),
-            ));
+                format!("both `{axis}llcorner` and `{axis}llcenter` given: use one"),
+            )),
         }
     }
-    let (dx, dy) = (dx.1, dy.1);
-    let centre = |corner: Option<(usize, f64)>,
-                  center: Option<(usize, f64)>,
-                  axis: &str,
-                  d: f64| match (corner, center) {
-        (Some((_, c)), None) => Ok(c + 0.5 * d),
-        (None, Some((_, c))) => Ok(c),
-        (None, None) => {
-            Err(need(None, &format!("{axis}llcorner` or `{axis}llcenter")).unwrap_err())
-        }
-        (Some(_), Some((line, _))) => Err(at(
-            line,
-            FormatKind::Header,
-            format!("both `{axis}llcorner` and `{axis}llcenter` given: use one"),
-        )),
-    };
-    let x0 = centre(h.xllcorner, h.xllcenter, "x", dx)?;
-    let yll = centre(h.yllcorner, h.yllcenter, "y", dy)?;
-    let y0 = yll + (nrows - 1) as f64 * dy;
-    let nodata = h.nodata.map(|(_, v)| v as f32);
 
-    // ---- values ----
-    let n = nrows
-        .checked_mul(ncols)
-        .filter(|&n| n <= 1 << 31)
-        .ok_or_else(|| {
-            at(
-                after,
-                FormatKind::BadValue,
-                format!("{nrows} × {ncols} values is too many"),
-            )
-        })?;
-    // Every value takes at least 2 bytes (digit + separator): don't trust the header
-    // for the allocation.
-    let mut heights: Vec<f32> = Vec::with_capacity(n.min(bytes.len() / 2 + 1));
-    let mut last_line = after;
-    let mut next = first_data;
-    while let Some((line, tok)) = next {
-        last_line = line;
-        if heights.len() == n {
-            return Err(at(
-                line,
-                FormatKind::BadValue,
+    /// The `nrows × ncols` values, `first` and then the rest of `tokens`, northern row
+    /// first; nodata values become NaN. `file_len` bounds the allocation.
+    fn values(
+        &self,
+        tokens: &mut Tokens,
+        first: Option<Token>,
+        g: &Geometry,
+        file_len: usize,
+    ) -> Result<Vec<f32>> {
+        let (nrows, ncols) = (g.nrows, g.ncols);
+        let n = nrows
+            .checked_mul(ncols)
+            .filter(|&n| n <= MAX_VALUES)
+            .ok_or_else(|| {
+                self.at(
+                    g.after,
+                    FormatKind::BadValue,
+                    format!("{nrows} × {ncols} values is too many"),
+                )
+            })?;
+        // Don't trust the header for the allocation.
+        let mut heights: Vec<f32> = Vec::with_capacity(n.min(file_len / MIN_VALUE_BYTES + 1));
+        let mut last_line = g.after;
+        let mut next = first;
+        while let Some((line, tok)) = next {
+            last_line = line;
+            if heights.len() == n {
+                return Err(self.at(
+                    line,
+                    FormatKind::BadValue,
+                    format!(
+                        "more values than nrows × ncols = {nrows} × {ncols} = {n}: `{}` is extra",
+                        show(tok)
+                    ),
+                ));
+            }
+            heights.push(self.value((line, tok), heights.len(), g)?);
+            next = tokens.next();
+        }
+        if heights.len() < n {
+            return Err(self.at(
+                last_line,
+                FormatKind::Truncated,
                 format!(
-                    "more values than nrows × ncols = {nrows} × {ncols} = {n}: `{}` is extra",
-                    show(tok)
+                    "the file ends after {} values; nrows × ncols = {nrows} × {ncols} = {n} expected",
+                    heights.len()
                 ),
             ));
         }
+        Ok(heights)
+    }
+
+    /// Value number `k` (0-based): a number, NaN if it is the nodata value, else finite.
+    fn value(&self, (line, tok): Token, k: usize, g: &Geometry) -> Result<f32> {
         let v = std::str::from_utf8(tok)
             .ok()
             .and_then(|t| t.parse::<f32>().ok())
             .ok_or_else(|| {
-                at(
+                self.at(
                     line,
                     FormatKind::NotNumeric,
                     format!(
                         "value {} (row {}, column {}): `{}` is not a number",
-                        heights.len() + 1,
-                        heights.len() / ncols,
-                        heights.len() % ncols,
+                        k + 1,
+                        k / g.ncols,
+                        k % g.ncols,
                         show(tok)
                     ),
                 )
             })?;
-        if nodata.is_some_and(|nd| nd == v || (nd.is_nan() && v.is_nan())) {
-            heights.push(f32::NAN);
+        if g.nodata
+            .is_some_and(|nd| nd == v || (nd.is_nan() && v.is_nan()))
+        {
+            Ok(f32::NAN)
         } else if !v.is_finite() {
-            return Err(at(
+            Err(self.at(
                 line,
                 FormatKind::BadValue,
                 format!(
                     "value `{}` is not finite (or out of f32 range); voids must use NODATA_value",
                     show(tok)
                 ),
-            ));
+            ))
         } else {
-            heights.push(v);
+            Ok(v)
         }
-        next = tokens.next();
     }
-    if heights.len() < n {
-        return Err(at(
-            last_line,
-            FormatKind::Truncated,
-            format!(
-                "the file ends after {} values; nrows × ncols = {nrows} × {ncols} = {n} expected",
-                heights.len()
-            ),
-        ));
-    }
-
-    let mut dem = Dem::new(nrows, ncols, heights, crs, x0, y0, dx, dy)
-        .map_err(|e| at(1, FormatKind::BadValue, format!("georeference: {e}")))?;
-    dem.format = "Esri ASCII grid".into();
-    Ok(dem)
 }
+
+/// The `NODATA_value`s the writer tries, in order: the customary −9999 first, then
+/// values further out; the first that no height equals is used.
+const NODATA_CANDIDATES: [f32; 5] = [-9999.0, -99999.0, -999999.0, -9999999.0, f32::MIN];
 
 /// Writes an Esri ASCII grid (see the module docs), plus a WGS84 `.prj` for geographic
 /// DEMs.
@@ -322,7 +467,7 @@ pub fn write(dem: &Dem, path: &Path) -> Result<()> {
     let (x0, y0, dx, dy) = dem.native_geometry();
     let (rows, cols) = (dem.rows(), dem.cols());
     let heights = dem.heights();
-    let nodata = [-9999.0f32, -99999.0, -999999.0, -9999999.0, f32::MIN]
+    let nodata = NODATA_CANDIDATES
         .into_iter()
         .find(|nd| !heights.contains(nd))
         .ok_or_else(|| {
@@ -396,20 +541,6 @@ fn sibling_prj_crs(path: &Path) -> Crs {
     }
 }
 
-#[derive(Default)]
-struct Header {
-    ncols: Option<(usize, f64)>,
-    nrows: Option<(usize, f64)>,
-    xllcorner: Option<(usize, f64)>,
-    xllcenter: Option<(usize, f64)>,
-    yllcorner: Option<(usize, f64)>,
-    yllcenter: Option<(usize, f64)>,
-    cellsize: Option<(usize, f64)>,
-    dx: Option<(usize, f64)>,
-    dy: Option<(usize, f64)>,
-    nodata: Option<(usize, f64)>,
-}
-
 /// Whitespace-separated tokens with 1-based line numbers.
 struct Tokens<'a> {
     bytes: &'a [u8],
@@ -450,15 +581,18 @@ impl<'a> Tokens<'a> {
     }
 }
 
-/// A token shown in an error message: escaped, at most 40 characters.
+/// The most bytes of a token an error message shows (a longer one is cut, with `…`).
+const SHOW_MAX: usize = 40;
+
+/// A token shown in an error message: escaped, at most [`SHOW_MAX`] bytes of it.
 fn show(tok: &[u8]) -> String {
     let s: String = tok
         .iter()
-        .take(40)
+        .take(SHOW_MAX)
         .flat_map(|&b| std::ascii::escape_default(b))
         .map(char::from)
         .collect();
-    if tok.len() > 40 {
+    if tok.len() > SHOW_MAX {
         format!("{s}…")
     } else {
         s
