@@ -21,8 +21,21 @@ use std::path::Path;
 /// The void value.
 const VOID: i16 = -32768;
 
+/// Bytes per post: a big-endian int16.
+const POST_BYTES: usize = std::mem::size_of::<i16>();
+
 /// The (rows, cols) layouts accepted, by file length.
 const LAYOUTS: [(usize, usize); 3] = [(1201, 1201), (3601, 3601), (3601, 1801)];
+
+/// Extent of a tile north and east of its south-west corner, degrees.
+const TILE_DEG: f64 = 1.0;
+
+/// Length of the name's `[NS]yy[EW]xxx` prefix.
+const NAME_PREFIX_LEN: usize = 7;
+/// Valid south-west corners, whole degrees: a tile spans one degree north and east of
+/// its corner, so the corner is at most 89° N and 179° E.
+const LAT_RANGE: std::ops::RangeInclusive<i32> = -90..=89;
+const LON_RANGE: std::ops::RangeInclusive<i32> = -180..=179;
 
 /// Reads an SRTM HGT file.
 pub fn read(path: &Path) -> Result<Dem> {
@@ -33,10 +46,13 @@ pub fn read(path: &Path) -> Result<Dem> {
 /// Parses HGT bytes; the south-west corner comes from `path`'s file name.
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Dem> {
     let (lat0, lon0) = corner_from_name(path)?;
-    let Some(&(rows, cols)) = LAYOUTS.iter().find(|(r, c)| 2 * r * c == bytes.len()) else {
+    let Some(&(rows, cols)) = LAYOUTS
+        .iter()
+        .find(|(r, c)| POST_BYTES * r * c == bytes.len())
+    else {
         let allowed: Vec<String> = LAYOUTS
             .iter()
-            .map(|(r, c)| format!("{} ({r} rows × {c} columns)", 2 * r * c))
+            .map(|(r, c)| format!("{} ({r} rows × {c} columns)", POST_BYTES * r * c))
             .collect();
         return Err(Error::format(
             path,
@@ -50,21 +66,21 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Dem> {
         ));
     };
     let heights: Vec<f32> = bytes
-        .chunks_exact(2)
+        .chunks_exact(POST_BYTES)
         .map(|b| match i16::from_be_bytes([b[0], b[1]]) {
             VOID => f32::NAN,
             v => v as f32,
         })
         .collect();
-    let dx = 1.0 / (cols - 1) as f64;
-    let dy = 1.0 / (rows - 1) as f64;
+    let dx = TILE_DEG / (cols - 1) as f64;
+    let dy = TILE_DEG / (rows - 1) as f64;
     let mut dem = Dem::new(
         rows,
         cols,
         heights,
         Crs::Geographic,
         lon0 as f64,
-        lat0 as f64 + 1.0,
+        lat0 as f64 + TILE_DEG,
         dx,
         dy,
     )
@@ -91,7 +107,7 @@ pub fn corner_from_name(path: &Path) -> Result<(i32, i32)> {
         )
     };
     let b = name.as_bytes();
-    if b.len() < 7 {
+    if b.len() < NAME_PREFIX_LEN {
         return Err(bad("is too short"));
     }
     let digits = |s: &[u8]| -> Option<i32> {
@@ -111,15 +127,29 @@ pub fn corner_from_name(path: &Path) -> Result<(i32, i32)> {
     };
     let lat = digits(&b[1..3]).ok_or_else(|| bad("has no 2-digit latitude"))? * lat_sign;
     let lon = digits(&b[4..7]).ok_or_else(|| bad("has no 3-digit longitude"))? * lon_sign;
-    if !(-90..=89).contains(&lat) || !(-180..=179).contains(&lon) {
+    if !LAT_RANGE.contains(&lat) || !LON_RANGE.contains(&lon) {
+        let range = |r: &std::ops::RangeInclusive<i32>| {
+            format!("{}..{}", minus_sign(*r.start()), minus_sign(*r.end()))
+        };
         return Err(Error::format(
             path,
             Location::Whole,
             FormatKind::BadValue,
             format!(
-                "file name `{name}`: corner {lat}° {lon}° out of range (latitude −90..89, longitude −180..179)"
+                "file name `{name}`: corner {lat}° {lon}° out of range (latitude {}, longitude {})",
+                range(&LAT_RANGE),
+                range(&LON_RANGE)
             ),
         ));
     }
     Ok((lat, lon))
+}
+
+/// An integer written with a true minus sign (−), as in the messages' ranges.
+fn minus_sign(v: i32) -> String {
+    if v < 0 {
+        format!("−{}", v.unsigned_abs())
+    } else {
+        v.to_string()
+    }
 }
