@@ -145,7 +145,9 @@ const RECORD_LAT_COUNT: usize = 6;
 const RECORD_HEAD_LEN: usize = 8;
 /// Bytes of the checksum that closes a data record.
 const CHECKSUM_LEN: usize = 4;
-/// Bytes of a data record besides its 2-byte heights (the 12 of `12 + 2·n_lat`).
+/// Bytes of one height in a data record (big-endian signed magnitude).
+const HEIGHT_BYTES: usize = 2;
+/// Bytes of a data record besides its heights (the 12 of `12 + 2·n_lat`).
 const RECORD_OVERHEAD: usize = RECORD_HEAD_LEN + CHECKSUM_LEN;
 
 /// The void (null) value.
@@ -211,7 +213,7 @@ struct Uhl {
 impl Uhl {
     /// Length of one data record.
     fn record_len(&self) -> usize {
-        RECORD_OVERHEAD + 2 * self.n_lat
+        RECORD_OVERHEAD + HEIGHT_BYTES * self.n_lat
     }
 }
 
@@ -362,7 +364,7 @@ impl Src<'_> {
             return Ok(());
         }
         let layout = format!(
-            "{}{HEADERS_LEN} header bytes + {n_lon} records × ({RECORD_OVERHEAD} + 2·{n_lat}) = {expected} bytes (UHL: {n_lon} longitude lines × {n_lat} latitude points)",
+            "{}{HEADERS_LEN} header bytes + {n_lon} records × ({RECORD_OVERHEAD} + {HEIGHT_BYTES}·{n_lat}) = {expected} bytes (UHL: {n_lon} longitude lines × {n_lat} latitude points)",
             if base > 0 { format!("{base} label bytes + ") } else { String::new() }
         );
         Err(if len < expected {
@@ -394,7 +396,7 @@ impl Src<'_> {
         for col in 0..n_lon {
             let off = data + col * rec_len;
             let body = self.record(col, off, rec_len)?;
-            for (j, hl) in body.chunks_exact(2).enumerate() {
+            for (j, hl) in body.chunks_exact(HEIGHT_BYTES).enumerate() {
                 let row = n_lat - 1 - j;
                 heights[row * n_lon + col] = decode_height(hl[0], hl[1]);
             }
