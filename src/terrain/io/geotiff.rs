@@ -54,6 +54,9 @@
 //! The file goes through [`write_atomic`], so a failed write leaves no partial file.
 //! A geographic DEM's custom local frame ([`Dem::with_frame`]) is not stored: the
 //! reader gives the default frame centred on the DEM.
+//!
+//! [`Crs::Projected`]: crate::terrain::Crs::Projected
+//! [`Crs::Geographic`]: crate::terrain::Crs::Geographic
 
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::terrain::io::{read_bytes, write_atomic};
