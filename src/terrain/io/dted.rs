@@ -86,28 +86,27 @@ struct OriginAxis {
 }
 
 impl OriginAxis {
+    /// The axis whose `DDDMMSSH` field (8 bytes) is at 1-based position `pos`.
+    const fn at(pos: usize, what: &'static str, positive: u8, negative: u8, max_deg: f64) -> Self {
+        OriginAxis {
+            field: Field { pos, len: 8 },
+            what,
+            positive,
+            negative,
+            max_deg,
+        }
+    }
+
     fn is_hemisphere(&self, h: u8) -> bool {
         h == self.positive || h == self.negative
     }
 }
 
 /// UHL longitude of the origin: E or W, at most 180°.
-const LON: OriginAxis = OriginAxis {
-    field: Field { pos: 5, len: 8 },
-    what: "UHL origin longitude",
-    positive: b'E',
-    negative: b'W',
-    max_deg: 180.0,
-};
+const LON: OriginAxis = OriginAxis::at(5, "UHL origin longitude", b'E', b'W', 180.0);
 /// UHL latitude of the origin: N or S, at most 90° (also the bound of the northern
 /// posts).
-const LAT: OriginAxis = OriginAxis {
-    field: Field { pos: 13, len: 8 },
-    what: "UHL origin latitude",
-    positive: b'N',
-    negative: b'S',
-    max_deg: 90.0,
-};
+const LAT: OriginAxis = OriginAxis::at(13, "UHL origin latitude", b'N', b'S', 90.0);
 /// UHL longitude interval, tenths of an arc-second.
 const UHL_LON_INTERVAL: Field = Field { pos: 21, len: 4 };
 /// UHL latitude interval, tenths of an arc-second.
