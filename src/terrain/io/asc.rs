@@ -36,7 +36,7 @@
 //! height equals is used instead). Heights are written with Rust's shortest
 //! round-trip formatting of `f32`, so they read back bit-for-bit; the georeference
 //! reads back to within an ulp or two of the f64 arithmetic (corner ↔ centre).
-//! One line per row. The file is written atomically ([`super::write_atomic`]).
+//! One line per row. The file is written atomically ([`crate::fsio::write_atomic`]).
 //!
 //! Geographic DEMs are written too, with coordinates and spacings in **degrees**; a
 //! `.prj` with the WGS84 `GEOGCS` is written beside the grid so that [`read()`] gets
@@ -60,7 +60,7 @@ pub const WGS84_PRJ: &str = "GEOGCS[\"GCS_WGS_1984\",DATUM[\"D_WGS_1984\",SPHERO
 
 /// Reads an Esri ASCII grid (and recognises a geographic WGS84 `.prj` beside it).
 pub fn read(path: &Path) -> Result<Dem> {
-    let bytes = super::read_bytes(path)?;
+    let bytes = crate::fsio::read_bytes(path)?;
     let crs = sibling_prj_crs(path);
     parse(&bytes, path, crs)
 }
@@ -503,9 +503,9 @@ pub fn write(dem: &Dem, path: &Path) -> Result<()> {
         }
         s.push('\n');
     }
-    super::write_atomic(path, s.as_bytes())?;
+    crate::fsio::write_atomic(path, s.as_bytes())?;
     if dem.is_geographic() {
-        super::write_atomic(&prj_path(path), WGS84_PRJ.as_bytes())?;
+        crate::fsio::write_atomic(&prj_path(path), WGS84_PRJ.as_bytes())?;
     }
     Ok(())
 }

@@ -158,7 +158,7 @@ const LOWEST_HEIGHT_M: i32 = -16000;
 
 /// Reads a DTED file.
 pub fn read(path: &Path) -> Result<Dem> {
-    let bytes = super::read_bytes(path)?;
+    let bytes = crate::fsio::read_bytes(path)?;
     parse(&bytes, path)
 }
 

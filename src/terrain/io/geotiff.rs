@@ -59,7 +59,7 @@
 //! [`Crs::Geographic`]: crate::terrain::Crs::Geographic
 
 use crate::error::{Error, FormatKind, Location, Result};
-use crate::terrain::io::{read_bytes, write_atomic};
+use crate::fsio::{read_bytes, write_atomic};
 use crate::terrain::Dem;
 use std::io::Cursor;
 use std::path::Path;

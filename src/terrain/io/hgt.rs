@@ -39,7 +39,7 @@ const LON_RANGE: std::ops::RangeInclusive<i32> = -180..=179;
 
 /// Reads an SRTM HGT file.
 pub fn read(path: &Path) -> Result<Dem> {
-    let bytes = super::read_bytes(path)?;
+    let bytes = crate::fsio::read_bytes(path)?;
     parse(&bytes, path)
 }
 

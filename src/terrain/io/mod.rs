@@ -13,7 +13,6 @@ pub mod geotiff;
 pub mod hgt;
 
 use crate::error::{Error, FormatKind, Location, Result};
-pub(crate) use crate::fsio::{read_bytes, write_atomic};
 use crate::terrain::Dem;
 use std::path::Path;
 
