@@ -95,22 +95,18 @@ impl FlightRecord<'_> {
         sensor_log::write(&out.join("log.csv"), self.log)?;
         let pts = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
         let trn_pts: Vec<[f64; 2]> = self.estimates.iter().map(|e| e.moments.mean).collect();
-        let s = |name, color, points, dashed| Series {
-            name,
-            color,
-            points,
-            dashed,
-        };
         plots::track_map(
             &out.join("map.svg"),
             &format!("{scenario}: tracks over the terrain"),
             dem,
             center,
+            // Pure INS wide under vision only (they run together while both drift from
+            // the fix), the truth thin and dashed on top of the TRN.
             &[
-                s("true", TRUE_COLOR, pts(self.truth), false),
-                s("pure INS", INS_COLOR, pts(self.ins), false),
-                s("vision only", VO_COLOR, pts(self.vo), false),
-                s("TRN", TRN_COLOR, pts(&trn_pts), false),
+                Series::solid("pure INS", INS_COLOR, pts(self.ins)).with_width(5),
+                Series::solid("vision only", VO_COLOR, pts(self.vo)),
+                Series::solid("TRN", TRN_COLOR, pts(&trn_pts)).with_width(3),
+                Series::dashed("true", TRUE_COLOR, pts(self.truth)).with_width(1),
             ],
         )?;
         let series = |sel: &dyn Fn([f64; 2]) -> f64| {
@@ -121,7 +117,7 @@ impl FlightRecord<'_> {
             ]
             .into_iter()
             .map(|(n, c, e)| {
-                s(
+                Series::solid(
                     n,
                     c,
                     self.times
@@ -129,7 +125,6 @@ impl FlightRecord<'_> {
                         .zip(e.iter())
                         .map(|(&t, &v)| (t, sel(v)))
                         .collect(),
-                    false,
                 )
             })
             .collect::<Vec<_>>()
@@ -138,18 +133,18 @@ impl FlightRecord<'_> {
             &out.join("north_error.svg"),
             "north error",
             "time (s)",
-            "m",
+            "north error (m)",
             &series(&|e| e[1]),
         )?;
         plots::lines(
             &out.join("east_error.svg"),
             "east error",
             "time (s)",
-            "m",
+            "east error (m)",
             &series(&|e| e[0]),
         )?;
         let mut range = series(&|e| e[0].hypot(e[1]));
-        range.push(s(
+        range.push(Series::dashed(
             "PCRB",
             BOUND_COLOR,
             self.times
@@ -157,13 +152,12 @@ impl FlightRecord<'_> {
                 .zip(&r.pcrb)
                 .map(|(&t, &b)| (t, b))
                 .collect(),
-            true,
         ));
         plots::lines(
             &out.join("range_error.svg"),
             "range error",
             "time (s)",
-            "m",
+            "range error (m)",
             &range,
         )?;
         // GeoJSON needs latitude/longitude: only for terrain with a geographic frame.

@@ -246,23 +246,17 @@ pub fn write_outputs(
     write_atomic(&out.join("rms.csv"), curves_csv(curves).as_bytes())?;
     write_atomic(&out.join("terminal.csv"), terminal_csv(results).as_bytes())?;
     let col = |k: usize| curves.iter().map(|c| (c[0], c[k])).collect::<Vec<_>>();
-    let s = |name, color, points, dashed| Series {
-        name,
-        color,
-        points,
-        dashed,
-    };
     plots::lines(
         &out.join("rms_vs_time.svg"),
         &format!("{scenario}: radial RMS over {runs} runs"),
         "time (s)",
         "RMS error (m)",
         &[
-            s("pure INS", INS_COLOR, col(3), false),
-            s("vision only", VO_COLOR, col(2), false),
-            s("TRN", TRN_COLOR, col(1), false),
-            s("PCRB (filter model)", BOUND_COLOR, col(4), true),
-            s("PCRB (sensor noise)", SENSOR_BOUND_COLOR, col(5), true),
+            Series::solid("pure INS", INS_COLOR, col(3)),
+            Series::solid("vision only", VO_COLOR, col(2)),
+            Series::solid("TRN", TRN_COLOR, col(1)),
+            Series::dashed("PCRB (filter model)", BOUND_COLOR, col(4)),
+            Series::dashed("PCRB (sensor noise)", SENSOR_BOUND_COLOR, col(5)),
         ],
     )?;
     let pts: Vec<[f64; 2]> = results

@@ -7,6 +7,7 @@
 use crate::error::{Error, Result};
 use crate::terrain::render::ramp_rgb;
 use crate::terrain::Dem;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -24,7 +25,69 @@ pub struct Series<'a> {
     pub color: RGBColor,
     pub points: Vec<(f64, f64)>,
     pub dashed: bool,
+    /// Stroke width (px at the SVG's own size).
+    pub width: u32,
 }
+
+impl<'a> Series<'a> {
+    /// A solid line, 2 px wide.
+    pub fn solid(name: &'a str, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
+        Series {
+            name,
+            color,
+            points,
+            dashed: false,
+            width: 2,
+        }
+    }
+
+    /// A dashed line, 2 px wide (its legend swatch is dashed too).
+    pub fn dashed(name: &'a str, color: RGBColor, points: Vec<(f64, f64)>) -> Self {
+        Series {
+            dashed: true,
+            ..Series::solid(name, color, points)
+        }
+    }
+
+    /// The same line with stroke width `w` px.
+    pub fn with_width(self, w: u32) -> Self {
+        Series { width: w, ..self }
+    }
+
+    /// Draws the series on `chart` with a legend swatch that looks like the line.
+    fn draw<'c, DB: DrawingBackend + 'c>(
+        &self,
+        chart: &mut ChartContext<'c, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+        pts: Vec<(f64, f64)>,
+    ) -> Result<()> {
+        let style = ShapeStyle::from(&self.color).stroke_width(self.width);
+        let anno = if self.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts, 6, 4, style))
+                .map_err(plot_err)?
+        } else {
+            chart
+                .draw_series(LineSeries::new(pts, style))
+                .map_err(plot_err)?
+        };
+        let dashed = self.dashed;
+        anno.label(self.name).legend(move |(x, y)| {
+            // Two dashes for a dashed line, one stroke for a solid one.
+            let seg = |a: i32, b: i32| PathElement::new(vec![(a, 0), (b, 0)], style);
+            let (first, second) = if dashed {
+                (seg(0, 8), seg(12, 20))
+            } else {
+                (seg(0, 20), seg(0, 0))
+            };
+            EmptyElement::at((x, y)) + first + second
+        });
+        Ok(())
+    }
+}
+
+/// Share of the y range added above the data of a line chart, so that the legend
+/// (upper right) sits above the lines rather than on them.
+const LEGEND_HEADROOM: f64 = 0.45;
 
 fn plot_err(e: impl std::fmt::Display) -> Error {
     Error::invalid("plot", e.to_string())
@@ -69,7 +132,10 @@ pub fn lines(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0.min(0.0)..y1)
+            .build_cartesian_2d(
+                x0..x1,
+                y0.min(0.0)..y1 + LEGEND_HEADROOM * (y1 - y0.min(0.0)),
+            )
             .map_err(plot_err)?;
         chart
             .configure_mesh()
@@ -84,25 +150,12 @@ pub fn lines(
                 .copied()
                 .filter(|p| p.1.is_finite())
                 .collect();
-            let style = ShapeStyle::from(&s.color).stroke_width(2);
-            let c = s.color;
-            if s.dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(pts, 6, 4, style))
-                    .map_err(plot_err)?
-                    .label(s.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-            } else {
-                chart
-                    .draw_series(LineSeries::new(pts, style))
-                    .map_err(plot_err)?
-                    .label(s.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-            }
+            s.draw(&mut chart, pts)?;
         }
         chart
             .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
             .border_style(BLACK)
             .draw()
             .map_err(plot_err)?;
@@ -112,7 +165,10 @@ pub fn lines(
 }
 
 /// The terrain (coloured cells, at most ~160 per side) with tracks on top, in map
-/// coordinates relative to `origin` (km).
+/// coordinates relative to `origin` (km), and a colour bar of the terrain height (m).
+/// Tracks are drawn in the order given (the last on top), each with its own width and
+/// dash, so that a track under another still shows (e.g. a wide line under a narrow
+/// one, the truth dashed on top).
 pub fn track_map(
     path: &Path,
     title: &str,
@@ -120,14 +176,18 @@ pub fn track_map(
     origin: [f64; 2],
     tracks: &[Series],
 ) -> Result<()> {
+    const W: u32 = 860;
+    const H: u32 = 720;
+    const BAR_AREA: u32 = 120;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (760, 720)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (W, H)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
+        let root = root.titled(title, ("sans-serif", 20)).map_err(plot_err)?;
+        let (map_area, bar_area) = root.split_horizontally(W - BAR_AREA);
         let (xa, xb, ya, yb) = dem.map_extent();
         let km = |v: f64, o: f64| (v - o) / 1000.0;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
+        let mut chart = ChartBuilder::on(&map_area)
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
@@ -144,52 +204,93 @@ pub fn track_map(
             .draw()
             .map_err(plot_err)?;
         let s = dem.stats();
+        let height_color = |h: f64| {
+            if h.is_nan() {
+                RGBColor(255, 0, 255)
+            } else {
+                let [r, g, b] = ramp_rgb((h - s.min_m) / (s.max_m - s.min_m).max(1e-9));
+                RGBColor(r, g, b)
+            }
+        };
         let step = (dem.cols().max(dem.rows()) / 160).max(1);
         let g = dem.map_grid();
         let mut cells = Vec::new();
         for r in (0..dem.rows().saturating_sub(1)).step_by(step) {
             for c in (0..dem.cols().saturating_sub(1)).step_by(step) {
-                let h = dem.post(r, c) as f64;
-                let color = if h.is_nan() {
-                    RGBColor(255, 0, 255)
-                } else {
-                    let [r, g, b] = ramp_rgb((h - s.min_m) / (s.max_m - s.min_m).max(1e-9));
-                    RGBColor(r, g, b)
-                };
                 let (x0, y0) = g.to_map(c as f64, r as f64);
-                let (x1, y1) = g.to_map((c + step) as f64, (r + step) as f64);
+                // A cell a little larger than its pitch, so that anti-aliased edges
+                // leave no light seams between neighbours.
+                let (x1, y1) = g.to_map((c + step) as f64 + 0.15, (r + step) as f64 + 0.15);
                 cells.push(Rectangle::new(
                     [
                         (km(x0, origin[0]), km(y0, origin[1])),
                         (km(x1, origin[0]), km(y1, origin[1])),
                     ],
-                    color.filled(),
+                    height_color(dem.post(r, c) as f64).filled(),
                 ));
             }
         }
         chart.draw_series(cells).map_err(plot_err)?;
         for t in tracks {
-            let c = t.color;
             let pts: Vec<(f64, f64)> = t
                 .points
                 .iter()
                 .map(|p| (km(p.0, origin[0]), km(p.1, origin[1])))
                 .collect();
-            chart
-                .draw_series(LineSeries::new(pts, ShapeStyle::from(&c).stroke_width(2)))
-                .map_err(plot_err)?
-                .label(t.name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+            t.draw(&mut chart, pts)?;
         }
         chart
             .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
             .map_err(plot_err)?;
+        height_bar(&bar_area, s.min_m, s.max_m, &height_color)?;
         root.present().map_err(plot_err)?;
     }
     write_svg(path, svg)
+}
+
+/// A vertical colour bar from `lo` to `hi` metres with its axis labelled
+/// "terrain height (m)".
+fn height_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    lo: f64,
+    hi: f64,
+    color: &dyn Fn(f64) -> RGBColor,
+) -> Result<()> {
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 1.0, lo + 1.0)
+    };
+    let mut bar = ChartBuilder::on(area)
+        .margin_top(12)
+        .margin_bottom(52)
+        .margin_right(30)
+        .y_label_area_size(62)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(plot_err)?;
+    bar.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc("terrain height (m)")
+        .y_label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .draw()
+        .map_err(plot_err)?;
+    const STEPS: usize = 120;
+    bar.draw_series((0..STEPS).map(|k| {
+        let (a, b) = (
+            lo + (hi - lo) * k as f64 / STEPS as f64,
+            lo + (hi - lo) * (k as f64 + 1.2) / STEPS as f64,
+        );
+        Rectangle::new([(0.0, a), (1.0, b.min(hi))], color(0.5 * (a + b)).filled())
+    }))
+    .map_err(plot_err)?;
+    Ok(())
 }
 
 /// Terminal error scatter (east, north, m) with the CEP circle centred on the origin.

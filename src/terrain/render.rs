@@ -18,9 +18,13 @@
 //! void is drawn as a void: a void spoils its neighbourhood, as it does in
 //! [`Dem::height_at`].
 //!
-//! Output by extension: `.png` (RGB8) or `.svg` (SVG 1.1 with the same PNG embedded
-//! as a base64 data URI, a title and a colour-bar legend with the min/max heights;
-//! its text needs no fonts installed to be valid). Files are written atomically.
+//! Output by extension: `.png` (RGB8) or `.svg` (SVG 1.1 with the relief embedded as a
+//! base64 PNG, a title and a colour-bar legend with the min/max heights; its text needs
+//! no fonts installed to be valid). The PNG is a figure ([`figure`]): the relief,
+//! magnified by a whole factor so that its long side is at least [`MIN_FIGURE_SIDE_PX`]
+//! (nearest neighbour: one post stays a visible block), a height colour bar with
+//! labels, a scale bar, and a void swatch when there are voids; [`figure_layout`] says
+//! where the relief sits in it. Files are written atomically.
 
 use crate::error::{Error, Result};
 use crate::fsio::write_atomic;
@@ -28,6 +32,18 @@ use crate::terrain::Dem;
 use rayon::prelude::*;
 use std::fmt::Write as _;
 use std::path::Path;
+
+/// The shortest long side of the relief in a PNG figure (px): small DEMs are magnified
+/// by a whole factor to reach it.
+pub const MIN_FIGURE_SIDE_PX: u32 = 640;
+/// Width of the figure's right panel (colour bar and its labels), px.
+const PANEL_W: u32 = 170;
+/// Margins of the figure around the relief, px.
+const FIG_MARGIN: u32 = 16;
+/// Height of the figure's strip under the relief (scale bar), px.
+const FIG_BOTTOM: u32 = 56;
+/// Text scale: the 8×8 font drawn at 2× (16 px tall).
+const TEXT_SCALE: u32 = 2;
 
 /// The colour of voids.
 pub const VOID_RGB: [u8; 3] = [255, 0, 255];
@@ -70,7 +86,7 @@ pub fn ramp_rgb(t: f64) -> [u8; 3] {
 pub fn image_size(dem: &Dem) -> (u32, u32) {
     let (dx, dy) = dem.spacing_m();
     let (wm, hm) = (dem.cols() as f64 * dx, dem.rows() as f64 * dy);
-    let p = dx.min(dy).max(wm.max(hm) / MAX_SIDE_PX as f64);
+    let p = pixel_m(dem);
     let side = |m: f64| ((m / p).round() as u32).clamp(1, MAX_SIDE_PX);
     (side(wm), side(hm))
 }
@@ -173,13 +189,170 @@ pub fn render(dem: &Dem, path: &Path) -> Result<()> {
         ));
     }
     let img = shaded_relief(dem);
-    let png = encode_png(&img)?;
     let bytes = if ext == "png" {
-        png
+        encode_png(&figure_of(dem, &img))?
     } else {
-        svg_document(dem, &img, &png).into_bytes()
+        svg_document(dem, &img, &encode_png(&img)?).into_bytes()
     };
     write_atomic(path, &bytes)
+}
+
+/// Where the relief sits in a PNG [`figure`]: relief pixel (x, y) of
+/// [`shaded_relief`] covers figure pixels `x0 + scale·x ..` and `y0 + scale·y ..`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FigureLayout {
+    /// Magnification of the relief (≥ 1).
+    pub scale: u32,
+    /// Figure column of the relief's left edge.
+    pub x0: u32,
+    /// Figure row of the relief's top edge.
+    pub y0: u32,
+    /// Figure width and height (px).
+    pub width: u32,
+    pub height: u32,
+}
+
+/// The layout of `dem`'s PNG figure.
+pub fn figure_layout(dem: &Dem) -> FigureLayout {
+    let (w, h) = image_size(dem);
+    let scale = MIN_FIGURE_SIDE_PX.div_ceil(w.max(h)).max(1);
+    FigureLayout {
+        scale,
+        x0: FIG_MARGIN,
+        y0: FIG_MARGIN,
+        width: FIG_MARGIN + w * scale + PANEL_W,
+        height: (FIG_MARGIN + h * scale + FIG_BOTTOM).max(FIG_MARGIN + 360),
+    }
+}
+
+/// The PNG figure of `dem`: magnified relief, colour bar, scale bar (see the module
+/// documentation).
+pub fn figure(dem: &Dem) -> image::RgbImage {
+    figure_of(dem, &shaded_relief(dem))
+}
+
+fn figure_of(dem: &Dem, relief: &image::RgbImage) -> image::RgbImage {
+    let l = figure_layout(dem);
+    let mut fig = image::RgbImage::from_pixel(l.width, l.height, image::Rgb([255, 255, 255]));
+    for (x, y, p) in relief.enumerate_pixels() {
+        for dy in 0..l.scale {
+            for dx in 0..l.scale {
+                fig.put_pixel(l.x0 + x * l.scale + dx, l.y0 + y * l.scale + dy, *p);
+            }
+        }
+    }
+    let (rw, rh) = (relief.width() * l.scale, relief.height() * l.scale);
+    let black = image::Rgb([0, 0, 0]);
+    // Colour bar: max at the top, min at the bottom, labelled in metres.
+    let stats = dem.stats();
+    let (bx, by, bw, bh) = (l.x0 + rw + 16, l.y0 + 24, 20, rh.clamp(120, 480));
+    for y in 0..bh {
+        let t = 1.0 - y as f64 / (bh - 1).max(1) as f64;
+        let c = ramp_rgb(t);
+        for x in 0..bw {
+            fig.put_pixel(bx + x, by + y, image::Rgb(c));
+        }
+    }
+    outline(&mut fig, bx - 1, by - 1, bw + 2, bh + 2, black);
+    draw_text(&mut fig, bx, l.y0, "height m", black);
+    let label = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.0}")
+        } else {
+            "n/a".into()
+        }
+    };
+    let lx = bx + bw + 6;
+    draw_text(&mut fig, lx, by, &label(stats.max_m), black);
+    let mid = 0.5 * (stats.min_m + stats.max_m);
+    draw_text(&mut fig, lx, by + bh / 2 - 8, &label(mid), black);
+    draw_text(&mut fig, lx, by + bh - 16, &label(stats.min_m), black);
+    if stats.void_fraction > 0.0 {
+        let vy = by + bh + 12;
+        for y in 0..16 {
+            for x in 0..bw {
+                fig.put_pixel(bx + x, vy + y, image::Rgb(VOID_RGB));
+            }
+        }
+        outline(&mut fig, bx - 1, vy - 1, bw + 2, 18, black);
+        draw_text(&mut fig, lx, vy, "void", black);
+    }
+    // Scale bar: a round length near a quarter of the relief's width.
+    let px_m = pixel_m(dem) / l.scale as f64;
+    let target = 0.25 * rw as f64 * px_m;
+    if target.is_finite() && target > 0.0 {
+        let p10 = 10f64.powf(target.log10().floor());
+        let len_m = [5.0, 2.0, 1.0]
+            .iter()
+            .map(|f| f * p10)
+            .find(|&v| v <= target)
+            .unwrap_or(p10);
+        let len_px = (len_m / px_m).round().max(1.0) as u32;
+        let (sx, sy) = (l.x0, l.y0 + rh + 14);
+        for x in 0..len_px.min(l.width - sx) {
+            for y in 0..4 {
+                fig.put_pixel(sx + x, sy + y, black);
+            }
+        }
+        for y in 0..10 {
+            fig.put_pixel(sx, sy - 3 + y, black);
+            fig.put_pixel((sx + len_px).min(l.width - 1), sy - 3 + y, black);
+        }
+        let text = if len_m >= 1000.0 {
+            format!("{} km", len_m / 1000.0)
+        } else {
+            format!("{len_m} m")
+        };
+        draw_text(&mut fig, sx + len_px + 10, sy - 6, &text, black);
+    }
+    fig
+}
+
+/// Metres per pixel of [`shaded_relief`]'s image (see the module documentation).
+fn pixel_m(dem: &Dem) -> f64 {
+    let (dx, dy) = dem.spacing_m();
+    let (wm, hm) = (dem.cols() as f64 * dx, dem.rows() as f64 * dy);
+    dx.min(dy).max(wm.max(hm) / MAX_SIDE_PX as f64)
+}
+
+/// A 1-px rectangle outline.
+fn outline(img: &mut image::RgbImage, x: u32, y: u32, w: u32, h: u32, c: image::Rgb<u8>) {
+    for i in 0..w {
+        img.put_pixel(x + i, y, c);
+        img.put_pixel(x + i, y + h - 1, c);
+    }
+    for j in 0..h {
+        img.put_pixel(x, y + j, c);
+        img.put_pixel(x + w - 1, y + j, c);
+    }
+}
+
+/// ASCII text in the 8×8 bitmap font at [`TEXT_SCALE`], top-left at (x, y); clipped at
+/// the image's edges.
+fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, c: image::Rgb<u8>) {
+    use font8x8::UnicodeFonts;
+    let s = TEXT_SCALE;
+    for (k, ch) in text.chars().enumerate() {
+        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
+            continue;
+        };
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8u32 {
+                if bits & (1 << col) == 0 {
+                    continue;
+                }
+                for dy in 0..s {
+                    for dx in 0..s {
+                        let px = x + (k as u32 * 8 + col) * s + dx;
+                        let py = y + row as u32 * s + dy;
+                        if px < img.width() && py < img.height() {
+                            img.put_pixel(px, py, c);
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 fn encode_png(img: &image::RgbImage) -> Result<Vec<u8>> {

@@ -262,8 +262,34 @@ fn render_png_size_pixels_and_voids() {
     assert_eq!(image_size(&dem), (121, 81));
     let path = dir.join("relief.PNG");
     render::render(&dem, &path).unwrap();
-    let img = image::open(&path).unwrap().to_rgb8();
-    assert_eq!((img.width(), img.height()), (121, 81));
+    let fig = image::open(&path).unwrap().to_rgb8();
+    // The PNG is a figure: the relief magnified to a readable size, a colour bar and a
+    // scale bar beside and below it.
+    let l = render::figure_layout(&dem);
+    assert_eq!((fig.width(), fig.height()), (l.width, l.height));
+    assert_eq!(l.scale, 6, "121 px magnified to at least 640");
+    assert!(l.width > 121 * 6 && l.height > 81 * 6);
+    // The relief, sampled back at the centre of each magnified pixel.
+    let img = image::RgbImage::from_fn(121, 81, |x, y| {
+        *fig.get_pixel(
+            l.x0 + x * l.scale + l.scale / 2,
+            l.y0 + y * l.scale + l.scale / 2,
+        )
+    });
+    assert_eq!(img, render::shaded_relief(&dem));
+    // Beside the relief: the colour bar's ramp colours and black label text.
+    let panel: Vec<[u8; 3]> = (0..l.height)
+        .flat_map(|y| (l.x0 + 121 * 6..l.width).map(move |x| (x, y)))
+        .map(|(x, y)| fig.get_pixel(x, y).0)
+        .collect();
+    assert!(panel.contains(&render::ramp_rgb(1.0)) && panel.contains(&render::ramp_rgb(0.0)));
+    assert!(panel.contains(&[0, 0, 0]));
+    // Below it: the scale bar (black).
+    let below = (l.y0 + 81 * 6..l.height)
+        .flat_map(|y| (0..l.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| fig.get_pixel(x, y).0 == [0, 0, 0])
+        .count();
+    assert!(below > 100, "{below} black pixels under the relief");
     let first = *img.get_pixel(5, 5);
     assert!(img.pixels().any(|p| *p != first), "all pixels equal");
     for (r, c) in voids {
@@ -275,6 +301,12 @@ fn render_png_size_pixels_and_voids() {
     }
     let magenta = img.pixels().filter(|p| p.0 == VOID_RGB).count();
     assert_eq!(magenta, voids.len(), "only voids are magenta");
+    // The figure's void swatch shows voids' colour in the legend too.
+    let swatch = fig.pixels().filter(|p| p.0 == VOID_RGB).count() as u32;
+    assert!(
+        swatch > voids.len() as u32 * l.scale * l.scale,
+        "no void swatch"
+    );
     // Brightness varies with the shade, not only with height: many distinct colours.
     let mut distinct: Vec<[u8; 3]> = img.pixels().map(|p| p.0).collect();
     distinct.sort();
