@@ -3,7 +3,7 @@
 // This file is prepended to every shader in this folder at load time (see
 // `src/pmf/backend/gpu/shaders.rs`). Each shader file holds exactly one entry point,
 // `main`, and has a same-named line-by-line f32 port in
-// `src/pmf/backend/gpu/reference.rs`.
+// `src/pmf/backend/gpu/port.rs`.
 //
 // Conventions: the density is a row-major f32 array, flat index k = j·nx + i (grid row j
 // contiguous). Every kernel is a grid-stride loop over its items, dispatched with a few
@@ -26,7 +26,7 @@ const VOID_TEST: f32 = -1.0e29;
 const NONE: u32 = 0xffffffffu;
 
 // Tap limits of the convolution shaders (keep in sync with params.rs).
-const MAX_SEP_RADIUS: u32 = 64u;
+const GPU_SEPARABLE_TILE_RADIUS: u32 = 64u;
 const CONV_Y_COLS: u32 = 16u;
 const CONV_Y_ROWS: u32 = 64u;
 const CONV2D_TILE: u32 = 16u;

@@ -2,7 +2,7 @@
 // dst(i, j) = Σ_{dj=−ry..ry} Σ_{di=−rx..rx} k(di, dj) · src(i − di, j − dj), taps
 // row-major (2ry+1) × (2rx+1) at taps[tap_offset ..], centre (rx, ry). Each tile is
 // CONV2D_TILE² outputs; its (TILE + 2rx) × (TILE + 2ry) inputs (≤ CONV2D_SHARED values)
-// are staged in workgroup memory. CPU port: reference::conv2d.
+// are staged in workgroup memory. CPU port: port::conv2d.
 
 @group(0) @binding(0) var<uniform> P: ConvParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;

@@ -1,14 +1,14 @@
 // conv_x: the separable diffusion's pass along grid x with zero padding,
-// dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i + d, j), R = rx ≤ MAX_SEP_RADIUS, taps at
-// taps[tap_offset ..]. Each tile is WG outputs of one row; its WG + 2R inputs are
-// staged in workgroup memory. CPU port: reference::conv_x.
+// dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i + d, j), R = rx ≤ GPU_SEPARABLE_TILE_RADIUS,
+// taps at taps[tap_offset ..]. Each tile is WG outputs of one row; its WG + 2R inputs are
+// staged in workgroup memory. CPU port: port::conv_x.
 
 @group(0) @binding(0) var<uniform> P: ConvParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(3) var<storage, read> taps: array<f32>;
 
-var<workgroup> tile: array<f32, WG + 2u * MAX_SEP_RADIUS>;
+var<workgroup> tile: array<f32, WG + 2u * GPU_SEPARABLE_TILE_RADIUS>;
 
 @compute @workgroup_size(WG)
 fn main(

@@ -1,15 +1,15 @@
 // conv_y: the separable diffusion's pass along grid y with zero padding,
-// dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i, j + d), R = rx ≤ MAX_SEP_RADIUS, taps at
-// taps[tap_offset ..]. Each tile is CONV_Y_COLS × CONV_Y_ROWS outputs; its
+// dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i, j + d), R = rx ≤ GPU_SEPARABLE_TILE_RADIUS,
+// taps at taps[tap_offset ..]. Each tile is CONV_Y_COLS × CONV_Y_ROWS outputs; its
 // CONV_Y_COLS × (CONV_Y_ROWS + 2R) inputs are staged in workgroup memory (12 KiB at
-// R = 64). CPU port: reference::conv_y.
+// R = 64). CPU port: port::conv_y.
 
 @group(0) @binding(0) var<uniform> P: ConvParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 @group(0) @binding(3) var<storage, read> taps: array<f32>;
 
-var<workgroup> tile: array<f32, CONV_Y_COLS * (CONV_Y_ROWS + 2u * MAX_SEP_RADIUS)>;
+var<workgroup> tile: array<f32, CONV_Y_COLS * (CONV_Y_ROWS + 2u * GPU_SEPARABLE_TILE_RADIUS)>;
 
 @compute @workgroup_size(WG)
 fn main(

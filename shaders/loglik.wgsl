@@ -1,7 +1,7 @@
 // loglik: per-cell log-likelihood ℓ_k = −½ (y − h(x_k))² / σ² of one terrain-height
 // measurement, h the bilinear DEM height; NO_LL outside the DEM or next to a void.
 // Writes ℓ to `ll` and, per workgroup, (max ℓ, max ℓ + ln p) over the cells with mass
-// (p > 0) to `partials` (NO_LL where none). CPU port: reference::loglik.
+// (p > 0) to `partials` (NO_LL where none). CPU port: port::loglik.
 
 @group(0) @binding(0) var<uniform> P: LoglikParams;
 @group(0) @binding(1) var<storage, read> dem: array<f32>;

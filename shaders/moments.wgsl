@@ -1,7 +1,7 @@
 // moments: first pass of the moment reduction. Per workgroup: Σp, Σp·u, Σp·v, Σp·u²,
 // Σp·u·v, Σp·v² with (u, v) = (i − hx, j − hy) in cells from the centre cell, the mass
 // in the outer `border` rings, and the largest p with its flat index (smallest index
-// on ties). CPU port: reference::moments.
+// on ties). CPU port: port::moments.
 
 @group(0) @binding(0) var<uniform> P: MomentParams;
 @group(0) @binding(1) var<storage, read> density: array<f32>;

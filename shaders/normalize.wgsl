@@ -1,7 +1,7 @@
 // normalize: data_k ← data_k · (1 / S), S = scalars[sum_index], in place; writes
 // nothing unless min_sum < S < 3e38 and (guard_index == NONE or
 // scalars[guard_index] > NO_LL), so a collapsed update or an empty grid leaves the
-// buffer as it was. CPU port: reference::normalize.
+// buffer as it was. CPU port: port::normalize.
 
 @group(0) @binding(0) var<uniform> P: NormParams;
 @group(0) @binding(1) var<storage, read_write> data: array<f32>;

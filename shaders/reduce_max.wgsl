@@ -1,6 +1,6 @@
 // reduce_max: second pass of the (max ℓ, max ℓ + ln p) reduction. One workgroup folds
 // the first pass's partials into scalars[out_index] and scalars[out_index + 1].
-// CPU port: reference::reduce_max.
+// CPU port: port::reduce_max.
 
 @group(0) @binding(0) var<uniform> P: ReduceParams;
 @group(0) @binding(1) var<storage, read> partials: array<vec2<f32>>;

@@ -1,5 +1,5 @@
 // reduce_moments: second pass of the moment reduction; one workgroup folds the
-// partials into result[0]. CPU port: reference::reduce_moments.
+// partials into result[0]. CPU port: port::reduce_moments.
 
 @group(0) @binding(0) var<uniform> P: ReduceParams;
 @group(0) @binding(1) var<storage, read> partials: array<MomentPartial>;

@@ -1,5 +1,5 @@
 // reduce_sum: second pass of a sum reduction. One workgroup folds the partials into
-// scalars[out_index]. CPU port: reference::reduce_sum.
+// scalars[out_index]. CPU port: port::reduce_sum.
 
 @group(0) @binding(0) var<uniform> P: ReduceParams;
 @group(0) @binding(1) var<storage, read> partials: array<f32>;

@@ -1,7 +1,7 @@
 // regrid: bilinear resampling of the old density onto a new grid, zero outside the old
 // grid, negatives clamped to 0 (no renormalisation here). New cell (i, j) reads the old
 // fractional cell (fi, fj) = base + frac + di·(ai, bi) + dj·(aj, bj), di = i − hx,
-// dj = j − hy. CPU port: reference::regrid.
+// dj = j − hy. CPU port: port::regrid.
 
 @group(0) @binding(0) var<uniform> P: RegridParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;

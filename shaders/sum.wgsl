@@ -1,5 +1,5 @@
 // sum: first pass of a sum reduction; one partial sum of `src` per workgroup.
-// CPU port: reference::sum.
+// CPU port: port::sum.
 
 @group(0) @binding(0) var<uniform> P: SumParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;

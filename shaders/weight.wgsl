@@ -1,7 +1,7 @@
 // weight: the unnormalised posterior of the update, in place over the log-likelihoods:
 // mode 0: w_k = p_k · exp(ℓ_k − m), mode 1: w_k = exp(ℓ_k + ln p_k − m), with
 // m = scalars[shift_index]; w_k = 0 where p_k = 0 or ℓ_k = NO_LL. Writes one partial
-// sum of w per workgroup. CPU port: reference::weight.
+// sum of w per workgroup. CPU port: port::weight.
 
 @group(0) @binding(0) var<uniform> P: WeightParams;
 @group(0) @binding(1) var<storage, read> density: array<f32>;

@@ -1,4 +1,4 @@
-//! GPU backend tests: naga validation of every shader (CPU only), the reference
+//! GPU backend tests: naga validation of every shader (CPU only), the port
 //! backend (the shaders' f32 CPU ports) against the f64 CPU backend (CPU only), and,
 //! when an adapter exists (see `common::gpu`), the parity suite: per op against the
 //! f32 ports, per stage against the f64 CPU backend fed the same f32-rounded inputs,
@@ -17,7 +17,7 @@ use vtrn::pmf::backend::cpu::CpuBackend;
 use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
-use vtrn::pmf::backend::gpu::{self, F32Backend, ReferenceBackend, ReferenceEngine};
+use vtrn::pmf::backend::gpu::{self, F32Backend, PortBackend, PortEngine};
 use vtrn::pmf::backend::{select, BackendKind, Measurement};
 use vtrn::pmf::{filter, Backend, DiffusionMethod, Grid};
 use vtrn::terrain::Dem;
@@ -280,7 +280,7 @@ fn every_shader_validates_with_naga() {
 }
 
 // ---------------------------------------------------------------------------------
-// Stage parity (shared by the reference backend and the GPU backend)
+// Stage parity (shared by the port backend and the GPU backend)
 
 /// Shapes of the stage tests: odd, square and not, up to 2049² (4.2 M cells).
 const SHAPES: [(usize, usize); 5] = [(17, 17), (33, 65), (257, 129), (1025, 513), (2049, 2049)];
@@ -468,15 +468,15 @@ fn dc_max(v: &[f64]) -> f64 {
 }
 
 #[test]
-fn reference_backend_matches_cpu_f64() {
+fn port_backend_matches_cpu_f64() {
     // CPU only: the host logic and the shaders' f32 ports against the f64 CPU backend,
     // on the small shapes (the ports are single-threaded).
     let mut seen = Seen::default();
     for (k, &(nx, ny)) in SHAPES[..3].iter().enumerate() {
-        let mut b = ReferenceBackend::reference();
+        let mut b = PortBackend::new();
         stage_parity(&mut b, nx, ny, 10 + k as u64, &mut seen);
     }
-    eprintln!("PARITY reference vs cpu f64: {seen:?}");
+    eprintln!("PARITY ports vs cpu f64: {seen:?}");
 }
 
 #[test]
@@ -498,12 +498,12 @@ fn gpu_stages_match_cpu_f64_from_17_to_2049() {
 // ---------------------------------------------------------------------------------
 // Per op: the GPU against the line-by-line f32 ports (same f32 inputs)
 
-/// Sets up a GPU and a reference backend holding the same terrain and density.
-fn twin(gpu: &common::Gpu, g: Grid, seed: u64) -> (gpu::GpuBackend, ReferenceBackend, Arc<Dem>) {
+/// Sets up a GPU and a port backend holding the same terrain and density.
+fn twin(gpu: &common::Gpu, g: Grid, seed: u64) -> (gpu::GpuBackend, PortBackend, Arc<Dem>) {
     let dem = terrain(seed, true);
     let d0 = random_density(&g, seed);
     let mut a = gpu.backend();
-    let mut b = ReferenceBackend::reference();
+    let mut b = PortBackend::new();
     for be in [&mut a as &mut dyn Backend, &mut b] {
         be.set_terrain(dem.clone()).unwrap();
         be.set_density(g, &d0).unwrap();
@@ -810,7 +810,7 @@ fn gpu_ops_match_their_f32_ports() {
 }
 
 // ---------------------------------------------------------------------------------
-// Host logic and limits (CPU only, on the reference backend; the GPU shares the code)
+// Host logic and limits (CPU only, on the port backend; the GPU shares the code)
 
 /// The likely cells carry almost no mass: the f32 sum `Σ p·exp(ℓ − m)` underflows
 /// (1e-30 < 1e-20) and the update is redone with the shift `max(ℓ + ln p)`; the f64 CPU
@@ -860,8 +860,8 @@ fn fallback_and_collapse(b: &mut dyn Backend) {
 }
 
 #[test]
-fn reference_underflow_fallback_and_collapse() {
-    fallback_and_collapse(&mut ReferenceBackend::reference());
+fn port_underflow_fallback_and_collapse() {
+    fallback_and_collapse(&mut PortBackend::new());
 }
 
 #[test]
@@ -873,7 +873,7 @@ fn gpu_underflow_fallback_and_collapse() {
 #[test]
 fn limits_refused_before_allocation_with_typed_errors() {
     // An engine with a 4 KiB binding limit (1024 f32 values).
-    let small = ReferenceEngine::new(gpu::EngineLimits {
+    let small = PortEngine::new(gpu::EngineLimits {
         max_storage_binding_bytes: 4096,
         max_groups: 256,
     });
@@ -896,7 +896,7 @@ fn limits_refused_before_allocation_with_typed_errors() {
     );
 
     // Diffusion kernels beyond the shaders' tiles.
-    let mut b = ReferenceBackend::reference();
+    let mut b = PortBackend::new();
     let g = Grid::new(41, 41, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
     b.set_density(g, &vec![1.0; g.len()]).unwrap();
     let big = [[400.0, 0.0], [0.0, 400.0]]; // σ = 20 cells: radius 120 > 64
@@ -922,7 +922,7 @@ fn limits_refused_before_allocation_with_typed_errors() {
     // Fft and Direct run the 2-D kernel and agree with each other exactly.
     let d0 = random_density(&g, 5);
     let run = |m| {
-        let mut b = ReferenceBackend::reference();
+        let mut b = PortBackend::new();
         b.set_density(g, &d0).unwrap();
         b.predict([0.0, 0.0], corr, m).unwrap();
         b.read_density().unwrap()

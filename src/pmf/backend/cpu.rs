@@ -6,7 +6,7 @@
 //! order**, so results are bit-identical whatever the number of threads.
 
 use super::{Backend, DiffusionMethod, Measurement, Moments, UpdateOutcome};
-use super::{BORDER_CELLS, MAX_DIRECT_CELLS, MAX_SEPARABLE_RADIUS};
+use super::{AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS, MAX_DIRECT_CELLS};
 use crate::error::{Error, Result};
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel::{self, Kernel2d};
@@ -16,6 +16,25 @@ use rayon::prelude::*;
 use rustfft::num_complex::Complex;
 use rustfft::FftPlannerScalar as FftPlanner;
 use std::sync::Arc;
+
+/// The carried mass is renormalised to 1 when it leaves this range: many decades from
+/// f64's under- and overflow (1e∓308), so the extra pass is rarely taken.
+const MASS_RANGE: std::ops::RangeInclusive<f64> = 1e-30..=1e30;
+
+/// The update pass is redone shifted by the maximum log-likelihood when that maximum
+/// is below this (an innovation of about 9σ): then the unshifted weights p·e^ℓ are at
+/// most 4e-18·p and start to lose bits for cells of small mass; above it the first,
+/// unshifted pass is kept (one pass instead of two).
+const UNSHIFTED_MIN_LOG_LIKELIHOOD: f64 = -40.0;
+
+/// Below this sum of weights relative to the carried mass the likely cells carry almost
+/// no mass and the weights are near f64's subnormals (2e-308): the update is redone
+/// with the exact shift max(ℓ + ln p), which cannot underflow.
+const MIN_RELATIVE_UPDATE_SUM: f64 = 1e-250;
+
+/// FFT round-off leaves about ±1e-16 × the peak in every cell; values below this
+/// fraction of the peak (four decades above the round-off) are set to zero.
+const FFT_ZERO_FLOOR: f64 = 1e-12;
 
 /// The f64 CPU backend (see the module docs).
 pub struct CpuBackend {
@@ -117,10 +136,10 @@ impl CpuBackend {
         sums.iter().sum()
     }
 
-    /// Rescales the density to total 1 when its carried mass has drifted beyond
-    /// [1e-100, 1e100] (far from under- or overflow, rarely taken).
+    /// Rescales the density to total 1 when its carried mass has drifted out of
+    /// [`MASS_RANGE`].
     fn keep_in_range(&mut self) {
-        if !(1e-30..=1e30).contains(&self.mass) {
+        if !MASS_RANGE.contains(&self.mass) {
             let m = self.mass;
             let nx = self.nx();
             self.density
@@ -157,7 +176,7 @@ impl CpuBackend {
         let peak = a.iter().map(|z| z.re).fold(0.0f64, f64::max) * norm;
         // FFT round-off leaves ±1e-16 × peak everywhere: zero it rather than let it act
         // as probability mass in every cell.
-        let floor = 1e-12 * peak;
+        let floor = FFT_ZERO_FLOOR * peak;
         let out = self.density.as_mut_slice();
         for j in 0..ny {
             for i in 0..nx {
@@ -511,7 +530,7 @@ impl Backend for CpuBackend {
         };
         // ℓ ≤ 0, so exp(ℓ) cannot overflow: try without a shift and redo the pass
         // shifted by the maximum only when the likelihoods are small enough to lose
-        // precision (max ℓ < −40, i.e. an innovation of ~9σ or more).
+        // precision (see `UNSHIFTED_MIN_LOG_LIKELIHOOD`).
         let (mx, mut sum) = pass(&self.density, &mut self.scratch, 0.0);
         let not_applied = UpdateOutcome {
             applied: false,
@@ -522,11 +541,11 @@ impl Backend for CpuBackend {
             return Ok(not_applied);
         }
         let mut shift = 0.0;
-        if mx < -40.0 {
+        if mx < UNSHIFTED_MIN_LOG_LIKELIHOOD {
             shift = mx;
             sum = pass(&self.density, &mut self.scratch, shift).1;
         }
-        if sum / self.mass < 1e-250 {
+        if sum / self.mass < MIN_RELATIVE_UPDATE_SUM {
             // The most likely cells carry almost no mass: shift exactly by
             // m = max(ln p_k + ℓ_k) so that the sum cannot underflow.
             let p = self.density.as_slice();
@@ -619,8 +638,8 @@ impl Backend for CpuBackend {
         // Taps beyond the grid's extent never land on it (zero padding).
         let (mrx, mry) = (self.grid.nx - 1, self.grid.ny - 1);
         let separable = diagonal
-            && kernel::radius(sx).min(mrx) <= MAX_SEPARABLE_RADIUS
-            && kernel::radius(sy).min(mry) <= MAX_SEPARABLE_RADIUS;
+            && kernel::radius(sx).min(mrx) <= AUTO_SEPARABLE_MAX_RADIUS
+            && kernel::radius(sy).min(mry) <= AUTO_SEPARABLE_MAX_RADIUS;
         if method == DiffusionMethod::Separable || (method == DiffusionMethod::Auto && separable) {
             self.separable(
                 &kernel::gaussian_1d_within(sx, mrx),

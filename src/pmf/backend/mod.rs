@@ -59,7 +59,7 @@ pub struct UpdateOutcome {
 #[serde(rename_all = "lowercase")]
 pub enum DiffusionMethod {
     /// Separable passes for diagonal (in grid axes) covariances with kernels of at
-    /// most [`MAX_SEPARABLE_RADIUS`] taps per side; the FFT otherwise.
+    /// most [`AUTO_SEPARABLE_MAX_RADIUS`] taps per side; the FFT otherwise.
     #[default]
     Auto,
     /// Two 1-D passes (grid x then y). Errors for a correlated covariance.
@@ -71,8 +71,10 @@ pub enum DiffusionMethod {
     Direct,
 }
 
-/// The largest half-width (taps per side) for which `Auto` uses separable passes.
-pub const MAX_SEPARABLE_RADIUS: usize = 20;
+/// The largest half-width (taps per side) for which `Auto` uses separable passes on
+/// the CPU: the passes cost 2·(2r + 1) multiply-adds per cell against the FFT's
+/// O(log N), so they win for short kernels only (DESIGN §3.2: up to about 20 taps).
+pub const AUTO_SEPARABLE_MAX_RADIUS: usize = 20;
 /// The largest grid the direct O(N²) prediction accepts.
 pub const MAX_DIRECT_CELLS: usize = 20_000;
 

@@ -7,9 +7,9 @@
 //!   of their uniform structs.
 //! - [`engine`]: the [`engine::Op`] list the host logic emits and the
 //!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`]) and by
-//!   the line-by-line f32 CPU ports of the shaders ([`reference::ReferenceEngine`]).
+//!   the line-by-line f32 CPU ports of the shaders ([`port::PortEngine`]).
 //! - [`F32Backend`] (this module): the [`Backend`] contract in f32 over any engine.
-//!   [`GpuBackend`] is `F32Backend<WgpuEngine>`; [`ReferenceBackend`] the same host
+//!   [`GpuBackend`] is `F32Backend<WgpuEngine>`; [`PortBackend`] the same host
 //!   logic over the CPU ports (used by tests without an adapter).
 //! - [`device`]: adapter listing and selection, the process-wide shared device, and
 //!   the pipelines (built once per device, labelled `vtrn.<shader>`).
@@ -39,10 +39,10 @@
 //! # Diffusion methods on the GPU
 //!
 //! - `Auto`: separable passes (`conv_x`, `conv_y`) when the covariance is diagonal in
-//!   grid axes and both kernels have at most [`MAX_SEP_RADIUS`] taps per side; else the
-//!   direct 2-D kernel (`conv2d`).
+//!   grid axes and both kernels have at most [`GPU_SEPARABLE_TILE_RADIUS`] taps per
+//!   side; else the direct 2-D kernel (`conv2d`).
 //! - `Separable`: the separable passes; an error for a correlated covariance (as on the
-//!   CPU) or beyond [`MAX_SEP_RADIUS`].
+//!   CPU) or beyond [`GPU_SEPARABLE_TILE_RADIUS`].
 //! - `Fft` and `Direct`: both run the direct 2-D kernel convolution `conv2d` (the same
 //!   zero-padded linear convolution the CPU's FFT and O(N²) paths compute; the GPU
 //!   does not refuse `Direct` above `MAX_DIRECT_CELLS`).
@@ -63,7 +63,7 @@
 pub mod device;
 pub mod engine;
 pub mod params;
-pub mod reference;
+pub mod port;
 pub mod shaders;
 
 use super::cpu::dem_affine;
@@ -78,8 +78,8 @@ use std::sync::Arc;
 
 pub use device::{adapters, AdapterReport, GpuContext, WgpuEngine};
 pub use engine::EngineLimits;
-pub use params::{CONV2D_SHARED, MAX_SEP_RADIUS};
-pub use reference::ReferenceEngine;
+pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS};
+pub use port::PortEngine;
 
 /// Workgroups per dispatch (at most): a few hundred keeps lavapipe's per-workgroup cost
 /// (~7 µs) small while filling a real GPU's cores with 64 Ki invocations.
@@ -91,7 +91,7 @@ pub const MIN_UPDATE_SUM: f32 = 1e-20;
 /// The wgpu backend.
 pub type GpuBackend = F32Backend<WgpuEngine>;
 /// The same host logic over the shaders' CPU ports (no adapter needed).
-pub type ReferenceBackend = F32Backend<ReferenceEngine>;
+pub type PortBackend = F32Backend<PortEngine>;
 
 /// The [`Backend`] contract in f32 over an [`Engine`] (see the module docs).
 pub struct F32Backend<E: Engine> {
@@ -116,11 +116,16 @@ impl GpuBackend {
     }
 }
 
-impl ReferenceBackend {
-    /// The reference backend with the WebGPU default limits.
-    pub fn reference() -> Self {
-        F32Backend::with_engine(ReferenceEngine::default())
-            .expect("a 3×3 grid fits the default limits")
+impl PortBackend {
+    /// The shader-port backend with the WebGPU default limits.
+    pub fn new() -> Self {
+        F32Backend::with_engine(PortEngine::default()).expect("a 3×3 grid fits the default limits")
+    }
+}
+
+impl Default for PortBackend {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
@@ -506,7 +511,9 @@ impl<E: Engine> Backend for F32Backend<E> {
         let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
         let (rx, ry) = (kernel::radius(sx), kernel::radius(sy));
         let separable = match method {
-            DiffusionMethod::Auto => diagonal && rx <= MAX_SEP_RADIUS && ry <= MAX_SEP_RADIUS,
+            DiffusionMethod::Auto => {
+                diagonal && rx <= GPU_SEPARABLE_TILE_RADIUS && ry <= GPU_SEPARABLE_TILE_RADIUS
+            }
             DiffusionMethod::Separable => {
                 if !diagonal {
                     return Err(Error::invalid(
@@ -514,14 +521,14 @@ impl<E: Engine> Backend for F32Backend<E> {
                         "the process noise is correlated in grid axes; use `fft` or `auto`",
                     ));
                 }
-                if rx.max(ry) > MAX_SEP_RADIUS {
+                if rx.max(ry) > GPU_SEPARABLE_TILE_RADIUS {
                     return Err(Error::TooLarge {
                         what: format!(
                             "a separable GPU diffusion kernel (σ = {sx:.2} × {sy:.2} cells, radius {rx} × {ry})"
                         ),
                         needed: (2 * rx.max(ry) + 1) as u64,
-                        limit: (2 * MAX_SEP_RADIUS + 1) as u64,
-                        hint: format!("the separable shaders take at most {MAX_SEP_RADIUS} taps per side; increase grid.spacing or use --backend cpu"),
+                        limit: (2 * GPU_SEPARABLE_TILE_RADIUS + 1) as u64,
+                        hint: format!("the separable shaders take at most {GPU_SEPARABLE_TILE_RADIUS} taps per side; increase grid.spacing or use --backend cpu"),
                     });
                 }
                 true

@@ -19,9 +19,11 @@ pub const VOID_POST: f32 = -1.0e30;
 pub const VOID_TEST: f32 = -1.0e29;
 /// "No index". Keep in sync with `NONE`.
 pub const NONE: u32 = u32::MAX;
-/// Largest half-width of the separable passes (taps per side). Keep in sync with
-/// `MAX_SEP_RADIUS`.
-pub const MAX_SEP_RADIUS: usize = 64;
+/// Largest half-width (taps per side) the separable shaders' workgroup tiles hold:
+/// 64 keeps `conv_y`'s tile, `CONV_Y_COLS × (CONV_Y_ROWS + 2R)` f32 = 12 KiB, within
+/// the 16 KiB of workgroup memory vtrn requires of an adapter. Keep in sync with
+/// `GPU_SEPARABLE_TILE_RADIUS` in `shaders/common.wgsl`.
+pub const GPU_SEPARABLE_TILE_RADIUS: usize = 64;
 /// Columns × rows of one `conv_y` output tile. Keep in sync with `CONV_Y_COLS/ROWS`.
 pub const CONV_Y_COLS: u32 = 16;
 /// See [`CONV_Y_COLS`].

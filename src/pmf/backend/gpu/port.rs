@@ -1,5 +1,5 @@
 //! Line-by-line f32 CPU ports of the WGSL shaders, one function per shader file with
-//! the shader's name, and [`ReferenceEngine`], an [`Engine`] that runs them.
+//! the shader's name, and [`PortEngine`], an [`Engine`] that runs them.
 //!
 //! Each port simulates the shader's dispatch exactly: the same grid-stride loop per
 //! invocation, the same per-invocation accumulation order and the same workgroup tree,
@@ -280,7 +280,7 @@ pub fn conv_x(p: &ConvParams, src: &[f32], dst: &mut [f32], taps: &[f32], groups
     let r = p.rx;
     let tiles_per_row = p.nx.div_ceil(WG);
     let ntiles = tiles_per_row * p.ny;
-    let mut tile = vec![0.0f32; W + 2 * MAX_SEP_RADIUS];
+    let mut tile = vec![0.0f32; W + 2 * GPU_SEPARABLE_TILE_RADIUS];
     for wid in 0..groups {
         let mut t = wid;
         while t < ntiles {
@@ -321,8 +321,11 @@ pub fn conv_y(p: &ConvParams, src: &[f32], dst: &mut [f32], taps: &[f32], groups
     let tiles_y = p.ny.div_ceil(CONV_Y_ROWS);
     let ntiles = tiles_x * tiles_y;
     let rows_in = CONV_Y_ROWS + 2 * r;
-    let mut tile =
-        vec![0.0f32; (CONV_Y_COLS as usize) * (CONV_Y_ROWS as usize + 2 * MAX_SEP_RADIUS)];
+    let mut tile = vec![
+        0.0f32;
+        (CONV_Y_COLS as usize)
+            * (CONV_Y_ROWS as usize + 2 * GPU_SEPARABLE_TILE_RADIUS)
+    ];
     for wid in 0..groups {
         let mut t = wid;
         while t < ntiles {
@@ -462,8 +465,8 @@ fn partial_words(max_groups: u32) -> usize {
 }
 
 /// An [`Engine`] that runs the CPU ports on host vectors: the f32 backend without a
-/// GPU. Deterministic; single-threaded (a correctness reference, not a fast path).
-pub struct ReferenceEngine {
+/// GPU. Deterministic; single-threaded (a correctness check, not a fast path).
+pub struct PortEngine {
     limits: EngineLimits,
     slots: [Vec<f32>; 2],
     dem: Vec<f32>,
@@ -473,10 +476,10 @@ pub struct ReferenceEngine {
     moments: [MomentPartial; 1],
 }
 
-impl ReferenceEngine {
-    /// A reference engine enforcing `limits` (e.g. an adapter's, to test refusals).
+impl PortEngine {
+    /// A port engine enforcing `limits` (e.g. an adapter's, to test refusals).
     pub fn new(limits: EngineLimits) -> Self {
-        ReferenceEngine {
+        PortEngine {
             limits,
             slots: [Vec::new(), Vec::new()],
             dem: vec![0.0; 4],
@@ -488,7 +491,7 @@ impl ReferenceEngine {
     }
 }
 
-impl Default for ReferenceEngine {
+impl Default for PortEngine {
     /// The WebGPU default limits: 128 MiB bindings, 65 535 workgroups.
     fn default() -> Self {
         Self::new(EngineLimits {
@@ -498,9 +501,9 @@ impl Default for ReferenceEngine {
     }
 }
 
-impl Engine for ReferenceEngine {
+impl Engine for PortEngine {
     fn name(&self) -> String {
-        "reference (f32 CPU ports of the WGSL shaders)".into()
+        "shader ports (f32 CPU ports of the WGSL shaders)".into()
     }
 
     fn limits(&self) -> EngineLimits {
