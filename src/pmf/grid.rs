@@ -15,6 +15,7 @@
 //! `x + u_t`) only moves `centre`: exact and free.
 
 use crate::error::{Error, Result};
+use crate::terrain::Dem;
 use serde::Serialize;
 
 /// The geometry of a point-mass grid (see the module docs).
@@ -219,6 +220,22 @@ pub fn rotate_cov(c: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
         }
     }
     out
+}
+
+/// Per-cell affine map of `grid` into `dem` grid coordinates, `[c0, ci, cj, r0, ri, rj]`:
+/// cell (i, j) lies at DEM column `c0 + i·ci + j·cj` and row `r0 + i·ri + j·rj`.
+pub fn dem_affine(grid: &Grid, dem: &Dem) -> [f64; 6] {
+    let mg = dem.map_grid();
+    let (ex, ey) = grid.axes();
+    let p00 = grid.cell_to_map(0, 0);
+    [
+        (p00[0] - mg.x0) / mg.dx,
+        ex[0] * grid.dx / mg.dx,
+        ey[0] * grid.dy / mg.dx,
+        (mg.y0 - p00[1]) / mg.dy,
+        -ex[1] * grid.dx / mg.dy,
+        -ey[1] * grid.dy / mg.dy,
+    ]
 }
 
 #[cfg(test)]

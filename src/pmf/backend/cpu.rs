@@ -8,7 +8,7 @@
 use super::{Backend, DiffusionMethod, Measurement, Moments, UpdateOutcome};
 use super::{AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS, MAX_DIRECT_CELLS};
 use crate::error::{Error, Result};
-use crate::pmf::grid::Grid;
+use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel::{self, Kernel2d};
 use crate::terrain::Dem;
 use nalgebra::DMatrix;
@@ -208,22 +208,6 @@ impl CpuBackend {
             });
         std::mem::swap(&mut self.density, &mut self.scratch);
     }
-}
-
-/// Per-cell affine map of `grid` into `dem` grid coordinates, `[c0, ci, cj, r0, ri, rj]`:
-/// cell (i, j) lies at DEM column `c0 + i·ci + j·cj` and row `r0 + i·ri + j·rj`.
-pub fn dem_affine(grid: &Grid, dem: &Dem) -> [f64; 6] {
-    let mg = dem.map_grid();
-    let (ex, ey) = grid.axes();
-    let p00 = grid.cell_to_map(0, 0);
-    [
-        (p00[0] - mg.x0) / mg.dx,
-        ex[0] * grid.dx / mg.dx,
-        ey[0] * grid.dy / mg.dx,
-        (mg.y0 - p00[1]) / mg.dy,
-        -ex[1] * grid.dx / mg.dy,
-        -ey[1] * grid.dy / mg.dy,
-    ]
 }
 
 /// Vectorised inner loops. Each has a portable body and, on x86-64 CPUs with AVX2, the

@@ -66,10 +66,9 @@ pub mod params;
 pub mod port;
 pub mod shaders;
 
-use super::cpu::dem_affine;
 use super::{Backend, DiffusionMethod, Measurement, Moments, UpdateOutcome, BORDER_CELLS};
 use crate::error::{Error, Result};
-use crate::pmf::grid::Grid;
+use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel;
 use crate::terrain::Dem;
 use engine::{Engine, Op, Slot};
