@@ -112,7 +112,7 @@ pub enum Error {
     },
     /// The GPU backend is unavailable or failed.
     #[error("GPU: {0}")]
-    Gpu(String),
+    Gpu(#[from] crate::pmf::backend::gpu::GpuError),
     /// A numerical failure the caller must know about (never a silent NaN).
     #[error("numerical failure in {stage}: {why}")]
     Numerical { stage: String, why: String },

@@ -975,7 +975,10 @@ fn select_honours_backend_and_adapter() {
         let a = select(BackendKind::Auto, None).unwrap();
         assert!(a.name().starts_with("cpu"), "{}", a.name());
         let e = select(BackendKind::Gpu, None).err().expect("no adapter");
-        assert!(matches!(e, vtrn::Error::Gpu(_)), "{e}");
+        assert!(
+            matches!(e, vtrn::Error::Gpu(gpu::GpuError::NoAdapter { .. })),
+            "{e}"
+        );
         assert!(e.to_string().contains("no GPU adapter"), "{e}");
         return;
     };
@@ -1011,7 +1014,15 @@ fn select_honours_backend_and_adapter() {
         let e = select(kind, Some("no-such-adapter-zz9"))
             .err()
             .expect("must fail");
-        assert!(matches!(e, vtrn::Error::Gpu(_)), "{e}");
+        match &e {
+            vtrn::Error::Gpu(gpu::GpuError::AdapterNotFound { wanted, available }) => {
+                assert_eq!(wanted, "no-such-adapter-zz9");
+                let names: Vec<&str> = available.iter().map(|a| a.name.as_str()).collect();
+                let listed: Vec<&str> = list.iter().map(|a| a.name.as_str()).collect();
+                assert_eq!(names, listed);
+            }
+            other => panic!("{other}"),
+        }
         let m = e.to_string();
         assert!(
             m.contains("no-such-adapter-zz9") && m.contains(first.as_str()),

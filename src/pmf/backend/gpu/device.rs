@@ -5,14 +5,15 @@
 //! one device per adapter, shared by every backend in the process through a
 //! `OnceLock` (tests create backends freely; they never create devices in a loop).
 //! Pipelines are built once per device, labelled `vtrn.<shader>`, inside error scopes,
-//! so an invalid shader is a typed [`Error::Gpu`] rather than a panic. Every
+//! so an invalid shader is a typed [`GpuError`] rather than a panic. Every
 //! submission runs inside a validation error scope too.
 
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::error::{AdapterId, GpuError};
 use super::params::{MomentPartial, N_SCALARS, WG};
 use super::shaders::{BindingKind, Shader};
 use super::TARGET_GROUPS;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use serde::Serialize;
 use std::borrow::Cow;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -129,6 +130,8 @@ pub struct GpuContext {
     layouts: Vec<wgpu::BindGroupLayout>,
     pipelines: Vec<wgpu::ComputePipeline>,
     uncaptured: Arc<Mutex<Vec<String>>>,
+    /// Set by the device-lost callback.
+    lost: Arc<Mutex<Option<String>>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -145,17 +148,19 @@ impl GpuContext {
     /// (case-insensitive; `None`: `WGPU_ADAPTER_NAME` if set, else the best adapter,
     /// lavapipe included). Created on first use and then reused by the whole process.
     ///
-    /// Errors ([`Error::Gpu`]): no adapter at all; no adapter matching the name (the
-    /// message lists the adapters); an adapter below the limits the shaders need
-    /// (256 invocations and 16 KiB of workgroup memory); device or pipeline creation
-    /// failed.
+    /// Errors ([`GpuError`]): [`NoAdapter`](GpuError::NoAdapter);
+    /// [`AdapterNotFound`](GpuError::AdapterNotFound) (it lists the adapters);
+    /// [`LimitExceeded`](GpuError::LimitExceeded) for an adapter below the limits the
+    /// shaders need (256 invocations and 16 KiB of workgroup memory);
+    /// [`DeviceCreation`](GpuError::DeviceCreation) or
+    /// [`ShaderValidation`](GpuError::ShaderValidation).
     pub fn shared(adapter: Option<&str>) -> Result<Arc<GpuContext>> {
         let reg = registry();
         if reg.adapters.is_empty() {
-            return Err(Error::Gpu(format!(
-                "no GPU adapter found (WGPU_BACKEND={}); install a Vulkan driver (e.g. Mesa's lavapipe: mesa-vulkan-drivers) or use --backend cpu",
-                std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "unset".into())
-            )));
+            return Err(GpuError::NoAdapter {
+                wgpu_backend: std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "unset".into()),
+            }
+            .into());
         }
         let env_name = std::env::var("WGPU_ADAPTER_NAME").ok();
         let wanted = adapter.or(env_name.as_deref()).filter(|s| !s.is_empty());
@@ -166,26 +171,25 @@ impl GpuContext {
                 reg.adapters
                     .iter()
                     .position(|a| a.get_info().name.to_lowercase().contains(&wl))
-                    .ok_or_else(|| {
-                        let list: Vec<String> = reg
+                    .ok_or_else(|| GpuError::AdapterNotFound {
+                        wanted: w.to_string(),
+                        available: reg
                             .adapters
                             .iter()
                             .map(|a| {
                                 let i = a.get_info();
-                                format!("`{}` ({})", i.name, i.backend.to_str())
+                                AdapterId {
+                                    name: i.name,
+                                    backend: i.backend.to_str().to_string(),
+                                }
                             })
-                            .collect();
-                        Error::Gpu(format!(
-                            "no GPU adapter matches `{w}`; available: {}",
-                            list.join(", ")
-                        ))
+                            .collect(),
                     })?
             }
         };
-        let mut devices = reg
-            .devices
-            .lock()
-            .map_err(|_| Error::Gpu("the device registry was poisoned by a panic".into()))?;
+        let mut devices = reg.devices.lock().map_err(|_| GpuError::Poisoned {
+            lock: "device registry",
+        })?;
         if let Some(c) = &devices[idx] {
             return Ok(c.clone());
         }
@@ -198,27 +202,41 @@ impl GpuContext {
         let info = adapter.get_info();
         let al = adapter.limits();
         let name = &info.name;
-        if al.max_compute_invocations_per_workgroup < NEED_INVOCATIONS
-            || al.max_compute_workgroup_size_x < NEED_INVOCATIONS
-        {
-            return Err(Error::Gpu(format!(
-                "adapter `{name}` allows {} invocations per workgroup (x size {}); vtrn's shaders need {NEED_INVOCATIONS}",
-                al.max_compute_invocations_per_workgroup, al.max_compute_workgroup_size_x
-            )));
-        }
-        if al.max_compute_workgroup_storage_size < NEED_WORKGROUP_STORAGE {
-            return Err(Error::Gpu(format!(
-                "adapter `{name}` has {} bytes of workgroup memory (max_compute_workgroup_storage_size); vtrn's shaders need {NEED_WORKGROUP_STORAGE}",
-                al.max_compute_workgroup_storage_size
-            )));
-        }
+        let need = |what: &str, needed: u32, limit: u32| {
+            if limit < needed {
+                return Err(GpuError::LimitExceeded {
+                    what: format!("adapter `{name}`: {what}"),
+                    needed: needed as u64,
+                    limit: limit as u64,
+                });
+            }
+            Ok(())
+        };
+        need(
+            "invocations per workgroup (max_compute_invocations_per_workgroup)",
+            NEED_INVOCATIONS,
+            al.max_compute_invocations_per_workgroup,
+        )?;
+        need(
+            "workgroup size x (max_compute_workgroup_size_x)",
+            NEED_INVOCATIONS,
+            al.max_compute_workgroup_size_x,
+        )?;
+        need(
+            "bytes of workgroup memory (max_compute_workgroup_storage_size)",
+            NEED_WORKGROUP_STORAGE,
+            al.max_compute_workgroup_storage_size,
+        )?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vtrn"),
             required_features: wgpu::Features::empty(),
             required_limits: al.clone(),
             ..Default::default()
         }))
-        .map_err(|e| Error::Gpu(format!("adapter `{name}`: cannot create a device: {e}")))?;
+        .map_err(|e| GpuError::DeviceCreation {
+            adapter: name.clone(),
+            message: e.to_string(),
+        })?;
         let uncaptured = Arc::new(Mutex::new(Vec::new()));
         {
             let sink = uncaptured.clone();
@@ -228,11 +246,20 @@ impl GpuContext {
                 }
             }));
         }
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let lost = Arc::new(Mutex::new(None));
+        {
+            let sink = lost.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                if let Ok(mut v) = sink.lock() {
+                    *v = Some(format!("{reason:?}: {message}"));
+                }
+            });
+        }
         let mut layouts = Vec::new();
         let mut pipelines = Vec::new();
         for sh in Shader::ALL {
             let label = sh.label();
+            let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
             let entries: Vec<wgpu::BindGroupLayoutEntry> = sh
                 .bindings()
                 .iter()
@@ -277,13 +304,16 @@ impl GpuContext {
                 compilation_options: Default::default(),
                 cache: None,
             });
+            if let Some(e) = pollster::block_on(scope.pop()) {
+                return Err(GpuError::ShaderValidation {
+                    adapter: name.clone(),
+                    pipeline: label,
+                    message: e.to_string(),
+                }
+                .into());
+            }
             layouts.push(bgl);
             pipelines.push(pipeline);
-        }
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!(
-                "adapter `{name}`: building the vtrn pipelines failed: {e}"
-            )));
         }
         Ok(GpuContext {
             info,
@@ -293,6 +323,7 @@ impl GpuContext {
             layouts,
             pipelines,
             uncaptured,
+            lost,
         })
     }
 
@@ -329,14 +360,20 @@ impl GpuContext {
         }
     }
 
-    /// Fails with the first error no scope captured, if any.
+    /// Fails if the device was lost, or with the first error no scope captured.
     fn check_uncaptured(&self) -> Result<()> {
-        let mut v = self
-            .uncaptured
+        let poisoned = |lock| GpuError::Poisoned { lock };
+        if let Some(message) = self
+            .lost
             .lock()
-            .map_err(|_| Error::Gpu("error sink poisoned".into()))?;
-        if let Some(e) = v.drain(..).next() {
-            return Err(Error::Gpu(format!("uncaptured wgpu error: {e}")));
+            .map_err(|_| poisoned("device-lost flag"))?
+            .clone()
+        {
+            return Err(GpuError::DeviceLost { message }.into());
+        }
+        let mut v = self.uncaptured.lock().map_err(|_| poisoned("error sink"))?;
+        if let Some(message) = v.drain(..).next() {
+            return Err(GpuError::Uncaptured { message }.into());
         }
         Ok(())
     }
@@ -349,10 +386,18 @@ impl GpuContext {
         let ve = pollster::block_on(val.pop());
         let oe = pollster::block_on(oom.pop());
         if let Some(e) = ve {
-            return Err(Error::Gpu(format!("{what}: {e}")));
+            return Err(GpuError::Validation {
+                what: what.into(),
+                message: e.to_string(),
+            }
+            .into());
         }
         if let Some(e) = oe {
-            return Err(Error::Gpu(format!("{what}: out of GPU memory: {e}")));
+            return Err(GpuError::OutOfMemory {
+                what: what.into(),
+                message: e.to_string(),
+            }
+            .into());
         }
         self.check_uncaptured()?;
         r
@@ -377,6 +422,7 @@ impl GpuContext {
         idx: wgpu::SubmissionIndex,
     ) -> Result<Vec<u8>> {
         let slice = staging.slice(0..bytes);
+        let failed = |why: String| GpuError::ReadbackFailed { why };
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -386,14 +432,14 @@ impl GpuContext {
                 submission_index: Some(idx),
                 timeout: None,
             })
-            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+            .map_err(|e| failed(format!("waiting for the GPU: {e}")))?;
         rx.recv()
-            .map_err(|_| Error::Gpu("the buffer map callback never ran".into()))?
-            .map_err(|e| Error::Gpu(format!("mapping a read-back buffer: {e}")))?;
+            .map_err(|_| failed("the buffer map callback never ran".into()))?
+            .map_err(|e| failed(format!("mapping a read-back buffer: {e}")))?;
         let out = {
             let view = slice
                 .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?;
+                .map_err(|e| failed(format!("reading a mapped buffer: {e}")))?;
             view.to_vec()
         };
         staging.unmap();
@@ -501,13 +547,8 @@ impl Engine for WgpuEngine {
         if self.slots[slot.index()].1 >= cells {
             return Ok(());
         }
-        let l = self.limits();
-        if cells as u64 > l.max_values() {
-            return Err(Error::Gpu(format!(
-                "{cells} f32 values exceed the adapter's storage-binding limit of {} bytes",
-                l.max_storage_binding_bytes
-            )));
-        }
+        self.limits()
+            .check_binding(&format!("{cells} f32 density values"), cells)?;
         let ctx = self.ctx.clone();
         let label = format!("vtrn.density_{}", ["a", "b"][slot.index()]);
         let buf = ctx.scoped("allocating the density", || {
@@ -520,10 +561,11 @@ impl Engine for WgpuEngine {
     fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
         let (buf, cap) = &self.slots[slot.index()];
         if data.len() > *cap {
-            return Err(Error::Gpu(format!(
+            return Err(GpuError::Misuse(format!(
                 "slot {slot:?} holds {cap} values, {} written",
                 data.len()
-            )));
+            ))
+            .into());
         }
         self.ctx
             .queue
@@ -532,14 +574,8 @@ impl Engine for WgpuEngine {
     }
 
     fn write_dem(&mut self, posts: &[f32]) -> Result<()> {
-        let l = self.limits();
-        if posts.len() as u64 > l.max_values() {
-            return Err(Error::Gpu(format!(
-                "{} DEM posts exceed the adapter's storage-binding limit of {} bytes",
-                posts.len(),
-                l.max_storage_binding_bytes
-            )));
-        }
+        self.limits()
+            .check_binding(&format!("{} DEM posts", posts.len()), posts.len())?;
         let ctx = self.ctx.clone();
         self.dem = ctx.scoped("uploading the DEM", || {
             let b = ctx.storage("vtrn.dem", posts.len() as u64 * 4);
@@ -568,10 +604,11 @@ impl Engine for WgpuEngine {
         let src = self.buffer(res);
         let bytes = (n as u64 * 4).max(4);
         if bytes > src.size() {
-            return Err(Error::Gpu(format!(
+            return Err(GpuError::Misuse(format!(
                 "{res:?} holds {} bytes, {bytes} requested",
                 src.size()
-            )));
+            ))
+            .into());
         }
         let ctx = self.ctx.clone();
         let out = ctx.scoped("reading a buffer back", || {
@@ -594,16 +631,9 @@ impl Engine for WgpuEngine {
     }
 
     fn run(&mut self, ops: &[Op]) -> Result<Readback> {
-        let max_groups = self.limits().max_groups;
-        if let Some(op) = ops
-            .iter()
-            .find(|o| o.groups() == 0 || o.groups() > max_groups)
-        {
-            return Err(Error::Gpu(format!(
-                "{} workgroups for {} (the adapter allows 1..={max_groups})",
-                op.groups(),
-                op.shader().label()
-            )));
+        let limits = self.limits();
+        for op in ops {
+            limits.check_groups(op)?;
         }
         let stride = self.uniform_stride;
         if ops.len() > self.uniforms.1 {
@@ -620,11 +650,12 @@ impl Engine for WgpuEngine {
             for (i, op) in ops.iter().enumerate() {
                 let p = op.params_bytes();
                 if p.len() as u64 > stride {
-                    return Err(Error::Gpu(format!(
-                        "{}: {}-byte uniform exceeds the {stride}-byte slot",
-                        op.shader().label(),
-                        p.len()
-                    )));
+                    return Err(GpuError::LimitExceeded {
+                        what: format!("{}: uniform bytes in one slot", op.shader().label()),
+                        needed: p.len() as u64,
+                        limit: stride,
+                    }
+                    .into());
                 }
                 let at = i * stride as usize;
                 arena[at..at + p.len()].copy_from_slice(p);

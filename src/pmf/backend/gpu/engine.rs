@@ -3,6 +3,7 @@
 //! ([`super::port::PortEngine`]). The host builds the same [`Op`] lists for
 //! both, so the two can be compared op by op and stage by stage.
 
+use super::error::GpuError;
 use super::params::*;
 use super::shaders::Shader;
 use crate::error::Result;
@@ -208,6 +209,39 @@ impl EngineLimits {
     /// Most f32 values one binding can hold.
     pub fn max_values(&self) -> u64 {
         self.max_storage_binding_bytes / 4
+    }
+
+    /// Refuses `values` f32 values of `what` (e.g. `100 DEM posts`) beyond one storage
+    /// binding.
+    pub fn check_binding(&self, what: &str, values: usize) -> Result<()> {
+        if values as u64 > self.max_values() {
+            return Err(GpuError::LimitExceeded {
+                what: format!(
+                    "{what} in one storage binding (bytes, the adapter's max_storage_buffer_binding_size)"
+                ),
+                needed: values as u64 * 4,
+                limit: self.max_storage_binding_bytes,
+            }
+            .into());
+        }
+        Ok(())
+    }
+
+    /// Refuses a dispatch of no workgroups or of more than [`EngineLimits::max_groups`].
+    pub fn check_groups(&self, op: &Op) -> Result<()> {
+        let label = op.shader().label();
+        if op.groups() == 0 {
+            return Err(GpuError::Misuse(format!("0 workgroups for {label}")).into());
+        }
+        if op.groups() > self.max_groups {
+            return Err(GpuError::LimitExceeded {
+                what: format!("workgroups for {label} (max_compute_workgroups_per_dimension)"),
+                needed: op.groups() as u64,
+                limit: self.max_groups as u64,
+            }
+            .into());
+        }
+        Ok(())
     }
 }
 

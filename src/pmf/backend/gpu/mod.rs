@@ -62,6 +62,7 @@
 
 pub mod device;
 pub mod engine;
+mod error;
 pub mod params;
 pub mod port;
 pub mod shaders;
@@ -77,6 +78,7 @@ use std::sync::Arc;
 
 pub use device::{adapters, AdapterReport, GpuContext, WgpuEngine};
 pub use engine::EngineLimits;
+pub use error::{AdapterId, GpuError};
 pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS};
 pub use port::PortEngine;
 

@@ -9,8 +9,9 @@
 //! workgroup memory are simulated phase by phase between the barriers.
 
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::error::GpuError;
 use super::params::*;
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 const W: usize = WG as usize;
 
@@ -511,12 +512,8 @@ impl Engine for PortEngine {
     }
 
     fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
-        if cells as u64 > self.limits.max_values() {
-            return Err(Error::Gpu(format!(
-                "{cells} values exceed the storage-binding limit of {} bytes",
-                self.limits.max_storage_binding_bytes
-            )));
-        }
+        self.limits
+            .check_binding(&format!("{cells} f32 density values"), cells)?;
         let v = &mut self.slots[slot.index()];
         if v.len() < cells {
             v.resize(cells, 0.0);
@@ -527,11 +524,12 @@ impl Engine for PortEngine {
     fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
         let v = &mut self.slots[slot.index()];
         if v.len() < data.len() {
-            return Err(Error::Gpu(format!(
+            return Err(GpuError::Misuse(format!(
                 "slot {slot:?} holds {} values, {} written",
                 v.len(),
                 data.len()
-            )));
+            ))
+            .into());
         }
         v[..data.len()].copy_from_slice(data);
         Ok(())
@@ -557,23 +555,18 @@ impl Engine for PortEngine {
             Res::Taps => bytemuck::cast_slice(&self.taps).to_vec(),
         };
         if words.len() < n {
-            return Err(Error::Gpu(format!(
+            return Err(GpuError::Misuse(format!(
                 "{res:?} holds {} words, {n} requested",
                 words.len()
-            )));
+            ))
+            .into());
         }
         Ok(words[..n].to_vec())
     }
 
     fn run(&mut self, ops: &[Op]) -> Result<Readback> {
         for op in ops {
-            if op.groups() > self.limits.max_groups || op.groups() == 0 {
-                return Err(Error::Gpu(format!(
-                    "{} workgroups for {}",
-                    op.groups(),
-                    op.shader().label()
-                )));
-            }
+            self.limits.check_groups(op)?;
             match *op {
                 Op::Loglik {
                     p,
@@ -680,9 +673,10 @@ impl Engine for PortEngine {
 /// cannot bind one buffer both ways in one dispatch).
 fn two(slots: &mut [Vec<f32>; 2], r: Slot, w: Slot) -> Result<(&[f32], &mut [f32])> {
     if r == w {
-        return Err(Error::Gpu(format!(
+        return Err(GpuError::Misuse(format!(
             "slot {r:?} bound as both input and output of one dispatch"
-        )));
+        ))
+        .into());
     }
     let [a, b] = slots;
     Ok(if r == Slot::A {
