@@ -18,6 +18,7 @@ use std::time::Duration;
 use vtrn::bench::{prepare, terrain, SIGMA_CELLS, SPACING_M};
 use vtrn::pmf::backend::cpu::CpuBackend;
 use vtrn::pmf::backend::gpu::{self, GpuBackend};
+use vtrn::pmf::backend::DeviceClass;
 use vtrn::pmf::{Backend, DiffusionMethod};
 
 const SIZES: [usize; 7] = [64, 128, 256, 512, 1024, 2048, 4096];
@@ -25,7 +26,7 @@ const SIZES: [usize; 7] = [64, 128, 256, 512, 1024, 2048, 4096];
 fn backends(n: usize) -> Vec<(String, Box<dyn Backend>)> {
     let mut v: Vec<(String, Box<dyn Backend>)> = vec![("cpu".into(), Box::new(CpuBackend::new()))];
     if let Ok(ctx) = gpu::GpuContext::shared(None) {
-        let software = ctx.report().device_type == "cpu";
+        let software = ctx.device_class() == DeviceClass::SoftwareGpu;
         if !(software && n > 1024) {
             if let Ok(b) = GpuBackend::new(ctx) {
                 v.push(("gpu".into(), Box::new(b)));

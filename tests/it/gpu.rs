@@ -18,7 +18,7 @@ use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
 use vtrn::pmf::backend::gpu::{self, F32Backend, PortBackend, PortEngine};
-use vtrn::pmf::backend::{select, BackendKind, Measurement};
+use vtrn::pmf::backend::{select, BackendKind, DeviceClass, Measurement};
 use vtrn::pmf::{filter, Backend, DiffusionMethod, Grid};
 use vtrn::terrain::Dem;
 
@@ -966,14 +966,48 @@ fn gpu_refuses_grids_beyond_the_storage_binding() {
 // Device selection and the CLI
 
 #[test]
+fn device_class_is_typed_serialised_and_displayed() {
+    let all = [
+        DeviceClass::Cpu,
+        DeviceClass::HardwareGpu,
+        DeviceClass::SoftwareGpu,
+    ];
+    let json: Vec<String> = all
+        .iter()
+        .map(|c| serde_json::to_string(c).unwrap())
+        .collect();
+    assert_eq!(json, ["\"cpu\"", "\"hardwaregpu\"", "\"softwaregpu\""]);
+    let text: Vec<String> = all.iter().map(|c| c.to_string()).collect();
+    assert_eq!(text, ["cpu", "hardware gpu", "software gpu"]);
+    // Every backend reports its class, through boxes and borrows too.
+    assert_eq!(CpuBackend::new().kind(), DeviceClass::Cpu);
+    let mut ports = PortBackend::new();
+    assert_eq!((&mut ports).kind(), DeviceClass::Cpu);
+    let boxed: Box<dyn Backend> = Box::new(CpuBackend::new());
+    assert_eq!(boxed.kind(), DeviceClass::Cpu);
+    let Some(gpu) = common::gpu() else { return };
+    // A GPU backend is a software GPU exactly when wgpu's device type is `cpu`.
+    let want = if gpu.0.report().device_type == "cpu" {
+        DeviceClass::SoftwareGpu
+    } else {
+        DeviceClass::HardwareGpu
+    };
+    assert_eq!(gpu.0.device_class(), want);
+    assert_eq!(gpu.backend().kind(), want);
+    assert_eq!(select(BackendKind::Gpu, None).unwrap().kind(), want);
+}
+
+#[test]
 fn select_honours_backend_and_adapter() {
     let cpu = select(BackendKind::Cpu, None).unwrap();
     assert!(cpu.name().starts_with("cpu"), "{}", cpu.name());
+    assert_eq!(cpu.kind(), DeviceClass::Cpu);
     let Some(_gpu) = common::gpu() else {
         // No adapter: auto falls back to the CPU (with one warning line on stderr) and
         // gpu is a typed error that says so.
         let a = select(BackendKind::Auto, None).unwrap();
         assert!(a.name().starts_with("cpu"), "{}", a.name());
+        assert_eq!(a.kind(), DeviceClass::Cpu);
         let e = select(BackendKind::Gpu, None).err().expect("no adapter");
         assert!(
             matches!(e, vtrn::Error::Gpu(gpu::GpuError::NoAdapter { .. })),
@@ -989,10 +1023,12 @@ fn select_honours_backend_and_adapter() {
     // naming the adapter makes auto take it. Names match case-insensitively by
     // substring.
     let auto = select(BackendKind::Auto, None).unwrap();
-    let best = gpu::GpuContext::shared(None).unwrap().report();
-    if best.device_type == "cpu" {
+    let best = gpu::GpuContext::shared(None).unwrap();
+    if best.device_class() == DeviceClass::SoftwareGpu {
         assert!(auto.name().starts_with("cpu"), "{}", auto.name());
+        assert_eq!(auto.kind(), DeviceClass::Cpu);
     } else {
+        assert_eq!(auto.kind(), DeviceClass::HardwareGpu);
         assert!(
             auto.name().starts_with("gpu") && auto.name().contains(first.as_str()),
             "{}",
@@ -1001,6 +1037,7 @@ fn select_honours_backend_and_adapter() {
     }
     let part: String = first.chars().take(5).collect::<String>().to_uppercase();
     let named = select(BackendKind::Auto, Some(&part)).unwrap();
+    assert_eq!(named.kind(), best.device_class());
     assert!(
         named.name().starts_with("gpu") && named.name().contains(first.as_str()),
         "{}",

@@ -5,7 +5,7 @@
 //! parallel and the per-row partial results are then combined **sequentially in row
 //! order**, so results are bit-identical whatever the number of threads.
 
-use super::{Backend, DiffusionMethod, Measurement, Moments, UpdateOutcome};
+use super::{Backend, DeviceClass, DiffusionMethod, Measurement, Moments, UpdateOutcome};
 use super::{AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS, MAX_DIRECT_CELLS};
 use crate::error::{Error, Result};
 use crate::pmf::grid::{dem_affine, Grid};
@@ -458,6 +458,10 @@ fn row_log_likelihood(
 impl Backend for CpuBackend {
     fn name(&self) -> String {
         format!("cpu (f64, {} threads)", rayon::current_num_threads())
+    }
+
+    fn kind(&self) -> DeviceClass {
+        DeviceClass::Cpu
     }
 
     fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {

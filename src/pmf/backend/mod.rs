@@ -101,10 +101,36 @@ pub struct Moments {
 /// Width (cells) of the border ring whose mass [`Moments::border_mass`] reports.
 pub const BORDER_CELLS: usize = 2;
 
+/// What a backend computes on ([`Backend::kind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+#[non_exhaustive]
+pub enum DeviceClass {
+    /// The host's CPU: the f64 backend, or the f32 CPU ports of the shaders.
+    Cpu,
+    /// A GPU adapter other than a software one (discrete, integrated, virtual).
+    HardwareGpu,
+    /// A software GPU adapter that runs on the CPU (wgpu device type `Cpu`, e.g.
+    /// lavapipe): correct, but slower than the CPU backend.
+    SoftwareGpu,
+}
+
+impl std::fmt::Display for DeviceClass {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DeviceClass::Cpu => "cpu",
+            DeviceClass::HardwareGpu => "hardware gpu",
+            DeviceClass::SoftwareGpu => "software gpu",
+        })
+    }
+}
+
 /// A point-mass filter compute backend (see the module docs for the contract).
 pub trait Backend: Send {
     /// Human-readable name, e.g. `cpu (f64, 2 threads)` or the GPU adapter's name.
     fn name(&self) -> String;
+    /// What it computes on (typed; [`Backend::name`] is for people).
+    fn kind(&self) -> DeviceClass;
     /// Sets the terrain (the DEM in its map frame). Called once per flight.
     fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()>;
     /// Replaces the grid and the density (cell masses, `grid.len()` values ≥ 0).
@@ -197,6 +223,9 @@ macro_rules! forward_backend {
     () => {
         fn name(&self) -> String {
             (**self).name()
+        }
+        fn kind(&self) -> DeviceClass {
+            (**self).kind()
         }
         fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
             (**self).set_terrain(dem)

@@ -1,6 +1,6 @@
 //! Choosing a backend: [`BackendKind`] (the `--backend` option) and [`select`].
 
-use super::{cpu, gpu, Backend};
+use super::{cpu, gpu, Backend, DeviceClass};
 use serde::Serialize;
 
 /// Which backend a command uses.
@@ -26,9 +26,10 @@ pub enum BackendKind {
 /// - `Gpu`: the wgpu backend on the process's shared device; [`Error::Gpu`] when no
 ///   adapter exists or none matches `adapter` (the message lists the adapters).
 /// - `Auto`: the GPU backend on a hardware adapter; with only a software adapter
-///   (device type `cpu`, e.g. lavapipe, slower than the CPU backend) or none, the CPU
-///   backend with **one** warning line on stderr. A named `adapter` is always used. A named `adapter` that matches
-///   nothing is an error here too: the caller asked for that device.
+///   ([`DeviceClass::SoftwareGpu`], e.g. lavapipe, slower than the CPU backend) or
+///   none, the CPU backend with **one** warning line on stderr. A named `adapter` is
+///   always used. A named `adapter` that matches nothing is an error here too: the
+///   caller asked for that device.
 ///
 /// [`Error::Gpu`]: crate::error::Error::Gpu
 pub fn select(kind: BackendKind, adapter: Option<&str>) -> crate::error::Result<Box<dyn Backend>> {
@@ -36,9 +37,9 @@ pub fn select(kind: BackendKind, adapter: Option<&str>) -> crate::error::Result<
         BackendKind::Cpu => Ok(Box::new(cpu::CpuBackend::new())),
         BackendKind::Gpu => Ok(Box::new(gpu::GpuBackend::shared(adapter)?)),
         BackendKind::Auto => match gpu::GpuContext::shared(adapter) {
-            // A software adapter (lavapipe, device type "cpu") is slower than the CPU
-            // backend: `auto` only takes it when it was asked for by name.
-            Ok(ctx) if adapter.is_none() && ctx.report().device_type == "cpu" => {
+            // A software adapter (lavapipe) is slower than the CPU backend: `auto` only
+            // takes it when it was asked for by name.
+            Ok(ctx) if adapter.is_none() && ctx.device_class() == DeviceClass::SoftwareGpu => {
                 eprintln!(
                     "warning: only a software GPU adapter ({}) was found; using the CPU backend (`--backend gpu` uses the adapter anyway)",
                     ctx.adapter_name()

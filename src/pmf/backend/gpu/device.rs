@@ -14,6 +14,7 @@ use super::params::{MomentPartial, N_SCALARS, WG};
 use super::shaders::{BindingKind, Shader};
 use super::TARGET_GROUPS;
 use crate::error::Result;
+use crate::pmf::backend::DeviceClass;
 use serde::Serialize;
 use std::borrow::Cow;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -332,6 +333,14 @@ impl GpuContext {
         &self.info.name
     }
 
+    /// Software adapter (wgpu device type `Cpu`, e.g. lavapipe) or hardware GPU.
+    pub fn device_class(&self) -> DeviceClass {
+        match self.info.device_type {
+            wgpu::DeviceType::Cpu => DeviceClass::SoftwareGpu,
+            _ => DeviceClass::HardwareGpu,
+        }
+    }
+
     /// The adapter as `vtrn devices` reports it (with the device's limits).
     pub fn report(&self) -> AdapterReport {
         let l = &self.limits;
@@ -537,6 +546,10 @@ impl Engine for WgpuEngine {
             self.ctx.info.name,
             self.ctx.info.backend.to_str()
         )
+    }
+
+    fn kind(&self) -> DeviceClass {
+        self.ctx.device_class()
     }
 
     fn limits(&self) -> EngineLimits {

@@ -7,6 +7,7 @@ use super::error::GpuError;
 use super::params::*;
 use super::shaders::Shader;
 use crate::error::Result;
+use crate::pmf::backend::DeviceClass;
 
 /// One of the two density-sized buffers; the host keeps the density in one and uses
 /// the other as scratch, swapping roles instead of copying.
@@ -249,6 +250,8 @@ impl EngineLimits {
 pub trait Engine: Send {
     /// Human-readable name.
     fn name(&self) -> String;
+    /// What the engine computes on.
+    fn kind(&self) -> DeviceClass;
     /// The limits in force.
     fn limits(&self) -> EngineLimits;
     /// Makes `slot` hold at least `cells` values; its contents become unspecified when

@@ -67,7 +67,9 @@ pub mod params;
 pub mod port;
 pub mod shaders;
 
-use super::{Backend, DiffusionMethod, Measurement, Moments, UpdateOutcome, BORDER_CELLS};
+use super::{
+    Backend, DeviceClass, DiffusionMethod, Measurement, Moments, UpdateOutcome, BORDER_CELLS,
+};
 use crate::error::{Error, Result};
 use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel;
@@ -383,6 +385,10 @@ fn sum_ok(s: f32, min_sum: f32) -> bool {
 impl<E: Engine> Backend for F32Backend<E> {
     fn name(&self) -> String {
         self.engine.name()
+    }
+
+    fn kind(&self) -> DeviceClass {
+        self.engine.kind()
     }
 
     fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {

@@ -12,6 +12,7 @@ use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::GpuError;
 use super::params::*;
 use crate::error::Result;
+use crate::pmf::backend::DeviceClass;
 
 const W: usize = WG as usize;
 
@@ -505,6 +506,10 @@ impl Default for PortEngine {
 impl Engine for PortEngine {
     fn name(&self) -> String {
         "shader ports (f32 CPU ports of the WGSL shaders)".into()
+    }
+
+    fn kind(&self) -> DeviceClass {
+        DeviceClass::Cpu
     }
 
     fn limits(&self) -> EngineLimits {
