@@ -188,6 +188,56 @@ fn moment_merge(a: MomentPartial, b: MomentPartial) -> MomentPartial {
     return r;
 }
 
+// The workgroup tree of every reduction, one function per reduced type (WGSL has no
+// generics and no workgroup pointers as arguments, hence one workgroup array per type;
+// a shader reserves only the arrays its entry point uses): invocation `lid` stores its
+// value `v`, then halving strides fold element lid with element lid + s until element
+// 0 holds the workgroup's result, which every invocation returns. It has barriers: call
+// it from uniform control flow, with every invocation of the workgroup.
+// CPU port: port::tree.
+var<workgroup> red_sum: array<f32, WG>;
+var<workgroup> red_max2: array<vec2<f32>, WG>;
+var<workgroup> red_moments: array<MomentPartial, WG>;
+
+// The tree with +.
+fn tree_sum(lid: u32, v: f32) -> f32 {
+    red_sum[lid] = v;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red_sum[lid] = red_sum[lid] + red_sum[lid + s];
+        }
+        workgroupBarrier();
+    }
+    return red_sum[0];
+}
+
+// The tree with a component-wise max.
+fn tree_max2(lid: u32, v: vec2<f32>) -> vec2<f32> {
+    red_max2[lid] = v;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red_max2[lid] = max(red_max2[lid], red_max2[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    return red_max2[0];
+}
+
+// The tree with moment_merge.
+fn tree_moments(lid: u32, v: MomentPartial) -> MomentPartial {
+    red_moments[lid] = v;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red_moments[lid] = moment_merge(red_moments[lid], red_moments[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    return red_moments[0];
+}
+
 // Signed offset of index `i` from the centre index `h`, as f32 (exact below 2^24).
 fn offset_of(i: u32, h: u32) -> f32 {
     return f32(i32(i) - i32(h));

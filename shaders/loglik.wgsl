@@ -9,8 +9,6 @@
 @group(0) @binding(3) var<storage, read_write> ll: array<f32>;
 @group(0) @binding(4) var<storage, read_write> partials: array<vec2<f32>>;
 
-var<workgroup> red: array<vec2<f32>, WG>;
-
 // Bilinear DEM height (relative to the reference height) at cell (i, j), or NO_LL.
 // Same semantics as Dem::bilinear: valid on [0, cols−1] × [0, rows−1] only.
 fn cell_loglik(i: u32, j: u32) -> f32 {
@@ -79,15 +77,8 @@ fn main(
             best.y = max(best.y, l + log(p));
         }
     }
-    red[lid] = best;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = max(red[lid], red[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let r = tree_max2(lid, best);
     if (lid == 0u) {
-        partials[wid.x] = red[0];
+        partials[wid.x] = r;
     }
 }

@@ -7,8 +7,6 @@
 @group(0) @binding(1) var<storage, read> density: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;
 
-var<workgroup> red: array<MomentPartial, WG>;
-
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
@@ -40,15 +38,8 @@ fn main(
             a.imax = k;
         }
     }
-    red[lid] = a;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = moment_merge(red[lid], red[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let r = tree_moments(lid, a);
     if (lid == 0u) {
-        partials[wid.x] = red[0];
+        partials[wid.x] = r;
     }
 }

@@ -6,24 +6,15 @@
 @group(0) @binding(1) var<storage, read> partials: array<vec2<f32>>;
 @group(0) @binding(2) var<storage, read_write> scalars: array<f32>;
 
-var<workgroup> red: array<vec2<f32>, WG>;
-
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32) {
     var best = vec2<f32>(NO_LL, NO_LL);
     for (var k = lid; k < P.n_partials; k += WG) {
         best = max(best, partials[k]);
     }
-    red[lid] = best;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = max(red[lid], red[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let r = tree_max2(lid, best);
     if (lid == 0u) {
-        scalars[P.out_index] = red[0].x;
-        scalars[P.out_index + 1u] = red[0].y;
+        scalars[P.out_index] = r.x;
+        scalars[P.out_index + 1u] = r.y;
     }
 }

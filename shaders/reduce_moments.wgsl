@@ -5,23 +5,14 @@
 @group(0) @binding(1) var<storage, read> partials: array<MomentPartial>;
 @group(0) @binding(2) var<storage, read_write> result: array<MomentPartial>;
 
-var<workgroup> red: array<MomentPartial, WG>;
-
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32) {
     var a = moment_zero();
     for (var k = lid; k < P.n_partials; k += WG) {
         a = moment_merge(a, partials[k]);
     }
-    red[lid] = a;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = moment_merge(red[lid], red[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let r = tree_moments(lid, a);
     if (lid == 0u) {
-        result[P.out_index] = red[0];
+        result[P.out_index] = r;
     }
 }

@@ -5,8 +5,6 @@
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<f32>;
 
-var<workgroup> red: array<f32, WG>;
-
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
@@ -18,15 +16,8 @@ fn main(
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
         acc += src[k];
     }
-    red[lid] = acc;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = red[lid] + red[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let r = tree_sum(lid, acc);
     if (lid == 0u) {
-        partials[wid.x] = red[0];
+        partials[wid.x] = r;
     }
 }

@@ -225,12 +225,35 @@ fn every_shader_validates_with_naga() {
         let info = Validator::new(ValidationFlags::all(), Capabilities::default())
             .validate(&module)
             .unwrap_or_else(|e| panic!("{}: {}", sh.name(), e.emit_to_string(sh.source())));
-        let _ = info;
+        // Workgroup memory the entry point uses (common.wgsl declares the reduction
+        // trees' arrays for every shader; only those an entry point uses count) fits
+        // the 16 KiB vtrn requires of an adapter.
+        let used: u32 = module
+            .global_variables
+            .iter()
+            .filter(|(h, v)| {
+                v.space == naga::AddressSpace::WorkGroup && !info.get_entry_point(0)[*h].is_empty()
+            })
+            .map(|(_, v)| module.types[v.ty].inner.size(module.to_ctx()))
+            .sum();
+        assert!(
+            used <= 16 * 1024,
+            "{}: {used} bytes of workgroup memory",
+            sh.name()
+        );
+        // The shader's row of the table: entry point, workgroup size, bindings, uniform.
+        let spec = sh.spec();
         assert_eq!(module.entry_points.len(), 1, "{}", sh.name());
         let ep = &module.entry_points[0];
-        assert_eq!(ep.name, "main");
+        assert_eq!(ep.name, spec.entry_point);
         assert_eq!(ep.stage, naga::ShaderStage::Compute);
-        assert_eq!(ep.workgroup_size, [WG, 1, 1], "{}", sh.name());
+        assert_eq!(
+            ep.workgroup_size,
+            [spec.workgroup_size, 1, 1],
+            "{}",
+            sh.name()
+        );
+        assert_eq!(spec.workgroup_size, WG, "{}", sh.name());
         // Bindings: exactly those the host declares, and the uniform has the size of
         // its Rust copy ("keep in sync").
         let mut bindings: Vec<(u32, &naga::GlobalVariable)> = module
@@ -243,19 +266,12 @@ fn every_shader_validates_with_naga() {
         let uniform = bindings[0].1;
         assert_eq!(uniform.space, naga::AddressSpace::Uniform, "{}", sh.name());
         let size = module.types[uniform.ty].inner.size(module.to_ctx());
-        let rust = match sh {
-            Shader::Loglik => std::mem::size_of::<LoglikParams>(),
-            Shader::Weight => std::mem::size_of::<WeightParams>(),
-            Shader::ReduceMax | Shader::ReduceSum | Shader::ReduceMoments => {
-                std::mem::size_of::<ReduceParams>()
-            }
-            Shader::Sum => std::mem::size_of::<SumParams>(),
-            Shader::Normalize => std::mem::size_of::<NormParams>(),
-            Shader::Moments => std::mem::size_of::<MomentParams>(),
-            Shader::ConvX | Shader::ConvY | Shader::Conv2d => std::mem::size_of::<ConvParams>(),
-            Shader::Regrid => std::mem::size_of::<RegridParams>(),
-        };
-        assert_eq!(size as usize, rust, "{}: uniform size", sh.name());
+        assert_eq!(
+            size as usize,
+            spec.uniform_bytes,
+            "{}: uniform size",
+            sh.name()
+        );
         for (k, (b, v)) in bindings.iter().enumerate() {
             assert_eq!(*b as usize, k);
             let want = match sh.bindings()[k] {
@@ -590,15 +606,8 @@ fn gpu_ops_match_their_f32_ports() {
 
         // loglik + reduce_max: ℓ element-wise and the two maxima.
         let ops = [
-            Op::Loglik {
-                p: lp,
-                density: cur,
-                ll: oth,
-                groups,
-            },
-            Op::ReduceMax {
-                p: reduce(groups, slot::MAX_LL),
-            },
+            Op::loglik(lp, cur, oth, groups),
+            Op::reduce_max(reduce(groups, slot::MAX_LL)),
         ];
         let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
         assert_eq!(
@@ -620,24 +629,10 @@ fn gpu_ops_match_their_f32_ports() {
                 _pad: 0,
             };
             let ops = [
-                Op::Loglik {
-                    p: lp,
-                    density: cur,
-                    ll: oth,
-                    groups,
-                },
-                Op::ReduceMax {
-                    p: reduce(groups, slot::MAX_LL),
-                },
-                Op::Weight {
-                    p: wp,
-                    density: cur,
-                    w: oth,
-                    groups,
-                },
-                Op::ReduceSum {
-                    p: reduce(groups, slot::UPDATE_SUM),
-                },
+                Op::loglik(lp, cur, oth, groups),
+                Op::reduce_max(reduce(groups, slot::MAX_LL)),
+                Op::weight(wp, cur, oth, groups),
+                Op::reduce_sum(reduce(groups, slot::UPDATE_SUM)),
             ];
             let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
             note("weight", op_err(&x, &y), 3e-5, &shape); // exp(ℓ): |ℓ| ≲ 10 times loglik's error; measured 8.1e-6
@@ -652,11 +647,7 @@ fn gpu_ops_match_their_f32_ports() {
             let (x, y) = both(
                 &mut a,
                 &mut b,
-                &[Op::Normalize {
-                    p: np,
-                    data: oth,
-                    groups,
-                }],
+                &[Op::normalize(np, oth, groups)],
                 Res::Slot(oth),
                 n,
             );
@@ -673,14 +664,8 @@ fn gpu_ops_match_their_f32_ports() {
             _pad2: 0,
         };
         let ops = [
-            Op::Sum {
-                p: sp,
-                src: cur,
-                groups,
-            },
-            Op::ReduceSum {
-                p: reduce(groups, slot::SUM_BEFORE),
-            },
+            Op::sum(sp, cur, groups),
+            Op::reduce_sum(reduce(groups, slot::SUM_BEFORE)),
         ];
         let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
         note("sum", op_err(&x[3..4], &y[3..4]), 1e-6, &shape); // bit-identical on lavapipe
@@ -698,14 +683,8 @@ fn gpu_ops_match_their_f32_ports() {
             _pad2: 0,
         };
         let ops = [
-            Op::Moments {
-                p: mp,
-                density: cur,
-                groups,
-            },
-            Op::ReduceMoments {
-                p: reduce(groups, 0),
-            },
+            Op::moments(mp, cur, groups),
+            Op::reduce_moments(reduce(groups, 0)),
         ];
         let ra = a.engine_mut().run(&ops).unwrap().moments;
         let rb = b.engine_mut().run(&ops).unwrap().moments;
@@ -742,32 +721,22 @@ fn gpu_ops_match_their_f32_ports() {
         for (name, op, taps) in [
             (
                 "conv_x",
-                Op::ConvX {
-                    p: conv(&g, rx, 0),
-                    src: cur,
-                    dst: oth,
-                    groups: tiles(WG, 1),
-                },
+                Op::conv_x(conv(&g, rx, 0), cur, oth, tiles(WG, 1)),
                 &kx,
             ),
             (
                 "conv_y",
-                Op::ConvY {
-                    p: conv(&g, rx, 0),
-                    src: cur,
-                    dst: oth,
-                    groups: tiles(CONV_Y_COLS, CONV_Y_ROWS),
-                },
+                Op::conv_y(conv(&g, rx, 0), cur, oth, tiles(CONV_Y_COLS, CONV_Y_ROWS)),
                 &kx,
             ),
             (
                 "conv2d",
-                Op::Conv2d {
-                    p: conv(&g, k2.rx, k2.ry),
-                    src: cur,
-                    dst: oth,
-                    groups: tiles(CONV2D_TILE, CONV2D_TILE),
-                },
+                Op::conv2d(
+                    conv(&g, k2.rx, k2.ry),
+                    cur,
+                    oth,
+                    tiles(CONV2D_TILE, CONV2D_TILE),
+                ),
                 &k2f,
             ),
         ] {
@@ -791,12 +760,7 @@ fn gpu_ops_match_their_f32_ports() {
         let (x, y) = both(
             &mut a,
             &mut b,
-            &[Op::Regrid {
-                p: rp,
-                src: cur,
-                dst: oth,
-                groups,
-            }],
+            &[Op::regrid(rp, cur, oth, groups)],
             Res::Slot(oth),
             n,
         );

@@ -301,7 +301,7 @@ impl GpuContext {
                 label: Some(&label),
                 layout: Some(&layout),
                 module: &module,
-                entry_point: Some("main"),
+                entry_point: Some(sh.spec().entry_point),
                 compilation_options: Default::default(),
                 cache: None,
             });
@@ -482,8 +482,8 @@ impl WgpuEngine {
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            // Every uniform struct is at most 96 bytes (the naga test checks their
-            // sizes); slots are 256 bytes or the adapter's alignment if larger.
+            // Every uniform struct is at most `MAX_UNIFORM_BYTES` = 96 bytes (checked at
+            // compile time); slots are 256 bytes or the adapter's alignment if larger.
             let align = (ctx.limits.min_uniform_buffer_offset_alignment as u64)
                 .max(1)
                 .next_power_of_two()
@@ -687,7 +687,7 @@ impl Engine for WgpuEngine {
                             size: wgpu::BufferSize::new(op.params_bytes().len() as u64),
                         }),
                     }];
-                    for (b, r) in op.resources().into_iter().enumerate() {
+                    for (b, &r) in op.resources().iter().enumerate() {
                         entries.push(wgpu::BindGroupEntry {
                             binding: b as u32 + 1,
                             resource: self.buffer(r).as_entire_binding(),

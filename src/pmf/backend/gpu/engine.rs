@@ -1,13 +1,15 @@
 //! The seam between the f32 host logic ([`super::F32Backend`]) and what executes the
 //! shaders: wgpu ([`super::device::WgpuEngine`]) or their line-by-line CPU ports
 //! ([`super::port::PortEngine`]). The host builds the same [`Op`] lists for
-//! both, so the two can be compared op by op and stage by stage.
+//! both, so the two can be compared op by op and stage by stage. What an engine needs
+//! to know about a shader beyond the op is its row of [`super::shaders::SHADERS`].
 
 use super::error::GpuError;
 use super::params::*;
-use super::shaders::Shader;
+use super::shaders::{Shader, MAX_UNIFORM_BYTES};
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
+use bytemuck::Pod;
 
 /// One of the two density-sized buffers; the host keeps the density in one and uses
 /// the other as scratch, swapping roles instead of copying.
@@ -51,142 +53,145 @@ pub enum Res {
     Taps,
 }
 
-/// One shader dispatch with its parameters, buffers and workgroup count.
+/// Most buffers an [`Op`] binds besides its uniform.
+pub const MAX_RESOURCES: usize = 4;
+
+/// One shader dispatch: the shader, its uniform's bytes, the buffers of bindings 1..
+/// (in binding order) and the workgroup count. Built by one constructor per shader,
+/// which names the buffers; engines read the rest from the shader's
+/// [`ShaderSpec`](super::shaders::ShaderSpec).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Op {
-    Loglik {
-        p: LoglikParams,
-        density: Slot,
-        ll: Slot,
-        groups: u32,
-    },
-    ReduceMax {
-        p: ReduceParams,
-    },
-    Weight {
-        p: WeightParams,
-        density: Slot,
-        w: Slot,
-        groups: u32,
-    },
-    Sum {
-        p: SumParams,
-        src: Slot,
-        groups: u32,
-    },
-    ReduceSum {
-        p: ReduceParams,
-    },
-    Normalize {
-        p: NormParams,
-        data: Slot,
-        groups: u32,
-    },
-    Moments {
-        p: MomentParams,
-        density: Slot,
-        groups: u32,
-    },
-    ReduceMoments {
-        p: ReduceParams,
-    },
-    ConvX {
-        p: ConvParams,
-        src: Slot,
-        dst: Slot,
-        groups: u32,
-    },
-    ConvY {
-        p: ConvParams,
-        src: Slot,
-        dst: Slot,
-        groups: u32,
-    },
-    Conv2d {
-        p: ConvParams,
-        src: Slot,
-        dst: Slot,
-        groups: u32,
-    },
-    Regrid {
-        p: RegridParams,
-        src: Slot,
-        dst: Slot,
-        groups: u32,
-    },
+pub struct Op {
+    shader: Shader,
+    uniform: [u8; MAX_UNIFORM_BYTES],
+    resources: [Res; MAX_RESOURCES],
+    groups: u32,
 }
 
 impl Op {
+    /// An op of `shader` with uniform `p` and buffers `res` for bindings 1.. (panics
+    /// when they disagree with the shader's row: a bug, not an input error).
+    fn new<P: Pod>(shader: Shader, p: &P, res: &[Res], groups: u32) -> Op {
+        let spec = shader.spec();
+        let bytes = bytemuck::bytes_of(p);
+        assert_eq!(bytes.len(), spec.uniform_bytes, "{}: uniform", spec.name);
+        assert_eq!(
+            res.len() + 1,
+            spec.bindings.len(),
+            "{}: bindings",
+            spec.name
+        );
+        let mut uniform = [0u8; MAX_UNIFORM_BYTES];
+        uniform[..bytes.len()].copy_from_slice(bytes);
+        let mut resources = [Res::Scalars; MAX_RESOURCES];
+        resources[..res.len()].copy_from_slice(res);
+        Op {
+            shader,
+            uniform,
+            resources,
+            groups,
+        }
+    }
+
+    /// `loglik`: ℓ of every cell into `ll`, per-workgroup maxima into the partials.
+    pub fn loglik(p: LoglikParams, density: Slot, ll: Slot, groups: u32) -> Op {
+        use Res::*;
+        let res = [Dem, Slot(density), Slot(ll), Partials];
+        Op::new(Shader::Loglik, &p, &res, groups)
+    }
+
+    /// `reduce_max`: the (max ℓ, max ℓ + ln p) partials into two scalars.
+    pub fn reduce_max(p: ReduceParams) -> Op {
+        Op::new(Shader::ReduceMax, &p, &[Res::Partials, Res::Scalars], 1)
+    }
+
+    /// `weight`: the update's weights over the log-likelihoods in `w`, partial sums.
+    pub fn weight(p: WeightParams, density: Slot, w: Slot, groups: u32) -> Op {
+        use Res::*;
+        let res = [Slot(density), Slot(w), Scalars, Partials];
+        Op::new(Shader::Weight, &p, &res, groups)
+    }
+
+    /// `sum`: partial sums of `src`.
+    pub fn sum(p: SumParams, src: Slot, groups: u32) -> Op {
+        Op::new(Shader::Sum, &p, &[Res::Slot(src), Res::Partials], groups)
+    }
+
+    /// `reduce_sum`: the partial sums into one scalar.
+    pub fn reduce_sum(p: ReduceParams) -> Op {
+        Op::new(Shader::ReduceSum, &p, &[Res::Partials, Res::Scalars], 1)
+    }
+
+    /// `normalize`: `data` divided by a scalar sum, in place (guarded).
+    pub fn normalize(p: NormParams, data: Slot, groups: u32) -> Op {
+        Op::new(
+            Shader::Normalize,
+            &p,
+            &[Res::Slot(data), Res::Scalars],
+            groups,
+        )
+    }
+
+    /// `moments`: per-workgroup moment partials of `density`.
+    pub fn moments(p: MomentParams, density: Slot, groups: u32) -> Op {
+        let res = [Res::Slot(density), Res::Partials];
+        Op::new(Shader::Moments, &p, &res, groups)
+    }
+
+    /// `reduce_moments`: the moment partials into [`Res::Moments`].
+    pub fn reduce_moments(p: ReduceParams) -> Op {
+        Op::new(Shader::ReduceMoments, &p, &[Res::Partials, Res::Moments], 1)
+    }
+
+    /// `conv_x`: the separable pass along grid x, `src` → `dst`.
+    pub fn conv_x(p: ConvParams, src: Slot, dst: Slot, groups: u32) -> Op {
+        Op::conv(Shader::ConvX, p, src, dst, groups)
+    }
+
+    /// `conv_y`: the separable pass along grid y, `src` → `dst`.
+    pub fn conv_y(p: ConvParams, src: Slot, dst: Slot, groups: u32) -> Op {
+        Op::conv(Shader::ConvY, p, src, dst, groups)
+    }
+
+    /// `conv2d`: the direct 2-D convolution, `src` → `dst`.
+    pub fn conv2d(p: ConvParams, src: Slot, dst: Slot, groups: u32) -> Op {
+        Op::conv(Shader::Conv2d, p, src, dst, groups)
+    }
+
+    fn conv(shader: Shader, p: ConvParams, src: Slot, dst: Slot, groups: u32) -> Op {
+        use Res::*;
+        Op::new(shader, &p, &[Slot(src), Slot(dst), Taps], groups)
+    }
+
+    /// `regrid`: `src` resampled onto a new grid in `dst`.
+    pub fn regrid(p: RegridParams, src: Slot, dst: Slot, groups: u32) -> Op {
+        let res = [Res::Slot(src), Res::Slot(dst)];
+        Op::new(Shader::Regrid, &p, &res, groups)
+    }
+
     /// The shader this op runs.
     pub fn shader(&self) -> Shader {
-        match self {
-            Op::Loglik { .. } => Shader::Loglik,
-            Op::ReduceMax { .. } => Shader::ReduceMax,
-            Op::Weight { .. } => Shader::Weight,
-            Op::Sum { .. } => Shader::Sum,
-            Op::ReduceSum { .. } => Shader::ReduceSum,
-            Op::Normalize { .. } => Shader::Normalize,
-            Op::Moments { .. } => Shader::Moments,
-            Op::ReduceMoments { .. } => Shader::ReduceMoments,
-            Op::ConvX { .. } => Shader::ConvX,
-            Op::ConvY { .. } => Shader::ConvY,
-            Op::Conv2d { .. } => Shader::Conv2d,
-            Op::Regrid { .. } => Shader::Regrid,
-        }
+        self.shader
     }
 
     /// The uniform's bytes (binding 0).
     pub fn params_bytes(&self) -> &[u8] {
-        match self {
-            Op::Loglik { p, .. } => bytemuck::bytes_of(p),
-            Op::ReduceMax { p } | Op::ReduceSum { p } | Op::ReduceMoments { p } => {
-                bytemuck::bytes_of(p)
-            }
-            Op::Weight { p, .. } => bytemuck::bytes_of(p),
-            Op::Sum { p, .. } => bytemuck::bytes_of(p),
-            Op::Normalize { p, .. } => bytemuck::bytes_of(p),
-            Op::Moments { p, .. } => bytemuck::bytes_of(p),
-            Op::ConvX { p, .. } | Op::ConvY { p, .. } | Op::Conv2d { p, .. } => {
-                bytemuck::bytes_of(p)
-            }
-            Op::Regrid { p, .. } => bytemuck::bytes_of(p),
-        }
+        &self.uniform[..self.shader.spec().uniform_bytes]
+    }
+
+    /// The uniform as its Rust struct (panics for a struct of another size).
+    pub fn params<P: Pod>(&self) -> P {
+        bytemuck::pod_read_unaligned(self.params_bytes())
     }
 
     /// Workgroups dispatched (1 for the second reduction passes).
     pub fn groups(&self) -> u32 {
-        match *self {
-            Op::Loglik { groups, .. }
-            | Op::Weight { groups, .. }
-            | Op::Sum { groups, .. }
-            | Op::Normalize { groups, .. }
-            | Op::Moments { groups, .. }
-            | Op::ConvX { groups, .. }
-            | Op::ConvY { groups, .. }
-            | Op::Conv2d { groups, .. }
-            | Op::Regrid { groups, .. } => groups,
-            Op::ReduceMax { .. } | Op::ReduceSum { .. } | Op::ReduceMoments { .. } => 1,
-        }
+        self.groups
     }
 
     /// The buffers of bindings 1.. in binding order (see [`Shader::bindings`]).
-    pub fn resources(&self) -> Vec<Res> {
-        use Res::*;
-        match *self {
-            Op::Loglik { density, ll, .. } => vec![Dem, Slot(density), Slot(ll), Partials],
-            Op::ReduceMax { .. } | Op::ReduceSum { .. } => vec![Partials, Scalars],
-            Op::Weight { density, w, .. } => vec![Slot(density), Slot(w), Scalars, Partials],
-            Op::Sum { src, .. } => vec![Slot(src), Partials],
-            Op::Normalize { data, .. } => vec![Slot(data), Scalars],
-            Op::Moments { density, .. } => vec![Slot(density), Partials],
-            Op::ReduceMoments { .. } => vec![Partials, Moments],
-            Op::ConvX { src, dst, .. }
-            | Op::ConvY { src, dst, .. }
-            | Op::Conv2d { src, dst, .. } => {
-                vec![Slot(src), Slot(dst), Taps]
-            }
-            Op::Regrid { src, dst, .. } => vec![Slot(src), Slot(dst)],
-        }
+    pub fn resources(&self) -> &[Res] {
+        &self.resources[..self.shader.spec().bindings.len() - 1]
     }
 }
 

@@ -3,8 +3,8 @@
 //! # Layout
 //!
 //! - `shaders/*.wgsl` (crate root): one entry point per file plus `common.wgsl`;
-//!   [`shaders`] embeds them and names their bindings; [`params`] holds the Rust copies
-//!   of their uniform structs.
+//!   [`shaders`] is their table, one row per shader (source, bindings, uniform size,
+//!   CPU port); [`params`] holds the Rust copies of their uniform structs.
 //! - [`engine`]: the [`engine::Op`] list the host logic emits and the
 //!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`]) and by
 //!   the line-by-line f32 CPU ports of the shaders ([`port::PortEngine`]).
@@ -290,8 +290,8 @@ impl<E: Engine> F32Backend<E> {
     fn sum_ops(&self, src: Slot, n: usize, out: u32) -> [Op; 2] {
         let groups = self.groups(n as u64);
         [
-            Op::Sum {
-                p: SumParams {
+            Op::sum(
+                SumParams {
                     n: n as u32,
                     _pad0: 0,
                     _pad1: 0,
@@ -299,29 +299,27 @@ impl<E: Engine> F32Backend<E> {
                 },
                 src,
                 groups,
-            },
-            Op::ReduceSum {
-                p: ReduceParams {
-                    n_partials: groups,
-                    out_index: out,
-                    _pad0: 0,
-                    _pad1: 0,
-                },
-            },
+            ),
+            Op::reduce_sum(ReduceParams {
+                n_partials: groups,
+                out_index: out,
+                _pad0: 0,
+                _pad1: 0,
+            }),
         ]
     }
 
     fn normalize_op(&self, data: Slot, n: usize, sum_index: u32, guard: u32, min_sum: f32) -> Op {
-        Op::Normalize {
-            p: NormParams {
+        Op::normalize(
+            NormParams {
                 n: n as u32,
                 sum_index,
                 guard_index: guard,
                 min_sum,
             },
             data,
-            groups: self.groups(n as u64),
-        }
+            self.groups(n as u64),
+        )
     }
 
     /// The update's ops: ℓ (recomputed), weights with the given shift, Σw, guarded
@@ -335,41 +333,32 @@ impl<E: Engine> F32Backend<E> {
             (slot::MAX_LL_PLUS_LN_P, 0.0)
         };
         let other = self.cur.other();
-        let mut ops = vec![Op::Loglik {
-            p: lp,
-            density: self.cur,
-            ll: other,
-            groups,
-        }];
+        let mut ops = vec![Op::loglik(lp, self.cur, other, groups)];
         if with_max {
-            ops.push(Op::ReduceMax {
-                p: ReduceParams {
-                    n_partials: groups,
-                    out_index: slot::MAX_LL,
-                    _pad0: 0,
-                    _pad1: 0,
-                },
-            });
+            ops.push(Op::reduce_max(ReduceParams {
+                n_partials: groups,
+                out_index: slot::MAX_LL,
+                _pad0: 0,
+                _pad1: 0,
+            }));
         }
-        ops.push(Op::Weight {
-            p: WeightParams {
+        ops.push(Op::weight(
+            WeightParams {
                 n: n as u32,
                 mode,
                 shift_index: shift,
                 _pad: 0,
             },
-            density: self.cur,
-            w: other,
+            self.cur,
+            other,
             groups,
-        });
-        ops.push(Op::ReduceSum {
-            p: ReduceParams {
-                n_partials: groups,
-                out_index: slot::UPDATE_SUM,
-                _pad0: 0,
-                _pad1: 0,
-            },
-        });
+        ));
+        ops.push(Op::reduce_sum(ReduceParams {
+            n_partials: groups,
+            out_index: slot::UPDATE_SUM,
+            _pad0: 0,
+            _pad1: 0,
+        }));
         ops.push(self.normalize_op(other, n, slot::UPDATE_SUM, shift, min_sum));
         ops
     }
@@ -569,22 +558,22 @@ impl<E: Engine> Backend for F32Backend<E> {
             self.engine.write_taps(&taps)?;
             if rx > 0 {
                 let tiles = (nx.div_ceil(WG) * ny) as u64;
-                ops.push(Op::ConvX {
-                    p: conv(rx, 0, 0),
-                    src: s,
-                    dst: s.other(),
-                    groups: self.groups(tiles * WG as u64),
-                });
+                ops.push(Op::conv_x(
+                    conv(rx, 0, 0),
+                    s,
+                    s.other(),
+                    self.groups(tiles * WG as u64),
+                ));
                 s = s.other();
             }
             if ry > 0 {
                 let tiles = (nx.div_ceil(CONV_Y_COLS) * ny.div_ceil(CONV_Y_ROWS)) as u64;
-                ops.push(Op::ConvY {
-                    p: conv(ry, 0, kx.len()),
-                    src: s,
-                    dst: s.other(),
-                    groups: self.groups(tiles * WG as u64),
-                });
+                ops.push(Op::conv_y(
+                    conv(ry, 0, kx.len()),
+                    s,
+                    s.other(),
+                    self.groups(tiles * WG as u64),
+                ));
                 s = s.other();
             }
         } else {
@@ -604,12 +593,12 @@ impl<E: Engine> Backend for F32Backend<E> {
             let taps: Vec<f32> = k.taps.iter().map(|&v| v as f32).collect();
             self.engine.write_taps(&taps)?;
             let tiles = (nx.div_ceil(CONV2D_TILE) * ny.div_ceil(CONV2D_TILE)) as u64;
-            ops.push(Op::Conv2d {
-                p: conv(k.rx, k.ry, 0),
-                src: s,
-                dst: s.other(),
-                groups: self.groups(tiles * WG as u64),
-            });
+            ops.push(Op::conv2d(
+                conv(k.rx, k.ry, 0),
+                s,
+                s.other(),
+                self.groups(tiles * WG as u64),
+            ));
             s = s.other();
         }
         ops.extend(self.sum_ops(s, n, slot::SUM_AFTER));
@@ -633,19 +622,13 @@ impl<E: Engine> Backend for F32Backend<E> {
         let n = g.len();
         let groups = self.groups(n as u64);
         let rb = self.engine.run(&[
-            Op::Moments {
-                p: self.moment_params(),
-                density: self.cur,
-                groups,
-            },
-            Op::ReduceMoments {
-                p: ReduceParams {
-                    n_partials: groups,
-                    out_index: 0,
-                    _pad0: 0,
-                    _pad1: 0,
-                },
-            },
+            Op::moments(self.moment_params(), self.cur, groups),
+            Op::reduce_moments(ReduceParams {
+                n_partials: groups,
+                out_index: 0,
+                _pad0: 0,
+                _pad1: 0,
+            }),
         ])?;
         let r = rb.moments;
         let m = r.s0 as f64;
@@ -683,12 +666,12 @@ impl<E: Engine> Backend for F32Backend<E> {
         let n = grid.len();
         let dst = self.cur.other();
         self.engine.ensure_slot(dst, n)?;
-        let mut ops = vec![Op::Regrid {
-            p: self.regrid_params(&grid),
-            src: self.cur,
+        let mut ops = vec![Op::regrid(
+            self.regrid_params(&grid),
+            self.cur,
             dst,
-            groups: self.groups(n as u64),
-        }];
+            self.groups(n as u64),
+        )];
         ops.extend(self.sum_ops(dst, n, slot::SUM_AFTER));
         ops.push(self.normalize_op(dst, n, slot::SUM_AFTER, NONE, 0.0));
         let rb = self.engine.run(&ops)?;

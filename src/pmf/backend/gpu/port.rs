@@ -1,5 +1,6 @@
 //! Line-by-line f32 CPU ports of the WGSL shaders, one function per shader file with
-//! the shader's name, and [`PortEngine`], an [`Engine`] that runs them.
+//! the shader's name, and [`PortEngine`], an [`Engine`] that runs them (through the
+//! `port` column of the shader table, [`super::shaders::SHADERS`]).
 //!
 //! Each port simulates the shader's dispatch exactly: the same grid-stride loop per
 //! invocation, the same per-invocation accumulation order and the same workgroup tree,
@@ -16,7 +17,9 @@ use crate::pmf::backend::DeviceClass;
 
 const W: usize = WG as usize;
 
-/// One workgroup's tree over `red` (length WG) with `f`, as in every shader.
+/// Port of the workgroup tree of `common.wgsl` (`tree_sum`, `tree_max2` and
+/// `tree_moments`, one per reduced type): halving strides fold `red[lid]` with
+/// `red[lid + s]` until `red[0]` (length WG) holds the result.
 fn tree<T: Copy>(red: &mut [T], f: impl Fn(T, T) -> T) -> T {
     let mut s = W / 2;
     while s > 0 {
@@ -26,6 +29,40 @@ fn tree<T: Copy>(red: &mut [T], f: impl Fn(T, T) -> T) -> T {
         s >>= 1;
     }
     red[0]
+}
+
+/// The first pass of a reduction: invocation `lid` of workgroup `wid` computes its
+/// value with `invocation(wid, lid)` (its grid-stride loop), then the workgroup's tree
+/// folds the values with `f` into `partials[wid]`.
+fn per_workgroup<T: Copy>(
+    groups: u32,
+    partials: &mut [T],
+    mut invocation: impl FnMut(u32, u32) -> T,
+    f: impl Fn(T, T) -> T,
+) {
+    let mut red = Vec::with_capacity(W);
+    for wid in 0..groups {
+        red.clear();
+        red.extend((0..WG).map(|lid| invocation(wid, lid)));
+        partials[wid as usize] = tree(&mut red, &f);
+    }
+}
+
+/// The second pass of a reduction: one workgroup folds the first `n` partials with
+/// `f`, invocation `lid` taking `lid, lid + WG, …` from `init`, then the tree.
+fn fold_partials<T: Copy>(partials: &[T], n: u32, init: T, f: impl Fn(T, T) -> T) -> T {
+    let mut red: Vec<T> = (0..WG)
+        .map(|lid| {
+            let mut a = init;
+            let mut k = lid;
+            while k < n {
+                a = f(a, partials[k as usize]);
+                k += WG;
+            }
+            a
+        })
+        .collect();
+    tree(&mut red, f)
 }
 
 fn vmax(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
@@ -91,42 +128,29 @@ pub fn loglik(
 ) {
     let n = p.nx * p.ny;
     let stride = groups * WG;
-    let mut red = vec![[0.0f32; 2]; W];
-    for wid in 0..groups {
-        for lid in 0..WG {
-            let mut best = [NO_LL, NO_LL];
-            let mut k = wid * WG + lid;
-            while k < n {
-                let i = k % p.nx;
-                let j = k / p.nx;
-                let l = cell_loglik(p, dem, i, j);
-                ll[k as usize] = l;
-                let pk = density[k as usize];
-                if pk > 0.0 && l > NO_LL {
-                    best[0] = best[0].max(l);
-                    best[1] = best[1].max(l + pk.ln());
-                }
-                k += stride;
+    let invocation = |wid: u32, lid: u32| {
+        let mut best = [NO_LL, NO_LL];
+        let mut k = wid * WG + lid;
+        while k < n {
+            let i = k % p.nx;
+            let j = k / p.nx;
+            let l = cell_loglik(p, dem, i, j);
+            ll[k as usize] = l;
+            let pk = density[k as usize];
+            if pk > 0.0 && l > NO_LL {
+                best[0] = best[0].max(l);
+                best[1] = best[1].max(l + pk.ln());
             }
-            red[lid as usize] = best;
+            k += stride;
         }
-        partials[wid as usize] = tree(&mut red, vmax);
-    }
+        best
+    };
+    per_workgroup(groups, partials, invocation, vmax);
 }
 
 /// Port of `reduce_max.wgsl`.
 pub fn reduce_max(p: &ReduceParams, partials: &[[f32; 2]], scalars: &mut [f32]) {
-    let mut red = vec![[0.0f32; 2]; W];
-    for lid in 0..WG {
-        let mut best = [NO_LL, NO_LL];
-        let mut k = lid;
-        while k < p.n_partials {
-            best = vmax(best, partials[k as usize]);
-            k += WG;
-        }
-        red[lid as usize] = best;
-    }
-    let r = tree(&mut red, vmax);
+    let r = fold_partials(partials, p.n_partials, [NO_LL, NO_LL], vmax);
     scalars[p.out_index as usize] = r[0];
     scalars[p.out_index as usize + 1] = r[1];
 }
@@ -142,63 +166,51 @@ pub fn weight(
 ) {
     let shift = scalars[p.shift_index as usize];
     let stride = groups * WG;
-    let mut red = vec![0.0f32; W];
-    for wid in 0..groups {
-        for lid in 0..WG {
-            let mut acc = 0.0f32;
-            let mut k = wid * WG + lid;
-            while k < p.n {
-                let l = w[k as usize];
-                let pk = density[k as usize];
-                let mut v = 0.0f32;
-                if pk > 0.0 && l > NO_LL {
-                    if p.mode == 0 {
-                        v = pk * (l - shift).exp();
-                    } else {
-                        v = (l + pk.ln() - shift).exp();
-                    }
+    let invocation = |wid: u32, lid: u32| {
+        let mut acc = 0.0f32;
+        let mut k = wid * WG + lid;
+        while k < p.n {
+            let l = w[k as usize];
+            let pk = density[k as usize];
+            let mut v = 0.0f32;
+            if pk > 0.0 && l > NO_LL {
+                if p.mode == 0 {
+                    v = pk * (l - shift).exp();
+                } else {
+                    v = (l + pk.ln() - shift).exp();
                 }
-                w[k as usize] = v;
-                acc += v;
-                k += stride;
             }
-            red[lid as usize] = acc;
+            w[k as usize] = v;
+            acc += v;
+            k += stride;
         }
-        partials[wid as usize] = tree(&mut red, |a, b| a + b);
-    }
+        acc
+    };
+    per_workgroup(groups, partials, invocation, add);
+}
+
+fn add(a: f32, b: f32) -> f32 {
+    a + b
 }
 
 /// Port of `sum.wgsl`.
 pub fn sum(p: &SumParams, src: &[f32], partials: &mut [f32], groups: u32) {
     let stride = groups * WG;
-    let mut red = vec![0.0f32; W];
-    for wid in 0..groups {
-        for lid in 0..WG {
-            let mut acc = 0.0f32;
-            let mut k = wid * WG + lid;
-            while k < p.n {
-                acc += src[k as usize];
-                k += stride;
-            }
-            red[lid as usize] = acc;
+    let invocation = |wid: u32, lid: u32| {
+        let mut acc = 0.0f32;
+        let mut k = wid * WG + lid;
+        while k < p.n {
+            acc += src[k as usize];
+            k += stride;
         }
-        partials[wid as usize] = tree(&mut red, |a, b| a + b);
-    }
+        acc
+    };
+    per_workgroup(groups, partials, invocation, add);
 }
 
 /// Port of `reduce_sum.wgsl`.
 pub fn reduce_sum(p: &ReduceParams, partials: &[f32], scalars: &mut [f32]) {
-    let mut red = vec![0.0f32; W];
-    for lid in 0..WG {
-        let mut acc = 0.0f32;
-        let mut k = lid;
-        while k < p.n_partials {
-            acc += partials[k as usize];
-            k += WG;
-        }
-        red[lid as usize] = acc;
-    }
-    scalars[p.out_index as usize] = tree(&mut red, |a, b| a + b);
+    scalars[p.out_index as usize] = fold_partials(partials, p.n_partials, 0.0, add);
 }
 
 /// Port of `normalize.wgsl`.
@@ -228,53 +240,45 @@ pub fn normalize(p: &NormParams, data: &mut [f32], scalars: &[f32], groups: u32)
 pub fn moments(p: &MomentParams, density: &[f32], partials: &mut [MomentPartial], groups: u32) {
     let n = p.nx * p.ny;
     let stride = groups * WG;
-    let mut red = vec![MomentPartial::zero(); W];
-    for wid in 0..groups {
-        for lid in 0..WG {
-            let mut a = MomentPartial::zero();
-            let mut k = wid * WG + lid;
-            while k < n {
-                let i = k % p.nx;
-                let j = k / p.nx;
-                let pk = density[k as usize];
-                let u = offset_of(i, p.hx);
-                let v = offset_of(j, p.hy);
-                let pu = pk * u;
-                let pv = pk * v;
-                a.s0 += pk;
-                a.su += pu;
-                a.sv += pv;
-                a.suu += pu * u;
-                a.suv += pu * v;
-                a.svv += pv * v;
-                if i < p.border || i + p.border >= p.nx || j < p.border || j + p.border >= p.ny {
-                    a.border += pk;
-                }
-                if pk > a.pmax {
-                    a.pmax = pk;
-                    a.imax = k;
-                }
-                k += stride;
+    let invocation = |wid: u32, lid: u32| {
+        let mut a = MomentPartial::zero();
+        let mut k = wid * WG + lid;
+        while k < n {
+            let i = k % p.nx;
+            let j = k / p.nx;
+            let pk = density[k as usize];
+            let u = offset_of(i, p.hx);
+            let v = offset_of(j, p.hy);
+            let pu = pk * u;
+            let pv = pk * v;
+            a.s0 += pk;
+            a.su += pu;
+            a.sv += pv;
+            a.suu += pu * u;
+            a.suv += pu * v;
+            a.svv += pv * v;
+            if i < p.border || i + p.border >= p.nx || j < p.border || j + p.border >= p.ny {
+                a.border += pk;
             }
-            red[lid as usize] = a;
+            if pk > a.pmax {
+                a.pmax = pk;
+                a.imax = k;
+            }
+            k += stride;
         }
-        partials[wid as usize] = tree(&mut red, MomentPartial::merge);
-    }
+        a
+    };
+    per_workgroup(groups, partials, invocation, MomentPartial::merge);
 }
 
 /// Port of `reduce_moments.wgsl`.
 pub fn reduce_moments(p: &ReduceParams, partials: &[MomentPartial], result: &mut [MomentPartial]) {
-    let mut red = vec![MomentPartial::zero(); W];
-    for lid in 0..WG {
-        let mut a = MomentPartial::zero();
-        let mut k = lid;
-        while k < p.n_partials {
-            a = MomentPartial::merge(a, partials[k as usize]);
-            k += WG;
-        }
-        red[lid as usize] = a;
-    }
-    result[p.out_index as usize] = tree(&mut red, MomentPartial::merge);
+    result[p.out_index as usize] = fold_partials(
+        partials,
+        p.n_partials,
+        MomentPartial::zero(),
+        MomentPartial::merge,
+    );
 }
 
 /// Port of `conv_x.wgsl` (each tile: load phase, barrier, compute phase).
@@ -572,106 +576,127 @@ impl Engine for PortEngine {
     fn run(&mut self, ops: &[Op]) -> Result<Readback> {
         for op in ops {
             self.limits.check_groups(op)?;
-            match *op {
-                Op::Loglik {
-                    p,
-                    density,
-                    ll,
-                    groups,
-                } => {
-                    let (d, l) = two(&mut self.slots, density, ll)?;
-                    loglik(
-                        &p,
-                        &self.dem,
-                        d,
-                        l,
-                        bytemuck::cast_slice_mut(&mut self.partials),
-                        groups,
-                    )
-                }
-                Op::ReduceMax { p } => {
-                    reduce_max(&p, bytemuck::cast_slice(&self.partials), &mut self.scalars)
-                }
-                Op::Weight {
-                    p,
-                    density,
-                    w,
-                    groups,
-                } => {
-                    let (d, wv) = two(&mut self.slots, density, w)?;
-                    weight(
-                        &p,
-                        d,
-                        wv,
-                        &self.scalars,
-                        bytemuck::cast_slice_mut(&mut self.partials),
-                        groups,
-                    )
-                }
-                Op::Sum { p, src, groups } => sum(
-                    &p,
-                    &self.slots[src.index()],
-                    bytemuck::cast_slice_mut(&mut self.partials),
-                    groups,
-                ),
-                Op::ReduceSum { p } => {
-                    reduce_sum(&p, bytemuck::cast_slice(&self.partials), &mut self.scalars)
-                }
-                Op::Normalize { p, data, groups } => {
-                    normalize(&p, &mut self.slots[data.index()], &self.scalars, groups)
-                }
-                Op::Moments { p, density, groups } => moments(
-                    &p,
-                    &self.slots[density.index()],
-                    bytemuck::cast_slice_mut(&mut self.partials),
-                    groups,
-                ),
-                Op::ReduceMoments { p } => {
-                    reduce_moments(&p, bytemuck::cast_slice(&self.partials), &mut self.moments)
-                }
-                Op::ConvX {
-                    p,
-                    src,
-                    dst,
-                    groups,
-                } => {
-                    let (s, d) = two(&mut self.slots, src, dst)?;
-                    conv_x(&p, s, d, &self.taps, groups)
-                }
-                Op::ConvY {
-                    p,
-                    src,
-                    dst,
-                    groups,
-                } => {
-                    let (s, d) = two(&mut self.slots, src, dst)?;
-                    conv_y(&p, s, d, &self.taps, groups)
-                }
-                Op::Conv2d {
-                    p,
-                    src,
-                    dst,
-                    groups,
-                } => {
-                    let (s, d) = two(&mut self.slots, src, dst)?;
-                    conv2d(&p, s, d, &self.taps, groups)
-                }
-                Op::Regrid {
-                    p,
-                    src,
-                    dst,
-                    groups,
-                } => {
-                    let (s, d) = two(&mut self.slots, src, dst)?;
-                    regrid(&p, s, d, groups)
-                }
-            }
+            (op.shader().spec().port)(self, op)?;
         }
         Ok(Readback {
             scalars: self.scalars,
             moments: self.moments[0],
         })
     }
+}
+
+/// Runs one [`Op`] of a shader on a [`PortEngine`]'s buffers: the `port` column of the
+/// shader table ([`super::shaders::SHADERS`]).
+pub type PortFn = fn(&mut PortEngine, &Op) -> Result<()>;
+
+/// The slot bound at `binding` (≥ 1) of `op`.
+fn slot(op: &Op, binding: usize) -> Result<Slot> {
+    match op.resources().get(binding - 1) {
+        Some(Res::Slot(s)) => Ok(*s),
+        other => Err(GpuError::Misuse(format!(
+            "{} binding {binding} is {other:?}, not a density slot",
+            op.shader().label()
+        ))
+        .into()),
+    }
+}
+
+// The shader table's port column: each resolves the op's bindings (numbered as in the
+// shader's file) to the engine's buffers and calls the port.
+
+/// `loglik`: 1 dem, 2 density, 3 ll, 4 partials.
+pub(super) fn run_loglik(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (d, l) = two(&mut e.slots, slot(op, 2)?, slot(op, 3)?)?;
+    let partials = bytemuck::cast_slice_mut(&mut e.partials);
+    loglik(&op.params(), &e.dem, d, l, partials, op.groups());
+    Ok(())
+}
+
+/// `reduce_max`: 1 partials, 2 scalars.
+pub(super) fn run_reduce_max(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let partials = bytemuck::cast_slice(&e.partials);
+    reduce_max(&op.params(), partials, &mut e.scalars);
+    Ok(())
+}
+
+/// `weight`: 1 density, 2 w, 3 scalars, 4 partials.
+pub(super) fn run_weight(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (d, w) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    let partials = bytemuck::cast_slice_mut(&mut e.partials);
+    weight(&op.params(), d, w, &e.scalars, partials, op.groups());
+    Ok(())
+}
+
+/// `sum`: 1 src, 2 partials.
+pub(super) fn run_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let src = &e.slots[slot(op, 1)?.index()];
+    sum(
+        &op.params(),
+        src,
+        bytemuck::cast_slice_mut(&mut e.partials),
+        op.groups(),
+    );
+    Ok(())
+}
+
+/// `reduce_sum`: 1 partials, 2 scalars.
+pub(super) fn run_reduce_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
+    reduce_sum(
+        &op.params(),
+        bytemuck::cast_slice(&e.partials),
+        &mut e.scalars,
+    );
+    Ok(())
+}
+
+/// `normalize`: 1 data, 2 scalars.
+pub(super) fn run_normalize(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let data = &mut e.slots[slot(op, 1)?.index()];
+    normalize(&op.params(), data, &e.scalars, op.groups());
+    Ok(())
+}
+
+/// `moments`: 1 density, 2 partials.
+pub(super) fn run_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let density = &e.slots[slot(op, 1)?.index()];
+    let partials = bytemuck::cast_slice_mut(&mut e.partials);
+    moments(&op.params(), density, partials, op.groups());
+    Ok(())
+}
+
+/// `reduce_moments`: 1 partials, 2 result.
+pub(super) fn run_reduce_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let partials = bytemuck::cast_slice(&e.partials);
+    reduce_moments(&op.params(), partials, &mut e.moments);
+    Ok(())
+}
+
+/// `conv_x`: 1 src, 2 dst, 3 taps.
+pub(super) fn run_conv_x(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    conv_x(&op.params(), s, d, &e.taps, op.groups());
+    Ok(())
+}
+
+/// `conv_y`: 1 src, 2 dst, 3 taps.
+pub(super) fn run_conv_y(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    conv_y(&op.params(), s, d, &e.taps, op.groups());
+    Ok(())
+}
+
+/// `conv2d`: 1 src, 2 dst, 3 taps.
+pub(super) fn run_conv2d(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    conv2d(&op.params(), s, d, &e.taps, op.groups());
+    Ok(())
+}
+
+/// `regrid`: 1 src, 2 dst.
+pub(super) fn run_regrid(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    regrid(&op.params(), s, d, op.groups());
+    Ok(())
 }
 
 /// A read view of slot `r` and a write view of slot `w` (which must differ, as a GPU
