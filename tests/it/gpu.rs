@@ -896,6 +896,54 @@ fn limits_refused_before_allocation_with_typed_errors() {
 }
 
 #[test]
+fn gpu_backends_given_one_arc_dem_share_one_upload() {
+    // Every Monte Carlo run builds a new backend; the device keeps the DEMs it
+    // uploaded, keyed by `Arc` identity, so the second backend binds the first's buffer.
+    let Some(gpu) = common::gpu() else { return };
+    let dem = terrain(77, true);
+    let (mut a, mut b) = (gpu.backend(), gpu.backend());
+    a.set_terrain(dem.clone()).unwrap();
+    b.set_terrain(dem.clone()).unwrap();
+    assert_eq!(a.engine_mut().dem_uploads(), 1);
+    assert_eq!(
+        b.engine_mut().dem_uploads(),
+        0,
+        "the second backend re-uploaded"
+    );
+    assert_eq!(a.dem_reference_m(), b.dem_reference_m());
+    // Both compute with the same posts: bit-identical updates.
+    let g = Grid::new(65, 65, 5.0, 4.0, [6000.3, 4500.7], 0.2).unwrap();
+    let d0 = random_density(&g, 77);
+    let m = measurement(a.dem_reference_m(), dem.height_at(6040.0, 4470.0), 5.1);
+    let mut post = Vec::new();
+    for be in [&mut a, &mut b] {
+        be.set_density(g, &d0).unwrap();
+        be.update(&m).unwrap();
+        post.push(be.read_density().unwrap());
+    }
+    assert_eq!(post[0], post[1]);
+    // Identity, not content: an equal DEM in another `Arc` is uploaded again.
+    let mut c = gpu.backend();
+    c.set_terrain(Arc::new((*dem).clone())).unwrap();
+    assert_eq!(c.engine_mut().dem_uploads(), 1);
+    // Bounded: after DEM_CACHE_ENTRIES other DEMs (kept alive) the first is evicted.
+    let others: Vec<Arc<Dem>> = (0..gpu::device::DEM_CACHE_ENTRIES)
+        .map(|k| terrain(200 + k as u64, false))
+        .collect();
+    for d in &others {
+        gpu.backend().set_terrain(d.clone()).unwrap();
+    }
+    let mut e = gpu.backend();
+    e.set_terrain(dem.clone()).unwrap();
+    assert_eq!(
+        e.engine_mut().dem_uploads(),
+        1,
+        "evicted DEMs are uploaded again"
+    );
+    assert!(gpu.0.dem_uploads() >= 3 + others.len() as u64);
+}
+
+#[test]
 fn gpu_refuses_grids_beyond_the_storage_binding() {
     let Some(gpu) = common::gpu() else { return };
     let mut b = gpu.backend();

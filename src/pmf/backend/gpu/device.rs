@@ -7,6 +7,10 @@
 //! Pipelines are built once per device, labelled `vtrn.<shader>`, inside error scopes,
 //! so an invalid shader is a typed [`GpuError`] rather than a panic. Every
 //! submission runs inside a validation error scope too.
+//!
+//! Each device also keeps the DEMs it uploaded, keyed by `Arc<Dem>` identity (see
+//! [`GpuContext::dem_uploads`]): the filter sets the terrain once per flight, and a
+//! Monte Carlo study flies many flights over one `Arc<Dem>`, each on a new backend.
 
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::{AdapterId, GpuError};
@@ -15,9 +19,11 @@ use super::shaders::{BindingKind, Shader};
 use super::TARGET_GROUPS;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
+use crate::terrain::Dem;
 use serde::Serialize;
 use std::borrow::Cow;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 /// One adapter as `vtrn devices` lists it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -122,6 +128,23 @@ pub fn adapters() -> Vec<AdapterReport> {
 const NEED_INVOCATIONS: u32 = WG;
 const NEED_WORKGROUP_STORAGE: u32 = 16 * 1024;
 
+/// Uploaded DEMs a device keeps (at most): a few flights' terrains, so that a process
+/// alternating between some DEMs does not re-upload them, while a process going
+/// through many holds no more than this many on the GPU.
+pub const DEM_CACHE_ENTRIES: usize = 4;
+
+/// One uploaded DEM.
+struct CachedDem {
+    /// The DEM's identity. A `Weak` keeps the `Arc`'s allocation (not the heights)
+    /// alive, so its address cannot be reused while the entry exists; an entry whose
+    /// DEM was dropped is removed at the next look-up.
+    dem: Weak<Dem>,
+    /// Its posts ([`super::dem_posts`]) on the device.
+    buffer: wgpu::Buffer,
+    /// Their reference height (m).
+    reference_m: f64,
+}
+
 /// A device with its queue and pipelines (one per adapter per process).
 pub struct GpuContext {
     info: wgpu::AdapterInfo,
@@ -133,6 +156,10 @@ pub struct GpuContext {
     uncaptured: Arc<Mutex<Vec<String>>>,
     /// Set by the device-lost callback.
     lost: Arc<Mutex<Option<String>>>,
+    /// The uploaded DEMs, least recently used first (at most [`DEM_CACHE_ENTRIES`]).
+    dems: Mutex<Vec<CachedDem>>,
+    /// DEM uploads so far.
+    dem_uploads: AtomicU64,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -325,6 +352,8 @@ impl GpuContext {
             pipelines,
             uncaptured,
             lost,
+            dems: Mutex::new(Vec::new()),
+            dem_uploads: AtomicU64::new(0),
         })
     }
 
@@ -412,6 +441,49 @@ impl GpuContext {
         r
     }
 
+    /// The device buffer of `dem`'s posts and their reference height, and whether they
+    /// were uploaded by this call: an `Arc` uploaded before (and still cached) is
+    /// reused, else the posts are uploaded and cached, evicting the least recently
+    /// used entry beyond [`DEM_CACHE_ENTRIES`]. Concurrent calls wait for each other,
+    /// so a DEM that many threads set at once is uploaded once.
+    fn dem_buffer(&self, dem: &Arc<Dem>) -> Result<(wgpu::Buffer, f64, bool)> {
+        let mut cache = self
+            .dems
+            .lock()
+            .map_err(|_| GpuError::Poisoned { lock: "DEM cache" })?;
+        cache.retain(|c| c.dem.strong_count() > 0);
+        if let Some(i) = cache
+            .iter()
+            .position(|c| std::ptr::eq(c.dem.as_ptr(), Arc::as_ptr(dem)))
+        {
+            let c = cache.remove(i);
+            let hit = (c.buffer.clone(), c.reference_m, false);
+            cache.push(c);
+            return Ok(hit);
+        }
+        let (posts, reference_m) = super::dem_posts(dem);
+        let buffer = self.scoped("uploading the DEM", || {
+            let b = self.storage("vtrn.dem", posts.len() as u64 * 4);
+            self.queue.write_buffer(&b, 0, bytemuck::cast_slice(&posts));
+            Ok(b)
+        })?;
+        if cache.len() >= DEM_CACHE_ENTRIES {
+            cache.remove(0);
+        }
+        cache.push(CachedDem {
+            dem: Arc::downgrade(dem),
+            buffer: buffer.clone(),
+            reference_m,
+        });
+        self.dem_uploads.fetch_add(1, Ordering::Relaxed);
+        Ok((buffer, reference_m, true))
+    }
+
+    /// DEM uploads on this device so far (one per `Arc<Dem>` while it stays cached).
+    pub fn dem_uploads(&self) -> u64 {
+        self.dem_uploads.load(Ordering::Relaxed)
+    }
+
     fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -475,6 +547,7 @@ pub struct WgpuEngine {
     uniforms: (wgpu::Buffer, usize),
     uniform_stride: u64,
     staging: wgpu::Buffer,
+    dem_uploads: u64,
 }
 
 impl WgpuEngine {
@@ -507,6 +580,7 @@ impl WgpuEngine {
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }),
+                dem_uploads: 0,
                 ctx,
             };
             Ok(e)
@@ -516,6 +590,12 @@ impl WgpuEngine {
     /// The context this engine runs on.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// DEM uploads this engine made: 0 when every DEM it was given was already on the
+    /// device (see [`GpuContext::dem_uploads`]).
+    pub fn dem_uploads(&self) -> u64 {
+        self.dem_uploads
     }
 
     fn buffer(&self, r: Res) -> &wgpu::Buffer {
@@ -586,16 +666,13 @@ impl Engine for WgpuEngine {
         Ok(())
     }
 
-    fn write_dem(&mut self, posts: &[f32]) -> Result<()> {
-        self.limits()
-            .check_binding(&format!("{} DEM posts", posts.len()), posts.len())?;
-        let ctx = self.ctx.clone();
-        self.dem = ctx.scoped("uploading the DEM", || {
-            let b = ctx.storage("vtrn.dem", posts.len() as u64 * 4);
-            ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(posts));
-            Ok(b)
-        })?;
-        Ok(())
+    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
+        let n = dem.heights().len();
+        self.limits().check_binding(&format!("{n} DEM posts"), n)?;
+        let (buffer, reference_m, uploaded) = self.ctx.dem_buffer(dem)?;
+        self.dem = buffer;
+        self.dem_uploads += u64::from(uploaded);
+        Ok(reference_m)
     }
 
     fn write_taps(&mut self, taps: &[f32]) -> Result<()> {

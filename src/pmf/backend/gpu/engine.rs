@@ -9,7 +9,9 @@ use super::params::*;
 use super::shaders::{Shader, MAX_UNIFORM_BYTES};
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
+use crate::terrain::Dem;
 use bytemuck::Pod;
+use std::sync::Arc;
 
 /// One of the two density-sized buffers; the host keeps the density in one and uses
 /// the other as scratch, swapping roles instead of copying.
@@ -264,8 +266,10 @@ pub trait Engine: Send {
     fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()>;
     /// Writes `data` at the start of `slot` (which must be large enough).
     fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()>;
-    /// Replaces the DEM posts.
-    fn write_dem(&mut self, posts: &[f32]) -> Result<()>;
+    /// Binds `dem` as the DEM (its [`dem_posts`](super::dem_posts)) and returns the
+    /// posts' reference height. The wgpu engine reuses an upload of the same
+    /// `Arc<Dem>` on its device (see [`super::GpuContext`]).
+    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64>;
     /// Replaces the convolution taps.
     fn write_taps(&mut self, taps: &[f32]) -> Result<()>;
     /// The first `n` 32-bit words of a buffer (tests and `read_density` only).

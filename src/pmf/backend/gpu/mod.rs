@@ -20,8 +20,11 @@
 //!   DEM (col, row) and into old-grid cells are computed on the host in f64 and passed
 //!   relative to the grid's **centre cell**: an integer base plus an f32 fraction and
 //!   f32 steps per cell, so a shader adds numbers of the size of the grid's half-width.
-//! - DEM heights are uploaded once per flight as f32 offsets from their mean (voids
-//!   as a sentinel), the measurement likewise, so residuals keep ~1e-5 m resolution.
+//! - DEM heights are uploaded as f32 offsets from their mean (voids as a sentinel,
+//!   [`dem_posts`]), the measurement likewise, so residuals keep ~1e-5 m resolution.
+//!   The upload happens once per `Arc<Dem>` and device: the shared [`GpuContext`]
+//!   keeps a small cache of uploaded DEMs, so every backend given the same `Arc` (one
+//!   per Monte Carlo run, say) binds the same buffer.
 //! - The update works in the log domain with a max shift: `w = p·exp(ℓ − m)`. If the
 //!   f32 sum underflows (< 1e-20: the likely cells carry almost no mass) it is redone
 //!   with `m' = max(ℓ + ln p)`, `w = exp(ℓ + ln p − m')`, exactly like the CPU backend.
@@ -130,6 +133,32 @@ impl Default for PortBackend {
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// The DEM as the shaders read it, and its reference height: f32 heights minus the
+/// reference (the mean of the valid posts, rounded to the metre; 0 without any), voids
+/// as [`VOID_POST`].
+pub fn dem_posts(dem: &Dem) -> (Vec<f32>, f64) {
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for &h in dem.heights() {
+        if !h.is_nan() {
+            s += h as f64;
+            n += 1;
+        }
+    }
+    let href = if n > 0 { (s / n as f64).round() } else { 0.0 };
+    let posts: Vec<f32> = dem
+        .heights()
+        .iter()
+        .map(|&h| {
+            if h.is_nan() {
+                VOID_POST
+            } else {
+                (h as f64 - href) as f32
+            }
+        })
+        .collect();
+    (posts, href)
 }
 
 /// Splits `x` into an integer base (clamped to ±2³⁰) and the f32 remainder.
@@ -402,27 +431,7 @@ impl<E: Engine> Backend for F32Backend<E> {
                 hint: "crop the DEM to the flight area (`Dem::crop`) or use --backend cpu".into(),
             });
         }
-        let (mut s, mut n) = (0.0f64, 0usize);
-        for &h in dem.heights() {
-            if !h.is_nan() {
-                s += h as f64;
-                n += 1;
-            }
-        }
-        let href = if n > 0 { (s / n as f64).round() } else { 0.0 };
-        let posts: Vec<f32> = dem
-            .heights()
-            .iter()
-            .map(|&h| {
-                if h.is_nan() {
-                    VOID_POST
-                } else {
-                    (h as f64 - href) as f32
-                }
-            })
-            .collect();
-        self.engine.write_dem(&posts)?;
-        self.dem_ref_m = href;
+        self.dem_ref_m = self.engine.set_dem(&dem)?;
         self.dem = Some(dem);
         Ok(())
     }

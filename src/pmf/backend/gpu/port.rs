@@ -14,6 +14,8 @@ use super::error::GpuError;
 use super::params::*;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
+use crate::terrain::Dem;
+use std::sync::Arc;
 
 const W: usize = WG as usize;
 
@@ -544,9 +546,10 @@ impl Engine for PortEngine {
         Ok(())
     }
 
-    fn write_dem(&mut self, posts: &[f32]) -> Result<()> {
-        self.dem = posts.to_vec();
-        Ok(())
+    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
+        let (posts, href) = super::dem_posts(dem);
+        self.dem = posts;
+        Ok(href)
     }
 
     fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
