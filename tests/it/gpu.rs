@@ -993,8 +993,11 @@ fn device_class_is_typed_serialised_and_displayed() {
     assert_eq!(text, ["cpu", "hardware gpu", "software gpu"]);
     // Every backend reports its class, through boxes and borrows too.
     assert_eq!(CpuBackend::new().kind(), DeviceClass::Cpu);
+    fn kind_of(b: impl Backend) -> DeviceClass {
+        b.kind()
+    }
     let mut ports = PortBackend::new();
-    assert_eq!((&mut ports).kind(), DeviceClass::Cpu);
+    assert_eq!(kind_of(&mut ports), DeviceClass::Cpu);
     let boxed: Box<dyn Backend> = Box::new(CpuBackend::new());
     assert_eq!(boxed.kind(), DeviceClass::Cpu);
     let Some(gpu) = common::gpu() else { return };
