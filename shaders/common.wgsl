@@ -1,4 +1,5 @@
-// vtrn shared WGSL: constants, uniform structs and small pure functions.
+// vtrn shared WGSL: constants, the uniform structs several shaders share (a shader's
+// own uniform struct is in its file), the reduction trees and small pure functions.
 //
 // This file is prepended to every shader in this folder at load time (see
 // `src/pmf/backend/gpu/shaders.rs`). Each shader file holds exactly one entry point,
@@ -8,8 +9,8 @@
 // Conventions: the density is a row-major f32 array, flat index k = j·nx + i (grid row j
 // contiguous). Every kernel is a grid-stride loop over its items, dispatched with a few
 // hundred workgroups of WG invocations (lavapipe pays ~7 µs per workgroup). Reductions
-// are two-pass trees: each workgroup writes one partial, then a single workgroup reduces
-// the partials. No atomics, no subgroups, no f64.
+// are two-pass trees: each workgroup writes one partial (tree_sum and friends below),
+// then a single workgroup reduces the partials. No atomics, no subgroups, no f64.
 
 // Invocations per workgroup (all shaders). Keep in sync with `WG` in params.rs.
 const WG: u32 = 256u;
@@ -32,46 +33,6 @@ const CONV_Y_ROWS: u32 = 64u;
 const CONV2D_TILE: u32 = 16u;
 const CONV2D_SHARED: u32 = 3600u;
 
-// Keep in sync with `LoglikParams` in src/pmf/backend/gpu/params.rs.
-// DEM (col, row) of cell (i, j): base + frac + di·(ci, ri) + dj·(cj, rj), with
-// di = i − hx, dj = j − hy the offsets from the grid's centre cell and each step split
-// into a 12-bit head and a tail (see `cell_coord`).
-struct LoglikParams {
-    nx: u32,
-    ny: u32,
-    hx: u32,
-    hy: u32,
-    dem_cols: u32,
-    dem_rows: u32,
-    base_col: i32,
-    base_row: i32,
-    frac_col: f32,
-    frac_row: f32,
-    ci_hi: f32,
-    ci_lo: f32,
-    cj_hi: f32,
-    cj_lo: f32,
-    ri_hi: f32,
-    ri_lo: f32,
-    rj_hi: f32,
-    rj_lo: f32,
-    // Measured terrain height minus the DEM's reference height (m).
-    y: f32,
-    // 1 / (2σ²) (1/m²).
-    inv_2s2: f32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-// Keep in sync with `WeightParams` in src/pmf/backend/gpu/params.rs.
-struct WeightParams {
-    n: u32,
-    // 0: w = p·exp(ℓ − scalars[shift_index]); 1: w = exp(ℓ + ln p − scalars[shift_index]).
-    mode: u32,
-    shift_index: u32,
-    _pad: u32,
-}
-
 // Keep in sync with `ReduceParams` in src/pmf/backend/gpu/params.rs.
 struct ReduceParams {
     // Number of partials to reduce (the first pass's workgroup count).
@@ -80,36 +41,6 @@ struct ReduceParams {
     out_index: u32,
     _pad0: u32,
     _pad1: u32,
-}
-
-// Keep in sync with `SumParams` in src/pmf/backend/gpu/params.rs.
-struct SumParams {
-    n: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
-
-// Keep in sync with `NormParams` in src/pmf/backend/gpu/params.rs.
-struct NormParams {
-    n: u32,
-    // The sum S to divide by is scalars[sum_index]; nothing is written unless
-    // min_sum < S < 3e38 and (guard_index == NONE or scalars[guard_index] > NO_LL).
-    sum_index: u32,
-    guard_index: u32,
-    min_sum: f32,
-}
-
-// Keep in sync with `MomentParams` in src/pmf/backend/gpu/params.rs.
-struct MomentParams {
-    nx: u32,
-    ny: u32,
-    hx: u32,
-    hy: u32,
-    border: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 // Keep in sync with `ConvParams` in src/pmf/backend/gpu/params.rs.
@@ -124,33 +55,6 @@ struct ConvParams {
     _pad0: u32,
     _pad1: u32,
     _pad2: u32,
-}
-
-// Keep in sync with `RegridParams` in src/pmf/backend/gpu/params.rs.
-// Old fractional cell of new cell (i, j): base + frac + di·(ai, bi) + dj·(aj, bj), with
-// di = i − hx, dj = j − hy the offsets from the new grid's centre cell and each step
-// split into a 12-bit head and a tail (see `cell_coord`).
-struct RegridParams {
-    nx: u32,
-    ny: u32,
-    hx: u32,
-    hy: u32,
-    old_nx: u32,
-    old_ny: u32,
-    base_i: i32,
-    base_j: i32,
-    frac_i: f32,
-    frac_j: f32,
-    ai_hi: f32,
-    ai_lo: f32,
-    aj_hi: f32,
-    aj_lo: f32,
-    bi_hi: f32,
-    bi_lo: f32,
-    bj_hi: f32,
-    bj_lo: f32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 // One workgroup's (or the final) moment sums, in cell units relative to the centre

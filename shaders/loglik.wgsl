@@ -3,6 +3,37 @@
 // Writes ℓ to `ll` and, per workgroup, (max ℓ, max ℓ + ln p) over the cells with mass
 // (p > 0) to `partials` (NO_LL where none). CPU port: port::loglik.
 
+// Keep in sync with `LoglikParams` in src/pmf/backend/gpu/params.rs.
+// DEM (col, row) of cell (i, j): base + frac + di·(ci, ri) + dj·(cj, rj), with
+// di = i − hx, dj = j − hy the offsets from the grid's centre cell and each step split
+// into a 12-bit head and a tail (see `cell_coord`).
+struct LoglikParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    dem_cols: u32,
+    dem_rows: u32,
+    base_col: i32,
+    base_row: i32,
+    frac_col: f32,
+    frac_row: f32,
+    ci_hi: f32,
+    ci_lo: f32,
+    cj_hi: f32,
+    cj_lo: f32,
+    ri_hi: f32,
+    ri_lo: f32,
+    rj_hi: f32,
+    rj_lo: f32,
+    // Measured terrain height minus the DEM's reference height (m).
+    y: f32,
+    // 1 / (2σ²) (1/m²).
+    inv_2s2: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
 @group(0) @binding(0) var<uniform> P: LoglikParams;
 @group(0) @binding(1) var<storage, read> dem: array<f32>;
 @group(0) @binding(2) var<storage, read> density: array<f32>;

@@ -3,6 +3,18 @@
 // in the outer `border` rings, and the largest p with its flat index (smallest index
 // on ties). CPU port: port::moments.
 
+// Keep in sync with `MomentParams` in src/pmf/backend/gpu/params.rs.
+struct MomentParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    border: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
 @group(0) @binding(0) var<uniform> P: MomentParams;
 @group(0) @binding(1) var<storage, read> density: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;

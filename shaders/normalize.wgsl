@@ -3,6 +3,16 @@
 // scalars[guard_index] > NO_LL), so a collapsed update or an empty grid leaves the
 // buffer as it was. CPU port: port::normalize.
 
+// Keep in sync with `NormParams` in src/pmf/backend/gpu/params.rs.
+struct NormParams {
+    n: u32,
+    // The sum S to divide by is scalars[sum_index]; nothing is written unless
+    // min_sum < S < 3e38 and (guard_index == NONE or scalars[guard_index] > NO_LL).
+    sum_index: u32,
+    guard_index: u32,
+    min_sum: f32,
+}
+
 @group(0) @binding(0) var<uniform> P: NormParams;
 @group(0) @binding(1) var<storage, read_write> data: array<f32>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;

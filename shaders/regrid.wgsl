@@ -3,6 +3,33 @@
 // fractional cell (fi, fj) = base + frac + di·(ai, bi) + dj·(aj, bj), di = i − hx,
 // dj = j − hy. CPU port: port::regrid.
 
+// Keep in sync with `RegridParams` in src/pmf/backend/gpu/params.rs.
+// Old fractional cell of new cell (i, j): base + frac + di·(ai, bi) + dj·(aj, bj), with
+// di = i − hx, dj = j − hy the offsets from the new grid's centre cell and each step
+// split into a 12-bit head and a tail (see `cell_coord`).
+struct RegridParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    old_nx: u32,
+    old_ny: u32,
+    base_i: i32,
+    base_j: i32,
+    frac_i: f32,
+    frac_j: f32,
+    ai_hi: f32,
+    ai_lo: f32,
+    aj_hi: f32,
+    aj_lo: f32,
+    bi_hi: f32,
+    bi_lo: f32,
+    bj_hi: f32,
+    bj_lo: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
 @group(0) @binding(0) var<uniform> P: RegridParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;

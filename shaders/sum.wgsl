@@ -1,6 +1,14 @@
 // sum: first pass of a sum reduction; one partial sum of `src` per workgroup.
 // CPU port: port::sum.
 
+// Keep in sync with `SumParams` in src/pmf/backend/gpu/params.rs.
+struct SumParams {
+    n: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
 @group(0) @binding(0) var<uniform> P: SumParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<f32>;

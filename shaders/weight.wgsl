@@ -3,6 +3,15 @@
 // m = scalars[shift_index]; w_k = 0 where p_k = 0 or ℓ_k = NO_LL. Writes one partial
 // sum of w per workgroup. CPU port: port::weight.
 
+// Keep in sync with `WeightParams` in src/pmf/backend/gpu/params.rs.
+struct WeightParams {
+    n: u32,
+    // 0: w = p·exp(ℓ − scalars[shift_index]); 1: w = exp(ℓ + ln p − scalars[shift_index]).
+    mode: u32,
+    shift_index: u32,
+    _pad: u32,
+}
+
 @group(0) @binding(0) var<uniform> P: WeightParams;
 @group(0) @binding(1) var<storage, read> density: array<f32>;
 @group(0) @binding(2) var<storage, read_write> w: array<f32>;

@@ -1,4 +1,5 @@
-//! Rust copies of the shaders' uniform structs and constants (`shaders/common.wgsl`).
+//! Rust copies of the shaders' uniform structs (in `shaders/common.wgsl` when several
+//! shaders share one, else in the shader's file) and of `common.wgsl`'s constants.
 //!
 //! Every struct here is `#[repr(C)]`, made of 4-byte scalars only, and padded to a
 //! multiple of 16 bytes, so its WGSL uniform layout is the plain field order. Each says
@@ -50,7 +51,7 @@ pub mod slot {
 /// Length of the scalars buffer.
 pub const N_SCALARS: usize = 8;
 
-/// Mirrors `LoglikParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `LoglikParams` in `shaders/loglik.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct LoglikParams {
@@ -78,7 +79,7 @@ pub struct LoglikParams {
     pub _pad1: u32,
 }
 
-/// Mirrors `WeightParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `WeightParams` in `shaders/weight.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct WeightParams {
@@ -98,7 +99,7 @@ pub struct ReduceParams {
     pub _pad1: u32,
 }
 
-/// Mirrors `SumParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `SumParams` in `shaders/sum.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct SumParams {
@@ -108,7 +109,7 @@ pub struct SumParams {
     pub _pad2: u32,
 }
 
-/// Mirrors `NormParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `NormParams` in `shaders/normalize.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct NormParams {
@@ -118,7 +119,7 @@ pub struct NormParams {
     pub min_sum: f32,
 }
 
-/// Mirrors `MomentParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `MomentParams` in `shaders/moments.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct MomentParams {
@@ -146,7 +147,7 @@ pub struct ConvParams {
     pub _pad2: u32,
 }
 
-/// Mirrors `RegridParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `RegridParams` in `shaders/regrid.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct RegridParams {

@@ -3,10 +3,10 @@
 //! run its CPU port.
 //!
 //! Adding a shader: write `shaders/<name>.wgsl` (one entry point `main` of `WG`
-//! invocations; `shaders/common.wgsl` is prepended), its uniform struct's Rust copy in
-//! [`super::params`], its line-by-line port in [`super::port`], one row in the
-//! `shader_table!` below and one [`Op`](super::engine::Op) constructor that names its
-//! buffers. The naga test checks the row against the WGSL.
+//! invocations and its uniform struct; `shaders/common.wgsl` is prepended), the
+//! struct's Rust copy in [`super::params`], its line-by-line port in [`super::port`],
+//! one row in the `shader_table!` below and one [`Op`](super::engine::Op) constructor
+//! that names its buffers. The naga test checks the row against the WGSL.
 
 use super::params::*;
 use super::port::{self, PortFn};
