@@ -1,13 +1,23 @@
 // moments: first pass of the moment reduction. Per workgroup: Σp, Σp·u, Σp·v, Σp·u²,
 // Σp·u·v, Σp·v² with (u, v) = (i − hx, j − hy) in cells from the centre cell, the mass
 // in the outer `border` rings, and the largest p with its flat index (smallest index
-// on ties). CPU port: reference::moments.
+// on ties). CPU port: port::moments.
+
+// Keep in sync with `MomentParams` in src/pmf/backend/gpu/params.rs.
+struct MomentParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    border: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
 
 @group(0) @binding(0) var<uniform> P: MomentParams;
 @group(0) @binding(1) var<storage, read> density: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;
-
-var<workgroup> red: array<MomentPartial, WG>;
 
 @compute @workgroup_size(WG)
 fn main(
@@ -40,15 +50,8 @@ fn main(
             a.imax = k;
         }
     }
-    red[lid] = a;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = moment_merge(red[lid], red[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let r = tree_moments(lid, a);
     if (lid == 0u) {
-        partials[wid.x] = red[0];
+        partials[wid.x] = r;
     }
 }

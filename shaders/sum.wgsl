@@ -1,11 +1,17 @@
 // sum: first pass of a sum reduction; one partial sum of `src` per workgroup.
-// CPU port: reference::sum.
+// CPU port: port::sum.
+
+// Keep in sync with `SumParams` in src/pmf/backend/gpu/params.rs.
+struct SumParams {
+    n: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
 
 @group(0) @binding(0) var<uniform> P: SumParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<f32>;
-
-var<workgroup> red: array<f32, WG>;
 
 @compute @workgroup_size(WG)
 fn main(
@@ -18,15 +24,8 @@ fn main(
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
         acc += src[k];
     }
-    red[lid] = acc;
-    workgroupBarrier();
-    for (var s = WG / 2u; s > 0u; s >>= 1u) {
-        if (lid < s) {
-            red[lid] = red[lid] + red[lid + s];
-        }
-        workgroupBarrier();
-    }
+    let r = tree_sum(lid, acc);
     if (lid == 0u) {
-        partials[wid.x] = red[0];
+        partials[wid.x] = r;
     }
 }

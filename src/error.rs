@@ -112,7 +112,7 @@ pub enum Error {
     },
     /// The GPU backend is unavailable or failed.
     #[error("GPU: {0}")]
-    Gpu(String),
+    Gpu(#[from] crate::pmf::backend::gpu::GpuError),
     /// The visual odometry failed (carried as it is: match on the [`VisionError`]).
     ///
     /// [`VisionError`]: crate::vision::VisionError

@@ -1,4 +1,4 @@
-//! GPU backend tests: naga validation of every shader (CPU only), the reference
+//! GPU backend tests: naga validation of every shader (CPU only), the port
 //! backend (the shaders' f32 CPU ports) against the f64 CPU backend (CPU only), and,
 //! when an adapter exists (see `common::gpu`), the parity suite: per op against the
 //! f32 ports, per stage against the f64 CPU backend fed the same f32-rounded inputs,
@@ -17,8 +17,8 @@ use vtrn::pmf::backend::cpu::CpuBackend;
 use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
-use vtrn::pmf::backend::gpu::{self, F32Backend, ReferenceBackend, ReferenceEngine};
-use vtrn::pmf::backend::{select, BackendKind, Measurement};
+use vtrn::pmf::backend::gpu::{self, F32Backend, PortBackend, PortEngine};
+use vtrn::pmf::backend::{select, BackendKind, DeviceClass, Measurement};
 use vtrn::pmf::{filter, Backend, DiffusionMethod, Grid};
 use vtrn::terrain::Dem;
 
@@ -225,12 +225,35 @@ fn every_shader_validates_with_naga() {
         let info = Validator::new(ValidationFlags::all(), Capabilities::default())
             .validate(&module)
             .unwrap_or_else(|e| panic!("{}: {}", sh.name(), e.emit_to_string(sh.source())));
-        let _ = info;
+        // Workgroup memory the entry point uses (common.wgsl declares the reduction
+        // trees' arrays for every shader; only those an entry point uses count) fits
+        // the 16 KiB vtrn requires of an adapter.
+        let used: u32 = module
+            .global_variables
+            .iter()
+            .filter(|(h, v)| {
+                v.space == naga::AddressSpace::WorkGroup && !info.get_entry_point(0)[*h].is_empty()
+            })
+            .map(|(_, v)| module.types[v.ty].inner.size(module.to_ctx()))
+            .sum();
+        assert!(
+            used <= 16 * 1024,
+            "{}: {used} bytes of workgroup memory",
+            sh.name()
+        );
+        // The shader's row of the table: entry point, workgroup size, bindings, uniform.
+        let spec = sh.spec();
         assert_eq!(module.entry_points.len(), 1, "{}", sh.name());
         let ep = &module.entry_points[0];
-        assert_eq!(ep.name, "main");
+        assert_eq!(ep.name, spec.entry_point);
         assert_eq!(ep.stage, naga::ShaderStage::Compute);
-        assert_eq!(ep.workgroup_size, [WG, 1, 1], "{}", sh.name());
+        assert_eq!(
+            ep.workgroup_size,
+            [spec.workgroup_size, 1, 1],
+            "{}",
+            sh.name()
+        );
+        assert_eq!(spec.workgroup_size, WG, "{}", sh.name());
         // Bindings: exactly those the host declares, and the uniform has the size of
         // its Rust copy ("keep in sync").
         let mut bindings: Vec<(u32, &naga::GlobalVariable)> = module
@@ -243,19 +266,12 @@ fn every_shader_validates_with_naga() {
         let uniform = bindings[0].1;
         assert_eq!(uniform.space, naga::AddressSpace::Uniform, "{}", sh.name());
         let size = module.types[uniform.ty].inner.size(module.to_ctx());
-        let rust = match sh {
-            Shader::Loglik => std::mem::size_of::<LoglikParams>(),
-            Shader::Weight => std::mem::size_of::<WeightParams>(),
-            Shader::ReduceMax | Shader::ReduceSum | Shader::ReduceMoments => {
-                std::mem::size_of::<ReduceParams>()
-            }
-            Shader::Sum => std::mem::size_of::<SumParams>(),
-            Shader::Normalize => std::mem::size_of::<NormParams>(),
-            Shader::Moments => std::mem::size_of::<MomentParams>(),
-            Shader::ConvX | Shader::ConvY | Shader::Conv2d => std::mem::size_of::<ConvParams>(),
-            Shader::Regrid => std::mem::size_of::<RegridParams>(),
-        };
-        assert_eq!(size as usize, rust, "{}: uniform size", sh.name());
+        assert_eq!(
+            size as usize,
+            spec.uniform_bytes,
+            "{}: uniform size",
+            sh.name()
+        );
         for (k, (b, v)) in bindings.iter().enumerate() {
             assert_eq!(*b as usize, k);
             let want = match sh.bindings()[k] {
@@ -280,7 +296,7 @@ fn every_shader_validates_with_naga() {
 }
 
 // ---------------------------------------------------------------------------------
-// Stage parity (shared by the reference backend and the GPU backend)
+// Stage parity (shared by the port backend and the GPU backend)
 
 /// Shapes of the stage tests: odd, square and not, up to 2049² (4.2 M cells).
 const SHAPES: [(usize, usize); 5] = [(17, 17), (33, 65), (257, 129), (1025, 513), (2049, 2049)];
@@ -468,15 +484,15 @@ fn dc_max(v: &[f64]) -> f64 {
 }
 
 #[test]
-fn reference_backend_matches_cpu_f64() {
+fn port_backend_matches_cpu_f64() {
     // CPU only: the host logic and the shaders' f32 ports against the f64 CPU backend,
     // on the small shapes (the ports are single-threaded).
     let mut seen = Seen::default();
     for (k, &(nx, ny)) in SHAPES[..3].iter().enumerate() {
-        let mut b = ReferenceBackend::reference();
+        let mut b = PortBackend::new();
         stage_parity(&mut b, nx, ny, 10 + k as u64, &mut seen);
     }
-    eprintln!("PARITY reference vs cpu f64: {seen:?}");
+    eprintln!("PARITY ports vs cpu f64: {seen:?}");
 }
 
 #[test]
@@ -498,12 +514,12 @@ fn gpu_stages_match_cpu_f64_from_17_to_2049() {
 // ---------------------------------------------------------------------------------
 // Per op: the GPU against the line-by-line f32 ports (same f32 inputs)
 
-/// Sets up a GPU and a reference backend holding the same terrain and density.
-fn twin(gpu: &common::Gpu, g: Grid, seed: u64) -> (gpu::GpuBackend, ReferenceBackend, Arc<Dem>) {
+/// Sets up a GPU and a port backend holding the same terrain and density.
+fn twin(gpu: &common::Gpu, g: Grid, seed: u64) -> (gpu::GpuBackend, PortBackend, Arc<Dem>) {
     let dem = terrain(seed, true);
     let d0 = random_density(&g, seed);
     let mut a = gpu.backend();
-    let mut b = ReferenceBackend::reference();
+    let mut b = PortBackend::new();
     for be in [&mut a as &mut dyn Backend, &mut b] {
         be.set_terrain(dem.clone()).unwrap();
         be.set_density(g, &d0).unwrap();
@@ -590,15 +606,8 @@ fn gpu_ops_match_their_f32_ports() {
 
         // loglik + reduce_max: ℓ element-wise and the two maxima.
         let ops = [
-            Op::Loglik {
-                p: lp,
-                density: cur,
-                ll: oth,
-                groups,
-            },
-            Op::ReduceMax {
-                p: reduce(groups, slot::MAX_LL),
-            },
+            Op::loglik(lp, cur, oth, groups),
+            Op::reduce_max(reduce(groups, slot::MAX_LL)),
         ];
         let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
         assert_eq!(
@@ -620,24 +629,10 @@ fn gpu_ops_match_their_f32_ports() {
                 _pad: 0,
             };
             let ops = [
-                Op::Loglik {
-                    p: lp,
-                    density: cur,
-                    ll: oth,
-                    groups,
-                },
-                Op::ReduceMax {
-                    p: reduce(groups, slot::MAX_LL),
-                },
-                Op::Weight {
-                    p: wp,
-                    density: cur,
-                    w: oth,
-                    groups,
-                },
-                Op::ReduceSum {
-                    p: reduce(groups, slot::UPDATE_SUM),
-                },
+                Op::loglik(lp, cur, oth, groups),
+                Op::reduce_max(reduce(groups, slot::MAX_LL)),
+                Op::weight(wp, cur, oth, groups),
+                Op::reduce_sum(reduce(groups, slot::UPDATE_SUM)),
             ];
             let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
             note("weight", op_err(&x, &y), 3e-5, &shape); // exp(ℓ): |ℓ| ≲ 10 times loglik's error; measured 8.1e-6
@@ -652,11 +647,7 @@ fn gpu_ops_match_their_f32_ports() {
             let (x, y) = both(
                 &mut a,
                 &mut b,
-                &[Op::Normalize {
-                    p: np,
-                    data: oth,
-                    groups,
-                }],
+                &[Op::normalize(np, oth, groups)],
                 Res::Slot(oth),
                 n,
             );
@@ -673,14 +664,8 @@ fn gpu_ops_match_their_f32_ports() {
             _pad2: 0,
         };
         let ops = [
-            Op::Sum {
-                p: sp,
-                src: cur,
-                groups,
-            },
-            Op::ReduceSum {
-                p: reduce(groups, slot::SUM_BEFORE),
-            },
+            Op::sum(sp, cur, groups),
+            Op::reduce_sum(reduce(groups, slot::SUM_BEFORE)),
         ];
         let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
         note("sum", op_err(&x[3..4], &y[3..4]), 1e-6, &shape); // bit-identical on lavapipe
@@ -698,14 +683,8 @@ fn gpu_ops_match_their_f32_ports() {
             _pad2: 0,
         };
         let ops = [
-            Op::Moments {
-                p: mp,
-                density: cur,
-                groups,
-            },
-            Op::ReduceMoments {
-                p: reduce(groups, 0),
-            },
+            Op::moments(mp, cur, groups),
+            Op::reduce_moments(reduce(groups, 0)),
         ];
         let ra = a.engine_mut().run(&ops).unwrap().moments;
         let rb = b.engine_mut().run(&ops).unwrap().moments;
@@ -742,32 +721,22 @@ fn gpu_ops_match_their_f32_ports() {
         for (name, op, taps) in [
             (
                 "conv_x",
-                Op::ConvX {
-                    p: conv(&g, rx, 0),
-                    src: cur,
-                    dst: oth,
-                    groups: tiles(WG, 1),
-                },
+                Op::conv_x(conv(&g, rx, 0), cur, oth, tiles(WG, 1)),
                 &kx,
             ),
             (
                 "conv_y",
-                Op::ConvY {
-                    p: conv(&g, rx, 0),
-                    src: cur,
-                    dst: oth,
-                    groups: tiles(CONV_Y_COLS, CONV_Y_ROWS),
-                },
+                Op::conv_y(conv(&g, rx, 0), cur, oth, tiles(CONV_Y_COLS, CONV_Y_ROWS)),
                 &kx,
             ),
             (
                 "conv2d",
-                Op::Conv2d {
-                    p: conv(&g, k2.rx, k2.ry),
-                    src: cur,
-                    dst: oth,
-                    groups: tiles(CONV2D_TILE, CONV2D_TILE),
-                },
+                Op::conv2d(
+                    conv(&g, k2.rx, k2.ry),
+                    cur,
+                    oth,
+                    tiles(CONV2D_TILE, CONV2D_TILE),
+                ),
                 &k2f,
             ),
         ] {
@@ -791,12 +760,7 @@ fn gpu_ops_match_their_f32_ports() {
         let (x, y) = both(
             &mut a,
             &mut b,
-            &[Op::Regrid {
-                p: rp,
-                src: cur,
-                dst: oth,
-                groups,
-            }],
+            &[Op::regrid(rp, cur, oth, groups)],
             Res::Slot(oth),
             n,
         );
@@ -810,7 +774,7 @@ fn gpu_ops_match_their_f32_ports() {
 }
 
 // ---------------------------------------------------------------------------------
-// Host logic and limits (CPU only, on the reference backend; the GPU shares the code)
+// Host logic and limits (CPU only, on the port backend; the GPU shares the code)
 
 /// The likely cells carry almost no mass: the f32 sum `Σ p·exp(ℓ − m)` underflows
 /// (1e-30 < 1e-20) and the update is redone with the shift `max(ℓ + ln p)`; the f64 CPU
@@ -860,8 +824,8 @@ fn fallback_and_collapse(b: &mut dyn Backend) {
 }
 
 #[test]
-fn reference_underflow_fallback_and_collapse() {
-    fallback_and_collapse(&mut ReferenceBackend::reference());
+fn port_underflow_fallback_and_collapse() {
+    fallback_and_collapse(&mut PortBackend::new());
 }
 
 #[test]
@@ -873,7 +837,7 @@ fn gpu_underflow_fallback_and_collapse() {
 #[test]
 fn limits_refused_before_allocation_with_typed_errors() {
     // An engine with a 4 KiB binding limit (1024 f32 values).
-    let small = ReferenceEngine::new(gpu::EngineLimits {
+    let small = PortEngine::new(gpu::EngineLimits {
         max_storage_binding_bytes: 4096,
         max_groups: 256,
     });
@@ -896,7 +860,7 @@ fn limits_refused_before_allocation_with_typed_errors() {
     );
 
     // Diffusion kernels beyond the shaders' tiles.
-    let mut b = ReferenceBackend::reference();
+    let mut b = PortBackend::new();
     let g = Grid::new(41, 41, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
     b.set_density(g, &vec![1.0; g.len()]).unwrap();
     let big = [[400.0, 0.0], [0.0, 400.0]]; // σ = 20 cells: radius 120 > 64
@@ -922,13 +886,61 @@ fn limits_refused_before_allocation_with_typed_errors() {
     // Fft and Direct run the 2-D kernel and agree with each other exactly.
     let d0 = random_density(&g, 5);
     let run = |m| {
-        let mut b = ReferenceBackend::reference();
+        let mut b = PortBackend::new();
         b.set_density(g, &d0).unwrap();
         b.predict([0.0, 0.0], corr, m).unwrap();
         b.read_density().unwrap()
     };
     assert_eq!(run(DiffusionMethod::Fft), run(DiffusionMethod::Direct));
     assert_eq!(run(DiffusionMethod::Fft), run(DiffusionMethod::Auto));
+}
+
+#[test]
+fn gpu_backends_given_one_arc_dem_share_one_upload() {
+    // Every Monte Carlo run builds a new backend; the device keeps the DEMs it
+    // uploaded, keyed by `Arc` identity, so the second backend binds the first's buffer.
+    let Some(gpu) = common::gpu() else { return };
+    let dem = terrain(77, true);
+    let (mut a, mut b) = (gpu.backend(), gpu.backend());
+    a.set_terrain(dem.clone()).unwrap();
+    b.set_terrain(dem.clone()).unwrap();
+    assert_eq!(a.engine_mut().dem_uploads(), 1);
+    assert_eq!(
+        b.engine_mut().dem_uploads(),
+        0,
+        "the second backend re-uploaded"
+    );
+    assert_eq!(a.dem_reference_m(), b.dem_reference_m());
+    // Both compute with the same posts: bit-identical updates.
+    let g = Grid::new(65, 65, 5.0, 4.0, [6000.3, 4500.7], 0.2).unwrap();
+    let d0 = random_density(&g, 77);
+    let m = measurement(a.dem_reference_m(), dem.height_at(6040.0, 4470.0), 5.1);
+    let mut post = Vec::new();
+    for be in [&mut a, &mut b] {
+        be.set_density(g, &d0).unwrap();
+        be.update(&m).unwrap();
+        post.push(be.read_density().unwrap());
+    }
+    assert_eq!(post[0], post[1]);
+    // Identity, not content: an equal DEM in another `Arc` is uploaded again.
+    let mut c = gpu.backend();
+    c.set_terrain(Arc::new((*dem).clone())).unwrap();
+    assert_eq!(c.engine_mut().dem_uploads(), 1);
+    // Bounded: after DEM_CACHE_ENTRIES other DEMs (kept alive) the first is evicted.
+    let others: Vec<Arc<Dem>> = (0..gpu::device::DEM_CACHE_ENTRIES)
+        .map(|k| terrain(200 + k as u64, false))
+        .collect();
+    for d in &others {
+        gpu.backend().set_terrain(d.clone()).unwrap();
+    }
+    let mut e = gpu.backend();
+    e.set_terrain(dem.clone()).unwrap();
+    assert_eq!(
+        e.engine_mut().dem_uploads(),
+        1,
+        "evicted DEMs are uploaded again"
+    );
+    assert!(gpu.0.dem_uploads() >= 3 + others.len() as u64);
 }
 
 #[test]
@@ -966,16 +978,56 @@ fn gpu_refuses_grids_beyond_the_storage_binding() {
 // Device selection and the CLI
 
 #[test]
+fn device_class_is_typed_serialised_and_displayed() {
+    let all = [
+        DeviceClass::Cpu,
+        DeviceClass::HardwareGpu,
+        DeviceClass::SoftwareGpu,
+    ];
+    let json: Vec<String> = all
+        .iter()
+        .map(|c| serde_json::to_string(c).unwrap())
+        .collect();
+    assert_eq!(json, ["\"cpu\"", "\"hardwaregpu\"", "\"softwaregpu\""]);
+    let text: Vec<String> = all.iter().map(|c| c.to_string()).collect();
+    assert_eq!(text, ["cpu", "hardware gpu", "software gpu"]);
+    // Every backend reports its class, through boxes and borrows too.
+    assert_eq!(CpuBackend::new().kind(), DeviceClass::Cpu);
+    fn kind_of(b: impl Backend) -> DeviceClass {
+        b.kind()
+    }
+    let mut ports = PortBackend::new();
+    assert_eq!(kind_of(&mut ports), DeviceClass::Cpu);
+    let boxed: Box<dyn Backend> = Box::new(CpuBackend::new());
+    assert_eq!(boxed.kind(), DeviceClass::Cpu);
+    let Some(gpu) = common::gpu() else { return };
+    // A GPU backend is a software GPU exactly when wgpu's device type is `cpu`.
+    let want = if gpu.0.report().device_type == "cpu" {
+        DeviceClass::SoftwareGpu
+    } else {
+        DeviceClass::HardwareGpu
+    };
+    assert_eq!(gpu.0.device_class(), want);
+    assert_eq!(gpu.backend().kind(), want);
+    assert_eq!(select(BackendKind::Gpu, None).unwrap().kind(), want);
+}
+
+#[test]
 fn select_honours_backend_and_adapter() {
     let cpu = select(BackendKind::Cpu, None).unwrap();
     assert!(cpu.name().starts_with("cpu"), "{}", cpu.name());
+    assert_eq!(cpu.kind(), DeviceClass::Cpu);
     let Some(_gpu) = common::gpu() else {
         // No adapter: auto falls back to the CPU (with one warning line on stderr) and
         // gpu is a typed error that says so.
         let a = select(BackendKind::Auto, None).unwrap();
         assert!(a.name().starts_with("cpu"), "{}", a.name());
+        assert_eq!(a.kind(), DeviceClass::Cpu);
         let e = select(BackendKind::Gpu, None).err().expect("no adapter");
-        assert!(matches!(e, vtrn::Error::Gpu(_)), "{e}");
+        assert!(
+            matches!(e, vtrn::Error::Gpu(gpu::GpuError::NoAdapter { .. })),
+            "{e}"
+        );
         assert!(e.to_string().contains("no GPU adapter"), "{e}");
         return;
     };
@@ -986,10 +1038,12 @@ fn select_honours_backend_and_adapter() {
     // naming the adapter makes auto take it. Names match case-insensitively by
     // substring.
     let auto = select(BackendKind::Auto, None).unwrap();
-    let best = gpu::GpuContext::shared(None).unwrap().report();
-    if best.device_type == "cpu" {
+    let best = gpu::GpuContext::shared(None).unwrap();
+    if best.device_class() == DeviceClass::SoftwareGpu {
         assert!(auto.name().starts_with("cpu"), "{}", auto.name());
+        assert_eq!(auto.kind(), DeviceClass::Cpu);
     } else {
+        assert_eq!(auto.kind(), DeviceClass::HardwareGpu);
         assert!(
             auto.name().starts_with("gpu") && auto.name().contains(first.as_str()),
             "{}",
@@ -998,6 +1052,7 @@ fn select_honours_backend_and_adapter() {
     }
     let part: String = first.chars().take(5).collect::<String>().to_uppercase();
     let named = select(BackendKind::Auto, Some(&part)).unwrap();
+    assert_eq!(named.kind(), best.device_class());
     assert!(
         named.name().starts_with("gpu") && named.name().contains(first.as_str()),
         "{}",
@@ -1011,7 +1066,15 @@ fn select_honours_backend_and_adapter() {
         let e = select(kind, Some("no-such-adapter-zz9"))
             .err()
             .expect("must fail");
-        assert!(matches!(e, vtrn::Error::Gpu(_)), "{e}");
+        match &e {
+            vtrn::Error::Gpu(gpu::GpuError::AdapterNotFound { wanted, available }) => {
+                assert_eq!(wanted, "no-such-adapter-zz9");
+                let names: Vec<&str> = available.iter().map(|a| a.name.as_str()).collect();
+                let listed: Vec<&str> = list.iter().map(|a| a.name.as_str()).collect();
+                assert_eq!(names, listed);
+            }
+            other => panic!("{other}"),
+        }
         let m = e.to_string();
         assert!(
             m.contains("no-such-adapter-zz9") && m.contains(first.as_str()),

@@ -25,6 +25,9 @@
 
 pub mod cpu;
 pub mod gpu;
+mod select;
+
+pub use select::{select, BackendKind};
 
 use crate::error::Result;
 use crate::pmf::grid::Grid;
@@ -59,7 +62,7 @@ pub struct UpdateOutcome {
 #[serde(rename_all = "lowercase")]
 pub enum DiffusionMethod {
     /// Separable passes for diagonal (in grid axes) covariances with kernels of at
-    /// most [`MAX_SEPARABLE_RADIUS`] taps per side; the FFT otherwise.
+    /// most [`AUTO_SEPARABLE_MAX_RADIUS`] taps per side; the FFT otherwise.
     #[default]
     Auto,
     /// Two 1-D passes (grid x then y). Errors for a correlated covariance.
@@ -71,8 +74,10 @@ pub enum DiffusionMethod {
     Direct,
 }
 
-/// The largest half-width (taps per side) for which `Auto` uses separable passes.
-pub const MAX_SEPARABLE_RADIUS: usize = 20;
+/// The largest half-width (taps per side) for which `Auto` uses separable passes on
+/// the CPU: the passes cost 2·(2r + 1) multiply-adds per cell against the FFT's
+/// O(log N), so they win for short kernels only (DESIGN §3.2: up to about 20 taps).
+pub const AUTO_SEPARABLE_MAX_RADIUS: usize = 20;
 /// The largest grid the direct O(N²) prediction accepts.
 pub const MAX_DIRECT_CELLS: usize = 20_000;
 
@@ -96,10 +101,36 @@ pub struct Moments {
 /// Width (cells) of the border ring whose mass [`Moments::border_mass`] reports.
 pub const BORDER_CELLS: usize = 2;
 
+/// What a backend computes on ([`Backend::kind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+#[non_exhaustive]
+pub enum DeviceClass {
+    /// The host's CPU: the f64 backend, or the f32 CPU ports of the shaders.
+    Cpu,
+    /// A GPU adapter other than a software one (discrete, integrated, virtual).
+    HardwareGpu,
+    /// A software GPU adapter that runs on the CPU (wgpu device type `Cpu`, e.g.
+    /// lavapipe): correct, but slower than the CPU backend.
+    SoftwareGpu,
+}
+
+impl std::fmt::Display for DeviceClass {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DeviceClass::Cpu => "cpu",
+            DeviceClass::HardwareGpu => "hardware gpu",
+            DeviceClass::SoftwareGpu => "software gpu",
+        })
+    }
+}
+
 /// A point-mass filter compute backend (see the module docs for the contract).
 pub trait Backend: Send {
     /// Human-readable name, e.g. `cpu (f64, 2 threads)` or the GPU adapter's name.
     fn name(&self) -> String;
+    /// What it computes on (typed; [`Backend::name`] is for people).
+    fn kind(&self) -> DeviceClass;
     /// Sets the terrain (the DEM in its map frame). Called once per flight.
     fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()>;
     /// Replaces the grid and the density (cell masses, `grid.len()` values ≥ 0).
@@ -193,6 +224,9 @@ macro_rules! forward_backend {
         fn name(&self) -> String {
             (**self).name()
         }
+        fn kind(&self) -> DeviceClass {
+            (**self).kind()
+        }
         fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
             (**self).set_terrain(dem)
         }
@@ -233,56 +267,4 @@ impl<B: Backend + ?Sized> Backend for &mut B {
 /// A boxed backend (what [`select`] returns) is a backend.
 impl Backend for Box<dyn Backend> {
     forward_backend!();
-}
-
-/// Which backend a command uses.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum BackendKind {
-    /// A hardware GPU adapter when one exists, else the CPU with one warning line (a
-    /// software adapter such as lavapipe is slower than the CPU backend).
-    #[default]
-    Auto,
-    /// The f64 CPU reference backend.
-    Cpu,
-    /// The wgpu backend; an error when no adapter exists.
-    Gpu,
-}
-
-/// Builds the backend for `kind` (`adapter`: a case-insensitive substring of the GPU
-/// adapter's name, see `vtrn devices`).
-///
-/// - `Cpu`: the f64 reference backend.
-/// - `Gpu`: the wgpu backend on the process's shared device; [`Error::Gpu`] when no
-///   adapter exists or none matches `adapter` (the message lists the adapters).
-/// - `Auto`: the GPU backend on a hardware adapter; with only a software adapter
-///   (device type `cpu`, e.g. lavapipe, slower than the CPU backend) or none, the CPU
-///   backend with **one** warning line on stderr. A named `adapter` is always used. A named `adapter` that matches
-///   nothing is an error here too: the caller asked for that device.
-///
-/// [`Error::Gpu`]: crate::error::Error::Gpu
-pub fn select(kind: BackendKind, adapter: Option<&str>) -> crate::error::Result<Box<dyn Backend>> {
-    match kind {
-        BackendKind::Cpu => Ok(Box::new(cpu::CpuBackend::new())),
-        BackendKind::Gpu => Ok(Box::new(gpu::GpuBackend::shared(adapter)?)),
-        BackendKind::Auto => match gpu::GpuContext::shared(adapter) {
-            // A software adapter (lavapipe, device type "cpu") is slower than the CPU
-            // backend: `auto` only takes it when it was asked for by name.
-            Ok(ctx) if adapter.is_none() && ctx.report().device_type == "cpu" => {
-                eprintln!(
-                    "warning: only a software GPU adapter ({}) was found; using the CPU backend (`--backend gpu` uses the adapter anyway)",
-                    ctx.adapter_name()
-                );
-                Ok(Box::new(cpu::CpuBackend::new()))
-            }
-            Ok(ctx) => Ok(Box::new(gpu::GpuBackend::new(ctx)?)),
-            Err(e) if adapter.is_some() => Err(e),
-            Err(e) => {
-                eprintln!("warning: {e}; using the CPU backend");
-                Ok(Box::new(cpu::CpuBackend::new()))
-            }
-        },
-    }
 }

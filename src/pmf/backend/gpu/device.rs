@@ -5,17 +5,25 @@
 //! one device per adapter, shared by every backend in the process through a
 //! `OnceLock` (tests create backends freely; they never create devices in a loop).
 //! Pipelines are built once per device, labelled `vtrn.<shader>`, inside error scopes,
-//! so an invalid shader is a typed [`Error::Gpu`] rather than a panic. Every
+//! so an invalid shader is a typed [`GpuError`] rather than a panic. Every
 //! submission runs inside a validation error scope too.
+//!
+//! Each device also keeps the DEMs it uploaded, keyed by `Arc<Dem>` identity (see
+//! [`GpuContext::dem_uploads`]): the filter sets the terrain once per flight, and a
+//! Monte Carlo study flies many flights over one `Arc<Dem>`, each on a new backend.
 
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::error::{AdapterId, GpuError};
 use super::params::{MomentPartial, N_SCALARS, WG};
 use super::shaders::{BindingKind, Shader};
 use super::TARGET_GROUPS;
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::pmf::backend::DeviceClass;
+use crate::terrain::Dem;
 use serde::Serialize;
 use std::borrow::Cow;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 /// One adapter as `vtrn devices` lists it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -120,6 +128,23 @@ pub fn adapters() -> Vec<AdapterReport> {
 const NEED_INVOCATIONS: u32 = WG;
 const NEED_WORKGROUP_STORAGE: u32 = 16 * 1024;
 
+/// Uploaded DEMs a device keeps (at most): a few flights' terrains, so that a process
+/// alternating between some DEMs does not re-upload them, while a process going
+/// through many holds no more than this many on the GPU.
+pub const DEM_CACHE_ENTRIES: usize = 4;
+
+/// One uploaded DEM.
+struct CachedDem {
+    /// The DEM's identity. A `Weak` keeps the `Arc`'s allocation (not the heights)
+    /// alive, so its address cannot be reused while the entry exists; an entry whose
+    /// DEM was dropped is removed at the next look-up.
+    dem: Weak<Dem>,
+    /// Its posts ([`super::dem_posts`]) on the device.
+    buffer: wgpu::Buffer,
+    /// Their reference height (m).
+    reference_m: f64,
+}
+
 /// A device with its queue and pipelines (one per adapter per process).
 pub struct GpuContext {
     info: wgpu::AdapterInfo,
@@ -129,6 +154,12 @@ pub struct GpuContext {
     layouts: Vec<wgpu::BindGroupLayout>,
     pipelines: Vec<wgpu::ComputePipeline>,
     uncaptured: Arc<Mutex<Vec<String>>>,
+    /// Set by the device-lost callback.
+    lost: Arc<Mutex<Option<String>>>,
+    /// The uploaded DEMs, least recently used first (at most [`DEM_CACHE_ENTRIES`]).
+    dems: Mutex<Vec<CachedDem>>,
+    /// DEM uploads so far.
+    dem_uploads: AtomicU64,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -145,17 +176,19 @@ impl GpuContext {
     /// (case-insensitive; `None`: `WGPU_ADAPTER_NAME` if set, else the best adapter,
     /// lavapipe included). Created on first use and then reused by the whole process.
     ///
-    /// Errors ([`Error::Gpu`]): no adapter at all; no adapter matching the name (the
-    /// message lists the adapters); an adapter below the limits the shaders need
-    /// (256 invocations and 16 KiB of workgroup memory); device or pipeline creation
-    /// failed.
+    /// Errors ([`GpuError`]): [`NoAdapter`](GpuError::NoAdapter);
+    /// [`AdapterNotFound`](GpuError::AdapterNotFound) (it lists the adapters);
+    /// [`LimitExceeded`](GpuError::LimitExceeded) for an adapter below the limits the
+    /// shaders need (256 invocations and 16 KiB of workgroup memory);
+    /// [`DeviceCreation`](GpuError::DeviceCreation) or
+    /// [`ShaderValidation`](GpuError::ShaderValidation).
     pub fn shared(adapter: Option<&str>) -> Result<Arc<GpuContext>> {
         let reg = registry();
         if reg.adapters.is_empty() {
-            return Err(Error::Gpu(format!(
-                "no GPU adapter found (WGPU_BACKEND={}); install a Vulkan driver (e.g. Mesa's lavapipe: mesa-vulkan-drivers) or use --backend cpu",
-                std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "unset".into())
-            )));
+            return Err(GpuError::NoAdapter {
+                wgpu_backend: std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "unset".into()),
+            }
+            .into());
         }
         let env_name = std::env::var("WGPU_ADAPTER_NAME").ok();
         let wanted = adapter.or(env_name.as_deref()).filter(|s| !s.is_empty());
@@ -166,26 +199,25 @@ impl GpuContext {
                 reg.adapters
                     .iter()
                     .position(|a| a.get_info().name.to_lowercase().contains(&wl))
-                    .ok_or_else(|| {
-                        let list: Vec<String> = reg
+                    .ok_or_else(|| GpuError::AdapterNotFound {
+                        wanted: w.to_string(),
+                        available: reg
                             .adapters
                             .iter()
                             .map(|a| {
                                 let i = a.get_info();
-                                format!("`{}` ({})", i.name, i.backend.to_str())
+                                AdapterId {
+                                    name: i.name,
+                                    backend: i.backend.to_str().to_string(),
+                                }
                             })
-                            .collect();
-                        Error::Gpu(format!(
-                            "no GPU adapter matches `{w}`; available: {}",
-                            list.join(", ")
-                        ))
+                            .collect(),
                     })?
             }
         };
-        let mut devices = reg
-            .devices
-            .lock()
-            .map_err(|_| Error::Gpu("the device registry was poisoned by a panic".into()))?;
+        let mut devices = reg.devices.lock().map_err(|_| GpuError::Poisoned {
+            lock: "device registry",
+        })?;
         if let Some(c) = &devices[idx] {
             return Ok(c.clone());
         }
@@ -198,27 +230,41 @@ impl GpuContext {
         let info = adapter.get_info();
         let al = adapter.limits();
         let name = &info.name;
-        if al.max_compute_invocations_per_workgroup < NEED_INVOCATIONS
-            || al.max_compute_workgroup_size_x < NEED_INVOCATIONS
-        {
-            return Err(Error::Gpu(format!(
-                "adapter `{name}` allows {} invocations per workgroup (x size {}); vtrn's shaders need {NEED_INVOCATIONS}",
-                al.max_compute_invocations_per_workgroup, al.max_compute_workgroup_size_x
-            )));
-        }
-        if al.max_compute_workgroup_storage_size < NEED_WORKGROUP_STORAGE {
-            return Err(Error::Gpu(format!(
-                "adapter `{name}` has {} bytes of workgroup memory (max_compute_workgroup_storage_size); vtrn's shaders need {NEED_WORKGROUP_STORAGE}",
-                al.max_compute_workgroup_storage_size
-            )));
-        }
+        let need = |what: &str, needed: u32, limit: u32| {
+            if limit < needed {
+                return Err(GpuError::LimitExceeded {
+                    what: format!("adapter `{name}`: {what}"),
+                    needed: needed as u64,
+                    limit: limit as u64,
+                });
+            }
+            Ok(())
+        };
+        need(
+            "invocations per workgroup (max_compute_invocations_per_workgroup)",
+            NEED_INVOCATIONS,
+            al.max_compute_invocations_per_workgroup,
+        )?;
+        need(
+            "workgroup size x (max_compute_workgroup_size_x)",
+            NEED_INVOCATIONS,
+            al.max_compute_workgroup_size_x,
+        )?;
+        need(
+            "bytes of workgroup memory (max_compute_workgroup_storage_size)",
+            NEED_WORKGROUP_STORAGE,
+            al.max_compute_workgroup_storage_size,
+        )?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vtrn"),
             required_features: wgpu::Features::empty(),
             required_limits: al.clone(),
             ..Default::default()
         }))
-        .map_err(|e| Error::Gpu(format!("adapter `{name}`: cannot create a device: {e}")))?;
+        .map_err(|e| GpuError::DeviceCreation {
+            adapter: name.clone(),
+            message: e.to_string(),
+        })?;
         let uncaptured = Arc::new(Mutex::new(Vec::new()));
         {
             let sink = uncaptured.clone();
@@ -228,11 +274,20 @@ impl GpuContext {
                 }
             }));
         }
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let lost = Arc::new(Mutex::new(None));
+        {
+            let sink = lost.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                if let Ok(mut v) = sink.lock() {
+                    *v = Some(format!("{reason:?}: {message}"));
+                }
+            });
+        }
         let mut layouts = Vec::new();
         let mut pipelines = Vec::new();
         for sh in Shader::ALL {
             let label = sh.label();
+            let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
             let entries: Vec<wgpu::BindGroupLayoutEntry> = sh
                 .bindings()
                 .iter()
@@ -273,17 +328,20 @@ impl GpuContext {
                 label: Some(&label),
                 layout: Some(&layout),
                 module: &module,
-                entry_point: Some("main"),
+                entry_point: Some(sh.spec().entry_point),
                 compilation_options: Default::default(),
                 cache: None,
             });
+            if let Some(e) = pollster::block_on(scope.pop()) {
+                return Err(GpuError::ShaderValidation {
+                    adapter: name.clone(),
+                    pipeline: label,
+                    message: e.to_string(),
+                }
+                .into());
+            }
             layouts.push(bgl);
             pipelines.push(pipeline);
-        }
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!(
-                "adapter `{name}`: building the vtrn pipelines failed: {e}"
-            )));
         }
         Ok(GpuContext {
             info,
@@ -293,12 +351,23 @@ impl GpuContext {
             layouts,
             pipelines,
             uncaptured,
+            lost,
+            dems: Mutex::new(Vec::new()),
+            dem_uploads: AtomicU64::new(0),
         })
     }
 
     /// The adapter's name.
     pub fn adapter_name(&self) -> &str {
         &self.info.name
+    }
+
+    /// Software adapter (wgpu device type `Cpu`, e.g. lavapipe) or hardware GPU.
+    pub fn device_class(&self) -> DeviceClass {
+        match self.info.device_type {
+            wgpu::DeviceType::Cpu => DeviceClass::SoftwareGpu,
+            _ => DeviceClass::HardwareGpu,
+        }
     }
 
     /// The adapter as `vtrn devices` reports it (with the device's limits).
@@ -329,14 +398,20 @@ impl GpuContext {
         }
     }
 
-    /// Fails with the first error no scope captured, if any.
+    /// Fails if the device was lost, or with the first error no scope captured.
     fn check_uncaptured(&self) -> Result<()> {
-        let mut v = self
-            .uncaptured
+        let poisoned = |lock| GpuError::Poisoned { lock };
+        if let Some(message) = self
+            .lost
             .lock()
-            .map_err(|_| Error::Gpu("error sink poisoned".into()))?;
-        if let Some(e) = v.drain(..).next() {
-            return Err(Error::Gpu(format!("uncaptured wgpu error: {e}")));
+            .map_err(|_| poisoned("device-lost flag"))?
+            .clone()
+        {
+            return Err(GpuError::DeviceLost { message }.into());
+        }
+        let mut v = self.uncaptured.lock().map_err(|_| poisoned("error sink"))?;
+        if let Some(message) = v.drain(..).next() {
+            return Err(GpuError::Uncaptured { message }.into());
         }
         Ok(())
     }
@@ -349,13 +424,64 @@ impl GpuContext {
         let ve = pollster::block_on(val.pop());
         let oe = pollster::block_on(oom.pop());
         if let Some(e) = ve {
-            return Err(Error::Gpu(format!("{what}: {e}")));
+            return Err(GpuError::Validation {
+                what: what.into(),
+                message: e.to_string(),
+            }
+            .into());
         }
         if let Some(e) = oe {
-            return Err(Error::Gpu(format!("{what}: out of GPU memory: {e}")));
+            return Err(GpuError::OutOfMemory {
+                what: what.into(),
+                message: e.to_string(),
+            }
+            .into());
         }
         self.check_uncaptured()?;
         r
+    }
+
+    /// The device buffer of `dem`'s posts and their reference height, and whether they
+    /// were uploaded by this call: an `Arc` uploaded before (and still cached) is
+    /// reused, else the posts are uploaded and cached, evicting the least recently
+    /// used entry beyond [`DEM_CACHE_ENTRIES`]. Concurrent calls wait for each other,
+    /// so a DEM that many threads set at once is uploaded once.
+    fn dem_buffer(&self, dem: &Arc<Dem>) -> Result<(wgpu::Buffer, f64, bool)> {
+        let mut cache = self
+            .dems
+            .lock()
+            .map_err(|_| GpuError::Poisoned { lock: "DEM cache" })?;
+        cache.retain(|c| c.dem.strong_count() > 0);
+        if let Some(i) = cache
+            .iter()
+            .position(|c| std::ptr::eq(c.dem.as_ptr(), Arc::as_ptr(dem)))
+        {
+            let c = cache.remove(i);
+            let hit = (c.buffer.clone(), c.reference_m, false);
+            cache.push(c);
+            return Ok(hit);
+        }
+        let (posts, reference_m) = super::dem_posts(dem);
+        let buffer = self.scoped("uploading the DEM", || {
+            let b = self.storage("vtrn.dem", posts.len() as u64 * 4);
+            self.queue.write_buffer(&b, 0, bytemuck::cast_slice(&posts));
+            Ok(b)
+        })?;
+        if cache.len() >= DEM_CACHE_ENTRIES {
+            cache.remove(0);
+        }
+        cache.push(CachedDem {
+            dem: Arc::downgrade(dem),
+            buffer: buffer.clone(),
+            reference_m,
+        });
+        self.dem_uploads.fetch_add(1, Ordering::Relaxed);
+        Ok((buffer, reference_m, true))
+    }
+
+    /// DEM uploads on this device so far (one per `Arc<Dem>` while it stays cached).
+    pub fn dem_uploads(&self) -> u64 {
+        self.dem_uploads.load(Ordering::Relaxed)
     }
 
     fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
@@ -377,6 +503,7 @@ impl GpuContext {
         idx: wgpu::SubmissionIndex,
     ) -> Result<Vec<u8>> {
         let slice = staging.slice(0..bytes);
+        let failed = |why: String| GpuError::ReadbackFailed { why };
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -386,14 +513,14 @@ impl GpuContext {
                 submission_index: Some(idx),
                 timeout: None,
             })
-            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+            .map_err(|e| failed(format!("waiting for the GPU: {e}")))?;
         rx.recv()
-            .map_err(|_| Error::Gpu("the buffer map callback never ran".into()))?
-            .map_err(|e| Error::Gpu(format!("mapping a read-back buffer: {e}")))?;
+            .map_err(|_| failed("the buffer map callback never ran".into()))?
+            .map_err(|e| failed(format!("mapping a read-back buffer: {e}")))?;
         let out = {
             let view = slice
                 .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("reading a mapped buffer: {e}")))?;
+                .map_err(|e| failed(format!("reading a mapped buffer: {e}")))?;
             view.to_vec()
         };
         staging.unmap();
@@ -420,6 +547,7 @@ pub struct WgpuEngine {
     uniforms: (wgpu::Buffer, usize),
     uniform_stride: u64,
     staging: wgpu::Buffer,
+    dem_uploads: u64,
 }
 
 impl WgpuEngine {
@@ -427,8 +555,8 @@ impl WgpuEngine {
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            // Every uniform struct is at most 96 bytes (the naga test checks their
-            // sizes); slots are 256 bytes or the adapter's alignment if larger.
+            // Every uniform struct is at most `MAX_UNIFORM_BYTES` = 96 bytes (checked at
+            // compile time); slots are 256 bytes or the adapter's alignment if larger.
             let align = (ctx.limits.min_uniform_buffer_offset_alignment as u64)
                 .max(1)
                 .next_power_of_two()
@@ -452,6 +580,7 @@ impl WgpuEngine {
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }),
+                dem_uploads: 0,
                 ctx,
             };
             Ok(e)
@@ -461,6 +590,12 @@ impl WgpuEngine {
     /// The context this engine runs on.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// DEM uploads this engine made: 0 when every DEM it was given was already on the
+    /// device (see [`GpuContext::dem_uploads`]).
+    pub fn dem_uploads(&self) -> u64 {
+        self.dem_uploads
     }
 
     fn buffer(&self, r: Res) -> &wgpu::Buffer {
@@ -493,6 +628,10 @@ impl Engine for WgpuEngine {
         )
     }
 
+    fn kind(&self) -> DeviceClass {
+        self.ctx.device_class()
+    }
+
     fn limits(&self) -> EngineLimits {
         self.ctx.engine_limits()
     }
@@ -501,13 +640,8 @@ impl Engine for WgpuEngine {
         if self.slots[slot.index()].1 >= cells {
             return Ok(());
         }
-        let l = self.limits();
-        if cells as u64 > l.max_values() {
-            return Err(Error::Gpu(format!(
-                "{cells} f32 values exceed the adapter's storage-binding limit of {} bytes",
-                l.max_storage_binding_bytes
-            )));
-        }
+        self.limits()
+            .check_binding(&format!("{cells} f32 density values"), cells)?;
         let ctx = self.ctx.clone();
         let label = format!("vtrn.density_{}", ["a", "b"][slot.index()]);
         let buf = ctx.scoped("allocating the density", || {
@@ -520,10 +654,11 @@ impl Engine for WgpuEngine {
     fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
         let (buf, cap) = &self.slots[slot.index()];
         if data.len() > *cap {
-            return Err(Error::Gpu(format!(
+            return Err(GpuError::Misuse(format!(
                 "slot {slot:?} holds {cap} values, {} written",
                 data.len()
-            )));
+            ))
+            .into());
         }
         self.ctx
             .queue
@@ -531,22 +666,13 @@ impl Engine for WgpuEngine {
         Ok(())
     }
 
-    fn write_dem(&mut self, posts: &[f32]) -> Result<()> {
-        let l = self.limits();
-        if posts.len() as u64 > l.max_values() {
-            return Err(Error::Gpu(format!(
-                "{} DEM posts exceed the adapter's storage-binding limit of {} bytes",
-                posts.len(),
-                l.max_storage_binding_bytes
-            )));
-        }
-        let ctx = self.ctx.clone();
-        self.dem = ctx.scoped("uploading the DEM", || {
-            let b = ctx.storage("vtrn.dem", posts.len() as u64 * 4);
-            ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(posts));
-            Ok(b)
-        })?;
-        Ok(())
+    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
+        let n = dem.heights().len();
+        self.limits().check_binding(&format!("{n} DEM posts"), n)?;
+        let (buffer, reference_m, uploaded) = self.ctx.dem_buffer(dem)?;
+        self.dem = buffer;
+        self.dem_uploads += u64::from(uploaded);
+        Ok(reference_m)
     }
 
     fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
@@ -568,10 +694,11 @@ impl Engine for WgpuEngine {
         let src = self.buffer(res);
         let bytes = (n as u64 * 4).max(4);
         if bytes > src.size() {
-            return Err(Error::Gpu(format!(
+            return Err(GpuError::Misuse(format!(
                 "{res:?} holds {} bytes, {bytes} requested",
                 src.size()
-            )));
+            ))
+            .into());
         }
         let ctx = self.ctx.clone();
         let out = ctx.scoped("reading a buffer back", || {
@@ -594,16 +721,9 @@ impl Engine for WgpuEngine {
     }
 
     fn run(&mut self, ops: &[Op]) -> Result<Readback> {
-        let max_groups = self.limits().max_groups;
-        if let Some(op) = ops
-            .iter()
-            .find(|o| o.groups() == 0 || o.groups() > max_groups)
-        {
-            return Err(Error::Gpu(format!(
-                "{} workgroups for {} (the adapter allows 1..={max_groups})",
-                op.groups(),
-                op.shader().label()
-            )));
+        let limits = self.limits();
+        for op in ops {
+            limits.check_groups(op)?;
         }
         let stride = self.uniform_stride;
         if ops.len() > self.uniforms.1 {
@@ -620,11 +740,12 @@ impl Engine for WgpuEngine {
             for (i, op) in ops.iter().enumerate() {
                 let p = op.params_bytes();
                 if p.len() as u64 > stride {
-                    return Err(Error::Gpu(format!(
-                        "{}: {}-byte uniform exceeds the {stride}-byte slot",
-                        op.shader().label(),
-                        p.len()
-                    )));
+                    return Err(GpuError::LimitExceeded {
+                        what: format!("{}: uniform bytes in one slot", op.shader().label()),
+                        needed: p.len() as u64,
+                        limit: stride,
+                    }
+                    .into());
                 }
                 let at = i * stride as usize;
                 arena[at..at + p.len()].copy_from_slice(p);
@@ -643,7 +764,7 @@ impl Engine for WgpuEngine {
                             size: wgpu::BufferSize::new(op.params_bytes().len() as u64),
                         }),
                     }];
-                    for (b, r) in op.resources().into_iter().enumerate() {
+                    for (b, &r) in op.resources().iter().enumerate() {
                         entries.push(wgpu::BindGroupEntry {
                             binding: b as u32 + 1,
                             resource: self.buffer(r).as_entire_binding(),

@@ -3,13 +3,13 @@
 //! # Layout
 //!
 //! - `shaders/*.wgsl` (crate root): one entry point per file plus `common.wgsl`;
-//!   [`shaders`] embeds them and names their bindings; [`params`] holds the Rust copies
-//!   of their uniform structs.
+//!   [`shaders`] is their table, one row per shader (source, bindings, uniform size,
+//!   CPU port); [`params`] holds the Rust copies of their uniform structs.
 //! - [`engine`]: the [`engine::Op`] list the host logic emits and the
 //!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`]) and by
-//!   the line-by-line f32 CPU ports of the shaders ([`reference::ReferenceEngine`]).
+//!   the line-by-line f32 CPU ports of the shaders ([`port::PortEngine`]).
 //! - [`F32Backend`] (this module): the [`Backend`] contract in f32 over any engine.
-//!   [`GpuBackend`] is `F32Backend<WgpuEngine>`; [`ReferenceBackend`] the same host
+//!   [`GpuBackend`] is `F32Backend<WgpuEngine>`; [`PortBackend`] the same host
 //!   logic over the CPU ports (used by tests without an adapter).
 //! - [`device`]: adapter listing and selection, the process-wide shared device, and
 //!   the pipelines (built once per device, labelled `vtrn.<shader>`).
@@ -20,8 +20,11 @@
 //!   DEM (col, row) and into old-grid cells are computed on the host in f64 and passed
 //!   relative to the grid's **centre cell**: an integer base plus an f32 fraction and
 //!   f32 steps per cell, so a shader adds numbers of the size of the grid's half-width.
-//! - DEM heights are uploaded once per flight as f32 offsets from their mean (voids
-//!   as a sentinel), the measurement likewise, so residuals keep ~1e-5 m resolution.
+//! - DEM heights are uploaded as f32 offsets from their mean (voids as a sentinel,
+//!   [`dem_posts`]), the measurement likewise, so residuals keep ~1e-5 m resolution.
+//!   The upload happens once per `Arc<Dem>` and device: the shared [`GpuContext`]
+//!   keeps a small cache of uploaded DEMs, so every backend given the same `Arc` (one
+//!   per Monte Carlo run, say) binds the same buffer.
 //! - The update works in the log domain with a max shift: `w = p·exp(ℓ − m)`. If the
 //!   f32 sum underflows (< 1e-20: the likely cells carry almost no mass) it is redone
 //!   with `m' = max(ℓ + ln p)`, `w = exp(ℓ + ln p − m')`, exactly like the CPU backend.
@@ -39,10 +42,10 @@
 //! # Diffusion methods on the GPU
 //!
 //! - `Auto`: separable passes (`conv_x`, `conv_y`) when the covariance is diagonal in
-//!   grid axes and both kernels have at most [`MAX_SEP_RADIUS`] taps per side; else the
-//!   direct 2-D kernel (`conv2d`).
+//!   grid axes and both kernels have at most [`GPU_SEPARABLE_TILE_RADIUS`] taps per
+//!   side; else the direct 2-D kernel (`conv2d`).
 //! - `Separable`: the separable passes; an error for a correlated covariance (as on the
-//!   CPU) or beyond [`MAX_SEP_RADIUS`].
+//!   CPU) or beyond [`GPU_SEPARABLE_TILE_RADIUS`].
 //! - `Fft` and `Direct`: both run the direct 2-D kernel convolution `conv2d` (the same
 //!   zero-padded linear convolution the CPU's FFT and O(N²) paths compute; the GPU
 //!   does not refuse `Direct` above `MAX_DIRECT_CELLS`).
@@ -62,14 +65,16 @@
 
 pub mod device;
 pub mod engine;
+mod error;
 pub mod params;
-pub mod reference;
+pub mod port;
 pub mod shaders;
 
-use super::cpu::dem_affine;
-use super::{Backend, DiffusionMethod, Measurement, Moments, UpdateOutcome, BORDER_CELLS};
+use super::{
+    Backend, DeviceClass, DiffusionMethod, Measurement, Moments, UpdateOutcome, BORDER_CELLS,
+};
 use crate::error::{Error, Result};
-use crate::pmf::grid::Grid;
+use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel;
 use crate::terrain::Dem;
 use engine::{Engine, Op, Slot};
@@ -78,8 +83,9 @@ use std::sync::Arc;
 
 pub use device::{adapters, AdapterReport, GpuContext, WgpuEngine};
 pub use engine::EngineLimits;
-pub use params::{CONV2D_SHARED, MAX_SEP_RADIUS};
-pub use reference::ReferenceEngine;
+pub use error::{AdapterId, GpuError};
+pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS};
+pub use port::PortEngine;
 
 /// Workgroups per dispatch (at most): a few hundred keeps lavapipe's per-workgroup cost
 /// (~7 µs) small while filling a real GPU's cores with 64 Ki invocations.
@@ -91,7 +97,7 @@ pub const MIN_UPDATE_SUM: f32 = 1e-20;
 /// The wgpu backend.
 pub type GpuBackend = F32Backend<WgpuEngine>;
 /// The same host logic over the shaders' CPU ports (no adapter needed).
-pub type ReferenceBackend = F32Backend<ReferenceEngine>;
+pub type PortBackend = F32Backend<PortEngine>;
 
 /// The [`Backend`] contract in f32 over an [`Engine`] (see the module docs).
 pub struct F32Backend<E: Engine> {
@@ -116,12 +122,43 @@ impl GpuBackend {
     }
 }
 
-impl ReferenceBackend {
-    /// The reference backend with the WebGPU default limits.
-    pub fn reference() -> Self {
-        F32Backend::with_engine(ReferenceEngine::default())
-            .expect("a 3×3 grid fits the default limits")
+impl PortBackend {
+    /// The shader-port backend with the WebGPU default limits.
+    pub fn new() -> Self {
+        F32Backend::with_engine(PortEngine::default()).expect("a 3×3 grid fits the default limits")
     }
+}
+
+impl Default for PortBackend {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The DEM as the shaders read it, and its reference height: f32 heights minus the
+/// reference (the mean of the valid posts, rounded to the metre; 0 without any), voids
+/// as [`VOID_POST`].
+pub fn dem_posts(dem: &Dem) -> (Vec<f32>, f64) {
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for &h in dem.heights() {
+        if !h.is_nan() {
+            s += h as f64;
+            n += 1;
+        }
+    }
+    let href = if n > 0 { (s / n as f64).round() } else { 0.0 };
+    let posts: Vec<f32> = dem
+        .heights()
+        .iter()
+        .map(|&h| {
+            if h.is_nan() {
+                VOID_POST
+            } else {
+                (h as f64 - href) as f32
+            }
+        })
+        .collect();
+    (posts, href)
 }
 
 /// Splits `x` into an integer base (clamped to ±2³⁰) and the f32 remainder.
@@ -282,8 +319,8 @@ impl<E: Engine> F32Backend<E> {
     fn sum_ops(&self, src: Slot, n: usize, out: u32) -> [Op; 2] {
         let groups = self.groups(n as u64);
         [
-            Op::Sum {
-                p: SumParams {
+            Op::sum(
+                SumParams {
                     n: n as u32,
                     _pad0: 0,
                     _pad1: 0,
@@ -291,29 +328,27 @@ impl<E: Engine> F32Backend<E> {
                 },
                 src,
                 groups,
-            },
-            Op::ReduceSum {
-                p: ReduceParams {
-                    n_partials: groups,
-                    out_index: out,
-                    _pad0: 0,
-                    _pad1: 0,
-                },
-            },
+            ),
+            Op::reduce_sum(ReduceParams {
+                n_partials: groups,
+                out_index: out,
+                _pad0: 0,
+                _pad1: 0,
+            }),
         ]
     }
 
     fn normalize_op(&self, data: Slot, n: usize, sum_index: u32, guard: u32, min_sum: f32) -> Op {
-        Op::Normalize {
-            p: NormParams {
+        Op::normalize(
+            NormParams {
                 n: n as u32,
                 sum_index,
                 guard_index: guard,
                 min_sum,
             },
             data,
-            groups: self.groups(n as u64),
-        }
+            self.groups(n as u64),
+        )
     }
 
     /// The update's ops: ℓ (recomputed), weights with the given shift, Σw, guarded
@@ -327,41 +362,32 @@ impl<E: Engine> F32Backend<E> {
             (slot::MAX_LL_PLUS_LN_P, 0.0)
         };
         let other = self.cur.other();
-        let mut ops = vec![Op::Loglik {
-            p: lp,
-            density: self.cur,
-            ll: other,
-            groups,
-        }];
+        let mut ops = vec![Op::loglik(lp, self.cur, other, groups)];
         if with_max {
-            ops.push(Op::ReduceMax {
-                p: ReduceParams {
-                    n_partials: groups,
-                    out_index: slot::MAX_LL,
-                    _pad0: 0,
-                    _pad1: 0,
-                },
-            });
+            ops.push(Op::reduce_max(ReduceParams {
+                n_partials: groups,
+                out_index: slot::MAX_LL,
+                _pad0: 0,
+                _pad1: 0,
+            }));
         }
-        ops.push(Op::Weight {
-            p: WeightParams {
+        ops.push(Op::weight(
+            WeightParams {
                 n: n as u32,
                 mode,
                 shift_index: shift,
                 _pad: 0,
             },
-            density: self.cur,
-            w: other,
+            self.cur,
+            other,
             groups,
-        });
-        ops.push(Op::ReduceSum {
-            p: ReduceParams {
-                n_partials: groups,
-                out_index: slot::UPDATE_SUM,
-                _pad0: 0,
-                _pad1: 0,
-            },
-        });
+        ));
+        ops.push(Op::reduce_sum(ReduceParams {
+            n_partials: groups,
+            out_index: slot::UPDATE_SUM,
+            _pad0: 0,
+            _pad1: 0,
+        }));
         ops.push(self.normalize_op(other, n, slot::UPDATE_SUM, shift, min_sum));
         ops
     }
@@ -377,6 +403,10 @@ fn sum_ok(s: f32, min_sum: f32) -> bool {
 impl<E: Engine> Backend for F32Backend<E> {
     fn name(&self) -> String {
         self.engine.name()
+    }
+
+    fn kind(&self) -> DeviceClass {
+        self.engine.kind()
     }
 
     fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
@@ -401,27 +431,7 @@ impl<E: Engine> Backend for F32Backend<E> {
                 hint: "crop the DEM to the flight area (`Dem::crop`) or use --backend cpu".into(),
             });
         }
-        let (mut s, mut n) = (0.0f64, 0usize);
-        for &h in dem.heights() {
-            if !h.is_nan() {
-                s += h as f64;
-                n += 1;
-            }
-        }
-        let href = if n > 0 { (s / n as f64).round() } else { 0.0 };
-        let posts: Vec<f32> = dem
-            .heights()
-            .iter()
-            .map(|&h| {
-                if h.is_nan() {
-                    VOID_POST
-                } else {
-                    (h as f64 - href) as f32
-                }
-            })
-            .collect();
-        self.engine.write_dem(&posts)?;
-        self.dem_ref_m = href;
+        self.dem_ref_m = self.engine.set_dem(&dem)?;
         self.dem = Some(dem);
         Ok(())
     }
@@ -506,7 +516,9 @@ impl<E: Engine> Backend for F32Backend<E> {
         let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
         let (rx, ry) = (kernel::radius(sx), kernel::radius(sy));
         let separable = match method {
-            DiffusionMethod::Auto => diagonal && rx <= MAX_SEP_RADIUS && ry <= MAX_SEP_RADIUS,
+            DiffusionMethod::Auto => {
+                diagonal && rx <= GPU_SEPARABLE_TILE_RADIUS && ry <= GPU_SEPARABLE_TILE_RADIUS
+            }
             DiffusionMethod::Separable => {
                 if !diagonal {
                     return Err(Error::invalid(
@@ -514,14 +526,14 @@ impl<E: Engine> Backend for F32Backend<E> {
                         "the process noise is correlated in grid axes; use `fft` or `auto`",
                     ));
                 }
-                if rx.max(ry) > MAX_SEP_RADIUS {
+                if rx.max(ry) > GPU_SEPARABLE_TILE_RADIUS {
                     return Err(Error::TooLarge {
                         what: format!(
                             "a separable GPU diffusion kernel (σ = {sx:.2} × {sy:.2} cells, radius {rx} × {ry})"
                         ),
                         needed: (2 * rx.max(ry) + 1) as u64,
-                        limit: (2 * MAX_SEP_RADIUS + 1) as u64,
-                        hint: format!("the separable shaders take at most {MAX_SEP_RADIUS} taps per side; increase grid.spacing or use --backend cpu"),
+                        limit: (2 * GPU_SEPARABLE_TILE_RADIUS + 1) as u64,
+                        hint: format!("the separable shaders take at most {GPU_SEPARABLE_TILE_RADIUS} taps per side; increase grid.spacing or use --backend cpu"),
                     });
                 }
                 true
@@ -555,22 +567,22 @@ impl<E: Engine> Backend for F32Backend<E> {
             self.engine.write_taps(&taps)?;
             if rx > 0 {
                 let tiles = (nx.div_ceil(WG) * ny) as u64;
-                ops.push(Op::ConvX {
-                    p: conv(rx, 0, 0),
-                    src: s,
-                    dst: s.other(),
-                    groups: self.groups(tiles * WG as u64),
-                });
+                ops.push(Op::conv_x(
+                    conv(rx, 0, 0),
+                    s,
+                    s.other(),
+                    self.groups(tiles * WG as u64),
+                ));
                 s = s.other();
             }
             if ry > 0 {
                 let tiles = (nx.div_ceil(CONV_Y_COLS) * ny.div_ceil(CONV_Y_ROWS)) as u64;
-                ops.push(Op::ConvY {
-                    p: conv(ry, 0, kx.len()),
-                    src: s,
-                    dst: s.other(),
-                    groups: self.groups(tiles * WG as u64),
-                });
+                ops.push(Op::conv_y(
+                    conv(ry, 0, kx.len()),
+                    s,
+                    s.other(),
+                    self.groups(tiles * WG as u64),
+                ));
                 s = s.other();
             }
         } else {
@@ -590,12 +602,12 @@ impl<E: Engine> Backend for F32Backend<E> {
             let taps: Vec<f32> = k.taps.iter().map(|&v| v as f32).collect();
             self.engine.write_taps(&taps)?;
             let tiles = (nx.div_ceil(CONV2D_TILE) * ny.div_ceil(CONV2D_TILE)) as u64;
-            ops.push(Op::Conv2d {
-                p: conv(k.rx, k.ry, 0),
-                src: s,
-                dst: s.other(),
-                groups: self.groups(tiles * WG as u64),
-            });
+            ops.push(Op::conv2d(
+                conv(k.rx, k.ry, 0),
+                s,
+                s.other(),
+                self.groups(tiles * WG as u64),
+            ));
             s = s.other();
         }
         ops.extend(self.sum_ops(s, n, slot::SUM_AFTER));
@@ -619,19 +631,13 @@ impl<E: Engine> Backend for F32Backend<E> {
         let n = g.len();
         let groups = self.groups(n as u64);
         let rb = self.engine.run(&[
-            Op::Moments {
-                p: self.moment_params(),
-                density: self.cur,
-                groups,
-            },
-            Op::ReduceMoments {
-                p: ReduceParams {
-                    n_partials: groups,
-                    out_index: 0,
-                    _pad0: 0,
-                    _pad1: 0,
-                },
-            },
+            Op::moments(self.moment_params(), self.cur, groups),
+            Op::reduce_moments(ReduceParams {
+                n_partials: groups,
+                out_index: 0,
+                _pad0: 0,
+                _pad1: 0,
+            }),
         ])?;
         let r = rb.moments;
         let m = r.s0 as f64;
@@ -669,12 +675,12 @@ impl<E: Engine> Backend for F32Backend<E> {
         let n = grid.len();
         let dst = self.cur.other();
         self.engine.ensure_slot(dst, n)?;
-        let mut ops = vec![Op::Regrid {
-            p: self.regrid_params(&grid),
-            src: self.cur,
+        let mut ops = vec![Op::regrid(
+            self.regrid_params(&grid),
+            self.cur,
             dst,
-            groups: self.groups(n as u64),
-        }];
+            self.groups(n as u64),
+        )];
         ops.extend(self.sum_ops(dst, n, slot::SUM_AFTER));
         ops.push(self.normalize_op(dst, n, slot::SUM_AFTER, NONE, 0.0));
         let rb = self.engine.run(&ops)?;

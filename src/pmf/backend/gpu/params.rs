@@ -1,4 +1,5 @@
-//! Rust copies of the shaders' uniform structs and constants (`shaders/common.wgsl`).
+//! Rust copies of the shaders' uniform structs (in `shaders/common.wgsl` when several
+//! shaders share one, else in the shader's file) and of `common.wgsl`'s constants.
 //!
 //! Every struct here is `#[repr(C)]`, made of 4-byte scalars only, and padded to a
 //! multiple of 16 bytes, so its WGSL uniform layout is the plain field order. Each says
@@ -19,9 +20,11 @@ pub const VOID_POST: f32 = -1.0e30;
 pub const VOID_TEST: f32 = -1.0e29;
 /// "No index". Keep in sync with `NONE`.
 pub const NONE: u32 = u32::MAX;
-/// Largest half-width of the separable passes (taps per side). Keep in sync with
-/// `MAX_SEP_RADIUS`.
-pub const MAX_SEP_RADIUS: usize = 64;
+/// Largest half-width (taps per side) the separable shaders' workgroup tiles hold:
+/// 64 keeps `conv_y`'s tile, `CONV_Y_COLS × (CONV_Y_ROWS + 2R)` f32 = 12 KiB, within
+/// the 16 KiB of workgroup memory vtrn requires of an adapter. Keep in sync with
+/// `GPU_SEPARABLE_TILE_RADIUS` in `shaders/common.wgsl`.
+pub const GPU_SEPARABLE_TILE_RADIUS: usize = 64;
 /// Columns × rows of one `conv_y` output tile. Keep in sync with `CONV_Y_COLS/ROWS`.
 pub const CONV_Y_COLS: u32 = 16;
 /// See [`CONV_Y_COLS`].
@@ -48,7 +51,7 @@ pub mod slot {
 /// Length of the scalars buffer.
 pub const N_SCALARS: usize = 8;
 
-/// Mirrors `LoglikParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `LoglikParams` in `shaders/loglik.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct LoglikParams {
@@ -76,7 +79,7 @@ pub struct LoglikParams {
     pub _pad1: u32,
 }
 
-/// Mirrors `WeightParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `WeightParams` in `shaders/weight.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct WeightParams {
@@ -96,7 +99,7 @@ pub struct ReduceParams {
     pub _pad1: u32,
 }
 
-/// Mirrors `SumParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `SumParams` in `shaders/sum.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct SumParams {
@@ -106,7 +109,7 @@ pub struct SumParams {
     pub _pad2: u32,
 }
 
-/// Mirrors `NormParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `NormParams` in `shaders/normalize.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct NormParams {
@@ -116,7 +119,7 @@ pub struct NormParams {
     pub min_sum: f32,
 }
 
-/// Mirrors `MomentParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `MomentParams` in `shaders/moments.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct MomentParams {
@@ -144,7 +147,7 @@ pub struct ConvParams {
     pub _pad2: u32,
 }
 
-/// Mirrors `RegridParams` in `shaders/common.wgsl` (keep in sync).
+/// Mirrors `RegridParams` in `shaders/regrid.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct RegridParams {
