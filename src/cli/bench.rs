@@ -1,7 +1,7 @@
 //! `vtrn bench`: the median time of one filter step on an N×N grid.
 
 use crate::error::Result;
-use crate::pmf::backend::{self, BackendKind};
+use crate::pmf::backend::{self, BackendKind, DeviceClass};
 use clap::Args;
 
 /// Arguments of `vtrn bench`.
@@ -42,10 +42,9 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     let mut be = backend::select(a.device.kind(BackendKind::Cpu), a.device.adapter.as_deref())?;
     let name = be.name();
     let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
-    let kind = if name.starts_with("cpu") {
-        "cpu"
-    } else {
-        "gpu"
+    let kind = match be.kind() {
+        DeviceClass::Cpu => "cpu",
+        _ => "gpu",
     };
     if a.json {
         let j = serde_json::json!({

@@ -29,8 +29,8 @@ pub fn estimates_csv(est: &[Estimate], rows: &[LogRow], dem: &Dem) -> String {
             m.cov[0][0],
             m.cov[0][1],
             m.cov[1][1],
-            m.map[0],
-            m.map[1],
+            m.mode[0],
+            m.mode[1],
             e.log_evidence
                 .map(|v| format!("{v:.6}"))
                 .unwrap_or_default(),

@@ -5,7 +5,7 @@
 //! every statistic is computed from the ordered results).
 
 use crate::error::{Error, Result};
-use crate::pmf::backend::{self, BackendKind};
+use crate::pmf::backend::{self, BackendKind, DeviceClass};
 use crate::report::metrics::nees;
 use crate::report::montecarlo::{summarize, Curves, RunResult, Summary};
 use crate::sim::flight::{self, run_seed};
@@ -95,10 +95,8 @@ pub fn resolve(kind: BackendKind, adapter: Option<&str>) -> Result<BackendKind> 
     if kind != BackendKind::Auto {
         return Ok(kind);
     }
-    let name = backend::select(BackendKind::Auto, adapter)?.name();
-    Ok(if name.starts_with("cpu") {
-        BackendKind::Cpu
-    } else {
-        BackendKind::Gpu
+    Ok(match backend::select(BackendKind::Auto, adapter)?.kind() {
+        DeviceClass::Cpu => BackendKind::Cpu,
+        _ => BackendKind::Gpu,
     })
 }

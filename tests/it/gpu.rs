@@ -436,15 +436,15 @@ fn stage_parity(b: &mut dyn Backend, nx: usize, ny: usize, seed: u64, seen: &mut
     );
     // The MAP cell: the same cell, or one whose CPU mass ties the CPU's MAP to f32
     // precision.
-    if mb.map != mc.map {
-        let (fi, fj) = gr.map_to_cell(mb.map[0], mb.map[1]);
+    if mb.mode != mc.mode {
+        let (fi, fj) = gr.map_to_cell(mb.mode[0], mb.mode[1]);
         let k = fj.round() as usize * nx + fi.round() as usize;
         let best = dc_max(&c.read_density().unwrap());
         assert!(
             c.read_density().unwrap()[k] >= best * (1.0 - 1e-6),
             "{name}: MAP {:?} vs {:?}",
-            mb.map,
-            mc.map
+            mb.mode,
+            mc.mode
         );
     }
 

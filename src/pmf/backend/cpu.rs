@@ -708,7 +708,7 @@ impl Backend for CpuBackend {
         Ok(Moments {
             mean: g.offset_to_map(mu, mv),
             cov: g.cov_to_map(c),
-            map: g.cell_to_map(best_k.0, best_k.1),
+            mode: g.cell_to_map(best_k.0, best_k.1),
             border_mass: s[6] / m,
             mass: m,
         })

@@ -88,8 +88,9 @@ pub struct Moments {
     pub mean: [f64; 2],
     /// Covariance in the map frame (m²), `[[var_x, cov_xy], [cov_xy, var_y]]`.
     pub cov: [[f64; 2]; 2],
-    /// Centre of the most probable cell (m).
-    pub map: [f64; 2],
+    /// Centre of the most probable cell, the maximum a posteriori (MAP) estimate on the
+    /// grid (m, map frame). Named `mode`: "map" means the map frame everywhere else.
+    pub mode: [f64; 2],
     /// Probability mass in the outer [`BORDER_CELLS`] rings of the grid.
     pub border_mass: f64,
     /// Backend-specific total of the unnormalised density (the CPU backend carries a

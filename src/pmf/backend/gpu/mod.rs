@@ -664,7 +664,7 @@ impl<E: Engine> Backend for F32Backend<E> {
         Ok(Moments {
             mean: g.offset_to_map(mu * dx, mv * dy),
             cov: g.cov_to_map(c),
-            map: g.cell_to_map(k % g.nx, k / g.nx),
+            mode: g.cell_to_map(k % g.nx, k / g.nx),
             border_mass: r.border as f64 / m,
             mass: m,
         })
