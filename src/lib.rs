@@ -7,17 +7,38 @@
 //!
 //! ```text
 //! terrain (DEM files, synthetic)  ─┐
-//! sim (scenario → truth → sensors) ─┼─> sensor log ─> vision (homography VO) ─┐
-//!                                   │                                          ├─> pmf (grid filter, Backend) ─> report
-//!                                   └──────────────────────────────────────────┘
+//! camera frames (files, rendered) ─┼─> vision (homography VO) ─┐
+//! sim (scenario → truth → sensors) ┘                           ├─> sensor_log ─> pmf (grid filter, Backend) ─> report
+//! radar altimeter ─────────────────────────────────────────────┘
 //! ```
 //!
-//! Where to start reading: [`terrain::Dem`] (the map and its frames), [`geo`] (the
-//! local east/north frame of geographic DEMs), the filter in [`pmf`] (its
-//! [`pmf::Backend`] trait, the f64 CPU backend and the wgpu backend), the homography
-//! VO in [`vision`], then [`sim`] (scenarios, one flight in [`sim::flight`] — truth,
-//! sensors and the three navigation solutions together, since they share one seeded
-//! stream per run — and the Monte Carlo) and [`report`] (metrics, PCRB, plots).
+//! The [`sensor_log`] is the contract between the sensors and the filter: [`sim`]
+//! writes it for a simulated flight, a real flight's tools write the same CSV, and
+//! [`pmf`] reads it without knowing where it came from.
+//!
+//! ## Crate map (dependencies point one way, down this list)
+//!
+//! - [`cli`]: one module per subcommand: arguments → resolved options → one library
+//!   call → report writers. No library module names it.
+//! - [`sim`]: scenarios, one flight in [`sim::flight`] (truth, sensors and the three
+//!   navigation solutions together, since they share one seeded stream per run), the
+//!   Monte Carlo. Uses pmf, vision, report and terrain.
+//! - [`report`]: metrics (RMS, CEP, R95, NEES), the PCRB, the Monte Carlo summary and
+//!   the files of `vtrn run` and `vtrn montecarlo`, plots, GeoJSON, the estimate CSV.
+//!   Names pmf's estimates, never sim.
+//! - [`pmf`]: the filter ([`pmf::Backend`] trait, the f64 CPU backend, the wgpu
+//!   backend with its shaders in `shaders/`), its configuration and the replay of a
+//!   sensor log. Names terrain, never sim, vision, report or cli.
+//! - [`vision`]: the homography VO. Names terrain (for simulated features), never pmf
+//!   or sim.
+//! - [`terrain`] ([`terrain::Dem`]: the map and its frames; readers, synthesis,
+//!   rendering) and [`geo`] (the local east/north frame of geographic DEMs). Name
+//!   nothing above them.
+//! - Leaves every module may use: [`sensor_log`], [`config`] (TOML parsing and
+//!   range checks), [`fsio`] (whole-file reads, atomic writes), [`error`].
+//!
+//! Where to start reading: [`terrain::Dem`], then [`pmf`] and its driver
+//! [`pmf::filter`], the VO in [`vision`], then [`sim`] and [`report`].
 //! [`mod@bench`] is the benchmark step shared by `vtrn bench` and the criterion benches.
 //!
 //! ## Frames and units

@@ -25,10 +25,10 @@ pub struct RunResult {
     /// NEES of the TRN's final estimate.
     pub final_nees: f64,
     /// PCRB RMS radius per step (m), for the filter's model
-    /// ([`crate::sim::flight::bound`]).
+    /// (`sim::flight::bound`).
     pub pcrb: Vec<f64>,
     /// PCRB RMS radius per step (m) with the sensors' own noise
-    /// ([`crate::sim::flight::sensor_bound`]).
+    /// (`sim::flight::sensor_bound`).
     pub pcrb_sensor: Vec<f64>,
     pub vo_failures: usize,
     /// Steps with any health flag.
