@@ -78,6 +78,13 @@ impl BackendArgs {
     }
 }
 
+/// Prints each warning as one `warning: …` line on stderr.
+pub fn warn_all(warnings: &[String]) {
+    for w in warnings {
+        eprintln!("warning: {w}");
+    }
+}
+
 /// Parses the process arguments, runs the command and maps the result to an exit code:
 /// 0 on success, 1 on an error (printed as one line), 2 on a usage error (from clap).
 /// A closed pipe on stdout (`vtrn terrain sample … | head -1`) ends the process quietly,

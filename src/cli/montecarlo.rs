@@ -24,9 +24,14 @@ pub struct MonteCarloArgs {
     /// Seed (default: the scenario's [montecarlo] seed).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Worker threads (0 = all cores).
+    /// Worker threads (0 = all cores). At most the core count and the number of runs
+    /// are used: more threads would only take turns on the cores.
     #[arg(long, default_value_t = 0)]
     pub jobs: usize,
+    /// Print where the runs' time went: simulation (sensors and VO), each filter stage
+    /// (predict, update, estimate, re-grid) and the PCRB, per run and as shares.
+    #[arg(long)]
+    pub profile: bool,
     #[command(flatten)]
     pub device: super::BackendArgs,
     /// Output directory (created if missing).
@@ -42,6 +47,11 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         return Err(crate::Error::invalid("--runs", "must be at least 1"));
     }
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
+    super::warn_all(
+        &scn.filter
+            .tuning()
+            .slow_warnings([scn.filter.prior.sigma_x, scn.filter.prior.sigma_y]),
+    );
     crate::fsio::create_dir(&a.out)?;
     let bar = if std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(runs as u64);
@@ -78,13 +88,12 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         "{} — {runs} runs, seed {seed}, {:.1} s ({} threads)",
         scn.name,
         started.elapsed().as_secs_f64(),
-        if a.jobs == 0 {
-            rayon::current_num_threads()
-        } else {
-            a.jobs
-        }
+        montecarlo::threads(a.jobs, runs)
     );
     print!("{}", summary.table());
+    if a.profile {
+        print!("{}", report::profile_table(&results));
+    }
     println!(
         "wrote {}/{{{}}}",
         a.out.display(),

@@ -244,6 +244,19 @@ impl FilterConfig {
                 format!("{} must be odd", g.min_cells),
             ));
         }
+        if (g.min_cells as u64).saturating_mul(g.min_cells as u64) > g.max_cells {
+            return Err(Error::format(
+                path,
+                Location::Key("grid.min_cells".into()),
+                FormatKind::BadValue,
+                format!(
+                    "{} points per axis need {} cells per grid, more than grid.max_cells = {}",
+                    g.min_cells,
+                    (g.min_cells as u64).pow(2),
+                    g.max_cells
+                ),
+            ));
+        }
         GridConfig::REGRID_BORDER_MASS.check(
             path,
             "grid.regrid_border_mass",
@@ -256,6 +269,71 @@ impl FilterConfig {
         NoiseConfig::MAP_SIGMA.check(path, "noise.map_sigma", n.map_sigma)?;
         Ok(())
     }
+}
+
+/// Rough CPU cost of one filter step per grid cell (s) on a 2-core AVX2 machine
+/// (`vtrn bench --grid 1024`: ~21 ms for 1 M cells), for the warnings below.
+const STEP_SECONDS_PER_CELL: f64 = 2.0e-8;
+/// Steps slower than this (s) are warned about before a run starts.
+const SLOW_STEP_S: f64 = 0.25;
+
+impl FilterConfig {
+    /// Warnings for legal but slow configurations, each with the expected cost per
+    /// step: a `grid.min_cells` that keeps every grid huge, or process noise so wide
+    /// (against the grid spacing) that the grid must grow to `grid.max_cells`.
+    /// `prior_sigma` (m) sizes the first grid. Empty when nothing is slow.
+    pub fn slow_warnings(&self, prior_sigma: [f64; 2]) -> Vec<String> {
+        let g = &self.grid;
+        let cost = |cells: f64| cells * STEP_SECONDS_PER_CELL;
+        let mut w = Vec::new();
+        let floor = (g.min_cells as f64).powi(2).min(g.max_cells as f64);
+        if cost(floor) > SLOW_STEP_S {
+            w.push(format!(
+                "grid.min_cells = {} keeps every grid at {:.1} M cells or more: about {:.1} s per filter step on the CPU",
+                g.min_cells,
+                floor / 1e6,
+                cost(floor)
+            ));
+        }
+        // The grid must span the prior and, after each step, the process noise.
+        let odo = self.noise.odometry_sigma;
+        let span = |s: f64| 2.0 * g.span_sigma * s.hypot(odo) / g.spacing + 1.0;
+        let cells = (span(prior_sigma[0]) * span(prior_sigma[1])).min(g.max_cells as f64);
+        let kernel_cells = kernel_cells_per_sigma(odo / g.spacing);
+        if cost(cells) > SLOW_STEP_S || kernel_cells > 1000.0 {
+            w.push(format!(
+                "a prior of {:.0} × {:.0} m with noise.odometry_sigma = {odo} m on a {} m grid needs about {:.1} M cells{}: about {:.1} s per filter step on the CPU (coarser grid.spacing or a smaller grid.max_cells is faster)",
+                prior_sigma[0],
+                prior_sigma[1],
+                g.spacing,
+                cells / 1e6,
+                if kernel_cells > 1000.0 {
+                    format!(" and a diffusion kernel ±{kernel_cells:.0} cells wide")
+                } else {
+                    String::new()
+                },
+                if kernel_cells > 1000.0 {
+                    fft_cost(cells, kernel_cells)
+                } else {
+                    cost(cells)
+                }
+            ));
+        }
+        w
+    }
+}
+
+/// Rough cost (s) of one FFT prediction of a grid of `cells` with a kernel `r` cells
+/// wide each side: three complex transforms of the padded grid at ~7 ns per point and
+/// log₂ level (the measurement: σ = 1000 m on 4 M cells took 10 s per step).
+fn fft_cost(cells: f64, r: f64) -> f64 {
+    let padded = (cells.sqrt() + r).powi(2);
+    padded * 3.0 * padded.log2() * 7e-9
+}
+
+/// Half-width (cells) of the diffusion kernel of a standard deviation of `s` cells.
+fn kernel_cells_per_sigma(s: f64) -> f64 {
+    crate::pmf::kernel::KERNEL_SIGMAS * s
 }
 
 impl PriorConfig {

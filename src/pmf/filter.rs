@@ -136,8 +136,40 @@ pub struct Estimate {
     pub flags: Flags,
 }
 
+/// Wall-clock time a filter spent in each stage (s), summed over its steps: for
+/// `--profile`; measured around the backend calls, so it includes their read-backs.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct StageTimes {
+    /// Translation and diffusion.
+    pub predict_s: f64,
+    /// Measurement updates (re-acquisitions included).
+    pub update_s: f64,
+    /// Moments.
+    pub estimate_s: f64,
+    /// Re-grids, and the density read-backs of refused shrinks.
+    pub regrid_s: f64,
+}
+
+impl std::ops::AddAssign for StageTimes {
+    fn add_assign(&mut self, o: StageTimes) {
+        self.predict_s += o.predict_s;
+        self.update_s += o.update_s;
+        self.estimate_s += o.estimate_s;
+        self.regrid_s += o.regrid_s;
+    }
+}
+
+/// Runs `f`, adding its wall-clock time to `acc` (s).
+fn timed<T>(acc: &mut f64, f: impl FnOnce() -> T) -> T {
+    let t = std::time::Instant::now();
+    let out = f();
+    *acc += t.elapsed().as_secs_f64();
+    out
+}
+
 /// The point-mass filter over a backend.
 pub struct Filter<B: Backend> {
+    times: StageTimes,
     backend: B,
     cfg: FilterConfig,
     /// The flight's prior (its sigmas also size a re-acquisition).
@@ -221,6 +253,7 @@ impl<B: Backend> Filter<B> {
         backend.set_terrain(dem)?;
         backend.set_density(g, &d)?;
         Ok(Filter {
+            times: StageTimes::default(),
             backend,
             cfg,
             prior,
@@ -244,6 +277,11 @@ impl<B: Backend> Filter<B> {
         &self.prior
     }
 
+    /// Time spent per stage so far.
+    pub fn stage_times(&self) -> StageTimes {
+        self.times
+    }
+
     /// Runs one step of the recursion.
     pub fn step(&mut self, s: &Step) -> Result<Estimate> {
         let mut flags = Flags::default();
@@ -263,7 +301,8 @@ impl<B: Backend> Filter<B> {
             [q0[1][0], q0[1][1] + sig * sig],
         ];
         if self.started {
-            let lost = self.backend.predict(s.shift, q, self.cfg.grid.diffusion)?;
+            let (be, method) = (&mut self.backend, self.cfg.grid.diffusion);
+            let lost = timed(&mut self.times.predict_s, || be.predict(s.shift, q, method))?;
             if lost > MASS_LOST_FLAG {
                 flags.insert(Flags::MASS_LOST);
             }
@@ -279,7 +318,8 @@ impl<B: Backend> Filter<B> {
                     terrain_height_m: y,
                     sigma_m: self.cfg.noise.measurement_sigma(),
                 };
-                let mut out = self.backend.update(&meas)?;
+                let be = &mut self.backend;
+                let mut out = timed(&mut self.times.update_s, || be.update(&meas))?;
                 if out.max_log_likelihood < LARGE_INNOVATION_LOG_LIKELIHOOD {
                     flags.insert(Flags::LARGE_INNOVATION);
                     if self.cfg.grid.reacquire && out.applied {
@@ -301,7 +341,8 @@ impl<B: Backend> Filter<B> {
                         self.backend
                             .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
                         cells = g.len();
-                        out = self.backend.update(&meas)?;
+                        let be = &mut self.backend;
+                        out = timed(&mut self.times.update_s, || be.update(&meas))?;
                         flags.insert(Flags::REACQUIRED);
                     }
                 }
@@ -312,7 +353,8 @@ impl<B: Backend> Filter<B> {
                 }
             }
         }
-        let m = self.backend.estimate()?;
+        let be = &mut self.backend;
+        let m = timed(&mut self.times.estimate_s, || be.estimate())?;
         if !(m
             .mean
             .iter()
@@ -327,7 +369,10 @@ impl<B: Backend> Filter<B> {
         if m.border_mass > self.cfg.grid.regrid_border_mass {
             flags.insert(Flags::BORDER_MASS);
         }
-        self.maybe_regrid(&m, q, &mut flags)?;
+        let t = std::time::Instant::now();
+        let regridded = self.maybe_regrid(&m, q, &mut flags);
+        self.times.regrid_s += t.elapsed().as_secs_f64();
+        regridded?;
         Ok(Estimate {
             t: s.t,
             moments: m,

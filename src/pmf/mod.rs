@@ -23,5 +23,5 @@ pub mod replay;
 
 pub use backend::{Backend, DiffusionMethod, Measurement, Moments};
 pub use config::{FilterConfig, FilterFile, Prior};
-pub use filter::{Estimate, Filter, Flags, Step};
+pub use filter::{Estimate, Filter, Flags, StageTimes, Step};
 pub use grid::Grid;

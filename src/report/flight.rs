@@ -13,6 +13,17 @@ use crate::sensor_log::{self, LogRow};
 use crate::terrain::Dem;
 use std::path::Path;
 
+/// The files [`FlightRecord::write_outputs`] always writes (over geographic terrain
+/// `tracks.geojson` too).
+pub const OUTPUT_FILES: [&str; 6] = [
+    "flight.csv",
+    "log.csv",
+    "map.svg",
+    "north_error.svg",
+    "east_error.svg",
+    "range_error.svg",
+];
+
 /// One flight as the report sees it: per-step times, the true, pure-INS and
 /// vision-only tracks (map frame, m), the TRN's estimates, the run's score and its
 /// sensor log. All slices have one entry per step.
@@ -82,14 +93,7 @@ impl FlightRecord<'_> {
         center: [f64; 2],
     ) -> Result<Vec<&'static str>> {
         let r = self.score;
-        let mut files = vec![
-            "flight.csv",
-            "log.csv",
-            "map.svg",
-            "north_error.svg",
-            "east_error.svg",
-            "range_error.svg",
-        ];
+        let mut files = OUTPUT_FILES.to_vec();
         // CSV of the flight.
         write_atomic(&out.join("flight.csv"), self.flight_csv().as_bytes())?;
         sensor_log::write(&out.join("log.csv"), self.log)?;

@@ -3,6 +3,7 @@
 
 use crate::error::Result;
 use crate::fsio::write_atomic;
+use crate::pmf::filter::StageTimes;
 use crate::report::metrics::{method_metrics, quantile, rms_curve, MethodMetrics};
 use crate::report::plots::{
     self, Series, BOUND_COLOR, INS_COLOR, SENSOR_BOUND_COLOR, TRN_COLOR, VO_COLOR,
@@ -33,6 +34,64 @@ pub struct RunResult {
     pub vo_failures: usize,
     /// Steps with any health flag.
     pub flagged_steps: usize,
+    /// Where the run's time went.
+    pub profile: RunProfile,
+}
+
+/// Wall-clock time of one run's parts (s, on the thread that ran it).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct RunProfile {
+    /// Truth, altimeter, camera and VO, INS: the simulated sensors.
+    pub simulate_s: f64,
+    /// The TRN filter, per stage.
+    pub stages: StageTimes,
+    /// Both PCRBs.
+    pub bounds_s: f64,
+}
+
+impl RunProfile {
+    /// The sum over all parts (s).
+    pub fn total_s(&self) -> f64 {
+        let f = &self.stages;
+        self.simulate_s + f.predict_s + f.update_s + f.estimate_s + f.regrid_s + self.bounds_s
+    }
+}
+
+/// Where the time of `results` went, as the lines `vtrn montecarlo --profile` prints:
+/// the mean per run of each part in ms and its share of the total.
+pub fn profile_table(results: &[RunResult]) -> String {
+    let n = results.len().max(1) as f64;
+    let mut sum = RunProfile::default();
+    for r in results {
+        sum.simulate_s += r.profile.simulate_s;
+        sum.stages += r.profile.stages;
+        sum.bounds_s += r.profile.bounds_s;
+    }
+    let total = sum.total_s().max(1e-12);
+    let f = &sum.stages;
+    let mut s = format!(
+        "time per run (mean over {} runs, thread time): {:.2} ms\n",
+        results.len(),
+        1e3 * total / n
+    );
+    for (name, v) in [
+        (
+            "simulation (truth, altimeter, camera + VO, INS)",
+            sum.simulate_s,
+        ),
+        ("filter: predict", f.predict_s),
+        ("filter: update", f.update_s),
+        ("filter: estimate", f.estimate_s),
+        ("filter: re-grid", f.regrid_s),
+        ("PCRB (both bounds)", sum.bounds_s),
+    ] {
+        s.push_str(&format!(
+            "  {name:<48} {:>9.3} ms {:>5.1} %\n",
+            1e3 * v / n,
+            100.0 * v / total
+        ));
+    }
+    s
 }
 
 /// The Monte Carlo summary (`summary.json`).

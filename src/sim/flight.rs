@@ -29,7 +29,7 @@
 
 use crate::error::{Error, Result};
 use crate::pmf::backend::Backend;
-use crate::pmf::filter::Estimate;
+use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
 use crate::sim::ins;
@@ -462,7 +462,17 @@ pub fn filter<B: Backend>(
     flight: &Flight,
     backend: B,
 ) -> Result<Vec<Estimate>> {
-    crate::pmf::replay::run(
+    filter_timed(scn, terrain, flight, backend).map(|(e, _)| e)
+}
+
+/// [`filter`], also returning the time spent in each filter stage.
+pub fn filter_timed<B: Backend>(
+    scn: &Scenario,
+    terrain: &Terrain,
+    flight: &Flight,
+    backend: B,
+) -> Result<(Vec<Estimate>, StageTimes)> {
+    crate::pmf::replay::run_timed(
         backend,
         terrain.dem.clone(),
         scn.filter.tuning(),

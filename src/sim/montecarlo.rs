@@ -7,7 +7,7 @@
 use crate::error::{Error, Result};
 use crate::pmf::backend::{self, BackendKind, DeviceClass};
 use crate::report::metrics::nees;
-use crate::report::montecarlo::{summarize, Curves, RunResult, Summary};
+use crate::report::montecarlo::{summarize, Curves, RunProfile, RunResult, Summary};
 use crate::sim::flight::{self, run_seed};
 use crate::sim::scenario::{Scenario, Terrain};
 use rayon::prelude::*;
@@ -21,9 +21,11 @@ pub fn run_one(
     kind: BackendKind,
     adapter: Option<&str>,
 ) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
+    let clock = std::time::Instant::now();
     let f = flight::simulate(scn, terrain, run_seed(seed, index))?;
+    let simulate_s = clock.elapsed().as_secs_f64();
     let be = backend::select(kind, adapter)?;
-    let est = flight::filter(scn, terrain, &f, be)?;
+    let (est, stages) = flight::filter_timed(scn, terrain, &f, be)?;
     let err = |a: &[[f64; 2]]| -> Vec<[f64; 2]> {
         a.iter()
             .zip(&f.truth)
@@ -36,15 +38,26 @@ pub fn run_one(
         .ok_or_else(|| Error::invalid("flight", "no steps"))?;
     let t = *f.truth.last().expect("non-empty track");
     let e = [last.moments.mean[0] - t[0], last.moments.mean[1] - t[1]];
+    let clock = std::time::Instant::now();
+    let (pcrb, pcrb_sensor) = (
+        flight::bound(scn, terrain, &f),
+        flight::sensor_bound(scn, terrain, &f),
+    );
+    let bounds_s = clock.elapsed().as_secs_f64();
     let r = RunResult {
         trn: err(&trn),
         vision_only: err(&f.vo),
         ins: err(&f.ins),
         final_nees: nees(e, last.moments.cov),
-        pcrb: flight::bound(scn, terrain, &f),
-        pcrb_sensor: flight::sensor_bound(scn, terrain, &f),
+        pcrb,
+        pcrb_sensor,
         vo_failures: f.vo_failures,
         flagged_steps: est.iter().filter(|e| e.flags.0 != 0).count(),
+        profile: RunProfile {
+            simulate_s,
+            stages,
+            bounds_s,
+        },
     };
     Ok((r, f, est))
 }
@@ -65,7 +78,7 @@ pub fn run_many(
     let (times, _) = flight::truth_track(scn, &terrain)?;
     let kind = resolve(kind, adapter)?;
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
+        .num_threads(threads(jobs, runs))
         .build()
         .map_err(|e| Error::invalid("--jobs", e.to_string()))?;
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -87,6 +100,16 @@ pub fn run_many(
         &results,
     );
     Ok((summary, curves, results))
+}
+
+/// The worker threads of a Monte Carlo: `jobs` (0 = all cores), at most the core count
+/// and the number of runs. Threads beyond the cores only take turns on them (each with
+/// its own grids and scratch, so they cost memory and cache), and a thread without a run
+/// does nothing.
+pub fn threads(jobs: usize, runs: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let want = if jobs == 0 { cores } else { jobs };
+    want.min(cores).min(runs.max(1))
 }
 
 /// Resolves `auto` once (printing its one warning line when it falls back to the CPU),

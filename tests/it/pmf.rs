@@ -91,6 +91,16 @@ pub fn fly(
     rows
 }
 
+/// A filter with `cfg`'s tuning and prior sigmas, its prior mean at `mean`.
+pub fn new_filter<B: Backend>(
+    backend: B,
+    dem: Arc<Dem>,
+    cfg: &FilterFile,
+    mean: [f64; 2],
+) -> Filter<B> {
+    Filter::new(backend, dem, cfg.tuning(), cfg.prior.at(mean)).unwrap()
+}
+
 pub fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterFile {
     let mut c = FilterFile::default();
     c.prior.x = Some(x);
@@ -138,13 +148,7 @@ fn planar_terrain_matches_kalman_filter() {
         let mut cfg = config(3000.0, 3000.0, 60.0, d);
         cfg.noise.altimeter_sigma = sigma_alt;
         cfg.noise.odometry_sigma = q.sqrt();
-        let mut f = Filter::new(
-            &mut be,
-            dem.clone(),
-            cfg.tuning(),
-            cfg.prior.at([3000.0, 3000.0]),
-        )
-        .unwrap();
+        let mut f = new_filter(&mut be, dem.clone(), &cfg, [3000.0, 3000.0]);
         let mut m = nalgebra::Vector2::new(3000.0, 3000.0);
         let box_var = d * d / 12.0;
         let mut p = nalgebra::Matrix2::new(3600.0 + box_var, 0.0, 0.0, 3600.0 + box_var);
@@ -325,13 +329,7 @@ fn huge_innovation_stays_finite() {
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
     for mut be in backends() {
         let cfg = config(3000.0, 3000.0, 100.0, 5.0);
-        let mut f = Filter::new(
-            &mut be,
-            dem.clone(),
-            cfg.tuning(),
-            cfg.prior.at([3000.0, 3000.0]),
-        )
-        .unwrap();
+        let mut f = new_filter(&mut be, dem.clone(), &cfg, [3000.0, 3000.0]);
         let h = dem.height_at(3000.0, 3000.0);
         let e = f
             .step(&Step {
@@ -387,13 +385,7 @@ fn out_of_map_cells_get_zero_mass_and_collapse_is_skipped() {
     assert_eq!(b.read_density().unwrap(), before);
     // Through the driver: flagged, finite.
     let cfg = config(9000.0, 1000.0, 50.0, 10.0);
-    let mut f = Filter::new(
-        CpuBackend::new(),
-        dem,
-        cfg.tuning(),
-        cfg.prior.at([9000.0, 1000.0]),
-    )
-    .unwrap();
+    let mut f = new_filter(CpuBackend::new(), dem, &cfg, [9000.0, 1000.0]);
     let e = f
         .step(&Step {
             t: 0.0,
@@ -600,13 +592,7 @@ fn a_filter_locked_on_a_wrong_mode_reacquires() {
         let mut cfg = config(3000.0, 2000.0, 100.0, 5.0);
         cfg.noise.odometry_sigma = 1.0;
         cfg.grid.reacquire = reacquire;
-        let mut f = Filter::new(
-            CpuBackend::new(),
-            dem.clone(),
-            cfg.tuning(),
-            cfg.prior.at([3000.0, 2000.0]),
-        )
-        .unwrap();
+        let mut f = new_filter(CpuBackend::new(), dem.clone(), &cfg, [3000.0, 2000.0]);
         let mut flags = Flags::default();
         let mut last = None;
         for (k, r) in rows.iter().enumerate() {
@@ -715,8 +701,7 @@ fn a_shrinking_regrid_keeps_a_weak_mode_that_may_still_win() {
             let name = b.name();
             let mut cfg = config(0.0, 0.0, 100.0, 5.0);
             cfg.noise.odometry_sigma = 0.0;
-            let mut f =
-                Filter::new(&mut b, dem.clone(), cfg.tuning(), cfg.prior.at([0.0, 0.0])).unwrap();
+            let mut f = new_filter(&mut b, dem.clone(), &cfg, [0.0, 0.0]);
             let g = *f.backend_mut().grid();
             let main = filter::gaussian_density(&g, [0.0, 0.0], 8.0, 8.0);
             let weak = filter::gaussian_density(&g, [200.0, 0.0], 8.0, 8.0);
@@ -768,4 +753,90 @@ fn a_shrinking_regrid_keeps_a_weak_mode_that_may_still_win() {
             }
         }
     }
+}
+
+#[test]
+fn fft_lengths_are_7_smooth_and_close() {
+    use vtrn::pmf::backend::cpu::next_smooth;
+    assert_eq!(next_smooth(211), 216); // a prime: Rader's algorithm avoided
+    assert_eq!(next_smooth(1), 1);
+    assert_eq!(next_smooth(1024), 1024);
+    for n in 1..5000usize {
+        let m = next_smooth(n);
+        let mut r = m;
+        for p in [2, 3, 5, 7] {
+            while r % p == 0 {
+                r /= p;
+            }
+        }
+        assert!(m >= n && r == 1, "{n} -> {m}");
+        assert!(n < 8 || (m as f64) <= 1.3 * n as f64, "{n} -> {m}");
+        // No smaller smooth number was skipped.
+        assert!((n..m).all(|k| next_smooth(k) == m));
+    }
+}
+
+#[test]
+fn auto_stencil_equals_fft_and_direct_for_small_correlated_kernels() {
+    // `auto` applies a small correlated kernel as a direct 2-D stencil; it must compute
+    // the same linear convolution as the FFT path and the O(N²) oracle.
+    let g = Grid::new(41, 37, 5.0, 5.0, [0.0, 0.0], 0.0).unwrap();
+    let d0 = filter::gaussian_density(&g, [12.0, -7.0], 30.0, 20.0);
+    let q = [[40.0, 18.0], [18.0, 25.0]]; // m², correlated: σ ≈ 1.3 × 1 cells
+    let run = |method| {
+        let mut b = CpuBackend::new();
+        b.set_density(g, &d0).unwrap();
+        b.predict([3.0, -2.0], q, method).unwrap();
+        b.read_density().unwrap()
+    };
+    let (auto, fft, direct) = (
+        run(DiffusionMethod::Auto),
+        run(DiffusionMethod::Fft),
+        run(DiffusionMethod::Direct),
+    );
+    let peak = direct.iter().copied().fold(0.0, f64::max);
+    for k in 0..auto.len() {
+        assert!(
+            (auto[k] - direct[k]).abs() <= 1e-12 * peak,
+            "cell {k}: stencil vs direct"
+        );
+        assert!(
+            (fft[k] - direct[k]).abs() <= 1e-12 * peak,
+            "cell {k}: fft vs direct"
+        );
+    }
+    // The stencil leaves no FFT round-off floor: the far corner of a narrow density
+    // stays exactly representable (non-negative), and the mass is the oracle's.
+    assert!(auto.iter().all(|&v| v >= 0.0));
+    let (sa, sd) = (auto.iter().sum::<f64>(), direct.iter().sum::<f64>());
+    assert!((sa - sd).abs() <= 1e-13, "{sa} vs {sd}");
+}
+
+#[test]
+fn slow_configurations_are_warned_with_their_cost() {
+    let mut cfg = vtrn::pmf::FilterConfig::default();
+    assert!(
+        cfg.slow_warnings([100.0, 100.0]).is_empty(),
+        "the defaults are not slow"
+    );
+    cfg.grid.min_cells = 4097;
+    // More than max_cells allows: refused, naming both keys.
+    let e = cfg.validate(std::path::Path::new("f.toml")).unwrap_err().to_string();
+    assert!(e.contains("grid.min_cells") && e.contains("grid.max_cells"), "{e}");
+    cfg.grid.max_cells = 1 << 28;
+    cfg.validate(std::path::Path::new("f.toml")).unwrap();
+    let w = cfg.slow_warnings([100.0, 100.0]);
+    assert!(
+        w.len() == 1
+            && w[0].contains("grid.min_cells = 4097")
+            && w[0].contains("s per filter step"),
+        "{w:?}"
+    );
+    let mut cfg = vtrn::pmf::FilterConfig::default();
+    cfg.noise.odometry_sigma = 1000.0;
+    let w = cfg.slow_warnings([100.0, 100.0]);
+    assert!(
+        w.len() == 1 && w[0].contains("odometry_sigma = 1000") && w[0].contains("kernel"),
+        "{w:?}"
+    );
 }

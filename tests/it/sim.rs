@@ -200,14 +200,7 @@ fn run_default_writes_table_csv_and_plots() {
         out.contains("initial fix") && out.contains("start from the fix too"),
         "{out}"
     );
-    for f in [
-        "flight.csv",
-        "log.csv",
-        "map.svg",
-        "north_error.svg",
-        "east_error.svg",
-        "range_error.svg",
-    ] {
+    for f in vtrn::report::flight::OUTPUT_FILES {
         let p = dir.join(f);
         let text = std::fs::read_to_string(&p).unwrap();
         if f.ends_with(".svg") {

@@ -152,7 +152,10 @@ impl CpuBackend {
 
     fn fft(&mut self, k: &Kernel2d) {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
-        let (mx, my) = (nx + k.rx, ny + k.ry);
+        // Any length ≥ n + r keeps the circular convolution free of wrap-around on the
+        // grid; the next 7-smooth one keeps rustfft on its small-prime butterflies
+        // (a prime length such as 211 falls to Rader's algorithm, several times slower).
+        let (mx, my) = (next_smooth(nx + k.rx), next_smooth(ny + k.ry));
         let mut a = vec![Complex::new(0.0, 0.0); mx * my];
         let mut b = vec![Complex::new(0.0, 0.0); mx * my];
         let d = self.density.as_slice();
@@ -184,6 +187,45 @@ impl CpuBackend {
                 out[j * nx + i] = if v > floor { v } else { 0.0 };
             }
         }
+    }
+
+    /// The 2-D convolution with a small (possibly correlated) kernel as a direct
+    /// stencil: `out[j][i] = Σ_{dj,di} k(di, dj) · p[j−dj][i−di]` with zero padding, one
+    /// vectorised `axpy` per tap and output row, summed in a fixed order (the same
+    /// linear convolution the FFT path computes, without its round-off floor).
+    /// Cost: cells × taps multiply-adds.
+    fn stencil(&mut self, k: &Kernel2d) {
+        let (nx, ny) = (self.grid.nx, self.grid.ny);
+        let (rx, ry) = (k.rx as i64, k.ry as i64);
+        let src = self.density.as_slice();
+        self.scratch
+            .as_mut_slice()
+            .par_chunks_mut(nx)
+            .enumerate()
+            .for_each(|(j, out)| {
+                out.fill(0.0);
+                for dj in -ry..=ry {
+                    let s = j as i64 - dj;
+                    if s < 0 || s >= ny as i64 {
+                        continue;
+                    }
+                    let row = &src[s as usize * nx..(s as usize + 1) * nx];
+                    for di in -rx..=rx {
+                        let w = k.at(di, dj);
+                        if w == 0.0 || di.unsigned_abs() as usize >= nx {
+                            continue;
+                        }
+                        // out[i] += w · row[i − di] for 0 ≤ i, i − di < nx.
+                        let d = di.unsigned_abs() as usize;
+                        if di >= 0 {
+                            simd::axpy(&mut out[d..], w, &row[..nx - d]);
+                        } else {
+                            simd::axpy(&mut out[..nx - d], w, &row[d..]);
+                        }
+                    }
+                }
+            });
+        std::mem::swap(&mut self.density, &mut self.scratch);
     }
 
     /// The literal O(N²) sum (`predict` refuses grids above [`MAX_DIRECT_CELLS`]).
@@ -332,6 +374,29 @@ mod simd {
 }
 
 /// Per-row sums of a row-major buffer of row length `nx`, in row order.
+/// Largest kernel (taps) that `auto` applies as a direct 2-D stencil rather than by
+/// FFT: 17 × 17 (radius 8 cells, σ ≈ 2 cells). Below it the stencil's cells × taps
+/// vectorised multiply-adds beat three padded complex FFTs of the grid on this class of
+/// machine (measured: `vtrn montecarlo --profile` over paper-rough, whose VO
+/// covariances give correlated kernels of radius 2–5).
+pub const STENCIL_MAX_TAPS: usize = 17 * 17;
+
+/// The smallest `m ≥ n` whose prime factors are all 2, 3, 5 or 7 (a length rustfft
+/// transforms with its fast small-prime butterflies). At most ~1.3·n for n ≥ 8.
+pub fn next_smooth(n: usize) -> usize {
+    let smooth = |mut m: usize| {
+        for p in [2, 3, 5, 7] {
+            while m % p == 0 {
+                m /= p;
+            }
+        }
+        m == 1
+    };
+    (n.max(1)..)
+        .find(|&m| smooth(m))
+        .expect("7-smooth numbers are unbounded")
+}
+
 fn row_sums(v: &[f64], nx: usize) -> Vec<f64> {
     v.par_chunks(nx).map(|r| r.iter().sum::<f64>()).collect()
 }
@@ -636,7 +701,12 @@ impl Backend for CpuBackend {
         } else if method == DiffusionMethod::Direct {
             self.direct(&kernel::gaussian_2d_within(c, mrx, mry));
         } else {
-            self.fft(&kernel::gaussian_2d_within(c, mrx, mry));
+            let k = kernel::gaussian_2d_within(c, mrx, mry);
+            if method == DiffusionMethod::Auto && k.taps.len() <= STENCIL_MAX_TAPS {
+                self.stencil(&k);
+            } else {
+                self.fft(&k);
+            }
         }
         let after = self.total();
         if !(after > 0.0 && after.is_finite()) {
