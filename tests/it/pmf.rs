@@ -765,7 +765,7 @@ fn fft_lengths_are_7_smooth_and_close() {
         let m = next_smooth(n);
         let mut r = m;
         for p in [2, 3, 5, 7] {
-            while r % p == 0 {
+            while r.is_multiple_of(p) {
                 r /= p;
             }
         }

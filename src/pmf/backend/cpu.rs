@@ -386,7 +386,7 @@ pub const STENCIL_MAX_TAPS: usize = 17 * 17;
 pub fn next_smooth(n: usize) -> usize {
     let smooth = |mut m: usize| {
         for p in [2, 3, 5, 7] {
-            while m % p == 0 {
+            while m.is_multiple_of(p) {
                 m /= p;
             }
         }
