@@ -58,7 +58,19 @@ impl FlightRecord<'_> {
                 RMS_SKIP_S,
                 f64::INFINITY,
             );
-            s.push_str(&format!("{name:<13} {:>12.1} {:>14.1}\n", m.cep_m, m.rms_m));
+            // A flight no longer than RMS_SKIP_S has no steps to take an RMS over.
+            let cell = |v: f64| {
+                if v.is_finite() {
+                    format!("{v:.1}")
+                } else {
+                    "n/a".to_string()
+                }
+            };
+            s.push_str(&format!(
+                "{name:<13} {:>12} {:>14}\n",
+                cell(m.cep_m),
+                cell(m.rms_m)
+            ));
         }
         s
     }

@@ -186,3 +186,28 @@ fn no_mesa_runtime_dir_complaint_on_a_successful_run() {
         .unwrap();
     assert!(!stderr(&o).contains("XDG_RUNTIME_DIR"), "{}", stderr(&o));
 }
+
+#[test]
+fn short_flight_prints_n_a_not_nan() {
+    // A flight of 8 s has no steps after the 10 s transient the RMS leaves out.
+    let dir = common::scratch("newcomer_short");
+    std::fs::write(
+        dir.join("short.toml"),
+        "name = \"short\"\n[terrain]\npreset = \"rough\"\n[trajectory]\nduration_s = 8.0\n",
+    )
+    .unwrap();
+    let o = vtrn_in(
+        &dir,
+        &["run", "short.toml", "--backend", "cpu", "--out", "o"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let trn = out
+        .lines()
+        .find(|l| l.starts_with("TRN "))
+        .expect("TRN row");
+    assert!(
+        trn.trim_end().ends_with("n/a") && !out.contains("NaN"),
+        "{out}"
+    );
+}

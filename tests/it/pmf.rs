@@ -821,8 +821,14 @@ fn slow_configurations_are_warned_with_their_cost() {
     );
     cfg.grid.min_cells = 4097;
     // More than max_cells allows: refused, naming both keys.
-    let e = cfg.validate(std::path::Path::new("f.toml")).unwrap_err().to_string();
-    assert!(e.contains("grid.min_cells") && e.contains("grid.max_cells"), "{e}");
+    let e = cfg
+        .validate(std::path::Path::new("f.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("grid.min_cells") && e.contains("grid.max_cells"),
+        "{e}"
+    );
     cfg.grid.max_cells = 1 << 28;
     cfg.validate(std::path::Path::new("f.toml")).unwrap();
     let w = cfg.slow_warnings([100.0, 100.0]);
