@@ -60,8 +60,10 @@ pub struct BackendArgs {
     /// fails with an error when there is none.
     #[arg(long, value_enum)]
     pub backend: Option<BackendKind>,
-    /// GPU adapter to use (substring of its name; see `vtrn devices`). Several
-    /// Monte Carlo jobs share the one device.
+    /// GPU adapter to use: its index as `vtrn devices` lists it (identical GPUs share a
+    /// name), or a case-insensitive substring of its name. Several Monte Carlo jobs
+    /// share the one device. A wait for the GPU longer than `VTRN_GPU_TIMEOUT_S`
+    /// seconds (default 120) is an error naming a hung or lost device.
     #[arg(long)]
     pub adapter: Option<String>,
 }

@@ -1081,6 +1081,19 @@ fn select_honours_backend_and_adapter() {
             "{m}"
         );
     }
+    // By index, as `vtrn devices` lists them (identical GPUs share a name): index 0 is
+    // the first listed; an index past the list is not found.
+    let by_index = select(BackendKind::Gpu, Some("0")).unwrap();
+    assert!(
+        by_index.name().contains(first.as_str()),
+        "{}",
+        by_index.name()
+    );
+    let past = list.len().to_string();
+    assert!(matches!(
+        select(BackendKind::Gpu, Some(&past)).err(),
+        Some(vtrn::Error::Gpu(gpu::GpuError::AdapterNotFound { .. }))
+    ));
 }
 
 #[test]

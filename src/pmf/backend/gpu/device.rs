@@ -98,6 +98,22 @@ struct Registry {
     devices: Mutex<Vec<Option<Arc<GpuContext>>>>,
 }
 
+/// How long a read-back waits for the GPU before [`GpuError::Timeout`]:
+/// `VTRN_GPU_TIMEOUT_S` seconds (default [`DEFAULT_GPU_TIMEOUT_S`]).
+pub fn gpu_timeout() -> std::time::Duration {
+    let s = std::env::var("VTRN_GPU_TIMEOUT_S")
+        .ok()
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .unwrap_or(DEFAULT_GPU_TIMEOUT_S);
+    std::time::Duration::from_secs_f64(s)
+}
+
+/// Default bound on one wait for the GPU (s): far above any step here (a 4096² step on
+/// the software adapter takes seconds), short enough that a hung device is reported
+/// rather than blocking a run forever.
+pub const DEFAULT_GPU_TIMEOUT_S: f64 = 120.0;
+
 static REGISTRY: OnceLock<Registry> = OnceLock::new();
 
 fn registry() -> &'static Registry {
@@ -153,7 +169,10 @@ pub struct GpuContext {
     queue: wgpu::Queue,
     layouts: Vec<wgpu::BindGroupLayout>,
     pipelines: Vec<wgpu::ComputePipeline>,
-    uncaptured: Arc<Mutex<Vec<String>>>,
+    /// Errors no scope captured, with the thread whose call raised them (wgpu runs the
+    /// handler on that thread): a call reports only its own thread's errors, so one
+    /// Monte Carlo worker's error cannot fail another's call.
+    uncaptured: Arc<Mutex<Vec<(std::thread::ThreadId, String)>>>,
     /// Set by the device-lost callback.
     lost: Arc<Mutex<Option<String>>>,
     /// The uploaded DEMs, least recently used first (at most [`DEM_CACHE_ENTRIES`]).
@@ -195,24 +214,30 @@ impl GpuContext {
         let idx = match wanted {
             None => 0,
             Some(w) => {
+                // An index as `vtrn devices` lists it (identical GPUs share a name),
+                // else a case-insensitive substring of the name.
                 let wl = w.to_lowercase();
-                reg.adapters
-                    .iter()
-                    .position(|a| a.get_info().name.to_lowercase().contains(&wl))
-                    .ok_or_else(|| GpuError::AdapterNotFound {
-                        wanted: w.to_string(),
-                        available: reg
-                            .adapters
-                            .iter()
-                            .map(|a| {
-                                let i = a.get_info();
-                                AdapterId {
-                                    name: i.name,
-                                    backend: i.backend.to_str().to_string(),
-                                }
-                            })
-                            .collect(),
-                    })?
+                match w.trim().parse::<usize>() {
+                    Ok(i) => (i < reg.adapters.len()).then_some(i),
+                    Err(_) => reg
+                        .adapters
+                        .iter()
+                        .position(|a| a.get_info().name.to_lowercase().contains(&wl)),
+                }
+                .ok_or_else(|| GpuError::AdapterNotFound {
+                    wanted: w.to_string(),
+                    available: reg
+                        .adapters
+                        .iter()
+                        .map(|a| {
+                            let i = a.get_info();
+                            AdapterId {
+                                name: i.name,
+                                backend: i.backend.to_str().to_string(),
+                            }
+                        })
+                        .collect(),
+                })?
             }
         };
         let mut devices = reg.devices.lock().map_err(|_| GpuError::Poisoned {
@@ -270,7 +295,7 @@ impl GpuContext {
             let sink = uncaptured.clone();
             device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
                 if let Ok(mut v) = sink.lock() {
-                    v.push(e.to_string());
+                    v.push((std::thread::current().id(), e.to_string()));
                 }
             }));
         }
@@ -410,7 +435,10 @@ impl GpuContext {
             return Err(GpuError::DeviceLost { message }.into());
         }
         let mut v = self.uncaptured.lock().map_err(|_| poisoned("error sink"))?;
-        if let Some(message) = v.drain(..).next() {
+        let me = std::thread::current().id();
+        if let Some(k) = v.iter().position(|(t, _)| *t == me) {
+            let message = v.remove(k).1;
+            v.retain(|(t, _)| *t != me);
             return Err(GpuError::Uncaptured { message }.into());
         }
         Ok(())
@@ -508,12 +536,18 @@ impl GpuContext {
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
+        let limit = gpu_timeout();
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: Some(idx),
-                timeout: None,
+                timeout: Some(limit),
             })
-            .map_err(|e| failed(format!("waiting for the GPU: {e}")))?;
+            .map_err(|e| match e {
+                wgpu::PollError::Timeout => GpuError::Timeout {
+                    seconds: limit.as_secs_f64(),
+                },
+                e => failed(format!("waiting for the GPU: {e}")),
+            })?;
         rx.recv()
             .map_err(|_| failed("the buffer map callback never ran".into()))?
             .map_err(|e| failed(format!("mapping a read-back buffer: {e}")))?;

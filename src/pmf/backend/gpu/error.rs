@@ -29,7 +29,7 @@ fn comma_list(v: &[AdapterId]) -> String {
 }
 
 /// Why the GPU backend is unavailable or failed.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum GpuError {
     /// The process's wgpu instance found no adapter at all.
@@ -92,6 +92,13 @@ pub enum GpuError {
         what: String,
         /// wgpu's error.
         message: String,
+    },
+    /// A wait for the GPU ran past its bound (`VTRN_GPU_TIMEOUT_S`): the device hangs
+    /// or is lost.
+    #[error("the GPU did not finish within {seconds} s (a hung or lost device); set VTRN_GPU_TIMEOUT_S to wait longer")]
+    Timeout {
+        /// The bound (s).
+        seconds: f64,
     },
     /// The device was lost (driver reset or crash); the process must create a new one.
     #[error("the GPU device was lost: {message}")]
