@@ -12,7 +12,8 @@
 //! spacing = 5.0        # m between grid points, (0, 10000], default 5
 //! span_sigma = 5.0     # the grid covers ±span_sigma sigmas, [2, 10], default 5
 //! max_cells = 4194304  # cap on grid cells, [9, 268435456], default 2048²
-//! min_cells = 21       # fewest points per axis after re-gridding (odd), [7, 4097], default 21
+//! min_cells = 21       # fewest points per axis after re-gridding (odd), [7, 4097], default 21;
+//!                      # min_cells² ≤ max_cells
 //! regrid_border_mass = 0.001  # re-grid when this much mass is in the outer 2 rings, (0, 0.5]
 //! diffusion = "auto"   # auto | separable | fft | direct
 //! rotate = false       # re-grid along the covariance's principal axes
