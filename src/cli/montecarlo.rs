@@ -47,11 +47,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         return Err(crate::Error::invalid("--runs", "must be at least 1"));
     }
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
-    super::warn_all(
-        &scn.filter
-            .tuning()
-            .slow_warnings([scn.filter.prior.sigma_x, scn.filter.prior.sigma_y]),
-    );
+    super::warn_all(&scn.filter.slow_warnings());
     crate::fsio::create_dir(&a.out)?;
     let bar = if std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(runs as u64);

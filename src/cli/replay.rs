@@ -42,10 +42,7 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     // Validate every input before any work or output.
     let cfg = FilterFile::load(&a.config)?;
     let rows = log::read(&a.log)?;
-    super::warn_all(
-        &cfg.tuning()
-            .slow_warnings([cfg.prior.sigma_x, cfg.prior.sigma_y]),
-    );
+    super::warn_all(&cfg.slow_warnings());
     let mut dem = io::open(&a.dem)?;
     if let Some(f) = &cfg.frame {
         if !dem.is_geographic() {

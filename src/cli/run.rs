@@ -45,11 +45,7 @@ pub fn execute(a: RunArgs) -> Result<()> {
     let scn = load_scenario(&a.scenario)?;
     let kind = montecarlo::resolve(a.device.kind_or_auto(), a.device.adapter.as_deref())?;
     let terrain = scn.terrain()?;
-    super::warn_all(
-        &scn.filter
-            .tuning()
-            .slow_warnings([scn.filter.prior.sigma_x, scn.filter.prior.sigma_y]),
-    );
+    super::warn_all(&scn.filter.slow_warnings());
     crate::fsio::create_dir(&a.out)?;
     let started = std::time::Instant::now();
     let (r, f, est) = montecarlo::run_one(

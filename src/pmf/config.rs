@@ -439,6 +439,12 @@ impl FilterFile {
         }
     }
 
+    /// [`FilterConfig::slow_warnings`] for this file's tuning and prior sigmas.
+    pub fn slow_warnings(&self) -> Vec<String> {
+        self.tuning()
+            .slow_warnings([self.prior.sigma_x, self.prior.sigma_y])
+    }
+
     /// The prior on `dem` (its mean converted from lat/lon when given so).
     pub fn prior_on(&self, dem: &Dem) -> Result<Prior> {
         Ok(self.prior.at(self.prior.mean_on(dem)?))
