@@ -202,10 +202,15 @@ impl PinholeCamera {
     /// camera (`Z ≤ 0`) or not finite. The pixel may lie outside the image; see
     /// [`PinholeCamera::in_image`].
     pub fn project(&self, x_cam: &Vector3<f64>) -> Option<Vector2<f64>> {
-        if !(x_cam.z > 0.0) || !x_cam.iter().all(|v| v.is_finite()) {
-            return None;
+        self.projector().project(x_cam)
+    }
+
+    /// [`PinholeCamera::project`] with the calibration matrix built once, for
+    /// projecting many points (building `A` takes a `tan` and a `sin`).
+    pub fn projector(&self) -> Projector {
+        Projector {
+            k: self.intrinsics.matrix(),
         }
-        Some(self.intrinsics.to_pixel(&(x_cam / x_cam.z)))
     }
 
     /// Whether a pixel lies inside the image `[0, W] × [0, H]`.
@@ -226,6 +231,26 @@ impl PinholeCamera {
             Vector2::new(self.width_px, self.height_px),
             Vector2::new(0.0, self.height_px),
         ]
+    }
+}
+
+/// A camera's projection with its calibration matrix `A` computed once (see
+/// [`PinholeCamera::projector`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projector {
+    k: Matrix3<f64>,
+}
+
+impl Projector {
+    /// Pixel of a camera-frame point: `A (X / Z)` dehomogenised, `None` when the point
+    /// is not in front of the camera (`Z ≤ 0`) or not finite.
+    #[inline]
+    pub fn project(&self, x_cam: &Vector3<f64>) -> Option<Vector2<f64>> {
+        if !(x_cam.z > 0.0) || !x_cam.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let p = self.k * (x_cam / x_cam.z);
+        Some(Vector2::new(p.x / p.z, p.y / p.z))
     }
 }
 

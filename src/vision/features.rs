@@ -307,10 +307,11 @@ impl<'a> World<'a> {
             return Ok(Vec::new());
         }
         let feats = self.features.features_in(self.dem, x0, x1, y0, y1)?;
+        let proj = camera.projector();
         Ok(feats
             .into_iter()
             .filter_map(|f| {
-                let p = camera.project(&pose.to_camera(&f.position))?;
+                let p = proj.project(&pose.to_camera(&f.position))?;
                 camera.in_image(&p).then_some((f, p))
             })
             .collect())
@@ -335,8 +336,9 @@ impl<'a> World<'a> {
             ));
         }
         let mut out = ObservedPair::default();
+        let proj = camera.projector();
         for (f, p0) in self.visible(camera, pose0)? {
-            let Some(p1) = camera.project(&pose1.to_camera(&f.position)) else {
+            let Some(p1) = proj.project(&pose1.to_camera(&f.position)) else {
                 continue;
             };
             if !camera.in_image(&p1) {
