@@ -1385,3 +1385,45 @@ fn replay_binary_gpu_matches_cpu_on_real_terrain() {
     eprintln!("Säntis replay, GPU vs CPU: largest estimate difference {worst:.2e} m");
     assert!(worst < 0.1, "GPU and CPU estimates differ by {worst} m");
 }
+
+#[test]
+fn round_trips_per_step_are_pinned() {
+    // Submissions, waits and bytes read back in one steady filter step (predict with a
+    // correlated VO-like covariance, update, estimate, no re-grid): the numbers the
+    // backend costs today. They may fall (issue: one submission per step), never rise.
+    let Some(gpu) = common::gpu() else { return };
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
+    let cfg = config(3000.0, 3000.0, 40.0, 5.0);
+    let mut f = crate::pmf::new_filter(gpu.backend(), dem.clone(), &cfg, [3000.0, 3000.0]);
+    let step = |t: f64| filter::Step {
+        t,
+        shift: [10.0, 5.0],
+        q: Some([[4.0, 1.5], [1.5, 3.0]]),
+        terrain_height_m: Some(dem.height_at(3000.0 + 10.0 * t, 3000.0 + 5.0 * t)),
+    };
+    f.step(&step(0.0)).unwrap();
+    f.step(&step(1.0)).unwrap();
+    let before = f.backend_mut().engine_mut().transfers();
+    let e = f.step(&step(2.0)).unwrap();
+    let after = f.backend_mut().engine_mut().transfers();
+    assert!(
+        !e.flags.contains(vtrn::pmf::Flags::REGRIDDED),
+        "{}",
+        e.flags
+    );
+    let (subs, waits, bytes) = (
+        after.submissions - before.submissions,
+        after.waits - before.waits,
+        after.bytes_read - before.bytes_read,
+    );
+    println!("one step: {subs} submissions, {waits} waits, {bytes} bytes read back");
+    assert!(
+        subs >= 1 && subs <= 3,
+        "{subs} submissions per step (was 3)"
+    );
+    assert!(waits <= 3, "{waits} waits per step (was 3)");
+    assert!(
+        bytes <= 3 * 68,
+        "{bytes} bytes read back per step (was 3 × 68)"
+    );
+}

@@ -582,9 +582,35 @@ pub struct WgpuEngine {
     uniform_stride: u64,
     staging: wgpu::Buffer,
     dem_uploads: u64,
+    transfers: Transfers,
+}
+
+/// What an engine has cost in host–device round trips since it was made: queue
+/// submissions, blocking waits for the device, and bytes read back. Counted so that a
+/// test can pin them per filter step and they cannot creep up unnoticed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Transfers {
+    /// `queue.submit` calls.
+    pub submissions: u64,
+    /// Blocking waits for a submission (one per read-back).
+    pub waits: u64,
+    /// Bytes mapped and copied back to the host.
+    pub bytes_read: u64,
 }
 
 impl WgpuEngine {
+    /// The round trips so far (see [`Transfers`]).
+    pub fn transfers(&self) -> Transfers {
+        self.transfers
+    }
+
+    /// Counts one submission, the wait for it and `bytes` read back.
+    fn count_round_trip(&mut self, bytes: u64) {
+        self.transfers.submissions += 1;
+        self.transfers.waits += 1;
+        self.transfers.bytes_read += bytes;
+    }
+
     /// Small initial buffers on `ctx`; they grow on demand.
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         let c = ctx.clone();
@@ -615,6 +641,7 @@ impl WgpuEngine {
                     mapped_at_creation: false,
                 }),
                 dem_uploads: 0,
+                transfers: Transfers::default(),
                 ctx,
             };
             Ok(e)
@@ -751,6 +778,7 @@ impl Engine for WgpuEngine {
             let idx = ctx.queue.submit(Some(enc.finish()));
             ctx.read_staging(&staging, bytes, idx)
         })?;
+        self.count_round_trip(bytes);
         Ok(bytemuck::cast_slice::<u8, u32>(&out)[..n].to_vec())
     }
 
@@ -832,6 +860,7 @@ impl Engine for WgpuEngine {
             let idx = ctx.queue.submit(Some(enc.finish()));
             ctx.read_staging(&self.staging, SCALAR_BYTES + MOMENT_BYTES, idx)
         })?;
+        self.count_round_trip(SCALAR_BYTES + MOMENT_BYTES);
         let mut scalars = [0.0f32; N_SCALARS];
         scalars.copy_from_slice(bytemuck::cast_slice(&bytes[..SCALAR_BYTES as usize]));
         let moments: MomentPartial = bytemuck::pod_read_unaligned(&bytes[SCALAR_BYTES as usize..]);

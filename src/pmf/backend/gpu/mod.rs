@@ -81,7 +81,7 @@ use engine::{Engine, Op, Slot};
 use params::*;
 use std::sync::Arc;
 
-pub use device::{adapters, AdapterReport, GpuContext, WgpuEngine};
+pub use device::{adapters, AdapterReport, GpuContext, Transfers, WgpuEngine};
 pub use engine::EngineLimits;
 pub use error::{AdapterId, GpuError};
 pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS};
