@@ -1418,7 +1418,7 @@ fn round_trips_per_step_are_pinned() {
     );
     println!("one step: {subs} submissions, {waits} waits, {bytes} bytes read back");
     assert!(
-        subs >= 1 && subs <= 3,
+        (1..=3).contains(&subs),
         "{subs} submissions per step (was 3)"
     );
     assert!(waits <= 3, "{waits} waits per step (was 3)");
