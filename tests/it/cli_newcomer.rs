@@ -116,7 +116,10 @@ fn data_paths_resolve_from_any_working_directory() {
     // (this checkout sits beside shared/, as the default expects).
     if common::data_dir() != std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
     {
-        return; // the data live elsewhere: only VTRN_DATA_DIR can find them
+        eprintln!(
+            "SKIP (second half): the data are not beside the checkout, so only VTRN_DATA_DIR can find them"
+        );
+        return;
     }
     let o = Command::new(env!("CARGO_BIN_EXE_vtrn"))
         .args(["run", s(&scn), "--backend", "cpu", "--out"])
