@@ -12,6 +12,7 @@ pub mod replay;
 pub mod run;
 pub mod simulate;
 pub mod terrain;
+pub mod vo;
 
 use crate::pmf::backend::BackendKind;
 use clap::{Parser, Subcommand};
@@ -50,6 +51,9 @@ pub enum Command {
     Homography(homography::HomographyArgs),
     /// List the GPU adapters (name, backend, type, driver, key limits).
     Devices(devices::DevicesArgs),
+    /// Visual odometry over a directory of camera frames (camera file, optional poses).
+    #[command(long_about = vo::LONG_HELP)]
+    Vo(vo::VoArgs),
 }
 
 /// `--backend` and `--adapter`, shared by every command that runs the filter.
@@ -106,6 +110,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Montecarlo(a) => montecarlo::execute(a),
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
+        Command::Vo(a) => vo::execute(a),
     }
 }
 

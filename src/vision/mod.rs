@@ -16,6 +16,13 @@
 //!    displacement in the map frame with its covariance, attitude chained from the
 //!    homography rotations or taken from an AHRS, and a frame-pair simulator.
 //!
+//! Real camera frames (`vtrn vo`) come in through the image front end:
+//! [`mod@image`] (PNG/JPEG/TIFF → luminance, pyramids), [`camera_file`] (the camera
+//! TOML, lens distortion), [`detect`] (Shi–Tomasi with spread), [`describe`] (steered
+//! BRIEF, ratio test + cross-check), [`track`] (pyramidal Lucas–Kanade,
+//! forward–backward check), [`frontend`] (a pair → correspondences, the method chosen
+//! per pair) and [`pair`] (correspondences → the camera's motion).
+//!
 //! # Frames and conventions
 //!
 //! - **Map**: x east, y north, z up, metres (see [`crate::terrain`]).
@@ -43,10 +50,17 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod camera;
+pub mod camera_file;
 pub mod decompose;
+pub mod describe;
+pub mod detect;
 pub mod features;
+pub mod frontend;
 pub mod homography;
+pub mod image;
 pub mod odometry;
+pub mod pair;
+pub mod track;
 
 pub use camera::{Attitude, CameraPose, Intrinsics, PinholeCamera};
 pub use decompose::{decompose, select_solution, HomographySolution};

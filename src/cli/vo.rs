@@ -1,0 +1,603 @@
+//! `vtrn vo`: visual odometry over a directory of camera frames.
+//!
+//! Every input is validated before any frame is processed (the frame list, the camera
+//! file, POSES.csv, every frame's size from its header); the outputs are written
+//! atomically at the end, so a failed run leaves no VO.csv or LOG.csv behind. A pair
+//! that gives no displacement is a row with its status, never an abort. `--debug`
+//! PNGs are written one per pair as the run goes (each atomically).
+
+// `!(a > b)` is deliberate: it is also true when a value is NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::error::{Error, FormatKind, Location, Result};
+use crate::fsio;
+use crate::sensor_log::{self, LogRow};
+use crate::vision::camera_file::CameraModel;
+use crate::vision::frontend::{associate, Frame, FrontendOptions, PairStatus};
+use crate::vision::image::{image_size, load_luminance, Gray};
+use crate::vision::pair::{
+    measure_pair, rotation_vector_deg, CameraAttitude, PairMotion, PairOptions,
+};
+use clap::Args;
+use nalgebra::Matrix3;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// The long help of `vtrn vo` (the file formats).
+pub const LONG_HELP: &str = "\
+Visual odometry over a directory of camera frames (PNG, JPEG or TIFF; 8 or 16 bit; grey \
+or colour, converted to luminance), taken in file-name order. Each successive pair gives \
+the camera's displacement from the homography of the ground plane.
+
+CAMERA.toml:
+  [camera]
+  width_px = 4000, height_px = 2250     image size (px), integers in [16, 100000]
+  fx_px = 2340.4, fy_px = 2340.4        focal lengths (px), (0, 1e6]
+  cx_px = 2000.0, cy_px = 1125.0        principal point (px from the top-left corner)
+  k1, k2, k3 (radial, [-10, 10]), p1, p2 (tangential, [-1, 1]): optional Brown-Conrady
+  distortion (OpenCV's convention), default 0. Unknown keys are refused.
+
+POSES.csv (optional), a header and one row per frame (extra rows are ignored):
+  frame      the frame's file name
+  t_s        time (s)
+  agl_m      camera height above the ground (m, > 0): scales T/d to metres
+  roll_deg, pitch_deg, yaw_deg   optional camera attitude (all three or none):
+             Euler angles yaw-pitch-roll relative to north-east-down of the camera with
+             x = optical axis, y = image right, z = image down. A nadir camera has
+             pitch -90; yaw is then the heading of the image's top edge (clockwise
+             from north); DJI gimbal angles are in this convention.
+  alt_m      optional altitude above the DEM's datum (m), needed for --log
+
+VO.csv, one row per successive pair:
+  frame0,frame1,t0_s,t1_s      the frames and their times (empty without POSES)
+  features,matches,inliers     corners in frame0, associations, homography inliers
+  method                       lk (tracking) or descriptor (matching), chosen per pair
+  tx_m,ty_m,tz_m               camera displacement frame0 -> frame1 in frame0's camera
+                               axes (x right, y down, z optical axis), metres; without
+                               agl_m the columns are tx_h,ty_h,tz_h (units of the height)
+  var_tx..var_tz               its covariance (6 entries, m^2 or h^2)
+  rot_x_deg,rot_y_deg,rot_z_deg  rotation vector of R (X1 = R X0 + T), degrees
+  rms_px                       RMS Sampson distance of the inliers (full-resolution px)
+  east_m,north_m,up_m          with attitude: the displacement in the map, and
+  var_e_m2,cov_en_m2,var_n_m2  its horizontal covariance
+  status                       ok, or why the pair failed: featureless, too_few_matches,
+                               too_few_inliers, degenerate, near_pure_rotation,
+                               no_valid_solution (then the numbers are empty)
+
+--log LOG.csv writes the sensor log of `vtrn replay` (needs POSES with attitude and
+alt_m): one row per frame, t = t_s, dx,dy = the pair's east_m,north_m (0 on the first
+row), alt = alt_m, agl = agl_m, q_xx,q_xy,q_yy = the VO covariance; a failed pair is
+dx = dy = 0 with q_xx = q_yy = 1e4 m^2 (no information).";
+
+/// Arguments of `vtrn vo`.
+#[derive(Debug, Args)]
+pub struct VoArgs {
+    /// Directory of frames (PNG, JPEG, TIFF), in file-name order.
+    #[arg(long, value_name = "DIR")]
+    pub frames: PathBuf,
+    /// Camera file (TOML, see --help).
+    #[arg(long, value_name = "CAMERA.toml")]
+    pub camera: PathBuf,
+    /// Per-frame time, height above ground and optional attitude (CSV, see --help).
+    #[arg(long, value_name = "POSES.csv")]
+    pub poses: Option<PathBuf>,
+    /// Output CSV, one row per pair, written atomically.
+    #[arg(long, value_name = "VO.csv")]
+    pub out: PathBuf,
+    /// Write a PNG per pair with the inlier tracks drawn into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub debug: Option<PathBuf>,
+    /// Also write the sensor log of `vtrn replay` (see --help).
+    #[arg(long, value_name = "LOG.csv")]
+    pub log: Option<PathBuf>,
+    /// Longest side (px) of the working resolution of detection and matching; the
+    /// correspondences are refined at full resolution.
+    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(64..=100000))]
+    pub working_px: u32,
+    /// Homography inlier threshold (Sampson distance, full-resolution px).
+    #[arg(long, default_value_t = 2.0)]
+    pub ransac_px: f64,
+    /// Take the relative rotation from the POSES attitudes (only T/d is estimated)
+    /// instead of from the homography.
+    #[arg(long)]
+    pub rotation_from_attitude: bool,
+    /// Seed of the RANSAC samplers.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// One POSES.csv row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pose {
+    t_s: f64,
+    agl_m: f64,
+    attitude: Option<CameraAttitude>,
+    alt_m: Option<f64>,
+}
+
+const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
+
+/// The frames of a directory, in file-name order.
+fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut out = Vec::new();
+    for e in rd {
+        let e = e.map_err(|e| Error::io(dir, e))?;
+        let p = e.path();
+        let ext = p
+            .extension()
+            .map(|x| x.to_string_lossy().to_ascii_lowercase())
+            .unwrap_or_default();
+        if p.is_file() && IMAGE_EXTENSIONS.contains(&ext.as_str()) {
+            out.push(p);
+        }
+    }
+    out.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    if out.len() < 2 {
+        return Err(Error::invalid(
+            "frames",
+            format!(
+                "{}: {} frame(s) (PNG, JPEG or TIFF), need at least two",
+                dir.display(),
+                out.len()
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+fn parse_poses(path: &Path) -> Result<HashMap<String, Pose>> {
+    let bytes = fsio::read_bytes(path)?;
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(bytes.as_slice());
+    let csv_err = |e: csv::Error| {
+        let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
+        Error::format(
+            path,
+            if line > 0 {
+                Location::Line(line)
+            } else {
+                Location::Whole
+            },
+            FormatKind::BadValue,
+            e.to_string(),
+        )
+    };
+    let headers = rdr.headers().map_err(csv_err)?.clone();
+    let col = |name: &str| headers.iter().position(|h| h == name);
+    let missing = |name: &str| {
+        Error::format(
+            path,
+            Location::Line(1),
+            FormatKind::Missing,
+            format!("no `{name}` column (need frame, t_s, agl_m; optional roll_deg, pitch_deg, yaw_deg, alt_m)"),
+        )
+    };
+    let c_frame = col("frame").ok_or_else(|| missing("frame"))?;
+    let c_t = col("t_s").ok_or_else(|| missing("t_s"))?;
+    let c_agl = col("agl_m").ok_or_else(|| missing("agl_m"))?;
+    let att = match (col("roll_deg"), col("pitch_deg"), col("yaw_deg")) {
+        (Some(r), Some(p), Some(y)) => Some([r, p, y]),
+        (None, None, None) => None,
+        _ => {
+            return Err(Error::format(
+                path,
+                Location::Line(1),
+                FormatKind::Missing,
+                "roll_deg, pitch_deg and yaw_deg must all be present or all absent",
+            ))
+        }
+    };
+    let c_alt = col("alt_m");
+    let mut out = HashMap::new();
+    for (k, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(csv_err)?;
+        let line = rec.position().map(|p| p.line() as usize).unwrap_or(k + 2);
+        let num = |c: usize| -> Result<f64> {
+            let name = headers.get(c).unwrap_or("?").to_string();
+            let s = rec.get(c).unwrap_or("");
+            let v: f64 = s.parse().map_err(|_| {
+                Error::format(
+                    path,
+                    Location::LineColumn(line, name.clone()),
+                    FormatKind::NotNumeric,
+                    format!("expected a number, found `{s}`"),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(Error::format(
+                    path,
+                    Location::LineColumn(line, name),
+                    FormatKind::BadValue,
+                    format!("{v} is not finite"),
+                ));
+            }
+            Ok(v)
+        };
+        let frame = rec.get(c_frame).unwrap_or("").to_string();
+        let agl_m = num(c_agl)?;
+        if !(agl_m > 0.0) {
+            return Err(Error::format(
+                path,
+                Location::LineColumn(line, "agl_m".into()),
+                FormatKind::BadValue,
+                format!("{agl_m} m: must be > 0"),
+            ));
+        }
+        let attitude = match att {
+            Some([r, p, y]) => Some(CameraAttitude {
+                roll_deg: num(r)?,
+                pitch_deg: num(p)?,
+                yaw_deg: num(y)?,
+            }),
+            None => None,
+        };
+        let pose = Pose {
+            t_s: num(c_t)?,
+            agl_m,
+            attitude,
+            alt_m: c_alt.map(num).transpose()?,
+        };
+        if out.insert(frame.clone(), pose).is_some() {
+            return Err(Error::format(
+                path,
+                Location::LineColumn(line, "frame".into()),
+                FormatKind::BadValue,
+                format!("frame `{frame}` appears twice"),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// One VO.csv row.
+struct Row {
+    frame0: String,
+    frame1: String,
+    t: Option<(f64, f64)>,
+    features: usize,
+    matches: usize,
+    method: &'static str,
+    motion: Option<PairMotion>,
+    status: &'static str,
+}
+
+fn header(metric: bool, attitude: bool) -> String {
+    let u = if metric { "m" } else { "h" };
+    let mut s = format!(
+        "frame0,frame1,t0_s,t1_s,features,matches,inliers,method,tx_{u},ty_{u},tz_{u},var_tx_{u}2,cov_txy_{u}2,cov_txz_{u}2,var_ty_{u}2,cov_tyz_{u}2,var_tz_{u}2,rot_x_deg,rot_y_deg,rot_z_deg,rms_px"
+    );
+    if attitude {
+        s.push_str(",east_m,north_m,up_m,var_e_m2,cov_en_m2,var_n_m2");
+    }
+    s.push_str(",status\n");
+    s
+}
+
+fn format_row(r: &Row, attitude: bool) -> String {
+    let mut s = format!("{},{},", r.frame0, r.frame1);
+    match r.t {
+        Some((a, b)) => s.push_str(&format!("{a},{b},")),
+        None => s.push_str(",,"),
+    }
+    let inl = r
+        .motion
+        .as_ref()
+        .map(|m| m.n_inliers.to_string())
+        .unwrap_or_default();
+    s.push_str(&format!(
+        "{},{},{},{},",
+        r.features, r.matches, inl, r.method
+    ));
+    let n_empty = 13 + if attitude { 6 } else { 0 };
+    match &r.motion {
+        Some(m) => {
+            let c = &m.c_cam0;
+            let v = &m.cov_cam0;
+            let rv = rotation_vector_deg(&m.r);
+            let mut f = vec![
+                c.x,
+                c.y,
+                c.z,
+                v[(0, 0)],
+                v[(0, 1)],
+                v[(0, 2)],
+                v[(1, 1)],
+                v[(1, 2)],
+                v[(2, 2)],
+                rv.x,
+                rv.y,
+                rv.z,
+                m.rms_px,
+            ];
+            if attitude {
+                let d = m.delta_map.unwrap_or_default();
+                let q = m.cov_map.unwrap_or_default();
+                f.extend([d.x, d.y, d.z, q[(0, 0)], q[(0, 1)], q[(1, 1)]]);
+            }
+            for x in f {
+                s.push_str(&format!("{x:.6},"));
+            }
+        }
+        None => s.push_str(&",".repeat(n_empty)),
+    }
+    s.push_str(r.status);
+    s.push('\n');
+    s
+}
+
+/// A PNG of the working-level frame 0 with the inlier tracks drawn (frame-0 point red,
+/// line to the frame-1 point green).
+fn debug_png(img: &Gray, scale: f64, m: Option<&PairMotion>) -> Vec<u8> {
+    let (w, h) = (img.width as u32, img.height as u32);
+    let mut out = image::RgbImage::from_fn(w, h, |x, y| {
+        let v = (img.data[(y * w + x) as usize].clamp(0.0, 1.0) * 255.0) as u8;
+        image::Rgb([v, v, v])
+    });
+    let put = |x: i64, y: i64, c: [u8; 3], out: &mut image::RgbImage| {
+        if x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h {
+            out.put_pixel(x as u32, y as u32, image::Rgb(c));
+        }
+    };
+    if let Some(m) = m {
+        for (a, b) in &m.inliers {
+            let (x0, y0) = (a.x / scale, a.y / scale);
+            let (x1, y1) = (b.x / scale, b.y / scale);
+            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
+            for k in 0..=n {
+                let t = k as f64 / n as f64;
+                let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
+                put(x.floor() as i64, y.floor() as i64, [0, 255, 0], &mut out);
+            }
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    put(
+                        x0.floor() as i64 + dx,
+                        y0.floor() as i64 + dy,
+                        [255, 0, 0],
+                        &mut out,
+                    );
+                }
+            }
+        }
+    }
+    let mut bytes = Vec::new();
+    // Encoding an in-memory RGB8 buffer cannot fail except on allocation.
+    let _ = out.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    );
+    bytes
+}
+
+/// Runs `vtrn vo`.
+pub fn execute(a: VoArgs) -> Result<()> {
+    if !(a.ransac_px.is_finite() && a.ransac_px > 0.0) {
+        return Err(Error::invalid(
+            "--ransac-px",
+            format!("{}: must be finite and > 0", a.ransac_px),
+        ));
+    }
+    let frames = list_frames(&a.frames)?;
+    let camera = CameraModel::load(&a.camera)?;
+    let poses = a.poses.as_deref().map(parse_poses).transpose()?;
+    let poses_path = a.poses.clone().unwrap_or_default();
+    let frame_poses: Option<Vec<Pose>> = match &poses {
+        Some(map) => Some(
+            frames
+                .iter()
+                .map(|f| {
+                    map.get(&file_name(f)).copied().ok_or_else(|| {
+                        Error::format(
+                            &poses_path,
+                            Location::Whole,
+                            FormatKind::Missing,
+                            format!("no row for frame `{}` ({})", file_name(f), f.display()),
+                        )
+                    })
+                })
+                .collect::<Result<_>>()?,
+        ),
+        None => None,
+    };
+    let has_att = frame_poses
+        .as_ref()
+        .is_some_and(|p| p.iter().all(|q| q.attitude.is_some()));
+    if a.rotation_from_attitude && !has_att {
+        return Err(Error::invalid(
+            "--rotation-from-attitude",
+            "needs --poses with roll_deg, pitch_deg, yaw_deg",
+        ));
+    }
+    if let Some(log) = &a.log {
+        let ok = has_att
+            && frame_poses
+                .as_ref()
+                .is_some_and(|p| p.iter().all(|q| q.alt_m.is_some()));
+        if !ok {
+            return Err(Error::invalid(
+                "--log",
+                format!(
+                    "{}: needs --poses with roll_deg, pitch_deg, yaw_deg and alt_m (east/north need the attitude, the sensor log needs the altitude)",
+                    log.display()
+                ),
+            ));
+        }
+        let p = frame_poses.as_ref().expect("checked");
+        for w in p.windows(2).zip(&frames[1..]) {
+            if !(w.0[1].t_s > w.0[0].t_s) {
+                return Err(Error::format(
+                    &poses_path,
+                    Location::Whole,
+                    FormatKind::BadValue,
+                    format!(
+                        "t_s of frame `{}` is not after the previous frame's (the sensor log needs increasing times)",
+                        file_name(w.1)
+                    ),
+                ));
+            }
+        }
+    }
+    for f in &frames {
+        let (w, h) = image_size(f)?;
+        if (w, h) != (camera.width(), camera.height()) {
+            return Err(Error::format(
+                f,
+                Location::Whole,
+                FormatKind::WrongSize,
+                format!(
+                    "the frame is {w} × {h} px but the camera file {} says {} × {}",
+                    a.camera.display(),
+                    camera.width(),
+                    camera.height()
+                ),
+            ));
+        }
+    }
+    fsio::create_parent_dir(&a.out)?;
+    if let Some(l) = &a.log {
+        fsio::create_parent_dir(l)?;
+    }
+    if let Some(d) = &a.debug {
+        fsio::create_dir(d)?;
+    }
+
+    let fo = FrontendOptions {
+        working_px: a.working_px as usize,
+        seed: a.seed,
+        ..Default::default()
+    };
+    let po = PairOptions {
+        ransac_px: a.ransac_px,
+        rotation_from_attitude: a.rotation_from_attitude,
+        seed: a.seed,
+        ..Default::default()
+    };
+    let bar = indicatif::ProgressBar::new(frames.len() as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} frames {elapsed} ({eta} left)",
+    ) {
+        bar.set_style(style);
+    }
+    let mut prev: Option<Frame> = None;
+    let mut prediction: Option<Matrix3<f64>> = None;
+    let mut rows = Vec::with_capacity(frames.len() - 1);
+    for (i, f) in frames.iter().enumerate() {
+        let frame = Frame::new(load_luminance(f)?, &fo);
+        bar.inc(1);
+        let Some(f0) = prev.replace(frame) else {
+            continue;
+        };
+        let f1 = prev.as_ref().expect("just set");
+        let mut row = Row {
+            frame0: file_name(&frames[i - 1]),
+            frame1: file_name(f),
+            t: frame_poses.as_ref().map(|p| (p[i - 1].t_s, p[i].t_s)),
+            features: f0.corners.len(),
+            matches: 0,
+            method: "",
+            motion: None,
+            status: "ok",
+        };
+        match associate(&f0, f1, prediction.as_ref(), &fo) {
+            Err(fail) => {
+                row.features = fail.features;
+                row.matches = fail.matches;
+                row.method = fail.method.map(|m| m.name()).unwrap_or("");
+                row.status = fail.status.name();
+                prediction = None;
+            }
+            Ok(corr) => {
+                row.matches = corr.matches;
+                row.method = corr.method.name();
+                let agl = frame_poses.as_ref().map(|p| p[i - 1].agl_m);
+                let att = frame_poses
+                    .as_ref()
+                    .and_then(|p| Some((p[i - 1].attitude.as_ref()?, p[i].attitude.as_ref()?)));
+                match measure_pair(&corr, &camera, agl, att, &po) {
+                    Ok(m) => {
+                        prediction = Some(corr.g);
+                        row.motion = Some(m);
+                    }
+                    Err(e) => match PairStatus::of_error(&e) {
+                        Some(s) => {
+                            row.status = s.name();
+                            prediction = None;
+                        }
+                        None => return Err(e.into()),
+                    },
+                }
+            }
+        }
+        if let Some(d) = &a.debug {
+            let name = format!(
+                "{:04}_{}_{}.png",
+                i - 1,
+                Path::new(&row.frame0)
+                    .file_stem()
+                    .unwrap_or_default()
+                    .to_string_lossy(),
+                Path::new(&row.frame1)
+                    .file_stem()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+            );
+            fsio::write_atomic(
+                &d.join(name),
+                &debug_png(f0.working(), f0.scale(), row.motion.as_ref()),
+            )?;
+        }
+        rows.push(row);
+    }
+    bar.finish_and_clear();
+    let mut csv = header(frame_poses.is_some(), has_att);
+    for r in &rows {
+        csv.push_str(&format_row(r, has_att));
+    }
+    // The sensor log first (it can still fail on validation), then VO.csv.
+    if let (Some(log), Some(p)) = (&a.log, &frame_poses) {
+        let mut lr = Vec::with_capacity(p.len());
+        for (k, pose) in p.iter().enumerate() {
+            let (dx, dy, q) = if k == 0 {
+                (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
+            } else {
+                match rows[k - 1]
+                    .motion
+                    .as_ref()
+                    .and_then(|m| Some((m.delta_map?, m.cov_map?)))
+                {
+                    Some((d, c)) => (d.x, d.y, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]),
+                    None => (0.0, 0.0, [[1e4, 0.0], [0.0, 1e4]]),
+                }
+            };
+            lr.push(LogRow {
+                line: k + 2,
+                t: pose.t_s,
+                dx,
+                dy,
+                alt: pose.alt_m.expect("checked"),
+                agl: Some(pose.agl_m),
+                truth: None,
+                q: Some(q),
+            });
+        }
+        sensor_log::write(log, &lr)?;
+    }
+    fsio::write_atomic(&a.out, csv.as_bytes())?;
+    let ok = rows.iter().filter(|r| r.motion.is_some()).count();
+    eprintln!(
+        "{} pairs, {} with a displacement; wrote {}",
+        rows.len(),
+        ok,
+        a.out.display()
+    );
+    Ok(())
+}

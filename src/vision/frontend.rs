@@ -1,0 +1,469 @@
+//! The image front end: from two frames to pixel correspondences, the association
+//! method chosen per pair and reported.
+//!
+//! # Pipeline of one frame ([`Frame::new`])
+//!
+//! 1. A Gaussian pyramid of the luminance ([`super::image`]). The **working level**
+//!    `w` is the first level whose longer side is at most
+//!    [`FrontendOptions::working_px`] (default 1024 px: a 4000 × 2250 frame is worked
+//!    on at 1000 × 562, level 2; a 640 × 480 frame at full resolution).
+//! 2. Shi–Tomasi corners on the working level, bucketed on a grid with a minimum
+//!    distance ([`super::detect`]; default 1000 corners, 12 px apart, 48 px cells).
+//! 3. Steered-BRIEF descriptors of the corners ([`super::describe`]).
+//!
+//! # Association of a pair ([`associate`])
+//!
+//! - **Tracking** (`lk`): pyramidal Lucas–Kanade from the working level (21 × 21, 3
+//!   levels, forward–backward ≤ 0.5 px; [`super::track`]), seeded with the predicted
+//!   motion when one is given (the previous pair's homography), else with zero motion.
+//!   It is tried when at least [`FrontendOptions::lk_min_fraction`] of a probe of 300
+//!   evenly spaced corners survive the forward–backward check, and taken when as large
+//!   a fraction of all corners survive and a homography (MSAC, 3 working px) explains
+//!   at least half of them.
+//! - **Descriptors** (`descriptor`), otherwise: nearest neighbours in Hamming distance
+//!   with the ratio test (0.8) and cross-check, then the same homography check. This is
+//!   the wide-baseline case (survey frames seconds apart), where tracking from a zero
+//!   guess fails. The search is gated: every corner votes for the displacements to its
+//!   3 nearest descriptors (16 px bins), and candidates must lie within 96 working px
+//!   of the winning translation. The check's homography then seeds Lucas–Kanade from
+//!   every corner, which is kept when it gives more inliers
+//!   than the matches: denser correspondences where the plane holds.
+//!
+//! Either way the surviving correspondences are then **refined at full resolution**:
+//! Lucas–Kanade from the working level down to level 0, seeded with the working-level
+//! match, forward–backward ≤ 1 px; a point that moves more than 1.5 working pixels
+//! in the refinement is dropped. Correspondences are returned in full-resolution
+//! pixels of the observed (distorted) images.
+//!
+//! # Failures
+//!
+//! A pair fails with a [`PairStatus`], never a panic: too few corners in a frame
+//! (`featureless`: black, saturated or textureless), too few associations
+//! (`too_few_matches`).
+
+use super::describe::{
+    describe_all, match_descriptors, smooth_for_descriptors, vote_translation, Descriptor,
+    MatchOptions, SearchPrior,
+};
+use super::detect::{detect, Corner, DetectOptions};
+use super::homography::{estimate, EstimateOptions, RansacOptions};
+use super::image::{working_level, Gray, Pyramid};
+use super::track::{track_fb, LkOptions};
+use super::Intrinsics;
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+/// Options of the front end (defaults in the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontendOptions {
+    /// Longest side (px) of the working level, ≥ 64. Default 1024.
+    pub working_px: usize,
+    /// Corner detection on the working level.
+    pub detect: DetectOptions,
+    /// Tracking (on the working level and below).
+    pub lk: LkOptions,
+    /// Descriptor matching.
+    pub matching: MatchOptions,
+    /// Steer the descriptors by the corner orientation. Default false: consecutive
+    /// frames differ by a few degrees of rotation at most, and the unsteered pattern
+    /// is more distinctive (on the Brighton frames it gives more inliers).
+    pub steer: bool,
+    /// Refine the correspondences at full resolution. Default true.
+    pub refine_full_res: bool,
+    /// Fewest associations (and homography-check inliers) for a pair, ≥ 8. Default 12.
+    pub min_matches: usize,
+    /// Fraction of corners that must survive tracking for `lk` to be used, in (0, 1].
+    /// Default 0.5.
+    pub lk_min_fraction: f64,
+    /// Corners tracked first as a probe, ≥ 1; the rest only when at least
+    /// `lk_min_fraction` of the probe tracks. Default 300.
+    pub lk_probe: usize,
+    /// Threshold (working-level px) of the homography check of the associations, > 0.
+    /// Default 3.
+    pub check_px: f64,
+    /// Bin size (working px) of the translation vote of descriptor matching, > 0.
+    /// Default 16.
+    pub vote_bin_px: f64,
+    /// Radius (working px) of the search gate around the voted translation, > 0.
+    /// Default 96 (room for rotation, scale change and parallax).
+    pub gate_px: f64,
+    /// Seed of the check's sampler. Default 0.
+    pub seed: u64,
+}
+
+impl Default for FrontendOptions {
+    fn default() -> Self {
+        FrontendOptions {
+            working_px: 1024,
+            detect: DetectOptions::default(),
+            lk: LkOptions::default(),
+            matching: MatchOptions::default(),
+            steer: false,
+            refine_full_res: true,
+            min_matches: 12,
+            lk_min_fraction: 0.5,
+            lk_probe: 300,
+            check_px: 3.0,
+            vote_bin_px: 16.0,
+            gate_px: 96.0,
+            seed: 0,
+        }
+    }
+}
+
+/// One frame ready for association.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Pyramid, level 0 = full resolution, down to the working level + the tracker's
+    /// levels.
+    pub pyramid: Pyramid,
+    /// The working level.
+    pub level: usize,
+    /// Corners (working-level pixels).
+    pub corners: Vec<Corner>,
+    /// Their descriptors.
+    pub descriptors: Vec<Descriptor>,
+}
+
+impl Frame {
+    /// Builds the pyramid, detects and describes (see the module docs).
+    pub fn new(img: Gray, opts: &FrontendOptions) -> Frame {
+        let level = working_level(img.width, img.height, opts.working_px.max(64));
+        let pyramid = Pyramid::new(img, level + opts.lk.levels.max(1));
+        let level = level.min(pyramid.levels.len() - 1);
+        let work = &pyramid.levels[level];
+        let corners = detect(work, &opts.detect);
+        let smoothed = smooth_for_descriptors(work);
+        let descriptors = describe_all(&smoothed, &corners, opts.steer);
+        Frame {
+            pyramid,
+            level,
+            corners,
+            descriptors,
+        }
+    }
+
+    /// Scale of the working level (full-resolution px per working px).
+    pub fn scale(&self) -> f64 {
+        Pyramid::scale(self.level)
+    }
+
+    /// The working-level image.
+    pub fn working(&self) -> &Gray {
+        &self.pyramid.levels[self.level]
+    }
+}
+
+/// How a pair's correspondences were found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Pyramidal Lucas–Kanade tracking.
+    Lk,
+    /// Descriptor matching.
+    Descriptor,
+}
+
+impl Method {
+    /// The name written in outputs: `lk` or `descriptor`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Lk => "lk",
+            Method::Descriptor => "descriptor",
+        }
+    }
+}
+
+/// Why a pair gave no displacement (the `status` column of `vtrn vo`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PairStatus {
+    /// Too few corners in one frame (black, saturated or textureless).
+    Featureless,
+    /// Too few associations.
+    TooFewMatches,
+    /// Too few homography inliers.
+    TooFewInliers,
+    /// Degenerate geometry (collinear or repeated points, rank-deficient system).
+    Degenerate,
+    /// The baseline is too short for the height.
+    NearPureRotation,
+    /// No decomposition with positive depth.
+    NoValidSolution,
+}
+
+impl PairStatus {
+    /// The name written in outputs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PairStatus::Featureless => "featureless",
+            PairStatus::TooFewMatches => "too_few_matches",
+            PairStatus::TooFewInliers => "too_few_inliers",
+            PairStatus::Degenerate => "degenerate",
+            PairStatus::NearPureRotation => "near_pure_rotation",
+            PairStatus::NoValidSolution => "no_valid_solution",
+        }
+    }
+
+    /// The status of a degenerate-pair [`super::VisionError`]
+    /// ([`super::VisionError::is_degenerate_pair`]); `None` for other errors.
+    pub fn of_error(e: &super::VisionError) -> Option<PairStatus> {
+        use super::VisionError as V;
+        Some(match e {
+            V::TooFewPoints { .. } => PairStatus::TooFewMatches,
+            V::TooFewInliers { .. } => PairStatus::TooFewInliers,
+            V::Collinear { .. } | V::Degenerate { .. } | V::Singular { .. } => {
+                PairStatus::Degenerate
+            }
+            V::NearPureRotation { .. } => PairStatus::NearPureRotation,
+            V::NoValidSolution { .. } => PairStatus::NoValidSolution,
+            _ => return None,
+        })
+    }
+}
+
+/// The correspondences of a pair.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Correspondences {
+    /// Frame-0 positions (full-resolution px, observed image).
+    pub p0: Vec<Vector2<f64>>,
+    /// Frame-1 positions.
+    pub p1: Vec<Vector2<f64>>,
+    /// How they were found.
+    pub method: Method,
+    /// Corners in frame 0.
+    pub features: usize,
+    /// Associations before the homography check.
+    pub matches: usize,
+    /// The pixel homography of the check, full-resolution px (`p1 ∼ G p0`).
+    pub g: Matrix3<f64>,
+}
+
+/// A failed association: the status and what was counted up to the failure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssociationFailure {
+    pub status: PairStatus,
+    pub method: Option<Method>,
+    pub features: usize,
+    pub matches: usize,
+}
+
+/// Homography check of working-level associations: the pixel homography (working px)
+/// and the inlier mask, or `None` with too few inliers or a degenerate set.
+fn check(
+    a: &[Vector2<f64>],
+    b: &[Vector2<f64>],
+    opts: &FrontendOptions,
+) -> Option<(Matrix3<f64>, Vec<bool>)> {
+    let k = Intrinsics::new(1.0, 1.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2).ok()?;
+    let eo = EstimateOptions {
+        refine: false,
+        ransac: Some(RansacOptions {
+            threshold_px: opts.check_px,
+            confidence: 0.999,
+            max_iterations: 1000,
+            seed: opts.seed,
+        }),
+        min_inliers: opts.min_matches.max(8),
+        ..Default::default()
+    };
+    let e = estimate(a, b, &k, &eo).ok()?;
+    let g = e.pixel_homography(&k);
+    Some((g, e.inliers))
+}
+
+fn apply(g: &Matrix3<f64>, p: (f32, f32)) -> (f32, f32) {
+    let q = g * Vector3::new(p.0 as f64, p.1 as f64, 1.0);
+    ((q.x / q.z) as f32, (q.y / q.z) as f32)
+}
+
+/// The working-level homography of a full-resolution one (`S⁻¹ G S`, `S = diag(s, s, 1)`).
+fn to_working(g: &Matrix3<f64>, s: f64) -> Matrix3<f64> {
+    let sm = Matrix3::new(s, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 1.0);
+    let si = Matrix3::new(1.0 / s, 0.0, 0.0, 0.0, 1.0 / s, 0.0, 0.0, 0.0, 1.0);
+    si * g * sm
+}
+
+/// Associates two frames (see the module docs). `prediction`: a predicted pixel
+/// homography frame 0 → frame 1 (full-resolution px), e.g. the previous pair's.
+pub fn associate(
+    f0: &Frame,
+    f1: &Frame,
+    prediction: Option<&Matrix3<f64>>,
+    opts: &FrontendOptions,
+) -> Result<Correspondences, AssociationFailure> {
+    let features = f0.corners.len();
+    let need = opts.min_matches.max(8);
+    let fail = |status, method, matches| AssociationFailure {
+        status,
+        method,
+        features,
+        matches,
+    };
+    if f0.corners.len() < need || f1.corners.len() < need {
+        return Err(fail(PairStatus::Featureless, None, 0));
+    }
+    if f0.level != f1.level {
+        return Err(fail(PairStatus::Degenerate, None, 0));
+    }
+    let s = f0.scale();
+    let lvl = f0.level;
+    let pts: Vec<(f32, f32)> = f0.corners.iter().map(|c| (c.x, c.y)).collect();
+
+    // 1. Tracking from the prediction (or zero motion).
+    let gw = prediction.map(|g| to_working(g, s));
+    let guesses: Vec<(f32, f32)> = match &gw {
+        Some(g) => pts.iter().map(|&p| apply(g, p)).collect(),
+        None => pts.clone(),
+    };
+    // Every corner tracked from its guess: the surviving pairs (working px).
+    let track_all = |guesses: &[(f32, f32)]| {
+        let tracked = track_fb(
+            &f0.pyramid.levels,
+            &f1.pyramid.levels,
+            lvl,
+            &pts,
+            guesses,
+            &opts.lk,
+        );
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (p, q) in pts.iter().zip(&tracked) {
+            if let Some(q) = q {
+                a.push(Vector2::new(p.0 as f64, p.1 as f64));
+                b.push(Vector2::new(q.0 as f64, q.1 as f64));
+            }
+        }
+        (a, b)
+    };
+    // A probe of evenly spaced corners first: when too few of them track, the full
+    // set is not tried (wide baselines, where tracking fails, cost no tracking time).
+    let step = (pts.len() / opts.lk_probe.max(1)).max(1);
+    let probe: Vec<usize> = (0..pts.len()).step_by(step).collect();
+    let pp: Vec<(f32, f32)> = probe.iter().map(|&i| pts[i]).collect();
+    let pg: Vec<(f32, f32)> = probe.iter().map(|&i| guesses[i]).collect();
+    let probed = track_fb(
+        &f0.pyramid.levels,
+        &f1.pyramid.levels,
+        lvl,
+        &pp,
+        &pg,
+        &opts.lk,
+    );
+    let probe_ok = probed.iter().filter(|q| q.is_some()).count();
+    let mut chosen = None;
+    if probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64 {
+        let (a, b) = track_all(&guesses);
+        if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * features as f64 {
+            if let Some((g, mask)) = check(&a, &b, opts) {
+                let n_in = mask.iter().filter(|&&m| m).count();
+                if 2 * n_in >= a.len() {
+                    chosen = Some((Method::Lk, a.len(), g, mask, a, b));
+                }
+            }
+        }
+    }
+    // 2. Descriptors: the dominant translation by voting, matching within a gate
+    //    around it, the homography check, then tracking seeded by that homography
+    //    from every corner (denser than the matches alone).
+    if chosen.is_none() {
+        let prior = vote_translation(
+            &f0.corners,
+            &f0.descriptors,
+            &f1.corners,
+            &f1.descriptors,
+            3,
+            opts.vote_bin_px,
+            opts.matching.max_distance,
+        )
+        .map(|((tx, ty), _)| SearchPrior {
+            g: Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0),
+            radius_px: opts.gate_px,
+        });
+        let m = match_descriptors(
+            &f0.corners,
+            &f0.descriptors,
+            &f1.corners,
+            &f1.descriptors,
+            prior.as_ref(),
+            &opts.matching,
+        );
+        if m.len() < need {
+            return Err(fail(
+                PairStatus::TooFewMatches,
+                Some(Method::Descriptor),
+                m.len(),
+            ));
+        }
+        let a: Vec<_> = m
+            .iter()
+            .map(|&(i, _)| Vector2::new(f0.corners[i].x as f64, f0.corners[i].y as f64))
+            .collect();
+        let b: Vec<_> = m
+            .iter()
+            .map(|&(_, j)| Vector2::new(f1.corners[j].x as f64, f1.corners[j].y as f64))
+            .collect();
+        let Some((g, mask)) = check(&a, &b, opts) else {
+            return Err(fail(
+                PairStatus::TooFewInliers,
+                Some(Method::Descriptor),
+                m.len(),
+            ));
+        };
+        let n_desc = mask.iter().filter(|&&x| x).count();
+        chosen = Some((Method::Descriptor, m.len(), g, mask, a, b));
+        let guesses: Vec<(f32, f32)> = pts.iter().map(|&p| apply(&g, p)).collect();
+        let (a2, b2) = track_all(&guesses);
+        if a2.len() >= need {
+            if let Some((g2, mask2)) = check(&a2, &b2, opts) {
+                if mask2.iter().filter(|&&x| x).count() > n_desc {
+                    chosen = Some((Method::Descriptor, m.len(), g2, mask2, a2, b2));
+                }
+            }
+        }
+    }
+    let (method, matches, g_work, mask, a, b) = chosen.expect("set above");
+    let sm = Matrix3::new(s, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 1.0);
+    let si = Matrix3::new(1.0 / s, 0.0, 0.0, 0.0, 1.0 / s, 0.0, 0.0, 0.0, 1.0);
+    let g_full = sm * g_work * si;
+    let (mut p0, mut p1) = (Vec::new(), Vec::new());
+    for i in 0..a.len() {
+        if mask[i] {
+            p0.push(a[i] * s);
+            p1.push(b[i] * s);
+        }
+    }
+    // 3. Full-resolution refinement.
+    if opts.refine_full_res && lvl > 0 {
+        let src: Vec<(f32, f32)> = p0.iter().map(|p| (p.x as f32, p.y as f32)).collect();
+        let guess: Vec<(f32, f32)> = p1.iter().map(|p| (p.x as f32, p.y as f32)).collect();
+        let lk = LkOptions {
+            levels: lvl + 1,
+            fb_max_px: 1.0,
+            ..opts.lk
+        };
+        let refined = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, 0, &src, &guess, &lk);
+        let max_move = 1.5 * s as f32;
+        let (mut r0, mut r1) = (Vec::new(), Vec::new());
+        for i in 0..src.len() {
+            if let Some(q) = refined[i] {
+                let (dx, dy) = (q.0 - guess[i].0, q.1 - guess[i].1);
+                if dx * dx + dy * dy <= max_move * max_move {
+                    r0.push(p0[i]);
+                    r1.push(Vector2::new(q.0 as f64, q.1 as f64));
+                }
+            }
+        }
+        if r0.len() >= need {
+            p0 = r0;
+            p1 = r1;
+        }
+    }
+    if p0.len() < need {
+        return Err(fail(PairStatus::TooFewInliers, Some(method), matches));
+    }
+    Ok(Correspondences {
+        p0,
+        p1,
+        method,
+        features,
+        matches,
+        g: g_full,
+    })
+}

@@ -1,0 +1,362 @@
+//! Camera frames as luminance images, and their Gaussian pyramids.
+//!
+//! # Luminance
+//!
+//! [`load_luminance`] reads PNG, JPEG or TIFF (8 or 16 bits per sample, grey, grey +
+//! alpha, RGB or RGBA) with the `image` crate and converts to one `f32` channel in
+//! `[0, 1]`: grey values are divided by their full scale (255 or 65535), colour
+//! becomes `0.2126 R + 0.7152 G + 0.0722 B` (Rec. 709 weights on the stored, gamma-
+//! encoded values; alpha is ignored). Float TIFFs are taken as they are, clamped to
+//! `[0, 1]`.
+//!
+//! # Pixel coordinates
+//!
+//! As in [`super::camera`]: pixel `(i, j)` (column, row) has its centre at
+//! `(i + ½, j + ½)`; [`Gray::sample`] takes continuous coordinates in that convention
+//! and interpolates bilinearly between pixel centres (clamped at the borders).
+//!
+//! # Pyramid
+//!
+//! Level `l + 1` of a [`Pyramid`] is level `l` smoothed by the binomial kernel
+//! `[1 3 3 1]/8` in each direction, centred between pixels `2i` and `2i + 1`, and
+//! decimated by 2 (`⌊w/2⌋ × ⌊h/2⌋`, borders replicated). Pixel-corner coordinates then
+//! halve exactly: a point `p` (px) of level 0 is at `p / 2^l` on level `l`.
+
+use crate::error::{Error, FormatKind, Location, Result};
+use std::path::Path;
+
+/// A one-channel `f32` image, row-major (`data[y · width + x]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gray {
+    /// Width (px).
+    pub width: usize,
+    /// Height (px).
+    pub height: usize,
+    /// Values, row-major, `width · height` of them.
+    pub data: Vec<f32>,
+}
+
+impl Gray {
+    /// A `width × height` image filled with `v`.
+    pub fn filled(width: usize, height: usize, v: f32) -> Gray {
+        Gray {
+            width,
+            height,
+            data: vec![v; width * height],
+        }
+    }
+
+    /// The value of pixel `(x, y)` (column, row), clamped to the image.
+    #[inline]
+    pub fn at(&self, x: isize, y: isize) -> f32 {
+        let xi = x.clamp(0, self.width as isize - 1) as usize;
+        let yi = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[yi * self.width + xi]
+    }
+
+    /// Bilinear interpolation at continuous pixel coordinates `(u, v)` (pixel centres
+    /// at `i + ½`), borders replicated.
+    #[inline]
+    pub fn sample(&self, u: f32, v: f32) -> f32 {
+        let x = u - 0.5;
+        let y = v - 0.5;
+        let x0 = x.floor();
+        let y0 = y.floor();
+        let ax = x - x0;
+        let ay = y - y0;
+        let (xi, yi) = (x0 as isize, y0 as isize);
+        let w = self.width as isize;
+        let h = self.height as isize;
+        if xi >= 0 && yi >= 0 && xi + 1 < w && yi + 1 < h {
+            let i = yi as usize * self.width + xi as usize;
+            let d = &self.data;
+            let top = d[i] + ax * (d[i + 1] - d[i]);
+            let bot = d[i + self.width] + ax * (d[i + self.width + 1] - d[i + self.width]);
+            return top + ay * (bot - top);
+        }
+        let top = self.at(xi, yi) + ax * (self.at(xi + 1, yi) - self.at(xi, yi));
+        let bot = self.at(xi, yi + 1) + ax * (self.at(xi + 1, yi + 1) - self.at(xi, yi + 1));
+        top + ay * (bot - top)
+    }
+
+    /// Mean and standard deviation of the values.
+    pub fn mean_std(&self) -> (f64, f64) {
+        let n = self.data.len().max(1) as f64;
+        let mean = self.data.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = self
+            .data
+            .iter()
+            .map(|&v| (v as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        (mean, var.sqrt())
+    }
+
+    /// Separable convolution with a symmetric odd kernel `k` (borders replicated).
+    pub fn convolve_separable(&self, k: &[f32]) -> Gray {
+        let r = (k.len() / 2) as isize;
+        let (w, h) = (self.width, self.height);
+        let mut tmp = vec![0f32; w * h];
+        for y in 0..h {
+            let row = &self.data[y * w..(y + 1) * w];
+            let out = &mut tmp[y * w..(y + 1) * w];
+            for (x, o) in out.iter_mut().enumerate() {
+                let mut s = 0.0;
+                for (j, &kv) in k.iter().enumerate() {
+                    let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
+                    s += kv * row[xx];
+                }
+                *o = s;
+            }
+        }
+        let mut out = vec![0f32; w * h];
+        for y in 0..h {
+            for (j, &kv) in k.iter().enumerate() {
+                let yy = (y as isize + j as isize - r).clamp(0, h as isize - 1) as usize;
+                let src = &tmp[yy * w..(yy + 1) * w];
+                let dst = &mut out[y * w..(y + 1) * w];
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += kv * s;
+                }
+            }
+        }
+        Gray {
+            width: w,
+            height: h,
+            data: out,
+        }
+    }
+
+    /// The next pyramid level: binomial `[1 4 6 4 1]/16` smoothing and decimation by 2
+    /// (`⌊w/2⌋ × ⌊h/2⌋`, at least 1 × 1). Output pixel `(x, y)` is centred on input
+    /// position `(2x + 1, 2y + 1)` (pixel-corner coordinates), i.e. between the input
+    /// pixels `2x, 2x + 1`.
+    pub fn half(&self) -> Gray {
+        let (w, h) = (self.width, self.height);
+        let (w2, h2) = ((w / 2).max(1), (h / 2).max(1));
+        // The kernel is applied centred between two input pixels: taps at offsets
+        // −1.5 … 1.5 would be even-length; use [1 3 3 1]/8 (the binomial of order 3),
+        // which is centred there exactly, in each direction.
+        const K: [f32; 4] = [0.125, 0.375, 0.375, 0.125];
+        let mut tmp = vec![0f32; w2 * h];
+        for y in 0..h {
+            let row = &self.data[y * w..(y + 1) * w];
+            for x in 0..w2 {
+                let c = 2 * x as isize;
+                let mut s = 0.0;
+                for (j, &kv) in K.iter().enumerate() {
+                    let xx = (c + j as isize - 1).clamp(0, w as isize - 1) as usize;
+                    s += kv * row[xx];
+                }
+                tmp[y * w2 + x] = s;
+            }
+        }
+        let mut out = vec![0f32; w2 * h2];
+        for y in 0..h2 {
+            let c = 2 * y as isize;
+            let dst = &mut out[y * w2..(y + 1) * w2];
+            for (j, &kv) in K.iter().enumerate() {
+                let yy = (c + j as isize - 1).clamp(0, h as isize - 1) as usize;
+                let src = &tmp[yy * w2..(yy + 1) * w2];
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += kv * s;
+                }
+            }
+        }
+        Gray {
+            width: w2,
+            height: h2,
+            data: out,
+        }
+    }
+}
+
+/// A Gaussian image pyramid: `levels[0]` is the full-resolution image, each next level
+/// half the size (see the module docs). A point `p` (px, level 0) lies at `p / 2^l` on
+/// level `l` exactly: [`Gray::half`] centres output pixel `i` on input pixels `2i`,
+/// `2i + 1`, so pixel-corner coordinates simply halve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pyramid {
+    /// Level 0 (full resolution) first.
+    pub levels: Vec<Gray>,
+}
+
+impl Pyramid {
+    /// Builds `n_levels ≥ 1` levels (fewer when the image becomes smaller than 8 px).
+    pub fn new(base: Gray, n_levels: usize) -> Pyramid {
+        let mut levels = vec![base];
+        while levels.len() < n_levels.max(1) {
+            let last = levels.last().expect("non-empty");
+            if last.width < 16 || last.height < 16 {
+                break;
+            }
+            let next = last.half();
+            levels.push(next);
+        }
+        Pyramid { levels }
+    }
+
+    /// The scale factor `2^l` of level `l` (level-0 pixels per level-`l` pixel).
+    pub fn scale(l: usize) -> f64 {
+        (1u64 << l) as f64
+    }
+}
+
+/// The pyramid level at which a `width × height` image has its longer side at most
+/// `working_px`: the smallest `l` with `max(w, h) / 2^l ≤ working_px`.
+pub fn working_level(width: usize, height: usize, working_px: usize) -> usize {
+    let mut l = 0;
+    let mut m = width.max(height);
+    while m > working_px.max(16) {
+        m /= 2;
+        l += 1;
+    }
+    l
+}
+
+fn image_error(path: &Path, e: image::ImageError) -> Error {
+    use image::ImageError as E;
+    let kind = match &e {
+        E::Unsupported(_) => FormatKind::Unsupported,
+        E::Decoding(_) => FormatKind::Truncated,
+        E::Limits(_) => FormatKind::WrongSize,
+        _ => FormatKind::BadValue,
+    };
+    let detail = match &e {
+        E::Decoding(_) => format!("cannot decode the image (truncated or corrupt?): {e}"),
+        _ => format!("cannot read the image: {e}"),
+    };
+    Error::format(path, Location::Whole, kind, detail)
+}
+
+/// An error unless the reader recognised the image format.
+fn require_format(f: Option<image::ImageFormat>, path: &Path) -> Result<()> {
+    match f {
+        Some(_) => Ok(()),
+        None => Err(Error::format(
+            path,
+            Location::Whole,
+            FormatKind::Unsupported,
+            "not a PNG, JPEG or TIFF image",
+        )),
+    }
+}
+
+/// The pixel size `(width, height)` of an image file, read from its header only.
+pub fn image_size(path: &Path) -> Result<(usize, usize)> {
+    let r = image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?;
+    require_format(r.format(), path)?;
+    let (w, h) = r.into_dimensions().map_err(|e| image_error(path, e))?;
+    Ok((w as usize, h as usize))
+}
+
+/// Reads an image file as luminance in `[0, 1]` (see the module docs). Errors name
+/// the file: unreadable, not an image, an unsupported variant, corrupt or truncated
+/// data.
+pub fn load_luminance(path: &Path) -> Result<Gray> {
+    let bytes = crate::fsio::read_bytes(path)?;
+    decode_luminance(&bytes, path)
+}
+
+/// [`load_luminance`] of bytes already read (`path` names the source in errors).
+pub fn decode_luminance(bytes: &[u8], path: &Path) -> Result<Gray> {
+    let r = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?;
+    require_format(r.format(), path)?;
+    let img = r.decode().map_err(|e| image_error(path, e))?;
+    Ok(to_luminance(&img))
+}
+
+/// Luminance of a decoded image (see the module docs).
+pub fn to_luminance(img: &image::DynamicImage) -> Gray {
+    use image::DynamicImage as D;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let data: Vec<f32> = match img {
+        D::ImageLuma8(b) => b.as_raw().iter().map(|&v| v as f32 / 255.0).collect(),
+        D::ImageLuma16(b) => b.as_raw().iter().map(|&v| v as f32 / 65535.0).collect(),
+        D::ImageLumaA8(b) => b.pixels().map(|p| p.0[0] as f32 / 255.0).collect(),
+        D::ImageLumaA16(b) => b.pixels().map(|p| p.0[0] as f32 / 65535.0).collect(),
+        D::ImageRgb8(b) => b
+            .pixels()
+            .map(|p| rec709(p.0[0] as f32, p.0[1] as f32, p.0[2] as f32) / 255.0)
+            .collect(),
+        D::ImageRgba8(b) => b
+            .pixels()
+            .map(|p| rec709(p.0[0] as f32, p.0[1] as f32, p.0[2] as f32) / 255.0)
+            .collect(),
+        D::ImageRgb16(b) => b
+            .pixels()
+            .map(|p| rec709(p.0[0] as f32, p.0[1] as f32, p.0[2] as f32) / 65535.0)
+            .collect(),
+        D::ImageRgba16(b) => b
+            .pixels()
+            .map(|p| rec709(p.0[0] as f32, p.0[1] as f32, p.0[2] as f32) / 65535.0)
+            .collect(),
+        other => {
+            let f = other.to_rgb32f();
+            f.pixels()
+                .map(|p| rec709(p.0[0], p.0[1], p.0[2]).clamp(0.0, 1.0))
+                .collect()
+        }
+    };
+    Gray {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+#[inline]
+fn rec709(r: f32, g: f32, b: f32) -> f32 {
+    0.2126 * r + 0.7152 * g + 0.0722 * b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn half_keeps_corner_coordinates() {
+        // A linear ramp in x: the half image samples it at the centres 2i + 1.
+        let w = 64;
+        let mut g = Gray::filled(w, 8, 0.0);
+        for y in 0..8 {
+            for x in 0..w {
+                g.data[y * w + x] = x as f32 + 0.5; // value = pixel-centre coordinate
+            }
+        }
+        let h = g.half();
+        assert_eq!((h.width, h.height), (32, 4));
+        for x in 2..30 {
+            // Output centre (x + ½) · 2 in level-0 corner coordinates.
+            assert!((h.data[x] - (2.0 * x as f32 + 1.0)).abs() < 1e-5, "{x}");
+        }
+        // Bilinear sampling returns the coordinate of the ramp.
+        assert!((g.sample(10.25, 3.0) - 10.25).abs() < 1e-5);
+        assert_eq!(working_level(4000, 2250, 1024), 2);
+        assert_eq!(working_level(640, 480, 1024), 0);
+    }
+
+    #[test]
+    fn luminance_of_grey_and_colour() {
+        let img = image::DynamicImage::ImageRgb8(image::RgbImage::from_pixel(
+            2,
+            2,
+            image::Rgb([255, 0, 0]),
+        ));
+        let g = to_luminance(&img);
+        assert!((g.data[0] - 0.2126).abs() < 1e-6);
+        let img = image::DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(
+            2,
+            1,
+            image::Luma([65535u16]),
+        ));
+        assert_eq!(to_luminance(&img).data, vec![1.0, 1.0]);
+        let e = decode_luminance(b"not an image", Path::new("x.png")).unwrap_err();
+        assert!(e.to_string().contains("x.png"), "{e}");
+    }
+}
