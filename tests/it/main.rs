@@ -10,3 +10,4 @@ mod terrain_io_dem;
 mod terrain_io_tiff;
 mod terrain_synth;
 mod vision;
+mod vision_frames;

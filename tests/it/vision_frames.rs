@@ -1,0 +1,386 @@
+//! `vtrn vo` on camera frames: the Brighton survey against GPS, synthetic pairs, bad
+//! input; the robust homography on the homogr pairs against OpenCV's numbers.
+
+use crate::common::{data_file, s, scratch};
+use nalgebra::{Matrix3, Vector2, Vector3};
+use std::path::{Path, PathBuf};
+
+fn vtrn(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Parses a CSV with a header into maps.
+fn read_csv(p: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let text = std::fs::read_to_string(p).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    lines
+        .map(|l| {
+            head.iter()
+                .cloned()
+                .zip(l.split(',').map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+const BRIGHTON_CAMERA: &str = "[camera]\nwidth_px = 4000\nheight_px = 2250\nfx_px = 2340.4\nfy_px = 2340.4\ncx_px = 2000.0\ncy_px = 1125.0\n";
+
+/// The GPS baseline (east, north, up; m) between successive Brighton frames, from
+/// lat/lon on a local tangent plane (spherical Earth, R = 6371008.8 m: the
+/// approximation error over 14 m is below 1e-6 relative) and rel_alt_m.
+fn brighton_gps(rows: &[Vec<String>]) -> Vec<Vector3<f64>> {
+    let f = |r: &Vec<String>, i: usize| r[i].parse::<f64>().unwrap();
+    rows.windows(2)
+        .map(|w| {
+            let r = 6_371_008.8;
+            let lat0 = f(&w[0], 2).to_radians();
+            let dn = (f(&w[1], 2) - f(&w[0], 2)).to_radians() * r;
+            let de = (f(&w[1], 3) - f(&w[0], 3)).to_radians() * r * lat0.cos();
+            Vector3::new(de, dn, f(&w[1], 5) - f(&w[0], 5))
+        })
+        .collect()
+}
+
+/// The Brighton survey (6 frames, 4000 × 2250, worked on at 1000 × 562): |T| within
+/// 10 % of the GPS baseline on every pair and the direction of motion within 10° of
+/// the GPS bearing (through the gimbal yaw); the sensor log for `vtrn replay` parses.
+#[test]
+fn brighton_vo_agrees_with_gps() {
+    let Some(csv) = data_file("brighton/images.csv") else {
+        return;
+    };
+    let dir = csv.parent().unwrap().to_path_buf();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<Vec<String>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let out = scratch("vo-brighton");
+    let cam = out.join("cam.toml");
+    std::fs::write(&cam, BRIGHTON_CAMERA).unwrap();
+    // frame,t_s,lat,lon,gps_alt_m,rel_alt_m,gimbal_roll,gimbal_pitch,gimbal_yaw,...
+    let mut poses = String::from("frame,t_s,agl_m,roll_deg,pitch_deg,yaw_deg,alt_m\n");
+    for r in &rows {
+        poses.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            r[0], r[1], r[5], r[6], r[7], r[8], r[4]
+        ));
+    }
+    let poses_p = out.join("poses.csv");
+    std::fs::write(&poses_p, poses).unwrap();
+    let vo = out.join("vo.csv");
+    let log = out.join("log.csv");
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        s(&dir),
+        "--camera",
+        s(&cam),
+        "--poses",
+        s(&poses_p),
+        "--out",
+        s(&vo),
+        "--log",
+        s(&log),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let gps = brighton_gps(&rows);
+    let res = read_csv(&vo);
+    assert_eq!(res.len(), 5);
+    for (i, (r, g)) in res.iter().zip(&gps).enumerate() {
+        assert_eq!(r["status"], "ok", "pair {i}");
+        let num = |k: &str| r[k].parse::<f64>().unwrap();
+        let t = Vector3::new(num("tx_m"), num("ty_m"), num("tz_m")).norm();
+        let err = (t - g.norm()) / g.norm();
+        eprintln!(
+            "pair {i}: |T| {t:.2} m, GPS {:.2} m, error {:+.1} %, method {}, inliers {}",
+            g.norm(),
+            100.0 * err,
+            r["method"],
+            r["inliers"]
+        );
+        assert!(err.abs() <= 0.10, "pair {i}: |T| {t} vs GPS {}", g.norm());
+        let bearing = num("east_m").atan2(num("north_m")).to_degrees();
+        let gb = g.x.atan2(g.y).to_degrees();
+        assert!(
+            (bearing - gb).abs() <= 10.0,
+            "pair {i}: bearing {bearing} vs {gb}"
+        );
+        // Moving towards the image's top edge: −y in camera-0 axes.
+        assert!(num("ty_m") < -0.8 * t, "pair {i}");
+    }
+    let lr = vtrn::sensor_log::read(&log).unwrap();
+    assert_eq!(lr.len(), 6);
+    assert!((lr[1].dx - res[0]["east_m"].parse::<f64>().unwrap()).abs() < 1e-3);
+    assert_eq!(lr[3].agl, Some(40.1));
+}
+
+/// A smooth seeded texture in [0.1, 0.9]: value noise on 16-px and 5-px lattices.
+fn texture(x: f64, y: f64) -> f64 {
+    let hash = |i: i64, j: i64, s: u64| -> f64 {
+        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ s;
+        h ^= h >> 31;
+        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h ^= h >> 29;
+        (h % 10_000) as f64 / 10_000.0
+    };
+    let octave = |cell: f64, s: u64| {
+        let (u, v) = (x / cell, y / cell);
+        let (i, j) = (u.floor() as i64, v.floor() as i64);
+        let (a, b) = (u - i as f64, v - j as f64);
+        let (a, b) = (a * a * (3.0 - 2.0 * a), b * b * (3.0 - 2.0 * b));
+        let top = hash(i, j, s) * (1.0 - a) + hash(i + 1, j, s) * a;
+        let bot = hash(i, j + 1, s) * (1.0 - a) + hash(i + 1, j + 1, s) * a;
+        top * (1.0 - b) + bot * b
+    };
+    0.1 + 0.8 * (0.6 * octave(16.0, 1) + 0.4 * octave(5.0, 2))
+}
+
+/// Writes a 640 × 480 frame of the texture shifted by `(dx, dy)` px (8-bit grey PNG,
+/// or 16-bit grey TIFF when the name ends in .tif).
+fn write_frame(path: &Path, dx: f64, dy: f64) {
+    let (w, h) = (640u32, 480u32);
+    let v: Vec<f64> = (0..h)
+        .flat_map(|y| (0..w).map(move |x| texture(x as f64 + 0.5 + dx, y as f64 + 0.5 + dy)))
+        .collect();
+    if path.extension().is_some_and(|e| e == "tif") {
+        let b: Vec<u16> = v.iter().map(|&x| (x * 65535.0) as u16).collect();
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, b)
+            .unwrap()
+            .save(path)
+            .unwrap();
+    } else {
+        let b: Vec<u8> = v.iter().map(|&x| (x * 255.0) as u8).collect();
+        image::GrayImage::from_raw(w, h, b)
+            .unwrap()
+            .save(path)
+            .unwrap();
+    }
+}
+
+const CAMERA_640: &str = "[camera]\nwidth_px = 640\nheight_px = 480\nfx_px = 500.0\nfy_px = 500.0\ncx_px = 320.0\ncy_px = 240.0\n";
+
+fn synthetic(name: &str, frames: &[(&str, f64, f64)]) -> (PathBuf, PathBuf, PathBuf) {
+    let out = scratch(name);
+    let dir = out.join("frames");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (f, dx, dy) in frames {
+        write_frame(&dir.join(f), *dx, *dy);
+    }
+    let cam = out.join("cam.toml");
+    std::fs::write(&cam, CAMERA_640).unwrap();
+    (out, dir, cam)
+}
+
+/// Small motion (640 × 480, worked on at full resolution): the pair is tracked
+/// (`lk`), and a camera translation along +x, seen as the texture moving by −4 px,
+/// gives T/d = 4/500 along +x (units of the height without POSES). The second frame is
+/// a 16-bit TIFF, the first an 8-bit PNG; the `--debug` PNG is written.
+#[test]
+fn synthetic_pair_is_tracked_and_scaled() {
+    let (out, dir, cam) = synthetic("vo-synthetic", &[("a.png", 0.0, 0.0), ("b.tif", 4.0, 0.0)]);
+    let vo = out.join("vo.csv");
+    let dbg = out.join("debug");
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        s(&dir),
+        "--camera",
+        s(&cam),
+        "--out",
+        s(&vo),
+        "--debug",
+        s(&dbg),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = &read_csv(&vo)[0];
+    assert_eq!(r["status"], "ok");
+    assert_eq!(r["method"], "lk");
+    let num = |k: &str| r[k].parse::<f64>().unwrap();
+    // Texture at x + 4 in frame 1: the camera moved +4 px · d/f along x.
+    assert!((num("tx_h") - 4.0 / 500.0).abs() < 1e-3, "{r:?}");
+    assert!(
+        num("ty_h").abs() < 1e-3 && num("tz_h").abs() < 1e-3,
+        "{r:?}"
+    );
+    assert!(r["t0_s"].is_empty());
+    assert_eq!(std::fs::read_dir(&dbg).unwrap().count(), 1);
+}
+
+/// Black and saturated frames are per-pair statuses; the run still writes VO.csv.
+#[test]
+fn black_and_saturated_frames_are_pair_statuses() {
+    let (out, dir, cam) = synthetic("vo-black", &[("a.png", 0.0, 0.0), ("d.png", 1.0, 0.0)]);
+    image::GrayImage::from_pixel(640, 480, image::Luma([0]))
+        .save(dir.join("b.png"))
+        .unwrap();
+    image::GrayImage::from_pixel(640, 480, image::Luma([255]))
+        .save(dir.join("c.png"))
+        .unwrap();
+    let vo = out.join("vo.csv");
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        s(&dir),
+        "--camera",
+        s(&cam),
+        "--out",
+        s(&vo),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows = read_csv(&vo);
+    let st: Vec<&str> = rows.iter().map(|r| r["status"].as_str()).collect();
+    assert_eq!(st, ["featureless", "featureless", "featureless"]);
+    assert!(rows.iter().all(|r| r["tx_h"].is_empty()));
+}
+
+/// Bad input: a one-line error naming the file, and no VO.csv.
+#[test]
+fn bad_input_is_a_one_line_error_and_nothing_is_written() {
+    let (out, dir, cam) = synthetic("vo-bad", &[("a.png", 0.0, 0.0), ("b.png", 2.0, 0.0)]);
+    let vo = out.join("vo.csv");
+    let run = |dir: &Path, cam: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "vo",
+            "--frames",
+            s(dir),
+            "--camera",
+            s(cam),
+            "--out",
+            s(&vo),
+        ];
+        args.extend_from_slice(extra);
+        let o = vtrn(&args);
+        assert!(!o.status.success());
+        assert!(!vo.exists(), "VO.csv written on error");
+        let e = stderr(&o);
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+        e
+    };
+    // A frame whose size differs from the camera file.
+    let big = out.join("cam_big.toml");
+    std::fs::write(&big, CAMERA_640.replace("640", "800")).unwrap();
+    let e = run(&dir, &big, &[]);
+    assert!(e.contains("a.png") && e.contains("640 × 480"), "{e}");
+    // A frame missing from POSES.csv.
+    let poses = out.join("poses.csv");
+    std::fs::write(&poses, "frame,t_s,agl_m\na.png,0,50\n").unwrap();
+    let e = run(&dir, &cam, &["--poses", s(&poses)]);
+    assert!(e.contains("b.png") && e.contains("poses.csv"), "{e}");
+    // --log without attitude and altitude.
+    std::fs::write(&poses, "frame,t_s,agl_m\na.png,0,50\nb.png,1,50\n").unwrap();
+    let e = run(
+        &dir,
+        &cam,
+        &["--poses", s(&poses), "--log", s(&out.join("log.csv"))],
+    );
+    assert!(e.contains("--log"), "{e}");
+    // A camera file with an unknown key.
+    let odd = out.join("cam_odd.toml");
+    std::fs::write(&odd, format!("{CAMERA_640}zoom = 1\n")).unwrap();
+    let e = run(&dir, &odd, &[]);
+    assert!(e.contains("cam_odd.toml") && e.contains("zoom"), "{e}");
+    // A truncated PNG.
+    let bytes = std::fs::read(dir.join("b.png")).unwrap();
+    std::fs::write(dir.join("b.png"), &bytes[..bytes.len() / 2]).unwrap();
+    let e = run(&dir, &cam, &[]);
+    assert!(e.contains("b.png"), "{e}");
+    // Not an image at all.
+    std::fs::write(dir.join("b.png"), b"hello").unwrap();
+    let e = run(&dir, &cam, &[]);
+    assert!(e.contains("b.png"), "{e}");
+    // Fewer than two frames.
+    std::fs::remove_file(dir.join("b.png")).unwrap();
+    let e = run(&dir, &cam, &[]);
+    assert!(e.contains("at least two"), "{e}");
+}
+
+/// Reads a homogr scene: correspondences, validation points.
+fn homogr(scene: &str) -> Option<(Vec<Vector2<f64>>, Vec<Vector2<f64>>, Vec<[f64; 4]>)> {
+    let pts = data_file(&format!("homogr/{scene}_pts.txt"))?;
+    let vpts = data_file(&format!("homogr/{scene}_vpts.csv"))?;
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for l in std::fs::read_to_string(pts).unwrap().lines() {
+        let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        if v.len() >= 6 {
+            a.push(Vector2::new(v[0], v[1]));
+            b.push(Vector2::new(v[3], v[4]));
+        }
+    }
+    let val = std::fs::read_to_string(vpts)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with('x'))
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.trim().parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect();
+    Some((a, b, val))
+}
+
+/// Mean transfer error (px) of the validation points under a pixel homography.
+fn transfer_error(g: &Matrix3<f64>, val: &[[f64; 4]]) -> f64 {
+    val.iter()
+        .map(|v| {
+            let q = g * Vector3::new(v[0], v[1], 1.0);
+            ((q.x / q.z - v[2]).powi(2) + (q.y / q.z - v[3]).powi(2)).sqrt()
+        })
+        .sum::<f64>()
+        / val.len() as f64
+}
+
+/// The robust homography (MSAC, 2 px, seeded) on the five real pairs of the homogr set:
+/// the mean transfer error of the validation points is at most the bound on each
+/// ([`BOUNDS`]; OpenCV 5.1 findHomography at 2 px: RANSAC 2.84/3.18/3.56/0.76/0.93 px,
+/// USAC_MAGSAC 1.38/2.21/1.63/0.72/1.38 px).
+#[test]
+fn homogr_transfer_errors_within_bounds() {
+    use vtrn::vision::homography::{estimate, EstimateOptions, RansacOptions};
+    use vtrn::vision::Intrinsics;
+    // (scene, bound px)
+    let scenes = [
+        ("BruggeTower", BOUNDS[0]),
+        ("Brussels", BOUNDS[1]),
+        ("LePoint3", BOUNDS[2]),
+        ("boat", BOUNDS[3]),
+        ("graf", BOUNDS[4]),
+    ];
+    let k = Intrinsics::new(1.0, 1.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2).unwrap();
+    let opts = EstimateOptions {
+        ransac: Some(RansacOptions {
+            threshold_px: 2.0,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    for (scene, bound) in scenes {
+        let Some((a, b, val)) = homogr(scene) else {
+            return;
+        };
+        let e = estimate(&a, &b, &k, &opts).unwrap();
+        let err = transfer_error(&e.pixel_homography(&k), &val);
+        eprintln!(
+            "{scene}: {} of {} inliers, transfer error {err:.2} px",
+            e.n_inliers,
+            a.len()
+        );
+        assert!(err <= bound, "{scene}: {err} px > {bound} px");
+    }
+}
+
+/// Bounds (px) of [`homogr_transfer_errors_within_bounds`]: vtrn's measured errors
+/// (1.28, 2.46, 2.78, 0.76, 0.91 px: at or below OpenCV's RANSAC on all five, below its
+/// MAGSAC on BruggeTower and graf) plus 10 %.
+const BOUNDS: [f64; 5] = [1.41, 2.71, 3.06, 0.84, 1.0];
