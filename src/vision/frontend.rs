@@ -314,14 +314,14 @@ pub fn associate(
         None => pts.clone(),
     };
     // Every corner tracked from its guess: the surviving pairs (working px).
-    let track_all = |guesses: &[(f32, f32)]| {
+    let track_all = |guesses: &[(f32, f32)], lk: &LkOptions| {
         let tracked = track_fb(
             &f0.pyramid.levels,
             &f1.pyramid.levels,
             lvl,
             &pts,
             guesses,
-            &opts.lk,
+            lk,
         );
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for (p, q) in pts.iter().zip(&tracked) {
@@ -349,7 +349,7 @@ pub fn associate(
     let probe_ok = probed.iter().filter(|q| q.is_some()).count();
     let mut chosen = None;
     if probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64 {
-        let (a, b) = track_all(&guesses);
+        let (a, b) = track_all(&guesses, &opts.lk);
         if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * features as f64 {
             if let Some((g, mask)) = check(&a, &b, opts) {
                 let n_in = mask.iter().filter(|&&m| m).count();
@@ -409,7 +409,13 @@ pub fn associate(
         let n_desc = mask.iter().filter(|&&x| x).count();
         chosen = Some((Method::Descriptor, m.len(), g, mask, a, b));
         let guesses: Vec<(f32, f32)> = pts.iter().map(|&p| apply(&g, p)).collect();
-        let (a2, b2) = track_all(&guesses);
+        // Seeded by the check's homography: 10 iterations per level are plenty where
+        // the plane holds, and cut the time spent on points off it.
+        let guided = LkOptions {
+            max_iterations: opts.lk.max_iterations.min(10),
+            ..opts.lk
+        };
+        let (a2, b2) = track_all(&guesses, &guided);
         if a2.len() >= need {
             if let Some((g2, mask2)) = check(&a2, &b2, opts) {
                 if mask2.iter().filter(|&&x| x).count() > n_desc {

@@ -26,8 +26,10 @@
 //!    the covariance.
 //! 3. **Robust** (optional, [`RansacOptions`]): MSAC (RANSAC scored by the truncated
 //!    squared Sampson distance) with a seeded ChaCha8 generator, minimal samples of 4
-//!    checked for collinear triples, the adaptive stopping rule, and a refit (DLT +
-//!    refinement) on the inliers repeated until the inlier set is stable.
+//!    checked for collinear triples, local optimisation of every new best model (up to
+//!    4 DLT refits on its inliers, kept while the MSAC cost falls: LO-RANSAC, Chum,
+//!    Matas & Kittler 2003), the adaptive stopping rule, and a final refit (DLT +
+//!    refinement) on all inliers repeated until the inlier set is stable.
 //!
 //! # Failures
 //!
@@ -566,6 +568,32 @@ fn sample_degenerate(pts: &[Vector2<f64>], idx: &[usize; 4]) -> bool {
         || collinear3(p(1), p(2), p(3))
 }
 
+/// Refits of the local optimisation per new best model.
+const LO_STEPS: usize = 4;
+
+/// The MSAC cost `Σ min(e², t²)` (px²) and the inlier count of a model.
+fn msac_score(
+    h: &Matrix3<f64>,
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+    jp: &Matrix2<f64>,
+    t2: f64,
+) -> (f64, usize) {
+    let mut cost = 0.0;
+    let mut inl = 0usize;
+    for (a, b) in x0.iter().zip(x1) {
+        let r = sampson_residual(h, a, b, jp);
+        let e2 = r[0] * r[0] + r[1] * r[1];
+        if e2 < t2 {
+            inl += 1;
+            cost += e2;
+        } else {
+            cost += t2;
+        }
+    }
+    (cost, inl)
+}
+
 /// MSAC over minimal samples; returns the inlier mask of the best model and the number
 /// of samples drawn.
 fn msac(
@@ -602,19 +630,24 @@ fn msac(
             s1[k] = x1[idx[k]];
         }
         let Ok(h) = dlt_core(&s0, &s1) else { continue };
-        let mut cost = 0.0;
-        let mut inl = 0usize;
-        for (a, b) in x0.iter().zip(x1) {
-            let r = sampson_residual(&h, a, b, jp);
-            let e2 = r[0] * r[0] + r[1] * r[1];
-            if e2 < t2 {
-                inl += 1;
-                cost += e2;
-            } else {
-                cost += t2;
-            }
-        }
+        let (cost, inl) = msac_score(&h, x0, x1, jp, t2);
         if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+            // Local optimisation (LO-RANSAC): refit the DLT on the new best model's
+            // inliers while that lowers the MSAC cost.
+            let (mut h, mut cost, mut inl) = (h, cost, inl);
+            for _ in 0..LO_STEPS {
+                let mask: Vec<bool> = sampson_sq(&h, x0, x1, jp).iter().map(|&e| e < t2).collect();
+                if mask.iter().filter(|&&m| m).count() < 8 {
+                    break;
+                }
+                let (a, b) = subset(x0, x1, &mask);
+                let Ok(hl) = dlt_core(&a, &b) else { break };
+                let (cl, il) = msac_score(&hl, x0, x1, jp, t2);
+                if !(cl < cost) {
+                    break;
+                }
+                (h, cost, inl) = (hl, cl, il);
+            }
             best = Some((cost, h));
             let w = inl as f64 / n as f64;
             let denom = (1.0 - w.powi(4)).ln();

@@ -79,6 +79,43 @@ impl Gray {
         top + ay * (bot - top)
     }
 
+    /// Bilinear samples of the `(2r+1)²` window centred on `(u, v)` (offsets by whole
+    /// pixels, rows first) into `out`: the same values as [`Gray::sample`] at each
+    /// point, computed with one set of weights (the fractional part is the same for the
+    /// whole window). Borders replicated.
+    pub fn sample_window(&self, u: f32, v: f32, r: usize, out: &mut Vec<f32>) {
+        out.clear();
+        let ri = r as isize;
+        let x = u - 0.5;
+        let y = v - 0.5;
+        let (x0, y0) = (x.floor(), y.floor());
+        let (ax, ay) = (x - x0, y - y0);
+        let (xi, yi) = (x0 as isize - ri, y0 as isize - ri);
+        let n = 2 * r + 1;
+        let (w, h) = (self.width as isize, self.height as isize);
+        if xi >= 0 && yi >= 0 && xi + n as isize + 1 <= w && yi + n as isize + 1 <= h {
+            let (w00, w10) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay));
+            let (w01, w11) = ((1.0 - ax) * ay, ax * ay);
+            let d = &self.data;
+            for j in 0..n {
+                let row = (yi as usize + j) * self.width + xi as usize;
+                let (r0, r1) = (
+                    &d[row..row + n + 1],
+                    &d[row + self.width..row + self.width + n + 1],
+                );
+                for i in 0..n {
+                    out.push(w00 * r0[i] + w10 * r0[i + 1] + w01 * r1[i] + w11 * r1[i + 1]);
+                }
+            }
+            return;
+        }
+        for dy in -ri..=ri {
+            for dx in -ri..=ri {
+                out.push(self.sample(u + dx as f32, v + dy as f32));
+            }
+        }
+    }
+
     /// Mean and standard deviation of the values.
     pub fn mean_std(&self) -> (f64, f64) {
         let n = self.data.len().max(1) as f64;
@@ -315,6 +352,47 @@ fn rec709(r: f32, g: f32, b: f32) -> f32 {
     0.2126 * r + 0.7152 * g + 0.0722 * b
 }
 
+/// A smooth, seeded test texture in `[0.1, 0.9]` at continuous coordinates `(x, y)`
+/// (px): value noise on 16-px and 5-px lattices with smoothstep interpolation, the same
+/// on every machine. For tests and benchmarks of the front end: a frame whose pixel
+/// `(i, j)` is `test_texture(i + ½ + dx, j + ½ + dy)` shows the texture moved by
+/// `(−dx, −dy)`.
+pub fn test_texture(x: f64, y: f64) -> f64 {
+    let hash = |i: i64, j: i64, s: u64| -> f64 {
+        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ s;
+        h ^= h >> 31;
+        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h ^= h >> 29;
+        (h % 10_000) as f64 / 10_000.0
+    };
+    let octave = |cell: f64, s: u64| {
+        let (u, v) = (x / cell, y / cell);
+        let (i, j) = (u.floor() as i64, v.floor() as i64);
+        let (a, b) = (u - i as f64, v - j as f64);
+        let (a, b) = (a * a * (3.0 - 2.0 * a), b * b * (3.0 - 2.0 * b));
+        let top = hash(i, j, s) * (1.0 - a) + hash(i + 1, j, s) * a;
+        let bot = hash(i, j + 1, s) * (1.0 - a) + hash(i + 1, j + 1, s) * a;
+        top * (1.0 - b) + bot * b
+    };
+    0.1 + 0.8 * (0.6 * octave(16.0, 1) + 0.4 * octave(5.0, 2))
+}
+
+/// A `width × height` frame of [`test_texture`] offset by `(dx, dy)` px.
+pub fn test_frame(width: usize, height: usize, dx: f64, dy: f64) -> Gray {
+    let data = (0..height)
+        .flat_map(|y| {
+            (0..width).map(move |x| test_texture(x as f64 + 0.5 + dx, y as f64 + 0.5 + dy) as f32)
+        })
+        .collect();
+    Gray {
+        width,
+        height,
+        data,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -339,6 +417,23 @@ mod tests {
         assert!((g.sample(10.25, 3.0) - 10.25).abs() < 1e-5);
         assert_eq!(working_level(4000, 2250, 1024), 2);
         assert_eq!(working_level(640, 480, 1024), 0);
+    }
+
+    #[test]
+    fn window_sampling_equals_point_sampling() {
+        let g = test_frame(64, 48, 0.0, 0.0);
+        let mut w = Vec::new();
+        for &(u, v) in &[(20.3f32, 17.8f32), (2.2, 3.9), (60.0, 45.5)] {
+            g.sample_window(u, v, 3, &mut w);
+            let mut k = 0;
+            for dy in -3..=3 {
+                for dx in -3..=3 {
+                    let want = g.sample(u + dx as f32, v + dy as f32);
+                    assert!((w[k] - want).abs() < 1e-5, "({u}, {v}) + ({dx}, {dy})");
+                    k += 1;
+                }
+            }
+        }
     }
 
     #[test]

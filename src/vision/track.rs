@@ -57,6 +57,8 @@ impl Default for LkOptions {
 }
 
 /// Tracks one point on one level: returns the refined displacement `g + ν`.
+/// (`patch`, `grads`, `win`: scratch buffers reused across points.)
+#[allow(clippy::too_many_arguments)]
 fn track_level(
     i0: &Gray,
     i1: &Gray,
@@ -65,17 +67,13 @@ fn track_level(
     opts: &LkOptions,
     patch: &mut Vec<f32>,
     grads: &mut Vec<(f32, f32)>,
+    win: &mut Vec<f32>,
 ) -> Option<(f32, f32)> {
     let r = opts.window_radius as isize;
     let n = (2 * r + 1) as usize;
     // Template values and gradients at p + x, x on the integer window.
     let m = n + 2;
-    patch.clear();
-    for dy in -(r + 1)..=(r + 1) {
-        for dx in -(r + 1)..=(r + 1) {
-            patch.push(i0.sample(p.0 + dx as f32, p.1 + dy as f32));
-        }
-    }
+    i0.sample_window(p.0, p.1, r as usize + 1, patch);
     grads.clear();
     let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
     for y in 1..=n {
@@ -105,12 +103,11 @@ fn track_level(
             return None;
         }
         let (mut bx, mut by) = (0f32, 0f32);
+        i1.sample_window(qx, qy, r as usize, win);
         let mut k = 0;
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let it = patch[(dy + r + 1) as usize * m + (dx + r + 1) as usize];
-                let jt = i1.sample(qx + dx as f32, qy + dy as f32);
-                let e = it - jt;
+        for y in 0..n {
+            for x in 0..n {
+                let e = patch[(y + 1) * m + x + 1] - win[k];
                 bx += e * grads[k].0;
                 by += e * grads[k].1;
                 k += 1;
@@ -157,8 +154,8 @@ pub fn track(
         .par_iter()
         .zip(guesses.par_iter())
         .map_init(
-            || (Vec::new(), Vec::new()),
-            |(patch, grads), (&p, &q)| {
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(patch, grads, win), (&p, &q)| {
                 if base >= pyr0.len() || base >= pyr1.len() {
                     return None;
                 }
@@ -168,7 +165,7 @@ pub fn track(
                 for l in (base..top).rev() {
                     let s = (1u32 << (l - base)) as f32;
                     let pl = (p.0 / s, p.1 / s);
-                    let d = track_level(&pyr0[l], &pyr1[l], pl, g, opts, patch, grads)?;
+                    let d = track_level(&pyr0[l], &pyr1[l], pl, g, opts, patch, grads, win)?;
                     g = if l > base { (2.0 * d.0, 2.0 * d.1) } else { d };
                 }
                 Some((p.0 + g.0, p.1 + g.1))

@@ -124,36 +124,11 @@ fn brighton_vo_agrees_with_gps() {
     assert_eq!(lr[3].agl, Some(40.1));
 }
 
-/// A smooth seeded texture in [0.1, 0.9]: value noise on 16-px and 5-px lattices.
-fn texture(x: f64, y: f64) -> f64 {
-    let hash = |i: i64, j: i64, s: u64| -> f64 {
-        let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-            ^ s;
-        h ^= h >> 31;
-        h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        h ^= h >> 29;
-        (h % 10_000) as f64 / 10_000.0
-    };
-    let octave = |cell: f64, s: u64| {
-        let (u, v) = (x / cell, y / cell);
-        let (i, j) = (u.floor() as i64, v.floor() as i64);
-        let (a, b) = (u - i as f64, v - j as f64);
-        let (a, b) = (a * a * (3.0 - 2.0 * a), b * b * (3.0 - 2.0 * b));
-        let top = hash(i, j, s) * (1.0 - a) + hash(i + 1, j, s) * a;
-        let bot = hash(i, j + 1, s) * (1.0 - a) + hash(i + 1, j + 1, s) * a;
-        top * (1.0 - b) + bot * b
-    };
-    0.1 + 0.8 * (0.6 * octave(16.0, 1) + 0.4 * octave(5.0, 2))
-}
-
 /// Writes a 640 × 480 frame of the texture shifted by `(dx, dy)` px (8-bit grey PNG,
 /// or 16-bit grey TIFF when the name ends in .tif).
 fn write_frame(path: &Path, dx: f64, dy: f64) {
     let (w, h) = (640u32, 480u32);
-    let v: Vec<f64> = (0..h)
-        .flat_map(|y| (0..w).map(move |x| texture(x as f64 + 0.5 + dx, y as f64 + 0.5 + dy)))
-        .collect();
+    let v = vtrn::vision::image::test_frame(w as usize, h as usize, dx, dy).data;
     if path.extension().is_some_and(|e| e == "tif") {
         let b: Vec<u16> = v.iter().map(|&x| (x * 65535.0) as u16).collect();
         image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, b)
@@ -381,6 +356,7 @@ fn homogr_transfer_errors_within_bounds() {
 }
 
 /// Bounds (px) of [`homogr_transfer_errors_within_bounds`]: vtrn's measured errors
-/// (1.28, 2.46, 2.78, 0.76, 0.91 px: at or below OpenCV's RANSAC on all five, below its
-/// MAGSAC on BruggeTower and graf) plus 10 %.
-const BOUNDS: [f64; 5] = [1.41, 2.71, 3.06, 0.84, 1.0];
+/// with local optimisation (1.28, 2.46, 2.01, 0.76, 0.91 px; 2.78 px on LePoint3
+/// without it): at or below OpenCV's RANSAC on all five, below its MAGSAC on
+/// BruggeTower and graf; plus 10 %.
+const BOUNDS: [f64; 5] = [1.41, 2.71, 2.21, 0.84, 1.0];
