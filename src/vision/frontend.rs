@@ -8,8 +8,8 @@
 //!    [`FrontendOptions::working_px`] (default 1024 px: a 4000 × 2250 frame is worked
 //!    on at 1000 × 562, level 2; a 640 × 480 frame at full resolution).
 //! 2. Shi–Tomasi corners on the working level, bucketed on a grid with a minimum
-//!    distance ([`super::detect`]; default 1000 corners, 12 px apart, 48 px cells).
-//! 3. Steered-BRIEF descriptors of the corners ([`super::describe`]).
+//!    distance ([`super::detect`]; default at most 3000 corners, 6 px apart, 24 px cells).
+//! 3. BRIEF descriptors of the corners ([`super::describe`]; unsteered by default).
 //!
 //! # Association of a pair ([`associate`])
 //!
@@ -26,8 +26,8 @@
 //!   guess fails. The search is gated: every corner votes for the displacements to its
 //!   3 nearest descriptors (16 px bins), and candidates must lie within 96 working px
 //!   of the winning translation. The check's homography then seeds Lucas–Kanade from
-//!   every corner, which is kept when it gives more inliers
-//!   than the matches: denser correspondences where the plane holds.
+//!   every corner (at most 10 iterations per level), which is kept when it gives more
+//!   inliers than the matches: denser correspondences where the plane holds.
 //!
 //! Either way the surviving correspondences are then **refined at full resolution**:
 //! Lucas–Kanade from the working level down to level 0, seeded with the working-level
@@ -39,7 +39,14 @@
 //!
 //! A pair fails with a [`PairStatus`], never a panic: too few corners in a frame
 //! (`featureless`: black, saturated or textureless), too few associations
-//! (`too_few_matches`).
+//! (`too_few_matches`), too few of them consistent with one homography
+//! (`too_few_inliers`).
+//!
+//! # Measured
+//!
+//! On the Brighton survey (4000 × 2250, 7 s apart) every pair goes to `descriptor`;
+//! 200–230 gated matches, 24–65 final inliers (on the road and lawn: the tree canopy
+//! is not one plane). On a 640 × 480 pair moved by a few pixels, `lk`.
 
 use super::describe::{
     describe_all, match_descriptors, smooth_for_descriptors, vote_translation, Descriptor,

@@ -9,6 +9,10 @@
 //! encoded values; alpha is ignored). Float TIFFs are taken as they are, clamped to
 //! `[0, 1]`.
 //!
+//! A JPEG without its end-of-image marker near the end is refused as truncated (the
+//! decoder would fill the missing rows with grey); other formats' decoders report
+//! truncation themselves.
+//!
 //! # Pixel coordinates
 //!
 //! As in [`super::camera`]: pixel `(i, j)` (column, row) has its centre at
@@ -93,7 +97,7 @@ impl Gray {
         let (xi, yi) = (x0 as isize - ri, y0 as isize - ri);
         let n = 2 * r + 1;
         let (w, h) = (self.width as isize, self.height as isize);
-        if xi >= 0 && yi >= 0 && xi + n as isize + 1 <= w && yi + n as isize + 1 <= h {
+        if xi >= 0 && yi >= 0 && xi + (n as isize) < w && yi + (n as isize) < h {
             let (w00, w10) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay));
             let (w01, w11) = ((1.0 - ax) * ay, ax * ay);
             let d = &self.data;
@@ -304,8 +308,25 @@ pub fn decode_luminance(bytes: &[u8], path: &Path) -> Result<Gray> {
         .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
     require_format(r.format(), path)?;
+    if r.format() == Some(image::ImageFormat::Jpeg) && !jpeg_has_end(bytes) {
+        return Err(Error::format(
+            path,
+            Location::Byte(bytes.len() as u64),
+            FormatKind::Truncated,
+            "the JPEG ends before its end-of-image marker (truncated file)",
+        ));
+    }
     let img = r.decode().map_err(|e| image_error(path, e))?;
     Ok(to_luminance(&img))
+}
+
+/// Whether JPEG bytes end with the end-of-image marker `FF D9` (within the last 4 KiB,
+/// which leaves room for padding or trailers). The JPEG decoder fills a truncated scan
+/// with grey instead of failing; in entropy-coded data `FF` is always followed by `00`
+/// or a restart marker, so a file cut anywhere in its scan has no `FF D9` near its end.
+fn jpeg_has_end(bytes: &[u8]) -> bool {
+    let tail = &bytes[bytes.len().saturating_sub(4096)..];
+    tail.windows(2).any(|w| w == [0xFF, 0xD9])
 }
 
 /// Luminance of a decoded image (see the module docs).
@@ -417,6 +438,25 @@ mod tests {
         assert!((g.sample(10.25, 3.0) - 10.25).abs() < 1e-5);
         assert_eq!(working_level(4000, 2250, 1024), 2);
         assert_eq!(working_level(640, 480, 1024), 0);
+    }
+
+    #[test]
+    fn truncated_jpeg_is_refused() {
+        let g = test_frame(64, 48, 0.0, 0.0);
+        let b: Vec<u8> = g.data.iter().map(|&v| (v * 255.0) as u8).collect();
+        let img = image::GrayImage::from_raw(64, 48, b).unwrap();
+        let mut bytes = Vec::new();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+        let p = Path::new("f.jpg");
+        let ok = decode_luminance(&bytes, p).unwrap();
+        assert_eq!((ok.width, ok.height), (64, 48));
+        let e = decode_luminance(&bytes[..bytes.len() * 2 / 3], p).unwrap_err();
+        assert_eq!(e.format_kind(), Some(FormatKind::Truncated));
+        assert!(e.to_string().contains("f.jpg"), "{e}");
     }
 
     #[test]

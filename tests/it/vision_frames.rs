@@ -281,8 +281,11 @@ fn bad_input_is_a_one_line_error_and_nothing_is_written() {
     assert!(e.contains("at least two"), "{e}");
 }
 
-/// Reads a homogr scene: correspondences, validation points.
-fn homogr(scene: &str) -> Option<(Vec<Vector2<f64>>, Vec<Vector2<f64>>, Vec<[f64; 4]>)> {
+/// A homogr scene: correspondences in image A and B, validation points (x0, y0, x1, y1).
+type Scene = (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Vec<[f64; 4]>);
+
+/// Reads a homogr scene.
+fn homogr(scene: &str) -> Option<Scene> {
     let pts = data_file(&format!("homogr/{scene}_pts.txt"))?;
     let vpts = data_file(&format!("homogr/{scene}_vpts.csv"))?;
     let (mut a, mut b) = (Vec::new(), Vec::new());
