@@ -87,25 +87,38 @@ pub fn min_eigen_response(img: &Gray, block_radius: usize) -> Gray {
     }
     let r = block_radius as isize;
     let bx = |v: &[f32]| -> Vec<f32> {
-        // Box sum, separable: rows then columns, borders clamped.
+        // Box sum, separable, by running sums over the border-replicated line.
+        let ru = r as usize;
         let mut t = vec![0f32; w * h];
+        let mut ext = Vec::with_capacity(w.max(h) + 2 * ru);
         for y in 0..h {
             let row = &v[y * w..(y + 1) * w];
+            ext.clear();
+            ext.extend(
+                (0..w + 2 * ru).map(|i| row[(i as isize - r).clamp(0, w as isize - 1) as usize]),
+            );
+            let mut acc: f32 = ext[..2 * ru + 1].iter().sum();
             for x in 0..w {
-                let mut s = 0.0;
-                for d in -r..=r {
-                    s += row[(x as isize + d).clamp(0, w as isize - 1) as usize];
+                t[y * w + x] = acc;
+                if x + 2 * ru + 1 < ext.len() {
+                    acc += ext[x + 2 * ru + 1] - ext[x];
                 }
-                t[y * w + x] = s;
             }
         }
         let mut o = vec![0f32; w * h];
+        let mut acc = vec![0f32; w];
+        let rowi = |y: isize| (y.clamp(0, h as isize - 1) as usize) * w;
+        for d in -r..=r {
+            let src = &t[rowi(d)..rowi(d) + w];
+            for (a, s) in acc.iter_mut().zip(src) {
+                *a += s;
+            }
+        }
         for y in 0..h {
-            for d in -r..=r {
-                let yy = (y as isize + d).clamp(0, h as isize - 1) as usize;
-                for x in 0..w {
-                    o[y * w + x] += t[yy * w + x];
-                }
+            o[y * w..(y + 1) * w].copy_from_slice(&acc);
+            let (add, sub) = (rowi(y as isize + r + 1), rowi(y as isize - r));
+            for x in 0..w {
+                acc[x] += t[add + x] - t[sub + x];
             }
         }
         o
@@ -246,6 +259,33 @@ mod tests {
             }
         }
         g
+    }
+
+    #[test]
+    fn box_sums_match_direct_sums() {
+        // λ_min of a random image equals the direct 5 × 5 computation.
+        let w = 23;
+        let mut g = Gray::filled(w, 17, 0.0);
+        for (i, v) in g.data.iter_mut().enumerate() {
+            *v = ((i * 7919) % 101) as f32 / 101.0;
+        }
+        let fast = min_eigen_response(&g, 2);
+        for &(x, y) in &[(0usize, 0usize), (5, 7), (22, 16), (11, 0), (3, 16)] {
+            let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
+            for dy in -2isize..=2 {
+                for dx in -2isize..=2 {
+                    let (xx, yy) = (x as isize + dx, y as isize + dy);
+                    let (px, py) = (xx.clamp(0, 22), yy.clamp(0, 16));
+                    let gx = 0.5 * (g.at((px + 1).min(22), py) - g.at((px - 1).max(0), py));
+                    let gy = 0.5 * (g.at(px, (py + 1).min(16)) - g.at(px, (py - 1).max(0)));
+                    a += gx * gx;
+                    b += gx * gy;
+                    c += gy * gy;
+                }
+            }
+            let want = (0.5 * (a + c) - (0.25 * (a - c).powi(2) + b * b).sqrt()).max(0.0);
+            assert!((fast.data[y * w + x] - want).abs() < 1e-5, "({x}, {y})");
+        }
     }
 
     #[test]

@@ -127,26 +127,36 @@ pub struct Frame {
     pub level: usize,
     /// Corners (working-level pixels).
     pub corners: Vec<Corner>,
-    /// Their descriptors.
-    pub descriptors: Vec<Descriptor>,
+    /// Whether descriptors are steered.
+    steer: bool,
+    /// The corners' descriptors, computed on first use (a tracked pair needs none).
+    descriptors: std::sync::OnceLock<Vec<Descriptor>>,
 }
 
 impl Frame {
-    /// Builds the pyramid, detects and describes (see the module docs).
+    /// Builds the pyramid and detects (see the module docs); the descriptors are
+    /// computed when [`Frame::descriptors`] is first called.
     pub fn new(img: Gray, opts: &FrontendOptions) -> Frame {
         let level = working_level(img.width, img.height, opts.working_px.max(64));
         let pyramid = Pyramid::new(img, level + opts.lk.levels.max(1));
         let level = level.min(pyramid.levels.len() - 1);
         let work = &pyramid.levels[level];
         let corners = detect(work, &opts.detect);
-        let smoothed = smooth_for_descriptors(work);
-        let descriptors = describe_all(&smoothed, &corners, opts.steer);
         Frame {
             pyramid,
             level,
             corners,
-            descriptors,
+            steer: opts.steer,
+            descriptors: std::sync::OnceLock::new(),
         }
+    }
+
+    /// The corners' descriptors (computed once).
+    pub fn descriptors(&self) -> &[Descriptor] {
+        self.descriptors.get_or_init(|| {
+            let smoothed = smooth_for_descriptors(self.working());
+            describe_all(&smoothed, &self.corners, self.steer)
+        })
     }
 
     /// Scale of the working level (full-resolution px per working px).
@@ -320,27 +330,35 @@ pub fn associate(
         Some(g) => pts.iter().map(|&p| apply(g, p)).collect(),
         None => pts.clone(),
     };
-    // Every corner tracked from its guess: the surviving pairs (working px).
-    let track_all = |guesses: &[(f32, f32)], lk: &LkOptions| {
-        let tracked = track_fb(
-            &f0.pyramid.levels,
-            &f1.pyramid.levels,
-            lvl,
-            &pts,
-            guesses,
-            lk,
-        );
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        for (p, q) in pts.iter().zip(&tracked) {
-            if let Some(q) = q {
-                a.push(Vector2::new(p.0 as f64, p.1 as f64));
-                b.push(Vector2::new(q.0 as f64, q.1 as f64));
+    // Every corner tracked from its guess, except those already tracked (`known`:
+    // index → result): the surviving pairs (working px).
+    let track_all =
+        |guesses: &[(f32, f32)], lk: &LkOptions, known: &[(usize, Option<(f32, f32)>)]| {
+            let mut done = vec![None; pts.len()];
+            let mut have = vec![false; pts.len()];
+            for &(i, q) in known {
+                done[i] = q;
+                have[i] = true;
             }
-        }
-        (a, b)
-    };
+            let rest: Vec<usize> = (0..pts.len()).filter(|&i| !have[i]).collect();
+            let rp: Vec<(f32, f32)> = rest.iter().map(|&i| pts[i]).collect();
+            let rg: Vec<(f32, f32)> = rest.iter().map(|&i| guesses[i]).collect();
+            let tracked = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, lvl, &rp, &rg, lk);
+            for (k, &i) in rest.iter().enumerate() {
+                done[i] = tracked[k];
+            }
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            for (p, q) in pts.iter().zip(&done) {
+                if let Some(q) = q {
+                    a.push(Vector2::new(p.0 as f64, p.1 as f64));
+                    b.push(Vector2::new(q.0 as f64, q.1 as f64));
+                }
+            }
+            (a, b)
+        };
     // A probe of evenly spaced corners first: when too few of them track, the full
-    // set is not tried (wide baselines, where tracking fails, cost no tracking time).
+    // set is not tried (wide baselines, where tracking fails, cost no tracking time);
+    // when enough do, the probe's tracks are kept and the others added.
     let step = (pts.len() / opts.lk_probe.max(1)).max(1);
     let probe: Vec<usize> = (0..pts.len()).step_by(step).collect();
     let pp: Vec<(f32, f32)> = probe.iter().map(|&i| pts[i]).collect();
@@ -353,10 +371,12 @@ pub fn associate(
         &pg,
         &opts.lk,
     );
+    let known: Vec<(usize, Option<(f32, f32)>)> =
+        probe.iter().copied().zip(probed.iter().copied()).collect();
     let probe_ok = probed.iter().filter(|q| q.is_some()).count();
     let mut chosen = None;
     if probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64 {
-        let (a, b) = track_all(&guesses, &opts.lk);
+        let (a, b) = track_all(&guesses, &opts.lk, &known);
         if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * features as f64 {
             if let Some((g, mask)) = check(&a, &b, opts) {
                 let n_in = mask.iter().filter(|&&m| m).count();
@@ -372,9 +392,9 @@ pub fn associate(
     if chosen.is_none() {
         let prior = vote_translation(
             &f0.corners,
-            &f0.descriptors,
+            f0.descriptors(),
             &f1.corners,
-            &f1.descriptors,
+            f1.descriptors(),
             3,
             opts.vote_bin_px,
             opts.matching.max_distance,
@@ -385,9 +405,9 @@ pub fn associate(
         });
         let m = match_descriptors(
             &f0.corners,
-            &f0.descriptors,
+            f0.descriptors(),
             &f1.corners,
-            &f1.descriptors,
+            f1.descriptors(),
             prior.as_ref(),
             &opts.matching,
         );
@@ -422,7 +442,7 @@ pub fn associate(
             max_iterations: opts.lk.max_iterations.min(10),
             ..opts.lk
         };
-        let (a2, b2) = track_all(&guesses, &guided);
+        let (a2, b2) = track_all(&guesses, &guided, &[]);
         if a2.len() >= need {
             if let Some((g2, mask2)) = check(&a2, &b2, opts) {
                 if mask2.iter().filter(|&&x| x).count() > n_desc {
