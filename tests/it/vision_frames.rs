@@ -16,6 +16,21 @@ fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// Runs `vtrn vo` on `dir` with camera `cam` into `vo` (plus `extra` arguments),
+/// asserts success and returns the rows.
+fn run_vo(
+    dir: &Path,
+    cam: &Path,
+    vo: &Path,
+    extra: &[&str],
+) -> Vec<std::collections::HashMap<String, String>> {
+    let mut args = vec!["vo", "--frames", s(dir), "--camera", s(cam), "--out", s(vo)];
+    args.extend_from_slice(extra);
+    let o = vtrn(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    read_csv(vo)
+}
+
 /// Parses a CSV with a header into maps.
 fn read_csv(p: &Path) -> Vec<std::collections::HashMap<String, String>> {
     let text = std::fs::read_to_string(p).unwrap();
@@ -167,19 +182,7 @@ fn synthetic_pair_is_tracked_and_scaled() {
     let (out, dir, cam) = synthetic("vo-synthetic", &[("a.png", 0.0, 0.0), ("b.tif", 4.0, 0.0)]);
     let vo = out.join("vo.csv");
     let dbg = out.join("debug");
-    let o = vtrn(&[
-        "vo",
-        "--frames",
-        s(&dir),
-        "--camera",
-        s(&cam),
-        "--out",
-        s(&vo),
-        "--debug",
-        s(&dbg),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r = &read_csv(&vo)[0];
+    let r = &run_vo(&dir, &cam, &vo, &["--debug", s(&dbg)])[0];
     assert_eq!(r["status"], "ok");
     assert_eq!(r["method"], "lk");
     let num = |k: &str| r[k].parse::<f64>().unwrap();
@@ -363,3 +366,49 @@ fn homogr_transfer_errors_within_bounds() {
 /// without it): at or below OpenCV's RANSAC on all five, below its MAGSAC on
 /// BruggeTower and graf; plus 10 %.
 const BOUNDS: [f64; 5] = [1.41, 2.71, 2.21, 0.84, 1.0];
+
+/// Lens distortion is undone before the homography: frames rendered through a camera
+/// with barrel distortion (k1 = −0.15, p1 = 0.002), the texture moved by 4 px in ideal
+/// (undistorted) pixels. With the distortion in the camera file T/d = (0.008, 0, 0) is
+/// recovered to 1e-4 (measured 6e-6); without it the error is above 1e-3 (measured
+/// 3.4e-3, 43 % of |T/d|).
+#[test]
+fn distortion_is_undone_before_the_homography() {
+    use vtrn::vision::camera_file::CameraModel;
+    let out = scratch("vo-distortion");
+    let dir = out.join("frames");
+    std::fs::create_dir_all(&dir).unwrap();
+    let distorted = format!("{CAMERA_640}k1 = -0.15\np1 = 0.002\n");
+    let model = CameraModel::parse(&distorted, Path::new("cam.toml")).unwrap();
+    for (name, shift) in [("a.png", 0.0), ("b.png", 4.0)] {
+        let mut px = Vec::with_capacity(640 * 480);
+        for y in 0..480 {
+            for x in 0..640 {
+                let q = model
+                    .undistort(&Vector2::new(x as f64 + 0.5, y as f64 + 0.5))
+                    .unwrap();
+                let v = vtrn::vision::image::test_texture(q.x + shift, q.y);
+                px.push((v * 255.0).round() as u8);
+            }
+        }
+        image::GrayImage::from_raw(640, 480, px)
+            .unwrap()
+            .save(dir.join(name))
+            .unwrap();
+    }
+    let tx_error = |camera: &str, file: &str| {
+        let cam = out.join(file);
+        std::fs::write(&cam, camera).unwrap();
+        let vo = out.join(format!("{file}.csv"));
+        let r = &run_vo(&dir, &cam, &vo, &[])[0];
+        assert_eq!(r["status"], "ok", "{r:?}");
+        let num = |k: &str| r[k].parse::<f64>().unwrap();
+        let err = Vector3::new(num("tx_h") - 4.0 / 500.0, num("ty_h"), num("tz_h")).norm();
+        eprintln!("{file}: |T/d error| {err:.2e}");
+        err
+    };
+    let with = tx_error(&distorted, "with.toml");
+    let without = tx_error(CAMERA_640, "without.toml");
+    assert!(with < 1e-4, "{with}");
+    assert!(without > 1e-3, "{without} vs {with}");
+}
