@@ -29,8 +29,8 @@
 //! - [`pmf`]: the filter ([`pmf::Backend`] trait, the f64 CPU backend, the wgpu
 //!   backend with its shaders in `shaders/`), its configuration and the replay of a
 //!   sensor log. Names terrain, never sim, vision, report or cli.
-//! - [`vision`]: the homography VO. Names terrain (for simulated features), never pmf
-//!   or sim.
+//! - [`vision`]: the image front end (frames → correspondences) and the homography VO.
+//!   Names terrain (for simulated features), never pmf or sim.
 //! - [`terrain`] ([`terrain::Dem`]: the map and its frames; readers, synthesis,
 //!   rendering) and [`geo`] (the local east/north frame of geographic DEMs). Name
 //!   nothing above them.
