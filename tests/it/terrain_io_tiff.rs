@@ -387,6 +387,8 @@ struct Geo<'a> {
     matrix: Option<&'a [f64]>,
     keys: Option<&'a [u16]>,
     nodata: Option<&'a str>,
+    /// GDAL_METADATA (42112) XML.
+    metadata: Option<&'a str>,
 }
 
 const GEO_KEYS_4326: &[u16] = &[1, 1, 0, 3, 1024, 0, 1, 2, 1025, 0, 1, 1, 2048, 0, 1, 4326];
@@ -399,6 +401,7 @@ impl Geo<'_> {
             matrix: None,
             keys: Some(GEO_KEYS_4326),
             nodata: None,
+            metadata: None,
         }
     }
     fn none() -> Geo<'static> {
@@ -408,6 +411,7 @@ impl Geo<'_> {
             matrix: None,
             keys: None,
             nodata: None,
+            metadata: None,
         }
     }
 }
@@ -430,6 +434,9 @@ fn write_geo<W: std::io::Write + std::io::Seek, K: tiff::encoder::TiffKind>(
     }
     if let Some(n) = g.nodata {
         d.write_tag(Tag::Unknown(42113), n).unwrap();
+    }
+    if let Some(m) = g.metadata {
+        d.write_tag(Tag::Unknown(42112), m).unwrap();
     }
 }
 
@@ -513,6 +520,7 @@ fn model_transformation_without_rotation_is_accepted() {
         matrix: Some(&m),
         keys: Some(&keys),
         nodata: None,
+        metadata: None,
     };
     let p = put(&dir, "matrix.tif", &f32_tiff(&g));
     let dem = geotiff::read(&p).unwrap();
@@ -688,21 +696,27 @@ fn set_tag_count(b: &mut [u8], tag: u16, count: u32) {
     panic!("tag {tag} not in the IFD");
 }
 
-/// The `tiff` crate 0.10.3 panics (index out of bounds in `Image::from_reader`) on a
-/// SampleFormat tag with zero values, inside `Decoder::new`. The reader's
-/// `catch_unwind` guard turns that into a `Header` error naming the file.
+/// Issue 15 item 6: the `tiff` crate 0.10.3 panicked (index out of bounds in
+/// `Image::from_reader`) on a SampleFormat tag with zero values; 0.11.3 refuses it. The
+/// error names the tag, and the CLI prints one line with no panic message.
 #[test]
-fn decoder_panic_is_caught_and_typed() {
-    let Some(olinda) = common::data_file("olinda_dem_utm25s.tif") else {
-        return;
-    };
-    let dir = common::scratch("tiff_decoder_panic");
-    let mut b = std::fs::read(olinda).unwrap();
+fn empty_sample_format_is_one_typed_line() {
+    let dir = common::scratch("tiff_empty_sample_format");
+    let mut b = f32_tiff(&Geo::plain());
     set_tag_count(&mut b, 339, 0); // SampleFormat with no values
-    expect_kind(
-        &put(&dir, "empty_sample_format.tif", &b),
-        FormatKind::Header,
-    );
+    let p = put(&dir, "empty_sample_format.tif", &b);
+    expect_kind(&p, FormatKind::BadValue);
+    let e = geotiff::read(&p).unwrap_err().to_string();
+    assert!(e.contains("SampleFormat"), "{e}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(["terrain", "info", common::s(&p)])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("SampleFormat"), "{stderr}");
 }
 
 /// Random byte mutations of the real files: every one reads or fails with a typed
@@ -746,4 +760,211 @@ fn mutated_files_never_panic() {
     }
     eprintln!("mutants: {ok} read, {failed} rejected");
     assert!(failed > 0);
+}
+
+// ---------------------------------------------------------------------------------
+// Issue 15, items 1-3 and 8: units, datums, GDAL scale/offset, absurd pixel scales.
+
+/// A projected 6×4 float32 GeoTIFF with 300-unit pixels and the given GeoKeys.
+fn projected_tiff(keys: &[u16], metadata: Option<&str>) -> Vec<u8> {
+    f32_tiff(&Geo {
+        scale: Some(&[300.0, 300.0, 0.0]),
+        tie: Some(&[0.0, 0.0, 0.0, 2_000_000.0, 300_000.0, 0.0]),
+        keys: Some(keys),
+        metadata,
+        ..Geo::plain()
+    })
+}
+
+/// GeoKeys: projected, PixelIsArea, ProjectedCSType `pcs`, then `extra` key entries.
+fn projected_keys(pcs: u16, extra: &[[u16; 4]]) -> Vec<u16> {
+    let mut k = vec![1, 1, 0, 3 + extra.len() as u16];
+    k.extend([1024, 0, 1, 1, 1025, 0, 1, 1, 3072, 0, 1, pcs]);
+    k.extend(extra.iter().flatten());
+    k
+}
+
+/// Mean slope of `f32_tiff`'s heights (k · 1.5, row-major 6 × 4) at `s` m posts.
+fn f32_tiff_slope_deg(s: f64) -> f64 {
+    let (gx, gy) = (1.5 / s, 6.0 * 1.5 / s);
+    (gx * gx + gy * gy).sqrt().atan().to_degrees()
+}
+
+#[test]
+fn projected_feet_are_converted_to_metres() {
+    let dir = common::scratch("tiff_feet");
+    let us_ft = 1200.0 / 3937.0;
+    // EPSG:2272 (Pennsylvania South, US survey feet) without a unit key: the EPSG
+    // definition gives the unit; with ProjLinearUnitsGeoKey 9002 (foot) the key does.
+    for (name, keys, m) in [
+        ("epsg2272.tif", projected_keys(2272, &[]), us_ft),
+        (
+            "key9003.tif",
+            projected_keys(32767, &[[3076, 0, 1, 9003]]),
+            us_ft,
+        ),
+        (
+            "key9002.tif",
+            projected_keys(2272, &[[3076, 0, 1, 9002]]),
+            0.3048,
+        ),
+    ] {
+        let p = put(&dir, name, &projected_tiff(&keys, None));
+        let dem = geotiff::read(&p).unwrap();
+        let (sx, sy) = dem.spacing_m();
+        assert!(
+            (sx - 300.0 * m).abs() < 1e-9 && (sy - 300.0 * m).abs() < 1e-9,
+            "{name}: {sx} {sy}"
+        );
+        let (x0, _, _, _) = dem.native_geometry();
+        assert!((x0 - 2_000_150.0 * m).abs() < 1e-6, "{name}: {x0}");
+        let slope = dem.stats().mean_slope_deg;
+        assert!(
+            (slope - f32_tiff_slope_deg(300.0 * m)).abs() < 1e-6,
+            "{name}: {slope}"
+        );
+        let Crs::Projected { description, .. } = dem.crs() else {
+            panic!("projected")
+        };
+        assert!(description.contains("foot"), "{description}");
+        // What vtrn writes states metres, and reads back the same geometry.
+        let out = dir.join(format!("back_{name}"));
+        io::save(&dem, &out).unwrap();
+        let back = geotiff::read(&out).unwrap();
+        assert!((back.spacing_m().0 - sx).abs() < 1e-9);
+    }
+    // A unit without a conversion (3076 = 9037, the Clarke yard) is refused, naming it.
+    let p = put(
+        &dir,
+        "yard.tif",
+        &projected_tiff(&projected_keys(32767, &[[3076, 0, 1, 9037]]), None),
+    );
+    expect_kind(&p, FormatKind::Unsupported);
+    assert!(geotiff::read(&p).unwrap_err().to_string().contains("9037"));
+    // An EPSG code outside the table without a unit key: the unit is unknown.
+    let p = put(
+        &dir,
+        "unknown_pcs.tif",
+        &projected_tiff(&projected_keys(9999, &[]), None),
+    );
+    expect_kind(&p, FormatKind::Unsupported);
+}
+
+#[test]
+fn non_wgs84_geographic_crs_is_refused_naming_it() {
+    let dir = common::scratch("tiff_datums");
+    let geo = |extra: &[[u16; 4]]| {
+        let mut k = vec![
+            1,
+            1,
+            0,
+            2 + extra.len() as u16,
+            1024,
+            0,
+            1,
+            2,
+            1025,
+            0,
+            1,
+            1,
+        ];
+        k.extend(extra.iter().flatten());
+        k
+    };
+    for (name, keys, needle) in [
+        ("nad27.tif", geo(&[[2048, 0, 1, 4267]]), "NAD27"),
+        ("wgs72.tif", geo(&[[2048, 0, 1, 4322]]), "WGS 72"),
+        ("ntf_paris.tif", geo(&[[2048, 0, 1, 4807]]), "grad"),
+        (
+            "grads.tif",
+            geo(&[[2048, 0, 1, 32767], [2054, 0, 1, 9105]]),
+            "grad",
+        ),
+        (
+            "datum.tif",
+            geo(&[[2048, 0, 1, 32767], [2050, 0, 1, 6267]]),
+            "6267",
+        ),
+    ] {
+        let g = Geo {
+            keys: Some(&keys),
+            ..Geo::plain()
+        };
+        let p = put(&dir, name, &f32_tiff(&g));
+        expect_kind(&p, FormatKind::Unsupported);
+        let e = geotiff::read(&p).unwrap_err().to_string();
+        assert!(e.contains(needle) && e.contains("WGS84"), "{name}: {e}");
+    }
+    // WGS84 stated through the datum key reads.
+    let keys = geo(&[[2048, 0, 1, 32767], [2050, 0, 1, 6326], [2054, 0, 1, 9102]]);
+    let g = Geo {
+        keys: Some(&keys),
+        ..Geo::plain()
+    };
+    assert!(geotiff::read(&put(&dir, "wgs84_datum.tif", &f32_tiff(&g))).is_ok());
+}
+
+#[test]
+fn gdal_scale_offset_and_vertical_units_are_applied() {
+    let dir = common::scratch("tiff_scale_offset");
+    let md = r#"<GDALMetadata>
+  <Item name="OFFSET" sample="0" role="offset">100</Item>
+  <Item name="SCALE" sample="0" role="scale">0.1</Item>
+</GDALMetadata>"#;
+    let keys = projected_keys(32625, &[]);
+    let dem = geotiff::read(&put(&dir, "scaled.tif", &projected_tiff(&keys, Some(md)))).unwrap();
+    for (k, &h) in dem.heights().iter().enumerate() {
+        let want = (k as f32 * 1.5) as f64 * 0.1 + 100.0;
+        assert!((h as f64 - want).abs() < 1e-4, "{k}: {h} vs {want}");
+    }
+    // Heights in feet (VerticalUnitsGeoKey 9002).
+    let keys = projected_keys(32625, &[[4099, 0, 1, 9002]]);
+    let dem = geotiff::read(&put(&dir, "feet.tif", &projected_tiff(&keys, None))).unwrap();
+    assert!((dem.heights()[2] as f64 - 3.0 * 0.3048).abs() < 1e-6);
+    // Malformed metadata, a zero scale, a non-numeric offset: refused.
+    let keys = projected_keys(32625, &[]);
+    for (name, md, kind) in [
+        (
+            "bad_xml.tif",
+            "<GDALMetadata><Item role=\"scale\">0.1</GDALMetadata>",
+            FormatKind::BadValue,
+        ),
+        (
+            "zero.tif",
+            "<GDALMetadata><Item role=\"scale\">0</Item></GDALMetadata>",
+            FormatKind::BadValue,
+        ),
+        (
+            "text.tif",
+            "<GDALMetadata><Item role=\"offset\">ten</Item></GDALMetadata>",
+            FormatKind::NotNumeric,
+        ),
+    ] {
+        let p = put(&dir, name, &projected_tiff(&keys, Some(md)));
+        expect_kind(&p, kind);
+        assert!(geotiff::read(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("GDAL_METADATA"));
+    }
+}
+
+#[test]
+fn absurd_pixel_scales_are_refused() {
+    let dir = common::scratch("tiff_absurd_scale");
+    for (name, s) in [
+        ("huge.tif", [1e308, 1e308, 0.0]),
+        ("tiny.tif", [5e-324, 5e-324, 0.0]),
+    ] {
+        let g = Geo {
+            scale: Some(&s),
+            ..Geo::plain()
+        };
+        let p = put(&dir, name, &f32_tiff(&g));
+        expect_kind(&p, FormatKind::BadValue);
+        assert!(geotiff::read(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("ModelPixelScale"));
+    }
 }

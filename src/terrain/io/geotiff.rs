@@ -70,6 +70,7 @@ use tiff::{TiffError, TiffFormatError};
 mod georef;
 mod layout;
 mod samples;
+mod units;
 mod write;
 
 pub use write::write;
@@ -93,6 +94,7 @@ const TAG_INTERGRAPH_MATRIX: u16 = 33920;
 const TAG_GEOKEYS: u16 = 34735;
 const TAG_GEO_ASCII: u16 = 34737;
 const TAG_GDAL_NODATA: u16 = 42113;
+const TAG_GDAL_METADATA: u16 = 42112;
 
 // GeoKeys.
 const KEY_MODEL_TYPE: u16 = 1024;
@@ -100,11 +102,15 @@ const KEY_RASTER_TYPE: u16 = 1025;
 const KEY_GT_CITATION: u16 = 1026;
 const KEY_GEOGRAPHIC_TYPE: u16 = 2048;
 const KEY_GEOG_CITATION: u16 = 2049;
+const KEY_GEOG_DATUM: u16 = 2050;
+const KEY_GEOG_PRIME_MERIDIAN: u16 = 2051;
+const KEY_GEOG_ANGULAR_UNITS: u16 = 2054;
 const KEY_PROJECTED_CS: u16 = 3072;
 const KEY_PCS_CITATION: u16 = 3073;
 const KEY_PROJ_LINEAR_UNITS: u16 = 3076;
 const KEY_VERTICAL_CS: u16 = 4096;
 const KEY_VERTICAL_CITATION: u16 = 4097;
+const KEY_VERTICAL_UNITS: u16 = 4099;
 
 /// The GeoKey value meaning "user-defined" (no EPSG code).
 const USER_DEFINED: u16 = 32767;
@@ -155,6 +161,7 @@ fn tag_name(code: u16) -> String {
         TAG_GEOKEYS => "GeoKeyDirectory",
         TAG_GEO_ASCII => "GeoAsciiParams",
         TAG_GDAL_NODATA => "GDAL_NODATA",
+        TAG_GDAL_METADATA => "GDAL_METADATA",
         TAG_STRIP_OFFSETS => "StripOffsets",
         TAG_STRIP_BYTE_COUNTS => "StripByteCounts",
         TAG_TILE_OFFSETS => "TileOffsets",
@@ -164,6 +171,11 @@ fn tag_name(code: u16) -> String {
         KEY_MODEL_TYPE => "GTModelTypeGeoKey",
         KEY_RASTER_TYPE => "GTRasterTypeGeoKey",
         KEY_GEOGRAPHIC_TYPE => "GeographicTypeGeoKey",
+        KEY_GEOG_DATUM => "GeogGeodeticDatumGeoKey",
+        KEY_GEOG_PRIME_MERIDIAN => "GeogPrimeMeridianGeoKey",
+        KEY_GEOG_ANGULAR_UNITS => "GeogAngularUnitsGeoKey",
+        KEY_PROJ_LINEAR_UNITS => "ProjLinearUnitsGeoKey",
+        KEY_VERTICAL_UNITS => "VerticalUnitsGeoKey",
         KEY_PROJECTED_CS => "ProjectedCSTypeGeoKey",
         KEY_VERTICAL_CS => "VerticalCSTypeGeoKey",
         _ => return format!("{:?} ({code})", Tag::from_u16_exhaustive(code)),
@@ -185,7 +197,7 @@ pub fn read(path: &Path) -> Result<Dem> {
 /// Never panics: a panic inside the TIFF decoder is caught and reported as a
 /// `Header` format error.
 pub fn decode(path: &Path, bytes: &[u8]) -> Result<Dem> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode_inner(path, bytes))) {
+    match catch_quietly(|| decode_inner(path, bytes)) {
         Ok(result) => result,
         Err(payload) => {
             let why = payload
@@ -201,6 +213,31 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Dem> {
             ))
         }
     }
+}
+
+thread_local! {
+    /// Whether this thread is inside [`catch_quietly`].
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// `catch_unwind` without the panic message: a panic inside `f` on this thread is not
+/// printed (the caller turns it into a one-line error); panics elsewhere still reach
+/// the previous hook. The process-wide hook is installed once and defers to the one it
+/// replaced whenever the flag is off.
+fn catch_quietly<R>(f: impl FnOnce() -> R) -> std::thread::Result<R> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(|q| q.get()) {
+                previous(info);
+            }
+        }));
+    });
+    let was = QUIET.with(|q| q.replace(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(was));
+    result
 }
 
 /// Maps a `tiff` crate error to a typed format error. `stage` says what was being read.
@@ -288,9 +325,31 @@ fn decode_inner(path: &Path, bytes: &[u8]) -> Result<Dem> {
     layout::check_extents(path, &mut dec, bytes.len() as u64)?;
     let g = georef::read(path, &mut dec)?;
     let nodata = samples::nodata(path, &mut dec)?;
-    let heights = samples::heights(path, &mut dec, nodata, rows, cols)?;
-    let mut dem = Dem::new(rows, cols, heights, g.crs, g.x0, g.y0, g.sx, g.sy)
-        .map_err(|e| Error::format(path, Location::Whole, FormatKind::BadValue, e.to_string()))?;
+    let (scale, offset) = samples::scale_offset(path, &mut dec)?;
+    let mut heights = samples::heights(path, &mut dec, nodata, rows, cols)?;
+    // Band scale/offset, then the vertical unit: metres (voids stay NaN).
+    let k = g.vertical_m_per_unit;
+    if (scale, offset, k) != (1.0, 0.0, 1.0) {
+        for h in &mut heights {
+            *h = ((*h as f64 * scale + offset) * k) as f32;
+        }
+        if let Some(i) = heights.iter().position(|h| h.is_infinite()) {
+            return Err(Error::format(
+                path,
+                at_tag(TAG_GDAL_METADATA),
+                FormatKind::BadValue,
+                format!("band scale {scale} and offset {offset} (× {k} m per unit) make pixel {i} infinite"),
+            ));
+        }
+    }
+    let mut dem = Dem::new(rows, cols, heights, g.crs, g.x0, g.y0, g.sx, g.sy).map_err(|e| {
+        Error::format(
+            path,
+            at_tag(TAG_PIXEL_SCALE),
+            FormatKind::BadValue,
+            format!("georeference (ModelPixelScale, ModelTiepoint or ModelTransformation): {e}"),
+        )
+    })?;
     dem.format = "GeoTIFF".into();
     dem.vertical_datum = g.vertical_datum;
     Ok(dem)

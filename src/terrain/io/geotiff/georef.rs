@@ -1,13 +1,15 @@
 //! The georeference: the raster → model affine (ModelPixelScale + ModelTiepoint, or a
 //! ModelTransformation) and the GeoKeyDirectory (→ CRS, raster type, vertical datum).
 
+use super::units::{self, DEGREE_UNITS, GREENWICH, WGS84_DATUM, WGS84_GCS};
 use super::{
     at_tag, f64_tag, find_tag, is_epsg_code, tag_name, Dec, IN_DIRECTORY, KEY_DIRECTORY_VERSION,
-    KEY_ENTRY_LEN, KEY_GEOGRAPHIC_TYPE, KEY_GEOG_CITATION, KEY_GT_CITATION, KEY_HEADER_LEN,
-    KEY_MODEL_TYPE, KEY_PCS_CITATION, KEY_PROJECTED_CS, KEY_RASTER_TYPE, KEY_VERTICAL_CITATION,
-    KEY_VERTICAL_CS, MODEL_GEOCENTRIC, MODEL_GEOGRAPHIC, MODEL_PROJECTED, RASTER_PIXEL_IS_AREA,
-    RASTER_PIXEL_IS_POINT, TAG_GEOKEYS, TAG_GEO_ASCII, TAG_INTERGRAPH_MATRIX, TAG_PIXEL_SCALE,
-    TAG_TIEPOINT, TAG_TRANSFORMATION, USER_DEFINED, VERTICAL_DATUMS,
+    KEY_ENTRY_LEN, KEY_GEOGRAPHIC_TYPE, KEY_GEOG_ANGULAR_UNITS, KEY_GEOG_CITATION, KEY_GEOG_DATUM,
+    KEY_GEOG_PRIME_MERIDIAN, KEY_GT_CITATION, KEY_HEADER_LEN, KEY_MODEL_TYPE, KEY_PCS_CITATION,
+    KEY_PROJECTED_CS, KEY_PROJ_LINEAR_UNITS, KEY_RASTER_TYPE, KEY_VERTICAL_CITATION,
+    KEY_VERTICAL_CS, KEY_VERTICAL_UNITS, MODEL_GEOCENTRIC, MODEL_GEOGRAPHIC, MODEL_PROJECTED,
+    RASTER_PIXEL_IS_AREA, RASTER_PIXEL_IS_POINT, TAG_GEOKEYS, TAG_GEO_ASCII, TAG_INTERGRAPH_MATRIX,
+    TAG_PIXEL_SCALE, TAG_TIEPOINT, TAG_TRANSFORMATION, USER_DEFINED, VERTICAL_DATUMS,
 };
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::terrain::Crs;
@@ -29,25 +31,31 @@ pub(super) struct Georef {
     pub sx: f64,
     pub sy: f64,
     pub vertical_datum: String,
+    /// Metres per unit of the stored heights (VerticalUnitsGeoKey; 1 when absent).
+    pub vertical_m_per_unit: f64,
 }
 
 /// The affine, then the GeoKeys, read and checked in that order.
 pub(super) fn read(path: &Path, dec: &mut Dec) -> Result<Georef> {
     let (corner_x, corner_y, sx, sy) = read_affine(path, dec)?;
     let keys = GeoKeys::read(path, dec)?;
-    let crs = keys.crs(path)?;
+    let (crs, m_per_unit) = keys.crs(path)?;
     let half = keys.half_pixel(path)?;
+    let vertical_m_per_unit = keys.vertical_unit(path)?;
     let vertical_datum = match keys.short(path, KEY_VERTICAL_CS)? {
         None => "unknown".to_string(),
         Some(c) => vertical_datum_name(c, keys.ascii(KEY_VERTICAL_CITATION)),
     };
+    // Native coordinates in metres (a no-op for metre CRSs).
+    let k = m_per_unit;
     Ok(Georef {
         crs,
-        x0: corner_x + half * sx,
-        y0: corner_y - half * sy,
-        sx,
-        sy,
+        x0: (corner_x + half * sx) * k,
+        y0: (corner_y - half * sy) * k,
+        sx: sx * k,
+        sy: sy * k,
         vertical_datum,
+        vertical_m_per_unit,
     })
 }
 
@@ -285,8 +293,10 @@ impl GeoKeys {
         (!text.is_empty()).then_some(text)
     }
 
-    /// The CRS from GTModelType (inferred from the CRS keys when absent, as GDAL does).
-    fn crs(&self, path: &Path) -> Result<Crs> {
+    /// The CRS from GTModelType (inferred from the CRS keys when absent, as GDAL does)
+    /// and the metres per native unit (1 for geographic CRSs, whose unit is checked to
+    /// be the degree).
+    fn crs(&self, path: &Path) -> Result<(Crs, f64)> {
         let at_model = || Location::Tag(tag_name(KEY_MODEL_TYPE));
         let model =
             match self.short(path, KEY_MODEL_TYPE)? {
@@ -302,7 +312,7 @@ impl GeoKeys {
             };
         match model {
             MODEL_PROJECTED => self.projected(path),
-            MODEL_GEOGRAPHIC => Ok(Crs::Geographic),
+            MODEL_GEOGRAPHIC => self.geographic(path).map(|()| (Crs::Geographic, 1.0)),
             MODEL_GEOCENTRIC => Err(Error::format(
                 path,
                 at_model(),
@@ -318,13 +328,116 @@ impl GeoKeys {
         }
     }
 
-    /// A projected CRS: the EPSG code (none when user-defined) and a description from
-    /// the citations, else the whole GeoAsciiParams, else the code.
-    fn projected(&self, path: &Path) -> Result<Crs> {
-        let epsg = match self.short(path, KEY_PROJECTED_CS)? {
-            Some(c) if is_epsg_code(c) => Some(c as u32),
-            _ => None,
+    /// A geographic CRS must be WGS84 longitude/latitude in degrees (see [`units`]):
+    /// anything else is refused, naming the datum, prime meridian or unit.
+    fn geographic(&self, path: &Path) -> Result<()> {
+        let refuse = |key: u16, what: String| {
+            Error::format(
+                path,
+                Location::Tag(tag_name(key)),
+                FormatKind::Unsupported,
+                format!("{what}: only WGS84 longitude/latitude in degrees (EPSG:4326) is supported; reproject the DEM to EPSG:4326 (e.g. gdalwarp -t_srs EPSG:4326)"),
+            )
         };
+        if let Some(u) = self.short(path, KEY_GEOG_ANGULAR_UNITS)? {
+            if !DEGREE_UNITS.contains(&u) {
+                return Err(refuse(
+                    KEY_GEOG_ANGULAR_UNITS,
+                    format!("angular unit {} (code {u})", units::angular_unit_name(u)),
+                ));
+            }
+        }
+        if let Some(p) = self.short(path, KEY_GEOG_PRIME_MERIDIAN)? {
+            if p != GREENWICH {
+                return Err(refuse(
+                    KEY_GEOG_PRIME_MERIDIAN,
+                    format!("prime meridian code {p} (not Greenwich, {GREENWICH})"),
+                ));
+            }
+        }
+        match self.short(path, KEY_GEOGRAPHIC_TYPE)? {
+            Some(WGS84_GCS) => return Ok(()),
+            Some(c) if is_epsg_code(c) => {
+                return Err(refuse(
+                    KEY_GEOGRAPHIC_TYPE,
+                    format!("geographic CRS {}", units::describe_geographic(c)),
+                ))
+            }
+            _ => {}
+        }
+        // User-defined or absent CRS: the datum decides (absent: WGS84, as GDAL).
+        match self.short(path, KEY_GEOG_DATUM)? {
+            None | Some(0) | Some(WGS84_DATUM) => Ok(()),
+            Some(USER_DEFINED) => Err(refuse(KEY_GEOG_DATUM, "user-defined geodetic datum".into())),
+            Some(d) => Err(refuse(KEY_GEOG_DATUM, format!("geodetic datum EPSG:{d}"))),
+        }
+    }
+
+    /// Metres per unit of the projected coordinates: ProjLinearUnitsGeoKey, else the
+    /// EPSG definition of the projected CRS, else metre for a user-defined CRS; any
+    /// other unit is refused, naming it.
+    fn linear_unit(&self, path: &Path, epsg: Option<u16>) -> Result<(String, f64)> {
+        let refuse = |key: u16, what: String| {
+            Error::format(
+                path,
+                Location::Tag(tag_name(key)),
+                FormatKind::Unsupported,
+                format!(
+                    "{what}: supported linear units are metre, kilometre, foot and US survey foot"
+                ),
+            )
+        };
+        if let Some(u) = self.short(path, KEY_PROJ_LINEAR_UNITS)? {
+            return match units::linear_unit(u) {
+                Some((name, m)) => Ok((name.to_string(), m)),
+                None => Err(refuse(
+                    KEY_PROJ_LINEAR_UNITS,
+                    format!("linear unit code {u}"),
+                )),
+            };
+        }
+        let Some(code) = epsg else {
+            return Ok(("metre".into(), 1.0));
+        };
+        match units::epsg_linear_unit(code) {
+            Some(Ok(unit)) => Ok(unit),
+            Some(Err(name)) => Err(refuse(
+                KEY_PROJECTED_CS,
+                format!("EPSG:{code} has linear unit {name}"),
+            )),
+            None => Err(Error::format(
+                path,
+                Location::Tag(tag_name(KEY_PROJECTED_CS)),
+                FormatKind::Unsupported,
+                format!("EPSG:{code} is not in the built-in EPSG table and the file has no ProjLinearUnitsGeoKey (3076): the linear unit is unknown"),
+            )),
+        }
+    }
+
+    /// Metres per unit of the heights, from VerticalUnitsGeoKey (absent: metre).
+    fn vertical_unit(&self, path: &Path) -> Result<f64> {
+        match self.short(path, KEY_VERTICAL_UNITS)? {
+            None => Ok(1.0),
+            Some(u) => units::linear_unit(u).map(|(_, m)| m).ok_or_else(|| {
+                Error::format(
+                    path,
+                    Location::Tag(tag_name(KEY_VERTICAL_UNITS)),
+                    FormatKind::Unsupported,
+                    format!("vertical unit code {u}: supported are metre, kilometre, foot and US survey foot"),
+                )
+            }),
+        }
+    }
+
+    /// A projected CRS: the EPSG code (none when user-defined), a description from
+    /// the citations, else the whole GeoAsciiParams, else the code (plus the unit
+    /// conversion when not metres), and the metres per unit.
+    fn projected(&self, path: &Path) -> Result<(Crs, f64)> {
+        let code = self
+            .short(path, KEY_PROJECTED_CS)?
+            .filter(|&c| is_epsg_code(c));
+        let epsg = code.map(u32::from);
+        let (unit, m_per_unit) = self.linear_unit(path, code)?;
         let citations: Vec<String> = [KEY_GT_CITATION, KEY_PCS_CITATION, KEY_GEOG_CITATION]
             .iter()
             .filter_map(|&k| self.ascii(k))
@@ -340,7 +453,12 @@ impl GeoKeys {
                 },
             }
         };
-        Ok(Crs::Projected { epsg, description })
+        let description = if m_per_unit == 1.0 {
+            description
+        } else {
+            format!("{description}; coordinates converted from {unit} to metres")
+        };
+        Ok((Crs::Projected { epsg, description }, m_per_unit))
     }
 
     /// How far the tiepoint's pixel origin is from the pixel centre, in pixels, from

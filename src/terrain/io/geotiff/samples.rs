@@ -1,7 +1,7 @@
 //! The pixels: GDAL_NODATA, the samples decoded (per strip or tile, by the `tiff` crate)
 //! and converted to f32 heights with voids as NaN.
 
-use super::{at_tag, find_tag, tiff_error, Dec, TAG_GDAL_NODATA};
+use super::{at_tag, find_tag, tiff_error, Dec, TAG_GDAL_METADATA, TAG_GDAL_NODATA};
 use crate::error::{Error, FormatKind, Location, Result};
 use std::path::Path;
 use tiff::decoder::DecodingResult;
@@ -28,6 +28,61 @@ pub(super) fn nodata(path: &Path, dec: &mut Dec) -> Result<Option<f64>> {
     t.parse::<f64>()
         .map(Some)
         .map_err(|_| bad(FormatKind::NotNumeric, format!("`{t}` is not a number")))
+}
+
+/// GDAL's band scale and offset (`raw · scale + offset` is the height), from the
+/// GDAL_METADATA XML (`<Item name="SCALE" sample="0" role="scale">`, `role="offset"`)
+/// of band 0; (1, 0) when the tag or the items are absent. Malformed XML, or a scale
+/// or offset that is not a finite number (a zero scale included), is refused: ignoring
+/// them would give heights off by the factor.
+pub(super) fn scale_offset(path: &Path, dec: &mut Dec) -> Result<(f64, f64)> {
+    let bad = |kind: FormatKind, detail: String| {
+        Error::format(path, at_tag(TAG_GDAL_METADATA), kind, detail)
+    };
+    let Some(v) = find_tag(path, dec, TAG_GDAL_METADATA, |e| {
+        bad(FormatKind::BadValue, format!("unreadable: {e}"))
+    })?
+    else {
+        return Ok((1.0, 0.0));
+    };
+    let xml = v
+        .into_string()
+        .map_err(|e| bad(FormatKind::BadValue, format!("expected ASCII: {e}")))?;
+    let xml = xml.trim_matches(|c: char| c.is_whitespace() || c == '\0');
+    let doc = roxmltree::Document::parse(xml)
+        .map_err(|e| bad(FormatKind::BadValue, format!("malformed XML: {e}")))?;
+    let (mut scale, mut offset) = (1.0, 0.0);
+    for item in doc.descendants().filter(|n| n.has_tag_name("Item")) {
+        let Some(role) = item.attribute("role") else {
+            continue;
+        };
+        if item.attribute("sample").is_some_and(|s| s.trim() != "0") {
+            continue;
+        }
+        let slot = match role {
+            "scale" => &mut scale,
+            "offset" => &mut offset,
+            _ => continue,
+        };
+        let text = item.text().unwrap_or("").trim();
+        let value = text.parse::<f64>().map_err(|_| {
+            bad(
+                FormatKind::NotNumeric,
+                format!("band {role} `{text}` is not a number"),
+            )
+        })?;
+        if !value.is_finite() || (role == "scale" && value == 0.0) {
+            return Err(bad(
+                FormatKind::BadValue,
+                format!(
+                    "band {role} {value}: must be finite{}",
+                    if role == "scale" { " and non-zero" } else { "" }
+                ),
+            ));
+        }
+        *slot = value;
+    }
+    Ok((scale, offset))
 }
 
 /// The `rows × cols` heights, row-major: samples equal to `nodata` (compared in the

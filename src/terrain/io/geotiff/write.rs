@@ -106,16 +106,13 @@ fn geokeys_for(dem: &Dem) -> (Vec<u16>, String) {
             if !description.trim().is_empty() {
                 push_ascii(&mut keys, KEY_GT_CITATION, description.trim());
             }
-            match epsg
+            let code = epsg
                 .and_then(|c| u16::try_from(c).ok())
-                .filter(|&c| is_epsg_code(c))
-            {
-                Some(code) => keys.push(short(KEY_PROJECTED_CS, code)),
-                None => {
-                    keys.push(short(KEY_PROJECTED_CS, USER_DEFINED));
-                    keys.push(short(KEY_PROJ_LINEAR_UNITS, LINEAR_UNIT_METRE));
-                }
-            }
+                .filter(|&c| is_epsg_code(c));
+            keys.push(short(KEY_PROJECTED_CS, code.unwrap_or(USER_DEFINED)));
+            // Always stated: the coordinates are metres even where the EPSG CRS's own
+            // unit is the foot (the reader converted them).
+            keys.push(short(KEY_PROJ_LINEAR_UNITS, LINEAR_UNIT_METRE));
         }
     }
     match vertical_datum_code(&dem.vertical_datum) {
