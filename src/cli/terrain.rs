@@ -166,8 +166,11 @@ fn info(a: InfoArgs) -> Result<()> {
         Crs::Geographic => {
             println!("crs             geographic (WGS84 lon/lat, degrees)");
             println!(
-                "bounds (posts)  {:.6}..{:.6} N, {:.6}..{:.6} E",
-                y1, y0, x0, x1
+                "bounds (posts)  {}..{}, {}..{}",
+                hemisphere(y1, 'N', 'S'),
+                hemisphere(y0, 'N', 'S'),
+                hemisphere(x0, 'E', 'W'),
+                hemisphere(x1, 'E', 'W')
             );
             println!(
                 "spacing         {:.3}″ × {:.3}″ (lon × lat)",
@@ -176,8 +179,9 @@ fn info(a: InfoArgs) -> Result<()> {
             );
             if let Some(f) = dem.frame() {
                 println!(
-                    "local frame     origin {:.6} N {:.6} E (east/north metres)",
-                    f.lat0_deg, f.lon0_deg
+                    "local frame     origin {} {} (east/north metres)",
+                    hemisphere(f.lat0_deg, 'N', 'S'),
+                    hemisphere(f.lon0_deg, 'E', 'W')
                 );
             }
         }
@@ -204,6 +208,15 @@ fn info(a: InfoArgs) -> Result<()> {
         s.std_m, s.mean_slope_deg
     );
     Ok(())
+}
+
+/// A signed angle as `28.600000 W`: its magnitude to 6 decimals and the hemisphere
+/// letter (`pos` for ≥ 0, `neg` below; a value that rounds to 0 is `pos`).
+fn hemisphere(deg: f64, pos: char, neg: char) -> String {
+    let text = format!("{:.6}", deg.abs());
+    let zero = text.bytes().all(|b| b == b'0' || b == b'.');
+    let h = if deg < 0.0 && !zero { neg } else { pos };
+    format!("{text} {h}")
 }
 
 /// Parses `A,B` into two finite numbers.
@@ -293,7 +306,15 @@ fn generate(a: GenerateArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_pair;
+    use super::{hemisphere, parse_pair};
+
+    #[test]
+    fn hemispheres() {
+        assert_eq!(hemisphere(-28.6, 'E', 'W'), "28.600000 W");
+        assert_eq!(hemisphere(38.25, 'N', 'S'), "38.250000 N");
+        assert_eq!(hemisphere(-1e-9, 'N', 'S'), "0.000000 N");
+        assert_eq!(hemisphere(-0.5, 'N', 'S'), "0.500000 S");
+    }
 
     #[test]
     fn pairs() {

@@ -20,8 +20,17 @@
 //! # Interpolation
 //!
 //! [`Dem::height_at`] is bilinear between the four posts around the point. It returns
-//! NaN outside the grid (beyond the outer posts) and when any of the four posts is a
-//! void: a void poisons its neighbourhood rather than being silently filled.
+//! NaN outside the grid (beyond the outer posts, with a slack of [`EDGE_SLACK_CELLS`]
+//! so that a point on the outer post, as printed or rounded through a coordinate
+//! conversion, is inside) and when any of the four posts is a void: a void poisons its
+//! neighbourhood rather than being silently filled.
+//!
+//! # Physical ranges
+//!
+//! [`Dem::new`] refuses a georeference outside physics rather than computing
+//! nonsense from it: post spacings outside [`SPACING_RANGE_M`] (in metres, at the
+//! frame origin for geographic DEMs), projected coordinates beyond
+//! ±[`MAX_PROJECTED_M`], geographic posts beyond ±90° latitude or ±360° longitude.
 
 pub mod io;
 pub mod render;
@@ -30,6 +39,16 @@ pub mod synth;
 use crate::error::{Error, Result};
 use crate::geo::LocalFrame;
 use serde::Serialize;
+
+/// How far beyond the outer posts (in cells) a point still samples the edge: covers
+/// the rounding of a coordinate printed to 6 decimals of a degree (5e-7°, 6e-4 of a
+/// 3″ cell) and of map ↔ native conversions; far below any real position error.
+pub const EDGE_SLACK_CELLS: f64 = 1e-3;
+/// Valid post spacings (metres): 0.1 mm to 1000 km (the lower bound leaves room for a
+/// degree-spaced grid read without its `.prj`, whose map units are unknown).
+pub const SPACING_RANGE_M: (f64, f64) = (1e-4, 1e6);
+/// The largest projected coordinate (metres): ten times the Earth's circumference.
+pub const MAX_PROJECTED_M: f64 = 4e8;
 
 /// The coordinate reference of a DEM's native coordinates.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -142,6 +161,22 @@ impl Dem {
         if heights.iter().any(|h| h.is_infinite()) {
             return Err(Error::invalid("DEM heights", "infinite value"));
         }
+        let (x1, y1) = (x0 + (cols - 1) as f64 * dx, y0 - (rows - 1) as f64 * dy);
+        if matches!(crs, Crs::Geographic) {
+            if !(y0 <= 90.0 && y1 >= -90.0 && x0 >= -360.0 && x1 <= 360.0) {
+                return Err(Error::invalid(
+                    "geographic DEM",
+                    format!("posts span longitude {x0}..{x1}°, latitude {y1}..{y0}°: must lie within ±360° and ±90°"),
+                ));
+            }
+        } else if !(x0.abs().max(x1.abs()).max(y0.abs()).max(y1.abs()) <= MAX_PROJECTED_M) {
+            return Err(Error::invalid(
+                "projected DEM",
+                format!(
+                    "posts span x {x0}..{x1}, y {y1}..{y0} m: must lie within ±{MAX_PROJECTED_M} m"
+                ),
+            ));
+        }
         let mut dem = Dem {
             rows,
             cols,
@@ -165,6 +200,16 @@ impl Dem {
                 ));
             }
             dem.frame = Some(LocalFrame::new(lat_c, lon_c));
+        }
+        let (sx, sy) = dem.spacing_m();
+        let (lo, hi) = SPACING_RANGE_M;
+        if !(sx >= lo && sx <= hi && sy >= lo && sy <= hi) {
+            return Err(Error::invalid(
+                "DEM spacing",
+                format!(
+                    "posts {sx} m east × {sy} m north apart: each must be within [{lo}, {hi}] m"
+                ),
+            ));
         }
         Ok(dem)
     }
@@ -281,9 +326,11 @@ impl Dem {
         let cmax = (self.cols - 1) as f64;
         let rmax = (self.rows - 1) as f64;
         // `!(a >= b)` is also true for NaN inputs.
-        if !(c >= 0.0 && c <= cmax && r >= 0.0 && r <= rmax) {
+        let e = EDGE_SLACK_CELLS;
+        if !(c >= -e && c <= cmax + e && r >= -e && r <= rmax + e) {
             return NAN3;
         }
+        let (c, r) = (c.clamp(0.0, cmax), r.clamp(0.0, rmax));
         let c0 = (c.floor() as usize).min(self.cols - 2);
         let r0 = (r.floor() as usize).min(self.rows - 2);
         let fc = c - c0 as f64;
@@ -395,14 +442,20 @@ impl Dem {
         };
         let (sx, sy) = self.spacing_m();
         let (mut slope_sum, mut ns) = (0.0, 0usize);
-        for r in 1..self.rows - 1 {
-            for c in 1..self.cols - 1 {
-                let e = self.post(r, c + 1) as f64;
-                let w = self.post(r, c - 1) as f64;
-                let no = self.post(r - 1, c) as f64;
-                let so = self.post(r + 1, c) as f64;
-                let gx = (e - w) / (2.0 * sx);
-                let gy = (no - so) / (2.0 * sy);
+        // Central differences at the interior posts; along an axis of only two posts
+        // (no interior), the one-sided difference between them at both.
+        let inner = |n: usize| if n > 2 { 1..n - 1 } else { 0..n };
+        let (rows, cols) = (self.rows, self.cols);
+        for r in inner(rows) {
+            for c in inner(cols) {
+                let (cw, ce) = (c.saturating_sub(1), (c + 1).min(cols - 1));
+                let (rn, rs) = (r.saturating_sub(1), (r + 1).min(rows - 1));
+                let e = self.post(r, ce) as f64;
+                let w = self.post(r, cw) as f64;
+                let no = self.post(rn, c) as f64;
+                let so = self.post(rs, c) as f64;
+                let gx = (e - w) / ((ce - cw) as f64 * sx);
+                let gy = (no - so) / ((rs - rn) as f64 * sy);
                 let s = (gx * gx + gy * gy).sqrt();
                 if s.is_finite() {
                     slope_sum += s.atan();

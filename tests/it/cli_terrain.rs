@@ -211,3 +211,37 @@ fn closed_pipe_and_exit_codes() {
         Some(1)
     );
 }
+
+/// Issue 15 items 4-5: western longitudes print as W, and the printed bounds sample.
+#[test]
+fn info_prints_hemispheres_and_its_bounds_sample() {
+    let Some(p) = common::data_file("N38W029.hgt") else {
+        return;
+    };
+    let out = vtrn(&["terrain", "info", s(&p)]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("bounds (posts)"))
+        .expect("a bounds line");
+    assert!(
+        line.contains("38.000000 N..39.000000 N") && line.contains("29.000000 W..28.000000 W"),
+        "{line}"
+    );
+    assert!(!text.contains("-28") && !text.contains("-29"), "{text}");
+    // The four corners as printed: each a height, not nan.
+    let out = vtrn(&[
+        "terrain",
+        "sample",
+        s(&p),
+        "38,-29",
+        "38,-28",
+        "39,-29",
+        "39,-28",
+    ]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.lines().count(), 4);
+    assert!(!text.contains("nan"), "{text}");
+}

@@ -879,3 +879,116 @@ fn asc_random_mutation_never_panics() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------
+// Issue 15: DTED partial cells and datums, absurd ASC cell sizes, degenerate shapes,
+// samples on the outer posts.
+
+/// Keeps only the data records of `keep` (file indices) of a `synth_dted` file.
+fn drop_records(full: &[u8], n_lat: usize, keep: &[usize]) -> Vec<u8> {
+    let rec = 12 + 2 * n_lat;
+    let mut out = full[..DTED_DATA].to_vec();
+    for &k in keep {
+        out.extend(&full[DTED_DATA + k * rec..DTED_DATA + (k + 1) * rec]);
+    }
+    out
+}
+
+#[test]
+fn dted_partial_cell_reads_missing_columns_as_voids() {
+    let (n_lon, n_lat) = (5, 4);
+    let full = synth_dted(n_lon, n_lat, "0060000E", "0000000N", 30, 30, |i, j| {
+        Some(10 * i as i32 + j as i32)
+    });
+    let part = drop_records(&full, n_lat, &[1, 3]);
+    let dem = dted::parse(&part, Path::new("partial.dt1")).unwrap();
+    assert_eq!((dem.rows(), dem.cols()), (n_lat, n_lon));
+    for i in 0..n_lon {
+        for j in 0..n_lat {
+            let got = dem.post(n_lat - 1 - j, i);
+            if i == 1 || i == 3 {
+                assert_eq!(got, (10 * i + j) as f32, "({i}, {j})");
+            } else {
+                assert!(got.is_nan(), "({i}, {j}) should be void: {got}");
+            }
+        }
+    }
+    // Records out of order are refused naming the partial cell.
+    let swapped = drop_records(&full, n_lat, &[3, 1]);
+    let e = dted::parse(&swapped, Path::new("swapped.dt1")).unwrap_err();
+    assert_eq!(e.format_kind(), Some(FormatKind::BadValue));
+    assert!(e.to_string().contains("partial cell"), "{e}");
+    // Half a record is still truncated, and says so.
+    let cut = &part[..part.len() - 3];
+    let e = dted::parse(cut, Path::new("cut.dt1")).unwrap_err();
+    assert_eq!(e.format_kind(), Some(FormatKind::Truncated));
+    assert!(e.to_string().contains("partial cell"), "{e}");
+}
+
+#[test]
+fn dted_other_horizontal_datums_are_refused() {
+    let mut b = synth_dted(3, 3, "0060000E", "0000000N", 30, 30, |_, _| Some(5));
+    b[80 + 144..80 + 149].copy_from_slice(b"WGS72");
+    let e = dted::parse(&b, Path::new("wgs72.dt1")).unwrap_err();
+    assert_eq!(e.format_kind(), Some(FormatKind::Unsupported));
+    let m = e.to_string();
+    assert!(m.contains("WGS72") && m.contains("byte 224"), "{m}");
+    b[80 + 144..80 + 149].copy_from_slice(b"WGS84");
+    assert!(dted::parse(&b, Path::new("wgs84.dt1")).is_ok());
+}
+
+#[test]
+fn asc_absurd_cellsize_is_refused() {
+    let dir = common::scratch("asc_absurd_cellsize");
+    for (name, cs) in [("tiny.asc", "1e-300"), ("huge.asc", "1e300")] {
+        let p = dir.join(name);
+        let text = format!(
+            "ncols 3\nnrows 3\nxllcorner 0\nyllcorner 0\ncellsize {cs}\n1 2 3\n4 5 6\n7 8 9\n"
+        );
+        std::fs::write(&p, text).unwrap();
+        let e = assert_format_err(io::open(&p), FormatKind::BadValue, &p);
+        assert!(
+            e.to_string().contains("spacing") || e.to_string().contains("±"),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn two_column_raster_has_a_finite_slope() {
+    // h = 0.1·x: slope atan(0.1) = 5.71°, whatever the shape.
+    for (rows, cols) in [(2, 2), (2, 5), (5, 2), (4, 4)] {
+        let h: Vec<f32> = (0..rows * cols)
+            .map(|k| ((k % cols) as f32) * 3.0)
+            .collect();
+        let dem = Dem::new(rows, cols, h, projected(), 0.0, 100.0, 30.0, 30.0).unwrap();
+        let slope = dem.stats().mean_slope_deg;
+        assert!(
+            (slope - 0.1f64.atan().to_degrees()).abs() < 1e-9,
+            "{rows}×{cols}: {slope}"
+        );
+    }
+}
+
+#[test]
+fn samples_on_the_outer_posts_are_inside() {
+    // 3″ posts from 28.6 W: the eastern and southern edges, as printed to 6 decimals
+    // and as computed, sample the edge posts; a whole cell beyond is outside.
+    let d = 3.0 / 3600.0;
+    let (rows, cols) = (121, 121);
+    let h: Vec<f32> = (0..rows * cols).map(|k| k as f32).collect();
+    let dem = Dem::new(rows, cols, h, Crs::Geographic, -28.6, 38.6, d, d).unwrap();
+    let (x1, y1) = dem.native_of((cols - 1) as f64, (rows - 1) as f64);
+    let printed = |v: f64| format!("{v:.6}").parse::<f64>().unwrap();
+    let corner = dem.post(rows - 1, cols - 1) as f64;
+    for (x, y) in [(x1, y1), (printed(x1), printed(y1)), (-28.5, 38.5)] {
+        let got = dem.height_at_native(x, y);
+        assert!((got - corner).abs() < 0.5, "({x}, {y}): {got} vs {corner}");
+    }
+    assert!(dem.height_at_native(-28.6, 38.6) == dem.post(0, 0) as f64);
+    assert!(dem.height_at_native(x1 + d, y1).is_nan());
+    assert!(dem.height_at_native(x1, y1 - d).is_nan());
+    // Through the map frame too (rounding of the local-frame round trip).
+    let (mx, my) = dem.native_to_map(x1, y1);
+    assert!(!dem.height_at(mx, my).is_nan());
+}

@@ -11,15 +11,19 @@
 //!   the UHL (the "longitude" hemisphere letter is N or S) are swapped back.
 //! - The UHL counts are trusted: the file must be exactly
 //!   `labels + 3428 + n_lon·(12 + 2·n_lat)` bytes (shorter → [`FormatKind::Truncated`],
-//!   longer → [`FormatKind::WrongSize`]). `n_lon` may differ from `n_lat` (above 50° the
-//!   longitude interval grows). Partial cells with missing columns are not supported
-//!   (they read as truncated).
+//!   longer → [`FormatKind::WrongSize`]), or hold whole records for fewer columns: a
+//!   **partial cell** (as GDAL reads them), whose records name their columns by their
+//!   longitude counts (strictly increasing) and whose missing columns read as voids.
+//!   `n_lon` may differ from `n_lat` (above 50° the longitude interval grows).
 //! - One data record per longitude line, west to east: sentinel `0xAA`, block count,
 //!   longitude count (must equal the column index), latitude count (must be 0),
 //!   `n_lat` big-endian **signed-magnitude** heights south → north, and a 32-bit
 //!   checksum (the byte sum of the record before it), which is always verified
 //!   ([`FormatKind::Checksum`], naming the column and the record's byte offset).
 //! - Void −32767 becomes NaN.
+//! - The DSI horizontal datum must be `WGS84` (or blank, taken as WGS84): any other
+//!   (`WGS72`, ...) is refused naming it, since the posts would be off by the datum
+//!   shift.
 //! - **Two's-complement workaround** (as GDAL's): some producers store negative heights
 //!   in two's complement. A signed-magnitude decode below −16000 m that is not the
 //!   void −32767 cannot be a real height, so such a post is re-read as two's
@@ -119,6 +123,10 @@ const UHL_N_LAT: Field = Field { pos: 52, len: 4 };
 const DSI_LEVEL: Field = Field { pos: 60, len: 5 };
 /// DSI vertical datum, e.g. `E96` or `MSL`.
 const DSI_VERTICAL_DATUM: Field = Field { pos: 142, len: 3 };
+/// DSI horizontal datum, e.g. `WGS84`.
+const DSI_HORIZONTAL_DATUM: Field = Field { pos: 145, len: 5 };
+/// The horizontal datum read (the only one: heights on another datum are refused).
+const WGS84: &str = "WGS84";
 
 /// The product levels that name [`Dem::format`]; any other level reads as `"DTED"`.
 const LEVELS: [&[u8]; 3] = [b"DTED0", b"DTED1", b"DTED2"];
@@ -173,8 +181,8 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Dem> {
     let acc = dsi + DSI_LEN;
     src.sentinel(acc, "ACC")?;
     let data = acc + ACC_LEN;
-    src.check_size(base, data, &uhl)?;
-    let heights = src.records(data, &uhl)?;
+    let n_records = src.check_size(base, data, &uhl)?;
+    let heights = src.records(data, &uhl, n_records)?;
     let mut dem = src.georeference(base, &uhl, heights)?;
     dem.format = format;
     dem.vertical_datum = vertical_datum;
@@ -343,6 +351,19 @@ impl Src<'_> {
         } else {
             "DTED".to_string()
         };
+        let hd = DSI_HORIZONTAL_DATUM.of(self.bytes, dsi);
+        let hd_text = String::from_utf8_lossy(hd);
+        let hd_text = hd_text.trim();
+        if !(hd_text.is_empty() || hd_text == WGS84) {
+            return Err(self.err(
+                DSI_HORIZONTAL_DATUM.start(dsi),
+                FormatKind::Unsupported,
+                format!(
+                    "DSI horizontal datum `{}`: only {WGS84} is supported (a datum shift is a position error of up to hundreds of metres)",
+                    show(hd)
+                ),
+            ));
+        }
         let vd = DSI_VERTICAL_DATUM.of(self.bytes, dsi);
         let vertical_datum = match String::from_utf8_lossy(vd).trim() {
             "E96" => "EGM96".to_string(),
@@ -353,14 +374,19 @@ impl Src<'_> {
         Ok((format, vertical_datum))
     }
 
-    /// The UHL counts are trusted: the file must hold exactly `n_lon` data records.
-    fn check_size(&self, base: usize, data: usize, uhl: &Uhl) -> Result<()> {
+    /// The UHL counts are trusted: the file must hold exactly `n_lon` data records, or
+    /// (a partial cell) whole records for at least one but fewer columns. The number of
+    /// records.
+    fn check_size(&self, base: usize, data: usize, uhl: &Uhl) -> Result<usize> {
         let (n_lon, n_lat) = (uhl.n_lon, uhl.n_lat);
         let len = self.bytes.len();
         let rec_len = uhl.record_len();
         let expected = data + n_lon * rec_len;
         if len == expected {
-            return Ok(());
+            return Ok(n_lon);
+        }
+        if len > data && len < expected && (len - data) % rec_len == 0 {
+            return Ok((len - data) / rec_len);
         }
         let layout = format!(
             "{}{HEADERS_LEN} header bytes + {n_lon} records × ({RECORD_OVERHEAD} + {HEIGHT_BYTES}·{n_lat}) = {expected} bytes (UHL: {n_lon} longitude lines × {n_lat} latitude points)",
@@ -372,7 +398,7 @@ impl Src<'_> {
                 len,
                 FormatKind::Truncated,
                 format!(
-                    "file is {len} bytes and ends inside the data record of column {rec}; expected {layout}"
+                    "file is {len} bytes and ends inside data record {rec}; expected {layout}, or whole records for fewer columns (a partial cell)"
                 ),
             )
         } else {
@@ -387,14 +413,40 @@ impl Src<'_> {
         })
     }
 
-    /// All data records, from `data` on, transposed to the north-up row-major grid.
-    fn records(&self, data: usize, uhl: &Uhl) -> Result<Vec<f32>> {
+    /// The `n_records` data records, from `data` on, transposed to the north-up
+    /// row-major grid. A full cell's record k is column k; a partial cell's records
+    /// name their columns (longitude counts strictly increasing, below `n_lon`), and
+    /// the columns without a record stay void.
+    fn records(&self, data: usize, uhl: &Uhl, n_records: usize) -> Result<Vec<f32>> {
         let (n_lon, n_lat) = (uhl.n_lon, uhl.n_lat);
         let rec_len = uhl.record_len();
         let mut heights = vec![f32::NAN; n_lon * n_lat];
-        for col in 0..n_lon {
-            let off = data + col * rec_len;
-            let body = self.record(col, off, rec_len)?;
+        let mut next = 0usize; // the lowest column the next record may hold
+        for k in 0..n_records {
+            let off = data + k * rec_len;
+            let col = self.lon_count(off);
+            let ok = if n_records == n_lon {
+                col == k
+            } else {
+                col >= next && col < n_lon
+            };
+            if !ok {
+                let expected = if n_records == n_lon {
+                    format!("{k}")
+                } else {
+                    format!(
+                        "a column in {next}..{} (a partial cell of {n_records} of {n_lon} columns, in increasing order)",
+                        n_lon - 1
+                    )
+                };
+                return Err(self.err(
+                    off + RECORD_LON_COUNT,
+                    FormatKind::BadValue,
+                    format!("data record {k}: longitude count {col}, expected {expected}"),
+                ));
+            }
+            next = col + 1;
+            let body = self.record(k, off, rec_len)?;
             for (j, hl) in body.chunks_exact(HEIGHT_BYTES).enumerate() {
                 let row = n_lat - 1 - j;
                 heights[row * n_lon + col] = decode_height(hl[0], hl[1]);
@@ -403,8 +455,14 @@ impl Src<'_> {
         Ok(heights)
     }
 
-    /// The data record of column `col` at `off`, checked (sentinel, counts, checksum):
-    /// its heights' bytes, south → north.
+    /// The longitude count (the column) of the data record at `off`.
+    fn lon_count(&self, off: usize) -> usize {
+        let at = off + RECORD_LON_COUNT;
+        u16::from_be_bytes([self.bytes[at], self.bytes[at + 1]]) as usize
+    }
+
+    /// Data record `col` (its index in the file) at `off`, checked (sentinel, latitude
+    /// count, checksum): its heights' bytes, south → north.
     fn record(&self, col: usize, off: usize, rec_len: usize) -> Result<&[u8]> {
         let rec = &self.bytes[off..off + rec_len];
         if rec[0] != RECORD_SENTINEL {
@@ -418,15 +476,12 @@ impl Src<'_> {
             ));
         }
         let be16 = |at: usize| u16::from_be_bytes([rec[at], rec[at + 1]]) as usize;
-        let lon_count = be16(RECORD_LON_COUNT);
         let lat_count = be16(RECORD_LAT_COUNT);
-        if lon_count != col || lat_count != 0 {
+        if lat_count != 0 {
             return Err(self.err(
-                off + RECORD_LON_COUNT,
+                off + RECORD_LAT_COUNT,
                 FormatKind::BadValue,
-                format!(
-                    "data record of column {col}: longitude count {lon_count} and latitude count {lat_count}, expected {col} and 0 (files with missing columns are not supported)"
-                ),
+                format!("data record {col}: latitude count {lat_count}, expected 0"),
             ));
         }
         let body = rec_len - CHECKSUM_LEN;
