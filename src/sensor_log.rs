@@ -13,11 +13,27 @@
 //! | `q_xx`, `q_xy`, `q_yy` | m² | optional per-step odometry covariance (all three or none); the filter adds `noise.odometry_sigma²` to it |
 //!
 //! The measured terrain height of a row is `alt − (agl − altimeter_bias)`. A log with a
-//! missing column, a non-numeric, NaN or infinite field, or a non-increasing `t` is
-//! refused with an error naming the line and the column.
+//! missing column, a non-numeric, NaN or infinite field, a value outside its column's
+//! physical range ([`COLUMN_RANGES`]), or a non-increasing `t` is refused with an error
+//! naming the line, the column and the range.
 
 use crate::error::{Error, FormatKind, Location, Result};
 use std::path::Path;
+
+/// The physical range of each numeric column: (column, lowest, highest, unit). Values
+/// outside are refused rather than carried into 300-digit outputs.
+pub const COLUMN_RANGES: [(&str, f64, f64, &str); 10] = [
+    ("t", -1e9, 1e9, "s"),
+    ("dx", -1e5, 1e5, "m"),
+    ("dy", -1e5, 1e5, "m"),
+    ("alt", -1e4, 1e5, "m"),
+    ("agl", -1e3, 1e5, "m"),
+    ("true_x", -1e8, 1e8, "m"),
+    ("true_y", -1e8, 1e8, "m"),
+    ("q_xx", -1e10, 1e10, "m²"),
+    ("q_xy", -1e10, 1e10, "m²"),
+    ("q_yy", -1e10, 1e10, "m²"),
+];
 
 /// One row of a sensor log.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -233,6 +249,16 @@ fn field(
             format!("`{s}`: expected a finite number"),
         ));
     }
+    if let Some(&(_, lo, hi, unit)) = COLUMN_RANGES.iter().find(|r| r.0 == name) {
+        if !(lo..=hi).contains(&v) {
+            return Err(Error::format(
+                path,
+                at(),
+                FormatKind::BadValue,
+                format!("{v} {unit} is outside [{lo:e}, {hi:e}] {unit}"),
+            ));
+        }
+    }
     Ok(Some(v))
 }
 
@@ -304,6 +330,12 @@ mod tests {
         let e = p("t,dx,dy,alt,agl\n0,0,0,1,2\n1,abc,0,1,2\n").unwrap_err();
         assert!(e.to_string().contains("line 3, column `dx`"), "{e}");
         assert_eq!(e.format_kind(), Some(FormatKind::NotNumeric));
+        let e = p("t,dx,dy,alt,agl\n0,0,0,1,2\n1,1e300,0,1,2\n").unwrap_err();
+        let m = e.to_string();
+        assert!(
+            m.contains("line 3, column `dx`") && m.contains("1e5"),
+            "{m}"
+        );
         let e = p("t,dx,dy,alt,agl\n0,0,0,1,2\n1,0,NaN,1,2\n").unwrap_err();
         assert!(e.to_string().contains("column `dy`"), "{e}");
         let e = p("t,dx,dy,alt,agl\n0,0,0,1,2\n0,0,0,1,2\n").unwrap_err();

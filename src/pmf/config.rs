@@ -11,7 +11,7 @@
 //! [grid]
 //! spacing = 5.0        # m between grid points, (0, 10000], default 5
 //! span_sigma = 5.0     # the grid covers ±span_sigma sigmas, [2, 10], default 5
-//! max_cells = 4194304  # cap on grid cells, [9, 268435456], default 2048²
+//! max_cells = 4194304  # cap on grid cells, [9, 16777216], default 2048²
 //! min_cells = 21       # fewest points per axis after re-gridding (odd), [7, 4097], default 21
 //! regrid_border_mass = 0.001  # re-grid when this much mass is in the outer 2 rings, (0, 0.5]
 //! diffusion = "auto"   # auto | separable | fft | direct
@@ -111,8 +111,9 @@ pub struct PriorConfig {
 }
 
 impl PriorConfig {
-    /// Prior sigmas: positive, at most 100 km (a fix worse than that is no fix).
-    pub const SIGMA: Range = Range::above(0.0, 1e5, "m");
+    /// Prior sigmas: at least 1 mm (below, 1/σ² overflows the PCRB; no fix is that
+    /// good), at most 100 km (a fix worse than that is no fix).
+    pub const SIGMA: Range = Range::closed(1e-3, 1e5, "m");
     /// Map coordinates of the prior mean: ±1e8 m holds any projected coordinate on Earth.
     pub const XY: Range = Range::closed(-1e8, 1e8, "m");
 }
@@ -160,8 +161,10 @@ impl GridConfig {
     pub const SPACING: Range = Range::above(0.0, 1e4, "m");
     /// Span in sigmas: below 2σ the grid cuts off real mass, above 10σ it only costs.
     pub const SPAN_SIGMA: Range = Range::closed(2.0, 10.0, "");
-    /// Grid cells: at least 3 × 3; at most 2²⁸ (1 GiB of f32 density on a GPU).
-    pub const MAX_CELLS: Range = Range::closed(9.0, 268_435_456.0, "cells");
+    /// Grid cells: at least 3 × 3; at most 2²⁴ = 4096² (the CPU backend holds about
+    /// [`crate::pmf::filter::BYTES_PER_CELL`] bytes per cell, 1 GiB at the maximum; a
+    /// GPU's f32 density, 64 MiB, fits the WebGPU default 128 MiB storage binding).
+    pub const MAX_CELLS: Range = Range::closed(9.0, 16_777_216.0, "cells");
     /// Points per axis after a re-grid: at least 7 (the 2 border rings and a core),
     /// at most 4097.
     pub const MIN_CELLS: Range = Range::closed(7.0, 4097.0, "points");

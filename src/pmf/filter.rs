@@ -205,11 +205,35 @@ pub fn gaussian_density(grid: &Grid, mean: [f64; 2], sx: f64, sy: f64) -> Vec<f6
     out
 }
 
+/// Bytes the CPU backend holds per grid cell, at most: the f64 density and two complex
+/// f64 FFT buffers with their kernel padding (about 16 + 2·16·1.5 bytes), rounded up.
+pub const BYTES_PER_CELL: u64 = 64;
+
+/// Refuses, with an error naming `grid.max_cells` and the memory it needs, a cap whose
+/// worst-case grid cannot be allocated here (probed with a fallible reservation that is
+/// released at once), so that a run never aborts on allocation half-way.
+fn probe_memory(max_cells: u64) -> Result<()> {
+    let bytes = max_cells.saturating_mul(BYTES_PER_CELL);
+    let mut probe: Vec<u8> = Vec::new();
+    probe
+        .try_reserve_exact(usize::try_from(bytes).unwrap_or(usize::MAX))
+        .map_err(|_| {
+            Error::invalid(
+                "grid.max_cells",
+                format!(
+                    "{max_cells} cells need up to {:.2} GiB ({BYTES_PER_CELL} bytes per cell), which this process cannot allocate: lower grid.max_cells",
+                    bytes as f64 / (1u64 << 30) as f64
+                ),
+            )
+        })
+}
+
 impl<B: Backend> Filter<B> {
     /// A filter over `dem` tuned by `cfg` with the Gaussian `prior` (map frame, m).
     /// Refuses, before allocating, a prior grid larger than `grid.max_cells`.
     pub fn new(mut backend: B, dem: Arc<Dem>, cfg: FilterConfig, prior: Prior) -> Result<Self> {
         let [sx, sy] = prior.sigma;
+        probe_memory(cfg.grid.max_cells)?;
         let g = Grid::covering(
             prior.mean,
             cfg.grid.span_sigma * sx,
