@@ -48,7 +48,8 @@ Output (--out): the same shape (object -> object, array -> array), each item:
 
 Conventions: camera x right, y down (image rows), z along the optical axis. Matrices \
 are arrays of rows. Bad input (a missing field, fewer than 4 points, p0/p1 of different \
-lengths, a non-numeric or non-finite value) or a degenerate configuration (collinear \
+lengths, a non-numeric or non-finite value, an unknown key, a pixel beyond ±1e6 or \
+d beyond 1e5 m) or a degenerate configuration (collinear \
 points, pure rotation) is an error naming the item and the field; then nothing is \
 written.";
 
@@ -65,6 +66,14 @@ pub struct HomographyArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
+
+/// The keys of an input item; any other is refused (as the TOML readers do).
+const KNOWN_KEYS: [&str; 6] = ["K", "d", "normal_hint", "p0", "p1", "ransac_threshold_px"];
+/// The largest pixel coordinate accepted (px): far beyond any sensor, small enough that
+/// the normalised DLT stays well conditioned in f64.
+pub const MAX_PIXEL: f64 = 1e6;
+/// The largest camera-to-ground distance `d` accepted (m).
+pub const MAX_DISTANCE_M: f64 = 1e5;
 
 /// One validated input item.
 #[derive(Debug, Clone)]
@@ -183,7 +192,7 @@ impl Ctx<'_> {
                 "expected an array of [u, v] pixels",
             )
         })?;
-        let mut out = Vec::with_capacity(a.len());
+        let mut out = Vec::with_capacity(a.len().min(1 << 20));
         for (j, p) in a.iter().enumerate() {
             let q = self.vector::<2>(field, p).map_err(|e| match e {
                 Error::Format {
@@ -199,6 +208,16 @@ impl Ctx<'_> {
                 },
                 other => other,
             })?;
+            if !(q[0].abs() <= MAX_PIXEL && q[1].abs() <= MAX_PIXEL) {
+                return Err(self.err(
+                    field,
+                    FormatKind::BadValue,
+                    format!(
+                        "point {j}: ({}, {}) px is outside [-{MAX_PIXEL}, {MAX_PIXEL}]",
+                        q[0], q[1]
+                    ),
+                ));
+            }
             out.push(Vector2::new(q[0], q[1]));
         }
         if out.len() < 4 {
@@ -220,6 +239,13 @@ impl Ctx<'_> {
                 "expected an object",
             )
         })?;
+        if let Some(k) = obj.keys().find(|k| !KNOWN_KEYS.contains(&k.as_str())) {
+            return Err(self.err(
+                k,
+                FormatKind::BadValue,
+                format!("unknown key; known keys: {}", KNOWN_KEYS.join(", ")),
+            ));
+        }
         let get = |f: &str| -> Result<&Value> {
             obj.get(f)
                 .ok_or_else(|| self.err(f, FormatKind::Missing, "required field is missing"))
@@ -228,8 +254,12 @@ impl Ctx<'_> {
         let k = Intrinsics::from_matrix(&kmat)
             .map_err(|e| self.err("K", FormatKind::BadValue, e.to_string()))?;
         let d = self.number("d", get("d")?)?;
-        if !(d > 0.0) {
-            return Err(self.err("d", FormatKind::BadValue, format!("{d} m: must be > 0")));
+        if !(d > 0.0 && d <= MAX_DISTANCE_M) {
+            return Err(self.err(
+                "d",
+                FormatKind::BadValue,
+                format!("{d} m: must be in (0, {MAX_DISTANCE_M}]"),
+            ));
         }
         let normal_hint = match obj.get("normal_hint") {
             None | Some(Value::Null) => None,
@@ -328,6 +358,21 @@ fn solve(path: &Path, index: usize, it: &Item, seed: u64) -> Result<ItemOut> {
 pub fn execute(args: HomographyArgs) -> Result<()> {
     let path = args.input.as_path();
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let (json, n) = compute(path, &text, args.seed)?;
+    crate::fsio::create_parent_dir(&args.out)?;
+    crate::fsio::write_atomic(&args.out, json.as_bytes())?;
+    println!(
+        "vtrn homography: {n} item{} → {}",
+        if n == 1 { "" } else { "s" },
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The whole computation of `vtrn homography` on an input text (`path` only names it
+/// in errors): the output JSON and the number of items. Every item is validated
+/// before any is computed.
+pub fn compute(path: &Path, text: &str, seed: u64) -> Result<(String, usize)> {
     let value: Value = serde_json::from_str(&text).map_err(|e| {
         Error::format(
             path,
@@ -357,7 +402,7 @@ pub fn execute(args: HomographyArgs) -> Result<()> {
     let outs = items
         .iter()
         .enumerate()
-        .map(|(i, it)| solve(path, i, it, args.seed))
+        .map(|(i, it)| solve(path, i, it, seed))
         .collect::<Result<Vec<_>>>()?;
     let json = if is_array {
         serde_json::to_string_pretty(&outs)
@@ -365,13 +410,5 @@ pub fn execute(args: HomographyArgs) -> Result<()> {
         serde_json::to_string_pretty(&outs[0])
     }
     .map_err(|e| Error::invalid("output", e.to_string()))?;
-    crate::fsio::create_parent_dir(&args.out)?;
-    crate::fsio::write_atomic(&args.out, json.as_bytes())?;
-    println!(
-        "vtrn homography: {} item{} → {}",
-        outs.len(),
-        if outs.len() == 1 { "" } else { "s" },
-        args.out.display()
-    );
-    Ok(())
+    Ok((json, outs.len()))
 }

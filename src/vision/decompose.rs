@@ -50,6 +50,28 @@ pub struct HomographySolution {
 
 /// Below this `σ₁² − σ₃²` the homography counts as a pure rotation.
 const PURE_ROTATION_GAP: f64 = 1e-10;
+/// Below this `σ₃ / σ₁` the homography is too ill-conditioned to decompose: a plane
+/// homography of a real motion has σ₃/σ₁ far above it (the eigen-decomposition of
+/// `HᵀH` loses `(σ₁/σ₃)²` in relative precision).
+const MIN_CONDITION: f64 = 1e-6;
+/// The largest `‖RᵀR − I‖` (max entry) of a candidate rotation that is re-orthonormalised;
+/// beyond it the decomposition is refused as numerically hopeless.
+const MAX_ORTHO_ERROR: f64 = 1e-6;
+
+/// The rotation nearest to `r` (Frobenius norm, `U Vᵀ` of its SVD with det +1), and
+/// how far `r` was from orthonormal (`max |RᵀR − I|`).
+fn orthonormalise(r: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
+    let err = (r.transpose() * r - Matrix3::identity()).abs().max();
+    let svd = r.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return (*r, f64::INFINITY);
+    };
+    let mut d = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    (u * d * vt, err)
+}
 
 /// All candidates `{R, T/d, N}` of a calibrated homography of any scale and sign (it is
 /// normalised to σ₂ = 1, `det H > 0`, see the module docs); each satisfies
@@ -66,6 +88,14 @@ pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
     if !(s[1] > 0.0) {
         return Err(VisionError::Degenerate {
             why: format!("σ₂(H) = {}", s[1]),
+        });
+    }
+    if !(s[2] / s[0] >= MIN_CONDITION) {
+        return Err(VisionError::Degenerate {
+            why: format!(
+                "H is too ill-conditioned to decompose (σ₃/σ₁ = {:e} < {MIN_CONDITION:e})",
+                s[2] / s[0]
+            ),
         });
     }
     // Scale to σ₂ = 1 and sign to det H = 1 + Nᵀ Rᵀ T/d > 0: both cameras on the same
@@ -109,7 +139,14 @@ pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
         let hu = h * u;
         let uu = Matrix3::from_columns(&[v2, u, v2.cross(&u)]);
         let ww = Matrix3::from_columns(&[hv2, hu, hv2.cross(&hu)]);
-        let r = ww * uu.transpose();
+        let (r, ortho_error) = orthonormalise(&(ww * uu.transpose()));
+        if !(ortho_error <= MAX_ORTHO_ERROR) {
+            return Err(VisionError::Degenerate {
+                why: format!(
+                    "the decomposition's rotation is off orthonormal by {ortho_error:e} (> {MAX_ORTHO_ERROR:e}): H is numerically hopeless"
+                ),
+            });
+        }
         let n = v2.cross(&u);
         let t = (h - r) * n;
         for cand in [

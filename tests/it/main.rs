@@ -4,6 +4,7 @@ mod cli_newcomer;
 mod cli_terrain;
 mod common;
 mod gpu;
+mod hostile;
 mod pmf;
 mod sim;
 mod terrain_io_dem;
