@@ -3,6 +3,7 @@
 mod cli_newcomer;
 mod cli_terrain;
 mod common;
+mod fuzz;
 mod gpu;
 mod hostile;
 mod pmf;
