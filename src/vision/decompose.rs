@@ -75,8 +75,10 @@ fn orthonormalise(r: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
 
 /// All candidates `{R, T/d, N}` of a calibrated homography of any scale and sign (it is
 /// normalised to σ₂ = 1, `det H > 0`, see the module docs); each satisfies
-/// `R + (T/d) Nᵀ = H` for that normalised `H`. Errors on non-finite entries, σ₂ = 0,
-/// and a (numerically) pure rotation.
+/// `R + (T/d) Nᵀ = H` for that normalised `H`, with `R` re-orthonormalised (the nearest
+/// rotation). Errors on non-finite entries, σ₂ = 0, σ₃/σ₁ below 1e-6 (hopelessly
+/// ill-conditioned), a candidate rotation off orthonormal by more than 1e-6 before
+/// re-orthonormalisation, and a (numerically) pure rotation.
 pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
     if h.iter().any(|v| !v.is_finite()) {
         return Err(VisionError::NonFinite {

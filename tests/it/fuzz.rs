@@ -20,7 +20,7 @@
 //!   cargo test --release --test it fuzz::fuzz_long -- --ignored --nocapture
 //! ```
 
-use crate::common;
+use crate::common::{self, SplitMix as Rng};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -34,21 +34,6 @@ const HANG_S: u64 = 20;
 const MEMORY_CAP: u64 = 4 << 30;
 /// Cases per worker process in the long run.
 const WORKER_BATCH: u64 = 2000;
-
-/// SplitMix64: small, portable, seedable.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
 
 /// The outcome of one case.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -428,7 +413,7 @@ fn mutate(rng: &mut Rng, seed: &[u8], text: bool) -> Vec<u8> {
             1 => b[k] = NASTY_BYTES[rng.below(NASTY_BYTES.len())],
             2 => {
                 let n = 1 + rng.below(8);
-                let ins: Vec<u8> = (0..n).map(|_| rng.next() as u8).collect();
+                let ins: Vec<u8> = (0..n).map(|_| rng.next_u64() as u8).collect();
                 b.splice(k..k, ins);
             }
             3 => {
@@ -598,6 +583,21 @@ fn fuzz_worker() {
     }
 }
 
+/// Counts the case a worker was in when it was lost (`what`: hang or abort), if any,
+/// and moves `next` past it.
+fn lost(tally: &mut Tally, names: &[&str], current: Option<u64>, what: &str, next: &mut u64) {
+    let Some(i) = current else { return };
+    if what == "hang" {
+        tally.hangs += 1;
+    } else {
+        tally.aborts += 1;
+    }
+    tally.cases += 1;
+    let target = names[(i % names.len() as u64) as usize];
+    tally.examples.push(format!("{what}: case {i} ({target})"));
+    *next = i + 1;
+}
+
 /// The long run: worker processes for `VTRN_FUZZ_SECS` seconds (default 1800); a
 /// worker that dies counts its current case as an abort, one silent for [`HANG_S`]
 /// seconds is killed and its case counted as a hang; the run continues after it.
@@ -672,28 +672,13 @@ fn fuzz_long() {
                 }
                 Err(mpsc::RecvTimeoutError::Timeout) => {
                     let _ = child.kill();
-                    if let Some(i) = current {
-                        tally.hangs += 1;
-                        tally.cases += 1;
-                        tally.examples.push(format!(
-                            "hang: case {i} ({})",
-                            names[(i % names.len() as u64) as usize]
-                        ));
-                        next = i + 1;
-                    }
+                    lost(&mut tally, &names, current, "hang", &mut next);
                     break;
                 }
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
                     let status = child.wait().unwrap();
-                    if let Some(i) = current {
-                        tally.aborts += 1;
-                        tally.cases += 1;
-                        tally.examples.push(format!(
-                            "abort: case {i} ({}): {status}",
-                            names[(i % names.len() as u64) as usize]
-                        ));
-                        next = i + 1;
-                    }
+                    let what = format!("abort ({status})");
+                    lost(&mut tally, &names, current, &what, &mut next);
                     break;
                 }
             }

@@ -2,30 +2,11 @@
 //! the shared data folder, an independent decoder of their raw bytes, round trips and
 //! a corrupted corpus made here.
 
-use crate::common;
+use crate::common::{self, SplitMix};
 use std::path::{Path, PathBuf};
 use vtrn::terrain::io::{self, asc, dted, hgt};
 use vtrn::terrain::{Crs, Dem};
 use vtrn::{Error, FormatKind};
-
-/// A tiny portable PRNG (SplitMix64) so the random points are the same everywhere.
-struct SplitMix(u64);
-impl SplitMix {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [a, b).
-    fn uniform(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-}
 
 fn void_count(dem: &Dem) -> usize {
     dem.heights().iter().filter(|h| h.is_nan()).count()

@@ -20,7 +20,17 @@
 //! - GDAL_NODATA (42113, ASCII; surrounding whitespace and NULs ignored): samples equal
 //!   to it (compared in the sample type: the nodata value cast to float32 for float32
 //!   samples, exactly for integers) become voids (NaN), and NaN float samples are voids
-//!   whatever the tag says.
+//!   whatever the tag says;
+//! - GDAL_METADATA (42112, XML): band 0's `scale` and `offset` items are applied
+//!   (`height = raw · scale + offset`, after the nodata test), then VerticalUnitsGeoKey
+//!   (4099: metre, foot, US survey foot) converts the heights to metres.
+//!
+//! Units and datums (see `units`): projected coordinates are converted to metres from
+//! the linear unit of ProjLinearUnitsGeoKey (3076) or else of the EPSG definition of
+//! the projected CRS (foot, US survey foot, kilometre; anything else refused, naming
+//! it), and the conversion is noted in the CRS description. A geographic CRS must be
+//! WGS84 in degrees: NAD27, WGS72, NTF (Paris) in grads and any other datum, prime
+//! meridian or angular unit are refused, naming them, never relabelled as WGS84.
 //!
 //! With PixelIsArea the tiepoint names the *corner* of pixel (0, 0), so the first post
 //! centre is half a pixel in: `x0 = x_tie + ½·sx`, `y0 = y_tie − ½·sy`; with
@@ -31,20 +41,22 @@
 //! malformed structure), `Truncated` (the file ends before an announced strip, tile or
 //! directory), `Missing` (no georeference tags), `Unsupported` (several bands, an
 //! unsupported sample type, rotation, geocentric model), `BadValue` (non-positive
-//! pixel scale, inconsistent geokeys, corrupt compressed data), `NotNumeric` (a
-//! GDAL_NODATA that is not a number). The decoder runs under `catch_unwind`, so even a
-//! panic inside the `tiff` crate on hostile input comes back as a `Header` error (the
-//! `tiff` crate 0.10.3 does panic, e.g. on a SampleFormat tag with zero values; this
-//! relies on the default `panic = "unwind"`).
+//! pixel scale, a georeference outside physics (see [`Dem::new`]), inconsistent
+//! geokeys, corrupt compressed data, bad GDAL_METADATA), `NotNumeric` (a GDAL_NODATA
+//! or band scale/offset that is not a number), `Unsupported` also for units and datums
+//! that are not converted. The decoder runs under a quiet `catch_unwind`, so even a
+//! panic inside the `tiff` crate on hostile input comes back as a one-line `Header`
+//! error with no panic message on stderr (0.10.3 panicked on a SampleFormat tag with
+//! zero values; 0.11.3 refuses it; this relies on the default `panic = "unwind"`).
 //!
 //! # Writing
 //!
 //! [`write()`] produces a float32, single-band, Deflate-compressed, stripped GeoTIFF that
 //! GDAL/QGIS open directly: PixelIsArea, ModelPixelScale `(dx, dy, 0)`, ModelTiepoint
 //! at the corner (post centre − ½ cell), a GeoKeyDirectory (version 1.1.0) with
-//! 1024/1025 and either 2048 = 4326 (geographic), 3072 = the EPSG code (projected), or
-//! 3072 = 32767 user-defined with linear unit metre (3076 = 9001) for a projected DEM
-//! without an EPSG code. A projected CRS's description is stored as the GTCitation
+//! 1024/1025 and either 2048 = 4326 (geographic), or 3072 = the EPSG code (32767
+//! user-defined without one) with linear unit metre (3076 = 9001, always: coordinates
+//! converted from feet stay metres) for a projected DEM. A projected CRS's description is stored as the GTCitation
 //! (non-ASCII characters and `|` replaced by `?`), so it round-trips. The vertical
 //! datum is stored as VerticalCSType (EGM96 → 5773, EGM2008 → 3855, NAVD88 → 5703,
 //! `EPSG:n` → n, any other text except "unknown" as 32767 with a VerticalCitation).
