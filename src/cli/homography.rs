@@ -373,7 +373,7 @@ pub fn execute(args: HomographyArgs) -> Result<()> {
 /// in errors): the output JSON and the number of items. Every item is validated
 /// before any is computed.
 pub fn compute(path: &Path, text: &str, seed: u64) -> Result<(String, usize)> {
-    let value: Value = serde_json::from_str(&text).map_err(|e| {
+    let value: Value = serde_json::from_str(text).map_err(|e| {
         Error::format(
             path,
             Location::Line(e.line()),

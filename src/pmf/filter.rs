@@ -513,3 +513,17 @@ fn sized_grid(
     }
     Grid::new(nx as usize, ny as usize, spacing, spacing, center, rotation)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::probe_memory;
+
+    /// Issue 15 item 7: a cap whose grid cannot be allocated is an error naming
+    /// `grid.max_cells` and the memory, not an abort.
+    #[test]
+    fn unallocatable_max_cells_is_an_error() {
+        assert!(probe_memory(4096).is_ok());
+        let e = probe_memory(1 << 60).unwrap_err().to_string();
+        assert!(e.contains("grid.max_cells") && e.contains("GiB"), "{e}");
+    }
+}

@@ -169,7 +169,8 @@ impl Dem {
                     format!("posts span longitude {x0}..{x1}°, latitude {y1}..{y0}°: must lie within ±360° and ±90°"),
                 ));
             }
-        } else if !(x0.abs().max(x1.abs()).max(y0.abs()).max(y1.abs()) <= MAX_PROJECTED_M) {
+        } else if x0.abs().max(x1.abs()).max(y0.abs()).max(y1.abs()) > MAX_PROJECTED_M {
+            // (finite origin and spacings: the far posts are finite or infinite, not NaN)
             return Err(Error::invalid(
                 "projected DEM",
                 format!(

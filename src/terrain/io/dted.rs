@@ -385,7 +385,7 @@ impl Src<'_> {
         if len == expected {
             return Ok(n_lon);
         }
-        if len > data && len < expected && (len - data) % rec_len == 0 {
+        if len > data && len < expected && (len - data).is_multiple_of(rec_len) {
             return Ok((len - data) / rec_len);
         }
         let layout = format!(
