@@ -14,7 +14,8 @@ pub enum TerrainCommand {
     /// Print the bilinear height at each point, one per line (`nan` outside or at voids).
     ///
     /// For geographic DEMs (DTED, HGT, geographic GeoTIFF) each point is
-    /// LAT,LON in degrees; for projected DEMs it is X,Y in map units.
+    /// LAT,LON in degrees; for projected DEMs it is X,Y in metres (a GeoTIFF in feet is
+    /// converted to metres on reading, as `terrain info` says).
     Sample(SampleArgs),
     /// Generate deterministic fractal terrain and write it as .asc or .tif.
     Generate(GenerateArgs),
@@ -37,7 +38,8 @@ pub struct InfoArgs {
 pub struct SampleArgs {
     /// DEM file.
     pub file: PathBuf,
-    /// Points as A,B: LAT,LON (degrees) for geographic DEMs, X,Y for projected ones.
+    /// Points as A,B: LAT,LON (degrees) for geographic DEMs, X,Y (metres) for projected
+    /// ones.
     #[arg(required = true, allow_hyphen_values = true, value_name = "A,B")]
     pub points: Vec<String>,
 }

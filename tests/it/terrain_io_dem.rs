@@ -928,9 +928,10 @@ fn asc_absurd_cellsize_is_refused() {
         );
         std::fs::write(&p, text).unwrap();
         let e = assert_format_err(io::open(&p), FormatKind::BadValue, &p);
+        let m = e.to_string();
         assert!(
-            e.to_string().contains("spacing") || e.to_string().contains("±"),
-            "{e}"
+            m.contains("cellsize") && (m.contains("spacing") || m.contains("±")),
+            "{m}"
         );
     }
 }

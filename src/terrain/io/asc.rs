@@ -86,8 +86,14 @@ pub fn parse(bytes: &[u8], path: &Path, crs: Crs) -> Result<Dem> {
     let (header, first_data) = src.header(&mut tokens)?;
     let g = src.geometry(&header)?;
     let heights = src.values(&mut tokens, first_data, &g, bytes.len())?;
-    let mut dem = Dem::new(g.nrows, g.ncols, heights, crs, g.x0, g.y0, g.dx, g.dy)
-        .map_err(|e| src.at(1, FormatKind::BadValue, format!("georeference: {e}")))?;
+    let mut dem =
+        Dem::new(g.nrows, g.ncols, heights, crs, g.x0, g.y0, g.dx, g.dy).map_err(|e| {
+            src.at(
+                1,
+                FormatKind::BadValue,
+                format!("georeference (cellsize or dx/dy, xll/yll): {e}"),
+            )
+        })?;
     dem.format = "Esri ASCII grid".into();
     Ok(dem)
 }
