@@ -529,7 +529,8 @@ fn model_transformation_without_rotation_is_accepted() {
         dem.crs(),
         &Crs::Projected {
             epsg: Some(32725),
-            description: "EPSG:32725".into()
+            // No citation: the name from the EPSG table.
+            description: "WGS 84 / UTM zone 25S".into()
         }
     );
 

@@ -448,7 +448,8 @@ impl GeoKeys {
             match self.ascii.as_deref().map(clean_citation) {
                 Some(s) if !s.is_empty() => s,
                 _ => match epsg {
-                    Some(c) => format!("EPSG:{c}"),
+                    Some(c) => units::epsg_name(c as u16)
+                        .map_or_else(|| format!("EPSG:{c}"), str::to_string),
                     None => "user-defined projected CRS".into(),
                 },
             }
