@@ -238,7 +238,7 @@ fn field(
             path,
             at(),
             FormatKind::NotNumeric,
-            format!("`{s}` is not a number"),
+            format!("`{}` is not a number", shown(s)),
         )
     })?;
     if !v.is_finite() {
@@ -261,6 +261,23 @@ fn field(
     }
     Ok(Some(v))
 }
+
+/// A field as shown in an error: control characters escaped (a quoted field may hold
+/// line breaks, and an error is one line) and at most [`SHOWN_CHARS`] characters.
+fn shown(s: &str) -> String {
+    let mut out: String = s
+        .chars()
+        .take(SHOWN_CHARS)
+        .flat_map(char::escape_debug)
+        .collect();
+    if s.chars().count() > SHOWN_CHARS {
+        out.push('…');
+    }
+    out
+}
+
+/// The most characters of a field an error shows.
+const SHOWN_CHARS: usize = 40;
 
 /// Formats rows as sensor-log CSV (with truth and covariance columns when every row
 /// has them).
@@ -334,6 +351,13 @@ mod tests {
         let m = e.to_string();
         assert!(
             m.contains("line 3, column `dx`") && m.contains("1e5"),
+            "{m}"
+        );
+        // A quoted field across lines: the error is still one short line.
+        let e = p("t,dx,dy,alt,agl\n0,0,0,1,2\n1,\"0\n2,3,4,5,6\n7\",0,1,2\n").unwrap_err();
+        let m = e.to_string();
+        assert!(
+            !m.contains('\n') && m.contains("\\n") && m.contains("`dx`"),
             "{m}"
         );
         let e = p("t,dx,dy,alt,agl\n0,0,0,1,2\n1,0,NaN,1,2\n").unwrap_err();

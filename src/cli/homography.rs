@@ -240,8 +240,10 @@ impl Ctx<'_> {
             )
         })?;
         if let Some(k) = obj.keys().find(|k| !KNOWN_KEYS.contains(&k.as_str())) {
+            // Escaped: a JSON key may hold line breaks, and an error is one line.
+            let k: String = k.chars().take(40).flat_map(char::escape_debug).collect();
             return Err(self.err(
-                k,
+                &k,
                 FormatKind::BadValue,
                 format!("unknown key; known keys: {}", KNOWN_KEYS.join(", ")),
             ));

@@ -80,6 +80,11 @@ fn homography_unknown_keys_and_absurd_pixels_are_refused() {
             && e.contains("ransac_threshold_px"),
         "{e}"
     );
+    // A key with a line break (found by the fuzz harness): still one line.
+    let e = homography::compute(path, &item(1.0, r#", "nor\nmal": 1"#), 0)
+        .unwrap_err()
+        .to_string();
+    assert!(!e.contains('\n') && e.contains("nor\\nmal"), "{e}");
     let e = homography::compute(path, &item(1e15, ""), 0)
         .unwrap_err()
         .to_string();
