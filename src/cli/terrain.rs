@@ -14,7 +14,8 @@ pub enum TerrainCommand {
     /// Print the bilinear height at each point, one per line (`nan` outside or at voids).
     ///
     /// For geographic DEMs (DTED, HGT, geographic GeoTIFF) each point is
-    /// LAT,LON in degrees; for projected DEMs it is X,Y in map units.
+    /// LAT,LON in degrees; for projected DEMs it is X,Y in metres (a GeoTIFF in feet is
+    /// converted to metres on reading, as `terrain info` says).
     Sample(SampleArgs),
     /// Generate deterministic fractal terrain and write it as .asc or .tif.
     Generate(GenerateArgs),
@@ -37,7 +38,8 @@ pub struct InfoArgs {
 pub struct SampleArgs {
     /// DEM file.
     pub file: PathBuf,
-    /// Points as A,B: LAT,LON (degrees) for geographic DEMs, X,Y for projected ones.
+    /// Points as A,B: LAT,LON (degrees) for geographic DEMs, X,Y (metres) for projected
+    /// ones.
     #[arg(required = true, allow_hyphen_values = true, value_name = "A,B")]
     pub points: Vec<String>,
 }
@@ -166,8 +168,11 @@ fn info(a: InfoArgs) -> Result<()> {
         Crs::Geographic => {
             println!("crs             geographic (WGS84 lon/lat, degrees)");
             println!(
-                "bounds (posts)  {:.6}..{:.6} N, {:.6}..{:.6} E",
-                y1, y0, x0, x1
+                "bounds (posts)  {}..{}, {}..{}",
+                hemisphere(y1, 'N', 'S'),
+                hemisphere(y0, 'N', 'S'),
+                hemisphere(x0, 'E', 'W'),
+                hemisphere(x1, 'E', 'W')
             );
             println!(
                 "spacing         {:.3}″ × {:.3}″ (lon × lat)",
@@ -176,8 +181,9 @@ fn info(a: InfoArgs) -> Result<()> {
             );
             if let Some(f) = dem.frame() {
                 println!(
-                    "local frame     origin {:.6} N {:.6} E (east/north metres)",
-                    f.lat0_deg, f.lon0_deg
+                    "local frame     origin {} {} (east/north metres)",
+                    hemisphere(f.lat0_deg, 'N', 'S'),
+                    hemisphere(f.lon0_deg, 'E', 'W')
                 );
             }
         }
@@ -204,6 +210,15 @@ fn info(a: InfoArgs) -> Result<()> {
         s.std_m, s.mean_slope_deg
     );
     Ok(())
+}
+
+/// A signed angle as `28.600000 W`: its magnitude to 6 decimals and the hemisphere
+/// letter (`pos` for ≥ 0, `neg` below; a value that rounds to 0 is `pos`).
+fn hemisphere(deg: f64, pos: char, neg: char) -> String {
+    let text = format!("{:.6}", deg.abs());
+    let zero = text.bytes().all(|b| b == b'0' || b == b'.');
+    let h = if deg < 0.0 && !zero { neg } else { pos };
+    format!("{text} {h}")
 }
 
 /// Parses `A,B` into two finite numbers.
@@ -293,7 +308,15 @@ fn generate(a: GenerateArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_pair;
+    use super::{hemisphere, parse_pair};
+
+    #[test]
+    fn hemispheres() {
+        assert_eq!(hemisphere(-28.6, 'E', 'W'), "28.600000 W");
+        assert_eq!(hemisphere(38.25, 'N', 'S'), "38.250000 N");
+        assert_eq!(hemisphere(-1e-9, 'N', 'S'), "0.000000 N");
+        assert_eq!(hemisphere(-0.5, 'N', 'S'), "0.500000 S");
+    }
 
     #[test]
     fn pairs() {

@@ -3,7 +3,9 @@
 mod cli_newcomer;
 mod cli_terrain;
 mod common;
+mod fuzz;
 mod gpu;
+mod hostile;
 mod pmf;
 mod sim;
 mod terrain_io_dem;

@@ -20,7 +20,17 @@
 //! - GDAL_NODATA (42113, ASCII; surrounding whitespace and NULs ignored): samples equal
 //!   to it (compared in the sample type: the nodata value cast to float32 for float32
 //!   samples, exactly for integers) become voids (NaN), and NaN float samples are voids
-//!   whatever the tag says.
+//!   whatever the tag says;
+//! - GDAL_METADATA (42112, XML): band 0's `scale` and `offset` items are applied
+//!   (`height = raw · scale + offset`, after the nodata test), then VerticalUnitsGeoKey
+//!   (4099: metre, foot, US survey foot) converts the heights to metres.
+//!
+//! Units and datums (see `units`): projected coordinates are converted to metres from
+//! the linear unit of ProjLinearUnitsGeoKey (3076) or else of the EPSG definition of
+//! the projected CRS (foot, US survey foot, kilometre; anything else refused, naming
+//! it), and the conversion is noted in the CRS description. A geographic CRS must be
+//! WGS84 in degrees: NAD27, WGS72, NTF (Paris) in grads and any other datum, prime
+//! meridian or angular unit are refused, naming them, never relabelled as WGS84.
 //!
 //! With PixelIsArea the tiepoint names the *corner* of pixel (0, 0), so the first post
 //! centre is half a pixel in: `x0 = x_tie + ½·sx`, `y0 = y_tie − ½·sy`; with
@@ -31,20 +41,22 @@
 //! malformed structure), `Truncated` (the file ends before an announced strip, tile or
 //! directory), `Missing` (no georeference tags), `Unsupported` (several bands, an
 //! unsupported sample type, rotation, geocentric model), `BadValue` (non-positive
-//! pixel scale, inconsistent geokeys, corrupt compressed data), `NotNumeric` (a
-//! GDAL_NODATA that is not a number). The decoder runs under `catch_unwind`, so even a
-//! panic inside the `tiff` crate on hostile input comes back as a `Header` error (the
-//! `tiff` crate 0.10.3 does panic, e.g. on a SampleFormat tag with zero values; this
-//! relies on the default `panic = "unwind"`).
+//! pixel scale, a georeference outside physics (see [`Dem::new`]), inconsistent
+//! geokeys, corrupt compressed data, bad GDAL_METADATA), `NotNumeric` (a GDAL_NODATA
+//! or band scale/offset that is not a number), `Unsupported` also for units and datums
+//! that are not converted. The decoder runs under a quiet `catch_unwind`, so even a
+//! panic inside the `tiff` crate on hostile input comes back as a one-line `Header`
+//! error with no panic message on stderr (0.10.3 panicked on a SampleFormat tag with
+//! zero values; 0.11.3 refuses it; this relies on the default `panic = "unwind"`).
 //!
 //! # Writing
 //!
 //! [`write()`] produces a float32, single-band, Deflate-compressed, stripped GeoTIFF that
 //! GDAL/QGIS open directly: PixelIsArea, ModelPixelScale `(dx, dy, 0)`, ModelTiepoint
 //! at the corner (post centre − ½ cell), a GeoKeyDirectory (version 1.1.0) with
-//! 1024/1025 and either 2048 = 4326 (geographic), 3072 = the EPSG code (projected), or
-//! 3072 = 32767 user-defined with linear unit metre (3076 = 9001) for a projected DEM
-//! without an EPSG code. A projected CRS's description is stored as the GTCitation
+//! 1024/1025 and either 2048 = 4326 (geographic), or 3072 = the EPSG code (32767
+//! user-defined without one) with linear unit metre (3076 = 9001, always: coordinates
+//! converted from feet stay metres) for a projected DEM. A projected CRS's description is stored as the GTCitation
 //! (non-ASCII characters and `|` replaced by `?`), so it round-trips. The vertical
 //! datum is stored as VerticalCSType (EGM96 → 5773, EGM2008 → 3855, NAVD88 → 5703,
 //! `EPSG:n` → n, any other text except "unknown" as 32767 with a VerticalCitation).
@@ -70,6 +82,7 @@ use tiff::{TiffError, TiffFormatError};
 mod georef;
 mod layout;
 mod samples;
+mod units;
 mod write;
 
 pub use write::write;
@@ -93,6 +106,7 @@ const TAG_INTERGRAPH_MATRIX: u16 = 33920;
 const TAG_GEOKEYS: u16 = 34735;
 const TAG_GEO_ASCII: u16 = 34737;
 const TAG_GDAL_NODATA: u16 = 42113;
+const TAG_GDAL_METADATA: u16 = 42112;
 
 // GeoKeys.
 const KEY_MODEL_TYPE: u16 = 1024;
@@ -100,11 +114,15 @@ const KEY_RASTER_TYPE: u16 = 1025;
 const KEY_GT_CITATION: u16 = 1026;
 const KEY_GEOGRAPHIC_TYPE: u16 = 2048;
 const KEY_GEOG_CITATION: u16 = 2049;
+const KEY_GEOG_DATUM: u16 = 2050;
+const KEY_GEOG_PRIME_MERIDIAN: u16 = 2051;
+const KEY_GEOG_ANGULAR_UNITS: u16 = 2054;
 const KEY_PROJECTED_CS: u16 = 3072;
 const KEY_PCS_CITATION: u16 = 3073;
 const KEY_PROJ_LINEAR_UNITS: u16 = 3076;
 const KEY_VERTICAL_CS: u16 = 4096;
 const KEY_VERTICAL_CITATION: u16 = 4097;
+const KEY_VERTICAL_UNITS: u16 = 4099;
 
 /// The GeoKey value meaning "user-defined" (no EPSG code).
 const USER_DEFINED: u16 = 32767;
@@ -155,6 +173,7 @@ fn tag_name(code: u16) -> String {
         TAG_GEOKEYS => "GeoKeyDirectory",
         TAG_GEO_ASCII => "GeoAsciiParams",
         TAG_GDAL_NODATA => "GDAL_NODATA",
+        TAG_GDAL_METADATA => "GDAL_METADATA",
         TAG_STRIP_OFFSETS => "StripOffsets",
         TAG_STRIP_BYTE_COUNTS => "StripByteCounts",
         TAG_TILE_OFFSETS => "TileOffsets",
@@ -164,6 +183,11 @@ fn tag_name(code: u16) -> String {
         KEY_MODEL_TYPE => "GTModelTypeGeoKey",
         KEY_RASTER_TYPE => "GTRasterTypeGeoKey",
         KEY_GEOGRAPHIC_TYPE => "GeographicTypeGeoKey",
+        KEY_GEOG_DATUM => "GeogGeodeticDatumGeoKey",
+        KEY_GEOG_PRIME_MERIDIAN => "GeogPrimeMeridianGeoKey",
+        KEY_GEOG_ANGULAR_UNITS => "GeogAngularUnitsGeoKey",
+        KEY_PROJ_LINEAR_UNITS => "ProjLinearUnitsGeoKey",
+        KEY_VERTICAL_UNITS => "VerticalUnitsGeoKey",
         KEY_PROJECTED_CS => "ProjectedCSTypeGeoKey",
         KEY_VERTICAL_CS => "VerticalCSTypeGeoKey",
         _ => return format!("{:?} ({code})", Tag::from_u16_exhaustive(code)),
@@ -185,7 +209,7 @@ pub fn read(path: &Path) -> Result<Dem> {
 /// Never panics: a panic inside the TIFF decoder is caught and reported as a
 /// `Header` format error.
 pub fn decode(path: &Path, bytes: &[u8]) -> Result<Dem> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode_inner(path, bytes))) {
+    match catch_quietly(|| decode_inner(path, bytes)) {
         Ok(result) => result,
         Err(payload) => {
             let why = payload
@@ -201,6 +225,31 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Dem> {
             ))
         }
     }
+}
+
+thread_local! {
+    /// Whether this thread is inside [`catch_quietly`].
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// `catch_unwind` without the panic message: a panic inside `f` on this thread is not
+/// printed (the caller turns it into a one-line error); panics elsewhere still reach
+/// the previous hook. The process-wide hook is installed once and defers to the one it
+/// replaced whenever the flag is off.
+fn catch_quietly<R>(f: impl FnOnce() -> R) -> std::thread::Result<R> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(|q| q.get()) {
+                previous(info);
+            }
+        }));
+    });
+    let was = QUIET.with(|q| q.replace(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(was));
+    result
 }
 
 /// Maps a `tiff` crate error to a typed format error. `stage` says what was being read.
@@ -288,9 +337,31 @@ fn decode_inner(path: &Path, bytes: &[u8]) -> Result<Dem> {
     layout::check_extents(path, &mut dec, bytes.len() as u64)?;
     let g = georef::read(path, &mut dec)?;
     let nodata = samples::nodata(path, &mut dec)?;
-    let heights = samples::heights(path, &mut dec, nodata, rows, cols)?;
-    let mut dem = Dem::new(rows, cols, heights, g.crs, g.x0, g.y0, g.sx, g.sy)
-        .map_err(|e| Error::format(path, Location::Whole, FormatKind::BadValue, e.to_string()))?;
+    let (scale, offset) = samples::scale_offset(path, &mut dec)?;
+    let mut heights = samples::heights(path, &mut dec, nodata, rows, cols)?;
+    // Band scale/offset, then the vertical unit: metres (voids stay NaN).
+    let k = g.vertical_m_per_unit;
+    if (scale, offset, k) != (1.0, 0.0, 1.0) {
+        for h in &mut heights {
+            *h = ((*h as f64 * scale + offset) * k) as f32;
+        }
+        if let Some(i) = heights.iter().position(|h| h.is_infinite()) {
+            return Err(Error::format(
+                path,
+                at_tag(TAG_GDAL_METADATA),
+                FormatKind::BadValue,
+                format!("band scale {scale} and offset {offset} (× {k} m per unit) make pixel {i} infinite"),
+            ));
+        }
+    }
+    let mut dem = Dem::new(rows, cols, heights, g.crs, g.x0, g.y0, g.sx, g.sy).map_err(|e| {
+        Error::format(
+            path,
+            at_tag(TAG_PIXEL_SCALE),
+            FormatKind::BadValue,
+            format!("georeference (ModelPixelScale, ModelTiepoint or ModelTransformation): {e}"),
+        )
+    })?;
     dem.format = "GeoTIFF".into();
     dem.vertical_datum = g.vertical_datum;
     Ok(dem)
