@@ -50,8 +50,18 @@ pub fn check_range(
         path,
         Location::Key(key.into()),
         FormatKind::BadValue,
-        format!("{v} is outside {lb}{lo}, {hi}] {unit}"),
+        format!("{} is outside {lb}{lo}, {hi}] {unit}", show(v)),
     ))
+}
+
+/// A value as an error message shows it: plain up to a million, in scientific notation
+/// beyond (so that 1e308 is not printed as a 309-digit number).
+fn show(v: f64) -> String {
+    if v.is_finite() && v.abs() >= 1e6 {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 /// A range of valid values for one configuration key, stated once beside the field it

@@ -20,10 +20,12 @@
 //! Units of the configuration follow IMU data sheets: velocity random walk in
 //! m/s/√h, bias in milli-g, angle random walk in °/√h, gyro bias in °/h.
 
-use crate::error::{Error, Result};
+use crate::config::Range;
+use crate::error::Result;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// Standard gravity (m/s²).
 pub const G: f64 = 9.806_65;
@@ -59,28 +61,24 @@ impl Default for ImuSpec {
 }
 
 impl ImuSpec {
-    /// Checks ranges (`key` prefix names the table in errors).
-    pub fn validate(&self) -> Result<()> {
-        let chk = |name: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(Error::invalid(
-                    format!("ins.{name}"),
-                    format!("{v} is outside [{lo}, {hi}]"),
-                ))
-            }
-        };
-        chk(
-            "accel_noise_mps_rthr",
-            self.accel_noise_mps_rthr,
-            0.0,
-            100.0,
-        )?;
-        chk("accel_bias_mg", self.accel_bias_mg, 0.0, 100.0)?;
-        chk("gyro_noise_deg_rthr", self.gyro_noise_deg_rthr, 0.0, 100.0)?;
-        chk("gyro_bias_deg_hr", self.gyro_bias_deg_hr, 0.0, 1000.0)?;
-        chk("rate_hz", self.rate_hz, 1.0, 10_000.0)
+    /// Accelerometer white noise (m/s/√h): none up to 100.
+    pub const ACCEL_NOISE: Range = Range::closed(0.0, 100.0, "m/s/√h");
+    /// Accelerometer bias (mg): none up to 100.
+    pub const ACCEL_BIAS: Range = Range::closed(0.0, 100.0, "mg");
+    /// Gyro angle random walk (°/√h): none up to 100.
+    pub const GYRO_NOISE: Range = Range::closed(0.0, 100.0, "°/√h");
+    /// Gyro bias (°/h): none up to 1000.
+    pub const GYRO_BIAS: Range = Range::closed(0.0, 1000.0, "°/h");
+    /// IMU rate: 1 Hz to 10 kHz.
+    pub const RATE: Range = Range::closed(1.0, 10_000.0, "Hz");
+
+    /// Checks ranges, naming `path` and the key (`ins.…`) in errors.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        ImuSpec::ACCEL_NOISE.check(path, "ins.accel_noise_mps_rthr", self.accel_noise_mps_rthr)?;
+        ImuSpec::ACCEL_BIAS.check(path, "ins.accel_bias_mg", self.accel_bias_mg)?;
+        ImuSpec::GYRO_NOISE.check(path, "ins.gyro_noise_deg_rthr", self.gyro_noise_deg_rthr)?;
+        ImuSpec::GYRO_BIAS.check(path, "ins.gyro_bias_deg_hr", self.gyro_bias_deg_hr)?;
+        ImuSpec::RATE.check(path, "ins.rate_hz", self.rate_hz)
     }
 }
 

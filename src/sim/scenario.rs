@@ -347,7 +347,7 @@ impl Scenario {
             "attitude.ahrs_sigma_deg",
             self.attitude.ahrs_sigma_deg,
         )?;
-        self.ins.validate()?;
+        self.ins.validate(path)?;
         if self.filter.prior.has_mean() {
             return Err(key_error(
                 path,
@@ -474,8 +474,8 @@ fn key_error(path: &Path, key: &str, why: impl Into<String>) -> Error {
 impl TerrainConfig {
     /// Synthetic map sizes: 100 m (a few DEM cells) to 1000 km per side.
     pub const SIZE: Range = Range::closed(100.0, 1e6, "m");
-    /// Synthetic cell size: positive, at most 10 km.
-    pub const CELL: Range = Range::above(0.0, 1e4, "m");
+    /// Synthetic cell size: 0.1 m (finer is no DEM) to 10 km.
+    pub const CELL: Range = Range::closed(0.1, 1e4, "m");
     /// Default synthetic map size (m), east and north.
     pub const DEFAULT_SIZE_M: [f64; 2] = [5000.0, 5000.0];
     /// Default synthetic cell size (m): the paper's 3″ DTED.
@@ -605,8 +605,8 @@ impl CameraConfig {
     pub const SIZE: Range = Range::closed(16.0, 16384.0, "px");
     /// Horizontal field of view.
     pub const FOV: Range = Range::closed(1.0, 150.0, "degrees");
-    /// Frame rate: positive, at most 100 Hz.
-    pub const RATE: Range = Range::above(0.0, 100.0, "Hz");
+    /// Frame rate: one frame per 100 s to 100 Hz.
+    pub const RATE: Range = Range::closed(0.01, 100.0, "Hz");
     /// Pixel noise 1σ: none up to 20 px.
     pub const PIXEL_SIGMA: Range = Range::closed(0.0, 20.0, "px");
     /// Feature density: positive, at most 1e5 per km² (one per 10 m²).
@@ -627,8 +627,8 @@ impl CameraConfig {
 }
 
 impl AltimeterConfig {
-    /// Altimeter noise 1σ: positive, at most 1 km.
-    pub const SIGMA: Range = Range::above(0.0, 1000.0, "m");
+    /// Altimeter noise 1σ: 1 mm (the filter divides by σ²) to 1 km.
+    pub const SIGMA: Range = Range::closed(1e-3, 1000.0, "m");
     /// Altimeter bias: ±1 km.
     pub const BIAS: Range = Range::closed(-1000.0, 1000.0, "m");
 }

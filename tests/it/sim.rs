@@ -371,3 +371,30 @@ fn run_over_real_terrain_writes_geojson_tracks() {
     assert!(o.status.success());
     assert!(!dir2.join("tracks.geojson").exists());
 }
+
+#[test]
+fn scenario_range_errors_name_the_file_and_key_and_print_huge_values_briefly() {
+    let p = std::path::Path::new("odd.toml");
+    let e = Scenario::parse("[terrain]\npreset = \"rough\"\n[ins]\nrate_hz = 1e308\n", p)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("odd.toml") && e.contains("ins.rate_hz") && e.contains("1e308"),
+        "{e}"
+    );
+    assert!(e.len() < 200, "{e}");
+    // Lower bounds that used to be open: a 1e-300 rate, cell or altimeter σ is refused.
+    for (table, key) in [
+        ("camera", "rate_hz"),
+        ("terrain", "cell_m"),
+        ("altimeter", "sigma_m"),
+    ] {
+        let text = if table == "terrain" {
+            "[terrain]\npreset = \"rough\"\ncell_m = 1e-300\n".to_string()
+        } else {
+            format!("[terrain]\npreset = \"rough\"\n[{table}]\n{key} = 1e-300\n")
+        };
+        let e = Scenario::parse(&text, p).unwrap_err().to_string();
+        assert!(e.contains(&format!("{table}.{key}")), "{e}");
+    }
+}
