@@ -829,12 +829,15 @@ fn slow_configurations_are_warned_with_their_cost() {
         e.contains("grid.min_cells") && e.contains("grid.max_cells"),
         "{e}"
     );
-    cfg.grid.max_cells = 1 << 28;
+    // Even at the largest max_cells (4096²): 4097² cells are too many. 4095 fits, slowly.
+    cfg.grid.max_cells = 1 << 24;
+    assert!(cfg.validate(std::path::Path::new("f.toml")).is_err());
+    cfg.grid.min_cells = 4095;
     cfg.validate(std::path::Path::new("f.toml")).unwrap();
     let w = cfg.slow_warnings([100.0, 100.0]);
     assert!(
         w.len() == 1
-            && w[0].contains("grid.min_cells = 4097")
+            && w[0].contains("grid.min_cells = 4095")
             && w[0].contains("s per filter step"),
         "{w:?}"
     );
