@@ -9,7 +9,8 @@
 //! sigma_x = 100.0      # m, (0, 100000], default 100
 //! sigma_y = 100.0      # m, (0, 100000], default 100
 //! [grid]
-//! spacing = 5.0        # m between grid points, (0, 10000], default 5
+//! spacing = 5.0        # m between grid points, (0, 10000], default 5: the prior's
+//!                      # spacing, and the coarsest an adaptive grid uses (max_cells permitting)
 //! span_sigma = 5.0     # the grid covers ±span_sigma sigmas, [2, 10], default 5
 //! max_cells = 4194304  # cap on grid cells, [9, 16777216], default 2048²
 //! min_cells = 21       # fewest points per axis after re-gridding (odd), [7, 4097], default 21;
@@ -19,6 +20,10 @@
 //! rotate = false       # re-grid along the covariance's principal axes
 //! reacquire = true     # on a 5σ innovation for every cell, reset to twice the prior's spread
 //!                      # around the estimate (recovers from locking onto a wrong mode)
+//! adaptive = true      # the spacing follows the posterior: σ/sigma_cells per grid axis,
+//!                      # within [min_spacing, spacing]; false keeps `spacing` throughout
+//! sigma_cells = 8.0    # grid points per posterior σ when adaptive, [1, 50], default 8
+//! min_spacing = 0.5    # finest adaptive spacing (m), [0.01, 10000] and ≤ spacing, default 0.5
 //! [noise]
 //! odometry_sigma = 3.0   # 1σ per axis of each step's dx, dy (m), [0, 1000], default 3
 //!                        # (the cell-integrated kernel adds spacing²/12 per axis on top);
@@ -155,6 +160,19 @@ pub struct GridConfig {
     pub rotate: bool,
     /// Re-acquire after a 5σ innovation for every cell (default true).
     pub reacquire: bool,
+    /// Let the spacing follow the posterior (default true): at each re-grid the spacing
+    /// along each grid axis becomes that axis's posterior σ divided by `sigma_cells`,
+    /// clamped to [`min_spacing`, `spacing`] (see [`crate::pmf::filter`]).
+    ///
+    /// [`min_spacing`]: GridConfig::min_spacing
+    /// [`spacing`]: GridConfig::spacing
+    pub adaptive: bool,
+    /// Grid points per posterior σ when `adaptive`, [`GridConfig::SIGMA_CELLS`],
+    /// default 8.
+    pub sigma_cells: f64,
+    /// Finest spacing an adaptive grid refines to (m), [`GridConfig::MIN_SPACING`],
+    /// default 0.5; at most `spacing`.
+    pub min_spacing: f64,
 }
 
 impl GridConfig {
@@ -171,6 +189,11 @@ impl GridConfig {
     pub const MIN_CELLS: Range = Range::closed(7.0, 4097.0, "points");
     /// Border mass that triggers a re-grid: positive, at most half the mass.
     pub const REGRID_BORDER_MASS: Range = Range::above(0.0, 0.5, "");
+    /// Points per σ of an adaptive grid: at least 1 (coarser blurs the posterior by
+    /// more than its own width), at most 50 (beyond, only the cost grows).
+    pub const SIGMA_CELLS: Range = Range::closed(1.0, 50.0, "");
+    /// Finest adaptive spacing: 1 cm up to 10 km (and never above `spacing`).
+    pub const MIN_SPACING: Range = Range::closed(0.01, 1e4, "m");
 }
 
 impl Default for GridConfig {
@@ -184,6 +207,9 @@ impl Default for GridConfig {
             diffusion: DiffusionMethod::Auto,
             rotate: false,
             reacquire: true,
+            adaptive: true,
+            sigma_cells: 8.0,
+            min_spacing: 0.5,
         }
     }
 }
@@ -266,6 +292,19 @@ impl FilterConfig {
             "grid.regrid_border_mass",
             g.regrid_border_mass,
         )?;
+        GridConfig::SIGMA_CELLS.check(path, "grid.sigma_cells", g.sigma_cells)?;
+        GridConfig::MIN_SPACING.check(path, "grid.min_spacing", g.min_spacing)?;
+        if g.min_spacing > g.spacing {
+            return Err(Error::format(
+                path,
+                Location::Key("grid.min_spacing".into()),
+                FormatKind::BadValue,
+                format!(
+                    "{} m is coarser than grid.spacing = {} m: the finest spacing must not exceed the coarsest",
+                    g.min_spacing, g.spacing
+                ),
+            ));
+        }
         let n = &self.noise;
         NoiseConfig::ODOMETRY_SIGMA.check(path, "noise.odometry_sigma", n.odometry_sigma)?;
         NoiseConfig::ALTIMETER_SIGMA.check(path, "noise.altimeter_sigma", n.altimeter_sigma)?;

@@ -177,6 +177,9 @@ pub struct Filter<B: Backend> {
     started: bool,
     /// Steps to wait before the next shrink is considered, after one was refused.
     shrink_hold: usize,
+    /// Most cells an adaptive re-grid refines to (see [`within_budget`]): the prior
+    /// grid's, or the grid that `sigma_cells` and `span_sigma` need if that is larger.
+    cell_budget: u64,
 }
 
 /// Mass (share of the total) a shrinking re-grid may cut off: a weaker mode holding
@@ -204,6 +207,9 @@ pub const ROTATE_MIN_RAD: f64 = 0.05;
 /// A posterior is anisotropic (has principal axes worth following) when its larger
 /// eigenvalue exceeds the smaller by this factor.
 pub const ANISOTROPY_RATIO: f64 = 1.2;
+/// An adaptive grid is re-spaced when the spacing it wants differs from the one it has
+/// by more than this factor along an axis (hysteresis: each re-grid re-samples).
+pub const RESPACE_RATIO: f64 = 1.5;
 /// Each coarsening round of [`sized_grid`] widens the spacing by a further 1 % beyond the
 /// cell ratio, so that rounding to odd counts cannot stall the loop.
 const COARSEN_MARGIN: f64 = 1.01;
@@ -274,6 +280,10 @@ impl<B: Backend> Filter<B> {
             cfg.grid.max_cells,
         )?;
         let d = gaussian_density(&g, prior.mean, sx, sy);
+        let per_axis = 2 * (cfg.grid.span_sigma * cfg.grid.sigma_cells).ceil() as u64 + 1;
+        let cell_budget = (g.len() as u64)
+            .max(per_axis * per_axis)
+            .min(cfg.grid.max_cells);
         backend.set_terrain(dem)?;
         backend.set_density(g, &d)?;
         Ok(Filter {
@@ -283,6 +293,7 @@ impl<B: Backend> Filter<B> {
             prior,
             started: false,
             shrink_hold: 0,
+            cell_budget,
         })
     }
 
@@ -354,11 +365,13 @@ impl<B: Backend> Filter<B> {
                         let [px, py] = self.prior.sigma;
                         let (sx, sy) = (REACQUIRE_SPREAD * px, REACQUIRE_SPREAD * py);
                         let span = self.cfg.grid.span_sigma;
+                        let spacing = self.cfg.grid.spacing;
                         let g = sized_grid(
                             &self.cfg.grid,
                             mean,
                             span * sx,
                             span * sy,
+                            [spacing, spacing],
                             0.0,
                             &mut flags,
                         )?;
@@ -424,9 +437,11 @@ impl<B: Backend> Filter<B> {
             [m.cov[0][0] + q[0][0], m.cov[0][1] + q[0][1]],
             [m.cov[1][0] + q[1][0], m.cov[1][1] + q[1][1]],
         ]);
-        let min_half = ((gc.min_cells - 1) / 2) as f64 * gc.spacing;
-        let want_x = (gc.span_sigma * c[0][0].max(0.0).sqrt()).max(min_half);
-        let want_y = (gc.span_sigma * c[1][1].max(0.0).sqrt()).max(min_half);
+        let (sd_x, sd_y) = (c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt());
+        let (sx, sy) = (target_spacing(gc, sd_x), target_spacing(gc, sd_y));
+        let min_points = ((gc.min_cells - 1) / 2) as f64;
+        let want_x = (gc.span_sigma * sd_x).max(min_points * sx);
+        let want_y = (gc.span_sigma * sd_y).max(min_points * sy);
         let (hx, hy) = g.half();
         let (have_x, have_y) = (hx as f64 * g.dx, hy as f64 * g.dy);
         // Shrink only when far too large, and at most by half per re-grid, so that a
@@ -447,28 +462,29 @@ impl<B: Backend> Filter<B> {
         let anisotropic = 0.5 * tr + disc > ANISOTROPY_RATIO * (0.5 * tr - disc).max(1e-300);
         let rotated = gc.rotate && anisotropic && d.abs() > ROTATE_MIN_RAD;
         let border = flags.contains(Flags::BORDER_MASS);
-        if !(border
-            || shrink(have_x, want_x)
-            || shrink(have_y, want_y)
-            || grow(have_x, want_x)
-            || grow(have_y, want_y)
-            || rotated)
-        {
+        let grows = grow(have_x, want_x) || grow(have_y, want_y);
+        let shrinks = shrink(have_x, want_x) || shrink(have_y, want_y);
+        // A re-grid for the spans (or the axes) is due; an adaptive grid may also be
+        // due for a new spacing alone, decided below once the spans are known.
+        let span_due = border || shrinks || grows || rotated;
+        if !(span_due || gc.adaptive) {
             return Ok(());
         }
         let half = |have: f64, want: f64| {
             if border {
                 want.max(have)
-            } else {
+            } else if span_due {
                 want.max(SHRINK_MAX_STEP * have)
+            } else {
+                want.max(have)
             }
         };
         let (mut want_x, mut want_y) = (half(have_x, want_x), half(have_y, want_y));
+        let mut regrow = border || grows || rotated;
         // A shrink that would cut off a weak mode holding more than SHRINK_MAX_CUT of the
         // mass is refused (the axes keep their span); checked at most every
         // SHRINK_HOLD_STEPS steps, as it reads the whole density.
         if want_x < have_x || want_y < have_y {
-            let regrow = border || grow(have_x, want_x) || grow(have_y, want_y) || rotated;
             let cut = if self.shrink_hold > 0 {
                 self.shrink_hold -= 1;
                 None
@@ -483,18 +499,76 @@ impl<B: Backend> Filter<B> {
                 if cut.is_some() {
                     self.shrink_hold = SHRINK_HOLD_STEPS;
                 }
-                if !regrow {
-                    return Ok(());
-                }
                 want_x = want_x.max(have_x);
                 want_y = want_y.max(have_y);
+            } else {
+                regrow = true;
             }
         }
-        let new = sized_grid(gc, m.mean, want_x, want_y, rotation, flags)?;
+        let (sx, sy) = if gc.adaptive {
+            within_budget(sx, sy, want_x, want_y, self.cell_budget, gc.spacing)
+        } else {
+            (sx, sy)
+        };
+        let new = sized_grid(gc, m.mean, want_x, want_y, [sx, sy], rotation, flags)?;
+        // Respace only for a change of more than RESPACE_RATIO either way (each re-grid
+        // re-samples the density, which blurs it a little).
+        let ratio = |a: f64, b: f64| (a / b).max(b / a);
+        let respace = gc.adaptive
+            && (ratio(new.dx, g.dx) > RESPACE_RATIO || ratio(new.dy, g.dy) > RESPACE_RATIO);
+        if !(regrow || respace) {
+            return Ok(());
+        }
         self.backend.regrid(new)?;
         flags.insert(Flags::REGRIDDED);
         Ok(())
     }
+}
+
+/// The spacing an adaptive grid wants along an axis whose predictive σ is `sd` (m):
+/// `sd / sigma_cells` within [`min_spacing`, `spacing`]; `spacing` when not adaptive.
+/// (A cell of width s adds s²/12 to the variance of the cell-integrated diffusion
+/// kernel per step and quantises the estimate by s/√12; at s = σ/4 that is σ²/192.)
+fn target_spacing(gc: &GridConfig, sd: f64) -> f64 {
+    if gc.adaptive && sd.is_finite() {
+        (sd / gc.sigma_cells).clamp(gc.min_spacing, gc.spacing)
+    } else {
+        gc.spacing
+    }
+}
+
+/// Spacings (m) no finer than those that cover ±`half_x` × ±`half_y` with about
+/// `budget` cells: both scaled by the same factor ≥ 1, and when one axis reaches
+/// `coarsest` (beyond which `grid.max_cells` takes over in [`sized_grid`]) the other
+/// takes the rest of the budget, so that a grid held wide by a weak mode costs no more
+/// per step than the prior's grid. (Odd counts round each axis up by at most 2 points.)
+fn within_budget(
+    sx: f64,
+    sy: f64,
+    half_x: f64,
+    half_y: f64,
+    budget: u64,
+    coarsest: f64,
+) -> (f64, f64) {
+    let n = |h: f64, s: f64| 2.0 * h / s + 1.0;
+    let b = budget as f64;
+    if n(half_x, sx) * n(half_y, sy) <= b {
+        return (sx, sy);
+    }
+    let (cx, cy) = (coarsest.max(sx), coarsest.max(sy));
+    let f = (n(half_x, sx) * n(half_y, sy) / b).sqrt();
+    let (mut ax, mut ay) = ((sx * f).min(cx), (sy * f).min(cy));
+    // Points per axis the budget leaves for one axis given the other's count.
+    let fill = |h: f64, other_n: f64, s_min: f64, cap: f64| -> f64 {
+        let pts = (b / other_n - 1.0).max(1e-9);
+        (2.0 * h / pts).max(s_min).min(cap)
+    };
+    if ax >= cx && ay < cy {
+        ay = fill(half_y, n(half_x, ax), sy, cy);
+    } else if ay >= cy && ax < cx {
+        ax = fill(half_x, n(half_y, ay), sx, cx);
+    }
+    (ax, ay)
 }
 
 /// Share of the density's mass outside ±`half_x` × ±`half_y` (m) along the axes of
@@ -517,13 +591,15 @@ fn mass_outside<B: Backend>(backend: &mut B, keep: &Grid, half_x: f64, half_y: f
 }
 
 /// A grid centred on `center` covering ±`want_x` × ±`want_y` (m, grid axes) at the
-/// configured spacing, or at the smallest coarser spacing that respects
-/// `grid.max_cells` (flagging [`Flags::COARSENED`]).
+/// spacings `spacing` (m, along the grid's x and y axes), or at the smallest coarser
+/// ones (both scaled alike) that respect `grid.max_cells` (flagging
+/// [`Flags::COARSENED`]).
 fn sized_grid(
     gc: &GridConfig,
     center: [f64; 2],
     want_x: f64,
     want_y: f64,
+    spacing: [f64; 2],
     rotation: f64,
     flags: &mut Flags,
 ) -> Result<Grid> {
@@ -533,18 +609,19 @@ fn sized_grid(
             why: format!("the grid would need a span of ±{want_x} × ±{want_y} m"),
         });
     }
-    let mut spacing = gc.spacing;
-    let mut nx = Grid::odd_count(want_x, spacing);
-    let mut ny = Grid::odd_count(want_y, spacing);
+    let [mut sx, mut sy] = spacing;
+    let mut nx = Grid::odd_count(want_x, sx);
+    let mut ny = Grid::odd_count(want_y, sy);
     let mut tries = 0;
     while nx.saturating_mul(ny) > gc.max_cells {
         let f = (nx.saturating_mul(ny) as f64 / gc.max_cells as f64)
             .sqrt()
             .max(1.0)
             * COARSEN_MARGIN;
-        spacing *= f;
-        nx = Grid::odd_count(want_x, spacing);
-        ny = Grid::odd_count(want_y, spacing);
+        sx *= f;
+        sy *= f;
+        nx = Grid::odd_count(want_x, sx);
+        ny = Grid::odd_count(want_y, sy);
         flags.insert(Flags::COARSENED);
         tries += 1;
         if tries > COARSEN_MAX_ROUNDS {
@@ -556,7 +633,7 @@ fn sized_grid(
             });
         }
     }
-    Grid::new(nx as usize, ny as usize, spacing, spacing, center, rotation)
+    Grid::new(nx as usize, ny as usize, sx, sy, center, rotation)
 }
 
 #[cfg(test)]

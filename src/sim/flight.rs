@@ -37,7 +37,7 @@ use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoS
 use crate::terrain::Dem;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
 use crate::vision::features::{FeatureField, World};
-use crate::vision::odometry::{VisualOdometry, VoOptions};
+use crate::vision::odometry::{GroundPlane, VisualOdometry, VoOptions};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -143,28 +143,42 @@ fn headings(track: &[[f64; 2]]) -> Vec<f64> {
         .collect()
 }
 
-/// Mean DEM height (m) over the footprint of a level nadir camera at `pos` (map, m)
-/// and altitude `alt` (m) with yaw `yaw` (rad, clockwise from north): 9×9 samples on
-/// the ground rectangle `±(alt − h)·tan(fov/2)` (horizontal and vertical half-angles),
-/// with h the height below, refined once with the mean. NaN when no sample has a
-/// height.
-pub fn footprint_mean_height(
+/// The plane that best fits the DEM over the footprint of a level nadir camera at
+/// `pos` (map, m) and altitude `alt` (m) with yaw `yaw` (rad, clockwise from north):
+/// the plane `N·X = d` of the homography `H = R + T·Nᵀ/d` that the VO's `T/d` is
+/// relative to, as a map-frame normal (towards the ground) and the camera's
+/// perpendicular distance.
+///
+/// The footprint is the ground rectangle `±(alt − h)·tan(fov/2)` (horizontal and
+/// vertical half-angles), h the height below, refined once with the plane's height at
+/// the nadir point. The DEM is sampled 9×9 over it and the plane
+/// `z = z₀ + g_a·a + g_b·b` (a across, b along track, metres from the nadir point)
+/// fitted by least squares; in map axes its gradient is
+/// `g_x = g_a·cos ψ + g_b·sin ψ`, `g_y = −g_a·sin ψ + g_b·cos ψ`, its normal towards the
+/// ground `(g_x, g_y, −1)/√(1 + g²)` and the distance `(alt − z₀)/√(1 + g²)`. Over a
+/// tilted footprint a level plane at the vertical range `alt − z₀` would make every
+/// step too long by 1/cos(tilt) (0.4 % at 5°) and bias its direction.
+///
+/// `None` when fewer than 3 samples have a height or the camera is not above the
+/// plane; a level plane at the mean height when the samples do not span the rectangle.
+pub fn footprint_plane(
     dem: &Dem,
     pos: [f64; 2],
     alt: f64,
     yaw: f64,
     tan_h: f64,
     tan_v: f64,
-) -> f64 {
+) -> Option<GroundPlane> {
     let (s, c) = yaw.sin_cos();
-    let mut h = dem.height_at(pos[0], pos[1]);
+    let mut z0 = dem.height_at(pos[0], pos[1]);
+    let mut slope = (0.0, 0.0);
     for _ in 0..2 {
-        if !h.is_finite() {
-            return f64::NAN;
+        if !z0.is_finite() {
+            return None;
         }
-        let r = (alt - h).max(1.0);
+        let r = (alt - z0).max(1.0);
         let (hw, hh) = (r * tan_h, r * tan_v);
-        let (mut sum, mut n) = (0.0, 0usize);
+        let mut samples = Vec::with_capacity(81);
         for i in 0..9 {
             for j in 0..9 {
                 // Across-track a, along-track b; heading (s, c) is the along-track axis.
@@ -172,14 +186,49 @@ pub fn footprint_mean_height(
                 let b = (j as f64 / 4.0 - 1.0) * hh;
                 let v = dem.height_at(pos[0] + a * c + b * s, pos[1] - a * s + b * c);
                 if v.is_finite() {
-                    sum += v;
-                    n += 1;
+                    samples.push((a, b, v));
                 }
             }
         }
-        h = if n > 0 { sum / n as f64 } else { f64::NAN };
+        (z0, slope) = fit_plane(&samples);
     }
-    h
+    let (ga, gb) = slope;
+    let (gx, gy) = (ga * c + gb * s, -ga * s + gb * c);
+    let norm = (1.0 + gx * gx + gy * gy).sqrt();
+    let distance_m = (alt - z0) / norm;
+    (distance_m.is_finite() && distance_m > 0.0).then(|| GroundPlane {
+        normal_map: Vector3::new(gx, gy, -1.0) / norm,
+        distance_m,
+    })
+}
+
+/// Least-squares plane `z = z₀ + g_a·a + g_b·b` through `(a, b, z)` samples: returns
+/// `(z₀, (g_a, g_b))`, solving the 3×3 normal equations (a level plane at the mean
+/// when they are singular; NaN for fewer than 3 samples).
+fn fit_plane(samples: &[(f64, f64, f64)]) -> (f64, (f64, f64)) {
+    if samples.len() < 3 {
+        return (f64::NAN, (0.0, 0.0));
+    }
+    let n = samples.len() as f64;
+    let mean = |f: &dyn Fn(&(f64, f64, f64)) -> f64| samples.iter().map(f).sum::<f64>() / n;
+    let (ma, mb, mz) = (mean(&|p| p.0), mean(&|p| p.1), mean(&|p| p.2));
+    // Centred sums: [saa sab; sab sbb]·g = [saz; sbz], z₀ = mz − g·(ma, mb).
+    let (mut saa, mut sab, mut sbb, mut saz, mut sbz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(a, b, z) in samples {
+        let (a, b, z) = (a - ma, b - mb, z - mz);
+        saa += a * a;
+        sab += a * b;
+        sbb += b * b;
+        saz += a * z;
+        sbz += b * z;
+    }
+    let det = saa * sbb - sab * sab;
+    if det.is_nan() || det <= 1e-12 * (saa * sbb).max(1e-300) {
+        return (mz, (0.0, 0.0));
+    }
+    let ga = (sbb * saz - sab * sbz) / det;
+    let gb = (saa * sbz - sab * saz) / det;
+    (mz - ga * ma - gb * mb, (ga, gb))
 }
 
 /// A run's independent random streams, one per sensor (drawn from the run's master
@@ -206,6 +255,14 @@ impl Streams {
             ahrs: sub(),
         }
     }
+}
+
+/// What the VO scales a frame pair's `T/d` with.
+enum Ground {
+    /// Level ground at this vertical range below camera 1 (m).
+    Range(f64),
+    /// A plane known from the DEM.
+    Plane(GroundPlane),
 }
 
 /// Closest the flight may come to the terrain (m): below it the nadir camera's
@@ -339,27 +396,25 @@ impl<'a> CameraRun<'a> {
         )
     }
 
-    /// The plane distance the VO scales T/d with at frame k (see `VoScale`).
-    fn range(&self, vo: &VisualOdometry, agl: &[f64], k: usize) -> f64 {
+    /// The ground the VO scales T/d with at frame k (see `VoScale`): the altimeter's
+    /// range below (level ground), or the plane fitted to the DEM over the footprint
+    /// (the altimeter's range when the footprint has no heights).
+    fn ground(&self, vo: &VisualOdometry, agl: &[f64], k: usize) -> Ground {
         let cam = &self.scn.camera;
-        let bias = self.scn.altimeter.bias_m;
+        let range = Ground::Range(agl[k] - self.scn.altimeter.bias_m);
         match cam.scale {
-            VoScale::Altimeter => agl[k] - bias,
+            VoScale::Altimeter => range,
             VoScale::Footprint => {
                 let i = &self.camera.intrinsics;
-                let h = footprint_mean_height(
+                footprint_plane(
                     self.dem,
                     [vo.position.x, vo.position.y],
                     self.alt,
                     self.yaw[k],
                     0.5 * cam.width_px as f64 / i.a,
                     0.5 * cam.height_px as f64 / i.b,
-                );
-                if h.is_finite() {
-                    self.alt - h
-                } else {
-                    agl[k] - bias
-                }
+                )
+                .map_or(range, Ground::Plane)
             }
         }
     }
@@ -414,12 +469,16 @@ impl<'a> CameraRun<'a> {
                     AttitudeSource::Homography => None,
                 };
                 ahrs_prev = ahrs_next;
-                let d_range = self.range(&vo, agl, k - 1);
+                let ground = self.ground(&vo, agl, k - 1);
                 let step = self
                     .world
                     .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
                     .and_then(|obs| {
-                        vo.step(&obs.p0, &obs.p1, &self.camera.intrinsics, d_range, ahrs)
+                        let ki = &self.camera.intrinsics;
+                        match &ground {
+                            Ground::Range(h) => vo.step(&obs.p0, &obs.p1, ki, *h, ahrs),
+                            Ground::Plane(p) => vo.step_on_plane(&obs.p0, &obs.p1, ki, p, ahrs),
+                        }
                     });
                 match step {
                     Ok(d) => {
@@ -486,8 +545,11 @@ pub fn filter_timed<B: Backend>(
 /// measurement σ: the bound for the filter's own model.
 pub fn bound(scn: &Scenario, terrain: &Terrain, flight: &Flight) -> Vec<f64> {
     // The filter's process noise: VO covariance + odometry floor + the cell-integrated
-    // kernel's spacing²/12 per axis.
-    let s2 = scn.filter.noise.odometry_sigma.powi(2) + scn.filter.grid.spacing.powi(2) / 12.0;
+    // kernel's spacing²/12 per axis (an adaptive grid runs at its finest spacing once
+    // converged: σ/sigma_cells, clamped to min_spacing).
+    let g = &scn.filter.grid;
+    let spacing = if g.adaptive { g.min_spacing } else { g.spacing };
+    let s2 = scn.filter.noise.odometry_sigma.powi(2) + spacing.powi(2) / 12.0;
     bound_with(
         scn,
         terrain,

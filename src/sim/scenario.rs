@@ -32,8 +32,9 @@
 //! width_px = 640 ; height_px = 480 ; fov_deg = 45.0 ; rate_hz = 1.0
 //! pixel_sigma_px = 0.5
 //! feature_density_per_km2 = 500.0   # the paper: 5 per 100 m × 100 m
-//! scale = "footprint"      # VO plane distance: footprint (DEM mean over the footprint
-//!                          # at the VO's estimate, default) | altimeter (the paper)
+//! scale = "footprint"      # VO ground plane: footprint (the plane fitted to the DEM
+//!                          # over the footprint at the VO's estimate, default) |
+//!                          # altimeter (level ground at the range below: the paper)
 //!
 //! [altimeter]
 //! sigma_m = 5.0 ; bias_m = 0.7
@@ -163,10 +164,12 @@ pub struct CameraConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum VoScale {
-    /// `d = alt − h̄`, h̄ the mean DEM height over the camera footprint around the VO's
-    /// own dead-reckoned position from the true start: the plane the homography actually
-    /// fits (default). That position stands in for the TRN-aided one a real system would
-    /// use; it is never the initial fix, whose error would bias the scale over relief.
+    /// The plane fitted to the DEM over the camera footprint around the VO's own
+    /// dead-reckoned position from the true start: the plane the homography actually
+    /// fits (default; its normal and perpendicular distance, see
+    /// [`crate::sim::flight::footprint_plane`]). That position stands in for the
+    /// TRN-aided one a real system would use; it is never the initial fix, whose error
+    /// would bias the scale over relief.
     #[default]
     Footprint,
     /// `d` = the radar altimeter's range below the camera (the paper): biased by the

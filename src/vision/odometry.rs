@@ -226,6 +226,69 @@ pub fn measure_displacement(
     attitude: &AttitudeInput,
     opts: &VoOptions,
 ) -> VResult<Displacement> {
+    measure(p0, p1, k, agl_m, None, attitude, opts)
+}
+
+/// A ground plane known from elsewhere (e.g. fitted to the DEM over the camera's
+/// footprint), in the map frame: its unit normal pointing from the camera towards the
+/// ground (`(0, 0, −1)` for level ground) and the camera's perpendicular distance to it
+/// (m, > 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundPlane {
+    pub normal_map: Vector3<f64>,
+    pub distance_m: f64,
+}
+
+impl GroundPlane {
+    /// The camera's vertical range to the plane (m): `distance / (N · down)`.
+    pub fn vertical_range_m(&self) -> f64 {
+        self.distance_m / (-self.normal_map.z)
+    }
+}
+
+/// [`measure_displacement`] over a known ground plane instead of level ground below an
+/// altimeter range. With an AHRS the plane's normal (in camera 1's axes) and distance
+/// replace the level normal and the vertical range, so a tilted footprint no longer
+/// lengthens every step by 1/cos(tilt); chained, the homography's own normal is kept
+/// and the plane only gives the vertical range. Errors as [`measure_displacement`], and
+/// for a plane whose normal is more than 84° from the vertical or whose distance is not
+/// finite and positive.
+pub fn measure_displacement_on_plane(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    plane: &GroundPlane,
+    attitude: &AttitudeInput,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
+    let n = plane.normal_map;
+    if !(plane.distance_m.is_finite()
+        && plane.distance_m > 0.0
+        && n.iter().all(|v| v.is_finite())
+        && (n.norm() - 1.0).abs() < 1e-9
+        && -n.z > 0.1)
+    {
+        return Err(VisionError::param(
+            "ground plane",
+            format!(
+                "normal {:?}, distance {} m: the normal must be a unit vector within 84° of down and the distance finite and > 0",
+                n.as_slice(),
+                plane.distance_m
+            ),
+        ));
+    }
+    measure(p0, p1, k, plane.vertical_range_m(), Some(n), attitude, opts)
+}
+
+fn measure(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    agl_m: f64,
+    normal_map: Option<Vector3<f64>>,
+    attitude: &AttitudeInput,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
     opts.validate()?;
     if !(agl_m.is_finite() && agl_m > 0.0) {
         return Err(VisionError::param(
@@ -245,7 +308,16 @@ pub fn measure_displacement(
             r_map_from_cam2, ..
         } => {
             check_rotation(r_map_from_cam2, "camera-2 attitude")?;
-            ahrs(p0, p1, k, agl_m, &r_mc1, r_map_from_cam2, &down, opts)
+            // The plane N·X1 = d in camera-1 axes: level ground below the range, or
+            // the given plane (d = h · N·down for the vertical range h).
+            let (n, d) = match normal_map {
+                None => (down, agl_m),
+                Some(n) => {
+                    let n = r_mc1.transpose() * n;
+                    (n, agl_m * n.dot(&down))
+                }
+            };
+            ahrs(p0, p1, k, d, &r_mc1, r_map_from_cam2, &n, opts)
         }
     }
 }
@@ -318,7 +390,7 @@ fn chained(
     } else {
         Matrix3::from_diagonal_element(f64::MAX.sqrt())
     };
-    let dd = delta / agl_m * opts.altimeter_sigma_m;
+    let dd = delta / d * opts.altimeter_sigma_m;
     cov += dd * dd.transpose();
     Ok(Displacement {
         delta_map: delta,
@@ -432,15 +504,17 @@ fn solve_t(
     Ok((t, jtj, cost))
 }
 
+/// The AHRS solve for the plane `nᵀ X1 = d_m` (camera-1 axes; `n` a unit normal
+/// towards the ground, `d_m` the perpendicular distance, m).
 #[allow(clippy::too_many_arguments)]
 fn ahrs(
     p0: &[Vector2<f64>],
     p1: &[Vector2<f64>],
     k: &Intrinsics,
-    agl_m: f64,
+    d_m: f64,
     r_mc1: &Matrix3<f64>,
     r_mc2: &Matrix3<f64>,
-    down: &Vector3<f64>,
+    plane_n: &Vector3<f64>,
     opts: &VoOptions,
 ) -> VResult<Displacement> {
     let x0_all = calibrate(k, p0);
@@ -475,7 +549,7 @@ fn ahrs(
         return Err(VisionError::TooFewPoints { got: m, need: 4 });
     }
     let r = r_mc2.transpose() * r_mc1;
-    let n = *down;
+    let n = *plane_n;
     let jp = k.inverse_jacobian();
     let (t_over_d, jtj, cost) = solve_t(&r, &n, &x0, &x1, &jp)?;
     let tn = t_over_d.norm();
@@ -486,7 +560,7 @@ fn ahrs(
         });
     }
     let sol = HomographySolution { r, t_over_d, n };
-    let d = agl_m; // n = down exactly
+    let d = d_m;
     let (delta, t, _) = map_motion(r_mc1, &sol, d);
     // Covariance: pixel noise through t, the altimeter, and the AHRS's relative rotation.
     let sigma = opts
@@ -499,7 +573,7 @@ fn ahrs(
         .map(|i| i * sigma * sigma)
         .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::MAX.sqrt()));
     let mut cov = a * cov_t * a.transpose();
-    let dd = delta / agl_m * opts.altimeter_sigma_m;
+    let dd = delta / d * opts.altimeter_sigma_m;
     cov += dd * dd.transpose();
     if opts.ahrs_sigma_deg > 0.0 {
         // R = R2ᵀ R1 with independent errors in both: relative rotation noise σ√2 per
@@ -596,7 +670,28 @@ impl VisualOdometry {
         agl_m: f64,
         ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
     ) -> VResult<Displacement> {
-        let att = match ahrs {
+        let att = self.attitude_input(ahrs);
+        let d = measure_displacement(p0, p1, k, agl_m, &att, &self.options)?;
+        self.advance(d)
+    }
+
+    /// [`VisualOdometry::step`] over a known ground plane (see
+    /// [`measure_displacement_on_plane`]) instead of level ground below the range.
+    pub fn step_on_plane(
+        &mut self,
+        p0: &[Vector2<f64>],
+        p1: &[Vector2<f64>],
+        k: &Intrinsics,
+        plane: &GroundPlane,
+        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
+    ) -> VResult<Displacement> {
+        let att = self.attitude_input(ahrs);
+        let d = measure_displacement_on_plane(p0, p1, k, plane, &att, &self.options)?;
+        self.advance(d)
+    }
+
+    fn attitude_input(&self, ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>) -> AttitudeInput {
+        match ahrs {
             Some((r1, r2)) => AttitudeInput::Ahrs {
                 r_map_from_cam1: r1,
                 r_map_from_cam2: r2,
@@ -604,8 +699,10 @@ impl VisualOdometry {
             None => AttitudeInput::Chained {
                 r_map_from_cam1: self.r_map_from_cam,
             },
-        };
-        let d = measure_displacement(p0, p1, k, agl_m, &att, &self.options)?;
+        }
+    }
+
+    fn advance(&mut self, d: Displacement) -> VResult<Displacement> {
         self.position += d.delta_map;
         // Re-orthonormalise the chained attitude so rounding cannot accumulate.
         self.r_map_from_cam = *Rotation3::from_matrix(&d.r_map_from_cam2).matrix();

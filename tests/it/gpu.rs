@@ -1212,12 +1212,21 @@ fn flight_parity(
             assert!((x - y).abs() < 1e-3, "{name} step {k}: evidence {x} vs {y}");
         }
     }
-    // Re-grids centre on the mean, so the final grids agree in shape and to the mean's
-    // precision in position.
+    // Re-grids centre on the mean and (adaptive grids) space the points by the
+    // posterior σ, so the final grids agree in shape, and in position and spacing to
+    // the moments' precision (f32 on the GPU: 1e-6 relative).
     let (ga, gc) = (gb.grid(), cb.grid());
     assert_eq!(
-        (ga.nx, ga.ny, ga.dx, ga.dy, ga.rotation_rad),
-        (gc.nx, gc.ny, gc.dx, gc.dy, gc.rotation_rad)
+        (ga.nx, ga.ny, ga.rotation_rad),
+        (gc.nx, gc.ny, gc.rotation_rad)
+    );
+    assert!(
+        (ga.dx / gc.dx - 1.0).abs() < 1e-6 && (ga.dy / gc.dy - 1.0).abs() < 1e-6,
+        "spacing {} × {} vs {} × {}",
+        ga.dx,
+        ga.dy,
+        gc.dx,
+        gc.dy
     );
     assert!(
         (ga.center[0] - gc.center[0])

@@ -711,7 +711,7 @@ fn a_shrinking_regrid_keeps_a_weak_mode_that_may_still_win() {
                 .map(|(m, k)| (1.0 - w) * m + w * k)
                 .collect();
             f.backend_mut().set_density(g, &d).unwrap();
-            let cells0 = g.len();
+            let span0 = (g.nx - 1) as f64 * g.dx;
             let mut flags = Flags::default();
             for k in 0..40 {
                 let e = f
@@ -744,11 +744,9 @@ fn a_shrinking_regrid_keeps_a_weak_mode_that_may_still_win() {
                 );
             } else {
                 assert!(flags.contains(Flags::REGRIDDED), "{name}: {flags}");
-                assert!(
-                    g.len() * 4 < cells0,
-                    "{name}: {} cells of {cells0}",
-                    g.len()
-                );
+                // The span shrinks (an adaptive grid may hold more, finer cells).
+                let span = (g.nx - 1) as f64 * g.dx;
+                assert!(span * 2.0 < span0, "{name}: span {span} m of {span0} m");
                 assert!(near_weak < 1e-6, "{name}: {near_weak:e}");
             }
         }
@@ -848,4 +846,109 @@ fn slow_configurations_are_warned_with_their_cost() {
         w.len() == 1 && w[0].contains("odometry_sigma = 1000") && w[0].contains("kernel"),
         "{w:?}"
     );
+}
+
+/// Issue 13: an adaptive grid refines as the posterior narrows (spacing σ/sigma_cells,
+/// never below `min_spacing`, never finer with more cells than the prior grid) and coarsens again
+/// as it widens (here: readings stop and a noisy odometry spreads it), back to at
+/// most the configured spacing; a fixed grid keeps its spacing. The same on both
+/// backends, to the moments' precision.
+#[test]
+fn adaptive_spacing_follows_the_posterior_on_both_backends() {
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 8000.0, 8000.0, 30.0));
+    let rows = fly(&dem, [3000.0, 2000.0], [0.0, 30.0], 70, 1.0, 5.0, 0.7, 7);
+    let mut traces: Vec<Vec<(f64, f64, usize)>> = Vec::new();
+    for mut be in backends() {
+        let mut cfg = config(3050.0, 1960.0, 100.0, 5.0);
+        cfg.noise.odometry_sigma = 1.0;
+        assert!(cfg.grid.adaptive, "adaptive is the default");
+        let mut f = new_filter(&mut be, dem.clone(), &cfg, [3050.0, 1960.0]);
+        let prior_cells = f.backend_mut().grid().len();
+        let mut trace = Vec::new();
+        for (k, r) in rows.iter().enumerate() {
+            // Readings for 40 steps, then none and an odometry of 5 m per step: the
+            // posterior widens to ~27 m.
+            let y = (k < 40).then(|| r.alt - (r.agl.unwrap() - 0.7));
+            let q = (k >= 40).then_some([[25.0, 0.0], [0.0, 25.0]]);
+            f.step(&Step {
+                t: r.t,
+                shift: [r.dx, r.dy],
+                q,
+                terrain_height_m: y,
+            })
+            .unwrap();
+            let g = *f.backend_mut().grid();
+            assert!(g.dx >= cfg.grid.min_spacing && g.dy >= cfg.grid.min_spacing);
+            assert!(g.dx <= 5.0 + 1e-12 && g.dy <= 5.0 + 1e-12, "{g:?}");
+            // Finer than configured only within the prior grid's cell count (up to the
+            // rounding to odd counts; a grid that must grow beyond it does so at the
+            // configured spacing).
+            assert!(
+                g.len() <= prior_cells + 2 * (g.nx + g.ny) || g.dx.min(g.dy) >= 5.0 - 1e-12,
+                "{} cells > prior {prior_cells} at {} × {} m",
+                g.len(),
+                g.dx,
+                g.dy
+            );
+            trace.push((g.dx, g.dy, g.len()));
+        }
+        let finest = trace.iter().map(|t| t.0.max(t.1)).fold(f64::MAX, f64::min);
+        assert!(
+            finest < 1.5,
+            "the grid never refined below 1.5 m: {trace:?}"
+        );
+        let last = trace.last().unwrap();
+        assert!(
+            last.0.min(last.1) > 2.0 * finest,
+            "no coarsening after the readings stopped: {trace:?}"
+        );
+        traces.push(trace);
+
+        // A fixed grid keeps its 5 m.
+        cfg.grid.adaptive = false;
+        let mut f = new_filter(CpuBackend::new(), dem.clone(), &cfg, [3050.0, 1960.0]);
+        for r in &rows[..40] {
+            f.step(&Step {
+                t: r.t,
+                shift: [r.dx, r.dy],
+                q: None,
+                terrain_height_m: Some(r.alt - (r.agl.unwrap() - 0.7)),
+            })
+            .unwrap();
+            let g = *f.backend_mut().grid();
+            assert_eq!((g.dx, g.dy), (5.0, 5.0));
+        }
+    }
+    if let [c, g] = &traces[..] {
+        for (k, (a, b)) in c.iter().zip(g).enumerate() {
+            assert_eq!(a.2, b.2, "step {k}: cells differ between backends");
+            assert!(
+                (a.0 / b.0 - 1.0).abs() < 1e-6 && (a.1 / b.1 - 1.0).abs() < 1e-6,
+                "step {k}"
+            );
+        }
+    }
+}
+
+/// The adaptive-grid keys are range-checked, each error naming its key.
+#[test]
+fn adaptive_grid_keys_are_checked() {
+    let p = std::path::Path::new("f.toml");
+    let mut cfg = vtrn::pmf::FilterConfig::default();
+    assert!(cfg.validate(p).is_ok());
+    cfg.grid.min_spacing = 6.0; // coarser than spacing = 5
+    let e = cfg.validate(p).unwrap_err().to_string();
+    assert!(
+        e.contains("grid.min_spacing") && e.contains("grid.spacing"),
+        "{e}"
+    );
+    cfg.grid.min_spacing = 0.001;
+    let e = cfg.validate(p).unwrap_err().to_string();
+    assert!(e.contains("grid.min_spacing"), "{e}");
+    cfg.grid.min_spacing = 0.5;
+    for bad in [0.5, 51.0, f64::NAN] {
+        cfg.grid.sigma_cells = bad;
+        let e = cfg.validate(p).unwrap_err().to_string();
+        assert!(e.contains("grid.sigma_cells"), "{bad}: {e}");
+    }
 }

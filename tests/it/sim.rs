@@ -44,13 +44,24 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
         "paper-rough 50 runs: TRN RMS {:.1} CEP {:.1} R95 {:.1}; VO RMS {:.1} CEP {:.1}; INS RMS {:.1} CEP {:.1}; NEES {:.2}; PCRB {:.1}",
         trn.rms_m, trn.cep_m, trn.r95_m, vo.rms_m, vo.cep_m, ins.rms_m, ins.cep_m, sum.trn_mean_nees_converged, sum.pcrb_rms_m
     );
-    assert!(trn.rms_m < vo.rms_m && trn.rms_m < ins.rms_m);
-    assert!(trn.cep_m < vo.cep_m && trn.cep_m < ins.cep_m);
+    assert!(trn.rms_m < ins.rms_m && trn.cep_m < ins.cep_m);
+    // Vision-only from the true start drifts only metres in 120 s over this map (the
+    // VO's plane comes from the DEM footprint and its attitude from the gyros), so the
+    // TRN, which starts from a fix 100 m off, beats it from the same fix (the README's
+    // comparison); from the truth it must stay within a few metres of it.
+    assert!(trn.rms_m < vo.rms_m + 3.0, "TRN {trn:?} vs VO {vo:?}");
+    let mut f = s.clone();
+    f.baselines.start = BaselineStart::Fix;
+    let (fsum, _, _) = run_many(&f, 50, 3, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (ftrn, fvo) = (&fsum.methods["trn"], &fsum.methods["vision_only"]);
+    assert!(
+        ftrn.rms_m < fvo.rms_m && ftrn.cep_m < fvo.cep_m,
+        "{ftrn:?} vs {fvo:?}"
+    );
     // The paper's rough-terrain result is RMS 25 m, CEP 7 m.
     assert!(trn.rms_m <= 25.0 && trn.cep_m <= 7.0, "{trn:?}");
     assert!(trn.divergence_rate <= 0.04);
-    // Mean of 50 χ²(2) draws: 2 ± 0.28 for a consistent filter; the odometry floor
-    // makes it slightly conservative.
+    // Mean of 50 χ²(2) draws: 2 ± 0.28 for a consistent filter.
     assert!(
         (0.6..3.0).contains(&sum.trn_mean_nees_converged),
         "NEES {}",

@@ -16,8 +16,8 @@ use vtrn::vision::homography::{
     dlt, estimate, estimate_calibrated, sampson_sq, EstimateOptions, RansacOptions,
 };
 use vtrn::vision::odometry::{
-    measure_displacement, simulate_displacement, AttitudeInput, PairSimOptions, VisualOdometry,
-    VoOptions,
+    measure_displacement, measure_displacement_on_plane, simulate_displacement, AttitudeInput,
+    GroundPlane, PairSimOptions, VisualOdometry, VoOptions,
 };
 use vtrn::vision::VisionError;
 
@@ -1206,4 +1206,89 @@ fn cli_homography_bad_input_names_item_and_field() {
         out.to_str().unwrap(),
     ]);
     assert!(!o.status.success() && !out.exists());
+}
+
+/// Issue 13 (the VO's relief bias): with an AHRS the VO solves `T/d` against a known
+/// plane. On tilted ground the level plane below the vertical range is wrong by the
+/// tilt (each step too long by 1/cos and bent off its direction); the ground plane that
+/// `sim::flight::footprint_plane` fits to the DEM over the footprint recovers `T`
+/// exactly on planar ground, and matches the plane's true normal and distance.
+#[test]
+fn a_known_ground_plane_removes_the_tilt_bias() {
+    let dem = sloped_dem(); // h = 700 + 0.05 x − 0.03 y: a 3.3° tilt
+    let cam = camera();
+    let world = World::new(&dem, FeatureField::new(5, 1e-4, 200.0).unwrap()).unwrap();
+    let g: Vector3<f64> = Vector3::new(0.05, -0.03, -1.0);
+    let normal = g / g.norm();
+    let (tan_h, tan_v) = (
+        0.5 * 640.0 / cam.intrinsics.a,
+        0.5 * 480.0 / cam.intrinsics.b,
+    );
+    let (mut worst_level, mut worst_plane): (f64, f64) = (0.0, 0.0);
+    for k in 0..10u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(300 + k);
+        let (a, b) = random_pair(&mut rng, &dem, 30.0);
+        let obs = world.observe_pair(&cam, &a, &b, 0.0, &mut rng).unwrap();
+        let att = AttitudeInput::Ahrs {
+            r_map_from_cam1: a.r_map_from_cam,
+            r_map_from_cam2: b.r_map_from_cam,
+        };
+        let truth = b.position - a.position;
+        let (x, y, z) = (a.position.x, a.position.y, a.position.z);
+        let agl = z - dem.height_at(x, y);
+        let opts = VoOptions::default();
+        let level =
+            measure_displacement(&obs.p0, &obs.p1, &cam.intrinsics, agl, &att, &opts).unwrap();
+        // The footprint's heading does not matter on a plane.
+        let fitted: GroundPlane =
+            vtrn::sim::flight::footprint_plane(&dem, [x, y], z, 0.3, tan_h, tan_v)
+                .expect("a plane over the footprint");
+        assert!(
+            (fitted.normal_map - normal).norm() < 1e-6,
+            "{:?}",
+            fitted.normal_map
+        );
+        let exact_d = agl * normal.z.abs(); // the vertical range times cos(tilt)
+        assert!(
+            (fitted.distance_m - exact_d).abs() < 1e-6 * exact_d,
+            "{} vs {exact_d}",
+            fitted.distance_m
+        );
+        let on_plane =
+            measure_displacement_on_plane(&obs.p0, &obs.p1, &cam.intrinsics, &fitted, &att, &opts)
+                .unwrap();
+        worst_level = worst_level.max((level.delta_map - truth).norm());
+        worst_plane = worst_plane.max((on_plane.delta_map - truth).norm());
+    }
+    eprintln!(
+        "tilted plane, AHRS: worst |ΔT| level {worst_level:.3} m, known plane {worst_plane:.2e} m"
+    );
+    assert!(worst_plane < 1e-6, "{worst_plane}");
+    assert!(
+        worst_level > 0.01,
+        "the level model should err on tilted ground: {worst_level}"
+    );
+    // A plane that is not a plane is refused, naming it.
+    let bad = GroundPlane {
+        normal_map: Vector3::new(1.0, 0.0, 0.0),
+        distance_m: 2000.0,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (a, b) = random_pair(&mut rng, &dem, 30.0);
+    let obs = world.observe_pair(&cam, &a, &b, 0.0, &mut rng).unwrap();
+    let att = AttitudeInput::Ahrs {
+        r_map_from_cam1: a.r_map_from_cam,
+        r_map_from_cam2: b.r_map_from_cam,
+    };
+    let e = measure_displacement_on_plane(
+        &obs.p0,
+        &obs.p1,
+        &cam.intrinsics,
+        &bad,
+        &att,
+        &VoOptions::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("ground plane"), "{e}");
 }
