@@ -26,12 +26,17 @@ const VOID_TEST: f32 = -1.0e29;
 // "No index" (u32::MAX).
 const NONE: u32 = 0xffffffffu;
 
+// Below this Σ p·exp(ℓ − max ℓ) the update uses the ln p shift instead (see
+// `update_mode`). Keep in sync with `MIN_UPDATE_SUM` in src/pmf/backend/gpu/mod.rs.
+const MIN_UPDATE_SUM: f32 = 1.0e-20;
+
 // Tap limits of the convolution shaders (keep in sync with params.rs).
 const GPU_SEPARABLE_TILE_RADIUS: u32 = 64u;
 const CONV_Y_COLS: u32 = 16u;
 const CONV_Y_ROWS: u32 = 64u;
 const CONV2D_TILE: u32 = 16u;
 const CONV2D_SHARED: u32 = 3600u;
+const CONV2D_TAPS: u32 = 496u;
 
 // Keep in sync with `ReduceParams` in src/pmf/backend/gpu/params.rs.
 struct ReduceParams {
@@ -100,6 +105,7 @@ fn moment_merge(a: MomentPartial, b: MomentPartial) -> MomentPartial {
 // it from uniform control flow, with every invocation of the workgroup.
 // CPU port: port::tree.
 var<workgroup> red_sum: array<f32, WG>;
+var<workgroup> red_sum2: array<vec2<f32>, WG>;
 var<workgroup> red_max2: array<vec2<f32>, WG>;
 var<workgroup> red_moments: array<MomentPartial, WG>;
 
@@ -114,6 +120,19 @@ fn tree_sum(lid: u32, v: f32) -> f32 {
         workgroupBarrier();
     }
     return red_sum[0];
+}
+
+// The tree with a component-wise +.
+fn tree_sum2(lid: u32, v: vec2<f32>) -> vec2<f32> {
+    red_sum2[lid] = v;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            red_sum2[lid] = red_sum2[lid] + red_sum2[lid + s];
+        }
+        workgroupBarrier();
+    }
+    return red_sum2[0];
 }
 
 // The tree with a component-wise max.
@@ -140,6 +159,22 @@ fn tree_moments(lid: u32, v: MomentPartial) -> MomentPartial {
         workgroupBarrier();
     }
     return red_moments[0];
+}
+
+// Which normaliser the update uses, from the maxima m = max ℓ, m' = max (ℓ + ln p) and
+// the sums S0 = Σ p·exp(ℓ − m), S1 = Σ exp(ℓ + ln p − m') (over cells with mass and a
+// likelihood): 0 when S0 is usable (m valid, MIN_UPDATE_SUM < S0 < 3e38), else 1 when
+// S1 is (m' valid, 0 < S1 < 3e38), else 2: the evidence collapsed and the update is
+// skipped. The host reads the same four scalars back and decides with the port of this
+// function (params::update_mode), so both always agree.
+fn update_mode(m0: f32, m1: f32, s0: f32, s1: f32) -> u32 {
+    if (m0 > NO_LL && s0 > MIN_UPDATE_SUM && s0 < 3.0e38) {
+        return 0u;
+    }
+    if (m1 > NO_LL && s1 > 0.0 && s1 < 3.0e38) {
+        return 1u;
+    }
+    return 2u;
 }
 
 // Signed offset of index `i` from the centre index `h`, as f32 (exact below 2^24).

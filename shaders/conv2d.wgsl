@@ -2,7 +2,8 @@
 // dst(i, j) = Σ_{dj=−ry..ry} Σ_{di=−rx..rx} k(di, dj) · src(i − di, j − dj), taps
 // row-major (2ry+1) × (2rx+1) at taps[tap_offset ..], centre (rx, ry). Each tile is
 // CONV2D_TILE² outputs; its (TILE + 2rx) × (TILE + 2ry) inputs (≤ CONV2D_SHARED values)
-// are staged in workgroup memory. CPU port: port::conv2d.
+// are staged in workgroup memory (the taps too, see `ktaps`; the first tile's barrier
+// orders their stores before any read). CPU port: port::conv2d.
 
 @group(0) @binding(0) var<uniform> P: ConvParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
@@ -10,6 +11,10 @@
 @group(0) @binding(3) var<storage, read> taps: array<f32>;
 
 var<workgroup> tile: array<f32, CONV2D_SHARED>;
+// The taps, staged once per workgroup when they fit beside the tile in the 16 KiB of
+// workgroup memory (kernels up to 21 × 21 taps, the VO's small correlated kernels);
+// larger kernels are read from storage.
+var<workgroup> ktaps: array<f32, CONV2D_TAPS>;
 
 @compute @workgroup_size(WG)
 fn main(
@@ -25,6 +30,13 @@ fn main(
     let tiles_x = (P.nx + CONV2D_TILE - 1u) / CONV2D_TILE;
     let tiles_y = (P.ny + CONV2D_TILE - 1u) / CONV2D_TILE;
     let ntiles = tiles_x * tiles_y;
+    let kn = kw * (2u * P.ry + 1u);
+    let cached = kn <= CONV2D_TAPS;
+    if (cached) {
+        for (var s = lid; s < kn; s += WG) {
+            ktaps[s] = taps[P.tap_offset + s];
+        }
+    }
     for (var t = wid.x; t < ntiles; t += nwg.x) {
         let x0 = (t % tiles_x) * CONV2D_TILE;
         let y0 = (t / tiles_x) * CONV2D_TILE;
@@ -45,9 +57,16 @@ fn main(
             for (var a = 0u; a <= 2u * P.ry; a++) {
                 // Kernel row a is dj = a − ry; the source row is y − dj, tile row ly + 2ry − a.
                 let trow = (ly + 2u * P.ry - a) * tw;
-                let krow = P.tap_offset + a * kw;
-                for (var b = 0u; b <= 2u * P.rx; b++) {
-                    acc += taps[krow + b] * tile[trow + lx + 2u * P.rx - b];
+                if (cached) {
+                    let krow = a * kw;
+                    for (var b = 0u; b <= 2u * P.rx; b++) {
+                        acc += ktaps[krow + b] * tile[trow + lx + 2u * P.rx - b];
+                    }
+                } else {
+                    let krow = P.tap_offset + a * kw;
+                    for (var b = 0u; b <= 2u * P.rx; b++) {
+                        acc += taps[krow + b] * tile[trow + lx + 2u * P.rx - b];
+                    }
                 }
             }
             dst[y * P.nx + x] = acc;

@@ -1,7 +1,8 @@
 // conv_x: the separable diffusion's pass along grid x with zero padding,
 // dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i + d, j), R = rx ≤ GPU_SEPARABLE_TILE_RADIUS,
 // taps at taps[tap_offset ..]. Each tile is WG outputs of one row; its WG + 2R inputs are
-// staged in workgroup memory. CPU port: port::conv_x.
+// staged in workgroup memory, and so are the taps (once per workgroup; the first tile's
+// barrier orders their stores before any read). CPU port: port::conv_x.
 
 @group(0) @binding(0) var<uniform> P: ConvParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
@@ -9,6 +10,8 @@
 @group(0) @binding(3) var<storage, read> taps: array<f32>;
 
 var<workgroup> tile: array<f32, WG + 2u * GPU_SEPARABLE_TILE_RADIUS>;
+// The 2R + 1 taps, staged once per workgroup (read 2R + 1 times per output).
+var<workgroup> ktaps: array<f32, 2u * GPU_SEPARABLE_TILE_RADIUS + 1u>;
 
 @compute @workgroup_size(WG)
 fn main(
@@ -19,6 +22,9 @@ fn main(
     let r = P.rx;
     let tiles_per_row = (P.nx + WG - 1u) / WG;
     let ntiles = tiles_per_row * P.ny;
+    for (var s = lid; s <= 2u * r; s += WG) {
+        ktaps[s] = taps[P.tap_offset + s];
+    }
     for (var t = wid.x; t < ntiles; t += nwg.x) {
         let j = t / tiles_per_row;
         let x0 = (t % tiles_per_row) * WG;
@@ -36,7 +42,7 @@ fn main(
         if (i < P.nx) {
             var acc = 0.0;
             for (var d = 0u; d <= 2u * r; d++) {
-                acc += taps[P.tap_offset + d] * tile[lid + d];
+                acc += ktaps[d] * tile[lid + d];
             }
             dst[row + i] = acc;
         }

@@ -2,7 +2,8 @@
 // dst(i, j) = Σ_{d=−R..R} k[R + d] · src(i, j + d), R = rx ≤ GPU_SEPARABLE_TILE_RADIUS,
 // taps at taps[tap_offset ..]. Each tile is CONV_Y_COLS × CONV_Y_ROWS outputs; its
 // CONV_Y_COLS × (CONV_Y_ROWS + 2R) inputs are staged in workgroup memory (12 KiB at
-// R = 64). CPU port: port::conv_y.
+// R = 64), and so are the taps (once per workgroup, ordered by the first tile's barrier).
+// CPU port: port::conv_y.
 
 @group(0) @binding(0) var<uniform> P: ConvParams;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
@@ -10,6 +11,8 @@
 @group(0) @binding(3) var<storage, read> taps: array<f32>;
 
 var<workgroup> tile: array<f32, CONV_Y_COLS * (CONV_Y_ROWS + 2u * GPU_SEPARABLE_TILE_RADIUS)>;
+// The 2R + 1 taps, staged once per workgroup (read 2R + 1 times per output).
+var<workgroup> ktaps: array<f32, 2u * GPU_SEPARABLE_TILE_RADIUS + 1u>;
 
 @compute @workgroup_size(WG)
 fn main(
@@ -24,6 +27,9 @@ fn main(
     let tiles_y = (P.ny + CONV_Y_ROWS - 1u) / CONV_Y_ROWS;
     let ntiles = tiles_x * tiles_y;
     let rows_in = CONV_Y_ROWS + 2u * r;
+    for (var s = lid; s <= 2u * r; s += WG) {
+        ktaps[s] = taps[P.tap_offset + s];
+    }
     for (var t = wid.x; t < ntiles; t += nwg.x) {
         let x0 = (t % tiles_x) * CONV_Y_COLS;
         let y0 = (t / tiles_x) * CONV_Y_ROWS;
@@ -44,7 +50,7 @@ fn main(
             if (x < P.nx && y < P.ny) {
                 var acc = 0.0;
                 for (var d = 0u; d <= 2u * r; d++) {
-                    acc += taps[P.tap_offset + d] * tile[(ry + d) * CONV_Y_COLS + lx];
+                    acc += ktaps[d] * tile[(ry + d) * CONV_Y_COLS + lx];
                 }
                 dst[y * P.nx + x] = acc;
             }

@@ -1,22 +1,25 @@
-// weight: the unnormalised posterior of the update, in place over the log-likelihoods:
-// mode 0: w_k = p_k · exp(ℓ_k − m), mode 1: w_k = exp(ℓ_k + ln p_k − m), with
-// m = scalars[shift_index]; w_k = 0 where p_k = 0 or ℓ_k = NO_LL. Writes one partial
-// sum of w per workgroup. CPU port: port::weight.
+// weight: the two candidate normalisers of the update, without writing anything but the
+// partial sums: per workgroup (S0, S1) with
+//   S0 = Σ_k p_k · exp(ℓ_k − m),        m  = scalars[shift_index]     (max ℓ),
+//   S1 = Σ_k exp(ℓ_k + ln p_k − m'),    m' = scalars[shift_index + 1] (max ℓ + ln p),
+// over the cells with p_k > 0 and ℓ_k > NO_LL. The `posterior` shader then picks the
+// first usable one on the GPU (`update_mode`), so the rare underflow fallback (S0 below
+// MIN_UPDATE_SUM) needs no round trip to the host. CPU port: port::weight.
 
 // Keep in sync with `WeightParams` in src/pmf/backend/gpu/params.rs.
 struct WeightParams {
     n: u32,
-    // 0: w = p·exp(ℓ − scalars[shift_index]); 1: w = exp(ℓ + ln p − scalars[shift_index]).
-    mode: u32,
+    // The two shifts are scalars[shift_index] and scalars[shift_index + 1].
     shift_index: u32,
-    _pad: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: WeightParams;
 @group(0) @binding(1) var<storage, read> density: array<f32>;
-@group(0) @binding(2) var<storage, read_write> w: array<f32>;
+@group(0) @binding(2) var<storage, read> ll: array<f32>;
 @group(0) @binding(3) var<storage, read> scalars: array<f32>;
-@group(0) @binding(4) var<storage, read_write> partials: array<f32>;
+@group(0) @binding(4) var<storage, read_write> partials: array<vec2<f32>>;
 
 @compute @workgroup_size(WG)
 fn main(
@@ -24,24 +27,19 @@ fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let shift = scalars[P.shift_index];
+    let m0 = scalars[P.shift_index];
+    let m1 = scalars[P.shift_index + 1u];
     let stride = nwg.x * WG;
-    var acc = 0.0;
+    var acc = vec2<f32>(0.0, 0.0);
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        let l = w[k];
+        let l = ll[k];
         let p = density[k];
-        var v = 0.0;
         if (p > 0.0 && l > NO_LL) {
-            if (P.mode == 0u) {
-                v = p * exp(l - shift);
-            } else {
-                v = exp(l + log(p) - shift);
-            }
+            acc.x += p * exp(l - m0);
+            acc.y += exp(l + log(p) - m1);
         }
-        w[k] = v;
-        acc += v;
     }
-    let r = tree_sum(lid, acc);
+    let r = tree_sum2(lid, acc);
     if (lid == 0u) {
         partials[wid.x] = r;
     }

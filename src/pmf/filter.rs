@@ -477,7 +477,7 @@ impl<B: Backend> Filter<B> {
                     center: m.mean,
                     ..probe
                 };
-                Some(mass_outside(&mut self.backend, &keep, want_x, want_y)?)
+                Some(self.backend.mass_outside(&keep, want_x, want_y)?)
             };
             if cut.is_none_or(|c| c > SHRINK_MAX_CUT) {
                 if cut.is_some() {
@@ -495,25 +495,6 @@ impl<B: Backend> Filter<B> {
         flags.insert(Flags::REGRIDDED);
         Ok(())
     }
-}
-
-/// Share of the density's mass outside ±`half_x` × ±`half_y` (m) along the axes of
-/// `keep` around its centre, with half a cell of slack: what a re-grid to that extent
-/// would drop.
-fn mass_outside<B: Backend>(backend: &mut B, keep: &Grid, half_x: f64, half_y: f64) -> Result<f64> {
-    let g = *backend.grid();
-    let d = backend.read_density()?;
-    let (sx, sy) = (half_x + 0.5 * g.dx, half_y + 0.5 * g.dy);
-    let (mut total, mut out) = (0.0, 0.0);
-    for (k, &v) in d.iter().enumerate() {
-        total += v;
-        let p = g.cell_to_map(k % g.nx, k / g.nx);
-        let (u, w) = keep.map_to_offset(p[0], p[1]);
-        if u.abs() > sx || w.abs() > sy {
-            out += v;
-        }
-    }
-    Ok(if total > 0.0 { out / total } else { 0.0 })
 }
 
 /// A grid centred on `center` covering ±`want_x` × ±`want_y` (m, grid axes) at the

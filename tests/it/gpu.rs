@@ -18,7 +18,7 @@ use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
 use vtrn::pmf::backend::gpu::{self, F32Backend, PortBackend, PortEngine};
-use vtrn::pmf::backend::{select, BackendKind, DeviceClass, Measurement};
+use vtrn::pmf::backend::{select, BackendKind, DeviceClass, Measurement, Prediction};
 use vtrn::pmf::{filter, Backend, DiffusionMethod, Grid};
 use vtrn::terrain::Dem;
 
@@ -619,42 +619,77 @@ fn gpu_ops_match_their_f32_ports() {
         let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, 2);
         note("reduce_max", op_err(&x, &y), 1e-6, &shape); // measured 7.5e-8
 
-        // weight (both modes) + reduce_sum, then normalize.
-        for mode in [0u32, 1] {
-            let shift = [slot::MAX_LL, slot::MAX_LL_PLUS_LN_P][mode as usize];
-            let wp = WeightParams {
-                n: n as u32,
-                mode,
-                shift_index: shift,
-                _pad: 0,
-            };
-            let ops = [
-                Op::loglik(lp, cur, oth, groups),
-                Op::reduce_max(reduce(groups, slot::MAX_LL)),
-                Op::weight(wp, cur, oth, groups),
-                Op::reduce_sum(reduce(groups, slot::UPDATE_SUM)),
-            ];
-            let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
-            note("weight", op_err(&x, &y), 3e-5, &shape); // exp(ℓ): |ℓ| ≲ 10 times loglik's error; measured 8.1e-6
-            let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, 3);
-            note("reduce_sum", op_err(&x[2..], &y[2..]), 2e-6, &shape); // measured 4.4e-7
-            let np = NormParams {
-                n: n as u32,
-                sum_index: slot::UPDATE_SUM,
-                guard_index: shift,
-                min_sum: 0.0,
-            };
-            let (x, y) = both(
-                &mut a,
-                &mut b,
-                &[Op::normalize(np, oth, groups)],
-                Res::Slot(oth),
-                n,
-            );
-            note("normalize", op_err(&x, &y), 3e-5, &shape); // inherits weight's error
-            let s: f64 = x.iter().sum();
-            assert!((s - 1.0).abs() < 1e-5, "normalised sum {s}");
-        }
+        // weight (both sums) + reduce_sum2, then the posterior; normalize.
+        let wp = WeightParams {
+            n: n as u32,
+            shift_index: slot::MAX_LL,
+            _pad0: 0,
+            _pad1: 0,
+        };
+        let pp = PosteriorParams {
+            n: n as u32,
+            shift_index: slot::MAX_LL,
+            sum_index: slot::UPDATE_SUM,
+            _pad0: 0,
+        };
+        let ops = [
+            Op::loglik(lp, cur, oth, groups),
+            Op::reduce_max(reduce(groups, slot::MAX_LL)),
+            Op::weight(wp, cur, oth, groups),
+            Op::reduce_sum2(reduce(groups, slot::UPDATE_SUM)),
+        ];
+        let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, 4);
+        // Σ exp(ℓ): |ℓ| ≲ 10 times loglik's error; measured 8.1e-6 per cell before
+        // the sums, far less summed.
+        note("weight", op_err(&x[2..], &y[2..]), 3e-5, &shape);
+        let (x, y) = both(
+            &mut a,
+            &mut b,
+            &[Op::posterior(pp, cur, oth, groups)],
+            Res::Slot(oth),
+            n,
+        );
+        note("posterior", op_err(&x, &y), 3e-5, &shape); // exp(ℓ) as weight's
+        let s: f64 = x.iter().sum();
+        assert!((s - 1.0).abs() < 1e-5, "posterior sum {s}");
+        // Mode 1 (the ln p shift) is exercised end to end against the f64 CPU by
+        // `gpu_underflow_fallback_and_collapse`.
+        let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, N_SCALARS);
+        note("reduce_sum2", op_err(&x[2..4], &y[2..4]), 2e-6, &shape); // measured 4.4e-7
+        let np = NormParams {
+            n: n as u32,
+            sum_index: slot::UPDATE_SUM_LN_P,
+            guard_index: NONE,
+            min_sum: 0.0,
+        };
+        let (x, y) = both(
+            &mut a,
+            &mut b,
+            &[Op::normalize(np, oth, groups)],
+            Res::Slot(oth),
+            n,
+        );
+        note("normalize", op_err(&x, &y), 3e-5, &shape); // inherits the posterior's error
+
+        // mass_outside + reduce_sum2 against the f64 default on the same f32 density.
+        let keep = Grid::new(9, 9, 5.0, 5.0, [g.center[0] + 7.0, g.center[1] - 3.0], 0.5).unwrap();
+        let (hx_m, hy_m) = (0.3 * nx as f64 * 5.0, 0.25 * ny as f64 * 4.0);
+        let mo = a.mass_outside_params(&keep, hx_m, hy_m);
+        assert_eq!(mo, b.mass_outside_params(&keep, hx_m, hy_m));
+        let ops = [
+            Op::mass_outside(mo, cur, groups),
+            Op::reduce_sum2(reduce(groups, slot::MASS_TOTAL)),
+        ];
+        let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
+        note("mass_outside", op_err(&x[6..8], &y[6..8]), 1e-6, &shape);
+        let dens = read_f32(a.engine_mut(), Res::Slot(cur), n);
+        let want = vtrn::pmf::backend::mass_outside_of(&g, &dens, &keep, hx_m, hy_m);
+        let got = x[7] / x[6];
+        assert!(want > 0.05 && want < 0.95, "a real cut: {want}");
+        assert!(
+            (got - want).abs() < 1e-5,
+            "mass outside {got} vs f64 {want}"
+        );
 
         // sum of the density.
         let sp = SumParams {
@@ -668,7 +703,8 @@ fn gpu_ops_match_their_f32_ports() {
             Op::reduce_sum(reduce(groups, slot::SUM_BEFORE)),
         ];
         let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
-        note("sum", op_err(&x[3..4], &y[3..4]), 1e-6, &shape); // bit-identical on lavapipe
+        let k = slot::SUM_BEFORE as usize;
+        note("sum", op_err(&x[k..k + 1], &y[k..k + 1]), 1e-6, &shape); // bit-identical on lavapipe
 
         // moments + reduce_moments (sums in cell units; exact argmax).
         let (hx, hy) = g.half();
@@ -838,6 +874,7 @@ fn gpu_underflow_fallback_and_collapse() {
 fn limits_refused_before_allocation_with_typed_errors() {
     // An engine with a 4 KiB binding limit (1024 f32 values).
     let small = PortEngine::new(gpu::EngineLimits {
+        target_groups: 256,
         max_storage_binding_bytes: 4096,
         max_groups: 256,
     });
@@ -1386,44 +1423,185 @@ fn replay_binary_gpu_matches_cpu_on_real_terrain() {
     assert!(worst < 0.1, "GPU and CPU estimates differ by {worst} m");
 }
 
-#[test]
-fn round_trips_per_step_are_pinned() {
-    // Submissions, waits and bytes read back in one steady filter step (predict with a
-    // correlated VO-like covariance, update, estimate, no re-grid): the numbers the
-    // backend costs today. They may fall (issue: one submission per step), never rise.
-    let Some(gpu) = common::gpu() else { return };
-    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
-    let cfg = config(3000.0, 3000.0, 40.0, 5.0);
-    let mut f = crate::pmf::new_filter(gpu.backend(), dem.clone(), &cfg, [3000.0, 3000.0]);
-    let step = |t: f64| filter::Step {
+/// A steady step's inputs over `dem`: a VO-like correlated covariance and a reading.
+fn steady_step(dem: &Dem, t: f64) -> filter::Step {
+    filter::Step {
         t,
         shift: [10.0, 5.0],
         q: Some([[4.0, 1.5], [1.5, 3.0]]),
         terrain_height_m: Some(dem.height_at(3000.0 + 10.0 * t, 3000.0 + 5.0 * t)),
-    };
-    f.step(&step(0.0)).unwrap();
-    f.step(&step(1.0)).unwrap();
+    }
+}
+
+/// Round trips of `f` between two snapshots.
+fn delta(a: gpu::Transfers, b: gpu::Transfers) -> (u64, u64, u64) {
+    (
+        b.submissions - a.submissions,
+        b.waits - a.waits,
+        b.bytes_read - a.bytes_read,
+    )
+}
+
+#[test]
+fn round_trips_per_step_are_pinned() {
+    // Submissions, waits and bytes read back in one steady filter step (predict with a
+    // correlated VO-like covariance, update, estimate, no re-grid), pinned exactly so
+    // that they cannot creep back (issue 17 item 2; they were 3 / 3 / 204 bytes).
+    // Through the driver's stage-by-stage calls: predict 1, update 1 (with the
+    // posterior's moments, so estimate is free) = 2 / 2 / 136 bytes. Through
+    // `Backend::run_step` (the fused step): 1 / 1 / 68 bytes. No bind group is built
+    // in a steady step: they are cached per buffer set.
+    let Some(gpu) = common::gpu() else { return };
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
+    let cfg = config(3000.0, 3000.0, 40.0, 5.0);
+    let mut f = crate::pmf::new_filter(gpu.backend(), dem.clone(), &cfg, [3000.0, 3000.0]);
+    f.step(&steady_step(&dem, 0.0)).unwrap();
+    f.step(&steady_step(&dem, 1.0)).unwrap();
     let before = f.backend_mut().engine_mut().transfers();
-    let e = f.step(&step(2.0)).unwrap();
+    let built = f.backend_mut().engine_mut().bind_groups_built();
+    let e = f.step(&steady_step(&dem, 2.0)).unwrap();
     let after = f.backend_mut().engine_mut().transfers();
     assert!(
         !e.flags.contains(vtrn::pmf::Flags::REGRIDDED),
         "{}",
         e.flags
     );
-    let (subs, waits, bytes) = (
-        after.submissions - before.submissions,
-        after.waits - before.waits,
-        after.bytes_read - before.bytes_read,
+    let (subs, waits, bytes) = delta(before, after);
+    println!("one driver step: {subs} submissions, {waits} waits, {bytes} bytes read back");
+    assert_eq!(
+        (subs, waits, bytes),
+        (2, 2, 136),
+        "driver step round trips (submissions, waits, bytes)"
     );
-    println!("one step: {subs} submissions, {waits} waits, {bytes} bytes read back");
-    assert!(
-        (1..=3).contains(&subs),
-        "{subs} submissions per step (was 3)"
+    assert_eq!(
+        f.backend_mut().engine_mut().bind_groups_built(),
+        built,
+        "a steady step builds no bind group"
     );
-    assert!(waits <= 3, "{waits} waits per step (was 3)");
-    assert!(
-        bytes <= 3 * 68,
-        "{bytes} bytes read back per step (was 3 × 68)"
+
+    // The fused step on a backend in the same state as the filter's.
+    let mut b = gpu.backend();
+    let g = *f.backend_mut().grid();
+    let d = f.backend_mut().read_density().unwrap();
+    b.set_terrain(dem.clone()).unwrap();
+    b.set_density(g, &d).unwrap();
+    b.estimate().unwrap();
+    let s = steady_step(&dem, 3.0);
+    let pred = Prediction {
+        shift: s.shift,
+        q: s.q.unwrap(),
+        method: DiffusionMethod::Auto,
+    };
+    let meas = Measurement {
+        terrain_height_m: s.terrain_height_m.unwrap(),
+        sigma_m: 5.0,
+    };
+    b.run_step(Some(&pred), Some(&meas)).unwrap();
+    let t0 = b.engine_mut().transfers();
+    let built = b.engine_mut().bind_groups_built();
+    let out = b.run_step(Some(&pred), Some(&meas)).unwrap();
+    let (subs, waits, bytes) = delta(t0, b.engine_mut().transfers());
+    println!("one fused step: {subs} submissions, {waits} waits, {bytes} bytes read back");
+    assert_eq!((subs, waits, bytes), (1, 1, 68), "fused step round trips");
+    assert_eq!(b.engine_mut().bind_groups_built(), built);
+    assert!(out.update.unwrap().applied && out.lost.unwrap() >= 0.0);
+    // Estimating again right after costs nothing.
+    let t1 = b.engine_mut().transfers();
+    assert_eq!(b.estimate().unwrap(), out.moments);
+    assert_eq!(
+        b.engine_mut().transfers(),
+        t1,
+        "estimate after a step is free"
     );
+
+    // The re-grid's cut check reads back 68 bytes, not the density.
+    let keep = Grid::new(9, 9, 5.0, 5.0, out.moments.mean, 0.0).unwrap();
+    let t2 = b.engine_mut().transfers();
+    let cut = b.mass_outside(&keep, 30.0, 30.0).unwrap();
+    let (subs, waits, bytes) = delta(t2, b.engine_mut().transfers());
+    assert_eq!((subs, waits, bytes), (1, 1, 68), "mass_outside round trips");
+    let dd = b.read_density().unwrap();
+    let want = vtrn::pmf::backend::mass_outside_of(b.grid(), &dd, &keep, 30.0, 30.0);
+    assert!((cut - want).abs() < 1e-5, "mass outside {cut} vs {want}");
+}
+
+/// `run_step` (one submission on the GPU) gives what the three stage calls give, on
+/// twin backends from the same state, over several steps with and without readings,
+/// with zero and correlated diffusion.
+fn run_step_equals_stages(mut a: impl Backend, mut b: impl Backend, exact: bool) {
+    let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
+    let g = Grid::new(61, 45, 5.0, 5.0, [3000.0, 3000.0], 0.1).unwrap();
+    let d = random_density(&g, 7);
+    for be in [&mut a as &mut dyn Backend, &mut b] {
+        be.set_terrain(dem.clone()).unwrap();
+        be.set_density(g, &d).unwrap();
+    }
+    for t in 0..6 {
+        let s = steady_step(&dem, t as f64);
+        let q = if t == 2 { [[0.0; 2]; 2] } else { s.q.unwrap() };
+        let pred = Prediction {
+            shift: s.shift,
+            q,
+            method: DiffusionMethod::Auto,
+        };
+        let meas = Measurement {
+            terrain_height_m: s.terrain_height_m.unwrap(),
+            sigma_m: 5.0,
+        };
+        let meas = (t != 3).then_some(meas);
+        let p = (t != 0).then_some(pred);
+        let x = a.run_step(p.as_ref(), meas.as_ref()).unwrap();
+        let lost = p.map(|p| b.predict(p.shift, p.q, p.method).unwrap());
+        let update = meas.map(|m| b.update(&m).unwrap());
+        let m = b.estimate().unwrap();
+        if exact {
+            assert_eq!((x.lost, x.update, x.moments), (lost, update, m), "step {t}");
+        } else {
+            let (xm, mm) = (x.moments, m);
+            assert!((xm.mean[0] - mm.mean[0]).hypot(xm.mean[1] - mm.mean[1]) < 1e-3);
+            assert_eq!(x.update.map(|u| u.applied), update.map(|u| u.applied));
+        }
+    }
+}
+
+#[test]
+fn port_run_step_equals_stages() {
+    run_step_equals_stages(PortBackend::new(), PortBackend::new(), true);
+    run_step_equals_stages(PortBackend::new(), CpuBackend::new(), false);
+}
+
+#[test]
+fn gpu_run_step_equals_stages() {
+    let Some(gpu) = common::gpu() else { return };
+    run_step_equals_stages(gpu.backend(), gpu.backend(), true);
+}
+
+#[test]
+fn workgroup_targets_follow_the_device() {
+    // Thousands of groups on a hardware GPU, a few hundred on a software adapter,
+    // never beyond the adapter's per-dimension limit (grid-stride loops do the rest).
+    use gpu::{target_groups, HARDWARE_TARGET_GROUPS, SOFTWARE_TARGET_GROUPS};
+    assert_eq!(
+        target_groups(DeviceClass::HardwareGpu, 65_535),
+        HARDWARE_TARGET_GROUPS
+    );
+    const { assert!(HARDWARE_TARGET_GROUPS >= 2048) };
+    assert_eq!(target_groups(DeviceClass::HardwareGpu, 1000), 1000);
+    assert_eq!(
+        target_groups(DeviceClass::SoftwareGpu, 65_535),
+        SOFTWARE_TARGET_GROUPS
+    );
+    assert_eq!(target_groups(DeviceClass::SoftwareGpu, 0), 1);
+    // A 4096² grid on a GPU: one group per 256 cells would be 65 536 groups, over the
+    // limit; the backend dispatches the target and loops.
+    let mut b = F32Backend::with_engine(PortEngine::new(gpu::EngineLimits {
+        max_storage_binding_bytes: 128 << 20,
+        max_groups: 65_535,
+        target_groups: target_groups(DeviceClass::HardwareGpu, 65_535),
+    }))
+    .unwrap();
+    let g = Grid::new(301, 301, 5.0, 5.0, [0.0, 0.0], 0.0).unwrap();
+    b.set_density(g, &vec![1.0; g.len()]).unwrap();
+    let m = b.estimate().unwrap();
+    assert!(m.mean[0].abs() < 1e-3 && (m.mass - 1.0).abs() < 1e-5);
 }

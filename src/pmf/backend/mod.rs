@@ -126,6 +126,28 @@ impl std::fmt::Display for DeviceClass {
     }
 }
 
+/// The inputs of one [`Backend::predict`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction {
+    /// Translation (m, map frame).
+    pub shift: [f64; 2],
+    /// Diffusion covariance (m², map frame).
+    pub q: [[f64; 2]; 2],
+    /// How the diffusion is computed.
+    pub method: DiffusionMethod,
+}
+
+/// What [`Backend::run_step`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutcome {
+    /// The prediction's lost mass ([`Backend::predict`]), when one was run.
+    pub lost: Option<f64>,
+    /// The update's outcome ([`Backend::update`]), when a measurement was given.
+    pub update: Option<UpdateOutcome>,
+    /// The moments after both ([`Backend::estimate`]).
+    pub moments: Moments,
+}
+
 /// A point-mass filter compute backend (see the module docs for the contract).
 pub trait Backend: Send {
     /// Human-readable name, e.g. `cpu (f64, 2 threads)` or the GPU adapter's name.
@@ -154,6 +176,63 @@ pub trait Backend: Send {
     fn regrid(&mut self, grid: Grid) -> Result<()>;
     /// The density as cell masses in flat-index order (tests and plots only).
     fn read_density(&mut self) -> Result<Vec<f64>>;
+
+    /// One filter step's stages in order: `predict` (when given), `update` (when
+    /// given), then `estimate`; the same results as calling the three methods, which
+    /// is what the default does. A backend whose stages cost a round trip each (the
+    /// GPU) runs them as one submission with one read-back.
+    fn run_step(
+        &mut self,
+        prediction: Option<&Prediction>,
+        measurement: Option<&Measurement>,
+    ) -> Result<StepOutcome> {
+        let lost = match prediction {
+            Some(p) => Some(self.predict(p.shift, p.q, p.method)?),
+            None => None,
+        };
+        let update = match measurement {
+            Some(m) => Some(self.update(m)?),
+            None => None,
+        };
+        Ok(StepOutcome {
+            lost,
+            update,
+            moments: self.estimate()?,
+        })
+    }
+
+    /// Share of the density's mass in cells whose centres lie outside ±`half_x` ×
+    /// ±`half_y` (m) along the axes of `keep` around its centre, with half a cell
+    /// (of the current grid) of slack: what a re-grid to that extent would drop. The
+    /// default reads the density ([`mass_outside_of`]); the GPU reduces it on the
+    /// device and reads back two floats.
+    fn mass_outside(&mut self, keep: &Grid, half_x: f64, half_y: f64) -> Result<f64> {
+        let g = *self.grid();
+        let d = self.read_density()?;
+        Ok(mass_outside_of(&g, &d, keep, half_x, half_y))
+    }
+}
+
+/// [`Backend::mass_outside`] of density `d` on grid `g` (in f64): `out / total` with
+/// `out` the mass of the cells whose centre's offset `(u, w)` from `keep`'s centre
+/// along its axes has `|u| > half_x + ½ g.dx` or `|w| > half_y + ½ g.dy`; 0 for an
+/// empty density.
+pub fn mass_outside_of(g: &Grid, d: &[f64], keep: &Grid, half_x: f64, half_y: f64) -> f64 {
+    let (sx, sy) = (half_x + 0.5 * g.dx, half_y + 0.5 * g.dy);
+    let (mut total, mut out) = (0.0, 0.0);
+    for (k, &v) in d.iter().enumerate() {
+        total += v;
+        let p = g.cell_to_map(k % g.nx, k / g.nx);
+        let (u, w) = keep.map_to_offset(p[0], p[1]);
+        if u.abs() > sx || w.abs() > sy {
+            out += v;
+        }
+    }
+    if total > 0.0 {
+        out / total
+    } else {
+        0.0
+    }
 }
 
 /// Checks a density for [`Backend::set_density`]: one value per cell, each finite and
@@ -256,6 +335,16 @@ macro_rules! forward_backend {
         }
         fn read_density(&mut self) -> Result<Vec<f64>> {
             (**self).read_density()
+        }
+        fn run_step(
+            &mut self,
+            prediction: Option<&Prediction>,
+            measurement: Option<&Measurement>,
+        ) -> Result<StepOutcome> {
+            (**self).run_step(prediction, measurement)
+        }
+        fn mass_outside(&mut self, keep: &Grid, half_x: f64, half_y: f64) -> Result<f64> {
+            (**self).mass_outside(keep, half_x, half_y)
         }
     };
 }

@@ -12,16 +12,16 @@
 //! [`GpuContext::dem_uploads`]): the filter sets the terrain once per flight, and a
 //! Monte Carlo study flies many flights over one `Arc<Dem>`, each on a new backend.
 
-use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot, MAX_RESOURCES};
 use super::error::{AdapterId, GpuError};
 use super::params::{MomentPartial, N_SCALARS, WG};
 use super::shaders::{BindingKind, Shader};
-use super::TARGET_GROUPS;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
 use serde::Serialize;
 use std::borrow::Cow;
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock, Weak};
 
@@ -330,7 +330,11 @@ impl GpuContext {
                                 wgpu::BufferBindingType::Storage { read_only: false }
                             }
                         },
-                        has_dynamic_offset: false,
+                        // The uniform (binding 0) is one slot of the engine's uniform
+                        // arena, chosen per dispatch by a dynamic offset, so that one
+                        // bind group serves every dispatch of a shader on the same
+                        // buffers.
+                        has_dynamic_offset: *kind == BindingKind::Uniform,
                         min_binding_size: None,
                     },
                     count: None,
@@ -412,14 +416,24 @@ impl GpuContext {
         }
     }
 
-    /// The engine limits of this device.
+    /// The engine limits of this device; the workgroup target from the device class
+    /// ([`super::target_groups`]) or `VTRN_GPU_GROUPS`.
     pub fn engine_limits(&self) -> EngineLimits {
+        let max_groups = self.limits.max_compute_workgroups_per_dimension;
         EngineLimits {
             max_storage_binding_bytes: self
                 .limits
                 .max_storage_buffer_binding_size
                 .min(self.limits.max_buffer_size),
-            max_groups: self.limits.max_compute_workgroups_per_dimension,
+            max_groups,
+            target_groups: std::env::var("VTRN_GPU_GROUPS")
+                .ok()
+                .and_then(|v| v.trim().parse::<u32>().ok())
+                .filter(|g| *g > 0)
+                .map_or_else(
+                    || super::target_groups(self.device_class(), max_groups),
+                    |g| g.min(max_groups),
+                ),
         }
     }
 
@@ -575,7 +589,8 @@ pub struct WgpuEngine {
     slots: [(wgpu::Buffer, usize); 2],
     dem: wgpu::Buffer,
     taps: (wgpu::Buffer, usize),
-    partials: wgpu::Buffer,
+    /// First-pass partials and how many workgroups' [`MomentPartial`]s they hold.
+    partials: (wgpu::Buffer, u32),
     scalars: wgpu::Buffer,
     moments: wgpu::Buffer,
     uniforms: (wgpu::Buffer, usize),
@@ -583,6 +598,12 @@ pub struct WgpuEngine {
     staging: wgpu::Buffer,
     dem_uploads: u64,
     transfers: Transfers,
+    /// Bind groups by shader and buffers, built on first use and reused by every
+    /// later dispatch of that shader on those buffers (the uniform is bound with a
+    /// dynamic offset); emptied whenever a buffer is replaced.
+    bind_groups: HashMap<(Shader, [Res; MAX_RESOURCES]), wgpu::BindGroup>,
+    /// Bind groups built so far (a test pins that steady steps build none).
+    bind_groups_built: u64,
 }
 
 /// What an engine has cost in host–device round trips since it was made: queue
@@ -621,7 +642,7 @@ impl WgpuEngine {
                 .max(1)
                 .next_power_of_two()
                 .max(UNIFORM_SLOT);
-            let groups = TARGET_GROUPS.min(ctx.limits.max_compute_workgroups_per_dimension);
+            let groups = ctx.engine_limits().target_groups.max(1);
             let e = WgpuEngine {
                 slots: [
                     (ctx.storage("vtrn.density_a", 64), 16),
@@ -629,7 +650,10 @@ impl WgpuEngine {
                 ],
                 dem: ctx.storage("vtrn.dem", 16),
                 taps: (ctx.storage("vtrn.taps", 1024), 256),
-                partials: ctx.storage("vtrn.partials", groups as u64 * MOMENT_BYTES),
+                partials: (
+                    ctx.storage("vtrn.partials", groups as u64 * MOMENT_BYTES),
+                    groups,
+                ),
                 scalars: ctx.storage("vtrn.scalars", SCALAR_BYTES),
                 moments: ctx.storage("vtrn.moments", MOMENT_BYTES),
                 uniforms: (uniform_buffer(&ctx, 16 * align), 16),
@@ -642,10 +666,32 @@ impl WgpuEngine {
                 }),
                 dem_uploads: 0,
                 transfers: Transfers::default(),
+                bind_groups: HashMap::new(),
+                bind_groups_built: 0,
                 ctx,
             };
             Ok(e)
         })
+    }
+
+    /// Bind groups built so far: one per shader and buffer set, then reused.
+    pub fn bind_groups_built(&self) -> u64 {
+        self.bind_groups_built
+    }
+
+    /// Makes the partials hold `groups` workgroups' [`MomentPartial`]s (the largest
+    /// partial type), dropping the cached bind groups when the buffer is replaced.
+    fn ensure_partials(&mut self, groups: u32) -> Result<()> {
+        if self.partials.1 >= groups {
+            return Ok(());
+        }
+        let ctx = self.ctx.clone();
+        let b = ctx.scoped("allocating the partials", || {
+            Ok(ctx.storage("vtrn.partials", groups as u64 * MOMENT_BYTES))
+        })?;
+        self.partials = (b, groups);
+        self.bind_groups.clear();
+        Ok(())
     }
 
     /// The context this engine runs on.
@@ -663,7 +709,7 @@ impl WgpuEngine {
         match r {
             Res::Slot(s) => &self.slots[s.index()].0,
             Res::Dem => &self.dem,
-            Res::Partials => &self.partials,
+            Res::Partials => &self.partials.0,
             Res::Scalars => &self.scalars,
             Res::Moments => &self.moments,
             Res::Taps => &self.taps.0,
@@ -709,6 +755,7 @@ impl Engine for WgpuEngine {
             Ok(ctx.storage(&label, cells as u64 * 4))
         })?;
         self.slots[slot.index()] = (buf, cells);
+        self.bind_groups.clear();
         Ok(())
     }
 
@@ -731,6 +778,9 @@ impl Engine for WgpuEngine {
         let n = dem.heights().len();
         self.limits().check_binding(&format!("{n} DEM posts"), n)?;
         let (buffer, reference_m, uploaded) = self.ctx.dem_buffer(dem)?;
+        if buffer != self.dem {
+            self.bind_groups.clear();
+        }
         self.dem = buffer;
         self.dem_uploads += u64::from(uploaded);
         Ok(reference_m)
@@ -744,6 +794,7 @@ impl Engine for WgpuEngine {
                 Ok(ctx.storage("vtrn.taps", n as u64 * 4))
             })?;
             self.taps = (b, n);
+            self.bind_groups.clear();
         }
         self.ctx
             .queue
@@ -787,6 +838,8 @@ impl Engine for WgpuEngine {
         for op in ops {
             limits.check_groups(op)?;
         }
+        let most = ops.iter().map(|o| o.groups()).max().unwrap_or(1);
+        self.ensure_partials(most)?;
         let stride = self.uniform_stride;
         if ops.len() > self.uniforms.1 {
             let n = ops.len().next_power_of_two();
@@ -795,6 +848,7 @@ impl Engine for WgpuEngine {
                 Ok(uniform_buffer(&ctx, n as u64 * stride))
             })?;
             self.uniforms = (b, n);
+            self.bind_groups.clear();
         }
         let ctx = self.ctx.clone();
         let bytes = ctx.scoped("running the vtrn shaders", || {
@@ -813,32 +867,14 @@ impl Engine for WgpuEngine {
                 arena[at..at + p.len()].copy_from_slice(p);
             }
             ctx.queue.write_buffer(&self.uniforms.0, 0, &arena);
-            let groups: Vec<wgpu::BindGroup> = ops
-                .iter()
-                .enumerate()
-                .map(|(i, op)| {
-                    let sh = op.shader();
-                    let mut entries = vec![wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                            buffer: &self.uniforms.0,
-                            offset: i as u64 * stride,
-                            size: wgpu::BufferSize::new(op.params_bytes().len() as u64),
-                        }),
-                    }];
-                    for (b, &r) in op.resources().iter().enumerate() {
-                        entries.push(wgpu::BindGroupEntry {
-                            binding: b as u32 + 1,
-                            resource: self.buffer(r).as_entire_binding(),
-                        });
-                    }
-                    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                        label: Some(&sh.label()),
-                        layout: &ctx.layouts[sh.index()],
-                        entries: &entries,
-                    })
-                })
-                .collect();
+            for op in ops {
+                let key = bind_key(op);
+                if !self.bind_groups.contains_key(&key) {
+                    let bg = self.create_bind_group(op);
+                    self.bind_groups.insert(key, bg);
+                    self.bind_groups_built += 1;
+                }
+            }
             let mut enc = ctx
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -849,9 +885,12 @@ impl Engine for WgpuEngine {
                     label: Some("vtrn.stage"),
                     timestamp_writes: None,
                 });
-                for (op, bg) in ops.iter().zip(&groups) {
+                for (i, op) in ops.iter().enumerate() {
+                    let offset = u32::try_from(i as u64 * stride).map_err(|_| {
+                        GpuError::Misuse(format!("{} dispatches in one submission", ops.len()))
+                    })?;
                     pass.set_pipeline(&ctx.pipelines[op.shader().index()]);
-                    pass.set_bind_group(0, bg, &[]);
+                    pass.set_bind_group(0, &self.bind_groups[&bind_key(op)], &[offset]);
                     pass.dispatch_workgroups(op.groups(), 1, 1);
                 }
             }
@@ -865,5 +904,42 @@ impl Engine for WgpuEngine {
         scalars.copy_from_slice(bytemuck::cast_slice(&bytes[..SCALAR_BYTES as usize]));
         let moments: MomentPartial = bytemuck::pod_read_unaligned(&bytes[SCALAR_BYTES as usize..]);
         Ok(Readback { scalars, moments })
+    }
+}
+
+/// The bind-group cache key of `op`: its shader and buffers (unused entries are
+/// `Res::Scalars` for every op of a shader, so they do not split the key).
+fn bind_key(op: &Op) -> (Shader, [Res; MAX_RESOURCES]) {
+    let mut r = [Res::Scalars; MAX_RESOURCES];
+    r[..op.resources().len()].copy_from_slice(op.resources());
+    (op.shader(), r)
+}
+
+impl WgpuEngine {
+    /// The bind group of `op`'s shader on `op`'s buffers, with the uniform arena at
+    /// binding 0 (offset per dispatch; size that of the shader's uniform).
+    fn create_bind_group(&self, op: &Op) -> wgpu::BindGroup {
+        let sh = op.shader();
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &self.uniforms.0,
+                offset: 0,
+                size: wgpu::BufferSize::new(op.params_bytes().len() as u64),
+            }),
+        }];
+        for (b, &r) in op.resources().iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry {
+                binding: b as u32 + 1,
+                resource: self.buffer(r).as_entire_binding(),
+            });
+        }
+        self.ctx
+            .device
+            .create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(&sh.label()),
+                layout: &self.ctx.layouts[sh.index()],
+                entries: &entries,
+            })
     }
 }

@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 /// One of the two density-sized buffers; the host keeps the density in one and uses
 /// the other as scratch, swapping roles instead of copying.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Slot {
     A,
     B,
@@ -39,7 +39,7 @@ impl Slot {
 }
 
 /// A buffer an [`Op`] binds (besides its uniform).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Res {
     /// A density-sized f32 buffer.
     Slot(Slot),
@@ -107,11 +107,31 @@ impl Op {
         Op::new(Shader::ReduceMax, &p, &[Res::Partials, Res::Scalars], 1)
     }
 
-    /// `weight`: the update's weights over the log-likelihoods in `w`, partial sums.
-    pub fn weight(p: WeightParams, density: Slot, w: Slot, groups: u32) -> Op {
+    /// `weight`: partial sums (S0, S1) of the update's two candidate weightings of
+    /// `density` by the log-likelihoods in `ll`.
+    pub fn weight(p: WeightParams, density: Slot, ll: Slot, groups: u32) -> Op {
         use Res::*;
-        let res = [Slot(density), Slot(w), Scalars, Partials];
+        let res = [Slot(density), Slot(ll), Scalars, Partials];
         Op::new(Shader::Weight, &p, &res, groups)
+    }
+
+    /// `reduce_sum2`: the two-component partial sums into two scalars.
+    pub fn reduce_sum2(p: ReduceParams) -> Op {
+        Op::new(Shader::ReduceSum2, &p, &[Res::Partials, Res::Scalars], 1)
+    }
+
+    /// `posterior`: the update's normalised result (or `density` unchanged) over the
+    /// log-likelihoods in `out`.
+    pub fn posterior(p: PosteriorParams, density: Slot, out: Slot, groups: u32) -> Op {
+        use Res::*;
+        let res = [Slot(density), Slot(out), Scalars];
+        Op::new(Shader::Posterior, &p, &res, groups)
+    }
+
+    /// `mass_outside`: per-workgroup (Σ p, Σ p outside the kept region) of `density`.
+    pub fn mass_outside(p: MassOutsideParams, density: Slot, groups: u32) -> Op {
+        let res = [Res::Slot(density), Res::Partials];
+        Op::new(Shader::MassOutside, &p, &res, groups)
     }
 
     /// `sum`: partial sums of `src`.
@@ -211,6 +231,10 @@ pub struct EngineLimits {
     pub max_storage_binding_bytes: u64,
     /// Largest number of workgroups one dispatch may use (per dimension).
     pub max_groups: u32,
+    /// Workgroups the host aims a grid-stride dispatch at (≤ `max_groups`): enough to
+    /// fill the device (thousands on a hardware GPU), few on a software adapter, where
+    /// each workgroup costs a fixed ~7 µs (see [`super::target_groups`]).
+    pub target_groups: u32,
 }
 
 impl EngineLimits {

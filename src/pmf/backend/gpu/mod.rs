@@ -26,10 +26,12 @@
 //!   keeps a small cache of uploaded DEMs, so every backend given the same `Arc` (one
 //!   per Monte Carlo run, say) binds the same buffer.
 //! - The update works in the log domain with a max shift: `w = p·exp(ℓ − m)`. If the
-//!   f32 sum underflows (< 1e-20: the likely cells carry almost no mass) it is redone
-//!   with `m' = max(ℓ + ln p)`, `w = exp(ℓ + ln p − m')`, exactly like the CPU backend.
-//!   The log-evidence `m + ln S − ½ ln(2πσ²)` is formed on the host in f64 from the two
-//!   read-back floats.
+//!   f32 sum underflows (< 1e-20: the likely cells carry almost no mass) the shift is
+//!   `m' = max(ℓ + ln p)` instead, `w = exp(ℓ + ln p − m')`, exactly like the CPU
+//!   backend. Both sums are formed in the same pass and the choice is made on the GPU
+//!   (`update_mode` in `common.wgsl`), so the fallback costs no round trip; the host
+//!   replays the same choice on the read-back scalars and forms the log-evidence
+//!   `shift + ln S − ½ ln(2πσ²)` in f64.
 //! - Moments are accumulated in cell units relative to the centre cell (exact
 //!   integers in f32) and scaled to metres and rotated to the map frame on the host in
 //!   f64 (`mean = centre + R·(δ·mean offset)`). Reductions are two-pass trees
@@ -60,8 +62,18 @@
 //! The density and the DEM are single storage bindings: grids or DEMs beyond the
 //! adapter's `max_storage_buffer_binding_size / 4` values are refused before any
 //! allocation with [`Error::TooLarge`] naming that limit (128 MiB = 33 554 432 cells on
-//! lavapipe and the WebGPU defaults). Dispatches use at most [`TARGET_GROUPS`]
-//! workgroups (fewer if the adapter allows fewer) with grid-stride loops.
+//! lavapipe and the WebGPU defaults). Dispatches aim at [`target_groups`] workgroups
+//! (thousands on a hardware GPU, a few per host thread on a software adapter, never
+//! more than the adapter's per-dimension limit) with grid-stride loops.
+//!
+//! # Round trips
+//!
+//! [`Backend::run_step`] (predict, update, estimate) is one submission and one
+//! read-back of 68 bytes (the scalars and the moments); called stage by stage, the
+//! update's submission computes the posterior's moments too, so `estimate` after it is
+//! free, and a prediction after an estimate takes its mass before the convolution from
+//! those moments. Bind groups are built once per buffer set and reused with a dynamic
+//! uniform offset ([`device::WgpuEngine`]).
 
 pub mod device;
 pub mod engine;
@@ -71,13 +83,14 @@ pub mod port;
 pub mod shaders;
 
 use super::{
-    Backend, DeviceClass, DiffusionMethod, Measurement, Moments, UpdateOutcome, BORDER_CELLS,
+    Backend, DeviceClass, DiffusionMethod, Measurement, Moments, Prediction, StepOutcome,
+    UpdateOutcome, BORDER_CELLS,
 };
 use crate::error::{Error, Result};
 use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel;
 use crate::terrain::Dem;
-use engine::{Engine, Op, Slot};
+use engine::{Engine, Op, Readback, Slot};
 use params::*;
 use std::sync::Arc;
 
@@ -87,9 +100,35 @@ pub use error::{AdapterId, GpuError};
 pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS};
 pub use port::PortEngine;
 
-/// Workgroups per dispatch (at most): a few hundred keeps lavapipe's per-workgroup cost
-/// (~7 µs) small while filling a real GPU's cores with 64 Ki invocations.
-pub const TARGET_GROUPS: u32 = 256;
+/// Workgroups a grid-stride dispatch aims at on a hardware GPU: 4096 × 256 = 1 Mi
+/// invocations, several waves of what a large GPU keeps resident (an H100 holds about
+/// 270 K threads), so that every core has work and memory latency is hidden; capped by
+/// the adapter's `max_compute_workgroups_per_dimension` (65 535 in WebGPU).
+pub const HARDWARE_TARGET_GROUPS: u32 = 4096;
+
+/// Workgroups a dispatch aims at on a software adapter: lavapipe runs a workgroup as
+/// one coroutine per invocation on a host thread with a fixed cost of ~7 µs, so a few
+/// hundred keep that cost small. Fewer were tried and rejected: with 8-64 groups each
+/// invocation's sequential f32 sum runs over hundreds of cells at 2049², which moved
+/// the mean by 2e-5 cell (beyond the parity tolerance), and with 8-16 groups lavapipe
+/// returned wrong `conv2d` results at 2049² (> 1000 tiles per workgroup; not
+/// understood, not seen at 64 or more).
+pub const SOFTWARE_TARGET_GROUPS: u32 = 256;
+
+/// The workgroup count a grid-stride dispatch aims at on a device of class `class`
+/// whose adapter allows `max_per_dimension` groups per dimension:
+/// [`HARDWARE_TARGET_GROUPS`] on a GPU, [`SOFTWARE_TARGET_GROUPS`] on a software
+/// adapter, never more than `max_per_dimension`. No dispatch dimension can exceed the
+/// limit: every kernel is a grid-stride loop over its items (or tiles), so fewer
+/// groups than items only means more iterations each. `VTRN_GPU_GROUPS` overrides it
+/// (for measurements; still capped by the adapter).
+pub fn target_groups(class: DeviceClass, max_per_dimension: u32) -> u32 {
+    let t = match class {
+        DeviceClass::HardwareGpu => HARDWARE_TARGET_GROUPS,
+        _ => SOFTWARE_TARGET_GROUPS,
+    };
+    t.min(max_per_dimension.max(1))
+}
 
 /// Below this f32 sum the update is redone with the `ln p` shift (see module docs).
 pub const MIN_UPDATE_SUM: f32 = 1e-20;
@@ -106,6 +145,20 @@ pub struct F32Backend<E: Engine> {
     cur: Slot,
     dem: Option<Arc<Dem>>,
     dem_ref_m: f64,
+    /// The reduced moments of the current density on the current grid, when the last
+    /// submission computed them (after an update or a re-grid, which append the
+    /// moment passes to their own submission): [`Backend::estimate`] then costs no
+    /// round trip, and the next prediction takes its mass before the convolution from
+    /// `s0` instead of a sum pass. `None` once the density changes otherwise.
+    moments: Option<MomentPartial>,
+}
+
+/// A prediction whose ops are queued: what its lost mass needs from the read-back.
+#[derive(Debug, Clone, Copy)]
+struct PendingPredict {
+    /// Σ p before the convolution when known (the last moments' `s0`); else the ops
+    /// include a sum pass into `scalars[SUM_BEFORE]`.
+    before: Option<f32>,
 }
 
 impl GpuBackend {
@@ -179,6 +232,7 @@ impl<E: Engine> F32Backend<E> {
             cur: Slot::A,
             dem: None,
             dem_ref_m: 0.0,
+            moments: None,
         };
         b.set_density(grid, &[1.0; 9])?;
         Ok(b)
@@ -199,9 +253,11 @@ impl<E: Engine> F32Backend<E> {
         self.dem_ref_m
     }
 
-    /// Workgroups for `items` work items of WG each.
+    /// Workgroups for `items` work items of WG each: one per WG items up to the
+    /// engine's [`EngineLimits::target_groups`] (grid-stride loops do the rest).
     fn groups(&self, items: u64) -> u32 {
-        let max = self.engine.limits().max_groups.clamp(1, TARGET_GROUPS) as u64;
+        let l = self.engine.limits();
+        let max = l.target_groups.clamp(1, l.max_groups.max(1)) as u64;
         items.div_ceil(WG as u64).clamp(1, max) as u32
     }
 
@@ -226,11 +282,11 @@ impl<E: Engine> F32Backend<E> {
         Ok(())
     }
 
-    fn moment_params(&self) -> MomentParams {
-        let (hx, hy) = self.grid.half();
+    fn moment_params(g: &Grid) -> MomentParams {
+        let (hx, hy) = g.half();
         MomentParams {
-            nx: self.grid.nx as u32,
-            ny: self.grid.ny as u32,
+            nx: g.nx as u32,
+            ny: g.ny as u32,
             hx: hx as u32,
             hy: hy as u32,
             border: BORDER_CELLS as u32,
@@ -329,188 +385,131 @@ impl<E: Engine> F32Backend<E> {
                 src,
                 groups,
             ),
-            Op::reduce_sum(ReduceParams {
-                n_partials: groups,
-                out_index: out,
-                _pad0: 0,
-                _pad1: 0,
-            }),
+            Op::reduce_sum(reduce_params(groups, out)),
         ]
     }
 
-    fn normalize_op(&self, data: Slot, n: usize, sum_index: u32, guard: u32, min_sum: f32) -> Op {
+    fn normalize_op(&self, data: Slot, n: usize, sum_index: u32) -> Op {
         Op::normalize(
             NormParams {
                 n: n as u32,
                 sum_index,
-                guard_index: guard,
-                min_sum,
+                guard_index: NONE,
+                min_sum: 0.0,
             },
             data,
             self.groups(n as u64),
         )
     }
 
-    /// The update's ops: ℓ (recomputed), weights with the given shift, Σw, guarded
-    /// normalisation. `with_max` adds the max reduction after `loglik`.
-    fn update_ops(&self, lp: LoglikParams, mode: u32, with_max: bool) -> Vec<Op> {
+    /// The moment passes of the density in `src` on grid `g` into [`Res::Moments`](engine::Res::Moments).
+    fn moment_ops(&self, g: &Grid, src: Slot) -> [Op; 2] {
+        let groups = self.groups(g.len() as u64);
+        [
+            Op::moments(Self::moment_params(g), src, groups),
+            Op::reduce_moments(reduce_params(groups, 0)),
+        ]
+    }
+
+    /// The update's ops on the current grid: ℓ into the scratch slot with the two
+    /// maxima, the two candidate sums, the posterior (chosen on the GPU by
+    /// `update_mode`: max-ℓ shift, ln p shift, or the density carried over), then its
+    /// moments. Five dispatches plus two, whatever the outcome.
+    fn update_ops(&self, lp: LoglikParams) -> Vec<Op> {
         let n = self.grid.len();
         let groups = self.groups(n as u64);
-        let (shift, min_sum) = if mode == 0 {
-            (slot::MAX_LL, MIN_UPDATE_SUM)
-        } else {
-            (slot::MAX_LL_PLUS_LN_P, 0.0)
-        };
-        let other = self.cur.other();
-        let mut ops = vec![Op::loglik(lp, self.cur, other, groups)];
-        if with_max {
-            ops.push(Op::reduce_max(ReduceParams {
-                n_partials: groups,
-                out_index: slot::MAX_LL,
-                _pad0: 0,
-                _pad1: 0,
-            }));
-        }
-        ops.push(Op::weight(
-            WeightParams {
-                n: n as u32,
-                mode,
-                shift_index: shift,
-                _pad: 0,
-            },
-            self.cur,
-            other,
-            groups,
-        ));
-        ops.push(Op::reduce_sum(ReduceParams {
-            n_partials: groups,
-            out_index: slot::UPDATE_SUM,
-            _pad0: 0,
-            _pad1: 0,
-        }));
-        ops.push(self.normalize_op(other, n, slot::UPDATE_SUM, shift, min_sum));
+        let (cur, other) = (self.cur, self.cur.other());
+        let mut ops = vec![
+            Op::loglik(lp, cur, other, groups),
+            Op::reduce_max(reduce_params(groups, slot::MAX_LL)),
+            Op::weight(
+                WeightParams {
+                    n: n as u32,
+                    shift_index: slot::MAX_LL,
+                    _pad0: 0,
+                    _pad1: 0,
+                },
+                cur,
+                other,
+                groups,
+            ),
+            Op::reduce_sum2(reduce_params(groups, slot::UPDATE_SUM)),
+            Op::posterior(
+                PosteriorParams {
+                    n: n as u32,
+                    shift_index: slot::MAX_LL,
+                    sum_index: slot::UPDATE_SUM,
+                    _pad0: 0,
+                },
+                cur,
+                other,
+                groups,
+            ),
+        ];
+        ops.extend(self.moment_ops(&self.grid, other));
         ops
     }
-}
 
-/// Whether the `normalize` shader's guard passes for sum `s` (mirrors the WGSL).
-fn sum_ok(s: f32, min_sum: f32) -> bool {
-    s > min_sum && s < 3.0e38
-}
-
-// `!(x > y)` is deliberate throughout: it is also true for NaN.
-#[allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
-impl<E: Engine> Backend for F32Backend<E> {
-    fn name(&self) -> String {
-        self.engine.name()
-    }
-
-    fn kind(&self) -> DeviceClass {
-        self.engine.kind()
-    }
-
-    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
-        if let Some(d) = &self.dem {
-            if Arc::ptr_eq(d, &dem) {
-                return Ok(());
-            }
-        }
-        let l = self.engine.limits();
-        let needed = dem.heights().len() as u64;
-        if needed > l.max_values() {
-            return Err(Error::TooLarge {
-                what: format!(
-                    "a {}×{} DEM on the GPU ({}; f32 posts in one storage binding of at most {} bytes, the adapter's max_storage_buffer_binding_size)",
-                    dem.rows(),
-                    dem.cols(),
-                    self.engine.name(),
-                    l.max_storage_binding_bytes
-                ),
-                needed,
-                limit: l.max_values(),
-                hint: "crop the DEM to the flight area (`Dem::crop`) or use --backend cpu".into(),
-            });
-        }
-        self.dem_ref_m = self.engine.set_dem(&dem)?;
-        self.dem = Some(dem);
-        Ok(())
-    }
-
-    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
-        crate::pmf::backend::validate_density(&grid, density)?;
-        let s: f64 = density.iter().sum();
-        if !(s > 0.0 && s.is_finite()) {
-            return Err(Error::invalid("density", "total mass must be > 0"));
-        }
-        self.check_grid(&grid)?;
-        let inv = 1.0 / s;
-        let v: Vec<f32> = density.iter().map(|&d| (d * inv) as f32).collect();
-        self.engine.ensure_slot(self.cur, v.len())?;
-        self.engine.ensure_slot(self.cur.other(), v.len())?;
-        self.engine.write_slot(self.cur, &v)?;
-        self.grid = grid;
-        Ok(())
-    }
-
-    fn grid(&self) -> &Grid {
-        &self.grid
-    }
-
-    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
+    /// Queues an update: returns its ops and commits the state they produce (the
+    /// posterior, or the carried-over density, is in the other slot afterwards).
+    fn begin_update(&mut self, m: &Measurement) -> Result<Vec<Op>> {
         let dem = self
             .dem
             .clone()
             .ok_or_else(|| Error::invalid("update", "no terrain set"))?;
         crate::pmf::backend::validate_measurement(m)?;
-        let lp = self.loglik_params(&dem, m);
-        let rb = self.engine.run(&self.update_ops(lp, 0, true))?;
-        let mx = rb.scalars[slot::MAX_LL as usize];
-        let norm_term = 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
-        if !(mx > NO_LL) {
-            return Ok(UpdateOutcome {
-                applied: false,
-                log_evidence: f64::NEG_INFINITY,
-                max_log_likelihood: f64::NEG_INFINITY,
-            });
-        }
-        let not_applied = UpdateOutcome {
-            applied: false,
-            log_evidence: f64::NEG_INFINITY,
-            max_log_likelihood: mx as f64,
-        };
-        let s = rb.scalars[slot::UPDATE_SUM as usize];
-        if sum_ok(s, MIN_UPDATE_SUM) {
-            self.cur = self.cur.other();
-            return Ok(UpdateOutcome {
-                applied: true,
-                log_evidence: mx as f64 + (s as f64).ln() - norm_term,
-                max_log_likelihood: mx as f64,
-            });
-        }
-        // The likely cells carry almost no mass: shift by max(ℓ + ln p) instead.
-        let m2 = rb.scalars[slot::MAX_LL_PLUS_LN_P as usize];
-        if !(m2 > NO_LL) {
-            return Ok(not_applied);
-        }
-        let rb = self.engine.run(&self.update_ops(lp, 1, false))?;
-        let s = rb.scalars[slot::UPDATE_SUM as usize];
-        if !sum_ok(s, 0.0) {
-            return Ok(not_applied);
-        }
+        let ops = self.update_ops(self.loglik_params(&dem, m));
         self.cur = self.cur.other();
-        Ok(UpdateOutcome {
-            applied: true,
-            log_evidence: m2 as f64 + (s as f64).ln() - norm_term,
-            max_log_likelihood: mx as f64,
-        })
+        self.moments = None;
+        Ok(ops)
     }
 
-    fn predict(
+    /// The outcome of an update from its read-back (the GPU's choice, replayed with the
+    /// port of `update_mode`); the log-evidence `shift + ln S − ½ ln(2πσ²)` in f64.
+    fn end_update(&mut self, m: &Measurement, rb: &Readback) -> UpdateOutcome {
+        self.moments = Some(rb.moments);
+        let sc = &rb.scalars;
+        let (m0, m1) = (
+            sc[slot::MAX_LL as usize],
+            sc[slot::MAX_LL_PLUS_LN_P as usize],
+        );
+        let (s0, s1) = (
+            sc[slot::UPDATE_SUM as usize],
+            sc[slot::UPDATE_SUM_LN_P as usize],
+        );
+        let norm_term = 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
+        let max_log_likelihood = if m0 > NO_LL {
+            m0 as f64
+        } else {
+            f64::NEG_INFINITY
+        };
+        let (shift, sum) = match update_mode(m0, m1, s0, s1) {
+            0 => (m0, s0),
+            1 => (m1, s1),
+            _ => {
+                return UpdateOutcome {
+                    applied: false,
+                    log_evidence: f64::NEG_INFINITY,
+                    max_log_likelihood,
+                }
+            }
+        };
+        UpdateOutcome {
+            applied: true,
+            log_evidence: shift as f64 + (sum as f64).ln() - norm_term,
+            max_log_likelihood,
+        }
+    }
+
+    /// Queues a prediction: checks the inputs, writes the taps, returns the ops
+    /// (none for a zero covariance: a translation only) and commits the grid and slot
+    /// they produce.
+    fn begin_predict(
         &mut self,
         shift: [f64; 2],
         q: [[f64; 2]; 2],
         method: DiffusionMethod,
-    ) -> Result<f64> {
+    ) -> Result<(Vec<Op>, Option<PendingPredict>)> {
         let c = crate::pmf::backend::noise_in_cells(&self.grid, shift, q)?;
         let diagonal = kernel::is_diagonal(c);
         let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
@@ -543,12 +542,19 @@ impl<E: Engine> Backend for F32Backend<E> {
         let new_grid = self.grid.translated(shift);
         if diagonal && rx == 0 && ry == 0 {
             // Zero diffusion: the kernel is the identity; translation is exact and free.
+            // The moments (in cells from the centre cell) stay those of the density.
             self.grid = new_grid;
-            return Ok(0.0);
+            return Ok((Vec::new(), None));
         }
         let n = self.grid.len();
         let (nx, ny) = (self.grid.nx as u32, self.grid.ny as u32);
-        let mut ops: Vec<Op> = self.sum_ops(self.cur, n, slot::SUM_BEFORE).to_vec();
+        // The mass before is the last moments' s0 when they are of this density (the
+        // usual case: the filter estimates after every update); else a sum pass.
+        let before = self.moments.map(|m| m.s0);
+        let mut ops: Vec<Op> = Vec::new();
+        if before.is_none() {
+            ops.extend(self.sum_ops(self.cur, n, slot::SUM_BEFORE));
+        }
         let mut s = self.cur;
         let conv = |rx: usize, ry: usize, tap_offset: usize| ConvParams {
             nx,
@@ -611,11 +617,20 @@ impl<E: Engine> Backend for F32Backend<E> {
             s = s.other();
         }
         ops.extend(self.sum_ops(s, n, slot::SUM_AFTER));
-        ops.push(self.normalize_op(s, n, slot::SUM_AFTER, NONE, 0.0));
-        let rb = self.engine.run(&ops)?;
+        ops.push(self.normalize_op(s, n, slot::SUM_AFTER));
         self.grid = new_grid;
         self.cur = s;
-        let before = rb.scalars[slot::SUM_BEFORE as usize] as f64;
+        self.moments = None;
+        Ok((ops, Some(PendingPredict { before })))
+    }
+
+    /// The lost mass `(before − after) / before` of a queued prediction, from the
+    /// read-back (`None`: a translation only, nothing lost).
+    fn end_predict(p: Option<PendingPredict>, rb: Option<&Readback>) -> Result<f64> {
+        let (Some(p), Some(rb)) = (p, rb) else {
+            return Ok(0.0);
+        };
+        let before = p.before.unwrap_or(rb.scalars[slot::SUM_BEFORE as usize]) as f64;
         let after = rb.scalars[slot::SUM_AFTER as usize];
         if !sum_ok(after, 0.0) {
             return Err(Error::Numerical {
@@ -626,20 +641,10 @@ impl<E: Engine> Backend for F32Backend<E> {
         Ok(((before - after as f64) / before).max(0.0))
     }
 
-    fn estimate(&mut self) -> Result<Moments> {
+    /// [`Moments`] in the map frame (f64) from the reduced sums in cell units.
+    fn moments_from(&self, r: MomentPartial) -> Result<Moments> {
         let g = self.grid;
         let n = g.len();
-        let groups = self.groups(n as u64);
-        let rb = self.engine.run(&[
-            Op::moments(self.moment_params(), self.cur, groups),
-            Op::reduce_moments(ReduceParams {
-                n_partials: groups,
-                out_index: 0,
-                _pad0: 0,
-                _pad1: 0,
-            }),
-        ])?;
-        let r = rb.moments;
         let m = r.s0 as f64;
         if !(m > 0.0 && m.is_finite()) || r.imax as usize >= n {
             return Err(Error::Numerical {
@@ -670,6 +675,191 @@ impl<E: Engine> Backend for F32Backend<E> {
         })
     }
 
+    /// The `mass_outside` parameters of the current grid against `keep` (f64 on the
+    /// host, f32 offsets of the grid's size on the device).
+    pub fn mass_outside_params(&self, keep: &Grid, half_x: f64, half_y: f64) -> MassOutsideParams {
+        let g = &self.grid;
+        let (hx, hy) = g.half();
+        let c = g.cell_to_map(hx, hy);
+        let (u0, v0) = keep.map_to_offset(c[0], c[1]);
+        let (ex, ey) = g.axes();
+        let (kx, ky) = keep.axes();
+        let dot = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
+        MassOutsideParams {
+            nx: g.nx as u32,
+            ny: g.ny as u32,
+            hx: hx as u32,
+            hy: hy as u32,
+            u0: u0 as f32,
+            ui: (dot(ex, kx) * g.dx) as f32,
+            uj: (dot(ey, kx) * g.dy) as f32,
+            sx: (half_x + 0.5 * g.dx) as f32,
+            v0: v0 as f32,
+            vi: (dot(ex, ky) * g.dx) as f32,
+            vj: (dot(ey, ky) * g.dy) as f32,
+            sy: (half_y + 0.5 * g.dy) as f32,
+        }
+    }
+}
+
+fn reduce_params(n_partials: u32, out_index: u32) -> ReduceParams {
+    ReduceParams {
+        n_partials,
+        out_index,
+        _pad0: 0,
+        _pad1: 0,
+    }
+}
+
+/// Whether the `normalize` shader's guard passes for sum `s` (mirrors the WGSL).
+fn sum_ok(s: f32, min_sum: f32) -> bool {
+    s > min_sum && s < 3.0e38
+}
+
+// `!(x > y)` is deliberate throughout: it is also true for NaN.
+#[allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+impl<E: Engine> Backend for F32Backend<E> {
+    fn name(&self) -> String {
+        self.engine.name()
+    }
+
+    fn kind(&self) -> DeviceClass {
+        self.engine.kind()
+    }
+
+    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
+        if let Some(d) = &self.dem {
+            if Arc::ptr_eq(d, &dem) {
+                return Ok(());
+            }
+        }
+        let l = self.engine.limits();
+        let needed = dem.heights().len() as u64;
+        if needed > l.max_values() {
+            return Err(Error::TooLarge {
+                what: format!(
+                    "a {}×{} DEM on the GPU ({}; f32 posts in one storage binding of at most {} bytes, the adapter's max_storage_buffer_binding_size)",
+                    dem.rows(),
+                    dem.cols(),
+                    self.engine.name(),
+                    l.max_storage_binding_bytes
+                ),
+                needed,
+                limit: l.max_values(),
+                hint: "crop the DEM to the flight area (`Dem::crop`) or use --backend cpu".into(),
+            });
+        }
+        self.dem_ref_m = self.engine.set_dem(&dem)?;
+        self.dem = Some(dem);
+        Ok(())
+    }
+
+    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
+        crate::pmf::backend::validate_density(&grid, density)?;
+        let s: f64 = density.iter().sum();
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(Error::invalid("density", "total mass must be > 0"));
+        }
+        self.check_grid(&grid)?;
+        let inv = 1.0 / s;
+        let v: Vec<f32> = density.iter().map(|&d| (d * inv) as f32).collect();
+        self.engine.ensure_slot(self.cur, v.len())?;
+        self.engine.ensure_slot(self.cur.other(), v.len())?;
+        self.engine.write_slot(self.cur, &v)?;
+        self.grid = grid;
+        self.moments = None;
+        Ok(())
+    }
+
+    fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// One submission (the update and the posterior's moments) and one read-back; the
+    /// rare underflow fallback is chosen on the GPU (see `update_mode`).
+    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
+        let ops = self.begin_update(m)?;
+        let rb = self.engine.run(&ops)?;
+        Ok(self.end_update(m, &rb))
+    }
+
+    fn predict(
+        &mut self,
+        shift: [f64; 2],
+        q: [[f64; 2]; 2],
+        method: DiffusionMethod,
+    ) -> Result<f64> {
+        let (ops, pending) = self.begin_predict(shift, q, method)?;
+        if ops.is_empty() {
+            return Ok(0.0);
+        }
+        let rb = self.engine.run(&ops)?;
+        Self::end_predict(pending, Some(&rb))
+    }
+
+    /// No round trip when the last update or re-grid computed the moments already.
+    fn estimate(&mut self) -> Result<Moments> {
+        let r = match self.moments {
+            Some(r) => r,
+            None => {
+                let ops = self.moment_ops(&self.grid, self.cur);
+                let r = self.engine.run(&ops)?.moments;
+                self.moments = Some(r);
+                r
+            }
+        };
+        self.moments_from(r)
+    }
+
+    /// The whole step as one submission and one read-back of 68 bytes: the
+    /// prediction's passes, the update's, and the moments of the result (none at all
+    /// when nothing changed since the moments were last read).
+    fn run_step(
+        &mut self,
+        prediction: Option<&Prediction>,
+        measurement: Option<&Measurement>,
+    ) -> Result<StepOutcome> {
+        let mut ops = Vec::new();
+        let mut pending = None;
+        if let Some(p) = prediction {
+            let (o, pp) = self.begin_predict(p.shift, p.q, p.method)?;
+            ops.extend(o);
+            pending = pp;
+        }
+        if let Some(m) = measurement {
+            ops.extend(self.begin_update(m)?);
+        } else if self.moments.is_none() {
+            ops.extend(self.moment_ops(&self.grid, self.cur));
+        }
+        let rb = if ops.is_empty() {
+            None
+        } else {
+            Some(self.engine.run(&ops)?)
+        };
+        let lost = match prediction {
+            Some(_) => Some(Self::end_predict(pending, rb.as_ref())?),
+            None => None,
+        };
+        let update = match (measurement, &rb) {
+            (Some(m), Some(rb)) => Some(self.end_update(m, rb)),
+            _ => None,
+        };
+        if let (None, Some(rb)) = (measurement, &rb) {
+            self.moments = Some(rb.moments);
+        }
+        let r = self.moments.ok_or_else(|| {
+            Error::from(GpuError::Misuse(
+                "run_step: no moments after the step".into(),
+            ))
+        })?;
+        Ok(StepOutcome {
+            lost,
+            update,
+            moments: self.moments_from(r)?,
+        })
+    }
+
+    /// Re-gridding, renormalisation and the new density's moments in one submission.
     fn regrid(&mut self, grid: Grid) -> Result<()> {
         self.check_grid(&grid)?;
         let n = grid.len();
@@ -682,7 +872,8 @@ impl<E: Engine> Backend for F32Backend<E> {
             self.groups(n as u64),
         )];
         ops.extend(self.sum_ops(dst, n, slot::SUM_AFTER));
-        ops.push(self.normalize_op(dst, n, slot::SUM_AFTER, NONE, 0.0));
+        ops.push(self.normalize_op(dst, n, slot::SUM_AFTER));
+        ops.extend(self.moment_ops(&grid, dst));
         let rb = self.engine.run(&ops)?;
         if !sum_ok(rb.scalars[slot::SUM_AFTER as usize], 0.0) {
             return Err(Error::Numerical {
@@ -694,6 +885,7 @@ impl<E: Engine> Backend for F32Backend<E> {
         self.engine.ensure_slot(self.cur, n)?;
         self.cur = dst;
         self.grid = grid;
+        self.moments = Some(rb.moments);
         Ok(())
     }
 
@@ -709,5 +901,26 @@ impl<E: Engine> Backend for F32Backend<E> {
             v.iter_mut().for_each(|x| *x /= s);
         }
         Ok(v)
+    }
+
+    /// On the device: one pass and a two-float reduction (`mass_outside.wgsl`), one
+    /// round trip of 68 bytes instead of reading the density back. Offsets are f32
+    /// relative to the grid's centre cell (error ~1e-7 of the grid's half-width), so
+    /// only cells within that distance of the boundary may be classed differently
+    /// from the f64 default.
+    fn mass_outside(&mut self, keep: &Grid, half_x: f64, half_y: f64) -> Result<f64> {
+        let p = self.mass_outside_params(keep, half_x, half_y);
+        let groups = self.groups(self.grid.len() as u64);
+        let rb = self.engine.run(&[
+            Op::mass_outside(p, self.cur, groups),
+            Op::reduce_sum2(reduce_params(groups, slot::MASS_TOTAL)),
+        ])?;
+        let total = rb.scalars[slot::MASS_TOTAL as usize] as f64;
+        let out = rb.scalars[slot::MASS_OUT as usize] as f64;
+        Ok(if total > 0.0 && total.is_finite() {
+            (out / total).clamp(0.0, 1.0)
+        } else {
+            0.0
+        })
     }
 }

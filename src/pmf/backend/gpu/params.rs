@@ -34,6 +34,9 @@ pub const CONV2D_TILE: u32 = 16;
 /// Workgroup-memory values of one `conv2d` input tile: `(TILE + 2rx)·(TILE + 2ry)` must
 /// not exceed this (radius 22 for a round kernel). Keep in sync with `CONV2D_SHARED`.
 pub const CONV2D_SHARED: usize = 3600;
+/// Taps of a `conv2d` kernel staged in workgroup memory beside its tile (up to 21 × 21;
+/// larger kernels are read from storage). Keep in sync with `CONV2D_TAPS`.
+pub const CONV2D_TAPS: usize = 496;
 
 /// Indices into the scalars buffer (f32 × [`N_SCALARS`]).
 pub mod slot {
@@ -41,12 +44,20 @@ pub mod slot {
     pub const MAX_LL: u32 = 0;
     /// max (ℓ + ln p) over cells with mass.
     pub const MAX_LL_PLUS_LN_P: u32 = 1;
-    /// Σ w of the update.
+    /// S0 = Σ p·exp(ℓ − max ℓ) of the update (written with [`UPDATE_SUM_LN_P`] by
+    /// `reduce_sum2`).
     pub const UPDATE_SUM: u32 = 2;
-    /// Σ p before the prediction's convolution.
-    pub const SUM_BEFORE: u32 = 3;
+    /// S1 = Σ exp(ℓ + ln p − max(ℓ + ln p)), the fallback normaliser.
+    pub const UPDATE_SUM_LN_P: u32 = 3;
+    /// Σ p before the prediction's convolution (only when the host does not know it
+    /// from the last moments).
+    pub const SUM_BEFORE: u32 = 4;
     /// Σ p after the prediction's convolution, or of a re-gridded density.
-    pub const SUM_AFTER: u32 = 4;
+    pub const SUM_AFTER: u32 = 5;
+    /// Σ p of the `mass_outside` check (written with [`MASS_OUT`] by `reduce_sum2`).
+    pub const MASS_TOTAL: u32 = 6;
+    /// Σ p over the cells outside the kept region.
+    pub const MASS_OUT: u32 = 7;
 }
 /// Length of the scalars buffer.
 pub const N_SCALARS: usize = 8;
@@ -84,9 +95,43 @@ pub struct LoglikParams {
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct WeightParams {
     pub n: u32,
-    pub mode: u32,
+    /// The shifts are scalars `shift_index` (max ℓ) and `shift_index + 1` (max ℓ + ln p).
     pub shift_index: u32,
-    pub _pad: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// Mirrors `PosteriorParams` in `shaders/posterior.wgsl` (keep in sync).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct PosteriorParams {
+    pub n: u32,
+    /// The maxima: scalars `shift_index` and `shift_index + 1`.
+    pub shift_index: u32,
+    /// The sums S0, S1: scalars `sum_index` and `sum_index + 1`.
+    pub sum_index: u32,
+    pub _pad0: u32,
+}
+
+/// Mirrors `MassOutsideParams` in `shaders/mass_outside.wgsl` (keep in sync): the
+/// offset of cell (i, j) along the kept region's axes is `u = u0 + di·ui + dj·uj`,
+/// `v = v0 + di·vi + dj·vj` (m, di = i − hx, dj = j − hy); outside when `|u| > sx` or
+/// `|v| > sy`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct MassOutsideParams {
+    pub nx: u32,
+    pub ny: u32,
+    pub hx: u32,
+    pub hy: u32,
+    pub u0: f32,
+    pub ui: f32,
+    pub uj: f32,
+    pub sx: f32,
+    pub v0: f32,
+    pub vi: f32,
+    pub vj: f32,
+    pub sy: f32,
 }
 
 /// Mirrors `ReduceParams` in `shaders/common.wgsl` (keep in sync).
@@ -222,6 +267,22 @@ impl MomentPartial {
         }
         r
     }
+}
+
+/// `update_mode` of `common.wgsl`: which normaliser the update uses, from the maxima
+/// `m0 = max ℓ`, `m1 = max(ℓ + ln p)` and the sums `s0`, `s1` of the `weight` shader —
+/// 0: `s0` (the usual max-ℓ shift), 1: `s1` (the ln p shift, when `s0` underflowed
+/// below [`MIN_UPDATE_SUM`](super::MIN_UPDATE_SUM)), 2: neither (the update is skipped).
+/// The host applies it to the read-back scalars, so it decides exactly as the GPU did.
+// `!(x > y)`-style comparisons: NaN sums fail every test, as in the WGSL.
+pub fn update_mode(m0: f32, m1: f32, s0: f32, s1: f32) -> u32 {
+    if m0 > NO_LL && s0 > super::MIN_UPDATE_SUM && s0 < 3.0e38 {
+        return 0;
+    }
+    if m1 > NO_LL && s1 > 0.0 && s1 < 3.0e38 {
+        return 1;
+    }
+    2
 }
 
 /// `offset_of` in WGSL: signed offset of index `i` from the centre index `h`, as f32.

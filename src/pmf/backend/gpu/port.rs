@@ -161,34 +161,107 @@ pub fn reduce_max(p: &ReduceParams, partials: &[[f32; 2]], scalars: &mut [f32]) 
 pub fn weight(
     p: &WeightParams,
     density: &[f32],
-    w: &mut [f32],
+    ll: &[f32],
     scalars: &[f32],
-    partials: &mut [f32],
+    partials: &mut [[f32; 2]],
     groups: u32,
 ) {
-    let shift = scalars[p.shift_index as usize];
+    let m0 = scalars[p.shift_index as usize];
+    let m1 = scalars[p.shift_index as usize + 1];
     let stride = groups * WG;
     let invocation = |wid: u32, lid: u32| {
-        let mut acc = 0.0f32;
+        let mut acc = [0.0f32; 2];
         let mut k = wid * WG + lid;
         while k < p.n {
-            let l = w[k as usize];
+            let l = ll[k as usize];
             let pk = density[k as usize];
-            let mut v = 0.0f32;
             if pk > 0.0 && l > NO_LL {
-                if p.mode == 0 {
-                    v = pk * (l - shift).exp();
-                } else {
-                    v = (l + pk.ln() - shift).exp();
-                }
+                acc[0] += pk * (l - m0).exp();
+                acc[1] += (l + pk.ln() - m1).exp();
             }
-            w[k as usize] = v;
-            acc += v;
             k += stride;
         }
         acc
     };
-    per_workgroup(groups, partials, invocation, add);
+    per_workgroup(groups, partials, invocation, vadd);
+}
+
+fn vadd(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+/// Port of `reduce_sum2.wgsl`.
+pub fn reduce_sum2(p: &ReduceParams, partials: &[[f32; 2]], scalars: &mut [f32]) {
+    let r = fold_partials(partials, p.n_partials, [0.0, 0.0], vadd);
+    scalars[p.out_index as usize] = r[0];
+    scalars[p.out_index as usize + 1] = r[1];
+}
+
+/// Port of `posterior.wgsl`.
+pub fn posterior(
+    p: &PosteriorParams,
+    density: &[f32],
+    out: &mut [f32],
+    scalars: &[f32],
+    groups: u32,
+) {
+    let m0 = scalars[p.shift_index as usize];
+    let m1 = scalars[p.shift_index as usize + 1];
+    let s0 = scalars[p.sum_index as usize];
+    let s1 = scalars[p.sum_index as usize + 1];
+    let mode = update_mode(m0, m1, s0, s1);
+    let inv = 1.0f32 / if mode == 0 { s0 } else { s1 };
+    let stride = groups * WG;
+    for wid in 0..groups {
+        for lid in 0..WG {
+            let mut k = wid * WG + lid;
+            while k < p.n {
+                let l = out[k as usize];
+                let pk = density[k as usize];
+                let mut v = 0.0f32;
+                if mode == 2 {
+                    v = pk;
+                } else if pk > 0.0 && l > NO_LL {
+                    if mode == 0 {
+                        v = pk * (l - m0).exp() * inv;
+                    } else {
+                        v = (l + pk.ln() - m1).exp() * inv;
+                    }
+                }
+                out[k as usize] = v;
+                k += stride;
+            }
+        }
+    }
+}
+
+/// Port of `mass_outside.wgsl`.
+pub fn mass_outside(
+    p: &MassOutsideParams,
+    density: &[f32],
+    partials: &mut [[f32; 2]],
+    groups: u32,
+) {
+    let n = p.nx * p.ny;
+    let stride = groups * WG;
+    let invocation = |wid: u32, lid: u32| {
+        let mut acc = [0.0f32; 2];
+        let mut k = wid * WG + lid;
+        while k < n {
+            let di = offset_of(k % p.nx, p.hx);
+            let dj = offset_of(k / p.nx, p.hy);
+            let u = p.u0 + di * p.ui + dj * p.uj;
+            let v = p.v0 + di * p.vi + dj * p.vj;
+            let pk = density[k as usize];
+            acc[0] += pk;
+            if u.abs() > p.sx || v.abs() > p.sy {
+                acc[1] += pk;
+            }
+            k += stride;
+        }
+        acc
+    };
+    per_workgroup(groups, partials, invocation, vadd);
 }
 
 fn add(a: f32, b: f32) -> f32 {
@@ -283,7 +356,9 @@ pub fn reduce_moments(p: &ReduceParams, partials: &[MomentPartial], result: &mut
     );
 }
 
-/// Port of `conv_x.wgsl` (each tile: load phase, barrier, compute phase).
+/// Port of `conv_x.wgsl` (each tile: load phase, barrier, compute phase). The shader
+/// stages the taps in workgroup memory first; the port reads the same values from the
+/// taps buffer (likewise in [`conv_y`] and [`conv2d`]).
 pub fn conv_x(p: &ConvParams, src: &[f32], dst: &mut [f32], taps: &[f32], groups: u32) {
     let r = p.rx;
     let tiles_per_row = p.nx.div_ceil(WG);
@@ -492,7 +567,7 @@ impl PortEngine {
             slots: [Vec::new(), Vec::new()],
             dem: vec![0.0; 4],
             taps: vec![1.0],
-            partials: vec![0; partial_words(limits.max_groups.min(super::TARGET_GROUPS))],
+            partials: vec![0; partial_words(limits.target_groups)],
             scalars: [0.0; N_SCALARS],
             moments: [MomentPartial::zero()],
         }
@@ -505,6 +580,7 @@ impl Default for PortEngine {
         Self::new(EngineLimits {
             max_storage_binding_bytes: 128 << 20,
             max_groups: 65_535,
+            target_groups: super::SOFTWARE_TARGET_GROUPS,
         })
     }
 }
@@ -579,6 +655,17 @@ impl Engine for PortEngine {
     fn run(&mut self, ops: &[Op]) -> Result<Readback> {
         for op in ops {
             self.limits.check_groups(op)?;
+        }
+        // Partials grow to the largest first pass (as the wgpu engine's do).
+        let need = ops
+            .iter()
+            .map(|o| partial_words(o.groups()))
+            .max()
+            .unwrap_or(0);
+        if self.partials.len() < need {
+            self.partials.resize(need, 0);
+        }
+        for op in ops {
             (op.shader().spec().port)(self, op)?;
         }
         Ok(Readback {
@@ -622,11 +709,36 @@ pub(super) fn run_reduce_max(e: &mut PortEngine, op: &Op) -> Result<()> {
     Ok(())
 }
 
-/// `weight`: 1 density, 2 w, 3 scalars, 4 partials.
+/// `weight`: 1 density, 2 ll, 3 scalars, 4 partials.
 pub(super) fn run_weight(e: &mut PortEngine, op: &Op) -> Result<()> {
-    let (d, w) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    let (d, l) = (
+        &e.slots[slot(op, 1)?.index()],
+        &e.slots[slot(op, 2)?.index()],
+    );
     let partials = bytemuck::cast_slice_mut(&mut e.partials);
-    weight(&op.params(), d, w, &e.scalars, partials, op.groups());
+    weight(&op.params(), d, l, &e.scalars, partials, op.groups());
+    Ok(())
+}
+
+/// `reduce_sum2`: 1 partials, 2 scalars.
+pub(super) fn run_reduce_sum2(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let partials = bytemuck::cast_slice(&e.partials);
+    reduce_sum2(&op.params(), partials, &mut e.scalars);
+    Ok(())
+}
+
+/// `posterior`: 1 density, 2 out, 3 scalars.
+pub(super) fn run_posterior(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let (d, o) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
+    posterior(&op.params(), d, o, &e.scalars, op.groups());
+    Ok(())
+}
+
+/// `mass_outside`: 1 density, 2 partials.
+pub(super) fn run_mass_outside(e: &mut PortEngine, op: &Op) -> Result<()> {
+    let density = &e.slots[slot(op, 1)?.index()];
+    let partials = bytemuck::cast_slice_mut(&mut e.partials);
+    mass_outside(&op.params(), density, partials, op.groups());
     Ok(())
 }
 

@@ -86,7 +86,9 @@ macro_rules! shader_table {
 shader_table! {
     Loglik("loglik", [Uniform, Read, Read, ReadWrite, ReadWrite], LoglikParams, port::run_loglik),
     ReduceMax("reduce_max", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_max),
-    Weight("weight", [Uniform, Read, ReadWrite, Read, ReadWrite], WeightParams, port::run_weight),
+    Weight("weight", [Uniform, Read, Read, Read, ReadWrite], WeightParams, port::run_weight),
+    ReduceSum2("reduce_sum2", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_sum2),
+    Posterior("posterior", [Uniform, Read, ReadWrite, Read], PosteriorParams, port::run_posterior),
     Sum("sum", [Uniform, Read, ReadWrite], SumParams, port::run_sum),
     ReduceSum("reduce_sum", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_sum),
     Normalize("normalize", [Uniform, ReadWrite, Read], NormParams, port::run_normalize),
@@ -96,6 +98,7 @@ shader_table! {
     ConvY("conv_y", [Uniform, Read, ReadWrite, Read], ConvParams, port::run_conv_y),
     Conv2d("conv2d", [Uniform, Read, ReadWrite, Read], ConvParams, port::run_conv2d),
     Regrid("regrid", [Uniform, Read, ReadWrite], RegridParams, port::run_regrid),
+    MassOutside("mass_outside", [Uniform, Read, ReadWrite], MassOutsideParams, port::run_mass_outside),
 }
 
 /// `shaders/common.wgsl` alone (for tests).

@@ -1,0 +1,51 @@
+// mass_outside: first pass of the re-grid's cut check. Per workgroup (Σ p, Σ p outside)
+// where cell (i, j) is outside when |u| > sx or |v| > sy, with its offset along the
+// axes of the kept region (m) u = u0 + di·ui + dj·uj, v = v0 + di·vi + dj·vj,
+// di = i − hx, dj = j − hy. `reduce_sum2` folds the partials. CPU port:
+// port::mass_outside.
+
+// Keep in sync with `MassOutsideParams` in src/pmf/backend/gpu/params.rs.
+struct MassOutsideParams {
+    nx: u32,
+    ny: u32,
+    hx: u32,
+    hy: u32,
+    u0: f32,
+    ui: f32,
+    uj: f32,
+    sx: f32,
+    v0: f32,
+    vi: f32,
+    vj: f32,
+    sy: f32,
+}
+
+@group(0) @binding(0) var<uniform> P: MassOutsideParams;
+@group(0) @binding(1) var<storage, read> density: array<f32>;
+@group(0) @binding(2) var<storage, read_write> partials: array<vec2<f32>>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let n = P.nx * P.ny;
+    let stride = nwg.x * WG;
+    var acc = vec2<f32>(0.0, 0.0);
+    for (var k = wid.x * WG + lid; k < n; k += stride) {
+        let di = offset_of(k % P.nx, P.hx);
+        let dj = offset_of(k / P.nx, P.hy);
+        let u = P.u0 + di * P.ui + dj * P.uj;
+        let v = P.v0 + di * P.vi + dj * P.vj;
+        let p = density[k];
+        acc.x += p;
+        if (abs(u) > P.sx || abs(v) > P.sy) {
+            acc.y += p;
+        }
+    }
+    let r = tree_sum2(lid, acc);
+    if (lid == 0u) {
+        partials[wid.x] = r;
+    }
+}

@@ -1,0 +1,52 @@
+// posterior: the update's result, written over the log-likelihoods in `out`:
+//   mode 0: out_k = p_k · exp(ℓ_k − m) / S0,
+//   mode 1: out_k = exp(ℓ_k + ln p_k − m') / S1,
+//   mode 2: out_k = p_k (the evidence collapsed: the density is carried over unchanged),
+// and out_k = 0 in modes 0 and 1 where p_k = 0 or ℓ_k = NO_LL. The mode is
+// `update_mode(m, m', S0, S1)` of the scalars, evaluated identically by every invocation
+// (and by the host on the read-back, through its port). CPU port: port::posterior.
+
+// Keep in sync with `PosteriorParams` in src/pmf/backend/gpu/params.rs.
+struct PosteriorParams {
+    n: u32,
+    // m = scalars[shift_index], m' = scalars[shift_index + 1].
+    shift_index: u32,
+    // S0 = scalars[sum_index], S1 = scalars[sum_index + 1].
+    sum_index: u32,
+    _pad0: u32,
+}
+
+@group(0) @binding(0) var<uniform> P: PosteriorParams;
+@group(0) @binding(1) var<storage, read> density: array<f32>;
+@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+@group(0) @binding(3) var<storage, read> scalars: array<f32>;
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let m0 = scalars[P.shift_index];
+    let m1 = scalars[P.shift_index + 1u];
+    let s0 = scalars[P.sum_index];
+    let s1 = scalars[P.sum_index + 1u];
+    let mode = update_mode(m0, m1, s0, s1);
+    let inv = 1.0 / select(s1, s0, mode == 0u);
+    let stride = nwg.x * WG;
+    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
+        let l = out[k];
+        let p = density[k];
+        var v = 0.0;
+        if (mode == 2u) {
+            v = p;
+        } else if (p > 0.0 && l > NO_LL) {
+            if (mode == 0u) {
+                v = p * exp(l - m0) * inv;
+            } else {
+                v = exp(l + log(p) - m1) * inv;
+            }
+        }
+        out[k] = v;
+    }
+}
