@@ -1605,3 +1605,42 @@ fn workgroup_targets_follow_the_device() {
     let m = b.estimate().unwrap();
     assert!(m.mean[0].abs() < 1e-3 && (m.mass - 1.0).abs() < 1e-5);
 }
+
+#[test]
+fn ops_out_of_range_are_refused_before_dispatch() {
+    // The shaders run without runtime bounds checks; an op whose indices could leave
+    // its buffers is a typed error from either engine, never a dispatch.
+    let mut b = PortBackend::new();
+    let g = Grid::new(9, 9, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
+    b.set_density(g, &vec![1.0; 81]).unwrap();
+    let cur = b.density_slot();
+    let sum = |n: u32| SumParams {
+        n,
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    };
+    let bad = [
+        Op::sum(sum(82), cur, 1),
+        Op::reduce_sum(reduce(1, N_SCALARS as u32)),
+        Op::reduce_sum2(reduce(1, N_SCALARS as u32 - 1)),
+        Op::reduce_moments(reduce(1, 1)),
+        Op::conv_x(conv(&g, 65, 0), cur, cur.other(), 1),
+        Op::conv2d(conv(&g, 30, 30), cur, cur.other(), 1),
+    ];
+    for op in bad {
+        let e = b.engine_mut().run(&[op]).unwrap_err().to_string();
+        assert!(e.contains("bounds checks"), "{e}");
+    }
+    assert!(b.engine_mut().run(&[Op::sum(sum(81), cur, 1)]).is_ok());
+    if let Some(gpu) = common::gpu() {
+        let mut a = gpu.backend();
+        a.set_density(g, &vec![1.0; 81]).unwrap();
+        let cur = a.density_slot();
+        let e = a
+            .engine_mut()
+            .run(&[Op::sum(sum(1 << 20), cur, 1)])
+            .unwrap_err();
+        assert!(e.to_string().contains("bounds checks"), "{e}");
+    }
+}

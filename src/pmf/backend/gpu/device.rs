@@ -12,7 +12,9 @@
 //! [`GpuContext::dem_uploads`]): the filter sets the terrain once per flight, and a
 //! Monte Carlo study flies many flights over one `Arc<Dem>`, each on a new backend.
 
-use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot, MAX_RESOURCES};
+use super::engine::{
+    check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot, MAX_RESOURCES,
+};
 use super::error::{AdapterId, GpuError};
 use super::params::{MomentPartial, N_SCALARS, WG};
 use super::shaders::{BindingKind, Shader};
@@ -344,10 +346,22 @@ impl GpuContext {
                 label: Some(&label),
                 entries: &entries,
             });
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            let desc = wgpu::ShaderModuleDescriptor {
                 label: Some(&label),
                 source: wgpu::ShaderSource::Wgsl(Cow::Borrowed(sh.source())),
-            });
+            };
+            // Without runtime bounds checks (loop bounding stays on): every index the
+            // shaders form is in range for the ops the engines accept, as
+            // `engine::check_in_range` states shader by shader and checks before each
+            // dispatch (both engines, so the port tests exercise it too).
+            let checks = wgpu::ShaderRuntimeChecks {
+                bounds_checks: false,
+                ..wgpu::ShaderRuntimeChecks::checked()
+            };
+            // SAFETY: wgpu requires that the shaders never index out of bounds with
+            // the checks off; `WgpuEngine::run` refuses any op `check_in_range` cannot
+            // prove in range, before recording it.
+            let module = unsafe { device.create_shader_module_trusted(desc, checks) };
             let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some(&label),
                 bind_group_layouts: &[Some(&bgl)],
@@ -840,6 +854,15 @@ impl Engine for WgpuEngine {
         }
         let most = ops.iter().map(|o| o.groups()).max().unwrap_or(1);
         self.ensure_partials(most)?;
+        let caps = Capacities {
+            slots: [self.slots[0].1, self.slots[1].1],
+            dem: (self.dem.size() / 4) as usize,
+            taps: self.taps.1,
+            partial_groups: self.partials.1,
+        };
+        for op in ops {
+            check_in_range(op, &caps)?;
+        }
         let stride = self.uniform_stride;
         if ops.len() > self.uniforms.1 {
             let n = ops.len().next_power_of_two();

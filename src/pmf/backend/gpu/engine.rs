@@ -301,3 +301,182 @@ pub trait Engine: Send {
     /// Runs `ops` in order as one submission, then reads back the scalars and moments.
     fn run(&mut self, ops: &[Op]) -> Result<Readback>;
 }
+
+/// What an engine's buffers hold, for [`check_in_range`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacities {
+    /// f32 values each density slot holds (A, B).
+    pub slots: [usize; 2],
+    /// DEM posts.
+    pub dem: usize,
+    /// Taps the taps buffer holds.
+    pub taps: usize,
+    /// Workgroups' partials the partials buffer holds (of the largest partial type).
+    pub partial_groups: u32,
+}
+
+/// Refuses an op whose indices could leave its buffers, so that the shaders can run
+/// without runtime bounds checks (the wgpu engine builds them with
+/// `bounds_checks: false`). Every storage index in `shaders/*.wgsl` is one of:
+/// - a cell index `k < n` (or `< nx·ny`, or `y·nx + x` with `x < nx`, `y < ny`) into a
+///   density slot: safe when `n ≤` the slot's capacity, checked here for every slot the
+///   op binds (`regrid` reads the old grid through `at`, which tests `i < old_nx`,
+///   `j < old_ny`: safe when `old_nx·old_ny ≤` the source slot);
+/// - `partials[wid.x]` with `wid.x < groups`, or `partials[k]` with
+///   `k < n_partials`: safe when both are `≤` the partials' capacity;
+/// - `scalars[i]` / `scalars[i + 1]` with `i` from the uniform: safe when `i + 1 <
+///   N_SCALARS` (`NONE` is never used as an index); `result[out_index]` of
+///   `reduce_moments`: `out_index < 1`;
+/// - `taps[tap_offset + d]`, `d ≤ 2r` (1-D) or `< (2rx + 1)(2ry + 1)` (2-D): checked
+///   against the taps' capacity;
+/// - `dem[k00 + dem_cols + 1]` in `loglik`, where the shader clamps `c0 ≤ cols − 2`
+///   and `r0 ≤ rows − 2` first: at most `rows·cols − 1`, safe when the DEM has
+///   `rows·cols` posts and at least 2 × 2 (checked);
+/// - workgroup arrays: the reduction trees index `lid + s < WG`; `conv_x`'s tile
+///   `lid + d ≤ WG − 1 + 2r` and `conv_y`'s `(ry + d)·16 + lx < 16·(64 + 2r)` are in
+///   range for `r ≤ GPU_SEPARABLE_TILE_RADIUS` (checked); `conv2d`'s tile indices are
+///   `< (16 + 2rx)(16 + 2ry)`, required `≤ CONV2D_SHARED` (checked), and its staged
+///   taps `< (2rx + 1)(2ry + 1) ≤ CONV2D_TAPS` by the shader's own test.
+///
+/// The products are formed in u64, so no u32 overflow can pass the check.
+pub fn check_in_range(op: &Op, caps: &Capacities) -> Result<()> {
+    use super::shaders::Shader::*;
+    let label = op.shader().label();
+    let fail = |what: String| -> Result<()> {
+        Err(GpuError::Misuse(format!(
+            "{label}: {what} (refused: the shaders run without bounds checks)"
+        ))
+        .into())
+    };
+    let slot_cap = |binding: usize| match op.resources().get(binding - 1) {
+        Some(Res::Slot(s)) => caps.slots[s.index()] as u64,
+        _ => 0,
+    };
+    // Every slot the op binds holds `n` values.
+    let slots_hold = |n: u64| -> Result<()> {
+        for (b, r) in op.resources().iter().enumerate() {
+            if let Res::Slot(_) = r {
+                if slot_cap(b + 1) < n {
+                    return fail(format!("{n} cells in a slot of {}", slot_cap(b + 1)));
+                }
+            }
+        }
+        Ok(())
+    };
+    let scalar = |i: u32, pair: bool| -> Result<()> {
+        if i as usize + usize::from(pair) >= N_SCALARS {
+            return fail(format!("scalar index {i}"));
+        }
+        Ok(())
+    };
+    let groups_fit = |g: u32| -> Result<()> {
+        if g > caps.partial_groups {
+            return fail(format!(
+                "{g} partials in a buffer of {}",
+                caps.partial_groups
+            ));
+        }
+        Ok(())
+    };
+    let taps_fit = |offset: u32, n: u64| -> Result<()> {
+        if offset as u64 + n > caps.taps as u64 {
+            return fail(format!("taps {offset}..+{n} of {}", caps.taps));
+        }
+        Ok(())
+    };
+    let cells = |nx: u32, ny: u32| nx as u64 * ny as u64;
+    match op.shader() {
+        Loglik => {
+            let p: LoglikParams = op.params();
+            slots_hold(cells(p.nx, p.ny))?;
+            groups_fit(op.groups())?;
+            if p.dem_cols < 2 || p.dem_rows < 2 || cells(p.dem_cols, p.dem_rows) > caps.dem as u64 {
+                return fail(format!(
+                    "a {}×{} DEM in a buffer of {} posts",
+                    p.dem_rows, p.dem_cols, caps.dem
+                ));
+            }
+        }
+        ReduceMax | ReduceSum2 => {
+            let p: ReduceParams = op.params();
+            groups_fit(p.n_partials)?;
+            scalar(p.out_index, true)?;
+        }
+        ReduceSum => {
+            let p: ReduceParams = op.params();
+            groups_fit(p.n_partials)?;
+            scalar(p.out_index, false)?;
+        }
+        ReduceMoments => {
+            let p: ReduceParams = op.params();
+            groups_fit(p.n_partials)?;
+            if p.out_index != 0 {
+                return fail(format!("moments index {}", p.out_index));
+            }
+        }
+        Weight => {
+            let p: WeightParams = op.params();
+            slots_hold(p.n as u64)?;
+            groups_fit(op.groups())?;
+            scalar(p.shift_index, true)?;
+        }
+        Posterior => {
+            let p: PosteriorParams = op.params();
+            slots_hold(p.n as u64)?;
+            scalar(p.shift_index, true)?;
+            scalar(p.sum_index, true)?;
+        }
+        Sum => {
+            let p: SumParams = op.params();
+            slots_hold(p.n as u64)?;
+            groups_fit(op.groups())?;
+        }
+        Normalize => {
+            let p: NormParams = op.params();
+            slots_hold(p.n as u64)?;
+            scalar(p.sum_index, false)?;
+            if p.guard_index != NONE {
+                scalar(p.guard_index, false)?;
+            }
+        }
+        Moments => {
+            let p: MomentParams = op.params();
+            slots_hold(cells(p.nx, p.ny))?;
+            groups_fit(op.groups())?;
+        }
+        MassOutside => {
+            let p: MassOutsideParams = op.params();
+            slots_hold(cells(p.nx, p.ny))?;
+            groups_fit(op.groups())?;
+        }
+        ConvX | ConvY => {
+            let p: ConvParams = op.params();
+            if p.rx as usize > GPU_SEPARABLE_TILE_RADIUS {
+                return fail(format!("radius {}", p.rx));
+            }
+            slots_hold(cells(p.nx, p.ny))?;
+            taps_fit(p.tap_offset, 2 * p.rx as u64 + 1)?;
+        }
+        Conv2d => {
+            let p: ConvParams = op.params();
+            let tile =
+                (CONV2D_TILE as u64 + 2 * p.rx as u64) * (CONV2D_TILE as u64 + 2 * p.ry as u64);
+            if tile > CONV2D_SHARED as u64 {
+                return fail(format!("a tile of {tile} values"));
+            }
+            slots_hold(cells(p.nx, p.ny))?;
+            taps_fit(p.tap_offset, (2 * p.rx as u64 + 1) * (2 * p.ry as u64 + 1))?;
+        }
+        Regrid => {
+            let p: RegridParams = op.params();
+            let (src, dst) = (slot_cap(1), slot_cap(2));
+            if cells(p.old_nx, p.old_ny) > src || cells(p.nx, p.ny) > dst {
+                return fail(format!(
+                    "{}×{} → {}×{} cells in slots of {src} and {dst}",
+                    p.old_nx, p.old_ny, p.nx, p.ny
+                ));
+            }
+        }
+    }
+    Ok(())
+}

@@ -9,7 +9,7 @@
 //! parity tests bound those. Invocations of one workgroup that communicate through
 //! workgroup memory are simulated phase by phase between the barriers.
 
-use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::GpuError;
 use super::params::*;
 use crate::error::Result;
@@ -664,6 +664,15 @@ impl Engine for PortEngine {
             .unwrap_or(0);
         if self.partials.len() < need {
             self.partials.resize(need, 0);
+        }
+        let caps = Capacities {
+            slots: [self.slots[0].len(), self.slots[1].len()],
+            dem: self.dem.len(),
+            taps: self.taps.len(),
+            partial_groups: (self.partials.len() * 4 / std::mem::size_of::<MomentPartial>()) as u32,
+        };
+        for op in ops {
+            check_in_range(op, &caps)?;
         }
         for op in ops {
             (op.shader().spec().port)(self, op)?;
