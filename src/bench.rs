@@ -8,7 +8,7 @@
 //! backend include the submission and the read-back of the stage's scalars.
 
 use crate::error::Result;
-use crate::pmf::backend::{Backend, DiffusionMethod, Measurement};
+use crate::pmf::backend::{Backend, DiffusionMethod, Measurement, Prediction};
 use crate::pmf::filter::gaussian_density;
 use crate::pmf::grid::Grid;
 use crate::terrain::{synth, Dem};
@@ -54,10 +54,15 @@ pub struct StepTimes {
     pub update: f64,
     pub predict: f64,
     pub estimate: f64,
+    /// The three stages called one by one (update, predict, estimate).
     pub step: f64,
+    /// The same three stages as one [`Backend::run_step`] (predict, update, estimate:
+    /// one submission and one read-back on the GPU).
+    pub fused: f64,
 }
 
-/// Runs one timed step.
+/// Runs one timed step: the three stages one by one, then once more as one
+/// [`Backend::run_step`].
 pub fn step<B: Backend>(backend: &mut B, m: &Measurement) -> Result<StepTimes> {
     let q = (SIGMA_CELLS * SPACING_M).powi(2);
     let t0 = Instant::now();
@@ -67,12 +72,20 @@ pub fn step<B: Backend>(backend: &mut B, m: &Measurement) -> Result<StepTimes> {
     let t2 = Instant::now();
     backend.estimate()?;
     let t3 = Instant::now();
+    let p = Prediction {
+        shift: [0.0, 0.0],
+        q: [[q, 0.0], [0.0, q]],
+        method: DiffusionMethod::Separable,
+    };
+    backend.run_step(Some(&p), Some(m))?;
+    let t4 = Instant::now();
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
     Ok(StepTimes {
         update: ms(t0, t1),
         predict: ms(t1, t2),
         estimate: ms(t2, t3),
         step: ms(t0, t3),
+        fused: ms(t3, t4),
     })
 }
 
@@ -150,5 +163,6 @@ fn timed<B: Backend>(backend: &mut B, m: &Measurement, steps: usize) -> Result<S
         predict: col(|s| s.predict),
         estimate: col(|s| s.estimate),
         step: col(|s| s.step),
+        fused: col(|s| s.fused),
     })
 }

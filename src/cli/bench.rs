@@ -20,7 +20,7 @@ pub struct BenchArgs {
     pub steps: usize,
     #[command(flatten)]
     pub device: super::BackendArgs,
-    /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "stages"}.
+    /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "ms_per_fused_step", "stages"}.
     #[arg(long)]
     pub json: bool,
 }
@@ -53,6 +53,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "adapter": name,
             "steps": a.steps,
             "ms_per_step": t.step,
+            "ms_per_fused_step": t.fused,
             "stages": {"update": t.update, "predict": t.predict, "estimate": t.estimate},
             "memory": mem,
         });
@@ -65,6 +66,10 @@ pub fn execute(a: BenchArgs) -> Result<()> {
         println!(
             "  update {:.3} ms, predict {:.3} ms, estimate {:.3} ms",
             t.update, t.predict, t.estimate
+        );
+        println!(
+            "  the same stages as one fused step (Backend::run_step): {:.3} ms",
+            t.fused
         );
         if let Some(m) = mem {
             println!(
