@@ -29,7 +29,7 @@
 //! non-finite moment is an error.
 
 use crate::error::{Error, Result};
-use crate::pmf::backend::{Backend, Measurement, Moments};
+use crate::pmf::backend::{Backend, Measurement, Moments, Prediction};
 use crate::pmf::config::{FilterConfig, GridConfig, Prior};
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel::normal_cdf;
@@ -148,6 +148,10 @@ pub struct StageTimes {
     pub estimate_s: f64,
     /// Re-grids, and the density read-backs of refused shrinks.
     pub regrid_s: f64,
+    /// Predict, update and estimate run as one call ([`Backend::run_step`]) on a
+    /// backend that fuses them (the GPU: one submission); zero on the CPU, whose stages
+    /// are timed one by one above.
+    pub fused_s: f64,
 }
 
 impl std::ops::AddAssign for StageTimes {
@@ -156,6 +160,7 @@ impl std::ops::AddAssign for StageTimes {
         self.update_s += o.update_s;
         self.estimate_s += o.estimate_s;
         self.regrid_s += o.regrid_s;
+        self.fused_s += o.fused_s;
     }
 }
 
@@ -335,33 +340,54 @@ impl<B: Backend> Filter<B> {
             [q0[0][0] + sig * sig, q0[0][1]],
             [q0[1][0], q0[1][1] + sig * sig],
         ];
-        if self.started {
-            let (be, method) = (&mut self.backend, self.cfg.grid.diffusion);
-            let lost = timed(&mut self.times.predict_s, || be.predict(s.shift, q, method))?;
-            if lost > MASS_LOST_FLAG {
-                flags.insert(Flags::MASS_LOST);
-            }
+        let pred = self.started.then_some(Prediction {
+            shift: s.shift,
+            q,
+            method: self.cfg.grid.diffusion,
+        });
+        let meas = s.terrain_height_m.map(|y| Measurement {
+            terrain_height_m: y,
+            sigma_m: self.cfg.noise.measurement_sigma(),
+        });
+        // Predict, update and estimate: as one call where the backend runs them as one
+        // submission (the GPU), else stage by stage (timed per stage for --profile).
+        let be = &mut self.backend;
+        let (lost, first, mut moments) = if be.prefers_fused_step() {
+            let o = timed(&mut self.times.fused_s, || {
+                be.run_step(pred.as_ref(), meas.as_ref())
+            })?;
+            (o.lost, o.update, Some(o.moments))
+        } else {
+            let lost = match &pred {
+                Some(p) => Some(timed(&mut self.times.predict_s, || {
+                    be.predict(p.shift, p.q, p.method)
+                })?),
+                None => None,
+            };
+            let upd = match &meas {
+                Some(m) => Some(timed(&mut self.times.update_s, || be.update(m))?),
+                None => None,
+            };
+            (lost, upd, None)
+        };
+        if lost.is_some_and(|l| l > MASS_LOST_FLAG) {
+            flags.insert(Flags::MASS_LOST);
         }
         self.started = true;
-        let cells = self.backend.grid().len();
         let mut log_evidence = None;
-        let mut cells = cells;
-        match s.terrain_height_m {
-            None => flags.insert(Flags::NO_MEASUREMENT),
-            Some(y) => {
-                let meas = Measurement {
-                    terrain_height_m: y,
-                    sigma_m: self.cfg.noise.measurement_sigma(),
-                };
-                let be = &mut self.backend;
-                let mut out = timed(&mut self.times.update_s, || be.update(&meas))?;
+        let mut cells = self.backend.grid().len();
+        match (&meas, first) {
+            (Some(meas), Some(mut out)) => {
                 if out.max_log_likelihood < LARGE_INNOVATION_LOG_LIKELIHOOD {
                     flags.insert(Flags::LARGE_INNOVATION);
                     if self.cfg.grid.reacquire && out.applied {
                         // No cell with mass explains the reading within 5σ: the
                         // posterior has most likely locked onto a wrong mode. Re-acquire
                         // around the current estimate with the prior's spread.
-                        let mean = self.backend.estimate()?.mean;
+                        let mean = match moments {
+                            Some(m) => m.mean,
+                            None => self.backend.estimate()?.mean,
+                        };
                         let [px, py] = self.prior.sigma;
                         let (sx, sy) = (REACQUIRE_SPREAD * px, REACQUIRE_SPREAD * py);
                         let span = self.cfg.grid.span_sigma;
@@ -379,7 +405,8 @@ impl<B: Backend> Filter<B> {
                             .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
                         cells = g.len();
                         let be = &mut self.backend;
-                        out = timed(&mut self.times.update_s, || be.update(&meas))?;
+                        out = timed(&mut self.times.update_s, || be.update(meas))?;
+                        moments = None;
                         flags.insert(Flags::REACQUIRED);
                     }
                 }
@@ -389,9 +416,13 @@ impl<B: Backend> Filter<B> {
                     flags.insert(Flags::UPDATE_SKIPPED);
                 }
             }
+            _ => flags.insert(Flags::NO_MEASUREMENT),
         }
         let be = &mut self.backend;
-        let m = timed(&mut self.times.estimate_s, || be.estimate())?;
+        let m = match moments {
+            Some(m) => m,
+            None => timed(&mut self.times.estimate_s, || be.estimate())?,
+        };
         if !(m
             .mean
             .iter()

@@ -53,7 +53,13 @@ impl RunProfile {
     /// The sum over all parts (s).
     pub fn total_s(&self) -> f64 {
         let f = &self.stages;
-        self.simulate_s + f.predict_s + f.update_s + f.estimate_s + f.regrid_s + self.bounds_s
+        self.simulate_s
+            + f.predict_s
+            + f.update_s
+            + f.estimate_s
+            + f.regrid_s
+            + f.fused_s
+            + self.bounds_s
     }
 }
 
@@ -83,6 +89,10 @@ pub fn profile_table(results: &[RunResult]) -> String {
         ("filter: update", f.update_s),
         ("filter: estimate", f.estimate_s),
         ("filter: re-grid", f.regrid_s),
+        (
+            "filter: predict + update + estimate (GPU, fused)",
+            f.fused_s,
+        ),
         ("PCRB (both bounds)", sum.bounds_s),
     ] {
         s.push_str(&format!(

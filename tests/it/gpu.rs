@@ -1456,10 +1456,10 @@ fn round_trips_per_step_are_pinned() {
     // Submissions, waits and bytes read back in one steady filter step (predict with a
     // correlated VO-like covariance, update, estimate, no re-grid), pinned exactly so
     // that they cannot creep back (issue 17 item 2; they were 3 / 3 / 204 bytes).
-    // Through the driver's stage-by-stage calls: predict 1, update 1 (with the
-    // posterior's moments, so estimate is free) = 2 / 2 / 136 bytes. Through
-    // `Backend::run_step` (the fused step): 1 / 1 / 68 bytes. No bind group is built
-    // in a steady step: they are cached per buffer set.
+    // The filter driver runs a GPU step through `Backend::run_step` (the backend
+    // prefers the fused step): 1 / 1 / 68 bytes. Stage by stage it would be predict 1,
+    // update 1 (with the posterior's moments, so estimate is free) = 2 / 2 / 136. No
+    // bind group is built in a steady step: they are cached per buffer set.
     let Some(gpu) = common::gpu() else { return };
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
     let cfg = config(3000.0, 3000.0, 40.0, 5.0);
@@ -1479,7 +1479,7 @@ fn round_trips_per_step_are_pinned() {
     println!("one driver step: {subs} submissions, {waits} waits, {bytes} bytes read back");
     assert_eq!(
         (subs, waits, bytes),
-        (2, 2, 136),
+        (1, 1, 68),
         "driver step round trips (submissions, waits, bytes)"
     );
     assert_eq!(

@@ -177,6 +177,13 @@ pub trait Backend: Send {
     /// The density as cell masses in flat-index order (tests and plots only).
     fn read_density(&mut self) -> Result<Vec<f64>>;
 
+    /// Whether [`Backend::run_step`] is cheaper than the three stage calls (one round
+    /// trip instead of two or three), so that the filter driver should use it. Default
+    /// false: the CPU's stages cost nothing extra apart, and are timed one by one.
+    fn prefers_fused_step(&self) -> bool {
+        false
+    }
+
     /// One filter step's stages in order: `predict` (when given), `update` (when
     /// given), then `estimate`; the same results as calling the three methods, which
     /// is what the default does. A backend whose stages cost a round trip each (the
@@ -335,6 +342,9 @@ macro_rules! forward_backend {
         }
         fn read_density(&mut self) -> Result<Vec<f64>> {
             (**self).read_density()
+        }
+        fn prefers_fused_step(&self) -> bool {
+            (**self).prefers_fused_step()
         }
         fn run_step(
             &mut self,

@@ -811,6 +811,12 @@ impl<E: Engine> Backend for F32Backend<E> {
         self.moments_from(r)
     }
 
+    /// One submission and one read-back for predict + update + estimate, against two
+    /// round trips stage by stage.
+    fn prefers_fused_step(&self) -> bool {
+        true
+    }
+
     /// The whole step as one submission and one read-back of 68 bytes: the
     /// prediction's passes, the update's, and the moments of the result (none at all
     /// when nothing changed since the moments were last read).
