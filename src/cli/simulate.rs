@@ -1,8 +1,10 @@
 //! `vtrn simulate`: one flight's sensor log, replayable with `vtrn replay`.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::sim::flight::{self, run_seed};
-use crate::sim::scenario::Scenario;
+use crate::sim::render;
+use crate::sim::scenario::{Scenario, Terrain};
+use crate::vision::camera::{Attitude, CameraPose};
 use crate::terrain::io;
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -14,6 +16,15 @@ use std::path::{Path, PathBuf};
 /// (`<log>.filter.toml`, with the prior drawn for this run and, for geographic DEMs, the
 /// local frame) and the map the flight used (`<log>.dem.tif`: the synthetic map or the
 /// DEM file's window), then prints the `vtrn replay` command that filters it.
+///
+/// With `--frames DIR` it also renders the camera's frames from the DEM (the
+/// scenario's `[camera]`: size, field of view, `supersample`, `noise_dn`, sun,
+/// `texture_seed`; see `vtrn::sim::render`) as 8-bit grey PNGs `DIR/frame_0000.png`…,
+/// one per log row, and writes beside the log `<log>.poses.csv` (frame, t_s, agl_m =
+/// the radar altimeter's reading, roll_deg = 0, pitch_deg = −90, yaw_deg = the heading,
+/// alt_m: the true level nadir camera) and `<log>.camera.toml` (the intrinsics), so
+/// that `vtrn vo` and `vtrn replay` run on them as on a real flight; it prints those
+/// commands. The frames are the ones a `model = "render"` flight of this seed sees.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
@@ -24,6 +35,81 @@ pub struct SimulateArgs {
     /// Output sensor log (CSV).
     #[arg(long)]
     pub out: PathBuf,
+    /// Also render the camera frames into this directory (PNG), with POSES and the
+    /// camera file beside the log.
+    #[arg(long, value_name = "DIR")]
+    pub frames: Option<PathBuf>,
+}
+
+/// The name of frame `k` in `--frames DIR`.
+pub fn frame_name(k: usize) -> String {
+    format!("frame_{k:04}.png")
+}
+
+/// The rendered frames of run 0 of `seed` as PNG bytes, in order.
+fn render_frames(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Vec<Vec<u8>>> {
+    let tex = flight::texture(scn, terrain)?;
+    let r = flight::renderer(scn, terrain, &tex)?;
+    let noise = flight::frame_noise_seed(run_seed(seed, 0));
+    Ok(flight::camera_poses(scn, terrain)?
+        .iter()
+        .enumerate()
+        .map(|(k, p)| render::encode_png(&r.render(p, noise, k as u64)))
+        .collect())
+}
+
+/// POSES.csv of a simulated flight (see [`SimulateArgs`]).
+fn poses_csv(f: &flight::Flight, poses: &[CameraPose]) -> String {
+    let mut s = String::from("frame,t_s,agl_m,roll_deg,pitch_deg,yaw_deg,alt_m\n");
+    for (k, (row, pose)) in f.log.iter().zip(poses).enumerate() {
+        let att = Attitude::from_nadir_camera_to_map(&pose.r_map_from_cam);
+        let yaw = att.yaw.to_degrees().rem_euclid(360.0);
+        s.push_str(&format!(
+            "{},{},{},0,-90,{},{}\n",
+            frame_name(k),
+            row.t,
+            row.agl.unwrap_or(f64::NAN),
+            yaw,
+            row.alt
+        ));
+    }
+    s
+}
+
+/// The camera file of a scenario's camera.
+fn camera_toml(scn: &Scenario) -> Result<String> {
+    let c = &scn.camera;
+    let k = flight::scenario_camera(scn)?.intrinsics;
+    Ok(format!(
+        "# The simulated camera of scenario `{}` (square pixels, no distortion).\n[camera]\nwidth_px = {}\nheight_px = {}\nfx_px = {}\nfy_px = {}\ncx_px = {}\ncy_px = {}\n",
+        scn.name, c.width_px, c.height_px, k.a, k.b, k.u0, k.v0
+    ))
+}
+
+/// Refuses a frame directory that holds images other than the ones to be written
+/// (`vtrn vo` would take them as frames of this flight).
+fn check_frames_dir(dir: &Path, n: usize) -> Result<()> {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    let ours: std::collections::HashSet<String> = (0..n).map(frame_name).collect();
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let ext = Path::new(&name)
+            .extension()
+            .map(|x| x.to_string_lossy().to_ascii_lowercase())
+            .unwrap_or_default();
+        if ["png", "jpg", "jpeg", "tif", "tiff"].contains(&ext.as_str()) && !ours.contains(&name) {
+            return Err(Error::invalid(
+                "--frames",
+                format!(
+                    "{} already holds the image `{name}`, which is not a frame of this flight (vtrn vo would read it): use an empty directory",
+                    dir.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Runs `vtrn simulate`.
@@ -46,11 +132,55 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
         });
     }
     let dem_path = PathBuf::from(format!("{}.dem.tif", stem.display()));
-    crate::fsio::create_parent_dir(&a.out)?;
-    io::save(&terrain.dem, &dem_path)?;
     let toml =
         toml::to_string(&cfg).map_err(|e| crate::Error::invalid("filter config", e.to_string()))?;
-    finish(&a, &f, &cfg_path, &toml, &dem_path)
+    // Frames: everything rendered and checked before anything is written.
+    let frames = match &a.frames {
+        Some(dir) => {
+            check_frames_dir(dir, f.log.len())?;
+            let pngs = render_frames(&scn, &terrain, a.seed)?;
+            let poses = flight::camera_poses(&scn, &terrain)?;
+            Some((dir, pngs, poses_csv(&f, &poses), camera_toml(&scn)?))
+        }
+        None => None,
+    };
+    crate::fsio::create_parent_dir(&a.out)?;
+    io::save(&terrain.dem, &dem_path)?;
+    finish(&a, &f, &cfg_path, &toml, &dem_path)?;
+    if let Some((dir, pngs, poses, camera)) = frames {
+        crate::fsio::create_dir(dir)?;
+        for (k, png) in pngs.iter().enumerate() {
+            crate::fsio::write_atomic(&dir.join(frame_name(k)), png)?;
+        }
+        let poses_path = PathBuf::from(format!("{}.poses.csv", stem.display()));
+        let cam_path = PathBuf::from(format!("{}.camera.toml", stem.display()));
+        crate::fsio::write_atomic(&poses_path, poses.as_bytes())?;
+        crate::fsio::write_atomic(&cam_path, camera.as_bytes())?;
+        let vo_log = PathBuf::from(format!("{}.vo-log.csv", stem.display()));
+        println!(
+            "wrote {} frames to {}, {} and {}",
+            pngs.len(),
+            dir.display(),
+            poses_path.display(),
+            cam_path.display()
+        );
+        println!(
+            "visual odometry on them: vtrn vo --frames {} --camera {} --poses {} --out {}.vo.csv --log {}",
+            dir.display(),
+            cam_path.display(),
+            poses_path.display(),
+            stem.display(),
+            vo_log.display()
+        );
+        println!(
+            "then: vtrn replay --dem {} --log {} --config {} --out {}.vo-est.csv",
+            dem_path.display(),
+            vo_log.display(),
+            cfg_path.display(),
+            stem.display()
+        );
+    }
+    Ok(())
 }
 
 fn finish(

@@ -4,8 +4,13 @@
 //! - **truth**: a constant-altitude track (straight line from `start_m` along
 //!   `heading_deg`, or waypoints) at `speed_mps`; level flight, yaw = track direction;
 //! - **radar altimeter**: `agl_k = alt − h(x_k) + bias + N(0, σ²)` with h the DEM;
-//! - **camera + VO**: the features seen in frames k−1 and k with pixel noise, the
-//!   homography VO of [`crate::vision::odometry`] (attitude chained from the
+//! - **camera + VO**: with `[camera] model = "points"` (default), the features seen in
+//!   frames k−1 and k with pixel noise; with `model = "render"`, frames k−1 and k
+//!   rendered from the DEM at the true poses ([`crate::sim::render`]) and associated
+//!   by the image front end ([`crate::vision::frontend`], at most `max_corners`
+//!   corners, seeded with the previous pair's homography), then MSAC at 2 px and the
+//!   pixel noise estimated from the residuals. Either way the homography VO of
+//!   [`crate::vision::odometry`] (attitude chained from the
 //!   homographies as in the paper, or from a noisy AHRS), scaled by the altimeter's
 //!   range (bias removed); its map-frame displacement `u_k` and covariance. A frame
 //!   pair the VO cannot solve (too few features, degenerate geometry) repeats the
@@ -35,9 +40,16 @@ use crate::sensor_log::LogRow;
 use crate::sim::ins;
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
 use crate::terrain::Dem;
+use crate::sim::render::{Albedo, AlbedoCache, Renderer};
+use crate::sim::scenario::FrameModel;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
+use crate::vision::detect::DetectOptions;
 use crate::vision::features::{FeatureField, World};
-use crate::vision::odometry::{VisualOdometry, VoOptions};
+use crate::vision::frontend::{associate, Frame, FrontendOptions};
+use crate::vision::homography::{EstimateOptions, RansacOptions};
+use crate::vision::odometry::{Displacement, VisualOdometry, VoOptions};
+use crate::vision::VisionError;
+use std::sync::Arc;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -191,6 +203,8 @@ struct Streams {
     ins: ChaCha8Rng,
     prior: ChaCha8Rng,
     ahrs: ChaCha8Rng,
+    /// Seed of the rendered frames' sensor noise (see [`Renderer::render`]).
+    frames: u64,
 }
 
 impl Streams {
@@ -204,6 +218,7 @@ impl Streams {
             ins: sub(),
             prior: sub(),
             ahrs: sub(),
+            frames: sub().random::<u64>(),
         }
     }
 }
@@ -285,9 +300,179 @@ fn altimeter_readings(
     Ok(agl)
 }
 
+/// The scenario's camera: square pixels, principal point at the centre.
+pub fn scenario_camera(scn: &Scenario) -> Result<PinholeCamera> {
+    let cam = &scn.camera;
+    Ok(PinholeCamera::from_fov(
+        cam.width_px as f64,
+        cam.height_px as f64,
+        cam.fov_deg.to_radians(),
+    )?)
+}
+
+/// Lowest finite DEM height (m), NaN when there is none.
+fn lowest_height(dem: &Dem) -> f64 {
+    dem.heights()
+        .iter()
+        .filter(|h| h.is_finite())
+        .fold(f64::INFINITY, |a, &h| a.min(h as f64))
+}
+
+/// The albedo texture of a rendered flight, with its texels cached over the flight's
+/// corridor (the track's bounding box widened by the largest footprint radius,
+/// `(alt − h_min) · tan(half diagonal field of view)` + 100 m). The cache lives in
+/// `terrain` and is computed once for all the runs that share it (a Monte Carlo): the
+/// texture is a pure function of `texture_seed`, so which run computes it does not
+/// matter, and a run with another seed gets its own.
+pub fn texture(scn: &Scenario, terrain: &Terrain) -> Result<Arc<AlbedoCache>> {
+    let albedo = Albedo::new(scn.camera.texture_seed);
+    let build = || -> Result<Arc<AlbedoCache>> {
+        let (_, truth) = truth_track(scn, terrain)?;
+        let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
+        let cam = &scn.camera;
+        let f = scenario_camera(scn)?.intrinsics.a;
+        let tan_diag = 0.5 * (cam.width_px as f64).hypot(cam.height_px as f64) / f;
+        let h_min = lowest_height(&terrain.dem);
+        let r = (alt - h_min).max(0.0) * tan_diag + 100.0;
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for p in &truth {
+            x0 = x0.min(p[0] - r);
+            x1 = x1.max(p[0] + r);
+            y0 = y0.min(p[1] - r);
+            y1 = y1.max(p[1] + r);
+        }
+        Ok(Arc::new(AlbedoCache::new(albedo, x0, x1, y0, y1)))
+    };
+    if let Some(c) = terrain.albedo.get() {
+        if c.albedo == albedo {
+            return Ok(c.clone());
+        }
+        return build();
+    }
+    let c = build()?;
+    Ok(terrain.albedo.get_or_init(|| c).clone())
+}
+
+/// The true camera pose of every frame of a flight (level nadir camera on the true
+/// track at the flight altitude, yaw = the track's heading), as the renderer sees it.
+pub fn camera_poses(scn: &Scenario, terrain: &Terrain) -> Result<Vec<CameraPose>> {
+    let (_, truth) = truth_track(scn, terrain)?;
+    let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
+    Ok(headings(&truth)
+        .iter()
+        .zip(&truth)
+        .map(|(&yaw, p)| {
+            CameraPose::nadir(
+                Vector3::new(p[0], p[1], alt),
+                &Attitude {
+                    roll: 0.0,
+                    pitch: 0.0,
+                    yaw,
+                },
+            )
+        })
+        .collect())
+}
+
+/// The seed of the sensor noise of run `seed`'s rendered frames (frame k is
+/// `renderer.render(&pose_k, frame_noise_seed(seed), k)`).
+pub fn frame_noise_seed(seed: u64) -> u64 {
+    Streams::new(seed).frames
+}
+
+/// The renderer of a scenario's camera over its terrain with `texture`.
+pub fn renderer<'a>(
+    scn: &Scenario,
+    terrain: &'a Terrain,
+    texture: &'a AlbedoCache,
+) -> Result<Renderer<'a>> {
+    let camera = scenario_camera(scn)?;
+    Renderer::new(&terrain.dem, texture, camera, scn.camera.render_options())
+        .ok_or_else(|| Error::invalid("terrain", "no finite height to render"))
+}
+
+/// The image front end's options for simulated frames: the defaults with at most
+/// `[camera] max_corners` corners.
+pub fn frontend_options(scn: &Scenario) -> FrontendOptions {
+    FrontendOptions {
+        detect: DetectOptions {
+            max_features: scn.camera.max_corners as usize,
+            ..DetectOptions::default()
+        },
+        ..FrontendOptions::default()
+    }
+}
+
+/// The VO options of rendered frames: MSAC at 2 px (the front end's matches carry
+/// outliers), at least 12 inliers, the pixel noise estimated from the residuals.
+pub fn rendered_vo_options(scn: &Scenario, seed: u64) -> VoOptions {
+    VoOptions {
+        estimate: EstimateOptions {
+            ransac: Some(RansacOptions {
+                threshold_px: 2.0,
+                seed,
+                ..Default::default()
+            }),
+            min_inliers: 12,
+            ..Default::default()
+        },
+        pixel_sigma_px: None,
+        altimeter_sigma_m: scn.altimeter.sigma_m,
+        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+        ..VoOptions::default()
+    }
+}
+
+/// The rendered camera of a flight while it flies: the previous frame and the
+/// previous pair's homography (the next pair's prediction).
+struct Eyes<'a> {
+    renderer: Renderer<'a>,
+    frontend: FrontendOptions,
+    noise_seed: u64,
+    prev: Frame,
+    prediction: Option<Matrix3<f64>>,
+}
+
+impl Eyes<'_> {
+    /// Renders frame `k` at `pose`, associates it with the previous frame and steps the
+    /// VO; an association failure is a degenerate pair ([`VisionError::TooFewPoints`]).
+    fn step(
+        &mut self,
+        k: usize,
+        pose: &CameraPose,
+        vo: &mut VisualOdometry,
+        d_range: f64,
+        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
+    ) -> std::result::Result<Displacement, VisionError> {
+        let img = self.renderer.render(pose, self.noise_seed, k as u64);
+        let frame = Frame::new(img, &self.frontend);
+        let f0 = std::mem::replace(&mut self.prev, frame);
+        let corr = match associate(&f0, &self.prev, self.prediction.as_ref(), &self.frontend) {
+            Ok(c) => c,
+            Err(fail) => {
+                self.prediction = None;
+                return Err(VisionError::TooFewPoints {
+                    got: fail.matches,
+                    need: self.frontend.min_matches,
+                });
+            }
+        };
+        vo.options.estimate.ransac = vo
+            .options
+            .estimate
+            .ransac
+            .map(|r| RansacOptions { seed: k as u64, ..r });
+        let k_int = self.renderer.camera().intrinsics;
+        let d = vo.step(&corr.p0, &corr.p1, &k_int, d_range, ahrs);
+        self.prediction = d.is_ok().then_some(corr.g);
+        d
+    }
+}
+
 /// The camera, the feature world and the VO of one flight.
 struct CameraRun<'a> {
     scn: &'a Scenario,
+    terrain: &'a Terrain,
     dem: &'a Dem,
     truth: &'a [[f64; 2]],
     yaw: Vec<f64>,
@@ -305,11 +490,7 @@ impl<'a> CameraRun<'a> {
         rng: &mut Streams,
     ) -> Result<CameraRun<'a>> {
         let cam = &scn.camera;
-        let camera = PinholeCamera::from_fov(
-            cam.width_px as f64,
-            cam.height_px as f64,
-            cam.fov_deg.to_radians(),
-        )?;
+        let camera = scenario_camera(scn)?;
         let field = FeatureField::new(
             rng.features.random::<u64>(),
             cam.feature_density_per_km2 * 1e-6,
@@ -318,6 +499,7 @@ impl<'a> CameraRun<'a> {
         let world = World::new(&terrain.dem, field)?;
         Ok(CameraRun {
             scn,
+            terrain,
             dem: &terrain.dem,
             truth,
             yaw: headings(truth),
@@ -389,11 +571,34 @@ impl<'a> CameraRun<'a> {
             Rotation3::new(w).matrix() * r
         };
         let p0 = self.pose(0);
-        let vo_opts = VoOptions {
-            pixel_sigma_px: Some(cam.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
-            altimeter_sigma_m: scn.altimeter.sigma_m,
-            ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
-            ..VoOptions::default()
+        let texture = match cam.model {
+            FrameModel::Render => Some(texture(scn, self.terrain)?),
+            FrameModel::Points => None,
+        };
+        let mut eyes = match &texture {
+            Some(t) => {
+                let renderer = renderer(scn, self.terrain, t)?;
+                let frontend = frontend_options(scn);
+                let noise_seed = rng.frames;
+                let prev = Frame::new(renderer.render(&p0, noise_seed, 0), &frontend);
+                Some(Eyes {
+                    renderer,
+                    frontend,
+                    noise_seed,
+                    prev,
+                    prediction: None,
+                })
+            }
+            None => None,
+        };
+        let vo_opts = match cam.model {
+            FrameModel::Render => rendered_vo_options(scn, 0),
+            FrameModel::Points => VoOptions {
+                pixel_sigma_px: Some(cam.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
+                altimeter_sigma_m: scn.altimeter.sigma_m,
+                ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+                ..VoOptions::default()
+            },
         };
         let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
         let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];
@@ -415,12 +620,15 @@ impl<'a> CameraRun<'a> {
                 };
                 ahrs_prev = ahrs_next;
                 let d_range = self.range(&vo, agl, k - 1);
-                let step = self
-                    .world
-                    .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
-                    .and_then(|obs| {
-                        vo.step(&obs.p0, &obs.p1, &self.camera.intrinsics, d_range, ahrs)
-                    });
+                let step = match &mut eyes {
+                    Some(e) => e.step(k, &pb, &mut vo, d_range, ahrs),
+                    None => self
+                        .world
+                        .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
+                        .and_then(|obs| {
+                            vo.step(&obs.p0, &obs.p1, &self.camera.intrinsics, d_range, ahrs)
+                        }),
+                };
                 match step {
                     Ok(d) => {
                         let c = d.cov_map;

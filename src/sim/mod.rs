@@ -7,8 +7,11 @@
 //! - [`ins`]: the horizontal INS error-state model (the pure-INS baseline).
 //! - [`flight`]: one flight: truth, sensors, INS, vision-only and TRN solutions.
 //! - [`montecarlo`]: many seeded flights in parallel and their statistics.
+//! - [`render`]: camera frames rendered from the DEM (ray casting, shading, an albedo
+//!   texture, sensor noise), for `[camera] model = "render"` and `vtrn simulate --frames`.
 
 pub mod flight;
 pub mod ins;
 pub mod montecarlo;
+pub mod render;
 pub mod scenario;

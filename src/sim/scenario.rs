@@ -34,6 +34,17 @@
 //! feature_density_per_km2 = 500.0   # the paper: 5 per 100 m × 100 m
 //! scale = "footprint"      # VO plane distance: footprint (DEM mean over the footprint
 //!                          # at the VO's estimate, default) | altimeter (the paper)
+//! model = "points"         # points (default): the VO sees ground features with
+//!                          # pixel_sigma_px Gaussian noise (feature_density_per_km2) |
+//!                          # render: every frame is rendered from the DEM (sim::render)
+//!                          # and goes through the image front end (vision::frontend)
+//! # With model = "render" (and for `vtrn simulate --frames`); ranges and defaults:
+//! supersample = 2          # rays per pixel along each axis, [1, 4]
+//! noise_dn = 2.0           # sensor noise 1σ in 8-bit counts, [0, 50]
+//! sun_azimuth_deg = 150.0  # clockwise from north, [0, 360]
+//! sun_elevation_deg = 40.0 # [5, 90]
+//! texture_seed = 1         # the albedo texture (the same world in every run), [0, 2^64)
+//! max_corners = 1000       # corners per frame of the front end, [16, 10000]
 //!
 //! [altimeter]
 //! sigma_m = 5.0 ; bias_m = 0.7
@@ -157,6 +168,50 @@ pub struct CameraConfig {
     pub feature_density_per_km2: f64,
     /// Where the VO's metric scale (the plane distance d) comes from.
     pub scale: VoScale,
+    /// What the VO sees: simulated feature pixels or rendered frames.
+    pub model: FrameModel,
+    /// Rendered frames: rays per pixel along each axis ([`CameraConfig::SUPERSAMPLE`]).
+    pub supersample: u32,
+    /// Rendered frames: sensor noise 1σ, 8-bit counts ([`CameraConfig::NOISE_DN`]).
+    pub noise_dn: f64,
+    /// Rendered frames: sun azimuth, degrees clockwise from north.
+    pub sun_azimuth_deg: f64,
+    /// Rendered frames: sun elevation, degrees ([`CameraConfig::SUN_ELEVATION`]).
+    pub sun_elevation_deg: f64,
+    /// Rendered frames: seed of the albedo texture (fixed across Monte Carlo runs, like
+    /// the terrain).
+    pub texture_seed: u64,
+    /// Rendered frames: most corners per frame of the image front end
+    /// ([`CameraConfig::MAX_CORNERS`]).
+    pub max_corners: u32,
+}
+
+/// What the simulated camera gives the VO (`[camera] model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum FrameModel {
+    /// The pixels of random ground features (`feature_density_per_km2`) with
+    /// `pixel_sigma_px` Gaussian noise, associated by identity (the paper's model).
+    #[default]
+    Points,
+    /// Frames rendered from the DEM ([`crate::sim::render`]), associated by the image
+    /// front end ([`crate::vision::frontend`]) and solved with MSAC: the whole chain
+    /// from pixels.
+    Render,
+}
+
+impl CameraConfig {
+    /// The renderer's options of this camera.
+    pub fn render_options(&self) -> crate::sim::render::RenderOptions {
+        crate::sim::render::RenderOptions {
+            supersample: self.supersample,
+            noise_dn: self.noise_dn,
+            sun_azimuth_deg: self.sun_azimuth_deg,
+            sun_elevation_deg: self.sun_elevation_deg,
+            texture_seed: self.texture_seed,
+            ..Default::default()
+        }
+    }
 }
 
 /// The VO's metric scale source.
@@ -184,6 +239,13 @@ impl Default for CameraConfig {
             pixel_sigma_px: 0.5,
             feature_density_per_km2: 500.0,
             scale: VoScale::Footprint,
+            model: FrameModel::Points,
+            supersample: 2,
+            noise_dn: 2.0,
+            sun_azimuth_deg: 150.0,
+            sun_elevation_deg: 40.0,
+            texture_seed: 1,
+            max_corners: 1000,
         }
     }
 }
@@ -290,6 +352,10 @@ pub struct Terrain {
     pub center: [f64; 2],
     /// Mean terrain height of the map (m), the reference of `trajectory.altitude_m`.
     pub mean_height_m: f64,
+    /// The albedo texels over the flight's corridor, computed on the first rendered
+    /// flight and shared by the others (a cache: the texture is a pure function of
+    /// the texture seed, see [`crate::sim::render::AlbedoCache`]).
+    pub albedo: Arc<std::sync::OnceLock<Arc<crate::sim::render::AlbedoCache>>>,
 }
 
 impl Scenario {
@@ -462,6 +528,7 @@ impl Scenario {
             center: [(xa + xb) / 2.0, (ya + yb) / 2.0],
             mean_height_m: stats.mean_m,
             dem: Arc::new(dem),
+            albedo: Arc::default(),
         })
     }
 }
@@ -611,6 +678,16 @@ impl CameraConfig {
     pub const PIXEL_SIGMA: Range = Range::closed(0.0, 20.0, "px");
     /// Feature density: positive, at most 1e5 per km² (one per 10 m²).
     pub const FEATURE_DENSITY: Range = Range::above(0.0, 1e5, "per km²");
+    /// Supersampling: 1 to 4 rays per pixel along each axis.
+    pub const SUPERSAMPLE: Range = Range::closed(1.0, 4.0, "");
+    /// Sensor noise: none up to 50 counts of 255.
+    pub const NOISE_DN: Range = Range::closed(0.0, 50.0, "counts");
+    /// Sun azimuth.
+    pub const SUN_AZIMUTH: Range = Range::closed(0.0, 360.0, "degrees");
+    /// Sun elevation: 5° (long shadows, no cast shadows are rendered) to the zenith.
+    pub const SUN_ELEVATION: Range = Range::closed(5.0, 90.0, "degrees");
+    /// Corners per frame: a homography needs a dozen; beyond 10000 only time grows.
+    pub const MAX_CORNERS: Range = Range::closed(16.0, 10000.0, "");
 
     fn validate(&self, path: &Path) -> Result<()> {
         CameraConfig::SIZE.check(path, "camera.width_px", self.width_px as f64)?;
@@ -622,7 +699,16 @@ impl CameraConfig {
             path,
             "camera.feature_density_per_km2",
             self.feature_density_per_km2,
-        )
+        )?;
+        CameraConfig::SUPERSAMPLE.check(path, "camera.supersample", self.supersample as f64)?;
+        CameraConfig::NOISE_DN.check(path, "camera.noise_dn", self.noise_dn)?;
+        CameraConfig::SUN_AZIMUTH.check(path, "camera.sun_azimuth_deg", self.sun_azimuth_deg)?;
+        CameraConfig::SUN_ELEVATION.check(
+            path,
+            "camera.sun_elevation_deg",
+            self.sun_elevation_deg,
+        )?;
+        CameraConfig::MAX_CORNERS.check(path, "camera.max_corners", self.max_corners as f64)
     }
 }
 
