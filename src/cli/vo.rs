@@ -1,7 +1,9 @@
 //! `vtrn vo`: visual odometry over a directory of camera frames.
 //!
 //! Every input is validated before any frame is processed (the frame list, the camera
-//! file, POSES.csv, every frame's size from its header); the outputs are written
+//! file, POSES.csv, every frame's size from its header: an unreadable header is a
+//! one-line error naming the file); a frame whose data then fails to decode makes its
+//! pairs `unreadable` rows, with a warning naming it. The outputs are written
 //! atomically at the end, so a failed run leaves no VO.csv or LOG.csv behind. A pair
 //! that gives no displacement is a row with its status, never an abort. `--debug`
 //! PNGs are written one per pair as the run goes (each atomically).
@@ -62,7 +64,10 @@ VO.csv, one row per successive pair:
   var_e_m2,cov_en_m2,var_n_m2  its horizontal covariance
   status                       ok, or why the pair failed: featureless, too_few_matches,
                                too_few_inliers, degenerate, near_pure_rotation,
-                               no_valid_solution (then the numbers are empty)
+                               no_valid_solution, unreadable (a frame of the pair does
+                               not decode: truncated or corrupt data behind a valid
+                               header; a warning line names it) (then the numbers are
+                               empty)
 
 --log LOG.csv writes the sensor log of `vtrn replay` (needs POSES with attitude and
 alt_m): one row per frame, t = t_s, dx,dy = the pair's east_m,north_m (0 on the first
@@ -257,6 +262,9 @@ fn file_name(p: &Path) -> String {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default()
 }
+
+/// The status of a pair with a frame whose data does not decode.
+const UNREADABLE: &str = "unreadable";
 
 /// One VO.csv row.
 struct Row {
@@ -487,25 +495,43 @@ pub fn execute(a: VoArgs) -> Result<()> {
     ) {
         bar.set_style(style);
     }
+    // The previous frame; `None` before the first and after an unreadable one.
     let mut prev: Option<Frame> = None;
     let mut prediction: Option<Matrix3<f64>> = None;
     let mut rows = Vec::with_capacity(frames.len() - 1);
+    let mut unreadable = 0usize;
     for (i, f) in frames.iter().enumerate() {
-        let frame = Frame::new(load_luminance(f)?, &fo);
-        bar.inc(1);
-        let Some(f0) = prev.replace(frame) else {
-            continue;
+        // A frame whose header was valid but whose data does not decode (truncated,
+        // corrupt): its pairs are rows with status `unreadable`, and one warning line
+        // names the file.
+        let frame = match load_luminance(f) {
+            Ok(img) => Some(Frame::new(img, &fo)),
+            Err(e) => {
+                unreadable += 1;
+                bar.suspend(|| eprintln!("warning: {e}; its pairs are `unreadable` rows"));
+                None
+            }
         };
-        let f1 = prev.as_ref().expect("just set");
+        bar.inc(1);
+        let f0 = std::mem::replace(&mut prev, frame);
+        if i == 0 {
+            continue;
+        }
         let mut row = Row {
             frame0: file_name(&frames[i - 1]),
             frame1: file_name(f),
             t: frame_poses.as_ref().map(|p| (p[i - 1].t_s, p[i].t_s)),
-            features: f0.corners.len(),
+            features: f0.as_ref().map_or(0, |f| f.corners.len()),
             matches: 0,
             method: "",
             motion: None,
             status: "ok",
+        };
+        let (Some(f0), Some(f1)) = (f0, prev.as_ref()) else {
+            row.status = UNREADABLE;
+            prediction = None;
+            rows.push(row);
+            continue;
         };
         match associate(&f0, f1, prediction.as_ref(), &fo) {
             Err(fail) => {
@@ -593,8 +619,13 @@ pub fn execute(a: VoArgs) -> Result<()> {
     }
     fsio::write_atomic(&a.out, csv.as_bytes())?;
     let ok = rows.iter().filter(|r| r.motion.is_some()).count();
+    let bad = if unreadable > 0 {
+        format!(" ({unreadable} frame(s) unreadable)")
+    } else {
+        String::new()
+    };
     eprintln!(
-        "{} pairs, {} with a displacement; wrote {}",
+        "{} pairs, {} with a displacement{bad}; wrote {}",
         rows.len(),
         ok,
         a.out.display()

@@ -269,12 +269,7 @@ fn bad_input_is_a_one_line_error_and_nothing_is_written() {
     std::fs::write(&odd, format!("{CAMERA_640}zoom = 1\n")).unwrap();
     let e = run(&dir, &odd, &[]);
     assert!(e.contains("cam_odd.toml") && e.contains("zoom"), "{e}");
-    // A truncated PNG.
-    let bytes = std::fs::read(dir.join("b.png")).unwrap();
-    std::fs::write(dir.join("b.png"), &bytes[..bytes.len() / 2]).unwrap();
-    let e = run(&dir, &cam, &[]);
-    assert!(e.contains("b.png"), "{e}");
-    // Not an image at all.
+    // Not an image at all (its header does not decode).
     std::fs::write(dir.join("b.png"), b"hello").unwrap();
     let e = run(&dir, &cam, &[]);
     assert!(e.contains("b.png"), "{e}");
@@ -282,6 +277,61 @@ fn bad_input_is_a_one_line_error_and_nothing_is_written() {
     std::fs::remove_file(dir.join("b.png")).unwrap();
     let e = run(&dir, &cam, &[]);
     assert!(e.contains("at least two"), "{e}");
+}
+
+/// A frame whose header is valid but whose data is truncated: its two pairs are
+/// `unreadable` rows (with one warning line naming the file), the run goes on over the
+/// other pairs, and the sensor log gives those pairs no information (q = 1e4 m²).
+#[test]
+fn truncated_frame_is_an_unreadable_pair_status() {
+    let (out, dir, cam) = synthetic(
+        "vo-truncated",
+        &[
+            ("a.png", 0.0, 0.0),
+            ("b.png", 2.0, 0.0),
+            ("c.png", 4.0, 0.0),
+            ("d.png", 6.0, 0.0),
+        ],
+    );
+    let bytes = std::fs::read(dir.join("b.png")).unwrap();
+    std::fs::write(dir.join("b.png"), &bytes[..bytes.len() / 2]).unwrap();
+    let poses = out.join("poses.csv");
+    let mut p = String::from("frame,t_s,agl_m,roll_deg,pitch_deg,yaw_deg,alt_m\n");
+    for (k, f) in ["a.png", "b.png", "c.png", "d.png"].iter().enumerate() {
+        p.push_str(&format!("{f},{k},100,0,-90,0,600\n"));
+    }
+    std::fs::write(&poses, p).unwrap();
+    let (vo, log) = (out.join("vo.csv"), out.join("log.csv"));
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        s(&dir),
+        "--camera",
+        s(&cam),
+        "--poses",
+        s(&poses),
+        "--out",
+        s(&vo),
+        "--log",
+        s(&log),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    let warn: Vec<&str> = e.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert_eq!(warn.len(), 1, "{e}");
+    assert!(warn[0].contains("b.png"), "{e}");
+    let rows = read_csv(&vo);
+    let st: Vec<&str> = rows.iter().map(|r| r["status"].as_str()).collect();
+    assert_eq!(st, ["unreadable", "unreadable", "ok"]);
+    assert!(rows[0]["tx_m"].is_empty() && rows[1]["east_m"].is_empty());
+    assert!(rows[2]["east_m"].parse::<f64>().unwrap().abs() > 0.1, "{:?}", rows[2]);
+    let lr = read_csv(&log);
+    assert_eq!(lr.len(), 4);
+    for k in [1, 2] {
+        assert_eq!(lr[k]["q_xx"].parse::<f64>().unwrap(), 1e4, "{:?}", lr[k]);
+        assert_eq!(lr[k]["dx"].parse::<f64>().unwrap(), 0.0);
+    }
+    assert!(lr[3]["q_xx"].parse::<f64>().unwrap() < 1e4);
 }
 
 /// A homogr scene: correspondences in image A and B, validation points (x0, y0, x1, y1).
