@@ -9,9 +9,12 @@
 //! - [`montecarlo`]: many seeded flights in parallel and their statistics.
 //! - [`render`]: camera frames rendered from the DEM (ray casting, shading, an albedo
 //!   texture, sensor noise), for `[camera] model = "render"` and `vtrn simulate --frames`.
+//! - [`vo_accuracy`]: per-pair front-end and VO errors against the exact truth, rendered
+//!   frames beside the point model.
 
 pub mod flight;
 pub mod ins;
 pub mod montecarlo;
 pub mod render;
 pub mod scenario;
+pub mod vo_accuracy;

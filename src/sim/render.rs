@@ -832,6 +832,23 @@ mod tests {
     }
 
     #[test]
+    fn true_flow_over_a_plane_is_the_analytic_shift() {
+        // Flat ground at 100 m, cameras 2000 m above it, 30 m apart east: a nadir
+        // camera heading north has image x east, so the ground moves by −f·30/2000 px.
+        let dem = planar_dem(0.0);
+        let tex = AlbedoCache::new(Albedo::new(1), 0.0, 1.0, 0.0, 1.0);
+        let cam = PinholeCamera::from_fov(640.0, 480.0, 45f64.to_radians()).unwrap();
+        let r = Renderer::new(&dem, &tex, cam, RenderOptions::default()).unwrap();
+        let p0 = CameraPose::nadir(Vector3::new(1000.0, 1000.0, 2100.0), &Attitude::default());
+        let p1 = CameraPose::nadir(Vector3::new(1030.0, 1000.0, 2100.0), &Attitude::default());
+        let f = cam.intrinsics.a;
+        for p in [Vector2::new(320.0, 240.0), Vector2::new(13.3, 470.1), Vector2::new(600.0, 5.0)] {
+            let q = r.true_flow(&p0, &p1, &p, 1e-6).unwrap();
+            assert!((q - p - Vector2::new(-f * 30.0 / 2000.0, 0.0)).norm() < 1e-9, "{p} → {q}");
+        }
+    }
+
+    #[test]
     fn render_is_deterministic_and_textured() {
         let dem = planar_dem(0.1);
         let tex = AlbedoCache::new(Albedo::new(3), 0.0, 2000.0, 0.0, 2000.0);

@@ -8,6 +8,7 @@ mod gpu;
 mod hostile;
 mod pmf;
 mod sim;
+mod sim_render;
 mod terrain_io_dem;
 mod terrain_io_tiff;
 mod terrain_synth;

@@ -1,0 +1,216 @@
+//! Rendered camera frames in the simulation: the flight through the image front end,
+//! its reproducibility, the front end's accuracy against the exact true flow, and the
+//! frames → `vtrn vo` → `vtrn replay` path of a real flight.
+
+use crate::common::{s, scratch};
+use std::collections::HashMap;
+use std::path::Path;
+use std::process::Command;
+use vtrn::pmf::backend::BackendKind;
+use vtrn::sim::montecarlo::run_many;
+use vtrn::sim::scenario::{FrameModel, Scenario};
+use vtrn::sim::vo_accuracy::{measure, quantile, Model};
+
+fn rendered(name: &str, seconds: f64) -> Scenario {
+    let mut s = Scenario::load(Path::new(name)).unwrap();
+    s.trajectory.duration_s = seconds;
+    s.camera.model = FrameModel::Render;
+    s
+}
+
+/// A `model = "render"` Monte Carlo: every pair is solved through the front end, the
+/// TRN converges, and the numbers are the same for 1 and 2 threads (the frames'
+/// rows render in parallel inside each run) and differ for another seed.
+#[test]
+fn rendered_monte_carlo_is_reproducible_whatever_the_thread_count() {
+    let mut s = rendered("paper-rough", 6.0);
+    // A smaller frame keeps the test short (the same code path).
+    s.camera.width_px = 320;
+    s.camera.height_px = 240;
+    let a = run_many(&s, 2, 4, 1, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let b = run_many(&s, 2, 4, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let ja = serde_json::to_string(&a.0).unwrap();
+    assert_eq!(ja, serde_json::to_string(&b.0).unwrap());
+    assert_eq!(a.1, b.1, "per-step curves differ");
+    for r in &a.2 {
+        assert_eq!(r.vo_failures, 0, "{r:?}");
+    }
+    // Vision only drifts from its 100 m fix by the VO's error: within 10 m of the fix's
+    // offset after 6 pairs of 30 m means the rendered VO measured every step.
+    for (r, f) in a.2.iter().zip(0..) {
+        let e0 = r.vision_only[0];
+        let e1 = *r.vision_only.last().unwrap();
+        let drift = ((e1[0] - e0[0]).powi(2) + (e1[1] - e0[1]).powi(2)).sqrt();
+        assert!(drift < 10.0, "run {f}: vision-only drift {drift} m");
+    }
+    let c = run_many(&s, 2, 5, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
+    assert_ne!(ja, serde_json::to_string(&c.0).unwrap());
+}
+
+/// On rendered frames over the rough map the front end's correspondences land within
+/// a fraction of a pixel of the exact true flow, far inside the point model's 0.5 px
+/// noise (whose displacement error has a median of 0.5·√2·1.177 = 0.83 px), and the
+/// displacement T is within a few metres per pair (the plane model's error over the
+/// relief dominates both).
+#[test]
+fn rendered_front_end_against_the_true_flow() {
+    let s = rendered("paper-rough", 4.0);
+    let t = s.terrain().unwrap();
+    let r = measure(&s, &t, 1, &[1, 3], Model::Render).unwrap();
+    let p = measure(&s, &t, 1, &[1, 3], Model::Points).unwrap();
+    assert_eq!(r.len(), 2);
+    for pair in &r {
+        assert!(pair.errors_px.len() > 300, "{}: {}", pair.frame, pair.errors_px.len());
+        let med = quantile(&pair.errors_px, 0.5);
+        let p95 = quantile(&pair.errors_px, 0.95);
+        eprintln!(
+            "rendered pair {}: {} ({} corr.), error median {med:.3} px, 95 % {p95:.3} px, T error {:?} m",
+            pair.frame,
+            pair.method,
+            pair.errors_px.len(),
+            pair.t_error_m
+        );
+        assert!(med < 0.15 && p95 < 0.5, "{med} {p95}");
+        assert!(pair.t_error_m.unwrap() < 3.0, "{:?}", pair.t_error_m);
+    }
+    let all: Vec<f64> = p.iter().flat_map(|q| q.errors_px.iter().copied()).collect();
+    let med = quantile(&all, 0.5);
+    assert!((0.7..0.95).contains(&med), "point model median {med}");
+    assert!(p.iter().all(|q| q.t_error_m.unwrap() < 5.0), "{p:?}");
+}
+
+fn vtrn(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn csv(p: &Path) -> Vec<HashMap<String, String>> {
+    let text = std::fs::read_to_string(p).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    lines
+        .map(|l| head.iter().cloned().zip(l.split(',').map(String::from)).collect())
+        .collect()
+}
+
+/// `vtrn simulate --frames` → `vtrn vo` → `vtrn replay`, as on a real flight: the
+/// frames, POSES and camera file are what `vtrn vo` needs, every pair is solved with
+/// the 30 m step, and the filter fed by the frames' VO ends within 25 m of the truth
+/// (from a 100 m prior). A frame directory holding foreign images is refused before
+/// anything is written.
+#[test]
+fn simulated_frames_run_through_vo_and_replay() {
+    let out = scratch("sim-frames");
+    let scn = out.join("short.toml");
+    std::fs::write(
+        &scn,
+        "name = \"short\"\n[terrain]\npreset = \"rough\"\nseed = 7\n[trajectory]\nduration_s = 12.0\n[attitude]\nsource = \"ahrs\"\nahrs_sigma_deg = 0.01\n",
+    )
+    .unwrap();
+    let (log, frames) = (out.join("log.csv"), out.join("frames"));
+    let o = vtrn(&["simulate", s(&scn), "--seed", "2", "--out", s(&log), "--frames", s(&frames)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("vtrn vo --frames"), "{stdout}");
+    let rows = csv(&log);
+    let n = rows.len();
+    assert_eq!(n, 13);
+    assert_eq!(std::fs::read_dir(&frames).unwrap().count(), n);
+    let img = image::open(frames.join("frame_0000.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (640, 480));
+    let poses = csv(&out.join("log.poses.csv"));
+    assert_eq!(poses.len(), n);
+    assert_eq!(poses[3]["frame"], "frame_0003.png");
+    assert_eq!(poses[3]["agl_m"], rows[3]["agl"], "POSES carries the altimeter reading");
+    let (vo, vo_log, est) = (out.join("vo.csv"), out.join("vo-log.csv"), out.join("est.csv"));
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        s(&frames),
+        "--camera",
+        s(&out.join("log.camera.toml")),
+        "--poses",
+        s(&out.join("log.poses.csv")),
+        "--rotation-from-attitude",
+        "--out",
+        s(&vo),
+        "--log",
+        s(&vo_log),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let pairs = csv(&vo);
+    assert_eq!(pairs.len(), n - 1);
+    for p in &pairs {
+        assert_eq!(p["status"], "ok", "{p:?}");
+        let (e, nn) = (
+            p["east_m"].parse::<f64>().unwrap(),
+            p["north_m"].parse::<f64>().unwrap(),
+        );
+        // 30 m/s north at 1 Hz; the plane model over the relief errs by a few %.
+        assert!((nn - 30.0).abs() < 2.0 && e.abs() < 2.0, "{p:?}");
+    }
+    let o = vtrn(&[
+        "replay",
+        "--dem",
+        s(&out.join("log.dem.tif")),
+        "--log",
+        s(&vo_log),
+        "--config",
+        s(&out.join("log.filter.toml")),
+        "--backend",
+        "cpu",
+        "--out",
+        s(&est),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = csv(&est);
+    let last = e.last().unwrap();
+    let (x, y) = (
+        last["x"].parse::<f64>().unwrap(),
+        last["y"].parse::<f64>().unwrap(),
+    );
+    let (tx, ty) = (
+        rows[n - 1]["true_x"].parse::<f64>().unwrap(),
+        rows[n - 1]["true_y"].parse::<f64>().unwrap(),
+    );
+    let err = (x - tx).hypot(y - ty);
+    eprintln!("frames → vo → replay: final error {err:.1} m");
+    assert!(err < 25.0, "final error {err} m");
+
+    // A foreign image in the frame directory: refused, nothing new written.
+    let other = out.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("holiday.jpg"), b"x").unwrap();
+    let log2 = out.join("log2.csv");
+    let o = vtrn(&["simulate", s(&scn), "--out", s(&log2), "--frames", s(&other)]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("holiday.jpg") && err.trim().lines().count() == 1, "{err}");
+    assert!(!log2.exists());
+}
+
+/// The render keys are range-checked with errors naming them (an unknown model: the
+/// line and the two models).
+#[test]
+fn render_keys_are_range_checked() {
+    for (toml, key) in [
+        ("model = \"photo\"", "expected `points` or `render`"),
+        ("supersample = 5", "camera.supersample"),
+        ("noise_dn = -1", "camera.noise_dn"),
+        ("sun_elevation_deg = 2", "camera.sun_elevation_deg"),
+        ("max_corners = 3", "camera.max_corners"),
+    ] {
+        let text = format!("[terrain]\npreset = \"rough\"\n[camera]\n{toml}\n");
+        let e = Scenario::parse(&text, Path::new("x.toml")).unwrap_err().to_string();
+        assert!(e.contains(key) && e.contains("x.toml"), "{toml}: {e}");
+    }
+    let s = Scenario::parse(
+        "[terrain]\npreset = \"rough\"\n[camera]\nmodel = \"render\"\nsupersample = 3\n",
+        Path::new("x.toml"),
+    )
+    .unwrap();
+    assert_eq!(s.camera.model, FrameModel::Render);
+    assert_eq!(s.camera.render_options().supersample, 3);
+}
