@@ -44,8 +44,11 @@
 //! [`RenderOptions::supersample`]), each cast from the camera centre along
 //! `R_map←cam · A⁻¹ (u, v, 1)ᵀ` to its first intersection with the ground
 //! ([`Renderer::cast`]: the DEM cells are walked along the ray between the heights of
-//! the DEM's highest and lowest posts, and in each cell the ray meets the bilinear
-//! patch where a quadratic in the ray parameter has its first root, exactly). Then
+//! the highest and the lowest post the frame can see (the cells under the bounding box
+//! of the border rays between the DEM's extreme heights), a cell whose highest post is
+//! below the ray where it leaves the cell is skipped, and in the others the ray meets
+//! the bilinear patch where a quadratic in the ray parameter has its first root,
+//! exactly). Then
 //! sensor noise `N(0, σ²)` (σ = [`RenderOptions::noise_dn`] in 8-bit counts) is added
 //! and the value is quantised to 8 bits: `q = clamp(round(255 I + σ z), 0, 255)`, and the
 //! frame holds `q / 255`, which is what reading the frame back from an 8-bit PNG

@@ -43,7 +43,7 @@
 //! noise_dn = 2.0           # sensor noise 1σ in 8-bit counts, [0, 50]
 //! sun_azimuth_deg = 150.0  # clockwise from north, [0, 360]
 //! sun_elevation_deg = 40.0 # [5, 90]
-//! texture_seed = 1         # the albedo texture (the same world in every run), [0, 2^64)
+//! texture_seed = 1         # the albedo texture (the same world in every run), [0, 2^63)
 //! max_corners = 1000       # corners per frame of the front end, [16, 10000]
 //!
 //! [altimeter]

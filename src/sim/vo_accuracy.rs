@@ -7,7 +7,7 @@
 //! - **correspondence error** (px): for each correspondence `(p0, p1)`, the distance
 //!   between `p1` and the true position of `p0`'s ground point in frame k. Rendered
 //!   frames: the ground point is where `p0`'s ray meets the DEM surface, projected into
-//!   camera k ([`Renderer::true_flow`]; points hidden from camera k are skipped). Point
+//!   camera k ([`crate::sim::render::Renderer::true_flow`]; points hidden from camera k are skipped). Point
 //!   model: `|(p1 − π1(X)) − (p0 − π0(X))|` with X the feature, the error of the
 //!   displacement the pair measures (both pixels carry noise).
 //! - **T error** (m): the horizontal norm of `Δ − Δ_true`, `Δ` the map displacement of
