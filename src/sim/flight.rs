@@ -521,12 +521,33 @@ impl<'a> CameraRun<'a> {
         )
     }
 
-    /// The plane distance the VO scales T/d with at frame k (see `VoScale`).
-    fn range(&self, vo: &VisualOdometry, agl: &[f64], k: usize) -> f64 {
+    /// The plane distance the VO scales T/d with at frame k (see `VoScale`). With
+    /// rendered frames (`renderer`) the footprint's distance is that of the features'
+    /// spread: even over the image ([`Renderer::image_plane_distance`] of the camera at
+    /// the VO's position), not over the ground.
+    fn range(
+        &self,
+        vo: &VisualOdometry,
+        agl: &[f64],
+        k: usize,
+        renderer: Option<&Renderer>,
+    ) -> f64 {
         let cam = &self.scn.camera;
         let bias = self.scn.altimeter.bias_m;
         match cam.scale {
             VoScale::Altimeter => agl[k] - bias,
+            VoScale::Footprint if renderer.is_some() => {
+                let r = renderer.expect("checked");
+                let mut pose = self.pose(k);
+                pose.position.x = vo.position.x;
+                pose.position.y = vo.position.y;
+                let d = r.image_plane_distance(&pose);
+                if d.is_finite() {
+                    d
+                } else {
+                    agl[k] - bias
+                }
+            }
             VoScale::Footprint => {
                 let i = &self.camera.intrinsics;
                 let h = footprint_mean_height(
@@ -619,7 +640,7 @@ impl<'a> CameraRun<'a> {
                     AttitudeSource::Homography => None,
                 };
                 ahrs_prev = ahrs_next;
-                let d_range = self.range(&vo, agl, k - 1);
+                let d_range = self.range(&vo, agl, k - 1, eyes.as_ref().map(|e| &e.renderer));
                 let step = match &mut eyes {
                     Some(e) => e.step(k, &pb, &mut vo, d_range, ahrs),
                     None => self

@@ -648,6 +648,36 @@ impl<'a> Renderer<'a> {
         ((y - x).norm() <= occlusion_tol_m).then_some(q)
     }
 
+    /// The plane distance (m) that a homography fitted to features spread evenly over
+    /// the image measures from the camera at `pose`: `d = 1 / mean(1/Z)` over the
+    /// ground points of a 9 × 9 grid of pixels (cell centres of the image), `Z` their
+    /// depth along the optical axis. (The flow of a point is `∝ T/Z`, so a least-squares
+    /// fit of one `T/d` to evenly spread image points sees the mean of `1/Z`; the mean
+    /// terrain height over the ground footprint instead weights the far terrain, where a
+    /// ground area covers fewer pixels, as much as the near.) NaN when no ray hits.
+    pub fn image_plane_distance(&self, pose: &CameraPose) -> f64 {
+        let (w, h) = (self.camera.width_px, self.camera.height_px);
+        let axis = pose.r_map_from_cam.column(2).into_owned();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for j in 0..9 {
+            for i in 0..9 {
+                let (u, v) = ((i as f64 + 0.5) / 9.0 * w, (j as f64 + 0.5) / 9.0 * h);
+                if let Some(hit) = self.cast(&pose.position, &self.ray(pose, u, v)) {
+                    let z = (hit.point - pose.position).dot(&axis);
+                    if z > 0.0 {
+                        sum += 1.0 / z;
+                        n += 1;
+                    }
+                }
+            }
+        }
+        if n > 0 {
+            n as f64 / sum
+        } else {
+            f64::NAN
+        }
+    }
+
     /// The brightness (before noise, not clamped) of the ground hit by the ray `d`.
     #[inline]
     fn shade(&self, o: &Vector3<f64>, d: &Vector3<f64>, h_lo: f64, h_hi: f64) -> f64 {
@@ -844,6 +874,8 @@ mod tests {
         let r = Renderer::new(&dem, &tex, cam, RenderOptions::default()).unwrap();
         let p0 = CameraPose::nadir(Vector3::new(1000.0, 1000.0, 2100.0), &Attitude::default());
         let p1 = CameraPose::nadir(Vector3::new(1030.0, 1000.0, 2100.0), &Attitude::default());
+        // A level camera over flat ground: every depth is the height above it.
+        assert!((r.image_plane_distance(&p0) - 2000.0).abs() < 1e-6);
         let f = cam.intrinsics.a;
         for p in [Vector2::new(320.0, 240.0), Vector2::new(13.3, 470.1), Vector2::new(600.0, 5.0)] {
             let q = r.true_flow(&p0, &p1, &p, 1e-6).unwrap();

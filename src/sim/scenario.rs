@@ -220,7 +220,9 @@ impl CameraConfig {
 pub enum VoScale {
     /// `d = alt − h̄`, h̄ the mean DEM height over the camera footprint around the VO's
     /// own dead-reckoned position from the true start: the plane the homography actually
-    /// fits (default). That position stands in for the TRN-aided one a real system would
+    /// fits (default). With rendered frames, whose corners spread evenly over the image
+    /// rather than the ground, `d = 1 / mean(1/Z)` over a 9 × 9 grid of pixels
+    /// ([`crate::sim::render::Renderer::image_plane_distance`]). That position stands in for the TRN-aided one a real system would
     /// use; it is never the initial fix, whose error would bias the scale over relief.
     #[default]
     Footprint,

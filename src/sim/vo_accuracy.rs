@@ -14,8 +14,10 @@
 //!   [`measure_displacement`] with the relative attitude of the scenario's AHRS
 //!   (`ahrs_sigma_deg` noise, drawn from a seeded ChaCha8 stream, the same draws for
 //!   both models) and the plane distance `d = alt − h̄`, `h̄` the DEM's mean height
-//!   over the footprint at the true position ([`flight::footprint_mean_height`]), and
-//!   `Δ_true` the true camera displacement. The rendered pairs use the options of a
+//!   over the footprint at the true position ([`flight::footprint_mean_height`]) for
+//!   the point model and `d` = [`crate::sim::render::Renderer::image_plane_distance`]
+//!   for rendered frames (as the flights scale them), and `Δ_true` the true camera
+//!   displacement; also its signed component along `Δ_true` (the scale error). The rendered pairs use the options of a
 //!   `model = "render"` flight ([`flight::rendered_vo_options`], MSAC at 2 px), the
 //!   point pairs those of a `model = "points"` flight (all points, the known σ).
 
@@ -43,6 +45,8 @@ pub struct PairAccuracy {
     pub errors_px: Vec<f64>,
     /// Horizontal error of the displacement (m); `None` when the pair failed.
     pub t_error_m: Option<f64>,
+    /// Its component along the true displacement (m, signed: > 0 overestimates).
+    pub along_error_m: Option<f64>,
 }
 
 /// The frame model to measure.
@@ -111,12 +115,19 @@ pub fn measure(
             tan_h,
             tan_v,
         );
-        let d_plane = pa.position.z - h;
+        let d_plane = match model {
+            Model::Render => renderer.image_plane_distance(pa),
+            Model::Points => pa.position.z - h,
+        };
         let truth = pb.position - pa.position;
+        let along = truth.xy().normalize();
         let t_err = |p0: &[nalgebra::Vector2<f64>], p1: &[nalgebra::Vector2<f64>], o: &VoOptions| {
             measure_displacement(p0, p1, &k_int, d_plane, &att, o)
                 .ok()
-                .map(|d| (d.delta_map - truth).xy().norm())
+                .map(|d| {
+                    let e = (d.delta_map - truth).xy();
+                    (e.norm(), e.dot(&along))
+                })
         };
         match model {
             Model::Render => {
@@ -128,6 +139,7 @@ pub fn measure(
                         method: fail.status.name().to_string(),
                         errors_px: Vec::new(),
                         t_error_m: None,
+                        along_error_m: None,
                     }),
                     Ok(c) => {
                         let errors_px = c
@@ -139,11 +151,13 @@ pub fn measure(
                             })
                             .collect();
                         let o = flight::rendered_vo_options(scn, k as u64);
+                        let e = t_err(&c.p0, &c.p1, &o);
                         out.push(PairAccuracy {
                             frame: k - 1,
                             method: c.method.name().to_string(),
                             errors_px,
-                            t_error_m: t_err(&c.p0, &c.p1, &o),
+                            t_error_m: e.map(|e| e.0),
+                            along_error_m: e.map(|e| e.1),
                         });
                     }
                 }
@@ -175,11 +189,13 @@ pub fn measure(
                     ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
                     ..VoOptions::default()
                 };
+                let e = t_err(&obs.p0, &obs.p1, &o);
                 out.push(PairAccuracy {
                     frame: k - 1,
                     method: "points".into(),
                     errors_px,
-                    t_error_m: t_err(&obs.p0, &obs.p1, &o),
+                    t_error_m: e.map(|e| e.0),
+                    along_error_m: e.map(|e| e.1),
                 });
             }
         }
