@@ -39,7 +39,7 @@ pub struct SimulateArgs {
     /// camera file beside the log.
     ///
     /// DIR/frame_0000.png… (8-bit grey, one per log row, rendered from the DEM with
-    /// the scenario's [camera] keys: supersample, noise_dn, sun_azimuth_deg,
+    /// the scenario's `[camera]` keys: supersample, noise_dn, sun_azimuth_deg,
     /// sun_elevation_deg, texture_seed), LOG.poses.csv (frame, t_s, agl_m = the
     /// altimeter reading, roll_deg = 0, pitch_deg = -90, yaw_deg = heading, alt_m) and
     /// LOG.camera.toml; then `vtrn vo` and `vtrn replay` run on them (the commands
