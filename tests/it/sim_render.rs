@@ -120,6 +120,18 @@ fn simulated_frames_run_through_vo_and_replay() {
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), n);
     let img = image::open(frames.join("frame_0000.png")).unwrap();
     assert_eq!((img.width(), img.height()), (640, 480));
+    // The frames are the ones a `model = "render"` flight of this seed sees.
+    {
+        let sc = Scenario::load(&scn).unwrap();
+        let t = sc.terrain().unwrap();
+        let tex = vtrn::sim::flight::texture(&sc, &t).unwrap();
+        let r = vtrn::sim::flight::renderer(&sc, &t, &tex).unwrap();
+        let pose = vtrn::sim::flight::camera_poses(&sc, &t).unwrap()[3];
+        let noise = vtrn::sim::flight::frame_noise_seed(vtrn::sim::flight::run_seed(2, 0));
+        let want = r.render(&pose, noise, 3);
+        let got = vtrn::vision::image::load_luminance(&frames.join("frame_0003.png")).unwrap();
+        assert_eq!(got, want, "the PNG differs from the flight's frame");
+    }
     let poses = csv(&out.join("log.poses.csv"));
     assert_eq!(poses.len(), n);
     assert_eq!(poses[3]["frame"], "frame_0003.png");
