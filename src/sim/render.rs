@@ -681,6 +681,38 @@ impl<'a> Renderer<'a> {
         }
     }
 
+    /// The plane a homography fitted to features spread evenly over the image sees from
+    /// the camera at `pose` (map frame): the least-squares plane
+    /// `z = z₀ + g_x (x − x_c) + g_y (y − y_c)` through the ground points of a 9 × 9 grid
+    /// of pixels (cell centres; `(x_c, y_c)` the camera's horizontal position), as a
+    /// normal towards the ground `(g_x, g_y, −1)/√(1 + g²)` and the camera's
+    /// perpendicular distance `(z_cam − z₀)/√(1 + g²)` (the footprint plane of
+    /// [`crate::sim::flight::footprint_plane`], sampled evenly in the image instead of
+    /// on the ground). `None` when fewer than 3 rays hit or the camera is not above it.
+    pub fn image_ground_plane(
+        &self,
+        pose: &CameraPose,
+    ) -> Option<crate::vision::odometry::GroundPlane> {
+        let (w, h) = (self.camera.width_px, self.camera.height_px);
+        let c = pose.position;
+        let mut samples = Vec::with_capacity(81);
+        for j in 0..9 {
+            for i in 0..9 {
+                let (u, v) = ((i as f64 + 0.5) / 9.0 * w, (j as f64 + 0.5) / 9.0 * h);
+                if let Some(hit) = self.cast(&c, &self.ray(pose, u, v)) {
+                    samples.push((hit.point.x - c.x, hit.point.y - c.y, hit.point.z));
+                }
+            }
+        }
+        let (z0, (gx, gy)) = crate::sim::flight::fit_plane(&samples);
+        let norm = (1.0 + gx * gx + gy * gy).sqrt();
+        let distance_m = (c.z - z0) / norm;
+        (distance_m.is_finite() && distance_m > 0.0).then(|| crate::vision::odometry::GroundPlane {
+            normal_map: Vector3::new(gx, gy, -1.0) / norm,
+            distance_m,
+        })
+    }
+
     /// The brightness (before noise, not clamped) of the ground hit by the ray `d`.
     #[inline]
     fn shade(&self, o: &Vector3<f64>, d: &Vector3<f64>, h_lo: f64, h_hi: f64) -> f64 {
@@ -879,6 +911,8 @@ mod tests {
         let p1 = CameraPose::nadir(Vector3::new(1030.0, 1000.0, 2100.0), &Attitude::default());
         // A level camera over flat ground: every depth is the height above it.
         assert!((r.image_plane_distance(&p0) - 2000.0).abs() < 1e-6);
+        let g = r.image_ground_plane(&p0).unwrap();
+        assert!((g.distance_m - 2000.0).abs() < 1e-6 && (g.normal_map.z + 1.0).abs() < 1e-12);
         let f = cam.intrinsics.a;
         for p in [Vector2::new(320.0, 240.0), Vector2::new(13.3, 470.1), Vector2::new(600.0, 5.0)] {
             let q = r.true_flow(&p0, &p1, &p, 1e-6).unwrap();

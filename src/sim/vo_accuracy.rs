@@ -11,23 +11,24 @@
 //!   model: `|(p1 − π1(X)) − (p0 − π0(X))|` with X the feature, the error of the
 //!   displacement the pair measures (both pixels carry noise).
 //! - **T error** (m): the horizontal norm of `Δ − Δ_true`, `Δ` the map displacement of
-//!   [`measure_displacement`] with the relative attitude of the scenario's AHRS
-//!   (`ahrs_sigma_deg` noise, drawn from a seeded ChaCha8 stream, the same draws for
-//!   both models) and the plane distance `d = alt − h̄`, `h̄` the DEM's mean height
-//!   over the footprint at the true position ([`flight::footprint_mean_height`]) for
-//!   the point model and `d` = [`crate::sim::render::Renderer::image_plane_distance`]
-//!   for rendered frames (as the flights scale them), and `Δ_true` the true camera
+//!   [`measure_displacement_on_plane`] with the relative attitude of the scenario's
+//!   AHRS (`ahrs_sigma_deg` noise, drawn from a seeded ChaCha8 stream, the same draws
+//!   for both models) over the ground plane the flights use at the true position: the
+//!   DEM's footprint plane ([`flight::footprint_plane`]) for the point model, the
+//!   plane of an even pixel grid
+//!   ([`crate::sim::render::Renderer::image_ground_plane`]) for rendered frames; and
+//!   `Δ_true` the true camera
 //!   displacement; also its signed component along `Δ_true` (the scale error). The rendered pairs use the options of a
 //!   `model = "render"` flight ([`flight::rendered_vo_options`], MSAC at 2 px), the
 //!   point pairs those of a `model = "points"` flight (all points, the known σ).
 
 use crate::error::Result;
-use crate::sim::flight::{self, footprint_mean_height, frame_noise_seed, run_seed};
+use crate::sim::flight::{self, footprint_plane, frame_noise_seed, run_seed};
 use crate::sim::scenario::{Scenario, Terrain};
 use crate::vision::camera::CameraPose;
 use crate::vision::features::{FeatureField, World};
 use crate::vision::frontend::{associate, Frame};
-use crate::vision::odometry::{measure_displacement, AttitudeInput, VoOptions};
+use crate::vision::odometry::{measure_displacement_on_plane, AttitudeInput, VoOptions};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -107,22 +108,22 @@ pub fn measure(
             let d = pb.position - pa.position;
             d.x.atan2(d.y)
         };
-        let h = footprint_mean_height(
-            &terrain.dem,
-            [pa.position.x, pa.position.y],
-            pa.position.z,
-            yaw,
-            tan_h,
-            tan_v,
-        );
-        let d_plane = match model {
-            Model::Render => renderer.image_plane_distance(pa),
-            Model::Points => pa.position.z - h,
-        };
+        let plane = match model {
+            Model::Render => renderer.image_ground_plane(pa),
+            Model::Points => footprint_plane(
+                &terrain.dem,
+                [pa.position.x, pa.position.y],
+                pa.position.z,
+                yaw,
+                tan_h,
+                tan_v,
+            ),
+        }
+        .ok_or_else(|| crate::Error::invalid("trajectory", "no ground plane under the camera"))?;
         let truth = pb.position - pa.position;
         let along = truth.xy().normalize();
         let t_err = |p0: &[nalgebra::Vector2<f64>], p1: &[nalgebra::Vector2<f64>], o: &VoOptions| {
-            measure_displacement(p0, p1, &k_int, d_plane, &att, o)
+            measure_displacement_on_plane(p0, p1, &k_int, &plane, &att, o)
                 .ok()
                 .map(|d| {
                     let e = (d.delta_map - truth).xy();
