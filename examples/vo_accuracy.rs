@@ -30,7 +30,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let n = vtrn::sim::flight::camera_poses(&scn, &terrain)?.len();
         let step = ((n - 1) / pairs).max(1);
         let frames: Vec<usize> = (1..n).step_by(step).take(pairs).collect();
-        for (label, model) in [("rendered", Model::Render), ("points 0.5 px", Model::Points)] {
+        for (label, model) in [
+            ("rendered", Model::Render),
+            ("points 0.5 px", Model::Points),
+        ] {
             let r = measure(&scn, &terrain, 1, &frames, model)?;
             let px: Vec<f64> = r.iter().flat_map(|p| p.errors_px.iter().copied()).collect();
             let t: Vec<f64> = r.iter().filter_map(|p| p.t_error_m).collect();

@@ -14,6 +14,9 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for f in scenarios/*.toml; do
   name=$(basename "$f" .toml)
+  # Rendered-frame scenarios take ~1 min per run: docs/results/render/regenerate.sh
+  # runs them (20 runs each).
+  case $name in *-render) continue ;; esac
   "$vtrn" montecarlo "$f" --runs "$runs" --seed 1 --backend cpu --out "$tmp/$name" | tail -n +1
   cp "$tmp/$name/summary.json" "docs/results/$name-summary.json"
   case $name in

@@ -4,8 +4,8 @@ use crate::error::{Error, Result};
 use crate::sim::flight::{self, run_seed};
 use crate::sim::render;
 use crate::sim::scenario::{Scenario, Terrain};
-use crate::vision::camera::{Attitude, CameraPose};
 use crate::terrain::io;
+use crate::vision::camera::{Attitude, CameraPose};
 use clap::Args;
 use std::path::{Path, PathBuf};
 

@@ -38,10 +38,10 @@ use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
 use crate::sim::ins;
-use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
-use crate::terrain::Dem;
 use crate::sim::render::{Albedo, AlbedoCache, Renderer};
 use crate::sim::scenario::FrameModel;
+use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
+use crate::terrain::Dem;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
 use crate::vision::detect::DetectOptions;
 use crate::vision::features::{FeatureField, World};
@@ -49,11 +49,11 @@ use crate::vision::frontend::{associate, Frame, FrontendOptions};
 use crate::vision::homography::{EstimateOptions, RansacOptions};
 use crate::vision::odometry::{Displacement, GroundPlane, VisualOdometry, VoOptions};
 use crate::vision::VisionError;
-use std::sync::Arc;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use std::sync::Arc;
 
 /// The seed of run `index` of a Monte Carlo with seed `seed` (SplitMix64 mixing, so
 /// neighbouring runs get unrelated streams).
@@ -408,7 +408,12 @@ pub fn texture(scn: &Scenario, terrain: &Terrain) -> Result<Arc<AlbedoCache>> {
         let tan_diag = 0.5 * (cam.width_px as f64).hypot(cam.height_px as f64) / f;
         let h_min = lowest_height(&terrain.dem);
         let r = (alt - h_min).max(0.0) * tan_diag + 100.0;
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         for p in &truth {
             x0 = x0.min(p[0] - r);
             x1 = x1.max(p[0] + r);
@@ -531,11 +536,10 @@ impl Eyes<'_> {
                 });
             }
         };
-        vo.options.estimate.ransac = vo
-            .options
-            .estimate
-            .ransac
-            .map(|r| RansacOptions { seed: k as u64, ..r });
+        vo.options.estimate.ransac = vo.options.estimate.ransac.map(|r| RansacOptions {
+            seed: k as u64,
+            ..r
+        });
         let k_int = self.renderer.camera().intrinsics;
         let d = ground.step(vo, &corr.p0, &corr.p1, &k_int, ahrs);
         self.prediction = d.is_ok().then_some(corr.g);
@@ -713,7 +717,9 @@ impl<'a> CameraRun<'a> {
                     None => self
                         .world
                         .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
-                        .and_then(|obs| ground.step(&mut vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)),
+                        .and_then(|obs| {
+                            ground.step(&mut vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)
+                        }),
                 };
                 match step {
                     Ok(d) => {

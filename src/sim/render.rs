@@ -287,11 +287,13 @@ impl AlbedoCache {
         let w = ((x1.ceil() as i64 - ix0 + 2).max(0) as usize).min(1 << 16);
         let h = ((y1.ceil() as i64 - iy0 + 2).max(0) as usize).min(MAX_CACHE_TEXELS / w.max(1));
         let mut data = vec![0f32; w * h];
-        data.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
-            for (i, v) in row.iter_mut().enumerate() {
-                *v = albedo.texel(ix0 + i as i64, iy0 + j as i64);
-            }
-        });
+        data.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(j, row)| {
+                for (i, v) in row.iter_mut().enumerate() {
+                    *v = albedo.texel(ix0 + i as i64, iy0 + j as i64);
+                }
+            });
         AlbedoCache {
             albedo,
             ix0,
@@ -613,7 +615,10 @@ impl<'a> Renderer<'a> {
         let (hx, hy) = (hu / self.grid.dx, -hv / self.grid.dy);
         let n = Vector3::new(-hx, -hy, 1.0).normalize();
         let p = o + d * t;
-        Some(Hit { point: p, normal: n })
+        Some(Hit {
+            point: p,
+            normal: n,
+        })
     }
 
     /// The map direction of the ray through pixel `p` (px) of a camera at `pose`.
@@ -735,8 +740,12 @@ impl<'a> Renderer<'a> {
     fn footprint_bounds(&self, pose: &CameraPose) -> (f64, f64) {
         let (w, h) = (self.camera.width_px, self.camera.height_px);
         let g = &self.grid;
-        let (mut c_lo, mut c_hi, mut r_lo, mut r_hi) =
-            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut c_lo, mut c_hi, mut r_lo, mut r_hi) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         let n = 16;
         for i in 0..=n {
             let f = i as f64 / n as f64;
@@ -780,7 +789,10 @@ impl<'a> Renderer<'a> {
     /// Renders the frame seen from `pose` (see the module docs); `noise_seed` and
     /// `frame` select the sensor-noise streams.
     pub fn render(&self, pose: &CameraPose, noise_seed: u64, frame: u64) -> Gray {
-        let (w, h) = (self.camera.width_px as usize, self.camera.height_px as usize);
+        let (w, h) = (
+            self.camera.width_px as usize,
+            self.camera.height_px as usize,
+        );
         let s = self.options.supersample.clamp(1, 4) as usize;
         let inv = 1.0 / s as f64;
         let sigma = self.options.noise_dn;
@@ -788,7 +800,7 @@ impl<'a> Renderer<'a> {
         let mut data = vec![0f32; w * h];
         data.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
             let mut rng = ChaCha8Rng::seed_from_u64(mix(
-                noise_seed ^ mix(frame.wrapping_add(1)).wrapping_add(j as u64),
+                noise_seed ^ mix(frame.wrapping_add(1)).wrapping_add(j as u64)
             ));
             for (i, out) in row.iter_mut().enumerate() {
                 let mut acc = 0.0;
@@ -914,9 +926,16 @@ mod tests {
         let g = r.image_ground_plane(&p0).unwrap();
         assert!((g.distance_m - 2000.0).abs() < 1e-6 && (g.normal_map.z + 1.0).abs() < 1e-12);
         let f = cam.intrinsics.a;
-        for p in [Vector2::new(320.0, 240.0), Vector2::new(13.3, 470.1), Vector2::new(600.0, 5.0)] {
+        for p in [
+            Vector2::new(320.0, 240.0),
+            Vector2::new(13.3, 470.1),
+            Vector2::new(600.0, 5.0),
+        ] {
             let q = r.true_flow(&p0, &p1, &p, 1e-6).unwrap();
-            assert!((q - p - Vector2::new(-f * 30.0 / 2000.0, 0.0)).norm() < 1e-9, "{p} → {q}");
+            assert!(
+                (q - p - Vector2::new(-f * 30.0 / 2000.0, 0.0)).norm() < 1e-9,
+                "{p} → {q}"
+            );
         }
     }
 
@@ -934,6 +953,9 @@ mod tests {
         assert_ne!(a, c, "another frame draws other noise");
         let (_, sd) = a.mean_std();
         assert!(sd > 0.03, "texture contrast {sd}");
-        assert!(a.data.iter().all(|v| (v * 255.0 - (v * 255.0).round()).abs() < 1e-4));
+        assert!(a
+            .data
+            .iter()
+            .all(|v| (v * 255.0 - (v * 255.0).round()).abs() < 1e-4));
     }
 }

@@ -90,10 +90,7 @@ pub fn measure(
         let w = Vector3::new(g(), g(), g()) * sigma;
         Rotation3::new(w).matrix() * r
     };
-    let (tan_h, tan_v) = (
-        0.5 * cam.width_px / k_int.a,
-        0.5 * cam.height_px / k_int.b,
-    );
+    let (tan_h, tan_v) = (0.5 * cam.width_px / k_int.a, 0.5 * cam.height_px / k_int.b);
     let mut out = Vec::with_capacity(frames.len());
     for &k in frames {
         if k == 0 || k >= poses.len() {
@@ -122,14 +119,15 @@ pub fn measure(
         .ok_or_else(|| crate::Error::invalid("trajectory", "no ground plane under the camera"))?;
         let truth = pb.position - pa.position;
         let along = truth.xy().normalize();
-        let t_err = |p0: &[nalgebra::Vector2<f64>], p1: &[nalgebra::Vector2<f64>], o: &VoOptions| {
-            measure_displacement_on_plane(p0, p1, &k_int, &plane, &att, o)
-                .ok()
-                .map(|d| {
-                    let e = (d.delta_map - truth).xy();
-                    (e.norm(), e.dot(&along))
-                })
-        };
+        let t_err =
+            |p0: &[nalgebra::Vector2<f64>], p1: &[nalgebra::Vector2<f64>], o: &VoOptions| {
+                measure_displacement_on_plane(p0, p1, &k_int, &plane, &att, o)
+                    .ok()
+                    .map(|d| {
+                        let e = (d.delta_map - truth).xy();
+                        (e.norm(), e.dot(&along))
+                    })
+            };
         match model {
             Model::Render => {
                 let f0 = Frame::new(renderer.render(pa, noise, (k - 1) as u64), &fo);
@@ -143,14 +141,13 @@ pub fn measure(
                         along_error_m: None,
                     }),
                     Ok(c) => {
-                        let errors_px = c
-                            .p0
-                            .iter()
-                            .zip(&c.p1)
-                            .filter_map(|(a, b)| {
-                                renderer.true_flow(pa, pb, a, 0.5).map(|q| (b - q).norm())
-                            })
-                            .collect();
+                        let errors_px =
+                            c.p0.iter()
+                                .zip(&c.p1)
+                                .filter_map(|(a, b)| {
+                                    renderer.true_flow(pa, pb, a, 0.5).map(|q| (b - q).norm())
+                                })
+                                .collect();
                         let o = flight::rendered_vo_options(scn, k as u64);
                         let e = t_err(&c.p0, &c.p1, &o);
                         out.push(PairAccuracy {
@@ -164,13 +161,8 @@ pub fn measure(
                 }
             }
             Model::Points => {
-                let obs = world.observe_pair(
-                    &cam,
-                    pa,
-                    pb,
-                    scn.camera.pixel_sigma_px,
-                    &mut pixel_rng,
-                )?;
+                let obs =
+                    world.observe_pair(&cam, pa, pb, scn.camera.pixel_sigma_px, &mut pixel_rng)?;
                 let proj = cam.projector();
                 let errors_px = obs
                     .points
@@ -183,9 +175,7 @@ pub fn measure(
                     })
                     .collect();
                 let o = VoOptions {
-                    pixel_sigma_px: Some(
-                        scn.camera.pixel_sigma_px.max(flight::MIN_PIXEL_SIGMA_PX),
-                    ),
+                    pixel_sigma_px: Some(scn.camera.pixel_sigma_px.max(flight::MIN_PIXEL_SIGMA_PX)),
                     altimeter_sigma_m: scn.altimeter.sigma_m,
                     ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
                     ..VoOptions::default()

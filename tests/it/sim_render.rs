@@ -60,7 +60,12 @@ fn rendered_front_end_against_the_true_flow() {
     let p = measure(&s, &t, 1, &[1, 3], Model::Points).unwrap();
     assert_eq!(r.len(), 2);
     for pair in &r {
-        assert!(pair.errors_px.len() > 300, "{}: {}", pair.frame, pair.errors_px.len());
+        assert!(
+            pair.errors_px.len() > 300,
+            "{}: {}",
+            pair.frame,
+            pair.errors_px.len()
+        );
         let med = quantile(&pair.errors_px, 0.5);
         let p95 = quantile(&pair.errors_px, 0.95);
         eprintln!(
@@ -91,7 +96,12 @@ fn csv(p: &Path) -> Vec<HashMap<String, String>> {
     let mut lines = text.lines();
     let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
     lines
-        .map(|l| head.iter().cloned().zip(l.split(',').map(String::from)).collect())
+        .map(|l| {
+            head.iter()
+                .cloned()
+                .zip(l.split(',').map(String::from))
+                .collect()
+        })
         .collect()
 }
 
@@ -110,7 +120,16 @@ fn simulated_frames_run_through_vo_and_replay() {
     )
     .unwrap();
     let (log, frames) = (out.join("log.csv"), out.join("frames"));
-    let o = vtrn(&["simulate", s(&scn), "--seed", "2", "--out", s(&log), "--frames", s(&frames)]);
+    let o = vtrn(&[
+        "simulate",
+        s(&scn),
+        "--seed",
+        "2",
+        "--out",
+        s(&log),
+        "--frames",
+        s(&frames),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("vtrn vo --frames"), "{stdout}");
@@ -135,8 +154,15 @@ fn simulated_frames_run_through_vo_and_replay() {
     let poses = csv(&out.join("log.poses.csv"));
     assert_eq!(poses.len(), n);
     assert_eq!(poses[3]["frame"], "frame_0003.png");
-    assert_eq!(poses[3]["agl_m"], rows[3]["agl"], "POSES carries the altimeter reading");
-    let (vo, vo_log, est) = (out.join("vo.csv"), out.join("vo-log.csv"), out.join("est.csv"));
+    assert_eq!(
+        poses[3]["agl_m"], rows[3]["agl"],
+        "POSES carries the altimeter reading"
+    );
+    let (vo, vo_log, est) = (
+        out.join("vo.csv"),
+        out.join("vo-log.csv"),
+        out.join("est.csv"),
+    );
     let o = vtrn(&[
         "vo",
         "--frames",
@@ -196,10 +222,20 @@ fn simulated_frames_run_through_vo_and_replay() {
     std::fs::create_dir_all(&other).unwrap();
     std::fs::write(other.join("holiday.jpg"), b"x").unwrap();
     let log2 = out.join("log2.csv");
-    let o = vtrn(&["simulate", s(&scn), "--out", s(&log2), "--frames", s(&other)]);
+    let o = vtrn(&[
+        "simulate",
+        s(&scn),
+        "--out",
+        s(&log2),
+        "--frames",
+        s(&other),
+    ]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("holiday.jpg") && err.trim().lines().count() == 1, "{err}");
+    assert!(
+        err.contains("holiday.jpg") && err.trim().lines().count() == 1,
+        "{err}"
+    );
     assert!(!log2.exists());
 }
 
@@ -215,7 +251,9 @@ fn render_keys_are_range_checked() {
         ("max_corners = 3", "camera.max_corners"),
     ] {
         let text = format!("[terrain]\npreset = \"rough\"\n[camera]\n{toml}\n");
-        let e = Scenario::parse(&text, Path::new("x.toml")).unwrap_err().to_string();
+        let e = Scenario::parse(&text, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(key) && e.contains("x.toml"), "{toml}: {e}");
     }
     let s = Scenario::parse(

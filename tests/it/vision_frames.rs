@@ -324,7 +324,11 @@ fn truncated_frame_is_an_unreadable_pair_status() {
     let st: Vec<&str> = rows.iter().map(|r| r["status"].as_str()).collect();
     assert_eq!(st, ["unreadable", "unreadable", "ok"]);
     assert!(rows[0]["tx_m"].is_empty() && rows[1]["east_m"].is_empty());
-    assert!(rows[2]["east_m"].parse::<f64>().unwrap().abs() > 0.1, "{:?}", rows[2]);
+    assert!(
+        rows[2]["east_m"].parse::<f64>().unwrap().abs() > 0.1,
+        "{:?}",
+        rows[2]
+    );
     let lr = read_csv(&log);
     assert_eq!(lr.len(), 4);
     for k in [1, 2] {
