@@ -15,8 +15,20 @@
 //! never cuts off more than [`SHRINK_MAX_CUT`] (1e-6) of the mass, so that a weak mode
 //! survives while the posterior is multimodal (the moments hardly see a mode of weight
 //! 1e-4, yet a few tens of readings can make it the winner); a refused shrink is
-//! retried every [`SHRINK_HOLD_STEPS`] steps. The grid keeps the configured spacing
-//! unless `max_cells` forces it coarser.
+//! retried every [`SHRINK_HOLD_STEPS`] steps.
+//!
+//! **Spacing** (`grid.adaptive`, on by default): at each re-grid the spacing along each
+//! grid axis is that axis's predictive σ over `grid.sigma_cells`, clamped to
+//! [`grid.min_spacing`, `grid.spacing`], and a grid whose spacing is off from that by
+//! more than [`RESPACE_RATIO`] is re-spaced even when its span is right. Refinement
+//! never takes more cells than the prior grid (a grid held wide by a weak mode refines
+//! only that far); beyond that the grid grows at `grid.spacing`, or
+//! coarser when `max_cells` forces it (flag `coarsened`). A cell of width s adds s²/12
+//! per axis to the variance of the cell-integrated diffusion kernel and a process noise
+//! much narrower than s hardly diffuses at all, so a fixed coarse grid misstates the
+//! prediction once the posterior is a few cells wide; following the posterior it
+//! diffuses by the noise it is given. With `adaptive = false` the grid keeps
+//! `grid.spacing` unless `max_cells` forces it coarser.
 //!
 //! **Re-acquisition** (`grid.reacquire`, on by default): when no cell with mass
 //! explains a reading within 5σ, the posterior has most likely locked onto a wrong
