@@ -95,6 +95,9 @@ pub fn profile_table(results: &[RunResult]) -> String {
         ),
         ("PCRB (both bounds)", sum.bounds_s),
     ] {
+        if name.ends_with("(GPU, fused)") && v == 0.0 {
+            continue; // the CPU backend's stages are listed one by one
+        }
         s.push_str(&format!(
             "  {name:<48} {:>9.3} ms {:>5.1} %\n",
             1e3 * v / n,
