@@ -513,10 +513,10 @@ impl<B: Backend> Filter<B> {
         if !(span_due || gc.adaptive) {
             return Ok(());
         }
+        // A shrink (at most by half) only when the span itself is due and not on border
+        // mass; otherwise the span never falls below what the grid has.
         let half = |have: f64, want: f64| {
-            if border {
-                want.max(have)
-            } else if span_due {
+            if span_due && !border {
                 want.max(SHRINK_MAX_STEP * have)
             } else {
                 want.max(have)

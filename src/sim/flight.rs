@@ -222,8 +222,10 @@ pub(crate) fn fit_plane(samples: &[(f64, f64, f64)]) -> (f64, (f64, f64)) {
         return (f64::NAN, (0.0, 0.0));
     }
     let n = samples.len() as f64;
-    let mean = |f: &dyn Fn(&(f64, f64, f64)) -> f64| samples.iter().map(f).sum::<f64>() / n;
-    let (ma, mb, mz) = (mean(&|p| p.0), mean(&|p| p.1), mean(&|p| p.2));
+    let (sa, sb, sz) = samples
+        .iter()
+        .fold((0.0, 0.0, 0.0), |(a, b, z), p| (a + p.0, b + p.1, z + p.2));
+    let (ma, mb, mz) = (sa / n, sb / n, sz / n);
     // Centred sums: [saa sab; sab sbb]·g = [saz; sbz], z₀ = mz − g·(ma, mb).
     let (mut saa, mut sab, mut sbb, mut saz, mut sbz) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for &(a, b, z) in samples {

@@ -2,8 +2,7 @@
 //! its reproducibility, the front end's accuracy against the exact true flow, and the
 //! frames → `vtrn vo` → `vtrn replay` path of a real flight.
 
-use crate::common::{s, scratch};
-use std::collections::HashMap;
+use crate::common::{read_csv as csv, s, scratch};
 use std::path::Path;
 use std::process::Command;
 use vtrn::pmf::backend::BackendKind;
@@ -89,20 +88,6 @@ fn vtrn(args: &[&str]) -> std::process::Output {
         .args(args)
         .output()
         .unwrap()
-}
-
-fn csv(p: &Path) -> Vec<HashMap<String, String>> {
-    let text = std::fs::read_to_string(p).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    lines
-        .map(|l| {
-            head.iter()
-                .cloned()
-                .zip(l.split(',').map(String::from))
-                .collect()
-        })
-        .collect()
 }
 
 /// `vtrn simulate --frames` → `vtrn vo` → `vtrn replay`, as on a real flight: the

@@ -1,7 +1,7 @@
 //! `vtrn vo` on camera frames: the Brighton survey against GPS, synthetic pairs, bad
 //! input; the robust homography on the homogr pairs against OpenCV's numbers.
 
-use crate::common::{data_file, s, scratch};
+use crate::common::{data_file, read_csv, s, scratch};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use std::path::{Path, PathBuf};
 
@@ -29,21 +29,6 @@ fn run_vo(
     let o = vtrn(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     read_csv(vo)
-}
-
-/// Parses a CSV with a header into maps.
-fn read_csv(p: &Path) -> Vec<std::collections::HashMap<String, String>> {
-    let text = std::fs::read_to_string(p).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    lines
-        .map(|l| {
-            head.iter()
-                .cloned()
-                .zip(l.split(',').map(String::from))
-                .collect()
-        })
-        .collect()
 }
 
 const BRIGHTON_CAMERA: &str = "[camera]\nwidth_px = 4000\nheight_px = 2250\nfx_px = 2340.4\nfy_px = 2340.4\ncx_px = 2000.0\ncy_px = 1125.0\n";
