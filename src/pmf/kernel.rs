@@ -184,21 +184,31 @@ pub fn gaussian_2d_within(c: [[f64; 2]; 2], max_rx: usize, max_ry: usize) -> Ker
     let nxk = 2 * rx + 1;
     let mut taps = vec![0.0; nxk * (2 * ry + 1)];
     let norm_x = 1.0 / (sx * (2.0 * std::f64::consts::PI).sqrt());
+    // The CDF at the cell edges dj ± 1/2, shared by neighbouring cells (the upper edge
+    // of dj is the lower edge of dj + 1, and both are the same exact float): 2·ry + 2
+    // evaluations per node instead of 2·(2·ry + 1).
+    let mut cdf = vec![0.0; 2 * ry + 2];
     for di in -(rx as i64)..=rx as i64 {
         for &(node, w) in &GL {
             let x = di as f64 + 0.5 * node;
             let px = norm_x * (-0.5 * (x / sx).powi(2)).exp() * 0.5 * w;
             let mu = beta * x;
+            if s_cond > 0.0 {
+                for (e, c) in cdf.iter_mut().enumerate() {
+                    let lower = (e as i64 - ry as i64) as f64 - 0.5;
+                    *c = normal_cdf((lower - mu) / s_cond);
+                }
+            }
             for dj in -(ry as i64)..=ry as i64 {
+                let e = (dj + ry as i64) as usize;
                 let py = if s_cond > 0.0 {
-                    normal_cdf((dj as f64 + 0.5 - mu) / s_cond)
-                        - normal_cdf((dj as f64 - 0.5 - mu) / s_cond)
+                    cdf[e + 1] - cdf[e]
                 } else if (dj as f64 - 0.5..dj as f64 + 0.5).contains(&mu) {
                     1.0
                 } else {
                     0.0
                 };
-                taps[((dj + ry as i64) as usize) * nxk + (di + rx as i64) as usize] += px * py;
+                taps[e * nxk + (di + rx as i64) as usize] += px * py;
             }
         }
     }

@@ -190,14 +190,25 @@ impl CpuBackend {
     }
 
     /// The 2-D convolution with a small (possibly correlated) kernel as a direct
-    /// stencil: `out[j][i] = Σ_{dj,di} k(di, dj) · p[j−dj][i−di]` with zero padding, one
-    /// vectorised `axpy` per tap and output row, summed in a fixed order (the same
-    /// linear convolution the FFT path computes, without its round-off floor).
-    /// Cost: cells × taps multiply-adds.
+    /// stencil: `out[j][i] = Σ_{dj,di} k(di, dj) · p[j−dj][i−di]` with zero padding (the
+    /// same linear convolution the FFT path computes, without its round-off floor).
+    /// The rows are zero-padded by `rx` on each side once; each output row then keeps a
+    /// block of 16 cells in registers over all taps of one kernel row
+    /// ([`simd::stencil_row`]): one load per tap and cell instead of the two loads and a
+    /// store of an `axpy` per tap. Every cell sums its terms in the same order (dj, then
+    /// di ascending), and a padded zero adds `w · 0 = +0`, so the result is bit-identical
+    /// to the tap-by-tap sum. Cost: cells × taps multiply-adds.
     fn stencil(&mut self, k: &Kernel2d) {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
-        let (rx, ry) = (k.rx as i64, k.ry as i64);
+        let (rx, ry) = (k.rx, k.ry as i64);
+        let pw = nx + 2 * rx;
         let src = self.density.as_slice();
+        let mut padded = vec![0.0; pw * ny];
+        padded
+            .par_chunks_mut(pw)
+            .zip(src.par_chunks(nx))
+            .for_each(|(p, row)| p[rx..rx + nx].copy_from_slice(row));
+        let taps_per_row = 2 * rx + 1;
         self.scratch
             .as_mut_slice()
             .par_chunks_mut(nx)
@@ -209,20 +220,13 @@ impl CpuBackend {
                     if s < 0 || s >= ny as i64 {
                         continue;
                     }
-                    let row = &src[s as usize * nx..(s as usize + 1) * nx];
-                    for di in -rx..=rx {
-                        let w = k.at(di, dj);
-                        if w == 0.0 || di.unsigned_abs() as usize >= nx {
-                            continue;
-                        }
-                        // out[i] += w · row[i − di] for 0 ≤ i, i − di < nx.
-                        let d = di.unsigned_abs() as usize;
-                        if di >= 0 {
-                            simd::axpy(&mut out[d..], w, &row[..nx - d]);
-                        } else {
-                            simd::axpy(&mut out[..nx - d], w, &row[d..]);
-                        }
-                    }
+                    let s = s as usize;
+                    let t0 = (dj + ry) as usize * taps_per_row;
+                    simd::stencil_row(
+                        out,
+                        &padded[s * pw..(s + 1) * pw],
+                        &k.taps[t0..t0 + taps_per_row],
+                    );
                 }
             });
         std::mem::swap(&mut self.density, &mut self.scratch);
@@ -262,6 +266,59 @@ mod simd {
         for (o, &v) in out.iter_mut().zip(src) {
             *o += w * v;
         }
+    }
+
+    /// `out[i] += Σ_t taps[t] · pad[i + 2r − t]` for `t = 0 … 2r` in that order
+    /// (`pad` is the source row with `r` zeros on each side, so `t` is the offset
+    /// `di = t − r`), `B` cells at a time in registers.
+    #[inline(always)]
+    fn stencil_block<const B: usize>(out: &mut [f64], pad: &[f64], taps: &[f64], i: usize) {
+        let r2 = taps.len() - 1;
+        let mut acc = [0.0; B];
+        acc.copy_from_slice(&out[i..i + B]);
+        for (t, &w) in taps.iter().enumerate() {
+            let s = &pad[i + r2 - t..i + r2 - t + B];
+            for l in 0..B {
+                acc[l] += w * s[l];
+            }
+        }
+        out[i..i + B].copy_from_slice(&acc);
+    }
+
+    #[inline(always)]
+    fn stencil_row_body(out: &mut [f64], pad: &[f64], taps: &[f64]) {
+        let n = out.len();
+        debug_assert_eq!(pad.len(), n + taps.len() - 1);
+        let mut i = 0;
+        while i + 16 <= n {
+            stencil_block::<16>(out, pad, taps, i);
+            i += 16;
+        }
+        while i + 4 <= n {
+            stencil_block::<4>(out, pad, taps, i);
+            i += 4;
+        }
+        while i < n {
+            stencil_block::<1>(out, pad, taps, i);
+            i += 1;
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn stencil_row_avx2(out: &mut [f64], pad: &[f64], taps: &[f64]) {
+        stencil_row_body(out, pad, taps)
+    }
+
+    /// One kernel row of the 2-D stencil (see [`stencil_block`]); `pad.len()` must be
+    /// `out.len() + taps.len() − 1`.
+    pub fn stencil_row(out: &mut [f64], pad: &[f64], taps: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { stencil_row_avx2(out, pad, taps) };
+        }
+        stencil_row_body(out, pad, taps)
     }
 
     #[inline(always)]
@@ -373,7 +430,6 @@ mod simd {
     }
 }
 
-/// Per-row sums of a row-major buffer of row length `nx`, in row order.
 /// Largest kernel (taps) that `auto` applies as a direct 2-D stencil rather than by
 /// FFT: 17 × 17 (radius 8 cells, σ ≈ 2 cells). Below it the stencil's cells × taps
 /// vectorised multiply-adds beat three padded complex FFTs of the grid on this class of
@@ -397,6 +453,7 @@ pub fn next_smooth(n: usize) -> usize {
         .expect("7-smooth numbers are unbounded")
 }
 
+/// Per-row sums of a row-major buffer of row length `nx`, in row order.
 fn row_sums(v: &[f64], nx: usize) -> Vec<f64> {
     v.par_chunks(nx).map(|r| r.iter().sum::<f64>()).collect()
 }
