@@ -377,17 +377,24 @@ pub fn normalize_calibrated(
     Ok(if 2 * positive >= x0.len() { h } else { -h })
 }
 
-/// The whitened Sampson residual of one correspondence (2 values): `L⁻¹ e`, with `e`
-/// the two independent rows of `x1 × (H x0)` and `L Lᵀ = J Jᵀ`, `J` the Jacobian of `e`
-/// with respect to the four **pixel** coordinates (`jp = ∂x/∂p`). Its squared norm is
-/// the squared Sampson distance in px².
-#[inline]
-pub fn sampson_residual(
+/// The parts of the Sampson residual that are linear in `H`: the algebraic error
+/// `e = (e1, e2)`, the two independent rows of `x1 × (H x0)`, and the rows of its
+/// Jacobian with respect to the four pixel coordinates, `p1a, p1b` (of `e1`, by
+/// frame-0 and frame-1 pixels) and `p2a, p2b` (of `e2`). Being linear in `H`, the same
+/// function evaluated at a direction `D` gives their derivatives along `D`.
+#[derive(Clone, Copy)]
+struct SampsonLinear {
+    e: [f64; 2],
+    p: [[f64; 2]; 4],
+}
+
+#[inline(always)]
+fn sampson_linear(
     h: &Matrix3<f64>,
     a: &Vector2<f64>,
     b: &Vector2<f64>,
     jp: &Matrix2<f64>,
-) -> [f64; 2] {
+) -> SampsonLinear {
     let y1 = h[(0, 0)] * a.x + h[(0, 1)] * a.y + h[(0, 2)];
     let y2 = h[(1, 0)] * a.x + h[(1, 1)] * a.y + h[(1, 2)];
     let y3 = h[(2, 0)] * a.x + h[(2, 1)] * a.y + h[(2, 2)];
@@ -406,24 +413,154 @@ pub fn sampson_residual(
             r[0] * jp[(0, 1)] + r[1] * jp[(1, 1)],
         ]
     };
-    let (p1a, p1b, p2a, p2b) = (row(j1a), row(j1b), row(j2a), row(j2b));
+    SampsonLinear {
+        e: [e1, e2],
+        p: [row(j1a), row(j1b), row(j2a), row(j2b)],
+    }
+}
+
+/// The whitening of [`SampsonLinear`]: `L` with `L Lᵀ = J Jᵀ` (`l11, l21, l22`) and
+/// `r = L⁻¹ e`; `None` when `J Jᵀ` is not positive definite.
+#[inline(always)]
+fn sampson_whiten(s: &SampsonLinear) -> Option<([f64; 3], [f64; 2])> {
+    let [p1a, p1b, p2a, p2b] = s.p;
     let c11 = p1a[0] * p1a[0] + p1a[1] * p1a[1] + p1b[0] * p1b[0] + p1b[1] * p1b[1];
     let c12 = p1a[0] * p2a[0] + p1a[1] * p2a[1] + p1b[0] * p2b[0] + p1b[1] * p2b[1];
     let c22 = p2a[0] * p2a[0] + p2a[1] * p2a[1] + p2b[0] * p2b[0] + p2b[1] * p2b[1];
-    const HUGE: f64 = 1e6;
     if !(c11 > 0.0) {
-        return [HUGE, HUGE];
+        return None;
     }
     let l11 = c11.sqrt();
     let l21 = c12 / l11;
     let d = c22 - l21 * l21;
     if !(d > 0.0) {
-        return [HUGE, HUGE];
+        return None;
     }
     let l22 = d.sqrt();
-    let r1 = e1 / l11;
-    let r2 = (e2 - l21 * r1) / l22;
-    [r1, r2]
+    let r1 = s.e[0] / l11;
+    let r2 = (s.e[1] - l21 * r1) / l22;
+    Some(([l11, l21, l22], [r1, r2]))
+}
+
+/// The residual given when `J Jᵀ` is singular (a degenerate correspondence): large, so
+/// that robust scoring treats it as an outlier.
+const SAMPSON_HUGE: f64 = 1e6;
+
+/// The whitened Sampson residual of one correspondence (2 values): `L⁻¹ e`, with `e`
+/// the two independent rows of `x1 × (H x0)` and `L Lᵀ = J Jᵀ`, `J` the Jacobian of `e`
+/// with respect to the four **pixel** coordinates (`jp = ∂x/∂p`). Its squared norm is
+/// the squared Sampson distance in px².
+#[inline]
+pub fn sampson_residual(
+    h: &Matrix3<f64>,
+    a: &Vector2<f64>,
+    b: &Vector2<f64>,
+    jp: &Matrix2<f64>,
+) -> [f64; 2] {
+    match sampson_whiten(&sampson_linear(h, a, b, jp)) {
+        Some((_, r)) => r,
+        None => [SAMPSON_HUGE, SAMPSON_HUGE],
+    }
+}
+
+/// [`sampson_residual`] and its exact derivatives along `P` directions `D_k` of `H`
+/// (`∂r/∂H · D_k`, px per unit of the direction). `e` and `J` are linear in `H`, so their
+/// derivatives are [`SampsonLinear`] at `D_k`; the whitening is differentiated by the
+/// chain rule: with `c = J Jᵀ` and its Cholesky factor `l`,
+/// `dl11 = dc11 / 2l11`, `dl21 = (dc12 − l21 dl11) / l11`, `dl22 = (dc22 − 2 l21 dl21) / 2l22`,
+/// `dr1 = (de1 − r1 dl11) / l11`, `dr2 = (de2 − dl21 r1 − l21 dr1 − r2 dl22) / l22`.
+/// A degenerate correspondence gives the large residual and zero derivatives.
+#[inline]
+pub fn sampson_residual_derivatives<const P: usize>(
+    h: &Matrix3<f64>,
+    dirs: &[Matrix3<f64>; P],
+    a: &Vector2<f64>,
+    b: &Vector2<f64>,
+    jp: &Matrix2<f64>,
+) -> ([f64; 2], [[f64; 2]; P]) {
+    let s = sampson_linear(h, a, b, jp);
+    let Some(([l11, l21, l22], [r1, r2])) = sampson_whiten(&s) else {
+        return ([SAMPSON_HUGE, SAMPSON_HUGE], [[0.0; 2]; P]);
+    };
+    let [p1a, p1b, p2a, p2b] = s.p;
+    let mut out = [[0.0; 2]; P];
+    for (o, d) in out.iter_mut().zip(dirs) {
+        let ds = sampson_linear(d, a, b, jp);
+        let [q1a, q1b, q2a, q2b] = ds.p;
+        let dc11 = 2.0 * (dot2(p1a, q1a) + dot2(p1b, q1b));
+        let dc12 = dot2(q1a, p2a) + dot2(p1a, q2a) + dot2(q1b, p2b) + dot2(p1b, q2b);
+        let dc22 = 2.0 * (dot2(p2a, q2a) + dot2(p2b, q2b));
+        *o = whitened_derivative([l11, l21, l22], [r1, r2], ds.e, [dc11, dc12, dc22]);
+    }
+    ([r1, r2], out)
+}
+
+#[inline(always)]
+fn dot2(x: [f64; 2], y: [f64; 2]) -> f64 {
+    x[0] * y[0] + x[1] * y[1]
+}
+
+/// The derivative of `r = L⁻¹ e` given those of `e` and of `c = J Jᵀ` (the chain rule
+/// through the Cholesky factor, see [`sampson_residual_derivatives`]).
+#[inline(always)]
+fn whitened_derivative(l: [f64; 3], r: [f64; 2], de: [f64; 2], dc: [f64; 3]) -> [f64; 2] {
+    let [l11, l21, l22] = l;
+    let (i11, i22) = (1.0 / l11, 1.0 / l22);
+    let dl11 = 0.5 * dc[0] * i11;
+    let dl21 = (dc[1] - l21 * dl11) * i11;
+    let dl22 = 0.5 * (dc[2] - 2.0 * l21 * dl21) * i22;
+    let dr1 = (de[0] - r[0] * dl11) * i11;
+    let dr2 = (de[1] - dl21 * r[0] - l21 * dr1 - r[1] * dl22) * i22;
+    [dr1, dr2]
+}
+
+/// [`sampson_residual`] of `H = R + t nᵀ` and its exact derivatives with respect to
+/// the three entries of `t` (the AHRS solve for `T/d`; equal to
+/// [`sampson_residual_derivatives`] along `e_q nᵀ`, in closed form). With `s = n·x0`
+/// (`x0` homogeneous), `∂y/∂t_q = s e_q`, so `∂e/∂t = s (0, 1), s (−1, 0), s (v, −u)`
+/// for `q = 0, 1, 2`, and the pixel Jacobian's rows change by multiples of
+/// `N = [n0, n1]·jp` and of `jp`'s rows; `∂(J Jᵀ)` then takes six dot products per
+/// correspondence.
+#[inline]
+pub fn sampson_residual_t_derivatives(
+    h: &Matrix3<f64>,
+    n: &Vector3<f64>,
+    a: &Vector2<f64>,
+    b: &Vector2<f64>,
+    jp: &Matrix2<f64>,
+) -> ([f64; 2], [[f64; 2]; 3]) {
+    let lin = sampson_linear(h, a, b, jp);
+    let Some((l, r)) = sampson_whiten(&lin) else {
+        return ([SAMPSON_HUGE, SAMPSON_HUGE], [[0.0; 2]; 3]);
+    };
+    let [p1a, p1b, p2a, p2b] = lin.p;
+    let (u, v) = (b.x, b.y);
+    let s = n.x * a.x + n.y * a.y + n.z;
+    let nrow = [
+        n.x * jp[(0, 0)] + n.y * jp[(1, 0)],
+        n.x * jp[(0, 1)] + n.y * jp[(1, 1)],
+    ];
+    let j0 = [jp[(0, 0)], jp[(0, 1)]];
+    let j1 = [jp[(1, 0)], jp[(1, 1)]];
+    let (a1, a2) = (dot2(p1a, nrow), dot2(p2a, nrow));
+    let (b1, b2) = (dot2(p1b, j1), dot2(p2b, j1));
+    let (c1, c2) = (dot2(p1b, j0), dot2(p2b, j0));
+    // q = 0: ∂j1 = 0, ∂j2a = N, ∂j2b = 0.
+    let d0 = whitened_derivative(l, r, [0.0, s], [0.0, a1, 2.0 * a2]);
+    // q = 1: ∂j1a = −N, the rest 0.
+    let d1 = whitened_derivative(l, r, [-s, 0.0], [-2.0 * a1, -a2, 0.0]);
+    // q = 2: ∂j1a = v N, ∂j1b = s·jp row 1, ∂j2a = −u N, ∂j2b = −s·jp row 0.
+    let d2 = whitened_derivative(
+        l,
+        r,
+        [s * v, -s * u],
+        [
+            2.0 * (v * a1 + s * b1),
+            v * a2 - u * a1 + s * (b2 - c1),
+            2.0 * (-u * a2 - s * c2),
+        ],
+    );
+    (r, [d0, d1, d2])
 }
 
 /// Squared Sampson distances (px²) of correspondences under a homography of the same
@@ -462,36 +599,29 @@ fn from_vec9(v: &Vector9) -> Matrix3<f64> {
     Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8])
 }
 
-/// `JᵀJ`, `Jᵀr` and the cost at `h` (unit Frobenius norm) with a forward-difference
-/// Jacobian of the whitened Sampson residuals.
+/// `JᵀJ`, `Jᵀr` and the cost at `h` (unit Frobenius norm) with the exact Jacobian of
+/// the whitened Sampson residuals with respect to the nine entries of `H` (row-major,
+/// [`sampson_residual_derivatives`] along the unit matrices).
 fn normal_equations(
     h: &Vector9,
     x0: &[Vector2<f64>],
     x1: &[Vector2<f64>],
     jp: &Matrix2<f64>,
 ) -> (Matrix9, Vector9, f64) {
-    const EPS: f64 = 1e-7;
     let hm = from_vec9(h);
-    let hk: Vec<Matrix3<f64>> = (0..9)
-        .map(|k| {
-            let mut v = *h;
-            v[k] += EPS;
-            from_vec9(&v)
-        })
-        .collect();
+    let dirs: [Matrix3<f64>; 9] = std::array::from_fn(|k| {
+        let mut d = Matrix3::zeros();
+        d[(k / 3, k % 3)] = 1.0;
+        d
+    });
     let mut jtj = Matrix9::zeros();
     let mut jtr = Vector9::zeros();
     let mut cost = 0.0;
     for (a, b) in x0.iter().zip(x1) {
-        let r = sampson_residual(&hm, a, b, jp);
+        let (r, dr) = sampson_residual_derivatives(&hm, &dirs, a, b, jp);
         cost += r[0] * r[0] + r[1] * r[1];
-        let mut j1 = Vector9::zeros();
-        let mut j2 = Vector9::zeros();
-        for k in 0..9 {
-            let rk = sampson_residual(&hk[k], a, b, jp);
-            j1[k] = (rk[0] - r[0]) / EPS;
-            j2[k] = (rk[1] - r[1]) / EPS;
-        }
+        let j1 = Vector9::from_fn(|k, _| dr[k][0]);
+        let j2 = Vector9::from_fn(|k, _| dr[k][1]);
         jtj += j1 * j1.transpose() + j2 * j2.transpose();
         jtr += j1 * r[0] + j2 * r[1];
     }

@@ -406,34 +406,58 @@ fn chained(
     })
 }
 
-/// Linear least squares for `t = T/d` with `H = R + t nᵀ` known up to `t`.
-fn solve_t_linear(
-    r: &Matrix3<f64>,
-    n: &Vector3<f64>,
-    x0: &[Vector2<f64>],
-    x1: &[Vector2<f64>],
-) -> Option<Vector3<f64>> {
-    let mut ata = Matrix3::zeros();
-    let mut atb = Vector3::zeros();
-    for (a, b) in x0.iter().zip(x1) {
-        let xa = Vector3::new(a.x, a.y, 1.0);
-        let s = n.dot(&xa);
-        let y = r * xa;
-        let (u, v) = (b.x, b.y);
-        // e1 = v·y3 − y2 + s(v t3 − t2);  e2 = y1 − u·y3 + s(t1 − u t3).
-        let rows = [
-            (Vector3::new(0.0, -s, s * v), -(v * y.z - y.y)),
-            (Vector3::new(s, 0.0, -s * u), -(y.x - u * y.z)),
-        ];
-        for (row, rhs) in rows {
-            ata += row * row.transpose();
-            atb += row * rhs;
-        }
-    }
-    ata.cholesky().map(|c| c.solve(&atb))
+/// Linear least squares for `t = T/d` with `H = R + t nᵀ` known up to `t`: the rows
+/// of `x1 × ((R + t nᵀ) x0) = 0`, `e1 = v·y3 − y2 + s(v t3 − t2)` and
+/// `e2 = y1 − u·y3 + s(t1 − u t3)` with `y = R x0`, `s = n·x0`. The normal matrix
+/// `AᵀA` does not depend on `R` and `Aᵀb` is linear in it (`Aᵀb = M vec(R)`, `M`
+/// 3 × 9, `vec` row-major), so both are accumulated once and [`LinearT::solve`] costs
+/// O(1) per rotation (the AHRS covariance solves for six perturbed rotations).
+struct LinearT {
+    chol: nalgebra::Cholesky<f64, nalgebra::U3>,
+    m: nalgebra::SMatrix<f64, 3, 9>,
 }
 
-/// Sampson residuals' normal equations for `t` (3 parameters, forward differences).
+impl LinearT {
+    /// `None` when `AᵀA` is singular (fewer than 2 points, or degenerate geometry).
+    fn new(n: &Vector3<f64>, x0: &[Vector2<f64>], x1: &[Vector2<f64>]) -> Option<LinearT> {
+        let mut ata = Matrix3::zeros();
+        let mut m = nalgebra::SMatrix::<f64, 3, 9>::zeros();
+        for (a, b) in x0.iter().zip(x1) {
+            let xa = Vector3::new(a.x, a.y, 1.0);
+            let s = n.dot(&xa);
+            let (u, v) = (b.x, b.y);
+            let rho1 = Vector3::new(0.0, -s, s * v);
+            let rho2 = Vector3::new(s, 0.0, -s * u);
+            ata += rho1 * rho1.transpose() + rho2 * rho2.transpose();
+            // rhs1 = −(v·y3 − y2) = Σ_j (R_1j − v R_2j) x_j,
+            // rhs2 = −(y1 − u·y3) = Σ_j (u R_2j − R_0j) x_j.
+            for j in 0..3 {
+                let c1 = rho1 * xa[j];
+                let c2 = rho2 * xa[j];
+                let mut col = |k: usize, c: Vector3<f64>| {
+                    let mut mc = m.column_mut(k);
+                    mc += c;
+                };
+                col(3 + j, c1);
+                col(6 + j, -v * c1 + u * c2);
+                col(j, -c2);
+            }
+        }
+        Some(LinearT {
+            chol: ata.cholesky()?,
+            m,
+        })
+    }
+
+    /// The least-squares `t` for rotation `r`.
+    fn solve(&self, r: &Matrix3<f64>) -> Vector3<f64> {
+        let vec_r = nalgebra::SVector::<f64, 9>::from_iterator(r.transpose().iter().copied());
+        self.chol.solve(&(self.m * vec_r))
+    }
+}
+
+/// Sampson residuals' normal equations for `t` (3 parameters): `H = R + t nᵀ`, with
+/// the exact Jacobian ([`super::homography::sampson_residual_t_derivatives`]).
 fn t_normal_equations(
     r: &Matrix3<f64>,
     n: &Vector3<f64>,
@@ -442,28 +466,15 @@ fn t_normal_equations(
     x1: &[Vector2<f64>],
     jp: &Matrix2<f64>,
 ) -> (Matrix3<f64>, Vector3<f64>, f64) {
-    const EPS: f64 = 1e-8;
     let h = r + t * n.transpose();
-    let hk: Vec<Matrix3<f64>> = (0..3)
-        .map(|q| {
-            let mut tq = *t;
-            tq[q] += EPS;
-            r + tq * n.transpose()
-        })
-        .collect();
     let mut jtj = Matrix3::zeros();
     let mut jtr = Vector3::zeros();
     let mut cost = 0.0;
     for (a, b) in x0.iter().zip(x1) {
-        let res = super::homography::sampson_residual(&h, a, b, jp);
+        let (res, dr) = super::homography::sampson_residual_t_derivatives(&h, n, a, b, jp);
         cost += res[0] * res[0] + res[1] * res[1];
-        let mut j1 = Vector3::zeros();
-        let mut j2 = Vector3::zeros();
-        for q in 0..3 {
-            let rq = super::homography::sampson_residual(&hk[q], a, b, jp);
-            j1[q] = (rq[0] - res[0]) / EPS;
-            j2[q] = (rq[1] - res[1]) / EPS;
-        }
+        let j1 = Vector3::new(dr[0][0], dr[1][0], dr[2][0]);
+        let j2 = Vector3::new(dr[0][1], dr[1][1], dr[2][1]);
         jtj += j1 * j1.transpose() + j2 * j2.transpose();
         jtr += j1 * res[0] + j2 * res[1];
     }
@@ -471,22 +482,29 @@ fn t_normal_equations(
 }
 
 /// `t = T/d` by linear least squares then Gauss–Newton on the Sampson error; returns
-/// `t`, `JᵀJ` and the cost.
+/// `t`, `JᵀJ`, the cost and the linear solve (reused for the covariance).
 fn solve_t(
     r: &Matrix3<f64>,
     n: &Vector3<f64>,
     x0: &[Vector2<f64>],
     x1: &[Vector2<f64>],
     jp: &Matrix2<f64>,
-) -> VResult<(Vector3<f64>, Matrix3<f64>, f64)> {
-    let mut t = solve_t_linear(r, n, x0, x1).ok_or(VisionError::Degenerate {
+) -> VResult<(Vector3<f64>, Matrix3<f64>, f64, LinearT)> {
+    let linear = LinearT::new(n, x0, x1).ok_or(VisionError::Degenerate {
         why: "T/d least squares is singular".into(),
     })?;
+    let mut t = linear.solve(r);
     let (mut jtj, mut jtr, mut cost) = t_normal_equations(r, n, &t, x0, x1, jp);
     for _ in 0..10 {
         let Some(step) = jtj.cholesky().map(|c| c.solve(&(-jtr))) else {
             break;
         };
+        // The Gauss–Newton model's decrease, −Jᵀr·step (= Jᵀr (JᵀJ)⁻¹ Jᵀr): when it is
+        // below 1e-12 of the cost the step is far below the solution's uncertainty, and
+        // it is not taken (saves one evaluation of the normal equations per pair).
+        if !(-jtr.dot(&step) > 1e-12 * cost) {
+            break;
+        }
         let cand = t + step;
         let (j2, r2, c2) = t_normal_equations(r, n, &cand, x0, x1, jp);
         if !(c2 < cost) {
@@ -501,7 +519,7 @@ fn solve_t(
             break;
         }
     }
-    Ok((t, jtj, cost))
+    Ok((t, jtj, cost, linear))
 }
 
 /// The AHRS solve for the plane `nᵀ X1 = d_m` (camera-1 axes; `n` a unit normal
@@ -551,7 +569,7 @@ fn ahrs(
     let r = r_mc2.transpose() * r_mc1;
     let n = *plane_n;
     let jp = k.inverse_jacobian();
-    let (t_over_d, jtj, cost) = solve_t(&r, &n, &x0, &x1, &jp)?;
+    let (t_over_d, jtj, cost, linear) = solve_t(&r, &n, &x0, &x1, &jp)?;
     let tn = t_over_d.norm();
     if tn < opts.min_t_over_d {
         return Err(VisionError::NearPureRotation {
@@ -577,7 +595,8 @@ fn ahrs(
     cov += dd * dd.transpose();
     if opts.ahrs_sigma_deg > 0.0 {
         // R = R2ᵀ R1 with independent errors in both: relative rotation noise σ√2 per
-        // axis. Propagated through the linear solve by central differences.
+        // axis. Propagated through the linear solve by central differences (its normal
+        // matrix does not depend on R, so each solve is one 3 × 9 product).
         let s_rel = opts.ahrs_sigma_deg.to_radians() * std::f64::consts::SQRT_2;
         let eps = 1e-6;
         for q in 0..3 {
@@ -585,33 +604,29 @@ fn ahrs(
             w[q] = eps;
             let rp = Rotation3::new(w).matrix() * r;
             let rm = Rotation3::new(-w).matrix() * r;
-            if let (Some(tp), Some(tm)) = (
-                solve_t_linear(&rp, &n, &x0, &x1),
-                solve_t_linear(&rm, &n, &x0, &x1),
-            ) {
-                let fp = map_motion(
-                    r_mc1,
-                    &HomographySolution {
-                        r: rp,
-                        t_over_d: tp,
-                        n,
-                    },
-                    d,
-                )
-                .0;
-                let fm = map_motion(
-                    r_mc1,
-                    &HomographySolution {
-                        r: rm,
-                        t_over_d: tm,
-                        n,
-                    },
-                    d,
-                )
-                .0;
-                let g = (fp - fm) / (2.0 * eps) * s_rel;
-                cov += g * g.transpose();
-            }
+            let (tp, tm) = (linear.solve(&rp), linear.solve(&rm));
+            let fp = map_motion(
+                r_mc1,
+                &HomographySolution {
+                    r: rp,
+                    t_over_d: tp,
+                    n,
+                },
+                d,
+            )
+            .0;
+            let fm = map_motion(
+                r_mc1,
+                &HomographySolution {
+                    r: rm,
+                    t_over_d: tm,
+                    n,
+                },
+                d,
+            )
+            .0;
+            let g = (fp - fm) / (2.0 * eps) * s_rel;
+            cov += g * g.transpose();
         }
     }
     let h = r + t_over_d * n.transpose();

@@ -13,7 +13,8 @@ use vtrn::vision::camera::{Attitude, CameraPose, Intrinsics, PinholeCamera};
 use vtrn::vision::decompose::{decompose, filter_visible, select_solution, HomographySolution};
 use vtrn::vision::features::{FeatureField, World};
 use vtrn::vision::homography::{
-    dlt, estimate, estimate_calibrated, sampson_sq, EstimateOptions, RansacOptions,
+    dlt, estimate, estimate_calibrated, sampson_residual, sampson_residual_derivatives,
+    sampson_residual_t_derivatives, sampson_sq, EstimateOptions, RansacOptions,
 };
 use vtrn::vision::odometry::{
     measure_displacement, measure_displacement_on_plane, simulate_displacement, AttitudeInput,
@@ -1008,6 +1009,69 @@ fn sampson_distance_is_in_pixels() {
             e2.sqrt()
         );
     }
+}
+
+#[test]
+fn sampson_derivatives_match_central_differences() {
+    // The analytic derivatives that the homography refinement and the AHRS T/d solve
+    // use, against central differences (step 1e-6, truncation error ~1e-12 relative)
+    // on random homographies near a 2 km nadir pair, in random directions; the value
+    // must be the residual itself, bit for bit.
+    let k = camera().intrinsics;
+    let jp = k.inverse_jacobian();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut worst = 0.0f64;
+    for _ in 0..200 {
+        let mut h = Matrix3::identity();
+        h.iter_mut().for_each(|v| *v += 0.02 * (rng.random::<f64>() - 0.5));
+        let a = Vector2::new(0.4 * (rng.random::<f64>() - 0.5), 0.3 * (rng.random::<f64>() - 0.5));
+        let b = a + Vector2::new(0.01 * rng.random::<f64>(), 0.01 * rng.random::<f64>());
+        let dirs: [Matrix3<f64>; 4] = std::array::from_fn(|_| {
+            Matrix3::from_fn(|_, _| rng.random::<f64>() - 0.5)
+        });
+        let (r, dr) = sampson_residual_derivatives(&h, &dirs, &a, &b, &jp);
+        assert_eq!(r, sampson_residual(&h, &a, &b, &jp));
+        for (d, g) in dirs.iter().zip(&dr) {
+            let eps = 1e-6;
+            let rp = sampson_residual(&(h + d * eps), &a, &b, &jp);
+            let rm = sampson_residual(&(h - d * eps), &a, &b, &jp);
+            for c in 0..2 {
+                let num = (rp[c] - rm[c]) / (2.0 * eps);
+                let scale = num.abs().max(1.0);
+                worst = worst.max((g[c] - num).abs() / scale);
+            }
+        }
+    }
+    assert!(worst < 1e-6, "worst relative error {worst:e}");
+    // The closed form for H = R + t nᵀ equals the general one along e_q nᵀ.
+    for _ in 0..200 {
+        let r = nalgebra::Rotation3::new(Vector3::from_fn(|_, _| 0.05 * (rng.random::<f64>() - 0.5)));
+        let n = Vector3::new(0.1 * rng.random::<f64>(), -0.1 * rng.random::<f64>(), 1.0).normalize();
+        let t = Vector3::from_fn(|_, _| 0.02 * (rng.random::<f64>() - 0.5));
+        let h = r.matrix() + t * n.transpose();
+        let a = Vector2::new(0.4 * (rng.random::<f64>() - 0.5), 0.3 * (rng.random::<f64>() - 0.5));
+        let b = a + Vector2::new(0.01 * rng.random::<f64>(), 0.01 * rng.random::<f64>());
+        let dirs: [Matrix3<f64>; 3] = std::array::from_fn(|q| Vector3::ith(q, 1.0) * n.transpose());
+        let (r0, general) = sampson_residual_derivatives(&h, &dirs, &a, &b, &jp);
+        let (r1, closed) = sampson_residual_t_derivatives(&h, &n, &a, &b, &jp);
+        assert_eq!(r0, r1);
+        for (g, c) in general.iter().zip(&closed) {
+            for k in 0..2 {
+                assert!((g[k] - c[k]).abs() <= 1e-9 * g[k].abs().max(1.0), "{g:?} vs {c:?}");
+            }
+        }
+    }
+    // A degenerate correspondence (J Jᵀ singular: H = 0) gives the large residual and
+    // zero derivatives, never NaN.
+    let (r, dr) = sampson_residual_derivatives(
+        &Matrix3::zeros(),
+        &[Matrix3::identity()],
+        &Vector2::new(0.1, 0.1),
+        &Vector2::new(0.1, 0.1),
+        &jp,
+    );
+    assert!(r.iter().all(|v| v.is_finite() && *v > 1e3), "{r:?}");
+    assert_eq!(dr, [[0.0, 0.0]]);
 }
 
 // ---------------------------------------------------------------- CLI
