@@ -163,7 +163,23 @@ impl FeatureField {
         y_min: f64,
         y_max: f64,
     ) -> VResult<Vec<Feature>> {
-        if ![x_min, x_max, y_min, y_max].iter().all(|v| v.is_finite()) {
+        self.features_in_cached(dem, [x_min, x_max, y_min, y_max], &mut TileCache::default())
+    }
+
+    /// [`FeatureField::features_in`] for the rectangle `[x_min, x_max, y_min, y_max]`,
+    /// taking the tiles of the previous query from `cache` instead of generating them
+    /// again (successive frames of a flight share most of their tiles). The cache then
+    /// holds this query's tiles. Same result as without a cache: a tile's points depend
+    /// only on the seed and the tile. `cache` must only be used with this field and
+    /// `dem`.
+    pub fn features_in_cached(
+        &self,
+        dem: &Dem,
+        rect: [f64; 4],
+        cache: &mut TileCache,
+    ) -> VResult<Vec<Feature>> {
+        let [x_min, x_max, y_min, y_max] = rect;
+        if !rect.iter().all(|v| v.is_finite()) {
             return Err(VisionError::NonFinite {
                 what: "feature query rectangle".into(),
                 index: 0,
@@ -182,27 +198,44 @@ impl FeatureField {
                 format!("{tiles} tiles of {} m, more than {MAX_TILES}", self.tile_m),
             ));
         }
+        let mut kept = std::collections::HashMap::with_capacity(tiles as usize);
         let mut out = Vec::new();
         for ix in ix0..=ix1 {
             for iy in iy0..=iy1 {
-                out.extend(self.tile_features(dem, ix, iy).into_iter().filter(|f| {
+                let tile = cache
+                    .tiles
+                    .remove(&(ix, iy))
+                    .unwrap_or_else(|| self.tile_features(dem, ix, iy));
+                out.extend(tile.iter().filter(|f| {
                     let p = f.position;
                     p.x >= x_min && p.x <= x_max && p.y >= y_min && p.y <= y_max
                 }));
+                kept.insert((ix, iy), tile);
             }
         }
+        cache.tiles = kept;
         Ok(out)
     }
 }
 
+/// The tiles of a [`FeatureField`]'s last query (see
+/// [`FeatureField::features_in_cached`]).
+#[derive(Debug, Clone, Default)]
+pub struct TileCache {
+    tiles: std::collections::HashMap<(i64, i64), Vec<Feature>>,
+}
+
 /// A DEM with a feature field on it: what the simulated camera looks at.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct World<'a> {
     pub dem: &'a Dem,
     pub features: FeatureField,
     z_min: f64,
     z_max: f64,
     extent: (f64, f64, f64, f64),
+    /// The tiles of the last [`World::visible`] query (a flight's successive frames
+    /// share most of them); a `Mutex` so that a `World` stays shareable between threads.
+    tiles: std::sync::Mutex<TileCache>,
 }
 
 /// What a camera pair sees: the common features and their (noisy) pixels.
@@ -216,6 +249,20 @@ pub struct ObservedPair {
     pub p0: Vec<Vector2<f64>>,
     /// Pixels in frame 1 (with noise).
     pub p1: Vec<Vector2<f64>>,
+}
+
+impl Clone for World<'_> {
+    /// A copy with an empty tile cache (the cache only saves work).
+    fn clone(&self) -> Self {
+        World {
+            dem: self.dem,
+            features: self.features,
+            z_min: self.z_min,
+            z_max: self.z_max,
+            extent: self.extent,
+            tiles: Default::default(),
+        }
+    }
 }
 
 impl<'a> World<'a> {
@@ -237,6 +284,7 @@ impl<'a> World<'a> {
             z_min: lo,
             z_max: hi,
             extent: dem.map_extent(),
+            tiles: Default::default(),
         })
     }
 
@@ -306,7 +354,13 @@ impl<'a> World<'a> {
         if !(x0 <= x1 && y0 <= y1) {
             return Ok(Vec::new());
         }
-        let feats = self.features.features_in(self.dem, x0, x1, y0, y1)?;
+        let feats = {
+            // A poisoned lock only means another thread panicked mid-query; the cache
+            // is then merely incomplete, never wrong (tiles are deterministic).
+            let mut cache = self.tiles.lock().unwrap_or_else(|e| e.into_inner());
+            self.features
+                .features_in_cached(self.dem, [x0, x1, y0, y1], &mut cache)?
+        };
         let proj = camera.projector();
         Ok(feats
             .into_iter()
