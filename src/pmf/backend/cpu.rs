@@ -96,7 +96,6 @@ impl CpuBackend {
     /// inner loops vectorise. Returns the total of the result.
     fn separable(&mut self, kx: &[f64], ky: &[f64]) -> f64 {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
-        let ry = ky.len() / 2;
         // Pass 1 along grid x: density → scratch.
         {
             let src = self.density.as_slice();
@@ -117,20 +116,8 @@ impl CpuBackend {
             .enumerate()
             .map(|(j, out)| {
                 // Symmetric taps: rows j−t and j+t share k[ry+t]; a missing row is zero.
-                let row = |s: usize| &src[s * nx..(s + 1) * nx];
-                for (o, &v) in out.iter_mut().zip(row(j)) {
-                    *o = ky[ry] * v;
-                }
-                for t in 1..=ry {
-                    let w = ky[ry + t];
-                    match (j.checked_sub(t), j + t < ny) {
-                        (Some(a), true) => simd::axpy2(out, w, row(a), row(j + t)),
-                        (Some(a), false) => simd::axpy(out, w, row(a)),
-                        (None, true) => simd::axpy(out, w, row(j + t)),
-                        (None, false) => {}
-                    }
-                }
-                out.iter().sum::<f64>()
+                simd::convolve_column(out, src, j, ny, ky);
+                simd::sum(out)
             })
             .collect();
         sums.iter().sum()
@@ -261,13 +248,6 @@ impl CpuBackend {
 /// multiplications are vectorised (Rust never contracts them into FMA), so both
 /// versions give bit-identical results.
 mod simd {
-    #[inline(always)]
-    fn axpy_body(out: &mut [f64], w: f64, src: &[f64]) {
-        for (o, &v) in out.iter_mut().zip(src) {
-            *o += w * v;
-        }
-    }
-
     /// `out[i] += Σ_t taps[t] · pad[i + 2r − t]` for `t = 0 … 2r` in that order
     /// (`pad` is the source row with `r` zeros on each side, so `t` is the offset
     /// `di = t − r`), `B` cells at a time in registers.
@@ -321,51 +301,295 @@ mod simd {
         stencil_row_body(out, pad, taps)
     }
 
-    #[inline(always)]
-    fn axpy2_body(out: &mut [f64], w: f64, a: &[f64], b: &[f64]) {
-        for ((o, &u), &v) in out.iter_mut().zip(a).zip(b) {
-            *o += w * (u + v);
-        }
-    }
-
     /// `out = row ∗ k` for a symmetric kernel (`k[r−t] = k[r+t]`, as every Gaussian
     /// here): the row is zero-padded into `pad`, then `out[i] = k[r]·row[i] +
-    /// Σ_t k[r+t]·(row[i−t] + row[i+t])`, half the multiplications of the plain sum.
+    /// Σ_t k[r+t]·(row[i−t] + row[i+t])` (terms added in `t` order), half the
+    /// multiplications of the plain sum, 16 cells at a time in registers.
     #[inline(always)]
     fn convolve_body(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
         let (n, r) = (row.len(), k.len() / 2);
         pad.clear();
         pad.resize(n + 2 * r, 0.0);
         pad[r..r + n].copy_from_slice(row);
-        for (o, &v) in out.iter_mut().zip(row) {
-            *o = k[r] * v;
+        #[inline(always)]
+        fn block<const B: usize>(out: &mut [f64], pad: &[f64], k: &[f64], i: usize) {
+            let r = k.len() / 2;
+            let c = &pad[r + i..r + i + B];
+            let mut acc = [0.0; B];
+            for l in 0..B {
+                acc[l] = k[r] * c[l];
+            }
+            for t in 1..=r {
+                let w = k[r + t];
+                let lo = &pad[r + i - t..r + i - t + B];
+                let hi = &pad[r + i + t..r + i + t + B];
+                for l in 0..B {
+                    acc[l] += w * (lo[l] + hi[l]);
+                }
+            }
+            out[i..i + B].copy_from_slice(&acc);
         }
-        for t in 1..=r {
-            axpy2_body(
-                out,
-                k[r + t],
-                &pad[r - t..r - t + n],
-                &pad[r + t..r + t + n],
-            );
+        let mut i = 0;
+        while i + 16 <= n {
+            block::<16>(out, pad, k, i);
+            i += 16;
+        }
+        while i + 4 <= n {
+            block::<4>(out, pad, k, i);
+            i += 4;
+        }
+        while i < n {
+            block::<1>(out, pad, k, i);
+            i += 1;
         }
     }
 
+    /// One output row of the separable pass along grid y: `out[i] = k[r]·rows(j)[i] +
+    /// Σ_t k[r+t]·(rows(j−t)[i] + rows(j+t)[i])`, terms in `t` order, a missing row
+    /// (beyond the grid) being zero; 16 cells at a time in registers. `rows(s)` is
+    /// row `s` of the `ny` rows of `src` (row length `out.len()`).
     #[inline(always)]
-    fn weights_body(l: &mut [f64], p: &[f64], shift: f64) {
-        // p ≥ 0 and finite, so p · e is 0 where p is; e ∈ [0, 1].
-        for (w, &pv) in l.iter_mut().zip(p) {
-            *w = pv * crate::pmf::kernel::exp_nonpositive(*w - shift);
+    fn convolve_column_body(out: &mut [f64], src: &[f64], j: usize, ny: usize, k: &[f64]) {
+        #[inline(always)]
+        fn block<const B: usize>(
+            out: &mut [f64],
+            src: &[f64],
+            j: usize,
+            ny: usize,
+            k: &[f64],
+            i: usize,
+        ) {
+            let (n, r) = (out.len(), k.len() / 2);
+            let at = |s: usize| &src[s * n + i..s * n + i + B];
+            let c = at(j);
+            let mut acc = [0.0; B];
+            for l in 0..B {
+                acc[l] = k[r] * c[l];
+            }
+            for t in 1..=r {
+                let w = k[r + t];
+                match (j.checked_sub(t), j + t < ny) {
+                    (Some(a), true) => {
+                        let (lo, hi) = (at(a), at(j + t));
+                        for l in 0..B {
+                            acc[l] += w * (lo[l] + hi[l]);
+                        }
+                    }
+                    (Some(a), false) => {
+                        let lo = at(a);
+                        for l in 0..B {
+                            acc[l] += w * lo[l];
+                        }
+                    }
+                    (None, true) => {
+                        let hi = at(j + t);
+                        for l in 0..B {
+                            acc[l] += w * hi[l];
+                        }
+                    }
+                    (None, false) => {}
+                }
+            }
+            out[i..i + B].copy_from_slice(&acc);
+        }
+        let n = out.len();
+        let mut i = 0;
+        while i + 16 <= n {
+            block::<16>(out, src, j, ny, k, i);
+            i += 16;
+        }
+        while i + 4 <= n {
+            block::<4>(out, src, j, ny, k, i);
+            i += 4;
+        }
+        while i < n {
+            block::<1>(out, src, j, ny, k, i);
+            i += 1;
         }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn weights_avx2(l: &mut [f64], p: &[f64], shift: f64) {
+    fn convolve_column_avx2(out: &mut [f64], src: &[f64], j: usize, ny: usize, k: &[f64]) {
+        convolve_column_body(out, src, j, ny, k)
+    }
+
+    /// See [`convolve_column_body`].
+    pub fn convolve_column(out: &mut [f64], src: &[f64], j: usize, ny: usize, k: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { convolve_column_avx2(out, src, j, ny, k) };
+        }
+        convolve_column_body(out, src, j, ny, k)
+    }
+
+    /// Lanes of the deterministic sums: element `i` of a slice goes to lane `i % 16`,
+    /// and the lanes are added pairwise in a fixed order ([`fold_lanes`]). The result
+    /// depends only on the values (not on the machine, the thread count or whether
+    /// AVX2 is used), and the 16 independent chains let the sum vectorise.
+    const LANES: usize = 16;
+
+    #[inline(always)]
+    fn fold_lanes(mut a: [f64; LANES]) -> f64 {
+        let mut w = LANES / 2;
+        while w > 0 {
+            for l in 0..w {
+                a[l] += a[l + w];
+            }
+            w /= 2;
+        }
+        a[0]
+    }
+
+    #[inline(always)]
+    fn sum_body(v: &[f64]) -> f64 {
+        let mut acc = [0.0; LANES];
+        let mut chunks = v.chunks_exact(LANES);
+        for c in &mut chunks {
+            for l in 0..LANES {
+                acc[l] += c[l];
+            }
+        }
+        for (a, &x) in acc.iter_mut().zip(chunks.remainder()) {
+            *a += x;
+        }
+        fold_lanes(acc)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn sum_avx2(v: &[f64]) -> f64 {
+        sum_body(v)
+    }
+
+    /// `Σ v` in the lane order of [`LANES`].
+    pub fn sum(v: &[f64]) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { sum_avx2(v) };
+        }
+        sum_body(v)
+    }
+
+    #[inline(always)]
+    fn moments_body(row: &[f64], c: f64, dx: f64) -> [f64; 3] {
+        let (mut a0, mut a1, mut a2) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        // Cell indices as exact f64 integers (base + lane), so `u` is computed as
+        // `(i − c)·dx` for every cell without integer-to-float conversions per lane.
+        let off: [f64; LANES] = std::array::from_fn(|l| l as f64);
+        let mut base = 0.0f64;
+        let mut chunks = row.chunks_exact(LANES);
+        for ch in &mut chunks {
+            for l in 0..LANES {
+                let u = (base + off[l] - c) * dx;
+                let p = ch[l];
+                let pu = p * u;
+                a0[l] += p;
+                a1[l] += pu;
+                a2[l] += pu * u;
+            }
+            base += LANES as f64;
+        }
+        for (l, &p) in chunks.remainder().iter().enumerate() {
+            let u = (base + off[l] - c) * dx;
+            let pu = p * u;
+            a0[l] += p;
+            a1[l] += pu;
+            a2[l] += pu * u;
+        }
+        [fold_lanes(a0), fold_lanes(a1), fold_lanes(a2)]
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn moments_avx2(row: &[f64], c: f64, dx: f64) -> [f64; 3] {
+        moments_body(row, c, dx)
+    }
+
+    /// `[Σp, Σp·u, Σp·u²]` over a row with `u = (i − c)·dx` (lane order of [`sum`]).
+    pub fn row_moments(row: &[f64], c: f64, dx: f64) -> [f64; 3] {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { moments_avx2(row, c, dx) };
+        }
+        moments_body(row, c, dx)
+    }
+
+    #[inline(always)]
+    fn max_body(v: &[f64]) -> f64 {
+        let mut m = [f64::NEG_INFINITY; LANES];
+        let mut chunks = v.chunks_exact(LANES);
+        for ch in &mut chunks {
+            for l in 0..LANES {
+                m[l] = if ch[l] > m[l] { ch[l] } else { m[l] };
+            }
+        }
+        for (a, &x) in m.iter_mut().zip(chunks.remainder()) {
+            *a = if x > *a { x } else { *a };
+        }
+        m.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn max_avx2(v: &[f64]) -> f64 {
+        max_body(v)
+    }
+
+    /// The largest value (−∞ for an empty slice; NaNs are skipped).
+    pub fn max(v: &[f64]) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { max_avx2(v) };
+        }
+        max_body(v)
+    }
+
+    #[inline(always)]
+    fn weights_body(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
+        // p ≥ 0 and finite, so p · e is 0 where p is; e ∈ [0, 1].
+        let mut acc = [0.0; LANES];
+        let mut best = [f64::NEG_INFINITY; LANES];
+        let n = l.len().min(p.len());
+        let (l, p) = (&mut l[..n], &p[..n]);
+        let mut lc = l.chunks_exact_mut(LANES);
+        let mut pc = p.chunks_exact(LANES);
+        for (lb, pb) in (&mut lc).zip(&mut pc) {
+            for k in 0..LANES {
+                let (lv, pv) = (lb[k], pb[k]);
+                let cand = if pv > 0.0 { lv } else { f64::NEG_INFINITY };
+                best[k] = if cand > best[k] { cand } else { best[k] };
+                let w = pv * crate::pmf::kernel::exp_nonpositive(lv - shift);
+                lb[k] = w;
+                acc[k] += w;
+            }
+        }
+        for (k, (lv, &pv)) in lc.into_remainder().iter_mut().zip(pc.remainder()).enumerate() {
+            if pv > 0.0 && *lv > best[k] {
+                best[k] = *lv;
+            }
+            let w = pv * crate::pmf::kernel::exp_nonpositive(*lv - shift);
+            *lv = w;
+            acc[k] += w;
+        }
+        let mx = best.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (mx, fold_lanes(acc))
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn weights_avx2(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
         weights_body(l, p, shift)
     }
 
-    /// `l[i] ← p[i] · exp(l[i] − shift)` (the update's weights; ℓ = −∞ gives 0).
-    pub fn weights(l: &mut [f64], p: &[f64], shift: f64) {
+    /// `l[i] ← p[i] · exp(l[i] − shift)` (the update's weights; ℓ = −∞ gives 0);
+    /// returns the largest `ℓ` among cells with `p > 0` (before the shift; −∞ if none)
+    /// and `Σ` of the weights ([`sum`]'s lane order).
+    pub fn weights(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
         #[cfg(target_arch = "x86_64")]
         if has_avx2() {
             // SAFETY: AVX2 support was checked at run time just above.
@@ -374,10 +598,30 @@ mod simd {
         weights_body(l, p, shift)
     }
 
+    #[inline(always)]
+    fn run_body(out: &mut [f64], fc: &[f64], b0: f64, b1: f64, y: f64, inv_2s2: f64) {
+        let d = b1 - b0;
+        for (o, &f) in out.iter_mut().zip(fc) {
+            let z = b0 + d * f;
+            *o = -(y - z) * (y - z) * inv_2s2;
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn axpy_avx2(out: &mut [f64], w: f64, src: &[f64]) {
-        axpy_body(out, w, src)
+    fn run_avx2(out: &mut [f64], fc: &[f64], b0: f64, b1: f64, y: f64, inv_2s2: f64) {
+        run_body(out, fc, b0, b1, y, inv_2s2)
+    }
+
+    /// One run of cells between the same two blended DEM values `b0, b1` (finite):
+    /// `z = b0 + (b1 − b0)·fc`, `out = −(y − z)²·inv_2s2`.
+    pub fn run_log_likelihood(out: &mut [f64], fc: &[f64], b0: f64, b1: f64, y: f64, inv_2s2: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time just above.
+            return unsafe { run_avx2(out, fc, b0, b1, y, inv_2s2) };
+        }
+        run_body(out, fc, b0, b1, y, inv_2s2)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -387,36 +631,10 @@ mod simd {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn axpy2_avx2(out: &mut [f64], w: f64, a: &[f64], b: &[f64]) {
-        axpy2_body(out, w, a, b)
-    }
-
-    /// `out[i] += w · (a[i] + b[i])`.
-    pub fn axpy2(out: &mut [f64], w: f64, a: &[f64], b: &[f64]) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { axpy2_avx2(out, w, a, b) };
-        }
-        axpy2_body(out, w, a, b)
-    }
-
-    #[cfg(target_arch = "x86_64")]
     fn has_avx2() -> bool {
         use std::sync::OnceLock;
         static AVX2: OnceLock<bool> = OnceLock::new();
         *AVX2.get_or_init(|| std::arch::is_x86_feature_detected!("avx2"))
-    }
-
-    /// `out[i] += w · src[i]`.
-    pub fn axpy(out: &mut [f64], w: f64, src: &[f64]) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { axpy_avx2(out, w, src) };
-        }
-        axpy_body(out, w, src)
     }
 
     /// `out = row ∗ k` (centred symmetric kernel, zero padding; `pad` is scratch).
@@ -455,7 +673,7 @@ pub fn next_smooth(n: usize) -> usize {
 
 /// Per-row sums of a row-major buffer of row length `nx`, in row order.
 fn row_sums(v: &[f64], nx: usize) -> Vec<f64> {
-    v.par_chunks(nx).map(|r| r.iter().sum::<f64>()).collect()
+    v.par_chunks(nx).map(simd::sum).collect()
 }
 
 /// In-place 2-D FFT of a row-major `w × h` complex buffer (unnormalised inverse).
@@ -481,55 +699,128 @@ fn fft2d(planner: &mut FftPlanner<f64>, a: &mut [Complex<f64>], w: usize, h: usi
     }
 }
 
-/// Log-likelihoods of one grid row j into `out` (−∞ where the DEM has no height), and
-/// the largest finite one among cells with mass (−∞ if none).
+/// How the cells of every grid row fall on DEM columns, when that is the same for all
+/// rows (an unrotated grid on a DEM whose columns run along grid x: the affine map's
+/// `∂col/∂j = ∂row/∂i = 0`). Built once per update: maximal runs of consecutive cells
+/// in the same DEM column interval `[c0, c0+1]` (or outside the DEM), and each cell's
+/// fraction `fc` in it, computed exactly as the per-cell lookup computes them.
+struct ColumnRuns {
+    /// `(first cell, one past the last, c0)`; `c0 = None` outside `[0, cols−1]`.
+    runs: Vec<(usize, usize, Option<usize>)>,
+    fc: Vec<f64>,
+    /// The DEM columns `lo..=hi` a row's blended buffer spans (`None`: no cell inside).
+    span: Option<(usize, usize)>,
+}
+
+impl ColumnRuns {
+    fn new(dem: &Dem, aff: &[f64; 6], nx: usize) -> Option<ColumnRuns> {
+        if aff[2] != 0.0 || aff[4] != 0.0 {
+            return None;
+        }
+        let cols = dem.cols();
+        let cmax = (cols - 1) as f64;
+        // Row j's `cj = aff[0] + j·aff[2]` is this for every finite j.
+        let cj = aff[0] + 0.0;
+        let c_end = cj + (nx - 1) as f64 * aff[1];
+        let (c_lo, c_hi) = (cj.min(c_end).max(0.0), cj.max(c_end).min(cmax));
+        let span = (c_lo <= c_hi).then(|| {
+            (
+                (c_lo as usize).min(cols - 2),
+                (c_hi as usize + 1).min(cols - 1),
+            )
+        });
+        let mut runs: Vec<(usize, usize, Option<usize>)> = Vec::new();
+        let mut fc = vec![0.0; nx];
+        for (i, f) in fc.iter_mut().enumerate() {
+            let c = cj + i as f64 * aff[1];
+            let key = (c >= 0.0 && c <= cmax).then(|| {
+                let c0 = (c as usize).min(cols - 2);
+                *f = c - c0 as f64;
+                c0
+            });
+            match runs.last_mut() {
+                Some(last) if last.2 == key => last.1 = i + 1,
+                _ => runs.push((i, i + 1, key)),
+            }
+        }
+        Some(ColumnRuns { runs, fc, span })
+    }
+}
+
+/// Log-likelihoods of one grid row j into `out` (−∞ where the DEM has no height):
+/// `ℓ = −(y − z)² / 2σ²` with `z` the DEM's bilinear height under the cell.
 ///
 /// The DEM lookup is [`Dem::bilinear`] inlined for the row, with the same support rule
 /// (no height outside `[0, cols−1] × [0, rows−1]` or next to a void, the last cell
 /// closed). For an unrotated grid the DEM row coordinate is constant along a grid
 /// row, so the two DEM rows are blended once per DEM column (`buf`) and each cell
 /// interpolates between two blended values: equal to `Dem::bilinear` up to rounding
-/// (~1e-13 m).
+/// (~1e-13 m). With [`ColumnRuns`] the cells of one run share those two values, so
+/// the run is a vectorised `z = b0 + (b1 − b0)·fc` (the same arithmetic per cell).
 #[inline]
 #[allow(clippy::too_many_arguments)]
 fn row_log_likelihood(
     dem: &Dem,
     aff: &[f64; 6],
+    plan: Option<&ColumnRuns>,
     j: usize,
     y: f64,
     inv_2s2: f64,
-    p: &[f64],
     out: &mut [f64],
     buf: &mut Vec<f64>,
-) -> f64 {
+) {
     let h = dem.heights();
     let (cols, rows) = (dem.cols(), dem.rows());
     let (cmax, rmax) = ((cols - 1) as f64, (rows - 1) as f64);
-    let mut best = f64::NEG_INFINITY;
     let cj = aff[0] + j as f64 * aff[2];
     let rj = aff[3] + j as f64 * aff[5];
     if aff[4] == 0.0 {
         let r = rj;
         if !(r >= 0.0 && r <= rmax) {
             out.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
-            return best;
+            return;
         }
         let r0 = (r as usize).min(rows - 2);
         let fr = r - r0 as f64;
+        let blend = |buf: &mut Vec<f64>, lo: usize, hi: usize| {
+            buf.clear();
+            buf.extend((lo..=hi).map(|c| {
+                let (a, b) = (h[r0 * cols + c] as f64, h[(r0 + 1) * cols + c] as f64);
+                a + (b - a) * fr
+            }));
+        };
+        if let Some(plan) = plan {
+            let Some((lo, hi)) = plan.span else {
+                out.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
+                return;
+            };
+            blend(buf, lo, hi);
+            for &(a, b, c0) in &plan.runs {
+                let o = &mut out[a..b];
+                let Some(c0) = c0 else {
+                    o.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
+                    continue;
+                };
+                let (b0, b1) = (buf[c0 - lo], buf[c0 + 1 - lo]);
+                if b0.is_nan() || b1.is_nan() {
+                    // A void among the posts: z is NaN for every cell of the run.
+                    o.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
+                    continue;
+                }
+                simd::run_log_likelihood(o, &plan.fc[a..b], b0, b1, y, inv_2s2);
+            }
+            return;
+        }
         let c_end = cj + (out.len() - 1) as f64 * aff[1];
         let (c_lo, c_hi) = (cj.min(c_end).max(0.0), cj.max(c_end).min(cmax));
         if c_lo > c_hi || c_lo.is_nan() || c_hi.is_nan() {
             out.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
-            return best;
+            return;
         }
         let lo = (c_lo as usize).min(cols - 2);
         let hi = (c_hi as usize + 1).min(cols - 1);
-        buf.clear();
-        buf.extend((lo..=hi).map(|c| {
-            let (a, b) = (h[r0 * cols + c] as f64, h[(r0 + 1) * cols + c] as f64);
-            a + (b - a) * fr
-        }));
-        for (i, (o, &pi)) in out.iter_mut().zip(p).enumerate() {
+        blend(buf, lo, hi);
+        for (i, o) in out.iter_mut().enumerate() {
             let c = cj + i as f64 * aff[1];
             let mut l = f64::NEG_INFINITY;
             if c >= 0.0 && c <= cmax {
@@ -542,13 +833,10 @@ fn row_log_likelihood(
                 }
             }
             *o = l;
-            if pi > 0.0 && l > best {
-                best = l;
-            }
         }
-        return best;
+        return;
     }
-    for (i, (o, &pi)) in out.iter_mut().zip(p).enumerate() {
+    for (i, o) in out.iter_mut().enumerate() {
         let c = cj + i as f64 * aff[1];
         let r = rj + i as f64 * aff[4];
         let mut l = f64::NEG_INFINITY;
@@ -570,11 +858,7 @@ fn row_log_likelihood(
             }
         }
         *o = l;
-        if pi > 0.0 && l > best {
-            best = l;
-        }
     }
-    best
 }
 
 impl Backend for CpuBackend {
@@ -622,6 +906,7 @@ impl Backend for CpuBackend {
         let half_log_2pi_s2 = 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
         // One fused pass with shift `shift`: w_k = p_k · exp(ℓ_k − shift) into the
         // scratch buffer; per row the sum and the largest ℓ over cells with mass.
+        let plan = ColumnRuns::new(&dem, &aff, nx);
         let pass = |density: &DMatrix<f64>, scratch: &mut DMatrix<f64>, shift: f64| -> (f64, f64) {
             let p = density.as_slice();
             let rows: Vec<(f64, f64)> = scratch
@@ -630,9 +915,8 @@ impl Backend for CpuBackend {
                 .enumerate()
                 .map_init(Vec::new, |buf, (j, out)| {
                     let row = &p[j * nx..(j + 1) * nx];
-                    let best = row_log_likelihood(&dem, &aff, j, y, inv_2s2, row, out, buf);
-                    simd::weights(out, row, shift);
-                    (best, out.iter().sum::<f64>())
+                    row_log_likelihood(&dem, &aff, plan.as_ref(), j, y, inv_2s2, out, buf);
+                    simd::weights(out, row, shift)
                 })
                 .collect();
             let mx = rows.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
@@ -664,7 +948,8 @@ impl Backend for CpuBackend {
                 .flat_map_iter(|j| {
                     let row = &p[j * nx..(j + 1) * nx];
                     let mut out = vec![0.0; nx];
-                    row_log_likelihood(&dem, &aff, j, y, inv_2s2, row, &mut out, &mut Vec::new());
+                    let mut buf = Vec::new();
+                    row_log_likelihood(&dem, &aff, plan.as_ref(), j, y, inv_2s2, &mut out, &mut buf);
                     out.into_iter()
                         .zip(row)
                         .map(|(l, &pv)| {
@@ -786,27 +1071,20 @@ impl Backend for CpuBackend {
             .par_chunks(nx)
             .enumerate()
             .map(|(j, row)| {
+                // The row's offset v is constant: Σp·v = v·Σp and so on, so three lane
+                // sums (Σp, Σp·u, Σp·u²) give the five moments of the row.
                 let (_, v) = g.offset(0, j);
                 let edge_row = j < BORDER_CELLS || j + BORDER_CELLS >= ny;
-                let mut a = [0.0; 9];
-                a[7] = f64::NEG_INFINITY;
-                for (i, &p) in row.iter().enumerate() {
-                    let u = (i as f64 - ((nx - 1) / 2) as f64) * g.dx;
-                    a[0] += p;
-                    a[1] += p * u;
-                    a[2] += p * v;
-                    a[3] += p * u * u;
-                    a[4] += p * u * v;
-                    a[5] += p * v * v;
-                    if edge_row || i < BORDER_CELLS || i + BORDER_CELLS >= nx {
-                        a[6] += p;
-                    }
-                    if p > a[7] {
-                        a[7] = p;
-                        a[8] = i as f64;
-                    }
-                }
-                a
+                let [s0, su, suu] = simd::row_moments(row, ((nx - 1) / 2) as f64, g.dx);
+                let border = if edge_row || nx <= 2 * BORDER_CELLS {
+                    s0
+                } else {
+                    simd::sum(&row[..BORDER_CELLS]) + simd::sum(&row[nx - BORDER_CELLS..])
+                };
+                // The first cell holding the row's largest value (densities are ≥ 0).
+                let mx = simd::max(row);
+                let arg = row.iter().position(|&p| p == mx).unwrap_or(0);
+                [s0, su, v * s0, suu, v * su, v * v * s0, border, mx, arg as f64]
             })
             .collect();
         let mut s = [0.0; 7];
@@ -885,5 +1163,84 @@ impl Backend for CpuBackend {
     fn read_density(&mut self) -> Result<Vec<f64>> {
         let m = self.mass;
         Ok(self.density.as_slice().iter().map(|v| v / m).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::simd;
+
+    /// A seeded pseudo-random row of non-negative values (a portable LCG).
+    fn values(n: usize, seed: u64) -> Vec<f64> {
+        let mut z = seed;
+        (0..n)
+            .map(|_| {
+                z = z.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (z >> 11) as f64 / (1u64 << 53) as f64
+            })
+            .collect()
+    }
+
+    /// The register-blocked loops give bit for bit what one `axpy` per tap gives (each
+    /// cell adds the same terms in the same order), for lengths around the block size.
+    #[test]
+    fn blocked_convolutions_equal_the_tap_by_tap_sums() {
+        let k: Vec<f64> = {
+            let h = values(6, 3);
+            // symmetric, 11 taps
+            (0..11).map(|t: usize| h[t.abs_diff(5)]).collect()
+        };
+        let r = k.len() / 2;
+        for n in [1, 3, 15, 16, 17, 33, 70] {
+            let row = values(n, n as u64);
+            // Along x: out[i] = k[r] row[i] + Σ_t k[r+t] (row[i−t] + row[i+t]).
+            let mut pad = vec![0.0; n + 2 * r];
+            pad[r..r + n].copy_from_slice(&row);
+            let mut want: Vec<f64> = row.iter().map(|v| k[r] * v).collect();
+            for t in 1..=r {
+                for i in 0..n {
+                    want[i] += k[r + t] * (pad[r + i - t] + pad[r + i + t]);
+                }
+            }
+            let mut got = vec![0.0; n];
+            simd::convolve_row(&mut got, &row, &k, &mut Vec::new());
+            assert_eq!(got, want, "convolve_row, n = {n}");
+            // Along y over ny rows of length n, missing rows skipped (zero).
+            let ny = 9;
+            let src = values(n * ny, 7 + n as u64);
+            for j in 0..ny {
+                let rw = |s: usize| &src[s * n..(s + 1) * n];
+                let mut want: Vec<f64> = rw(j).iter().map(|v| k[r] * v).collect();
+                for t in 1..=r {
+                    for (i, w) in want.iter_mut().enumerate() {
+                        match (j.checked_sub(t), j + t < ny) {
+                            (Some(a), true) => *w += k[r + t] * (rw(a)[i] + rw(j + t)[i]),
+                            (Some(a), false) => *w += k[r + t] * rw(a)[i],
+                            (None, true) => *w += k[r + t] * rw(j + t)[i],
+                            (None, false) => {}
+                        }
+                    }
+                }
+                let mut got = vec![0.0; n];
+                simd::convolve_column(&mut got, &src, j, ny, &k);
+                assert_eq!(got, want, "convolve_column, n = {n}, j = {j}");
+            }
+            // The 2-D stencil's kernel row: out[i] += Σ_di w(di) row[i − di], in di order,
+            // skipping the terms outside the row.
+            let taps = values(2 * r + 1, 11);
+            let mut want = values(n, 5);
+            let mut got = want.clone();
+            for (t, &w) in taps.iter().enumerate() {
+                let di = t as i64 - r as i64;
+                for (i, o) in want.iter_mut().enumerate() {
+                    let s = i as i64 - di;
+                    if s >= 0 && (s as usize) < n {
+                        *o += w * row[s as usize];
+                    }
+                }
+            }
+            simd::stencil_row(&mut got, &pad, &taps);
+            assert_eq!(got, want, "stencil_row, n = {n}");
+        }
     }
 }
