@@ -315,10 +315,12 @@ impl FilterConfig {
 }
 
 /// Rough CPU cost of one filter step per grid cell (s) on a 2-core AVX2 machine
-/// (`vtrn bench --grid 1024`: ~21 ms for 1 M cells), for the warnings below.
-const STEP_SECONDS_PER_CELL: f64 = 2.0e-8;
-/// Steps slower than this (s) are warned about before a run starts.
-const SLOW_STEP_S: f64 = 0.25;
+/// (`vtrn bench --grid 4096`: 127 ms for 16.8 M cells; 7.5 ms at 1024²), for the
+/// warnings below.
+const STEP_SECONDS_PER_CELL: f64 = 7.5e-9;
+/// Steps slower than this (s) are warned about before a run starts (a 1000-step
+/// flight then takes more than 100 s).
+const SLOW_STEP_S: f64 = 0.1;
 
 impl FilterConfig {
     /// Warnings for legal but slow configurations, each with the expected cost per

@@ -92,35 +92,59 @@ impl CpuBackend {
             .for_each(|row| row.iter_mut().for_each(|v| *v *= f));
     }
 
-    /// Two 1-D passes with zero padding, each written as one `axpy` per tap so the
-    /// inner loops vectorise. Returns the total of the result.
+    /// Two 1-D passes with zero padding (x, then y), fused: the grid rows are cut into
+    /// bands, one task each; a band keeps a ring of the `2·ry + 1` x-filtered rows its
+    /// current output row needs (the x pass of each input row is done once per band,
+    /// plus `ry` rows of overlap at each band edge), so the density is read once and
+    /// the result written once instead of streaming an intermediate grid through
+    /// memory twice. Each cell's sums are the same as two separate passes (x, then y in
+    /// tap order). The result goes to the scratch buffer, which is then swapped in.
+    /// Returns the total of the result.
     fn separable(&mut self, kx: &[f64], ky: &[f64]) -> f64 {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
-        // Pass 1 along grid x: density → scratch.
-        {
-            let src = self.density.as_slice();
-            self.scratch
-                .as_mut_slice()
-                .par_chunks_mut(nx)
-                .zip(src.par_chunks(nx))
-                .for_each_init(Vec::new, |pad, (out, row)| {
-                    simd::convolve_row(out, row, kx, pad)
-                });
-        }
-        // Pass 2 along grid y: scratch → density, one output row at a time (axpy).
-        let src = self.scratch.as_slice();
-        let sums: Vec<f64> = self
-            .density
+        let ry = ky.len() / 2;
+        let cap = 2 * ry + 1;
+        // Bands of at least 64 rows (the x overlap stays ≤ 2·ry/64 of the x work) and
+        // enough of them to keep every thread busy.
+        let band_rows = ny.div_ceil(4 * rayon::current_num_threads()).max(64);
+        let src = self.density.as_slice();
+        let sums: Vec<Vec<f64>> = self
+            .scratch
             .as_mut_slice()
-            .par_chunks_mut(nx)
+            .par_chunks_mut(band_rows * nx)
             .enumerate()
-            .map(|(j, out)| {
-                // Symmetric taps: rows j−t and j+t share k[ry+t]; a missing row is zero.
-                simd::convolve_column(out, src, j, ny, ky);
-                simd::sum(out)
+            .map(|(b, band)| {
+                let j0 = b * band_rows;
+                let mut ring = vec![0.0; cap * nx];
+                let mut pad = Vec::new();
+                // Input rows x-filtered so far: those below `next`.
+                let mut next = j0.saturating_sub(ry);
+                let mut row_sums = Vec::with_capacity(band.len() / nx);
+                for (jj, out) in band.chunks_mut(nx).enumerate() {
+                    let j = j0 + jj;
+                    let need = (j + ry + 1).min(ny);
+                    while next < need {
+                        let slot = next % cap;
+                        simd::convolve_row(
+                            &mut ring[slot * nx..(slot + 1) * nx],
+                            &src[next * nx..(next + 1) * nx],
+                            kx,
+                            &mut pad,
+                        );
+                        next += 1;
+                    }
+                    let row = |s: usize| &ring[(s % cap) * nx..(s % cap + 1) * nx];
+                    let pairs: Vec<simd::Pair<'_>> = (1..=ry)
+                        .map(|t| (j.checked_sub(t).map(row), (j + t < ny).then(|| row(j + t))))
+                        .collect();
+                    simd::convolve_column(out, row(j), &pairs, ky);
+                    row_sums.push(simd::sum(out));
+                }
+                row_sums
             })
             .collect();
-        sums.iter().sum()
+        std::mem::swap(&mut self.density, &mut self.scratch);
+        sums.iter().flatten().sum()
     }
 
     /// Rescales the density to total 1 when its carried mass has drifted out of
@@ -344,50 +368,46 @@ mod simd {
         }
     }
 
-    /// One output row of the separable pass along grid y: `out[i] = k[r]·rows(j)[i] +
-    /// Σ_t k[r+t]·(rows(j−t)[i] + rows(j+t)[i])`, terms in `t` order, a missing row
-    /// (beyond the grid) being zero; 16 cells at a time in registers. `rows(s)` is
-    /// row `s` of the `ny` rows of `src` (row length `out.len()`).
+    /// One output row of the separable pass along grid y: `out[i] = k[r]·centre[i] +
+    /// Σ_t k[r+t]·(lo_t[i] + hi_t[i])` with `(lo_t, hi_t) = pairs[t−1]` the rows `j−t`
+    /// and `j+t`, terms in `t` order; a missing row (beyond the grid, `None`) is zero
+    /// and its term is `k[r+t]·hi_t[i]` (or `lo_t`) alone. 16 cells at a time in
+    /// registers. Every row is at least `out.len()` long.
     #[inline(always)]
-    fn convolve_column_body(out: &mut [f64], src: &[f64], j: usize, ny: usize, k: &[f64]) {
+    fn convolve_column_body(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
         #[inline(always)]
         fn block<const B: usize>(
             out: &mut [f64],
-            src: &[f64],
-            j: usize,
-            ny: usize,
+            centre: &[f64],
+            pairs: &[Pair<'_>],
             k: &[f64],
             i: usize,
         ) {
-            let (n, r) = (out.len(), k.len() / 2);
-            let at = |s: usize| &src[s * n + i..s * n + i + B];
-            let c = at(j);
+            let r = k.len() / 2;
+            let at = |row: &[f64]| -> [f64; B] {
+                row[i..i + B].try_into().expect("a block of B cells")
+            };
+            let c = at(centre);
             let mut acc = [0.0; B];
             for l in 0..B {
                 acc[l] = k[r] * c[l];
             }
-            for t in 1..=r {
-                let w = k[r + t];
-                match (j.checked_sub(t), j + t < ny) {
-                    (Some(a), true) => {
-                        let (lo, hi) = (at(a), at(j + t));
+            for (t, pair) in pairs.iter().enumerate() {
+                let w = k[r + 1 + t];
+                match *pair {
+                    (Some(lo), Some(hi)) => {
+                        let (lo, hi) = (at(lo), at(hi));
                         for l in 0..B {
                             acc[l] += w * (lo[l] + hi[l]);
                         }
                     }
-                    (Some(a), false) => {
-                        let lo = at(a);
+                    (Some(one), None) | (None, Some(one)) => {
+                        let one = at(one);
                         for l in 0..B {
-                            acc[l] += w * lo[l];
+                            acc[l] += w * one[l];
                         }
                     }
-                    (None, true) => {
-                        let hi = at(j + t);
-                        for l in 0..B {
-                            acc[l] += w * hi[l];
-                        }
-                    }
-                    (None, false) => {}
+                    (None, None) => {}
                 }
             }
             out[i..i + B].copy_from_slice(&acc);
@@ -395,33 +415,37 @@ mod simd {
         let n = out.len();
         let mut i = 0;
         while i + 16 <= n {
-            block::<16>(out, src, j, ny, k, i);
+            block::<16>(out, centre, pairs, k, i);
             i += 16;
         }
         while i + 4 <= n {
-            block::<4>(out, src, j, ny, k, i);
+            block::<4>(out, centre, pairs, k, i);
             i += 4;
         }
         while i < n {
-            block::<1>(out, src, j, ny, k, i);
+            block::<1>(out, centre, pairs, k, i);
             i += 1;
         }
     }
 
+    /// Rows `j − t` and `j + t` of the pass along y (`None`: beyond the grid).
+    pub type Pair<'a> = (Option<&'a [f64]>, Option<&'a [f64]>);
+
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn convolve_column_avx2(out: &mut [f64], src: &[f64], j: usize, ny: usize, k: &[f64]) {
-        convolve_column_body(out, src, j, ny, k)
+    fn convolve_column_avx2(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
+        convolve_column_body(out, centre, pairs, k)
     }
 
-    /// See [`convolve_column_body`].
-    pub fn convolve_column(out: &mut [f64], src: &[f64], j: usize, ny: usize, k: &[f64]) {
+    /// See [`convolve_column_body`]; `pairs.len()` must be `k.len() / 2`.
+    pub fn convolve_column(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
+        debug_assert_eq!(pairs.len(), k.len() / 2);
         #[cfg(target_arch = "x86_64")]
         if has_avx2() {
             // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { convolve_column_avx2(out, src, j, ny, k) };
+            return unsafe { convolve_column_avx2(out, centre, pairs, k) };
         }
-        convolve_column_body(out, src, j, ny, k)
+        convolve_column_body(out, centre, pairs, k)
     }
 
     /// Lanes of the deterministic sums: element `i` of a slice goes to lane `i % 16`,
@@ -1210,6 +1234,9 @@ mod tests {
             let src = values(n * ny, 7 + n as u64);
             for j in 0..ny {
                 let rw = |s: usize| &src[s * n..(s + 1) * n];
+                let pairs: Vec<simd::Pair<'_>> = (1..=r)
+                    .map(|t| (j.checked_sub(t).map(rw), (j + t < ny).then(|| rw(j + t))))
+                    .collect();
                 let mut want: Vec<f64> = rw(j).iter().map(|v| k[r] * v).collect();
                 for t in 1..=r {
                     for (i, w) in want.iter_mut().enumerate() {
@@ -1222,7 +1249,7 @@ mod tests {
                     }
                 }
                 let mut got = vec![0.0; n];
-                simd::convolve_column(&mut got, &src, j, ny, &k);
+                simd::convolve_column(&mut got, rw(j), &pairs, &k);
                 assert_eq!(got, want, "convolve_column, n = {n}, j = {j}");
             }
             // The 2-D stencil's kernel row: out[i] += Σ_di w(di) row[i − di], in di order,
