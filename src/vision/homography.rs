@@ -482,6 +482,7 @@ pub fn sampson_residual_derivatives<const P: usize>(
     let Some(([l11, l21, l22], [r1, r2])) = sampson_whiten(&s) else {
         return ([SAMPSON_HUGE, SAMPSON_HUGE], [[0.0; 2]; P]);
     };
+    let l = [l11, l21, l22, 1.0 / l11, 1.0 / l22];
     let [p1a, p1b, p2a, p2b] = s.p;
     let mut out = [[0.0; 2]; P];
     for (o, d) in out.iter_mut().zip(dirs) {
@@ -490,7 +491,7 @@ pub fn sampson_residual_derivatives<const P: usize>(
         let dc11 = 2.0 * (dot2(p1a, q1a) + dot2(p1b, q1b));
         let dc12 = dot2(q1a, p2a) + dot2(p1a, q2a) + dot2(q1b, p2b) + dot2(p1b, q2b);
         let dc22 = 2.0 * (dot2(p2a, q2a) + dot2(p2b, q2b));
-        *o = whitened_derivative([l11, l21, l22], [r1, r2], ds.e, [dc11, dc12, dc22]);
+        *o = whitened_derivative(l, [r1, r2], ds.e, [dc11, dc12, dc22]);
     }
     ([r1, r2], out)
 }
@@ -503,9 +504,9 @@ fn dot2(x: [f64; 2], y: [f64; 2]) -> f64 {
 /// The derivative of `r = L⁻¹ e` given those of `e` and of `c = J Jᵀ` (the chain rule
 /// through the Cholesky factor, see [`sampson_residual_derivatives`]).
 #[inline(always)]
-fn whitened_derivative(l: [f64; 3], r: [f64; 2], de: [f64; 2], dc: [f64; 3]) -> [f64; 2] {
-    let [l11, l21, l22] = l;
-    let (i11, i22) = (1.0 / l11, 1.0 / l22);
+fn whitened_derivative(l: [f64; 5], r: [f64; 2], de: [f64; 2], dc: [f64; 3]) -> [f64; 2] {
+    // l = [l11, l21, l22, 1/l11, 1/l22]
+    let [_, l21, _, i11, i22] = l;
     let dl11 = 0.5 * dc[0] * i11;
     let dl21 = (dc[1] - l21 * dl11) * i11;
     let dl22 = 0.5 * (dc[2] - 2.0 * l21 * dl21) * i22;
@@ -530,9 +531,10 @@ pub fn sampson_residual_t_derivatives(
     jp: &Matrix2<f64>,
 ) -> ([f64; 2], [[f64; 2]; 3]) {
     let lin = sampson_linear(h, a, b, jp);
-    let Some((l, r)) = sampson_whiten(&lin) else {
+    let Some(([l11, l21, l22], r)) = sampson_whiten(&lin) else {
         return ([SAMPSON_HUGE, SAMPSON_HUGE], [[0.0; 2]; 3]);
     };
+    let l = [l11, l21, l22, 1.0 / l11, 1.0 / l22];
     let [p1a, p1b, p2a, p2b] = lin.p;
     let (u, v) = (b.x, b.y);
     let s = n.x * a.x + n.y * a.y + n.z;
