@@ -275,14 +275,16 @@ impl Streams {
 }
 
 /// What the VO scales a frame pair's `T/d` with.
-enum Ground {
+enum Ground<'a> {
     /// Level ground at this vertical range below camera 1 (m).
     Range(f64),
     /// A plane known from the DEM.
     Plane(GroundPlane),
+    /// Per-feature depths from the DEM seen from this camera-1 position.
+    Terrain(crate::vision::terrain_vo::TerrainView<'a>),
 }
 
-impl Ground {
+impl Ground<'_> {
     /// Steps the VO by the pair `p0 ↔ p1` over this ground.
     fn step(
         &self,
@@ -295,6 +297,7 @@ impl Ground {
         match self {
             Ground::Range(h) => vo.step(p0, p1, k, *h, ahrs),
             Ground::Plane(p) => vo.step_on_plane(p0, p1, k, p, ahrs),
+            Ground::Terrain(view) => vo.step_with_terrain(p0, p1, k, view, ahrs),
         }
     }
 }
@@ -499,8 +502,28 @@ pub fn rendered_vo_options(scn: &Scenario, seed: u64) -> VoOptions {
         },
         pixel_sigma_px: None,
         altimeter_sigma_m: scn.altimeter.sigma_m,
-        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+        ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
         ..VoOptions::default()
+    }
+}
+
+/// The AHRS noise (degrees per frame) that goes into the VO's per-step covariance, and
+/// from there into the filter's process noise.
+///
+/// Frame k's attitude error θ_k enters step k and step k + 1 with opposite signs (each
+/// step sees the relative rotation θ_k − θ_(k−1), about `d·(θ_k − θ_(k−1))` of position
+/// at range `d`), so over n steps it telescopes to `d·(θ_n − θ_0)`: a bounded offset
+/// (`d·σ_θ` per axis, 0.35 m at 2 km and 0.01°), not a random walk. Counting it per
+/// step, as independent steps do, makes the filter's position variance grow by
+/// `2 (d σ_θ)²` a step that the error never accumulates. With per-feature DEM depths
+/// (`scale = "depth"`) nothing else correlates the VO's steps, and the term is left
+/// out (measured, 200 runs of paper-rough: NEES 0.56 with it, 2.09 without). The plane
+/// solves keep it: their parallax bias over relief does accumulate along the track,
+/// and without the term their NEES is 6.7 on paper-rough.
+fn ahrs_process_sigma_deg(scn: &Scenario) -> f64 {
+    match scn.camera.scale {
+        VoScale::Depth => 0.0,
+        VoScale::Footprint | VoScale::Altimeter => scn.attitude.ahrs_sigma_deg,
     }
 }
 
@@ -613,11 +636,15 @@ impl<'a> CameraRun<'a> {
         agl: &[f64],
         k: usize,
         renderer: Option<&Renderer>,
-    ) -> Ground {
+    ) -> Ground<'_> {
         let cam = &self.scn.camera;
         let range = Ground::Range(agl[k] - self.scn.altimeter.bias_m);
         match cam.scale {
             VoScale::Altimeter => range,
+            VoScale::Depth => Ground::Terrain(crate::vision::terrain_vo::TerrainView {
+                dem: self.dem,
+                camera_map: Vector3::new(vo.position.x, vo.position.y, self.alt),
+            }),
             VoScale::Footprint if renderer.is_some() => {
                 let r = renderer.expect("checked");
                 let mut pose = self.pose(k);
@@ -693,6 +720,10 @@ impl<'a> CameraRun<'a> {
                 ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
                 ..VoOptions::default()
             },
+        };
+        let vo_opts = VoOptions {
+            ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
+            ..vo_opts
         };
         let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
         let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];

@@ -34,7 +34,9 @@
 //! feature_density_per_km2 = 500.0   # the paper: 5 per 100 m × 100 m
 //! scale = "footprint"      # VO ground plane: footprint (the plane fitted to the DEM
 //!                          # over the footprint at the VO's estimate, default) |
-//!                          # altimeter (level ground at the range below: the paper)
+//!                          # altimeter (level ground at the range below: the paper) |
+//!                          # depth (no plane: each feature's depth from the DEM,
+//!                          # translation by reprojection; needs source = "ahrs")
 //! model = "points"         # points (default): the VO sees ground features with
 //!                          # pixel_sigma_px Gaussian noise (feature_density_per_km2) |
 //!                          # render: every frame is rendered from the DEM (sim::render)
@@ -233,6 +235,11 @@ pub enum VoScale {
     /// `d` = the radar altimeter's range below the camera (the paper): biased by the
     /// difference between the terrain below and the mean of the visible terrain.
     Altimeter,
+    /// No plane: each feature's depth from the DEM along its ray from the VO's
+    /// position, and the translation by reprojection least squares
+    /// ([`crate::vision::terrain_vo`]); removes the homography's parallax bias over
+    /// relief. Needs `[attitude] source = "ahrs"`.
+    Depth,
 }
 
 impl Default for CameraConfig {
@@ -420,6 +427,13 @@ impl Scenario {
             self.attitude.ahrs_sigma_deg,
         )?;
         self.ins.validate(path)?;
+        if self.camera.scale == VoScale::Depth && self.attitude.source != AttitudeSource::Ahrs {
+            return Err(key_error(
+                path,
+                "camera.scale",
+                "\"depth\" needs both frames' attitudes: set [attitude] source = \"ahrs\"",
+            ));
+        }
         if self.filter.prior.has_mean() {
             return Err(key_error(
                 path,

@@ -15,6 +15,9 @@
 //! 5. [`odometry`]: metric translation from the radar altimeter, the camera-centre
 //!    displacement in the map frame with its covariance, attitude chained from the
 //!    homography rotations or taken from an AHRS, and a frame-pair simulator.
+//! 6. [`terrain_vo`]: the alternative to the plane of 5 when a DEM is at hand: each
+//!    feature's depth from the DEM along its ray, and the translation by reprojection
+//!    least squares (no planar-scene assumption, no parallax bias over relief).
 //!
 //! Real camera frames (`vtrn vo`) come in through the image front end:
 //! [`mod@image`] (PNG/JPEG/TIFF → luminance, pyramids), [`camera_file`] (the camera
@@ -60,6 +63,7 @@ pub mod homography;
 pub mod image;
 pub mod odometry;
 pub mod pair;
+pub mod terrain_vo;
 pub mod track;
 
 pub use camera::{Attitude, CameraPose, Intrinsics, PinholeCamera};

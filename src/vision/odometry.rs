@@ -162,7 +162,7 @@ pub struct Displacement {
     pub h: Matrix3<f64>,
 }
 
-fn calibrate(k: &Intrinsics, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
+pub(crate) fn calibrate(k: &Intrinsics, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
     let kinv = k.inverse();
     p.iter()
         .map(|p| {
@@ -172,7 +172,7 @@ fn calibrate(k: &Intrinsics, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
         .collect()
 }
 
-fn check_rotation(r: &Matrix3<f64>, what: &str) -> VResult<()> {
+pub(crate) fn check_rotation(r: &Matrix3<f64>, what: &str) -> VResult<()> {
     if r.iter().any(|v| !v.is_finite()) {
         return Err(VisionError::NonFinite {
             what: what.into(),
@@ -322,7 +322,42 @@ fn measure(
     }
 }
 
-fn inlier_subset(x: &[Vector2<f64>], mask: &[bool]) -> Vec<Vector2<f64>> {
+/// The correspondences the known-attitude solves use: the inliers of a homography
+/// found by the RANSAC of `opts.estimate` (its refinement off), or all of them (checked
+/// finite and of equal length) without RANSAC.
+pub(crate) fn inlier_mask(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    x0_all: &[Vector2<f64>],
+    x1_all: &[Vector2<f64>],
+    opts: &VoOptions,
+) -> VResult<Vec<bool>> {
+    if opts.estimate.ransac.is_some() {
+        let mut eo = opts.estimate;
+        eo.refine = false;
+        return Ok(estimate(p0, p1, k, &eo)?.inliers);
+    }
+    if p0.len() != p1.len() {
+        return Err(VisionError::LengthMismatch {
+            p0: p0.len(),
+            p1: p1.len(),
+        });
+    }
+    if let Some(i) = x0_all
+        .iter()
+        .chain(x1_all)
+        .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+    {
+        return Err(VisionError::NonFinite {
+            what: if i < x0_all.len() { "p0" } else { "p1" }.into(),
+            index: i % x0_all.len().max(1),
+        });
+    }
+    Ok(vec![true; p0.len()])
+}
+
+pub(crate) fn inlier_subset(x: &[Vector2<f64>], mask: &[bool]) -> Vec<Vector2<f64>> {
     x.iter()
         .zip(mask)
         .filter(|(_, &m)| m)
@@ -537,29 +572,7 @@ fn ahrs(
 ) -> VResult<Displacement> {
     let x0_all = calibrate(k, p0);
     let x1_all = calibrate(k, p1);
-    let mask = if opts.estimate.ransac.is_some() {
-        let mut eo = opts.estimate;
-        eo.refine = false;
-        estimate(p0, p1, k, &eo)?.inliers
-    } else {
-        if p0.len() != p1.len() {
-            return Err(VisionError::LengthMismatch {
-                p0: p0.len(),
-                p1: p1.len(),
-            });
-        }
-        if let Some(i) = x0_all
-            .iter()
-            .chain(&x1_all)
-            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
-        {
-            return Err(VisionError::NonFinite {
-                what: if i < x0_all.len() { "p0" } else { "p1" }.into(),
-                index: i % x0_all.len().max(1),
-            });
-        }
-        vec![true; p0.len()]
-    };
+    let mask = inlier_mask(p0, p1, k, &x0_all, &x1_all, opts)?;
     let x0 = inlier_subset(&x0_all, &mask);
     let x1 = inlier_subset(&x1_all, &mask);
     let m = x0.len();
@@ -702,6 +715,28 @@ impl VisualOdometry {
     ) -> VResult<Displacement> {
         let att = self.attitude_input(ahrs);
         let d = measure_displacement_on_plane(p0, p1, k, plane, &att, &self.options)?;
+        self.advance(d)
+    }
+
+    /// [`VisualOdometry::step`] with per-feature depths from a DEM (see
+    /// [`super::terrain_vo::measure_displacement_with_terrain`]); AHRS attitudes only.
+    pub fn step_with_terrain(
+        &mut self,
+        p0: &[Vector2<f64>],
+        p1: &[Vector2<f64>],
+        k: &Intrinsics,
+        view: &super::terrain_vo::TerrainView<'_>,
+        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
+    ) -> VResult<Displacement> {
+        let att = self.attitude_input(ahrs);
+        let d = super::terrain_vo::measure_displacement_with_terrain(
+            p0,
+            p1,
+            k,
+            view,
+            &att,
+            &self.options,
+        )?;
         self.advance(d)
     }
 

@@ -45,11 +45,12 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
         trn.rms_m, trn.cep_m, trn.r95_m, vo.rms_m, vo.cep_m, ins.rms_m, ins.cep_m, sum.trn_mean_nees_converged, sum.pcrb_rms_m
     );
     assert!(trn.rms_m < ins.rms_m && trn.cep_m < ins.cep_m);
-    // Vision-only from the true start drifts only metres in 120 s over this map (the
-    // VO's plane comes from the DEM footprint and its attitude from the gyros), so the
-    // TRN, which starts from a fix 100 m off, beats it from the same fix (the README's
-    // comparison); from the truth it must stay within a few metres of it.
-    assert!(trn.rms_m < vo.rms_m + 3.0, "TRN {trn:?} vs VO {vo:?}");
+    // Vision-only from the true start drifts about a metre in 120 s over this map (each
+    // feature's depth from the DEM, the attitude from the gyros), so the TRN, which
+    // starts from a fix 100 m off, beats it from the same fix (the README's
+    // comparison); from the truth its RMS over the flight holds the convergence from
+    // the fix, and at the end it must be within a metre of the drift-only VO.
+    assert!(trn.cep_m < vo.cep_m + 1.0, "TRN {trn:?} vs VO {vo:?}");
     let mut f = s.clone();
     f.baselines.start = BaselineStart::Fix;
     let (fsum, _, _) = run_many(&f, 50, 3, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
@@ -408,4 +409,11 @@ fn scenario_range_errors_name_the_file_and_key_and_print_huge_values_briefly() {
         let e = Scenario::parse(&text, p).unwrap_err().to_string();
         assert!(e.contains(&format!("{table}.{key}")), "{e}");
     }
+    // DEM depths need both frames' attitudes: with the chained homography attitude the
+    // scenario is refused, naming the key and the fix.
+    let text = "[terrain]\npreset = \"rough\"\n[camera]\nscale = \"depth\"\n[attitude]\nsource = \"homography\"\n";
+    let e = Scenario::parse(text, p).unwrap_err().to_string();
+    assert!(e.contains("camera.scale") && e.contains("ahrs"), "{e}");
+    let ok = text.replace("\"homography\"", "\"ahrs\"");
+    assert!(Scenario::parse(&ok, p).is_ok());
 }

@@ -20,6 +20,7 @@ use vtrn::vision::odometry::{
     measure_displacement, measure_displacement_on_plane, simulate_displacement, AttitudeInput,
     GroundPlane, PairSimOptions, VisualOdometry, VoOptions,
 };
+use vtrn::vision::terrain_vo::{measure_displacement_with_terrain, TerrainView};
 use vtrn::vision::VisionError;
 
 // ---------------------------------------------------------------- fixtures
@@ -1023,12 +1024,15 @@ fn sampson_derivatives_match_central_differences() {
     let mut worst = 0.0f64;
     for _ in 0..200 {
         let mut h = Matrix3::identity();
-        h.iter_mut().for_each(|v| *v += 0.02 * (rng.random::<f64>() - 0.5));
-        let a = Vector2::new(0.4 * (rng.random::<f64>() - 0.5), 0.3 * (rng.random::<f64>() - 0.5));
+        h.iter_mut()
+            .for_each(|v| *v += 0.02 * (rng.random::<f64>() - 0.5));
+        let a = Vector2::new(
+            0.4 * (rng.random::<f64>() - 0.5),
+            0.3 * (rng.random::<f64>() - 0.5),
+        );
         let b = a + Vector2::new(0.01 * rng.random::<f64>(), 0.01 * rng.random::<f64>());
-        let dirs: [Matrix3<f64>; 4] = std::array::from_fn(|_| {
-            Matrix3::from_fn(|_, _| rng.random::<f64>() - 0.5)
-        });
+        let dirs: [Matrix3<f64>; 4] =
+            std::array::from_fn(|_| Matrix3::from_fn(|_, _| rng.random::<f64>() - 0.5));
         let (r, dr) = sampson_residual_derivatives(&h, &dirs, &a, &b, &jp);
         assert_eq!(r, sampson_residual(&h, &a, &b, &jp));
         for (d, g) in dirs.iter().zip(&dr) {
@@ -1045,11 +1049,16 @@ fn sampson_derivatives_match_central_differences() {
     assert!(worst < 1e-6, "worst relative error {worst:e}");
     // The closed form for H = R + t nᵀ equals the general one along e_q nᵀ.
     for _ in 0..200 {
-        let r = nalgebra::Rotation3::new(Vector3::from_fn(|_, _| 0.05 * (rng.random::<f64>() - 0.5)));
-        let n = Vector3::new(0.1 * rng.random::<f64>(), -0.1 * rng.random::<f64>(), 1.0).normalize();
+        let r =
+            nalgebra::Rotation3::new(Vector3::from_fn(|_, _| 0.05 * (rng.random::<f64>() - 0.5)));
+        let n =
+            Vector3::new(0.1 * rng.random::<f64>(), -0.1 * rng.random::<f64>(), 1.0).normalize();
         let t = Vector3::from_fn(|_, _| 0.02 * (rng.random::<f64>() - 0.5));
         let h = r.matrix() + t * n.transpose();
-        let a = Vector2::new(0.4 * (rng.random::<f64>() - 0.5), 0.3 * (rng.random::<f64>() - 0.5));
+        let a = Vector2::new(
+            0.4 * (rng.random::<f64>() - 0.5),
+            0.3 * (rng.random::<f64>() - 0.5),
+        );
         let b = a + Vector2::new(0.01 * rng.random::<f64>(), 0.01 * rng.random::<f64>());
         let dirs: [Matrix3<f64>; 3] = std::array::from_fn(|q| Vector3::ith(q, 1.0) * n.transpose());
         let (r0, general) = sampson_residual_derivatives(&h, &dirs, &a, &b, &jp);
@@ -1057,7 +1066,10 @@ fn sampson_derivatives_match_central_differences() {
         assert_eq!(r0, r1);
         for (g, c) in general.iter().zip(&closed) {
             for k in 0..2 {
-                assert!((g[k] - c[k]).abs() <= 1e-9 * g[k].abs().max(1.0), "{g:?} vs {c:?}");
+                assert!(
+                    (g[k] - c[k]).abs() <= 1e-9 * g[k].abs().max(1.0),
+                    "{g:?} vs {c:?}"
+                );
             }
         }
     }
@@ -1355,4 +1367,143 @@ fn a_known_ground_plane_removes_the_tilt_bias() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("ground plane"), "{e}");
+}
+
+#[test]
+fn terrain_depths_remove_the_parallax_bias_over_relief() {
+    // Over rough relief the footprint plane leaves a parallax bias in T; with each
+    // feature's depth from the DEM (the true position given) the noise-free
+    // translation is exact.
+    let dem = rough_dem();
+    let cam = camera();
+    let world = World::new(&dem, FeatureField::new(9, 2e-4, 200.0).unwrap()).unwrap();
+    let (tan_h, tan_v) = (
+        0.5 * 640.0 / cam.intrinsics.a,
+        0.5 * 480.0 / cam.intrinsics.b,
+    );
+    let opts = VoOptions::default();
+    let (mut worst_plane, mut worst_depth): (f64, f64) = (0.0, 0.0);
+    for k in 0..10u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(700 + k);
+        let (a, b) = random_pair(&mut rng, &dem, 30.0);
+        let obs = world.observe_pair(&cam, &a, &b, 0.0, &mut rng).unwrap();
+        let att = AttitudeInput::Ahrs {
+            r_map_from_cam1: a.r_map_from_cam,
+            r_map_from_cam2: b.r_map_from_cam,
+        };
+        let truth = b.position - a.position;
+        let (x, y, z) = (a.position.x, a.position.y, a.position.z);
+        let plane = vtrn::sim::flight::footprint_plane(&dem, [x, y], z, 0.3, tan_h, tan_v)
+            .expect("a plane over the footprint");
+        let on_plane =
+            measure_displacement_on_plane(&obs.p0, &obs.p1, &cam.intrinsics, &plane, &att, &opts)
+                .unwrap();
+        let view = TerrainView {
+            dem: &dem,
+            camera_map: a.position,
+        };
+        let depth = measure_displacement_with_terrain(
+            &obs.p0,
+            &obs.p1,
+            &cam.intrinsics,
+            &view,
+            &att,
+            &opts,
+        )
+        .unwrap();
+        assert!(depth.n_inliers >= obs.p0.len() * 9 / 10);
+        worst_plane = worst_plane.max((on_plane.delta_map - truth).norm());
+        worst_depth = worst_depth.max((depth.delta_map - truth).norm());
+    }
+    eprintln!(
+        "rough relief, AHRS: worst |ΔT| plane {worst_plane:.3} m, depths {worst_depth:.2e} m"
+    );
+    // The depths converge to 1e-6 relative (2 mm at 2 km), which bounds the error.
+    assert!(worst_depth < 1e-3, "{worst_depth}");
+    assert!(
+        worst_plane > 0.05,
+        "the plane should err over relief: {worst_plane}"
+    );
+
+    // With 0.5 px of pixel noise the reported covariance matches the error (the AHRS
+    // term off): the mean squared error over 200 pairs, per axis, within 25 % of the
+    // mean reported variance.
+    let (mut se, mut var) = (0.0, 0.0);
+    for k in 0..200u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(2000 + k);
+        let (a, b) = random_pair(&mut rng, &dem, 30.0);
+        let obs = world.observe_pair(&cam, &a, &b, 0.5, &mut rng).unwrap();
+        let att = AttitudeInput::Ahrs {
+            r_map_from_cam1: a.r_map_from_cam,
+            r_map_from_cam2: b.r_map_from_cam,
+        };
+        let view = TerrainView {
+            dem: &dem,
+            camera_map: a.position,
+        };
+        let noisy = VoOptions {
+            pixel_sigma_px: Some(0.5),
+            ..VoOptions::default()
+        };
+        let d = measure_displacement_with_terrain(
+            &obs.p0,
+            &obs.p1,
+            &cam.intrinsics,
+            &view,
+            &att,
+            &noisy,
+        )
+        .unwrap();
+        let e = d.delta_map - (b.position - a.position);
+        se += e.x * e.x + e.y * e.y;
+        var += d.cov_map[(0, 0)] + d.cov_map[(1, 1)];
+    }
+    let ratio = se / var;
+    eprintln!("terrain VO: mean squared error / reported variance = {ratio:.3}");
+    assert!((0.75..1.25).contains(&ratio), "{ratio}");
+
+    // Bad input: a chained attitude and a non-finite position are errors that say why.
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (a, b) = random_pair(&mut rng, &dem, 30.0);
+    let obs = world.observe_pair(&cam, &a, &b, 0.0, &mut rng).unwrap();
+    let view = TerrainView {
+        dem: &dem,
+        camera_map: a.position,
+    };
+    let chained = AttitudeInput::Chained {
+        r_map_from_cam1: a.r_map_from_cam,
+    };
+    let e = measure_displacement_with_terrain(
+        &obs.p0,
+        &obs.p1,
+        &cam.intrinsics,
+        &view,
+        &chained,
+        &opts,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("attitude"), "{e}");
+    let att = AttitudeInput::Ahrs {
+        r_map_from_cam1: a.r_map_from_cam,
+        r_map_from_cam2: b.r_map_from_cam,
+    };
+    let nowhere = TerrainView {
+        dem: &dem,
+        camera_map: Vector3::new(f64::NAN, 0.0, 2000.0),
+    };
+    let e =
+        measure_displacement_with_terrain(&obs.p0, &obs.p1, &cam.intrinsics, &nowhere, &att, &opts)
+            .unwrap_err()
+            .to_string();
+    assert!(e.contains("camera position"), "{e}");
+    // Far off the DEM no ray finds a height: too few points, not a wrong answer.
+    let off = TerrainView {
+        dem: &dem,
+        camera_map: Vector3::new(1e6, 1e6, 2000.0),
+    };
+    assert!(matches!(
+        measure_displacement_with_terrain(&obs.p0, &obs.p1, &cam.intrinsics, &off, &att, &opts),
+        Err(VisionError::TooFewPoints { .. })
+    ));
 }

@@ -384,9 +384,8 @@ mod simd {
             i: usize,
         ) {
             let r = k.len() / 2;
-            let at = |row: &[f64]| -> [f64; B] {
-                row[i..i + B].try_into().expect("a block of B cells")
-            };
+            let at =
+                |row: &[f64]| -> [f64; B] { row[i..i + B].try_into().expect("a block of B cells") };
             let c = at(centre);
             let mut acc = [0.0; B];
             for l in 0..B {
@@ -592,7 +591,12 @@ mod simd {
                 acc[k] += w;
             }
         }
-        for (k, (lv, &pv)) in lc.into_remainder().iter_mut().zip(pc.remainder()).enumerate() {
+        for (k, (lv, &pv)) in lc
+            .into_remainder()
+            .iter_mut()
+            .zip(pc.remainder())
+            .enumerate()
+        {
             if pv > 0.0 && *lv > best[k] {
                 best[k] = *lv;
             }
@@ -973,7 +977,16 @@ impl Backend for CpuBackend {
                     let row = &p[j * nx..(j + 1) * nx];
                     let mut out = vec![0.0; nx];
                     let mut buf = Vec::new();
-                    row_log_likelihood(&dem, &aff, plan.as_ref(), j, y, inv_2s2, &mut out, &mut buf);
+                    row_log_likelihood(
+                        &dem,
+                        &aff,
+                        plan.as_ref(),
+                        j,
+                        y,
+                        inv_2s2,
+                        &mut out,
+                        &mut buf,
+                    );
                     out.into_iter()
                         .zip(row)
                         .map(|(l, &pv)| {
@@ -1108,7 +1121,17 @@ impl Backend for CpuBackend {
                 // The first cell holding the row's largest value (densities are ≥ 0).
                 let mx = simd::max(row);
                 let arg = row.iter().position(|&p| p == mx).unwrap_or(0);
-                [s0, su, v * s0, suu, v * su, v * v * s0, border, mx, arg as f64]
+                [
+                    s0,
+                    su,
+                    v * s0,
+                    suu,
+                    v * su,
+                    v * v * s0,
+                    border,
+                    mx,
+                    arg as f64,
+                ]
             })
             .collect();
         let mut s = [0.0; 7];
@@ -1199,7 +1222,9 @@ mod tests {
         let mut z = seed;
         (0..n)
             .map(|_| {
-                z = z.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                z = z
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 (z >> 11) as f64 / (1u64 << 53) as f64
             })
             .collect()

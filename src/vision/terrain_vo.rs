@@ -1,0 +1,284 @@
+//! Visual odometry with per-feature depths from the DEM: the translation between two
+//! frames without the planar-scene assumption of the homography.
+//!
+//! # Why
+//!
+//! The homography `H = R + T Nᵀ/d` models the ground as one plane. Over relief the
+//! features lie off that plane, their parallax is read as motion, and `T` is biased by
+//! an amount that depends on where the camera is (on paper-rough, the 1000 runs share
+//! the map and the track, and their mean terminal error was 2.5 m north from it). With
+//! a DEM and the camera's position (the navigation solution), the depth of every
+//! feature is known and no plane is needed.
+//!
+//! # What is computed
+//!
+//! With both attitudes known (AHRS: `R = R2ᵀ R1`, camera axes as in [`super`]):
+//!
+//! 1. **Inliers**: the MSAC homography of the pair, as the plane solve uses
+//!    ([`super::odometry::VoOptions::estimate`]), only to reject outliers (its
+//!    threshold of a few pixels is far above the parallax of 3″ relief at 2 km).
+//! 2. **Depths**: for each inlier's frame-1 ray `q = (x, y, 1)` (calibrated), the map
+//!    direction `r = R_map←cam1 q` and the depth `λ` (camera-1 z, m) at which
+//!    `c + λ r` meets the DEM's bilinear surface, `c` the camera's map position; by the
+//!    fixed point `λ ← (c_z − h(c_xy + λ r_xy)) / (−r_z)` from the nadir height, which
+//!    contracts while the terrain slope times the ray's tangent off nadir is below 1
+//!    (at 22.5° half field of view, slopes below ~65°); at most 20 iterations, to
+//!    1e-6 of the depth. A ray that does not converge or meets a void is dropped.
+//!    The frame-1 point is `X = λ q`.
+//! 3. **Translation**: `X2 = R X + T` must project to the frame-2 pixel `x1 = (u, v)`.
+//!    With `Y = R X` and `z2 = Y_z + T_z`, the reprojection error
+//!    `e = (u, v) − (Y_xy + T_xy)/z2` is linear in `T` at fixed `z2`:
+//!    `z2·e = [−1, 0, u; 0, −1, v] T − (Y_x − u Y_z, Y_y − v Y_z)`. Weighted least
+//!    squares in pixels (`M = (∂x/∂p)⁻¹` maps calibrated errors to pixels), re-solved
+//!    three times with `z2` from the previous `T` (from `T = 0`); this is the
+//!    reprojection least-squares `T` to far below the pixel noise.
+//! 4. **Covariance**: `σ_res² (Σ Aᵢᵀ MᵀM Aᵢ / z2ᵢ²)⁻¹` for `T`: `σ_res` the
+//!    residuals' RMS, or for a given pixel noise `σ` (both frames)
+//!    `σ·√(1 + mean (λ/z2)²)`, since frame 1's noise moves the point across its ray
+//!    and reaches frame 2 scaled by the depth ratio; through `Δ = R_map←cam1 (−Rᵀ T)` to the map; plus the
+//!    AHRS's relative-rotation noise by central differences of the solve, and the
+//!    altimeter term of the plane solve (`Δ/d · σ`, standing in for the camera
+//!    altitude's error, which scales every depth).
+//!
+//! # When it fails
+//!
+//! Fewer than 4 inliers with depths ([`VisionError::TooFewPoints`]), a singular normal
+//! matrix ([`VisionError::Degenerate`]), a near-pure rotation
+//! ([`VisionError::NearPureRotation`]), a chained attitude ([`VisionError::InvalidParameter`]:
+//! the depths need camera 1's attitude, and the homography's rotation would carry the
+//! parallax back in). Its accuracy rests on the position: a horizontal error `δ`
+//! changes each depth by about `slope · δ` (0.3 m at 10 % slope and 3 m off, 1.5e-4
+//! of 2 km).
+
+use super::camera::Intrinsics;
+use super::homography::singular_values3;
+use super::odometry::{
+    calibrate, check_rotation, inlier_mask, inlier_subset, AttitudeInput, Displacement, VoOptions,
+};
+use super::{VResult, VisionError};
+use crate::terrain::Dem;
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, Rotation3, Vector2, Vector3};
+
+/// The terrain the camera looks at: the DEM and camera 1's map position (m; x, y the
+/// navigation estimate, z the flight altitude above the DEM's datum).
+#[derive(Debug, Clone, Copy)]
+pub struct TerrainView<'a> {
+    pub dem: &'a Dem,
+    pub camera_map: Vector3<f64>,
+}
+
+/// Most fixed-point iterations per ray, and the relative change that ends them.
+const DEPTH_ITERATIONS: usize = 20;
+const DEPTH_TOLERANCE: f64 = 1e-6;
+
+/// The depth (camera-1 z, m) at which the ray `c + λ r` (map frame, `r_z < 0`) meets the
+/// DEM surface; `None` when the iteration does not converge or meets a void.
+pub fn ray_depth(dem: &Dem, c: &Vector3<f64>, r: &Vector3<f64>) -> Option<f64> {
+    if !(r.z < 0.0) {
+        return None;
+    }
+    let mut lambda = (c.z - dem.height_at(c.x, c.y)) / -r.z;
+    for _ in 0..DEPTH_ITERATIONS {
+        if !(lambda.is_finite() && lambda > 0.0) {
+            return None;
+        }
+        let h = dem.height_at(c.x + lambda * r.x, c.y + lambda * r.y);
+        let next = (c.z - h) / -r.z;
+        if !next.is_finite() {
+            return None;
+        }
+        if (next - lambda).abs() <= DEPTH_TOLERANCE * lambda {
+            return (next > 0.0).then_some(next);
+        }
+        lambda = next;
+    }
+    None
+}
+
+/// The weighted normal equations of the translation for rotation `r` at depths
+/// `z2` (one per point): `(Σ AᵀMᵀMA/z2², Σ AᵀMᵀM b/z2²)` with `A = [−1, 0, u; 0, −1, v]`
+/// and `b = (Y_x − u Y_z, Y_y − v Y_z)`, `Y = r X`.
+fn normal_equations(
+    r: &Matrix3<f64>,
+    pts: &[Vector3<f64>],
+    x1: &[Vector2<f64>],
+    z2: &[f64],
+    mtm: &Matrix2<f64>,
+) -> (Matrix3<f64>, Vector3<f64>) {
+    let mut ata = Matrix3::zeros();
+    let mut atb = Vector3::zeros();
+    for ((x, b1), &z) in pts.iter().zip(x1).zip(z2) {
+        let y = r * x;
+        let (u, v) = (b1.x, b1.y);
+        let a = Matrix3x2::new(-1.0, 0.0, 0.0, -1.0, u, v); // Aᵀ
+        let b = Vector2::new(y.x - u * y.z, y.y - v * y.z);
+        let w = 1.0 / (z * z);
+        let amtm = a * mtm * w;
+        ata += amtm * a.transpose();
+        atb += amtm * b;
+    }
+    (ata, atb)
+}
+
+/// Reprojection least-squares `T` (see the module docs, step 3) with its final normal
+/// matrix and depths in frame 2; `None` when singular.
+fn solve_translation(
+    r: &Matrix3<f64>,
+    pts: &[Vector3<f64>],
+    x1: &[Vector2<f64>],
+    mtm: &Matrix2<f64>,
+) -> Option<(Vector3<f64>, Matrix3<f64>, Vec<f64>)> {
+    let mut t = Vector3::zeros();
+    let mut z2: Vec<f64> = pts.iter().map(|x| (r * x).z).collect();
+    let mut ata = Matrix3::zeros();
+    for _ in 0..3 {
+        let (a, b) = normal_equations(r, pts, x1, &z2, mtm);
+        t = a.cholesky()?.solve(&b);
+        ata = a;
+        z2 = pts.iter().map(|x| (r * x).z + t.z).collect();
+        if z2.iter().any(|z| !(*z > 0.0)) {
+            return None;
+        }
+    }
+    Some((t, ata, z2))
+}
+
+/// The displacement of the camera between two frames from pixel correspondences
+/// `p0 ↔ p1` (intrinsics `k`), both attitudes (AHRS) and the terrain (see the module
+/// docs for the method, its covariance and its failures).
+pub fn measure_displacement_with_terrain(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    view: &TerrainView<'_>,
+    attitude: &AttitudeInput,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
+    opts.validate()?;
+    let AttitudeInput::Ahrs {
+        r_map_from_cam1: r_mc1,
+        r_map_from_cam2: r_mc2,
+    } = *attitude
+    else {
+        return Err(VisionError::param(
+            "attitude",
+            "per-feature terrain depths need both frames' attitudes (an AHRS), not a chained one",
+        ));
+    };
+    check_rotation(&r_mc1, "camera-1 attitude")?;
+    check_rotation(&r_mc2, "camera-2 attitude")?;
+    let c = view.camera_map;
+    if !c.iter().all(|v| v.is_finite()) {
+        return Err(VisionError::NonFinite {
+            what: "camera position".into(),
+            index: 0,
+        });
+    }
+    let x0_all = calibrate(k, p0);
+    let x1_all = calibrate(k, p1);
+    let mask = inlier_mask(p0, p1, k, &x0_all, &x1_all, opts)?;
+    let (x0, x1) = (inlier_subset(&x0_all, &mask), inlier_subset(&x1_all, &mask));
+    // Frame-1 points from the DEM depths; rays without one are dropped.
+    let (pts, x1): (Vec<Vector3<f64>>, Vec<Vector2<f64>>) = x0
+        .iter()
+        .zip(&x1)
+        .filter_map(|(a, b)| {
+            let q = Vector3::new(a.x, a.y, 1.0);
+            ray_depth(view.dem, &c, &(r_mc1 * q)).map(|l| (q * l, *b))
+        })
+        .unzip();
+    let m = pts.len();
+    if m < 4 {
+        return Err(VisionError::TooFewPoints { got: m, need: 4 });
+    }
+    let r = r_mc2.transpose() * r_mc1;
+    let mi = k
+        .inverse_jacobian()
+        .try_inverse()
+        .ok_or_else(|| VisionError::param("intrinsics", "singular pixel Jacobian"))?;
+    let mtm = mi.transpose() * mi;
+    let degenerate = || VisionError::Degenerate {
+        why: "the translation's normal matrix is singular".into(),
+    };
+    let (t, ata, z2) = solve_translation(&r, &pts, &x1, &mtm).ok_or_else(degenerate)?;
+    let d = pts.iter().map(|x| x.z).sum::<f64>() / m as f64;
+    if t.norm() / d < opts.min_t_over_d {
+        return Err(VisionError::NearPureRotation {
+            t_over_d: t.norm() / d,
+            min: opts.min_t_over_d,
+        });
+    }
+    // Residuals in pixels.
+    let cost: f64 = pts
+        .iter()
+        .zip(&x1)
+        .zip(&z2)
+        .map(|((x, b), &z)| {
+            let y = r * x + t;
+            let e = mi * Vector2::new(b.x - y.x / z, b.y - y.y / z);
+            e.norm_squared()
+        })
+        .sum();
+    // The residual's noise per axis: frame 2's pixel noise, and frame 1's moving the
+    // point across its ray, which reaches frame 2 scaled by the depth ratio λ/z2
+    // (≈ 1): σ_res² = σ²·(1 + mean (λ/z2)²) for a given pixel σ; the residuals' own
+    // RMS already holds both.
+    let sigma = match opts.pixel_sigma_px {
+        Some(s) => {
+            let k2 = pts
+                .iter()
+                .zip(&z2)
+                .map(|(x, z)| (x.z / z).powi(2))
+                .sum::<f64>()
+                / m as f64;
+            s * (1.0 + k2).sqrt()
+        }
+        None if m > 2 => (cost / (2 * m - 3) as f64).sqrt(),
+        None => 0.0,
+    };
+    let to_map = |r: &Matrix3<f64>, t: &Vector3<f64>| r_mc1 * (-(r.transpose() * t));
+    let delta = to_map(&r, &t);
+    let a = -(r_mc1 * r.transpose()); // ∂Δ/∂T
+    let cov_t = ata
+        .try_inverse()
+        .map(|i| i * sigma * sigma)
+        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::MAX.sqrt()));
+    let mut cov = a * cov_t * a.transpose();
+    let dd = delta / d * opts.altimeter_sigma_m;
+    cov += dd * dd.transpose();
+    if opts.ahrs_sigma_deg > 0.0 {
+        // Relative rotation noise σ√2 per axis (both attitudes err independently),
+        // propagated by central differences of the weighted solve at fixed depths.
+        let s_rel = opts.ahrs_sigma_deg.to_radians() * std::f64::consts::SQRT_2;
+        let eps = 1e-6;
+        let solve_at = |rq: &Matrix3<f64>| {
+            let (na, nb) = normal_equations(rq, &pts, &x1, &z2, &mtm);
+            na.cholesky().map(|c| to_map(rq, &c.solve(&nb)))
+        };
+        for q in 0..3 {
+            let mut w = Vector3::zeros();
+            w[q] = eps;
+            let rp = Rotation3::new(w).matrix() * r;
+            let rm = Rotation3::new(-w).matrix() * r;
+            if let (Some(fp), Some(fm)) = (solve_at(&rp), solve_at(&rm)) {
+                let g = (fp - fm) / (2.0 * eps) * s_rel;
+                cov += g * g.transpose();
+            }
+        }
+    }
+    let n = r_mc1.transpose() * Vector3::new(0.0, 0.0, -1.0);
+    let h = r + t / d * n.transpose();
+    let h = h / singular_values3(&h)[1];
+    Ok(Displacement {
+        delta_map: delta,
+        cov_map: 0.5 * (cov + cov.transpose()),
+        r,
+        t,
+        n,
+        d_m: d,
+        r_map_from_cam2: r_mc2,
+        n_inliers: m,
+        rms_px: (cost / m as f64).sqrt(),
+        h,
+    })
+}
