@@ -58,6 +58,7 @@ pub mod pmf;
 pub mod report;
 pub mod sensor_log;
 pub mod sim;
+pub mod simd;
 pub mod terrain;
 pub mod vision;
 

@@ -84,38 +84,81 @@ impl Gray {
     }
 
     /// Bilinear samples of the `(2r+1)²` window centred on `(u, v)` (offsets by whole
-    /// pixels, rows first) into `out`: the same values as [`Gray::sample`] at each
-    /// point, computed with one set of weights (the fractional part is the same for the
-    /// whole window). Borders replicated.
-    pub fn sample_window(&self, u: f32, v: f32, r: usize, out: &mut Vec<f32>) {
-        out.clear();
-        let ri = r as isize;
-        let x = u - 0.5;
-        let y = v - 0.5;
-        let (x0, y0) = (x.floor(), y.floor());
-        let (ax, ay) = (x - x0, y - y0);
-        let (xi, yi) = (x0 as isize - ri, y0 as isize - ri);
+    /// pixels, rows first) into `out` ([`Gray::sample_block`]; `raw` is scratch).
+    pub fn sample_window(&self, u: f32, v: f32, r: usize, out: &mut Vec<f32>, raw: &mut Vec<f32>) {
         let n = 2 * r + 1;
+        self.sample_block(u - r as f32, v - r as f32, n, n, out, raw);
+    }
+
+    /// Bilinear samples at `(u + i, v + j)`, `i < cols`, `j < rows`, into `out` (rows
+    /// first): the same values as [`Gray::sample`] at each point up to rounding,
+    /// computed with one set of weights (the fractional part is the same for the whole
+    /// block). Borders replicated; `raw` is scratch for blocks that reach past them.
+    #[inline(always)]
+    pub fn sample_block(
+        &self,
+        u: f32,
+        v: f32,
+        cols: usize,
+        rows: usize,
+        out: &mut Vec<f32>,
+        raw: &mut Vec<f32>,
+    ) {
+        out.clear();
+        out.resize(cols * rows, 0.0);
+        let (x0, y0, w) = bilinear_at(u, v);
+        let (src, row) = self.block(x0, y0, cols + 1, rows + 1, raw);
+        lerp_rows(src, row, w, cols, out);
+    }
+
+    /// The `cols × rows` block of pixels whose top-left pixel is `(x0, y0)` (column,
+    /// row; it may reach outside the image): the image's own rows when it lies inside,
+    /// else a border-replicated copy in `raw`. Returns the slice that starts at the
+    /// block's top-left pixel and the distance between its rows.
+    #[inline(always)]
+    pub fn block<'a>(
+        &'a self,
+        x0: isize,
+        y0: isize,
+        cols: usize,
+        rows: usize,
+        raw: &'a mut Vec<f32>,
+    ) -> (&'a [f32], usize) {
         let (w, h) = (self.width as isize, self.height as isize);
-        if xi >= 0 && yi >= 0 && xi + (n as isize) < w && yi + (n as isize) < h {
-            let (w00, w10) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay));
-            let (w01, w11) = ((1.0 - ax) * ay, ax * ay);
-            let d = &self.data;
-            for j in 0..n {
-                let row = (yi as usize + j) * self.width + xi as usize;
-                let (r0, r1) = (
-                    &d[row..row + n + 1],
-                    &d[row + self.width..row + self.width + n + 1],
-                );
-                for i in 0..n {
-                    out.push(w00 * r0[i] + w10 * r0[i + 1] + w01 * r1[i] + w11 * r1[i + 1]);
-                }
-            }
+        if x0 >= 0
+            && y0 >= 0
+            && x0.saturating_add(cols as isize) <= w
+            && y0.saturating_add(rows as isize) <= h
+        {
+            return (
+                &self.data[y0 as usize * self.width + x0 as usize..],
+                self.width,
+            );
+        }
+        self.copy_clamped(x0, y0, cols, rows, raw);
+        (&raw[..], cols)
+    }
+
+    /// The `cols × rows` block of pixels whose top-left pixel is `(x0, y0)` (column,
+    /// row; may lie outside the image) into `out`, rows first, borders replicated. An
+    /// empty image gives zeros.
+    pub fn copy_clamped(&self, x0: isize, y0: isize, cols: usize, rows: usize, out: &mut Vec<f32>) {
+        out.clear();
+        if self.data.is_empty() || self.width == 0 {
+            out.resize(cols * rows, 0.0);
             return;
         }
-        for dy in -ri..=ri {
-            for dx in -ri..=ri {
-                out.push(self.sample(u + dx as f32, v + dy as f32));
+        let (w, h) = (self.width as isize, (self.data.len() / self.width) as isize);
+        for j in 0..rows as isize {
+            let y = y0.saturating_add(j).clamp(0, h - 1) as usize;
+            let line = &self.data[y * self.width..(y + 1) * self.width];
+            let x1 = x0.saturating_add(cols as isize);
+            if x0 >= 0 && x1 <= w {
+                out.extend_from_slice(&line[x0 as usize..x1 as usize]);
+            } else {
+                out.extend(
+                    (0..cols as isize).map(|i| line[x0.saturating_add(i).clamp(0, w - 1) as usize]),
+                );
             }
         }
     }
@@ -208,6 +251,46 @@ impl Gray {
             width: w2,
             height: h2,
             data: out,
+        }
+    }
+}
+
+/// The bilinear set-up of the continuous position `(u, v)` (pixel centres at `i + ½`):
+/// the column and row of the top-left of the four neighbouring pixels and their
+/// weights `[w00, w10, w01, w11]` (top-left, top-right, bottom-left, bottom-right).
+/// Coordinates beyond `isize` saturate; a non-finite one gives non-finite weights.
+#[inline(always)]
+pub fn bilinear_at(u: f32, v: f32) -> (isize, isize, [f32; 4]) {
+    let (x, y) = (u - 0.5, v - 0.5);
+    let (fx, fy) = (x.floor(), y.floor());
+    let (ax, ay) = (x - fx, y - fy);
+    (
+        fx as isize,
+        fy as isize,
+        [
+            (1.0 - ax) * (1.0 - ay),
+            ax * (1.0 - ay),
+            (1.0 - ax) * ay,
+            ax * ay,
+        ],
+    )
+}
+
+crate::simd::avx2_dispatch! {
+    /// Rows of bilinear samples: `out[j·cols + i] = w00 r0[i] + w10 r0[i+1] + w01 r1[i]
+    /// + w11 r1[i+1]` with `r0 = src[j·row..]`, `r1 = src[(j+1)·row..]` (`src` holds
+    /// `out.len() / cols + 1` rows of at least `cols + 1` pixels, `row` apart).
+    /// Elementwise, so it vectorises.
+    pub fn lerp_rows(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [f32]) = lerp_rows_body;
+}
+
+#[inline(always)]
+fn lerp_rows_body(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [f32]) {
+    for (j, o) in out.chunks_exact_mut(cols.max(1)).enumerate() {
+        let r0 = &src[j * row..j * row + cols + 1];
+        let r1 = &src[(j + 1) * row..(j + 1) * row + cols + 1];
+        for i in 0..o.len() {
+            o[i] = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
         }
     }
 }
@@ -462,9 +545,9 @@ mod tests {
     #[test]
     fn window_sampling_equals_point_sampling() {
         let g = test_frame(64, 48, 0.0, 0.0);
-        let mut w = Vec::new();
-        for &(u, v) in &[(20.3f32, 17.8f32), (2.2, 3.9), (60.0, 45.5)] {
-            g.sample_window(u, v, 3, &mut w);
+        let (mut w, mut raw) = (Vec::new(), Vec::new());
+        for &(u, v) in &[(20.3f32, 17.8f32), (2.2, 3.9), (60.0, 45.5), (-9.0, 70.0)] {
+            g.sample_window(u, v, 3, &mut w, &mut raw);
             let mut k = 0;
             for dy in -3..=3 {
                 for dx in -3..=3 {

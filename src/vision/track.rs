@@ -22,7 +22,7 @@
 //! the guess, and keeps a track only when it comes back within `fb_max_px` (pixels of
 //! the base level) of where it started.
 
-use super::image::Gray;
+use super::image::{bilinear_at, Gray};
 
 /// Options of the tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,36 +56,187 @@ impl Default for LkOptions {
     }
 }
 
-/// Tracks one point on one level: returns the refined displacement `g + ν`.
-/// (`patch`, `grads`, `win`: scratch buffers reused across points.)
+/// Template rows are padded with zeros to a multiple of this many pixels (whole
+/// 8-wide vectors). The window sums are kept per column (`Σ` over the rows,
+/// elementwise along a row, which the compiler vectorises 4 or 8 `f32` wide with the
+/// same arithmetic, bit for bit) and the columns then added in order.
+const LANES: usize = 8;
+
+/// Scratch buffers of one tracking thread, reused across points and levels.
+#[derive(Debug, Default)]
+struct Scratch {
+    /// The bilinear frame-0 patch around the point: `n + 2` rows of `stride + 2`.
+    patch: Vec<f32>,
+    /// The template: values and x, y gradients, `n` rows of `stride` (pad lanes zero).
+    t: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    /// Per-column accumulators (`stride` each).
+    col: [Vec<f32>; 3],
+    /// Border-replicated pixels when a window overlaps the image border.
+    raw: Vec<f32>,
+}
+
+/// The template of `p` on `i0` into `s` (see [`template_rows`]), and the structure
+/// tensor `G = [a b; b c]` summed over the window.
+fn template(i0: &Gray, p: (f32, f32), r: usize, stride: usize, s: &mut Scratch) -> [f32; 3] {
+    let n = 2 * r + 1;
+    // The patch: n + 2 rows of stride + 2 samples from p − (r + 1, r + 1) (whole
+    // vectors per row; the template columns past n are cleared).
+    let off = (r + 1) as f32;
+    i0.sample_block(
+        p.0 - off,
+        p.1 - off,
+        stride + 2,
+        n + 2,
+        &mut s.patch,
+        &mut s.raw,
+    );
+    for v in [&mut s.t, &mut s.gx, &mut s.gy] {
+        v.clear();
+        v.resize(n * stride, 0.0);
+    }
+    for v in s.col.iter_mut() {
+        v.clear();
+        v.resize(stride, 0.0);
+    }
+    let [ca, cb, cc] = &mut s.col;
+    template_rows(
+        &s.patch, n, stride, &mut s.t, &mut s.gx, &mut s.gy, ca, cb, cc,
+    )
+}
+
+crate::simd::avx2_dispatch! {
+    /// The template from the patch (`n + 2` rows of `stride + 2`): `t` its inner `n × n`
+    /// values, `gx`, `gy` their central differences `(P(x+1) − P(x−1))/2` (rows of
+    /// `stride`, pad lanes zero), and `G = Σ [gx², gx gy, gy²]` (`ca`, `cb`, `cc`:
+    /// zeroed column accumulators of `stride`).
+    fn template_rows(
+        patch: &[f32],
+        n: usize,
+        stride: usize,
+        t: &mut [f32],
+        gx: &mut [f32],
+        gy: &mut [f32],
+        ca: &mut [f32],
+        cb: &mut [f32],
+        cc: &mut [f32],
+    ) -> [f32; 3] = template_rows_body;
+}
+
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
+fn template_rows_body(
+    patch: &[f32],
+    n: usize,
+    stride: usize,
+    t: &mut [f32],
+    gx: &mut [f32],
+    gy: &mut [f32],
+    ca: &mut [f32],
+    cb: &mut [f32],
+    cc: &mut [f32],
+) -> [f32; 3] {
+    let m = stride + 2;
+    let (ca, cb, cc) = (&mut ca[..stride], &mut cb[..stride], &mut cc[..stride]);
+    for j in 0..n {
+        let up = &patch[j * m..(j + 1) * m];
+        let mid = &patch[(j + 1) * m..(j + 2) * m];
+        let down = &patch[(j + 2) * m..(j + 3) * m];
+        let o = j * stride;
+        let (t, gx, gy) = (
+            &mut t[o..o + stride],
+            &mut gx[o..o + stride],
+            &mut gy[o..o + stride],
+        );
+        for i in 0..stride {
+            t[i] = mid[i + 1];
+            let x = 0.5 * (mid[i + 2] - mid[i]);
+            let y = 0.5 * (down[i + 1] - up[i + 1]);
+            gx[i] = x;
+            gy[i] = y;
+            ca[i] += x * x;
+            cb[i] += x * y;
+            cc[i] += y * y;
+        }
+        for v in [t, gx, gy] {
+            v[n..].fill(0.0);
+        }
+    }
+    let sum = |v: &[f32]| v[..n].iter().sum::<f32>();
+    [sum(ca), sum(cb), sum(cc)]
+}
+
+crate::simd::avx2_dispatch! {
+    /// `Σ_w (T − J) ∇T` of one iteration: `J` the bilinear window whose top-left pixel
+    /// is `src[0]` (rows `row` apart; `n + 1` rows of `stride + 1` pixels are read),
+    /// with weights `w = [w00, w10, w01, w11]`; `t`, `gx`, `gy`: the template. Pad lanes
+    /// have zero gradients and add nothing (the pixels are finite). `cx`, `cy`: column
+    /// accumulators of `stride`.
+    fn mismatch(
+        src: &[f32],
+        row: usize,
+        w: [f32; 4],
+        n: usize,
+        stride: usize,
+        t: &[f32],
+        gx: &[f32],
+        gy: &[f32],
+        cx: &mut [f32],
+        cy: &mut [f32],
+    ) -> (f32, f32) = mismatch_body;
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn mismatch_body(
+    src: &[f32],
+    row: usize,
+    w: [f32; 4],
+    n: usize,
+    stride: usize,
+    t: &[f32],
+    gx: &[f32],
+    gy: &[f32],
+    cx: &mut [f32],
+    cy: &mut [f32],
+) -> (f32, f32) {
+    let (cx, cy) = (&mut cx[..stride], &mut cy[..stride]);
+    cx.fill(0.0);
+    cy.fill(0.0);
+    for j in 0..n {
+        let r0 = &src[j * row..j * row + stride + 1];
+        let r1 = &src[(j + 1) * row..(j + 1) * row + stride + 1];
+        let o = j * stride;
+        let (t, gx, gy) = (&t[o..o + stride], &gx[o..o + stride], &gy[o..o + stride]);
+        for i in 0..stride {
+            let v = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
+            let e = t[i] - v;
+            cx[i] += e * gx[i];
+            cy[i] += e * gy[i];
+        }
+    }
+    (cx.iter().sum(), cy.iter().sum())
+}
+
+/// Tracks one point on one level: returns the refined displacement `g + ν`, `None`
+/// when the track fails (see the module docs).
 fn track_level(
     i0: &Gray,
     i1: &Gray,
     p: (f32, f32),
     g: (f32, f32),
     opts: &LkOptions,
-    patch: &mut Vec<f32>,
-    grads: &mut Vec<(f32, f32)>,
-    win: &mut Vec<f32>,
+    s: &mut Scratch,
 ) -> Option<(f32, f32)> {
-    let r = opts.window_radius as isize;
-    let n = (2 * r + 1) as usize;
-    // Template values and gradients at p + x, x on the integer window.
-    let m = n + 2;
-    i0.sample_window(p.0, p.1, r as usize + 1, patch);
-    grads.clear();
-    let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
-    for y in 1..=n {
-        for x in 1..=n {
-            let gx = 0.5 * (patch[y * m + x + 1] - patch[y * m + x - 1]);
-            let gy = 0.5 * (patch[(y + 1) * m + x] - patch[(y - 1) * m + x]);
-            a += gx * gx;
-            b += gx * gy;
-            c += gy * gy;
-            grads.push((gx, gy));
-        }
+    let (w0, h0) = (i0.width as f32, i0.height as f32);
+    if !(p.0 >= 0.0 && p.1 >= 0.0 && p.0 <= w0 && p.1 <= h0) {
+        return None;
     }
+    let r = opts.window_radius;
+    let n = 2 * r + 1;
+    let stride = n.div_ceil(LANES) * LANES;
+    let [a, b, c] = template(i0, p, r, stride, s);
     let npx = (n * n) as f32;
     let lmin = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
     if !(lmin / npx >= opts.min_eigen) || !(lmin > 0.0) {
@@ -96,23 +247,19 @@ fn track_level(
         return None;
     }
     let (w1, h1) = (i1.width as f32, i1.height as f32);
+    let ri = r as isize;
     let mut d = g;
     for _ in 0..opts.max_iterations {
         let (qx, qy) = (p.0 + d.0, p.1 + d.1);
         if !(qx >= 0.0 && qy >= 0.0 && qx <= w1 && qy <= h1) {
             return None;
         }
-        let (mut bx, mut by) = (0f32, 0f32);
-        i1.sample_window(qx, qy, r as usize, win);
-        let mut k = 0;
-        for y in 0..n {
-            for x in 0..n {
-                let e = patch[(y + 1) * m + x + 1] - win[k];
-                bx += e * grads[k].0;
-                by += e * grads[k].1;
-                k += 1;
-            }
-        }
+        // Window pixel (i, j) is at q + (i − r, j − r); its bilinear neighbours start
+        // at pixel (x0 + i − r, y0 + j − r).
+        let (x0, y0, wts) = bilinear_at(qx, qy);
+        let (src, row) = i1.block(x0 - ri, y0 - ri, stride + 1, n + 1, &mut s.raw);
+        let [cx, cy, _] = &mut s.col;
+        let (bx, by) = mismatch(src, row, wts, n, stride, &s.t, &s.gx, &s.gy, cx, cy);
         let ux = (c * bx - b * by) / det;
         let uy = (a * by - b * bx) / det;
         d = (d.0 + ux, d.1 + uy);
@@ -130,6 +277,34 @@ fn track_level(
     }
     let (qx, qy) = (p.0 + d.0, p.1 + d.1);
     (qx >= 0.0 && qy >= 0.0 && qx <= w1 && qy <= h1).then_some(d)
+}
+
+/// One point through the levels `base .. top` (coarsest first): its position in frame
+/// 1 (base-level px).
+#[allow(clippy::too_many_arguments)]
+fn track_point(
+    pyr0: &[Gray],
+    pyr1: &[Gray],
+    base: usize,
+    top: usize,
+    p: (f32, f32),
+    q: (f32, f32),
+    opts: &LkOptions,
+    s: &mut Scratch,
+) -> Option<(f32, f32)> {
+    if base >= top || top > pyr0.len() || top > pyr1.len() {
+        return None;
+    }
+    let nl = top - base;
+    let s_top = (1u32 << (nl - 1)) as f32;
+    let mut g = ((q.0 - p.0) / s_top, (q.1 - p.1) / s_top);
+    for l in (base..top).rev() {
+        let sc = (1u32 << (l - base)) as f32;
+        let pl = (p.0 / sc, p.1 / sc);
+        let d = track_level(&pyr0[l], &pyr1[l], pl, g, opts, s)?;
+        g = if l > base { (2.0 * d.0, 2.0 * d.1) } else { d };
+    }
+    Some((p.0 + g.0, p.1 + g.1))
 }
 
 /// Tracks points from frame 0 to frame 1 (see the module docs). `pyr0`, `pyr1`: the
@@ -153,24 +328,9 @@ pub fn track(
     points
         .par_iter()
         .zip(guesses.par_iter())
-        .map_init(
-            || (Vec::new(), Vec::new(), Vec::new()),
-            |(patch, grads, win), (&p, &q)| {
-                if base >= pyr0.len() || base >= pyr1.len() {
-                    return None;
-                }
-                let nl = top - base;
-                let s_top = (1u32 << (nl - 1)) as f32;
-                let mut g = ((q.0 - p.0) / s_top, (q.1 - p.1) / s_top);
-                for l in (base..top).rev() {
-                    let s = (1u32 << (l - base)) as f32;
-                    let pl = (p.0 / s, p.1 / s);
-                    let d = track_level(&pyr0[l], &pyr1[l], pl, g, opts, patch, grads, win)?;
-                    g = if l > base { (2.0 * d.0, 2.0 * d.1) } else { d };
-                }
-                Some((p.0 + g.0, p.1 + g.1))
-            },
-        )
+        .map_init(Scratch::default, |s, (&p, &q)| {
+            track_point(pyr0, pyr1, base, top, p, q, opts, s)
+        })
         .collect()
 }
 
@@ -247,5 +407,74 @@ mod tests {
             &LkOptions::default(),
         );
         assert!(out.iter().all(|o| o.is_none()));
+    }
+
+    #[test]
+    fn lane_builds_and_border_path_agree() {
+        let p0 = Pyramid::new(texture(200, 160, 0.0, 0.0), 3);
+        let p1 = Pyramid::new(texture(200, 160, 1.7, -2.2), 3);
+        let mut s = Scratch::default();
+        let (r, n, stride) = (10, 21, 24);
+        let g = template(&p0.levels[0], (80.3, 70.6), r, stride, &mut s);
+        // The dispatched (AVX2 where available) template equals the plain build's.
+        let mut t2 = (
+            vec![0.0; n * stride],
+            vec![0.0; n * stride],
+            vec![0.0; n * stride],
+        );
+        let mut c2 = [vec![0.0; stride], vec![0.0; stride], vec![0.0; stride]];
+        let [ca, cb, cc] = &mut c2;
+        let g2 = template_rows_body(
+            &s.patch, n, stride, &mut t2.0, &mut t2.1, &mut t2.2, ca, cb, cc,
+        );
+        assert_eq!((g, &s.t, &s.gx, &s.gy), (g2, &t2.0, &t2.1, &t2.2));
+        // An interior window read in place and through the border-replicated copy, in
+        // both builds.
+        let img = &p1.levels[0];
+        let w = [0.2, 0.3, 0.1, 0.4];
+        let (mut cx, mut cy) = (vec![0.0; stride], vec![0.0; stride]);
+        let direct = mismatch(
+            &img.data[50 * 200 + 60..],
+            200,
+            w,
+            n,
+            stride,
+            &s.t,
+            &s.gx,
+            &s.gy,
+            &mut cx,
+            &mut cy,
+        );
+        let mut raw = Vec::new();
+        img.copy_clamped(60, 50, stride + 1, n + 1, &mut raw);
+        let copied = mismatch_body(
+            &raw,
+            stride + 1,
+            w,
+            n,
+            stride,
+            &s.t,
+            &s.gx,
+            &s.gy,
+            &mut cx,
+            &mut cy,
+        );
+        assert_eq!(direct, copied);
+        // Points off the image, or not numbers, fail without panicking; so does a
+        // window over the border.
+        let opts = LkOptions::default();
+        for p in [(-3.0, 5.0), (f32::NAN, 2.0), (1e30, 1e30), (500.0, 20.0)] {
+            assert!(track_point(&p0.levels, &p1.levels, 0, 3, p, p, &opts, &mut s).is_none());
+        }
+        let _ = track_point(
+            &p0.levels,
+            &p1.levels,
+            0,
+            3,
+            (2.0, 159.0),
+            (1.0, 158.0),
+            &opts,
+            &mut s,
+        );
     }
 }

@@ -346,11 +346,7 @@ mod simd {
     }
 
     #[cfg(target_arch = "x86_64")]
-    fn has_avx2() -> bool {
-        use std::sync::OnceLock;
-        static AVX2: OnceLock<bool> = OnceLock::new();
-        *AVX2.get_or_init(|| std::arch::is_x86_feature_detected!("avx2"))
-    }
+    use crate::simd::has_avx2;
 
     /// `out[i] += w · src[i]`.
     pub fn axpy(out: &mut [f64], w: f64, src: &[f64]) {
