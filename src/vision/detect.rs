@@ -65,76 +65,201 @@ pub struct Corner {
     pub response: f32,
 }
 
-/// The minimum-eigenvalue response image (see the module docs).
+/// The minimum-eigenvalue response image (see the module docs). Computed row by row:
+/// the gradient products of a row, their horizontal `2r+1` box sums (border
+/// replicated) into a ring of the last `2r+1` rows, then per output row the vertical
+/// sums of the ring's rows and `λ_min`, all elementwise along rows (vectorised). Each
+/// box is summed directly, not by running sums, so every pixel's value is the same
+/// sum in the same order wherever it lies.
 pub fn min_eigen_response(img: &Gray, block_radius: usize) -> Gray {
     let (w, h) = (img.width, img.height);
-    let mut gxx = vec![0f32; w * h];
-    let mut gxy = vec![0f32; w * h];
-    let mut gyy = vec![0f32; w * h];
-    for y in 0..h {
-        let ym = y.saturating_sub(1);
-        let yp = (y + 1).min(h - 1);
-        for x in 0..w {
-            let xm = x.saturating_sub(1);
-            let xp = (x + 1).min(w - 1);
-            let ix = 0.5 * (img.data[y * w + xp] - img.data[y * w + xm]);
-            let iy = 0.5 * (img.data[yp * w + x] - img.data[ym * w + x]);
-            let i = y * w + x;
-            gxx[i] = ix * ix;
-            gxy[i] = ix * iy;
-            gyy[i] = iy * iy;
-        }
+    let mut out = Gray::filled(w, h, 0.0);
+    if w == 0 || h == 0 || img.data.len() < w * h {
+        return out;
     }
-    let r = block_radius as isize;
-    let bx = |v: &[f32]| -> Vec<f32> {
-        // Box sum, separable, by running sums over the border-replicated line.
-        let ru = r as usize;
-        let mut t = vec![0f32; w * h];
-        let mut ext = Vec::with_capacity(w.max(h) + 2 * ru);
-        for y in 0..h {
-            let row = &v[y * w..(y + 1) * w];
-            ext.clear();
-            ext.extend(
-                (0..w + 2 * ru).map(|i| row[(i as isize - r).clamp(0, w as isize - 1) as usize]),
-            );
-            let mut acc: f32 = ext[..2 * ru + 1].iter().sum();
-            for x in 0..w {
-                t[y * w + x] = acc;
-                if x + 2 * ru + 1 < ext.len() {
-                    acc += ext[x + 2 * ru + 1] - ext[x];
-                }
+    let r = block_radius.max(1);
+    let k = 2 * r + 1;
+    // ring[c][slot]: horizontal box sums of channel c (xx, xy, yy) of row `slot`'s
+    // image row; `ext`: one product row with r replicated values on each side.
+    let mut ring = vec![vec![0f32; k * w]; 3];
+    let mut ext = [
+        vec![0f32; w + 2 * r],
+        vec![0f32; w + 2 * r],
+        vec![0f32; w + 2 * r],
+    ];
+    let mut gx = vec![0f32; w];
+    let mut gy = vec![0f32; w];
+    let mut sums = [vec![0f32; w], vec![0f32; w], vec![0f32; w]];
+    let mut done = 0; // image rows whose box sums are in the ring
+    for y in 0..h {
+        let last = (y + r).min(h - 1);
+        while done <= last {
+            let yy = done;
+            let row = &img.data[yy * w..(yy + 1) * w];
+            let up = &img.data[yy.saturating_sub(1) * w..][..w];
+            let down = &img.data[(yy + 1).min(h - 1) * w..][..w];
+            gradient_products(row, up, down, &mut gx, &mut gy, &mut ext, r);
+            let slot = yy % k;
+            for (c, e) in ext.iter().enumerate() {
+                box_row(e, k, &mut ring[c][slot * w..(slot + 1) * w]);
+            }
+            done += 1;
+        }
+        for (c, acc) in sums.iter_mut().enumerate() {
+            acc.fill(0.0);
+            for d in 0..k {
+                let yy = (y + d).saturating_sub(r).min(h - 1);
+                let slot = yy % k;
+                add_row(acc, &ring[c][slot * w..(slot + 1) * w]);
             }
         }
-        let mut o = vec![0f32; w * h];
-        let mut acc = vec![0f32; w];
-        let rowi = |y: isize| (y.clamp(0, h as isize - 1) as usize) * w;
-        for d in -r..=r {
-            let src = &t[rowi(d)..rowi(d) + w];
-            for (a, s) in acc.iter_mut().zip(src) {
-                *a += s;
-            }
-        }
-        for y in 0..h {
-            o[y * w..(y + 1) * w].copy_from_slice(&acc);
-            let (add, sub) = (rowi(y as isize + r + 1), rowi(y as isize - r));
-            for x in 0..w {
-                acc[x] += t[add + x] - t[sub + x];
-            }
-        }
-        o
-    };
-    let (a, b, c) = (bx(&gxx), bx(&gxy), bx(&gyy));
-    let data = (0..w * h)
-        .map(|i| {
-            let m = 0.5 * (a[i] + c[i]);
-            let d = (0.25 * (a[i] - c[i]).powi(2) + b[i] * b[i]).sqrt();
-            (m - d).max(0.0)
-        })
-        .collect();
-    Gray {
-        width: w,
-        height: h,
-        data,
+        let [a, b, c] = &sums;
+        min_eigen_row(a, b, c, &mut out.data[y * w..(y + 1) * w]);
+    }
+    out
+}
+
+/// The gradient products of one image row (`row`, with the rows above and below,
+/// border replicated) into `ext` (`[Iₓ², IₓI_y, I_y²]`, each with `r` replicated values
+/// on both sides). `gx`, `gy`: scratch of the row's length.
+fn gradient_products(
+    row: &[f32],
+    up: &[f32],
+    down: &[f32],
+    gx: &mut [f32],
+    gy: &mut [f32],
+    ext: &mut [Vec<f32>; 3],
+    r: usize,
+) {
+    let w = row.len();
+    gx[0] = 0.5 * (row[1.min(w - 1)] - row[0]);
+    gx[w - 1] = 0.5 * (row[w - 1] - row[w.saturating_sub(2)]);
+    if w > 2 {
+        central_row(&row[..w - 2], &row[2..], &mut gx[1..w - 1]);
+    }
+    central_row(up, down, gy);
+    let [xx, xy, yy] = ext;
+    products_row(
+        gx,
+        gy,
+        &mut xx[r..r + w],
+        &mut xy[r..r + w],
+        &mut yy[r..r + w],
+    );
+    for e in ext.iter_mut() {
+        let (first, last) = (e[r], e[r + w - 1]);
+        e[..r].fill(first);
+        e[r + w..].fill(last);
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `out[i] = (b[i] − a[i]) / 2`.
+    fn central_row(a: &[f32], b: &[f32], out: &mut [f32]) = central_row_body;
+}
+
+#[inline(always)]
+fn central_row_body(a: &[f32], b: &[f32], out: &mut [f32]) {
+    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+        *o = 0.5 * (b - a);
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `xx = gx²`, `xy = gx gy`, `yy = gy²`, elementwise.
+    fn products_row(gx: &[f32], gy: &[f32], xx: &mut [f32], xy: &mut [f32], yy: &mut [f32]) = products_row_body;
+}
+
+#[inline(always)]
+fn products_row_body(gx: &[f32], gy: &[f32], xx: &mut [f32], xy: &mut [f32], yy: &mut [f32]) {
+    let n = gx.len();
+    let (gy, xx, xy, yy) = (&gy[..n], &mut xx[..n], &mut xy[..n], &mut yy[..n]);
+    for i in 0..n {
+        xx[i] = gx[i] * gx[i];
+        xy[i] = gx[i] * gy[i];
+        yy[i] = gy[i] * gy[i];
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `out[i] = Σ_{d<k} e[i + d]` (`e` holds `out.len() + k − 1` values), summed in
+    /// order of `d`.
+    fn box_row(e: &[f32], k: usize, out: &mut [f32]) = box_row_body;
+}
+
+#[inline(always)]
+fn box_row_body(e: &[f32], k: usize, out: &mut [f32]) {
+    let n = out.len();
+    out.copy_from_slice(&e[..n]);
+    for d in 1..k {
+        add_row_body(out, &e[d..d + n]);
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `acc[i] += v[i]`.
+    fn add_row(acc: &mut [f32], v: &[f32]) = add_row_body;
+}
+
+#[inline(always)]
+fn add_row_body(acc: &mut [f32], v: &[f32]) {
+    for (a, &v) in acc.iter_mut().zip(v) {
+        *a += v;
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `out[i] = max(0, λ_min([a b; b c]))` per pixel.
+    fn min_eigen_row(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) = min_eigen_row_body;
+}
+
+#[inline(always)]
+fn min_eigen_row_body(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let (a, b, c) = (&a[..n], &b[..n], &c[..n]);
+    for i in 0..n {
+        let m = 0.5 * (a[i] + c[i]);
+        let e = a[i] - c[i];
+        let d = (0.25 * e * e + b[i] * b[i]).sqrt();
+        out[i] = (m - d).max(0.0);
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `mask[i]`: whether pixel `x = x0 + i` of the row `mid` is a candidate: at least
+    /// `thr` and a strict 3 × 3 local maximum, ties going to the neighbour first in
+    /// row-major order (strictly above the left and upper neighbours, at least the
+    /// right and lower ones), so a plateau keeps exactly one pixel. `x0 ≥ 1` and the
+    /// rows reach `x0 + mask.len()`.
+    fn local_max_row(up: &[f32], mid: &[f32], down: &[f32], thr: f32, mask: &mut [bool], x0: usize) = local_max_row_body;
+}
+
+#[inline(always)]
+fn local_max_row_body(
+    up: &[f32],
+    mid: &[f32],
+    down: &[f32],
+    thr: f32,
+    mask: &mut [bool],
+    x0: usize,
+) {
+    let n = mask.len();
+    let (up, mid, down) = (
+        &up[x0 - 1..x0 + n + 1],
+        &mid[x0 - 1..x0 + n + 1],
+        &down[x0 - 1..x0 + n + 1],
+    );
+    for i in 0..n {
+        let v = mid[i + 1];
+        mask[i] = (v >= thr)
+            & (v > mid[i])
+            & (v >= mid[i + 2])
+            & (v > up[i])
+            & (v > up[i + 1])
+            & (v > up[i + 2])
+            & (v >= down[i])
+            & (v >= down[i + 1])
+            & (v >= down[i + 2]);
     }
 }
 
@@ -153,37 +278,19 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
     }
     let thr = (opts.quality as f32) * max_r;
     let mut cands: Vec<(f32, usize, usize)> = Vec::new();
+    let mut mask = vec![false; w];
     for y in b..h - b {
+        let row = |yy: usize| &resp.data[yy * w..(yy + 1) * w];
+        local_max_row(row(y - 1), row(y), row(y + 1), thr, &mut mask[b..w - b], b);
         for x in b..w - b {
-            let v = resp.data[y * w + x];
-            if v < thr {
-                continue;
-            }
-            let mut is_max = true;
-            'n: for dy in -1isize..=1 {
-                for dx in -1isize..=1 {
-                    if dx == 0 && dy == 0 {
-                        continue;
-                    }
-                    let u = resp.data[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
-                    // Strict on one side, so a plateau keeps exactly one pixel.
-                    if u > v || (u == v && (dy < 0 || (dy == 0 && dx < 0))) {
-                        is_max = false;
-                        break 'n;
-                    }
-                }
-            }
-            if is_max {
-                cands.push((v, x, y));
+            if mask[x] {
+                cands.push((resp.data[y * w + x], x, y));
             }
         }
     }
-    cands.sort_by(|a, b| {
-        b.0.partial_cmp(&a.0)
-            .unwrap_or(std::cmp::Ordering::Equal)
-            .then(a.2.cmp(&b.2))
-            .then(a.1.cmp(&b.1))
-    });
+    // Strongest first, then by row and column (a total order: the responses are
+    // finite and positive here).
+    cands.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
     let cell = opts.cell_px.max(8);
     let (gw, gh) = (w.div_ceil(cell), h.div_ceil(cell));
     let cap = (2 * opts.max_features).div_ceil(gw * gh).max(1);

@@ -104,8 +104,7 @@ impl Gray {
         out: &mut Vec<f32>,
         raw: &mut Vec<f32>,
     ) {
-        out.clear();
-        out.resize(cols * rows, 0.0);
+        out.resize(cols * rows, 0.0); // every value is written below
         let (x0, y0, w) = bilinear_at(u, v);
         let (src, row) = self.block(x0, y0, cols + 1, rows + 1, raw);
         lerp_rows(src, row, w, cols, out);

@@ -92,12 +92,11 @@ fn template(i0: &Gray, p: (f32, f32), r: usize, stride: usize, s: &mut Scratch) 
         &mut s.patch,
         &mut s.raw,
     );
+    // (Every value is written below: no clearing.)
     for v in [&mut s.t, &mut s.gx, &mut s.gy] {
-        v.clear();
         v.resize(n * stride, 0.0);
     }
     for v in s.col.iter_mut() {
-        v.clear();
         v.resize(stride, 0.0);
     }
     let [ca, cb, cc] = &mut s.col;
@@ -110,7 +109,7 @@ crate::simd::avx2_dispatch! {
     /// The template from the patch (`n + 2` rows of `stride + 2`): `t` its inner `n × n`
     /// values, `gx`, `gy` their central differences `(P(x+1) − P(x−1))/2` (rows of
     /// `stride`, pad lanes zero), and `G = Σ [gx², gx gy, gy²]` (`ca`, `cb`, `cc`:
-    /// zeroed column accumulators of `stride`).
+    /// column accumulators of `stride`).
     fn template_rows(
         patch: &[f32],
         n: usize,
@@ -139,6 +138,9 @@ fn template_rows_body(
 ) -> [f32; 3] {
     let m = stride + 2;
     let (ca, cb, cc) = (&mut ca[..stride], &mut cb[..stride], &mut cc[..stride]);
+    for c in [&mut *ca, &mut *cb, &mut *cc] {
+        c.fill(0.0);
+    }
     for j in 0..n {
         let up = &patch[j * m..(j + 1) * m];
         let mid = &patch[(j + 1) * m..(j + 2) * m];
