@@ -224,14 +224,20 @@ impl Gray {
         let mut tmp = vec![0f32; w2 * h];
         for y in 0..h {
             let row = &self.data[y * w..(y + 1) * w];
-            for x in 0..w2 {
+            let dst = &mut tmp[y * w2..(y + 1) * w2];
+            // Taps 2x − 1 … 2x + 2: inside the row for 1 ≤ x < ⌊(w − 1)/2⌋.
+            let inner_end = ((w.max(1) - 1) / 2).clamp(1, w2);
+            for x in (0..w2).filter(|&x| x == 0 || x >= inner_end) {
                 let c = 2 * x as isize;
                 let mut s = 0.0;
                 for (j, &kv) in K.iter().enumerate() {
                     let xx = (c + j as isize - 1).clamp(0, w as isize - 1) as usize;
                     s += kv * row[xx];
                 }
-                tmp[y * w2 + x] = s;
+                dst[x] = s;
+            }
+            if inner_end > 1 {
+                half_row(row, &mut dst[1..inner_end]);
             }
         }
         let mut out = vec![0f32; w2 * h2];
@@ -291,6 +297,22 @@ fn lerp_rows_body(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [
         for i in 0..o.len() {
             o[i] = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
         }
+    }
+}
+
+crate::simd::avx2_dispatch! {
+    /// `out[i] = ⅛ row[2x−1] + ⅜ row[2x] + ⅜ row[2x+1] + ⅛ row[2x+2]` for `x = i + 1`
+    /// (the horizontal pass of [`Gray::half`] inside the row; summed in tap order).
+    fn half_row(row: &[f32], out: &mut [f32]) = half_row_body;
+}
+
+#[inline(always)]
+fn half_row_body(row: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let row = &row[1..2 * n + 3];
+    for i in 0..n {
+        let p = &row[2 * i..2 * i + 4];
+        out[i] = 0.125 * p[0] + 0.375 * p[1] + 0.375 * p[2] + 0.125 * p[3];
     }
 }
 
@@ -518,6 +540,31 @@ mod tests {
         }
         // Bilinear sampling returns the coordinate of the ramp.
         assert!((g.sample(10.25, 3.0) - 10.25).abs() < 1e-5);
+        // Every output pixel, borders included, against the direct clamped sums.
+        for w in [1usize, 2, 3, 5, 37, 38] {
+            let mut g = Gray::filled(w, 9, 0.0);
+            for (i, v) in g.data.iter_mut().enumerate() {
+                *v = ((i * 7919) % 101) as f32 / 101.0;
+            }
+            let h = g.half();
+            let k = [0.125f32, 0.375, 0.375, 0.125];
+            for y in 0..h.height {
+                for x in 0..h.width {
+                    let mut want = 0.0;
+                    for (j, kj) in k.iter().enumerate() {
+                        for (i, ki) in k.iter().enumerate() {
+                            let xx = 2 * x as isize + i as isize - 1;
+                            let yy = 2 * y as isize + j as isize - 1;
+                            want += kj * ki * g.at(xx, yy);
+                        }
+                    }
+                    assert!(
+                        (h.data[y * h.width + x] - want).abs() < 1e-5,
+                        "{w}: ({x}, {y})"
+                    );
+                }
+            }
+        }
         assert_eq!(working_level(4000, 2250, 1024), 2);
         assert_eq!(working_level(640, 480, 1024), 0);
     }
