@@ -155,73 +155,60 @@ fn gradient_products(
 
 crate::simd::avx2_dispatch! {
     /// `out[i] = (b[i] − a[i]) / 2`.
-    fn central_row(a: &[f32], b: &[f32], out: &mut [f32]) = central_row_body;
-}
-
-#[inline(always)]
-fn central_row_body(a: &[f32], b: &[f32], out: &mut [f32]) {
-    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
-        *o = 0.5 * (b - a);
+    fn central_row(a: &[f32], b: &[f32], out: &mut [f32]) {
+        for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+            *o = 0.5 * (b - a);
+        }
     }
 }
 
 crate::simd::avx2_dispatch! {
     /// `xx = gx²`, `xy = gx gy`, `yy = gy²`, elementwise.
-    fn products_row(gx: &[f32], gy: &[f32], xx: &mut [f32], xy: &mut [f32], yy: &mut [f32]) = products_row_body;
-}
-
-#[inline(always)]
-fn products_row_body(gx: &[f32], gy: &[f32], xx: &mut [f32], xy: &mut [f32], yy: &mut [f32]) {
-    let n = gx.len();
-    let (gy, xx, xy, yy) = (&gy[..n], &mut xx[..n], &mut xy[..n], &mut yy[..n]);
-    for i in 0..n {
-        xx[i] = gx[i] * gx[i];
-        xy[i] = gx[i] * gy[i];
-        yy[i] = gy[i] * gy[i];
+    fn products_row(gx: &[f32], gy: &[f32], xx: &mut [f32], xy: &mut [f32], yy: &mut [f32]) {
+        let n = gx.len();
+        let (gy, xx, xy, yy) = (&gy[..n], &mut xx[..n], &mut xy[..n], &mut yy[..n]);
+        for i in 0..n {
+            xx[i] = gx[i] * gx[i];
+            xy[i] = gx[i] * gy[i];
+            yy[i] = gy[i] * gy[i];
+        }
     }
 }
 
 crate::simd::avx2_dispatch! {
     /// `out[i] = Σ_{d<k} e[i + d]` (`e` holds `out.len() + k − 1` values), summed in
     /// order of `d`.
-    fn box_row(e: &[f32], k: usize, out: &mut [f32]) = box_row_body;
-}
-
-#[inline(always)]
-fn box_row_body(e: &[f32], k: usize, out: &mut [f32]) {
-    let n = out.len();
-    out.copy_from_slice(&e[..n]);
-    for d in 1..k {
-        add_row_body(out, &e[d..d + n]);
+    fn box_row(e: &[f32], k: usize, out: &mut [f32]) {
+        let n = out.len();
+        out.copy_from_slice(&e[..n]);
+        for d in 1..k {
+            for (o, &v) in out.iter_mut().zip(&e[d..d + n]) {
+                *o += v;
+            }
+        }
     }
 }
 
 crate::simd::avx2_dispatch! {
     /// `acc[i] += v[i]`.
-    fn add_row(acc: &mut [f32], v: &[f32]) = add_row_body;
-}
-
-#[inline(always)]
-fn add_row_body(acc: &mut [f32], v: &[f32]) {
-    for (a, &v) in acc.iter_mut().zip(v) {
-        *a += v;
+    fn add_row(acc: &mut [f32], v: &[f32]) {
+        for (a, &v) in acc.iter_mut().zip(v) {
+            *a += v;
+        }
     }
 }
 
 crate::simd::avx2_dispatch! {
     /// `out[i] = max(0, λ_min([a b; b c]))` per pixel.
-    fn min_eigen_row(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) = min_eigen_row_body;
-}
-
-#[inline(always)]
-fn min_eigen_row_body(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) {
-    let n = out.len();
-    let (a, b, c) = (&a[..n], &b[..n], &c[..n]);
-    for i in 0..n {
-        let m = 0.5 * (a[i] + c[i]);
-        let e = a[i] - c[i];
-        let d = (0.25 * e * e + b[i] * b[i]).sqrt();
-        out[i] = (m - d).max(0.0);
+    fn min_eigen_row(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) {
+        let n = out.len();
+        let (a, b, c) = (&a[..n], &b[..n], &c[..n]);
+        for i in 0..n {
+            let m = 0.5 * (a[i] + c[i]);
+            let e = a[i] - c[i];
+            let d = (0.25 * e * e + b[i] * b[i]).sqrt();
+            out[i] = (m - d).max(0.0);
+        }
     }
 }
 
@@ -231,35 +218,25 @@ crate::simd::avx2_dispatch! {
     /// row-major order (strictly above the left and upper neighbours, at least the
     /// right and lower ones), so a plateau keeps exactly one pixel. `x0 ≥ 1` and the
     /// rows reach `x0 + mask.len()`.
-    fn local_max_row(up: &[f32], mid: &[f32], down: &[f32], thr: f32, mask: &mut [bool], x0: usize) = local_max_row_body;
-}
-
-#[inline(always)]
-fn local_max_row_body(
-    up: &[f32],
-    mid: &[f32],
-    down: &[f32],
-    thr: f32,
-    mask: &mut [bool],
-    x0: usize,
-) {
-    let n = mask.len();
-    let (up, mid, down) = (
-        &up[x0 - 1..x0 + n + 1],
-        &mid[x0 - 1..x0 + n + 1],
-        &down[x0 - 1..x0 + n + 1],
-    );
-    for i in 0..n {
-        let v = mid[i + 1];
-        mask[i] = (v >= thr)
-            & (v > mid[i])
-            & (v >= mid[i + 2])
-            & (v > up[i])
-            & (v > up[i + 1])
-            & (v > up[i + 2])
-            & (v >= down[i])
-            & (v >= down[i + 1])
-            & (v >= down[i + 2]);
+    fn local_max_row(up: &[f32], mid: &[f32], down: &[f32], thr: f32, mask: &mut [bool], x0: usize) {
+        let n = mask.len();
+        let (up, mid, down) = (
+            &up[x0 - 1..x0 + n + 1],
+            &mid[x0 - 1..x0 + n + 1],
+            &down[x0 - 1..x0 + n + 1],
+        );
+        for i in 0..n {
+            let v = mid[i + 1];
+            mask[i] = (v >= thr)
+                & (v > mid[i])
+                & (v >= mid[i + 2])
+                & (v > up[i])
+                & (v > up[i + 1])
+                & (v > up[i + 2])
+                & (v >= down[i])
+                & (v >= down[i + 1])
+                & (v >= down[i + 2]);
+        }
     }
 }
 

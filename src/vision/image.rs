@@ -286,16 +286,13 @@ crate::simd::avx2_dispatch! {
     /// + w11 r1[i+1]` with `r0 = src[j·row..]`, `r1 = src[(j+1)·row..]` (`src` holds
     /// `out.len() / cols + 1` rows of at least `cols + 1` pixels, `row` apart).
     /// Elementwise, so it vectorises.
-    pub fn lerp_rows(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [f32]) = lerp_rows_body;
-}
-
-#[inline(always)]
-fn lerp_rows_body(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [f32]) {
-    for (j, o) in out.chunks_exact_mut(cols.max(1)).enumerate() {
-        let r0 = &src[j * row..j * row + cols + 1];
-        let r1 = &src[(j + 1) * row..(j + 1) * row + cols + 1];
-        for i in 0..o.len() {
-            o[i] = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
+    pub fn lerp_rows(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [f32]) {
+        for (j, o) in out.chunks_exact_mut(cols.max(1)).enumerate() {
+            let r0 = &src[j * row..j * row + cols + 1];
+            let r1 = &src[(j + 1) * row..(j + 1) * row + cols + 1];
+            for i in 0..o.len() {
+                o[i] = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
+            }
         }
     }
 }
@@ -303,16 +300,13 @@ fn lerp_rows_body(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [
 crate::simd::avx2_dispatch! {
     /// `out[i] = ⅛ row[2x−1] + ⅜ row[2x] + ⅜ row[2x+1] + ⅛ row[2x+2]` for `x = i + 1`
     /// (the horizontal pass of [`Gray::half`] inside the row; summed in tap order).
-    fn half_row(row: &[f32], out: &mut [f32]) = half_row_body;
-}
-
-#[inline(always)]
-fn half_row_body(row: &[f32], out: &mut [f32]) {
-    let n = out.len();
-    let row = &row[1..2 * n + 3];
-    for i in 0..n {
-        let p = &row[2 * i..2 * i + 4];
-        out[i] = 0.125 * p[0] + 0.375 * p[1] + 0.375 * p[2] + 0.125 * p[3];
+    fn half_row(row: &[f32], out: &mut [f32]) {
+        let n = out.len();
+        let row = &row[1..2 * n + 3];
+        for i in 0..n {
+            let p = &row[2 * i..2 * i + 4];
+            out[i] = 0.125 * p[0] + 0.375 * p[1] + 0.375 * p[2] + 0.125 * p[3];
+        }
     }
 }
 

@@ -120,53 +120,39 @@ crate::simd::avx2_dispatch! {
         ca: &mut [f32],
         cb: &mut [f32],
         cc: &mut [f32],
-    ) -> [f32; 3] = template_rows_body;
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn template_rows_body(
-    patch: &[f32],
-    n: usize,
-    stride: usize,
-    t: &mut [f32],
-    gx: &mut [f32],
-    gy: &mut [f32],
-    ca: &mut [f32],
-    cb: &mut [f32],
-    cc: &mut [f32],
-) -> [f32; 3] {
-    let m = stride + 2;
-    let (ca, cb, cc) = (&mut ca[..stride], &mut cb[..stride], &mut cc[..stride]);
-    for c in [&mut *ca, &mut *cb, &mut *cc] {
-        c.fill(0.0);
-    }
-    for j in 0..n {
-        let up = &patch[j * m..(j + 1) * m];
-        let mid = &patch[(j + 1) * m..(j + 2) * m];
-        let down = &patch[(j + 2) * m..(j + 3) * m];
-        let o = j * stride;
-        let (t, gx, gy) = (
-            &mut t[o..o + stride],
-            &mut gx[o..o + stride],
-            &mut gy[o..o + stride],
-        );
-        for i in 0..stride {
-            t[i] = mid[i + 1];
-            let x = 0.5 * (mid[i + 2] - mid[i]);
-            let y = 0.5 * (down[i + 1] - up[i + 1]);
-            gx[i] = x;
-            gy[i] = y;
-            ca[i] += x * x;
-            cb[i] += x * y;
-            cc[i] += y * y;
+    ) -> [f32; 3] {
+        let m = stride + 2;
+        let (ca, cb, cc) = (&mut ca[..stride], &mut cb[..stride], &mut cc[..stride]);
+        for c in [&mut *ca, &mut *cb, &mut *cc] {
+            c.fill(0.0);
         }
-        for v in [t, gx, gy] {
-            v[n..].fill(0.0);
+        for j in 0..n {
+            let up = &patch[j * m..(j + 1) * m];
+            let mid = &patch[(j + 1) * m..(j + 2) * m];
+            let down = &patch[(j + 2) * m..(j + 3) * m];
+            let o = j * stride;
+            let (t, gx, gy) = (
+                &mut t[o..o + stride],
+                &mut gx[o..o + stride],
+                &mut gy[o..o + stride],
+            );
+            for i in 0..stride {
+                t[i] = mid[i + 1];
+                let x = 0.5 * (mid[i + 2] - mid[i]);
+                let y = 0.5 * (down[i + 1] - up[i + 1]);
+                gx[i] = x;
+                gy[i] = y;
+                ca[i] += x * x;
+                cb[i] += x * y;
+                cc[i] += y * y;
+            }
+            for v in [t, gx, gy] {
+                v[n..].fill(0.0);
+            }
         }
+        let sum = |v: &[f32]| v[..n].iter().sum::<f32>();
+        [sum(ca), sum(cb), sum(cc)]
     }
-    let sum = |v: &[f32]| v[..n].iter().sum::<f32>();
-    [sum(ca), sum(cb), sum(cc)]
 }
 
 crate::simd::avx2_dispatch! {
@@ -186,39 +172,24 @@ crate::simd::avx2_dispatch! {
         gy: &[f32],
         cx: &mut [f32],
         cy: &mut [f32],
-    ) -> (f32, f32) = mismatch_body;
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn mismatch_body(
-    src: &[f32],
-    row: usize,
-    w: [f32; 4],
-    n: usize,
-    stride: usize,
-    t: &[f32],
-    gx: &[f32],
-    gy: &[f32],
-    cx: &mut [f32],
-    cy: &mut [f32],
-) -> (f32, f32) {
-    let (cx, cy) = (&mut cx[..stride], &mut cy[..stride]);
-    cx.fill(0.0);
-    cy.fill(0.0);
-    for j in 0..n {
-        let r0 = &src[j * row..j * row + stride + 1];
-        let r1 = &src[(j + 1) * row..(j + 1) * row + stride + 1];
-        let o = j * stride;
-        let (t, gx, gy) = (&t[o..o + stride], &gx[o..o + stride], &gy[o..o + stride]);
-        for i in 0..stride {
-            let v = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
-            let e = t[i] - v;
-            cx[i] += e * gx[i];
-            cy[i] += e * gy[i];
+    ) -> (f32, f32) {
+        let (cx, cy) = (&mut cx[..stride], &mut cy[..stride]);
+        cx.fill(0.0);
+        cy.fill(0.0);
+        for j in 0..n {
+            let r0 = &src[j * row..j * row + stride + 1];
+            let r1 = &src[(j + 1) * row..(j + 1) * row + stride + 1];
+            let o = j * stride;
+            let (t, gx, gy) = (&t[o..o + stride], &gx[o..o + stride], &gy[o..o + stride]);
+            for i in 0..stride {
+                let v = w[0] * r0[i] + w[1] * r0[i + 1] + w[2] * r1[i] + w[3] * r1[i + 1];
+                let e = t[i] - v;
+                cx[i] += e * gx[i];
+                cy[i] += e * gy[i];
+            }
         }
+        (cx.iter().sum(), cy.iter().sum())
     }
-    (cx.iter().sum(), cy.iter().sum())
 }
 
 /// Tracks one point on one level: returns the refined displacement `g + ν`, `None`
@@ -415,68 +386,42 @@ mod tests {
     fn lane_builds_and_border_path_agree() {
         let p0 = Pyramid::new(texture(200, 160, 0.0, 0.0), 3);
         let p1 = Pyramid::new(texture(200, 160, 1.7, -2.2), 3);
+        let opts = LkOptions::default();
+        // The AVX2 build (where the CPU has it) gives the plain build's bits, windows
+        // over the border included.
+        let pts: Vec<(f32, f32)> = (0..60)
+            .map(|k| (1.0 + 3.3 * k as f32, 0.5 + 2.6 * k as f32))
+            .collect();
+        // (One thread: `simd::plain` holds for the calling thread only.)
+        let run = || -> Vec<Option<(u32, u32)>> {
+            let mut s = Scratch::default();
+            pts.iter()
+                .map(|&p| {
+                    track_point(&p0.levels, &p1.levels, 0, 3, p, p, &opts, &mut s)
+                        .map(|q| (q.0.to_bits(), q.1.to_bits()))
+                })
+                .collect()
+        };
+        let fast = run();
+        assert_eq!(fast, crate::simd::plain(run));
+        assert!(fast.iter().filter(|q| q.is_some()).count() >= 30);
+        // An interior window read in place and through the border-replicated copy.
         let mut s = Scratch::default();
-        let (r, n, stride) = (10, 21, 24);
-        let g = template(&p0.levels[0], (80.3, 70.6), r, stride, &mut s);
-        // The dispatched (AVX2 where available) template equals the plain build's.
-        let mut t2 = (
-            vec![0.0; n * stride],
-            vec![0.0; n * stride],
-            vec![0.0; n * stride],
-        );
-        let mut c2 = [vec![0.0; stride], vec![0.0; stride], vec![0.0; stride]];
-        let [ca, cb, cc] = &mut c2;
-        let g2 = template_rows_body(
-            &s.patch, n, stride, &mut t2.0, &mut t2.1, &mut t2.2, ca, cb, cc,
-        );
-        assert_eq!((g, &s.t, &s.gx, &s.gy), (g2, &t2.0, &t2.1, &t2.2));
-        // An interior window read in place and through the border-replicated copy, in
-        // both builds.
+        let (n, stride) = (21, 24);
+        template(&p0.levels[0], (80.3, 70.6), 10, stride, &mut s);
         let img = &p1.levels[0];
         let w = [0.2, 0.3, 0.1, 0.4];
         let (mut cx, mut cy) = (vec![0.0; stride], vec![0.0; stride]);
-        let direct = mismatch(
-            &img.data[50 * 200 + 60..],
-            200,
-            w,
-            n,
-            stride,
-            &s.t,
-            &s.gx,
-            &s.gy,
-            &mut cx,
-            &mut cy,
-        );
+        let mut run = |src: &[f32], row| {
+            mismatch(src, row, w, n, stride, &s.t, &s.gx, &s.gy, &mut cx, &mut cy)
+        };
+        let direct = run(&img.data[50 * 200 + 60..], 200);
         let mut raw = Vec::new();
         img.copy_clamped(60, 50, stride + 1, n + 1, &mut raw);
-        let copied = mismatch_body(
-            &raw,
-            stride + 1,
-            w,
-            n,
-            stride,
-            &s.t,
-            &s.gx,
-            &s.gy,
-            &mut cx,
-            &mut cy,
-        );
-        assert_eq!(direct, copied);
-        // Points off the image, or not numbers, fail without panicking; so does a
-        // window over the border.
-        let opts = LkOptions::default();
+        assert_eq!(direct, run(&raw, stride + 1));
+        // Points off the image, or not numbers, fail without panicking.
         for p in [(-3.0, 5.0), (f32::NAN, 2.0), (1e30, 1e30), (500.0, 20.0)] {
             assert!(track_point(&p0.levels, &p1.levels, 0, 3, p, p, &opts, &mut s).is_none());
         }
-        let _ = track_point(
-            &p0.levels,
-            &p1.levels,
-            0,
-            3,
-            (2.0, 159.0),
-            (1.0, 158.0),
-            &opts,
-            &mut s,
-        );
     }
 }
