@@ -8,7 +8,13 @@
 //! tensor `M = Σ_w [Iₓ² IₓI_y; IₓI_y I_y²]` is summed over a `(2r+1)²` box (`r =`
 //! [`DetectOptions::block_radius`]) and its smaller eigenvalue
 //! `λ_min = (a + c)/2 − √(((a − c)/2)² + b²)` is the corner response (Shi & Tomasi,
-//! *Good features to track*, 1994).
+//! *Good features to track*, 1994; intensity² per px², clamped at 0). Borders are
+//! replicated: gradients use the nearest pixel inside, and the box takes the products
+//! of the nearest row or column inside. It is computed row by row
+//! ([`min_eigen_response`]): a row's products, their horizontal box sums into a ring of
+//! the last `2r+1` rows, the vertical sums and `λ_min`, elementwise along rows
+//! (vectorised, AVX2 where the CPU has it, [`crate::simd`]); each box is summed
+//! directly in a fixed order, so a pixel's response does not depend on where it lies.
 //!
 //! A pixel is a candidate when its response is a strict 3 × 3 local maximum and at
 //! least `quality · max λ_min`. Candidates are taken strongest first; one is kept when
@@ -259,10 +265,14 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
     for y in b..h - b {
         let row = |yy: usize| &resp.data[yy * w..(yy + 1) * w];
         local_max_row(row(y - 1), row(y), row(y + 1), thr, &mut mask[b..w - b], b);
-        for x in b..w - b {
-            if mask[x] {
-                cands.push((resp.data[y * w + x], x, y));
-            }
+        for (x, _) in mask
+            .iter()
+            .enumerate()
+            .skip(b)
+            .take(w - 2 * b)
+            .filter(|m| *m.1)
+        {
+            cands.push((resp.data[y * w + x], x, y));
         }
     }
     // Strongest first, then by row and column (a total order: the responses are

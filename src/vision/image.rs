@@ -18,6 +18,10 @@
 //! As in [`super::camera`]: pixel `(i, j)` (column, row) has its centre at
 //! `(i + ½, j + ½)`; [`Gray::sample`] takes continuous coordinates in that convention
 //! and interpolates bilinearly between pixel centres (clamped at the borders).
+//! [`Gray::sample_block`] samples a whole block at whole-pixel offsets with one set of
+//! weights ([`bilinear_at`]), reading the image's rows in place when the block lies
+//! inside and a border-replicated copy otherwise ([`Gray::block`]); its rows are
+//! elementwise loops ([`lerp_rows`]) that vectorise.
 //!
 //! # Pyramid
 //!

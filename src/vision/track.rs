@@ -12,11 +12,31 @@
 //! `epsilon_px` or after `max_iterations`; the next finer level starts from `2 (g + ν)`.
 //! Images are sampled bilinearly (continuous coordinates, pixel centres at `i + ½`).
 //!
-//! A track fails (`None`) when the displacement on a level moves further than the
-//! window's diagonal from where that level started (divergence), when `λ_min(G) / (2r+1)²` is below `min_eigen` on any level
-//! (a window without texture in two directions: values in `[0, 1]` per px², so
+//! A track fails (`None`) when the point lies outside the level's image, when the
+//! displacement on a level moves further than the window's diagonal from where that
+//! level started (divergence), when `λ_min(G) / (2r+1)²` is below `min_eigen` on any
+//! level (a window without texture in two directions: values in `[0, 1]` per px², so
 //! 1e-6 means a gradient of about 0.25 grey levels of 255 per pixel), when a position
 //! leaves the image, or when the result is not finite.
+//!
+//! # How it is computed
+//!
+//! Per point and level, once: the **template** — the bilinear `(2r+3)²` frame-0 patch
+//! around `p` (one set of weights, the fractional part being the same for the whole
+//! patch), its inner `(2r+1)²` values `I`, their central differences
+//! `∇I = ((I(x+1) − I(x−1))/2, (I(y+1) − I(y−1))/2)` (intensity per px) and
+//! `G = [Σ Iₓ², Σ IₓI_y; Σ IₓI_y, Σ I_y²]`. Per iteration only the frame-1 window `J`
+//! is sampled (again one set of bilinear weights) and `b = Σ (I − J) ∇I` formed; the
+//! template's gradient and `G⁻¹` stay fixed for the level (Bouguet's scheme: the
+//! gradient is the template's, not the moving window's). Rows are padded with zeros
+//! to whole 8-float vectors and every sum is kept per column (elementwise along a
+//! row, summed down the rows) and the columns then added in order, so the loops
+//! vectorise; the kernels run compiled for AVX2 where the CPU has it
+//! ([`crate::simd`]) with the same arithmetic, and both builds give the same bits. A
+//! window that reaches past the border reads a border-replicated copy of its pixels
+//! ([`Gray::block`]). Nothing is allocated per point once a thread's scratch buffers
+//! have grown. On the 640 × 480 benchmark pair a level converges in 2.4 iterations on
+//! average (18 000 level tracks for 3000 corners, forward and back).
 //!
 //! [`track_fb`] tracks forward, then back from the result with the original point as
 //! the guess, and keeps a track only when it comes back within `fb_max_px` (pixels of
