@@ -659,11 +659,7 @@ mod simd {
     }
 
     #[cfg(target_arch = "x86_64")]
-    fn has_avx2() -> bool {
-        use std::sync::OnceLock;
-        static AVX2: OnceLock<bool> = OnceLock::new();
-        *AVX2.get_or_init(|| std::arch::is_x86_feature_detected!("avx2"))
-    }
+    use crate::simd::has_avx2;
 
     /// `out = row ∗ k` (centred symmetric kernel, zero padding; `pad` is scratch).
     pub fn convolve_row(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
