@@ -322,6 +322,35 @@ fn measure(
     }
 }
 
+/// The covariance (m²) that an AHRS's attitude noise of `sigma_deg` per frame and axis
+/// adds to a displacement `f(R)` computed from the relative rotation `R = R2ᵀ R1`: both
+/// attitudes err independently, so the relative rotation errs by `σ√2` per axis;
+/// propagated by central differences (step 1e-6 rad) of `f` about `R`. Zero for
+/// `sigma_deg = 0`; an axis where `f` fails on either side adds nothing.
+pub(crate) fn rotation_noise_cov(
+    sigma_deg: f64,
+    r: &Matrix3<f64>,
+    f: impl Fn(&Matrix3<f64>) -> Option<Vector3<f64>>,
+) -> Matrix3<f64> {
+    let mut cov = Matrix3::zeros();
+    if !(sigma_deg > 0.0) {
+        return cov;
+    }
+    let s_rel = sigma_deg.to_radians() * std::f64::consts::SQRT_2;
+    let eps = 1e-6;
+    for q in 0..3 {
+        let mut w = Vector3::zeros();
+        w[q] = eps;
+        let rp = Rotation3::new(w).matrix() * r;
+        let rm = Rotation3::new(-w).matrix() * r;
+        if let (Some(fp), Some(fm)) = (f(&rp), f(&rm)) {
+            let g = (fp - fm) / (2.0 * eps) * s_rel;
+            cov += g * g.transpose();
+        }
+    }
+    cov
+}
+
 /// The correspondences the known-attitude solves use: the inliers of a homography
 /// found by the RANSAC of `opts.estimate` (its refinement off), or all of them (checked
 /// finite and of equal length) without RANSAC.
@@ -606,42 +635,16 @@ fn ahrs(
     let mut cov = a * cov_t * a.transpose();
     let dd = delta / d * opts.altimeter_sigma_m;
     cov += dd * dd.transpose();
-    if opts.ahrs_sigma_deg > 0.0 {
-        // R = R2ᵀ R1 with independent errors in both: relative rotation noise σ√2 per
-        // axis. Propagated through the linear solve by central differences (its normal
-        // matrix does not depend on R, so each solve is one 3 × 9 product).
-        let s_rel = opts.ahrs_sigma_deg.to_radians() * std::f64::consts::SQRT_2;
-        let eps = 1e-6;
-        for q in 0..3 {
-            let mut w = Vector3::zeros();
-            w[q] = eps;
-            let rp = Rotation3::new(w).matrix() * r;
-            let rm = Rotation3::new(-w).matrix() * r;
-            let (tp, tm) = (linear.solve(&rp), linear.solve(&rm));
-            let fp = map_motion(
-                r_mc1,
-                &HomographySolution {
-                    r: rp,
-                    t_over_d: tp,
-                    n,
-                },
-                d,
-            )
-            .0;
-            let fm = map_motion(
-                r_mc1,
-                &HomographySolution {
-                    r: rm,
-                    t_over_d: tm,
-                    n,
-                },
-                d,
-            )
-            .0;
-            let g = (fp - fm) / (2.0 * eps) * s_rel;
-            cov += g * g.transpose();
-        }
-    }
+    // R = R2ᵀ R1 with independent errors in both. Propagated through the linear solve
+    // (its normal matrix does not depend on R, so each solve is one 3 × 9 product).
+    cov += rotation_noise_cov(opts.ahrs_sigma_deg, &r, |rq| {
+        let sol = HomographySolution {
+            r: *rq,
+            t_over_d: linear.solve(rq),
+            n,
+        };
+        Some(map_motion(r_mc1, &sol, d).0)
+    });
     let h = r + t_over_d * n.transpose();
     let h = h / super::homography::singular_values3(&h)[1];
     Ok(Displacement {

@@ -53,11 +53,12 @@
 use super::camera::Intrinsics;
 use super::homography::singular_values3;
 use super::odometry::{
-    calibrate, check_rotation, inlier_mask, inlier_subset, AttitudeInput, Displacement, VoOptions,
+    calibrate, check_rotation, inlier_mask, inlier_subset, rotation_noise_cov, AttitudeInput,
+    Displacement, VoOptions,
 };
 use super::{VResult, VisionError};
 use crate::terrain::Dem;
-use nalgebra::{Matrix2, Matrix3, Matrix3x2, Rotation3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 
 /// The terrain the camera looks at: the DEM and camera 1's map position (m; x, y the
 /// navigation estimate, z the flight altitude above the DEM's datum).
@@ -246,26 +247,12 @@ pub fn measure_displacement_with_terrain(
     let mut cov = a * cov_t * a.transpose();
     let dd = delta / d * opts.altimeter_sigma_m;
     cov += dd * dd.transpose();
-    if opts.ahrs_sigma_deg > 0.0 {
-        // Relative rotation noise σ√2 per axis (both attitudes err independently),
-        // propagated by central differences of the weighted solve at fixed depths.
-        let s_rel = opts.ahrs_sigma_deg.to_radians() * std::f64::consts::SQRT_2;
-        let eps = 1e-6;
-        let solve_at = |rq: &Matrix3<f64>| {
-            let (na, nb) = normal_equations(rq, &pts, &x1, &z2, &mtm);
-            na.cholesky().map(|c| to_map(rq, &c.solve(&nb)))
-        };
-        for q in 0..3 {
-            let mut w = Vector3::zeros();
-            w[q] = eps;
-            let rp = Rotation3::new(w).matrix() * r;
-            let rm = Rotation3::new(-w).matrix() * r;
-            if let (Some(fp), Some(fm)) = (solve_at(&rp), solve_at(&rm)) {
-                let g = (fp - fm) / (2.0 * eps) * s_rel;
-                cov += g * g.transpose();
-            }
-        }
-    }
+    // The AHRS's relative-rotation noise, by central differences of the weighted solve
+    // at fixed depths.
+    cov += rotation_noise_cov(opts.ahrs_sigma_deg, &r, |rq| {
+        let (na, nb) = normal_equations(rq, &pts, &x1, &z2, &mtm);
+        na.cholesky().map(|c| to_map(rq, &c.solve(&nb)))
+    });
     let n = r_mc1.transpose() * Vector3::new(0.0, 0.0, -1.0);
     let h = r + t / d * n.transpose();
     let h = h / singular_values3(&h)[1];

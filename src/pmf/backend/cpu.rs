@@ -308,21 +308,12 @@ mod simd {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn stencil_row_avx2(out: &mut [f64], pad: &[f64], taps: &[f64]) {
-        stencil_row_body(out, pad, taps)
-    }
-
-    /// One kernel row of the 2-D stencil (see [`stencil_block`]); `pad.len()` must be
-    /// `out.len() + taps.len() − 1`.
-    pub fn stencil_row(out: &mut [f64], pad: &[f64], taps: &[f64]) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { stencil_row_avx2(out, pad, taps) };
+    crate::simd::avx2_dispatch! {
+        /// One kernel row of the 2-D stencil (see [`stencil_block`]); `pad.len()` must be
+        /// `out.len() + taps.len() − 1`.
+        pub fn stencil_row(out: &mut [f64], pad: &[f64], taps: &[f64]) {
+            stencil_row_body(out, pad, taps)
         }
-        stencil_row_body(out, pad, taps)
     }
 
     /// `out = row ∗ k` for a symmetric kernel (`k[r−t] = k[r+t]`, as every Gaussian
@@ -430,21 +421,12 @@ mod simd {
     /// Rows `j − t` and `j + t` of the pass along y (`None`: beyond the grid).
     pub type Pair<'a> = (Option<&'a [f64]>, Option<&'a [f64]>);
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn convolve_column_avx2(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
-        convolve_column_body(out, centre, pairs, k)
-    }
-
-    /// See [`convolve_column_body`]; `pairs.len()` must be `k.len() / 2`.
-    pub fn convolve_column(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
-        debug_assert_eq!(pairs.len(), k.len() / 2);
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { convolve_column_avx2(out, centre, pairs, k) };
+    crate::simd::avx2_dispatch! {
+        /// See [`convolve_column_body`]; `pairs.len()` must be `k.len() / 2`.
+        pub fn convolve_column(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
+            debug_assert_eq!(pairs.len(), k.len() / 2);
+            convolve_column_body(out, centre, pairs, k)
         }
-        convolve_column_body(out, centre, pairs, k)
     }
 
     /// Lanes of the deterministic sums: element `i` of a slice goes to lane `i % 16`,
@@ -480,20 +462,11 @@ mod simd {
         fold_lanes(acc)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn sum_avx2(v: &[f64]) -> f64 {
-        sum_body(v)
-    }
-
-    /// `Σ v` in the lane order of [`LANES`].
-    pub fn sum(v: &[f64]) -> f64 {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { sum_avx2(v) };
+    crate::simd::avx2_dispatch! {
+        /// `Σ v` in the lane order of [`LANES`].
+        pub fn sum(v: &[f64]) -> f64 {
+            sum_body(v)
         }
-        sum_body(v)
     }
 
     #[inline(always)]
@@ -525,20 +498,11 @@ mod simd {
         [fold_lanes(a0), fold_lanes(a1), fold_lanes(a2)]
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn moments_avx2(row: &[f64], c: f64, dx: f64) -> [f64; 3] {
-        moments_body(row, c, dx)
-    }
-
-    /// `[Σp, Σp·u, Σp·u²]` over a row with `u = (i − c)·dx` (lane order of [`sum`]).
-    pub fn row_moments(row: &[f64], c: f64, dx: f64) -> [f64; 3] {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { moments_avx2(row, c, dx) };
+    crate::simd::avx2_dispatch! {
+        /// `[Σp, Σp·u, Σp·u²]` over a row with `u = (i − c)·dx` (lane order of [`sum`]).
+        pub fn row_moments(row: &[f64], c: f64, dx: f64) -> [f64; 3] {
+            moments_body(row, c, dx)
         }
-        moments_body(row, c, dx)
     }
 
     #[inline(always)]
@@ -556,20 +520,11 @@ mod simd {
         m.iter().copied().fold(f64::NEG_INFINITY, f64::max)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn max_avx2(v: &[f64]) -> f64 {
-        max_body(v)
-    }
-
-    /// The largest value (−∞ for an empty slice; NaNs are skipped).
-    pub fn max(v: &[f64]) -> f64 {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { max_avx2(v) };
+    crate::simd::avx2_dispatch! {
+        /// The largest value (−∞ for an empty slice; NaNs are skipped).
+        pub fn max(v: &[f64]) -> f64 {
+            max_body(v)
         }
-        max_body(v)
     }
 
     #[inline(always)]
@@ -608,22 +563,13 @@ mod simd {
         (mx, fold_lanes(acc))
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn weights_avx2(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
-        weights_body(l, p, shift)
-    }
-
-    /// `l[i] ← p[i] · exp(l[i] − shift)` (the update's weights; ℓ = −∞ gives 0);
-    /// returns the largest `ℓ` among cells with `p > 0` (before the shift; −∞ if none)
-    /// and `Σ` of the weights ([`sum`]'s lane order).
-    pub fn weights(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { weights_avx2(l, p, shift) };
+    crate::simd::avx2_dispatch! {
+        /// `l[i] ← p[i] · exp(l[i] − shift)` (the update's weights; ℓ = −∞ gives 0);
+        /// returns the largest `ℓ` among cells with `p > 0` (before the shift; −∞ if none)
+        /// and `Σ` of the weights ([`sum`]'s lane order).
+        pub fn weights(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
+            weights_body(l, p, shift)
         }
-        weights_body(l, p, shift)
     }
 
     #[inline(always)]
@@ -635,40 +581,19 @@ mod simd {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn run_avx2(out: &mut [f64], fc: &[f64], b0: f64, b1: f64, y: f64, inv_2s2: f64) {
-        run_body(out, fc, b0, b1, y, inv_2s2)
-    }
-
-    /// One run of cells between the same two blended DEM values `b0, b1` (finite):
-    /// `z = b0 + (b1 − b0)·fc`, `out = −(y − z)²·inv_2s2`.
-    pub fn run_log_likelihood(out: &mut [f64], fc: &[f64], b0: f64, b1: f64, y: f64, inv_2s2: f64) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { run_avx2(out, fc, b0, b1, y, inv_2s2) };
+    crate::simd::avx2_dispatch! {
+        /// One run of cells between the same two blended DEM values `b0, b1` (finite):
+        /// `z = b0 + (b1 − b0)·fc`, `out = −(y − z)²·inv_2s2`.
+        pub fn run_log_likelihood(out: &mut [f64], fc: &[f64], b0: f64, b1: f64, y: f64, inv_2s2: f64) {
+            run_body(out, fc, b0, b1, y, inv_2s2)
         }
-        run_body(out, fc, b0, b1, y, inv_2s2)
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn convolve_avx2(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
-        convolve_body(out, row, k, pad)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    use crate::simd::has_avx2;
-
-    /// `out = row ∗ k` (centred symmetric kernel, zero padding; `pad` is scratch).
-    pub fn convolve_row(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time just above.
-            return unsafe { convolve_avx2(out, row, k, pad) };
+    crate::simd::avx2_dispatch! {
+        /// `out = row ∗ k` (centred symmetric kernel, zero padding; `pad` is scratch).
+        pub fn convolve_row(out: &mut [f64], row: &[f64], k: &[f64], pad: &mut Vec<f64>) {
+            convolve_body(out, row, k, pad)
         }
-        convolve_body(out, row, k, pad)
     }
 }
 
@@ -1289,6 +1214,23 @@ mod tests {
             }
             simd::stencil_row(&mut got, &pad, &taps);
             assert_eq!(got, want, "stencil_row, n = {n}");
+            // The plain build of every kernel gives the AVX2 build's bits.
+            let both = |f: &dyn Fn() -> Vec<f64>| (f(), crate::simd::plain(f));
+            let (a, b) = both(&|| {
+                let mut l = values(n, 21);
+                l.iter_mut().for_each(|v| *v = -40.0 * *v);
+                let (mx, sum) = simd::weights(&mut l, &row, -3.0);
+                l.extend([mx, sum, simd::sum(&row), simd::max(&row)]);
+                l.extend(simd::row_moments(&row, 2.5, 0.7));
+                let mut o = vec![0.0; n];
+                simd::run_log_likelihood(&mut o, &row, 100.0, 130.0, 111.0, 0.02);
+                l.extend(o);
+                let mut o = vec![0.0; n];
+                simd::convolve_row(&mut o, &row, &k, &mut Vec::new());
+                l.extend(o);
+                l
+            });
+            assert_eq!(a, b, "plain vs AVX2, n = {n}");
         }
     }
 }
