@@ -322,6 +322,22 @@ fn measure(
     }
 }
 
+/// `a (JᵀJ)⁻¹ aᵀ σ² + g gᵀ`: a solve's normal matrix `JᵀJ` (per unit pixel variance)
+/// with pixel noise `σ`, mapped to the map by `a = ∂Δ/∂t`, plus a rank-one scale term
+/// `g` (the altimeter's). A singular `JᵀJ` gives an enormous (not infinite) variance.
+pub(crate) fn solve_cov(
+    a: &Matrix3<f64>,
+    jtj: &Matrix3<f64>,
+    sigma: f64,
+    g: &Vector3<f64>,
+) -> Matrix3<f64> {
+    let cov_t = jtj
+        .try_inverse()
+        .map(|i| i * sigma * sigma)
+        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::MAX.sqrt()));
+    a * cov_t * a.transpose() + g * g.transpose()
+}
+
 /// The covariance (m²) that an AHRS's attitude noise of `sigma_deg` per frame and axis
 /// adds to a displacement `f(R)` computed from the relative rotation `R = R2ᵀ R1`: both
 /// attitudes err independently, so the relative rotation errs by `σ√2` per axis;
@@ -628,13 +644,7 @@ fn ahrs(
         .or_else(|| (m > 3).then(|| (cost / (2 * m - 3) as f64).sqrt()))
         .unwrap_or(0.0);
     let a = -(r_mc1 * r.transpose()) * d; // ∂Δ/∂t
-    let cov_t = jtj
-        .try_inverse()
-        .map(|i| i * sigma * sigma)
-        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::MAX.sqrt()));
-    let mut cov = a * cov_t * a.transpose();
-    let dd = delta / d * opts.altimeter_sigma_m;
-    cov += dd * dd.transpose();
+    let mut cov = solve_cov(&a, &jtj, sigma, &(delta / d * opts.altimeter_sigma_m));
     // R = R2ᵀ R1 with independent errors in both. Propagated through the linear solve
     // (its normal matrix does not depend on R, so each solve is one 3 × 9 product).
     cov += rotation_noise_cov(opts.ahrs_sigma_deg, &r, |rq| {

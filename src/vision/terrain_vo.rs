@@ -53,8 +53,8 @@
 use super::camera::Intrinsics;
 use super::homography::singular_values3;
 use super::odometry::{
-    calibrate, check_rotation, inlier_mask, inlier_subset, rotation_noise_cov, AttitudeInput,
-    Displacement, VoOptions,
+    calibrate, check_rotation, inlier_mask, inlier_subset, rotation_noise_cov, solve_cov,
+    AttitudeInput, Displacement, VoOptions,
 };
 use super::{VResult, VisionError};
 use crate::terrain::Dem;
@@ -240,13 +240,7 @@ pub fn measure_displacement_with_terrain(
     let to_map = |r: &Matrix3<f64>, t: &Vector3<f64>| r_mc1 * (-(r.transpose() * t));
     let delta = to_map(&r, &t);
     let a = -(r_mc1 * r.transpose()); // ∂Δ/∂T
-    let cov_t = ata
-        .try_inverse()
-        .map(|i| i * sigma * sigma)
-        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::MAX.sqrt()));
-    let mut cov = a * cov_t * a.transpose();
-    let dd = delta / d * opts.altimeter_sigma_m;
-    cov += dd * dd.transpose();
+    let mut cov = solve_cov(&a, &ata, sigma, &(delta / d * opts.altimeter_sigma_m));
     // The AHRS's relative-rotation noise, by central differences of the weighted solve
     // at fixed depths.
     cov += rotation_noise_cov(opts.ahrs_sigma_deg, &r, |rq| {
