@@ -146,8 +146,17 @@ pub fn gaussian_2d(c: [[f64; 2]; 2]) -> Kernel2d {
     gaussian_2d_within(c, usize::MAX, usize::MAX)
 }
 
+/// Smallest standard deviation (cells) along grid x for which the correlated kernel's
+/// 8-point Gauss–Legendre quadrature across each cell is used as is: below it the
+/// Gaussian is narrower than the nodes' spacing (at σ = 0.002 cells every node's weight
+/// underflows to 0 and the kernel would be empty), so the quadrature runs along y, or
+/// the kernel is the product of its marginals when both are narrower.
+pub const MIN_QUADRATURE_SIGMA: f64 = 0.3;
+
 /// [`gaussian_2d`] with at most `max_rx` × `max_ry` taps per side (see
-/// [`gaussian_1d_within`]: a cut kernel is not renormalised).
+/// [`gaussian_1d_within`]: a cut kernel is not renormalised). The correlated kernel
+/// integrates the conditional normal of y given x exactly per cell (its CDF) and x by
+/// 8-point Gauss–Legendre per cell (see [`MIN_QUADRATURE_SIGMA`] for narrow kernels).
 #[allow(clippy::excessive_precision)] // Gauss–Legendre nodes to full published precision
 pub fn gaussian_2d_within(c: [[f64; 2]; 2], max_rx: usize, max_ry: usize) -> Kernel2d {
     let (sx, sy) = (c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt());
@@ -165,6 +174,26 @@ pub fn gaussian_2d_within(c: [[f64; 2]; 2], max_rx: usize, max_ry: usize) -> Ker
             ry: ky.len() / 2,
             taps,
         };
+    }
+    if sx < MIN_QUADRATURE_SIGMA {
+        if sy < MIN_QUADRATURE_SIGMA {
+            // Narrower than a cell in both axes: the kernel is nearly a delta and the
+            // correlation moves almost no mass; the product of the cell-integrated
+            // marginals (exact per axis).
+            return gaussian_2d_within([[c[0][0], 0.0], [0.0, c[1][1]]], max_rx, max_ry);
+        }
+        // The quadrature runs along grid x and needs σx of a cell or so: integrate along
+        // y instead (the same formula with the axes swapped), then transpose.
+        let t = gaussian_2d_within([[c[1][1], c[0][1]], [c[0][1], c[0][0]]], max_ry, max_rx);
+        let (rx, ry) = (t.ry, t.rx);
+        let mut taps = vec![0.0; (2 * rx + 1) * (2 * ry + 1)];
+        for dj in -(ry as i64)..=ry as i64 {
+            for di in -(rx as i64)..=rx as i64 {
+                taps[((dj + ry as i64) as usize) * (2 * rx + 1) + (di + rx as i64) as usize] =
+                    t.at(dj, di);
+            }
+        }
+        return Kernel2d { rx, ry, taps };
     }
     let cut = radius(sx) > max_rx || radius(sy) > max_ry;
     let (rx, ry) = (radius(sx).min(max_rx), radius(sy).min(max_ry));
@@ -252,6 +281,40 @@ mod tests {
             assert!((var - (s * s + 1.0 / 12.0)).abs() < 1e-6, "s={s} var={var}");
         }
         assert_eq!(gaussian_1d(0.0), vec![1.0]);
+    }
+
+    #[test]
+    fn narrow_correlated_kernels_keep_their_mass() {
+        // A VO covariance of centimetres on 5 m cells (σ of 0.002 and 0.014 cells,
+        // correlated): the quadrature across x alone would give an empty kernel.
+        let c = [
+            [1.14e-4 / 25.0, 4.5e-5 / 25.0],
+            [4.5e-5 / 25.0, 4.9e-3 / 25.0],
+        ];
+        let k = gaussian_2d(c);
+        let m: f64 = k.taps.iter().sum();
+        assert!((m - 1.0).abs() < 1e-12 && k.at(0, 0) > 0.999, "{k:?}");
+        // Narrow along x only, wide and correlated along y: the quadrature runs along y,
+        // and the kernel is the transpose of the swapped one.
+        let sx2: f64 = 0.05 * 0.05;
+        let c = [[sx2, 0.9 * 0.05 * 2.0], [0.9 * 0.05 * 2.0, 4.0]];
+        let k = gaussian_2d(c);
+        let t = gaussian_2d([[c[1][1], c[0][1]], [c[0][1], c[0][0]]]);
+        let (mut m, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        for dj in -(k.ry as i64)..=k.ry as i64 {
+            for di in -(k.rx as i64)..=k.rx as i64 {
+                let w = k.at(di, dj);
+                assert_eq!(w, t.at(dj, di));
+                m += w;
+                syy += w * (dj * dj) as f64;
+                sxy += w * (di * dj) as f64;
+            }
+        }
+        assert!((m - 1.0).abs() < 1e-12, "{m}");
+        assert!((syy - (4.0 + 1.0 / 12.0)).abs() < 1e-3, "{syy}");
+        // The cross term survives the narrow axis's cell integration only in part
+        // (x is mostly inside one cell), but with the right sign and size.
+        assert!(sxy > 0.0 && sxy < 0.09 + 1e-3, "{sxy}");
     }
 
     #[test]
