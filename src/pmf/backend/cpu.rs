@@ -1218,7 +1218,7 @@ mod tests {
             let both = |f: &dyn Fn() -> Vec<f64>| (f(), crate::simd::plain(f));
             let (a, b) = both(&|| {
                 let mut l = values(n, 21);
-                l.iter_mut().for_each(|v| *v = -40.0 * *v);
+                l.iter_mut().for_each(|v| *v *= -40.0);
                 let (mx, sum) = simd::weights(&mut l, &row, -3.0);
                 l.extend([mx, sum, simd::sum(&row), simd::max(&row)]);
                 l.extend(simd::row_moments(&row, 2.5, 0.7));
