@@ -18,17 +18,20 @@
 //!   plane of an even pixel grid
 //!   ([`crate::sim::render::Renderer::image_ground_plane`]) for rendered frames; and
 //!   `Δ_true` the true camera
-//!   displacement; also its signed component along `Δ_true` (the scale error). The rendered pairs use the options of a
+//!   displacement; also its signed component along `Δ_true` (the scale error). With the
+//!   scenario's `[camera] scale = "depth"` the displacement is
+//!   [`measure_displacement_with_terrain`] from the true position instead of a plane. The rendered pairs use the options of a
 //!   `model = "render"` flight ([`flight::rendered_vo_options`], MSAC at 2 px), the
 //!   point pairs those of a `model = "points"` flight (all points, the known σ).
 
 use crate::error::Result;
 use crate::sim::flight::{self, footprint_plane, frame_noise_seed, run_seed};
-use crate::sim::scenario::{Scenario, Terrain};
+use crate::sim::scenario::{Scenario, Terrain, VoScale};
 use crate::vision::camera::CameraPose;
 use crate::vision::features::{FeatureField, World};
 use crate::vision::frontend::{associate, Frame};
 use crate::vision::odometry::{measure_displacement_on_plane, AttitudeInput, VoOptions};
+use crate::vision::terrain_vo::{measure_displacement_with_terrain, TerrainView};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -105,7 +108,10 @@ pub fn measure(
             let d = pb.position - pa.position;
             d.x.atan2(d.y)
         };
+        // The scenario's VO: per-feature DEM depths, or a plane.
+        let depth = scn.camera.scale == VoScale::Depth;
         let plane = match model {
+            _ if depth => None,
             Model::Render => renderer.image_ground_plane(pa),
             Model::Points => footprint_plane(
                 &terrain.dem,
@@ -115,18 +121,30 @@ pub fn measure(
                 tan_h,
                 tan_v,
             ),
+        };
+        if !depth && plane.is_none() {
+            return Err(crate::Error::invalid(
+                "trajectory",
+                "no ground plane under the camera",
+            ));
         }
-        .ok_or_else(|| crate::Error::invalid("trajectory", "no ground plane under the camera"))?;
+        let view = TerrainView {
+            dem: &terrain.dem,
+            camera_map: pa.position,
+        };
         let truth = pb.position - pa.position;
         let along = truth.xy().normalize();
         let t_err =
             |p0: &[nalgebra::Vector2<f64>], p1: &[nalgebra::Vector2<f64>], o: &VoOptions| {
-                measure_displacement_on_plane(p0, p1, &k_int, &plane, &att, o)
-                    .ok()
-                    .map(|d| {
-                        let e = (d.delta_map - truth).xy();
-                        (e.norm(), e.dot(&along))
-                    })
+                match &plane {
+                    Some(plane) => measure_displacement_on_plane(p0, p1, &k_int, plane, &att, o),
+                    None => measure_displacement_with_terrain(p0, p1, &k_int, &view, &att, o),
+                }
+                .ok()
+                .map(|d| {
+                    let e = (d.delta_map - truth).xy();
+                    (e.norm(), e.dot(&along))
+                })
             };
         match model {
             Model::Render => {
