@@ -71,6 +71,31 @@ fn camera() -> PinholeCamera {
     PinholeCamera::paper()
 }
 
+/// A seeded pair of [`random_pair`] poses (30 m apart) over `dem`, what `world` shows
+/// of it with `sigma_px` of pixel noise, and the exact AHRS attitudes of both frames.
+fn observed_ahrs_pair(
+    seed: u64,
+    dem: &Dem,
+    world: &World<'_>,
+    sigma_px: f64,
+) -> (
+    CameraPose,
+    CameraPose,
+    vtrn::vision::features::ObservedPair,
+    AttitudeInput,
+) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (a, b) = random_pair(&mut rng, dem, 30.0);
+    let obs = world
+        .observe_pair(&camera(), &a, &b, sigma_px, &mut rng)
+        .unwrap();
+    let att = AttitudeInput::Ahrs {
+        r_map_from_cam1: a.r_map_from_cam,
+        r_map_from_cam2: b.r_map_from_cam,
+    };
+    (a, b, obs, att)
+}
+
 /// Two nadir-camera poses 2 km above the ground below the first: random horizontal
 /// position (±1.5 km), heading, roll/pitch within ±3°, a `baseline_m` step in a random
 /// horizontal direction with ±1 m of climb, and attitude changes within ±0.5°.
@@ -1302,13 +1327,7 @@ fn a_known_ground_plane_removes_the_tilt_bias() {
     );
     let (mut worst_level, mut worst_plane): (f64, f64) = (0.0, 0.0);
     for k in 0..10u64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(300 + k);
-        let (a, b) = random_pair(&mut rng, &dem, 30.0);
-        let obs = world.observe_pair(&cam, &a, &b, 0.0, &mut rng).unwrap();
-        let att = AttitudeInput::Ahrs {
-            r_map_from_cam1: a.r_map_from_cam,
-            r_map_from_cam2: b.r_map_from_cam,
-        };
+        let (a, b, obs, att) = observed_ahrs_pair(300 + k, &dem, &world, 0.0);
         let truth = b.position - a.position;
         let (x, y, z) = (a.position.x, a.position.y, a.position.z);
         let agl = z - dem.height_at(x, y);
@@ -1384,13 +1403,7 @@ fn terrain_depths_remove_the_parallax_bias_over_relief() {
     let opts = VoOptions::default();
     let (mut worst_plane, mut worst_depth): (f64, f64) = (0.0, 0.0);
     for k in 0..10u64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(700 + k);
-        let (a, b) = random_pair(&mut rng, &dem, 30.0);
-        let obs = world.observe_pair(&cam, &a, &b, 0.0, &mut rng).unwrap();
-        let att = AttitudeInput::Ahrs {
-            r_map_from_cam1: a.r_map_from_cam,
-            r_map_from_cam2: b.r_map_from_cam,
-        };
+        let (a, b, obs, att) = observed_ahrs_pair(700 + k, &dem, &world, 0.0);
         let truth = b.position - a.position;
         let (x, y, z) = (a.position.x, a.position.y, a.position.z);
         let plane = vtrn::sim::flight::footprint_plane(&dem, [x, y], z, 0.3, tan_h, tan_v)
@@ -1430,13 +1443,7 @@ fn terrain_depths_remove_the_parallax_bias_over_relief() {
     // mean reported variance.
     let (mut se, mut var) = (0.0, 0.0);
     for k in 0..200u64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(2000 + k);
-        let (a, b) = random_pair(&mut rng, &dem, 30.0);
-        let obs = world.observe_pair(&cam, &a, &b, 0.5, &mut rng).unwrap();
-        let att = AttitudeInput::Ahrs {
-            r_map_from_cam1: a.r_map_from_cam,
-            r_map_from_cam2: b.r_map_from_cam,
-        };
+        let (a, b, obs, att) = observed_ahrs_pair(2000 + k, &dem, &world, 0.5);
         let view = TerrainView {
             dem: &dem,
             camera_map: a.position,
