@@ -332,8 +332,10 @@ impl Dem {
             return NAN3;
         }
         let (c, r) = (c.clamp(0.0, cmax), r.clamp(0.0, rmax));
-        let c0 = (c.floor() as usize).min(self.cols - 2);
-        let r0 = (r.floor() as usize).min(self.rows - 2);
+        // Non-negative after the clamp, so the truncating cast is the floor (and needs
+        // no libm call on baseline x86_64, which has no rounding instruction).
+        let c0 = (c as usize).min(self.cols - 2);
+        let r0 = (r as usize).min(self.rows - 2);
         let fc = c - c0 as f64;
         let fr = r - r0 as f64;
         let h00 = self.post(r0, c0) as f64;

@@ -78,12 +78,18 @@ pub fn ray_depth(dem: &Dem, c: &Vector3<f64>, r: &Vector3<f64>) -> Option<f64> {
     if !(r.z < 0.0) {
         return None;
     }
-    let mut lambda = (c.z - dem.height_at(c.x, c.y)) / -r.z;
+    // `Dem::height_at` with the map grid looked up once per ray (the same arithmetic).
+    let g = dem.map_grid();
+    let height = |x: f64, y: f64| {
+        let (col, row) = g.to_grid(x, y);
+        dem.bilinear(col, row)
+    };
+    let mut lambda = (c.z - height(c.x, c.y)) / -r.z;
     for _ in 0..DEPTH_ITERATIONS {
         if !(lambda.is_finite() && lambda > 0.0) {
             return None;
         }
-        let h = dem.height_at(c.x + lambda * r.x, c.y + lambda * r.y);
+        let h = height(c.x + lambda * r.x, c.y + lambda * r.y);
         let next = (c.z - h) / -r.z;
         if !next.is_finite() {
             return None;
