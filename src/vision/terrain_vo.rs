@@ -102,20 +102,18 @@ pub fn ray_depth(dem: &Dem, c: &Vector3<f64>, r: &Vector3<f64>) -> Option<f64> {
     None
 }
 
-/// The weighted normal equations of the translation for rotation `r` at depths
-/// `z2` (one per point): `(Σ AᵀMᵀMA/z2², Σ AᵀMᵀM b/z2²)` with `A = [−1, 0, u; 0, −1, v]`
-/// and `b = (Y_x − u Y_z, Y_y − v Y_z)`, `Y = r X`.
+/// The weighted normal equations of the translation at depths `z2` (one per point):
+/// `(Σ AᵀMᵀMA/z2², Σ AᵀMᵀM b/z2²)` with `A = [−1, 0, u; 0, −1, v]` and
+/// `b = (Y_x − u Y_z, Y_y − v Y_z)`, `ys` the rotated points `Y = R X`.
 fn normal_equations(
-    r: &Matrix3<f64>,
-    pts: &[Vector3<f64>],
+    ys: &[Vector3<f64>],
     x1: &[Vector2<f64>],
     z2: &[f64],
     mtm: &Matrix2<f64>,
 ) -> (Matrix3<f64>, Vector3<f64>) {
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
-    for ((x, b1), &z) in pts.iter().zip(x1).zip(z2) {
-        let y = r * x;
+    for ((y, b1), &z) in ys.iter().zip(x1).zip(z2) {
         let (u, v) = (b1.x, b1.y);
         let a = Matrix3x2::new(-1.0, 0.0, 0.0, -1.0, u, v); // Aᵀ
         let b = Vector2::new(y.x - u * y.z, y.y - v * y.z);
@@ -127,22 +125,22 @@ fn normal_equations(
     (ata, atb)
 }
 
-/// Reprojection least-squares `T` (see the module docs, step 3) with its final normal
-/// matrix and depths in frame 2; `None` when singular.
+/// Reprojection least-squares `T` (see the module docs, step 3) from the rotated
+/// points `ys = R X`, with its final normal matrix and depths in frame 2; `None` when
+/// singular.
 fn solve_translation(
-    r: &Matrix3<f64>,
-    pts: &[Vector3<f64>],
+    ys: &[Vector3<f64>],
     x1: &[Vector2<f64>],
     mtm: &Matrix2<f64>,
 ) -> Option<(Vector3<f64>, Matrix3<f64>, Vec<f64>)> {
     let mut t = Vector3::zeros();
-    let mut z2: Vec<f64> = pts.iter().map(|x| (r * x).z).collect();
+    let mut z2: Vec<f64> = ys.iter().map(|y| y.z).collect();
     let mut ata = Matrix3::zeros();
     for _ in 0..3 {
-        let (a, b) = normal_equations(r, pts, x1, &z2, mtm);
+        let (a, b) = normal_equations(ys, x1, &z2, mtm);
         t = a.cholesky()?.solve(&b);
         ata = a;
-        z2 = pts.iter().map(|x| (r * x).z + t.z).collect();
+        z2 = ys.iter().map(|y| y.z + t.z).collect();
         if z2.iter().any(|z| !(*z > 0.0)) {
             return None;
         }
@@ -207,7 +205,9 @@ pub fn measure_displacement_with_terrain(
     let degenerate = || VisionError::Degenerate {
         why: "the translation's normal matrix is singular".into(),
     };
-    let (t, ata, z2) = solve_translation(&r, &pts, &x1, &mtm).ok_or_else(degenerate)?;
+    let rotate = |r: &Matrix3<f64>| -> Vec<Vector3<f64>> { pts.iter().map(|x| r * x).collect() };
+    let ys = rotate(&r);
+    let (t, ata, z2) = solve_translation(&ys, &x1, &mtm).ok_or_else(degenerate)?;
     let d = pts.iter().map(|x| x.z).sum::<f64>() / m as f64;
     if t.norm() / d < opts.min_t_over_d {
         return Err(VisionError::NearPureRotation {
@@ -216,12 +216,12 @@ pub fn measure_displacement_with_terrain(
         });
     }
     // Residuals in pixels.
-    let cost: f64 = pts
+    let cost: f64 = ys
         .iter()
         .zip(&x1)
         .zip(&z2)
-        .map(|((x, b), &z)| {
-            let y = r * x + t;
+        .map(|((y, b), &z)| {
+            let y = y + t;
             let e = mi * Vector2::new(b.x - y.x / z, b.y - y.y / z);
             e.norm_squared()
         })
@@ -250,7 +250,7 @@ pub fn measure_displacement_with_terrain(
     // The AHRS's relative-rotation noise, by central differences of the weighted solve
     // at fixed depths.
     cov += rotation_noise_cov(opts.ahrs_sigma_deg, &r, |rq| {
-        let (na, nb) = normal_equations(rq, &pts, &x1, &z2, &mtm);
+        let (na, nb) = normal_equations(&rotate(rq), &x1, &z2, &mtm);
         na.cholesky().map(|c| to_map(rq, &c.solve(&nb)))
     });
     let n = r_mc1.transpose() * Vector3::new(0.0, 0.0, -1.0);

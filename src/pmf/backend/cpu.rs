@@ -120,6 +120,7 @@ impl CpuBackend {
                 // Input rows x-filtered so far: those below `next`.
                 let mut next = j0.saturating_sub(ry);
                 let mut row_sums = Vec::with_capacity(band.len() / nx);
+                let mut pairs: Vec<simd::Pair> = Vec::with_capacity(ry);
                 for (jj, out) in band.chunks_mut(nx).enumerate() {
                     let j = j0 + jj;
                     let need = (j + ry + 1).min(ny);
@@ -133,11 +134,13 @@ impl CpuBackend {
                         );
                         next += 1;
                     }
-                    let row = |s: usize| &ring[(s % cap) * nx..(s % cap + 1) * nx];
-                    let pairs: Vec<simd::Pair<'_>> = (1..=ry)
-                        .map(|t| (j.checked_sub(t).map(row), (j + t < ny).then(|| row(j + t))))
-                        .collect();
-                    simd::convolve_column(out, row(j), &pairs, ky);
+                    // Grid row s sits in ring slot s % cap.
+                    pairs.clear();
+                    pairs.extend((1..=ry).map(|t| {
+                        let lo = j.checked_sub(t).map(|s| s % cap);
+                        (lo, (j + t < ny).then(|| (j + t) % cap))
+                    }));
+                    simd::convolve_column(out, &ring, j % cap, &pairs, ky);
                     row_sums.push(simd::sum(out));
                 }
                 row_sums
@@ -359,24 +362,34 @@ mod simd {
         }
     }
 
-    /// One output row of the separable pass along grid y: `out[i] = k[r]·centre[i] +
-    /// Σ_t k[r+t]·(lo_t[i] + hi_t[i])` with `(lo_t, hi_t) = pairs[t−1]` the rows `j−t`
-    /// and `j+t`, terms in `t` order; a missing row (beyond the grid, `None`) is zero
-    /// and its term is `k[r+t]·hi_t[i]` (or `lo_t`) alone. 16 cells at a time in
-    /// registers. Every row is at least `out.len()` long.
+    /// One output row of the separable pass along grid y: `out[i] = k[r]·c[i] +
+    /// Σ_t k[r+t]·(lo_t[i] + hi_t[i])`, where `c` is row `centre` of `rows` (rows of
+    /// `out.len()` values, flat) and `(lo_t, hi_t)` the rows `pairs[t−1]` (those of grid
+    /// rows `j−t` and `j+t`), terms in `t` order; a missing row (beyond the grid, `None`)
+    /// is zero and its term is `k[r+t]·hi_t[i]` (or `lo_t`) alone. 16 cells at a time
+    /// in registers.
     #[inline(always)]
-    fn convolve_column_body(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
+    fn convolve_column_body(
+        out: &mut [f64],
+        rows: &[f64],
+        centre: usize,
+        pairs: &[Pair],
+        k: &[f64],
+    ) {
         #[inline(always)]
         fn block<const B: usize>(
             out: &mut [f64],
-            centre: &[f64],
-            pairs: &[Pair<'_>],
+            rows: &[f64],
+            centre: usize,
+            pairs: &[Pair],
             k: &[f64],
             i: usize,
         ) {
-            let r = k.len() / 2;
-            let at =
-                |row: &[f64]| -> [f64; B] { row[i..i + B].try_into().expect("a block of B cells") };
+            let (n, r) = (out.len(), k.len() / 2);
+            let at = |s: usize| -> [f64; B] {
+                let o = s * n + i;
+                rows[o..o + B].try_into().expect("a block of B cells")
+            };
             let c = at(centre);
             let mut acc = [0.0; B];
             for l in 0..B {
@@ -405,27 +418,28 @@ mod simd {
         let n = out.len();
         let mut i = 0;
         while i + 16 <= n {
-            block::<16>(out, centre, pairs, k, i);
+            block::<16>(out, rows, centre, pairs, k, i);
             i += 16;
         }
         while i + 4 <= n {
-            block::<4>(out, centre, pairs, k, i);
+            block::<4>(out, rows, centre, pairs, k, i);
             i += 4;
         }
         while i < n {
-            block::<1>(out, centre, pairs, k, i);
+            block::<1>(out, rows, centre, pairs, k, i);
             i += 1;
         }
     }
 
-    /// Rows `j − t` and `j + t` of the pass along y (`None`: beyond the grid).
-    pub type Pair<'a> = (Option<&'a [f64]>, Option<&'a [f64]>);
+    /// The rows (indices into the row buffer) of grid rows `j − t` and `j + t` in the
+    /// pass along y (`None`: beyond the grid).
+    pub type Pair = (Option<usize>, Option<usize>);
 
     crate::simd::avx2_dispatch! {
         /// See [`convolve_column_body`]; `pairs.len()` must be `k.len() / 2`.
-        pub fn convolve_column(out: &mut [f64], centre: &[f64], pairs: &[Pair<'_>], k: &[f64]) {
+        pub fn convolve_column(out: &mut [f64], rows: &[f64], centre: usize, pairs: &[Pair], k: &[f64]) {
             debug_assert_eq!(pairs.len(), k.len() / 2);
-            convolve_column_body(out, centre, pairs, k)
+            convolve_column_body(out, rows, centre, pairs, k)
         }
     }
 
@@ -1180,8 +1194,8 @@ mod tests {
             let src = values(n * ny, 7 + n as u64);
             for j in 0..ny {
                 let rw = |s: usize| &src[s * n..(s + 1) * n];
-                let pairs: Vec<simd::Pair<'_>> = (1..=r)
-                    .map(|t| (j.checked_sub(t).map(rw), (j + t < ny).then(|| rw(j + t))))
+                let pairs: Vec<simd::Pair> = (1..=r)
+                    .map(|t| (j.checked_sub(t), (j + t < ny).then_some(j + t)))
                     .collect();
                 let mut want: Vec<f64> = rw(j).iter().map(|v| k[r] * v).collect();
                 for t in 1..=r {
@@ -1195,7 +1209,7 @@ mod tests {
                     }
                 }
                 let mut got = vec![0.0; n];
-                simd::convolve_column(&mut got, rw(j), &pairs, &k);
+                simd::convolve_column(&mut got, &src, j, &pairs, &k);
                 assert_eq!(got, want, "convolve_column, n = {n}, j = {j}");
             }
             // The 2-D stencil's kernel row: out[i] += Σ_di w(di) row[i − di], in di order,
