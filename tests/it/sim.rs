@@ -83,6 +83,31 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
 }
 
 #[test]
+fn the_chained_vo_is_consistent_with_the_floor_of_its_correlated_error() {
+    // The paper's chained VO errs by a slowly varying bias (README, "The paper's VO").
+    // The scenario's 17 m floor is the peak white-equivalent σ of that bias, and holds
+    // the filter consistent; the 6 m floor it had before (the per-step σ and a little)
+    // left it over-confident (NEES 17 over 1000 runs).
+    let s = Scenario::load(Path::new("scenarios/paper-rough-chained.toml")).unwrap();
+    assert_eq!(s.filter.noise.odometry_sigma, 17.0);
+    let (sum, _, _) = run_many(&s, 40, 5, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let mut low = s.clone();
+    low.filter.noise.odometry_sigma = 6.0;
+    let (lsum, _, _) = run_many(&low, 40, 5, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (nees, lnees) = (sum.trn_mean_nees_converged, lsum.trn_mean_nees_converged);
+    eprintln!(
+        "paper-rough-chained 40 runs: 17 m floor NEES {nees:.2} RMS {:.1}; 6 m floor NEES {lnees:.2} RMS {:.1}",
+        sum.methods["trn"].rms_m, lsum.methods["trn"].rms_m
+    );
+    // Mean of 40 χ²(2) draws: 2 ± 0.32 for a consistent filter; the runs share the
+    // terrain's bias, so allow more.
+    assert!((1.0..3.5).contains(&nees), "NEES {nees}");
+    assert!(lnees > 6.0, "NEES with the 6 m floor {lnees}");
+    assert!(sum.methods["trn"].rms_m < lsum.methods["trn"].rms_m);
+    assert_eq!(sum.methods["trn"].divergence_rate, 0.0);
+}
+
+#[test]
 fn baselines_start_at_the_initial_fix_or_at_the_truth() {
     let mut s = short("paper-smooth", 20.0);
     let terrain = s.terrain().unwrap();
