@@ -2,8 +2,10 @@
 //! (pyramid, Shi–Tomasi, BRIEF, association, full-resolution refinement).
 //!
 //! - `640x480/lk`: a 640 × 480 pair of the seeded test texture moved by (3, −2) px,
-//!   worked on at full resolution, tracked (`lk`) from a zero guess; with the
-//!   default 3000 corners and with 500.
+//!   worked on at full resolution, tracked (`lk`) from a zero guess: the defaults
+//!   (3000 corners detected, 300 of them tracked), all 3000 tracked (the default
+//!   before 2026-12-17), and 500 corners detected and tracked. The frames are cloned
+//!   outside the timing (the front end takes them by value).
 //! - `brighton/4000x2250`: DJI_0020 → DJI_0021 of the Brighton survey (worked on at
 //!   1000 × 562, descriptor matching), when `VTRN_DATA_DIR` (default `../shared/data`)
 //!   holds it; JPEG decoding is outside the timing.
@@ -11,7 +13,7 @@
 //! `RAYON_NUM_THREADS=1 cargo bench --bench frontend` for one core (tracking is
 //! parallel over the corners).
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use std::hint::black_box;
 use vtrn::vision::frontend::{associate, Frame, FrontendOptions, Method};
 use vtrn::vision::image::{load_luminance, test_frame};
@@ -19,22 +21,29 @@ use vtrn::vision::image::{load_luminance, test_frame};
 fn bench(c: &mut Criterion) {
     let g0 = test_frame(640, 480, 0.0, 0.0);
     let g1 = test_frame(640, 480, 3.0, -2.0);
-    for (name, n) in [
-        ("640x480/lk/3000_corners", 3000),
-        ("640x480/lk/500_corners", 500),
+    // (name, corners detected, most corners tracked)
+    for (name, n, tracks) in [
+        ("640x480/lk/default", 3000, 300),
+        ("640x480/lk/3000_corners_all_tracked", 3000, 3000),
+        ("640x480/lk/500_corners", 500, 500),
     ] {
         let mut opts = FrontendOptions::default();
         opts.detect.max_features = n;
+        opts.lk_max_points = tracks;
         let f0 = Frame::new(g0.clone(), &opts);
         let f1 = Frame::new(g1.clone(), &opts);
         let corr = associate(&f0, &f1, None, &opts).expect("the synthetic pair associates");
         assert_eq!(corr.method, Method::Lk);
         c.bench_function(name, |b| {
-            b.iter(|| {
-                let f0 = Frame::new(black_box(g0.clone()), &opts);
-                let f1 = Frame::new(black_box(g1.clone()), &opts);
-                black_box(associate(&f0, &f1, None, &opts).map(|c| c.p0.len()).ok())
-            })
+            b.iter_batched(
+                || (g0.clone(), g1.clone()),
+                |(a, b)| {
+                    let f0 = Frame::new(black_box(a), &opts);
+                    let f1 = Frame::new(black_box(b), &opts);
+                    black_box(associate(&f0, &f1, None, &opts).map(|c| c.p0.len()).ok())
+                },
+                BatchSize::LargeInput,
+            )
         });
     }
     let dir = std::env::var_os("VTRN_DATA_DIR")
@@ -51,11 +60,15 @@ fn bench(c: &mut Criterion) {
         let mut group = c.benchmark_group("brighton");
         group.sample_size(10);
         group.bench_function("4000x2250", |bch| {
-            bch.iter(|| {
-                let f0 = Frame::new(black_box(i0.clone()), &opts);
-                let f1 = Frame::new(black_box(i1.clone()), &opts);
-                black_box(associate(&f0, &f1, None, &opts).map(|c| c.p0.len()).ok())
-            })
+            bch.iter_batched(
+                || (i0.clone(), i1.clone()),
+                |(a, b)| {
+                    let f0 = Frame::new(black_box(a), &opts);
+                    let f1 = Frame::new(black_box(b), &opts);
+                    black_box(associate(&f0, &f1, None, &opts).map(|c| c.p0.len()).ok())
+                },
+                BatchSize::LargeInput,
+            )
         });
         group.finish();
     } else {

@@ -15,6 +15,7 @@ use crate::error::{Error, FormatKind, Location, Result};
 use crate::fsio;
 use crate::sensor_log::{self, LogRow};
 use crate::vision::camera_file::CameraModel;
+use crate::vision::detect::DetectOptions;
 use crate::vision::frontend::{associate, Frame, FrontendOptions, PairStatus};
 use crate::vision::image::{image_size, load_luminance, Gray};
 use crate::vision::pair::{
@@ -99,6 +100,16 @@ pub struct VoArgs {
     /// correspondences are refined at full resolution.
     #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(64..=100000))]
     pub working_px: u32,
+    /// Most corners detected per frame on the working level (bucketed over the image,
+    /// at least 6 working px apart). More corners mean more matches on sparse texture
+    /// and proportionally more time (README: Camera frames).
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u32).range(16..=100000))]
+    pub max_corners: u32,
+    /// Most corners tracked by Lucas–Kanade when a pair is tracked (`lk`, small
+    /// motion), spread over the image; descriptor matching (wide baselines) uses all
+    /// of them.
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u32).range(16..=100000))]
+    pub max_tracks: u32,
     /// Homography inlier threshold (Sampson distance, full-resolution px).
     #[arg(long, default_value_t = 2.0)]
     pub ransac_px: f64,
@@ -480,6 +491,11 @@ pub fn execute(a: VoArgs) -> Result<()> {
 
     let fo = FrontendOptions {
         working_px: a.working_px as usize,
+        detect: DetectOptions {
+            max_features: a.max_corners as usize,
+            ..Default::default()
+        },
+        lk_max_points: a.max_tracks as usize,
         seed: a.seed,
         ..Default::default()
     };

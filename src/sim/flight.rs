@@ -476,13 +476,14 @@ pub fn renderer<'a>(
 }
 
 /// The image front end's options for simulated frames: the defaults with at most
-/// `[camera] max_corners` corners.
+/// `[camera] max_corners` corners, all of them tracked.
 pub fn frontend_options(scn: &Scenario) -> FrontendOptions {
     FrontendOptions {
         detect: DetectOptions {
             max_features: scn.camera.max_corners as usize,
             ..DetectOptions::default()
         },
+        lk_max_points: scn.camera.max_corners as usize,
         ..FrontendOptions::default()
     }
 }

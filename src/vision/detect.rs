@@ -276,22 +276,38 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
         }
     }
     // Strongest first, then by row and column (a total order: the responses are
-    // finite and positive here).
-    cands.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
+    // finite and positive here). Only the strongest few times `max_features` are
+    // sorted at first, the rest only if the selection gets to them: the same order.
+    let order = |a: &(f32, usize, usize), b: &(f32, usize, usize)| {
+        b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1))
+    };
+    let head = (4 * opts.max_features).min(cands.len());
+    if head < cands.len() {
+        cands.select_nth_unstable_by(head, order);
+    }
+    cands[..head].sort_unstable_by(order);
     let cell = opts.cell_px.max(8);
     let (gw, gh) = (w.div_ceil(cell), h.div_ceil(cell));
     let cap = (2 * opts.max_features).div_ceil(gw * gh).max(1);
     let mut per_cell = vec![0usize; gw * gh];
-    // Occupancy grid for the minimum distance: cells of size min_distance.
+    // Occupancy grid for the minimum distance: cells of side min_distance (≥ 1 px),
+    // each holding the kept corners in it. Corners at least that far apart fit at most
+    // four to a square of that side (one per corner of it), so four slots suffice.
     let md = opts.min_distance_px.max(0.0);
     let occ_cell = md.max(1.0);
     let (ow, oh) = (
         (w as f64 / occ_cell).ceil() as usize + 1,
         (h as f64 / occ_cell).ceil() as usize + 1,
     );
-    let mut occ: Vec<Vec<(f32, f32)>> = vec![Vec::new(); ow * oh];
+    let mut occ: Vec<([(f32, f32); 4], u8)> = vec![([(0.0, 0.0); 4], 0); ow * oh];
     let mut out = Vec::with_capacity(opts.max_features);
-    for (v, x, y) in cands {
+    let mut k = 0;
+    while k < cands.len() && out.len() < opts.max_features {
+        if k == head {
+            cands[head..].sort_unstable_by(order);
+        }
+        let (v, x, y) = cands[k];
+        k += 1;
         let c = (y / cell) * gw + x / cell;
         if per_cell[c] >= cap {
             continue;
@@ -309,7 +325,8 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
                     if cx < 0 || cy < 0 || cx >= ow as isize || cy >= oh as isize {
                         continue;
                     }
-                    for &(qx, qy) in &occ[cy as usize * ow + cx as usize] {
+                    let (slots, n) = &occ[cy as usize * ow + cx as usize];
+                    for &(qx, qy) in &slots[..*n as usize] {
                         let d2 = ((qx - px) as f64).powi(2) + ((qy - py) as f64).powi(2);
                         if d2 < md * md {
                             free = false;
@@ -322,16 +339,18 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
         if !free {
             continue;
         }
-        occ[oy as usize * ow + ox as usize].push((px, py));
+        let (slots, n) = &mut occ[oy as usize * ow + ox as usize];
+        // With md = 0 (no minimum distance) the grid is not consulted.
+        if (*n as usize) < slots.len() {
+            slots[*n as usize] = (px, py);
+            *n += 1;
+        }
         per_cell[c] += 1;
         out.push(Corner {
             x: px,
             y: py,
             response: v,
         });
-        if out.len() >= opts.max_features {
-            break;
-        }
     }
     out
 }
@@ -411,5 +430,88 @@ mod tests {
         }
         // A flat image has none.
         assert!(detect(&Gray::filled(320, 240, 1.0), &opts).is_empty());
+    }
+    /// The selection of the module docs, by brute force: every candidate (3 × 3
+    /// maximum at or above the threshold) in the total order, each checked against
+    /// all kept corners.
+    fn detect_brute_force(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
+        let (w, h, b) = (img.width, img.height, opts.border_px.max(1));
+        let resp = min_eigen_response(img, opts.block_radius.max(1));
+        let at = |x: usize, y: usize| resp.data[y * w + x];
+        let max_r = resp.data.iter().cloned().fold(0f32, f32::max);
+        let thr = opts.quality as f32 * max_r;
+        let mut cands = Vec::new();
+        for y in b..h - b {
+            for x in b..w - b {
+                let v = at(x, y);
+                // Above the neighbours before it in row-major order, at least those
+                // after (a plateau keeps its first pixel).
+                let strict = (0..9).filter(|&k| k != 4).all(|k| {
+                    let n = at(x + k % 3 - 1, y + k / 3 - 1);
+                    if k < 4 {
+                        v > n
+                    } else {
+                        v >= n
+                    }
+                });
+                if v >= thr && strict {
+                    cands.push((v, x, y));
+                }
+            }
+        }
+        cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
+        let cell = opts.cell_px.max(8);
+        let (gw, gh) = (w.div_ceil(cell), h.div_ceil(cell));
+        let cap = (2 * opts.max_features).div_ceil(gw * gh).max(1);
+        let mut per_cell = vec![0usize; gw * gh];
+        let mut out: Vec<Corner> = Vec::new();
+        for (v, x, y) in cands {
+            let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+            let c = (y / cell) * gw + x / cell;
+            let near = out.iter().any(|q| {
+                ((q.x - px) as f64).powi(2) + ((q.y - py) as f64).powi(2)
+                    < opts.min_distance_px.powi(2)
+            });
+            if per_cell[c] < cap && !near && out.len() < opts.max_features {
+                per_cell[c] += 1;
+                out.push(Corner {
+                    x: px,
+                    y: py,
+                    response: v,
+                });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn selection_equals_the_brute_force_one() {
+        // The partial sort and the occupancy grid pick exactly the corners, in the
+        // order, of the direct rule: few corners (the sorted head suffices), a wide
+        // minimum distance that rejects most of the head (the selection reaches the
+        // rest, sorted then), more corners than candidates, and minimum distances that
+        // are not whole pixels or are zero.
+        let g = crate::vision::image::test_frame(320, 240, 0.0, 0.0);
+        for (n, md) in [
+            (50, 6.0),
+            (50, 40.0),
+            (400, 6.0),
+            (5000, 6.0),
+            (300, 2.5),
+            (300, 0.0),
+        ] {
+            let opts = DetectOptions {
+                max_features: n,
+                min_distance_px: md,
+                ..Default::default()
+            };
+            let fast = detect(&g, &opts);
+            assert!(
+                fast.len() >= n.min(400) / 2 || md > 30.0,
+                "{n}: {} corners",
+                fast.len()
+            );
+            assert_eq!(fast, detect_brute_force(&g, &opts), "{n} corners, {md} px");
+        }
     }
 }

@@ -17,9 +17,10 @@
 //!   levels, forward–backward ≤ 0.5 px; [`super::track`]), seeded with the predicted
 //!   motion when one is given (the previous pair's homography), else with zero motion.
 //!   It is tried when at least [`FrontendOptions::lk_min_fraction`] of a probe of 300
-//!   evenly spaced corners survive the forward–backward check, and taken when as large
-//!   a fraction of all corners survive and a homography (MSAC, 3 working px) explains
-//!   at least half of them.
+//!   evenly spaced corners survive the forward–backward check; then the rest of at
+//!   most [`FrontendOptions::lk_max_points`] evenly spaced corners (default 300: the
+//!   probe is all) are tracked, and `lk` is taken when as large a fraction of them
+//!   survive and a homography (MSAC, 3 working px) explains at least half of them.
 //! - **Descriptors** (`descriptor`), otherwise: nearest neighbours in Hamming distance
 //!   with the ratio test (0.8) and cross-check, then the same homography check. This is
 //!   the wide-baseline case (survey frames seconds apart), where tracking from a zero
@@ -84,6 +85,15 @@ pub struct FrontendOptions {
     /// Corners tracked first as a probe, ≥ 1; the rest only when at least
     /// `lk_min_fraction` of the probe tracks. Default 300.
     pub lk_probe: usize,
+    /// Most corners tracked when `lk` is tried, ≥ 1 (evenly spaced in the detector's
+    /// order, which spreads them over the image; at least the probe). Default 300, the
+    /// probe itself: a homography needs a dozen, and on the rendered 640 × 480 flight
+    /// 300 spread tracks give the same error of T as 1000 (0.71 / 1.10 m median / 95 %
+    /// against 0.70 / 1.10 m; the AHRS, not the pixels, limits it), while every track
+    /// costs the same (VINS-Mono's tracker keeps 150). Descriptor matching and the
+    /// tracking it seeds use all the corners: wide baselines over sparse texture need
+    /// them (the Brighton pairs lose inliers below 3000).
+    pub lk_max_points: usize,
     /// Threshold (working-level px) of the homography check of the associations, > 0.
     /// Default 3.
     pub check_px: f64,
@@ -109,6 +119,7 @@ impl Default for FrontendOptions {
             min_matches: 12,
             lk_min_fraction: 0.5,
             lk_probe: 300,
+            lk_max_points: 300,
             check_px: 3.0,
             vote_bin_px: 16.0,
             gate_px: 96.0,
@@ -330,37 +341,45 @@ pub fn associate(
         Some(g) => pts.iter().map(|&p| apply(g, p)).collect(),
         None => pts.clone(),
     };
-    // Every corner tracked from its guess, except those already tracked (`known`:
-    // index → result): the surviving pairs (working px).
-    let track_all =
-        |guesses: &[(f32, f32)], lk: &LkOptions, known: &[(usize, Option<(f32, f32)>)]| {
-            let mut done = vec![None; pts.len()];
-            let mut have = vec![false; pts.len()];
-            for &(i, q) in known {
-                done[i] = q;
-                have[i] = true;
+    // The corners in `wanted` (all when `None`) tracked from their guesses, except
+    // those already tracked (`known`: index → result, kept): the surviving pairs
+    // (working px).
+    let track_all = |guesses: &[(f32, f32)],
+                     lk: &LkOptions,
+                     known: &[(usize, Option<(f32, f32)>)],
+                     wanted: Option<&[bool]>| {
+        let mut done = vec![None; pts.len()];
+        let mut have = vec![false; pts.len()];
+        for &(i, q) in known {
+            done[i] = q;
+            have[i] = true;
+        }
+        let rest: Vec<usize> = (0..pts.len())
+            .filter(|&i| !have[i] && wanted.is_none_or(|w| w[i]))
+            .collect();
+        let rp: Vec<(f32, f32)> = rest.iter().map(|&i| pts[i]).collect();
+        let rg: Vec<(f32, f32)> = rest.iter().map(|&i| guesses[i]).collect();
+        let tracked = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, lvl, &rp, &rg, lk);
+        for (k, &i) in rest.iter().enumerate() {
+            done[i] = tracked[k];
+        }
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (p, q) in pts.iter().zip(&done) {
+            if let Some(q) = q {
+                a.push(Vector2::new(p.0 as f64, p.1 as f64));
+                b.push(Vector2::new(q.0 as f64, q.1 as f64));
             }
-            let rest: Vec<usize> = (0..pts.len()).filter(|&i| !have[i]).collect();
-            let rp: Vec<(f32, f32)> = rest.iter().map(|&i| pts[i]).collect();
-            let rg: Vec<(f32, f32)> = rest.iter().map(|&i| guesses[i]).collect();
-            let tracked = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, lvl, &rp, &rg, lk);
-            for (k, &i) in rest.iter().enumerate() {
-                done[i] = tracked[k];
-            }
-            let (mut a, mut b) = (Vec::new(), Vec::new());
-            for (p, q) in pts.iter().zip(&done) {
-                if let Some(q) = q {
-                    a.push(Vector2::new(p.0 as f64, p.1 as f64));
-                    b.push(Vector2::new(q.0 as f64, q.1 as f64));
-                }
-            }
-            (a, b)
-        };
-    // A probe of evenly spaced corners first: when too few of them track, the full
-    // set is not tried (wide baselines, where tracking fails, cost no tracking time);
-    // when enough do, the probe's tracks are kept and the others added.
-    let step = (pts.len() / opts.lk_probe.max(1)).max(1);
-    let probe: Vec<usize> = (0..pts.len()).step_by(step).collect();
+        }
+        (a, b)
+    };
+    // At most `lk_max_points` evenly spaced corners are tracked, and a probe of them,
+    // evenly spaced again, first: when too few of the probe track, the rest is not
+    // tried (wide baselines, where tracking fails, cost no tracking time); when enough
+    // do, the probe's tracks are kept and the others added.
+    let budget = opts.lk_max_points.max(opts.lk_probe).clamp(1, pts.len());
+    let subset: Vec<usize> = (0..budget).map(|k| k * pts.len() / budget).collect();
+    let step = (budget / opts.lk_probe.max(1)).max(1);
+    let probe: Vec<usize> = subset.iter().step_by(step).copied().collect();
     let pp: Vec<(f32, f32)> = probe.iter().map(|&i| pts[i]).collect();
     let pg: Vec<(f32, f32)> = probe.iter().map(|&i| guesses[i]).collect();
     let probed = track_fb(
@@ -376,8 +395,12 @@ pub fn associate(
     let probe_ok = probed.iter().filter(|q| q.is_some()).count();
     let mut chosen = None;
     if probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64 {
-        let (a, b) = track_all(&guesses, &opts.lk, &known);
-        if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * features as f64 {
+        let mut wanted = vec![false; pts.len()];
+        for &i in &subset {
+            wanted[i] = true;
+        }
+        let (a, b) = track_all(&guesses, &opts.lk, &known, Some(&wanted));
+        if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * budget as f64 {
             if let Some((g, mask)) = check(&a, &b, opts) {
                 let n_in = mask.iter().filter(|&&m| m).count();
                 if 2 * n_in >= a.len() {
@@ -442,7 +465,7 @@ pub fn associate(
             max_iterations: opts.lk.max_iterations.min(10),
             ..opts.lk
         };
-        let (a2, b2) = track_all(&guesses, &guided, &[]);
+        let (a2, b2) = track_all(&guesses, &guided, &[], None);
         if a2.len() >= need {
             if let Some((g2, mask2)) = check(&a2, &b2, opts) {
                 if mask2.iter().filter(|&&x| x).count() > n_desc {

@@ -181,6 +181,29 @@ fn synthetic_pair_is_tracked_and_scaled() {
     assert_eq!(std::fs::read_dir(&dbg).unwrap().count(), 1);
 }
 
+/// A tracked pair tracks at most `--max-tracks` corners (default 300) of the 3000
+/// detected, spread over the image; more tracks give the same T.
+#[test]
+fn tracking_keeps_to_its_budget() {
+    let (out, dir, cam) = synthetic("vo-budget", &[("a.png", 0.0, 0.0), ("b.png", 4.0, 1.0)]);
+    let few = &run_vo(&dir, &cam, &out.join("few.csv"), &[])[0];
+    let many = &run_vo(&dir, &cam, &out.join("many.csv"), &["--max-tracks", "2000"])[0];
+    let num = |r: &std::collections::HashMap<String, String>, k: &str| r[k].parse::<f64>().unwrap();
+    for r in [few, many] {
+        assert_eq!(r["status"], "ok");
+        assert_eq!(r["method"], "lk");
+        assert!(num(r, "features") > 2000.0, "{r:?}");
+    }
+    assert!((200.0..=300.0).contains(&num(few, "inliers")), "{few:?}");
+    assert!(num(many, "inliers") > 1000.0, "{many:?}");
+    for k in ["tx_h", "ty_h"] {
+        assert!(
+            (num(few, k) - num(many, k)).abs() < 2e-4,
+            "{k}: {few:?} vs {many:?}"
+        );
+    }
+}
+
 /// Black and saturated frames are per-pair statuses; the run still writes VO.csv.
 #[test]
 fn black_and_saturated_frames_are_pair_statuses() {
