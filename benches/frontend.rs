@@ -13,10 +13,24 @@
 //! `RAYON_NUM_THREADS=1 cargo bench --bench frontend` for one core (tracking is
 //! parallel over the corners).
 
-use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Bencher, Criterion};
 use std::hint::black_box;
 use vtrn::vision::frontend::{associate, Frame, FrontendOptions, Method};
-use vtrn::vision::image::{load_luminance, test_frame};
+use vtrn::vision::image::{load_luminance, test_frame, Gray};
+
+/// One iteration: both frames (pyramid, corners) and their association; the copies of
+/// the luminance images, which the front end takes by value, outside the timing.
+fn pair(b: &mut Bencher, g0: &Gray, g1: &Gray, opts: &FrontendOptions) {
+    b.iter_batched(
+        || (g0.clone(), g1.clone()),
+        |(a, c)| {
+            let f0 = Frame::new(black_box(a), opts);
+            let f1 = Frame::new(black_box(c), opts);
+            black_box(associate(&f0, &f1, None, opts).map(|c| c.p0.len()).ok())
+        },
+        BatchSize::LargeInput,
+    )
+}
 
 fn bench(c: &mut Criterion) {
     let g0 = test_frame(640, 480, 0.0, 0.0);
@@ -34,17 +48,7 @@ fn bench(c: &mut Criterion) {
         let f1 = Frame::new(g1.clone(), &opts);
         let corr = associate(&f0, &f1, None, &opts).expect("the synthetic pair associates");
         assert_eq!(corr.method, Method::Lk);
-        c.bench_function(name, |b| {
-            b.iter_batched(
-                || (g0.clone(), g1.clone()),
-                |(a, b)| {
-                    let f0 = Frame::new(black_box(a), &opts);
-                    let f1 = Frame::new(black_box(b), &opts);
-                    black_box(associate(&f0, &f1, None, &opts).map(|c| c.p0.len()).ok())
-                },
-                BatchSize::LargeInput,
-            )
-        });
+        c.bench_function(name, |b| pair(b, &g0, &g1, &opts));
     }
     let dir = std::env::var_os("VTRN_DATA_DIR")
         .map(std::path::PathBuf::from)
@@ -59,17 +63,7 @@ fn bench(c: &mut Criterion) {
         let opts = FrontendOptions::default();
         let mut group = c.benchmark_group("brighton");
         group.sample_size(10);
-        group.bench_function("4000x2250", |bch| {
-            bch.iter_batched(
-                || (i0.clone(), i1.clone()),
-                |(a, b)| {
-                    let f0 = Frame::new(black_box(a), &opts);
-                    let f1 = Frame::new(black_box(b), &opts);
-                    black_box(associate(&f0, &f1, None, &opts).map(|c| c.p0.len()).ok())
-                },
-                BatchSize::LargeInput,
-            )
-        });
+        group.bench_function("4000x2250", |b| pair(b, &i0, &i1, &opts));
         group.finish();
     } else {
         eprintln!("SKIP brighton/4000x2250: {} not found", a.display());
