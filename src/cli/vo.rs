@@ -101,8 +101,9 @@ pub struct VoArgs {
     #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(64..=100000))]
     pub working_px: u32,
     /// Most corners detected per frame on the working level (bucketed over the image,
-    /// at least 6 working px apart). More corners mean more matches on sparse texture
-    /// and proportionally more time (README: Camera frames).
+    /// at least 6 working px apart). More corners give descriptor matching more to
+    /// work with on sparse texture (the Brighton survey frames need 3000) and cost
+    /// matching time (README: Camera frames).
     #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u32).range(16..=100000))]
     pub max_corners: u32,
     /// Most corners tracked by Lucas–Kanade when a pair is tracked (`lk`, small
