@@ -8,6 +8,7 @@ pub mod bench;
 pub mod devices;
 pub mod homography;
 pub mod montecarlo;
+pub mod progress;
 pub mod replay;
 pub mod run;
 pub mod simulate;

@@ -4,7 +4,6 @@ use crate::error::Result;
 use crate::report::montecarlo as report;
 use crate::sim::montecarlo;
 use clap::Args;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// Arguments of `vtrn montecarlo`.
@@ -13,7 +12,8 @@ use std::path::PathBuf;
 /// run index, so the result does not depend on --jobs), and writes to --out:
 /// summary.json (RMS, CEP, R95, terminal mean, divergence rate per method; TRN NEES;
 /// PCRB), rms.csv (per-step RMS curves), terminal.csv (per-run terminal errors),
-/// rms_vs_time.svg and terminal_scatter.svg.
+/// rms_vs_time.svg and terminal_scatter.svg. Progress: a bar on a terminal, else a line
+/// to stderr each minute (runs done, time elapsed and left).
 #[derive(Debug, Args)]
 pub struct MonteCarloArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
@@ -49,23 +49,8 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
     super::warn_all(&scn.filter.slow_warnings());
     crate::fsio::create_dir(&a.out)?;
-    let bar = if std::io::stderr().is_terminal() {
-        let b = indicatif::ProgressBar::new(runs as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} runs, eta {eta}",
-            )
-            .expect("valid template"),
-        );
-        Some(b)
-    } else {
-        None
-    };
-    let progress = |n: usize| {
-        if let Some(b) = &bar {
-            b.set_position(n as u64);
-        }
-    };
+    let bar = super::progress::Progress::new("montecarlo", "runs", runs);
+    let progress = |n: usize| bar.set(n);
     let started = std::time::Instant::now();
     let (summary, curves, results) = montecarlo::run_many(
         &scn,
@@ -76,9 +61,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
         a.device.adapter.as_deref(),
         &progress,
     )?;
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    bar.finish();
     report::write_outputs(&a.out, &scn.name, &summary, &curves, &results)?;
     println!(
         "{} — {runs} runs, seed {seed}, {:.1} s ({} threads)",
