@@ -106,6 +106,14 @@ impl Progress {
         }
     }
 
+    /// Runs `f` (which writes to stderr) with the bar out of the way.
+    pub fn suspend<R>(&self, f: impl FnOnce() -> R) -> R {
+        match &self.bar {
+            Some(b) => b.suspend(f),
+            None => f(),
+        }
+    }
+
     /// Clears the bar (the lines need no ending).
     pub fn finish(&self) {
         if let Some(b) = &self.bar {

@@ -506,12 +506,7 @@ pub fn execute(a: VoArgs) -> Result<()> {
         seed: a.seed,
         ..Default::default()
     };
-    let bar = indicatif::ProgressBar::new(frames.len() as u64);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} frames {elapsed} ({eta} left)",
-    ) {
-        bar.set_style(style);
-    }
+    let bar = super::progress::Progress::new("vo", "frames", frames.len());
     // The previous frame; `None` before the first and after an unreadable one.
     let mut prev: Option<Frame> = None;
     let mut prediction: Option<Matrix3<f64>> = None;
@@ -529,7 +524,7 @@ pub fn execute(a: VoArgs) -> Result<()> {
                 None
             }
         };
-        bar.inc(1);
+        bar.set(i + 1);
         let f0 = std::mem::replace(&mut prev, frame);
         if i == 0 {
             continue;
@@ -600,7 +595,7 @@ pub fn execute(a: VoArgs) -> Result<()> {
         }
         rows.push(row);
     }
-    bar.finish_and_clear();
+    bar.finish();
     let mut csv = header(frame_poses.is_some(), has_att);
     for r in &rows {
         csv.push_str(&format_row(r, has_att));
