@@ -107,6 +107,18 @@ impl Default for RenderOptions {
     }
 }
 
+/// `x.floor()` for finite `|x| < 2⁶³` without a libm call (x86-64 without SSE4.1 has no
+/// rounding instruction): the truncation, one less where it rounded up.
+#[inline]
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 /// SplitMix64 finaliser: a portable 64-bit mix.
 #[inline]
 fn mix(mut z: u64) -> u64 {
@@ -171,7 +183,7 @@ impl Albedo {
     fn voronoi(&self, layer: u64, x: f64, y: f64, cell: f64, rot: (f64, f64)) -> (f64, f64, u64) {
         let (c, s) = rot;
         let (u, v) = ((c * x + s * y) / cell, (-s * x + c * y) / cell);
-        let (iu, iv) = (u.floor() as i64, v.floor() as i64);
+        let (iu, iv) = (floor(u) as i64, floor(v) as i64);
         let (mut d1, mut d2, mut id) = (f64::INFINITY, f64::INFINITY, 0u64);
         for dj in -1..=1 {
             for di in -1..=1 {
@@ -196,7 +208,7 @@ impl Albedo {
     /// Value noise of one octave in [−1, 1] (smoothstep between lattice values).
     fn value_noise(&self, layer: u64, x: f64, y: f64, cell: f64) -> f64 {
         let (u, v) = (x / cell, y / cell);
-        let (iu, iv) = (u.floor(), v.floor());
+        let (iu, iv) = (floor(u), floor(v));
         let (fu, fv) = (u - iu, v - iv);
         let (iu, iv) = (iu as i64, iv as i64);
         let g = |i: i64, j: i64| 2.0 * unit(hash(self.seed, layer, i, j)) - 1.0;
@@ -215,7 +227,7 @@ impl Albedo {
             a *= 0.55;
         }
         // Patches: a rectangle in one of four cells.
-        let (pi, pj) = ((x / PATCH_M).floor() as i64, (y / PATCH_M).floor() as i64);
+        let (pi, pj) = (floor(x / PATCH_M) as i64, floor(y / PATCH_M) as i64);
         let h = hash(self.seed, 2, pi, pj);
         if h & 3 == 0 {
             let r = |k: u32| ((h >> (8 * k + 2)) & 0xFF) as f64 / 255.0;
@@ -249,7 +261,7 @@ impl Albedo {
 
     /// The albedo at a map point: bilinear between the four texels around it.
     pub fn at(&self, x: f64, y: f64) -> f64 {
-        let (fx, fy) = (x.floor(), y.floor());
+        let (fx, fy) = (floor(x), floor(y));
         let (ix, iy) = (fx as i64, fy as i64);
         let (ax, ay) = (x - fx, y - fy);
         let t = |i, j| self.texel(i, j) as f64;
@@ -317,7 +329,7 @@ impl AlbedoCache {
     /// The albedo at a map point (m), bilinear between texels (= [`Albedo::at`]).
     #[inline]
     pub fn at(&self, x: f64, y: f64) -> f64 {
-        let (fx, fy) = (x.floor(), y.floor());
+        let (fx, fy) = (floor(x), floor(y));
         let (ix, iy) = (fx as i64, fy as i64);
         let (ax, ay) = (x - fx, y - fy);
         let (i, j) = (ix - self.ix0, iy - self.iy0);
@@ -453,12 +465,20 @@ impl<'a> Renderer<'a> {
     /// The first intersection of the ray `o + t d` (`t > 0`, map frame, `d` need not be
     /// unit) with the ground; `None` when the ray does not go down.
     pub fn cast(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<Hit> {
-        self.cast_within(o, d, self.h_min, self.h_max)
+        self.cast_within(o, self.grid.to_grid(o.x, o.y), d, self.h_min, self.h_max)
     }
 
     /// [`Renderer::cast`] for a ray known to meet the DEM surface, if at all, between
-    /// the heights `h_lo` and `h_hi` (m).
-    fn cast_within(&self, o: &Vector3<f64>, d: &Vector3<f64>, h_lo: f64, h_hi: f64) -> Option<Hit> {
+    /// the heights `h_lo` and `h_hi` (m); `oc` is the origin's (column, row) in the
+    /// DEM grid (`self.grid.to_grid(o.x, o.y)`, the same for every ray of a frame).
+    fn cast_within(
+        &self,
+        o: &Vector3<f64>,
+        oc: (f64, f64),
+        d: &Vector3<f64>,
+        h_lo: f64,
+        h_hi: f64,
+    ) -> Option<Hit> {
         if !(d.z < 0.0) {
             return None;
         }
@@ -467,7 +487,7 @@ impl<'a> Renderer<'a> {
         let t_top = ((o.z - h_hi) / -d.z).max(0.0);
         let t_bot = (o.z - h_lo) / -d.z;
         // In grid coordinates: c = c0 + t·gc, r = r0 + t·gr.
-        let (c0, r0) = g.to_grid(o.x, o.y);
+        let (c0, r0) = oc;
         let (gc, gr) = (d.x / g.dx, -d.y / g.dy);
         let (cmax, rmax) = ((g.cols - 1) as f64, (g.rows - 1) as f64);
         // Slab clip to the grid box.
@@ -511,7 +531,9 @@ impl<'a> Renderer<'a> {
         let (cols, rows) = (g.cols, g.rows);
         let c_at = |t: f64| c0 + t * gc;
         let r_at = |t: f64| r0 + t * gr;
-        let cell = |v: f64, n: usize| (v.floor().max(0.0) as usize).min(n - 2);
+        // floor(v) clamped to [0, n − 2]; for v ≥ 0 the cast is the floor, and below 0
+        // (or NaN) both give 0, so this is `v.floor().max(0.0)` without a libm call.
+        let cell = |v: f64, n: usize| (v.max(0.0) as usize).min(n - 2);
         // Start cell: from a point just inside the interval.
         let t_probe = ta + 1e-9 * (tb - ta);
         let mut ci = cell(c_at(t_probe), cols) as i64;
@@ -528,9 +550,10 @@ impl<'a> Renderer<'a> {
         };
         let mut t0 = ta;
         let mut guard = 0usize;
+        // The ray parameter at the next column and row boundary; only the axis that
+        // steps is recomputed (the other's boundary is the same).
+        let (mut tc, mut tr) = (next(ci, step_c, c0, gc), next(ri, step_r, r0, gr));
         loop {
-            let tc = next(ci, step_c, c0, gc);
-            let tr = next(ri, step_r, r0, gr);
             let t1 = tc.min(tr).min(tb);
             if let Some(h) = self.in_cell(ray, ci as usize, ri as usize, t0, t1) {
                 return Some(h);
@@ -540,8 +563,10 @@ impl<'a> Renderer<'a> {
             }
             if tc <= tr {
                 ci += step_c;
+                tc = next(ci, step_c, c0, gc);
             } else {
                 ri += step_r;
+                tr = next(ri, step_r, r0, gr);
             }
             if ci < 0 || ri < 0 || ci as usize > cols - 2 || ri as usize > rows - 2 {
                 return None;
@@ -720,8 +745,15 @@ impl<'a> Renderer<'a> {
 
     /// The brightness (before noise, not clamped) of the ground hit by the ray `d`.
     #[inline]
-    fn shade(&self, o: &Vector3<f64>, d: &Vector3<f64>, h_lo: f64, h_hi: f64) -> f64 {
-        match self.cast_within(o, d, h_lo, h_hi) {
+    fn shade(
+        &self,
+        o: &Vector3<f64>,
+        oc: (f64, f64),
+        d: &Vector3<f64>,
+        h_lo: f64,
+        h_hi: f64,
+    ) -> f64 {
+        match self.cast_within(o, oc, d, h_lo, h_hi) {
             Some(h) => {
                 let a = self.options.ambient;
                 let cos_i = h.normal.dot(&self.sun).max(0.0);
@@ -797,6 +829,7 @@ impl<'a> Renderer<'a> {
         let inv = 1.0 / s as f64;
         let sigma = self.options.noise_dn;
         let (h_lo, h_hi) = self.footprint_bounds(pose);
+        let oc = self.grid.to_grid(pose.position.x, pose.position.y);
         let mut data = vec![0f32; w * h];
         data.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
             let mut rng = ChaCha8Rng::seed_from_u64(mix(
@@ -808,7 +841,7 @@ impl<'a> Renderer<'a> {
                     let v = j as f64 + (b as f64 + 0.5) * inv;
                     for a in 0..s {
                         let u = i as f64 + (a as f64 + 0.5) * inv;
-                        acc += self.shade(&pose.position, &self.ray(pose, u, v), h_lo, h_hi);
+                        acc += self.shade(&pose.position, oc, &self.ray(pose, u, v), h_lo, h_hi);
                     }
                 }
                 let mean = acc * inv * inv;
