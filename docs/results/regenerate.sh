@@ -14,8 +14,8 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for f in scenarios/*.toml; do
   name=$(basename "$f" .toml)
-  # Rendered-frame scenarios take ~1 min per run: docs/results/render/regenerate.sh
-  # runs them (20 runs each).
+  # Rendered-frame scenarios take ~30 s of one core per run: docs/results/render/regenerate.sh
+  # runs them (200 runs each).
   case $name in *-render) continue ;; esac
   "$vtrn" montecarlo "$f" --runs "$runs" --seed 1 --backend cpu --out "$tmp/$name" | tail -n +1
   cp "$tmp/$name/summary.json" "docs/results/$name-summary.json"
