@@ -377,6 +377,17 @@ struct GridRay {
     gr: f64,
 }
 
+/// The origin of a frame's rays: its map position `o`, that position's (column, row)
+/// in the DEM grid `oc`, and the heights (m) between which the rays can meet the DEM
+/// surface (the footprint's lowest and highest posts, or the whole DEM's).
+#[derive(Debug, Clone, Copy)]
+struct Eye {
+    o: Vector3<f64>,
+    oc: (f64, f64),
+    h_lo: f64,
+    h_hi: f64,
+}
+
 /// Renders frames of one camera over one DEM (see the module docs).
 #[derive(Debug)]
 pub struct Renderer<'a> {
@@ -465,20 +476,24 @@ impl<'a> Renderer<'a> {
     /// The first intersection of the ray `o + t d` (`t > 0`, map frame, `d` need not be
     /// unit) with the ground; `None` when the ray does not go down.
     pub fn cast(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<Hit> {
-        self.cast_within(o, self.grid.to_grid(o.x, o.y), d, self.h_min, self.h_max)
+        self.cast_within(&self.eye(o, self.h_min, self.h_max), d)
     }
 
-    /// [`Renderer::cast`] for a ray known to meet the DEM surface, if at all, between
-    /// the heights `h_lo` and `h_hi` (m); `oc` is the origin's (column, row) in the
-    /// DEM grid (`self.grid.to_grid(o.x, o.y)`, the same for every ray of a frame).
-    fn cast_within(
-        &self,
-        o: &Vector3<f64>,
-        oc: (f64, f64),
-        d: &Vector3<f64>,
-        h_lo: f64,
-        h_hi: f64,
-    ) -> Option<Hit> {
+    /// The origin `o` of rays known to meet the DEM surface, if at all, between the
+    /// heights `h_lo` and `h_hi` (m).
+    fn eye(&self, o: &Vector3<f64>, h_lo: f64, h_hi: f64) -> Eye {
+        Eye {
+            o: *o,
+            oc: self.grid.to_grid(o.x, o.y),
+            h_lo,
+            h_hi,
+        }
+    }
+
+    /// [`Renderer::cast`] of the ray `d` from `eye`.
+    #[inline]
+    fn cast_within(&self, eye: &Eye, d: &Vector3<f64>) -> Option<Hit> {
+        let Eye { o, oc, h_lo, h_hi } = *eye;
         if !(d.z < 0.0) {
             return None;
         }
@@ -504,7 +519,7 @@ impl<'a> Renderer<'a> {
             }
         }
         let ray = GridRay {
-            o: *o,
+            o,
             d: *d,
             c0,
             r0,
@@ -745,15 +760,8 @@ impl<'a> Renderer<'a> {
 
     /// The brightness (before noise, not clamped) of the ground hit by the ray `d`.
     #[inline]
-    fn shade(
-        &self,
-        o: &Vector3<f64>,
-        oc: (f64, f64),
-        d: &Vector3<f64>,
-        h_lo: f64,
-        h_hi: f64,
-    ) -> f64 {
-        match self.cast_within(o, oc, d, h_lo, h_hi) {
+    fn shade(&self, eye: &Eye, d: &Vector3<f64>) -> f64 {
+        match self.cast_within(eye, d) {
             Some(h) => {
                 let a = self.options.ambient;
                 let cos_i = h.normal.dot(&self.sun).max(0.0);
@@ -829,7 +837,7 @@ impl<'a> Renderer<'a> {
         let inv = 1.0 / s as f64;
         let sigma = self.options.noise_dn;
         let (h_lo, h_hi) = self.footprint_bounds(pose);
-        let oc = self.grid.to_grid(pose.position.x, pose.position.y);
+        let eye = self.eye(&pose.position, h_lo, h_hi);
         let mut data = vec![0f32; w * h];
         data.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
             let mut rng = ChaCha8Rng::seed_from_u64(mix(
@@ -841,7 +849,7 @@ impl<'a> Renderer<'a> {
                     let v = j as f64 + (b as f64 + 0.5) * inv;
                     for a in 0..s {
                         let u = i as f64 + (a as f64 + 0.5) * inv;
-                        acc += self.shade(&pose.position, oc, &self.ray(pose, u, v), h_lo, h_hi);
+                        acc += self.shade(&eye, &self.ray(pose, u, v));
                     }
                 }
                 let mean = acc * inv * inv;

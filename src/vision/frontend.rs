@@ -341,22 +341,20 @@ pub fn associate(
         Some(g) => pts.iter().map(|&p| apply(g, p)).collect(),
         None => pts.clone(),
     };
-    // The corners in `wanted` (all when `None`) tracked from their guesses, except
+    // The corners `wanted` (ascending indices) tracked from their guesses, except
     // those already tracked (`known`: index → result, kept): the surviving pairs
     // (working px).
     let track_all = |guesses: &[(f32, f32)],
                      lk: &LkOptions,
                      known: &[(usize, Option<(f32, f32)>)],
-                     wanted: Option<&[bool]>| {
+                     wanted: &[usize]| {
         let mut done = vec![None; pts.len()];
         let mut have = vec![false; pts.len()];
         for &(i, q) in known {
             done[i] = q;
             have[i] = true;
         }
-        let rest: Vec<usize> = (0..pts.len())
-            .filter(|&i| !have[i] && wanted.is_none_or(|w| w[i]))
-            .collect();
+        let rest: Vec<usize> = wanted.iter().copied().filter(|&i| !have[i]).collect();
         let rp: Vec<(f32, f32)> = rest.iter().map(|&i| pts[i]).collect();
         let rg: Vec<(f32, f32)> = rest.iter().map(|&i| guesses[i]).collect();
         let tracked = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, lvl, &rp, &rg, lk);
@@ -395,11 +393,7 @@ pub fn associate(
     let probe_ok = probed.iter().filter(|q| q.is_some()).count();
     let mut chosen = None;
     if probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64 {
-        let mut wanted = vec![false; pts.len()];
-        for &i in &subset {
-            wanted[i] = true;
-        }
-        let (a, b) = track_all(&guesses, &opts.lk, &known, Some(&wanted));
+        let (a, b) = track_all(&guesses, &opts.lk, &known, &subset);
         if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * budget as f64 {
             if let Some((g, mask)) = check(&a, &b, opts) {
                 let n_in = mask.iter().filter(|&&m| m).count();
@@ -465,7 +459,8 @@ pub fn associate(
             max_iterations: opts.lk.max_iterations.min(10),
             ..opts.lk
         };
-        let (a2, b2) = track_all(&guesses, &guided, &[], None);
+        let all: Vec<usize> = (0..pts.len()).collect();
+        let (a2, b2) = track_all(&guesses, &guided, &[], &all);
         if a2.len() >= need {
             if let Some((g2, mask2)) = check(&a2, &b2, opts) {
                 if mask2.iter().filter(|&&x| x).count() > n_desc {
