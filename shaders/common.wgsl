@@ -7,10 +7,19 @@
 // `src/pmf/backend/gpu/port.rs`.
 //
 // Conventions: the density is a row-major f32 array, flat index k = j·nx + i (grid row j
-// contiguous). Every kernel is a grid-stride loop over its items, dispatched with a few
-// hundred workgroups of WG invocations (lavapipe pays ~7 µs per workgroup). Reductions
-// are two-pass trees: each workgroup writes one partial (tree_sum and friends below),
-// then a single workgroup reduces the partials. No atomics, no subgroups, no f64.
+// contiguous). Every kernel is a grid-stride loop over its items. Reductions are
+// two-pass trees: each workgroup writes one partial (tree_sum and friends below), then
+// a single workgroup reduces the partials. No atomics, no subgroups, no f64.
+//
+// Batches: one dispatch runs the same shader for several independent filters (items).
+// Binding 0 is the dispatch's item table, `items: array<Item>` with
+// `Item { p: <the shader's params>, b: Bases }`, read-only storage; item wid.y runs in
+// workgroups (wid.x, wid.y), wid.x < b.groups (the dispatch's x count is the largest
+// item's, the rest return at once). Every filter's density regions live in one `cells`
+// buffer and its partials, scalars, moment result and taps in shared buffers, at the
+// bases of its Bases; the params' own indices (out_index, tap_offset, …) are relative
+// to those bases. A single filter is a batch of one. Loads of `items` at the uniform
+// index wid.y are uniform, so the tile loops' barriers stay in uniform control flow.
 
 // Invocations per workgroup (all shaders). Keep in sync with `WG` in params.rs.
 const WG: u32 = 256u;
@@ -37,6 +46,26 @@ const CONV_Y_ROWS: u32 = 64u;
 const CONV2D_TILE: u32 = 16u;
 const CONV2D_SHARED: u32 = 3600u;
 const CONV2D_TAPS: u32 = 496u;
+
+// Where one item's data lie in the shared buffers. Keep in sync with `Bases` in
+// src/pmf/backend/gpu/params.rs.
+struct Bases {
+    // The item's workgroups: its grid-stride loops step by groups·WG (or by groups
+    // tiles), and the dispatch's workgroups with wid.x ≥ groups return at once.
+    groups: u32,
+    // First cell, in `cells`, of the op's first and second density regions.
+    a: u32,
+    b: u32,
+    // First partial of the item, in units of the shader's partial type.
+    partials: u32,
+    // First of its N_SCALARS scalars.
+    scalars: u32,
+    // Its reduced MomentPartial, in `moments`.
+    moments: u32,
+    // Its first tap, in `taps`.
+    taps: u32,
+    _pad0: u32,
+}
 
 // Keep in sync with `ReduceParams` in src/pmf/backend/gpu/params.rs.
 struct ReduceParams {

@@ -5,10 +5,15 @@
 // are staged in workgroup memory (the taps too, see `ktaps`; the first tile's barrier
 // orders their stores before any read). CPU port: port::conv2d.
 
-@group(0) @binding(0) var<uniform> P: ConvParams;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
-@group(0) @binding(3) var<storage, read> taps: array<f32>;
+struct Item {
+    p: ConvParams,
+    b: Bases,
+}
+
+// The source is cells[b.a ..], the result goes to cells[b.b ..] (disjoint regions).
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(2) var<storage, read> taps: array<f32>;
 
 var<workgroup> tile: array<f32, CONV2D_SHARED>;
 // The taps, staged once per workgroup when they fit beside the tile in the 16 KiB of
@@ -20,8 +25,12 @@ var<workgroup> ktaps: array<f32, CONV2D_TAPS>;
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let lx = lid % CONV2D_TILE;
     let ly = lid / CONV2D_TILE;
     let tw = CONV2D_TILE + 2u * P.rx;
@@ -34,10 +43,10 @@ fn main(
     let cached = kn <= CONV2D_TAPS;
     if (cached) {
         for (var s = lid; s < kn; s += WG) {
-            ktaps[s] = taps[P.tap_offset + s];
+            ktaps[s] = taps[B.taps + P.tap_offset + s];
         }
     }
-    for (var t = wid.x; t < ntiles; t += nwg.x) {
+    for (var t = wid.x; t < ntiles; t += B.groups) {
         let x0 = (t % tiles_x) * CONV2D_TILE;
         let y0 = (t / tiles_x) * CONV2D_TILE;
         for (var s = lid; s < tw * th; s += WG) {
@@ -45,7 +54,7 @@ fn main(
             let y = i32(y0 + s / tw) - i32(P.ry);
             var v = 0.0;
             if (x >= 0 && x < i32(P.nx) && y >= 0 && y < i32(P.ny)) {
-                v = src[u32(y) * P.nx + u32(x)];
+                v = cells[B.a + u32(y) * P.nx + u32(x)];
             }
             tile[s] = v;
         }
@@ -63,13 +72,13 @@ fn main(
                         acc += ktaps[krow + b] * tile[trow + lx + 2u * P.rx - b];
                     }
                 } else {
-                    let krow = P.tap_offset + a * kw;
+                    let krow = B.taps + P.tap_offset + a * kw;
                     for (var b = 0u; b <= 2u * P.rx; b++) {
                         acc += taps[krow + b] * tile[trow + lx + 2u * P.rx - b];
                     }
                 }
             }
-            dst[y * P.nx + x] = acc;
+            cells[B.b + y * P.nx + x] = acc;
         }
         workgroupBarrier();
     }

@@ -4,10 +4,15 @@
 // staged in workgroup memory, and so are the taps (once per workgroup; the first tile's
 // barrier orders their stores before any read). CPU port: port::conv_x.
 
-@group(0) @binding(0) var<uniform> P: ConvParams;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
-@group(0) @binding(3) var<storage, read> taps: array<f32>;
+struct Item {
+    p: ConvParams,
+    b: Bases,
+}
+
+// The source is cells[b.a ..], the result goes to cells[b.b ..] (disjoint regions).
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(2) var<storage, read> taps: array<f32>;
 
 var<workgroup> tile: array<f32, WG + 2u * GPU_SEPARABLE_TILE_RADIUS>;
 // The 2R + 1 taps, staged once per workgroup (read 2R + 1 times per output).
@@ -17,15 +22,19 @@ var<workgroup> ktaps: array<f32, 2u * GPU_SEPARABLE_TILE_RADIUS + 1u>;
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let r = P.rx;
     let tiles_per_row = (P.nx + WG - 1u) / WG;
     let ntiles = tiles_per_row * P.ny;
     for (var s = lid; s <= 2u * r; s += WG) {
-        ktaps[s] = taps[P.tap_offset + s];
+        ktaps[s] = taps[B.taps + P.tap_offset + s];
     }
-    for (var t = wid.x; t < ntiles; t += nwg.x) {
+    for (var t = wid.x; t < ntiles; t += B.groups) {
         let j = t / tiles_per_row;
         let x0 = (t % tiles_per_row) * WG;
         let row = j * P.nx;
@@ -33,7 +42,7 @@ fn main(
             let x = i32(x0 + s) - i32(r);
             var v = 0.0;
             if (x >= 0 && x < i32(P.nx)) {
-                v = src[row + u32(x)];
+                v = cells[B.a + row + u32(x)];
             }
             tile[s] = v;
         }
@@ -44,7 +53,7 @@ fn main(
             for (var d = 0u; d <= 2u * r; d++) {
                 acc += ktaps[d] * tile[lid + d];
             }
-            dst[row + i] = acc;
+            cells[B.b + row + i] = acc;
         }
         workgroupBarrier();
     }

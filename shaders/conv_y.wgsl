@@ -5,10 +5,15 @@
 // R = 64), and so are the taps (once per workgroup, ordered by the first tile's barrier).
 // CPU port: port::conv_y.
 
-@group(0) @binding(0) var<uniform> P: ConvParams;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
-@group(0) @binding(3) var<storage, read> taps: array<f32>;
+struct Item {
+    p: ConvParams,
+    b: Bases,
+}
+
+// The source is cells[b.a ..], the result goes to cells[b.b ..] (disjoint regions).
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(2) var<storage, read> taps: array<f32>;
 
 var<workgroup> tile: array<f32, CONV_Y_COLS * (CONV_Y_ROWS + 2u * GPU_SEPARABLE_TILE_RADIUS)>;
 // The 2R + 1 taps, staged once per workgroup (read 2R + 1 times per output).
@@ -18,8 +23,12 @@ var<workgroup> ktaps: array<f32, 2u * GPU_SEPARABLE_TILE_RADIUS + 1u>;
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let r = P.rx;
     let lx = lid % CONV_Y_COLS;
     let ly = lid / CONV_Y_COLS;
@@ -28,9 +37,9 @@ fn main(
     let ntiles = tiles_x * tiles_y;
     let rows_in = CONV_Y_ROWS + 2u * r;
     for (var s = lid; s <= 2u * r; s += WG) {
-        ktaps[s] = taps[P.tap_offset + s];
+        ktaps[s] = taps[B.taps + P.tap_offset + s];
     }
-    for (var t = wid.x; t < ntiles; t += nwg.x) {
+    for (var t = wid.x; t < ntiles; t += B.groups) {
         let x0 = (t % tiles_x) * CONV_Y_COLS;
         let y0 = (t / tiles_x) * CONV_Y_ROWS;
         for (var s = lid; s < CONV_Y_COLS * rows_in; s += WG) {
@@ -38,7 +47,7 @@ fn main(
             let y = i32(y0 + s / CONV_Y_COLS) - i32(r);
             var v = 0.0;
             if (x < P.nx && y >= 0 && y < i32(P.ny)) {
-                v = src[u32(y) * P.nx + x];
+                v = cells[B.a + u32(y) * P.nx + x];
             }
             tile[s] = v;
         }
@@ -52,7 +61,7 @@ fn main(
                 for (var d = 0u; d <= 2u * r; d++) {
                     acc += ktaps[d] * tile[(ry + d) * CONV_Y_COLS + lx];
                 }
-                dst[y * P.nx + x] = acc;
+                cells[B.b + y * P.nx + x] = acc;
             }
         }
         workgroupBarrier();

@@ -34,15 +34,20 @@ struct LoglikParams {
     _pad1: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: LoglikParams;
+struct Item {
+    p: LoglikParams,
+    b: Bases,
+}
+
+// The density is cells[b.a ..], ℓ goes to cells[b.b ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
 @group(0) @binding(1) var<storage, read> dem: array<f32>;
-@group(0) @binding(2) var<storage, read> density: array<f32>;
-@group(0) @binding(3) var<storage, read_write> ll: array<f32>;
-@group(0) @binding(4) var<storage, read_write> partials: array<vec2<f32>>;
+@group(0) @binding(2) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(3) var<storage, read_write> partials: array<vec2<f32>>;
 
 // Bilinear DEM height (relative to the reference height) at cell (i, j), or NO_LL.
 // Same semantics as Dem::bilinear: valid on [0, cols−1] × [0, rows−1] only.
-fn cell_loglik(i: u32, j: u32) -> f32 {
+fn cell_loglik(P: LoglikParams, i: u32, j: u32) -> f32 {
     let di = offset_of(i, P.hx);
     let dj = offset_of(j, P.hy);
     let cc = cell_coord(P.frac_col, di, dj, P.ci_hi, P.ci_lo, P.cj_hi, P.cj_lo);
@@ -92,17 +97,21 @@ fn cell_loglik(i: u32, j: u32) -> f32 {
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let n = P.nx * P.ny;
-    let stride = nwg.x * WG;
+    let stride = B.groups * WG;
     var best = vec2<f32>(NO_LL, NO_LL);
     for (var k = wid.x * WG + lid; k < n; k += stride) {
         let i = k % P.nx;
         let j = k / P.nx;
-        let l = cell_loglik(i, j);
-        ll[k] = l;
-        let p = density[k];
+        let l = cell_loglik(P, i, j);
+        cells[B.b + k] = l;
+        let p = cells[B.a + k];
         if (p > 0.0 && l > NO_LL) {
             best.x = max(best.x, l);
             best.y = max(best.y, l + log(p));
@@ -110,6 +119,6 @@ fn main(
     }
     let r = tree_max2(lid, best);
     if (lid == 0u) {
-        partials[wid.x] = r;
+        partials[B.partials + wid.x] = r;
     }
 }

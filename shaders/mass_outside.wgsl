@@ -20,25 +20,35 @@ struct MassOutsideParams {
     sy: f32,
 }
 
-@group(0) @binding(0) var<uniform> P: MassOutsideParams;
-@group(0) @binding(1) var<storage, read> density: array<f32>;
+struct Item {
+    p: MassOutsideParams,
+    b: Bases,
+}
+
+// The density is cells[b.a ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read> cells: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<vec2<f32>>;
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let n = P.nx * P.ny;
-    let stride = nwg.x * WG;
+    let stride = B.groups * WG;
     var acc = vec2<f32>(0.0, 0.0);
     for (var k = wid.x * WG + lid; k < n; k += stride) {
         let di = offset_of(k % P.nx, P.hx);
         let dj = offset_of(k / P.nx, P.hy);
         let u = P.u0 + di * P.ui + dj * P.uj;
         let v = P.v0 + di * P.vi + dj * P.vj;
-        let p = density[k];
+        let p = cells[B.a + k];
         acc.x += p;
         if (abs(u) > P.sx || abs(v) > P.sy) {
             acc.y += p;
@@ -46,6 +56,6 @@ fn main(
     }
     let r = tree_sum2(lid, acc);
     if (lid == 0u) {
-        partials[wid.x] = r;
+        partials[B.partials + wid.x] = r;
     }
 }

@@ -15,23 +15,33 @@ struct MomentParams {
     _pad2: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: MomentParams;
-@group(0) @binding(1) var<storage, read> density: array<f32>;
+struct Item {
+    p: MomentParams,
+    b: Bases,
+}
+
+// The density is cells[b.a ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read> cells: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let n = P.nx * P.ny;
-    let stride = nwg.x * WG;
+    let stride = B.groups * WG;
     var a = moment_zero();
     for (var k = wid.x * WG + lid; k < n; k += stride) {
         let i = k % P.nx;
         let j = k / P.nx;
-        let p = density[k];
+        let p = cells[B.a + k];
         let u = offset_of(i, P.hx);
         let v = offset_of(j, P.hy);
         let pu = p * u;
@@ -52,6 +62,6 @@ fn main(
     }
     let r = tree_moments(lid, a);
     if (lid == 0u) {
-        partials[wid.x] = r;
+        partials[B.partials + wid.x] = r;
     }
 }

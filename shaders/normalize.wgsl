@@ -13,27 +13,37 @@ struct NormParams {
     min_sum: f32,
 }
 
-@group(0) @binding(0) var<uniform> P: NormParams;
-@group(0) @binding(1) var<storage, read_write> data: array<f32>;
+struct Item {
+    p: NormParams,
+    b: Bases,
+}
+
+// The data are cells[b.a ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let s = scalars[P.sum_index];
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
+    let s = scalars[B.scalars + P.sum_index];
     var ok = s > P.min_sum && s < 3.0e38;
     if (P.guard_index != NONE) {
-        ok = ok && scalars[P.guard_index] > NO_LL;
+        ok = ok && scalars[B.scalars + P.guard_index] > NO_LL;
     }
     if (!ok) {
         return;
     }
     let inv = 1.0 / s;
-    let stride = nwg.x * WG;
+    let stride = B.groups * WG;
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        data[k] = data[k] * inv;
+        cells[B.a + k] = cells[B.a + k] * inv;
     }
 }

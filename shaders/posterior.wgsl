@@ -16,27 +16,36 @@ struct PosteriorParams {
     _pad0: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: PosteriorParams;
-@group(0) @binding(1) var<storage, read> density: array<f32>;
-@group(0) @binding(2) var<storage, read_write> out: array<f32>;
-@group(0) @binding(3) var<storage, read> scalars: array<f32>;
+struct Item {
+    p: PosteriorParams,
+    b: Bases,
+}
+
+// The density is cells[b.a ..]; ℓ is read from, and the result written to, cells[b.b ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(2) var<storage, read> scalars: array<f32>;
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let m0 = scalars[P.shift_index];
-    let m1 = scalars[P.shift_index + 1u];
-    let s0 = scalars[P.sum_index];
-    let s1 = scalars[P.sum_index + 1u];
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
+    let m0 = scalars[B.scalars + P.shift_index];
+    let m1 = scalars[B.scalars + P.shift_index + 1u];
+    let s0 = scalars[B.scalars + P.sum_index];
+    let s1 = scalars[B.scalars + P.sum_index + 1u];
     let mode = update_mode(m0, m1, s0, s1);
     let inv = 1.0 / select(s1, s0, mode == 0u);
-    let stride = nwg.x * WG;
+    let stride = B.groups * WG;
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        let l = out[k];
-        let p = density[k];
+        let l = cells[B.b + k];
+        let p = cells[B.a + k];
         var v = 0.0;
         if (mode == 2u) {
             v = p;
@@ -47,6 +56,6 @@ fn main(
                 v = exp(l + log(p) - m1) * inv;
             }
         }
-        out[k] = v;
+        cells[B.b + k] = v;
     }
 }

@@ -2,19 +2,29 @@
 // the first pass's partials into scalars[out_index] and scalars[out_index + 1].
 // CPU port: port::reduce_max.
 
-@group(0) @binding(0) var<uniform> P: ReduceParams;
+struct Item {
+    p: ReduceParams,
+    b: Bases,
+}
+
+@group(0) @binding(0) var<storage, read> items: array<Item>;
 @group(0) @binding(1) var<storage, read> partials: array<vec2<f32>>;
 @group(0) @binding(2) var<storage, read_write> scalars: array<f32>;
 
 @compute @workgroup_size(WG)
-fn main(@builtin(local_invocation_index) lid: u32) {
+fn main(
+    @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
+) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
     var best = vec2<f32>(NO_LL, NO_LL);
     for (var k = lid; k < P.n_partials; k += WG) {
-        best = max(best, partials[k]);
+        best = max(best, partials[B.partials + k]);
     }
     let r = tree_max2(lid, best);
     if (lid == 0u) {
-        scalars[P.out_index] = r.x;
-        scalars[P.out_index + 1u] = r.y;
+        scalars[B.scalars + P.out_index] = r.x;
+        scalars[B.scalars + P.out_index + 1u] = r.y;
     }
 }

@@ -30,25 +30,34 @@ struct RegridParams {
     _pad1: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: RegridParams;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+struct Item {
+    p: RegridParams,
+    b: Bases,
+}
 
-fn at(i: i32, j: i32) -> f32 {
+// The old density is cells[b.a ..], the new one goes to cells[b.b ..] (disjoint).
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+
+fn at(P: RegridParams, src: u32, i: i32, j: i32) -> f32 {
     if (i < 0 || j < 0 || i >= i32(P.old_nx) || j >= i32(P.old_ny)) {
         return 0.0;
     }
-    return src[u32(j) * P.old_nx + u32(i)];
+    return cells[src + u32(j) * P.old_nx + u32(i)];
 }
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
     let n = P.nx * P.ny;
-    let stride = nwg.x * WG;
+    let stride = B.groups * WG;
     for (var k = wid.x * WG + lid; k < n; k += stride) {
         let di = offset_of(k % P.nx, P.hx);
         let dj = offset_of(k / P.nx, P.hy);
@@ -61,13 +70,13 @@ fn main(
             if (i0 >= -1 && j0 >= -1 && i0 < i32(P.old_nx) && j0 < i32(P.old_ny)) {
                 let a = ci.y;
                 let b = cj.y;
-                v = (1.0 - a) * (1.0 - b) * at(i0, j0)
-                    + a * (1.0 - b) * at(i0 + 1, j0)
-                    + (1.0 - a) * b * at(i0, j0 + 1)
-                    + a * b * at(i0 + 1, j0 + 1);
+                v = (1.0 - a) * (1.0 - b) * at(P, B.a, i0, j0)
+                    + a * (1.0 - b) * at(P, B.a, i0 + 1, j0)
+                    + (1.0 - a) * b * at(P, B.a, i0, j0 + 1)
+                    + a * b * at(P, B.a, i0 + 1, j0 + 1);
                 v = max(v, 0.0);
             }
         }
-        dst[k] = v;
+        cells[B.b + k] = v;
     }
 }

@@ -9,23 +9,33 @@ struct SumParams {
     _pad2: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: SumParams;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
+struct Item {
+    p: SumParams,
+    b: Bases,
+}
+
+// The values summed are cells[b.a ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read> cells: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<f32>;
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let stride = nwg.x * WG;
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
+    let stride = B.groups * WG;
     var acc = 0.0;
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        acc += src[k];
+        acc += cells[B.a + k];
     }
     let r = tree_sum(lid, acc);
     if (lid == 0u) {
-        partials[wid.x] = r;
+        partials[B.partials + wid.x] = r;
     }
 }

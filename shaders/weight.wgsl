@@ -15,25 +15,34 @@ struct WeightParams {
     _pad1: u32,
 }
 
-@group(0) @binding(0) var<uniform> P: WeightParams;
-@group(0) @binding(1) var<storage, read> density: array<f32>;
-@group(0) @binding(2) var<storage, read> ll: array<f32>;
-@group(0) @binding(3) var<storage, read> scalars: array<f32>;
-@group(0) @binding(4) var<storage, read_write> partials: array<vec2<f32>>;
+struct Item {
+    p: WeightParams,
+    b: Bases,
+}
+
+// The density is cells[b.a ..], ℓ is cells[b.b ..].
+@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(1) var<storage, read> cells: array<f32>;
+@group(0) @binding(2) var<storage, read> scalars: array<f32>;
+@group(0) @binding(3) var<storage, read_write> partials: array<vec2<f32>>;
 
 @compute @workgroup_size(WG)
 fn main(
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let m0 = scalars[P.shift_index];
-    let m1 = scalars[P.shift_index + 1u];
-    let stride = nwg.x * WG;
+    let P = items[wid.y].p;
+    let B = items[wid.y].b;
+    if (wid.x >= B.groups) {
+        return;
+    }
+    let m0 = scalars[B.scalars + P.shift_index];
+    let m1 = scalars[B.scalars + P.shift_index + 1u];
+    let stride = B.groups * WG;
     var acc = vec2<f32>(0.0, 0.0);
     for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        let l = ll[k];
-        let p = density[k];
+        let l = cells[B.b + k];
+        let p = cells[B.a + k];
         if (p > 0.0 && l > NO_LL) {
             acc.x += p * exp(l - m0);
             acc.y += exp(l + log(p) - m1);
@@ -41,6 +50,6 @@ fn main(
     }
     let r = tree_sum2(lid, acc);
     if (lid == 0u) {
-        partials[wid.x] = r;
+        partials[B.partials + wid.x] = r;
     }
 }

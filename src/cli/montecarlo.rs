@@ -34,6 +34,13 @@ pub struct MonteCarloArgs {
     pub profile: bool,
     #[command(flatten)]
     pub device: super::BackendArgs,
+    /// GPU only: how many runs' filters are stepped together, each stage one dispatch
+    /// and each step one submission for all of them. 0 = automatic: 64 on a software
+    /// adapter (lavapipe), 1024 on a GPU, at most --runs and what the adapter's
+    /// storage binding holds (4 × each prior grid); 1 = a backend of its own per run, on
+    /// --jobs threads. The results do not depend on it.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=65535))]
+    pub batch: u32,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
@@ -52,22 +59,29 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let bar = super::progress::Progress::new("montecarlo", "runs", runs);
     let progress = |n: usize| bar.set(n);
     let started = std::time::Instant::now();
-    let (summary, curves, results) = montecarlo::run_many(
-        &scn,
-        runs,
-        seed,
-        a.jobs,
-        a.device.kind_or_auto(),
-        a.device.adapter.as_deref(),
-        &progress,
-    )?;
+    let plan = montecarlo::Plan {
+        jobs: a.jobs,
+        kind: montecarlo::resolve(a.device.kind_or_auto(), a.device.adapter.as_deref())?,
+        adapter: a.device.adapter.as_deref(),
+        batch: a.batch as usize,
+    };
+    let batch = match plan.kind {
+        crate::pmf::backend::BackendKind::Gpu => montecarlo::batch_size(&scn, runs, &plan)?,
+        _ => 1,
+    };
+    let plan = montecarlo::Plan { batch, ..plan };
+    let (summary, curves, results) = montecarlo::run_many(&scn, runs, seed, &plan, &progress)?;
     bar.finish();
     report::write_outputs(&a.out, &scn.name, &summary, &curves, &results)?;
+    let how = if batch > 1 {
+        format!("GPU batch of {batch}")
+    } else {
+        format!("{} threads", montecarlo::threads(a.jobs, runs))
+    };
     println!(
-        "{} — {runs} runs, seed {seed}, {:.1} s ({} threads)",
+        "{} — {runs} runs, seed {seed}, {:.1} s ({how})",
         scn.name,
         started.elapsed().as_secs_f64(),
-        montecarlo::threads(a.jobs, runs)
     );
     print!("{}", summary.table());
     if a.profile {

@@ -5,7 +5,8 @@
 //! every statistic is computed from the ordered results).
 
 use crate::error::{Error, Result};
-use crate::pmf::backend::{self, BackendKind, DeviceClass};
+use crate::pmf::backend::gpu::{GpuBatch, GpuContext};
+use crate::pmf::backend::{self, Backend, BackendKind, DeviceClass};
 use crate::report::metrics::nees;
 use crate::report::montecarlo::{summarize, Curves, RunProfile, RunResult, Summary};
 use crate::sim::flight::{self, run_seed};
@@ -21,10 +22,23 @@ pub fn run_one(
     kind: BackendKind,
     adapter: Option<&str>,
 ) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
+    run_one_on(scn, terrain, seed, index, || backend::select(kind, adapter))
+}
+
+/// [`run_one`] on the backend `make` returns, made after the flight is simulated and
+/// dropped before the bounds are computed (so that a batched GPU backend is held only
+/// while it is stepped).
+pub fn run_one_on<B: Backend>(
+    scn: &Scenario,
+    terrain: &Terrain,
+    seed: u64,
+    index: u64,
+    make: impl FnOnce() -> Result<B>,
+) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
     let clock = std::time::Instant::now();
     let f = flight::simulate(scn, terrain, run_seed(seed, index))?;
     let simulate_s = clock.elapsed().as_secs_f64();
-    let be = backend::select(kind, adapter)?;
+    let be = make()?;
     let (est, stages) = flight::filter_timed(scn, terrain, &f, be)?;
     let err = |a: &[[f64; 2]]| -> Vec<[f64; 2]> {
         a.iter()
@@ -62,36 +76,102 @@ pub fn run_one(
     Ok((r, f, est))
 }
 
-/// Runs `runs` flights of `scn` on `jobs` threads (0 = all cores) on the backend
-/// `kind` (`adapter`: a GPU adapter name substring); `progress` is called
-/// after each finished run with the number done.
+/// How a Monte Carlo is run: threads, backend, and (GPU) how many filters are stepped
+/// together.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Plan<'a> {
+    /// Worker threads for per-run backends (0 = all cores); see [`threads`].
+    pub jobs: usize,
+    /// The backend.
+    pub kind: BackendKind,
+    /// A GPU adapter (name substring or index), or `None` for the best one.
+    pub adapter: Option<&'a str>,
+    /// GPU only: filters stepped together in one [`GpuBatch`] (0 = [`auto_batch`]; 1 =
+    /// a backend of its own per run, on `jobs` threads, as on the CPU).
+    pub batch: usize,
+}
+
+impl Plan<'_> {
+    /// A plan on the CPU backend with `jobs` threads.
+    pub fn cpu(jobs: usize) -> Plan<'static> {
+        Plan {
+            jobs,
+            kind: BackendKind::Cpu,
+            adapter: None,
+            batch: 0,
+        }
+    }
+}
+
+/// Filters a GPU batch aims at by default on a software adapter: enough that a
+/// dispatch has [`SOFTWARE_TARGET_GROUPS`](crate::pmf::backend::gpu::SOFTWARE_TARGET_GROUPS)
+/// workgroups at [`MIN_BATCH_GROUPS`](crate::pmf::backend::gpu::batch::MIN_BATCH_GROUPS)
+/// per filter; more filters only add threads waiting on the same two cores.
+pub const SOFTWARE_BATCH: usize = 64;
+/// Filters a GPU batch aims at by default on a hardware GPU: a 1000-run study in one
+/// batch (its dispatches then have thousands of workgroups).
+pub const HARDWARE_BATCH: usize = 1024;
+
+/// The default batch for `runs` runs of `scn` on `ctx`: [`SOFTWARE_BATCH`] or
+/// [`HARDWARE_BATCH`], at most `runs`, and at most what the cells binding holds with
+/// each filter's density and scratch at 4 times its prior grid (room for re-grids and
+/// re-acquisition; the arena refuses with a typed error if the filters outgrow it).
+pub fn auto_batch(scn: &Scenario, runs: usize, ctx: &GpuContext) -> usize {
+    let want = match ctx.device_class() {
+        DeviceClass::HardwareGpu => HARDWARE_BATCH,
+        _ => SOFTWARE_BATCH,
+    };
+    let g = &scn.filter.grid;
+    let (sx, sy) = (scn.filter.prior.sigma_x, scn.filter.prior.sigma_y);
+    let axis = |s: f64| 2.0 * (g.span_sigma * s / g.spacing).ceil() + 1.0;
+    let prior_cells = (axis(sx) * axis(sy)).max(9.0);
+    let fits = (ctx.engine_limits().max_values() as f64 / (2.0 * 4.0 * prior_cells)).floor();
+    want.min(runs.max(1)).min(fits.max(1.0) as usize)
+}
+
+/// Runs `runs` flights of `scn` as `plan` says; `progress` is called after each
+/// finished run with the number done.
+///
+/// On the GPU with a batch above 1, `batch` threads each take runs in turn, and the
+/// filters of the runs in flight step together in one [`GpuBatch`] (each stage one
+/// dispatch for all of them; see [`crate::pmf::backend::gpu::batch`]). Each run's
+/// results are the same whatever the batch and the thread timing (every filter's
+/// arithmetic is its own), so the summary depends on the seed only.
 pub fn run_many(
     scn: &Scenario,
     runs: usize,
     seed: u64,
-    jobs: usize,
-    kind: BackendKind,
-    adapter: Option<&str>,
+    plan: &Plan,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<(Summary, Curves, Vec<RunResult>)> {
     let terrain = scn.terrain()?;
     let (times, _) = flight::truth_track(scn, &terrain)?;
-    let kind = resolve(kind, adapter)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads(jobs, runs))
-        .build()
-        .map_err(|e| Error::invalid("--jobs", e.to_string()))?;
+    let kind = resolve(plan.kind, plan.adapter)?;
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<RunResult> = pool.install(|| {
-        (0..runs as u64)
-            .into_par_iter()
-            .map(|i| {
-                let r = run_one(scn, &terrain, seed, i, kind, adapter).map(|x| x.0);
-                progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
-                r
-            })
-            .collect::<Result<Vec<_>>>()
-    })?;
+    let batch = match kind {
+        BackendKind::Gpu => batch_size(scn, runs, plan)?,
+        _ => 1,
+    };
+    let results: Vec<RunResult> = if batch > 1 {
+        run_batched(scn, &terrain, runs, seed, plan.adapter, batch, &|| {
+            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1)
+        })?
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads(plan.jobs, runs))
+            .build()
+            .map_err(|e| Error::invalid("--jobs", e.to_string()))?;
+        pool.install(|| {
+            (0..runs as u64)
+                .into_par_iter()
+                .map(|i| {
+                    let r = run_one(scn, &terrain, seed, i, kind, plan.adapter).map(|x| x.0);
+                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    r
+                })
+                .collect::<Result<Vec<_>>>()
+        })?
+    };
     let (summary, curves) = summarize(
         &scn.name,
         seed,
@@ -100,6 +180,68 @@ pub fn run_many(
         &results,
     );
     Ok((summary, curves, results))
+}
+
+/// The batch `plan` asks for on the GPU (0: [`auto_batch`]), at most the runs.
+pub fn batch_size(scn: &Scenario, runs: usize, plan: &Plan) -> Result<usize> {
+    Ok(match plan.batch {
+        0 => auto_batch(scn, runs, &*GpuContext::shared(plan.adapter)?),
+        b => b.min(runs.max(1)),
+    })
+}
+
+/// The runs on `batch` threads sharing one [`GpuBatch`]: each thread takes the next run
+/// index, simulates it, filters it on a batched backend (made just before filtering,
+/// dropped just after) and scores it. Stops taking runs after the first error, which
+/// it returns (the lowest failing run index).
+fn run_batched(
+    scn: &Scenario,
+    terrain: &Terrain,
+    runs: usize,
+    seed: u64,
+    adapter: Option<&str>,
+    batch: usize,
+    finished: &(dyn Fn() + Sync),
+) -> Result<Vec<RunResult>> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let ctx = GpuContext::shared(adapter)?;
+    let groups = GpuBatch::groups_per_filter(&ctx);
+    let gb = GpuBatch::new(ctx, batch, groups)?;
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let slots: Vec<std::sync::Mutex<Option<Result<RunResult>>>> =
+        (0..runs).map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..batch {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= runs || failed.load(Ordering::Relaxed) {
+                    break;
+                }
+                let r = run_one_on(scn, terrain, seed, i as u64, || gb.backend()).map(|x| x.0);
+                if r.is_err() {
+                    failed.store(true, Ordering::Relaxed);
+                }
+                if let Ok(mut slot) = slots[i].lock() {
+                    *slot = Some(r);
+                }
+                finished();
+            });
+        }
+    });
+    let mut out = Vec::with_capacity(runs);
+    for (i, slot) in slots.into_iter().enumerate() {
+        match slot.into_inner().ok().flatten() {
+            Some(r) => out.push(r?),
+            None => {
+                return Err(Error::invalid(
+                    "monte carlo",
+                    format!("run {i} was not run: an earlier run failed"),
+                ))
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// The worker threads of a Monte Carlo: `jobs` (0 = all cores), at most the core count

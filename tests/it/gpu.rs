@@ -254,8 +254,9 @@ fn every_shader_validates_with_naga() {
             sh.name()
         );
         assert_eq!(spec.workgroup_size, WG, "{}", sh.name());
-        // Bindings: exactly those the host declares, and the uniform has the size of
-        // its Rust copy ("keep in sync").
+        // Bindings: exactly those the host declares; binding 0 is the item table, a
+        // read-only array of `Item { p, b }` whose params have the size of their Rust
+        // copy ("keep in sync") and whose bases are `Bases`.
         let mut bindings: Vec<(u32, &naga::GlobalVariable)> = module
             .global_variables
             .iter()
@@ -263,19 +264,24 @@ fn every_shader_validates_with_naga() {
             .collect();
         bindings.sort_by_key(|b| b.0);
         assert_eq!(bindings.len(), sh.bindings().len(), "{}", sh.name());
-        let uniform = bindings[0].1;
-        assert_eq!(uniform.space, naga::AddressSpace::Uniform, "{}", sh.name());
-        let size = module.types[uniform.ty].inner.size(module.to_ctx());
-        assert_eq!(
-            size as usize,
-            spec.uniform_bytes,
-            "{}: uniform size",
-            sh.name()
-        );
+        assert_eq!(sh.bindings()[0].0, gpu::shaders::Buffer::Items);
+        let items = bindings[0].1;
+        let naga::TypeInner::Array { base, .. } = module.types[items.ty].inner else {
+            panic!("{}: binding 0 is not an array", sh.name());
+        };
+        let naga::TypeInner::Struct { members, span } = &module.types[base].inner else {
+            panic!("{}: the item is not a struct", sh.name());
+        };
+        assert_eq!(members.len(), 2, "{}: Item {{ p, b }}", sh.name());
+        let psize = module.types[members[0].ty].inner.size(module.to_ctx()) as usize;
+        let bsize = module.types[members[1].ty].inner.size(module.to_ctx()) as usize;
+        assert_eq!(psize, spec.uniform_bytes, "{}: params size", sh.name());
+        assert_eq!(bsize, gpu::params::BASES_BYTES, "{}: bases size", sh.name());
+        assert_eq!(module.types[members[1].ty].name.as_deref(), Some("Bases"));
+        assert_eq!(*span as usize, psize + bsize, "{}: item size", sh.name());
         for (k, (b, v)) in bindings.iter().enumerate() {
             assert_eq!(*b as usize, k);
-            let want = match sh.bindings()[k] {
-                gpu::shaders::BindingKind::Uniform => naga::AddressSpace::Uniform,
+            let want = match sh.bindings()[k].1 {
                 gpu::shaders::BindingKind::Read => naga::AddressSpace::Storage {
                     access: naga::StorageAccess::LOAD,
                 },
@@ -872,17 +878,18 @@ fn gpu_underflow_fallback_and_collapse() {
 
 #[test]
 fn limits_refused_before_allocation_with_typed_errors() {
-    // An engine with a 4 KiB binding limit (1024 f32 values).
+    // An engine with a 4 KiB binding limit (1024 f32 values: grids of at most 512
+    // cells, as the density and its scratch share the binding).
     let small = PortEngine::new(gpu::EngineLimits {
         target_groups: 256,
         max_storage_binding_bytes: 4096,
         max_groups: 256,
     });
     let mut b = F32Backend::with_engine(small).unwrap();
-    let g = Grid::new(33, 33, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
+    let g = Grid::new(23, 23, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
     let e = b.set_density(g, &vec![1.0; g.len()]).unwrap_err();
     match &e {
-        vtrn::Error::TooLarge { needed, limit, .. } => assert_eq!((*needed, *limit), (1089, 1024)),
+        vtrn::Error::TooLarge { needed, limit, .. } => assert_eq!((*needed, *limit), (529, 512)),
         other => panic!("{other}"),
     }
     assert!(e.to_string().contains("4096 bytes"), "{e}");
@@ -985,7 +992,7 @@ fn gpu_refuses_grids_beyond_the_storage_binding() {
     let Some(gpu) = common::gpu() else { return };
     let mut b = gpu.backend();
     let lim = gpu.0.engine_limits();
-    let side = (((lim.max_values() as f64).sqrt() as usize) + 2) | 1;
+    let side = (((lim.max_grid_cells() as f64).sqrt() as usize) + 2) | 1;
     let g = Grid::new(101, 101, 5.0, 5.0, [0.0, 0.0], 0.0).unwrap();
     let d0 = random_density(&g, 2);
     b.set_density(g, &d0).unwrap();
@@ -994,7 +1001,7 @@ fn gpu_refuses_grids_beyond_the_storage_binding() {
     match &e {
         vtrn::Error::TooLarge { needed, limit, .. } => {
             assert_eq!(*needed, (side * side) as u64);
-            assert_eq!(*limit, lim.max_values());
+            assert_eq!(*limit, lim.max_grid_cells());
         }
         other => panic!("{other}"),
     }

@@ -5,6 +5,7 @@ mod cli_terrain;
 mod common;
 mod fuzz;
 mod gpu;
+mod gpu_batch;
 mod hostile;
 mod pmf;
 mod sim;

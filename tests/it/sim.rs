@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Command;
 use vtrn::pmf::backend::BackendKind;
 use vtrn::sim::flight::simulate;
-use vtrn::sim::montecarlo::run_many;
+use vtrn::sim::montecarlo::{run_many, Plan};
 use vtrn::sim::scenario::{BaselineStart, Scenario};
 
 fn short(name: &str, seconds: f64) -> Scenario {
@@ -17,14 +17,14 @@ fn short(name: &str, seconds: f64) -> Scenario {
 #[test]
 fn monte_carlo_is_reproducible_whatever_the_thread_count() {
     let s = short("paper-rough", 30.0);
-    let a = run_many(&s, 6, 11, 1, BackendKind::Cpu, None, &|_| {}).unwrap();
-    let b = run_many(&s, 6, 11, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let a = run_many(&s, 6, 11, &Plan::cpu(1), &|_| {}).unwrap();
+    let b = run_many(&s, 6, 11, &Plan::cpu(2), &|_| {}).unwrap();
     let ja = serde_json::to_string(&a.0).unwrap();
     let jb = serde_json::to_string(&b.0).unwrap();
     assert_eq!(ja, jb);
     assert_eq!(a.1, b.1, "per-step curves differ");
     // And a different seed gives different flights.
-    let c = run_many(&s, 6, 12, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let c = run_many(&s, 6, 12, &Plan::cpu(2), &|_| {}).unwrap();
     assert_ne!(ja, serde_json::to_string(&c.0).unwrap());
 }
 
@@ -34,7 +34,7 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
     // start (drift only, the harder comparison).
     let mut s = Scenario::load(Path::new("paper-rough")).unwrap();
     s.baselines.start = BaselineStart::Truth;
-    let (sum, curves, _) = run_many(&s, 50, 3, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (sum, curves, _) = run_many(&s, 50, 3, &Plan::cpu(0), &|_| {}).unwrap();
     let (trn, vo, ins) = (
         &sum.methods["trn"],
         &sum.methods["vision_only"],
@@ -53,7 +53,7 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
     assert!(trn.cep_m < vo.cep_m + 1.0, "TRN {trn:?} vs VO {vo:?}");
     let mut f = s.clone();
     f.baselines.start = BaselineStart::Fix;
-    let (fsum, _, _) = run_many(&f, 50, 3, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (fsum, _, _) = run_many(&f, 50, 3, &Plan::cpu(0), &|_| {}).unwrap();
     let (ftrn, fvo) = (&fsum.methods["trn"], &fsum.methods["vision_only"]);
     assert!(
         ftrn.rms_m < fvo.rms_m && ftrn.cep_m < fvo.cep_m,
@@ -90,10 +90,10 @@ fn the_chained_vo_is_consistent_with_the_floor_of_its_correlated_error() {
     // left it over-confident (NEES 17 over 1000 runs).
     let s = Scenario::load(Path::new("scenarios/paper-rough-chained.toml")).unwrap();
     assert_eq!(s.filter.noise.odometry_sigma, 17.0);
-    let (sum, _, _) = run_many(&s, 40, 5, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (sum, _, _) = run_many(&s, 40, 5, &Plan::cpu(0), &|_| {}).unwrap();
     let mut low = s.clone();
     low.filter.noise.odometry_sigma = 6.0;
-    let (lsum, _, _) = run_many(&low, 40, 5, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (lsum, _, _) = run_many(&low, 40, 5, &Plan::cpu(0), &|_| {}).unwrap();
     let (nees, lnees) = (sum.trn_mean_nees_converged, lsum.trn_mean_nees_converged);
     eprintln!(
         "paper-rough-chained 40 runs: 17 m floor NEES {nees:.2} RMS {:.1}; 6 m floor NEES {lnees:.2} RMS {:.1}",
@@ -142,7 +142,7 @@ fn trn_beats_baselines_from_the_same_fix_over_smooth_terrain() {
     // dead reckoning cannot.
     let s = Scenario::load(Path::new("paper-smooth")).unwrap();
     assert_eq!(s.baselines.start, BaselineStart::Fix);
-    let (sum, _, _) = run_many(&s, 50, 3, 0, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let (sum, _, _) = run_many(&s, 50, 3, &Plan::cpu(0), &|_| {}).unwrap();
     let (trn, vo, ins) = (
         &sum.methods["trn"],
         &sum.methods["vision_only"],

@@ -5,8 +5,7 @@
 use crate::common::{read_csv as csv, s, scratch};
 use std::path::Path;
 use std::process::Command;
-use vtrn::pmf::backend::BackendKind;
-use vtrn::sim::montecarlo::run_many;
+use vtrn::sim::montecarlo::{run_many, Plan};
 use vtrn::sim::scenario::{FrameModel, Scenario};
 use vtrn::sim::vo_accuracy::{measure, quantile, Model};
 
@@ -26,8 +25,8 @@ fn rendered_monte_carlo_is_reproducible_whatever_the_thread_count() {
     // A smaller frame keeps the test short (the same code path).
     s.camera.width_px = 320;
     s.camera.height_px = 240;
-    let a = run_many(&s, 2, 4, 1, BackendKind::Cpu, None, &|_| {}).unwrap();
-    let b = run_many(&s, 2, 4, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let a = run_many(&s, 2, 4, &Plan::cpu(1), &|_| {}).unwrap();
+    let b = run_many(&s, 2, 4, &Plan::cpu(2), &|_| {}).unwrap();
     let ja = serde_json::to_string(&a.0).unwrap();
     assert_eq!(ja, serde_json::to_string(&b.0).unwrap());
     assert_eq!(a.1, b.1, "per-step curves differ");
@@ -42,7 +41,7 @@ fn rendered_monte_carlo_is_reproducible_whatever_the_thread_count() {
         let drift = ((e1[0] - e0[0]).powi(2) + (e1[1] - e0[1]).powi(2)).sqrt();
         assert!(drift < 10.0, "run {f}: vision-only drift {drift} m");
     }
-    let c = run_many(&s, 2, 5, 2, BackendKind::Cpu, None, &|_| {}).unwrap();
+    let c = run_many(&s, 2, 5, &Plan::cpu(2), &|_| {}).unwrap();
     assert_ne!(ja, serde_json::to_string(&c.0).unwrap());
 }
 

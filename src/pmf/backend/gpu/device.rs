@@ -12,18 +12,15 @@
 //! [`GpuContext::dem_uploads`]): the filter sets the terrain once per flight, and a
 //! Monte Carlo study flies many flights over one `Arc<Dem>`, each on a new backend.
 
-use super::engine::{
-    check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot, MAX_RESOURCES,
-};
+use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::{AdapterId, GpuError};
-use super::params::{MomentPartial, N_SCALARS, WG};
-use super::shaders::{BindingKind, Shader};
+use super::params::{Bases, MomentPartial, BASES_BYTES, N_SCALARS, WG};
+use super::shaders::{BindingKind, Buffer, Shader, MAX_ITEM_BYTES};
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
 use serde::Serialize;
 use std::borrow::Cow;
-use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock, Weak};
 
@@ -319,24 +316,17 @@ impl GpuContext {
                 .bindings()
                 .iter()
                 .enumerate()
-                .map(|(b, kind)| wgpu::BindGroupLayoutEntry {
+                .map(|(b, (buf, kind))| wgpu::BindGroupLayoutEntry {
                     binding: b as u32,
                     visibility: wgpu::ShaderStages::COMPUTE,
                     ty: wgpu::BindingType::Buffer {
-                        ty: match kind {
-                            BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
-                            BindingKind::Read => {
-                                wgpu::BufferBindingType::Storage { read_only: true }
-                            }
-                            BindingKind::ReadWrite => {
-                                wgpu::BufferBindingType::Storage { read_only: false }
-                            }
+                        ty: wgpu::BufferBindingType::Storage {
+                            read_only: *kind == BindingKind::Read,
                         },
-                        // The uniform (binding 0) is one slot of the engine's uniform
-                        // arena, chosen per dispatch by a dynamic offset, so that one
-                        // bind group serves every dispatch of a shader on the same
-                        // buffers.
-                        has_dynamic_offset: *kind == BindingKind::Uniform,
+                        // The item table (binding 0) is one window of the engine's
+                        // item buffer, chosen per dispatch by a dynamic offset, so
+                        // that one bind group serves every dispatch of a shader.
+                        has_dynamic_offset: *buf == Buffer::Items,
                         min_binding_size: None,
                     },
                     count: None,
@@ -540,6 +530,11 @@ impl GpuContext {
         self.dem_uploads.load(Ordering::Relaxed)
     }
 
+    /// The item tables' buffer (written by the host, read by the shaders).
+    fn item_buffer(&self, bytes: u64) -> wgpu::Buffer {
+        self.storage("vtrn.items", bytes)
+    }
+
     fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -590,33 +585,72 @@ impl GpuContext {
     }
 }
 
-/// Bytes reserved per dispatch for its uniform (at least).
-const UNIFORM_SLOT: u64 = 256;
-
-/// Bytes read back per [`Engine::run`]: the scalars then the moments.
+/// Bytes of one filter's scalars and of its reduced moments.
 const SCALAR_BYTES: u64 = (N_SCALARS * 4) as u64;
 const MOMENT_BYTES: u64 = std::mem::size_of::<MomentPartial>() as u64;
+/// Bytes read back per filter per submission: its scalars and its moments.
+pub const READBACK_BYTES_PER_FILTER: u64 = SCALAR_BYTES + MOMENT_BYTES;
 
-/// The wgpu [`Engine`]: buffers on one [`GpuContext`], reused across steps.
-pub struct WgpuEngine {
+/// Taps one filter's region of the taps buffer holds: the largest kernel the
+/// convolution shaders accept, a 2-D one whose 16 × 16 tile fits
+/// [`CONV2D_SHARED`](super::params::CONV2D_SHARED) (at most 45 × 45 = 2025 taps), or two
+/// separable ones of at most 129 taps.
+pub const TAPS_PER_FILTER: usize = 2048;
+
+/// Density regions are allocated in multiples of this many cells (256 bytes).
+const CELL_ALIGN: usize = 64;
+
+/// A filter's partials start at a multiple of this many bytes, so that they are a
+/// whole number of f32, vec2 and [`MomentPartial`] (36-byte) elements from the start.
+const PARTIAL_ALIGN: u64 = 72;
+
+/// Where one filter's density slots lie in the `cells` buffer (first cell, capacity).
+#[derive(Debug, Clone, Copy, Default)]
+struct Member {
+    slots: [(usize, usize); 2],
+    /// Whether the filter set its terrain (the DEM is shared by every filter).
+    has_dem: bool,
+}
+
+/// The buffers of up to `capacity` filters on one device, and the execution of their
+/// [`Op`] lists, several filters per dispatch.
+///
+/// Layout: filter `m` (an index below `capacity`) owns two regions of the one `cells`
+/// buffer (its density and its scratch, allocated on demand and compacted when the
+/// buffer grows), its partials at `m · partial_stride` bytes, its scalars at
+/// `m · N_SCALARS`, its reduced moments at index `m` and its taps at
+/// `m · TAPS_PER_FILTER`; the DEM is shared. [`Arena::run`] merges the filters' op
+/// lists into dispatches of one shader each (an [`Bases`] item per filter, the
+/// dispatch's y dimension), records them in one compute pass, and reads back every
+/// filter's scalars and moments after one submission.
+pub struct Arena {
     ctx: Arc<GpuContext>,
-    slots: [(wgpu::Buffer, usize); 2],
+    capacity: usize,
+    members: Vec<Option<Member>>,
+    /// Workgroups an op of one filter aims at ([`EngineLimits::target_groups`]).
+    target_groups: u32,
+    cells: wgpu::Buffer,
+    cells_cap: usize,
+    cells_next: usize,
     dem: wgpu::Buffer,
-    taps: (wgpu::Buffer, usize),
-    /// First-pass partials and how many workgroups' [`MomentPartial`]s they hold.
-    partials: (wgpu::Buffer, u32),
+    /// MomentPartials each filter's partials hold, and the bytes between filters.
+    partial_groups: u32,
+    partial_stride: u64,
+    partials: wgpu::Buffer,
     scalars: wgpu::Buffer,
     moments: wgpu::Buffer,
-    uniforms: (wgpu::Buffer, usize),
-    uniform_stride: u64,
+    taps: wgpu::Buffer,
+    /// One window of `window_bytes` per dispatch of a submission, `windows` of them.
+    items: wgpu::Buffer,
+    windows: usize,
+    window_bytes: u64,
     staging: wgpu::Buffer,
     dem_uploads: u64,
     transfers: Transfers,
-    /// Bind groups by shader and buffers, built on first use and reused by every
-    /// later dispatch of that shader on those buffers (the uniform is bound with a
-    /// dynamic offset); emptied whenever a buffer is replaced.
-    bind_groups: HashMap<(Shader, [Res; MAX_RESOURCES]), wgpu::BindGroup>,
-    /// Bind groups built so far (a test pins that steady steps build none).
+    /// One bind group per shader (every dispatch of a shader binds the same buffers;
+    /// the item window is a dynamic offset), built on first use; emptied whenever a
+    /// buffer is replaced.
+    bind_groups: Vec<Option<wgpu::BindGroup>>,
     bind_groups_built: u64,
 }
 
@@ -625,67 +659,116 @@ pub struct WgpuEngine {
 /// test can pin them per filter step and they cannot creep up unnoticed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Transfers {
-    /// `queue.submit` calls.
+    /// `queue.submit` calls that ran shaders or read buffers back.
     pub submissions: u64,
     /// Blocking waits for a submission (one per read-back).
     pub waits: u64,
     /// Bytes mapped and copied back to the host.
     pub bytes_read: u64,
+    /// Compute dispatches recorded.
+    pub dispatches: u64,
 }
 
-impl WgpuEngine {
-    /// The round trips so far (see [`Transfers`]).
-    pub fn transfers(&self) -> Transfers {
-        self.transfers
-    }
-
-    /// Counts one submission, the wait for it and `bytes` read back.
-    fn count_round_trip(&mut self, bytes: u64) {
-        self.transfers.submissions += 1;
-        self.transfers.waits += 1;
-        self.transfers.bytes_read += bytes;
-    }
-
-    /// Small initial buffers on `ctx`; they grow on demand.
-    pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
+impl Arena {
+    /// Buffers for up to `capacity` filters (at most the adapter's workgroups per
+    /// dimension, the dispatch's y count) whose ops aim at `target_groups` workgroups.
+    pub fn new(ctx: Arc<GpuContext>, capacity: usize, target_groups: u32) -> Result<Arena> {
+        let max_y = ctx.limits.max_compute_workgroups_per_dimension as usize;
+        if capacity == 0 || capacity > max_y {
+            return Err(GpuError::LimitExceeded {
+                what: "filters in one batch (max_compute_workgroups_per_dimension; at least 1)"
+                    .into(),
+                needed: capacity as u64,
+                limit: max_y as u64,
+            }
+            .into());
+        }
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            // Every uniform struct is at most `MAX_UNIFORM_BYTES` = 96 bytes (checked at
-            // compile time); slots are 256 bytes or the adapter's alignment if larger.
-            let align = (ctx.limits.min_uniform_buffer_offset_alignment as u64)
+            let align = (ctx.limits.min_storage_buffer_offset_alignment as u64)
                 .max(1)
                 .next_power_of_two()
-                .max(UNIFORM_SLOT);
-            let groups = ctx.engine_limits().target_groups.max(1);
-            let e = WgpuEngine {
-                slots: [
-                    (ctx.storage("vtrn.density_a", 64), 16),
-                    (ctx.storage("vtrn.density_b", 64), 16),
-                ],
+                .max(256);
+            let window_bytes = (capacity as u64 * MAX_ITEM_BYTES as u64).next_multiple_of(align);
+            let groups = target_groups.max(1);
+            let partial_stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
+            let cap = capacity as u64;
+            let windows = 16;
+            Ok(Arena {
+                capacity,
+                members: vec![None; capacity],
+                target_groups: groups,
+                cells: ctx.storage("vtrn.cells", 64 * 4),
+                cells_cap: 64,
+                cells_next: 0,
                 dem: ctx.storage("vtrn.dem", 16),
-                taps: (ctx.storage("vtrn.taps", 1024), 256),
-                partials: (
-                    ctx.storage("vtrn.partials", groups as u64 * MOMENT_BYTES),
-                    groups,
-                ),
-                scalars: ctx.storage("vtrn.scalars", SCALAR_BYTES),
-                moments: ctx.storage("vtrn.moments", MOMENT_BYTES),
-                uniforms: (uniform_buffer(&ctx, 16 * align), 16),
-                uniform_stride: align,
+                partial_groups: groups,
+                partial_stride,
+                partials: ctx.storage("vtrn.partials", cap * partial_stride),
+                scalars: ctx.storage("vtrn.scalars", cap * SCALAR_BYTES),
+                moments: ctx.storage("vtrn.moments", cap * MOMENT_BYTES),
+                taps: ctx.storage("vtrn.taps", cap * TAPS_PER_FILTER as u64 * 4),
+                items: ctx.item_buffer(windows as u64 * window_bytes),
+                windows,
+                window_bytes,
                 staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("vtrn.readback"),
-                    size: (SCALAR_BYTES + MOMENT_BYTES).next_multiple_of(16),
+                    size: (cap * READBACK_BYTES_PER_FILTER).next_multiple_of(16),
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }),
                 dem_uploads: 0,
                 transfers: Transfers::default(),
-                bind_groups: HashMap::new(),
+                bind_groups: vec![None; Shader::ALL.len()],
                 bind_groups_built: 0,
                 ctx,
-            };
-            Ok(e)
+            })
         })
+    }
+
+    /// Filters the arena holds at most.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Filters it holds now.
+    pub fn members(&self) -> usize {
+        self.members.iter().filter(|m| m.is_some()).count()
+    }
+
+    /// A new filter's index, or an error when all `capacity` are taken.
+    pub fn add_member(&mut self) -> Result<usize> {
+        let m = self
+            .members
+            .iter()
+            .position(|m| m.is_none())
+            .ok_or_else(|| GpuError::LimitExceeded {
+                what: "filters in one batch (its capacity)".into(),
+                needed: self.capacity as u64 + 1,
+                limit: self.capacity as u64,
+            })?;
+        self.members[m] = Some(Member::default());
+        Ok(m)
+    }
+
+    /// Frees filter `m`'s index; its density regions are reclaimed at the next
+    /// compaction.
+    pub fn remove_member(&mut self, m: usize) {
+        if let Some(slot) = self.members.get_mut(m) {
+            *slot = None;
+        }
+    }
+
+    fn member(&self, m: usize) -> Result<&Member> {
+        self.members
+            .get(m)
+            .and_then(|x| x.as_ref())
+            .ok_or_else(|| GpuError::Misuse(format!("no filter {m} in the batch")).into())
+    }
+
+    /// The round trips so far (see [`Transfers`]).
+    pub fn transfers(&self) -> Transfers {
+        self.transfers
     }
 
     /// Bind groups built so far: one per shader and buffer set, then reused.
@@ -693,55 +776,27 @@ impl WgpuEngine {
         self.bind_groups_built
     }
 
-    /// Makes the partials hold `groups` workgroups' [`MomentPartial`]s (the largest
-    /// partial type), dropping the cached bind groups when the buffer is replaced.
-    fn ensure_partials(&mut self, groups: u32) -> Result<()> {
-        if self.partials.1 >= groups {
-            return Ok(());
-        }
-        let ctx = self.ctx.clone();
-        let b = ctx.scoped("allocating the partials", || {
-            Ok(ctx.storage("vtrn.partials", groups as u64 * MOMENT_BYTES))
-        })?;
-        self.partials = (b, groups);
-        self.bind_groups.clear();
-        Ok(())
-    }
-
-    /// The context this engine runs on.
+    /// The context this arena runs on.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
     }
 
-    /// DEM uploads this engine made: 0 when every DEM it was given was already on the
+    /// DEM uploads this arena made: 0 when every DEM it was given was already on the
     /// device (see [`GpuContext::dem_uploads`]).
     pub fn dem_uploads(&self) -> u64 {
         self.dem_uploads
     }
 
-    fn buffer(&self, r: Res) -> &wgpu::Buffer {
-        match r {
-            Res::Slot(s) => &self.slots[s.index()].0,
-            Res::Dem => &self.dem,
-            Res::Partials => &self.partials.0,
-            Res::Scalars => &self.scalars,
-            Res::Moments => &self.moments,
-            Res::Taps => &self.taps.0,
+    /// The limits an op of one filter obeys; `target_groups` is this arena's.
+    pub fn limits(&self) -> EngineLimits {
+        EngineLimits {
+            target_groups: self.target_groups,
+            ..self.ctx.engine_limits()
         }
     }
-}
 
-fn uniform_buffer(ctx: &GpuContext, bytes: u64) -> wgpu::Buffer {
-    ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("vtrn.uniforms"),
-        size: bytes,
-        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    })
-}
-
-impl Engine for WgpuEngine {
-    fn name(&self) -> String {
+    /// Human-readable name, e.g. `gpu (f32, llvmpipe … via vulkan)`.
+    pub fn name(&self) -> String {
         format!(
             "gpu (f32, {} via {})",
             self.ctx.info.name,
@@ -749,33 +804,99 @@ impl Engine for WgpuEngine {
         )
     }
 
-    fn kind(&self) -> DeviceClass {
+    /// What the arena computes on.
+    pub fn kind(&self) -> DeviceClass {
         self.ctx.device_class()
     }
 
-    fn limits(&self) -> EngineLimits {
-        self.ctx.engine_limits()
-    }
-
-    fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
-        if self.slots[slot.index()].1 >= cells {
+    /// Makes filter `m`'s `slot` hold at least `cells` values (its contents become
+    /// unspecified when it grows; the other slot and the other filters' keep theirs).
+    /// When the `cells` buffer is full, it is replaced by one twice the live size
+    /// (capped at the binding limit) with the live regions packed at its start.
+    pub fn ensure_slot(&mut self, m: usize, slot: Slot, cells: usize) -> Result<()> {
+        if self.member(m)?.slots[slot.index()].1 >= cells {
             return Ok(());
         }
-        self.limits()
-            .check_binding(&format!("{cells} f32 density values"), cells)?;
-        let ctx = self.ctx.clone();
-        let label = format!("vtrn.density_{}", ["a", "b"][slot.index()]);
-        let buf = ctx.scoped("allocating the density", || {
-            Ok(ctx.storage(&label, cells as u64 * 4))
-        })?;
-        self.slots[slot.index()] = (buf, cells);
-        self.bind_groups.clear();
+        let need = cells.max(1).next_multiple_of(CELL_ALIGN);
+        if let Some(mem) = self.members[m].as_mut() {
+            mem.slots[slot.index()] = (0, 0);
+        }
+        if self.cells_next + need > self.cells_cap {
+            self.compact(need)?;
+        }
+        if let Some(mem) = self.members[m].as_mut() {
+            mem.slots[slot.index()] = (self.cells_next, need);
+        }
+        self.cells_next += need;
         Ok(())
     }
 
-    fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
-        let (buf, cap) = &self.slots[slot.index()];
-        if data.len() > *cap {
+    /// Replaces `cells` by a buffer with room for the live regions plus `extra` cells,
+    /// the live regions copied to its start (one copy per region, in the queue before
+    /// any later submission).
+    fn compact(&mut self, extra: usize) -> Result<()> {
+        let live: usize = self
+            .members
+            .iter()
+            .flatten()
+            .map(|m| m.slots[0].1 + m.slots[1].1)
+            .sum();
+        let total = live + extra;
+        let limits = self.limits();
+        let max = limits.max_values() as usize;
+        if total > max {
+            return Err(GpuError::LimitExceeded {
+                what: format!(
+                    "f32 density values of {} filter(s) in one storage binding (the adapter's max_storage_buffer_binding_size of {} bytes, ÷ 4)",
+                    self.members(),
+                    limits.max_storage_binding_bytes
+                ),
+                needed: total as u64,
+                limit: max as u64,
+            }
+            .into());
+        }
+        let cap = (2 * total).clamp(total, max);
+        let ctx = self.ctx.clone();
+        let mut members = self.members.clone();
+        let (buf, next) = ctx.scoped("allocating the density", || {
+            let buf = ctx.storage("vtrn.cells", cap as u64 * 4);
+            let mut enc = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("vtrn.compact"),
+                });
+            let mut next = 0usize;
+            for mem in members.iter_mut().flatten() {
+                for s in &mut mem.slots {
+                    if s.1 > 0 {
+                        enc.copy_buffer_to_buffer(
+                            &self.cells,
+                            s.0 as u64 * 4,
+                            &buf,
+                            next as u64 * 4,
+                            s.1 as u64 * 4,
+                        );
+                        s.0 = next;
+                        next += s.1;
+                    }
+                }
+            }
+            ctx.queue.submit(Some(enc.finish()));
+            Ok((buf, next))
+        })?;
+        self.members = members;
+        self.cells = buf;
+        self.cells_cap = cap;
+        self.cells_next = next;
+        self.bind_groups.iter_mut().for_each(|b| *b = None);
+        Ok(())
+    }
+
+    /// Writes `data` at the start of filter `m`'s `slot`.
+    pub fn write_slot(&mut self, m: usize, slot: Slot, data: &[f32]) -> Result<()> {
+        let (base, cap) = self.member(m)?.slots[slot.index()];
+        if data.len() > cap {
             return Err(GpuError::Misuse(format!(
                 "slot {slot:?} holds {cap} values, {} written",
                 data.len()
@@ -784,47 +905,87 @@ impl Engine for WgpuEngine {
         }
         self.ctx
             .queue
-            .write_buffer(buf, 0, bytemuck::cast_slice(data));
+            .write_buffer(&self.cells, base as u64 * 4, bytemuck::cast_slice(data));
         Ok(())
     }
 
-    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
+    /// Binds `dem` for filter `m` (uploaded once per `Arc` and device, see
+    /// [`GpuContext::dem_uploads`]). The filters of an arena share one DEM: another
+    /// DEM is refused while a different filter has set one.
+    pub fn set_dem(&mut self, m: usize, dem: &Arc<Dem>) -> Result<f64> {
         let n = dem.heights().len();
         self.limits().check_binding(&format!("{n} DEM posts"), n)?;
+        self.member(m)?;
         let (buffer, reference_m, uploaded) = self.ctx.dem_buffer(dem)?;
         if buffer != self.dem {
-            self.bind_groups.clear();
+            let others = self
+                .members
+                .iter()
+                .enumerate()
+                .any(|(k, x)| k != m && x.is_some_and(|x| x.has_dem));
+            if others {
+                return Err(GpuError::Misuse(
+                    "the filters of one GPU batch fly over one DEM; this one set another".into(),
+                )
+                .into());
+            }
+            self.dem = buffer;
+            self.bind_groups.iter_mut().for_each(|b| *b = None);
         }
-        self.dem = buffer;
+        if let Some(mem) = self.members[m].as_mut() {
+            mem.has_dem = true;
+        }
         self.dem_uploads += u64::from(uploaded);
         Ok(reference_m)
     }
 
-    fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
-        if taps.len() > self.taps.1 {
-            let ctx = self.ctx.clone();
-            let n = taps.len().next_power_of_two();
-            let b = ctx.scoped("allocating the taps", || {
-                Ok(ctx.storage("vtrn.taps", n as u64 * 4))
-            })?;
-            self.taps = (b, n);
-            self.bind_groups.clear();
+    /// Replaces filter `m`'s convolution taps.
+    pub fn write_taps(&mut self, m: usize, taps: &[f32]) -> Result<()> {
+        self.member(m)?;
+        if taps.len() > TAPS_PER_FILTER {
+            return Err(GpuError::LimitExceeded {
+                what: "convolution taps of one filter".into(),
+                needed: taps.len() as u64,
+                limit: TAPS_PER_FILTER as u64,
+            }
+            .into());
         }
-        self.ctx
-            .queue
-            .write_buffer(&self.taps.0, 0, bytemuck::cast_slice(taps));
+        self.ctx.queue.write_buffer(
+            &self.taps,
+            (m * TAPS_PER_FILTER * 4) as u64,
+            bytemuck::cast_slice(taps),
+        );
         Ok(())
     }
 
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
-        let src = self.buffer(res);
+    /// The buffer, first byte and byte capacity of filter `m`'s `res`.
+    fn region(&self, m: usize, res: Res) -> Result<(&wgpu::Buffer, u64, u64)> {
+        let mem = self.member(m)?;
+        let m = m as u64;
+        Ok(match res {
+            Res::Slot(s) => {
+                let (b, c) = mem.slots[s.index()];
+                (&self.cells, b as u64 * 4, c as u64 * 4)
+            }
+            Res::Dem => (&self.dem, 0, self.dem.size()),
+            Res::Partials => (&self.partials, m * self.partial_stride, self.partial_stride),
+            Res::Scalars => (&self.scalars, m * SCALAR_BYTES, SCALAR_BYTES),
+            Res::Moments => (&self.moments, m * MOMENT_BYTES, MOMENT_BYTES),
+            Res::Taps => {
+                let t = TAPS_PER_FILTER as u64 * 4;
+                (&self.taps, m * t, t)
+            }
+        })
+    }
+
+    /// The first `n` 32-bit words of filter `m`'s `res` (tests and `read_density`).
+    pub fn read_words(&mut self, m: usize, res: Res, n: usize) -> Result<Vec<u32>> {
+        let (src, at, cap) = self.region(m, res)?;
         let bytes = (n as u64 * 4).max(4);
-        if bytes > src.size() {
-            return Err(GpuError::Misuse(format!(
-                "{res:?} holds {} bytes, {bytes} requested",
-                src.size()
-            ))
-            .into());
+        if bytes > cap {
+            return Err(
+                GpuError::Misuse(format!("{res:?} holds {cap} bytes, {bytes} requested")).into(),
+            );
         }
         let ctx = self.ctx.clone();
         let out = ctx.scoped("reading a buffer back", || {
@@ -839,63 +1000,108 @@ impl Engine for WgpuEngine {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("vtrn.read"),
                 });
-            enc.copy_buffer_to_buffer(src, 0, &staging, 0, bytes);
+            enc.copy_buffer_to_buffer(src, at, &staging, 0, bytes);
             let idx = ctx.queue.submit(Some(enc.finish()));
             ctx.read_staging(&staging, bytes, idx)
         })?;
-        self.count_round_trip(bytes);
+        self.transfers.submissions += 1;
+        self.transfers.waits += 1;
+        self.transfers.bytes_read += bytes;
         Ok(bytemuck::cast_slice::<u8, u32>(&out)[..n].to_vec())
     }
 
-    fn run(&mut self, ops: &[Op]) -> Result<Readback> {
-        let limits = self.limits();
-        for op in ops {
-            limits.check_groups(op)?;
-        }
-        let most = ops.iter().map(|o| o.groups()).max().unwrap_or(1);
-        self.ensure_partials(most)?;
-        let caps = Capacities {
-            slots: [self.slots[0].1, self.slots[1].1],
+    /// What filter `m`'s buffers hold, for [`check_in_range`].
+    fn capacities(&self, m: usize) -> Result<Capacities> {
+        let mem = self.member(m)?;
+        Ok(Capacities {
+            slots: [mem.slots[0].1, mem.slots[1].1],
             dem: (self.dem.size() / 4) as usize,
-            taps: self.taps.1,
-            partial_groups: self.partials.1,
-        };
-        for op in ops {
-            check_in_range(op, &caps)?;
+            taps: TAPS_PER_FILTER,
+            partial_groups: self.partial_groups,
+        })
+    }
+
+    /// Makes every filter's partials hold `groups` workgroups' [`MomentPartial`]s
+    /// (partials are scratch within a submission, so the old contents are dropped).
+    fn ensure_partials(&mut self, groups: u32) -> Result<()> {
+        if self.partial_groups >= groups {
+            return Ok(());
         }
-        let stride = self.uniform_stride;
-        if ops.len() > self.uniforms.1 {
-            let n = ops.len().next_power_of_two();
+        let stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
+        let ctx = self.ctx.clone();
+        let cap = self.capacity as u64;
+        let b = ctx.scoped("allocating the partials", || {
+            Ok(ctx.storage("vtrn.partials", cap * stride))
+        })?;
+        self.partials = b;
+        self.partial_groups = groups;
+        self.partial_stride = stride;
+        self.bind_groups.iter_mut().for_each(|b| *b = None);
+        Ok(())
+    }
+
+    /// Runs each filter's ops in order, all filters in one submission, and reads back
+    /// every filter's scalars and moments (one wait).
+    ///
+    /// The lists are merged into dispatches of one shader each, greedily: the next
+    /// dispatch runs the shader at the head of the longest remaining list, for every
+    /// filter whose next op is of that shader (one op per filter per dispatch, so each
+    /// filter's order is kept; different filters touch disjoint regions). Filters at
+    /// the same stage (the usual case in a Monte Carlo) thus share every dispatch,
+    /// and a filter that re-grids or uses the 2-D kernel adds only its own dispatches.
+    /// Each filter's arithmetic does not depend on the others in its dispatches: its
+    /// ops carry their own workgroup counts.
+    pub fn run(&mut self, work: &[(usize, &[Op])]) -> Result<Vec<Readback>> {
+        let limits = self.limits();
+        let most = work
+            .iter()
+            .flat_map(|w| w.1.iter().map(|o| o.groups()))
+            .max()
+            .unwrap_or(1);
+        self.ensure_partials(most)?;
+        for (m, ops) in work {
+            let caps = self.capacities(*m)?;
+            for op in *ops {
+                limits.check_groups(op)?;
+                check_in_range(op, &caps)?;
+            }
+        }
+        let dispatches = merge(work);
+        if dispatches.len() > self.windows {
+            let n = dispatches.len().next_power_of_two();
             let ctx = self.ctx.clone();
-            let b = ctx.scoped("allocating uniforms", || {
-                Ok(uniform_buffer(&ctx, n as u64 * stride))
-            })?;
-            self.uniforms = (b, n);
-            self.bind_groups.clear();
+            let bytes = n as u64 * self.window_bytes;
+            let b = ctx.scoped("allocating the item tables", || Ok(ctx.item_buffer(bytes)))?;
+            self.items = b;
+            self.windows = n;
+            self.bind_groups.iter_mut().for_each(|b| *b = None);
+        }
+        // The item tables, one window per dispatch.
+        let mut tables = Vec::with_capacity(dispatches.len());
+        for (sh, items) in &dispatches {
+            let item_bytes = sh.spec().uniform_bytes + BASES_BYTES;
+            let mut t = Vec::with_capacity(items.len() * item_bytes);
+            for &(w, op) in items {
+                t.extend_from_slice(op.params_bytes());
+                t.extend_from_slice(bytemuck::bytes_of(&self.bases(work[w].0, op)?));
+            }
+            tables.push(t);
+        }
+        for (sh, _) in &dispatches {
+            if self.bind_groups[sh.index()].is_none() {
+                let bg = self.create_bind_group(*sh);
+                self.bind_groups[sh.index()] = Some(bg);
+                self.bind_groups_built += 1;
+            }
         }
         let ctx = self.ctx.clone();
+        let cap = self.capacity as u64;
+        let rb_bytes = cap * READBACK_BYTES_PER_FILTER;
         let bytes = ctx.scoped("running the vtrn shaders", || {
-            let mut arena = vec![0u8; ops.len() * stride as usize];
-            for (i, op) in ops.iter().enumerate() {
-                let p = op.params_bytes();
-                if p.len() as u64 > stride {
-                    return Err(GpuError::LimitExceeded {
-                        what: format!("{}: uniform bytes in one slot", op.shader().label()),
-                        needed: p.len() as u64,
-                        limit: stride,
-                    }
-                    .into());
-                }
-                let at = i * stride as usize;
-                arena[at..at + p.len()].copy_from_slice(p);
-            }
-            ctx.queue.write_buffer(&self.uniforms.0, 0, &arena);
-            for op in ops {
-                let key = bind_key(op);
-                if !self.bind_groups.contains_key(&key) {
-                    let bg = self.create_bind_group(op);
-                    self.bind_groups.insert(key, bg);
-                    self.bind_groups_built += 1;
+            for (d, t) in tables.iter().enumerate() {
+                if !t.is_empty() {
+                    ctx.queue
+                        .write_buffer(&self.items, d as u64 * self.window_bytes, t);
                 }
             }
             let mut enc = ctx
@@ -908,55 +1114,96 @@ impl Engine for WgpuEngine {
                     label: Some("vtrn.stage"),
                     timestamp_writes: None,
                 });
-                for (i, op) in ops.iter().enumerate() {
-                    let offset = u32::try_from(i as u64 * stride).map_err(|_| {
-                        GpuError::Misuse(format!("{} dispatches in one submission", ops.len()))
+                for (d, (sh, items)) in dispatches.iter().enumerate() {
+                    let offset = u32::try_from(d as u64 * self.window_bytes).map_err(|_| {
+                        GpuError::Misuse(format!(
+                            "{} dispatches in one submission",
+                            dispatches.len()
+                        ))
                     })?;
-                    pass.set_pipeline(&ctx.pipelines[op.shader().index()]);
-                    pass.set_bind_group(0, &self.bind_groups[&bind_key(op)], &[offset]);
-                    pass.dispatch_workgroups(op.groups(), 1, 1);
+                    let groups = items.iter().map(|(_, o)| o.groups()).max().unwrap_or(1);
+                    let bg = self.bind_groups[sh.index()]
+                        .as_ref()
+                        .ok_or_else(|| GpuError::Misuse("a bind group is missing".into()))?;
+                    pass.set_pipeline(&ctx.pipelines[sh.index()]);
+                    pass.set_bind_group(0, bg, &[offset]);
+                    pass.dispatch_workgroups(groups, items.len() as u32, 1);
                 }
             }
-            enc.copy_buffer_to_buffer(&self.scalars, 0, &self.staging, 0, SCALAR_BYTES);
-            enc.copy_buffer_to_buffer(&self.moments, 0, &self.staging, SCALAR_BYTES, MOMENT_BYTES);
+            enc.copy_buffer_to_buffer(&self.scalars, 0, &self.staging, 0, cap * SCALAR_BYTES);
+            enc.copy_buffer_to_buffer(
+                &self.moments,
+                0,
+                &self.staging,
+                cap * SCALAR_BYTES,
+                cap * MOMENT_BYTES,
+            );
             let idx = ctx.queue.submit(Some(enc.finish()));
-            ctx.read_staging(&self.staging, SCALAR_BYTES + MOMENT_BYTES, idx)
+            ctx.read_staging(&self.staging, rb_bytes, idx)
         })?;
-        self.count_round_trip(SCALAR_BYTES + MOMENT_BYTES);
-        let mut scalars = [0.0f32; N_SCALARS];
-        scalars.copy_from_slice(bytemuck::cast_slice(&bytes[..SCALAR_BYTES as usize]));
-        let moments: MomentPartial = bytemuck::pod_read_unaligned(&bytes[SCALAR_BYTES as usize..]);
-        Ok(Readback { scalars, moments })
+        self.transfers.submissions += 1;
+        self.transfers.waits += 1;
+        self.transfers.bytes_read += rb_bytes;
+        self.transfers.dispatches += dispatches.len() as u64;
+        let sc = SCALAR_BYTES as usize;
+        let mo = MOMENT_BYTES as usize;
+        let moments_at = self.capacity * sc;
+        Ok(work
+            .iter()
+            .map(|&(m, _)| {
+                let mut scalars = [0.0f32; N_SCALARS];
+                scalars.copy_from_slice(bytemuck::cast_slice(&bytes[m * sc..(m + 1) * sc]));
+                let at = moments_at + m * mo;
+                let moments: MomentPartial = bytemuck::pod_read_unaligned(&bytes[at..at + mo]);
+                Readback { scalars, moments }
+            })
+            .collect())
     }
-}
 
-/// The bind-group cache key of `op`: its shader and buffers (unused entries are
-/// `Res::Scalars` for every op of a shader, so they do not split the key).
-fn bind_key(op: &Op) -> (Shader, [Res; MAX_RESOURCES]) {
-    let mut r = [Res::Scalars; MAX_RESOURCES];
-    r[..op.resources().len()].copy_from_slice(op.resources());
-    (op.shader(), r)
-}
+    /// The item bases of filter `m`'s `op`.
+    fn bases(&self, m: usize, op: &Op) -> Result<Bases> {
+        let mem = self.member(m)?;
+        let mut slots = op.slots().map(|s| mem.slots[s.index()].0 as u32);
+        let (a, b) = (slots.next().unwrap_or(0), slots.next().unwrap_or(0));
+        let pb = op.shader().spec().partial_bytes as u64;
+        // 0 for a shader without partials.
+        let partials = (m as u64 * self.partial_stride).checked_div(pb).unwrap_or(0) as u32;
+        Ok(Bases {
+            groups: op.groups(),
+            a,
+            b,
+            partials,
+            scalars: (m * N_SCALARS) as u32,
+            moments: m as u32,
+            taps: (m * TAPS_PER_FILTER) as u32,
+            _pad0: 0,
+        })
+    }
 
-impl WgpuEngine {
-    /// The bind group of `op`'s shader on `op`'s buffers, with the uniform arena at
-    /// binding 0 (offset per dispatch; size that of the shader's uniform).
-    fn create_bind_group(&self, op: &Op) -> wgpu::BindGroup {
-        let sh = op.shader();
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                buffer: &self.uniforms.0,
-                offset: 0,
-                size: wgpu::BufferSize::new(op.params_bytes().len() as u64),
-            }),
-        }];
-        for (b, &r) in op.resources().iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry {
-                binding: b as u32 + 1,
-                resource: self.buffer(r).as_entire_binding(),
-            });
-        }
+    /// The bind group of `sh` on the arena's buffers, the item buffer's first window at
+    /// binding 0 (moved per dispatch by the dynamic offset).
+    fn create_bind_group(&self, sh: Shader) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = sh
+            .bindings()
+            .iter()
+            .enumerate()
+            .map(|(b, (buf, _))| wgpu::BindGroupEntry {
+                binding: b as u32,
+                resource: match buf {
+                    Buffer::Items => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &self.items,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(self.window_bytes),
+                    }),
+                    Buffer::Dem => self.dem.as_entire_binding(),
+                    Buffer::Cells => self.cells.as_entire_binding(),
+                    Buffer::Partials => self.partials.as_entire_binding(),
+                    Buffer::Scalars => self.scalars.as_entire_binding(),
+                    Buffer::Moments => self.moments.as_entire_binding(),
+                    Buffer::Taps => self.taps.as_entire_binding(),
+                },
+            })
+            .collect();
         self.ctx
             .device
             .create_bind_group(&wgpu::BindGroupDescriptor {
@@ -964,5 +1211,118 @@ impl WgpuEngine {
                 layout: &self.ctx.layouts[sh.index()],
                 entries: &entries,
             })
+    }
+}
+
+/// The dispatches of [`Arena::run`]: each a shader and its (list index, op) items.
+type Dispatch<'a> = (Shader, Vec<(usize, &'a Op)>);
+
+/// Merges op lists into dispatches (see [`Arena::run`]).
+fn merge<'a>(work: &'a [(usize, &'a [Op])]) -> Vec<Dispatch<'a>> {
+    let mut heads = vec![0usize; work.len()];
+    let mut out = Vec::new();
+    loop {
+        let left = |w: usize| work[w].1.len() - heads[w];
+        let Some(first) = (0..work.len())
+            .filter(|&w| left(w) > 0)
+            .max_by_key(|&w| (left(w), std::cmp::Reverse(w)))
+        else {
+            return out;
+        };
+        let sh = work[first].1[heads[first]].shader();
+        let mut items = Vec::new();
+        for (w, (_, ops)) in work.iter().enumerate() {
+            if let Some(op) = ops.get(heads[w]) {
+                if op.shader() == sh {
+                    items.push((w, op));
+                    heads[w] += 1;
+                }
+            }
+        }
+        out.push((sh, items));
+    }
+}
+
+/// The wgpu [`Engine`] of one filter: an [`Arena`] of capacity 1, whose every op list
+/// runs as one submission with one read-back of [`READBACK_BYTES_PER_FILTER`] bytes.
+pub struct WgpuEngine {
+    arena: Arena,
+}
+
+impl WgpuEngine {
+    /// Small initial buffers on `ctx`; they grow on demand. Ops aim at the device's
+    /// workgroup target ([`GpuContext::engine_limits`]).
+    pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
+        let target = ctx.engine_limits().target_groups;
+        Self::with_target_groups(ctx, target)
+    }
+
+    /// The same, with ops aiming at `target_groups` workgroups (a batch's per-filter
+    /// target, to compare a filter alone with the same filter in a batch bit for bit).
+    pub fn with_target_groups(ctx: Arc<GpuContext>, target_groups: u32) -> Result<Self> {
+        let mut arena = Arena::new(ctx, 1, target_groups)?;
+        arena.add_member()?;
+        Ok(WgpuEngine { arena })
+    }
+
+    /// The round trips so far (see [`Transfers`]).
+    pub fn transfers(&self) -> Transfers {
+        self.arena.transfers()
+    }
+
+    /// Bind groups built so far: one per shader, then reused.
+    pub fn bind_groups_built(&self) -> u64 {
+        self.arena.bind_groups_built()
+    }
+
+    /// The context this engine runs on.
+    pub fn context(&self) -> &Arc<GpuContext> {
+        self.arena.context()
+    }
+
+    /// DEM uploads this engine made: 0 when every DEM it was given was already on the
+    /// device (see [`GpuContext::dem_uploads`]).
+    pub fn dem_uploads(&self) -> u64 {
+        self.arena.dem_uploads()
+    }
+}
+
+impl Engine for WgpuEngine {
+    fn name(&self) -> String {
+        self.arena.name()
+    }
+
+    fn kind(&self) -> DeviceClass {
+        self.arena.kind()
+    }
+
+    fn limits(&self) -> EngineLimits {
+        self.arena.limits()
+    }
+
+    fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
+        self.arena.ensure_slot(0, slot, cells)
+    }
+
+    fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
+        self.arena.write_slot(0, slot, data)
+    }
+
+    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
+        self.arena.set_dem(0, dem)
+    }
+
+    fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
+        self.arena.write_taps(0, taps)
+    }
+
+    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+        self.arena.read_words(0, res, n)
+    }
+
+    fn run(&mut self, ops: &[Op]) -> Result<Readback> {
+        let mut r = self.arena.run(&[(0, ops)])?;
+        r.pop()
+            .ok_or_else(|| GpuError::Misuse("no read-back".into()).into())
     }
 }

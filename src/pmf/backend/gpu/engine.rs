@@ -67,20 +67,36 @@ pub struct Op {
     shader: Shader,
     uniform: [u8; MAX_UNIFORM_BYTES],
     resources: [Res; MAX_RESOURCES],
+    n_resources: u8,
     groups: u32,
 }
 
 impl Op {
-    /// An op of `shader` with uniform `p` and buffers `res` for bindings 1.. (panics
-    /// when they disagree with the shader's row: a bug, not an input error).
+    /// An op of `shader` with params `p` on the logical buffers `res` (panics when they
+    /// disagree with the shader's row: a bug, not an input error). The density slots
+    /// are regions of the engine's one `cells` binding, passed to the shader as the
+    /// item's bases `a` and `b` in the order they appear in `res`; every other buffer
+    /// is a binding of its own.
     fn new<P: Pod>(shader: Shader, p: &P, res: &[Res], groups: u32) -> Op {
+        use super::shaders::Buffer;
         let spec = shader.spec();
         let bytes = bytemuck::bytes_of(p);
-        assert_eq!(bytes.len(), spec.uniform_bytes, "{}: uniform", spec.name);
-        assert_eq!(
-            res.len() + 1,
-            spec.bindings.len(),
-            "{}: bindings",
+        assert_eq!(bytes.len(), spec.uniform_bytes, "{}: params", spec.name);
+        let physical = |r: &Res| match r {
+            Res::Slot(_) => Buffer::Cells,
+            Res::Dem => Buffer::Dem,
+            Res::Partials => Buffer::Partials,
+            Res::Scalars => Buffer::Scalars,
+            Res::Moments => Buffer::Moments,
+            Res::Taps => Buffer::Taps,
+        };
+        let mut bound: Vec<Buffer> = res.iter().map(physical).collect();
+        bound.dedup();
+        let declared: Vec<Buffer> = spec.bindings[1..].iter().map(|b| b.0).collect();
+        assert_eq!(bound, declared, "{}: bindings", spec.name);
+        assert!(
+            res.iter().filter(|r| matches!(r, Res::Slot(_))).count() <= 2,
+            "{}: at most two density regions",
             spec.name
         );
         let mut uniform = [0u8; MAX_UNIFORM_BYTES];
@@ -91,6 +107,7 @@ impl Op {
             shader,
             uniform,
             resources,
+            n_resources: res.len() as u8,
             groups,
         }
     }
@@ -211,9 +228,18 @@ impl Op {
         self.groups
     }
 
-    /// The buffers of bindings 1.. in binding order (see [`Shader::bindings`]).
+    /// The logical buffers the op reads and writes, in the order of its constructor
+    /// (two density slots share the `cells` binding; see [`Op::new`]).
     pub fn resources(&self) -> &[Res] {
-        &self.resources[..self.shader.spec().bindings.len() - 1]
+        &self.resources[..self.n_resources as usize]
+    }
+
+    /// The density slots the op binds, in order (the item's bases `a` and `b`).
+    pub fn slots(&self) -> impl Iterator<Item = Slot> + '_ {
+        self.resources().iter().filter_map(|r| match r {
+            Res::Slot(s) => Some(*s),
+            _ => None,
+        })
     }
 }
 
@@ -241,6 +267,12 @@ impl EngineLimits {
     /// Most f32 values one binding can hold.
     pub fn max_values(&self) -> u64 {
         self.max_storage_binding_bytes / 4
+    }
+
+    /// Most cells of one grid: its density and its scratch (two f32 per cell) share
+    /// one storage binding.
+    pub fn max_grid_cells(&self) -> u64 {
+        self.max_values() / 2
     }
 
     /// Refuses `values` f32 values of `what` (e.g. `100 DEM posts`) beyond one storage

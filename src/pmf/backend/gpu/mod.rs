@@ -75,6 +75,7 @@
 //! those moments. Bind groups are built once per buffer set and reused with a dynamic
 //! uniform offset ([`device::WgpuEngine`]).
 
+pub mod batch;
 pub mod device;
 pub mod engine;
 mod error;
@@ -94,7 +95,8 @@ use engine::{Engine, Op, Readback, Slot};
 use params::*;
 use std::sync::Arc;
 
-pub use device::{adapters, AdapterReport, GpuContext, Transfers, WgpuEngine};
+pub use batch::{BatchEngine, BatchedGpuBackend, GpuBatch};
+pub use device::{adapters, AdapterReport, Arena, GpuContext, Transfers, WgpuEngine};
 pub use engine::EngineLimits;
 pub use error::{AdapterId, GpuError};
 pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS};
@@ -261,21 +263,22 @@ impl<E: Engine> F32Backend<E> {
         items.div_ceil(WG as u64).clamp(1, max) as u32
     }
 
-    /// Refuses, before allocating, a grid beyond the storage-binding limit.
+    /// Refuses, before allocating, a grid beyond the storage-binding limit: its density
+    /// and its scratch share one binding ([`EngineLimits::max_grid_cells`]).
     fn check_grid(&self, g: &Grid) -> Result<()> {
         let l = self.engine.limits();
         let needed = g.len() as u64;
-        if needed > l.max_values() {
+        if needed > l.max_grid_cells() {
             return Err(Error::TooLarge {
                 what: format!(
-                    "a {}×{} grid on the GPU ({}; f32 cells in one storage binding of at most {} bytes, the adapter's max_storage_buffer_binding_size)",
+                    "a {}×{} grid on the GPU ({}; its density and scratch, f32, in one storage binding of at most {} bytes, the adapter's max_storage_buffer_binding_size)",
                     g.nx,
                     g.ny,
                     self.engine.name(),
                     l.max_storage_binding_bytes
                 ),
                 needed,
-                limit: l.max_values(),
+                limit: l.max_grid_cells(),
                 hint: "reduce grid.max_cells or grid.span_sigma, increase grid.spacing, or use --backend cpu".into(),
             });
         }

@@ -1,8 +1,10 @@
-//! Rust copies of the shaders' uniform structs (in `shaders/common.wgsl` when several
-//! shaders share one, else in the shader's file) and of `common.wgsl`'s constants.
+//! Rust copies of the shaders' parameter structs (in `shaders/common.wgsl` when several
+//! shaders share one, else in the shader's file), of [`Bases`], and of `common.wgsl`'s
+//! constants.
 //!
 //! Every struct here is `#[repr(C)]`, made of 4-byte scalars only, and padded to a
-//! multiple of 16 bytes, so its WGSL uniform layout is the plain field order. Each says
+//! multiple of 16 bytes, so its WGSL storage layout (as a field of the item struct) is
+//! the plain field order. Each says
 //! which WGSL struct it mirrors: keep the two in sync (the naga test checks the sizes).
 
 use bytemuck::{Pod, Zeroable};
@@ -61,6 +63,35 @@ pub mod slot {
 }
 /// Length of the scalars buffer.
 pub const N_SCALARS: usize = 8;
+
+/// Mirrors `Bases` in `shaders/common.wgsl` (keep in sync): where one item of a
+/// dispatch (one filter) finds its data in the engine's shared buffers. Each shader's
+/// binding 0 is an array of `Item { p: <its params>, b: Bases }`; the indices inside the
+/// params (`out_index`, `tap_offset`, `sum_index`, …) are relative to these bases.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Pod, Zeroable)]
+pub struct Bases {
+    /// The item's workgroups (its grid-stride); the dispatch's x count is the largest
+    /// item's, and workgroups with `wid.x ≥ groups` return at once.
+    pub groups: u32,
+    /// First cell, in the `cells` buffer, of the op's first density region.
+    pub a: u32,
+    /// First cell of the op's second density region.
+    pub b: u32,
+    /// First partial, in units of the shader's partial type (f32, vec2 or
+    /// [`MomentPartial`]).
+    pub partials: u32,
+    /// First of the item's [`N_SCALARS`] scalars.
+    pub scalars: u32,
+    /// Index of the item's reduced [`MomentPartial`] in the moments buffer.
+    pub moments: u32,
+    /// First of the item's taps.
+    pub taps: u32,
+    pub _pad0: u32,
+}
+
+/// Bytes of one [`Bases`].
+pub const BASES_BYTES: usize = std::mem::size_of::<Bases>();
 
 /// Mirrors `LoglikParams` in `shaders/loglik.wgsl` (keep in sync).
 #[repr(C)]

@@ -3,7 +3,8 @@
 //! run its CPU port.
 //!
 //! Adding a shader: write `shaders/<name>.wgsl` (one entry point `main` of `WG`
-//! invocations and its uniform struct; `shaders/common.wgsl` is prepended), the
+//! invocations, its params struct and its `Item` table at binding 0;
+//! `shaders/common.wgsl` is prepended), the
 //! struct's Rust copy in [`super::params`], its line-by-line port in [`super::port`],
 //! one row in the `shader_table!` below and one [`Op`](super::engine::Op) constructor
 //! that names its buffers. The naga test checks the row against the WGSL.
@@ -11,15 +12,33 @@
 use super::params::*;
 use super::port::{self, PortFn};
 
-/// What a binding of group 0 is.
+/// How a binding of group 0 is accessed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BindingKind {
-    /// `var<uniform>`.
-    Uniform,
     /// `var<storage, read>`.
     Read,
     /// `var<storage, read_write>`.
     ReadWrite,
+}
+
+/// The engine buffer a binding of group 0 is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Buffer {
+    /// The dispatch's item table (binding 0 of every shader): one
+    /// `Item { p: <params>, b: Bases }` per filter, bound with a dynamic offset.
+    Items,
+    /// The DEM posts.
+    Dem,
+    /// Every filter's density regions (f32).
+    Cells,
+    /// First-pass reduction partials.
+    Partials,
+    /// The f32 scalars.
+    Scalars,
+    /// The reduced moments, one per filter.
+    Moments,
+    /// Convolution taps.
+    Taps,
 }
 
 /// One compute shader (a row of [`SHADERS`]).
@@ -33,21 +52,27 @@ pub struct ShaderSpec {
     pub entry_point: &'static str,
     /// Invocations per workgroup (x) the entry point declares.
     pub workgroup_size: u32,
-    /// The bindings of group 0, in binding order (binding 0 is always the uniform).
-    pub bindings: &'static [BindingKind],
-    /// Bytes of the uniform: the size of its Rust copy in [`super::params`].
+    /// The bindings of group 0, in binding order (binding 0 is always the item table).
+    pub bindings: &'static [(Buffer, BindingKind)],
+    /// Bytes of the shader's params: the size of its Rust copy in [`super::params`]
+    /// (an item is these followed by a [`Bases`](super::params::Bases)).
     pub uniform_bytes: usize,
+    /// Bytes of one first-pass partial the shader writes or reads (4: f32, 8: vec2,
+    /// 36: [`MomentPartial`]); 0 when it binds no partials.
+    pub partial_bytes: usize,
     /// Runs the shader's CPU port on a [`port::PortEngine`].
     pub port: PortFn,
 }
 
-/// The most bytes of any shader's uniform (checked at compile time for every row).
+/// The most bytes of any shader's params (checked at compile time for every row).
 pub const MAX_UNIFORM_BYTES: usize = 96;
+/// The most bytes of one item (params and [`Bases`](super::params::Bases)).
+pub const MAX_ITEM_BYTES: usize = MAX_UNIFORM_BYTES + BASES_BYTES;
 
 /// Defines [`Shader`], [`Shader::ALL`] and [`SHADERS`] from one row per shader:
-/// `Variant("file stem", [bindings], UniformType, port function)`.
+/// `Variant("file stem", [buffer: access, …], ParamsType, partial bytes, port function)`.
 macro_rules! shader_table {
-    ($($variant:ident($name:literal, [$($binding:ident),*], $uniform:ty, $port:path)),* $(,)?) => {
+    ($($variant:ident($name:literal, [$($buf:ident: $binding:ident),*], $uniform:ty, $partial:expr, $port:path)),* $(,)?) => {
         /// The compute shaders, one per file; each indexes its row of [`SHADERS`].
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
         pub enum Shader {
@@ -72,8 +97,9 @@ macro_rules! shader_table {
             ),
             entry_point: "main",
             workgroup_size: WG,
-            bindings: &[$(BindingKind::$binding),*],
+            bindings: &[$((Buffer::$buf, BindingKind::$binding)),*],
             uniform_bytes: std::mem::size_of::<$uniform>(),
+            partial_bytes: $partial,
             port: $port,
         }),*];
 
@@ -84,21 +110,21 @@ macro_rules! shader_table {
 }
 
 shader_table! {
-    Loglik("loglik", [Uniform, Read, Read, ReadWrite, ReadWrite], LoglikParams, port::run_loglik),
-    ReduceMax("reduce_max", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_max),
-    Weight("weight", [Uniform, Read, Read, Read, ReadWrite], WeightParams, port::run_weight),
-    ReduceSum2("reduce_sum2", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_sum2),
-    Posterior("posterior", [Uniform, Read, ReadWrite, Read], PosteriorParams, port::run_posterior),
-    Sum("sum", [Uniform, Read, ReadWrite], SumParams, port::run_sum),
-    ReduceSum("reduce_sum", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_sum),
-    Normalize("normalize", [Uniform, ReadWrite, Read], NormParams, port::run_normalize),
-    Moments("moments", [Uniform, Read, ReadWrite], MomentParams, port::run_moments),
-    ReduceMoments("reduce_moments", [Uniform, Read, ReadWrite], ReduceParams, port::run_reduce_moments),
-    ConvX("conv_x", [Uniform, Read, ReadWrite, Read], ConvParams, port::run_conv_x),
-    ConvY("conv_y", [Uniform, Read, ReadWrite, Read], ConvParams, port::run_conv_y),
-    Conv2d("conv2d", [Uniform, Read, ReadWrite, Read], ConvParams, port::run_conv2d),
-    Regrid("regrid", [Uniform, Read, ReadWrite], RegridParams, port::run_regrid),
-    MassOutside("mass_outside", [Uniform, Read, ReadWrite], MassOutsideParams, port::run_mass_outside),
+    Loglik("loglik", [Items: Read, Dem: Read, Cells: ReadWrite, Partials: ReadWrite], LoglikParams, 8, port::run_loglik),
+    ReduceMax("reduce_max", [Items: Read, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_max),
+    Weight("weight", [Items: Read, Cells: Read, Scalars: Read, Partials: ReadWrite], WeightParams, 8, port::run_weight),
+    ReduceSum2("reduce_sum2", [Items: Read, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_sum2),
+    Posterior("posterior", [Items: Read, Cells: ReadWrite, Scalars: Read], PosteriorParams, 0, port::run_posterior),
+    Sum("sum", [Items: Read, Cells: Read, Partials: ReadWrite], SumParams, 4, port::run_sum),
+    ReduceSum("reduce_sum", [Items: Read, Partials: Read, Scalars: ReadWrite], ReduceParams, 4, port::run_reduce_sum),
+    Normalize("normalize", [Items: Read, Cells: ReadWrite, Scalars: Read], NormParams, 0, port::run_normalize),
+    Moments("moments", [Items: Read, Cells: Read, Partials: ReadWrite], MomentParams, 36, port::run_moments),
+    ReduceMoments("reduce_moments", [Items: Read, Partials: Read, Moments: ReadWrite], ReduceParams, 36, port::run_reduce_moments),
+    ConvX("conv_x", [Items: Read, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_x),
+    ConvY("conv_y", [Items: Read, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_y),
+    Conv2d("conv2d", [Items: Read, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv2d),
+    Regrid("regrid", [Items: Read, Cells: ReadWrite], RegridParams, 0, port::run_regrid),
+    MassOutside("mass_outside", [Items: Read, Cells: Read, Partials: ReadWrite], MassOutsideParams, 8, port::run_mass_outside),
 }
 
 /// `shaders/common.wgsl` alone (for tests).
@@ -130,8 +156,8 @@ impl Shader {
         self.spec().source
     }
 
-    /// The bindings of group 0, in binding order (binding 0 is always the uniform).
-    pub fn bindings(self) -> &'static [BindingKind] {
+    /// The bindings of group 0, in binding order (binding 0 is always the item table).
+    pub fn bindings(self) -> &'static [(Buffer, BindingKind)] {
         self.spec().bindings
     }
 }

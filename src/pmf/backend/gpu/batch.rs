@@ -1,0 +1,273 @@
+//! Many filters on one GPU, stepped together: each stage is one dispatch for all of
+//! them, each step one submission and one read-back for all of them.
+//!
+//! A [`GpuBatch`] holds the buffers of up to `capacity` independent filters in one
+//! [`Arena`] (grids of different sizes, centres, rotations and noise; one DEM). Each
+//! filter is an ordinary [`Backend`] ([`BatchedGpuBackend`] = the f32 host logic over a
+//! [`BatchEngine`]), driven by its own thread exactly as a filter alone would be: the
+//! filter driver, its re-grid decisions and its error handling are unchanged.
+//!
+//! # How the filters meet (a rendezvous per round)
+//!
+//! A filter's [`Engine::run`] does not submit: it posts its op list and waits. When
+//! every filter of the batch has posted one (the round is full), the thread that posted
+//! last runs all of them as one [`Arena::run`] — one dispatch per stage for every
+//! filter at that stage, one submission, one read-back — and wakes the others with
+//! their results. Filters need not be at the same step or stage: one may be
+//! re-gridding while the others update; the merge in [`Arena::run`] gives each its own
+//! dispatches where they differ. A filter joins when its backend is made and leaves
+//! when it is dropped (a leaving filter may complete the round the others wait on), so
+//! runs that finish early, or start late, are handled.
+//!
+//! Every filter of a batch must therefore keep calling its backend until it drops it:
+//! a thread that holds a batched backend and blocks on something else stalls the
+//! batch (a Monte Carlo run makes its backend just before filtering and drops it
+//! right after). Writes (densities, taps) and read-backs of whole buffers
+//! (`read_density`) go straight to the arena and never wait for a round.
+//!
+//! # Determinism
+//!
+//! A filter's results do not depend on which others share its dispatches: each op
+//! carries its own workgroup count (the batch's per-filter target), and every
+//! reduction runs over that filter's cells only. A filter in a batch equals, bit for
+//! bit, the same filter alone on a [`WgpuEngine`](super::WgpuEngine) with the same
+//! target (`WgpuEngine::with_target_groups`), which the tests check.
+
+use super::device::{Arena, GpuContext, Transfers};
+use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::error::GpuError;
+use super::F32Backend;
+use crate::error::{Error, Result};
+use crate::pmf::backend::DeviceClass;
+use crate::terrain::Dem;
+use std::collections::HashMap;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+
+/// Per-filter workgroup target of a batch on a software adapter: lavapipe pays ~7 µs
+/// per workgroup, so a batch of 64 filters fills a dispatch with the
+/// [`super::SOFTWARE_TARGET_GROUPS`] a single filter gets (a 201² grid then has about
+/// 40 cells per invocation, well within the parity tolerances).
+pub const SOFTWARE_BATCH_GROUPS: u32 = 4;
+/// Per-filter workgroup target of a batch on a hardware GPU: a 201² grid gets one
+/// invocation per 2.5 cells, and a batch of 1000 such filters 64 000 workgroups per
+/// dispatch; a single 1024² filter alone would get 4096 (see
+/// [`super::HARDWARE_TARGET_GROUPS`]).
+pub const HARDWARE_BATCH_GROUPS: u32 = 64;
+
+/// A backend of one filter in a [`GpuBatch`].
+pub type BatchedGpuBackend = F32Backend<BatchEngine>;
+
+/// The shared state of a batch (see the module docs).
+pub struct GpuBatch {
+    state: Mutex<State>,
+    round_done: Condvar,
+}
+
+struct State {
+    arena: Arena,
+    /// Filters that joined and have not left.
+    live: usize,
+    /// Op lists posted for the next round.
+    pending: Vec<(usize, Vec<Op>)>,
+    /// Results of the last rounds not yet collected, by filter.
+    done: HashMap<usize, std::result::Result<Readback, GpuError>>,
+    rounds: u64,
+}
+
+impl State {
+    /// Runs the round when every live filter has posted.
+    fn maybe_run(&mut self) -> bool {
+        if self.pending.is_empty() || self.pending.len() < self.live {
+            return false;
+        }
+        let pending = std::mem::take(&mut self.pending);
+        let work: Vec<(usize, &[Op])> = pending.iter().map(|(m, o)| (*m, o.as_slice())).collect();
+        match self.arena.run(&work) {
+            Ok(rbs) => {
+                for ((m, _), rb) in pending.iter().zip(rbs) {
+                    self.done.insert(*m, Ok(rb));
+                }
+            }
+            Err(e) => {
+                // Every filter of the round gets the error (as a GPU error: the
+                // crate's error is not Clone).
+                let g = match e {
+                    Error::Gpu(g) => g,
+                    other => GpuError::Misuse(other.to_string()),
+                };
+                for (m, _) in &pending {
+                    self.done.insert(*m, Err(g.clone()));
+                }
+            }
+        }
+        self.rounds += 1;
+        true
+    }
+}
+
+impl GpuBatch {
+    /// A batch of at most `capacity` filters on `ctx`'s device whose ops aim at
+    /// `groups_per_filter` workgroups each ([`GpuBatch::groups_per_filter`] is the
+    /// usual choice).
+    pub fn new(ctx: Arc<GpuContext>, capacity: usize, groups_per_filter: u32) -> Result<Arc<Self>> {
+        let arena = Arena::new(ctx, capacity, groups_per_filter)?;
+        Ok(Arc::new(GpuBatch {
+            state: Mutex::new(State {
+                arena,
+                live: 0,
+                pending: Vec::new(),
+                done: HashMap::new(),
+                rounds: 0,
+            }),
+            round_done: Condvar::new(),
+        }))
+    }
+
+    /// The per-filter workgroup target of a batch on `ctx`'s device:
+    /// [`SOFTWARE_BATCH_GROUPS`] or [`HARDWARE_BATCH_GROUPS`] (`VTRN_GPU_GROUPS`
+    /// overrides it, as for a single filter). It does not depend on the batch's size,
+    /// so neither do a filter's results.
+    pub fn groups_per_filter(ctx: &GpuContext) -> u32 {
+        if std::env::var("VTRN_GPU_GROUPS").is_ok() {
+            return ctx.engine_limits().target_groups;
+        }
+        match ctx.device_class() {
+            DeviceClass::HardwareGpu => HARDWARE_BATCH_GROUPS,
+            _ => SOFTWARE_BATCH_GROUPS,
+        }
+    }
+
+    fn lock(&self) -> Result<MutexGuard<'_, State>> {
+        self.state
+            .lock()
+            .map_err(|_| GpuError::Poisoned { lock: "GPU batch" }.into())
+    }
+
+    /// A new filter of the batch (it holds a uniform 3 × 3 density until
+    /// `set_density`), or an error when `capacity` filters are live.
+    pub fn backend(self: &Arc<Self>) -> Result<BatchedGpuBackend> {
+        let member = {
+            let mut st = self.lock()?;
+            let m = st.arena.add_member()?;
+            st.live += 1;
+            m
+        };
+        F32Backend::with_engine(BatchEngine {
+            batch: self.clone(),
+            member,
+        })
+    }
+
+    /// The round trips and dispatches of the whole batch so far.
+    pub fn transfers(&self) -> Result<Transfers> {
+        Ok(self.lock()?.arena.transfers())
+    }
+
+    /// Rounds run so far (each one submission and one read-back).
+    pub fn rounds(&self) -> Result<u64> {
+        Ok(self.lock()?.rounds)
+    }
+
+    /// Filters that can join at most.
+    pub fn capacity(&self) -> usize {
+        self.lock().map_or(0, |s| s.arena.capacity())
+    }
+}
+
+/// One filter's [`Engine`] in a [`GpuBatch`].
+pub struct BatchEngine {
+    batch: Arc<GpuBatch>,
+    member: usize,
+}
+
+impl BatchEngine {
+    fn with_arena<T>(&self, f: impl FnOnce(&mut Arena, usize) -> Result<T>) -> Result<T> {
+        let mut st = self.batch.lock()?;
+        f(&mut st.arena, self.member)
+    }
+}
+
+impl Engine for BatchEngine {
+    fn name(&self) -> String {
+        let (name, cap) = self
+            .batch
+            .lock()
+            .map_or(("gpu".into(), 0), |s| (s.arena.name(), s.arena.capacity()));
+        format!("{name}, batch of {cap}")
+    }
+
+    fn kind(&self) -> DeviceClass {
+        self.batch.lock().map_or(DeviceClass::HardwareGpu, |s| {
+            s.arena.context().device_class()
+        })
+    }
+
+    fn limits(&self) -> EngineLimits {
+        self.batch.lock().map_or(
+            EngineLimits {
+                max_storage_binding_bytes: 0,
+                max_groups: 1,
+                target_groups: 1,
+            },
+            |s| s.arena.limits(),
+        )
+    }
+
+    fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
+        self.with_arena(|a, m| a.ensure_slot(m, slot, cells))
+    }
+
+    fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()> {
+        self.with_arena(|a, m| a.write_slot(m, slot, data))
+    }
+
+    fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
+        self.with_arena(|a, m| a.set_dem(m, dem))
+    }
+
+    fn write_taps(&mut self, taps: &[f32]) -> Result<()> {
+        self.with_arena(|a, m| a.write_taps(m, taps))
+    }
+
+    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+        self.with_arena(|a, m| a.read_words(m, res, n))
+    }
+
+    /// Posts `ops` for the next round and waits for its result (see the module docs).
+    fn run(&mut self, ops: &[Op]) -> Result<Readback> {
+        let me = self.member;
+        let mut st = self.batch.lock()?;
+        if st.pending.iter().any(|(m, _)| *m == me) {
+            return Err(GpuError::Misuse(format!("filter {me} posted twice in one round")).into());
+        }
+        st.pending.push((me, ops.to_vec()));
+        if st.maybe_run() {
+            self.batch.round_done.notify_all();
+        }
+        loop {
+            if let Some(r) = st.done.remove(&me) {
+                return r.map_err(Error::from);
+            }
+            st = self
+                .batch
+                .round_done
+                .wait(st)
+                .map_err(|_| GpuError::Poisoned { lock: "GPU batch" })?;
+        }
+    }
+}
+
+impl Drop for BatchEngine {
+    /// Leaves the batch; completes the round the others wait on if this filter was
+    /// the last to post.
+    fn drop(&mut self) {
+        if let Ok(mut st) = self.batch.state.lock() {
+            st.live -= 1;
+            st.arena.remove_member(self.member);
+            st.done.remove(&self.member);
+            if st.maybe_run() {
+                self.batch.round_done.notify_all();
+            }
+        }
+    }
+}

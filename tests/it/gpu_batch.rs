@@ -1,0 +1,279 @@
+//! Batched GPU filters (issue 17 item 1): several independent filters in one
+//! `GpuBatch`, each driven by its own thread, equal the same filters alone bit for bit;
+//! filters at the same stage share every dispatch; a Monte Carlo on the batch equals
+//! the per-run GPU backends' and the CPU's within the parity tolerances.
+
+use crate::common;
+use crate::pmf::{analytic_dem, rough};
+use std::sync::Arc;
+use vtrn::pmf::backend::gpu::{self, GpuBatch, WgpuEngine};
+use vtrn::pmf::backend::{BackendKind, Measurement, Moments, Prediction, UpdateOutcome};
+use vtrn::pmf::{filter, Backend, DiffusionMethod, Grid};
+use vtrn::terrain::Dem;
+
+/// What one step of a scripted filter returned.
+#[derive(Debug, Clone, PartialEq)]
+enum Seen {
+    Step(Option<f64>, Option<UpdateOutcome>, Moments),
+    MassOutside(f64),
+    Regrid(Moments),
+}
+
+/// The life of filter `k`: its own grid (size, centre, rotation), density, odometry,
+/// noise and readings; filter 1 re-grids at step 2, filter 3 checks the mass outside a
+/// smaller grid at step 1, filter 2's noise is correlated (the 2-D kernel), filter 4
+/// skips the reading at step 1 and stops after 3 steps. Returns what each call gave
+/// and the final density.
+fn script(be: &mut impl Backend, k: usize, dem: &Arc<Dem>) -> (Vec<Seen>, Vec<f64>) {
+    let sizes = [(41, 41), (65, 33), (51, 51), (101, 81), (17, 29)];
+    let (nx, ny) = sizes[k];
+    let c = [2500.0 + 300.0 * k as f64, 2200.0 + 150.0 * k as f64];
+    let g = Grid::new(nx, ny, 6.0, 5.0, c, 0.1 * k as f64).unwrap();
+    let d: Vec<f64> = (0..g.len())
+        .map(|i| {
+            let p = g.cell_to_map(i % nx, i / nx);
+            let r2 = ((p[0] - c[0]) / 60.0).powi(2) + ((p[1] - c[1]) / 45.0).powi(2);
+            (-0.5 * r2).exp() + 1e-4 * ((i * 7919 + k) % 13) as f64
+        })
+        .collect();
+    be.set_terrain(dem.clone()).unwrap();
+    be.set_density(g, &d).unwrap();
+    let steps = if k == 4 { 3 } else { 5 };
+    let mut seen = Vec::new();
+    for t in 0..steps {
+        let shift = [8.0 + k as f64, -3.0 + 0.5 * t as f64];
+        let q = if k == 2 {
+            [[30.0, 12.0], [12.0, 20.0]]
+        } else {
+            [[9.0 + k as f64, 0.0], [0.0, 6.0]]
+        };
+        let pred = Prediction {
+            shift,
+            q,
+            method: DiffusionMethod::Auto,
+        };
+        let at = [c[0] + 9.0 * t as f64, c[1] - 2.0 * t as f64];
+        let meas = Measurement {
+            terrain_height_m: dem.height_at(at[0], at[1]) + 1.5,
+            sigma_m: 4.0 + k as f64,
+        };
+        let m = (!(k == 4 && t == 1)).then_some(meas);
+        let o = be.run_step((t > 0).then_some(&pred), m.as_ref()).unwrap();
+        seen.push(Seen::Step(o.lost, o.update, o.moments));
+        if k == 3 && t == 1 {
+            let keep = Grid::new(9, 9, 6.0, 5.0, o.moments.mean, 0.0).unwrap();
+            seen.push(Seen::MassOutside(
+                be.mass_outside(&keep, 40.0, 30.0).unwrap(),
+            ));
+        }
+        if k == 1 && t == 2 {
+            let ng = Grid::new(71, 61, 4.0, 4.0, o.moments.mean, 0.4).unwrap();
+            be.regrid(ng).unwrap();
+            seen.push(Seen::Regrid(be.estimate().unwrap()));
+        }
+    }
+    (seen, be.read_density().unwrap())
+}
+
+fn dem() -> Arc<Dem> {
+    Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 5000.0, 30.0))
+}
+
+#[test]
+fn batched_filters_equal_the_same_filters_alone_bit_for_bit() {
+    let Some(g) = common::gpu() else { return };
+    let dem = dem();
+    let n = 5;
+    let groups = GpuBatch::groups_per_filter(&g.0);
+    // Alone: each filter on its own engine with the batch's per-filter target.
+    let alone: Vec<_> = (0..n)
+        .map(|k| {
+            let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
+            let mut b = gpu::F32Backend::with_engine(e).unwrap();
+            script(&mut b, k, &dem)
+        })
+        .collect();
+    // Together: one thread per filter on one batch; filter 0 joins only after two
+    // rounds have run without it, filter 4 leaves early.
+    let batch = GpuBatch::new(g.0.clone(), n, groups).unwrap();
+    let together: Vec<_> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..n)
+            .map(|k| {
+                let (batch, dem) = (batch.clone(), dem.clone());
+                s.spawn(move || {
+                    if k == 0 {
+                        while batch.rounds().unwrap() < 2 {
+                            std::thread::sleep(std::time::Duration::from_millis(1));
+                        }
+                    }
+                    let mut b = batch.backend().unwrap();
+                    script(&mut b, k, &dem)
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for k in 0..n {
+        assert_eq!(alone[k].0, together[k].0, "filter {k}: results differ");
+        assert_eq!(alone[k].1, together[k].1, "filter {k}: densities differ");
+    }
+    // The batch ran fewer submissions than the filters alone (they shared rounds).
+    let t = batch.transfers().unwrap();
+    let rounds = batch.rounds().unwrap();
+    println!("batch of {n}: {rounds} rounds, {t:?}");
+    let calls: usize = alone.iter().map(|a| a.0.len()).sum();
+    assert!(rounds < calls as u64, "{rounds} rounds for {calls} calls");
+    assert!(rounds >= 5, "{rounds} rounds");
+}
+
+#[test]
+fn filters_at_the_same_stage_share_every_dispatch() {
+    // Eight filters of different sizes, centres and noise, all stepping (predict with
+    // diagonal noise, update, moments): one submission, one wait and the dispatches
+    // of one filter's step per round, whatever the number of filters; 68 bytes read
+    // back per filter.
+    let Some(g) = common::gpu() else { return };
+    let dem = dem();
+    let n = 8;
+    let steps = 3;
+    let groups = GpuBatch::groups_per_filter(&g.0);
+    let single = {
+        let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
+        let mut b = gpu::F32Backend::with_engine(e).unwrap();
+        run_steps(&mut b, 0, &dem, 1);
+        let t0 = b.engine_mut().transfers();
+        run_steps(&mut b, 0, &dem, 1);
+        let t1 = b.engine_mut().transfers();
+        t1.dispatches - t0.dispatches
+    };
+    let batch = GpuBatch::new(g.0.clone(), n, groups).unwrap();
+    let before = std::sync::Barrier::new(n);
+    let t_mid = std::sync::Mutex::new(None);
+    std::thread::scope(|s| {
+        for k in 0..n {
+            let (batch, dem, before, t_mid) = (batch.clone(), dem.clone(), &before, &t_mid);
+            s.spawn(move || {
+                let mut b = batch.backend().unwrap();
+                run_steps(&mut b, k, &dem, 1);
+                if before.wait().is_leader() {
+                    *t_mid.lock().unwrap() = Some(batch.transfers().unwrap());
+                }
+                before.wait();
+                run_steps(&mut b, k, &dem, steps);
+                // Keep every filter in the batch until all have stepped.
+                before.wait();
+            });
+        }
+    });
+    let t0 = t_mid.lock().unwrap().unwrap();
+    let t1 = batch.transfers().unwrap();
+    let per_round = single;
+    println!(
+        "one filter's step: {single} dispatches; {n} filters × {steps} steps: {:?}",
+        (
+            t1.submissions - t0.submissions,
+            t1.waits - t0.waits,
+            t1.dispatches - t0.dispatches,
+            t1.bytes_read - t0.bytes_read
+        )
+    );
+    assert_eq!(t1.submissions - t0.submissions, steps as u64);
+    assert_eq!(t1.waits - t0.waits, steps as u64);
+    assert_eq!(t1.dispatches - t0.dispatches, steps as u64 * per_round);
+    assert_eq!(
+        t1.bytes_read - t0.bytes_read,
+        steps as u64 * n as u64 * gpu::device::READBACK_BYTES_PER_FILTER
+    );
+}
+
+/// `steps` steady steps (predict with diagonal noise, update) of filter `k`, from a
+/// Gaussian on its own grid at the first call.
+fn run_steps(be: &mut impl Backend, k: usize, dem: &Arc<Dem>, steps: usize) {
+    if be.grid().nx == 3 {
+        let c = [2000.0 + 250.0 * k as f64, 2600.0 - 100.0 * k as f64];
+        let g = Grid::new(31 + 10 * k, 41 + 4 * k, 5.0, 5.0, c, 0.0).unwrap();
+        let d = filter::gaussian_density(&g, c, 40.0, 30.0);
+        be.set_terrain(dem.clone()).unwrap();
+        be.set_density(g, &d).unwrap();
+        be.estimate().unwrap();
+    }
+    for _ in 0..steps {
+        let c = be.grid().center;
+        let pred = Prediction {
+            shift: [5.0, 2.0],
+            q: [[4.0 + k as f64, 0.0], [0.0, 3.0]],
+            method: DiffusionMethod::Auto,
+        };
+        let meas = Measurement {
+            terrain_height_m: dem.height_at(c[0] + 10.0, c[1]),
+            sigma_m: 5.0,
+        };
+        let o = be.run_step(Some(&pred), Some(&meas)).unwrap();
+        assert!(o.update.unwrap().applied);
+    }
+}
+
+#[test]
+fn a_filter_on_another_dem_is_refused_by_a_batch() {
+    let Some(g) = common::gpu() else { return };
+    let batch = GpuBatch::new(g.0.clone(), 2, 4).unwrap();
+    let mut a = batch.backend().unwrap();
+    let mut b = batch.backend().unwrap();
+    a.set_terrain(dem()).unwrap();
+    let e = b.set_terrain(dem()).unwrap_err();
+    assert!(e.to_string().contains("one DEM"), "{e}");
+    // A third filter does not fit a batch of two; one that leaves frees its place.
+    assert!(batch.backend().is_err());
+    drop(b);
+    assert!(batch.backend().is_ok());
+}
+
+#[test]
+fn batched_monte_carlo_equals_per_run_gpu_and_cpu() {
+    // 8 paper-rough runs: the batched GPU (one GpuBatch for all runs), one GPU
+    // backend per run, and the f64 CPU. The two GPU paths differ only in workgroup
+    // counts (f32 summation order), so they agree to the flight parity tolerance
+    // (0.1 m per estimate, `gpu_flights_match_cpu_on_planar_and_rough_terrain`); the
+    // summaries to 0.05 m.
+    use vtrn::sim::montecarlo::{run_many, Plan};
+    let Some(_) = common::gpu() else { return };
+    let s = vtrn::sim::scenario::Scenario::load(std::path::Path::new("scenarios/paper-rough.toml"))
+        .unwrap();
+    let runs = 8;
+    let plan = |batch| Plan {
+        jobs: 2,
+        kind: BackendKind::Gpu,
+        adapter: None,
+        batch,
+    };
+    let (bs, _, br) = run_many(&s, runs, 1, &plan(6), &|_| {}).unwrap();
+    let (ps, _, pr) = run_many(&s, runs, 1, &plan(1), &|_| {}).unwrap();
+    let (cs, _, cr) = run_many(&s, runs, 1, &Plan::cpu(2), &|_| {}).unwrap();
+    let mut worst = (0.0f64, 0.0f64);
+    for i in 0..runs {
+        for ((b, p), c) in br[i].trn.iter().zip(&pr[i].trn).zip(&cr[i].trn) {
+            let d = |a: &[f64; 2], b: &[f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+            worst.0 = worst.0.max(d(b, p));
+            worst.1 = worst.1.max(d(b, c));
+        }
+    }
+    println!(
+        "largest estimate difference: batched vs per-run GPU {:.4} m, vs CPU {:.4} m",
+        worst.0, worst.1
+    );
+    assert!(worst.0 < 0.1 && worst.1 < 0.1, "{worst:?}");
+    let trn = |s: &vtrn::report::montecarlo::Summary| s.methods["trn"].clone();
+    let (b, p, c) = (trn(&bs), trn(&ps), trn(&cs));
+    for (x, y) in [(&b, &p), (&b, &c)] {
+        assert!((x.rms_m - y.rms_m).abs() < 0.05, "{x:?} {y:?}");
+        assert!((x.cep_m - y.cep_m).abs() < 0.05, "{x:?} {y:?}");
+        assert_eq!(x.divergence_rate, y.divergence_rate);
+    }
+    // Every run's estimates are the same whatever the batch size (each filter's
+    // arithmetic is its own, and the per-filter workgroup target is fixed).
+    let (_, _, br3) = run_many(&s, runs, 1, &plan(5), &|_| {}).unwrap();
+    for i in 0..runs {
+        assert_eq!(br[i].trn, br3[i].trn, "run {i}: batch of 6 vs batch of 5");
+        assert_eq!(br[i].final_nees, br3[i].final_nees);
+    }
+}
