@@ -1,5 +1,6 @@
-// vtrn shared WGSL: constants, the uniform structs several shaders share (a shader's
-// own uniform struct is in its file), the reduction trees and small pure functions.
+// vtrn shared WGSL: constants, the params structs several shaders share (a shader's
+// own params struct is in its file), the item bases, the reduction trees and small
+// pure functions.
 //
 // This file is prepended to every shader in this folder at load time (see
 // `src/pmf/backend/gpu/shaders.rs`). Each shader file holds exactly one entry point,

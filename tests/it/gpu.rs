@@ -275,7 +275,7 @@ fn every_shader_validates_with_naga() {
         assert_eq!(members.len(), 2, "{}: Item {{ p, b }}", sh.name());
         let psize = module.types[members[0].ty].inner.size(module.to_ctx()) as usize;
         let bsize = module.types[members[1].ty].inner.size(module.to_ctx()) as usize;
-        assert_eq!(psize, spec.uniform_bytes, "{}: params size", sh.name());
+        assert_eq!(psize, spec.params_bytes, "{}: params size", sh.name());
         assert_eq!(bsize, gpu::params::BASES_BYTES, "{}: bases size", sh.name());
         assert_eq!(module.types[members[1].ty].name.as_deref(), Some("Bases"));
         assert_eq!(*span as usize, psize + bsize, "{}: item size", sh.name());

@@ -128,10 +128,10 @@ fn batched_filters_equal_the_same_filters_alone_bit_for_bit() {
 
 #[test]
 fn filters_at_the_same_stage_share_every_dispatch() {
-    // Eight filters of different sizes, centres and noise, all stepping (predict with
-    // diagonal noise, update, moments): one submission, one wait and the dispatches
-    // of one filter's step per round, whatever the number of filters; 68 bytes read
-    // back per filter.
+    // Eight filters of different sizes, centres and noise, all estimating and then
+    // stepping (predict with diagonal noise, update, moments): one submission, one
+    // wait and the dispatches of one filter per round, whatever the number of filters;
+    // 68 bytes read back per filter.
     let Some(g) = common::gpu() else { return };
     let dem = dem();
     let n = 8;
@@ -140,63 +140,60 @@ fn filters_at_the_same_stage_share_every_dispatch() {
     let single = {
         let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
         let mut b = gpu::F32Backend::with_engine(e).unwrap();
-        run_steps(&mut b, 0, &dem, 1);
+        setup(&mut b, 0, &dem);
         let t0 = b.engine_mut().transfers();
-        run_steps(&mut b, 0, &dem, 1);
+        b.estimate().unwrap();
         let t1 = b.engine_mut().transfers();
-        t1.dispatches - t0.dispatches
+        run_steps(&mut b, 0, &dem, 1);
+        let t2 = b.engine_mut().transfers();
+        (t1.dispatches - t0.dispatches, t2.dispatches - t1.dispatches)
     };
     let batch = GpuBatch::new(g.0.clone(), n, groups).unwrap();
-    let before = std::sync::Barrier::new(n);
-    let t_mid = std::sync::Mutex::new(None);
+    // No partial rounds, however slowly a loaded machine schedules the threads.
+    batch
+        .set_round_wait(std::time::Duration::from_secs(600))
+        .unwrap();
+    // Every filter joins and sets its density (no round) before any asks for one.
+    let joined = std::sync::Barrier::new(n);
     std::thread::scope(|s| {
         for k in 0..n {
-            let (batch, dem, before, t_mid) = (batch.clone(), dem.clone(), &before, &t_mid);
+            let (batch, dem, joined) = (batch.clone(), dem.clone(), &joined);
             s.spawn(move || {
                 let mut b = batch.backend().unwrap();
-                run_steps(&mut b, k, &dem, 1);
-                if before.wait().is_leader() {
-                    *t_mid.lock().unwrap() = Some(batch.transfers().unwrap());
-                }
-                before.wait();
+                setup(&mut b, k, &dem);
+                joined.wait();
+                b.estimate().unwrap();
                 run_steps(&mut b, k, &dem, steps);
-                // Keep every filter in the batch until all have stepped.
-                before.wait();
             });
         }
     });
-    let t0 = t_mid.lock().unwrap().unwrap();
-    let t1 = batch.transfers().unwrap();
-    let per_round = single;
+    let t = batch.transfers().unwrap();
+    let rounds = 1 + steps as u64;
     println!(
-        "one filter's step: {single} dispatches; {n} filters × {steps} steps: {:?}",
-        (
-            t1.submissions - t0.submissions,
-            t1.waits - t0.waits,
-            t1.dispatches - t0.dispatches,
-            t1.bytes_read - t0.bytes_read
-        )
+        "one filter: estimate {} and step {} dispatches; {n} filters: {t:?}",
+        single.0, single.1
     );
-    assert_eq!(t1.submissions - t0.submissions, steps as u64);
-    assert_eq!(t1.waits - t0.waits, steps as u64);
-    assert_eq!(t1.dispatches - t0.dispatches, steps as u64 * per_round);
+    assert_eq!(batch.rounds().unwrap(), rounds);
+    assert_eq!(batch.partial_rounds().unwrap(), 0);
+    assert_eq!((t.submissions, t.waits), (rounds, rounds));
+    assert_eq!(t.dispatches, single.0 + steps as u64 * single.1);
     assert_eq!(
-        t1.bytes_read - t0.bytes_read,
-        steps as u64 * n as u64 * gpu::device::READBACK_BYTES_PER_FILTER
+        t.bytes_read,
+        rounds * n as u64 * gpu::device::READBACK_BYTES_PER_FILTER
     );
 }
 
-/// `steps` steady steps (predict with diagonal noise, update) of filter `k`, from a
-/// Gaussian on its own grid at the first call.
+/// Filter `k`'s terrain and Gaussian density on its own grid (no round trip).
+fn setup(be: &mut impl Backend, k: usize, dem: &Arc<Dem>) {
+    let c = [2000.0 + 250.0 * k as f64, 2600.0 - 100.0 * k as f64];
+    let g = Grid::new(31 + 10 * k, 41 + 4 * k, 5.0, 5.0, c, 0.0).unwrap();
+    let d = filter::gaussian_density(&g, c, 40.0, 30.0);
+    be.set_terrain(dem.clone()).unwrap();
+    be.set_density(g, &d).unwrap();
+}
+
+/// `steps` steady steps (predict with diagonal noise, update) of filter `k`.
 fn run_steps(be: &mut impl Backend, k: usize, dem: &Arc<Dem>, steps: usize) {
-    if be.grid().nx == 3 {
-        let c = [2000.0 + 250.0 * k as f64, 2600.0 - 100.0 * k as f64];
-        let g = Grid::new(31 + 10 * k, 41 + 4 * k, 5.0, 5.0, c, 0.0).unwrap();
-        let d = filter::gaussian_density(&g, c, 40.0, 30.0);
-        be.set_terrain(dem.clone()).unwrap();
-        be.set_density(g, &d).unwrap();
-        be.estimate().unwrap();
-    }
     for _ in 0..steps {
         let c = be.grid().center;
         let pred = Prediction {
@@ -211,6 +208,51 @@ fn run_steps(be: &mut impl Backend, k: usize, dem: &Arc<Dem>, steps: usize) {
         let o = be.run_step(Some(&pred), Some(&meas)).unwrap();
         assert!(o.update.unwrap().applied);
     }
+}
+
+#[test]
+fn a_filter_blocked_elsewhere_does_not_stall_the_batch() {
+    // Filter 0 holds its backend but waits on a channel that filter 1 signals only
+    // after its 4 steps: the batch runs filter 1's rounds without it (after the round
+    // wait), and filter 0 then steps too. Both give what they give alone.
+    let Some(g) = common::gpu() else { return };
+    let dem = dem();
+    let groups = GpuBatch::groups_per_filter(&g.0);
+    let batch = GpuBatch::new(g.0.clone(), 2, groups).unwrap();
+    batch
+        .set_round_wait(std::time::Duration::from_millis(5))
+        .unwrap();
+    let alone: Vec<_> = (0..2)
+        .map(|k| {
+            let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
+            let mut b = gpu::F32Backend::with_engine(e).unwrap();
+            setup(&mut b, k, &dem);
+            run_steps(&mut b, k, &dem, 4);
+            b.read_density().unwrap()
+        })
+        .collect();
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let together: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let (b0, b1) = (batch.clone(), batch.clone());
+        let (d0, d1) = (dem.clone(), dem.clone());
+        let mut f0 = b0.backend().unwrap();
+        let mut f1 = b1.backend().unwrap();
+        let h0 = s.spawn(move || {
+            setup(&mut f0, 0, &d0);
+            rx.recv().unwrap();
+            run_steps(&mut f0, 0, &d0, 4);
+            f0.read_density().unwrap()
+        });
+        let h1 = s.spawn(move || {
+            setup(&mut f1, 1, &d1);
+            run_steps(&mut f1, 1, &d1, 4);
+            tx.send(()).unwrap();
+            f1.read_density().unwrap()
+        });
+        vec![h0.join().unwrap(), h1.join().unwrap()]
+    });
+    assert_eq!(alone, together);
+    assert!(batch.partial_rounds().unwrap() >= 4);
 }
 
 #[test]

@@ -19,11 +19,14 @@
 //! when it is dropped (a leaving filter may complete the round the others wait on), so
 //! runs that finish early, or start late, are handled.
 //!
-//! Every filter of a batch must therefore keep calling its backend until it drops it:
-//! a thread that holds a batched backend and blocks on something else stalls the
-//! batch (a Monte Carlo run makes its backend just before filtering and drops it
-//! right after). Writes (densities, taps) and read-backs of whole buffers
-//! (`read_density`) go straight to the arena and never wait for a round.
+//! A filter whose thread is busy elsewhere, or blocked on something else while it
+//! holds its backend, would hold up the others; a posted filter therefore waits at
+//! most [`GpuBatch::round_wait`] ([`DEFAULT_ROUND_WAIT`]) before running the round
+//! with the filters that have posted, so a straggler costs one wait and an extra
+//! submission, never a hang. For the most sharing, a thread should make its batched
+//! backend just before stepping it and drop it right after (a Monte Carlo run does).
+//! Writes (densities, taps) and read-backs of whole buffers (`read_density`) go
+//! straight to the arena and never wait for a round.
 //!
 //! # Determinism
 //!
@@ -54,6 +57,15 @@ pub const SOFTWARE_BATCH_GROUPS: u32 = 4;
 /// [`super::HARDWARE_TARGET_GROUPS`]).
 pub const HARDWARE_BATCH_GROUPS: u32 = 64;
 
+/// How long a filter that posted waits for the others before running the round with
+/// those that have posted ([`GpuBatch::set_round_wait`]). A round that is not full is
+/// as correct as a full one (every filter's arithmetic is its own); it only costs an
+/// extra submission. The wait keeps a filter whose thread is busy elsewhere (or
+/// blocked on something else while it holds its backend) from stalling the others:
+/// it misses rounds instead. Far longer than the host work between two rounds
+/// (microseconds), of the order of a lavapipe round (tens of milliseconds).
+pub const DEFAULT_ROUND_WAIT: std::time::Duration = std::time::Duration::from_millis(50);
+
 /// A backend of one filter in a [`GpuBatch`].
 pub type BatchedGpuBackend = F32Backend<BatchEngine>;
 
@@ -72,6 +84,9 @@ struct State {
     /// Results of the last rounds not yet collected, by filter.
     done: HashMap<usize, std::result::Result<Readback, GpuError>>,
     rounds: u64,
+    /// Rounds run before every live filter had posted (after [`GpuBatch::round_wait`]).
+    partial_rounds: u64,
+    round_wait: std::time::Duration,
 }
 
 impl State {
@@ -79,6 +94,15 @@ impl State {
     fn maybe_run(&mut self) -> bool {
         if self.pending.is_empty() || self.pending.len() < self.live {
             return false;
+        }
+        self.run_round();
+        true
+    }
+
+    /// Runs the posted op lists as one round, full or not.
+    fn run_round(&mut self) {
+        if self.pending.is_empty() {
+            return;
         }
         let pending = std::mem::take(&mut self.pending);
         let work: Vec<(usize, &[Op])> = pending.iter().map(|(m, o)| (*m, o.as_slice())).collect();
@@ -101,7 +125,9 @@ impl State {
             }
         }
         self.rounds += 1;
-        true
+        if pending.len() < self.live {
+            self.partial_rounds += 1;
+        }
     }
 }
 
@@ -118,6 +144,8 @@ impl GpuBatch {
                 pending: Vec::new(),
                 done: HashMap::new(),
                 rounds: 0,
+                partial_rounds: 0,
+                round_wait: DEFAULT_ROUND_WAIT,
             }),
             round_done: Condvar::new(),
         }))
@@ -166,6 +194,22 @@ impl GpuBatch {
     /// Rounds run so far (each one submission and one read-back).
     pub fn rounds(&self) -> Result<u64> {
         Ok(self.lock()?.rounds)
+    }
+
+    /// Rounds run before every live filter had posted (see [`DEFAULT_ROUND_WAIT`]).
+    pub fn partial_rounds(&self) -> Result<u64> {
+        Ok(self.lock()?.partial_rounds)
+    }
+
+    /// How long a posted filter waits for the others ([`DEFAULT_ROUND_WAIT`]).
+    pub fn round_wait(&self) -> Result<std::time::Duration> {
+        Ok(self.lock()?.round_wait)
+    }
+
+    /// Sets the wait of [`GpuBatch::round_wait`] (at least 1 µs).
+    pub fn set_round_wait(&self, wait: std::time::Duration) -> Result<()> {
+        self.lock()?.round_wait = wait.max(std::time::Duration::from_micros(1));
+        Ok(())
     }
 
     /// Filters that can join at most.
@@ -233,7 +277,9 @@ impl Engine for BatchEngine {
         self.with_arena(|a, m| a.read_words(m, res, n))
     }
 
-    /// Posts `ops` for the next round and waits for its result (see the module docs).
+    /// Posts `ops` for the next round and waits for its result (see the module docs):
+    /// the round runs when every live filter has posted, or when this filter has
+    /// waited [`GpuBatch::round_wait`] without one running.
     fn run(&mut self, ops: &[Op]) -> Result<Readback> {
         let me = self.member;
         let mut st = self.batch.lock()?;
@@ -248,11 +294,17 @@ impl Engine for BatchEngine {
             if let Some(r) = st.done.remove(&me) {
                 return r.map_err(Error::from);
             }
-            st = self
+            let wait = st.round_wait;
+            let (g, timeout) = self
                 .batch
                 .round_done
-                .wait(st)
+                .wait_timeout(st, wait)
                 .map_err(|_| GpuError::Poisoned { lock: "GPU batch" })?;
+            st = g;
+            if timeout.timed_out() && st.pending.iter().any(|(m, _)| *m == me) {
+                st.run_round();
+                self.batch.round_done.notify_all();
+            }
         }
     }
 }

@@ -1079,7 +1079,7 @@ impl Arena {
         // The item tables, one window per dispatch.
         let mut tables = Vec::with_capacity(dispatches.len());
         for (sh, items) in &dispatches {
-            let item_bytes = sh.spec().uniform_bytes + BASES_BYTES;
+            let item_bytes = sh.spec().params_bytes + BASES_BYTES;
             let mut t = Vec::with_capacity(items.len() * item_bytes);
             for &(w, op) in items {
                 t.extend_from_slice(op.params_bytes());
@@ -1167,7 +1167,9 @@ impl Arena {
         let (a, b) = (slots.next().unwrap_or(0), slots.next().unwrap_or(0));
         let pb = op.shader().spec().partial_bytes as u64;
         // 0 for a shader without partials.
-        let partials = (m as u64 * self.partial_stride).checked_div(pb).unwrap_or(0) as u32;
+        let partials = (m as u64 * self.partial_stride)
+            .checked_div(pb)
+            .unwrap_or(0) as u32;
         Ok(Bases {
             groups: op.groups(),
             a,

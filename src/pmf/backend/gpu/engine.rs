@@ -6,7 +6,7 @@
 
 use super::error::GpuError;
 use super::params::*;
-use super::shaders::{Shader, MAX_UNIFORM_BYTES};
+use super::shaders::{Shader, MAX_PARAMS_BYTES};
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -38,7 +38,7 @@ impl Slot {
     }
 }
 
-/// A buffer an [`Op`] binds (besides its uniform).
+/// A logical buffer an [`Op`] binds (besides its item table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Res {
     /// A density-sized f32 buffer.
@@ -55,17 +55,17 @@ pub enum Res {
     Taps,
 }
 
-/// Most buffers an [`Op`] binds besides its uniform.
+/// Most logical buffers an [`Op`] binds besides its item table.
 pub const MAX_RESOURCES: usize = 4;
 
-/// One shader dispatch: the shader, its uniform's bytes, the buffers of bindings 1..
-/// (in binding order) and the workgroup count. Built by one constructor per shader,
+/// One shader dispatch for one filter: the shader, its params' bytes, the logical buffers
+/// (see [`Op::new`]) and the workgroup count. Built by one constructor per shader,
 /// which names the buffers; engines read the rest from the shader's
 /// [`ShaderSpec`](super::shaders::ShaderSpec).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Op {
     shader: Shader,
-    uniform: [u8; MAX_UNIFORM_BYTES],
+    params: [u8; MAX_PARAMS_BYTES],
     resources: [Res; MAX_RESOURCES],
     n_resources: u8,
     groups: u32,
@@ -81,7 +81,7 @@ impl Op {
         use super::shaders::Buffer;
         let spec = shader.spec();
         let bytes = bytemuck::bytes_of(p);
-        assert_eq!(bytes.len(), spec.uniform_bytes, "{}: params", spec.name);
+        assert_eq!(bytes.len(), spec.params_bytes, "{}: params", spec.name);
         let physical = |r: &Res| match r {
             Res::Slot(_) => Buffer::Cells,
             Res::Dem => Buffer::Dem,
@@ -99,13 +99,13 @@ impl Op {
             "{}: at most two density regions",
             spec.name
         );
-        let mut uniform = [0u8; MAX_UNIFORM_BYTES];
-        uniform[..bytes.len()].copy_from_slice(bytes);
+        let mut params = [0u8; MAX_PARAMS_BYTES];
+        params[..bytes.len()].copy_from_slice(bytes);
         let mut resources = [Res::Scalars; MAX_RESOURCES];
         resources[..res.len()].copy_from_slice(res);
         Op {
             shader,
-            uniform,
+            params,
             resources,
             n_resources: res.len() as u8,
             groups,
@@ -213,12 +213,12 @@ impl Op {
         self.shader
     }
 
-    /// The uniform's bytes (binding 0).
+    /// The params' bytes (the `p` of the op's item at binding 0).
     pub fn params_bytes(&self) -> &[u8] {
-        &self.uniform[..self.shader.spec().uniform_bytes]
+        &self.params[..self.shader.spec().params_bytes]
     }
 
-    /// The uniform as its Rust struct (panics for a struct of another size).
+    /// The params as their Rust struct (panics for a struct of another size).
     pub fn params<P: Pod>(&self) -> P {
         bytemuck::pod_read_unaligned(self.params_bytes())
     }
@@ -356,7 +356,7 @@ pub struct Capacities {
 ///   `j < old_ny`: safe when `old_nx·old_ny ≤` the source slot);
 /// - `partials[wid.x]` with `wid.x < groups`, or `partials[k]` with
 ///   `k < n_partials`: safe when both are `≤` the partials' capacity;
-/// - `scalars[i]` / `scalars[i + 1]` with `i` from the uniform: safe when `i + 1 <
+/// - `scalars[i]` / `scalars[i + 1]` with `i` from the params: safe when `i + 1 <
 ///   N_SCALARS` (`NONE` is never used as an index); `result[out_index]` of
 ///   `reduce_moments`: `out_index < 1`;
 /// - `taps[tap_offset + d]`, `d ≤ 2r` (1-D) or `< (2rx + 1)(2ry + 1)` (2-D): checked

@@ -3,11 +3,18 @@
 //! # Layout
 //!
 //! - `shaders/*.wgsl` (crate root): one entry point per file plus `common.wgsl`;
-//!   [`shaders`] is their table, one row per shader (source, bindings, uniform size,
-//!   CPU port); [`params`] holds the Rust copies of their uniform structs.
+//!   [`shaders`] is their table, one row per shader (source, bindings, params size,
+//!   partial type, CPU port); [`params`] holds the Rust copies of their params structs
+//!   and of the per-filter [`params::Bases`].
 //! - [`engine`]: the [`engine::Op`] list the host logic emits and the
-//!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`]) and by
-//!   the line-by-line f32 CPU ports of the shaders ([`port::PortEngine`]).
+//!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`], one
+//!   filter; [`batch::BatchEngine`], one filter of a [`GpuBatch`]) and by the
+//!   line-by-line f32 CPU ports of the shaders ([`port::PortEngine`]).
+//! - [`device`]'s [`Arena`]: the buffers of one or many filters on a device and the
+//!   execution of their op lists, several filters per dispatch (each dispatch's y
+//!   dimension is its filters, each filter's data found through its item's
+//!   [`params::Bases`]); [`batch`]: many filters stepped together by their own
+//!   threads, one dispatch per stage and one submission per step for all of them.
 //! - [`F32Backend`] (this module): the [`Backend`] contract in f32 over any engine.
 //!   [`GpuBackend`] is `F32Backend<WgpuEngine>`; [`PortBackend`] the same host
 //!   logic over the CPU ports (used by tests without an adapter).
@@ -59,12 +66,18 @@
 //!
 //! # Limits
 //!
-//! The density and the DEM are single storage bindings: grids or DEMs beyond the
-//! adapter's `max_storage_buffer_binding_size / 4` values are refused before any
-//! allocation with [`Error::TooLarge`] naming that limit (128 MiB = 33 554 432 cells on
-//! lavapipe and the WebGPU defaults). Dispatches aim at [`target_groups`] workgroups
-//! (thousands on a hardware GPU, a few per host thread on a software adapter, never
-//! more than the adapter's per-dimension limit) with grid-stride loops.
+//! Every density region of an engine lives in one storage binding (`cells`), so a
+//! grid's density and its scratch together must fit the adapter's
+//! `max_storage_buffer_binding_size / 4` values: grids beyond
+//! [`EngineLimits::max_grid_cells`] (half of it: 16 777 216 cells, 4096², with the
+//! 128 MiB of lavapipe and the WebGPU defaults) are refused before any allocation with
+//! [`Error::TooLarge`] naming that limit, and so are DEMs beyond the binding. A batch's
+//! filters share the binding too; the arena refuses a filter that would overflow it
+//! with [`GpuError::LimitExceeded`]. Dispatches aim at [`target_groups`] workgroups per
+//! filter (thousands on a hardware GPU, a few per host thread on a software adapter;
+//! in a batch [`batch::HARDWARE_BATCH_GROUPS`] or [`batch::SOFTWARE_BATCH_GROUPS`])
+//! with grid-stride loops, never more than the adapter's per-dimension limit; a batch
+//! holds at most that limit's filters (its dispatches' y count).
 //!
 //! # Round trips
 //!
@@ -72,8 +85,10 @@
 //! read-back of 68 bytes (the scalars and the moments); called stage by stage, the
 //! update's submission computes the posterior's moments too, so `estimate` after it is
 //! free, and a prediction after an estimate takes its mass before the convolution from
-//! those moments. Bind groups are built once per buffer set and reused with a dynamic
-//! uniform offset ([`device::WgpuEngine`]).
+//! those moments. A [`GpuBatch`] of B filters at the same stage runs a step as the
+//! same dispatches as one filter, one submission, and one read-back of 68·B bytes.
+//! Bind groups are built once per shader and buffer set and reused; the item table of
+//! each dispatch is a window of one buffer chosen by a dynamic offset ([`Arena`]).
 
 pub mod batch;
 pub mod device;

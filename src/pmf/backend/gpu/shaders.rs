@@ -56,7 +56,7 @@ pub struct ShaderSpec {
     pub bindings: &'static [(Buffer, BindingKind)],
     /// Bytes of the shader's params: the size of its Rust copy in [`super::params`]
     /// (an item is these followed by a [`Bases`](super::params::Bases)).
-    pub uniform_bytes: usize,
+    pub params_bytes: usize,
     /// Bytes of one first-pass partial the shader writes or reads (4: f32, 8: vec2,
     /// 36: [`MomentPartial`]); 0 when it binds no partials.
     pub partial_bytes: usize,
@@ -65,14 +65,14 @@ pub struct ShaderSpec {
 }
 
 /// The most bytes of any shader's params (checked at compile time for every row).
-pub const MAX_UNIFORM_BYTES: usize = 96;
+pub const MAX_PARAMS_BYTES: usize = 96;
 /// The most bytes of one item (params and [`Bases`](super::params::Bases)).
-pub const MAX_ITEM_BYTES: usize = MAX_UNIFORM_BYTES + BASES_BYTES;
+pub const MAX_ITEM_BYTES: usize = MAX_PARAMS_BYTES + BASES_BYTES;
 
 /// Defines [`Shader`], [`Shader::ALL`] and [`SHADERS`] from one row per shader:
 /// `Variant("file stem", [buffer: access, …], ParamsType, partial bytes, port function)`.
 macro_rules! shader_table {
-    ($($variant:ident($name:literal, [$($buf:ident: $binding:ident),*], $uniform:ty, $partial:expr, $port:path)),* $(,)?) => {
+    ($($variant:ident($name:literal, [$($buf:ident: $binding:ident),*], $params:ty, $partial:expr, $port:path)),* $(,)?) => {
         /// The compute shaders, one per file; each indexes its row of [`SHADERS`].
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
         pub enum Shader {
@@ -98,13 +98,13 @@ macro_rules! shader_table {
             entry_point: "main",
             workgroup_size: WG,
             bindings: &[$((Buffer::$buf, BindingKind::$binding)),*],
-            uniform_bytes: std::mem::size_of::<$uniform>(),
+            params_bytes: std::mem::size_of::<$params>(),
             partial_bytes: $partial,
             port: $port,
         }),*];
 
         const _: () = {
-            $(assert!(std::mem::size_of::<$uniform>() <= MAX_UNIFORM_BYTES);)*
+            $(assert!(std::mem::size_of::<$params>() <= MAX_PARAMS_BYTES);)*
         };
     };
 }
