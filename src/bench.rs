@@ -166,3 +166,87 @@ fn timed<B: Backend>(backend: &mut B, m: &Measurement, steps: usize) -> Result<S
         fused: col(|s| s.fused),
     })
 }
+
+/// Times of a batched benchmark ([`run_batch`]), milliseconds.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BatchTimes {
+    /// Filters stepped together.
+    pub batch: usize,
+    /// Median time of one step of the whole batch (one round: one fused
+    /// [`Backend::run_step`] per filter, one submission and one read-back for all).
+    pub ms_per_batch_step: f64,
+    /// `ms_per_batch_step / batch`.
+    pub ms_per_filter_step: f64,
+    /// Rounds that ran before every filter had posted (0 in a clean measurement).
+    pub partial_rounds: u64,
+}
+
+/// `batch` filters on N×N grids (the benchmark's terrain, prior and step, each filter
+/// its own backend of one [`GpuBatch`](crate::pmf::backend::gpu::GpuBatch) on `ctx`,
+/// driven by its own thread): one warm-up step, then the median over `steps` timed
+/// batch steps of the interval between two successive step completions of the first
+/// filter (the batch steps in lockstep, so that is one round).
+pub fn run_batch(
+    ctx: Arc<crate::pmf::backend::gpu::GpuContext>,
+    n: usize,
+    batch: usize,
+    steps: usize,
+) -> Result<BatchTimes> {
+    use crate::pmf::backend::gpu::GpuBatch;
+    let dem = terrain(n)?;
+    let groups = GpuBatch::groups_per_filter(&ctx);
+    let gb = GpuBatch::new(ctx, batch, groups)?;
+    // Lockstep even when the host schedules the threads slowly.
+    gb.set_round_wait(std::time::Duration::from_secs(600))?;
+    let q = (SIGMA_CELLS * SPACING_M).powi(2);
+    let p = Prediction {
+        shift: [0.0, 0.0],
+        q: [[q, 0.0], [0.0, q]],
+        method: DiffusionMethod::Separable,
+    };
+    // Every filter is set up (no round) before any steps.
+    let ready = std::sync::Barrier::new(batch);
+    let times: Result<Vec<f64>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..batch)
+            .map(|k| {
+                let (gb, dem, ready, p) = (gb.clone(), dem.clone(), &ready, &p);
+                s.spawn(move || -> Result<Vec<f64>> {
+                    let mut b = gb.backend()?;
+                    let m = prepare(&mut b, &dem, n);
+                    ready.wait();
+                    let m = m?;
+                    b.run_step(Some(p), Some(&m))?;
+                    let mut t = Vec::with_capacity(steps);
+                    let mut last = Instant::now();
+                    for _ in 0..steps.max(1) {
+                        b.run_step(Some(p), Some(&m))?;
+                        let now = Instant::now();
+                        if k == 0 {
+                            t.push((now - last).as_secs_f64() * 1e3);
+                        }
+                        last = now;
+                    }
+                    Ok(t)
+                })
+            })
+            .collect();
+        let mut first = Vec::new();
+        for (k, h) in hs.into_iter().enumerate() {
+            let r = h
+                .join()
+                .map_err(|_| crate::Error::invalid("bench", "a batch thread panicked"))??;
+            if k == 0 {
+                first = r;
+            }
+        }
+        Ok(first)
+    });
+    let mut t = times?;
+    let ms = median(&mut t);
+    Ok(BatchTimes {
+        batch,
+        ms_per_batch_step: ms,
+        ms_per_filter_step: ms / batch as f64,
+        partial_rounds: gb.partial_rounds()?,
+    })
+}

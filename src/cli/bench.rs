@@ -20,7 +20,15 @@ pub struct BenchArgs {
     pub steps: usize,
     #[command(flatten)]
     pub device: super::BackendArgs,
-    /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "ms_per_fused_step", "stages"}.
+    /// GPU only: time B filters on N×N grids stepped together in one GPU batch (each
+    /// stage one dispatch for all, one submission per step; what `vtrn montecarlo`
+    /// uses) instead of one filter's stages. Prints the median ms per batch step and
+    /// per filter step. [1, 65535]; 1 (the default) times one filter alone.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=65535))]
+    pub batch: u32,
+    /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "ms_per_fused_step", "stages"}
+    /// (with --batch: {"grid", "backend", "adapter", "batch", "ms_per_batch_step",
+    /// "ms_per_filter_step", "partial_rounds"}).
     #[arg(long)]
     pub json: bool,
 }
@@ -38,6 +46,9 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "--steps",
             "0: expected at least 1 timed step",
         ));
+    }
+    if a.batch > 1 {
+        return batch(&a);
     }
     let mut be = backend::select(a.device.kind(BackendKind::Cpu), a.device.adapter.as_deref())?;
     let name = be.name();
@@ -79,6 +90,38 @@ pub fn execute(a: BenchArgs) -> Result<()> {
                 m.peak_over_density
             );
         }
+    }
+    Ok(())
+}
+
+/// `vtrn bench --batch B` (B > 1): the GPU batch.
+fn batch(a: &BenchArgs) -> Result<()> {
+    if a.device.kind(BackendKind::Cpu) != BackendKind::Gpu {
+        return Err(crate::Error::invalid(
+            "--batch",
+            "batches run on the GPU only: add --backend gpu",
+        ));
+    }
+    let ctx = crate::pmf::backend::gpu::GpuContext::shared(a.device.adapter.as_deref())?;
+    let name = ctx.adapter_name().to_string();
+    let t = crate::bench::run_batch(ctx, a.grid, a.batch as usize, a.steps)?;
+    if a.json {
+        let j = serde_json::json!({
+            "grid": a.grid,
+            "backend": "gpu",
+            "adapter": name,
+            "steps": a.steps,
+            "batch": t.batch,
+            "ms_per_batch_step": t.ms_per_batch_step,
+            "ms_per_filter_step": t.ms_per_filter_step,
+            "partial_rounds": t.partial_rounds,
+        });
+        println!("{j}");
+    } else {
+        println!(
+            "{} filters on {1}×{1} grids on {name}, stepped together: median {2:.3} ms per batch step ({3:.4} ms per filter step) over {4} steps",
+            t.batch, a.grid, t.ms_per_batch_step, t.ms_per_filter_step, a.steps
+        );
     }
     Ok(())
 }

@@ -268,6 +268,23 @@ fn a_filter_on_another_dem_is_refused_by_a_batch() {
     assert!(batch.backend().is_err());
     drop(b);
     assert!(batch.backend().is_ok());
+    // Batches of no filter, or of more than the per-filter buffers (or the dispatch's
+    // y count) allow, are refused with typed errors naming the limit.
+    let e = GpuBatch::new(g.0.clone(), 0, 4)
+        .err()
+        .expect("an empty batch is refused");
+    assert!(e.to_string().contains("filters in one batch"), "{e}");
+    let lim = g.0.engine_limits();
+    let too_many = (lim.max_storage_binding_bytes / (gpu::device::TAPS_PER_FILTER as u64 * 4) + 1)
+        .min(u32::MAX as u64) as usize;
+    let e = GpuBatch::new(g.0.clone(), too_many, 4)
+        .err()
+        .expect("refused");
+    assert!(
+        matches!(&e, vtrn::Error::Gpu(gpu::GpuError::LimitExceeded { .. })),
+        "{e}"
+    );
+    println!("a batch of {too_many}: {e}");
 }
 
 #[test]

@@ -14,7 +14,7 @@
 
 use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::{AdapterId, GpuError};
-use super::params::{Bases, MomentPartial, BASES_BYTES, N_SCALARS, WG};
+use super::params::{Bases, MomentPartial, N_SCALARS, WG};
 use super::shaders::{BindingKind, Buffer, Shader, MAX_ITEM_BYTES};
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
@@ -683,16 +683,34 @@ impl Arena {
             }
             .into());
         }
+        let align = (ctx.limits.min_storage_buffer_offset_alignment as u64)
+            .max(1)
+            .next_power_of_two()
+            .max(256);
+        let window_bytes = (capacity as u64 * MAX_ITEM_BYTES as u64).next_multiple_of(align);
+        let groups = target_groups.max(1);
+        let partial_stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
+        let cap = capacity as u64;
+        // Every per-filter buffer is one binding: refuse a batch they cannot hold.
+        let binding = ctx.engine_limits().max_storage_binding_bytes;
+        for (what, bytes) in [
+            ("taps", cap * TAPS_PER_FILTER as u64 * 4),
+            ("first-pass partials", cap * partial_stride),
+            ("item table of one dispatch", window_bytes),
+        ] {
+            if bytes > binding {
+                return Err(GpuError::LimitExceeded {
+                    what: format!(
+                        "bytes of the {what} of a batch of {capacity} filters in one storage binding (max_storage_buffer_binding_size; use a smaller batch)"
+                    ),
+                    needed: bytes,
+                    limit: binding,
+                }
+                .into());
+            }
+        }
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            let align = (ctx.limits.min_storage_buffer_offset_alignment as u64)
-                .max(1)
-                .next_power_of_two()
-                .max(256);
-            let window_bytes = (capacity as u64 * MAX_ITEM_BYTES as u64).next_multiple_of(align);
-            let groups = target_groups.max(1);
-            let partial_stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
-            let cap = capacity as u64;
             let windows = 16;
             Ok(Arena {
                 capacity,
@@ -1076,17 +1094,20 @@ impl Arena {
             self.windows = n;
             self.bind_groups.iter_mut().for_each(|b| *b = None);
         }
-        // The item tables, one window per dispatch.
-        let mut tables = Vec::with_capacity(dispatches.len());
-        for (sh, items) in &dispatches {
-            let item_bytes = sh.spec().params_bytes + BASES_BYTES;
-            let mut t = Vec::with_capacity(items.len() * item_bytes);
+        // The item tables, one window per dispatch, written with one `write_buffer`
+        // (each call stages its own copy; one per dispatch cost ~1 ms a dispatch on
+        // lavapipe), up to the last item written.
+        let window = self.window_bytes as usize;
+        let mut tables: Vec<u8> = Vec::with_capacity(dispatches.len() * window);
+        for (d, (sh, items)) in dispatches.iter().enumerate() {
+            tables.resize(d * window, 0);
             for &(w, op) in items {
-                t.extend_from_slice(op.params_bytes());
-                t.extend_from_slice(bytemuck::bytes_of(&self.bases(work[w].0, op)?));
+                tables.extend_from_slice(op.params_bytes());
+                tables.extend_from_slice(bytemuck::bytes_of(&self.bases(work[w].0, op)?));
             }
-            tables.push(t);
+            debug_assert!(tables.len() <= (d + 1) * window, "{}", sh.name());
         }
+        tables.resize(tables.len().next_multiple_of(4), 0);
         for (sh, _) in &dispatches {
             if self.bind_groups[sh.index()].is_none() {
                 let bg = self.create_bind_group(*sh);
@@ -1098,11 +1119,8 @@ impl Arena {
         let cap = self.capacity as u64;
         let rb_bytes = cap * READBACK_BYTES_PER_FILTER;
         let bytes = ctx.scoped("running the vtrn shaders", || {
-            for (d, t) in tables.iter().enumerate() {
-                if !t.is_empty() {
-                    ctx.queue
-                        .write_buffer(&self.items, d as u64 * self.window_bytes, t);
-                }
+            if !tables.is_empty() {
+                ctx.queue.write_buffer(&self.items, 0, &tables);
             }
             let mut enc = ctx
                 .device

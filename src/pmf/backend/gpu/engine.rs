@@ -94,9 +94,10 @@ impl Op {
         bound.dedup();
         let declared: Vec<Buffer> = spec.bindings[1..].iter().map(|b| b.0).collect();
         assert_eq!(bound, declared, "{}: bindings", spec.name);
+        let slots: Vec<&Res> = res.iter().filter(|r| matches!(r, Res::Slot(_))).collect();
         assert!(
-            res.iter().filter(|r| matches!(r, Res::Slot(_))).count() <= 2,
-            "{}: at most two density regions",
+            slots.len() <= 2 && (slots.len() < 2 || slots[0] != slots[1]),
+            "{}: one or two distinct density slots",
             spec.name
         );
         let mut params = [0u8; MAX_PARAMS_BYTES];
@@ -349,7 +350,14 @@ pub struct Capacities {
 
 /// Refuses an op whose indices could leave its buffers, so that the shaders can run
 /// without runtime bounds checks (the wgpu engine builds them with
-/// `bounds_checks: false`). Every storage index in `shaders/*.wgsl` is one of:
+/// `bounds_checks: false`). In the wgpu engine every index below is offset by the
+/// filter's base for that buffer ([`Bases`](super::params::Bases)), and each filter's
+/// region of a buffer lies inside it by construction (density slots are allocated
+/// within `cells`, the fixed per-filter regions of partials, scalars, moments and taps
+/// at `m ·` their size for `m <` the arena's capacity), so an index below a region's
+/// capacity stays inside that region; two density slots of one op are distinct
+/// (asserted by the op's constructor), so no dispatch reads a region it writes
+/// elsewhere. Every storage index in `shaders/*.wgsl` is then one of:
 /// - a cell index `k < n` (or `< nx·ny`, or `y·nx + x` with `x < nx`, `y < ny`) into a
 ///   density slot: safe when `n ≤` the slot's capacity, checked here for every slot the
 ///   op binds (`regrid` reads the old grid through `at`, which tests `i < old_nx`,
