@@ -13,14 +13,20 @@
 // a single workgroup reduces the partials. No atomics, no subgroups, no f64.
 //
 // Batches: one dispatch runs the same shader for several independent filters (items).
-// Binding 0 is the dispatch's item table, `items: array<Item>` with
-// `Item { p: <the shader's params>, b: Bases }`, read-only storage; item wid.y runs in
+// Binding 0 is the dispatch's item table, `items: array<Item, MAX_ITEMS>` with
+// `Item { p: <the shader's params>, b: Bases }`, a uniform (llvmpipe loads a uniform
+// once per workgroup; from storage it cost ~7 µs per workgroup); item wid.y runs in
 // workgroups (wid.x, wid.y), wid.x < b.groups (the dispatch's x count is the largest
 // item's, the rest return at once). Every filter's density regions live in one `cells`
 // buffer and its partials, scalars, moment result and taps in shared buffers, at the
 // bases of its Bases; the params' own indices (out_index, tap_offset, …) are relative
 // to those bases. A single filter is a batch of one. Loads of `items` at the uniform
 // index wid.y are uniform, so the tile loops' barriers stay in uniform control flow.
+
+// Most items of one dispatch: a table of the largest items (128 bytes) is 64 KiB, the
+// uniform binding every WebGPU adapter offers. Keep in sync with `MAX_ITEMS` in
+// params.rs; larger batches are dispatched in chunks of MAX_ITEMS.
+const MAX_ITEMS: u32 = 512u;
 
 // Invocations per workgroup (all shaders). Keep in sync with `WG` in params.rs.
 const WG: u32 = 256u;

@@ -11,7 +11,7 @@ struct Item {
 }
 
 // The source is cells[b.a ..], the result goes to cells[b.b ..] (disjoint regions).
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> taps: array<f32>;
 

@@ -32,6 +32,8 @@ struct LoglikParams {
     inv_2s2: f32,
     _pad0: u32,
     _pad1: u32,
+    _pad2: u32,
+    _pad3: u32,
 }
 
 struct Item {
@@ -40,7 +42,7 @@ struct Item {
 }
 
 // The density is cells[b.a ..], ℓ goes to cells[b.b ..].
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read> dem: array<f32>;
 @group(0) @binding(2) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(3) var<storage, read_write> partials: array<vec2<f32>>;

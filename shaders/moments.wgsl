@@ -21,7 +21,7 @@ struct Item {
 }
 
 // The density is cells[b.a ..].
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read> cells: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;
 

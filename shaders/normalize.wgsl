@@ -19,7 +19,7 @@ struct Item {
 }
 
 // The data are cells[b.a ..].
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;
 

@@ -22,7 +22,7 @@ struct Item {
 }
 
 // The density is cells[b.a ..]; ℓ is read from, and the result written to, cells[b.b ..].
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;
 

@@ -6,7 +6,7 @@ struct Item {
     b: Bases,
 }
 
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read> partials: array<f32>;
 @group(0) @binding(2) var<storage, read_write> scalars: array<f32>;
 

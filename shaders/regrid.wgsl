@@ -36,7 +36,7 @@ struct Item {
 }
 
 // The old density is cells[b.a ..], the new one goes to cells[b.b ..] (disjoint).
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 
 fn at(P: RegridParams, src: u32, i: i32, j: i32) -> f32 {

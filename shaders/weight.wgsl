@@ -21,7 +21,7 @@ struct Item {
 }
 
 // The density is cells[b.a ..], ℓ is cells[b.b ..].
-@group(0) @binding(0) var<storage, read> items: array<Item>;
+@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;
 @group(0) @binding(3) var<storage, read_write> partials: array<vec2<f32>>;

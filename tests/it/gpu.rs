@@ -255,8 +255,8 @@ fn every_shader_validates_with_naga() {
         );
         assert_eq!(spec.workgroup_size, WG, "{}", sh.name());
         // Bindings: exactly those the host declares; binding 0 is the item table, a
-        // read-only array of `Item { p, b }` whose params have the size of their Rust
-        // copy ("keep in sync") and whose bases are `Bases`.
+        // uniform array of MAX_ITEMS `Item { p, b }` whose params have the size of
+        // their Rust copy ("keep in sync") and whose bases are `Bases`.
         let mut bindings: Vec<(u32, &naga::GlobalVariable)> = module
             .global_variables
             .iter()
@@ -266,9 +266,15 @@ fn every_shader_validates_with_naga() {
         assert_eq!(bindings.len(), sh.bindings().len(), "{}", sh.name());
         assert_eq!(sh.bindings()[0].0, gpu::shaders::Buffer::Items);
         let items = bindings[0].1;
-        let naga::TypeInner::Array { base, .. } = module.types[items.ty].inner else {
+        assert_eq!(items.space, naga::AddressSpace::Uniform, "{}", sh.name());
+        let naga::TypeInner::Array { base, size, .. } = module.types[items.ty].inner else {
             panic!("{}: binding 0 is not an array", sh.name());
         };
+        let len = match size {
+            naga::ArraySize::Constant(n) => n.get() as usize,
+            other => panic!("{}: item table of size {other:?}", sh.name()),
+        };
+        assert_eq!(len, gpu::params::MAX_ITEMS, "{}: MAX_ITEMS", sh.name());
         let naga::TypeInner::Struct { members, span } = &module.types[base].inner else {
             panic!("{}: the item is not a struct", sh.name());
         };
@@ -282,6 +288,7 @@ fn every_shader_validates_with_naga() {
         for (k, (b, v)) in bindings.iter().enumerate() {
             assert_eq!(*b as usize, k);
             let want = match sh.bindings()[k].1 {
+                gpu::shaders::BindingKind::Uniform => naga::AddressSpace::Uniform,
                 gpu::shaders::BindingKind::Read => naga::AddressSpace::Storage {
                     access: naga::StorageAccess::LOAD,
                 },

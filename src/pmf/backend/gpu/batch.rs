@@ -1,5 +1,6 @@
 //! Many filters on one GPU, stepped together: each stage is one dispatch for all of
-//! them, each step one submission and one read-back for all of them.
+//! them (for up to [`MAX_ITEMS`](super::params::MAX_ITEMS) = 512; a larger batch takes
+//! one dispatch per 512), each step one submission and one read-back for all of them.
 //!
 //! A [`GpuBatch`] holds the buffers of up to `capacity` independent filters in one
 //! [`Arena`] (grids of different sizes, centres, rotations and noise; one DEM). Each

@@ -14,7 +14,8 @@
 
 use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::{AdapterId, GpuError};
-use super::params::{Bases, MomentPartial, N_SCALARS, WG};
+use super::params::MAX_ITEMS;
+use super::params::{Bases, MomentPartial, BASES_BYTES, N_SCALARS, WG};
 use super::shaders::{BindingKind, Buffer, Shader, MAX_ITEM_BYTES};
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
@@ -320,8 +321,14 @@ impl GpuContext {
                     binding: b as u32,
                     visibility: wgpu::ShaderStages::COMPUTE,
                     ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage {
-                            read_only: *kind == BindingKind::Read,
+                        ty: match kind {
+                            BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                            BindingKind::Read => {
+                                wgpu::BufferBindingType::Storage { read_only: true }
+                            }
+                            BindingKind::ReadWrite => {
+                                wgpu::BufferBindingType::Storage { read_only: false }
+                            }
                         },
                         // The item table (binding 0) is one window of the engine's
                         // item buffer, chosen per dispatch by a dynamic offset, so
@@ -530,9 +537,14 @@ impl GpuContext {
         self.dem_uploads.load(Ordering::Relaxed)
     }
 
-    /// The item tables' buffer (written by the host, read by the shaders).
+    /// The item tables' buffer (written by the host, read by the shaders as uniforms).
     fn item_buffer(&self, bytes: u64) -> wgpu::Buffer {
-        self.storage("vtrn.items", bytes)
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("vtrn.items"),
+            size: bytes.max(16).next_multiple_of(16),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
     }
 
     fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
@@ -640,10 +652,12 @@ pub struct Arena {
     scalars: wgpu::Buffer,
     moments: wgpu::Buffer,
     taps: wgpu::Buffer,
-    /// One window of `window_bytes` per dispatch of a submission, `windows` of them.
+    /// The item tables of a submission: dispatch d's table at a multiple of
+    /// `item_align`, right after the previous one's items; each is bound as a window
+    /// of [`MAX_ITEMS`] items (the windows overlap; a shader reads only its items).
     items: wgpu::Buffer,
-    windows: usize,
-    window_bytes: u64,
+    items_bytes: u64,
+    item_align: u64,
     staging: wgpu::Buffer,
     dem_uploads: u64,
     transfers: Transfers,
@@ -683,11 +697,20 @@ impl Arena {
             }
             .into());
         }
-        let align = (ctx.limits.min_storage_buffer_offset_alignment as u64)
+        let item_align = (ctx.limits.min_uniform_buffer_offset_alignment as u64)
             .max(1)
             .next_power_of_two()
             .max(256);
-        let window_bytes = (capacity as u64 * MAX_ITEM_BYTES as u64).next_multiple_of(align);
+        let window_bytes = (MAX_ITEMS * MAX_ITEM_BYTES) as u64;
+        let max_uniform = ctx.limits.max_uniform_buffer_binding_size;
+        if window_bytes > max_uniform {
+            return Err(GpuError::LimitExceeded {
+                what: "bytes of an item table in one uniform binding (max_uniform_buffer_binding_size)".into(),
+                needed: window_bytes,
+                limit: max_uniform,
+            }
+            .into());
+        }
         let groups = target_groups.max(1);
         let partial_stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
         let cap = capacity as u64;
@@ -696,7 +719,6 @@ impl Arena {
         for (what, bytes) in [
             ("taps", cap * TAPS_PER_FILTER as u64 * 4),
             ("first-pass partials", cap * partial_stride),
-            ("item table of one dispatch", window_bytes),
         ] {
             if bytes > binding {
                 return Err(GpuError::LimitExceeded {
@@ -711,7 +733,7 @@ impl Arena {
         }
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            let windows = 16;
+            let items_bytes = 16 * item_align + window_bytes;
             Ok(Arena {
                 capacity,
                 members: vec![None; capacity],
@@ -726,9 +748,9 @@ impl Arena {
                 scalars: ctx.storage("vtrn.scalars", cap * SCALAR_BYTES),
                 moments: ctx.storage("vtrn.moments", cap * MOMENT_BYTES),
                 taps: ctx.storage("vtrn.taps", cap * TAPS_PER_FILTER as u64 * 4),
-                items: ctx.item_buffer(windows as u64 * window_bytes),
-                windows,
-                window_bytes,
+                items: ctx.item_buffer(items_bytes),
+                items_bytes,
+                item_align,
                 staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("vtrn.readback"),
                     size: (cap * READBACK_BYTES_PER_FILTER).next_multiple_of(16),
@@ -1067,8 +1089,10 @@ impl Arena {
     /// filter's order is kept; different filters touch disjoint regions). Filters at
     /// the same stage (the usual case in a Monte Carlo) thus share every dispatch,
     /// and a filter that re-grids or uses the 2-D kernel adds only its own dispatches.
-    /// Each filter's arithmetic does not depend on the others in its dispatches: its
-    /// ops carry their own workgroup counts.
+    /// A dispatch holds at most [`MAX_ITEMS`] filters (the item table is a uniform
+    /// array of that length); more at one stage are dispatched in chunks. Each
+    /// filter's arithmetic does not depend on the others in its dispatches: its ops
+    /// carry their own workgroup counts.
     pub fn run(&mut self, work: &[(usize, &[Op])]) -> Result<Vec<Readback>> {
         let limits = self.limits();
         let most = work
@@ -1085,29 +1109,35 @@ impl Arena {
             }
         }
         let dispatches = merge(work);
-        if dispatches.len() > self.windows {
-            let n = dispatches.len().next_power_of_two();
-            let ctx = self.ctx.clone();
-            let bytes = n as u64 * self.window_bytes;
-            let b = ctx.scoped("allocating the item tables", || Ok(ctx.item_buffer(bytes)))?;
-            self.items = b;
-            self.windows = n;
-            self.bind_groups.iter_mut().for_each(|b| *b = None);
-        }
-        // The item tables, one window per dispatch, written with one `write_buffer`
-        // (each call stages its own copy; one per dispatch cost ~1 ms a dispatch on
-        // lavapipe), up to the last item written.
-        let window = self.window_bytes as usize;
-        let mut tables: Vec<u8> = Vec::with_capacity(dispatches.len() * window);
-        for (d, (sh, items)) in dispatches.iter().enumerate() {
-            tables.resize(d * window, 0);
+        // The item tables, packed: dispatch d's at `offsets[d]` (a multiple of the
+        // uniform offset alignment), one `write_buffer` for all (each call stages its
+        // own copy; one per dispatch cost ~1 ms a dispatch on lavapipe).
+        let mut tables: Vec<u8> = Vec::new();
+        let mut offsets = Vec::with_capacity(dispatches.len());
+        for (_, items) in &dispatches {
+            tables.resize(
+                (tables.len() as u64).next_multiple_of(self.item_align) as usize,
+                0,
+            );
+            offsets.push(tables.len() as u64);
             for &(w, op) in items {
                 tables.extend_from_slice(op.params_bytes());
                 tables.extend_from_slice(bytemuck::bytes_of(&self.bases(work[w].0, op)?));
             }
-            debug_assert!(tables.len() <= (d + 1) * window, "{}", sh.name());
         }
         tables.resize(tables.len().next_multiple_of(4), 0);
+        // The last window is bound up to MAX_ITEMS items past its start.
+        let need = offsets
+            .last()
+            .map_or(0, |o| o + (MAX_ITEMS * MAX_ITEM_BYTES) as u64);
+        if need > self.items_bytes {
+            let bytes = need.next_power_of_two();
+            let ctx = self.ctx.clone();
+            let b = ctx.scoped("allocating the item tables", || Ok(ctx.item_buffer(bytes)))?;
+            self.items = b;
+            self.items_bytes = bytes;
+            self.bind_groups.iter_mut().for_each(|b| *b = None);
+        }
         for (sh, _) in &dispatches {
             if self.bind_groups[sh.index()].is_none() {
                 let bg = self.create_bind_group(*sh);
@@ -1133,7 +1163,7 @@ impl Arena {
                     timestamp_writes: None,
                 });
                 for (d, (sh, items)) in dispatches.iter().enumerate() {
-                    let offset = u32::try_from(d as u64 * self.window_bytes).map_err(|_| {
+                    let offset = u32::try_from(offsets[d]).map_err(|_| {
                         GpuError::Misuse(format!(
                             "{} dispatches in one submission",
                             dispatches.len()
@@ -1213,7 +1243,9 @@ impl Arena {
                     Buffer::Items => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer: &self.items,
                         offset: 0,
-                        size: wgpu::BufferSize::new(self.window_bytes),
+                        size: wgpu::BufferSize::new(
+                            (MAX_ITEMS * (sh.spec().params_bytes + BASES_BYTES)) as u64,
+                        ),
                     }),
                     Buffer::Dem => self.dem.as_entire_binding(),
                     Buffer::Cells => self.cells.as_entire_binding(),
@@ -1234,7 +1266,8 @@ impl Arena {
     }
 }
 
-/// The dispatches of [`Arena::run`]: each a shader and its (list index, op) items.
+/// The dispatches of [`Arena::run`]: each a shader and its (list index, op) items, at
+/// most [`MAX_ITEMS`] of them.
 type Dispatch<'a> = (Shader, Vec<(usize, &'a Op)>);
 
 /// Merges op lists into dispatches (see [`Arena::run`]).
@@ -1259,7 +1292,13 @@ fn merge<'a>(work: &'a [(usize, &'a [Op])]) -> Vec<Dispatch<'a>> {
                 }
             }
         }
-        out.push((sh, items));
+        // At most MAX_ITEMS items per dispatch (the item table's length).
+        let mut rest = items.as_slice();
+        while !rest.is_empty() {
+            let (chunk, tail) = rest.split_at(rest.len().min(MAX_ITEMS));
+            out.push((sh, chunk.to_vec()));
+            rest = tail;
+        }
     }
 }
 
@@ -1344,5 +1383,79 @@ impl Engine for WgpuEngine {
         let mut r = self.arena.run(&[(0, ops)])?;
         r.pop()
             .ok_or_else(|| GpuError::Misuse("no read-back".into()).into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pmf::backend::gpu::params::*;
+
+    fn sum(n: u32) -> Op {
+        let p = SumParams {
+            n,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+        };
+        Op::sum(p, Slot::A, 1)
+    }
+
+    fn reduce(out_index: u32) -> Op {
+        Op::reduce_sum(ReduceParams {
+            n_partials: 1,
+            out_index,
+            _pad0: 0,
+            _pad1: 0,
+        })
+    }
+
+    fn moments() -> Op {
+        let p = MomentParams {
+            nx: 3,
+            ny: 3,
+            hx: 1,
+            hy: 1,
+            border: 1,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+        };
+        Op::moments(p, Slot::B, 2)
+    }
+
+    #[test]
+    fn merge_keeps_each_lists_order_shares_stages_and_chunks() {
+        // 1100 lists at the same stage (sum, reduce, moments) and 3 that start with
+        // an extra moments pass: the longest lists go first, so the extra pass runs
+        // alone and the rest is shared: 4 stages, the 1100-item ones in chunks of
+        // MAX_ITEMS.
+        let same = vec![sum(9), reduce(5), moments()];
+        let extra = vec![moments(), sum(9), reduce(5), moments()];
+        let mut lists: Vec<(usize, Vec<Op>)> = (0..1100).map(|m| (m, same.clone())).collect();
+        lists.extend((1100..1103).map(|m| (m, extra.clone())));
+        let work: Vec<(usize, &[Op])> = lists.iter().map(|(m, o)| (*m, o.as_slice())).collect();
+        let d = merge(&work);
+        let chunks = 1103usize.div_ceil(MAX_ITEMS);
+        assert_eq!(
+            d.len(),
+            1 + 3 * chunks,
+            "{:?}",
+            d.iter().map(|x| (x.0, x.1.len())).collect::<Vec<_>>()
+        );
+        assert_eq!((d[0].0, d[0].1.len()), (Shader::Moments, 3));
+        assert!(d.iter().all(|(_, items)| items.len() <= MAX_ITEMS));
+        // Every op once, each list's ops in order.
+        let mut seen: Vec<Vec<Shader>> = vec![Vec::new(); work.len()];
+        for (sh, items) in &d {
+            for &(w, op) in items {
+                assert_eq!(op.shader(), *sh);
+                seen[w].push(*sh);
+            }
+        }
+        for (w, (_, ops)) in work.iter().enumerate() {
+            let want: Vec<Shader> = ops.iter().map(|o| o.shader()).collect();
+            assert_eq!(seen[w], want, "list {w}");
+        }
     }
 }

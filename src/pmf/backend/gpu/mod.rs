@@ -86,7 +86,9 @@
 //! update's submission computes the posterior's moments too, so `estimate` after it is
 //! free, and a prediction after an estimate takes its mass before the convolution from
 //! those moments. A [`GpuBatch`] of B filters at the same stage runs a step as the
-//! same dispatches as one filter, one submission, and one read-back of 68·B bytes.
+//! same dispatches as one filter (each for up to [`params::MAX_ITEMS`] = 512 filters;
+//! a larger batch takes one per 512), one submission, and one read-back of 68·B
+//! bytes.
 //! Bind groups are built once per shader and buffer set and reused; the item table of
 //! each dispatch is a window of one buffer chosen by a dynamic offset ([`Arena`]).
 
@@ -348,6 +350,8 @@ impl<E: Engine> F32Backend<E> {
             inv_2s2: (0.5 / (m.sigma_m * m.sigma_m)) as f32,
             _pad0: 0,
             _pad1: 0,
+            _pad2: 0,
+            _pad3: 0,
         }
     }
 

@@ -3,8 +3,8 @@
 //! constants.
 //!
 //! Every struct here is `#[repr(C)]`, made of 4-byte scalars only, and padded to a
-//! multiple of 16 bytes, so its WGSL storage layout (as a field of the item struct) is
-//! the plain field order. Each says
+//! multiple of 16 bytes, so its WGSL uniform layout (as the first field of an item,
+//! whose second field must start at a multiple of 16) is the plain field order. Each says
 //! which WGSL struct it mirrors: keep the two in sync (the naga test checks the sizes).
 
 use bytemuck::{Pod, Zeroable};
@@ -93,6 +93,10 @@ pub struct Bases {
 /// Bytes of one [`Bases`].
 pub const BASES_BYTES: usize = std::mem::size_of::<Bases>();
 
+/// Most items of one dispatch (the item table is a uniform array of this length; 64
+/// KiB of the largest items). Keep in sync with `MAX_ITEMS` in `shaders/common.wgsl`.
+pub const MAX_ITEMS: usize = 512;
+
 /// Mirrors `LoglikParams` in `shaders/loglik.wgsl` (keep in sync).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
@@ -119,6 +123,8 @@ pub struct LoglikParams {
     pub inv_2s2: f32,
     pub _pad0: u32,
     pub _pad1: u32,
+    pub _pad2: u32,
+    pub _pad3: u32,
 }
 
 /// Mirrors `WeightParams` in `shaders/weight.wgsl` (keep in sync).

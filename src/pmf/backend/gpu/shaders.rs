@@ -15,6 +15,8 @@ use super::port::{self, PortFn};
 /// How a binding of group 0 is accessed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BindingKind {
+    /// `var<uniform>` (the item table).
+    Uniform,
     /// `var<storage, read>`.
     Read,
     /// `var<storage, read_write>`.
@@ -24,8 +26,9 @@ pub enum BindingKind {
 /// The engine buffer a binding of group 0 is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Buffer {
-    /// The dispatch's item table (binding 0 of every shader): one
-    /// `Item { p: <params>, b: Bases }` per filter, bound with a dynamic offset.
+    /// The dispatch's item table (binding 0 of every shader): a uniform array of
+    /// [`MAX_ITEMS`](super::params::MAX_ITEMS) `Item { p: <params>, b: Bases }`, one
+    /// per filter of the dispatch, bound with a dynamic offset.
     Items,
     /// The DEM posts.
     Dem,
@@ -110,21 +113,21 @@ macro_rules! shader_table {
 }
 
 shader_table! {
-    Loglik("loglik", [Items: Read, Dem: Read, Cells: ReadWrite, Partials: ReadWrite], LoglikParams, 8, port::run_loglik),
-    ReduceMax("reduce_max", [Items: Read, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_max),
-    Weight("weight", [Items: Read, Cells: Read, Scalars: Read, Partials: ReadWrite], WeightParams, 8, port::run_weight),
-    ReduceSum2("reduce_sum2", [Items: Read, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_sum2),
-    Posterior("posterior", [Items: Read, Cells: ReadWrite, Scalars: Read], PosteriorParams, 0, port::run_posterior),
-    Sum("sum", [Items: Read, Cells: Read, Partials: ReadWrite], SumParams, 4, port::run_sum),
-    ReduceSum("reduce_sum", [Items: Read, Partials: Read, Scalars: ReadWrite], ReduceParams, 4, port::run_reduce_sum),
-    Normalize("normalize", [Items: Read, Cells: ReadWrite, Scalars: Read], NormParams, 0, port::run_normalize),
-    Moments("moments", [Items: Read, Cells: Read, Partials: ReadWrite], MomentParams, 36, port::run_moments),
-    ReduceMoments("reduce_moments", [Items: Read, Partials: Read, Moments: ReadWrite], ReduceParams, 36, port::run_reduce_moments),
-    ConvX("conv_x", [Items: Read, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_x),
-    ConvY("conv_y", [Items: Read, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_y),
-    Conv2d("conv2d", [Items: Read, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv2d),
-    Regrid("regrid", [Items: Read, Cells: ReadWrite], RegridParams, 0, port::run_regrid),
-    MassOutside("mass_outside", [Items: Read, Cells: Read, Partials: ReadWrite], MassOutsideParams, 8, port::run_mass_outside),
+    Loglik("loglik", [Items: Uniform, Dem: Read, Cells: ReadWrite, Partials: ReadWrite], LoglikParams, 8, port::run_loglik),
+    ReduceMax("reduce_max", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_max),
+    Weight("weight", [Items: Uniform, Cells: Read, Scalars: Read, Partials: ReadWrite], WeightParams, 8, port::run_weight),
+    ReduceSum2("reduce_sum2", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_sum2),
+    Posterior("posterior", [Items: Uniform, Cells: ReadWrite, Scalars: Read], PosteriorParams, 0, port::run_posterior),
+    Sum("sum", [Items: Uniform, Cells: Read, Partials: ReadWrite], SumParams, 4, port::run_sum),
+    ReduceSum("reduce_sum", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 4, port::run_reduce_sum),
+    Normalize("normalize", [Items: Uniform, Cells: ReadWrite, Scalars: Read], NormParams, 0, port::run_normalize),
+    Moments("moments", [Items: Uniform, Cells: Read, Partials: ReadWrite], MomentParams, 36, port::run_moments),
+    ReduceMoments("reduce_moments", [Items: Uniform, Partials: Read, Moments: ReadWrite], ReduceParams, 36, port::run_reduce_moments),
+    ConvX("conv_x", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_x),
+    ConvY("conv_y", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_y),
+    Conv2d("conv2d", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv2d),
+    Regrid("regrid", [Items: Uniform, Cells: ReadWrite], RegridParams, 0, port::run_regrid),
+    MassOutside("mass_outside", [Items: Uniform, Cells: Read, Partials: ReadWrite], MassOutsideParams, 8, port::run_mass_outside),
 }
 
 /// `shaders/common.wgsl` alone (for tests).
