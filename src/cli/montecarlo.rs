@@ -25,7 +25,8 @@ pub struct MonteCarloArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Worker threads (0 = all cores). At most the core count and the number of runs
-    /// are used: more threads would only take turns on the cores.
+    /// are used: more threads would only take turns on the cores. A GPU batch
+    /// (--batch ≥ 2) runs one thread per filter in the batch instead.
     #[arg(long, default_value_t = 0)]
     pub jobs: usize,
     /// Print where the runs' time went: simulation (sensors and VO), each filter stage
@@ -38,7 +39,8 @@ pub struct MonteCarloArgs {
     /// and each step one submission for all of them. 0 = automatic: 64 on a software
     /// adapter (lavapipe), 1024 on a GPU, at most --runs and what the adapter's
     /// storage binding holds (4 × each prior grid); 1 = a backend of its own per run, on
-    /// --jobs threads. The results do not depend on it.
+    /// --jobs threads. Every B ≥ 2 gives the same results; B = 1 differs from them only
+    /// by f32 rounding (other workgroup counts, within the parity tolerances).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=65535))]
     pub batch: u32,
     /// Output directory (created if missing).

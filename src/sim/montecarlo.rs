@@ -105,11 +105,12 @@ impl Plan<'_> {
 
 /// Filters a GPU batch aims at by default on a software adapter: enough that a
 /// dispatch has [`SOFTWARE_TARGET_GROUPS`](crate::pmf::backend::gpu::SOFTWARE_TARGET_GROUPS)
-/// workgroups at [`MIN_BATCH_GROUPS`](crate::pmf::backend::gpu::batch::MIN_BATCH_GROUPS)
+/// workgroups at [`SOFTWARE_BATCH_GROUPS`](crate::pmf::backend::gpu::batch::SOFTWARE_BATCH_GROUPS)
 /// per filter; more filters only add threads waiting on the same two cores.
 pub const SOFTWARE_BATCH: usize = 64;
 /// Filters a GPU batch aims at by default on a hardware GPU: a 1000-run study in one
-/// batch (its dispatches then have thousands of workgroups).
+/// batch (two dispatches of up to 512 filters per stage, tens of thousands of
+/// workgroups each).
 pub const HARDWARE_BATCH: usize = 1024;
 
 /// The default batch for `runs` runs of `scn` on `ctx`: [`SOFTWARE_BATCH`] or
@@ -135,8 +136,9 @@ pub fn auto_batch(scn: &Scenario, runs: usize, ctx: &GpuContext) -> usize {
 /// On the GPU with a batch above 1, `batch` threads each take runs in turn, and the
 /// filters of the runs in flight step together in one [`GpuBatch`] (each stage one
 /// dispatch for all of them; see [`crate::pmf::backend::gpu::batch`]). Each run's
-/// results are the same whatever the batch and the thread timing (every filter's
-/// arithmetic is its own), so the summary depends on the seed only.
+/// results are the same whatever the batch (≥ 2) and the thread timing (every
+/// filter's arithmetic is its own), so the summary depends on the seed only; a batch
+/// of 1 differs from them by f32 rounding only (other workgroup counts).
 pub fn run_many(
     scn: &Scenario,
     runs: usize,

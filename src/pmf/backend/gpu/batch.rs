@@ -4,7 +4,7 @@
 //!
 //! A [`GpuBatch`] holds the buffers of up to `capacity` independent filters in one
 //! [`Arena`] (grids of different sizes, centres, rotations and noise; one DEM). Each
-//! filter is an ordinary [`Backend`] ([`BatchedGpuBackend`] = the f32 host logic over a
+//! filter is an ordinary [`Backend`](crate::pmf::Backend) ([`BatchedGpuBackend`] = the f32 host logic over a
 //! [`BatchEngine`]), driven by its own thread exactly as a filter alone would be: the
 //! filter driver, its re-grid decisions and its error handling are unchanged.
 //!
@@ -53,8 +53,9 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 /// 40 cells per invocation, well within the parity tolerances).
 pub const SOFTWARE_BATCH_GROUPS: u32 = 4;
 /// Per-filter workgroup target of a batch on a hardware GPU: a 201² grid gets one
-/// invocation per 2.5 cells, and a batch of 1000 such filters 64 000 workgroups per
-/// dispatch; a single 1024² filter alone would get 4096 (see
+/// invocation per 2.5 cells, and a dispatch of 512 such filters (its most,
+/// [`MAX_ITEMS`](super::params::MAX_ITEMS)) 32 768 workgroups, several waves of a
+/// large GPU; a single 1024² filter alone would get 4096 (see
 /// [`super::HARDWARE_TARGET_GROUPS`]).
 pub const HARDWARE_BATCH_GROUPS: u32 = 64;
 

@@ -858,11 +858,20 @@ impl Arena {
             return Ok(());
         }
         let need = cells.max(1).next_multiple_of(CELL_ALIGN);
+        // The slot's old region is not kept by a compaction (its contents may go), but
+        // it stays the slot's when the compaction fails, so a refused growth leaves
+        // the filter as it was.
+        let old = self.member(m)?.slots[slot.index()];
         if let Some(mem) = self.members[m].as_mut() {
             mem.slots[slot.index()] = (0, 0);
         }
         if self.cells_next + need > self.cells_cap {
-            self.compact(need)?;
+            if let Err(e) = self.compact(need) {
+                if let Some(mem) = self.members[m].as_mut() {
+                    mem.slots[slot.index()] = old;
+                }
+                return Err(e);
+            }
         }
         if let Some(mem) = self.members[m].as_mut() {
             mem.slots[slot.index()] = (self.cells_next, need);

@@ -59,7 +59,7 @@ pub enum Res {
 pub const MAX_RESOURCES: usize = 4;
 
 /// One shader dispatch for one filter: the shader, its params' bytes, the logical buffers
-/// (see [`Op::new`]) and the workgroup count. Built by one constructor per shader,
+/// (two density slots share the `cells` binding) and the workgroup count. Built by one constructor per shader,
 /// which names the buffers; engines read the rest from the shader's
 /// [`ShaderSpec`](super::shaders::ShaderSpec).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -230,7 +230,7 @@ impl Op {
     }
 
     /// The logical buffers the op reads and writes, in the order of its constructor
-    /// (two density slots share the `cells` binding; see [`Op::new`]).
+    /// (two density slots share the `cells` binding, as the item's bases `a` and `b`).
     pub fn resources(&self) -> &[Res] {
         &self.resources[..self.n_resources as usize]
     }
@@ -351,7 +351,7 @@ pub struct Capacities {
 /// Refuses an op whose indices could leave its buffers, so that the shaders can run
 /// without runtime bounds checks (the wgpu engine builds them with
 /// `bounds_checks: false`). In the wgpu engine every index below is offset by the
-/// filter's base for that buffer ([`Bases`](super::params::Bases)), and each filter's
+/// filter's base for that buffer ([`Bases`]), and each filter's
 /// region of a buffer lies inside it by construction (density slots are allocated
 /// within `cells`, the fixed per-filter regions of partials, scalars, moments and taps
 /// at `m ·` their size for `m <` the arena's capacity), so an index below a region's

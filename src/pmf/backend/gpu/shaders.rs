@@ -27,7 +27,7 @@ pub enum BindingKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Buffer {
     /// The dispatch's item table (binding 0 of every shader): a uniform array of
-    /// [`MAX_ITEMS`](super::params::MAX_ITEMS) `Item { p: <params>, b: Bases }`, one
+    /// [`MAX_ITEMS`] `Item { p: <params>, b: Bases }`, one
     /// per filter of the dispatch, bound with a dynamic offset.
     Items,
     /// The DEM posts.
@@ -58,7 +58,7 @@ pub struct ShaderSpec {
     /// The bindings of group 0, in binding order (binding 0 is always the item table).
     pub bindings: &'static [(Buffer, BindingKind)],
     /// Bytes of the shader's params: the size of its Rust copy in [`super::params`]
-    /// (an item is these followed by a [`Bases`](super::params::Bases)).
+    /// (an item is these followed by a [`Bases`]).
     pub params_bytes: usize,
     /// Bytes of one first-pass partial the shader writes or reads (4: f32, 8: vec2,
     /// 36: [`MomentPartial`]); 0 when it binds no partials.
@@ -69,7 +69,7 @@ pub struct ShaderSpec {
 
 /// The most bytes of any shader's params (checked at compile time for every row).
 pub const MAX_PARAMS_BYTES: usize = 96;
-/// The most bytes of one item (params and [`Bases`](super::params::Bases)).
+/// The most bytes of one item (params and [`Bases`]).
 pub const MAX_ITEM_BYTES: usize = MAX_PARAMS_BYTES + BASES_BYTES;
 
 /// Defines [`Shader`], [`Shader::ALL`] and [`SHADERS`] from one row per shader:
