@@ -688,7 +688,7 @@ impl Engine for PortEngine {
 /// shader table ([`super::shaders::SHADERS`]).
 pub type PortFn = fn(&mut PortEngine, &Op) -> Result<()>;
 
-/// The slot bound at `binding` (≥ 1) of `op`.
+/// The density slot at position `binding` (≥ 1) of `op`'s logical buffers.
 fn slot(op: &Op, binding: usize) -> Result<Slot> {
     match op.resources().get(binding - 1) {
         Some(Res::Slot(s)) => Ok(*s),
@@ -700,8 +700,10 @@ fn slot(op: &Op, binding: usize) -> Result<Slot> {
     }
 }
 
-// The shader table's port column: each resolves the op's bindings (numbered as in the
-// shader's file) to the engine's buffers and calls the port.
+// The shader table's port column: each resolves the op's logical buffers (numbered
+// from 1 in the order of the op's constructor in engine.rs; on the GPU the density
+// slots among them are regions of one `cells` binding) to the engine's buffers and
+// calls the port. A port engine holds one filter, so its bases are all 0.
 
 /// `loglik`: 1 dem, 2 density, 3 ll, 4 partials.
 pub(super) fn run_loglik(e: &mut PortEngine, op: &Op) -> Result<()> {
