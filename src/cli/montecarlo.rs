@@ -69,7 +69,15 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     };
     let batch = match plan.kind {
         crate::pmf::backend::BackendKind::Gpu => montecarlo::batch_size(&scn, runs, &plan)?,
-        _ => 1,
+        _ => {
+            if a.batch > 1 {
+                super::warn_all(&[format!(
+                    "--batch {} applies to the GPU backend only; the CPU backend runs the flights on --jobs threads",
+                    a.batch
+                )]);
+            }
+            1
+        }
     };
     let plan = montecarlo::Plan { batch, ..plan };
     let (summary, curves, results) = montecarlo::run_many(&scn, runs, seed, &plan, &progress)?;

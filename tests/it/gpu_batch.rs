@@ -336,3 +336,87 @@ fn batched_monte_carlo_equals_per_run_gpu_and_cpu() {
         assert_eq!(br[i].final_nees, br3[i].final_nees);
     }
 }
+
+#[test]
+fn the_cli_batches_the_gpu_and_says_so() {
+    // `vtrn montecarlo --backend gpu --batch 3` reports the batch and writes the study;
+    // on the CPU backend --batch is warned about, not silently ignored; `vtrn bench
+    // --batch` refuses the CPU and reports a batch on the GPU; out-of-range values are
+    // usage errors.
+    let Some(_) = common::gpu() else { return };
+    let dir = common::scratch("cli_batch");
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out = dir.join("mc");
+    let o = run(&[
+        "montecarlo",
+        "paper-rough",
+        "--runs",
+        "3",
+        "--backend",
+        "gpu",
+        "--batch",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("GPU batch of 3"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["runs"], 3);
+    let o = run(&[
+        "montecarlo",
+        "paper-rough",
+        "--runs",
+        "2",
+        "--backend",
+        "cpu",
+        "--batch",
+        "8",
+        "--out",
+        dir.join("cpu").to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--batch 8 applies to the GPU backend only")
+    );
+    let o = run(&["bench", "--grid", "33", "--steps", "1", "--batch", "2"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("add --backend gpu"));
+    let o = run(&[
+        "bench",
+        "--grid",
+        "33",
+        "--steps",
+        "2",
+        "--batch",
+        "2",
+        "--backend",
+        "gpu",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["batch"], 2);
+    assert!(j["ms_per_filter_step"].as_f64().unwrap() > 0.0);
+    assert_eq!(j["partial_rounds"], 0);
+    for bad in [
+        &[
+            "montecarlo",
+            "paper-rough",
+            "--batch",
+            "70000",
+            "--out",
+            "x",
+        ][..],
+        &["bench", "--batch", "0"][..],
+    ] {
+        assert_eq!(run(bad).status.code(), Some(2), "{bad:?}");
+    }
+}
