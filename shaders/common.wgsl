@@ -14,7 +14,8 @@
 //
 // Batches: one dispatch runs the same shader for several independent filters (items).
 // Binding 0 is the dispatch's item table, `items: array<Item, MAX_ITEMS>` with
-// `Item { p: <the shader's params>, b: Bases }`, a uniform (llvmpipe loads a uniform
+// `Item { p: <the shader's params>, b: Bases }` (`ConvItem` below for the three
+// convolutions), a uniform (llvmpipe loads a uniform
 // once per workgroup; from storage it cost ~7 µs per workgroup); item wid.y runs in
 // workgroups (wid.x, wid.y), wid.x < b.groups (the dispatch's x count is the largest
 // item's, the rest return at once). Every filter's density regions live in one `cells`
@@ -96,6 +97,12 @@ struct ConvParams {
     _pad0: u32,
     _pad1: u32,
     _pad2: u32,
+}
+
+// The item of the three convolution shaders (conv_x, conv_y, conv2d).
+struct ConvItem {
+    p: ConvParams,
+    b: Bases,
 }
 
 // One workgroup's (or the final) moment sums, in cell units relative to the centre

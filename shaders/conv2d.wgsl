@@ -5,13 +5,8 @@
 // are staged in workgroup memory (the taps too, see `ktaps`; the first tile's barrier
 // orders their stores before any read). CPU port: port::conv2d.
 
-struct Item {
-    p: ConvParams,
-    b: Bases,
-}
-
 // The source is cells[b.a ..], the result goes to cells[b.b ..] (disjoint regions).
-@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
+@group(0) @binding(0) var<uniform> items: array<ConvItem, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> taps: array<f32>;
 

@@ -5,13 +5,8 @@
 // R = 64), and so are the taps (once per workgroup, ordered by the first tile's barrier).
 // CPU port: port::conv_y.
 
-struct Item {
-    p: ConvParams,
-    b: Bases,
-}
-
 // The source is cells[b.a ..], the result goes to cells[b.b ..] (disjoint regions).
-@group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
+@group(0) @binding(0) var<uniform> items: array<ConvItem, MAX_ITEMS>;
 @group(0) @binding(1) var<storage, read_write> cells: array<f32>;
 @group(0) @binding(2) var<storage, read> taps: array<f32>;
 

@@ -176,15 +176,20 @@ impl GpuBatch {
     /// A new filter of the batch (it holds a uniform 3 × 3 density until
     /// `set_density`), or an error when `capacity` filters are live.
     pub fn backend(self: &Arc<Self>) -> Result<BatchedGpuBackend> {
-        let member = {
+        let (member, limits, kind, name) = {
             let mut st = self.lock()?;
             let m = st.arena.add_member()?;
             st.live += 1;
-            m
+            let a = &st.arena;
+            let name = format!("{}, batch of {}", a.name(), a.capacity());
+            (m, a.limits(), a.kind(), name)
         };
         F32Backend::with_engine(BatchEngine {
             batch: self.clone(),
             member,
+            limits,
+            kind,
+            name,
         })
     }
 
@@ -224,6 +229,11 @@ impl GpuBatch {
 pub struct BatchEngine {
     batch: Arc<GpuBatch>,
     member: usize,
+    /// The arena's limits, kind and name, fixed when the batch is made (the host
+    /// logic asks for the limits once per op; reading them here takes no lock).
+    limits: EngineLimits,
+    kind: DeviceClass,
+    name: String,
 }
 
 impl BatchEngine {
@@ -235,28 +245,15 @@ impl BatchEngine {
 
 impl Engine for BatchEngine {
     fn name(&self) -> String {
-        let (name, cap) = self
-            .batch
-            .lock()
-            .map_or(("gpu".into(), 0), |s| (s.arena.name(), s.arena.capacity()));
-        format!("{name}, batch of {cap}")
+        self.name.clone()
     }
 
     fn kind(&self) -> DeviceClass {
-        self.batch.lock().map_or(DeviceClass::HardwareGpu, |s| {
-            s.arena.context().device_class()
-        })
+        self.kind
     }
 
     fn limits(&self) -> EngineLimits {
-        self.batch.lock().map_or(
-            EngineLimits {
-                max_storage_binding_bytes: 0,
-                max_groups: 1,
-                target_groups: 1,
-            },
-            |s| s.arena.limits(),
-        )
+        self.limits
     }
 
     fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {

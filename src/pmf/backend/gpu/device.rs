@@ -637,12 +637,13 @@ struct Member {
 /// filter's scalars and moments after one submission.
 pub struct Arena {
     ctx: Arc<GpuContext>,
-    capacity: usize,
+    /// One entry per filter index (`capacity` of them).
     members: Vec<Option<Member>>,
-    /// Workgroups an op of one filter aims at ([`EngineLimits::target_groups`]).
-    target_groups: u32,
+    /// The limits an op of one filter obeys: the device's, with this arena's
+    /// workgroup target (fixed when it is made).
+    limits: EngineLimits,
+    /// The density regions; its capacity in cells is `cells.size() / 4`.
     cells: wgpu::Buffer,
-    cells_cap: usize,
     cells_next: usize,
     dem: wgpu::Buffer,
     /// MomentPartials each filter's partials hold, and the bytes between filters.
@@ -656,7 +657,6 @@ pub struct Arena {
     /// `item_align`, right after the previous one's items; each is bound as a window
     /// of [`MAX_ITEMS`] items (the windows overlap; a shader reads only its items).
     items: wgpu::Buffer,
-    items_bytes: u64,
     item_align: u64,
     staging: wgpu::Buffer,
     dem_uploads: u64,
@@ -735,11 +735,12 @@ impl Arena {
         c.scoped("allocating the vtrn buffers", move || {
             let items_bytes = 16 * item_align + window_bytes;
             Ok(Arena {
-                capacity,
                 members: vec![None; capacity],
-                target_groups: groups,
+                limits: EngineLimits {
+                    target_groups: groups,
+                    ..ctx.engine_limits()
+                },
                 cells: ctx.storage("vtrn.cells", 64 * 4),
-                cells_cap: 64,
                 cells_next: 0,
                 dem: ctx.storage("vtrn.dem", 16),
                 partial_groups: groups,
@@ -749,7 +750,6 @@ impl Arena {
                 moments: ctx.storage("vtrn.moments", cap * MOMENT_BYTES),
                 taps: ctx.storage("vtrn.taps", cap * TAPS_PER_FILTER as u64 * 4),
                 items: ctx.item_buffer(items_bytes),
-                items_bytes,
                 item_align,
                 staging: ctx.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("vtrn.readback"),
@@ -768,7 +768,12 @@ impl Arena {
 
     /// Filters the arena holds at most.
     pub fn capacity(&self) -> usize {
-        self.capacity
+        self.members.len()
+    }
+
+    /// Cells the `cells` buffer holds.
+    fn cells_cap(&self) -> usize {
+        (self.cells.size() / 4) as usize
     }
 
     /// Filters it holds now.
@@ -784,8 +789,8 @@ impl Arena {
             .position(|m| m.is_none())
             .ok_or_else(|| GpuError::LimitExceeded {
                 what: "filters in one batch (its capacity)".into(),
-                needed: self.capacity as u64 + 1,
-                limit: self.capacity as u64,
+                needed: self.capacity() as u64 + 1,
+                limit: self.capacity() as u64,
             })?;
         self.members[m] = Some(Member::default());
         Ok(m)
@@ -829,10 +834,7 @@ impl Arena {
 
     /// The limits an op of one filter obeys; `target_groups` is this arena's.
     pub fn limits(&self) -> EngineLimits {
-        EngineLimits {
-            target_groups: self.target_groups,
-            ..self.ctx.engine_limits()
-        }
+        self.limits
     }
 
     /// Human-readable name, e.g. `gpu (f32, llvmpipe … via vulkan)`.
@@ -865,7 +867,7 @@ impl Arena {
         if let Some(mem) = self.members[m].as_mut() {
             mem.slots[slot.index()] = (0, 0);
         }
-        if self.cells_next + need > self.cells_cap {
+        if self.cells_next + need > self.cells_cap() {
             if let Err(e) = self.compact(need) {
                 if let Some(mem) = self.members[m].as_mut() {
                     mem.slots[slot.index()] = old;
@@ -936,7 +938,6 @@ impl Arena {
         })?;
         self.members = members;
         self.cells = buf;
-        self.cells_cap = cap;
         self.cells_next = next;
         self.bind_groups.iter_mut().for_each(|b| *b = None);
         Ok(())
@@ -1078,7 +1079,7 @@ impl Arena {
         }
         let stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
         let ctx = self.ctx.clone();
-        let cap = self.capacity as u64;
+        let cap = self.capacity() as u64;
         let b = ctx.scoped("allocating the partials", || {
             Ok(ctx.storage("vtrn.partials", cap * stride))
         })?;
@@ -1139,12 +1140,11 @@ impl Arena {
         let need = offsets
             .last()
             .map_or(0, |o| o + (MAX_ITEMS * MAX_ITEM_BYTES) as u64);
-        if need > self.items_bytes {
+        if need > self.items.size() {
             let bytes = need.next_power_of_two();
             let ctx = self.ctx.clone();
             let b = ctx.scoped("allocating the item tables", || Ok(ctx.item_buffer(bytes)))?;
             self.items = b;
-            self.items_bytes = bytes;
             self.bind_groups.iter_mut().for_each(|b| *b = None);
         }
         for (sh, _) in &dispatches {
@@ -1155,7 +1155,7 @@ impl Arena {
             }
         }
         let ctx = self.ctx.clone();
-        let cap = self.capacity as u64;
+        let cap = self.capacity() as u64;
         let rb_bytes = cap * READBACK_BYTES_PER_FILTER;
         let bytes = ctx.scoped("running the vtrn shaders", || {
             if !tables.is_empty() {
@@ -1204,7 +1204,7 @@ impl Arena {
         self.transfers.dispatches += dispatches.len() as u64;
         let sc = SCALAR_BYTES as usize;
         let mo = MOMENT_BYTES as usize;
-        let moments_at = self.capacity * sc;
+        let moments_at = self.capacity() * sc;
         Ok(work
             .iter()
             .map(|&(m, _)| {
