@@ -939,7 +939,7 @@ impl Arena {
         self.members = members;
         self.cells = buf;
         self.cells_next = next;
-        self.bind_groups.iter_mut().for_each(|b| *b = None);
+        self.forget_bind_groups();
         Ok(())
     }
 
@@ -980,7 +980,7 @@ impl Arena {
                 .into());
             }
             self.dem = buffer;
-            self.bind_groups.iter_mut().for_each(|b| *b = None);
+            self.forget_bind_groups();
         }
         if let Some(mem) = self.members[m].as_mut() {
             mem.has_dem = true;
@@ -1060,6 +1060,11 @@ impl Arena {
         Ok(bytemuck::cast_slice::<u8, u32>(&out)[..n].to_vec())
     }
 
+    /// Drops the cached bind groups (after a buffer they bind was replaced).
+    fn forget_bind_groups(&mut self) {
+        self.bind_groups.iter_mut().for_each(|b| *b = None);
+    }
+
     /// What filter `m`'s buffers hold, for [`check_in_range`].
     fn capacities(&self, m: usize) -> Result<Capacities> {
         let mem = self.member(m)?;
@@ -1086,7 +1091,7 @@ impl Arena {
         self.partials = b;
         self.partial_groups = groups;
         self.partial_stride = stride;
-        self.bind_groups.iter_mut().for_each(|b| *b = None);
+        self.forget_bind_groups();
         Ok(())
     }
 
@@ -1145,7 +1150,7 @@ impl Arena {
             let ctx = self.ctx.clone();
             let b = ctx.scoped("allocating the item tables", || Ok(ctx.item_buffer(bytes)))?;
             self.items = b;
-            self.bind_groups.iter_mut().for_each(|b| *b = None);
+            self.forget_bind_groups();
         }
         for (sh, _) in &dispatches {
             if self.bind_groups[sh.index()].is_none() {
