@@ -220,9 +220,32 @@ fn update_mode(m0: f32, m1: f32, s0: f32, s1: f32) -> u32 {
     return 2u;
 }
 
+// Quads: the element-wise passes (sum, normalize, weight, posterior, moments,
+// mass_outside) view `cells` as vec4<f32> and give each invocation whole quads, cells
+// 4q .. 4q + 3, one 16-byte load per region per iteration. A region's first cell is a
+// multiple of 64 and its capacity a multiple of 64 cells (CELL_ALIGN in device.rs), so
+// quad b/4 + q of a region of n cells lies inside it for every q < ceil(n / 4); the
+// cells 4q + c ≥ n of the last quad are the region's own padding, masked by quad_lanes:
+// never summed, and written back unchanged.
+
+// Which cells of quad q are below n.
+fn quad_lanes(q: u32, n: u32) -> vec4<bool> {
+    return (vec4<u32>(4u * q) + vec4<u32>(0u, 1u, 2u, 3u)) < vec4<u32>(n);
+}
+
+// A lane-wise accumulator's total, in one fixed order.
+fn fold4(v: vec4<f32>) -> f32 {
+    return (v.x + v.y) + (v.z + v.w);
+}
+
 // Signed offset of index `i` from the centre index `h`, as f32 (exact below 2^24).
 fn offset_of(i: u32, h: u32) -> f32 {
     return f32(i32(i) - i32(h));
+}
+
+// offset_of for the four cells of a quad.
+fn offset4(i: vec4<u32>, h: u32) -> vec4<f32> {
+    return vec4<f32>(vec4<i32>(i) - vec4<i32>(i32(h)));
 }
 
 // frac + di·(s_hi + s_lo) + dj·(t_hi + t_lo) as (integer part, fraction in [0, 1)),

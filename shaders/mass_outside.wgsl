@@ -1,8 +1,8 @@
 // mass_outside: first pass of the re-grid's cut check. Per workgroup (Σ p, Σ p outside)
 // where cell (i, j) is outside when |u| > sx or |v| > sy, with its offset along the
 // axes of the kept region (m) u = u0 + di·ui + dj·uj, v = v0 + di·vi + dj·vj,
-// di = i − hx, dj = j − hy. `reduce_sum2` folds the partials. CPU port:
-// port::mass_outside.
+// di = i − hx, dj = j − hy. One quad per iteration, lane-wise sums folded at the end
+// (quad_lanes, fold4). `reduce_sum2` folds the partials. CPU port: port::mass_outside.
 
 // Keep in sync with `MassOutsideParams` in src/pmf/backend/gpu/params.rs.
 struct MassOutsideParams {
@@ -27,7 +27,7 @@ struct Item {
 
 // The density is cells[b.a ..].
 @group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
-@group(0) @binding(1) var<storage, read> cells: array<f32>;
+@group(0) @binding(1) var<storage, read> cells: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> partials: array<vec2<f32>>;
 
 @compute @workgroup_size(WG)
@@ -42,19 +42,21 @@ fn main(
     }
     let n = P.nx * P.ny;
     let stride = B.groups * WG;
-    var acc = vec2<f32>(0.0, 0.0);
-    for (var k = wid.x * WG + lid; k < n; k += stride) {
-        let di = offset_of(k % P.nx, P.hx);
-        let dj = offset_of(k / P.nx, P.hy);
+    let nq = (n + 3u) / 4u;
+    let a = B.a / 4u;
+    var all = vec4<f32>(0.0);
+    var out = vec4<f32>(0.0);
+    for (var q = wid.x * WG + lid; q < nq; q += stride) {
+        let k = vec4<u32>(4u * q) + vec4<u32>(0u, 1u, 2u, 3u);
+        let di = offset4(k % vec4<u32>(P.nx), P.hx);
+        let dj = offset4(k / vec4<u32>(P.nx), P.hy);
         let u = P.u0 + di * P.ui + dj * P.uj;
         let v = P.v0 + di * P.vi + dj * P.vj;
-        let p = cells[B.a + k];
-        acc.x += p;
-        if (abs(u) > P.sx || abs(v) > P.sy) {
-            acc.y += p;
-        }
+        let p = select(vec4<f32>(0.0), cells[a + q], quad_lanes(q, n));
+        all += p;
+        out += select(vec4<f32>(0.0), p, (abs(u) > vec4<f32>(P.sx)) | (abs(v) > vec4<f32>(P.sy)));
     }
-    let r = tree_sum2(lid, acc);
+    let r = tree_sum2(lid, vec2<f32>(fold4(all), fold4(out)));
     if (lid == 0u) {
         partials[B.partials + wid.x] = r;
     }

@@ -1,7 +1,9 @@
 // moments: first pass of the moment reduction. Per workgroup: Σp, Σp·u, Σp·v, Σp·u²,
 // Σp·u·v, Σp·v² with (u, v) = (i − hx, j − hy) in cells from the centre cell, the mass
 // in the outer `border` rings, and the largest p with its flat index (smallest index
-// on ties). CPU port: port::moments.
+// on ties). One quad per iteration with lane-wise accumulators; the four lanes are
+// merged at the end, ((lane 0 ⊕ lane 1) ⊕ (lane 2 ⊕ lane 3)) with moment_merge.
+// CPU port: port::moments.
 
 // Keep in sync with `MomentParams` in src/pmf/backend/gpu/params.rs.
 struct MomentParams {
@@ -22,7 +24,7 @@ struct Item {
 
 // The density is cells[b.a ..].
 @group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
-@group(0) @binding(1) var<storage, read> cells: array<f32>;
+@group(0) @binding(1) var<storage, read> cells: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> partials: array<MomentPartial>;
 
 @compute @workgroup_size(WG)
@@ -37,29 +39,48 @@ fn main(
     }
     let n = P.nx * P.ny;
     let stride = B.groups * WG;
-    var a = moment_zero();
-    for (var k = wid.x * WG + lid; k < n; k += stride) {
-        let i = k % P.nx;
-        let j = k / P.nx;
-        let p = cells[B.a + k];
-        let u = offset_of(i, P.hx);
-        let v = offset_of(j, P.hy);
+    let nq = (n + 3u) / 4u;
+    let base = B.a / 4u;
+    let zero = vec4<f32>(0.0);
+    var s0 = zero;
+    var su = zero;
+    var sv = zero;
+    var suu = zero;
+    var suv = zero;
+    var svv = zero;
+    var border = zero;
+    var pmax = vec4<f32>(-1.0);
+    var imax = vec4<u32>(NONE);
+    let nx4 = vec4<u32>(P.nx);
+    let ny4 = vec4<u32>(P.ny);
+    let bd4 = vec4<u32>(P.border);
+    for (var q = wid.x * WG + lid; q < nq; q += stride) {
+        let lanes = quad_lanes(q, n);
+        let k = vec4<u32>(4u * q) + vec4<u32>(0u, 1u, 2u, 3u);
+        let i = k % nx4;
+        let j = k / nx4;
+        let p = select(zero, cells[base + q], lanes);
+        let u = offset4(i, P.hx);
+        let v = offset4(j, P.hy);
         let pu = p * u;
         let pv = p * v;
-        a.s0 += p;
-        a.su += pu;
-        a.sv += pv;
-        a.suu += pu * u;
-        a.suv += pu * v;
-        a.svv += pv * v;
-        if (i < P.border || i + P.border >= P.nx || j < P.border || j + P.border >= P.ny) {
-            a.border += p;
-        }
-        if (p > a.pmax) {
-            a.pmax = p;
-            a.imax = k;
-        }
+        s0 += p;
+        su += pu;
+        sv += pv;
+        suu += pu * u;
+        suv += pu * v;
+        svv += pv * v;
+        let edge = (i < bd4) | (i + bd4 >= nx4) | (j < bd4) | (j + bd4 >= ny4);
+        border += select(zero, p, edge);
+        let better = lanes & (p > pmax);
+        pmax = select(pmax, p, better);
+        imax = select(imax, k, better);
     }
+    var lane: array<MomentPartial, 4>;
+    for (var c = 0u; c < 4u; c++) {
+        lane[c] = MomentPartial(s0[c], su[c], sv[c], suu[c], suv[c], svv[c], border[c], pmax[c], imax[c]);
+    }
+    let a = moment_merge(moment_merge(lane[0], lane[1]), moment_merge(lane[2], lane[3]));
     let r = tree_moments(lid, a);
     if (lid == 0u) {
         partials[B.partials + wid.x] = r;

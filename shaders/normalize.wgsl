@@ -1,7 +1,7 @@
 // normalize: data_k ← data_k · (1 / S), S = scalars[sum_index], in place; writes
 // nothing unless min_sum < S < 3e38 and (guard_index == NONE or
 // scalars[guard_index] > NO_LL), so a collapsed update or an empty grid leaves the
-// buffer as it was. CPU port: port::normalize.
+// buffer as it was. One quad per iteration (see quad_lanes). CPU port: port::normalize.
 
 // Keep in sync with `NormParams` in src/pmf/backend/gpu/params.rs.
 struct NormParams {
@@ -20,7 +20,7 @@ struct Item {
 
 // The data are cells[b.a ..].
 @group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
-@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(1) var<storage, read_write> cells: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;
 
 @compute @workgroup_size(WG)
@@ -43,7 +43,10 @@ fn main(
     }
     let inv = 1.0 / s;
     let stride = B.groups * WG;
-    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        cells[B.a + k] = cells[B.a + k] * inv;
+    let nq = (P.n + 3u) / 4u;
+    let a = B.a / 4u;
+    for (var q = wid.x * WG + lid; q < nq; q += stride) {
+        let v = cells[a + q];
+        cells[a + q] = select(v, v * inv, quad_lanes(q, P.n));
     }
 }

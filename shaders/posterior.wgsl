@@ -4,7 +4,9 @@
 //   mode 2: out_k = p_k (the evidence collapsed: the density is carried over unchanged),
 // and out_k = 0 in modes 0 and 1 where p_k = 0 or ℓ_k = NO_LL. The mode is
 // `update_mode(m, m', S0, S1)` of the scalars, evaluated identically by every invocation
-// (and by the host on the read-back, through its port). CPU port: port::posterior.
+// (and by the host on the read-back, through its port). One quad per iteration; the
+// padding of the last quad is written back unchanged (quad_lanes). CPU port:
+// port::posterior.
 
 // Keep in sync with `PosteriorParams` in src/pmf/backend/gpu/params.rs.
 struct PosteriorParams {
@@ -23,7 +25,7 @@ struct Item {
 
 // The density is cells[b.a ..]; ℓ is read from, and the result written to, cells[b.b ..].
 @group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
-@group(0) @binding(1) var<storage, read_write> cells: array<f32>;
+@group(0) @binding(1) var<storage, read_write> cells: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> scalars: array<f32>;
 
 @compute @workgroup_size(WG)
@@ -43,19 +45,23 @@ fn main(
     let mode = update_mode(m0, m1, s0, s1);
     let inv = 1.0 / select(s1, s0, mode == 0u);
     let stride = B.groups * WG;
-    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        let l = cells[B.b + k];
-        let p = cells[B.a + k];
-        var v = 0.0;
-        if (mode == 2u) {
-            v = p;
-        } else if (p > 0.0 && l > NO_LL) {
+    let nq = (P.n + 3u) / 4u;
+    let a = B.a / 4u;
+    let b = B.b / 4u;
+    for (var q = wid.x * WG + lid; q < nq; q += stride) {
+        let l = cells[b + q];
+        let p = cells[a + q];
+        var v = p;
+        if (mode != 2u) {
+            let ok = (p > vec4<f32>(0.0)) & (l > vec4<f32>(NO_LL));
+            var w: vec4<f32>;
             if (mode == 0u) {
-                v = p * exp(l - m0) * inv;
+                w = p * exp(l - m0) * inv;
             } else {
-                v = exp(l + log(p) - m1) * inv;
+                w = exp(l + log(p) - m1) * inv;
             }
+            v = select(vec4<f32>(0.0), w, ok);
         }
-        cells[B.b + k] = v;
+        cells[b + q] = select(l, v, quad_lanes(q, P.n));
     }
 }

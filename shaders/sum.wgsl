@@ -1,4 +1,5 @@
-// sum: first pass of a sum reduction; one partial sum of `src` per workgroup.
+// sum: first pass of a sum reduction; one partial sum of `src` per workgroup. Each
+// invocation sums its quads lane by lane and folds the lanes (fold4) at the end.
 // CPU port: port::sum.
 
 // Keep in sync with `SumParams` in src/pmf/backend/gpu/params.rs.
@@ -16,7 +17,7 @@ struct Item {
 
 // The values summed are cells[b.a ..].
 @group(0) @binding(0) var<uniform> items: array<Item, MAX_ITEMS>;
-@group(0) @binding(1) var<storage, read> cells: array<f32>;
+@group(0) @binding(1) var<storage, read> cells: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> partials: array<f32>;
 
 @compute @workgroup_size(WG)
@@ -30,11 +31,13 @@ fn main(
         return;
     }
     let stride = B.groups * WG;
-    var acc = 0.0;
-    for (var k = wid.x * WG + lid; k < P.n; k += stride) {
-        acc += cells[B.a + k];
+    let nq = (P.n + 3u) / 4u;
+    let a = B.a / 4u;
+    var acc = vec4<f32>(0.0);
+    for (var q = wid.x * WG + lid; q < nq; q += stride) {
+        acc += select(vec4<f32>(0.0), cells[a + q], quad_lanes(q, P.n));
     }
-    let r = tree_sum(lid, acc);
+    let r = tree_sum(lid, fold4(acc));
     if (lid == 0u) {
         partials[B.partials + wid.x] = r;
     }

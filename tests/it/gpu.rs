@@ -565,6 +565,48 @@ fn reduce(n_partials: u32, out_index: u32) -> ReduceParams {
     }
 }
 
+fn weight_params(n: usize) -> WeightParams {
+    WeightParams {
+        n: n as u32,
+        shift_index: slot::MAX_LL,
+        _pad0: 0,
+        _pad1: 0,
+    }
+}
+
+fn posterior_params(n: usize) -> PosteriorParams {
+    PosteriorParams {
+        n: n as u32,
+        shift_index: slot::MAX_LL,
+        sum_index: slot::UPDATE_SUM,
+        _pad0: 0,
+    }
+}
+
+fn sum_params(n: usize) -> SumParams {
+    SumParams {
+        n: n as u32,
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    }
+}
+
+/// The moments of grid `g` with a 2-cell border.
+fn moment_params(g: &Grid) -> MomentParams {
+    let (hx, hy) = g.half();
+    MomentParams {
+        nx: g.nx as u32,
+        ny: g.ny as u32,
+        hx: hx as u32,
+        hy: hy as u32,
+        border: 2,
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    }
+}
+
 fn conv(g: &Grid, rx: usize, ry: usize) -> ConvParams {
     ConvParams {
         nx: g.nx as u32,
@@ -633,18 +675,8 @@ fn gpu_ops_match_their_f32_ports() {
         note("reduce_max", op_err(&x, &y), 1e-6, &shape); // measured 7.5e-8
 
         // weight (both sums) + reduce_sum2, then the posterior; normalize.
-        let wp = WeightParams {
-            n: n as u32,
-            shift_index: slot::MAX_LL,
-            _pad0: 0,
-            _pad1: 0,
-        };
-        let pp = PosteriorParams {
-            n: n as u32,
-            shift_index: slot::MAX_LL,
-            sum_index: slot::UPDATE_SUM,
-            _pad0: 0,
-        };
+        let wp = weight_params(n);
+        let pp = posterior_params(n);
         let ops = [
             Op::loglik(lp, cur, oth, groups),
             Op::reduce_max(reduce(groups, slot::MAX_LL)),
@@ -705,12 +737,7 @@ fn gpu_ops_match_their_f32_ports() {
         );
 
         // sum of the density.
-        let sp = SumParams {
-            n: n as u32,
-            _pad0: 0,
-            _pad1: 0,
-            _pad2: 0,
-        };
+        let sp = sum_params(n);
         let ops = [
             Op::sum(sp, cur, groups),
             Op::reduce_sum(reduce(groups, slot::SUM_BEFORE)),
@@ -720,17 +747,7 @@ fn gpu_ops_match_their_f32_ports() {
         note("sum", op_err(&x[k..k + 1], &y[k..k + 1]), 1e-6, &shape); // bit-identical on lavapipe
 
         // moments + reduce_moments (sums in cell units; exact argmax).
-        let (hx, hy) = g.half();
-        let mp = MomentParams {
-            nx: nx as u32,
-            ny: ny as u32,
-            hx: hx as u32,
-            hy: hy as u32,
-            border: 2,
-            _pad0: 0,
-            _pad1: 0,
-            _pad2: 0,
-        };
+        let mp = moment_params(&g);
         let ops = [
             Op::moments(mp, cur, groups),
             Op::reduce_moments(reduce(groups, 0)),
@@ -820,6 +837,137 @@ fn gpu_ops_match_their_f32_ports() {
         note("regrid", e, 2e-6, &shape); // measured 4.1e-7
     }
     eprintln!("PARITY gpu ops vs f32 ports (max error per op): {worst:?}");
+}
+
+#[test]
+fn quad_passes_leave_the_padding_of_the_last_quad_alone() {
+    // The element-wise passes read and write `cells` a vec4 quad at a time; a region of
+    // n cells ends inside its last quad when n is not a multiple of 4, and the cells
+    // after n belong to the region (regions are 64-cell aligned) but not to the grid.
+    // Fill them with values a pass would use if it did not mask them (a positive mass,
+    // a valid log-likelihood 0): the sums must not see them (against the port, which
+    // never visits them, and the host) and the passes that write must give them back
+    // bit for bit.
+    let Some(gpu) = common::gpu() else { return };
+    let g = Grid::new(17, 17, 5.0, 4.0, [6000.3, 4500.7], 0.2).unwrap();
+    let n = g.len();
+    assert_eq!(n % 4, 1, "the last quad has 3 cells of padding");
+    let (mut a, mut b, dem) = twin(&gpu, g, 7);
+    let cur = a.density_slot();
+    let oth = cur.other();
+    let d0 = read_f32(a.engine_mut(), Res::Slot(cur), n);
+    let mut dens: Vec<f32> = d0.iter().map(|&v| v as f32).collect();
+    dens.extend([0.25; 3]);
+    for e in [a.engine_mut() as &mut dyn Engine, b.engine_mut()] {
+        e.ensure_slot(cur, n + 3).unwrap();
+        e.ensure_slot(oth, n + 3).unwrap();
+        e.write_slot(cur, &dens).unwrap();
+        e.write_slot(oth, &vec![0.0; n + 3]).unwrap();
+    }
+    let groups = 2;
+    let m = measurement(a.dem_reference_m(), dem.height_at(6040.0, 4470.0), 5.1);
+    let lp = a.loglik_params(&dem, &m);
+    let ops = [
+        Op::loglik(lp, cur, oth, groups),
+        Op::reduce_max(reduce(groups, slot::MAX_LL)),
+        Op::weight(weight_params(n), cur, oth, groups),
+        Op::reduce_sum2(reduce(groups, slot::UPDATE_SUM)),
+        Op::posterior(posterior_params(n), cur, oth, groups),
+        Op::sum(sum_params(n), cur, groups),
+        Op::reduce_sum(reduce(groups, slot::SUM_BEFORE)),
+    ];
+    let rb = a.engine_mut().run(&ops).unwrap();
+    let rp = b.engine_mut().run(&ops).unwrap();
+    let s = |k: u32| rb.scalars[k as usize] as f64;
+    for k in [slot::UPDATE_SUM, slot::UPDATE_SUM_LN_P] {
+        let want = rp.scalars[k as usize] as f64;
+        assert!(
+            want > 0.0 && (s(k) - want).abs() <= 3e-5 * want,
+            "sum {k}: {} vs port {want}",
+            s(k)
+        );
+    }
+    let host: f64 = d0.iter().sum();
+    assert!(
+        (s(slot::SUM_BEFORE) - host).abs() < 1e-6,
+        "sum {} vs {host}",
+        s(slot::SUM_BEFORE)
+    );
+    let w = a.engine_mut().read_words(Res::Slot(cur), n + 3).unwrap();
+    assert_eq!(
+        &w[n..],
+        &[0.25f32.to_bits(); 3],
+        "the density's padding changed"
+    );
+    let w = a.engine_mut().read_words(Res::Slot(oth), n + 3).unwrap();
+    assert_eq!(
+        &w[n..],
+        &[0.0f32.to_bits(); 3],
+        "posterior: padding changed"
+    );
+    let post: Vec<f64> = w[..n].iter().map(|&b| f32::from_bits(b) as f64).collect();
+    // normalize, moments and mass_outside, with a finite sentinel (a NaN would keep its
+    // bits through a product): normalize divides by S0 (not 1), so a padding cell it
+    // scaled would change.
+    let s0 = s(slot::UPDATE_SUM);
+    assert!((s0 - 1.0).abs() > 1e-3, "S0 {s0} must not be 1");
+    let finite = 1234.5f32;
+    let mut data: Vec<f32> = post.iter().map(|&v| v as f32).collect();
+    data.extend([finite; 3]);
+    a.engine_mut().write_slot(oth, &data).unwrap();
+    let keep = Grid::new(9, 9, 5.0, 5.0, g.center, 0.5).unwrap();
+    let mo = a.mass_outside_params(&keep, 10.0, 10.0);
+    let rb = a
+        .engine_mut()
+        .run(&[
+            Op::normalize(
+                NormParams {
+                    n: n as u32,
+                    sum_index: slot::UPDATE_SUM,
+                    guard_index: NONE,
+                    min_sum: 0.0,
+                },
+                oth,
+                groups,
+            ),
+            Op::moments(moment_params(&g), oth, groups),
+            Op::reduce_moments(reduce(groups, 0)),
+            Op::mass_outside(mo, oth, groups),
+            Op::reduce_sum2(reduce(groups, slot::MASS_TOTAL)),
+        ])
+        .unwrap();
+    let w = a.engine_mut().read_words(Res::Slot(oth), n + 3).unwrap();
+    assert_eq!(
+        &w[n..],
+        &[finite.to_bits(); 3],
+        "normalize: padding changed"
+    );
+    let normed: Vec<f64> = w[..n].iter().map(|&b| f32::from_bits(b) as f64).collect();
+    for (x, p) in normed.iter().zip(&post) {
+        assert!(
+            (x - p / s0).abs() <= 1e-6 * (p / s0).abs().max(1e-30),
+            "{x} vs {}",
+            p / s0
+        );
+    }
+    let mass: f64 = normed.iter().sum();
+    let mo = rb.moments;
+    assert!(
+        (mo.s0 as f64 - mass).abs() < 1e-5 * mass,
+        "moments s0 {} vs {mass}",
+        mo.s0
+    );
+    assert!((mo.imax as usize) < n, "argmax {} in the padding", mo.imax);
+    let k = normed
+        .iter()
+        .enumerate()
+        .fold(0, |b, (k, &v)| if v > normed[b] { k } else { b });
+    assert_eq!(mo.imax as usize, k, "argmax");
+    let total = rb.scalars[slot::MASS_TOTAL as usize] as f64;
+    assert!(
+        (total - mass).abs() < 1e-5 * mass,
+        "mass_outside total {total} vs {mass}"
+    );
 }
 
 // ---------------------------------------------------------------------------------

@@ -79,6 +79,22 @@
 //! with grid-stride loops, never more than the adapter's per-dimension limit; a batch
 //! holds at most that limit's filters (its dispatches' y count).
 //!
+//! # Memory access
+//!
+//! - The element-wise passes (`sum`, `normalize`, `weight`, `posterior`, `moments`,
+//!   `mass_outside`) bind `cells` as `array<vec4<f32>>` and take a quad of 4
+//!   consecutive cells per invocation and iteration: one 16-byte load per region
+//!   (`quad_lanes` in `common.wgsl`). That is legal because every density region starts
+//!   at a multiple of 64 cells and owns a multiple of 64 cells ([`Arena`]), so the last
+//!   quad of an n-cell grid lies inside its region; its cells ≥ n are masked, never
+//!   summed and written back unchanged (test
+//!   `gpu::quad_passes_leave_the_padding_of_the_last_quad_alone`). Sums accumulate
+//!   lane-wise and fold `(x + y) + (z + w)`, mirrored by the ports.
+//! - The convolutions, `loglik` and `regrid` stay scalar: a grid row starts at
+//!   `j·nx`, and with the odd row widths of a centred grid rows are not 16-byte
+//!   aligned; vec4 row loads would need a padded row stride through every pass, the
+//!   ports and the read-backs (not done).
+//!
 //! # Round trips
 //!
 //! [`Backend::run_step`] (predict, update, estimate) is one submission and one
@@ -280,6 +296,13 @@ impl<E: Engine> F32Backend<E> {
         items.div_ceil(WG as u64).clamp(1, max) as u32
     }
 
+    /// Workgroups for an element-wise pass over `n` cells, which takes them a quad
+    /// (4 cells, one vec4 load) per invocation and iteration: [`Self::groups`] of
+    /// ⌈n / 4⌉ items.
+    fn quad_groups(&self, n: usize) -> u32 {
+        self.groups(n.div_ceil(4) as u64)
+    }
+
     /// Refuses, before allocating, a grid beyond the storage-binding limit: its density
     /// and its scratch share one binding ([`EngineLimits::max_grid_cells`]).
     fn check_grid(&self, g: &Grid) -> Result<()> {
@@ -395,7 +418,7 @@ impl<E: Engine> F32Backend<E> {
 
     /// Σ p of `src` into `scalars[out]`.
     fn sum_ops(&self, src: Slot, n: usize, out: u32) -> [Op; 2] {
-        let groups = self.groups(n as u64);
+        let groups = self.quad_groups(n);
         [
             Op::sum(
                 SumParams {
@@ -420,13 +443,13 @@ impl<E: Engine> F32Backend<E> {
                 min_sum: 0.0,
             },
             data,
-            self.groups(n as u64),
+            self.quad_groups(n),
         )
     }
 
     /// The moment passes of the density in `src` on grid `g` into [`Res::Moments`](engine::Res::Moments).
     fn moment_ops(&self, g: &Grid, src: Slot) -> [Op; 2] {
-        let groups = self.groups(g.len() as u64);
+        let groups = self.quad_groups(g.len());
         [
             Op::moments(Self::moment_params(g), src, groups),
             Op::reduce_moments(reduce_params(groups, 0)),
@@ -440,6 +463,7 @@ impl<E: Engine> F32Backend<E> {
     fn update_ops(&self, lp: LoglikParams) -> Vec<Op> {
         let n = self.grid.len();
         let groups = self.groups(n as u64);
+        let quads = self.quad_groups(n);
         let (cur, other) = (self.cur, self.cur.other());
         let mut ops = vec![
             Op::loglik(lp, cur, other, groups),
@@ -453,9 +477,9 @@ impl<E: Engine> F32Backend<E> {
                 },
                 cur,
                 other,
-                groups,
+                quads,
             ),
-            Op::reduce_sum2(reduce_params(groups, slot::UPDATE_SUM)),
+            Op::reduce_sum2(reduce_params(quads, slot::UPDATE_SUM)),
             Op::posterior(
                 PosteriorParams {
                     n: n as u32,
@@ -465,7 +489,7 @@ impl<E: Engine> F32Backend<E> {
                 },
                 cur,
                 other,
-                groups,
+                quads,
             ),
         ];
         ops.extend(self.moment_ops(&self.grid, other));
@@ -938,7 +962,7 @@ impl<E: Engine> Backend for F32Backend<E> {
     /// from the f64 default.
     fn mass_outside(&mut self, keep: &Grid, half_x: f64, half_y: f64) -> Result<f64> {
         let p = self.mass_outside_params(keep, half_x, half_y);
-        let groups = self.groups(self.grid.len() as u64);
+        let groups = self.quad_groups(self.grid.len());
         let rb = self.engine.run(&[
             Op::mass_outside(p, self.cur, groups),
             Op::reduce_sum2(reduce_params(groups, slot::MASS_TOTAL)),

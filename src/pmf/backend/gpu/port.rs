@@ -67,6 +67,30 @@ fn fold_partials<T: Copy>(partials: &[T], n: u32, init: T, f: impl Fn(T, T) -> T
     tree(&mut red, f)
 }
 
+/// The cells of one invocation of an element-wise shader, which views `cells` as
+/// quads (`quad_lanes` in common.wgsl): `f(lane, k)` for every cell `k = 4q + lane < n`
+/// of the quads `q = wid·WG + lid, + stride, …`, in that order. The shader's masked
+/// lanes (k ≥ n) add exact zeros or write back what they read, so skipping them here
+/// is the same arithmetic.
+fn for_quads(n: u32, wid: u32, lid: u32, stride: u32, mut f: impl FnMut(usize, u32)) {
+    let nq = n.div_ceil(4);
+    let mut q = wid * WG + lid;
+    while q < nq {
+        for lane in 0..4 {
+            let k = 4 * q + lane;
+            if k < n {
+                f(lane as usize, k);
+            }
+        }
+        q += stride;
+    }
+}
+
+/// `fold4` of common.wgsl.
+fn fold4(v: [f32; 4]) -> f32 {
+    (v[0] + v[1]) + (v[2] + v[3])
+}
+
 fn vmax(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
     [a[0].max(b[0]), a[1].max(b[1])]
 }
@@ -170,18 +194,16 @@ pub fn weight(
     let m1 = scalars[p.shift_index as usize + 1];
     let stride = groups * WG;
     let invocation = |wid: u32, lid: u32| {
-        let mut acc = [0.0f32; 2];
-        let mut k = wid * WG + lid;
-        while k < p.n {
+        let (mut acc0, mut acc1) = ([0.0f32; 4], [0.0f32; 4]);
+        for_quads(p.n, wid, lid, stride, |c, k| {
             let l = ll[k as usize];
             let pk = density[k as usize];
             if pk > 0.0 && l > NO_LL {
-                acc[0] += pk * (l - m0).exp();
-                acc[1] += (l + pk.ln() - m1).exp();
+                acc0[c] += pk * (l - m0).exp();
+                acc1[c] += (l + pk.ln() - m1).exp();
             }
-            k += stride;
-        }
-        acc
+        });
+        [fold4(acc0), fold4(acc1)]
     };
     per_workgroup(groups, partials, invocation, vadd);
 }
@@ -214,8 +236,7 @@ pub fn posterior(
     let stride = groups * WG;
     for wid in 0..groups {
         for lid in 0..WG {
-            let mut k = wid * WG + lid;
-            while k < p.n {
+            for_quads(p.n, wid, lid, stride, |_, k| {
                 let l = out[k as usize];
                 let pk = density[k as usize];
                 let mut v = 0.0f32;
@@ -229,8 +250,7 @@ pub fn posterior(
                     }
                 }
                 out[k as usize] = v;
-                k += stride;
-            }
+            });
         }
     }
 }
@@ -245,21 +265,19 @@ pub fn mass_outside(
     let n = p.nx * p.ny;
     let stride = groups * WG;
     let invocation = |wid: u32, lid: u32| {
-        let mut acc = [0.0f32; 2];
-        let mut k = wid * WG + lid;
-        while k < n {
+        let (mut all, mut out) = ([0.0f32; 4], [0.0f32; 4]);
+        for_quads(n, wid, lid, stride, |c, k| {
             let di = offset_of(k % p.nx, p.hx);
             let dj = offset_of(k / p.nx, p.hy);
             let u = p.u0 + di * p.ui + dj * p.uj;
             let v = p.v0 + di * p.vi + dj * p.vj;
             let pk = density[k as usize];
-            acc[0] += pk;
+            all[c] += pk;
             if u.abs() > p.sx || v.abs() > p.sy {
-                acc[1] += pk;
+                out[c] += pk;
             }
-            k += stride;
-        }
-        acc
+        });
+        [fold4(all), fold4(out)]
     };
     per_workgroup(groups, partials, invocation, vadd);
 }
@@ -272,13 +290,9 @@ fn add(a: f32, b: f32) -> f32 {
 pub fn sum(p: &SumParams, src: &[f32], partials: &mut [f32], groups: u32) {
     let stride = groups * WG;
     let invocation = |wid: u32, lid: u32| {
-        let mut acc = 0.0f32;
-        let mut k = wid * WG + lid;
-        while k < p.n {
-            acc += src[k as usize];
-            k += stride;
-        }
-        acc
+        let mut acc = [0.0f32; 4];
+        for_quads(p.n, wid, lid, stride, |c, k| acc[c] += src[k as usize]);
+        fold4(acc)
     };
     per_workgroup(groups, partials, invocation, add);
 }
@@ -302,11 +316,7 @@ pub fn normalize(p: &NormParams, data: &mut [f32], scalars: &[f32], groups: u32)
     let stride = groups * WG;
     for wid in 0..groups {
         for lid in 0..WG {
-            let mut k = wid * WG + lid;
-            while k < p.n {
-                data[k as usize] *= inv;
-                k += stride;
-            }
+            for_quads(p.n, wid, lid, stride, |_, k| data[k as usize] *= inv);
         }
     }
 }
@@ -316,9 +326,9 @@ pub fn moments(p: &MomentParams, density: &[f32], partials: &mut [MomentPartial]
     let n = p.nx * p.ny;
     let stride = groups * WG;
     let invocation = |wid: u32, lid: u32| {
-        let mut a = MomentPartial::zero();
-        let mut k = wid * WG + lid;
-        while k < n {
+        let mut lanes = [MomentPartial::zero(); 4];
+        for_quads(n, wid, lid, stride, |c, k| {
+            let a = &mut lanes[c];
             let i = k % p.nx;
             let j = k / p.nx;
             let pk = density[k as usize];
@@ -339,9 +349,9 @@ pub fn moments(p: &MomentParams, density: &[f32], partials: &mut [MomentPartial]
                 a.pmax = pk;
                 a.imax = k;
             }
-            k += stride;
-        }
-        a
+        });
+        let m = MomentPartial::merge;
+        m(m(lanes[0], lanes[1]), m(lanes[2], lanes[3]))
     };
     per_workgroup(groups, partials, invocation, MomentPartial::merge);
 }
