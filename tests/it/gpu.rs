@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::time::Instant;
 use vtrn::pmf::backend::cpu::CpuBackend;
-use vtrn::pmf::backend::gpu::engine::{Engine, Op, Res};
+use vtrn::pmf::backend::gpu::engine::{check_in_range, Capacities, Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
 use vtrn::pmf::backend::gpu::{self, F32Backend, PortBackend, PortEngine};
@@ -1791,8 +1791,10 @@ fn ops_out_of_range_are_refused_before_dispatch() {
         _pad1: 0,
         _pad2: 0,
     };
+    // The port's slots hold whole quads (81 → 84 cells), as the element-wise passes
+    // read them.
     let bad = [
-        Op::sum(sum(82), cur, 1),
+        Op::sum(sum(85), cur, 1),
         Op::reduce_sum(reduce(1, N_SCALARS as u32)),
         Op::reduce_sum2(reduce(1, N_SCALARS as u32 - 1)),
         Op::reduce_moments(reduce(1, 1)),
@@ -1803,7 +1805,18 @@ fn ops_out_of_range_are_refused_before_dispatch() {
         let e = b.engine_mut().run(&[op]).unwrap_err().to_string();
         assert!(e.contains("bounds checks"), "{e}");
     }
-    assert!(b.engine_mut().run(&[Op::sum(sum(81), cur, 1)]).is_ok());
+    assert!(b.engine_mut().run(&[Op::sum(sum(84), cur, 1)]).is_ok());
+    // A quad pass needs whole quads: 81 cells read 84, so a slot of exactly 81 (which
+    // neither engine makes) is refused, one of 84 is not.
+    let caps = |slot: usize| Capacities {
+        slots: [slot, slot],
+        dem: 4,
+        taps: 0,
+        partial_groups: 1,
+    };
+    let e = check_in_range(&Op::sum(sum(81), cur, 1), &caps(81)).unwrap_err();
+    assert!(e.to_string().contains("84 cells in a slot of 81"), "{e}");
+    assert!(check_in_range(&Op::sum(sum(81), cur, 1), &caps(84)).is_ok());
     if let Some(gpu) = common::gpu() {
         let mut a = gpu.backend();
         a.set_density(g, &vec![1.0; 81]).unwrap();

@@ -362,6 +362,11 @@ pub struct Capacities {
 ///   density slot: safe when `n ≤` the slot's capacity, checked here for every slot the
 ///   op binds (`regrid` reads the old grid through `at`, which tests `i < old_nx`,
 ///   `j < old_ny`: safe when `old_nx·old_ny ≤` the source slot);
+/// - a quad index `q < ⌈n / 4⌉` of the element-wise passes (`sum`, `normalize`,
+///   `weight`, `posterior`, `moments`, `mass_outside`, which bind `cells` as vec4s)
+///   into a density slot whose first cell is a multiple of 4: safe when `4·⌈n / 4⌉ ≤`
+///   the slot's capacity, checked here (the arena's slots start at and hold multiples
+///   of 64 cells, the port's hold multiples of 4);
 /// - `partials[wid.x]` with `wid.x < groups`, or `partials[k]` with
 ///   `k < n_partials`: safe when both are `≤` the partials' capacity;
 /// - `scalars[i]` / `scalars[i + 1]` with `i` from the params: safe when `i + 1 <
@@ -403,6 +408,8 @@ pub fn check_in_range(op: &Op, caps: &Capacities) -> Result<()> {
         }
         Ok(())
     };
+    // The element-wise passes touch whole quads: 4·⌈n / 4⌉ cells.
+    let quads_hold = |n: u64| slots_hold(n.div_ceil(4) * 4);
     let scalar = |i: u32, pair: bool| -> Result<()> {
         if i as usize + usize::from(pair) >= N_SCALARS {
             return fail(format!("scalar index {i}"));
@@ -456,24 +463,24 @@ pub fn check_in_range(op: &Op, caps: &Capacities) -> Result<()> {
         }
         Weight => {
             let p: WeightParams = op.params();
-            slots_hold(p.n as u64)?;
+            quads_hold(p.n as u64)?;
             groups_fit(op.groups())?;
             scalar(p.shift_index, true)?;
         }
         Posterior => {
             let p: PosteriorParams = op.params();
-            slots_hold(p.n as u64)?;
+            quads_hold(p.n as u64)?;
             scalar(p.shift_index, true)?;
             scalar(p.sum_index, true)?;
         }
         Sum => {
             let p: SumParams = op.params();
-            slots_hold(p.n as u64)?;
+            quads_hold(p.n as u64)?;
             groups_fit(op.groups())?;
         }
         Normalize => {
             let p: NormParams = op.params();
-            slots_hold(p.n as u64)?;
+            quads_hold(p.n as u64)?;
             scalar(p.sum_index, false)?;
             if p.guard_index != NONE {
                 scalar(p.guard_index, false)?;
@@ -481,12 +488,12 @@ pub fn check_in_range(op: &Op, caps: &Capacities) -> Result<()> {
         }
         Moments => {
             let p: MomentParams = op.params();
-            slots_hold(cells(p.nx, p.ny))?;
+            quads_hold(cells(p.nx, p.ny))?;
             groups_fit(op.groups())?;
         }
         MassOutside => {
             let p: MassOutsideParams = op.params();
-            slots_hold(cells(p.nx, p.ny))?;
+            quads_hold(cells(p.nx, p.ny))?;
             groups_fit(op.groups())?;
         }
         ConvX | ConvY => {

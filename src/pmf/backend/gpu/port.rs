@@ -611,6 +611,8 @@ impl Engine for PortEngine {
     fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()> {
         self.limits
             .check_binding(&format!("{cells} f32 density values"), cells)?;
+        // Whole quads, as the element-wise passes read them (the arena rounds to 64).
+        let cells = cells.next_multiple_of(4);
         let v = &mut self.slots[slot.index()];
         if v.len() < cells {
             v.resize(cells, 0.0);
