@@ -275,6 +275,38 @@ impl CpuBackend {
 /// multiplications are vectorised (Rust never contracts them into FMA), so both
 /// versions give bit-identical results.
 mod simd {
+    /// Runs `body` for `i = 0, B, 2B, …` over `0..n` with `const B: usize` = 16 while
+    /// 16 cells remain, then 4, then 1: the register-blocking of every kernel below
+    /// (`body` calls that kernel's `block::<B>(…, i)`). A macro, since a closure cannot
+    /// be generic over `B`.
+    macro_rules! blocks_16_4_1 {
+        ($n:expr, |$i:ident, $b:ident| $body:expr) => {{
+            let n = $n;
+            let mut $i = 0;
+            {
+                const $b: usize = 16;
+                while $i + $b <= n {
+                    $body;
+                    $i += $b;
+                }
+            }
+            {
+                const $b: usize = 4;
+                while $i + $b <= n {
+                    $body;
+                    $i += $b;
+                }
+            }
+            {
+                const $b: usize = 1;
+                while $i < n {
+                    $body;
+                    $i += $b;
+                }
+            }
+        }};
+    }
+
     /// `out[i] += Σ_t taps[t] · pad[i + 2r − t]` for `t = 0 … 2r` in that order
     /// (`pad` is the source row with `r` zeros on each side, so `t` is the offset
     /// `di = t − r`), `B` cells at a time in registers.
@@ -296,19 +328,7 @@ mod simd {
     fn stencil_row_body(out: &mut [f64], pad: &[f64], taps: &[f64]) {
         let n = out.len();
         debug_assert_eq!(pad.len(), n + taps.len() - 1);
-        let mut i = 0;
-        while i + 16 <= n {
-            stencil_block::<16>(out, pad, taps, i);
-            i += 16;
-        }
-        while i + 4 <= n {
-            stencil_block::<4>(out, pad, taps, i);
-            i += 4;
-        }
-        while i < n {
-            stencil_block::<1>(out, pad, taps, i);
-            i += 1;
-        }
+        blocks_16_4_1!(n, |i, B| stencil_block::<B>(out, pad, taps, i));
     }
 
     crate::simd::avx2_dispatch! {
@@ -347,19 +367,7 @@ mod simd {
             }
             out[i..i + B].copy_from_slice(&acc);
         }
-        let mut i = 0;
-        while i + 16 <= n {
-            block::<16>(out, pad, k, i);
-            i += 16;
-        }
-        while i + 4 <= n {
-            block::<4>(out, pad, k, i);
-            i += 4;
-        }
-        while i < n {
-            block::<1>(out, pad, k, i);
-            i += 1;
-        }
+        blocks_16_4_1!(n, |i, B| block::<B>(out, pad, k, i));
     }
 
     /// One output row of the separable pass along grid y: `out[i] = k[r]·c[i] +
@@ -415,20 +423,7 @@ mod simd {
             }
             out[i..i + B].copy_from_slice(&acc);
         }
-        let n = out.len();
-        let mut i = 0;
-        while i + 16 <= n {
-            block::<16>(out, rows, centre, pairs, k, i);
-            i += 16;
-        }
-        while i + 4 <= n {
-            block::<4>(out, rows, centre, pairs, k, i);
-            i += 4;
-        }
-        while i < n {
-            block::<1>(out, rows, centre, pairs, k, i);
-            i += 1;
-        }
+        blocks_16_4_1!(out.len(), |i, B| block::<B>(out, rows, centre, pairs, k, i));
     }
 
     /// The rows (indices into the row buffer) of grid rows `j − t` and `j + t` in the
