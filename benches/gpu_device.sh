@@ -16,7 +16,9 @@
 #   BATCHES  batch sizes on 201² grids (default "64 256 1024")
 #   VTRN_BIN       the vtrn binary (default target/release/vtrn; build it first)
 #   VTRN_TEST_BIN  the integration-test binary (`cargo test --release --no-run` prints
-#                  it); its `gpu` tests run with VTRN_REQUIRE_GPU=1 when given
+#                  it); its `gpu` tests run with VTRN_REQUIRE_GPU=1 when given, from
+#                  this checkout (VTRN_TEST_ROOT, VTRN_TEST_VTRN, VTRN_TEST_TMP), and
+#                  skip the real-DEM ones unless VTRN_DATA_DIR is set
 # A machine without network access cannot build: build here, strip, and bring both
 # binaries (`strip -o vtrn.stripped target/release/vtrn`).
 set -euo pipefail
@@ -38,7 +40,15 @@ timed() {
 { nvidia-smi 2>&1 || echo "no nvidia-smi"; lscpu; } > "$OUT/machine.txt"
 "$BIN" devices --json > "$OUT/devices.json"
 if [ -n "${VTRN_TEST_BIN:-}" ]; then
-  timed gpu-tests env VTRN_REQUIRE_GPU=1 "$VTRN_TEST_BIN" gpu > "$OUT/gpu-tests.txt" 2>&1
+  # A test binary built elsewhere has that checkout's paths compiled in: point it at
+  # this copy (crate root, the vtrn binary its CLI tests run, a scratch folder), and
+  # keep its output (--nocapture), which holds the measured per-op and per-stage errors
+  # (the PARITY lines) that any tolerance change must be argued from.
+  mkdir -p "$OUT/test-tmp"
+  timed gpu-tests env VTRN_REQUIRE_GPU=1 VTRN_TEST_ROOT="$PWD" \
+    VTRN_TEST_VTRN="$(realpath "$BIN")" VTRN_TEST_TMP="$(realpath "$OUT/test-tmp")" \
+    "$VTRN_TEST_BIN" gpu --nocapture > "$OUT/gpu-tests.txt" 2>&1
+  rm -rf "$OUT/test-tmp"
 fi
 for n in $GRIDS; do
   timed "bench-$n" "$BIN" bench --backend gpu --grid "$n" --steps 10 --json > "$OUT/bench-$n.json"

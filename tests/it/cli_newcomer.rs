@@ -5,7 +5,7 @@ use crate::common::{self, s};
 use std::process::{Command, Output};
 
 fn vtrn_in(dir: &std::path::Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    Command::new(common::vtrn_bin())
         .args(args)
         .current_dir(dir)
         .output()
@@ -97,10 +97,10 @@ fn data_paths_resolve_from_any_working_directory() {
     let Some(_) = common::data_file("N47E009.hgt") else {
         return;
     };
-    let scn = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/santis-rough.toml");
+    let scn = common::root().join("scenarios/santis-rough.toml");
     let cwd = std::env::temp_dir();
     // VTRN_DATA_DIR wrong: the error says where it looked and names the variable.
-    let o = Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let o = Command::new(common::vtrn_bin())
         .args(["run", s(&scn), "--backend", "cpu", "--out"])
         .arg(common::scratch("newcomer_data_bad"))
         .env("VTRN_DATA_DIR", "/nonexistent-vtrn-data")
@@ -114,14 +114,13 @@ fn data_paths_resolve_from_any_working_directory() {
     );
     // Unset: found beside the repository the scenario lives in, from another directory
     // (this checkout sits beside shared/, as the default expects).
-    if common::data_dir() != std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
-    {
+    if common::data_dir() != common::root().join("../shared/data") {
         eprintln!(
             "SKIP (second half): the data are not beside the checkout, so only VTRN_DATA_DIR can find them"
         );
         return;
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let o = Command::new(common::vtrn_bin())
         .args(["run", s(&scn), "--backend", "cpu", "--out"])
         .arg(common::scratch("newcomer_data_ok"))
         .env_remove("VTRN_DATA_DIR")
@@ -182,7 +181,7 @@ fn replay_refuses_a_prior_off_the_map_and_a_frame_on_a_projected_dem() {
 #[test]
 fn no_mesa_runtime_dir_complaint_on_a_successful_run() {
     // Any command that looks for GPU adapters, run without XDG_RUNTIME_DIR.
-    let o = Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let o = Command::new(common::vtrn_bin())
         .arg("devices")
         .env_remove("XDG_RUNTIME_DIR")
         .output()

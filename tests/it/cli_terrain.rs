@@ -4,7 +4,7 @@ use crate::common::{self, s};
 use std::process::{Command, Output};
 
 fn vtrn(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    Command::new(common::vtrn_bin())
         .args(args)
         .output()
         .expect("run the vtrn binary")
@@ -183,7 +183,7 @@ fn closed_pipe_and_exit_codes() {
     let pts: Vec<String> = (0..20_000)
         .map(|i| format!("{},{}", i % 1000, 500))
         .collect();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let mut child = Command::new(common::vtrn_bin())
         .args(["terrain", "sample", s(&dem)])
         .args(&pts)
         .stdout(std::process::Stdio::piped())

@@ -3,6 +3,24 @@
 
 use std::path::PathBuf;
 
+/// A path the build compiled in, unless the environment variable `var` names another:
+/// a test binary built on one machine and run from a copy of the checkout elsewhere (a
+/// device machine without network, `benches/gpu_device.sh`) points these at its copy.
+fn relocatable(var: &str, built: &str) -> PathBuf {
+    std::env::var_os(var).map_or_else(|| PathBuf::from(built), PathBuf::from)
+}
+
+/// The crate root: `VTRN_TEST_ROOT`, default the one the tests were built in.
+pub fn root() -> PathBuf {
+    relocatable("VTRN_TEST_ROOT", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The `vtrn` binary the CLI tests run: `VTRN_TEST_VTRN`, default the one built with
+/// the tests.
+pub fn vtrn_bin() -> PathBuf {
+    relocatable("VTRN_TEST_VTRN", env!("CARGO_BIN_EXE_vtrn"))
+}
+
 /// Directory of the real DEM files: `VTRN_DATA_DIR`, default `../shared/data`
 /// (relative to the crate root).
 pub fn data_dir() -> PathBuf {
@@ -12,10 +30,10 @@ pub fn data_dir() -> PathBuf {
             if p.is_absolute() {
                 p
             } else {
-                PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+                root().join(p)
             }
         }
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
+        None => root().join("../shared/data"),
     }
 }
 
@@ -66,7 +84,7 @@ pub fn s(p: &std::path::Path) -> &str {
 
 /// A fresh scratch directory under the target directory, unique per test name.
 pub fn scratch(name: &str) -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let p = relocatable("VTRN_TEST_TMP", env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&p);
     std::fs::create_dir_all(&p).expect("create scratch dir");
     p

@@ -295,16 +295,15 @@ fn targets(dir: &Path, real: bool) -> Vec<Target> {
         io::asc::write(&d, &p).unwrap();
         std::fs::read(p).unwrap()
     };
-    let scenarios: Vec<Vec<u8>> =
-        std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios"))
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .map(|e| e.path())
-                    .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-                    .filter_map(|p| std::fs::read(p).ok())
-                    .collect()
-            })
-            .unwrap_or_default();
+    let scenarios: Vec<Vec<u8>> = std::fs::read_dir(common::root().join("scenarios"))
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+                .filter_map(|p| std::fs::read(p).ok())
+                .collect()
+        })
+        .unwrap_or_default();
     vec![
         Target {
             name: "geotiff",

@@ -203,7 +203,7 @@ fn read_f32(e: &mut impl Engine, r: Res, n: usize) -> Vec<f64> {
 fn every_shader_validates_with_naga() {
     use naga::valid::{Capabilities, ValidationFlags, Validator};
     // Every file in shaders/ is either common.wgsl or one Shader.
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let dir = common::root().join("shaders");
     let mut files: Vec<String> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -1298,7 +1298,7 @@ fn select_honours_backend_and_adapter() {
 #[test]
 fn devices_subcommand_lists_adapters_as_text_and_json() {
     let run = |args: &[&str]| {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        let o = std::process::Command::new(common::vtrn_bin())
             .args(args)
             .output()
             .unwrap();
@@ -1557,7 +1557,7 @@ fn replay_binary_gpu_matches_cpu_on_real_terrain() {
     .unwrap();
     let run = |backend: &str| {
         let out = dir.join(format!("est_{backend}.csv"));
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        let o = std::process::Command::new(common::vtrn_bin())
             .args(["replay", "--backend", backend, "--dem"])
             .arg(&hgt)
             .arg("--log")

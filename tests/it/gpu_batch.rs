@@ -346,7 +346,7 @@ fn the_cli_batches_the_gpu_and_says_so() {
     let Some(_) = common::gpu() else { return };
     let dir = common::scratch("cli_batch");
     let run = |args: &[&str]| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+        std::process::Command::new(common::vtrn_bin())
             .args(args)
             .output()
             .unwrap()

@@ -530,7 +530,7 @@ fn replay_cli_on_real_terrain() {
     )
     .unwrap();
     let out = dir.join("est.csv");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let o = std::process::Command::new(common::vtrn_bin())
         .args(["replay", "--backend", "cpu", "--dem"])
         .arg(&hgt)
         .arg("--log")
@@ -564,7 +564,7 @@ fn replay_cli_on_real_terrain() {
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "t,dx,dy,alt,agl\n0,0,0,3000,1000\n1,x,0,3000,1000\n").unwrap();
     let out2 = dir.join("est2.csv");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let o = std::process::Command::new(common::vtrn_bin())
         .args(["replay", "--backend", "cpu", "--dem"])
         .arg(&hgt)
         .arg("--log")

@@ -163,7 +163,7 @@ fn trn_beats_baselines_from_the_same_fix_over_smooth_terrain() {
 }
 
 fn vtrn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    Command::new(common::vtrn_bin())
         .args(args)
         .output()
         .unwrap()
@@ -340,7 +340,7 @@ fn real_terrain_scenarios_load() {
     };
     let data = common::data_dir();
     for name in ["santis-rough", "rhine-smooth", "swabia-gentle"] {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        let p = common::root()
             .join("scenarios")
             .join(format!("{name}.toml"));
         let text = std::fs::read_to_string(&p)
@@ -371,8 +371,8 @@ fn run_over_real_terrain_writes_geojson_tracks() {
         return;
     };
     let dir = common::scratch("run_geojson");
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/santis-rough.toml");
-    let o = Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let p = common::root().join("scenarios/santis-rough.toml");
+    let o = Command::new(common::vtrn_bin())
         .args(["run", s(&p), "--backend", "cpu", "--out", s(&dir)])
         .env("VTRN_DATA_DIR", common::data_dir())
         .output()

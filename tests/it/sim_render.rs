@@ -83,7 +83,7 @@ fn rendered_front_end_against_the_true_flow() {
 }
 
 fn vtrn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    Command::new(crate::common::vtrn_bin())
         .args(args)
         .output()
         .unwrap()

@@ -709,7 +709,7 @@ fn empty_sample_format_is_one_typed_line() {
     expect_kind(&p, FormatKind::BadValue);
     let e = geotiff::read(&p).unwrap_err().to_string();
     assert!(e.contains("SampleFormat"), "{e}");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    let out = std::process::Command::new(common::vtrn_bin())
         .args(["terrain", "info", common::s(&p)])
         .output()
         .unwrap();

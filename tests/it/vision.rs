@@ -1141,7 +1141,7 @@ fn pair_json(seed: u64, n_outliers: usize) -> (serde_json::Value, Vector3<f64>) 
 }
 
 fn vtrn(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    std::process::Command::new(common::vtrn_bin())
         .args(args)
         .output()
         .unwrap()

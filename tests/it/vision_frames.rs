@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use std::path::{Path, PathBuf};
 
 fn vtrn(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_vtrn"))
+    std::process::Command::new(crate::common::vtrn_bin())
         .args(args)
         .output()
         .unwrap()
