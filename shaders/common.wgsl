@@ -238,6 +238,21 @@ fn fold4(v: vec4<f32>) -> f32 {
     return (v.x + v.y) + (v.z + v.w);
 }
 
+// The update's weight of cells with mass p and log-likelihood l, for `update_mode`'s
+// mode 0 (p·exp(l − m0)) or 1 (exp(l + ln p − m1)), and which cells have one (p > 0
+// and l valid): `weight` sums both candidates and `posterior` divides the chosen one by
+// its sum, so both form them here, identically. CPU port: params::update_weight.
+fn update_weight(mode: u32, p: vec4<f32>, l: vec4<f32>, m0: f32, m1: f32) -> vec4<f32> {
+    if (mode == 0u) {
+        return p * exp(l - m0);
+    }
+    return exp(l + log(p) - m1);
+}
+
+fn has_weight(p: vec4<f32>, l: vec4<f32>) -> vec4<bool> {
+    return (p > vec4<f32>(0.0)) & (l > vec4<f32>(NO_LL));
+}
+
 // Signed offset of index `i` from the centre index `h`, as f32 (exact below 2^24).
 fn offset_of(i: u32, h: u32) -> f32 {
     return f32(i32(i) - i32(h));

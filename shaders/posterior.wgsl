@@ -53,14 +53,8 @@ fn main(
         let p = cells[a + q];
         var v = p;
         if (mode != 2u) {
-            let ok = (p > vec4<f32>(0.0)) & (l > vec4<f32>(NO_LL));
-            var w: vec4<f32>;
-            if (mode == 0u) {
-                w = p * exp(l - m0) * inv;
-            } else {
-                w = exp(l + log(p) - m1) * inv;
-            }
-            v = select(vec4<f32>(0.0), w, ok);
+            let w = update_weight(mode, p, l, m0, m1) * inv;
+            v = select(vec4<f32>(0.0), w, has_weight(p, l));
         }
         cells[b + q] = select(l, v, quad_lanes(q, P.n));
     }

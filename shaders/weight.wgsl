@@ -48,9 +48,9 @@ fn main(
     for (var q = wid.x * WG + lid; q < nq; q += stride) {
         let l = cells[b + q];
         let p = cells[a + q];
-        let ok = quad_lanes(q, P.n) & (p > vec4<f32>(0.0)) & (l > vec4<f32>(NO_LL));
-        acc0 += select(vec4<f32>(0.0), p * exp(l - m0), ok);
-        acc1 += select(vec4<f32>(0.0), exp(l + log(p) - m1), ok);
+        let ok = quad_lanes(q, P.n) & has_weight(p, l);
+        acc0 += select(vec4<f32>(0.0), update_weight(0u, p, l, m0, m1), ok);
+        acc1 += select(vec4<f32>(0.0), update_weight(1u, p, l, m0, m1), ok);
     }
     let r = tree_sum2(lid, vec2<f32>(fold4(acc0), fold4(acc1)));
     if (lid == 0u) {

@@ -322,6 +322,17 @@ pub fn update_mode(m0: f32, m1: f32, s0: f32, s1: f32) -> u32 {
     2
 }
 
+/// `update_weight` in WGSL, for one cell: `p·exp(ℓ − m0)` in mode 0, `exp(ℓ + ln p −
+/// m1)` in mode 1 (of [`update_mode`]); `has_weight` is `p > 0 && ℓ > NO_LL`.
+#[inline]
+pub fn update_weight(mode: u32, p: f32, l: f32, m0: f32, m1: f32) -> f32 {
+    if mode == 0 {
+        p * (l - m0).exp()
+    } else {
+        (l + p.ln() - m1).exp()
+    }
+}
+
 /// `offset_of` in WGSL: signed offset of index `i` from the centre index `h`, as f32.
 #[inline]
 pub fn offset_of(i: u32, h: u32) -> f32 {

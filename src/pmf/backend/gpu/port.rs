@@ -199,8 +199,8 @@ pub fn weight(
             let l = ll[k as usize];
             let pk = density[k as usize];
             if pk > 0.0 && l > NO_LL {
-                acc0[c] += pk * (l - m0).exp();
-                acc1[c] += (l + pk.ln() - m1).exp();
+                acc0[c] += update_weight(0, pk, l, m0, m1);
+                acc1[c] += update_weight(1, pk, l, m0, m1);
             }
         });
         [fold4(acc0), fold4(acc1)]
@@ -243,11 +243,7 @@ pub fn posterior(
                 if mode == 2 {
                     v = pk;
                 } else if pk > 0.0 && l > NO_LL {
-                    if mode == 0 {
-                        v = pk * (l - m0).exp() * inv;
-                    } else {
-                        v = (l + pk.ln() - m1).exp() * inv;
-                    }
+                    v = update_weight(mode, pk, l, m0, m1) * inv;
                 }
                 out[k as usize] = v;
             });
