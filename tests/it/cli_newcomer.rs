@@ -1,20 +1,8 @@
 //! What tripped a new user: outputs in missing directories, data paths, error messages
 //! that name the cause, and a quiet successful run on machines without XDG_RUNTIME_DIR.
 
-use crate::common::{self, s};
-use std::process::{Command, Output};
-
-fn vtrn_in(dir: &std::path::Path, args: &[&str]) -> Output {
-    Command::new(common::vtrn_bin())
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run the vtrn binary")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use crate::common::{self, s, stderr, vtrn_in};
+use std::process::Command;
 
 #[test]
 fn outputs_go_into_new_directories_and_the_replay_command_works() {

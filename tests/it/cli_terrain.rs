@@ -1,14 +1,7 @@
 //! The `vtrn terrain` commands on the real DEMs and on a corrupted file.
 
-use crate::common::{self, s};
-use std::process::{Command, Output};
-
-fn vtrn(args: &[&str]) -> Output {
-    Command::new(common::vtrn_bin())
-        .args(args)
-        .output()
-        .expect("run the vtrn binary")
-}
+use crate::common::{self, s, vtrn};
+use std::process::Command;
 
 #[test]
 fn info_json_on_hgt() {

@@ -8,7 +8,7 @@
 //! maxima on lavapipe with a margin of roughly 3-10×.
 
 use crate::common;
-use crate::pmf::{analytic_dem, config, fly, rough};
+use crate::common::{analytic_dem, config, fly, rough};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -1298,10 +1298,7 @@ fn select_honours_backend_and_adapter() {
 #[test]
 fn devices_subcommand_lists_adapters_as_text_and_json() {
     let run = |args: &[&str]| {
-        let o = std::process::Command::new(common::vtrn_bin())
-            .args(args)
-            .output()
-            .unwrap();
+        let o = common::vtrn(args);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8(o.stdout).unwrap()
     };
@@ -1350,24 +1347,10 @@ fn flight_parity(
 ) {
     let t = Instant::now();
     let mut gb = gpu.backend();
-    let eg = vtrn::pmf::replay::run(
-        &mut gb,
-        dem.clone(),
-        cfg.tuning(),
-        cfg.prior_on(dem).unwrap(),
-        rows,
-    )
-    .unwrap();
+    let eg = common::replay(&mut gb, dem, cfg, rows);
     let tg = t.elapsed().as_secs_f64();
     let mut cb = CpuBackend::new();
-    let ec = vtrn::pmf::replay::run(
-        &mut cb,
-        dem.clone(),
-        cfg.tuning(),
-        cfg.prior_on(dem).unwrap(),
-        rows,
-    )
-    .unwrap();
+    let ec = common::replay(&mut cb, dem, cfg, rows);
     let (mut dm, mut dc, mut dev) = (0.0f64, 0.0f64, 0.0f64);
     for (k, (a, b)) in eg.iter().zip(&ec).enumerate() {
         let (ma, mb) = (&a.moments, &b.moments);
@@ -1498,14 +1481,7 @@ fn replay_gpu_matches_cpu_to_0_1_m() {
     let cfg = config(2550.0, 1960.0, 100.0, 4.0);
     let csv = |kind| {
         let be = select(kind, None).unwrap();
-        let est = vtrn::pmf::replay::run(
-            be,
-            dem.clone(),
-            cfg.tuning(),
-            cfg.prior_on(&dem).unwrap(),
-            &rows,
-        )
-        .unwrap();
+        let est = common::replay(be, &dem, &cfg, &rows);
         vtrn::report::estimates::estimates_csv(&est, &rows, &dem)
     };
     let (g, c) = (csv(BackendKind::Gpu), csv(BackendKind::Cpu));
@@ -1557,17 +1533,7 @@ fn replay_binary_gpu_matches_cpu_on_real_terrain() {
     .unwrap();
     let run = |backend: &str| {
         let out = dir.join(format!("est_{backend}.csv"));
-        let o = std::process::Command::new(common::vtrn_bin())
-            .args(["replay", "--backend", backend, "--dem"])
-            .arg(&hgt)
-            .arg("--log")
-            .arg(&log)
-            .arg("--config")
-            .arg(&cfg)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
+        let o = common::vtrn_replay(backend, &hgt, &log, &cfg, &out);
         assert!(
             o.status.success(),
             "{backend}: {}",
@@ -1625,7 +1591,7 @@ fn round_trips_per_step_are_pinned() {
     let Some(gpu) = common::gpu() else { return };
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 6000.0, 6000.0, 30.0));
     let cfg = config(3000.0, 3000.0, 40.0, 5.0);
-    let mut f = crate::pmf::new_filter(gpu.backend(), dem.clone(), &cfg, [3000.0, 3000.0]);
+    let mut f = common::new_filter(gpu.backend(), dem.clone(), &cfg, [3000.0, 3000.0]);
     f.step(&steady_step(&dem, 0.0)).unwrap();
     f.step(&steady_step(&dem, 1.0)).unwrap();
     let before = f.backend_mut().engine_mut().transfers();

@@ -4,7 +4,7 @@
 //! the per-run GPU backends' and the CPU's within the parity tolerances.
 
 use crate::common;
-use crate::pmf::{analytic_dem, rough};
+use crate::common::{analytic_dem, rough};
 use std::sync::Arc;
 use vtrn::pmf::backend::gpu::{self, GpuBatch, WgpuEngine};
 use vtrn::pmf::backend::{BackendKind, Measurement, Moments, Prediction, UpdateOutcome};
@@ -345,14 +345,8 @@ fn the_cli_batches_the_gpu_and_says_so() {
     // usage errors.
     let Some(_) = common::gpu() else { return };
     let dir = common::scratch("cli_batch");
-    let run = |args: &[&str]| {
-        std::process::Command::new(common::vtrn_bin())
-            .args(args)
-            .output()
-            .unwrap()
-    };
     let out = dir.join("mc");
-    let o = run(&[
+    let o = common::vtrn(&[
         "montecarlo",
         "paper-rough",
         "--runs",
@@ -370,7 +364,7 @@ fn the_cli_batches_the_gpu_and_says_so() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["runs"], 3);
-    let o = run(&[
+    let o = common::vtrn(&[
         "montecarlo",
         "paper-rough",
         "--runs",
@@ -386,10 +380,10 @@ fn the_cli_batches_the_gpu_and_says_so() {
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("--batch 8 applies to the GPU backend only")
     );
-    let o = run(&["bench", "--grid", "33", "--steps", "1", "--batch", "2"]);
+    let o = common::vtrn(&["bench", "--grid", "33", "--steps", "1", "--batch", "2"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("add --backend gpu"));
-    let o = run(&[
+    let o = common::vtrn(&[
         "bench",
         "--grid",
         "33",
@@ -417,6 +411,6 @@ fn the_cli_batches_the_gpu_and_says_so() {
         ][..],
         &["bench", "--batch", "0"][..],
     ] {
-        assert_eq!(run(bad).status.code(), Some(2), "{bad:?}");
+        assert_eq!(common::vtrn(bad).status.code(), Some(2), "{bad:?}");
     }
 }

@@ -1,115 +1,13 @@
 //! Point-mass filter tests (DESIGN §3.7), written against the `Backend` trait so the
 //! same bodies run on every backend (`backends()` lists those available).
 
-use crate::common;
+use crate::common::{self, analytic_dem, config, fly, new_filter, replay, rough};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use std::sync::Arc;
 use vtrn::pmf::backend::cpu::CpuBackend;
-use vtrn::pmf::{
-    filter, Backend, DiffusionMethod, Filter, FilterFile, Flags, Grid, Measurement, Step,
-};
-use vtrn::sensor_log::LogRow;
-use vtrn::terrain::{Crs, Dem};
-
-fn projected() -> Crs {
-    Crs::Projected {
-        epsg: None,
-        description: "test".into(),
-    }
-}
-
-/// A DEM sampled from `f(x, y)` with posts every `cell` m, lower-left post at (x0, y0).
-pub fn analytic_dem(
-    f: impl Fn(f64, f64) -> f64,
-    x0: f64,
-    y0: f64,
-    w: f64,
-    h: f64,
-    cell: f64,
-) -> Dem {
-    let cols = (w / cell).round() as usize + 1;
-    let rows = (h / cell).round() as usize + 1;
-    let ytop = y0 + (rows - 1) as f64 * cell;
-    let mut v = Vec::with_capacity(rows * cols);
-    for r in 0..rows {
-        for c in 0..cols {
-            v.push(f(x0 + c as f64 * cell, ytop - r as f64 * cell) as f32);
-        }
-    }
-    Dem::new(rows, cols, v, projected(), x0, ytop, cell, cell).unwrap()
-}
-
-/// Rough analytic terrain: a few hundred metres of relief at kilometre wavelengths.
-pub fn rough(x: f64, y: f64) -> f64 {
-    1000.0
-        + 300.0 * (x / 400.0).sin() * (y / 530.0).cos()
-        + 150.0 * ((x + 0.7 * y) / 210.0).sin()
-        + 60.0 * (x / 97.0).cos() * (y / 131.0).sin()
-}
-
-#[allow(clippy::too_many_arguments)]
-/// A straight flight over `dem`: truth from `start` with `vel` (m/s) at 1 Hz, odometry
-/// and altimeter noise from `seed`.
-pub fn fly(
-    dem: &Dem,
-    start: [f64; 2],
-    vel: [f64; 2],
-    steps: usize,
-    odo_sigma: f64,
-    alt_sigma: f64,
-    bias: f64,
-    seed: u64,
-) -> Vec<LogRow> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let no = Normal::new(0.0, odo_sigma.max(1e-300)).unwrap();
-    let na = Normal::new(0.0, alt_sigma).unwrap();
-    let alt = 3000.0;
-    let mut rows = Vec::new();
-    for k in 0..steps {
-        let tx = start[0] + vel[0] * k as f64;
-        let ty = start[1] + vel[1] * k as f64;
-        let h = dem.height_at(tx, ty);
-        assert!(h.is_finite(), "flight leaves the test DEM");
-        let (dx, dy) = if k == 0 {
-            (0.0, 0.0)
-        } else {
-            (vel[0] + no.sample(&mut rng), vel[1] + no.sample(&mut rng))
-        };
-        rows.push(LogRow {
-            line: k + 2,
-            t: k as f64,
-            dx,
-            dy,
-            alt,
-            agl: Some(alt - h + bias + na.sample(&mut rng)),
-            truth: Some([tx, ty]),
-            q: None,
-        });
-    }
-    rows
-}
-
-/// A filter with `cfg`'s tuning and prior sigmas, its prior mean at `mean`.
-pub fn new_filter<B: Backend>(
-    backend: B,
-    dem: Arc<Dem>,
-    cfg: &FilterFile,
-    mean: [f64; 2],
-) -> Filter<B> {
-    Filter::new(backend, dem, cfg.tuning(), cfg.prior.at(mean)).unwrap()
-}
-
-pub fn config(x: f64, y: f64, sigma: f64, spacing: f64) -> FilterFile {
-    let mut c = FilterFile::default();
-    c.prior.x = Some(x);
-    c.prior.y = Some(y);
-    c.prior.sigma_x = sigma;
-    c.prior.sigma_y = sigma;
-    c.grid.spacing = spacing;
-    c
-}
+use vtrn::pmf::{filter, Backend, DiffusionMethod, Filter, Flags, Grid, Measurement, Step};
 
 /// Every backend available in this process (the CPU always, the GPU when an adapter
 /// exists, see `common::gpu`).
@@ -438,17 +336,6 @@ fn oversized_configuration_refused_before_allocation() {
     assert!(e.to_string().contains("1048576"), "{e}");
 }
 
-fn replay_rows(rows: &[LogRow], dem: &Arc<Dem>, cfg: &FilterFile) -> Vec<vtrn::pmf::Estimate> {
-    vtrn::pmf::replay::run(
-        CpuBackend::new(),
-        dem.clone(),
-        cfg.tuning(),
-        cfg.prior_on(dem).unwrap(),
-        rows,
-    )
-    .unwrap()
-}
-
 #[test]
 fn rough_terrain_converges_and_is_consistent() {
     // 40 seeded flights over rough analytic terrain: the filter converges well below
@@ -468,7 +355,7 @@ fn rough_terrain_converges_and_is_consistent() {
         ];
         let rows = fly(&dem, truth0, [0.0, 30.0], 40, 3.0, 5.0, 0.7, 1000 + run);
         let cfg = config(prior[0], prior[1], 100.0, 5.0);
-        let est = replay_rows(&rows, &dem, &cfg);
+        let est = replay(CpuBackend::new(), &dem, &cfg, &rows);
         let e = est.last().unwrap();
         let t = rows.last().unwrap().truth.unwrap();
         let ex = e.moments.mean[0] - t[0];
@@ -499,7 +386,7 @@ fn same_numbers_on_one_and_two_threads() {
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| replay_rows(&rows, &dem, &cfg))
+            .install(|| replay(CpuBackend::new(), &dem, &cfg, &rows))
     };
     let a = run(1);
     let b = run(2);
@@ -530,17 +417,7 @@ fn replay_cli_on_real_terrain() {
     )
     .unwrap();
     let out = dir.join("est.csv");
-    let o = std::process::Command::new(common::vtrn_bin())
-        .args(["replay", "--backend", "cpu", "--dem"])
-        .arg(&hgt)
-        .arg("--log")
-        .arg(&log)
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = common::vtrn_replay("cpu", &hgt, &log, &cfg, &out);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -564,17 +441,7 @@ fn replay_cli_on_real_terrain() {
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "t,dx,dy,alt,agl\n0,0,0,3000,1000\n1,x,0,3000,1000\n").unwrap();
     let out2 = dir.join("est2.csv");
-    let o = std::process::Command::new(common::vtrn_bin())
-        .args(["replay", "--backend", "cpu", "--dem"])
-        .arg(&hgt)
-        .arg("--log")
-        .arg(&bad)
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out2)
-        .output()
-        .unwrap();
+    let o = common::vtrn_replay("cpu", &hgt, &bad, &cfg, &out2);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("line 3, column `dx`"), "{err}");

@@ -1,6 +1,6 @@
 //! The paper's experiment: scenarios, flights, Monte Carlo, the CLI around them.
 
-use crate::common::{self, s};
+use crate::common::{self, s, vtrn};
 use std::path::Path;
 use std::process::Command;
 use vtrn::pmf::backend::BackendKind;
@@ -162,13 +162,6 @@ fn trn_beats_baselines_from_the_same_fix_over_smooth_terrain() {
     );
 }
 
-fn vtrn(args: &[&str]) -> std::process::Output {
-    Command::new(common::vtrn_bin())
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 #[test]
 fn simulate_then_replay_reproduces_the_in_process_filter() {
     let dir = common::scratch("simulate_replay");
@@ -186,19 +179,7 @@ fn simulate_then_replay_reproduces_the_in_process_filter() {
     let dem = dir.join("flight.dem.tif");
     assert!(cfg.is_file() && dem.is_file());
     let est = dir.join("est.csv");
-    let o = vtrn(&[
-        "replay",
-        "--backend",
-        "cpu",
-        "--dem",
-        dem.to_str().unwrap(),
-        "--log",
-        log.to_str().unwrap(),
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        est.to_str().unwrap(),
-    ]);
+    let o = common::vtrn_replay("cpu", &dem, &log, &cfg, &est);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // The same flight in process.
     let s = Scenario::load(Path::new("paper-rough")).unwrap();

@@ -2,9 +2,8 @@
 //! its reproducibility, the front end's accuracy against the exact true flow, and the
 //! frames → `vtrn vo` → `vtrn replay` path of a real flight.
 
-use crate::common::{read_csv as csv, s, scratch};
+use crate::common::{read_csv as csv, s, scratch, vtrn, vtrn_replay};
 use std::path::Path;
-use std::process::Command;
 use vtrn::sim::montecarlo::{run_many, Plan};
 use vtrn::sim::scenario::{FrameModel, Scenario};
 use vtrn::sim::vo_accuracy::{measure, quantile, Model};
@@ -80,13 +79,6 @@ fn rendered_front_end_against_the_true_flow() {
     let med = quantile(&all, 0.5);
     assert!((0.7..0.95).contains(&med), "point model median {med}");
     assert!(p.iter().all(|q| q.t_error_m.unwrap() < 5.0), "{p:?}");
-}
-
-fn vtrn(args: &[&str]) -> std::process::Output {
-    Command::new(crate::common::vtrn_bin())
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 /// `vtrn simulate --frames` → `vtrn vo` → `vtrn replay`, as on a real flight: the
@@ -173,19 +165,13 @@ fn simulated_frames_run_through_vo_and_replay() {
         // 30 m/s north at 1 Hz; the plane model over the relief errs by a few %.
         assert!((nn - 30.0).abs() < 2.0 && e.abs() < 2.0, "{p:?}");
     }
-    let o = vtrn(&[
-        "replay",
-        "--dem",
-        s(&out.join("log.dem.tif")),
-        "--log",
-        s(&vo_log),
-        "--config",
-        s(&out.join("log.filter.toml")),
-        "--backend",
+    let o = vtrn_replay(
         "cpu",
-        "--out",
-        s(&est),
-    ]);
+        &out.join("log.dem.tif"),
+        &vo_log,
+        &out.join("log.filter.toml"),
+        &est,
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let e = csv(&est);
     let last = e.last().unwrap();

@@ -709,10 +709,7 @@ fn empty_sample_format_is_one_typed_line() {
     expect_kind(&p, FormatKind::BadValue);
     let e = geotiff::read(&p).unwrap_err().to_string();
     assert!(e.contains("SampleFormat"), "{e}");
-    let out = std::process::Command::new(common::vtrn_bin())
-        .args(["terrain", "info", common::s(&p)])
-        .output()
-        .unwrap();
+    let out = common::vtrn(&["terrain", "info", common::s(&p)]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(!stderr.contains("panicked"), "{stderr}");

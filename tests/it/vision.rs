@@ -4,11 +4,11 @@
 //! Synthetic cases follow the paper: 2 km above ground, 45° horizontal field of view,
 //! 640 × 480 px, ~30 m baseline, 0.5 px pixel noise.
 
-use crate::common;
+use crate::common::{self, vtrn};
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vtrn::terrain::{Crs, Dem};
+use vtrn::terrain::Dem;
 use vtrn::vision::camera::{Attitude, CameraPose, Intrinsics, PinholeCamera};
 use vtrn::vision::decompose::{decompose, filter_visible, select_solution, HomographySolution};
 use vtrn::vision::features::{FeatureField, World};
@@ -25,24 +25,9 @@ use vtrn::vision::VisionError;
 
 // ---------------------------------------------------------------- fixtures
 
-fn crs() -> Crs {
-    Crs::Projected {
-        epsg: None,
-        description: "vision test plane".into(),
-    }
-}
-
-/// A DEM over [−6 km, 6 km]² with posts every 100 m and heights `f(x, y)`.
+/// A DEM over [−6 km, 6 km]² with posts every 100 m (121 × 121) and heights `f(x, y)`.
 fn dem_from(f: impl Fn(f64, f64) -> f64) -> Dem {
-    let n = 121;
-    let (x0, y0, d) = (-6000.0, 6000.0, 100.0);
-    let mut h = Vec::with_capacity(n * n);
-    for r in 0..n {
-        for c in 0..n {
-            h.push(f(x0 + c as f64 * d, y0 - r as f64 * d) as f32);
-        }
-    }
-    Dem::new(n, n, h, crs(), x0, y0, d, d).unwrap()
+    common::analytic_dem(f, -6000.0, -6000.0, 12_000.0, 12_000.0, 100.0)
 }
 
 /// A sloped plane whose posts are exact in f32: `h = 700 + 0.05 x − 0.03 y`
@@ -1138,13 +1123,6 @@ fn pair_json(seed: u64, n_outliers: usize) -> (serde_json::Value, Vector3<f64>) 
         v["ransac_threshold_px"] = serde_json::json!(1.0);
     }
     (v, t)
-}
-
-fn vtrn(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(common::vtrn_bin())
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]

@@ -1,20 +1,9 @@
 //! `vtrn vo` on camera frames: the Brighton survey against GPS, synthetic pairs, bad
 //! input; the robust homography on the homogr pairs against OpenCV's numbers.
 
-use crate::common::{data_file, read_csv, s, scratch};
+use crate::common::{data_file, read_csv, s, scratch, stderr, vtrn};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use std::path::{Path, PathBuf};
-
-fn vtrn(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(crate::common::vtrn_bin())
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &std::process::Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// Runs `vtrn vo` on `dir` with camera `cam` into `vo` (plus `extra` arguments),
 /// asserts success and returns the rows.
