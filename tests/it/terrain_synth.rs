@@ -1,7 +1,7 @@
 //! Synthetic fBm terrain (`terrain::synth`) and the shaded-relief renderer
 //! (`terrain::render`).
 
-use crate::common::scratch;
+use crate::common::{projected_dem, scratch};
 use vtrn::terrain::render::{self, image_size, VOID_RGB};
 use vtrn::terrain::synth::{self, generate, generate_with, FbmParams, Preset};
 use vtrn::terrain::{Crs, Dem};
@@ -330,11 +330,7 @@ fn render_hillshade_lights_north_west_slopes() {
             h[r * cols + c] = 1000.0 - 10.0 * (c as f32 - 20.0).abs();
         }
     }
-    let crs = Crs::Projected {
-        epsg: None,
-        description: "test".into(),
-    };
-    let dem = Dem::new(rows, cols, h, crs, 0.0, 1900.0, 100.0, 100.0).unwrap();
+    let dem = projected_dem(rows, cols, h, 0.0, 1900.0, 100.0, 100.0);
     let img = render::shaded_relief(&dem);
     let lum = |x: u32| {
         img.get_pixel(x, 10)
@@ -349,15 +345,11 @@ fn render_hillshade_lights_north_west_slopes() {
 
 #[test]
 fn render_downsamples_big_and_corrects_geographic_aspect() {
-    let crs = Crs::Projected {
-        epsg: None,
-        description: "test".into(),
-    };
     let (rows, cols) = (300, 5000);
     let h: Vec<f32> = (0..rows * cols)
         .map(|i| ((i % cols) as f32 * 0.01).sin() * 100.0)
         .collect();
-    let big = Dem::new(rows, cols, h, crs, 0.0, 0.0, 10.0, 10.0).unwrap();
+    let big = projected_dem(rows, cols, h, 0.0, 0.0, 10.0, 10.0);
     let (w, hgt) = image_size(&big);
     assert_eq!(w, 2048);
     assert_eq!(hgt, (300.0f64 * 2048.0 / 5000.0).round() as u32);
