@@ -108,14 +108,7 @@ fn run_hgt(p: &Path, b: &[u8], _: &Path) -> Verdict {
     check_dem(io::hgt::parse(b, p))
 }
 fn run_asc(p: &Path, b: &[u8], _: &Path) -> Verdict {
-    check_dem(io::asc::parse(
-        b,
-        p,
-        Crs::Projected {
-            epsg: None,
-            description: "fuzz".into(),
-        },
-    ))
+    check_dem(io::asc::parse(b, p, common::projected()))
 }
 fn run_log(p: &Path, b: &[u8], _: &Path) -> Verdict {
     vtrn::sensor_log::parse(b, p)
@@ -201,27 +194,9 @@ fn seed_tiff(dir: &Path, geographic: bool) -> Vec<u8> {
 /// A DTED with `n_lon` × `n_lat` posts at 3″ (valid checksums), south-west 6°E 0°N.
 fn seed_dted(n_lon: usize, n_lat: usize) -> Vec<u8> {
     let uhl = format!("UHL10060000E0000000N003000300010U  FUZZ        {n_lon:04}{n_lat:04}0");
-    let mut out = format!("{uhl:<80}").into_bytes();
-    let mut dsi = vec![b' '; 648];
-    dsi[..3].copy_from_slice(b"DSI");
-    dsi[59..64].copy_from_slice(b"DTED1");
-    dsi[141..149].copy_from_slice(b"E96WGS84");
-    out.extend(dsi);
-    let mut acc = vec![b' '; 2700];
-    acc[..3].copy_from_slice(b"ACC");
-    out.extend(acc);
-    for i in 0..n_lon {
-        let mut rec = vec![0xAA, 0, (i >> 8) as u8, i as u8];
-        rec.extend((i as u16).to_be_bytes());
-        rec.extend(0u16.to_be_bytes());
-        for j in 0..n_lat {
-            rec.extend(((i * 7 + j * 3) as u16).to_be_bytes());
-        }
-        let sum: u32 = rec.iter().map(|&b| b as u32).sum();
-        rec.extend(sum.to_be_bytes());
-        out.extend(rec);
-    }
-    out
+    common::dted_file(&uhl, b"DTED1", b"E96WGS84", n_lon, n_lat, |i, j| {
+        (i * 7 + j * 3) as u16
+    })
 }
 
 fn seed_filter() -> Vec<u8> {
@@ -285,12 +260,8 @@ fn targets(dir: &Path, real: bool) -> Vec<Target> {
         .collect::<Vec<u8>>()];
     hgt.extend(data("N38W029.hgt"));
     let asc_dem = {
-        let crs = Crs::Projected {
-            epsg: None,
-            description: "fuzz".into(),
-        };
         let h: Vec<f32> = (0..30).map(|k| k as f32 * 2.5 - 4.0).collect();
-        let d = Dem::new(5, 6, h, crs, 100.0, 900.0, 10.0, 10.0).unwrap();
+        let d = common::projected_dem(5, 6, h, 100.0, 900.0, 10.0, 10.0);
         let p = dir.join("seed.asc");
         io::asc::write(&d, &p).unwrap();
         std::fs::read(p).unwrap()

@@ -363,33 +363,18 @@ fn synth_dted(
     lat_int: u32,
     h: impl Fn(usize, usize) -> Option<i32>,
 ) -> Vec<u8> {
-    let mut uhl =
+    let uhl =
         format!("UHL1{lon}{lat}{lon_int:04}{lat_int:04}0010U  TEST        {n_lon:04}{n_lat:04}0");
-    uhl = format!("{uhl:<80}");
-    let mut dsi = vec![b' '; 648];
-    dsi[..3].copy_from_slice(b"DSI");
-    dsi[59..64].copy_from_slice(b"DTED2");
-    dsi[141..144].copy_from_slice(b"MSL");
-    let mut acc = vec![b' '; 2700];
-    acc[..3].copy_from_slice(b"ACC");
-    let mut out = uhl.into_bytes();
-    out.extend(dsi);
-    out.extend(acc);
-    for i in 0..n_lon {
-        let mut rec = vec![0xAA, 0, (i >> 8) as u8, i as u8];
-        rec.extend((i as u16).to_be_bytes());
-        rec.extend(0u16.to_be_bytes());
-        for j in 0..n_lat {
-            let v = h(i, j).unwrap_or(-32767);
-            let m = v.unsigned_abs() as u16;
-            let w = if v < 0 { m | 0x8000 } else { m };
-            rec.extend(w.to_be_bytes());
+    // Signed magnitude: the sign in the top bit; a void is -32767.
+    common::dted_file(&uhl, b"DTED2", b"MSL", n_lon, n_lat, |i, j| {
+        let v = h(i, j).unwrap_or(-32767);
+        let m = v.unsigned_abs() as u16;
+        if v < 0 {
+            m | 0x8000
+        } else {
+            m
         }
-        let sum: u32 = rec.iter().map(|&b| b as u32).sum();
-        rec.extend(sum.to_be_bytes());
-        out.extend(rec);
-    }
-    out
+    })
 }
 
 #[test]
