@@ -3,18 +3,23 @@
 use crate::common::{self, s, vtrn};
 use std::process::Command;
 
-#[test]
-fn info_json_on_hgt() {
-    let Some(p) = common::data_file("N47E009.hgt") else {
-        return;
-    };
-    let out = vtrn(&["terrain", "info", s(&p), "--json"]);
+/// Runs `vtrn terrain info <p> --json`, asserts success and returns the JSON.
+fn info_json(p: &std::path::Path) -> serde_json::Value {
+    let out = vtrn(&["terrain", "info", s(p), "--json"]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
+}
+
+#[test]
+fn info_json_on_hgt() {
+    let Some(p) = common::data_file("N47E009.hgt") else {
+        return;
+    };
+    let v = info_json(&p);
     assert_eq!(v["rows"], 1201);
     assert_eq!(v["cols"], 1201);
     assert_eq!(v["crs"], "Geographic");
@@ -31,13 +36,7 @@ fn info_json_on_dted() {
     let Some(p) = common::data_file("n00_e006_3arc_v2.dt1") else {
         return;
     };
-    let out = vtrn(&["terrain", "info", s(&p), "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    let v = info_json(&p);
     assert_eq!(v["format"], "DTED1");
     assert_eq!(v["crs"], "Geographic");
     assert_eq!(

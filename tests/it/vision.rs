@@ -1125,6 +1125,30 @@ fn pair_json(seed: u64, n_outliers: usize) -> (serde_json::Value, Vector3<f64>) 
     (v, t)
 }
 
+/// Runs `vtrn homography --input <input> --out <out>`.
+fn vtrn_homography(input: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+    vtrn(&[
+        "homography",
+        "--input",
+        common::s(input),
+        "--out",
+        common::s(out),
+    ])
+}
+
+/// Writes `json` to `input`, runs `vtrn homography` on it into `out`, asserts success
+/// and returns the JSON it wrote.
+fn homography_cli(
+    input: &std::path::Path,
+    out: &std::path::Path,
+    json: &serde_json::Value,
+) -> serde_json::Value {
+    std::fs::write(input, json.to_string()).unwrap();
+    let o = vtrn_homography(input, out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+}
+
 #[test]
 fn cli_homography_round_trip() {
     let dir = common::scratch("vision_cli_round_trip");
@@ -1132,17 +1156,7 @@ fn cli_homography_round_trip() {
     let (single, t_true) = pair_json(1, 0);
     let input = dir.join("one.json");
     let out = dir.join("one_out.json");
-    std::fs::write(&input, single.to_string()).unwrap();
-    let o = vtrn(&[
-        "homography",
-        "--input",
-        input.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let r = homography_cli(&input, &out, &single);
     assert!(r.is_object());
     let sel = r["selected"].as_u64().unwrap() as usize;
     let sols = r["solutions"].as_array().unwrap();
@@ -1160,17 +1174,7 @@ fn cli_homography_round_trip() {
     let (b, tb) = pair_json(3, 10);
     let input = dir.join("many.json");
     let out = dir.join("many_out.json");
-    std::fs::write(&input, serde_json::json!([a, b]).to_string()).unwrap();
-    let o = vtrn(&[
-        "homography",
-        "--input",
-        input.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let r = homography_cli(&input, &out, &serde_json::json!([a, b]));
     let items = r.as_array().unwrap();
     assert_eq!(items.len(), 2);
     assert!((v3(&items[0]["T"]) - ta).norm() < 1e-6);
@@ -1261,13 +1265,7 @@ fn cli_homography_bad_input_names_item_and_field() {
         let input = dir.join("bad.json");
         let out = dir.join("never.json");
         std::fs::write(&input, serde_json::json!([good, bad]).to_string()).unwrap();
-        let o = vtrn(&[
-            "homography",
-            "--input",
-            input.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = vtrn_homography(&input, &out);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{name}: succeeded");
         assert!(err.contains(expect), "{name}: {err}");
@@ -1277,13 +1275,7 @@ fn cli_homography_bad_input_names_item_and_field() {
     let input = dir.join("garbage.json");
     std::fs::write(&input, "{ nope").unwrap();
     let out = dir.join("never.json");
-    let o = vtrn(&[
-        "homography",
-        "--input",
-        input.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = vtrn_homography(&input, &out);
     assert!(!o.status.success() && !out.exists());
 }
 

@@ -5,17 +5,22 @@ use crate::common::{data_file, read_csv, s, scratch, stderr, vtrn};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use std::path::{Path, PathBuf};
 
-/// Runs `vtrn vo` on `dir` with camera `cam` into `vo` (plus `extra` arguments),
-/// asserts success and returns the rows.
+/// Runs `vtrn vo` on the frames in `dir` with camera `cam` into `vo` (plus `extra`
+/// arguments).
+fn vtrn_vo(dir: &Path, cam: &Path, vo: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["vo", "--frames", s(dir), "--camera", s(cam), "--out", s(vo)];
+    args.extend_from_slice(extra);
+    vtrn(&args)
+}
+
+/// Runs `vtrn vo` as [`vtrn_vo`] does, asserts success and returns the rows.
 fn run_vo(
     dir: &Path,
     cam: &Path,
     vo: &Path,
     extra: &[&str],
 ) -> Vec<std::collections::HashMap<String, String>> {
-    let mut args = vec!["vo", "--frames", s(dir), "--camera", s(cam), "--out", s(vo)];
-    args.extend_from_slice(extra);
-    let o = vtrn(&args);
+    let o = vtrn_vo(dir, cam, vo, extra);
     assert!(o.status.success(), "{}", stderr(&o));
     read_csv(vo)
 }
@@ -68,22 +73,8 @@ fn brighton_vo_agrees_with_gps() {
     std::fs::write(&poses_p, poses).unwrap();
     let vo = out.join("vo.csv");
     let log = out.join("log.csv");
-    let o = vtrn(&[
-        "vo",
-        "--frames",
-        s(&dir),
-        "--camera",
-        s(&cam),
-        "--poses",
-        s(&poses_p),
-        "--out",
-        s(&vo),
-        "--log",
-        s(&log),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let res = run_vo(&dir, &cam, &vo, &["--poses", s(&poses_p), "--log", s(&log)]);
     let gps = brighton_gps(&rows);
-    let res = read_csv(&vo);
     assert_eq!(res.len(), 5);
     for (i, (r, g)) in res.iter().zip(&gps).enumerate() {
         assert_eq!(r["status"], "ok", "pair {i}");
@@ -204,17 +195,7 @@ fn black_and_saturated_frames_are_pair_statuses() {
         .save(dir.join("c.png"))
         .unwrap();
     let vo = out.join("vo.csv");
-    let o = vtrn(&[
-        "vo",
-        "--frames",
-        s(&dir),
-        "--camera",
-        s(&cam),
-        "--out",
-        s(&vo),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let rows = read_csv(&vo);
+    let rows = run_vo(&dir, &cam, &vo, &[]);
     let st: Vec<&str> = rows.iter().map(|r| r["status"].as_str()).collect();
     assert_eq!(st, ["featureless", "featureless", "featureless"]);
     assert!(rows.iter().all(|r| r["tx_h"].is_empty()));
@@ -226,17 +207,7 @@ fn bad_input_is_a_one_line_error_and_nothing_is_written() {
     let (out, dir, cam) = synthetic("vo-bad", &[("a.png", 0.0, 0.0), ("b.png", 2.0, 0.0)]);
     let vo = out.join("vo.csv");
     let run = |dir: &Path, cam: &Path, extra: &[&str]| {
-        let mut args = vec![
-            "vo",
-            "--frames",
-            s(dir),
-            "--camera",
-            s(cam),
-            "--out",
-            s(&vo),
-        ];
-        args.extend_from_slice(extra);
-        let o = vtrn(&args);
+        let o = vtrn_vo(dir, cam, &vo, extra);
         assert!(!o.status.success());
         assert!(!vo.exists(), "VO.csv written on error");
         let e = stderr(&o);
@@ -299,19 +270,7 @@ fn truncated_frame_is_an_unreadable_pair_status() {
     }
     std::fs::write(&poses, p).unwrap();
     let (vo, log) = (out.join("vo.csv"), out.join("log.csv"));
-    let o = vtrn(&[
-        "vo",
-        "--frames",
-        s(&dir),
-        "--camera",
-        s(&cam),
-        "--poses",
-        s(&poses),
-        "--out",
-        s(&vo),
-        "--log",
-        s(&log),
-    ]);
+    let o = vtrn_vo(&dir, &cam, &vo, &["--poses", s(&poses), "--log", s(&log)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let e = stderr(&o);
     let warn: Vec<&str> = e.lines().filter(|l| l.starts_with("warning:")).collect();
