@@ -204,7 +204,7 @@ fn closed_pipe_and_exit_codes() {
     );
 }
 
-/// Issue 15 items 4-5: western longitudes print as W, and the printed bounds sample.
+/// Western longitudes print as W, and the printed bounds sample.
 #[test]
 fn info_prints_hemispheres_and_its_bounds_sample() {
     let Some(p) = common::data_file("N38W029.hgt") else {

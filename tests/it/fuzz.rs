@@ -1,6 +1,6 @@
-//! A stable-Rust fuzz harness over every reader (issue 15): byte and token mutations
-//! of seed inputs for the DEM formats (GeoTIFF, DTED, HGT, Esri ASCII), the sensor-log
-//! CSV, the filter and scenario TOML and the homography JSON.
+//! A stable-Rust fuzz harness over every reader: byte and token mutations of seed
+//! inputs for the DEM formats (GeoTIFF, DTED, HGT, Esri ASCII), the sensor-log CSV, the
+//! filter and scenario TOML and the homography JSON.
 //!
 //! Each case mutates one seed (bit flips, interesting bytes, insertions, deletions,
 //! duplicated chunks, truncation, and for text formats numbers replaced by extreme

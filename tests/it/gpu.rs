@@ -7,8 +7,7 @@
 //! Tolerances (each stated where it is used, with its justification) are measured
 //! maxima on lavapipe with a margin of roughly 3-10×.
 
-use crate::common;
-use crate::common::{analytic_dem, config, fly, rough};
+use crate::common::{self, analytic_dem, config, fly, rough};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -352,7 +351,8 @@ fn stage_parity(b: &mut dyn Backend, nx: usize, ny: usize, seed: u64, seen: &mut
     // mass would differ by ~1e-4 relative if the coordinates were plain f32 (measured
     // 3.6e-4 at 2049²); with the exact head/tail split of `cell_coord` what remains is
     // the bilinear height's few ulps (~3e-5 m): element-wise 5e-5 relative plus 1e-7 ×
-    // max (DESIGN §5's absolute part; measured 1.0e-5 on cells above 1e-3 of the max).
+    // max (the per-stage absolute tolerance; measured 1.0e-5 on cells above 1e-3 of the
+    // max).
     let href = dem.stats().mean_m.round();
     let y = dem.height_at(g.center[0] + 40.0, g.center[1] - 30.0);
     let m = measurement(href, y, 5.1);
@@ -382,7 +382,7 @@ fn stage_parity(b: &mut dyn Backend, nx: usize, ny: usize, seed: u64, seen: &mut
     // --- predict, separable: σ = (7, 5) m on a 5 × 4 m grid (radius 9 × 8 taps).
     // f32 taps (rel. 6e-8) and 2·(2R+1) multiply-adds per cell, then one f32 sum
     // (rel. error ~log₂N ulps) and a scale: 5e-6 relative plus 1e-7 × max (tighter
-    // than DESIGN §5's 1e-5; measured ≤ 4.2e-7 relative).
+    // than the per-stage relative tolerance of 1e-5; measured ≤ 4.2e-7 relative).
     let q = [[49.0, 0.0], [0.0, 25.0]];
     for be in [&mut c as &mut dyn Backend, b] {
         be.set_density(g, &d0).unwrap();
@@ -419,9 +419,10 @@ fn stage_parity(b: &mut dyn Backend, nx: usize, ny: usize, seed: u64, seen: &mut
     );
 
     // --- estimate on a rotated grid. Sums in cell units (tree sums, errors ~log₂N
-    // ulps): mean within 2e-5 cell (brief: 0.01 cell; measured 2.7e-6), covariance
-    // within 1e-6 of its largest entry (brief: 1e-3 relative; measured 6.4e-8), border
-    // mass within 1e-7 (measured 1.5e-9), the GPU's own mass 1 within `red_tol(N)`.
+    // ulps): mean within 2e-5 cell (a whole flight, `flight_parity`, allows 0.01 cell;
+    // measured 2.7e-6), covariance within 1e-6 of its largest entry (a whole flight:
+    // 1e-3 relative; measured 6.4e-8), border mass within 1e-7 (measured 1.5e-9), the
+    // GPU's own mass 1 within `red_tol(N)`.
     let gr = Grid {
         rotation_rad: 0.4,
         ..g
@@ -1510,8 +1511,8 @@ fn replay_gpu_matches_cpu_to_0_1_m() {
 
 #[test]
 fn replay_binary_gpu_matches_cpu_on_real_terrain() {
-    // The issue's acceptance check: `vtrn replay --backend gpu` gives the same estimates
-    // as `--backend cpu` on a real-terrain log (Säntis, SRTM3) to 0.1 m.
+    // `vtrn replay --backend gpu` gives the same estimates as `--backend cpu` on a
+    // real-terrain log (Säntis, SRTM3) to 0.1 m.
     let Some(_gpu) = common::gpu() else {
         return;
     };
@@ -1583,7 +1584,7 @@ fn delta(a: gpu::Transfers, b: gpu::Transfers) -> (u64, u64, u64) {
 fn round_trips_per_step_are_pinned() {
     // Submissions, waits and bytes read back in one steady filter step (predict with a
     // correlated VO-like covariance, update, estimate, no re-grid), pinned exactly so
-    // that they cannot creep back (issue 17 item 2; they were 3 / 3 / 204 bytes).
+    // that a change adding a submission, a wait or a read-back fails here.
     // The filter driver runs a GPU step through `Backend::run_step` (the backend
     // prefers the fused step): 1 / 1 / 68 bytes. Stage by stage it would be predict 1,
     // update 1 (with the posterior's moments, so estimate is free) = 2 / 2 / 136. No

@@ -1,10 +1,9 @@
-//! Batched GPU filters (issue 17 item 1): several independent filters in one
-//! `GpuBatch`, each driven by its own thread, equal the same filters alone bit for bit;
-//! filters at the same stage share every dispatch; a Monte Carlo on the batch equals
-//! the per-run GPU backends' and the CPU's within the parity tolerances.
+//! Batched GPU filters: several independent filters in one `GpuBatch`, each driven by
+//! its own thread, equal the same filters alone bit for bit; filters at the same stage
+//! share every dispatch; a Monte Carlo on the batch equals the per-run GPU backends'
+//! and the CPU's within the parity tolerances.
 
-use crate::common;
-use crate::common::{analytic_dem, rough};
+use crate::common::{self, analytic_dem, rough};
 use std::sync::Arc;
 use vtrn::pmf::backend::gpu::{self, GpuBatch, WgpuEngine};
 use vtrn::pmf::backend::{BackendKind, Measurement, Moments, Prediction, UpdateOutcome};

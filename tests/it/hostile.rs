@@ -1,5 +1,5 @@
-//! Issue 15, items 7-9: absurd values in configs, logs and homography inputs are
-//! refused naming the key and its range; decompositions return rotations.
+//! Absurd values in configs, logs and homography inputs are refused naming the key and
+//! its range; decompositions return rotations.
 
 use crate::common;
 use nalgebra::{Matrix3, Rotation3, Vector3};

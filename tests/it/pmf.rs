@@ -1,5 +1,5 @@
-//! Point-mass filter tests (DESIGN §3.7), written against the `Backend` trait so the
-//! same bodies run on every backend (`backends()` lists those available).
+//! Point-mass filter tests, written against the `Backend` trait so the same bodies run
+//! on every backend (`backends()` lists those available).
 
 use crate::common::{self, analytic_dem, config, fly, new_filter, replay, rough};
 use rand::{RngExt, SeedableRng};
@@ -715,7 +715,7 @@ fn slow_configurations_are_warned_with_their_cost() {
     );
 }
 
-/// Issue 13: an adaptive grid refines as the posterior narrows (spacing σ/sigma_cells,
+/// An adaptive grid refines as the posterior narrows (spacing σ/sigma_cells,
 /// never below `min_spacing`, never finer with more cells than the prior grid) and coarsens again
 /// as it widens (here: readings stop and a noisy odometry spreads it), back to at
 /// most the configured spacing; a fixed grid keeps its spacing. The same on both

@@ -86,8 +86,8 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
 fn the_chained_vo_is_consistent_with_the_floor_of_its_correlated_error() {
     // The paper's chained VO errs by a slowly varying bias (README, "The paper's VO").
     // The scenario's 17 m floor is the peak white-equivalent σ of that bias, and holds
-    // the filter consistent; the 6 m floor it had before (the per-step σ and a little)
-    // left it over-confident (NEES 17 over 1000 runs).
+    // the filter consistent; a 6 m floor (the per-step σ and a little) leaves it
+    // over-confident (NEES 17 over 1000 runs).
     let s = Scenario::load(Path::new("scenarios/paper-rough-chained.toml")).unwrap();
     assert_eq!(s.filter.noise.odometry_sigma, 17.0);
     let (sum, _, _) = run_many(&s, 40, 5, &Plan::cpu(0), &|_| {}).unwrap();
@@ -401,7 +401,7 @@ fn scenario_range_errors_name_the_file_and_key_and_print_huge_values_briefly() {
         "{e}"
     );
     assert!(e.len() < 200, "{e}");
-    // Lower bounds that used to be open: a 1e-300 rate, cell or altimeter σ is refused.
+    // The lower bounds refuse tiny positive values: a 1e-300 rate, cell or altimeter σ.
     for (table, key) in [
         ("camera", "rate_hz"),
         ("terrain", "cell_m"),

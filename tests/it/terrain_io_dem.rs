@@ -847,7 +847,7 @@ fn asc_random_mutation_never_panics() {
 }
 
 // ---------------------------------------------------------------------------------
-// Issue 15: DTED partial cells and datums, absurd ASC cell sizes, degenerate shapes,
+// DTED partial cells and datums, absurd ASC cell sizes, degenerate shapes,
 // samples on the outer posts.
 
 /// Keeps only the data records of `keep` (file indices) of a `synth_dted` file.

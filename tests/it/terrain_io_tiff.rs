@@ -697,9 +697,9 @@ fn set_tag_count(b: &mut [u8], tag: u16, count: u32) {
     panic!("tag {tag} not in the IFD");
 }
 
-/// Issue 15 item 6: the `tiff` crate 0.10.3 panicked (index out of bounds in
-/// `Image::from_reader`) on a SampleFormat tag with zero values; 0.11.3 refuses it. The
-/// error names the tag, and the CLI prints one line with no panic message.
+/// A SampleFormat tag with zero values (the `tiff` crate panics on it, index out of
+/// bounds in `Image::from_reader`, before 0.11) is refused: the error names the tag,
+/// and the CLI prints one line with no panic message.
 #[test]
 fn empty_sample_format_is_one_typed_line() {
     let dir = common::scratch("tiff_empty_sample_format");
@@ -761,7 +761,7 @@ fn mutated_files_never_panic() {
 }
 
 // ---------------------------------------------------------------------------------
-// Issue 15, items 1-3 and 8: units, datums, GDAL scale/offset, absurd pixel scales.
+// Units, datums, GDAL scale/offset, absurd pixel scales.
 
 /// A projected 6×4 float32 GeoTIFF with 300-unit pixels and the given GeoKeys.
 fn projected_tiff(keys: &[u16], metadata: Option<&str>) -> Vec<u8> {

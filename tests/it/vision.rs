@@ -1279,7 +1279,7 @@ fn cli_homography_bad_input_names_item_and_field() {
     assert!(!o.status.success() && !out.exists());
 }
 
-/// Issue 13 (the VO's relief bias): with an AHRS the VO solves `T/d` against a known
+/// The VO's relief bias: with an AHRS the VO solves `T/d` against a known
 /// plane. On tilted ground the level plane below the vertical range is wrong by the
 /// tilt (each step too long by 1/cos and bent off its direction); the ground plane that
 /// `sim::flight::footprint_plane` fits to the DEM over the footprint recovers `T`
