@@ -427,6 +427,7 @@ fn dted_twos_complement_workaround() {
 // ---------------------------------------------------------------------------------
 // Esri ASCII grid
 
+/// A projected CRS with an EPSG code (UTM 32N), which an Esri ASCII grid does not store.
 fn projected() -> Crs {
     Crs::Projected {
         epsg: Some(32632),
