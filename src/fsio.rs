@@ -1,8 +1,22 @@
 //! Small file-I/O helpers every writer and reader uses: whole-file reads whose errors
-//! name the file, and atomic writes (nothing half-written on any error).
+//! name the file, atomic writes (nothing half-written on any error), output
+//! directories, and the lower-cased file extensions that pick a format.
 
 use crate::error::{Error, Result};
 use std::path::Path;
+
+/// The extensions of the image files the camera commands read and write (lower case):
+/// PNG, JPEG and TIFF.
+pub const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
+
+/// The extension of `path` in lower case (ASCII), which picks a file's format; empty
+/// when there is none or it is not UTF-8.
+pub fn lowercase_extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default()
+}
 
 /// Reads a whole file, mapping the I/O error to one that names it.
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
@@ -86,5 +100,12 @@ mod tests {
         let e = create_dir(&f).unwrap_err().to_string();
         assert!(e.contains("is not a directory"), "{e}");
         std::fs::remove_dir_all(&base).unwrap();
+    }
+
+    #[test]
+    fn extensions_lower_case() {
+        assert_eq!(lowercase_extension(Path::new("a/B.TiF")), "tif");
+        assert_eq!(lowercase_extension(Path::new("a/b")), "");
+        assert!(IMAGE_EXTENSIONS.contains(&lowercase_extension(Path::new("x.JPEG")).as_str()));
     }
 }

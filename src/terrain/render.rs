@@ -27,7 +27,7 @@
 //! where the relief sits in it. Files are written atomically.
 
 use crate::error::{Error, Result};
-use crate::fsio::write_atomic;
+use crate::fsio::{lowercase_extension, write_atomic};
 use crate::terrain::Dem;
 use rayon::prelude::*;
 use std::fmt::Write as _;
@@ -177,11 +177,7 @@ pub fn shaded_relief(dem: &Dem) -> image::RgbImage {
 /// Renders `dem` as a shaded-relief colour map to `path`: `.png` or `.svg` (case
 /// insensitive); any other extension is [`Error::Invalid`].
 pub fn render(dem: &Dem, path: &Path) -> Result<()> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
+    let ext = lowercase_extension(path);
     if ext != "png" && ext != "svg" {
         return Err(Error::invalid(
             "render output",

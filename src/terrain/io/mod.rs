@@ -13,17 +13,14 @@ pub mod geotiff;
 pub mod hgt;
 
 use crate::error::{Error, FormatKind, Location, Result};
+use crate::fsio::lowercase_extension;
 use crate::terrain::Dem;
 use std::path::Path;
 
 /// Reads a DEM, choosing the format by extension.
 pub fn open(path: impl AsRef<Path>) -> Result<Dem> {
     let path = path.as_ref();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
+    let ext = lowercase_extension(path);
     match ext.as_str() {
         "hgt" => hgt::read(path),
         "dt0" | "dt1" | "dt2" => dted::read(path),
@@ -43,11 +40,7 @@ pub fn open(path: impl AsRef<Path>) -> Result<Dem> {
 /// Writes a DEM as `.asc` or `.tif`/`.tiff` (float32 GeoTIFF), chosen by extension.
 pub fn save(dem: &Dem, path: impl AsRef<Path>) -> Result<()> {
     let path = path.as_ref();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
+    let ext = lowercase_extension(path);
     match ext.as_str() {
         "asc" => asc::write(dem, path),
         "tif" | "tiff" => geotiff::write(dem, path),
