@@ -11,19 +11,19 @@
 // `!(a > b)` is deliberate: it is also true when a value is NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+mod poses;
+
 use crate::error::{Error, FormatKind, Location, Result};
-use crate::fsio;
+use crate::fsio::{self, lowercase_extension, IMAGE_EXTENSIONS};
 use crate::sensor_log::{self, LogRow};
 use crate::vision::camera_file::CameraModel;
 use crate::vision::detect::DetectOptions;
 use crate::vision::frontend::{associate, Frame, FrontendOptions, PairStatus};
 use crate::vision::image::{image_size, load_luminance, Gray};
-use crate::vision::pair::{
-    measure_pair, rotation_vector_deg, CameraAttitude, PairMotion, PairOptions,
-};
+use crate::vision::pair::{measure_pair, rotation_vector_deg, PairMotion, PairOptions};
 use clap::Args;
 use nalgebra::Matrix3;
-use std::collections::HashMap;
+use poses::{parse_poses, Pose};
 use std::path::{Path, PathBuf};
 
 /// The long help of `vtrn vo` (the file formats).
@@ -123,17 +123,6 @@ pub struct VoArgs {
     pub seed: u64,
 }
 
-/// One POSES.csv row.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Pose {
-    t_s: f64,
-    agl_m: f64,
-    attitude: Option<CameraAttitude>,
-    alt_m: Option<f64>,
-}
-
-const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
-
 /// The frames of a directory, in file-name order.
 fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
     let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
@@ -141,10 +130,7 @@ fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
     for e in rd {
         let e = e.map_err(|e| Error::io(dir, e))?;
         let p = e.path();
-        let ext = p
-            .extension()
-            .map(|x| x.to_string_lossy().to_ascii_lowercase())
-            .unwrap_or_default();
+        let ext = lowercase_extension(&p);
         if p.is_file() && IMAGE_EXTENSIONS.contains(&ext.as_str()) {
             out.push(p);
         }
@@ -159,112 +145,6 @@ fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
                 out.len()
             ),
         ));
-    }
-    Ok(out)
-}
-
-fn parse_poses(path: &Path) -> Result<HashMap<String, Pose>> {
-    let bytes = fsio::read_bytes(path)?;
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes.as_slice());
-    let csv_err = |e: csv::Error| {
-        let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
-        Error::format(
-            path,
-            if line > 0 {
-                Location::Line(line)
-            } else {
-                Location::Whole
-            },
-            FormatKind::BadValue,
-            e.to_string(),
-        )
-    };
-    let headers = rdr.headers().map_err(csv_err)?.clone();
-    let col = |name: &str| headers.iter().position(|h| h == name);
-    let missing = |name: &str| {
-        Error::format(
-            path,
-            Location::Line(1),
-            FormatKind::Missing,
-            format!("no `{name}` column (need frame, t_s, agl_m; optional roll_deg, pitch_deg, yaw_deg, alt_m)"),
-        )
-    };
-    let c_frame = col("frame").ok_or_else(|| missing("frame"))?;
-    let c_t = col("t_s").ok_or_else(|| missing("t_s"))?;
-    let c_agl = col("agl_m").ok_or_else(|| missing("agl_m"))?;
-    let att = match (col("roll_deg"), col("pitch_deg"), col("yaw_deg")) {
-        (Some(r), Some(p), Some(y)) => Some([r, p, y]),
-        (None, None, None) => None,
-        _ => {
-            return Err(Error::format(
-                path,
-                Location::Line(1),
-                FormatKind::Missing,
-                "roll_deg, pitch_deg and yaw_deg must all be present or all absent",
-            ))
-        }
-    };
-    let c_alt = col("alt_m");
-    let mut out = HashMap::new();
-    for (k, rec) in rdr.records().enumerate() {
-        let rec = rec.map_err(csv_err)?;
-        let line = rec.position().map(|p| p.line() as usize).unwrap_or(k + 2);
-        let num = |c: usize| -> Result<f64> {
-            let name = headers.get(c).unwrap_or("?").to_string();
-            let s = rec.get(c).unwrap_or("");
-            let v: f64 = s.parse().map_err(|_| {
-                Error::format(
-                    path,
-                    Location::LineColumn(line, name.clone()),
-                    FormatKind::NotNumeric,
-                    format!("expected a number, found `{s}`"),
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(Error::format(
-                    path,
-                    Location::LineColumn(line, name),
-                    FormatKind::BadValue,
-                    format!("{v} is not finite"),
-                ));
-            }
-            Ok(v)
-        };
-        let frame = rec.get(c_frame).unwrap_or("").to_string();
-        let agl_m = num(c_agl)?;
-        if !(agl_m > 0.0) {
-            return Err(Error::format(
-                path,
-                Location::LineColumn(line, "agl_m".into()),
-                FormatKind::BadValue,
-                format!("{agl_m} m: must be > 0"),
-            ));
-        }
-        let attitude = match att {
-            Some([r, p, y]) => Some(CameraAttitude {
-                roll_deg: num(r)?,
-                pitch_deg: num(p)?,
-                yaw_deg: num(y)?,
-            }),
-            None => None,
-        };
-        let pose = Pose {
-            t_s: num(c_t)?,
-            agl_m,
-            attitude,
-            alt_m: c_alt.map(num).transpose()?,
-        };
-        if out.insert(frame.clone(), pose).is_some() {
-            return Err(Error::format(
-                path,
-                Location::LineColumn(line, "frame".into()),
-                FormatKind::BadValue,
-                format!("frame `{frame}` appears twice"),
-            ));
-        }
     }
     Ok(out)
 }
@@ -398,236 +278,35 @@ fn debug_png(img: &Gray, scale: f64, m: Option<&PairMotion>) -> Vec<u8> {
     bytes
 }
 
+/// The inputs of a run, all validated before any frame is processed.
+struct Inputs {
+    /// The frames, in file-name order.
+    frames: Vec<PathBuf>,
+    camera: CameraModel,
+    /// With POSES.csv: the pose of each frame, in frame order.
+    poses: Option<Vec<Pose>>,
+    /// Whether every frame has an attitude (then VO.csv has the map columns).
+    has_attitude: bool,
+}
+
 /// Runs `vtrn vo`.
 pub fn execute(a: VoArgs) -> Result<()> {
-    if !(a.ransac_px.is_finite() && a.ransac_px > 0.0) {
-        return Err(Error::invalid(
-            "--ransac-px",
-            format!("{}: must be finite and > 0", a.ransac_px),
-        ));
-    }
-    let frames = list_frames(&a.frames)?;
-    let camera = CameraModel::load(&a.camera)?;
-    let poses = a.poses.as_deref().map(parse_poses).transpose()?;
-    let poses_path = a.poses.clone().unwrap_or_default();
-    let frame_poses: Option<Vec<Pose>> = match &poses {
-        Some(map) => Some(
-            frames
-                .iter()
-                .map(|f| {
-                    map.get(&file_name(f)).copied().ok_or_else(|| {
-                        Error::format(
-                            &poses_path,
-                            Location::Whole,
-                            FormatKind::Missing,
-                            format!("no row for frame `{}` ({})", file_name(f), f.display()),
-                        )
-                    })
-                })
-                .collect::<Result<_>>()?,
-        ),
-        None => None,
+    let inputs = validate_inputs(&a)?;
+    create_output_dirs(&a)?;
+    let run = PairRun {
+        args: &a,
+        inputs: &inputs,
+        fo: frontend_options(&a),
+        po: pair_options(&a),
     };
-    let has_att = frame_poses
-        .as_ref()
-        .is_some_and(|p| p.iter().all(|q| q.attitude.is_some()));
-    if a.rotation_from_attitude && !has_att {
-        return Err(Error::invalid(
-            "--rotation-from-attitude",
-            "needs --poses with roll_deg, pitch_deg, yaw_deg",
-        ));
-    }
-    if let Some(log) = &a.log {
-        let ok = has_att
-            && frame_poses
-                .as_ref()
-                .is_some_and(|p| p.iter().all(|q| q.alt_m.is_some()));
-        if !ok {
-            return Err(Error::invalid(
-                "--log",
-                format!(
-                    "{}: needs --poses with roll_deg, pitch_deg, yaw_deg and alt_m (east/north need the attitude, the sensor log needs the altitude)",
-                    log.display()
-                ),
-            ));
-        }
-        let p = frame_poses.as_ref().expect("checked");
-        for w in p.windows(2).zip(&frames[1..]) {
-            if !(w.0[1].t_s > w.0[0].t_s) {
-                return Err(Error::format(
-                    &poses_path,
-                    Location::Whole,
-                    FormatKind::BadValue,
-                    format!(
-                        "t_s of frame `{}` is not after the previous frame's (the sensor log needs increasing times)",
-                        file_name(w.1)
-                    ),
-                ));
-            }
-        }
-    }
-    for f in &frames {
-        let (w, h) = image_size(f)?;
-        if (w, h) != (camera.width(), camera.height()) {
-            return Err(Error::format(
-                f,
-                Location::Whole,
-                FormatKind::WrongSize,
-                format!(
-                    "the frame is {w} × {h} px but the camera file {} says {} × {}",
-                    a.camera.display(),
-                    camera.width(),
-                    camera.height()
-                ),
-            ));
-        }
-    }
-    fsio::create_parent_dir(&a.out)?;
-    if let Some(l) = &a.log {
-        fsio::create_parent_dir(l)?;
-    }
-    if let Some(d) = &a.debug {
-        fsio::create_dir(d)?;
-    }
-
-    let fo = FrontendOptions {
-        working_px: a.working_px as usize,
-        detect: DetectOptions {
-            max_features: a.max_corners as usize,
-            ..Default::default()
-        },
-        lk_max_points: a.max_tracks as usize,
-        seed: a.seed,
-        ..Default::default()
-    };
-    let po = PairOptions {
-        ransac_px: a.ransac_px,
-        rotation_from_attitude: a.rotation_from_attitude,
-        seed: a.seed,
-        ..Default::default()
-    };
-    let bar = super::progress::Progress::new("vo", "frames", frames.len());
-    // The previous frame; `None` before the first and after an unreadable one.
-    let mut prev: Option<Frame> = None;
-    let mut prediction: Option<Matrix3<f64>> = None;
-    let mut rows = Vec::with_capacity(frames.len() - 1);
-    let mut unreadable = 0usize;
-    for (i, f) in frames.iter().enumerate() {
-        // A frame whose header was valid but whose data does not decode (truncated,
-        // corrupt): its pairs are rows with status `unreadable`, and one warning line
-        // names the file.
-        let frame = match load_luminance(f) {
-            Ok(img) => Some(Frame::new(img, &fo)),
-            Err(e) => {
-                unreadable += 1;
-                bar.suspend(|| eprintln!("warning: {e}; its pairs are `unreadable` rows"));
-                None
-            }
-        };
-        bar.set(i + 1);
-        let f0 = std::mem::replace(&mut prev, frame);
-        if i == 0 {
-            continue;
-        }
-        let mut row = Row {
-            frame0: file_name(&frames[i - 1]),
-            frame1: file_name(f),
-            t: frame_poses.as_ref().map(|p| (p[i - 1].t_s, p[i].t_s)),
-            features: f0.as_ref().map_or(0, |f| f.corners.len()),
-            matches: 0,
-            method: "",
-            motion: None,
-            status: "ok",
-        };
-        let (Some(f0), Some(f1)) = (f0, prev.as_ref()) else {
-            row.status = UNREADABLE;
-            prediction = None;
-            rows.push(row);
-            continue;
-        };
-        match associate(&f0, f1, prediction.as_ref(), &fo) {
-            Err(fail) => {
-                row.features = fail.features;
-                row.matches = fail.matches;
-                row.method = fail.method.map(|m| m.name()).unwrap_or("");
-                row.status = fail.status.name();
-                prediction = None;
-            }
-            Ok(corr) => {
-                row.matches = corr.matches;
-                row.method = corr.method.name();
-                let agl = frame_poses.as_ref().map(|p| p[i - 1].agl_m);
-                let att = frame_poses
-                    .as_ref()
-                    .and_then(|p| Some((p[i - 1].attitude.as_ref()?, p[i].attitude.as_ref()?)));
-                match measure_pair(&corr, &camera, agl, att, &po) {
-                    Ok(m) => {
-                        prediction = Some(corr.g);
-                        row.motion = Some(m);
-                    }
-                    Err(e) => match PairStatus::of_error(&e) {
-                        Some(s) => {
-                            row.status = s.name();
-                            prediction = None;
-                        }
-                        None => return Err(e.into()),
-                    },
-                }
-            }
-        }
-        if let Some(d) = &a.debug {
-            let name = format!(
-                "{:04}_{}_{}.png",
-                i - 1,
-                Path::new(&row.frame0)
-                    .file_stem()
-                    .unwrap_or_default()
-                    .to_string_lossy(),
-                Path::new(&row.frame1)
-                    .file_stem()
-                    .unwrap_or_default()
-                    .to_string_lossy()
-            );
-            fsio::write_atomic(
-                &d.join(name),
-                &debug_png(f0.working(), f0.scale(), row.motion.as_ref()),
-            )?;
-        }
-        rows.push(row);
-    }
-    bar.finish();
-    let mut csv = header(frame_poses.is_some(), has_att);
+    let (rows, unreadable) = run.run()?;
+    let mut csv = header(inputs.poses.is_some(), inputs.has_attitude);
     for r in &rows {
-        csv.push_str(&format_row(r, has_att));
+        csv.push_str(&format_row(r, inputs.has_attitude));
     }
     // The sensor log first (it can still fail on validation), then VO.csv.
-    if let (Some(log), Some(p)) = (&a.log, &frame_poses) {
-        let mut lr = Vec::with_capacity(p.len());
-        for (k, pose) in p.iter().enumerate() {
-            let (dx, dy, q) = if k == 0 {
-                (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
-            } else {
-                match rows[k - 1]
-                    .motion
-                    .as_ref()
-                    .and_then(|m| Some((m.delta_map?, m.cov_map?)))
-                {
-                    Some((d, c)) => (d.x, d.y, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]),
-                    None => (0.0, 0.0, [[1e4, 0.0], [0.0, 1e4]]),
-                }
-            };
-            lr.push(LogRow {
-                line: k + 2,
-                t: pose.t_s,
-                dx,
-                dy,
-                alt: pose.alt_m.expect("checked"),
-                agl: Some(pose.agl_m),
-                truth: None,
-                q: Some(q),
-            });
-        }
-        sensor_log::write(log, &lr)?;
+    if let (Some(log), Some(p)) = (&a.log, &inputs.poses) {
+        sensor_log::write(log, &log_rows(p, &rows))?;
     }
     fsio::write_atomic(&a.out, csv.as_bytes())?;
     let ok = rows.iter().filter(|r| r.motion.is_some()).count();
@@ -643,4 +322,314 @@ pub fn execute(a: VoArgs) -> Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+/// Validates every input, in this order: `--ransac-px`, the frame list, the camera
+/// file, POSES.csv and its row for each frame, what `--rotation-from-attitude` and
+/// `--log` need from it, and every frame's size from its header.
+fn validate_inputs(a: &VoArgs) -> Result<Inputs> {
+    if !(a.ransac_px.is_finite() && a.ransac_px > 0.0) {
+        return Err(Error::invalid(
+            "--ransac-px",
+            format!("{}: must be finite and > 0", a.ransac_px),
+        ));
+    }
+    let frames = list_frames(&a.frames)?;
+    let camera = CameraModel::load(&a.camera)?;
+    let poses = a
+        .poses
+        .as_deref()
+        .map(|p| frame_poses(p, &frames))
+        .transpose()?;
+    let has_attitude = poses
+        .as_ref()
+        .is_some_and(|p| p.iter().all(|q| q.attitude.is_some()));
+    if a.rotation_from_attitude && !has_attitude {
+        return Err(Error::invalid(
+            "--rotation-from-attitude",
+            "needs --poses with roll_deg, pitch_deg, yaw_deg",
+        ));
+    }
+    if let Some(log) = &a.log {
+        check_log_poses(a, log, poses.as_deref(), has_attitude, &frames)?;
+    }
+    check_frame_sizes(a, &frames, &camera)?;
+    Ok(Inputs {
+        frames,
+        camera,
+        poses,
+        has_attitude,
+    })
+}
+
+/// The pose of each of `frames` from POSES.csv at `path`; a frame without a row is an
+/// error.
+fn frame_poses(path: &Path, frames: &[PathBuf]) -> Result<Vec<Pose>> {
+    let map = parse_poses(path)?;
+    frames
+        .iter()
+        .map(|f| {
+            map.get(&file_name(f)).copied().ok_or_else(|| {
+                Error::format(
+                    path,
+                    Location::Whole,
+                    FormatKind::Missing,
+                    format!("no row for frame `{}` ({})", file_name(f), f.display()),
+                )
+            })
+        })
+        .collect()
+}
+
+/// What `--log` needs from POSES.csv: an attitude and an altitude for every frame, and
+/// times that increase from frame to frame.
+fn check_log_poses(
+    a: &VoArgs,
+    log: &Path,
+    poses: Option<&[Pose]>,
+    has_attitude: bool,
+    frames: &[PathBuf],
+) -> Result<()> {
+    let ok = has_attitude && poses.is_some_and(|p| p.iter().all(|q| q.alt_m.is_some()));
+    if !ok {
+        return Err(Error::invalid(
+            "--log",
+            format!(
+                "{}: needs --poses with roll_deg, pitch_deg, yaw_deg and alt_m (east/north need the attitude, the sensor log needs the altitude)",
+                log.display()
+            ),
+        ));
+    }
+    let poses_path = a.poses.clone().unwrap_or_default();
+    let p = poses.expect("checked");
+    for w in p.windows(2).zip(&frames[1..]) {
+        if !(w.0[1].t_s > w.0[0].t_s) {
+            return Err(Error::format(
+                &poses_path,
+                Location::Whole,
+                FormatKind::BadValue,
+                format!(
+                    "t_s of frame `{}` is not after the previous frame's (the sensor log needs increasing times)",
+                    file_name(w.1)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every frame must have the camera file's size (read from the frame's header).
+fn check_frame_sizes(a: &VoArgs, frames: &[PathBuf], camera: &CameraModel) -> Result<()> {
+    for f in frames {
+        let (w, h) = image_size(f)?;
+        if (w, h) != (camera.width(), camera.height()) {
+            return Err(Error::format(
+                f,
+                Location::Whole,
+                FormatKind::WrongSize,
+                format!(
+                    "the frame is {w} × {h} px but the camera file {} says {} × {}",
+                    a.camera.display(),
+                    camera.width(),
+                    camera.height()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Creates the directories of VO.csv, of LOG.csv and the `--debug` directory.
+fn create_output_dirs(a: &VoArgs) -> Result<()> {
+    fsio::create_parent_dir(&a.out)?;
+    if let Some(l) = &a.log {
+        fsio::create_parent_dir(l)?;
+    }
+    if let Some(d) = &a.debug {
+        fsio::create_dir(d)?;
+    }
+    Ok(())
+}
+
+/// The front end's options from the command line.
+fn frontend_options(a: &VoArgs) -> FrontendOptions {
+    FrontendOptions {
+        working_px: a.working_px as usize,
+        detect: DetectOptions {
+            max_features: a.max_corners as usize,
+            ..Default::default()
+        },
+        lk_max_points: a.max_tracks as usize,
+        seed: a.seed,
+        ..Default::default()
+    }
+}
+
+/// The pair solver's options from the command line.
+fn pair_options(a: &VoArgs) -> PairOptions {
+    PairOptions {
+        ransac_px: a.ransac_px,
+        rotation_from_attitude: a.rotation_from_attitude,
+        seed: a.seed,
+        ..Default::default()
+    }
+}
+
+/// The pair loop: the arguments, the validated inputs and the options every pair is
+/// measured with.
+struct PairRun<'a> {
+    args: &'a VoArgs,
+    inputs: &'a Inputs,
+    fo: FrontendOptions,
+    po: PairOptions,
+}
+
+impl PairRun<'_> {
+    /// Measures every successive pair of frames in order, writing the `--debug` PNGs as
+    /// it goes: one VO.csv row per pair, and how many frames did not decode.
+    fn run(&self) -> Result<(Vec<Row>, usize)> {
+        let frames = &self.inputs.frames;
+        let bar = super::progress::Progress::new("vo", "frames", frames.len());
+        // The previous frame; `None` before the first and after an unreadable one.
+        let mut prev: Option<Frame> = None;
+        let mut prediction: Option<Matrix3<f64>> = None;
+        let mut rows = Vec::with_capacity(frames.len() - 1);
+        let mut unreadable = 0usize;
+        for (i, f) in frames.iter().enumerate() {
+            // A frame whose header was valid but whose data does not decode (truncated,
+            // corrupt): its pairs are rows with status `unreadable`, and one warning line
+            // names the file.
+            let frame = match load_luminance(f) {
+                Ok(img) => Some(Frame::new(img, &self.fo)),
+                Err(e) => {
+                    unreadable += 1;
+                    bar.suspend(|| eprintln!("warning: {e}; its pairs are `unreadable` rows"));
+                    None
+                }
+            };
+            bar.set(i + 1);
+            let f0 = std::mem::replace(&mut prev, frame);
+            if i == 0 {
+                continue;
+            }
+            let mut row = Row {
+                frame0: file_name(&frames[i - 1]),
+                frame1: file_name(f),
+                t: self.inputs.poses.as_ref().map(|p| (p[i - 1].t_s, p[i].t_s)),
+                features: f0.as_ref().map_or(0, |f| f.corners.len()),
+                matches: 0,
+                method: "",
+                motion: None,
+                status: "ok",
+            };
+            let (Some(f0), Some(f1)) = (f0, prev.as_ref()) else {
+                row.status = UNREADABLE;
+                prediction = None;
+                rows.push(row);
+                continue;
+            };
+            prediction = self.measure(&mut row, i, &f0, f1, prediction.as_ref())?;
+            if let Some(d) = &self.args.debug {
+                write_debug_png(d, i - 1, &row, &f0)?;
+            }
+            rows.push(row);
+        }
+        bar.finish();
+        Ok((rows, unreadable))
+    }
+
+    /// Associates and measures the pair of frames `i − 1` (`f0`) and `i` (`f1`) into
+    /// `row`, associating with `prediction` when there is one. Returns the prediction
+    /// for the next pair: this pair's homography when it gave a displacement, else
+    /// None. A failed pair is a status in `row`; any other error ends the run.
+    fn measure(
+        &self,
+        row: &mut Row,
+        i: usize,
+        f0: &Frame,
+        f1: &Frame,
+        prediction: Option<&Matrix3<f64>>,
+    ) -> Result<Option<Matrix3<f64>>> {
+        let corr = match associate(f0, f1, prediction, &self.fo) {
+            Err(fail) => {
+                row.features = fail.features;
+                row.matches = fail.matches;
+                row.method = fail.method.map(|m| m.name()).unwrap_or("");
+                row.status = fail.status.name();
+                return Ok(None);
+            }
+            Ok(corr) => corr,
+        };
+        row.matches = corr.matches;
+        row.method = corr.method.name();
+        let poses = self.inputs.poses.as_ref();
+        let agl = poses.map(|p| p[i - 1].agl_m);
+        let att = poses.and_then(|p| Some((p[i - 1].attitude.as_ref()?, p[i].attitude.as_ref()?)));
+        match measure_pair(&corr, &self.inputs.camera, agl, att, &self.po) {
+            Ok(m) => {
+                row.motion = Some(m);
+                Ok(Some(corr.g))
+            }
+            Err(e) => match PairStatus::of_error(&e) {
+                Some(s) => {
+                    row.status = s.name();
+                    Ok(None)
+                }
+                None => Err(e.into()),
+            },
+        }
+    }
+}
+
+/// Writes the `--debug` PNG of pair `k` (`row`, whose first frame is `f0`) into `dir`,
+/// named `kkkk_<frame0 stem>_<frame1 stem>.png`.
+fn write_debug_png(dir: &Path, k: usize, row: &Row, f0: &Frame) -> Result<()> {
+    let name = format!(
+        "{:04}_{}_{}.png",
+        k,
+        Path::new(&row.frame0)
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy(),
+        Path::new(&row.frame1)
+            .file_stem()
+            .unwrap_or_default()
+            .to_string_lossy()
+    );
+    fsio::write_atomic(
+        &dir.join(name),
+        &debug_png(f0.working(), f0.scale(), row.motion.as_ref()),
+    )
+}
+
+/// The sensor log of `vtrn replay`, one row per frame: the first row has no motion; a
+/// pair with a map displacement gives its east/north and covariance, a failed pair
+/// none (dx = dy = 0 with 1e4 m² variances: no information).
+fn log_rows(poses: &[Pose], rows: &[Row]) -> Vec<LogRow> {
+    let mut lr = Vec::with_capacity(poses.len());
+    for (k, pose) in poses.iter().enumerate() {
+        let (dx, dy, q) = if k == 0 {
+            (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
+        } else {
+            match rows[k - 1]
+                .motion
+                .as_ref()
+                .and_then(|m| Some((m.delta_map?, m.cov_map?)))
+            {
+                Some((d, c)) => (d.x, d.y, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]),
+                None => (0.0, 0.0, [[1e4, 0.0], [0.0, 1e4]]),
+            }
+        };
+        lr.push(LogRow {
+            line: k + 2,
+            t: pose.t_s,
+            dx,
+            dy,
+            alt: pose.alt_m.expect("checked"),
+            agl: Some(pose.agl_m),
+            truth: None,
+            q: Some(q),
+        });
+    }
+    lr
 }

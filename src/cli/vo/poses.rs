@@ -1,0 +1,182 @@
+//! The POSES.csv parser of `vtrn vo`: per frame name its time, height above ground,
+//! optional camera attitude and optional altitude, every value checked, an error
+//! naming the line and column.
+
+// `!(a > b)` is deliberate: it is also true when a value is NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use crate::error::{Error, FormatKind, Location, Result};
+use crate::fsio;
+use crate::vision::pair::CameraAttitude;
+use csv::StringRecord;
+use std::collections::HashMap;
+use std::path::Path;
+
+/// One POSES.csv row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Pose {
+    pub(super) t_s: f64,
+    pub(super) agl_m: f64,
+    pub(super) attitude: Option<CameraAttitude>,
+    pub(super) alt_m: Option<f64>,
+}
+
+/// Reads POSES.csv: the pose of each frame, by file name. A frame named twice, a
+/// missing column, a value that is not a finite number or `agl_m ≤ 0` is an error.
+pub(super) fn parse_poses(path: &Path) -> Result<HashMap<String, Pose>> {
+    let bytes = fsio::read_bytes(path)?;
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(bytes.as_slice());
+    let headers = rdr.headers().map_err(|e| csv_error(path, e))?.clone();
+    let columns = Columns::find(&headers, path)?;
+    let mut out = HashMap::new();
+    for (k, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| csv_error(path, e))?;
+        let line = rec.position().map(|p| p.line() as usize).unwrap_or(k + 2);
+        let frame = rec.get(columns.frame).unwrap_or("").to_string();
+        let row = Record {
+            path,
+            headers: &headers,
+            rec: &rec,
+            line,
+        };
+        let pose = row.pose(&columns)?;
+        if out.insert(frame.clone(), pose).is_some() {
+            return Err(Error::format(
+                path,
+                Location::LineColumn(line, "frame".into()),
+                FormatKind::BadValue,
+                format!("frame `{frame}` appears twice"),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// A CSV reader's error as a format error at its line (the whole file when it has
+/// none).
+fn csv_error(path: &Path, e: csv::Error) -> Error {
+    let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
+    Error::format(
+        path,
+        if line > 0 {
+            Location::Line(line)
+        } else {
+            Location::Whole
+        },
+        FormatKind::BadValue,
+        e.to_string(),
+    )
+}
+
+/// Where each field of POSES.csv is (column indices).
+struct Columns {
+    frame: usize,
+    t_s: usize,
+    agl_m: usize,
+    /// roll_deg, pitch_deg, yaw_deg: all three or none.
+    attitude: Option<[usize; 3]>,
+    alt_m: Option<usize>,
+}
+
+impl Columns {
+    /// Finds the columns in the header; a required one missing, or only some of the
+    /// attitude angles, is an error on line 1.
+    fn find(headers: &StringRecord, path: &Path) -> Result<Columns> {
+        let col = |name: &str| headers.iter().position(|h| h == name);
+        let missing = |name: &str| {
+            Error::format(
+                path,
+                Location::Line(1),
+                FormatKind::Missing,
+                format!("no `{name}` column (need frame, t_s, agl_m; optional roll_deg, pitch_deg, yaw_deg, alt_m)"),
+            )
+        };
+        let frame = col("frame").ok_or_else(|| missing("frame"))?;
+        let t_s = col("t_s").ok_or_else(|| missing("t_s"))?;
+        let agl_m = col("agl_m").ok_or_else(|| missing("agl_m"))?;
+        let attitude = match (col("roll_deg"), col("pitch_deg"), col("yaw_deg")) {
+            (Some(r), Some(p), Some(y)) => Some([r, p, y]),
+            (None, None, None) => None,
+            _ => {
+                return Err(Error::format(
+                    path,
+                    Location::Line(1),
+                    FormatKind::Missing,
+                    "roll_deg, pitch_deg and yaw_deg must all be present or all absent",
+                ))
+            }
+        };
+        Ok(Columns {
+            frame,
+            t_s,
+            agl_m,
+            attitude,
+            alt_m: col("alt_m"),
+        })
+    }
+}
+
+/// One data record of POSES.csv with what its errors name: the file, the header and
+/// the line.
+struct Record<'a> {
+    path: &'a Path,
+    headers: &'a StringRecord,
+    rec: &'a StringRecord,
+    line: usize,
+}
+
+impl Record<'_> {
+    /// The record's pose; the values are read (and checked) in the order agl_m, the
+    /// attitude angles, t_s, alt_m, so the first bad one in that order is reported.
+    fn pose(&self, c: &Columns) -> Result<Pose> {
+        let agl_m = self.number(c.agl_m)?;
+        if !(agl_m > 0.0) {
+            return Err(Error::format(
+                self.path,
+                Location::LineColumn(self.line, "agl_m".into()),
+                FormatKind::BadValue,
+                format!("{agl_m} m: must be > 0"),
+            ));
+        }
+        let attitude = match c.attitude {
+            Some([r, p, y]) => Some(CameraAttitude {
+                roll_deg: self.number(r)?,
+                pitch_deg: self.number(p)?,
+                yaw_deg: self.number(y)?,
+            }),
+            None => None,
+        };
+        Ok(Pose {
+            t_s: self.number(c.t_s)?,
+            agl_m,
+            attitude,
+            alt_m: c.alt_m.map(|k| self.number(k)).transpose()?,
+        })
+    }
+
+    /// The finite number in column `c`.
+    fn number(&self, c: usize) -> Result<f64> {
+        let name = self.headers.get(c).unwrap_or("?").to_string();
+        let s = self.rec.get(c).unwrap_or("");
+        let v: f64 = s.parse().map_err(|_| {
+            Error::format(
+                self.path,
+                Location::LineColumn(self.line, name.clone()),
+                FormatKind::NotNumeric,
+                format!("expected a number, found `{s}`"),
+            )
+        })?;
+        if !v.is_finite() {
+            return Err(Error::format(
+                self.path,
+                Location::LineColumn(self.line, name),
+                FormatKind::BadValue,
+                format!("{v} is not finite"),
+            ));
+        }
+        Ok(v)
+    }
+}
