@@ -27,7 +27,13 @@ pub struct MethodMetrics {
     pub runs: usize,
 }
 
-/// The `q`-quantile (0 ≤ q ≤ 1) of `v` by linear interpolation; NaN for empty input.
+/// The `q`-quantile (`q` clamped to [0, 1]) of `v` by linear interpolation between
+/// order statistics (the "type 7" rule); NaN for empty input.
+///
+/// NaN policy: NaNs are kept. The values are sorted by [`f64::total_cmp`] (a positive
+/// NaN after +∞, a negative one before −∞), so a NaN poisons every quantile whose
+/// interpolation touches it instead of being silently dropped. [`finite_quantile`]
+/// leaves NaNs and infinities out instead.
 pub fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -38,6 +44,18 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     let lo = h.floor() as usize;
     let hi = h.ceil() as usize;
     s[lo] + (h - lo as f64) * (s[hi] - s[lo])
+}
+
+/// [`quantile`] of the finite values of `v`: NaNs and infinities are left out; NaN
+/// when none is left.
+pub fn finite_quantile(v: &[f64], q: f64) -> f64 {
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    quantile(&finite, q)
+}
+
+/// The median of `v`: [`quantile`] at 0.5, with its NaN policy (NaN when empty).
+pub fn median(v: &[f64]) -> f64 {
+    quantile(v, 0.5)
 }
 
 /// Metrics of one method. `errors[k][t]` is run k's error vector at step t, `times`
@@ -119,6 +137,13 @@ mod tests {
         assert!(
             (quantile(&(0..=100).map(f64::from).collect::<Vec<_>>(), 0.95) - 95.0).abs() < 1e-12
         );
+        assert!(quantile(&[1.0, f64::NAN], 1.0).is_nan());
+        assert_eq!(
+            finite_quantile(&[1.0, f64::NAN, 3.0, f64::INFINITY], 0.5),
+            2.0
+        );
+        assert!(finite_quantile(&[f64::NAN], 0.5).is_nan());
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
         let errs = vec![vec![[0.0, 0.0], [3.0, 4.0]], vec![[0.0, 0.0], [0.0, -1.0]]];
         let m = method_metrics(&errs, &[0.0, 20.0], 10.0, 4.0);
         assert!((m.rms_m - (26.0f64 / 2.0).sqrt()).abs() < 1e-12);

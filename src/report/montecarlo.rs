@@ -145,8 +145,26 @@ pub struct Summary {
     pub steps_per_run: usize,
 }
 
-/// Per-step RMS curves: `(t, trn, vision_only, ins, pcrb, pcrb_sensor)`.
-pub type Curves = Vec<[f64; 6]>;
+/// The radial RMS errors over the runs at one step, and both PCRB radii: one row of
+/// `rms.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRms {
+    /// Step time (s).
+    pub t_s: f64,
+    /// RMS radial error of the TRN (m).
+    pub trn_rms_m: f64,
+    /// RMS radial error of vision-only dead reckoning (m).
+    pub vision_only_rms_m: f64,
+    /// RMS radial error of pure INS (m).
+    pub ins_rms_m: f64,
+    /// RMS over runs of the PCRB radius for the filter's model (m).
+    pub pcrb_rms_m: f64,
+    /// RMS over runs of the PCRB radius with the sensors' own noise (m).
+    pub pcrb_sensor_rms_m: f64,
+}
+
+/// Per-step RMS curves, one [`StepRms`] per step.
+pub type Curves = Vec<StepRms>;
 
 /// The summary and RMS curves of `results` (in run order) at step times `times` (s);
 /// `backend` labels the summary. Every statistic is a function of the ordered results,
@@ -193,53 +211,10 @@ pub fn summarize(
         .map(|r| r.final_nees)
         .filter(|v| v.is_finite())
         .collect();
-    // RMS over runs and steps after RMS_SKIP_S, and over runs at the last step.
-    let bound_rms = |b: &dyn Fn(&RunResult) -> &Vec<f64>| -> (f64, f64) {
-        let (mut ss, mut n) = (0.0, 0usize);
-        for r in results {
-            for (v, &t) in b(r).iter().zip(times) {
-                if t >= RMS_SKIP_S {
-                    ss += v * v;
-                    n += 1;
-                }
-            }
-        }
-        let last = (results
-            .iter()
-            .filter_map(|r| b(r).last().map(|v| v * v))
-            .sum::<f64>()
-            / results.len().max(1) as f64)
-            .sqrt();
-        (
-            if n > 0 {
-                (ss / n as f64).sqrt()
-            } else {
-                f64::NAN
-            },
-            last,
-        )
-    };
-    let (pcrb_rms_m, pcrb_terminal_m) = bound_rms(&|r| &r.pcrb);
-    let (pcrb_sensor_rms_m, pcrb_sensor_terminal_m) = bound_rms(&|r| &r.pcrb_sensor);
+    let (pcrb_rms_m, pcrb_terminal_m) = bound_rms(results, times, |r| &r.pcrb);
+    let (pcrb_sensor_rms_m, pcrb_sensor_terminal_m) = bound_rms(results, times, |r| &r.pcrb_sensor);
     let steps = times.len().saturating_sub(1).max(1);
-    let rt = rms_curve(&trn);
-    let rv = rms_curve(&vo);
-    let ri = rms_curve(&ins);
-    let curves: Curves = (0..times.len())
-        .map(|k| {
-            let at = |b: fn(&RunResult) -> &Vec<f64>| {
-                (results.iter().map(|r| b(r)[k].powi(2)).sum::<f64>() / results.len() as f64).sqrt()
-            };
-            [
-                times[k],
-                rt[k],
-                rv[k],
-                ri[k],
-                at(|r| &r.pcrb),
-                at(|r| &r.pcrb_sensor),
-            ]
-        })
-        .collect();
+    let curves = rms_curves(times, results, &trn, &vo, &ins);
     let summary = Summary {
         scenario: scenario.to_string(),
         runs,
@@ -263,6 +238,68 @@ pub fn summarize(
     (summary, curves)
 }
 
+/// A bound's RMS radius over runs and steps at or after [`RMS_SKIP_S`] (NaN when there
+/// are none), and its RMS over runs at the last step; `bound` picks the per-step radii
+/// of a run.
+fn bound_rms(
+    results: &[RunResult],
+    times: &[f64],
+    bound: fn(&RunResult) -> &Vec<f64>,
+) -> (f64, f64) {
+    let (mut ss, mut n) = (0.0, 0usize);
+    for r in results {
+        for (v, &t) in bound(r).iter().zip(times) {
+            if t >= RMS_SKIP_S {
+                ss += v * v;
+                n += 1;
+            }
+        }
+    }
+    let last = (results
+        .iter()
+        .filter_map(|r| bound(r).last().map(|v| v * v))
+        .sum::<f64>()
+        / results.len().max(1) as f64)
+        .sqrt();
+    (
+        if n > 0 {
+            (ss / n as f64).sqrt()
+        } else {
+            f64::NAN
+        },
+        last,
+    )
+}
+
+/// The per-step RMS curves: the methods' radial RMS from their errors (`trn`, `vo`,
+/// `ins`, one list per run) and the RMS over runs of both PCRB radii.
+fn rms_curves(
+    times: &[f64],
+    results: &[RunResult],
+    trn: &[Vec<[f64; 2]>],
+    vo: &[Vec<[f64; 2]>],
+    ins: &[Vec<[f64; 2]>],
+) -> Curves {
+    let rt = rms_curve(trn);
+    let rv = rms_curve(vo);
+    let ri = rms_curve(ins);
+    (0..times.len())
+        .map(|k| {
+            let at = |b: fn(&RunResult) -> &Vec<f64>| {
+                (results.iter().map(|r| b(r)[k].powi(2)).sum::<f64>() / results.len() as f64).sqrt()
+            };
+            StepRms {
+                t_s: times[k],
+                trn_rms_m: rt[k],
+                vision_only_rms_m: rv[k],
+                ins_rms_m: ri[k],
+                pcrb_rms_m: at(|r| &r.pcrb),
+                pcrb_sensor_rms_m: at(|r| &r.pcrb_sensor),
+            }
+        })
+        .collect()
+}
+
 /// The per-step RMS curves as CSV.
 pub fn curves_csv(c: &Curves) -> String {
     let mut s =
@@ -270,7 +307,7 @@ pub fn curves_csv(c: &Curves) -> String {
     for r in c {
         s.push_str(&format!(
             "{},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
-            r[0], r[1], r[2], r[3], r[4], r[5]
+            r.t_s, r.trn_rms_m, r.vision_only_rms_m, r.ins_rms_m, r.pcrb_rms_m, r.pcrb_sensor_rms_m
         ));
     }
     s
@@ -317,18 +354,22 @@ pub fn write_outputs(
     write_atomic(&out.join("summary.json"), json.as_bytes())?;
     write_atomic(&out.join("rms.csv"), curves_csv(curves).as_bytes())?;
     write_atomic(&out.join("terminal.csv"), terminal_csv(results).as_bytes())?;
-    let col = |k: usize| curves.iter().map(|c| (c[0], c[k])).collect::<Vec<_>>();
+    let col = |y: fn(&StepRms) -> f64| curves.iter().map(|c| (c.t_s, y(c))).collect::<Vec<_>>();
     plots::lines(
         &out.join("rms_vs_time.svg"),
         &format!("{scenario}: radial RMS over {runs} runs"),
         "time (s)",
         "RMS error (m)",
         &[
-            Series::solid("pure INS", INS_COLOR, col(3)),
-            Series::solid("vision only", VO_COLOR, col(2)),
-            Series::solid("TRN", TRN_COLOR, col(1)),
-            Series::dashed("PCRB (filter model)", BOUND_COLOR, col(4)),
-            Series::dashed("PCRB (sensor noise)", SENSOR_BOUND_COLOR, col(5)),
+            Series::solid("pure INS", INS_COLOR, col(|c| c.ins_rms_m)),
+            Series::solid("vision only", VO_COLOR, col(|c| c.vision_only_rms_m)),
+            Series::solid("TRN", TRN_COLOR, col(|c| c.trn_rms_m)),
+            Series::dashed("PCRB (filter model)", BOUND_COLOR, col(|c| c.pcrb_rms_m)),
+            Series::dashed(
+                "PCRB (sensor noise)",
+                SENSOR_BOUND_COLOR,
+                col(|c| c.pcrb_sensor_rms_m),
+            ),
         ],
     )?;
     let pts: Vec<[f64; 2]> = results

@@ -77,7 +77,7 @@ fn trn_beats_vision_only_and_ins_over_rough_terrain_and_is_consistent() {
         sum.pcrb_sensor_rms_m
     );
     // INS drifts: its RMS at the end is several times its RMS at 20 s.
-    assert!(curves.last().unwrap()[3] > 5.0 * curves[20][3]);
+    assert!(curves.last().unwrap().ins_rms_m > 5.0 * curves[20].ins_rms_m);
     assert_eq!(sum.runs, 50);
     assert_eq!(curves.len(), sum.steps_per_run);
 }
