@@ -117,13 +117,14 @@ fn arr(v: &Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-/// Parser context: the file and the item, for error locations.
-struct Ctx<'a> {
+/// The reader of one item (a pair object) of the input JSON: its errors name the
+/// file, the item's index and the field.
+struct ItemParser<'a> {
     path: &'a Path,
     item: usize,
 }
 
-impl Ctx<'_> {
+impl ItemParser<'_> {
     fn err(&self, field: &str, kind: FormatKind, detail: impl Into<String>) -> Error {
         Error::format(
             self.path,
@@ -399,7 +400,7 @@ pub fn compute(path: &Path, text: &str, seed: u64) -> Result<(String, usize)> {
     let items = values
         .iter()
         .enumerate()
-        .map(|(i, v)| Ctx { path, item: i }.item(v))
+        .map(|(i, v)| ItemParser { path, item: i }.item(v))
         .collect::<Result<Vec<_>>>()?;
     let outs = items
         .iter()

@@ -104,15 +104,48 @@ impl FlightRecord<'_> {
         dem: &Dem,
         center: [f64; 2],
     ) -> Result<Vec<&'static str>> {
-        let r = self.score;
         let mut files = OUTPUT_FILES.to_vec();
         // CSV of the flight.
         write_atomic(&out.join("flight.csv"), self.flight_csv().as_bytes())?;
         sensor_log::write(&out.join("log.csv"), self.log)?;
-        let pts = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
         let trn_pts: Vec<[f64; 2]> = self.estimates.iter().map(|e| e.moments.mean).collect();
+        self.write_track_map(&out.join("map.svg"), scenario, dem, center, &trn_pts)?;
+        self.write_error_plots(out)?;
+        // GeoJSON needs latitude/longitude: only for terrain with a geographic frame.
+        if let Some(frame) = dem.frame() {
+            let t = |name, color, points| geojson::Track {
+                name,
+                color,
+                points,
+            };
+            let v = geojson::tracks(
+                frame,
+                &[
+                    t("true", TRUE_COLOR, self.truth),
+                    t("pure INS", INS_COLOR, self.ins),
+                    t("vision only", VO_COLOR, self.vo),
+                    t("TRN", TRN_COLOR, &trn_pts),
+                ],
+            );
+            write_atomic(&out.join("tracks.geojson"), v.to_string().as_bytes())?;
+            files.push("tracks.geojson");
+        }
+        Ok(files)
+    }
+
+    /// map.svg at `path`: the tracks (the TRN's `trn_pts`) over `dem`, centred on
+    /// `center`, titled with `scenario`.
+    fn write_track_map(
+        &self,
+        path: &Path,
+        scenario: &str,
+        dem: &Dem,
+        center: [f64; 2],
+        trn_pts: &[[f64; 2]],
+    ) -> Result<()> {
+        let pts = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
         plots::track_map(
-            &out.join("map.svg"),
+            path,
             &format!("{scenario}: tracks over the terrain"),
             dem,
             center,
@@ -121,10 +154,16 @@ impl FlightRecord<'_> {
             &[
                 Series::solid("pure INS", INS_COLOR, pts(self.ins)).with_width(5),
                 Series::solid("vision only", VO_COLOR, pts(self.vo)),
-                Series::solid("TRN", TRN_COLOR, pts(&trn_pts)).with_width(3),
+                Series::solid("TRN", TRN_COLOR, pts(trn_pts)).with_width(3),
                 Series::dashed("true", TRUE_COLOR, pts(self.truth)).with_width(1),
             ],
-        )?;
+        )
+    }
+
+    /// north_error.svg, east_error.svg and range_error.svg (with the PCRB) in `out`:
+    /// each method's error against time.
+    fn write_error_plots(&self, out: &Path) -> Result<()> {
+        let r = self.score;
         let series = |sel: &dyn Fn([f64; 2]) -> f64| {
             [
                 ("pure INS", INS_COLOR, &r.ins),
@@ -175,26 +214,6 @@ impl FlightRecord<'_> {
             "time (s)",
             "range error (m)",
             &range,
-        )?;
-        // GeoJSON needs latitude/longitude: only for terrain with a geographic frame.
-        if let Some(frame) = dem.frame() {
-            let t = |name, color, points| geojson::Track {
-                name,
-                color,
-                points,
-            };
-            let v = geojson::tracks(
-                frame,
-                &[
-                    t("true", TRUE_COLOR, self.truth),
-                    t("pure INS", INS_COLOR, self.ins),
-                    t("vision only", VO_COLOR, self.vo),
-                    t("TRN", TRN_COLOR, &trn_pts),
-                ],
-            );
-            write_atomic(&out.join("tracks.geojson"), v.to_string().as_bytes())?;
-            files.push("tracks.geojson");
-        }
-        Ok(files)
+        )
     }
 }

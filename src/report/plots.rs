@@ -186,7 +186,6 @@ pub fn track_map(
         let root = root.titled(title, ("sans-serif", 20)).map_err(plot_err)?;
         let (map_area, bar_area) = root.split_horizontally(W - BAR_AREA);
         let (xa, xb, ya, yb) = dem.map_extent();
-        let km = |v: f64, o: f64| (v - o) / 1000.0;
         let mut chart = ChartBuilder::on(&map_area)
             .margin(12)
             .x_label_area_size(40)
@@ -212,25 +211,9 @@ pub fn track_map(
                 RGBColor(r, g, b)
             }
         };
-        let step = (dem.cols().max(dem.rows()) / 160).max(1);
-        let g = dem.map_grid();
-        let mut cells = Vec::new();
-        for r in (0..dem.rows().saturating_sub(1)).step_by(step) {
-            for c in (0..dem.cols().saturating_sub(1)).step_by(step) {
-                let (x0, y0) = g.to_map(c as f64, r as f64);
-                // A cell a little larger than its pitch, so that anti-aliased edges
-                // leave no light seams between neighbours.
-                let (x1, y1) = g.to_map((c + step) as f64 + 0.15, (r + step) as f64 + 0.15);
-                cells.push(Rectangle::new(
-                    [
-                        (km(x0, origin[0]), km(y0, origin[1])),
-                        (km(x1, origin[0]), km(y1, origin[1])),
-                    ],
-                    height_color(dem.post(r, c) as f64).filled(),
-                ));
-            }
-        }
-        chart.draw_series(cells).map_err(plot_err)?;
+        chart
+            .draw_series(terrain_cells(dem, origin, &height_color))
+            .map_err(plot_err)?;
         for t in tracks {
             let pts: Vec<(f64, f64)> = t
                 .points
@@ -250,6 +233,40 @@ pub fn track_map(
         root.present().map_err(plot_err)?;
     }
     write_svg(path, svg)
+}
+
+/// Map coordinate `v` (m) relative to `o`, in km.
+fn km(v: f64, o: f64) -> f64 {
+    (v - o) / 1000.0
+}
+
+/// The terrain of [`track_map`] as filled cells in km relative to `origin`, each
+/// coloured by `color` of its north-west post's height: one cell per block of posts,
+/// the block as small as keeps the map within ~160 cells a side.
+fn terrain_cells(
+    dem: &Dem,
+    origin: [f64; 2],
+    color: &dyn Fn(f64) -> RGBColor,
+) -> Vec<Rectangle<(f64, f64)>> {
+    let step = (dem.cols().max(dem.rows()) / 160).max(1);
+    let g = dem.map_grid();
+    let mut cells = Vec::new();
+    for r in (0..dem.rows().saturating_sub(1)).step_by(step) {
+        for c in (0..dem.cols().saturating_sub(1)).step_by(step) {
+            let (x0, y0) = g.to_map(c as f64, r as f64);
+            // A cell a little larger than its pitch, so that anti-aliased edges
+            // leave no light seams between neighbours.
+            let (x1, y1) = g.to_map((c + step) as f64 + 0.15, (r + step) as f64 + 0.15);
+            cells.push(Rectangle::new(
+                [
+                    (km(x0, origin[0]), km(y0, origin[1])),
+                    (km(x1, origin[0]), km(y1, origin[1])),
+                ],
+                color(dem.post(r, c) as f64).filled(),
+            ));
+        }
+    }
+    cells
 }
 
 /// A vertical colour bar from `lo` to `hi` metres with its axis labelled

@@ -28,7 +28,7 @@
 
 use crate::error::{Error, Result};
 use crate::fsio::{lowercase_extension, write_atomic};
-use crate::terrain::Dem;
+use crate::terrain::{Dem, DemStats};
 use rayon::prelude::*;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -95,17 +95,80 @@ pub fn image_size(dem: &Dem) -> (u32, u32) {
 pub fn shaded_relief(dem: &Dem) -> image::RgbImage {
     let (w, h) = image_size(dem);
     let (rows, cols) = (dem.rows(), dem.cols());
-    let stats = dem.stats();
-    let (lo, hi) = (stats.min_m, stats.max_m);
-    let span = hi - lo;
-    let (dx, dy) = dem.spacing_m();
-    let az = SUN_AZIMUTH_DEG.to_radians();
-    let alt = SUN_ALTITUDE_DEG.to_radians();
-    // Unit vector towards the sun: x east, y north, z up.
-    let sun = [az.sin() * alt.cos(), az.cos() * alt.cos(), alt.sin()];
+    let shade = Hillshade::new(dem);
+    let (wu, hu) = (w as usize, h as usize);
+    let mut buf = vec![0u8; wu * hu * 3];
+    buf.par_chunks_mut(wu * 3)
+        .enumerate()
+        .for_each(|(py, line)| {
+            let (r0, r1) = post_block(py, hu, rows);
+            for px in 0..wu {
+                let (c0, c1) = post_block(px, wu, cols);
+                let rgb = shade.block_rgb(r0, r1, c0, c1);
+                line[px * 3..px * 3 + 3].copy_from_slice(&rgb);
+            }
+        });
+    image::RgbImage::from_raw(w, h, buf).expect("buffer sized to the image")
+}
 
-    // Shaded colour of one post, None for a void.
-    let post_rgb = |r: usize, c: usize| -> Option<[f64; 3]> {
+/// Post range [lo, hi) of output pixel `i` of `n` over `m` posts (at least one post).
+fn post_block(i: usize, n: usize, m: usize) -> (usize, usize) {
+    let a = (i * m / n).min(m - 1);
+    let b = ((i + 1) * m / n).clamp(a + 1, m);
+    (a, b)
+}
+
+/// The hypsometric colour and Lambertian shading of a DEM's posts.
+struct Hillshade<'a> {
+    dem: &'a Dem,
+    /// Lowest height and the height range (m) the ramp spans.
+    lo: f64,
+    span: f64,
+    /// Post spacing east and north (m).
+    dx: f64,
+    dy: f64,
+    /// Unit vector towards the sun: x east, y north, z up.
+    sun: [f64; 3],
+}
+
+impl<'a> Hillshade<'a> {
+    fn new(dem: &'a Dem) -> Self {
+        let stats = dem.stats();
+        let (lo, hi) = (stats.min_m, stats.max_m);
+        let (dx, dy) = dem.spacing_m();
+        let az = SUN_AZIMUTH_DEG.to_radians();
+        let alt = SUN_ALTITUDE_DEG.to_radians();
+        Hillshade {
+            dem,
+            lo,
+            span: hi - lo,
+            dx,
+            dy,
+            sun: [az.sin() * alt.cos(), az.cos() * alt.cos(), alt.sin()],
+        }
+    }
+
+    /// The mean shaded colour of the posts rows `r0..r1` × columns `c0..c1`, or
+    /// [`VOID_RGB`] when any of them is a void.
+    fn block_rgb(&self, r0: usize, r1: usize, c0: usize, c1: usize) -> [u8; 3] {
+        let mut acc = [0.0f64; 3];
+        for r in r0..r1 {
+            for c in c0..c1 {
+                match self.post_rgb(r, c) {
+                    Some(v) => (0..3).for_each(|k| acc[k] += v[k]),
+                    None => return VOID_RGB,
+                }
+            }
+        }
+        let n = ((r1 - r0) * (c1 - c0)) as f64;
+        std::array::from_fn(|k| (acc[k] / n).round().clamp(0.0, 255.0) as u8)
+    }
+
+    /// Shaded colour of post (`r`, `c`), None for a void: the gradient from central
+    /// differences (one-sided next to an edge or a void).
+    fn post_rgb(&self, r: usize, c: usize) -> Option<[f64; 3]> {
+        let (dem, sun) = (self.dem, self.sun);
+        let (rows, cols) = (dem.rows(), dem.cols());
         let h0 = dem.post(r, c) as f64;
         if h0.is_nan() {
             return None;
@@ -124,54 +187,19 @@ pub fn shaded_relief(dem: &Dem) -> image::RgbImage {
         let west = if c > 0 { at(r, c - 1) } else { None };
         let north = if r > 0 { at(r - 1, c) } else { None };
         let south = if r + 1 < rows { at(r + 1, c) } else { None };
-        let gx = diff(east, west, dx);
-        let gy = diff(north, south, dy);
+        let gx = diff(east, west, self.dx);
+        let gy = diff(north, south, self.dy);
         let norm = (gx * gx + gy * gy + 1.0).sqrt();
         let lambert = ((-gx * sun[0] - gy * sun[1] + sun[2]) / norm).max(0.0);
         let shade = (AMBIENT + (1.0 - AMBIENT) * lambert / sun[2]).min(MAX_SHADE);
-        let t = if span > 0.0 { (h0 - lo) / span } else { 0.5 };
+        let t = if self.span > 0.0 {
+            (h0 - self.lo) / self.span
+        } else {
+            0.5
+        };
         let base = ramp_rgb(t);
         Some(std::array::from_fn(|i| base[i] as f64 * shade))
-    };
-
-    // Post range [lo, hi) of output pixel i of n over m posts (at least one post).
-    let block = |i: usize, n: usize, m: usize| {
-        let a = (i * m / n).min(m - 1);
-        let b = ((i + 1) * m / n).clamp(a + 1, m);
-        (a, b)
-    };
-
-    let (wu, hu) = (w as usize, h as usize);
-    let mut buf = vec![0u8; wu * hu * 3];
-    buf.par_chunks_mut(wu * 3)
-        .enumerate()
-        .for_each(|(py, line)| {
-            let (r0, r1) = block(py, hu, rows);
-            for px in 0..wu {
-                let (c0, c1) = block(px, wu, cols);
-                let mut acc = [0.0f64; 3];
-                let mut void = false;
-                'block: for r in r0..r1 {
-                    for c in c0..c1 {
-                        match post_rgb(r, c) {
-                            Some(v) => (0..3).for_each(|k| acc[k] += v[k]),
-                            None => {
-                                void = true;
-                                break 'block;
-                            }
-                        }
-                    }
-                }
-                let n = ((r1 - r0) * (c1 - c0)) as f64;
-                let rgb: [u8; 3] = if void {
-                    VOID_RGB
-                } else {
-                    std::array::from_fn(|k| (acc[k] / n).round().clamp(0.0, 255.0) as u8)
-                };
-                line[px * 3..px * 3 + 3].copy_from_slice(&rgb);
-            }
-        });
-    image::RgbImage::from_raw(w, h, buf).expect("buffer sized to the image")
+    }
 }
 
 /// Renders `dem` as a shaded-relief colour map to `path`: `.png` or `.svg` (case
@@ -365,30 +393,53 @@ fn encode_png(img: &image::RgbImage) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// Long side of the relief in the SVG document (px).
+const SVG_DISPLAY: f64 = 800.0;
+/// Left and bottom margin of the SVG document (px).
+const SVG_MARGIN: f64 = 20.0;
+/// Height of the SVG document's title strip above the relief (px).
+const SVG_TOP: f64 = 64.0;
+/// Width of the SVG colour bar (px).
+const SVG_BAR_W: f64 = 18.0;
+/// Width of the SVG document's right panel (colour bar and labels), px.
+const SVG_RIGHT: f64 = 120.0;
+
 /// A standalone SVG 1.1 document: title, the PNG scaled to 800 px on its long side,
 /// a colour bar with the min/max heights and, when there are voids, a void swatch.
 fn svg_document(dem: &Dem, img: &image::RgbImage, png: &[u8]) -> String {
-    const DISPLAY: f64 = 800.0;
-    const MARGIN: f64 = 20.0;
-    const TOP: f64 = 64.0;
-    const BAR_W: f64 = 18.0;
-    const RIGHT: f64 = 120.0;
     let (iw, ih) = (img.width() as f64, img.height() as f64);
-    let scale = DISPLAY / iw.max(ih);
+    let scale = SVG_DISPLAY / iw.max(ih);
     let (dw, dh) = (iw * scale, ih * scale);
-    let total_w = MARGIN + dw + RIGHT;
-    let total_h = TOP + dh + MARGIN + 20.0;
     let stats = dem.stats();
-    let (dx, dy) = dem.spacing_m();
-    let fmt_h = |v: f64| {
-        if v.is_finite() {
-            format!("{v:.0} m")
-        } else {
-            "n/a".into()
-        }
-    };
-
     let mut s = String::with_capacity(png.len() * 4 / 3 + 4096);
+    svg_head(&mut s, dem, &stats, dw, dh);
+    let rendering = if scale >= 2.0 {
+        " image-rendering=\"optimizeSpeed\""
+    } else {
+        ""
+    };
+    let _ = write!(
+        s,
+        "<image x=\"{SVG_MARGIN}\" y=\"{SVG_TOP}\" width=\"{dw:.1}\" height=\"{dh:.1}\" preserveAspectRatio=\"none\"{rendering} xlink:href=\"data:image/png;base64,"
+    );
+    base64_into(png, &mut s);
+    s.push_str("\"/>\n");
+    let _ = writeln!(
+        s,
+        "<rect x=\"{SVG_MARGIN}\" y=\"{SVG_TOP}\" width=\"{dw:.1}\" height=\"{dh:.1}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1\"/>"
+    );
+    svg_colour_bar(&mut s, &stats, dw, dh);
+    s.push_str("</svg>\n");
+    s
+}
+
+/// The SVG prologue, the opening `<svg>` sized for a `dw × dh` relief, the white
+/// background and the two title lines (the DEM's format; its size, spacing and
+/// statistics).
+fn svg_head(s: &mut String, dem: &Dem, stats: &DemStats, dw: f64, dh: f64) {
+    let total_w = SVG_MARGIN + dw + SVG_RIGHT;
+    let total_h = SVG_TOP + dh + SVG_MARGIN + 20.0;
+    let (dx, dy) = dem.spacing_m();
     s.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\" standalone=\"no\"?>\n");
     s.push_str("<!DOCTYPE svg PUBLIC \"-//W3C//DTD SVG 1.1//EN\" \"http://www.w3.org/Graphics/SVG/1.1/DTD/svg11.dtd\">\n");
     let _ = writeln!(
@@ -401,12 +452,12 @@ fn svg_document(dem: &Dem, img: &image::RgbImage, png: &[u8]) -> String {
     );
     let _ = writeln!(
         s,
-        "<text x=\"{MARGIN}\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\" fill=\"black\">Shaded relief: {}</text>",
+        "<text x=\"{SVG_MARGIN}\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\" fill=\"black\">Shaded relief: {}</text>",
         xml_escape(&dem.format)
     );
     let _ = writeln!(
         s,
-        "<text x=\"{MARGIN}\" y=\"50\" font-family=\"sans-serif\" font-size=\"13\" fill=\"#444\">{} × {} posts, {:.1} m × {:.1} m spacing, height std {:.1} m, mean slope {:.2}°, voids {:.2} %, sun 315°/45°</text>",
+        "<text x=\"{SVG_MARGIN}\" y=\"50\" font-family=\"sans-serif\" font-size=\"13\" fill=\"#444\">{} × {} posts, {:.1} m × {:.1} m spacing, height std {:.1} m, mean slope {:.2}°, voids {:.2} %, sun 315°/45°</text>",
         dem.cols(),
         dem.rows(),
         dx,
@@ -415,24 +466,20 @@ fn svg_document(dem: &Dem, img: &image::RgbImage, png: &[u8]) -> String {
         stats.mean_slope_deg,
         stats.void_fraction * 100.0
     );
-    let rendering = if scale >= 2.0 {
-        " image-rendering=\"optimizeSpeed\""
-    } else {
-        ""
-    };
-    let _ = write!(
-        s,
-        "<image x=\"{MARGIN}\" y=\"{TOP}\" width=\"{dw:.1}\" height=\"{dh:.1}\" preserveAspectRatio=\"none\"{rendering} xlink:href=\"data:image/png;base64,"
-    );
-    base64_into(png, &mut s);
-    s.push_str("\"/>\n");
-    let _ = writeln!(
-        s,
-        "<rect x=\"{MARGIN}\" y=\"{TOP}\" width=\"{dw:.1}\" height=\"{dh:.1}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1\"/>"
-    );
+}
 
+/// The colour bar right of a `dw × dh` relief: the unshaded ramp with the max and min
+/// heights and, when there are voids, a void swatch.
+fn svg_colour_bar(s: &mut String, stats: &DemStats, dw: f64, dh: f64) {
+    let fmt_h = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.0} m")
+        } else {
+            "n/a".into()
+        }
+    };
     // Colour bar: the unshaded ramp, min at the bottom, max at the top.
-    let bx = MARGIN + dw + 24.0;
+    let bx = SVG_MARGIN + dw + 24.0;
     s.push_str("<defs><linearGradient id=\"ramp\" x1=\"0\" y1=\"1\" x2=\"0\" y2=\"0\">");
     for (t, c) in RAMP {
         let _ = write!(
@@ -444,34 +491,32 @@ fn svg_document(dem: &Dem, img: &image::RgbImage, png: &[u8]) -> String {
     s.push_str("</linearGradient></defs>\n");
     let _ = writeln!(
         s,
-        "<rect x=\"{bx:.1}\" y=\"{TOP}\" width=\"{BAR_W}\" height=\"{dh:.1}\" fill=\"url(#ramp)\" stroke=\"#333\" stroke-width=\"1\"/>"
+        "<rect x=\"{bx:.1}\" y=\"{SVG_TOP}\" width=\"{SVG_BAR_W}\" height=\"{dh:.1}\" fill=\"url(#ramp)\" stroke=\"#333\" stroke-width=\"1\"/>"
     );
-    let lx = bx + BAR_W + 6.0;
+    let lx = bx + SVG_BAR_W + 6.0;
     let _ = writeln!(
         s,
         "<text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">{}</text>",
-        TOP + 12.0,
+        SVG_TOP + 12.0,
         fmt_h(stats.max_m)
     );
     let _ = writeln!(
         s,
         "<text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">{}</text>",
-        TOP + dh,
+        SVG_TOP + dh,
         fmt_h(stats.min_m)
     );
     if stats.void_fraction > 0.0 {
-        let vy = TOP + dh + 6.0;
+        let vy = SVG_TOP + dh + 6.0;
         let _ = writeln!(
             s,
-            "<rect x=\"{bx:.1}\" y=\"{vy:.1}\" width=\"{BAR_W}\" height=\"12\" fill=\"#{:02x}{:02x}{:02x}\" stroke=\"#333\" stroke-width=\"1\"/><text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">void</text>",
+            "<rect x=\"{bx:.1}\" y=\"{vy:.1}\" width=\"{SVG_BAR_W}\" height=\"12\" fill=\"#{:02x}{:02x}{:02x}\" stroke=\"#333\" stroke-width=\"1\"/><text x=\"{lx:.1}\" y=\"{:.1}\" font-family=\"sans-serif\" font-size=\"13\" fill=\"black\">void</text>",
             VOID_RGB[0],
             VOID_RGB[1],
             VOID_RGB[2],
             vy + 11.0
         );
     }
-    s.push_str("</svg>\n");
-    s
 }
 
 /// Escapes text for XML character data and attribute values.

@@ -257,6 +257,43 @@ pub fn generate_with(
     seed: u64,
 ) -> Result<Dem> {
     params.validate()?;
+    let (rows, cols) = post_grid(width_m, height_m, cell_m)?;
+    let pad_len = |n: usize| {
+        let cap = (n / 4).max(1024);
+        let roll = (params.rolloff_m / cell_m).ceil().min(cap as f64) as usize;
+        next_smooth(n + roll.max(8))
+    };
+    let (nr, nc) = (pad_len(rows), pad_len(cols));
+
+    let field = fbm_field(params, nr, nc, cell_m, seed);
+    let heights = crop_to_target(params, &field, rows, cols, nc)?;
+    drop(field);
+
+    let mut dem = Dem::new(
+        rows,
+        cols,
+        heights,
+        Crs::Projected {
+            epsg: None,
+            description: "synthetic, local metres".into(),
+        },
+        0.0,
+        (rows - 1) as f64 * cell_m,
+        cell_m,
+        cell_m,
+    )?;
+    dem.vertical_datum = "synthetic".into();
+    dem.format = format!(
+        "synthetic fBm H {} rolloff {} m std {} m seed {seed}",
+        params.hurst, params.rolloff_m, params.std_m
+    );
+    Ok(dem)
+}
+
+/// The post grid (rows, cols) of a `width_m × height_m` map with posts every `cell_m`
+/// metres; sizes that are not finite and > 0, fewer than 2×2 posts or more than
+/// [`MAX_POSTS`] are refused.
+fn post_grid(width_m: f64, height_m: f64, cell_m: f64) -> Result<(usize, usize)> {
     for (what, v) in [
         ("width (m)", width_m),
         ("height (m)", height_m),
@@ -287,16 +324,20 @@ pub fn generate_with(
             ),
         ));
     }
-    let (rows, cols) = (rows_f as usize, cols_f as usize);
-    let pad_len = |n: usize| {
-        let cap = (n / 4).max(1024);
-        let roll = (params.rolloff_m / cell_m).ceil().min(cap as f64) as usize;
-        next_smooth(n + roll.max(8))
-    };
-    let (nr, nc) = (pad_len(rows), pad_len(cols));
+    Ok((rows_f as usize, cols_f as usize))
+}
 
-    let field = fbm_field(params, nr, nc, cell_m, seed);
-
+/// The map's heights: the `rows × cols` north-west corner of the padded `field` (row
+/// length `nc`), shifted and scaled to the exact target mean and standard deviation
+/// of `params` (sequential sums, so the result does not depend on threads). A field
+/// with no finite, positive spread is refused.
+fn crop_to_target(
+    params: &FbmParams,
+    field: &[f64],
+    rows: usize,
+    cols: usize,
+    nc: usize,
+) -> Result<Vec<f32>> {
     // Crop, then shift and scale to the exact target mean and standard deviation.
     let n = (rows * cols) as f64;
     let mut sum = 0.0;
@@ -328,27 +369,7 @@ pub fn generate_with(
                 .map(|&v| (params.base_m + (v - mean) * gain) as f32),
         );
     }
-    drop(field);
-
-    let mut dem = Dem::new(
-        rows,
-        cols,
-        heights,
-        Crs::Projected {
-            epsg: None,
-            description: "synthetic, local metres".into(),
-        },
-        0.0,
-        (rows - 1) as f64 * cell_m,
-        cell_m,
-        cell_m,
-    )?;
-    dem.vertical_datum = "synthetic".into();
-    dem.format = format!(
-        "synthetic fBm H {} rolloff {} m std {} m seed {seed}",
-        params.hurst, params.rolloff_m, params.std_m
-    );
-    Ok(dem)
+    Ok(heights)
 }
 
 /// The filtered field on the padded `nr × nc` grid, row-major, arbitrary scale.

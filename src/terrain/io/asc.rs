@@ -80,15 +80,15 @@ const MIN_VALUE_BYTES: usize = 2;
 
 /// Parses Esri ASCII grid bytes with the given CRS; `path` only names the source.
 pub fn parse(bytes: &[u8], path: &Path, crs: Crs) -> Result<Dem> {
-    let src = Src { path };
+    let parser = AscParser { path };
     // Tokens with their 1-based line numbers, lazily (a UTF-8 byte-order mark is skipped).
     let mut tokens = Tokens::new(bytes.strip_prefix(UTF8_BOM).unwrap_or(bytes));
-    let (header, first_data) = src.header(&mut tokens)?;
-    let g = src.geometry(&header)?;
-    let heights = src.values(&mut tokens, first_data, &g, bytes.len())?;
+    let (header, first_data) = parser.header(&mut tokens)?;
+    let g = parser.geometry(&header)?;
+    let heights = parser.values(&mut tokens, first_data, &g, bytes.len())?;
     let mut dem =
         Dem::new(g.nrows, g.ncols, heights, crs, g.x0, g.y0, g.dx, g.dy).map_err(|e| {
-            src.at(
+            parser.at(
                 1,
                 FormatKind::BadValue,
                 format!("georeference (cellsize or dx/dy, xll/yll): {e}"),
@@ -157,12 +157,13 @@ fn is_key(tok: &[u8]) -> bool {
         && std::str::from_utf8(tok).map_or(true, |t| t.parse::<f64>().is_err())
 }
 
-/// The file being parsed, for the errors.
-struct Src<'a> {
+/// The parser of one Esri ASCII grid: header, geometry and values, its errors naming
+/// the file and the line.
+struct AscParser<'a> {
     path: &'a Path,
 }
 
-impl Src<'_> {
+impl AscParser<'_> {
     fn at(&self, line: usize, kind: FormatKind, detail: String) -> Error {
         Error::format(self.path, Location::Line(line), kind, detail)
     }

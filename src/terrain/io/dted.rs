@@ -1,4 +1,5 @@
-//! DTED level 0/1/2 reader (MIL-PRF-89020B; byte layout in `../shared/data/FORMATS.md`).
+//! DTED level 0/1/2 reader (MIL-PRF-89020B): tape labels, the UHL/DSI/ACC headers and
+//! the checksummed longitude records, read into a north-up [`Dem`].
 //!
 //! # What is read
 //!
@@ -172,18 +173,18 @@ pub fn read(path: &Path) -> Result<Dem> {
 
 /// Parses DTED bytes; `path` only names the source in errors.
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Dem> {
-    let src = Src { bytes, path };
+    let parser = DtedParser { bytes, path };
     let base = tape_labels_len(bytes);
-    src.check_headers_fit(base)?;
-    let uhl = src.uhl(base)?;
+    parser.check_headers_fit(base)?;
+    let uhl = parser.uhl(base)?;
     let dsi = base + UHL_LEN;
-    let (format, vertical_datum) = src.dsi(dsi)?;
+    let (format, vertical_datum) = parser.dsi(dsi)?;
     let acc = dsi + DSI_LEN;
-    src.sentinel(acc, "ACC")?;
+    parser.sentinel(acc, "ACC")?;
     let data = acc + ACC_LEN;
-    let n_records = src.check_size(base, data, &uhl)?;
-    let heights = src.records(data, &uhl, n_records)?;
-    let mut dem = src.georeference(base, &uhl, heights)?;
+    let n_records = parser.check_size(base, data, &uhl)?;
+    let heights = parser.records(data, &uhl, n_records)?;
+    let mut dem = parser.georeference(base, &uhl, heights)?;
     dem.format = format;
     dem.vertical_datum = vertical_datum;
     Ok(dem)
@@ -224,13 +225,14 @@ impl Uhl {
     }
 }
 
-/// The file being parsed: its bytes, and its path for the errors.
-struct Src<'a> {
+/// The parser of one DTED file: its bytes, and its path for the errors (which name
+/// the byte offset).
+struct DtedParser<'a> {
     bytes: &'a [u8],
     path: &'a Path,
 }
 
-impl Src<'_> {
+impl DtedParser<'_> {
     fn err(&self, off: usize, kind: FormatKind, detail: String) -> Error {
         Error::format(self.path, Location::Byte(off as u64), kind, detail)
     }

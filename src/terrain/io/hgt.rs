@@ -1,4 +1,5 @@
-//! SRTM HGT reader (layout in `../shared/data/FORMATS.md` §2).
+//! SRTM HGT reader: headerless big-endian int16 tiles, sized by the file length and
+//! georeferenced by the file name.
 //!
 //! - **No header:** big-endian two's-complement int16 heights in metres, row-major,
 //!   row 0 the northern edge. The grid size comes from the file length: 1201 × 1201
