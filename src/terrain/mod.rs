@@ -13,9 +13,9 @@
 //!
 //! The **map frame** is what the filter navigates in: x east, y north, metres. For
 //! projected DEMs it is the native frame; for geographic DEMs it is the
-//! [`LocalFrame`] (by default centred on the DEM; see [`Dem::with_frame`]). Both
-//! native → grid and map → native are affine, so the DEM is a regular grid in the map
-//! frame too ([`Dem::map_grid`]).
+//! [`LocalFrame`](crate::geo::LocalFrame) (by default centred on the DEM; see
+//! [`Dem::with_frame`]). Both native → grid and map → native are affine, so the DEM is
+//! a regular grid in the map frame too ([`Dem::map_grid`]).
 //!
 //! # Interpolation
 //!

@@ -279,13 +279,7 @@ fn figure_of(dem: &Dem, relief: &image::RgbImage) -> image::RgbImage {
     }
     outline(&mut fig, bx - 1, by - 1, bw + 2, bh + 2, black);
     draw_text(&mut fig, bx, l.y0, "height m", black);
-    let label = |v: f64| {
-        if v.is_finite() {
-            format!("{v:.0}")
-        } else {
-            "n/a".into()
-        }
-    };
+    let label = |v: f64| height_label(v, "");
     let lx = bx + bw + 6;
     draw_text(&mut fig, lx, by, &label(stats.max_m), black);
     let mid = 0.5 * (stats.min_m + stats.max_m);
@@ -330,6 +324,15 @@ fn figure_of(dem: &Dem, relief: &image::RgbImage) -> image::RgbImage {
         draw_text(&mut fig, sx + len_px + 10, sy - 6, &text, black);
     }
     fig
+}
+
+/// A height label: whole metres followed by `unit`, or "n/a" when not finite.
+fn height_label(v: f64, unit: &str) -> String {
+    if v.is_finite() {
+        format!("{v:.0}{unit}")
+    } else {
+        "n/a".into()
+    }
 }
 
 /// Metres per pixel of [`shaded_relief`]'s image (see the module documentation).
@@ -471,13 +474,7 @@ fn svg_head(s: &mut String, dem: &Dem, stats: &DemStats, dw: f64, dh: f64) {
 /// The colour bar right of a `dw × dh` relief: the unshaded ramp with the max and min
 /// heights and, when there are voids, a void swatch.
 fn svg_colour_bar(s: &mut String, stats: &DemStats, dw: f64, dh: f64) {
-    let fmt_h = |v: f64| {
-        if v.is_finite() {
-            format!("{v:.0} m")
-        } else {
-            "n/a".into()
-        }
-    };
+    let fmt_h = |v: f64| height_label(v, " m");
     // Colour bar: the unshaded ramp, min at the bottom, max at the top.
     let bx = SVG_MARGIN + dw + 24.0;
     s.push_str("<defs><linearGradient id=\"ramp\" x1=\"0\" y1=\"1\" x2=\"0\" y2=\"0\">");
