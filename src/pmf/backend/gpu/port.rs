@@ -12,6 +12,7 @@
 use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::GpuError;
 use super::params::*;
+use super::shaders::Shader;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -683,7 +684,7 @@ impl Engine for PortEngine {
             check_in_range(op, &caps)?;
         }
         for op in ops {
-            (op.shader().spec().port)(self, op)?;
+            port_of(op.shader())(self, op)?;
         }
         Ok(Readback {
             scalars: self.scalars,
@@ -692,9 +693,30 @@ impl Engine for PortEngine {
     }
 }
 
-/// Runs one [`Op`] of a shader on a [`PortEngine`]'s buffers: the `port` column of the
-/// shader table ([`super::shaders::SHADERS`]).
+/// Runs one [`Op`] of a shader on a [`PortEngine`]'s buffers (see [`port_of`]).
 pub type PortFn = fn(&mut PortEngine, &Op) -> Result<()>;
+
+/// The CPU twin that runs `shader`'s ops on a [`PortEngine`]: one `run_<shader>` per
+/// row of the shader table ([`super::shaders::SHADERS`]).
+pub fn port_of(shader: Shader) -> PortFn {
+    match shader {
+        Shader::Loglik => run_loglik,
+        Shader::ReduceMax => run_reduce_max,
+        Shader::Weight => run_weight,
+        Shader::ReduceSum2 => run_reduce_sum2,
+        Shader::Posterior => run_posterior,
+        Shader::Sum => run_sum,
+        Shader::ReduceSum => run_reduce_sum,
+        Shader::Normalize => run_normalize,
+        Shader::Moments => run_moments,
+        Shader::ReduceMoments => run_reduce_moments,
+        Shader::ConvX => run_conv_x,
+        Shader::ConvY => run_conv_y,
+        Shader::Conv2d => run_conv2d,
+        Shader::Regrid => run_regrid,
+        Shader::MassOutside => run_mass_outside,
+    }
+}
 
 /// The density slot at position `binding` (≥ 1) of `op`'s logical buffers.
 fn slot(op: &Op, binding: usize) -> Result<Slot> {
@@ -708,13 +730,13 @@ fn slot(op: &Op, binding: usize) -> Result<Slot> {
     }
 }
 
-// The shader table's port column: each resolves the op's logical buffers (numbered
+// The CPU twins of `port_of`: each resolves the op's logical buffers (numbered
 // from 1 in the order of the op's constructor in engine.rs; on the GPU the density
 // slots among them are regions of one `cells` binding) to the engine's buffers and
 // calls the port. A port engine holds one filter, so its bases are all 0.
 
 /// `loglik`: 1 dem, 2 density, 3 ll, 4 partials.
-pub(super) fn run_loglik(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_loglik(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (d, l) = two(&mut e.slots, slot(op, 2)?, slot(op, 3)?)?;
     let partials = bytemuck::cast_slice_mut(&mut e.partials);
     loglik(&op.params(), &e.dem, d, l, partials, op.groups());
@@ -722,14 +744,14 @@ pub(super) fn run_loglik(e: &mut PortEngine, op: &Op) -> Result<()> {
 }
 
 /// `reduce_max`: 1 partials, 2 scalars.
-pub(super) fn run_reduce_max(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_reduce_max(e: &mut PortEngine, op: &Op) -> Result<()> {
     let partials = bytemuck::cast_slice(&e.partials);
     reduce_max(&op.params(), partials, &mut e.scalars);
     Ok(())
 }
 
 /// `weight`: 1 density, 2 ll, 3 scalars, 4 partials.
-pub(super) fn run_weight(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_weight(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (d, l) = (
         &e.slots[slot(op, 1)?.index()],
         &e.slots[slot(op, 2)?.index()],
@@ -740,21 +762,21 @@ pub(super) fn run_weight(e: &mut PortEngine, op: &Op) -> Result<()> {
 }
 
 /// `reduce_sum2`: 1 partials, 2 scalars.
-pub(super) fn run_reduce_sum2(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_reduce_sum2(e: &mut PortEngine, op: &Op) -> Result<()> {
     let partials = bytemuck::cast_slice(&e.partials);
     reduce_sum2(&op.params(), partials, &mut e.scalars);
     Ok(())
 }
 
 /// `posterior`: 1 density, 2 out, 3 scalars.
-pub(super) fn run_posterior(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_posterior(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (d, o) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
     posterior(&op.params(), d, o, &e.scalars, op.groups());
     Ok(())
 }
 
 /// `mass_outside`: 1 density, 2 partials.
-pub(super) fn run_mass_outside(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_mass_outside(e: &mut PortEngine, op: &Op) -> Result<()> {
     let density = &e.slots[slot(op, 1)?.index()];
     let partials = bytemuck::cast_slice_mut(&mut e.partials);
     mass_outside(&op.params(), density, partials, op.groups());
@@ -762,7 +784,7 @@ pub(super) fn run_mass_outside(e: &mut PortEngine, op: &Op) -> Result<()> {
 }
 
 /// `sum`: 1 src, 2 partials.
-pub(super) fn run_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
     let src = &e.slots[slot(op, 1)?.index()];
     sum(
         &op.params(),
@@ -774,7 +796,7 @@ pub(super) fn run_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
 }
 
 /// `reduce_sum`: 1 partials, 2 scalars.
-pub(super) fn run_reduce_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_reduce_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
     reduce_sum(
         &op.params(),
         bytemuck::cast_slice(&e.partials),
@@ -784,14 +806,14 @@ pub(super) fn run_reduce_sum(e: &mut PortEngine, op: &Op) -> Result<()> {
 }
 
 /// `normalize`: 1 data, 2 scalars.
-pub(super) fn run_normalize(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_normalize(e: &mut PortEngine, op: &Op) -> Result<()> {
     let data = &mut e.slots[slot(op, 1)?.index()];
     normalize(&op.params(), data, &e.scalars, op.groups());
     Ok(())
 }
 
 /// `moments`: 1 density, 2 partials.
-pub(super) fn run_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
     let density = &e.slots[slot(op, 1)?.index()];
     let partials = bytemuck::cast_slice_mut(&mut e.partials);
     moments(&op.params(), density, partials, op.groups());
@@ -799,35 +821,35 @@ pub(super) fn run_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
 }
 
 /// `reduce_moments`: 1 partials, 2 result.
-pub(super) fn run_reduce_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_reduce_moments(e: &mut PortEngine, op: &Op) -> Result<()> {
     let partials = bytemuck::cast_slice(&e.partials);
     reduce_moments(&op.params(), partials, &mut e.moments);
     Ok(())
 }
 
 /// `conv_x`: 1 src, 2 dst, 3 taps.
-pub(super) fn run_conv_x(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_conv_x(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
     conv_x(&op.params(), s, d, &e.taps, op.groups());
     Ok(())
 }
 
 /// `conv_y`: 1 src, 2 dst, 3 taps.
-pub(super) fn run_conv_y(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_conv_y(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
     conv_y(&op.params(), s, d, &e.taps, op.groups());
     Ok(())
 }
 
 /// `conv2d`: 1 src, 2 dst, 3 taps.
-pub(super) fn run_conv2d(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_conv2d(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
     conv2d(&op.params(), s, d, &e.taps, op.groups());
     Ok(())
 }
 
 /// `regrid`: 1 src, 2 dst.
-pub(super) fn run_regrid(e: &mut PortEngine, op: &Op) -> Result<()> {
+fn run_regrid(e: &mut PortEngine, op: &Op) -> Result<()> {
     let (s, d) = two(&mut e.slots, slot(op, 1)?, slot(op, 2)?)?;
     regrid(&op.params(), s, d, op.groups());
     Ok(())

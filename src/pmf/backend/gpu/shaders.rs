@@ -1,16 +1,19 @@
 //! The compute shaders as one table: a [`Shader`] indexes its row of [`SHADERS`], a
 //! [`ShaderSpec`] with everything the host needs to build the shader's pipeline and to
-//! run its CPU port.
+//! bind its buffers.
 //!
 //! Adding a shader: write `shaders/<name>.wgsl` (one entry point `main` of `WG`
 //! invocations, its params struct and its `Item` table at binding 0;
 //! `shaders/common.wgsl` is prepended), the
-//! struct's Rust copy in [`super::params`], its line-by-line port in [`super::port`],
-//! one row in the `shader_table!` below and one [`Op`](super::engine::Op) constructor
-//! that names its buffers. The naga test checks the row against the WGSL.
+//! struct's Rust copy in [`super::params`], its line-by-line CPU twin in [`super::port`]
+//! (and its arm in `port::port_of`, which the compiler asks for), one row in the
+//! `shader_table!` below and one [`Op`](super::engine::Op) constructor that names its
+//! buffers. The naga test checks the row against the WGSL.
+//!
+//! This file imports only [`super::params`]: the engine's ops, the CPU twins and the
+//! pipelines all read the table, so it sits below them.
 
 use super::params::*;
-use super::port::{self, PortFn};
 
 /// How a binding of group 0 is accessed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,8 +66,6 @@ pub struct ShaderSpec {
     /// Bytes of one first-pass partial the shader writes or reads (4: f32, 8: vec2,
     /// 36: [`MomentPartial`]); 0 when it binds no partials.
     pub partial_bytes: usize,
-    /// Runs the shader's CPU port on a [`port::PortEngine`].
-    pub port: PortFn,
 }
 
 /// The most bytes of any shader's params (checked at compile time for every row).
@@ -73,9 +74,9 @@ pub const MAX_PARAMS_BYTES: usize = 96;
 pub const MAX_ITEM_BYTES: usize = MAX_PARAMS_BYTES + BASES_BYTES;
 
 /// Defines [`Shader`], [`Shader::ALL`] and [`SHADERS`] from one row per shader:
-/// `Variant("file stem", [buffer: access, …], ParamsType, partial bytes, port function)`.
+/// `Variant("file stem", [buffer: access, …], ParamsType, partial bytes)`.
 macro_rules! shader_table {
-    ($($variant:ident($name:literal, [$($buf:ident: $binding:ident),*], $params:ty, $partial:expr, $port:path)),* $(,)?) => {
+    ($($variant:ident($name:literal, [$($buf:ident: $binding:ident),*], $params:ty, $partial:expr)),* $(,)?) => {
         /// The compute shaders, one per file; each indexes its row of [`SHADERS`].
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
         pub enum Shader {
@@ -103,7 +104,6 @@ macro_rules! shader_table {
             bindings: &[$((Buffer::$buf, BindingKind::$binding)),*],
             params_bytes: std::mem::size_of::<$params>(),
             partial_bytes: $partial,
-            port: $port,
         }),*];
 
         const _: () = {
@@ -113,21 +113,21 @@ macro_rules! shader_table {
 }
 
 shader_table! {
-    Loglik("loglik", [Items: Uniform, Dem: Read, Cells: ReadWrite, Partials: ReadWrite], LoglikParams, 8, port::run_loglik),
-    ReduceMax("reduce_max", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_max),
-    Weight("weight", [Items: Uniform, Cells: Read, Scalars: Read, Partials: ReadWrite], WeightParams, 8, port::run_weight),
-    ReduceSum2("reduce_sum2", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 8, port::run_reduce_sum2),
-    Posterior("posterior", [Items: Uniform, Cells: ReadWrite, Scalars: Read], PosteriorParams, 0, port::run_posterior),
-    Sum("sum", [Items: Uniform, Cells: Read, Partials: ReadWrite], SumParams, 4, port::run_sum),
-    ReduceSum("reduce_sum", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 4, port::run_reduce_sum),
-    Normalize("normalize", [Items: Uniform, Cells: ReadWrite, Scalars: Read], NormParams, 0, port::run_normalize),
-    Moments("moments", [Items: Uniform, Cells: Read, Partials: ReadWrite], MomentParams, 36, port::run_moments),
-    ReduceMoments("reduce_moments", [Items: Uniform, Partials: Read, Moments: ReadWrite], ReduceParams, 36, port::run_reduce_moments),
-    ConvX("conv_x", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_x),
-    ConvY("conv_y", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv_y),
-    Conv2d("conv2d", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0, port::run_conv2d),
-    Regrid("regrid", [Items: Uniform, Cells: ReadWrite], RegridParams, 0, port::run_regrid),
-    MassOutside("mass_outside", [Items: Uniform, Cells: Read, Partials: ReadWrite], MassOutsideParams, 8, port::run_mass_outside),
+    Loglik("loglik", [Items: Uniform, Dem: Read, Cells: ReadWrite, Partials: ReadWrite], LoglikParams, 8),
+    ReduceMax("reduce_max", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 8),
+    Weight("weight", [Items: Uniform, Cells: Read, Scalars: Read, Partials: ReadWrite], WeightParams, 8),
+    ReduceSum2("reduce_sum2", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 8),
+    Posterior("posterior", [Items: Uniform, Cells: ReadWrite, Scalars: Read], PosteriorParams, 0),
+    Sum("sum", [Items: Uniform, Cells: Read, Partials: ReadWrite], SumParams, 4),
+    ReduceSum("reduce_sum", [Items: Uniform, Partials: Read, Scalars: ReadWrite], ReduceParams, 4),
+    Normalize("normalize", [Items: Uniform, Cells: ReadWrite, Scalars: Read], NormParams, 0),
+    Moments("moments", [Items: Uniform, Cells: Read, Partials: ReadWrite], MomentParams, 36),
+    ReduceMoments("reduce_moments", [Items: Uniform, Partials: Read, Moments: ReadWrite], ReduceParams, 36),
+    ConvX("conv_x", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0),
+    ConvY("conv_y", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0),
+    Conv2d("conv2d", [Items: Uniform, Cells: ReadWrite, Taps: Read], ConvParams, 0),
+    Regrid("regrid", [Items: Uniform, Cells: ReadWrite], RegridParams, 0),
+    MassOutside("mass_outside", [Items: Uniform, Cells: Read, Partials: ReadWrite], MassOutsideParams, 8),
 }
 
 /// `shaders/common.wgsl` alone (for tests).
