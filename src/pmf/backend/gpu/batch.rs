@@ -40,7 +40,7 @@
 use super::device::{Arena, GpuContext, Transfers};
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::GpuError;
-use super::F32Backend;
+use super::shader_backend::F32Backend;
 use crate::error::{Error, Result};
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -49,14 +49,14 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 /// Per-filter workgroup target of a batch on a software adapter: lavapipe pays ~7 µs
 /// per workgroup, so a batch of 64 filters fills a dispatch with the
-/// [`super::SOFTWARE_TARGET_GROUPS`] a single filter gets (a 201² grid then has about
+/// [`SOFTWARE_TARGET_GROUPS`](super::workgroups::SOFTWARE_TARGET_GROUPS) a single filter gets (a 201² grid then has about
 /// 40 cells per invocation, well within the parity tolerances).
 pub const SOFTWARE_BATCH_GROUPS: u32 = 4;
 /// Per-filter workgroup target of a batch on a hardware GPU: a 201² grid gets one
 /// invocation per 2.5 cells, and a dispatch of 512 such filters (its most,
 /// [`MAX_ITEMS`](super::params::MAX_ITEMS)) 32 768 workgroups, several waves of a
 /// large GPU; a single 1024² filter alone would get 4096 (see
-/// [`super::HARDWARE_TARGET_GROUPS`]).
+/// [`HARDWARE_TARGET_GROUPS`](super::workgroups::HARDWARE_TARGET_GROUPS)).
 pub const HARDWARE_BATCH_GROUPS: u32 = 64;
 
 /// How long a filter that posted waits for the others before running the round with

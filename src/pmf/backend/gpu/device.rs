@@ -12,11 +12,14 @@
 //! [`GpuContext::dem_uploads`]): the filter sets the terrain once per flight, and a
 //! Monte Carlo study flies many flights over one `Arc<Dem>`, each on a new backend.
 
-use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{
+    check_in_range, dem_posts, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot,
+};
 use super::error::{AdapterId, GpuError};
 use super::params::MAX_ITEMS;
 use super::params::{Bases, MomentPartial, BASES_BYTES, N_SCALARS, WG};
 use super::shaders::{BindingKind, Buffer, Shader, MAX_ITEM_BYTES};
+use super::workgroups::target_groups;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -155,7 +158,7 @@ struct CachedDem {
     /// alive, so its address cannot be reused while the entry exists; an entry whose
     /// DEM was dropped is removed at the next look-up.
     dem: Weak<Dem>,
-    /// Its posts ([`super::dem_posts`]) on the device.
+    /// Its posts ([`dem_posts`]) on the device.
     buffer: wgpu::Buffer,
     /// Their reference height (m).
     reference_m: f64,
@@ -428,7 +431,7 @@ impl GpuContext {
     }
 
     /// The engine limits of this device; the workgroup target from the device class
-    /// ([`super::target_groups`]) or `VTRN_GPU_GROUPS`.
+    /// ([`target_groups`]) or `VTRN_GPU_GROUPS`.
     pub fn engine_limits(&self) -> EngineLimits {
         let max_groups = self.limits.max_compute_workgroups_per_dimension;
         EngineLimits {
@@ -442,7 +445,7 @@ impl GpuContext {
                 .and_then(|v| v.trim().parse::<u32>().ok())
                 .filter(|g| *g > 0)
                 .map_or_else(
-                    || super::target_groups(self.device_class(), max_groups),
+                    || target_groups(self.device_class(), max_groups),
                     |g| g.min(max_groups),
                 ),
         }
@@ -514,7 +517,7 @@ impl GpuContext {
             cache.push(c);
             return Ok(hit);
         }
-        let (posts, reference_m) = super::dem_posts(dem);
+        let (posts, reference_m) = dem_posts(dem);
         let buffer = self.scoped("uploading the DEM", || {
             let b = self.storage("vtrn.dem", posts.len() as u64 * 4);
             self.queue.write_buffer(&b, 0, bytemuck::cast_slice(&posts));

@@ -260,7 +260,7 @@ pub struct EngineLimits {
     pub max_groups: u32,
     /// Workgroups the host aims a grid-stride dispatch at (≤ `max_groups`): enough to
     /// fill the device (thousands on a hardware GPU), few on a software adapter, where
-    /// each workgroup costs a fixed ~7 µs (see [`super::target_groups`]).
+    /// each workgroup costs a fixed ~7 µs (see [`super::workgroups::target_groups`]).
     pub target_groups: u32,
 }
 
@@ -310,6 +310,32 @@ impl EngineLimits {
     }
 }
 
+/// The DEM as the shaders read it, and its reference height: f32 heights minus the
+/// reference (the mean of the valid posts, rounded to the metre; 0 without any), voids
+/// as [`VOID_POST`] (every engine binds these posts).
+pub fn dem_posts(dem: &Dem) -> (Vec<f32>, f64) {
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for &h in dem.heights() {
+        if !h.is_nan() {
+            s += h as f64;
+            n += 1;
+        }
+    }
+    let href = if n > 0 { (s / n as f64).round() } else { 0.0 };
+    let posts: Vec<f32> = dem
+        .heights()
+        .iter()
+        .map(|&h| {
+            if h.is_nan() {
+                VOID_POST
+            } else {
+                (h as f64 - href) as f32
+            }
+        })
+        .collect();
+    (posts, href)
+}
+
 /// Executes [`Op`]s on buffers it owns. Buffers keep their contents between calls.
 pub trait Engine: Send {
     /// Human-readable name.
@@ -323,7 +349,7 @@ pub trait Engine: Send {
     fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()>;
     /// Writes `data` at the start of `slot` (which must be large enough).
     fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()>;
-    /// Binds `dem` as the DEM (its [`dem_posts`](super::dem_posts)) and returns the
+    /// Binds `dem` as the DEM (its [`dem_posts`]) and returns the
     /// posts' reference height. The wgpu engine reuses an upload of the same
     /// `Arc<Dem>` on its device (see [`super::GpuContext`]).
     fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64>;

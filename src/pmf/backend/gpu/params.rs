@@ -40,6 +40,10 @@ pub const CONV2D_SHARED: usize = 3600;
 /// larger kernels are read from storage). Keep in sync with `CONV2D_TAPS`.
 pub const CONV2D_TAPS: usize = 496;
 
+/// Below this f32 sum S0 the update normalises with the `ln p` shift instead (see
+/// [`update_mode`]). Keep in sync with `MIN_UPDATE_SUM` in `shaders/common.wgsl`.
+pub const MIN_UPDATE_SUM: f32 = 1e-20;
+
 /// Indices into the scalars buffer (f32 × [`N_SCALARS`]).
 pub mod slot {
     /// max ℓ over cells with mass (written with [`MAX_LL_PLUS_LN_P`] by `reduce_max`).
@@ -309,11 +313,11 @@ impl MomentPartial {
 /// `update_mode` of `common.wgsl`: which normaliser the update uses, from the maxima
 /// `m0 = max ℓ`, `m1 = max(ℓ + ln p)` and the sums `s0`, `s1` of the `weight` shader —
 /// 0: `s0` (the usual max-ℓ shift), 1: `s1` (the ln p shift, when `s0` underflowed
-/// below [`MIN_UPDATE_SUM`](super::MIN_UPDATE_SUM)), 2: neither (the update is skipped).
+/// below [`MIN_UPDATE_SUM`]), 2: neither (the update is skipped).
 /// The host applies it to the read-back scalars, so it decides exactly as the GPU did.
 // `!(x > y)`-style comparisons: NaN sums fail every test, as in the WGSL.
 pub fn update_mode(m0: f32, m1: f32, s0: f32, s1: f32) -> u32 {
-    if m0 > NO_LL && s0 > super::MIN_UPDATE_SUM && s0 < 3.0e38 {
+    if m0 > NO_LL && s0 > MIN_UPDATE_SUM && s0 < 3.0e38 {
         return 0;
     }
     if m1 > NO_LL && s1 > 0.0 && s1 < 3.0e38 {

@@ -9,10 +9,13 @@
 //! parity tests bound those. Invocations of one workgroup that communicate through
 //! workgroup memory are simulated phase by phase between the barriers.
 
-use super::engine::{check_in_range, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{
+    check_in_range, dem_posts, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot,
+};
 use super::error::GpuError;
 use super::params::*;
 use super::shaders::Shader;
+use super::workgroups::SOFTWARE_TARGET_GROUPS;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -587,7 +590,7 @@ impl Default for PortEngine {
         Self::new(EngineLimits {
             max_storage_binding_bytes: 128 << 20,
             max_groups: 65_535,
-            target_groups: super::SOFTWARE_TARGET_GROUPS,
+            target_groups: SOFTWARE_TARGET_GROUPS,
         })
     }
 }
@@ -632,7 +635,7 @@ impl Engine for PortEngine {
     }
 
     fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64> {
-        let (posts, href) = super::dem_posts(dem);
+        let (posts, href) = dem_posts(dem);
         self.dem = posts;
         Ok(href)
     }
