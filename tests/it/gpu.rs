@@ -17,7 +17,7 @@ use vtrn::pmf::backend::cpu::CpuBackend;
 use vtrn::pmf::backend::gpu::engine::{check_in_range, Capacities, Engine, Op, Res};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
-use vtrn::pmf::backend::gpu::{self, F32Backend, PortBackend, PortEngine};
+use vtrn::pmf::backend::gpu::{self, PortBackend, PortEngine, ShaderBackend};
 use vtrn::pmf::backend::{select, BackendKind, DeviceClass, Measurement, Prediction};
 use vtrn::pmf::{filter, Backend, DiffusionMethod, Grid};
 use vtrn::terrain::Dem;
@@ -542,8 +542,8 @@ fn twin(gpu: &common::Gpu, g: Grid, seed: u64) -> (gpu::GpuBackend, PortBackend,
 
 /// Runs `ops` on both engines and returns (GPU, port) contents of `res`.
 fn both<E1: Engine, E2: Engine>(
-    a: &mut F32Backend<E1>,
-    b: &mut F32Backend<E2>,
+    a: &mut ShaderBackend<E1>,
+    b: &mut ShaderBackend<E2>,
     ops: &[Op],
     res: Res,
     n: usize,
@@ -1040,7 +1040,7 @@ fn limits_refused_before_allocation_with_typed_errors() {
         max_storage_binding_bytes: 4096,
         max_groups: 256,
     });
-    let mut b = F32Backend::with_engine(small).unwrap();
+    let mut b = ShaderBackend::with_engine(small).unwrap();
     let g = Grid::new(23, 23, 1.0, 1.0, [0.0, 0.0], 0.0).unwrap();
     let e = b.set_density(g, &vec![1.0; g.len()]).unwrap_err();
     match &e {
@@ -1765,7 +1765,7 @@ fn workgroup_targets_follow_the_device() {
     assert_eq!(target_groups(DeviceClass::SoftwareGpu, 0), 1);
     // A 4096² grid on a GPU: one group per 256 cells would be 65 536 groups, over the
     // limit; the backend dispatches the target and loops.
-    let mut b = F32Backend::with_engine(PortEngine::new(gpu::EngineLimits {
+    let mut b = ShaderBackend::with_engine(PortEngine::new(gpu::EngineLimits {
         max_storage_binding_bytes: 128 << 20,
         max_groups: 65_535,
         target_groups: target_groups(DeviceClass::HardwareGpu, 65_535),

@@ -89,7 +89,7 @@ fn batched_filters_equal_the_same_filters_alone_bit_for_bit() {
     let alone: Vec<_> = (0..n)
         .map(|k| {
             let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
-            let mut b = gpu::F32Backend::with_engine(e).unwrap();
+            let mut b = gpu::ShaderBackend::with_engine(e).unwrap();
             script(&mut b, k, &dem)
         })
         .collect();
@@ -139,7 +139,7 @@ fn filters_at_the_same_stage_share_every_dispatch() {
     let groups = GpuBatch::groups_per_filter(&g.0);
     let single = {
         let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
-        let mut b = gpu::F32Backend::with_engine(e).unwrap();
+        let mut b = gpu::ShaderBackend::with_engine(e).unwrap();
         setup(&mut b, 0, &dem);
         let t0 = b.engine_mut().transfers();
         b.estimate().unwrap();
@@ -225,7 +225,7 @@ fn a_filter_blocked_elsewhere_does_not_stall_the_batch() {
     let alone: Vec<_> = (0..2)
         .map(|k| {
             let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
-            let mut b = gpu::F32Backend::with_engine(e).unwrap();
+            let mut b = gpu::ShaderBackend::with_engine(e).unwrap();
             setup(&mut b, k, &dem);
             run_steps(&mut b, k, &dem, 4);
             b.read_density().unwrap()

@@ -40,7 +40,7 @@
 use super::device::{Arena, GpuContext, Transfers};
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::GpuError;
-use super::shader_backend::F32Backend;
+use super::shader_backend::ShaderBackend;
 use crate::error::{Error, Result};
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -69,7 +69,7 @@ pub const HARDWARE_BATCH_GROUPS: u32 = 64;
 pub const DEFAULT_ROUND_WAIT: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// A backend of one filter in a [`GpuBatch`].
-pub type BatchedGpuBackend = F32Backend<BatchEngine>;
+pub type BatchedGpuBackend = ShaderBackend<BatchEngine>;
 
 /// The shared state of a batch (see the module docs).
 pub struct GpuBatch {
@@ -184,7 +184,7 @@ impl GpuBatch {
             let name = format!("{}, batch of {}", a.name(), a.capacity());
             (m, a.limits(), a.kind(), name)
         };
-        F32Backend::with_engine(BatchEngine {
+        ShaderBackend::with_engine(BatchEngine {
             batch: self.clone(),
             member,
             limits,

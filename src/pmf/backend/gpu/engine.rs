@@ -1,4 +1,4 @@
-//! The seam between the f32 host logic ([`super::F32Backend`]) and what executes the
+//! The seam between the f32 host logic ([`super::ShaderBackend`]) and what executes the
 //! shaders: wgpu ([`super::device::WgpuEngine`]) or their line-by-line CPU ports
 //! ([`super::port::PortEngine`]). The host builds the same [`Op`] lists for
 //! both, so the two can be compared op by op and stage by stage. What an engine needs

@@ -15,8 +15,8 @@
 //!   dimension is its filters, each filter's data found through its item's
 //!   [`params::Bases`]); [`batch`]: many filters stepped together by their own
 //!   threads, one dispatch per stage and one submission per step for all of them.
-//! - [`F32Backend`] (this module): the [`Backend`] contract in f32 over any engine.
-//!   [`GpuBackend`] is `F32Backend<WgpuEngine>`; [`PortBackend`] the same host
+//! - [`ShaderBackend`] (this module): the [`Backend`] contract in f32 over any engine.
+//!   [`GpuBackend`] is `ShaderBackend<WgpuEngine>`; [`PortBackend`] the same host
 //!   logic over the CPU ports (used by tests without an adapter).
 //! - [`device`]: adapter listing and selection, the process-wide shared device, and
 //!   the pipelines (built once per device, labelled `vtrn.<shader>`).
@@ -124,5 +124,5 @@ pub use engine::{dem_posts, EngineLimits};
 pub use error::{AdapterId, GpuError};
 pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS, MIN_UPDATE_SUM};
 pub use port::PortEngine;
-pub use shader_backend::{F32Backend, GpuBackend, PortBackend};
+pub use shader_backend::{GpuBackend, PortBackend, ShaderBackend};
 pub use workgroups::{target_groups, HARDWARE_TARGET_GROUPS, SOFTWARE_TARGET_GROUPS};

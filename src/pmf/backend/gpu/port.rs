@@ -1,6 +1,7 @@
-//! Line-by-line f32 CPU ports of the WGSL shaders, one function per shader file with
-//! the shader's name, and [`PortEngine`], an [`Engine`] that runs them (through the
-//! `port` column of the shader table, [`super::shaders::SHADERS`]).
+//! The shaders' CPU twins ("ports": line-by-line f32 CPU versions of the WGSL shaders,
+//! one function per shader file with the shader's name) and [`PortEngine`], the
+//! [`Engine`] that runs them, so tests can check the host logic and every shader
+//! without an adapter and compare the GPU with them op by op.
 //!
 //! Each port simulates the shader's dispatch exactly: the same grid-stride loop per
 //! invocation, the same per-invocation accumulation order and the same workgroup tree,
@@ -557,8 +558,10 @@ fn partial_words(max_groups: u32) -> usize {
     max_groups as usize * std::mem::size_of::<MomentPartial>() / 4
 }
 
-/// An [`Engine`] that runs the CPU ports on host vectors: the f32 backend without a
-/// GPU. Deterministic; single-threaded (a correctness check, not a fast path).
+/// The "port" engine: an [`Engine`] that runs the shaders' CPU twins (the line-by-line
+/// f32 CPU versions of the WGSL shaders in this file) on host vectors, so the shader
+/// pipeline runs without a GPU. Used by tests; deterministic and single-threaded (a
+/// correctness check, not a fast path).
 pub struct PortEngine {
     limits: EngineLimits,
     slots: [Vec<f32>; 2],

@@ -1,10 +1,16 @@
-//! [`F32Backend`]: the [`Backend`] contract in f32 over any [`Engine`]
+//! [`ShaderBackend`]: the filter's [`Backend`] contract run as the shader pipeline on an
+//! [`Engine`] (f64 host logic that turns each stage into [`Op`] lists for the f32
+//! shaders and their read-backs into f64 results), and its two instances:
+//! [`GpuBackend`] on wgpu and [`PortBackend`] on the shaders' CPU twins.
+//!
+//! The numerics (what is f32 on the device and f64 on the host), the diffusion methods
+//! and the round trips per stage are described in the [folder docs](super).
 
+use super::device::{GpuContext, WgpuEngine};
 use super::engine::{self, Engine, Op, Readback, Slot};
 use super::error::GpuError;
 use super::params::*;
 use super::port::PortEngine;
-use super::device::{GpuContext, WgpuEngine};
 use crate::error::{Error, Result};
 use crate::pmf::backend::{
     Backend, DeviceClass, DiffusionMethod, Measurement, Moments, Prediction, StepOutcome,
@@ -15,16 +21,22 @@ use crate::pmf::kernel;
 use crate::terrain::Dem;
 use std::sync::Arc;
 
-/// The wgpu backend.
-pub type GpuBackend = F32Backend<WgpuEngine>;
-/// The same host logic over the shaders' CPU ports (no adapter needed).
-pub type PortBackend = F32Backend<PortEngine>;
+/// The GPU backend: the shader pipeline on a wgpu device.
+pub type GpuBackend = ShaderBackend<WgpuEngine>;
+/// The same host logic over the shaders' CPU twins ([`PortEngine`]: line-by-line f32
+/// CPU versions of the WGSL shaders, used by tests; no adapter needed).
+pub type PortBackend = ShaderBackend<PortEngine>;
 
-/// The [`Backend`] contract in f32 over an [`Engine`] (see the module docs).
-pub struct F32Backend<E: Engine> {
+/// The backend that runs the filter as the shader pipeline on an engine `E`: the same
+/// host logic and the same [`Op`] lists whether `E` is wgpu ([`GpuBackend`]) or the
+/// shaders' CPU twins ([`PortBackend`]), so the two can be compared op by op. Every
+/// density value is f32 on the engine; positions, moments and the log-evidence are
+/// formed on the host in f64 (see the [folder docs](super)).
+pub struct ShaderBackend<E: Engine> {
     engine: E,
     grid: Grid,
-    cur: Slot,
+    /// The slot holding the density (the other one is scratch).
+    density_slot: Slot,
     dem: Option<Arc<Dem>>,
     dem_ref_m: f64,
     /// The reduced moments of the current density on the current grid, when the last
@@ -53,14 +65,15 @@ impl GpuBackend {
 
     /// A backend on `ctx`'s device (buffers are per backend, pipelines per device).
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
-        F32Backend::with_engine(WgpuEngine::new(ctx)?)
+        ShaderBackend::with_engine(WgpuEngine::new(ctx)?)
     }
 }
 
 impl PortBackend {
-    /// The shader-port backend with the WebGPU default limits.
+    /// The backend over the shaders' CPU twins, with the WebGPU default limits.
     pub fn new() -> Self {
-        F32Backend::with_engine(PortEngine::default()).expect("a 3×3 grid fits the default limits")
+        ShaderBackend::with_engine(PortEngine::default())
+            .expect("a 3×3 grid fits the default limits")
     }
 }
 
@@ -77,15 +90,15 @@ fn split(x: f64) -> (i32, f32) {
     (b as i32, (x - b) as f32)
 }
 
-impl<E: Engine> F32Backend<E> {
+impl<E: Engine> ShaderBackend<E> {
     /// A backend over `engine`, holding a uniform 3×3 density until
     /// [`Backend::set_density`].
     pub fn with_engine(engine: E) -> Result<Self> {
         let grid = Grid::new(3, 3, 1.0, 1.0, [0.0, 0.0], 0.0)?;
-        let mut b = F32Backend {
+        let mut b = ShaderBackend {
             engine,
             grid,
-            cur: Slot::A,
+            density_slot: Slot::A,
             dem: None,
             dem_ref_m: 0.0,
             moments: None,
@@ -101,7 +114,7 @@ impl<E: Engine> F32Backend<E> {
 
     /// The slot currently holding the density.
     pub fn density_slot(&self) -> Slot {
-        self.cur
+        self.density_slot
     }
 
     /// The reference height subtracted from the DEM and the measurements (m).
@@ -285,7 +298,7 @@ impl<E: Engine> F32Backend<E> {
         let n = self.grid.len();
         let groups = self.groups(n as u64);
         let quads = self.quad_groups(n);
-        let (cur, other) = (self.cur, self.cur.other());
+        let (cur, other) = (self.density_slot, self.density_slot.other());
         let mut ops = vec![
             Op::loglik(lp, cur, other, groups),
             Op::reduce_max(reduce_params(groups, slot::MAX_LL)),
@@ -326,7 +339,7 @@ impl<E: Engine> F32Backend<E> {
             .ok_or_else(|| Error::invalid("update", "no terrain set"))?;
         crate::pmf::backend::validate_measurement(m)?;
         let ops = self.update_ops(self.loglik_params(&dem, m));
-        self.cur = self.cur.other();
+        self.density_slot = self.density_slot.other();
         self.moments = None;
         Ok(ops)
     }
@@ -420,9 +433,9 @@ impl<E: Engine> F32Backend<E> {
         let before = self.moments.map(|m| m.s0);
         let mut ops: Vec<Op> = Vec::new();
         if before.is_none() {
-            ops.extend(self.sum_ops(self.cur, n, slot::SUM_BEFORE));
+            ops.extend(self.sum_ops(self.density_slot, n, slot::SUM_BEFORE));
         }
-        let mut s = self.cur;
+        let mut s = self.density_slot;
         let conv = |rx: usize, ry: usize, tap_offset: usize| ConvParams {
             nx,
             ny,
@@ -486,7 +499,7 @@ impl<E: Engine> F32Backend<E> {
         ops.extend(self.sum_ops(s, n, slot::SUM_AFTER));
         ops.push(self.normalize_op(s, n, slot::SUM_AFTER));
         self.grid = new_grid;
-        self.cur = s;
+        self.density_slot = s;
         self.moments = None;
         Ok((ops, Some(PendingPredict { before })))
     }
@@ -585,7 +598,7 @@ fn sum_ok(s: f32, min_sum: f32) -> bool {
 
 // `!(x > y)` is deliberate throughout: it is also true for NaN.
 #[allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
-impl<E: Engine> Backend for F32Backend<E> {
+impl<E: Engine> Backend for ShaderBackend<E> {
     fn name(&self) -> String {
         self.engine.name()
     }
@@ -630,9 +643,10 @@ impl<E: Engine> Backend for F32Backend<E> {
         self.check_grid(&grid)?;
         let inv = 1.0 / s;
         let v: Vec<f32> = density.iter().map(|&d| (d * inv) as f32).collect();
-        self.engine.ensure_slot(self.cur, v.len())?;
-        self.engine.ensure_slot(self.cur.other(), v.len())?;
-        self.engine.write_slot(self.cur, &v)?;
+        self.engine.ensure_slot(self.density_slot, v.len())?;
+        self.engine
+            .ensure_slot(self.density_slot.other(), v.len())?;
+        self.engine.write_slot(self.density_slot, &v)?;
         self.grid = grid;
         self.moments = None;
         Ok(())
@@ -669,7 +683,7 @@ impl<E: Engine> Backend for F32Backend<E> {
         let r = match self.moments {
             Some(r) => r,
             None => {
-                let ops = self.moment_ops(&self.grid, self.cur);
+                let ops = self.moment_ops(&self.grid, self.density_slot);
                 let r = self.engine.run(&ops)?.moments;
                 self.moments = Some(r);
                 r
@@ -702,7 +716,7 @@ impl<E: Engine> Backend for F32Backend<E> {
         if let Some(m) = measurement {
             ops.extend(self.begin_update(m)?);
         } else if self.moments.is_none() {
-            ops.extend(self.moment_ops(&self.grid, self.cur));
+            ops.extend(self.moment_ops(&self.grid, self.density_slot));
         }
         let rb = if ops.is_empty() {
             None
@@ -736,11 +750,11 @@ impl<E: Engine> Backend for F32Backend<E> {
     fn regrid(&mut self, grid: Grid) -> Result<()> {
         self.check_grid(&grid)?;
         let n = grid.len();
-        let dst = self.cur.other();
+        let dst = self.density_slot.other();
         self.engine.ensure_slot(dst, n)?;
         let mut ops = vec![Op::regrid(
             self.regrid_params(&grid),
-            self.cur,
+            self.density_slot,
             dst,
             self.groups(n as u64),
         )];
@@ -755,8 +769,8 @@ impl<E: Engine> Backend for F32Backend<E> {
             });
         }
         // The old density's buffer becomes scratch; it must hold the new grid too.
-        self.engine.ensure_slot(self.cur, n)?;
-        self.cur = dst;
+        self.engine.ensure_slot(self.density_slot, n)?;
+        self.density_slot = dst;
         self.grid = grid;
         self.moments = Some(rb.moments);
         Ok(())
@@ -767,7 +781,7 @@ impl<E: Engine> Backend for F32Backend<E> {
     fn read_density(&mut self) -> Result<Vec<f64>> {
         let w = self
             .engine
-            .read_words(engine::Res::Slot(self.cur), self.grid.len())?;
+            .read_words(engine::Res::Slot(self.density_slot), self.grid.len())?;
         let mut v: Vec<f64> = w.into_iter().map(|b| f32::from_bits(b) as f64).collect();
         let s: f64 = v.iter().sum();
         if s > 0.0 && s.is_finite() {
@@ -785,7 +799,7 @@ impl<E: Engine> Backend for F32Backend<E> {
         let p = self.mass_outside_params(keep, half_x, half_y);
         let groups = self.quad_groups(self.grid.len());
         let rb = self.engine.run(&[
-            Op::mass_outside(p, self.cur, groups),
+            Op::mass_outside(p, self.density_slot, groups),
             Op::reduce_sum2(reduce_params(groups, slot::MASS_TOTAL)),
         ])?;
         let total = rb.scalars[slot::MASS_TOTAL as usize] as f64;
