@@ -1126,7 +1126,7 @@ fn gpu_backends_given_one_arc_dem_share_one_upload() {
     c.set_terrain(Arc::new((*dem).clone())).unwrap();
     assert_eq!(c.engine_mut().dem_uploads(), 1);
     // Bounded: after DEM_CACHE_ENTRIES other DEMs (kept alive) the first is evicted.
-    let others: Vec<Arc<Dem>> = (0..gpu::device::DEM_CACHE_ENTRIES)
+    let others: Vec<Arc<Dem>> = (0..gpu::context::DEM_CACHE_ENTRIES)
         .map(|k| terrain(200 + k as u64, false))
         .collect();
     for d in &others {

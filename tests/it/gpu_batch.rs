@@ -179,7 +179,7 @@ fn filters_at_the_same_stage_share_every_dispatch() {
     assert_eq!(t.dispatches, single.0 + steps as u64 * single.1);
     assert_eq!(
         t.bytes_read,
-        rounds * n as u64 * gpu::device::READBACK_BYTES_PER_FILTER
+        rounds * n as u64 * gpu::arena::READBACK_BYTES_PER_FILTER
     );
 }
 
@@ -275,7 +275,7 @@ fn a_filter_on_another_dem_is_refused_by_a_batch() {
         .expect("an empty batch is refused");
     assert!(e.to_string().contains("filters in one batch"), "{e}");
     let lim = g.0.engine_limits();
-    let too_many = (lim.max_storage_binding_bytes / (gpu::device::TAPS_PER_FILTER as u64 * 4) + 1)
+    let too_many = (lim.max_storage_binding_bytes / (gpu::arena::TAPS_PER_FILTER as u64 * 4) + 1)
         .min(u32::MAX as u64) as usize;
     let e = GpuBatch::new(g.0.clone(), too_many, 4)
         .err()

@@ -37,7 +37,8 @@
 //! bit, the same filter alone on a [`WgpuEngine`](super::WgpuEngine) with the same
 //! target (`WgpuEngine::with_target_groups`), which the tests check.
 
-use super::device::{Arena, GpuContext, Transfers};
+use super::arena::{Arena, Transfers};
+use super::context::GpuContext;
 use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
 use super::error::GpuError;
 use super::shader_backend::ShaderBackend;

@@ -1,8 +1,12 @@
-//! The seam between the f32 host logic ([`super::ShaderBackend`]) and what executes the
-//! shaders: wgpu ([`super::device::WgpuEngine`]) or their line-by-line CPU ports
-//! ([`super::port::PortEngine`]). The host builds the same [`Op`] lists for
-//! both, so the two can be compared op by op and stage by stage. What an engine needs
-//! to know about a shader beyond the op is its row of [`super::shaders::SHADERS`].
+//! The seam between the host logic ([`super::ShaderBackend`]) and what executes the
+//! shaders (wgpu, [`super::WgpuEngine`], or their CPU twins, [`super::PortEngine`]):
+//! the [`Op`] lists, the [`Engine`] trait that runs them, the bounds check every engine
+//! applies before it runs an op ([`check_in_range`]) and the DEM posts every engine
+//! binds ([`dem_posts`]).
+//!
+//! The host builds the same [`Op`] lists for both engines, so the two can be compared
+//! op by op and stage by stage. What an engine needs to know about a shader beyond the
+//! op is its row of [`super::shaders::SHADERS`].
 
 use super::error::GpuError;
 use super::params::*;

@@ -4,22 +4,33 @@
 //!
 //! - `shaders/*.wgsl` (crate root): one entry point per file plus `common.wgsl`;
 //!   [`shaders`] is their table, one row per shader (source, bindings, params size,
-//!   partial type, CPU port); [`params`] holds the Rust copies of their params structs
-//!   and of the per-filter [`params::Bases`].
-//! - [`engine`]: the [`engine::Op`] list the host logic emits and the
-//!   [`Engine`] trait that runs it, implemented by wgpu ([`device::WgpuEngine`], one
-//!   filter; [`batch::BatchEngine`], one filter of a [`GpuBatch`]) and by the
-//!   line-by-line f32 CPU ports of the shaders ([`port::PortEngine`]).
-//! - [`device`]'s [`Arena`]: the buffers of one or many filters on a device and the
+//!   partial type); [`params`] holds the Rust copies of their params structs, of the
+//!   per-filter [`params::Bases`] and of `common.wgsl`'s constants.
+//! - [`engine`]: the [`engine::Op`] list the host logic emits, the [`Engine`] trait
+//!   that runs it, the bounds check every engine applies first
+//!   ([`engine::check_in_range`]) and the DEM as every engine binds it ([`dem_posts`]).
+//! - [`shader_backend`]: [`ShaderBackend`], the [`Backend`] contract run as the shader
+//!   pipeline on any engine: [`GpuBackend`] on wgpu, [`PortBackend`] on the shaders'
+//!   CPU twins.
+//! - [`port`]: the shaders' CPU twins ("ports": line-by-line f32 CPU versions of the
+//!   WGSL shaders) and [`PortEngine`], the engine that runs them, so tests check the
+//!   host logic without an adapter and compare the GPU with them op by op.
+//! - [`mod@adapters`]: the process's wgpu instance and its adapters, best first
+//!   ([`adapters()`]), chosen by name or index.
+//! - [`context`]: [`GpuContext`], the device opened on one adapter and shared by the
+//!   process: its queue, its pipelines (built once per device by the private
+//!   `pipelines`, labelled `vtrn.<shader>`), its error capture and its DEM cache.
+//! - [`arena`]: [`Arena`], the buffers of one or many filters on a device and the
 //!   execution of their op lists, several filters per dispatch (each dispatch's y
 //!   dimension is its filters, each filter's data found through its item's
-//!   [`params::Bases`]); [`batch`]: many filters stepped together by their own
-//!   threads, one dispatch per stage and one submission per step for all of them.
-//! - [`ShaderBackend`] (this module): the [`Backend`] contract in f32 over any engine.
-//!   [`GpuBackend`] is `ShaderBackend<WgpuEngine>`; [`PortBackend`] the same host
-//!   logic over the CPU ports (used by tests without an adapter).
-//! - [`device`]: adapter listing and selection, the process-wide shared device, and
-//!   the pipelines (built once per device, labelled `vtrn.<shader>`).
+//!   [`params::Bases`]; the private `merge` turns the lists into dispatches), and
+//!   [`Transfers`], the round trips that cost.
+//! - [`wgpu_engine`]: [`WgpuEngine`], the engine of one filter (an arena of one).
+//! - [`batch`]: [`GpuBatch`], many filters stepped together by their own threads, one
+//!   dispatch per stage and one submission per step for all of them.
+//! - [`workgroups`]: the workgroups a dispatch aims at per device class
+//!   ([`target_groups`]).
+//! - [`error`]: [`GpuError`], the backend's typed errors.
 //!
 //! # Numerics (f32 on the device, f64 on the host)
 //!
@@ -107,22 +118,36 @@
 //! bytes.
 //! Bind groups are built once per shader and buffer set and reused; the item table of
 //! each dispatch is a window of one buffer chosen by a dynamic offset ([`Arena`]).
+//!
+//! [`Backend`]: crate::pmf::Backend
+//! [`Backend::run_step`]: crate::pmf::Backend::run_step
+//! [`Engine`]: engine::Engine
+//! [`Error::TooLarge`]: crate::Error::TooLarge
 
+pub mod adapters;
+pub mod arena;
 pub mod batch;
-pub mod device;
+pub mod context;
 pub mod engine;
-mod error;
+pub mod error;
+mod merge;
 pub mod params;
+mod pipelines;
 pub mod port;
 pub mod shader_backend;
 pub mod shaders;
+pub mod wgpu_engine;
 pub mod workgroups;
 
+pub use adapters::{adapters, AdapterReport};
+pub use arena::{Arena, Transfers};
+
 pub use batch::{BatchEngine, BatchedGpuBackend, GpuBatch};
-pub use device::{adapters, AdapterReport, Arena, GpuContext, Transfers, WgpuEngine};
+pub use context::GpuContext;
 pub use engine::{dem_posts, EngineLimits};
 pub use error::{AdapterId, GpuError};
 pub use params::{CONV2D_SHARED, GPU_SEPARABLE_TILE_RADIUS, MIN_UPDATE_SUM};
 pub use port::PortEngine;
 pub use shader_backend::{GpuBackend, PortBackend, ShaderBackend};
+pub use wgpu_engine::WgpuEngine;
 pub use workgroups::{target_groups, HARDWARE_TARGET_GROUPS, SOFTWARE_TARGET_GROUPS};

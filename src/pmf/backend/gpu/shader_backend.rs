@@ -6,11 +6,12 @@
 //! The numerics (what is f32 on the device and f64 on the host), the diffusion methods
 //! and the round trips per stage are described in the [folder docs](super).
 
-use super::device::{GpuContext, WgpuEngine};
+use super::context::GpuContext;
 use super::engine::{self, Engine, Op, Readback, Slot};
 use super::error::GpuError;
 use super::params::*;
 use super::port::PortEngine;
+use super::wgpu_engine::WgpuEngine;
 use crate::error::{Error, Result};
 use crate::pmf::backend::{
     Backend, DeviceClass, DiffusionMethod, Measurement, Moments, Prediction, StepOutcome,
