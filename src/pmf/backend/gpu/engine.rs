@@ -416,144 +416,217 @@ pub struct Capacities {
 /// The products are formed in u64, so no u32 overflow can pass the check.
 pub fn check_in_range(op: &Op, caps: &Capacities) -> Result<()> {
     use super::shaders::Shader::*;
-    let label = op.shader().label();
-    let fail = |what: String| -> Result<()> {
+    let check = RangeCheck {
+        op,
+        caps,
+        label: op.shader().label(),
+    };
+    match op.shader() {
+        Loglik => check.loglik(),
+        ReduceMax | ReduceSum2 => check.reduction(true),
+        ReduceSum => check.reduction(false),
+        ReduceMoments => check.reduce_moments(),
+        Weight => check.weight(),
+        Posterior => check.posterior(),
+        Sum => check.sum(),
+        Normalize => check.normalize(),
+        Moments => {
+            let p: MomentParams = op.params();
+            check.grid_quads(p.nx, p.ny)
+        }
+        MassOutside => {
+            let p: MassOutsideParams = op.params();
+            check.grid_quads(p.nx, p.ny)
+        }
+        ConvX | ConvY => check.separable(),
+        Conv2d => check.conv2d(),
+        Regrid => check.regrid(),
+    }
+}
+
+/// The checks of [`check_in_range`] for one op against its engine's capacities.
+struct RangeCheck<'a> {
+    op: &'a Op,
+    caps: &'a Capacities,
+    /// The op's pipeline label, `vtrn.<shader>`, for the messages.
+    label: String,
+}
+
+impl RangeCheck<'_> {
+    fn fail(&self, what: String) -> Result<()> {
         Err(GpuError::Misuse(format!(
-            "{label}: {what} (refused: the shaders run without bounds checks)"
+            "{}: {what} (refused: the shaders run without bounds checks)",
+            self.label
         ))
         .into())
-    };
-    let slot_cap = |binding: usize| match op.resources().get(binding - 1) {
-        Some(Res::Slot(s)) => caps.slots[s.index()] as u64,
-        _ => 0,
-    };
-    // Every slot the op binds holds `n` values.
-    let slots_hold = |n: u64| -> Result<()> {
-        for (b, r) in op.resources().iter().enumerate() {
+    }
+
+    /// The capacity of the slot at position `binding` (≥ 1) of the op's buffers (0 when
+    /// that buffer is not a slot).
+    fn slot_cap(&self, binding: usize) -> u64 {
+        match self.op.resources().get(binding - 1) {
+            Some(Res::Slot(s)) => self.caps.slots[s.index()] as u64,
+            _ => 0,
+        }
+    }
+
+    /// Every slot the op binds holds `n` values.
+    fn slots_hold(&self, n: u64) -> Result<()> {
+        for (b, r) in self.op.resources().iter().enumerate() {
             if let Res::Slot(_) = r {
-                if slot_cap(b + 1) < n {
-                    return fail(format!("{n} cells in a slot of {}", slot_cap(b + 1)));
+                if self.slot_cap(b + 1) < n {
+                    return self.fail(format!("{n} cells in a slot of {}", self.slot_cap(b + 1)));
                 }
             }
         }
         Ok(())
-    };
-    // The element-wise passes touch whole quads: 4·⌈n / 4⌉ cells.
-    let quads_hold = |n: u64| slots_hold(n.div_ceil(4) * 4);
-    let scalar = |i: u32, pair: bool| -> Result<()> {
+    }
+
+    /// The element-wise passes touch whole quads: 4·⌈n / 4⌉ cells.
+    fn quads_hold(&self, n: u64) -> Result<()> {
+        self.slots_hold(n.div_ceil(4) * 4)
+    }
+
+    /// Scalar `i` (and `i + 1` for a `pair`) is in the scalars.
+    fn scalar(&self, i: u32, pair: bool) -> Result<()> {
         if i as usize + usize::from(pair) >= N_SCALARS {
-            return fail(format!("scalar index {i}"));
+            return self.fail(format!("scalar index {i}"));
         }
         Ok(())
-    };
-    let groups_fit = |g: u32| -> Result<()> {
-        if g > caps.partial_groups {
-            return fail(format!(
+    }
+
+    /// `g` workgroups' partials fit the partials buffer.
+    fn groups_fit(&self, g: u32) -> Result<()> {
+        if g > self.caps.partial_groups {
+            return self.fail(format!(
                 "{g} partials in a buffer of {}",
-                caps.partial_groups
+                self.caps.partial_groups
             ));
         }
         Ok(())
-    };
-    let taps_fit = |offset: u32, n: u64| -> Result<()> {
-        if offset as u64 + n > caps.taps as u64 {
-            return fail(format!("taps {offset}..+{n} of {}", caps.taps));
+    }
+
+    /// Taps `offset .. offset + n` are in the taps buffer.
+    fn taps_fit(&self, offset: u32, n: u64) -> Result<()> {
+        if offset as u64 + n > self.caps.taps as u64 {
+            return self.fail(format!("taps {offset}..+{n} of {}", self.caps.taps));
         }
         Ok(())
-    };
-    let cells = |nx: u32, ny: u32| nx as u64 * ny as u64;
-    match op.shader() {
-        Loglik => {
-            let p: LoglikParams = op.params();
-            slots_hold(cells(p.nx, p.ny))?;
-            groups_fit(op.groups())?;
-            if p.dem_cols < 2 || p.dem_rows < 2 || cells(p.dem_cols, p.dem_rows) > caps.dem as u64 {
-                return fail(format!(
-                    "a {}×{} DEM in a buffer of {} posts",
-                    p.dem_rows, p.dem_cols, caps.dem
-                ));
-            }
-        }
-        ReduceMax | ReduceSum2 => {
-            let p: ReduceParams = op.params();
-            groups_fit(p.n_partials)?;
-            scalar(p.out_index, true)?;
-        }
-        ReduceSum => {
-            let p: ReduceParams = op.params();
-            groups_fit(p.n_partials)?;
-            scalar(p.out_index, false)?;
-        }
-        ReduceMoments => {
-            let p: ReduceParams = op.params();
-            groups_fit(p.n_partials)?;
-            if p.out_index != 0 {
-                return fail(format!("moments index {}", p.out_index));
-            }
-        }
-        Weight => {
-            let p: WeightParams = op.params();
-            quads_hold(p.n as u64)?;
-            groups_fit(op.groups())?;
-            scalar(p.shift_index, true)?;
-        }
-        Posterior => {
-            let p: PosteriorParams = op.params();
-            quads_hold(p.n as u64)?;
-            scalar(p.shift_index, true)?;
-            scalar(p.sum_index, true)?;
-        }
-        Sum => {
-            let p: SumParams = op.params();
-            quads_hold(p.n as u64)?;
-            groups_fit(op.groups())?;
-        }
-        Normalize => {
-            let p: NormParams = op.params();
-            quads_hold(p.n as u64)?;
-            scalar(p.sum_index, false)?;
-            if p.guard_index != NONE {
-                scalar(p.guard_index, false)?;
-            }
-        }
-        Moments => {
-            let p: MomentParams = op.params();
-            quads_hold(cells(p.nx, p.ny))?;
-            groups_fit(op.groups())?;
-        }
-        MassOutside => {
-            let p: MassOutsideParams = op.params();
-            quads_hold(cells(p.nx, p.ny))?;
-            groups_fit(op.groups())?;
-        }
-        ConvX | ConvY => {
-            let p: ConvParams = op.params();
-            if p.rx as usize > GPU_SEPARABLE_TILE_RADIUS {
-                return fail(format!("radius {}", p.rx));
-            }
-            slots_hold(cells(p.nx, p.ny))?;
-            taps_fit(p.tap_offset, 2 * p.rx as u64 + 1)?;
-        }
-        Conv2d => {
-            let p: ConvParams = op.params();
-            let tile =
-                (CONV2D_TILE as u64 + 2 * p.rx as u64) * (CONV2D_TILE as u64 + 2 * p.ry as u64);
-            if tile > CONV2D_SHARED as u64 {
-                return fail(format!("a tile of {tile} values"));
-            }
-            slots_hold(cells(p.nx, p.ny))?;
-            taps_fit(p.tap_offset, (2 * p.rx as u64 + 1) * (2 * p.ry as u64 + 1))?;
-        }
-        Regrid => {
-            let p: RegridParams = op.params();
-            let (src, dst) = (slot_cap(1), slot_cap(2));
-            if cells(p.old_nx, p.old_ny) > src || cells(p.nx, p.ny) > dst {
-                return fail(format!(
-                    "{}×{} → {}×{} cells in slots of {src} and {dst}",
-                    p.old_nx, p.old_ny, p.nx, p.ny
-                ));
-            }
-        }
     }
-    Ok(())
+
+    /// `loglik`: the grid in its slots, its partials, and a DEM of at least 2 × 2 posts
+    /// in the DEM buffer.
+    fn loglik(&self) -> Result<()> {
+        let p: LoglikParams = self.op.params();
+        self.slots_hold(cells(p.nx, p.ny))?;
+        self.groups_fit(self.op.groups())?;
+        if p.dem_cols < 2 || p.dem_rows < 2 || cells(p.dem_cols, p.dem_rows) > self.caps.dem as u64
+        {
+            return self.fail(format!(
+                "a {}×{} DEM in a buffer of {} posts",
+                p.dem_rows, p.dem_cols, self.caps.dem
+            ));
+        }
+        Ok(())
+    }
+
+    /// The second pass of a reduction into one scalar (two for a `pair`): its partials
+    /// and its output index.
+    fn reduction(&self, pair: bool) -> Result<()> {
+        let p: ReduceParams = self.op.params();
+        self.groups_fit(p.n_partials)?;
+        self.scalar(p.out_index, pair)
+    }
+
+    /// `reduce_moments`: its partials, and the one reduced moment of the filter.
+    fn reduce_moments(&self) -> Result<()> {
+        let p: ReduceParams = self.op.params();
+        self.groups_fit(p.n_partials)?;
+        if p.out_index != 0 {
+            return self.fail(format!("moments index {}", p.out_index));
+        }
+        Ok(())
+    }
+
+    /// `weight`: whole quads in its slots, its partials and its pair of shifts.
+    fn weight(&self) -> Result<()> {
+        let p: WeightParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.groups_fit(self.op.groups())?;
+        self.scalar(p.shift_index, true)
+    }
+
+    /// `posterior`: whole quads in its slots, its pairs of shifts and sums.
+    fn posterior(&self) -> Result<()> {
+        let p: PosteriorParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.scalar(p.shift_index, true)?;
+        self.scalar(p.sum_index, true)
+    }
+
+    /// `sum`: whole quads in its slot and its partials.
+    fn sum(&self) -> Result<()> {
+        let p: SumParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.groups_fit(self.op.groups())
+    }
+
+    /// `normalize`: whole quads in its slot, its sum and its guard scalar (if any).
+    fn normalize(&self) -> Result<()> {
+        let p: NormParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.scalar(p.sum_index, false)?;
+        if p.guard_index != NONE {
+            self.scalar(p.guard_index, false)?;
+        }
+        Ok(())
+    }
+
+    /// `moments` and `mass_outside`: whole quads of the `nx × ny` grid in the slot and
+    /// the partials.
+    fn grid_quads(&self, nx: u32, ny: u32) -> Result<()> {
+        self.quads_hold(cells(nx, ny))?;
+        self.groups_fit(self.op.groups())
+    }
+
+    /// `conv_x` and `conv_y`: a radius their workgroup tile holds, the grid in their
+    /// slots and the 1-D kernel in the taps.
+    fn separable(&self) -> Result<()> {
+        let p: ConvParams = self.op.params();
+        if p.rx as usize > GPU_SEPARABLE_TILE_RADIUS {
+            return self.fail(format!("radius {}", p.rx));
+        }
+        self.slots_hold(cells(p.nx, p.ny))?;
+        self.taps_fit(p.tap_offset, 2 * p.rx as u64 + 1)
+    }
+
+    /// `conv2d`: a tile that fits its workgroup memory, the grid in its slots and the
+    /// 2-D kernel in the taps.
+    fn conv2d(&self) -> Result<()> {
+        let p: ConvParams = self.op.params();
+        let tile = (CONV2D_TILE as u64 + 2 * p.rx as u64) * (CONV2D_TILE as u64 + 2 * p.ry as u64);
+        if tile > CONV2D_SHARED as u64 {
+            return self.fail(format!("a tile of {tile} values"));
+        }
+        self.slots_hold(cells(p.nx, p.ny))?;
+        self.taps_fit(p.tap_offset, (2 * p.rx as u64 + 1) * (2 * p.ry as u64 + 1))
+    }
+
+    /// `regrid`: the old grid in its source slot and the new one in its destination.
+    fn regrid(&self) -> Result<()> {
+        let p: RegridParams = self.op.params();
+        let (src, dst) = (self.slot_cap(1), self.slot_cap(2));
+        if cells(p.old_nx, p.old_ny) > src || cells(p.nx, p.ny) > dst {
+            return self.fail(format!(
+                "{}×{} → {}×{} cells in slots of {src} and {dst}",
+                p.old_nx, p.old_ny, p.nx, p.ny
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Cells of an `nx × ny` grid, in u64.
+fn cells(nx: u32, ny: u32) -> u64 {
+    nx as u64 * ny as u64
 }
