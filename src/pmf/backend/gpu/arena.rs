@@ -33,6 +33,54 @@ const CELL_ALIGN: usize = 64;
 /// whole number of f32, vec2 and [`MomentPartial`] (36-byte) elements from the start.
 const PARTIAL_ALIGN: u64 = 72;
 
+/// Bytes of one dispatch's item-table window: [`MAX_ITEMS`] of the largest items.
+const WINDOW_BYTES: u64 = (MAX_ITEMS * MAX_ITEM_BYTES) as u64;
+
+/// Refuses a batch of `capacity` filters (whose partials are `partial_stride` bytes
+/// apart) that `ctx`'s device cannot hold: more filters than a dispatch's y count, an
+/// item-table window beyond one uniform binding, or per-filter buffers beyond one
+/// storage binding.
+fn check_batch_fits(ctx: &GpuContext, capacity: usize, partial_stride: u64) -> Result<()> {
+    let max_y = ctx.limits.max_compute_workgroups_per_dimension as usize;
+    if capacity == 0 || capacity > max_y {
+        return Err(GpuError::LimitExceeded {
+            what: "filters in one batch (max_compute_workgroups_per_dimension; at least 1)".into(),
+            needed: capacity as u64,
+            limit: max_y as u64,
+        }
+        .into());
+    }
+    let max_uniform = ctx.limits.max_uniform_buffer_binding_size;
+    if WINDOW_BYTES > max_uniform {
+        return Err(GpuError::LimitExceeded {
+            what: "bytes of an item table in one uniform binding (max_uniform_buffer_binding_size)"
+                .into(),
+            needed: WINDOW_BYTES,
+            limit: max_uniform,
+        }
+        .into());
+    }
+    let cap = capacity as u64;
+    // Every per-filter buffer is one binding: refuse a batch they cannot hold.
+    let binding = ctx.engine_limits().max_storage_binding_bytes;
+    for (what, bytes) in [
+        ("taps", cap * TAPS_PER_FILTER as u64 * 4),
+        ("first-pass partials", cap * partial_stride),
+    ] {
+        if bytes > binding {
+            return Err(GpuError::LimitExceeded {
+                what: format!(
+                    "bytes of the {what} of a batch of {capacity} filters in one storage binding (max_storage_buffer_binding_size; use a smaller batch)"
+                ),
+                needed: bytes,
+                limit: binding,
+            }
+            .into());
+        }
+    }
+    Ok(())
+}
+
 /// Where one filter's density slots lie in the `cells` buffer (first cell, capacity).
 #[derive(Debug, Clone, Copy, Default)]
 struct Member {
@@ -104,53 +152,17 @@ impl Arena {
     /// Buffers for up to `capacity` filters (at most the adapter's workgroups per
     /// dimension, the dispatch's y count) whose ops aim at `target_groups` workgroups.
     pub fn new(ctx: Arc<GpuContext>, capacity: usize, target_groups: u32) -> Result<Arena> {
-        let max_y = ctx.limits.max_compute_workgroups_per_dimension as usize;
-        if capacity == 0 || capacity > max_y {
-            return Err(GpuError::LimitExceeded {
-                what: "filters in one batch (max_compute_workgroups_per_dimension; at least 1)"
-                    .into(),
-                needed: capacity as u64,
-                limit: max_y as u64,
-            }
-            .into());
-        }
+        let groups = target_groups.max(1);
+        let partial_stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
+        check_batch_fits(&ctx, capacity, partial_stride)?;
         let item_align = (ctx.limits.min_uniform_buffer_offset_alignment as u64)
             .max(1)
             .next_power_of_two()
             .max(256);
-        let window_bytes = (MAX_ITEMS * MAX_ITEM_BYTES) as u64;
-        let max_uniform = ctx.limits.max_uniform_buffer_binding_size;
-        if window_bytes > max_uniform {
-            return Err(GpuError::LimitExceeded {
-                what: "bytes of an item table in one uniform binding (max_uniform_buffer_binding_size)".into(),
-                needed: window_bytes,
-                limit: max_uniform,
-            }
-            .into());
-        }
-        let groups = target_groups.max(1);
-        let partial_stride = (groups as u64 * MOMENT_BYTES).next_multiple_of(PARTIAL_ALIGN);
         let cap = capacity as u64;
-        // Every per-filter buffer is one binding: refuse a batch they cannot hold.
-        let binding = ctx.engine_limits().max_storage_binding_bytes;
-        for (what, bytes) in [
-            ("taps", cap * TAPS_PER_FILTER as u64 * 4),
-            ("first-pass partials", cap * partial_stride),
-        ] {
-            if bytes > binding {
-                return Err(GpuError::LimitExceeded {
-                    what: format!(
-                        "bytes of the {what} of a batch of {capacity} filters in one storage binding (max_storage_buffer_binding_size; use a smaller batch)"
-                    ),
-                    needed: bytes,
-                    limit: binding,
-                }
-                .into());
-            }
-        }
         let c = ctx.clone();
         c.scoped("allocating the vtrn buffers", move || {
-            let items_bytes = 16 * item_align + window_bytes;
+            let items_bytes = 16 * item_align + WINDOW_BYTES;
             Ok(Arena {
                 members: vec![None; capacity],
                 limits: EngineLimits {

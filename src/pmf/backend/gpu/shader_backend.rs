@@ -84,6 +84,58 @@ impl Default for PortBackend {
     }
 }
 
+/// Whether a prediction with `method` runs the separable passes (else `conv2d`), for a
+/// covariance that is `diagonal` in grid axes with standard deviations `(sx, sy)` and
+/// kernel radii `(rx, ry)` cells. `Separable` is refused for a correlated covariance
+/// or beyond [`GPU_SEPARABLE_TILE_RADIUS`].
+fn uses_separable(
+    method: DiffusionMethod,
+    diagonal: bool,
+    (sx, sy): (f64, f64),
+    (rx, ry): (usize, usize),
+) -> Result<bool> {
+    Ok(match method {
+        DiffusionMethod::Auto => {
+            diagonal && rx <= GPU_SEPARABLE_TILE_RADIUS && ry <= GPU_SEPARABLE_TILE_RADIUS
+        }
+        DiffusionMethod::Separable => {
+            if !diagonal {
+                return Err(Error::invalid(
+                    "diffusion method `separable`",
+                    "the process noise is correlated in grid axes; use `fft` or `auto`",
+                ));
+            }
+            if rx.max(ry) > GPU_SEPARABLE_TILE_RADIUS {
+                return Err(Error::TooLarge {
+                    what: format!(
+                        "a separable GPU diffusion kernel (σ = {sx:.2} × {sy:.2} cells, radius {rx} × {ry})"
+                    ),
+                    needed: (2 * rx.max(ry) + 1) as u64,
+                    limit: (2 * GPU_SEPARABLE_TILE_RADIUS + 1) as u64,
+                    hint: format!("the separable shaders take at most {GPU_SEPARABLE_TILE_RADIUS} taps per side; increase grid.spacing or use --backend cpu"),
+                });
+            }
+            true
+        }
+        DiffusionMethod::Fft | DiffusionMethod::Direct => false,
+    })
+}
+
+/// The parameters of a convolution pass over an `nx × ny` grid with radii `rx`, `ry`
+/// and its taps from `tap_offset`.
+fn conv_params(nx: u32, ny: u32, rx: usize, ry: usize, tap_offset: usize) -> ConvParams {
+    ConvParams {
+        nx,
+        ny,
+        rx: rx as u32,
+        ry: ry as u32,
+        tap_offset: tap_offset as u32,
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    }
+}
+
 /// Splits `x` into an integer base (clamped to ±2³⁰) and the f32 remainder.
 fn split(x: f64) -> (i32, f32) {
     let lim = (1u64 << 30) as f64;
@@ -395,31 +447,7 @@ impl<E: Engine> ShaderBackend<E> {
         let diagonal = kernel::is_diagonal(c);
         let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
         let (rx, ry) = (kernel::radius(sx), kernel::radius(sy));
-        let separable = match method {
-            DiffusionMethod::Auto => {
-                diagonal && rx <= GPU_SEPARABLE_TILE_RADIUS && ry <= GPU_SEPARABLE_TILE_RADIUS
-            }
-            DiffusionMethod::Separable => {
-                if !diagonal {
-                    return Err(Error::invalid(
-                        "diffusion method `separable`",
-                        "the process noise is correlated in grid axes; use `fft` or `auto`",
-                    ));
-                }
-                if rx.max(ry) > GPU_SEPARABLE_TILE_RADIUS {
-                    return Err(Error::TooLarge {
-                        what: format!(
-                            "a separable GPU diffusion kernel (σ = {sx:.2} × {sy:.2} cells, radius {rx} × {ry})"
-                        ),
-                        needed: (2 * rx.max(ry) + 1) as u64,
-                        limit: (2 * GPU_SEPARABLE_TILE_RADIUS + 1) as u64,
-                        hint: format!("the separable shaders take at most {GPU_SEPARABLE_TILE_RADIUS} taps per side; increase grid.spacing or use --backend cpu"),
-                    });
-                }
-                true
-            }
-            DiffusionMethod::Fft | DiffusionMethod::Direct => false,
-        };
+        let separable = uses_separable(method, diagonal, (sx, sy), (rx, ry))?;
         let new_grid = self.grid.translated(shift);
         if diagonal && rx == 0 && ry == 0 {
             // Zero diffusion: the kernel is the identity; translation is exact and free.
@@ -428,7 +456,6 @@ impl<E: Engine> ShaderBackend<E> {
             return Ok((Vec::new(), None));
         }
         let n = self.grid.len();
-        let (nx, ny) = (self.grid.nx as u32, self.grid.ny as u32);
         // The mass before is the last moments' s0 when they are of this density (the
         // usual case: the filter estimates after every update); else a sum pass.
         let before = self.moments.map(|m| m.s0);
@@ -436,73 +463,93 @@ impl<E: Engine> ShaderBackend<E> {
         if before.is_none() {
             ops.extend(self.sum_ops(self.density_slot, n, slot::SUM_BEFORE));
         }
-        let mut s = self.density_slot;
-        let conv = |rx: usize, ry: usize, tap_offset: usize| ConvParams {
-            nx,
-            ny,
-            rx: rx as u32,
-            ry: ry as u32,
-            tap_offset: tap_offset as u32,
-            _pad0: 0,
-            _pad1: 0,
-            _pad2: 0,
-        };
-        if separable {
-            let kx = kernel::gaussian_1d(sx);
-            let ky = kernel::gaussian_1d(sy);
-            let taps: Vec<f32> = kx.iter().chain(&ky).map(|&v| v as f32).collect();
-            self.engine.write_taps(&taps)?;
-            if rx > 0 {
-                let tiles = (nx.div_ceil(WG) * ny) as u64;
-                ops.push(Op::conv_x(
-                    conv(rx, 0, 0),
-                    s,
-                    s.other(),
-                    self.groups(tiles * WG as u64),
-                ));
-                s = s.other();
-            }
-            if ry > 0 {
-                let tiles = (nx.div_ceil(CONV_Y_COLS) * ny.div_ceil(CONV_Y_ROWS)) as u64;
-                ops.push(Op::conv_y(
-                    conv(ry, 0, kx.len()),
-                    s,
-                    s.other(),
-                    self.groups(tiles * WG as u64),
-                ));
-                s = s.other();
-            }
+        let s = if separable {
+            self.separable_ops((sx, sy), (rx, ry), &mut ops)?
         } else {
-            let k = kernel::gaussian_2d(c);
-            let need = (CONV2D_TILE as usize + 2 * k.rx) * (CONV2D_TILE as usize + 2 * k.ry);
-            if need > CONV2D_SHARED {
-                return Err(Error::TooLarge {
-                    what: format!(
-                        "a 2-D GPU diffusion kernel of radius {} × {} cells (σ = {sx:.2} × {sy:.2} cells) and its 16×16 tile",
-                        k.rx, k.ry
-                    ),
-                    needed: need as u64,
-                    limit: CONV2D_SHARED as u64,
-                    hint: "the conv2d shader stages (16 + 2rx)·(16 + 2ry) values in workgroup memory (radius 22 for a round kernel); increase grid.spacing or use --backend cpu".into(),
-                });
-            }
-            let taps: Vec<f32> = k.taps.iter().map(|&v| v as f32).collect();
-            self.engine.write_taps(&taps)?;
-            let tiles = (nx.div_ceil(CONV2D_TILE) * ny.div_ceil(CONV2D_TILE)) as u64;
-            ops.push(Op::conv2d(
-                conv(k.rx, k.ry, 0),
-                s,
-                s.other(),
-                self.groups(tiles * WG as u64),
-            ));
-            s = s.other();
-        }
+            self.conv2d_ops(c, (sx, sy), &mut ops)?
+        };
         ops.extend(self.sum_ops(s, n, slot::SUM_AFTER));
         ops.push(self.normalize_op(s, n, slot::SUM_AFTER));
         self.grid = new_grid;
         self.density_slot = s;
         self.moments = None;
         Ok((ops, Some(PendingPredict { before })))
+    }
+
+    /// Writes the 1-D kernels of standard deviations `(sx, sy)` cells (radii `(rx,
+    /// ry)`) as the taps and appends the separable passes along x and y (each only for
+    /// a non-zero radius) to `ops`, from the density's slot; returns the slot that holds
+    /// the result.
+    fn separable_ops(
+        &mut self,
+        (sx, sy): (f64, f64),
+        (rx, ry): (usize, usize),
+        ops: &mut Vec<Op>,
+    ) -> Result<Slot> {
+        let (nx, ny) = (self.grid.nx as u32, self.grid.ny as u32);
+        let mut s = self.density_slot;
+        let kx = kernel::gaussian_1d(sx);
+        let ky = kernel::gaussian_1d(sy);
+        let taps: Vec<f32> = kx.iter().chain(&ky).map(|&v| v as f32).collect();
+        self.engine.write_taps(&taps)?;
+        if rx > 0 {
+            let tiles = (nx.div_ceil(WG) * ny) as u64;
+            ops.push(Op::conv_x(
+                conv_params(nx, ny, rx, 0, 0),
+                s,
+                s.other(),
+                self.groups(tiles * WG as u64),
+            ));
+            s = s.other();
+        }
+        if ry > 0 {
+            let tiles = (nx.div_ceil(CONV_Y_COLS) * ny.div_ceil(CONV_Y_ROWS)) as u64;
+            ops.push(Op::conv_y(
+                conv_params(nx, ny, ry, 0, kx.len()),
+                s,
+                s.other(),
+                self.groups(tiles * WG as u64),
+            ));
+            s = s.other();
+        }
+        Ok(s)
+    }
+
+    /// Writes the 2-D kernel of covariance `c` (cells², standard deviations `(sx, sy)`)
+    /// as the taps and appends the `conv2d` pass to `ops`, from the density's slot;
+    /// returns the slot that holds the result. Refuses a kernel whose tile does not fit
+    /// [`CONV2D_SHARED`].
+    fn conv2d_ops(
+        &mut self,
+        c: [[f64; 2]; 2],
+        (sx, sy): (f64, f64),
+        ops: &mut Vec<Op>,
+    ) -> Result<Slot> {
+        let (nx, ny) = (self.grid.nx as u32, self.grid.ny as u32);
+        let s = self.density_slot;
+        let k = kernel::gaussian_2d(c);
+        let need = (CONV2D_TILE as usize + 2 * k.rx) * (CONV2D_TILE as usize + 2 * k.ry);
+        if need > CONV2D_SHARED {
+            return Err(Error::TooLarge {
+                what: format!(
+                    "a 2-D GPU diffusion kernel of radius {} × {} cells (σ = {sx:.2} × {sy:.2} cells) and its 16×16 tile",
+                    k.rx, k.ry
+                ),
+                needed: need as u64,
+                limit: CONV2D_SHARED as u64,
+                hint: "the conv2d shader stages (16 + 2rx)·(16 + 2ry) values in workgroup memory (radius 22 for a round kernel); increase grid.spacing or use --backend cpu".into(),
+            });
+        }
+        let taps: Vec<f32> = k.taps.iter().map(|&v| v as f32).collect();
+        self.engine.write_taps(&taps)?;
+        let tiles = (nx.div_ceil(CONV2D_TILE) * ny.div_ceil(CONV2D_TILE)) as u64;
+        ops.push(Op::conv2d(
+            conv_params(nx, ny, k.rx, k.ry, 0),
+            s,
+            s.other(),
+            self.groups(tiles * WG as u64),
+        ));
+        Ok(s.other())
     }
 
     /// The lost mass `(before − after) / before` of a queued prediction, from the
