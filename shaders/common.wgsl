@@ -4,7 +4,7 @@
 //
 // This file is prepended to every shader in this folder at load time (see
 // `src/pmf/backend/gpu/shaders.rs`). Each shader file holds exactly one entry point,
-// `main`, and has a same-named line-by-line f32 port in
+// `main`, and has a same-named CPU twin (a line-by-line f32 port) in
 // `src/pmf/backend/gpu/port.rs`.
 //
 // Conventions: the density is a row-major f32 array, flat index k = j·nx + i (grid row j
@@ -44,7 +44,7 @@ const VOID_TEST: f32 = -1.0e29;
 const NONE: u32 = 0xffffffffu;
 
 // Below this Σ p·exp(ℓ − max ℓ) the update uses the ln p shift instead (see
-// `update_mode`). Keep in sync with `MIN_UPDATE_SUM` in src/pmf/backend/gpu/mod.rs.
+// `update_mode`). Keep in sync with `MIN_UPDATE_SUM` in src/pmf/backend/gpu/params.rs.
 const MIN_UPDATE_SUM: f32 = 1.0e-20;
 
 // Tap limits of the convolution shaders (keep in sync with params.rs).
@@ -223,7 +223,7 @@ fn update_mode(m0: f32, m1: f32, s0: f32, s1: f32) -> u32 {
 // Quads: the element-wise passes (sum, normalize, weight, posterior, moments,
 // mass_outside) view `cells` as vec4<f32> and give each invocation whole quads, cells
 // 4q .. 4q + 3, one 16-byte load per region per iteration. A region's first cell is a
-// multiple of 64 and its capacity a multiple of 64 cells (CELL_ALIGN in device.rs), so
+// multiple of 64 and its capacity a multiple of 64 cells (CELL_ALIGN in arena.rs), so
 // quad b/4 + q of a region of n cells lies inside it for every q < ceil(n / 4); the
 // cells 4q + c ≥ n of the last quad are the region's own padding, masked by quad_lanes:
 // never summed, and written back unchanged.

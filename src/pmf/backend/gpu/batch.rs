@@ -4,9 +4,10 @@
 //!
 //! A [`GpuBatch`] holds the buffers of up to `capacity` independent filters in one
 //! [`Arena`] (grids of different sizes, centres, rotations and noise; one DEM). Each
-//! filter is an ordinary [`Backend`](crate::pmf::Backend) ([`BatchedGpuBackend`] = the f32 host logic over a
-//! [`BatchEngine`]), driven by its own thread exactly as a filter alone would be: the
-//! filter driver, its re-grid decisions and its error handling are unchanged.
+//! filter is an ordinary [`Backend`](crate::pmf::Backend) ([`BatchedGpuBackend`] = a
+//! [`ShaderBackend`] over a [`BatchEngine`]), driven by its own thread exactly as a
+//! filter alone would be: the filter driver, its re-grid decisions and its error
+//! handling are those of a filter alone.
 //!
 //! # How the filters meet (a rendezvous per round)
 //!

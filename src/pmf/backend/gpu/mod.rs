@@ -100,11 +100,11 @@
 //!   quad of an n-cell grid lies inside its region; its cells ≥ n are masked, never
 //!   summed and written back unchanged (test
 //!   `gpu::quad_passes_leave_the_padding_of_the_last_quad_alone`). Sums accumulate
-//!   lane-wise and fold `(x + y) + (z + w)`, mirrored by the ports.
+//!   lane-wise and fold `(x + y) + (z + w)`, mirrored by the CPU twins.
 //! - The convolutions, `loglik` and `regrid` stay scalar: a grid row starts at
 //!   `j·nx`, and with the odd row widths of a centred grid rows are not 16-byte
-//!   aligned; vec4 row loads would need a padded row stride through every pass, the
-//!   ports and the read-backs (not done).
+//!   aligned, and vec4 row loads would need a padded row stride through every pass,
+//!   the ports and the read-backs.
 //!
 //! # Round trips
 //!
