@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::time::Instant;
 use vtrn::pmf::backend::cpu::CpuBackend;
-use vtrn::pmf::backend::gpu::engine::{check_in_range, Capacities, Engine, Op, Res};
+use vtrn::pmf::backend::gpu::engine::{check_in_range, Capacities, Engine, Op, Resource};
 use vtrn::pmf::backend::gpu::params::*;
 use vtrn::pmf::backend::gpu::shaders::Shader;
 use vtrn::pmf::backend::gpu::{self, PortBackend, PortEngine, ShaderBackend};
@@ -188,7 +188,7 @@ fn measurement(href: f64, y: f64, sigma: f64) -> Measurement {
     }
 }
 
-fn read_f32(e: &mut impl Engine, r: Res, n: usize) -> Vec<f64> {
+fn read_f32(e: &mut impl Engine, r: Resource, n: usize) -> Vec<f64> {
     e.read_words(r, n)
         .unwrap()
         .into_iter()
@@ -545,7 +545,7 @@ fn both<E1: Engine, E2: Engine>(
     a: &mut ShaderBackend<E1>,
     b: &mut ShaderBackend<E2>,
     ops: &[Op],
-    res: Res,
+    res: Resource,
     n: usize,
 ) -> (Vec<f64>, Vec<f64>) {
     a.engine_mut().run(ops).unwrap();
@@ -664,14 +664,14 @@ fn gpu_ops_match_their_f32_ports() {
             Op::loglik(lp, cur, oth, groups),
             Op::reduce_max(reduce(groups, slot::MAX_LL)),
         ];
-        let (x, y) = both(&mut a, &mut b, &ops, Res::Slot(oth), n);
+        let (x, y) = both(&mut a, &mut b, &ops, Resource::Slot(oth), n);
         assert_eq!(
             x.iter().filter(|v| **v <= NO_LL as f64).count(),
             y.iter().filter(|v| **v <= NO_LL as f64).count(),
             "the same cells are off the map or next to voids"
         );
         note("loglik", op_err(&x, &y), 5e-6, &shape); // measured 1.6e-6
-        let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, 2);
+        let (x, y) = both(&mut a, &mut b, &[], Resource::Scalars, 2);
         note("reduce_max", op_err(&x, &y), 1e-6, &shape); // measured 7.5e-8
 
         // weight (both sums) + reduce_sum2, then the posterior; normalize.
@@ -683,7 +683,7 @@ fn gpu_ops_match_their_f32_ports() {
             Op::weight(wp, cur, oth, groups),
             Op::reduce_sum2(reduce(groups, slot::UPDATE_SUM)),
         ];
-        let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, 4);
+        let (x, y) = both(&mut a, &mut b, &ops, Resource::Scalars, 4);
         // Σ exp(ℓ): |ℓ| ≲ 10 times loglik's error; measured 8.1e-6 per cell before
         // the sums, far less summed.
         note("weight", op_err(&x[2..], &y[2..]), 3e-5, &shape);
@@ -691,7 +691,7 @@ fn gpu_ops_match_their_f32_ports() {
             &mut a,
             &mut b,
             &[Op::posterior(pp, cur, oth, groups)],
-            Res::Slot(oth),
+            Resource::Slot(oth),
             n,
         );
         note("posterior", op_err(&x, &y), 3e-5, &shape); // exp(ℓ) as weight's
@@ -699,7 +699,7 @@ fn gpu_ops_match_their_f32_ports() {
         assert!((s - 1.0).abs() < 1e-5, "posterior sum {s}");
         // Mode 1 (the ln p shift) is exercised end to end against the f64 CPU by
         // `gpu_underflow_fallback_and_collapse`.
-        let (x, y) = both(&mut a, &mut b, &[], Res::Scalars, N_SCALARS);
+        let (x, y) = both(&mut a, &mut b, &[], Resource::Scalars, N_SCALARS);
         note("reduce_sum2", op_err(&x[2..4], &y[2..4]), 2e-6, &shape); // measured 4.4e-7
         let np = NormParams {
             n: n as u32,
@@ -711,7 +711,7 @@ fn gpu_ops_match_their_f32_ports() {
             &mut a,
             &mut b,
             &[Op::normalize(np, oth, groups)],
-            Res::Slot(oth),
+            Resource::Slot(oth),
             n,
         );
         note("normalize", op_err(&x, &y), 3e-5, &shape); // inherits the posterior's error
@@ -725,9 +725,9 @@ fn gpu_ops_match_their_f32_ports() {
             Op::mass_outside(mo, cur, groups),
             Op::reduce_sum2(reduce(groups, slot::MASS_TOTAL)),
         ];
-        let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
+        let (x, y) = both(&mut a, &mut b, &ops, Resource::Scalars, N_SCALARS);
         note("mass_outside", op_err(&x[6..8], &y[6..8]), 1e-6, &shape);
-        let dens = read_f32(a.engine_mut(), Res::Slot(cur), n);
+        let dens = read_f32(a.engine_mut(), Resource::Slot(cur), n);
         let want = vtrn::pmf::backend::mass_outside_of(&g, &dens, &keep, hx_m, hy_m);
         let got = x[7] / x[6];
         assert!(want > 0.05 && want < 0.95, "a real cut: {want}");
@@ -742,7 +742,7 @@ fn gpu_ops_match_their_f32_ports() {
             Op::sum(sp, cur, groups),
             Op::reduce_sum(reduce(groups, slot::SUM_BEFORE)),
         ];
-        let (x, y) = both(&mut a, &mut b, &ops, Res::Scalars, N_SCALARS);
+        let (x, y) = both(&mut a, &mut b, &ops, Resource::Scalars, N_SCALARS);
         let k = slot::SUM_BEFORE as usize;
         note("sum", op_err(&x[k..k + 1], &y[k..k + 1]), 1e-6, &shape); // bit-identical on lavapipe
 
@@ -808,7 +808,7 @@ fn gpu_ops_match_their_f32_ports() {
         ] {
             a.engine_mut().write_taps(taps).unwrap();
             b.engine_mut().write_taps(taps).unwrap();
-            let (x, y) = both(&mut a, &mut b, &[op], Res::Slot(oth), n);
+            let (x, y) = both(&mut a, &mut b, &[op], Resource::Slot(oth), n);
             note(name, op_err(&x, &y), 1e-6, &shape);
         }
 
@@ -827,7 +827,7 @@ fn gpu_ops_match_their_f32_ports() {
             &mut a,
             &mut b,
             &[Op::regrid(rp, cur, oth, groups)],
-            Res::Slot(oth),
+            Resource::Slot(oth),
             n,
         );
         // Interpolation: a last-bit difference in a cell coordinate moves the value by
@@ -855,7 +855,7 @@ fn quad_passes_leave_the_padding_of_the_last_quad_alone() {
     let (mut a, mut b, dem) = twin(&gpu, g, 7);
     let cur = a.density_slot();
     let oth = cur.other();
-    let d0 = read_f32(a.engine_mut(), Res::Slot(cur), n);
+    let d0 = read_f32(a.engine_mut(), Resource::Slot(cur), n);
     let mut dens: Vec<f32> = d0.iter().map(|&v| v as f32).collect();
     dens.extend([0.25; 3]);
     for e in [a.engine_mut() as &mut dyn Engine, b.engine_mut()] {
@@ -893,13 +893,19 @@ fn quad_passes_leave_the_padding_of_the_last_quad_alone() {
         "sum {} vs {host}",
         s(slot::SUM_BEFORE)
     );
-    let w = a.engine_mut().read_words(Res::Slot(cur), n + 3).unwrap();
+    let w = a
+        .engine_mut()
+        .read_words(Resource::Slot(cur), n + 3)
+        .unwrap();
     assert_eq!(
         &w[n..],
         &[0.25f32.to_bits(); 3],
         "the density's padding changed"
     );
-    let w = a.engine_mut().read_words(Res::Slot(oth), n + 3).unwrap();
+    let w = a
+        .engine_mut()
+        .read_words(Resource::Slot(oth), n + 3)
+        .unwrap();
     assert_eq!(
         &w[n..],
         &[0.0f32.to_bits(); 3],
@@ -936,7 +942,10 @@ fn quad_passes_leave_the_padding_of_the_last_quad_alone() {
             Op::reduce_sum2(reduce(groups, slot::MASS_TOTAL)),
         ])
         .unwrap();
-    let w = a.engine_mut().read_words(Res::Slot(oth), n + 3).unwrap();
+    let w = a
+        .engine_mut()
+        .read_words(Resource::Slot(oth), n + 3)
+        .unwrap();
     assert_eq!(
         &w[n..],
         &[finite.to_bits(); 3],

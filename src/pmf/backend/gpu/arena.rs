@@ -4,7 +4,7 @@
 //! with one read-back; and [`Transfers`], what that has cost in round trips.
 
 use super::context::GpuContext;
-use super::engine::{check_in_range, Capacities, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{check_in_range, Capacities, EngineLimits, Op, Readback, Resource, Slot};
 use super::error::GpuError;
 use super::merge::{merge, Dispatch};
 use super::params::{Bases, MomentPartial, BASES_BYTES, MAX_ITEMS, N_SCALARS};
@@ -438,19 +438,19 @@ impl Arena {
     }
 
     /// The buffer, first byte and byte capacity of filter `m`'s `res`.
-    fn region(&self, m: usize, res: Res) -> Result<(&wgpu::Buffer, u64, u64)> {
+    fn region(&self, m: usize, res: Resource) -> Result<(&wgpu::Buffer, u64, u64)> {
         let mem = self.member(m)?;
         let m = m as u64;
         Ok(match res {
-            Res::Slot(s) => {
+            Resource::Slot(s) => {
                 let (b, c) = mem.slots[s.index()];
                 (&self.cells, b as u64 * 4, c as u64 * 4)
             }
-            Res::Dem => (&self.dem, 0, self.dem.size()),
-            Res::Partials => (&self.partials, m * self.partial_stride, self.partial_stride),
-            Res::Scalars => (&self.scalars, m * SCALAR_BYTES, SCALAR_BYTES),
-            Res::Moments => (&self.moments, m * MOMENT_BYTES, MOMENT_BYTES),
-            Res::Taps => {
+            Resource::Dem => (&self.dem, 0, self.dem.size()),
+            Resource::Partials => (&self.partials, m * self.partial_stride, self.partial_stride),
+            Resource::Scalars => (&self.scalars, m * SCALAR_BYTES, SCALAR_BYTES),
+            Resource::Moments => (&self.moments, m * MOMENT_BYTES, MOMENT_BYTES),
+            Resource::Taps => {
                 let t = TAPS_PER_FILTER as u64 * 4;
                 (&self.taps, m * t, t)
             }
@@ -458,7 +458,7 @@ impl Arena {
     }
 
     /// The first `n` 32-bit words of filter `m`'s `res` (tests and `read_density`).
-    pub fn read_words(&mut self, m: usize, res: Res, n: usize) -> Result<Vec<u32>> {
+    pub fn read_words(&mut self, m: usize, res: Resource, n: usize) -> Result<Vec<u32>> {
         let (src, at, cap) = self.region(m, res)?;
         let bytes = (n as u64 * 4).max(4);
         if bytes > cap {

@@ -40,7 +40,7 @@
 
 use super::arena::{Arena, Transfers};
 use super::context::GpuContext;
-use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{Engine, EngineLimits, Op, Readback, Resource, Slot};
 use super::error::GpuError;
 use super::shader_backend::ShaderBackend;
 use crate::error::{Error, Result};
@@ -274,7 +274,7 @@ impl Engine for BatchEngine {
         self.with_arena(|a, m| a.write_taps(m, taps))
     }
 
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+    fn read_words(&mut self, res: Resource, n: usize) -> Result<Vec<u32>> {
         self.with_arena(|a, m| a.read_words(m, res, n))
     }
 

@@ -44,7 +44,7 @@ impl Slot {
 
 /// A logical buffer an [`Op`] binds (besides its item table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Res {
+pub enum Resource {
     /// A density-sized f32 buffer.
     Slot(Slot),
     /// The DEM posts (f32, heights minus the reference height, voids = `VOID_POST`).
@@ -70,7 +70,7 @@ pub const MAX_RESOURCES: usize = 4;
 pub struct Op {
     shader: Shader,
     params: [u8; MAX_PARAMS_BYTES],
-    resources: [Res; MAX_RESOURCES],
+    resources: [Resource; MAX_RESOURCES],
     n_resources: u8,
     groups: u32,
 }
@@ -81,24 +81,27 @@ impl Op {
     /// are regions of the engine's one `cells` binding, passed to the shader as the
     /// item's bases `a` and `b` in the order they appear in `res`; every other buffer
     /// is a binding of its own.
-    fn new<P: Pod>(shader: Shader, p: &P, res: &[Res], groups: u32) -> Op {
+    fn new<P: Pod>(shader: Shader, p: &P, res: &[Resource], groups: u32) -> Op {
         use super::shaders::Buffer;
         let spec = shader.spec();
         let bytes = bytemuck::bytes_of(p);
         assert_eq!(bytes.len(), spec.params_bytes, "{}: params", spec.name);
-        let physical = |r: &Res| match r {
-            Res::Slot(_) => Buffer::Cells,
-            Res::Dem => Buffer::Dem,
-            Res::Partials => Buffer::Partials,
-            Res::Scalars => Buffer::Scalars,
-            Res::Moments => Buffer::Moments,
-            Res::Taps => Buffer::Taps,
+        let physical = |r: &Resource| match r {
+            Resource::Slot(_) => Buffer::Cells,
+            Resource::Dem => Buffer::Dem,
+            Resource::Partials => Buffer::Partials,
+            Resource::Scalars => Buffer::Scalars,
+            Resource::Moments => Buffer::Moments,
+            Resource::Taps => Buffer::Taps,
         };
         let mut bound: Vec<Buffer> = res.iter().map(physical).collect();
         bound.dedup();
         let declared: Vec<Buffer> = spec.bindings[1..].iter().map(|b| b.0).collect();
         assert_eq!(bound, declared, "{}: bindings", spec.name);
-        let slots: Vec<&Res> = res.iter().filter(|r| matches!(r, Res::Slot(_))).collect();
+        let slots: Vec<&Resource> = res
+            .iter()
+            .filter(|r| matches!(r, Resource::Slot(_)))
+            .collect();
         assert!(
             slots.len() <= 2 && (slots.len() < 2 || slots[0] != slots[1]),
             "{}: one or two distinct density slots",
@@ -106,7 +109,7 @@ impl Op {
         );
         let mut params = [0u8; MAX_PARAMS_BYTES];
         params[..bytes.len()].copy_from_slice(bytes);
-        let mut resources = [Res::Scalars; MAX_RESOURCES];
+        let mut resources = [Resource::Scalars; MAX_RESOURCES];
         resources[..res.len()].copy_from_slice(res);
         Op {
             shader,
@@ -119,51 +122,71 @@ impl Op {
 
     /// `loglik`: ℓ of every cell into `ll`, per-workgroup maxima into the partials.
     pub fn loglik(p: LoglikParams, density: Slot, ll: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         let res = [Dem, Slot(density), Slot(ll), Partials];
         Op::new(Shader::Loglik, &p, &res, groups)
     }
 
     /// `reduce_max`: the (max ℓ, max ℓ + ln p) partials into two scalars.
     pub fn reduce_max(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceMax, &p, &[Res::Partials, Res::Scalars], 1)
+        Op::new(
+            Shader::ReduceMax,
+            &p,
+            &[Resource::Partials, Resource::Scalars],
+            1,
+        )
     }
 
     /// `weight`: partial sums (S0, S1) of the update's two candidate weightings of
     /// `density` by the log-likelihoods in `ll`.
     pub fn weight(p: WeightParams, density: Slot, ll: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         let res = [Slot(density), Slot(ll), Scalars, Partials];
         Op::new(Shader::Weight, &p, &res, groups)
     }
 
     /// `reduce_sum2`: the two-component partial sums into two scalars.
     pub fn reduce_sum2(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceSum2, &p, &[Res::Partials, Res::Scalars], 1)
+        Op::new(
+            Shader::ReduceSum2,
+            &p,
+            &[Resource::Partials, Resource::Scalars],
+            1,
+        )
     }
 
     /// `posterior`: the update's normalised result (or `density` unchanged) over the
     /// log-likelihoods in `out`.
     pub fn posterior(p: PosteriorParams, density: Slot, out: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         let res = [Slot(density), Slot(out), Scalars];
         Op::new(Shader::Posterior, &p, &res, groups)
     }
 
     /// `mass_outside`: per-workgroup (Σ p, Σ p outside the kept region) of `density`.
     pub fn mass_outside(p: MassOutsideParams, density: Slot, groups: u32) -> Op {
-        let res = [Res::Slot(density), Res::Partials];
+        let res = [Resource::Slot(density), Resource::Partials];
         Op::new(Shader::MassOutside, &p, &res, groups)
     }
 
     /// `sum`: partial sums of `src`.
     pub fn sum(p: SumParams, src: Slot, groups: u32) -> Op {
-        Op::new(Shader::Sum, &p, &[Res::Slot(src), Res::Partials], groups)
+        Op::new(
+            Shader::Sum,
+            &p,
+            &[Resource::Slot(src), Resource::Partials],
+            groups,
+        )
     }
 
     /// `reduce_sum`: the partial sums into one scalar.
     pub fn reduce_sum(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceSum, &p, &[Res::Partials, Res::Scalars], 1)
+        Op::new(
+            Shader::ReduceSum,
+            &p,
+            &[Resource::Partials, Resource::Scalars],
+            1,
+        )
     }
 
     /// `normalize`: `data` divided by a scalar sum, in place (guarded).
@@ -171,20 +194,25 @@ impl Op {
         Op::new(
             Shader::Normalize,
             &p,
-            &[Res::Slot(data), Res::Scalars],
+            &[Resource::Slot(data), Resource::Scalars],
             groups,
         )
     }
 
     /// `moments`: per-workgroup moment partials of `density`.
     pub fn moments(p: MomentParams, density: Slot, groups: u32) -> Op {
-        let res = [Res::Slot(density), Res::Partials];
+        let res = [Resource::Slot(density), Resource::Partials];
         Op::new(Shader::Moments, &p, &res, groups)
     }
 
-    /// `reduce_moments`: the moment partials into [`Res::Moments`].
+    /// `reduce_moments`: the moment partials into [`Resource::Moments`].
     pub fn reduce_moments(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceMoments, &p, &[Res::Partials, Res::Moments], 1)
+        Op::new(
+            Shader::ReduceMoments,
+            &p,
+            &[Resource::Partials, Resource::Moments],
+            1,
+        )
     }
 
     /// `conv_x`: the separable pass along grid x, `src` → `dst`.
@@ -203,13 +231,13 @@ impl Op {
     }
 
     fn conv(shader: Shader, p: ConvParams, src: Slot, dst: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         Op::new(shader, &p, &[Slot(src), Slot(dst), Taps], groups)
     }
 
     /// `regrid`: `src` resampled onto a new grid in `dst`.
     pub fn regrid(p: RegridParams, src: Slot, dst: Slot, groups: u32) -> Op {
-        let res = [Res::Slot(src), Res::Slot(dst)];
+        let res = [Resource::Slot(src), Resource::Slot(dst)];
         Op::new(Shader::Regrid, &p, &res, groups)
     }
 
@@ -235,14 +263,14 @@ impl Op {
 
     /// The logical buffers the op reads and writes, in the order of its constructor
     /// (two density slots share the `cells` binding, as the item's bases `a` and `b`).
-    pub fn resources(&self) -> &[Res] {
+    pub fn resources(&self) -> &[Resource] {
         &self.resources[..self.n_resources as usize]
     }
 
     /// The density slots the op binds, in order (the item's bases `a` and `b`).
     pub fn slots(&self) -> impl Iterator<Item = Slot> + '_ {
         self.resources().iter().filter_map(|r| match r {
-            Res::Slot(s) => Some(*s),
+            Resource::Slot(s) => Some(*s),
             _ => None,
         })
     }
@@ -360,7 +388,7 @@ pub trait Engine: Send {
     /// Replaces the convolution taps.
     fn write_taps(&mut self, taps: &[f32]) -> Result<()>;
     /// The first `n` 32-bit words of a buffer (tests and `read_density` only).
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>>;
+    fn read_words(&mut self, res: Resource, n: usize) -> Result<Vec<u32>>;
     /// Runs `ops` in order as one submission, then reads back the scalars and moments.
     fn run(&mut self, ops: &[Op]) -> Result<Readback>;
 }
@@ -465,7 +493,7 @@ impl RangeCheck<'_> {
     /// that buffer is not a slot).
     fn slot_cap(&self, binding: usize) -> u64 {
         match self.op.resources().get(binding - 1) {
-            Some(Res::Slot(s)) => self.caps.slots[s.index()] as u64,
+            Some(Resource::Slot(s)) => self.caps.slots[s.index()] as u64,
             _ => 0,
         }
     }
@@ -473,7 +501,7 @@ impl RangeCheck<'_> {
     /// Every slot the op binds holds `n` values.
     fn slots_hold(&self, n: u64) -> Result<()> {
         for (b, r) in self.op.resources().iter().enumerate() {
-            if let Res::Slot(_) = r {
+            if let Resource::Slot(_) = r {
                 if self.slot_cap(b + 1) < n {
                     return self.fail(format!("{n} cells in a slot of {}", self.slot_cap(b + 1)));
                 }

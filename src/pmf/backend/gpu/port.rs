@@ -11,7 +11,7 @@
 //! workgroup memory are simulated phase by phase between the barriers.
 
 use super::engine::{
-    check_in_range, dem_posts, Capacities, Engine, EngineLimits, Op, Readback, Res, Slot,
+    check_in_range, dem_posts, Capacities, Engine, EngineLimits, Op, Readback, Resource, Slot,
 };
 use super::error::GpuError;
 use super::params::*;
@@ -648,14 +648,14 @@ impl Engine for PortEngine {
         Ok(())
     }
 
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+    fn read_words(&mut self, res: Resource, n: usize) -> Result<Vec<u32>> {
         let words: Vec<u32> = match res {
-            Res::Slot(s) => bytemuck::cast_slice(&self.slots[s.index()]).to_vec(),
-            Res::Dem => bytemuck::cast_slice(&self.dem).to_vec(),
-            Res::Partials => self.partials.clone(),
-            Res::Scalars => bytemuck::cast_slice(&self.scalars).to_vec(),
-            Res::Moments => bytemuck::cast_slice(&self.moments).to_vec(),
-            Res::Taps => bytemuck::cast_slice(&self.taps).to_vec(),
+            Resource::Slot(s) => bytemuck::cast_slice(&self.slots[s.index()]).to_vec(),
+            Resource::Dem => bytemuck::cast_slice(&self.dem).to_vec(),
+            Resource::Partials => self.partials.clone(),
+            Resource::Scalars => bytemuck::cast_slice(&self.scalars).to_vec(),
+            Resource::Moments => bytemuck::cast_slice(&self.moments).to_vec(),
+            Resource::Taps => bytemuck::cast_slice(&self.taps).to_vec(),
         };
         if words.len() < n {
             return Err(GpuError::Misuse(format!(
@@ -727,7 +727,7 @@ pub fn port_of(shader: Shader) -> PortFn {
 /// The density slot at position `binding` (≥ 1) of `op`'s logical buffers.
 fn slot(op: &Op, binding: usize) -> Result<Slot> {
     match op.resources().get(binding - 1) {
-        Some(Res::Slot(s)) => Ok(*s),
+        Some(Resource::Slot(s)) => Ok(*s),
         other => Err(GpuError::Misuse(format!(
             "{} binding {binding} is {other:?}, not a density slot",
             op.shader().label()

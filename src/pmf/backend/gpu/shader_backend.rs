@@ -334,7 +334,7 @@ impl<E: Engine> ShaderBackend<E> {
         )
     }
 
-    /// The moment passes of the density in `src` on grid `g` into [`Res::Moments`](engine::Res::Moments).
+    /// The moment passes of the density in `src` on grid `g` into [`Resource::Moments`](engine::Resource::Moments).
     fn moment_ops(&self, g: &Grid, src: Slot) -> [Op; 2] {
         let groups = self.quad_groups(g.len());
         [
@@ -829,7 +829,7 @@ impl<E: Engine> Backend for ShaderBackend<E> {
     fn read_density(&mut self) -> Result<Vec<f64>> {
         let w = self
             .engine
-            .read_words(engine::Res::Slot(self.density_slot), self.grid.len())?;
+            .read_words(engine::Resource::Slot(self.density_slot), self.grid.len())?;
         let mut v: Vec<f64> = w.into_iter().map(|b| f32::from_bits(b) as f64).collect();
         let s: f64 = v.iter().sum();
         if s > 0.0 && s.is_finite() {

@@ -2,7 +2,7 @@
 
 use super::arena::{Arena, Transfers};
 use super::context::GpuContext;
-use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::engine::{Engine, EngineLimits, Op, Readback, Resource, Slot};
 use super::error::GpuError;
 use crate::error::Result;
 use crate::pmf::backend::DeviceClass;
@@ -83,7 +83,7 @@ impl Engine for WgpuEngine {
         self.arena.write_taps(0, taps)
     }
 
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+    fn read_words(&mut self, res: Resource, n: usize) -> Result<Vec<u32>> {
         self.arena.read_words(0, res, n)
     }
 
