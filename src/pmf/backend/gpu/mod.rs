@@ -141,7 +141,6 @@ pub mod workgroups;
 
 pub use adapters::{adapters, AdapterReport};
 pub use arena::{Arena, Transfers};
-
 pub use batch::{BatchEngine, BatchedGpuBackend, GpuBatch};
 pub use context::GpuContext;
 pub use engine::{dem_posts, EngineLimits};
