@@ -51,8 +51,9 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 /// Per-filter workgroup target of a batch on a software adapter: lavapipe pays ~7 µs
 /// per workgroup, so a batch of 64 filters fills a dispatch with the
-/// [`SOFTWARE_TARGET_GROUPS`](super::workgroups::SOFTWARE_TARGET_GROUPS) a single filter gets (a 201² grid then has about
-/// 40 cells per invocation, well within the parity tolerances).
+/// [`SOFTWARE_TARGET_GROUPS`](super::workgroups::SOFTWARE_TARGET_GROUPS) a single
+/// filter gets (a 201² grid then has about 40 cells per invocation, well within the
+/// parity tolerances).
 pub const SOFTWARE_BATCH_GROUPS: u32 = 4;
 /// Per-filter workgroup target of a batch on a hardware GPU: a 201² grid gets one
 /// invocation per 2.5 cells, and a dispatch of 512 such filters (its most,

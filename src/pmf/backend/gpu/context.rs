@@ -67,7 +67,8 @@ pub struct GpuContext {
     pub(super) limits: wgpu::Limits,
     pub(super) device: wgpu::Device,
     pub(super) queue: wgpu::Queue,
-    /// Every shader's bind-group layout and pipeline, in [`Shader::ALL`](super::shaders::Shader::ALL) order.
+    /// Every shader's bind-group layout and pipeline, in
+    /// [`Shader::ALL`](super::shaders::Shader::ALL) order.
     pub(super) layouts: Vec<wgpu::BindGroupLayout>,
     pub(super) pipelines: Vec<wgpu::ComputePipeline>,
     /// Errors no scope captured, with the thread whose call raised them (wgpu runs the

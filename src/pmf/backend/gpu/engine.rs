@@ -62,10 +62,10 @@ pub enum Resource {
 /// Most logical buffers an [`Op`] binds besides its item table.
 pub const MAX_RESOURCES: usize = 4;
 
-/// One shader dispatch for one filter: the shader, its params' bytes, the logical buffers
-/// (two density slots share the `cells` binding) and the workgroup count. Built by one constructor per shader,
-/// which names the buffers; engines read the rest from the shader's
-/// [`ShaderSpec`](super::shaders::ShaderSpec).
+/// One shader dispatch for one filter: the shader, its params' bytes, the logical
+/// buffers (two density slots share the `cells` binding) and the workgroup count. Built
+/// by one constructor per shader, which names the buffers; engines read the rest from
+/// the shader's [`ShaderSpec`](super::shaders::ShaderSpec).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Op {
     shader: Shader,
