@@ -88,7 +88,7 @@ fn batched_filters_equal_the_same_filters_alone_bit_for_bit() {
     let alone: Vec<_> = (0..n)
         .map(|k| {
             let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
-            let mut b = gpu::F32Backend::with_engine(e).unwrap();
+            let mut b = gpu::ShaderBackend::with_engine(e).unwrap();
             script(&mut b, k, &dem)
         })
         .collect();
@@ -138,7 +138,7 @@ fn filters_at_the_same_stage_share_every_dispatch() {
     let groups = GpuBatch::groups_per_filter(&g.0);
     let single = {
         let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
-        let mut b = gpu::F32Backend::with_engine(e).unwrap();
+        let mut b = gpu::ShaderBackend::with_engine(e).unwrap();
         setup(&mut b, 0, &dem);
         let t0 = b.engine_mut().transfers();
         b.estimate().unwrap();
@@ -178,7 +178,7 @@ fn filters_at_the_same_stage_share_every_dispatch() {
     assert_eq!(t.dispatches, single.0 + steps as u64 * single.1);
     assert_eq!(
         t.bytes_read,
-        rounds * n as u64 * gpu::device::READBACK_BYTES_PER_FILTER
+        rounds * n as u64 * gpu::arena::READBACK_BYTES_PER_FILTER
     );
 }
 
@@ -224,7 +224,7 @@ fn a_filter_blocked_elsewhere_does_not_stall_the_batch() {
     let alone: Vec<_> = (0..2)
         .map(|k| {
             let e = WgpuEngine::with_target_groups(g.0.clone(), groups).unwrap();
-            let mut b = gpu::F32Backend::with_engine(e).unwrap();
+            let mut b = gpu::ShaderBackend::with_engine(e).unwrap();
             setup(&mut b, k, &dem);
             run_steps(&mut b, k, &dem, 4);
             b.read_density().unwrap()
@@ -274,7 +274,7 @@ fn a_filter_on_another_dem_is_refused_by_a_batch() {
         .expect("an empty batch is refused");
     assert!(e.to_string().contains("filters in one batch"), "{e}");
     let lim = g.0.engine_limits();
-    let too_many = (lim.max_storage_binding_bytes / (gpu::device::TAPS_PER_FILTER as u64 * 4) + 1)
+    let too_many = (lim.max_storage_binding_bytes / (gpu::arena::TAPS_PER_FILTER as u64 * 4) + 1)
         .min(u32::MAX as u64) as usize;
     let e = GpuBatch::new(g.0.clone(), too_many, 4)
         .err()

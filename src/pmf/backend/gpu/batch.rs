@@ -4,9 +4,10 @@
 //!
 //! A [`GpuBatch`] holds the buffers of up to `capacity` independent filters in one
 //! [`Arena`] (grids of different sizes, centres, rotations and noise; one DEM). Each
-//! filter is an ordinary [`Backend`](crate::pmf::Backend) ([`BatchedGpuBackend`] = the f32 host logic over a
-//! [`BatchEngine`]), driven by its own thread exactly as a filter alone would be: the
-//! filter driver, its re-grid decisions and its error handling are unchanged.
+//! filter is an ordinary [`Backend`](crate::pmf::Backend) ([`BatchedGpuBackend`] = a
+//! [`ShaderBackend`] over a [`BatchEngine`]), driven by its own thread exactly as a
+//! filter alone would be: the filter driver, its re-grid decisions and its error
+//! handling are those of a filter alone.
 //!
 //! # How the filters meet (a rendezvous per round)
 //!
@@ -37,10 +38,11 @@
 //! bit, the same filter alone on a [`WgpuEngine`](super::WgpuEngine) with the same
 //! target (`WgpuEngine::with_target_groups`), which the tests check.
 
-use super::device::{Arena, GpuContext, Transfers};
-use super::engine::{Engine, EngineLimits, Op, Readback, Res, Slot};
+use super::arena::{Arena, Transfers};
+use super::context::GpuContext;
+use super::engine::{Engine, EngineLimits, Op, Readback, Resource, Slot};
 use super::error::GpuError;
-use super::F32Backend;
+use super::shader_backend::ShaderBackend;
 use crate::error::{Error, Result};
 use crate::pmf::backend::DeviceClass;
 use crate::terrain::Dem;
@@ -49,14 +51,15 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 /// Per-filter workgroup target of a batch on a software adapter: lavapipe pays ~7 µs
 /// per workgroup, so a batch of 64 filters fills a dispatch with the
-/// [`super::SOFTWARE_TARGET_GROUPS`] a single filter gets (a 201² grid then has about
-/// 40 cells per invocation, well within the parity tolerances).
+/// [`SOFTWARE_TARGET_GROUPS`](super::workgroups::SOFTWARE_TARGET_GROUPS) a single
+/// filter gets (a 201² grid then has about 40 cells per invocation, well within the
+/// parity tolerances).
 pub const SOFTWARE_BATCH_GROUPS: u32 = 4;
 /// Per-filter workgroup target of a batch on a hardware GPU: a 201² grid gets one
 /// invocation per 2.5 cells, and a dispatch of 512 such filters (its most,
 /// [`MAX_ITEMS`](super::params::MAX_ITEMS)) 32 768 workgroups, several waves of a
 /// large GPU; a single 1024² filter alone would get 4096 (see
-/// [`super::HARDWARE_TARGET_GROUPS`]).
+/// [`HARDWARE_TARGET_GROUPS`](super::workgroups::HARDWARE_TARGET_GROUPS)).
 pub const HARDWARE_BATCH_GROUPS: u32 = 64;
 
 /// How long a filter that posted waits for the others before running the round with
@@ -69,7 +72,7 @@ pub const HARDWARE_BATCH_GROUPS: u32 = 64;
 pub const DEFAULT_ROUND_WAIT: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// A backend of one filter in a [`GpuBatch`].
-pub type BatchedGpuBackend = F32Backend<BatchEngine>;
+pub type BatchedGpuBackend = ShaderBackend<BatchEngine>;
 
 /// The shared state of a batch (see the module docs).
 pub struct GpuBatch {
@@ -184,7 +187,7 @@ impl GpuBatch {
             let name = format!("{}, batch of {}", a.name(), a.capacity());
             (m, a.limits(), a.kind(), name)
         };
-        F32Backend::with_engine(BatchEngine {
+        ShaderBackend::with_engine(BatchEngine {
             batch: self.clone(),
             member,
             limits,
@@ -272,7 +275,7 @@ impl Engine for BatchEngine {
         self.with_arena(|a, m| a.write_taps(m, taps))
     }
 
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>> {
+    fn read_words(&mut self, res: Resource, n: usize) -> Result<Vec<u32>> {
         self.with_arena(|a, m| a.read_words(m, res, n))
     }
 

@@ -1,8 +1,12 @@
-//! The seam between the f32 host logic ([`super::F32Backend`]) and what executes the
-//! shaders: wgpu ([`super::device::WgpuEngine`]) or their line-by-line CPU ports
-//! ([`super::port::PortEngine`]). The host builds the same [`Op`] lists for
-//! both, so the two can be compared op by op and stage by stage. What an engine needs
-//! to know about a shader beyond the op is its row of [`super::shaders::SHADERS`].
+//! The seam between the host logic ([`super::ShaderBackend`]) and what executes the
+//! shaders (wgpu, [`super::WgpuEngine`], or their CPU twins, [`super::PortEngine`]):
+//! the [`Op`] lists, the [`Engine`] trait that runs them, the bounds check every engine
+//! applies before it runs an op ([`check_in_range`]) and the DEM posts every engine
+//! binds ([`dem_posts`]).
+//!
+//! The host builds the same [`Op`] lists for both engines, so the two can be compared
+//! op by op and stage by stage. What an engine needs to know about a shader beyond the
+//! op is its row of [`super::shaders::SHADERS`].
 
 use super::error::GpuError;
 use super::params::*;
@@ -40,7 +44,7 @@ impl Slot {
 
 /// A logical buffer an [`Op`] binds (besides its item table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Res {
+pub enum Resource {
     /// A density-sized f32 buffer.
     Slot(Slot),
     /// The DEM posts (f32, heights minus the reference height, voids = `VOID_POST`).
@@ -58,15 +62,15 @@ pub enum Res {
 /// Most logical buffers an [`Op`] binds besides its item table.
 pub const MAX_RESOURCES: usize = 4;
 
-/// One shader dispatch for one filter: the shader, its params' bytes, the logical buffers
-/// (two density slots share the `cells` binding) and the workgroup count. Built by one constructor per shader,
-/// which names the buffers; engines read the rest from the shader's
-/// [`ShaderSpec`](super::shaders::ShaderSpec).
+/// One shader dispatch for one filter: the shader, its params' bytes, the logical
+/// buffers (two density slots share the `cells` binding) and the workgroup count. Built
+/// by one constructor per shader, which names the buffers; engines read the rest from
+/// the shader's [`ShaderSpec`](super::shaders::ShaderSpec).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Op {
     shader: Shader,
     params: [u8; MAX_PARAMS_BYTES],
-    resources: [Res; MAX_RESOURCES],
+    resources: [Resource; MAX_RESOURCES],
     n_resources: u8,
     groups: u32,
 }
@@ -77,24 +81,27 @@ impl Op {
     /// are regions of the engine's one `cells` binding, passed to the shader as the
     /// item's bases `a` and `b` in the order they appear in `res`; every other buffer
     /// is a binding of its own.
-    fn new<P: Pod>(shader: Shader, p: &P, res: &[Res], groups: u32) -> Op {
+    fn new<P: Pod>(shader: Shader, p: &P, res: &[Resource], groups: u32) -> Op {
         use super::shaders::Buffer;
         let spec = shader.spec();
         let bytes = bytemuck::bytes_of(p);
         assert_eq!(bytes.len(), spec.params_bytes, "{}: params", spec.name);
-        let physical = |r: &Res| match r {
-            Res::Slot(_) => Buffer::Cells,
-            Res::Dem => Buffer::Dem,
-            Res::Partials => Buffer::Partials,
-            Res::Scalars => Buffer::Scalars,
-            Res::Moments => Buffer::Moments,
-            Res::Taps => Buffer::Taps,
+        let physical = |r: &Resource| match r {
+            Resource::Slot(_) => Buffer::Cells,
+            Resource::Dem => Buffer::Dem,
+            Resource::Partials => Buffer::Partials,
+            Resource::Scalars => Buffer::Scalars,
+            Resource::Moments => Buffer::Moments,
+            Resource::Taps => Buffer::Taps,
         };
         let mut bound: Vec<Buffer> = res.iter().map(physical).collect();
         bound.dedup();
         let declared: Vec<Buffer> = spec.bindings[1..].iter().map(|b| b.0).collect();
         assert_eq!(bound, declared, "{}: bindings", spec.name);
-        let slots: Vec<&Res> = res.iter().filter(|r| matches!(r, Res::Slot(_))).collect();
+        let slots: Vec<&Resource> = res
+            .iter()
+            .filter(|r| matches!(r, Resource::Slot(_)))
+            .collect();
         assert!(
             slots.len() <= 2 && (slots.len() < 2 || slots[0] != slots[1]),
             "{}: one or two distinct density slots",
@@ -102,7 +109,7 @@ impl Op {
         );
         let mut params = [0u8; MAX_PARAMS_BYTES];
         params[..bytes.len()].copy_from_slice(bytes);
-        let mut resources = [Res::Scalars; MAX_RESOURCES];
+        let mut resources = [Resource::Scalars; MAX_RESOURCES];
         resources[..res.len()].copy_from_slice(res);
         Op {
             shader,
@@ -115,51 +122,71 @@ impl Op {
 
     /// `loglik`: ℓ of every cell into `ll`, per-workgroup maxima into the partials.
     pub fn loglik(p: LoglikParams, density: Slot, ll: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         let res = [Dem, Slot(density), Slot(ll), Partials];
         Op::new(Shader::Loglik, &p, &res, groups)
     }
 
     /// `reduce_max`: the (max ℓ, max ℓ + ln p) partials into two scalars.
     pub fn reduce_max(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceMax, &p, &[Res::Partials, Res::Scalars], 1)
+        Op::new(
+            Shader::ReduceMax,
+            &p,
+            &[Resource::Partials, Resource::Scalars],
+            1,
+        )
     }
 
     /// `weight`: partial sums (S0, S1) of the update's two candidate weightings of
     /// `density` by the log-likelihoods in `ll`.
     pub fn weight(p: WeightParams, density: Slot, ll: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         let res = [Slot(density), Slot(ll), Scalars, Partials];
         Op::new(Shader::Weight, &p, &res, groups)
     }
 
     /// `reduce_sum2`: the two-component partial sums into two scalars.
     pub fn reduce_sum2(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceSum2, &p, &[Res::Partials, Res::Scalars], 1)
+        Op::new(
+            Shader::ReduceSum2,
+            &p,
+            &[Resource::Partials, Resource::Scalars],
+            1,
+        )
     }
 
     /// `posterior`: the update's normalised result (or `density` unchanged) over the
     /// log-likelihoods in `out`.
     pub fn posterior(p: PosteriorParams, density: Slot, out: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         let res = [Slot(density), Slot(out), Scalars];
         Op::new(Shader::Posterior, &p, &res, groups)
     }
 
     /// `mass_outside`: per-workgroup (Σ p, Σ p outside the kept region) of `density`.
     pub fn mass_outside(p: MassOutsideParams, density: Slot, groups: u32) -> Op {
-        let res = [Res::Slot(density), Res::Partials];
+        let res = [Resource::Slot(density), Resource::Partials];
         Op::new(Shader::MassOutside, &p, &res, groups)
     }
 
     /// `sum`: partial sums of `src`.
     pub fn sum(p: SumParams, src: Slot, groups: u32) -> Op {
-        Op::new(Shader::Sum, &p, &[Res::Slot(src), Res::Partials], groups)
+        Op::new(
+            Shader::Sum,
+            &p,
+            &[Resource::Slot(src), Resource::Partials],
+            groups,
+        )
     }
 
     /// `reduce_sum`: the partial sums into one scalar.
     pub fn reduce_sum(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceSum, &p, &[Res::Partials, Res::Scalars], 1)
+        Op::new(
+            Shader::ReduceSum,
+            &p,
+            &[Resource::Partials, Resource::Scalars],
+            1,
+        )
     }
 
     /// `normalize`: `data` divided by a scalar sum, in place (guarded).
@@ -167,20 +194,25 @@ impl Op {
         Op::new(
             Shader::Normalize,
             &p,
-            &[Res::Slot(data), Res::Scalars],
+            &[Resource::Slot(data), Resource::Scalars],
             groups,
         )
     }
 
     /// `moments`: per-workgroup moment partials of `density`.
     pub fn moments(p: MomentParams, density: Slot, groups: u32) -> Op {
-        let res = [Res::Slot(density), Res::Partials];
+        let res = [Resource::Slot(density), Resource::Partials];
         Op::new(Shader::Moments, &p, &res, groups)
     }
 
-    /// `reduce_moments`: the moment partials into [`Res::Moments`].
+    /// `reduce_moments`: the moment partials into [`Resource::Moments`].
     pub fn reduce_moments(p: ReduceParams) -> Op {
-        Op::new(Shader::ReduceMoments, &p, &[Res::Partials, Res::Moments], 1)
+        Op::new(
+            Shader::ReduceMoments,
+            &p,
+            &[Resource::Partials, Resource::Moments],
+            1,
+        )
     }
 
     /// `conv_x`: the separable pass along grid x, `src` → `dst`.
@@ -199,13 +231,13 @@ impl Op {
     }
 
     fn conv(shader: Shader, p: ConvParams, src: Slot, dst: Slot, groups: u32) -> Op {
-        use Res::*;
+        use Resource::*;
         Op::new(shader, &p, &[Slot(src), Slot(dst), Taps], groups)
     }
 
     /// `regrid`: `src` resampled onto a new grid in `dst`.
     pub fn regrid(p: RegridParams, src: Slot, dst: Slot, groups: u32) -> Op {
-        let res = [Res::Slot(src), Res::Slot(dst)];
+        let res = [Resource::Slot(src), Resource::Slot(dst)];
         Op::new(Shader::Regrid, &p, &res, groups)
     }
 
@@ -231,14 +263,14 @@ impl Op {
 
     /// The logical buffers the op reads and writes, in the order of its constructor
     /// (two density slots share the `cells` binding, as the item's bases `a` and `b`).
-    pub fn resources(&self) -> &[Res] {
+    pub fn resources(&self) -> &[Resource] {
         &self.resources[..self.n_resources as usize]
     }
 
     /// The density slots the op binds, in order (the item's bases `a` and `b`).
     pub fn slots(&self) -> impl Iterator<Item = Slot> + '_ {
         self.resources().iter().filter_map(|r| match r {
-            Res::Slot(s) => Some(*s),
+            Resource::Slot(s) => Some(*s),
             _ => None,
         })
     }
@@ -260,7 +292,7 @@ pub struct EngineLimits {
     pub max_groups: u32,
     /// Workgroups the host aims a grid-stride dispatch at (≤ `max_groups`): enough to
     /// fill the device (thousands on a hardware GPU), few on a software adapter, where
-    /// each workgroup costs a fixed ~7 µs (see [`super::target_groups`]).
+    /// each workgroup costs a fixed ~7 µs (see [`super::workgroups::target_groups`]).
     pub target_groups: u32,
 }
 
@@ -310,6 +342,32 @@ impl EngineLimits {
     }
 }
 
+/// The DEM as the shaders read it, and its reference height: f32 heights minus the
+/// reference (the mean of the valid posts, rounded to the metre; 0 without any), voids
+/// as [`VOID_POST`] (every engine binds these posts).
+pub fn dem_posts(dem: &Dem) -> (Vec<f32>, f64) {
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for &h in dem.heights() {
+        if !h.is_nan() {
+            s += h as f64;
+            n += 1;
+        }
+    }
+    let href = if n > 0 { (s / n as f64).round() } else { 0.0 };
+    let posts: Vec<f32> = dem
+        .heights()
+        .iter()
+        .map(|&h| {
+            if h.is_nan() {
+                VOID_POST
+            } else {
+                (h as f64 - href) as f32
+            }
+        })
+        .collect();
+    (posts, href)
+}
+
 /// Executes [`Op`]s on buffers it owns. Buffers keep their contents between calls.
 pub trait Engine: Send {
     /// Human-readable name.
@@ -323,14 +381,14 @@ pub trait Engine: Send {
     fn ensure_slot(&mut self, slot: Slot, cells: usize) -> Result<()>;
     /// Writes `data` at the start of `slot` (which must be large enough).
     fn write_slot(&mut self, slot: Slot, data: &[f32]) -> Result<()>;
-    /// Binds `dem` as the DEM (its [`dem_posts`](super::dem_posts)) and returns the
+    /// Binds `dem` as the DEM (its [`dem_posts`]) and returns the
     /// posts' reference height. The wgpu engine reuses an upload of the same
     /// `Arc<Dem>` on its device (see [`super::GpuContext`]).
     fn set_dem(&mut self, dem: &Arc<Dem>) -> Result<f64>;
     /// Replaces the convolution taps.
     fn write_taps(&mut self, taps: &[f32]) -> Result<()>;
     /// The first `n` 32-bit words of a buffer (tests and `read_density` only).
-    fn read_words(&mut self, res: Res, n: usize) -> Result<Vec<u32>>;
+    fn read_words(&mut self, res: Resource, n: usize) -> Result<Vec<u32>>;
     /// Runs `ops` in order as one submission, then reads back the scalars and moments.
     fn run(&mut self, ops: &[Op]) -> Result<Readback>;
 }
@@ -386,144 +444,217 @@ pub struct Capacities {
 /// The products are formed in u64, so no u32 overflow can pass the check.
 pub fn check_in_range(op: &Op, caps: &Capacities) -> Result<()> {
     use super::shaders::Shader::*;
-    let label = op.shader().label();
-    let fail = |what: String| -> Result<()> {
+    let check = RangeCheck {
+        op,
+        caps,
+        label: op.shader().label(),
+    };
+    match op.shader() {
+        Loglik => check.loglik(),
+        ReduceMax | ReduceSum2 => check.reduction(true),
+        ReduceSum => check.reduction(false),
+        ReduceMoments => check.reduce_moments(),
+        Weight => check.weight(),
+        Posterior => check.posterior(),
+        Sum => check.sum(),
+        Normalize => check.normalize(),
+        Moments => {
+            let p: MomentParams = op.params();
+            check.grid_quads(p.nx, p.ny)
+        }
+        MassOutside => {
+            let p: MassOutsideParams = op.params();
+            check.grid_quads(p.nx, p.ny)
+        }
+        ConvX | ConvY => check.separable(),
+        Conv2d => check.conv2d(),
+        Regrid => check.regrid(),
+    }
+}
+
+/// The checks of [`check_in_range`] for one op against its engine's capacities.
+struct RangeCheck<'a> {
+    op: &'a Op,
+    caps: &'a Capacities,
+    /// The op's pipeline label, `vtrn.<shader>`, for the messages.
+    label: String,
+}
+
+impl RangeCheck<'_> {
+    fn fail(&self, what: String) -> Result<()> {
         Err(GpuError::Misuse(format!(
-            "{label}: {what} (refused: the shaders run without bounds checks)"
+            "{}: {what} (refused: the shaders run without bounds checks)",
+            self.label
         ))
         .into())
-    };
-    let slot_cap = |binding: usize| match op.resources().get(binding - 1) {
-        Some(Res::Slot(s)) => caps.slots[s.index()] as u64,
-        _ => 0,
-    };
-    // Every slot the op binds holds `n` values.
-    let slots_hold = |n: u64| -> Result<()> {
-        for (b, r) in op.resources().iter().enumerate() {
-            if let Res::Slot(_) = r {
-                if slot_cap(b + 1) < n {
-                    return fail(format!("{n} cells in a slot of {}", slot_cap(b + 1)));
+    }
+
+    /// The capacity of the slot at position `binding` (≥ 1) of the op's buffers (0 when
+    /// that buffer is not a slot).
+    fn slot_cap(&self, binding: usize) -> u64 {
+        match self.op.resources().get(binding - 1) {
+            Some(Resource::Slot(s)) => self.caps.slots[s.index()] as u64,
+            _ => 0,
+        }
+    }
+
+    /// Every slot the op binds holds `n` values.
+    fn slots_hold(&self, n: u64) -> Result<()> {
+        for (b, r) in self.op.resources().iter().enumerate() {
+            if let Resource::Slot(_) = r {
+                if self.slot_cap(b + 1) < n {
+                    return self.fail(format!("{n} cells in a slot of {}", self.slot_cap(b + 1)));
                 }
             }
         }
         Ok(())
-    };
-    // The element-wise passes touch whole quads: 4·⌈n / 4⌉ cells.
-    let quads_hold = |n: u64| slots_hold(n.div_ceil(4) * 4);
-    let scalar = |i: u32, pair: bool| -> Result<()> {
+    }
+
+    /// The element-wise passes touch whole quads: 4·⌈n / 4⌉ cells.
+    fn quads_hold(&self, n: u64) -> Result<()> {
+        self.slots_hold(n.div_ceil(4) * 4)
+    }
+
+    /// Scalar `i` (and `i + 1` for a `pair`) is in the scalars.
+    fn scalar(&self, i: u32, pair: bool) -> Result<()> {
         if i as usize + usize::from(pair) >= N_SCALARS {
-            return fail(format!("scalar index {i}"));
+            return self.fail(format!("scalar index {i}"));
         }
         Ok(())
-    };
-    let groups_fit = |g: u32| -> Result<()> {
-        if g > caps.partial_groups {
-            return fail(format!(
+    }
+
+    /// `g` workgroups' partials fit the partials buffer.
+    fn groups_fit(&self, g: u32) -> Result<()> {
+        if g > self.caps.partial_groups {
+            return self.fail(format!(
                 "{g} partials in a buffer of {}",
-                caps.partial_groups
+                self.caps.partial_groups
             ));
         }
         Ok(())
-    };
-    let taps_fit = |offset: u32, n: u64| -> Result<()> {
-        if offset as u64 + n > caps.taps as u64 {
-            return fail(format!("taps {offset}..+{n} of {}", caps.taps));
+    }
+
+    /// Taps `offset .. offset + n` are in the taps buffer.
+    fn taps_fit(&self, offset: u32, n: u64) -> Result<()> {
+        if offset as u64 + n > self.caps.taps as u64 {
+            return self.fail(format!("taps {offset}..+{n} of {}", self.caps.taps));
         }
         Ok(())
-    };
-    let cells = |nx: u32, ny: u32| nx as u64 * ny as u64;
-    match op.shader() {
-        Loglik => {
-            let p: LoglikParams = op.params();
-            slots_hold(cells(p.nx, p.ny))?;
-            groups_fit(op.groups())?;
-            if p.dem_cols < 2 || p.dem_rows < 2 || cells(p.dem_cols, p.dem_rows) > caps.dem as u64 {
-                return fail(format!(
-                    "a {}×{} DEM in a buffer of {} posts",
-                    p.dem_rows, p.dem_cols, caps.dem
-                ));
-            }
-        }
-        ReduceMax | ReduceSum2 => {
-            let p: ReduceParams = op.params();
-            groups_fit(p.n_partials)?;
-            scalar(p.out_index, true)?;
-        }
-        ReduceSum => {
-            let p: ReduceParams = op.params();
-            groups_fit(p.n_partials)?;
-            scalar(p.out_index, false)?;
-        }
-        ReduceMoments => {
-            let p: ReduceParams = op.params();
-            groups_fit(p.n_partials)?;
-            if p.out_index != 0 {
-                return fail(format!("moments index {}", p.out_index));
-            }
-        }
-        Weight => {
-            let p: WeightParams = op.params();
-            quads_hold(p.n as u64)?;
-            groups_fit(op.groups())?;
-            scalar(p.shift_index, true)?;
-        }
-        Posterior => {
-            let p: PosteriorParams = op.params();
-            quads_hold(p.n as u64)?;
-            scalar(p.shift_index, true)?;
-            scalar(p.sum_index, true)?;
-        }
-        Sum => {
-            let p: SumParams = op.params();
-            quads_hold(p.n as u64)?;
-            groups_fit(op.groups())?;
-        }
-        Normalize => {
-            let p: NormParams = op.params();
-            quads_hold(p.n as u64)?;
-            scalar(p.sum_index, false)?;
-            if p.guard_index != NONE {
-                scalar(p.guard_index, false)?;
-            }
-        }
-        Moments => {
-            let p: MomentParams = op.params();
-            quads_hold(cells(p.nx, p.ny))?;
-            groups_fit(op.groups())?;
-        }
-        MassOutside => {
-            let p: MassOutsideParams = op.params();
-            quads_hold(cells(p.nx, p.ny))?;
-            groups_fit(op.groups())?;
-        }
-        ConvX | ConvY => {
-            let p: ConvParams = op.params();
-            if p.rx as usize > GPU_SEPARABLE_TILE_RADIUS {
-                return fail(format!("radius {}", p.rx));
-            }
-            slots_hold(cells(p.nx, p.ny))?;
-            taps_fit(p.tap_offset, 2 * p.rx as u64 + 1)?;
-        }
-        Conv2d => {
-            let p: ConvParams = op.params();
-            let tile =
-                (CONV2D_TILE as u64 + 2 * p.rx as u64) * (CONV2D_TILE as u64 + 2 * p.ry as u64);
-            if tile > CONV2D_SHARED as u64 {
-                return fail(format!("a tile of {tile} values"));
-            }
-            slots_hold(cells(p.nx, p.ny))?;
-            taps_fit(p.tap_offset, (2 * p.rx as u64 + 1) * (2 * p.ry as u64 + 1))?;
-        }
-        Regrid => {
-            let p: RegridParams = op.params();
-            let (src, dst) = (slot_cap(1), slot_cap(2));
-            if cells(p.old_nx, p.old_ny) > src || cells(p.nx, p.ny) > dst {
-                return fail(format!(
-                    "{}×{} → {}×{} cells in slots of {src} and {dst}",
-                    p.old_nx, p.old_ny, p.nx, p.ny
-                ));
-            }
-        }
     }
-    Ok(())
+
+    /// `loglik`: the grid in its slots, its partials, and a DEM of at least 2 × 2 posts
+    /// in the DEM buffer.
+    fn loglik(&self) -> Result<()> {
+        let p: LoglikParams = self.op.params();
+        self.slots_hold(cells(p.nx, p.ny))?;
+        self.groups_fit(self.op.groups())?;
+        if p.dem_cols < 2 || p.dem_rows < 2 || cells(p.dem_cols, p.dem_rows) > self.caps.dem as u64
+        {
+            return self.fail(format!(
+                "a {}×{} DEM in a buffer of {} posts",
+                p.dem_rows, p.dem_cols, self.caps.dem
+            ));
+        }
+        Ok(())
+    }
+
+    /// The second pass of a reduction into one scalar (two for a `pair`): its partials
+    /// and its output index.
+    fn reduction(&self, pair: bool) -> Result<()> {
+        let p: ReduceParams = self.op.params();
+        self.groups_fit(p.n_partials)?;
+        self.scalar(p.out_index, pair)
+    }
+
+    /// `reduce_moments`: its partials, and the one reduced moment of the filter.
+    fn reduce_moments(&self) -> Result<()> {
+        let p: ReduceParams = self.op.params();
+        self.groups_fit(p.n_partials)?;
+        if p.out_index != 0 {
+            return self.fail(format!("moments index {}", p.out_index));
+        }
+        Ok(())
+    }
+
+    /// `weight`: whole quads in its slots, its partials and its pair of shifts.
+    fn weight(&self) -> Result<()> {
+        let p: WeightParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.groups_fit(self.op.groups())?;
+        self.scalar(p.shift_index, true)
+    }
+
+    /// `posterior`: whole quads in its slots, its pairs of shifts and sums.
+    fn posterior(&self) -> Result<()> {
+        let p: PosteriorParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.scalar(p.shift_index, true)?;
+        self.scalar(p.sum_index, true)
+    }
+
+    /// `sum`: whole quads in its slot and its partials.
+    fn sum(&self) -> Result<()> {
+        let p: SumParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.groups_fit(self.op.groups())
+    }
+
+    /// `normalize`: whole quads in its slot, its sum and its guard scalar (if any).
+    fn normalize(&self) -> Result<()> {
+        let p: NormParams = self.op.params();
+        self.quads_hold(p.n as u64)?;
+        self.scalar(p.sum_index, false)?;
+        if p.guard_index != NONE {
+            self.scalar(p.guard_index, false)?;
+        }
+        Ok(())
+    }
+
+    /// `moments` and `mass_outside`: whole quads of the `nx × ny` grid in the slot and
+    /// the partials.
+    fn grid_quads(&self, nx: u32, ny: u32) -> Result<()> {
+        self.quads_hold(cells(nx, ny))?;
+        self.groups_fit(self.op.groups())
+    }
+
+    /// `conv_x` and `conv_y`: a radius their workgroup tile holds, the grid in their
+    /// slots and the 1-D kernel in the taps.
+    fn separable(&self) -> Result<()> {
+        let p: ConvParams = self.op.params();
+        if p.rx as usize > GPU_SEPARABLE_TILE_RADIUS {
+            return self.fail(format!("radius {}", p.rx));
+        }
+        self.slots_hold(cells(p.nx, p.ny))?;
+        self.taps_fit(p.tap_offset, 2 * p.rx as u64 + 1)
+    }
+
+    /// `conv2d`: a tile that fits its workgroup memory, the grid in its slots and the
+    /// 2-D kernel in the taps.
+    fn conv2d(&self) -> Result<()> {
+        let p: ConvParams = self.op.params();
+        let tile = (CONV2D_TILE as u64 + 2 * p.rx as u64) * (CONV2D_TILE as u64 + 2 * p.ry as u64);
+        if tile > CONV2D_SHARED as u64 {
+            return self.fail(format!("a tile of {tile} values"));
+        }
+        self.slots_hold(cells(p.nx, p.ny))?;
+        self.taps_fit(p.tap_offset, (2 * p.rx as u64 + 1) * (2 * p.ry as u64 + 1))
+    }
+
+    /// `regrid`: the old grid in its source slot and the new one in its destination.
+    fn regrid(&self) -> Result<()> {
+        let p: RegridParams = self.op.params();
+        let (src, dst) = (self.slot_cap(1), self.slot_cap(2));
+        if cells(p.old_nx, p.old_ny) > src || cells(p.nx, p.ny) > dst {
+            return self.fail(format!(
+                "{}×{} → {}×{} cells in slots of {src} and {dst}",
+                p.old_nx, p.old_ny, p.nx, p.ny
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Cells of an `nx × ny` grid, in u64.
+fn cells(nx: u32, ny: u32) -> u64 {
+    nx as u64 * ny as u64
 }
