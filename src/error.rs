@@ -112,12 +112,12 @@ pub enum Error {
     },
     /// The GPU backend is unavailable or failed.
     #[error("GPU: {0}")]
-    Gpu(#[from] crate::pmf::backend::gpu::GpuError),
+    Gpu(#[from] crate::pmf::backend::gpu::error::GpuError),
     /// The visual odometry failed (carried as it is: match on the [`VisionError`]).
     ///
-    /// [`VisionError`]: crate::vision::VisionError
+    /// [`VisionError`]: crate::vision::error::VisionError
     #[error("vision: {0}")]
-    Vision(#[from] crate::vision::VisionError),
+    Vision(#[from] crate::vision::error::VisionError),
     /// A numerical failure the caller must know about (never a silent NaN).
     #[error("numerical failure in {stage}: {why}")]
     Numerical { stage: String, why: String },

@@ -21,7 +21,7 @@
 //!   the image is a map with north up and east to the right:
 //!   `R_map←cam = diag(1, −1, −1)`.
 
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
 use nalgebra::{Matrix2, Matrix3, Rotation3, Unit, Vector2, Vector3};
 
 /// Pinhole intrinsics as in the paper's eq. 19:

@@ -21,7 +21,7 @@
 //! terrain it is negligible.
 
 use super::camera::{CameraPose, PinholeCamera};
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
 use crate::terrain::Dem;
 use nalgebra::{Vector2, Vector3};
 use rand::SeedableRng;

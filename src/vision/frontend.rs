@@ -57,7 +57,8 @@ use super::detect::{detect, Corner, DetectOptions};
 use super::homography::{estimate, EstimateOptions, RansacOptions};
 use super::image::{working_level, Gray, Pyramid};
 use super::track::{track_fb, LkOptions};
-use super::Intrinsics;
+use super::camera::Intrinsics;
+use super::error::VisionError;
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 /// Options of the front end (defaults in the module docs).
@@ -230,10 +231,10 @@ impl PairStatus {
         }
     }
 
-    /// The status of a degenerate-pair [`super::VisionError`]
-    /// ([`super::VisionError::is_degenerate_pair`]); `None` for other errors.
-    pub fn of_error(e: &super::VisionError) -> Option<PairStatus> {
-        use super::VisionError as V;
+    /// The status of a degenerate-pair [`VisionError`]
+    /// ([`VisionError::is_degenerate_pair`]); `None` for other errors.
+    pub fn of_error(e: &VisionError) -> Option<PairStatus> {
+        use VisionError as V;
         Some(match e {
             V::TooFewPoints { .. } => PairStatus::TooFewMatches,
             V::TooFewInliers { .. } => PairStatus::TooFewInliers,

@@ -39,8 +39,12 @@
 //! A near-pure rotation is detected later, on `T/d` ([`mod@super::decompose`]).
 
 use super::camera::Intrinsics;
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
+use super::linalg::skew;
 use nalgebra::{DMatrix, Matrix2, Matrix3, SMatrix, SVector, SymmetricEigen, Vector2, Vector3};
+
+/// Re-exported where the homography's σ₂ normalisation uses it.
+pub use super::linalg::singular_values3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -275,7 +279,7 @@ fn dlt_core(x0: &[Vector2<f64>], x1: &[Vector2<f64>]) -> VResult<Matrix3<f64>> {
     for i in 0..n {
         let a = t0 * Vector3::new(x0[i].x, x0[i].y, 1.0);
         let b = t1 * Vector3::new(x1[i].x, x1[i].y, 1.0);
-        let bh = super::skew(&b);
+        let bh = skew(&b);
         // Row block x0ᵀ ⊗ x̂1: columns 3j..3j+3 hold a_j · x̂1 (column-major vec(H)).
         for j in 0..3 {
             for r in 0..3 {
@@ -341,18 +345,6 @@ fn check_spread(x0: &[Vector2<f64>], x1: &[Vector2<f64>]) -> VResult<()> {
         }
     }
     Ok(())
-}
-
-/// Singular values of a 3 × 3 matrix, descending (from the eigenvalues of `MᵀM`).
-pub fn singular_values3(m: &Matrix3<f64>) -> [f64; 3] {
-    let e = SymmetricEigen::new(m.transpose() * m).eigenvalues;
-    let mut s = [
-        e[0].max(0.0).sqrt(),
-        e[1].max(0.0).sqrt(),
-        e[2].max(0.0).sqrt(),
-    ];
-    s.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
-    s
 }
 
 /// Scales a calibrated homography so that σ₂ = 1 and flips its sign so that most

@@ -42,7 +42,7 @@ use super::camera::{CameraPose, Intrinsics, PinholeCamera};
 use super::decompose::{decompose, select_solution, HomographySolution};
 use super::features::{ObservedPair, World};
 use super::homography::{estimate, EstimateOptions, HomographyEstimate, Matrix9, Vector9};
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
 use nalgebra::{Matrix2, Matrix3, Rotation3, Vector2, Vector3};
 use rand_distr::{Distribution, StandardNormal};
 

@@ -33,7 +33,7 @@ use super::camera_file::CameraModel;
 use super::frontend::Correspondences;
 use super::homography::{sampson_sq, EstimateOptions, RansacOptions};
 use super::odometry::{measure_displacement, AttitudeInput, VoOptions};
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 /// Camera attitude in degrees (convention in the module docs).

@@ -51,12 +51,12 @@
 //! of 2 km).
 
 use super::camera::Intrinsics;
-use super::homography::singular_values3;
+use super::linalg::singular_values3;
 use super::odometry::{
     calibrate, check_rotation, inlier_mask, inlier_subset, rotation_noise_cov, solve_cov,
     AttitudeInput, Displacement, VoOptions,
 };
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
 use crate::terrain::Dem;
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 

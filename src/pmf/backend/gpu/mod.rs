@@ -111,7 +111,7 @@
 pub mod batch;
 pub mod device;
 pub mod engine;
-mod error;
+pub mod error;
 pub mod params;
 pub mod port;
 pub mod shaders;
