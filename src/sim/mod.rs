@@ -18,3 +18,4 @@ pub mod montecarlo;
 pub mod render;
 pub mod scenario;
 pub mod vo_accuracy;
+pub mod vo_pair;

@@ -168,8 +168,29 @@ impl Intrinsics {
     /// Calibrated coordinates `x = A⁻¹ (u, v, 1)` of a pixel (`x_z = 1`).
     #[inline]
     pub fn to_calibrated(&self, p: &Vector2<f64>) -> Vector3<f64> {
-        self.inverse() * Vector3::new(p.x, p.y, 1.0)
+        apply_inverse(&self.inverse(), p)
     }
+
+    /// The inhomogeneous calibrated coordinates `(x_x/x_z, x_y/x_z)` of
+    /// `x = A⁻¹ (u, v, 1)` for every pixel, with `A⁻¹` formed once (it takes a `tan` and
+    /// a `sin`). For a finite pixel `x_z` is exactly 1, so each point is the `x, y` of
+    /// [`Intrinsics::to_calibrated`]; a non-finite pixel gives NaN in both coordinates.
+    pub fn calibrate_points(&self, p: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
+        let k_inv = self.inverse();
+        p.iter()
+            .map(|p| {
+                let x = apply_inverse(&k_inv, p);
+                Vector2::new(x.x / x.z, x.y / x.z)
+            })
+            .collect()
+    }
+}
+
+/// `A⁻¹ (u, v, 1)` for a given `A⁻¹`: the product behind every pixel-to-calibrated
+/// conversion of [`Intrinsics`].
+#[inline]
+fn apply_inverse(k_inv: &Matrix3<f64>, p: &Vector2<f64>) -> Vector3<f64> {
+    k_inv * Vector3::new(p.x, p.y, 1.0)
 }
 
 /// A pinhole camera: intrinsics and image size.

@@ -142,6 +142,21 @@ impl Distortion {
     }
 }
 
+/// The distortion model's normalised coordinates `((u − cx)/fx, (v − cy)/fy)` of a
+/// pixel. Camera files have no skew, and the lens model is defined on exactly these
+/// differences and quotients; [`Intrinsics::to_calibrated`] is the same map in exact
+/// arithmetic, but its closed-form `A⁻¹` carries `cot(π/2) ≈ 6e-17` (not 0) in floating
+/// point and orders the operations differently, so it differs in the last bits.
+fn to_lens_plane(k: &Intrinsics, p: &Vector2<f64>) -> (f64, f64) {
+    ((p.x - k.u0) / k.a, (p.y - k.v0) / k.b)
+}
+
+/// The pixel `(fx x + cx, fy y + cy)` of normalised coordinates (the inverse of
+/// [`to_lens_plane`]).
+fn from_lens_plane(k: &Intrinsics, x: f64, y: f64) -> Vector2<f64> {
+    Vector2::new(k.a * x + k.u0, k.b * y + k.v0)
+}
+
 /// A camera read from a camera file: the pinhole model, its image size and the lens
 /// distortion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -170,19 +185,17 @@ impl CameraModel {
         if self.distortion.is_zero() {
             return Some(*p);
         }
-        let (x, y) = self
-            .distortion
-            .invert((p.x - k.u0) / k.a, (p.y - k.v0) / k.b)?;
-        Some(Vector2::new(k.a * x + k.u0, k.b * y + k.v0))
+        let (x, y) = to_lens_plane(k, p);
+        let (x, y) = self.distortion.invert(x, y)?;
+        Some(from_lens_plane(k, x, y))
     }
 
     /// The observed pixel of an ideal one (the forward lens model).
     pub fn distort(&self, p: &Vector2<f64>) -> Vector2<f64> {
         let k = &self.pinhole.intrinsics;
-        let (x, y) = self
-            .distortion
-            .apply((p.x - k.u0) / k.a, (p.y - k.v0) / k.b);
-        Vector2::new(k.a * x + k.u0, k.b * y + k.v0)
+        let (x, y) = to_lens_plane(k, p);
+        let (x, y) = self.distortion.apply(x, y);
+        from_lens_plane(k, x, y)
     }
 
     /// Reads a camera file (format in the module docs).

@@ -33,8 +33,8 @@
 //! one whose `N` is closest to it. The wrong survivor's normal is typically ≥ 59° from
 //! the ground normal at 2 km, 45° FOV.
 
-use super::linalg::singular_values3;
 use super::error::{VResult, VisionError};
+use super::linalg::singular_values3;
 use nalgebra::{Matrix3, SymmetricEigen, Vector2, Vector3};
 
 /// One decomposition candidate of `H = R + T Nᵀ / d`.

@@ -49,16 +49,16 @@
 //! 200–230 gated matches, 24–65 final inliers (on the road and lawn: the tree canopy
 //! is not one plane). On a 640 × 480 pair moved by a few pixels, `lk`.
 
+use super::camera::Intrinsics;
 use super::describe::{
     describe_all, match_descriptors, smooth_for_descriptors, vote_translation, Descriptor,
     MatchOptions, SearchPrior,
 };
 use super::detect::{detect, Corner, DetectOptions};
+use super::error::VisionError;
 use super::homography::{estimate, EstimateOptions, RansacOptions};
 use super::image::{working_level, Gray, Pyramid};
 use super::track::{track_fb, LkOptions};
-use super::camera::Intrinsics;
-use super::error::VisionError;
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 /// Options of the front end (defaults in the module docs).

@@ -832,13 +832,8 @@ pub fn estimate(
     opts: &EstimateOptions,
 ) -> VResult<HomographyEstimate> {
     validate_points(p0, p1)?;
-    let kinv = k.inverse();
-    let cal = |p: &Vector2<f64>| {
-        let x = kinv * Vector3::new(p.x, p.y, 1.0);
-        Vector2::new(x.x / x.z, x.y / x.z)
-    };
-    let x0: Vec<_> = p0.iter().map(cal).collect();
-    let x1: Vec<_> = p1.iter().map(cal).collect();
+    let x0 = k.calibrate_points(p0);
+    let x1 = k.calibrate_points(p1);
     estimate_calibrated(&x0, &x1, &k.inverse_jacobian(), opts)
 }
 

@@ -14,10 +14,18 @@
 //!    selection by the known ground normal.
 //! 5. [`odometry`]: metric translation from the radar altimeter, the camera-centre
 //!    displacement in the map frame with its covariance, attitude chained from the
-//!    homography rotations or taken from an AHRS, and a frame-pair simulator.
+//!    homography rotations or taken from an AHRS. Its inputs and output
+//!    ([`AttitudeInput`], [`VoOptions`], [`Displacement`]) and the steps it shares with
+//!    6 are in [`measurement`].
 //! 6. [`terrain_vo`]: the alternative to the plane of 5 when a DEM is at hand: each
 //!    feature's depth from the DEM along its ray, and the translation by reprojection
 //!    least squares (no planar-scene assumption, no parallax bias over relief).
+//! 7. [`dead_reckoning`]: [`VisualOdometry`], the camera advanced by one measurement of
+//!    5 or 6 per frame pair.
+//!
+//! [`linalg`] holds the small matrix helpers and [`mod@error`] the [`VisionError`] every
+//! step returns. A simulated frame pair measured end to end is
+//! [`crate::sim::vo_pair`].
 //!
 //! Real camera frames (`vtrn vo`) come in through the image front end:
 //! [`mod@image`] (PNG/JPEG/TIFF → luminance, pyramids), [`camera_file`] (the camera
@@ -54,6 +62,7 @@
 
 pub mod camera;
 pub mod camera_file;
+pub mod dead_reckoning;
 pub mod decompose;
 pub mod describe;
 pub mod detect;
@@ -63,18 +72,21 @@ pub mod frontend;
 pub mod homography;
 pub mod image;
 pub mod linalg;
+pub mod measurement;
 pub mod odometry;
 pub mod pair;
+mod plane_ahrs;
+mod plane_chained;
 pub mod terrain_vo;
 pub mod track;
+mod vo_covariance;
 
 pub use camera::{Attitude, CameraPose, Intrinsics, PinholeCamera};
+pub use dead_reckoning::VisualOdometry;
 pub use decompose::{decompose, select_solution, HomographySolution};
 pub use error::{VResult, VisionError};
 pub use features::{Feature, FeatureField, World};
 pub use homography::{estimate, EstimateOptions, HomographyEstimate, RansacOptions};
 pub use linalg::skew;
-pub use odometry::{
-    measure_displacement, simulate_displacement, AttitudeInput, Displacement, PairSimOptions,
-    SimulatedPair, VisualOdometry, VoOptions,
-};
+pub use measurement::{AttitudeInput, Displacement, VoOptions};
+pub use odometry::measure_displacement;

@@ -30,10 +30,10 @@
 
 use super::camera::Attitude;
 use super::camera_file::CameraModel;
+use super::error::{VResult, VisionError};
 use super::frontend::Correspondences;
 use super::homography::{sampson_sq, EstimateOptions, RansacOptions};
 use super::odometry::{measure_displacement, AttitudeInput, VoOptions};
-use super::error::{VResult, VisionError};
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 /// Camera attitude in degrees (convention in the module docs).
@@ -170,9 +170,10 @@ pub fn measure_pair(
     let c = r_mc0.transpose() * d.delta_map;
     let cov_c = r_mc0.transpose() * d.cov_map * r_mc0;
     // Inliers: Sampson distance under the final homography.
-    let cal = |p: &Vector2<f64>| k.to_calibrated(p).xy();
-    let x0: Vec<_> = p0.iter().map(cal).collect();
-    let x1: Vec<_> = p1.iter().map(cal).collect();
+    // `p0`, `p1` are finite here (the measurement checked them), so these are exactly
+    // the `x, y` of `to_calibrated`.
+    let x0 = k.calibrate_points(&p0);
+    let x1 = k.calibrate_points(&p1);
     let e2 = sampson_sq(&d.h, &x0, &x1, &k.inverse_jacobian());
     let t2 = opts.ransac_px * opts.ransac_px;
     let inliers = (0..p0.len())

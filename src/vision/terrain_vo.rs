@@ -15,7 +15,7 @@
 //! With both attitudes known (AHRS: `R = R2ᵀ R1`, camera axes as in [`super`]):
 //!
 //! 1. **Inliers**: the MSAC homography of the pair, as the plane solve uses
-//!    ([`super::odometry::VoOptions::estimate`]), only to reject outliers (its
+//!    ([`super::measurement::VoOptions::estimate`]), only to reject outliers (its
 //!    threshold of a few pixels is far above the parallax of 3″ relief at 2 km).
 //! 2. **Depths**: for each inlier's frame-1 ray `q = (x, y, 1)` (calibrated), the map
 //!    direction `r = R_map←cam1 q` and the depth `λ` (camera-1 z, m) at which
@@ -51,12 +51,12 @@
 //! of 2 km).
 
 use super::camera::Intrinsics;
-use super::linalg::singular_values3;
-use super::odometry::{
-    calibrate, check_rotation, inlier_mask, inlier_subset, rotation_noise_cov, solve_cov,
-    AttitudeInput, Displacement, VoOptions,
-};
 use super::error::{VResult, VisionError};
+use super::linalg::singular_values3;
+use super::measurement::{
+    check_rotation, inlier_mask, inlier_subset, AttitudeInput, Displacement, VoOptions,
+};
+use super::vo_covariance::{rotation_noise_cov, solve_cov};
 use crate::terrain::Dem;
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 
@@ -179,8 +179,8 @@ pub fn measure_displacement_with_terrain(
             index: 0,
         });
     }
-    let x0_all = calibrate(k, p0);
-    let x1_all = calibrate(k, p1);
+    let x0_all = k.calibrate_points(p0);
+    let x1_all = k.calibrate_points(p1);
     let mask = inlier_mask(p0, p1, k, &x0_all, &x1_all, opts)?;
     let (x0, x1) = (inlier_subset(&x0_all, &mask), inlier_subset(&x1_all, &mask));
     // Frame-1 points from the DEM depths; rays without one are dropped.

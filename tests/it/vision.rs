@@ -8,8 +8,10 @@ use crate::common;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use vtrn::sim::vo_pair::{simulate_displacement, PairSimOptions};
 use vtrn::terrain::{Crs, Dem};
 use vtrn::vision::camera::{Attitude, CameraPose, Intrinsics, PinholeCamera};
+use vtrn::vision::dead_reckoning::VisualOdometry;
 use vtrn::vision::decompose::{decompose, filter_visible, select_solution, HomographySolution};
 use vtrn::vision::features::{FeatureField, World};
 use vtrn::vision::homography::{
@@ -17,8 +19,7 @@ use vtrn::vision::homography::{
     sampson_residual_t_derivatives, sampson_sq, EstimateOptions, RansacOptions,
 };
 use vtrn::vision::odometry::{
-    measure_displacement, measure_displacement_on_plane, simulate_displacement, AttitudeInput,
-    GroundPlane, PairSimOptions, VisualOdometry, VoOptions,
+    measure_displacement, measure_displacement_on_plane, AttitudeInput, GroundPlane, VoOptions,
 };
 use vtrn::vision::terrain_vo::{measure_displacement_with_terrain, TerrainView};
 use vtrn::vision::VisionError;
