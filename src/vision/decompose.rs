@@ -15,8 +15,8 @@
 //!
 //! `H` is first scaled to σ₂ = 1 and, if `det H < 0`, negated: `det H = 1 + Nᵀ Rᵀ T/d`
 //! is positive exactly when both cameras are on the same side of the plane (the only
-//! physical case for a camera over the ground; it also matches OpenCV's behaviour
-//! since its issue 4978). The four candidates are `(R1, T1/d, N1)`, `(R1, −T1/d, −N1)`, `(R2, T2/d, N2)`,
+//! physical case for a camera over the ground; OpenCV's `decomposeHomographyMat` does
+//! the same, see OpenCV issue 4978). The four candidates are `(R1, T1/d, N1)`, `(R1, −T1/d, −N1)`, `(R2, T2/d, N2)`,
 //! `(R2, −T2/d, −N2)` in that order — each candidate next to its sign twin, the order
 //! OpenCV's `decomposeHomographyMat` uses too (which of the two pairs comes first may
 //! differ). When σ₁ = 1 or σ₃ = 1 (`T ∥ N` or a degenerate configuration) `u1 = u2` and
@@ -73,13 +73,10 @@ fn orthonormalise(r: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
     (u * d * vt, err)
 }
 
-/// All candidates `{R, T/d, N}` of a calibrated homography of any scale and sign (it is
-/// normalised to σ₂ = 1, `det H > 0`, see the module docs); each satisfies
-/// `R + (T/d) Nᵀ = H` for that normalised `H`, with `R` re-orthonormalised (the nearest
-/// rotation). Errors on non-finite entries, σ₂ = 0, σ₃/σ₁ below 1e-6 (hopelessly
-/// ill-conditioned), a candidate rotation off orthonormal by more than 1e-6 before
-/// re-orthonormalisation, and a (numerically) pure rotation.
-pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
+/// `h` checked (finite, σ₂ > 0, σ₃/σ₁ ≥ 1e-6), scaled to σ₂ = 1 and signed to
+/// `det H = 1 + Nᵀ Rᵀ T/d > 0`: both cameras on the same side of the plane (as OpenCV
+/// does, see OpenCV issue 4978).
+fn normalise(h: &Matrix3<f64>) -> VResult<Matrix3<f64>> {
     if h.iter().any(|v| !v.is_finite()) {
         return Err(VisionError::NonFinite {
             what: "H".into(),
@@ -100,13 +97,16 @@ pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
             ),
         });
     }
-    // Scale to σ₂ = 1 and sign to det H = 1 + Nᵀ Rᵀ T/d > 0: both cameras on the same
-    // side of the plane (OpenCV does the same since its issue 4978).
-    let h = if h.determinant() < 0.0 {
+    Ok(if h.determinant() < 0.0 {
         -h / s[1]
     } else {
         h / s[1]
-    };
+    })
+}
+
+/// The eigen-decomposition `HᵀH = V diag(σ₁², 1, σ₃²) Vᵀ` of a normalised `h`: `σ₁²`,
+/// `σ₃²` and the columns `v1, v2, v3` of `V ∈ SO(3)`.
+fn eigen_frame(h: &Matrix3<f64>) -> (f64, f64, [Vector3<f64>; 3]) {
     let eig = SymmetricEigen::new(h.transpose() * h);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&i, &j| {
@@ -124,6 +124,55 @@ pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
         v1 = -v1;
     }
     let v3 = v1.cross(&v2).normalize();
+    (l1, l3, [v1, v2, v3])
+}
+
+/// The candidate `(R, T/d, N)` of the normalised `h` for the unit vector `u` (`u1` or
+/// `u2` of the module docs), `hv2 = H v2`; errors when its rotation is off orthonormal
+/// by more than 1e-6.
+fn candidate(
+    h: &Matrix3<f64>,
+    v2: &Vector3<f64>,
+    hv2: &Vector3<f64>,
+    u: &Vector3<f64>,
+) -> VResult<HomographySolution> {
+    let hu = h * u;
+    let uu = Matrix3::from_columns(&[*v2, *u, v2.cross(u)]);
+    let ww = Matrix3::from_columns(&[*hv2, hu, hv2.cross(&hu)]);
+    let (r, ortho_error) = orthonormalise(&(ww * uu.transpose()));
+    if !(ortho_error <= MAX_ORTHO_ERROR) {
+        return Err(VisionError::Degenerate {
+            why: format!(
+                "the decomposition's rotation is off orthonormal by {ortho_error:e} (> {MAX_ORTHO_ERROR:e}): H is numerically hopeless"
+            ),
+        });
+    }
+    let n = v2.cross(u);
+    let t = (h - r) * n;
+    Ok(HomographySolution { r, t_over_d: t, n })
+}
+
+/// Appends `cand` unless a candidate equal to it within 1e-10 per entry is there.
+fn push_unique(out: &mut Vec<HomographySolution>, cand: HomographySolution) {
+    let dup = out.iter().any(|o| {
+        (o.r - cand.r).abs().max() < 1e-10
+            && (o.t_over_d - cand.t_over_d).abs().max() < 1e-10
+            && (o.n - cand.n).abs().max() < 1e-10
+    });
+    if !dup {
+        out.push(cand);
+    }
+}
+
+/// All candidates `{R, T/d, N}` of a calibrated homography of any scale and sign (it is
+/// normalised to σ₂ = 1, `det H > 0`, see the module docs); each satisfies
+/// `R + (T/d) Nᵀ = H` for that normalised `H`, with `R` re-orthonormalised (the nearest
+/// rotation). Errors on non-finite entries, σ₂ = 0, σ₃/σ₁ below 1e-6 (hopelessly
+/// ill-conditioned), a candidate rotation off orthonormal by more than 1e-6 before
+/// re-orthonormalisation, and a (numerically) pure rotation.
+pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
+    let h = normalise(h)?;
+    let (l1, l3, [v1, v2, v3]) = eigen_frame(&h);
     let gap = l1 - l3;
     if !(gap > PURE_ROTATION_GAP) {
         return Err(VisionError::NearPureRotation {
@@ -138,36 +187,16 @@ pub fn decompose(h: &Matrix3<f64>) -> VResult<Vec<HomographySolution>> {
     let mut out: Vec<HomographySolution> = Vec::with_capacity(4);
     for sign in [1.0, -1.0] {
         let u = (a * v1 + sign * b * v3) / c;
-        let hu = h * u;
-        let uu = Matrix3::from_columns(&[v2, u, v2.cross(&u)]);
-        let ww = Matrix3::from_columns(&[hv2, hu, hv2.cross(&hu)]);
-        let (r, ortho_error) = orthonormalise(&(ww * uu.transpose()));
-        if !(ortho_error <= MAX_ORTHO_ERROR) {
-            return Err(VisionError::Degenerate {
-                why: format!(
-                    "the decomposition's rotation is off orthonormal by {ortho_error:e} (> {MAX_ORTHO_ERROR:e}): H is numerically hopeless"
-                ),
-            });
-        }
-        let n = v2.cross(&u);
-        let t = (h - r) * n;
-        for cand in [
-            HomographySolution { r, t_over_d: t, n },
+        let sol = candidate(&h, &v2, &hv2, &u)?;
+        push_unique(&mut out, sol);
+        push_unique(
+            &mut out,
             HomographySolution {
-                r,
-                t_over_d: -t,
-                n: -n,
+                r: sol.r,
+                t_over_d: -sol.t_over_d,
+                n: -sol.n,
             },
-        ] {
-            let dup = out.iter().any(|o| {
-                (o.r - cand.r).abs().max() < 1e-10
-                    && (o.t_over_d - cand.t_over_d).abs().max() < 1e-10
-                    && (o.n - cand.n).abs().max() < 1e-10
-            });
-            if !dup {
-                out.push(cand);
-            }
-        }
+        );
     }
     Ok(out)
 }

@@ -246,21 +246,20 @@ crate::simd::avx2_dispatch! {
     }
 }
 
-/// Shi–Tomasi corners with spread (see the module docs).
-pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
-    let (w, h) = (img.width, img.height);
-    let b = opts.border_px.max(1);
-    if w <= 2 * b + 2 || h <= 2 * b + 2 || opts.max_features == 0 {
-        return Vec::new();
-    }
-    let resp = min_eigen_response(img, opts.block_radius.max(1));
-    let max_r = resp.data.iter().cloned().fold(0f32, f32::max);
-    // A flat image: nothing to detect (also below any meaningful texture).
-    if !(max_r > 1e-10) {
-        return Vec::new();
-    }
-    let thr = (opts.quality as f32) * max_r;
-    let mut cands: Vec<(f32, usize, usize)> = Vec::new();
+/// A candidate corner: its response and pixel `(x, y)`.
+type Candidate = (f32, usize, usize);
+
+/// The candidates' order: strongest first, then by row and column (a total order: the
+/// responses are finite and positive).
+fn candidate_order(a: &Candidate, b: &Candidate) -> std::cmp::Ordering {
+    b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1))
+}
+
+/// The pixels of the response image at least `border` px from its edges that are
+/// candidates (see [`local_max_row`]), in row-major order.
+fn local_maxima(resp: &Gray, thr: f32, border: usize) -> Vec<Candidate> {
+    let (w, h, b) = (resp.width, resp.height, border);
+    let mut cands: Vec<Candidate> = Vec::new();
     let mut mask = vec![false; w];
     for y in b..h - b {
         let row = |yy: usize| &resp.data[yy * w..(yy + 1) * w];
@@ -275,36 +274,104 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
             cands.push((resp.data[y * w + x], x, y));
         }
     }
-    // Strongest first, then by row and column (a total order: the responses are
-    // finite and positive here). Only the strongest few times `max_features` are
-    // sorted at first, the rest only if the selection gets to them: the same order.
-    let order = |a: &(f32, usize, usize), b: &(f32, usize, usize)| {
-        b.0.total_cmp(&a.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1))
-    };
-    let head = (4 * opts.max_features).min(cands.len());
-    if head < cands.len() {
-        cands.select_nth_unstable_by(head, order);
+    cands
+}
+
+/// The kept corners on a grid of cells of side `min_distance` (≥ 1 px), for the
+/// minimum-distance test. Corners at least that far apart fit at most four to a square
+/// of that side (one per corner of it), so four slots per cell suffice.
+struct Occupancy {
+    /// The minimum distance (px, ≥ 0); 0 turns the test off.
+    md: f64,
+    /// The cells' side (px).
+    side: f64,
+    ow: usize,
+    oh: usize,
+    cells: Vec<([(f32, f32); 4], u8)>,
+}
+
+impl Occupancy {
+    /// An empty grid over a `w × h` image.
+    fn new(w: usize, h: usize, min_distance_px: f64) -> Occupancy {
+        let md = min_distance_px.max(0.0);
+        let side = md.max(1.0);
+        let (ow, oh) = (
+            (w as f64 / side).ceil() as usize + 1,
+            (h as f64 / side).ceil() as usize + 1,
+        );
+        Occupancy {
+            md,
+            side,
+            ow,
+            oh,
+            cells: vec![([(0.0, 0.0); 4], 0); ow * oh],
+        }
     }
-    cands[..head].sort_unstable_by(order);
+
+    /// The cell of the position `(px, py)`.
+    fn cell_of(&self, px: f32, py: f32) -> (isize, isize) {
+        (
+            (px as f64 / self.side) as isize,
+            (py as f64 / self.side) as isize,
+        )
+    }
+
+    /// Whether no kept corner in the 3 × 3 cells around `(ox, oy)` is closer than the
+    /// minimum distance to `(px, py)`.
+    fn is_free(&self, (ox, oy): (isize, isize), px: f32, py: f32) -> bool {
+        let md = self.md;
+        if md > 0.0 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (cx, cy) = (ox + dx, oy + dy);
+                    if cx < 0 || cy < 0 || cx >= self.ow as isize || cy >= self.oh as isize {
+                        continue;
+                    }
+                    let (slots, n) = &self.cells[cy as usize * self.ow + cx as usize];
+                    for &(qx, qy) in &slots[..*n as usize] {
+                        let d2 = ((qx - px) as f64).powi(2) + ((qy - py) as f64).powi(2);
+                        if d2 < md * md {
+                            return false;
+                        }
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// Keeps the corner `(px, py)` in its cell `(ox, oy)`.
+    fn insert(&mut self, (ox, oy): (isize, isize), px: f32, py: f32) {
+        let (slots, n) = &mut self.cells[oy as usize * self.ow + ox as usize];
+        // With md = 0 (no minimum distance) the grid is not consulted.
+        if (*n as usize) < slots.len() {
+            slots[*n as usize] = (px, py);
+            *n += 1;
+        }
+    }
+}
+
+/// The corners kept from the candidates in [`candidate_order`] (the first `head`
+/// already sorted, the rest sorted only if the selection gets to them): at most
+/// `max_features`, at most a cap per spread cell, none closer than the minimum
+/// distance to one kept before.
+fn select_spread(
+    cands: &mut [Candidate],
+    head: usize,
+    w: usize,
+    h: usize,
+    opts: &DetectOptions,
+) -> Vec<Corner> {
     let cell = opts.cell_px.max(8);
     let (gw, gh) = (w.div_ceil(cell), h.div_ceil(cell));
     let cap = (2 * opts.max_features).div_ceil(gw * gh).max(1);
     let mut per_cell = vec![0usize; gw * gh];
-    // Occupancy grid for the minimum distance: cells of side min_distance (≥ 1 px),
-    // each holding the kept corners in it. Corners at least that far apart fit at most
-    // four to a square of that side (one per corner of it), so four slots suffice.
-    let md = opts.min_distance_px.max(0.0);
-    let occ_cell = md.max(1.0);
-    let (ow, oh) = (
-        (w as f64 / occ_cell).ceil() as usize + 1,
-        (h as f64 / occ_cell).ceil() as usize + 1,
-    );
-    let mut occ: Vec<([(f32, f32); 4], u8)> = vec![([(0.0, 0.0); 4], 0); ow * oh];
+    let mut occ = Occupancy::new(w, h, opts.min_distance_px);
     let mut out = Vec::with_capacity(opts.max_features);
     let mut k = 0;
     while k < cands.len() && out.len() < opts.max_features {
         if k == head {
-            cands[head..].sort_unstable_by(order);
+            cands[head..].sort_unstable_by(candidate_order);
         }
         let (v, x, y) = cands[k];
         k += 1;
@@ -313,38 +380,11 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
             continue;
         }
         let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-        let (ox, oy) = (
-            (px as f64 / occ_cell) as isize,
-            (py as f64 / occ_cell) as isize,
-        );
-        let mut free = true;
-        if md > 0.0 {
-            'o: for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let (cx, cy) = (ox + dx, oy + dy);
-                    if cx < 0 || cy < 0 || cx >= ow as isize || cy >= oh as isize {
-                        continue;
-                    }
-                    let (slots, n) = &occ[cy as usize * ow + cx as usize];
-                    for &(qx, qy) in &slots[..*n as usize] {
-                        let d2 = ((qx - px) as f64).powi(2) + ((qy - py) as f64).powi(2);
-                        if d2 < md * md {
-                            free = false;
-                            break 'o;
-                        }
-                    }
-                }
-            }
-        }
-        if !free {
+        let o = occ.cell_of(px, py);
+        if !occ.is_free(o, px, py) {
             continue;
         }
-        let (slots, n) = &mut occ[oy as usize * ow + ox as usize];
-        // With md = 0 (no minimum distance) the grid is not consulted.
-        if (*n as usize) < slots.len() {
-            slots[*n as usize] = (px, py);
-            *n += 1;
-        }
+        occ.insert(o, px, py);
         per_cell[c] += 1;
         out.push(Corner {
             x: px,
@@ -353,6 +393,31 @@ pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
         });
     }
     out
+}
+
+/// Shi–Tomasi corners with spread (see the module docs).
+pub fn detect(img: &Gray, opts: &DetectOptions) -> Vec<Corner> {
+    let (w, h) = (img.width, img.height);
+    let b = opts.border_px.max(1);
+    if w <= 2 * b + 2 || h <= 2 * b + 2 || opts.max_features == 0 {
+        return Vec::new();
+    }
+    let resp = min_eigen_response(img, opts.block_radius.max(1));
+    let max_r = resp.data.iter().cloned().fold(0f32, f32::max);
+    // A flat image: nothing to detect (also below any meaningful texture).
+    if !(max_r > 1e-10) {
+        return Vec::new();
+    }
+    let thr = (opts.quality as f32) * max_r;
+    let mut cands = local_maxima(&resp, thr, b);
+    // Only the strongest few times `max_features` are sorted at first, the rest only
+    // if the selection gets to them: the same order.
+    let head = (4 * opts.max_features).min(cands.len());
+    if head < cands.len() {
+        cands.select_nth_unstable_by(head, candidate_order);
+    }
+    cands[..head].sort_unstable_by(candidate_order);
+    select_spread(&mut cands, head, w, h, opts)
 }
 
 #[cfg(test)]

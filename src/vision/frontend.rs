@@ -303,11 +303,254 @@ fn apply(g: &Matrix3<f64>, p: (f32, f32)) -> (f32, f32) {
     ((q.x / q.z) as f32, (q.y / q.z) as f32)
 }
 
-/// The working-level homography of a full-resolution one (`S⁻¹ G S`, `S = diag(s, s, 1)`).
-fn to_working(g: &Matrix3<f64>, s: f64) -> Matrix3<f64> {
+/// `S = diag(s, s, 1)` and `S⁻¹`: full-resolution px from working px and back.
+fn scaling(s: f64) -> (Matrix3<f64>, Matrix3<f64>) {
     let sm = Matrix3::new(s, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 1.0);
     let si = Matrix3::new(1.0 / s, 0.0, 0.0, 0.0, 1.0 / s, 0.0, 0.0, 0.0, 1.0);
+    (sm, si)
+}
+
+/// The working-level homography of a full-resolution one (`S⁻¹ G S`, `S = diag(s, s, 1)`).
+fn to_working(g: &Matrix3<f64>, s: f64) -> Matrix3<f64> {
+    let (sm, si) = scaling(s);
     si * g * sm
+}
+
+/// The full-resolution homography of a working-level one (`S G S⁻¹`).
+fn to_full_res(g: &Matrix3<f64>, s: f64) -> Matrix3<f64> {
+    let (sm, si) = scaling(s);
+    sm * g * si
+}
+
+/// A frame pair's associations on the working level, as the method that found them
+/// left them.
+struct Association {
+    method: Method,
+    /// Associations before the homography check.
+    matches: usize,
+    /// The check's pixel homography (working px).
+    g: Matrix3<f64>,
+    /// The check's inliers among `a ↔ b`.
+    mask: Vec<bool>,
+    a: Vec<Vector2<f64>>,
+    b: Vec<Vector2<f64>>,
+}
+
+/// Tracking between the working levels of a pair from frame 0's corners.
+struct Tracker<'a> {
+    f0: &'a Frame,
+    f1: &'a Frame,
+    /// Frame 0's corners (working px).
+    pts: Vec<(f32, f32)>,
+}
+
+impl Tracker<'_> {
+    /// [`track_fb`] of `src` from `guess` between the working levels.
+    fn track(
+        &self,
+        src: &[(f32, f32)],
+        guess: &[(f32, f32)],
+        lk: &LkOptions,
+    ) -> Vec<Option<(f32, f32)>> {
+        track_fb(
+            &self.f0.pyramid.levels,
+            &self.f1.pyramid.levels,
+            self.f0.level,
+            src,
+            guess,
+            lk,
+        )
+    }
+
+    /// The corners `wanted` (ascending indices) tracked from their guesses, except
+    /// those already tracked (`known`: index → result, kept): the surviving pairs
+    /// (working px).
+    fn track_all(
+        &self,
+        guesses: &[(f32, f32)],
+        lk: &LkOptions,
+        known: &[(usize, Option<(f32, f32)>)],
+        wanted: &[usize],
+    ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+        let pts = &self.pts;
+        let mut done = vec![None; pts.len()];
+        let mut have = vec![false; pts.len()];
+        for &(i, q) in known {
+            done[i] = q;
+            have[i] = true;
+        }
+        let rest: Vec<usize> = wanted.iter().copied().filter(|&i| !have[i]).collect();
+        let rp: Vec<(f32, f32)> = rest.iter().map(|&i| pts[i]).collect();
+        let rg: Vec<(f32, f32)> = rest.iter().map(|&i| guesses[i]).collect();
+        let tracked = self.track(&rp, &rg, lk);
+        for (k, &i) in rest.iter().enumerate() {
+            done[i] = tracked[k];
+        }
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (p, q) in pts.iter().zip(&done) {
+            if let Some(q) = q {
+                a.push(Vector2::new(p.0 as f64, p.1 as f64));
+                b.push(Vector2::new(q.0 as f64, q.1 as f64));
+            }
+        }
+        (a, b)
+    }
+}
+
+/// 1. Tracking from `guesses` (the prediction, or zero motion): the associations, or
+/// `None` when too few corners track or too few of the tracks pass the check.
+///
+/// At most `lk_max_points` evenly spaced corners are tracked, and a probe of them,
+/// evenly spaced again, first: when too few of the probe track, the rest is not tried
+/// (wide baselines, where tracking fails, cost no tracking time); when enough do, the
+/// probe's tracks are kept and the others added.
+fn associate_by_tracking(
+    tr: &Tracker<'_>,
+    guesses: &[(f32, f32)],
+    opts: &FrontendOptions,
+    need: usize,
+) -> Option<Association> {
+    let pts = &tr.pts;
+    let budget = opts.lk_max_points.max(opts.lk_probe).clamp(1, pts.len());
+    let subset: Vec<usize> = (0..budget).map(|k| k * pts.len() / budget).collect();
+    let step = (budget / opts.lk_probe.max(1)).max(1);
+    let probe: Vec<usize> = subset.iter().step_by(step).copied().collect();
+    let pp: Vec<(f32, f32)> = probe.iter().map(|&i| pts[i]).collect();
+    let pg: Vec<(f32, f32)> = probe.iter().map(|&i| guesses[i]).collect();
+    let probed = tr.track(&pp, &pg, &opts.lk);
+    let known: Vec<(usize, Option<(f32, f32)>)> =
+        probe.iter().copied().zip(probed.iter().copied()).collect();
+    let probe_ok = probed.iter().filter(|q| q.is_some()).count();
+    if !(probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64) {
+        return None;
+    }
+    let (a, b) = tr.track_all(guesses, &opts.lk, &known, &subset);
+    if !(a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * budget as f64) {
+        return None;
+    }
+    let (g, mask) = check(&a, &b, opts)?;
+    let n_in = mask.iter().filter(|&&m| m).count();
+    (2 * n_in >= a.len()).then(|| Association {
+        method: Method::Lk,
+        matches: a.len(),
+        g,
+        mask,
+        a,
+        b,
+    })
+}
+
+/// 2. Descriptors: the dominant translation by voting, matching within a gate around
+/// it, the homography check, then tracking seeded by that homography from every corner
+/// (denser than the matches alone), kept when it has more inliers. Fails with the
+/// status and the number of matches.
+fn associate_by_descriptors(
+    tr: &Tracker<'_>,
+    opts: &FrontendOptions,
+    need: usize,
+) -> Result<Association, (PairStatus, usize)> {
+    let (f0, f1) = (tr.f0, tr.f1);
+    let prior = vote_translation(
+        &f0.corners,
+        f0.descriptors(),
+        &f1.corners,
+        f1.descriptors(),
+        3,
+        opts.vote_bin_px,
+        opts.matching.max_distance,
+    )
+    .map(|((tx, ty), _)| SearchPrior {
+        g: Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0),
+        radius_px: opts.gate_px,
+    });
+    let m = match_descriptors(
+        &f0.corners,
+        f0.descriptors(),
+        &f1.corners,
+        f1.descriptors(),
+        prior.as_ref(),
+        &opts.matching,
+    );
+    if m.len() < need {
+        return Err((PairStatus::TooFewMatches, m.len()));
+    }
+    let a: Vec<_> = m
+        .iter()
+        .map(|&(i, _)| Vector2::new(f0.corners[i].x as f64, f0.corners[i].y as f64))
+        .collect();
+    let b: Vec<_> = m
+        .iter()
+        .map(|&(_, j)| Vector2::new(f1.corners[j].x as f64, f1.corners[j].y as f64))
+        .collect();
+    let Some((g, mask)) = check(&a, &b, opts) else {
+        return Err((PairStatus::TooFewInliers, m.len()));
+    };
+    let n_desc = mask.iter().filter(|&&x| x).count();
+    let guesses: Vec<(f32, f32)> = tr.pts.iter().map(|&p| apply(&g, p)).collect();
+    // Seeded by the check's homography: 10 iterations per level are plenty where
+    // the plane holds, and cut the time spent on points off it.
+    let guided = LkOptions {
+        max_iterations: opts.lk.max_iterations.min(10),
+        ..opts.lk
+    };
+    let all: Vec<usize> = (0..tr.pts.len()).collect();
+    let (a2, b2) = tr.track_all(&guesses, &guided, &[], &all);
+    if a2.len() >= need {
+        if let Some((g2, mask2)) = check(&a2, &b2, opts) {
+            if mask2.iter().filter(|&&x| x).count() > n_desc {
+                return Ok(Association {
+                    method: Method::Descriptor,
+                    matches: m.len(),
+                    g: g2,
+                    mask: mask2,
+                    a: a2,
+                    b: b2,
+                });
+            }
+        }
+    }
+    Ok(Association {
+        method: Method::Descriptor,
+        matches: m.len(),
+        g,
+        mask,
+        a,
+        b,
+    })
+}
+
+/// 3. Full-resolution refinement of the inliers `p0 ↔ p1` (full-resolution px):
+/// tracked at level 0 from the working-level positions, a track kept when it moves at
+/// most 1.5 working px; `None` when fewer than `need` survive.
+fn refine_at_full_res(
+    f0: &Frame,
+    f1: &Frame,
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    opts: &FrontendOptions,
+    need: usize,
+) -> Option<(Vec<Vector2<f64>>, Vec<Vector2<f64>>)> {
+    let (s, lvl) = (f0.scale(), f0.level);
+    let src: Vec<(f32, f32)> = p0.iter().map(|p| (p.x as f32, p.y as f32)).collect();
+    let guess: Vec<(f32, f32)> = p1.iter().map(|p| (p.x as f32, p.y as f32)).collect();
+    let lk = LkOptions {
+        levels: lvl + 1,
+        fb_max_px: 1.0,
+        ..opts.lk
+    };
+    let refined = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, 0, &src, &guess, &lk);
+    let max_move = 1.5 * s as f32;
+    let (mut r0, mut r1) = (Vec::new(), Vec::new());
+    for i in 0..src.len() {
+        if let Some(q) = refined[i] {
+            let (dx, dy) = (q.0 - guess[i].0, q.1 - guess[i].1);
+            if dx * dx + dy * dy <= max_move * max_move {
+                r0.push(p0[i]);
+                r1.push(Vector2::new(q.0 as f64, q.1 as f64));
+            }
+        }
+    }
+    (r0.len() >= need).then_some((r0, r1))
 }
 
 /// Associates two frames (see the module docs). `prediction`: a predicted pixel
@@ -334,146 +577,30 @@ pub fn associate(
     }
     let s = f0.scale();
     let lvl = f0.level;
-    let pts: Vec<(f32, f32)> = f0.corners.iter().map(|c| (c.x, c.y)).collect();
-
-    // 1. Tracking from the prediction (or zero motion).
+    let tr = Tracker {
+        f0,
+        f1,
+        pts: f0.corners.iter().map(|c| (c.x, c.y)).collect(),
+    };
     let gw = prediction.map(|g| to_working(g, s));
     let guesses: Vec<(f32, f32)> = match &gw {
-        Some(g) => pts.iter().map(|&p| apply(g, p)).collect(),
-        None => pts.clone(),
+        Some(g) => tr.pts.iter().map(|&p| apply(g, p)).collect(),
+        None => tr.pts.clone(),
     };
-    // The corners `wanted` (ascending indices) tracked from their guesses, except
-    // those already tracked (`known`: index → result, kept): the surviving pairs
-    // (working px).
-    let track_all = |guesses: &[(f32, f32)],
-                     lk: &LkOptions,
-                     known: &[(usize, Option<(f32, f32)>)],
-                     wanted: &[usize]| {
-        let mut done = vec![None; pts.len()];
-        let mut have = vec![false; pts.len()];
-        for &(i, q) in known {
-            done[i] = q;
-            have[i] = true;
-        }
-        let rest: Vec<usize> = wanted.iter().copied().filter(|&i| !have[i]).collect();
-        let rp: Vec<(f32, f32)> = rest.iter().map(|&i| pts[i]).collect();
-        let rg: Vec<(f32, f32)> = rest.iter().map(|&i| guesses[i]).collect();
-        let tracked = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, lvl, &rp, &rg, lk);
-        for (k, &i) in rest.iter().enumerate() {
-            done[i] = tracked[k];
-        }
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        for (p, q) in pts.iter().zip(&done) {
-            if let Some(q) = q {
-                a.push(Vector2::new(p.0 as f64, p.1 as f64));
-                b.push(Vector2::new(q.0 as f64, q.1 as f64));
-            }
-        }
-        (a, b)
+    let chosen = match associate_by_tracking(&tr, &guesses, opts, need) {
+        Some(c) => c,
+        None => associate_by_descriptors(&tr, opts, need)
+            .map_err(|(status, m)| fail(status, Some(Method::Descriptor), m))?,
     };
-    // At most `lk_max_points` evenly spaced corners are tracked, and a probe of them,
-    // evenly spaced again, first: when too few of the probe track, the rest is not
-    // tried (wide baselines, where tracking fails, cost no tracking time); when enough
-    // do, the probe's tracks are kept and the others added.
-    let budget = opts.lk_max_points.max(opts.lk_probe).clamp(1, pts.len());
-    let subset: Vec<usize> = (0..budget).map(|k| k * pts.len() / budget).collect();
-    let step = (budget / opts.lk_probe.max(1)).max(1);
-    let probe: Vec<usize> = subset.iter().step_by(step).copied().collect();
-    let pp: Vec<(f32, f32)> = probe.iter().map(|&i| pts[i]).collect();
-    let pg: Vec<(f32, f32)> = probe.iter().map(|&i| guesses[i]).collect();
-    let probed = track_fb(
-        &f0.pyramid.levels,
-        &f1.pyramid.levels,
-        lvl,
-        &pp,
-        &pg,
-        &opts.lk,
-    );
-    let known: Vec<(usize, Option<(f32, f32)>)> =
-        probe.iter().copied().zip(probed.iter().copied()).collect();
-    let probe_ok = probed.iter().filter(|q| q.is_some()).count();
-    let mut chosen = None;
-    if probe_ok as f64 >= opts.lk_min_fraction * probe.len() as f64 {
-        let (a, b) = track_all(&guesses, &opts.lk, &known, &subset);
-        if a.len() >= need && a.len() as f64 >= opts.lk_min_fraction * budget as f64 {
-            if let Some((g, mask)) = check(&a, &b, opts) {
-                let n_in = mask.iter().filter(|&&m| m).count();
-                if 2 * n_in >= a.len() {
-                    chosen = Some((Method::Lk, a.len(), g, mask, a, b));
-                }
-            }
-        }
-    }
-    // 2. Descriptors: the dominant translation by voting, matching within a gate
-    //    around it, the homography check, then tracking seeded by that homography
-    //    from every corner (denser than the matches alone).
-    if chosen.is_none() {
-        let prior = vote_translation(
-            &f0.corners,
-            f0.descriptors(),
-            &f1.corners,
-            f1.descriptors(),
-            3,
-            opts.vote_bin_px,
-            opts.matching.max_distance,
-        )
-        .map(|((tx, ty), _)| SearchPrior {
-            g: Matrix3::new(1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0),
-            radius_px: opts.gate_px,
-        });
-        let m = match_descriptors(
-            &f0.corners,
-            f0.descriptors(),
-            &f1.corners,
-            f1.descriptors(),
-            prior.as_ref(),
-            &opts.matching,
-        );
-        if m.len() < need {
-            return Err(fail(
-                PairStatus::TooFewMatches,
-                Some(Method::Descriptor),
-                m.len(),
-            ));
-        }
-        let a: Vec<_> = m
-            .iter()
-            .map(|&(i, _)| Vector2::new(f0.corners[i].x as f64, f0.corners[i].y as f64))
-            .collect();
-        let b: Vec<_> = m
-            .iter()
-            .map(|&(_, j)| Vector2::new(f1.corners[j].x as f64, f1.corners[j].y as f64))
-            .collect();
-        let Some((g, mask)) = check(&a, &b, opts) else {
-            return Err(fail(
-                PairStatus::TooFewInliers,
-                Some(Method::Descriptor),
-                m.len(),
-            ));
-        };
-        let n_desc = mask.iter().filter(|&&x| x).count();
-        chosen = Some((Method::Descriptor, m.len(), g, mask, a, b));
-        let guesses: Vec<(f32, f32)> = pts.iter().map(|&p| apply(&g, p)).collect();
-        // Seeded by the check's homography: 10 iterations per level are plenty where
-        // the plane holds, and cut the time spent on points off it.
-        let guided = LkOptions {
-            max_iterations: opts.lk.max_iterations.min(10),
-            ..opts.lk
-        };
-        let all: Vec<usize> = (0..pts.len()).collect();
-        let (a2, b2) = track_all(&guesses, &guided, &[], &all);
-        if a2.len() >= need {
-            if let Some((g2, mask2)) = check(&a2, &b2, opts) {
-                if mask2.iter().filter(|&&x| x).count() > n_desc {
-                    chosen = Some((Method::Descriptor, m.len(), g2, mask2, a2, b2));
-                }
-            }
-        }
-    }
-    let (method, matches, g_work, mask, a, b) = chosen.expect("set above");
-    let sm = Matrix3::new(s, 0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, 1.0);
-    let si = Matrix3::new(1.0 / s, 0.0, 0.0, 0.0, 1.0 / s, 0.0, 0.0, 0.0, 1.0);
-    let g_full = sm * g_work * si;
+    let Association {
+        method,
+        matches,
+        g: g_work,
+        mask,
+        a,
+        b,
+    } = chosen;
+    let g_full = to_full_res(&g_work, s);
     let (mut p0, mut p1) = (Vec::new(), Vec::new());
     for i in 0..a.len() {
         if mask[i] {
@@ -481,28 +608,8 @@ pub fn associate(
             p1.push(b[i] * s);
         }
     }
-    // 3. Full-resolution refinement.
     if opts.refine_full_res && lvl > 0 {
-        let src: Vec<(f32, f32)> = p0.iter().map(|p| (p.x as f32, p.y as f32)).collect();
-        let guess: Vec<(f32, f32)> = p1.iter().map(|p| (p.x as f32, p.y as f32)).collect();
-        let lk = LkOptions {
-            levels: lvl + 1,
-            fb_max_px: 1.0,
-            ..opts.lk
-        };
-        let refined = track_fb(&f0.pyramid.levels, &f1.pyramid.levels, 0, &src, &guess, &lk);
-        let max_move = 1.5 * s as f32;
-        let (mut r0, mut r1) = (Vec::new(), Vec::new());
-        for i in 0..src.len() {
-            if let Some(q) = refined[i] {
-                let (dx, dy) = (q.0 - guess[i].0, q.1 - guess[i].1);
-                if dx * dx + dy * dy <= max_move * max_move {
-                    r0.push(p0[i]);
-                    r1.push(Vector2::new(q.0 as f64, q.1 as f64));
-                }
-            }
-        }
-        if r0.len() >= need {
+        if let Some((r0, r1)) = refine_at_full_res(f0, f1, &p0, &p1, opts, need) {
             p0 = r0;
             p1 = r1;
         }

@@ -837,6 +837,69 @@ pub fn estimate(
     estimate_calibrated(&x0, &x1, &k.inverse_jacobian(), opts)
 }
 
+/// The robust fit of [`estimate_calibrated`]: MSAC (returning its iterations), then a
+/// refit on the inliers repeated (at most 4 times) until the inlier set is stable;
+/// `mask` (all true on entry) ends as the final inliers. Errors with fewer than `need`
+/// inliers.
+fn robust_fit(
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+    jp: &Matrix2<f64>,
+    opts: &EstimateOptions,
+    r: &RansacOptions,
+    need: usize,
+    mask: &mut Vec<bool>,
+) -> VResult<(Matrix3<f64>, usize)> {
+    let n = x0.len();
+    check_spread(x0, x1)?;
+    let (best, its) = msac(x0, x1, jp, r);
+    let mut h = best.ok_or(VisionError::TooFewInliers {
+        inliers: 0,
+        total: n,
+        need,
+    })?;
+    let t2 = r.threshold_px * r.threshold_px;
+    for _round in 0..4 {
+        let new_mask: Vec<bool> = sampson_sq(&h, x0, x1, jp).iter().map(|&e| e < t2).collect();
+        let count = new_mask.iter().filter(|&&m| m).count();
+        if count < need {
+            return Err(VisionError::TooFewInliers {
+                inliers: count,
+                total: n,
+                need,
+            });
+        }
+        let changed = new_mask != *mask;
+        *mask = new_mask;
+        h = fit_subset(x0, x1, mask, jp, opts)?;
+        if !changed {
+            break;
+        }
+    }
+    Ok((h, its))
+}
+
+/// The covariance of the unit-norm homography vector `hv` from the normal matrix
+/// `jtj` (per unit pixel variance): the pseudo-inverse on the tangent space of the
+/// unit sphere (the scale gauge), eigenvalues below 1e-14 of the largest dropped.
+fn gauge_free_cov(hv: &Vector9, jtj: &Matrix9) -> Matrix9 {
+    let p = Matrix9::identity() - hv * hv.transpose();
+    let eig = SymmetricEigen::new(p * jtj * p);
+    let mut cov = Matrix9::zeros();
+    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+    for k in 0..9 {
+        let v = eig.eigenvectors.column(k);
+        if v.dot(hv).abs() > 0.5 {
+            continue; // the gauge direction
+        }
+        let l = eig.eigenvalues[k];
+        if l > 1e-14 * lmax && l > 0.0 {
+            cov += v * v.transpose() / l;
+        }
+    }
+    cov
+}
+
 /// [`estimate`] on calibrated coordinates (`x = A⁻¹ p`, inhomogeneous) with
 /// `jp = ∂x/∂p` (the 2 × 2 block of `A⁻¹`) to express errors in pixels. With `jp = I`
 /// it estimates the homography of any coordinates, with errors in those units (the
@@ -859,32 +922,8 @@ pub fn estimate_calibrated(
     let mut mask = vec![true; n];
     let mut ransac_iterations = 0;
     let h = if let Some(r) = &opts.ransac {
-        check_spread(x0, x1)?;
-        let (best, its) = msac(x0, x1, jp, r);
+        let (h, its) = robust_fit(x0, x1, jp, opts, r, need, &mut mask)?;
         ransac_iterations = its;
-        let mut h = best.ok_or(VisionError::TooFewInliers {
-            inliers: 0,
-            total: n,
-            need,
-        })?;
-        let t2 = r.threshold_px * r.threshold_px;
-        for _round in 0..4 {
-            let new_mask: Vec<bool> = sampson_sq(&h, x0, x1, jp).iter().map(|&e| e < t2).collect();
-            let count = new_mask.iter().filter(|&&m| m).count();
-            if count < need {
-                return Err(VisionError::TooFewInliers {
-                    inliers: count,
-                    total: n,
-                    need,
-                });
-            }
-            let changed = new_mask != mask;
-            mask = new_mask;
-            h = fit_subset(x0, x1, &mask, jp, opts)?;
-            if !changed {
-                break;
-            }
-        }
         h
     } else {
         fit_subset(x0, x1, &mask, jp, opts)?
@@ -894,21 +933,7 @@ pub fn estimate_calibrated(
     let mut hv = to_vec9(&h);
     hv /= hv.norm();
     let (jtj, _, cost) = normal_equations(&hv, &s0, &s1, jp);
-    // Pseudo-inverse on the tangent space of the unit sphere (the scale gauge).
-    let p = Matrix9::identity() - hv * hv.transpose();
-    let eig = SymmetricEigen::new(p * jtj * p);
-    let mut cov = Matrix9::zeros();
-    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
-    for k in 0..9 {
-        let v = eig.eigenvectors.column(k);
-        if v.dot(&hv).abs() > 0.5 {
-            continue; // the gauge direction
-        }
-        let l = eig.eigenvalues[k];
-        if l > 1e-14 * lmax && l > 0.0 {
-            cov += v * v.transpose() / l;
-        }
-    }
+    let cov = gauge_free_cov(&hv, &jtj);
     let hu = from_vec9(&hv);
     let hn = normalize_calibrated(&hu, &s0, &s1)?;
     // hn = c · hu with c = ±1/σ₂; the covariance scales by c².

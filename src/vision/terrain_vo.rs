@@ -148,18 +148,9 @@ fn solve_translation(
     Some((t, ata, z2))
 }
 
-/// The displacement of the camera between two frames from pixel correspondences
-/// `p0 ↔ p1` (intrinsics `k`), both attitudes (AHRS) and the terrain (see the module
-/// docs for the method, its covariance and its failures).
-pub fn measure_displacement_with_terrain(
-    p0: &[Vector2<f64>],
-    p1: &[Vector2<f64>],
-    k: &Intrinsics,
-    view: &TerrainView<'_>,
-    attitude: &AttitudeInput,
-    opts: &VoOptions,
-) -> VResult<Displacement> {
-    opts.validate()?;
+/// Both cameras' camera-to-map rotations of an AHRS attitude input, checked; a chained
+/// input is refused (see the module docs).
+fn ahrs_attitudes(attitude: &AttitudeInput) -> VResult<(Matrix3<f64>, Matrix3<f64>)> {
     let AttitudeInput::Ahrs {
         r_map_from_cam1: r_mc1,
         r_map_from_cam2: r_mc2,
@@ -172,8 +163,83 @@ pub fn measure_displacement_with_terrain(
     };
     check_rotation(&r_mc1, "camera-1 attitude")?;
     check_rotation(&r_mc2, "camera-2 attitude")?;
+    Ok((r_mc1, r_mc2))
+}
+
+/// The frame-1 points `X = λ q` of the calibrated inliers `x0` from their DEM depths
+/// (module docs, step 2), with their frame-2 points `x1`; rays without a depth are
+/// dropped.
+fn points_from_depths(
+    view: &TerrainView<'_>,
+    r_mc1: &Matrix3<f64>,
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+) -> (Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
     let c = view.camera_map;
-    if !c.iter().all(|v| v.is_finite()) {
+    x0.iter()
+        .zip(x1)
+        .filter_map(|(a, b)| {
+            let q = Vector3::new(a.x, a.y, 1.0);
+            ray_depth(view.dem, &c, &(r_mc1 * q)).map(|l| (q * l, *b))
+        })
+        .unzip()
+}
+
+/// The sum of squared reprojection residuals in pixels (`mi` maps calibrated errors to
+/// pixels) of the rotated points `ys` moved by `t`, at the frame-2 depths `z2`.
+fn residual_cost(
+    ys: &[Vector3<f64>],
+    x1: &[Vector2<f64>],
+    z2: &[f64],
+    t: &Vector3<f64>,
+    mi: &Matrix2<f64>,
+) -> f64 {
+    ys.iter()
+        .zip(x1)
+        .zip(z2)
+        .map(|((y, b), &z)| {
+            let y = y + t;
+            let e = mi * Vector2::new(b.x - y.x / z, b.y - y.y / z);
+            e.norm_squared()
+        })
+        .sum()
+}
+
+/// The residual's noise per axis (px): frame 2's pixel noise, and frame 1's moving the
+/// point across its ray, which reaches frame 2 scaled by the depth ratio λ/z2 (≈ 1):
+/// σ_res² = σ²·(1 + mean (λ/z2)²) for a given pixel σ; the residuals' own RMS (from
+/// their sum of squares `cost`) already holds both.
+fn residual_sigma(opts: &VoOptions, pts: &[Vector3<f64>], z2: &[f64], cost: f64) -> f64 {
+    let m = pts.len();
+    match opts.pixel_sigma_px {
+        Some(s) => {
+            let k2 = pts
+                .iter()
+                .zip(z2)
+                .map(|(x, z)| (x.z / z).powi(2))
+                .sum::<f64>()
+                / m as f64;
+            s * (1.0 + k2).sqrt()
+        }
+        None if m > 2 => (cost / (2 * m - 3) as f64).sqrt(),
+        None => 0.0,
+    }
+}
+
+/// The displacement of the camera between two frames from pixel correspondences
+/// `p0 ↔ p1` (intrinsics `k`), both attitudes (AHRS) and the terrain (see the module
+/// docs for the method, its covariance and its failures).
+pub fn measure_displacement_with_terrain(
+    p0: &[Vector2<f64>],
+    p1: &[Vector2<f64>],
+    k: &Intrinsics,
+    view: &TerrainView<'_>,
+    attitude: &AttitudeInput,
+    opts: &VoOptions,
+) -> VResult<Displacement> {
+    opts.validate()?;
+    let (r_mc1, r_mc2) = ahrs_attitudes(attitude)?;
+    if !view.camera_map.iter().all(|v| v.is_finite()) {
         return Err(VisionError::NonFinite {
             what: "camera position".into(),
             index: 0,
@@ -183,15 +249,7 @@ pub fn measure_displacement_with_terrain(
     let x1_all = k.calibrate_points(p1);
     let mask = inlier_mask(p0, p1, k, &x0_all, &x1_all, opts)?;
     let (x0, x1) = (inlier_subset(&x0_all, &mask), inlier_subset(&x1_all, &mask));
-    // Frame-1 points from the DEM depths; rays without one are dropped.
-    let (pts, x1): (Vec<Vector3<f64>>, Vec<Vector2<f64>>) = x0
-        .iter()
-        .zip(&x1)
-        .filter_map(|(a, b)| {
-            let q = Vector3::new(a.x, a.y, 1.0);
-            ray_depth(view.dem, &c, &(r_mc1 * q)).map(|l| (q * l, *b))
-        })
-        .unzip();
+    let (pts, x1) = points_from_depths(view, &r_mc1, &x0, &x1);
     let m = pts.len();
     if m < 4 {
         return Err(VisionError::TooFewPoints { got: m, need: 4 });
@@ -215,34 +273,8 @@ pub fn measure_displacement_with_terrain(
             min: opts.min_t_over_d,
         });
     }
-    // Residuals in pixels.
-    let cost: f64 = ys
-        .iter()
-        .zip(&x1)
-        .zip(&z2)
-        .map(|((y, b), &z)| {
-            let y = y + t;
-            let e = mi * Vector2::new(b.x - y.x / z, b.y - y.y / z);
-            e.norm_squared()
-        })
-        .sum();
-    // The residual's noise per axis: frame 2's pixel noise, and frame 1's moving the
-    // point across its ray, which reaches frame 2 scaled by the depth ratio λ/z2
-    // (≈ 1): σ_res² = σ²·(1 + mean (λ/z2)²) for a given pixel σ; the residuals' own
-    // RMS already holds both.
-    let sigma = match opts.pixel_sigma_px {
-        Some(s) => {
-            let k2 = pts
-                .iter()
-                .zip(&z2)
-                .map(|(x, z)| (x.z / z).powi(2))
-                .sum::<f64>()
-                / m as f64;
-            s * (1.0 + k2).sqrt()
-        }
-        None if m > 2 => (cost / (2 * m - 3) as f64).sqrt(),
-        None => 0.0,
-    };
+    let cost = residual_cost(&ys, &x1, &z2, &t, &mi);
+    let sigma = residual_sigma(opts, &pts, &z2, cost);
     let to_map = |r: &Matrix3<f64>, t: &Vector3<f64>| r_mc1 * (-(r.transpose() * t));
     let delta = to_map(&r, &t);
     let a = -(r_mc1 * r.transpose()); // ∂Δ/∂T
