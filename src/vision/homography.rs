@@ -457,7 +457,7 @@ pub fn sampson_residual(
 
 /// [`sampson_residual`] and its exact derivatives along `P` directions `D_k` of `H`
 /// (`∂r/∂H · D_k`, px per unit of the direction). `e` and `J` are linear in `H`, so their
-/// derivatives are [`SampsonLinear`] at `D_k`; the whitening is differentiated by the
+/// derivatives are the linear parts (`SampsonLinear`) at `D_k`; the whitening is differentiated by the
 /// chain rule: with `c = J Jᵀ` and its Cholesky factor `l`,
 /// `dl11 = dc11 / 2l11`, `dl21 = (dc12 − l21 dl11) / l11`, `dl22 = (dc22 − 2 l21 dl21) / 2l22`,
 /// `dr1 = (de1 − r1 dl11) / l11`, `dr2 = (de2 − dl21 r1 − l21 dr1 − r2 dl22) / l22`.

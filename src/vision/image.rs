@@ -286,8 +286,8 @@ pub fn bilinear_at(u: f32, v: f32) -> (isize, isize, [f32; 4]) {
 }
 
 crate::simd::avx2_dispatch! {
-    /// Rows of bilinear samples: `out[j·cols + i] = w00 r0[i] + w10 r0[i+1] + w01 r1[i]
-    /// + w11 r1[i+1]` with `r0 = src[j·row..]`, `r1 = src[(j+1)·row..]` (`src` holds
+    /// Rows of bilinear samples:
+    /// `out[j·cols + i] = w00 r0[i] + w10 r0[i+1] + w01 r1[i] + w11 r1[i+1]` with `r0 = src[j·row..]`, `r1 = src[(j+1)·row..]` (`src` holds
     /// `out.len() / cols + 1` rows of at least `cols + 1` pixels, `row` apart).
     /// Elementwise, so it vectorises.
     pub fn lerp_rows(src: &[f32], row: usize, w: [f32; 4], cols: usize, out: &mut [f32]) {

@@ -92,8 +92,8 @@ impl GroundPlane {
 
 /// [`measure_displacement`] over a known ground plane instead of level ground below an
 /// altimeter range. With an AHRS the plane's normal (in camera 1's axes) and distance
-/// replace the level normal and the vertical range, so a tilted footprint no longer
-/// lengthens every step by 1/cos(tilt); chained, the homography's own normal is kept
+/// replace the level normal and the vertical range, so a tilted footprint does not
+/// lengthen every step by 1/cos(tilt) as level ground would; chained, the homography's own normal is kept
 /// and the plane only gives the vertical range. Errors as [`measure_displacement`], and
 /// for a plane whose normal is more than 84° from the vertical or whose distance is not
 /// finite and positive.
