@@ -322,6 +322,9 @@ fn to_full_res(g: &Matrix3<f64>, s: f64) -> Matrix3<f64> {
     sm * g * si
 }
 
+/// Corresponding points of frames 0 and 1, index by index.
+type PointPairs = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
 /// A frame pair's associations on the working level, as the method that found them
 /// left them.
 struct Association {
@@ -371,7 +374,7 @@ impl Tracker<'_> {
         lk: &LkOptions,
         known: &[(usize, Option<(f32, f32)>)],
         wanted: &[usize],
-    ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+    ) -> PointPairs {
         let pts = &self.pts;
         let mut done = vec![None; pts.len()];
         let mut have = vec![false; pts.len()];
@@ -397,8 +400,9 @@ impl Tracker<'_> {
     }
 }
 
-/// 1. Tracking from `guesses` (the prediction, or zero motion): the associations, or
-/// `None` when too few corners track or too few of the tracks pass the check.
+/// Step 1 of [`associate`], tracking from `guesses` (the prediction, or zero motion):
+/// the associations, or `None` when too few corners track or too few of the tracks
+/// pass the check.
 ///
 /// At most `lk_max_points` evenly spaced corners are tracked, and a probe of them,
 /// evenly spaced again, first: when too few of the probe track, the rest is not tried
@@ -430,7 +434,10 @@ fn associate_by_tracking(
     }
     let (g, mask) = check(&a, &b, opts)?;
     let n_in = mask.iter().filter(|&&m| m).count();
-    (2 * n_in >= a.len()).then(|| Association {
+    if 2 * n_in < a.len() {
+        return None;
+    }
+    Some(Association {
         method: Method::Lk,
         matches: a.len(),
         g,
@@ -440,10 +447,10 @@ fn associate_by_tracking(
     })
 }
 
-/// 2. Descriptors: the dominant translation by voting, matching within a gate around
-/// it, the homography check, then tracking seeded by that homography from every corner
-/// (denser than the matches alone), kept when it has more inliers. Fails with the
-/// status and the number of matches.
+/// Step 2 of [`associate`], descriptors: the dominant translation by voting, matching
+/// within a gate around it, the homography check, then tracking seeded by that
+/// homography from every corner (denser than the matches alone), kept when it has more
+/// inliers. Fails with the status and the number of matches.
 fn associate_by_descriptors(
     tr: &Tracker<'_>,
     opts: &FrontendOptions,
@@ -519,7 +526,7 @@ fn associate_by_descriptors(
     })
 }
 
-/// 3. Full-resolution refinement of the inliers `p0 ↔ p1` (full-resolution px):
+/// Step 3 of [`associate`], full-resolution refinement of the inliers `p0 ↔ p1` (full-resolution px):
 /// tracked at level 0 from the working-level positions, a track kept when it moves at
 /// most 1.5 working px; `None` when fewer than `need` survive.
 fn refine_at_full_res(
@@ -529,7 +536,7 @@ fn refine_at_full_res(
     p1: &[Vector2<f64>],
     opts: &FrontendOptions,
     need: usize,
-) -> Option<(Vec<Vector2<f64>>, Vec<Vector2<f64>>)> {
+) -> Option<PointPairs> {
     let (s, lvl) = (f0.scale(), f0.level);
     let src: Vec<(f32, f32)> = p0.iter().map(|p| (p.x as f32, p.y as f32)).collect();
     let guess: Vec<(f32, f32)> = p1.iter().map(|p| (p.x as f32, p.y as f32)).collect();
