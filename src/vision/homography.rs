@@ -39,8 +39,12 @@
 //! A near-pure rotation is detected later, on `T/d` ([`mod@super::decompose`]).
 
 use super::camera::Intrinsics;
-use super::{VResult, VisionError};
+use super::error::{VResult, VisionError};
+use super::linalg::skew;
 use nalgebra::{DMatrix, Matrix2, Matrix3, SMatrix, SVector, SymmetricEigen, Vector2, Vector3};
+
+/// Re-exported where the homography's σ₂ normalisation uses it.
+pub use super::linalg::singular_values3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -275,7 +279,7 @@ fn dlt_core(x0: &[Vector2<f64>], x1: &[Vector2<f64>]) -> VResult<Matrix3<f64>> {
     for i in 0..n {
         let a = t0 * Vector3::new(x0[i].x, x0[i].y, 1.0);
         let b = t1 * Vector3::new(x1[i].x, x1[i].y, 1.0);
-        let bh = super::skew(&b);
+        let bh = skew(&b);
         // Row block x0ᵀ ⊗ x̂1: columns 3j..3j+3 hold a_j · x̂1 (column-major vec(H)).
         for j in 0..3 {
             for r in 0..3 {
@@ -341,18 +345,6 @@ fn check_spread(x0: &[Vector2<f64>], x1: &[Vector2<f64>]) -> VResult<()> {
         }
     }
     Ok(())
-}
-
-/// Singular values of a 3 × 3 matrix, descending (from the eigenvalues of `MᵀM`).
-pub fn singular_values3(m: &Matrix3<f64>) -> [f64; 3] {
-    let e = SymmetricEigen::new(m.transpose() * m).eigenvalues;
-    let mut s = [
-        e[0].max(0.0).sqrt(),
-        e[1].max(0.0).sqrt(),
-        e[2].max(0.0).sqrt(),
-    ];
-    s.sort_by(|a, b| b.partial_cmp(a).unwrap_or(std::cmp::Ordering::Equal));
-    s
 }
 
 /// Scales a calibrated homography so that σ₂ = 1 and flips its sign so that most
@@ -465,7 +457,7 @@ pub fn sampson_residual(
 
 /// [`sampson_residual`] and its exact derivatives along `P` directions `D_k` of `H`
 /// (`∂r/∂H · D_k`, px per unit of the direction). `e` and `J` are linear in `H`, so their
-/// derivatives are [`SampsonLinear`] at `D_k`; the whitening is differentiated by the
+/// derivatives are the linear parts (`SampsonLinear`) at `D_k`; the whitening is differentiated by the
 /// chain rule: with `c = J Jᵀ` and its Cholesky factor `l`,
 /// `dl11 = dc11 / 2l11`, `dl21 = (dc12 − l21 dl11) / l11`, `dl22 = (dc22 − 2 l21 dl21) / 2l22`,
 /// `dr1 = (de1 − r1 dl11) / l11`, `dr2 = (de2 − dl21 r1 − l21 dr1 − r2 dl22) / l22`.
@@ -840,14 +832,72 @@ pub fn estimate(
     opts: &EstimateOptions,
 ) -> VResult<HomographyEstimate> {
     validate_points(p0, p1)?;
-    let kinv = k.inverse();
-    let cal = |p: &Vector2<f64>| {
-        let x = kinv * Vector3::new(p.x, p.y, 1.0);
-        Vector2::new(x.x / x.z, x.y / x.z)
-    };
-    let x0: Vec<_> = p0.iter().map(cal).collect();
-    let x1: Vec<_> = p1.iter().map(cal).collect();
+    let x0 = k.calibrate_points(p0);
+    let x1 = k.calibrate_points(p1);
     estimate_calibrated(&x0, &x1, &k.inverse_jacobian(), opts)
+}
+
+/// The robust fit of [`estimate_calibrated`]: MSAC (returning its iterations), then a
+/// refit on the inliers repeated (at most 4 times) until the inlier set is stable;
+/// `mask` (all true on entry) ends as the final inliers. Errors with fewer than `need`
+/// inliers.
+fn robust_fit(
+    x0: &[Vector2<f64>],
+    x1: &[Vector2<f64>],
+    jp: &Matrix2<f64>,
+    opts: &EstimateOptions,
+    r: &RansacOptions,
+    need: usize,
+    mask: &mut Vec<bool>,
+) -> VResult<(Matrix3<f64>, usize)> {
+    let n = x0.len();
+    check_spread(x0, x1)?;
+    let (best, its) = msac(x0, x1, jp, r);
+    let mut h = best.ok_or(VisionError::TooFewInliers {
+        inliers: 0,
+        total: n,
+        need,
+    })?;
+    let t2 = r.threshold_px * r.threshold_px;
+    for _round in 0..4 {
+        let new_mask: Vec<bool> = sampson_sq(&h, x0, x1, jp).iter().map(|&e| e < t2).collect();
+        let count = new_mask.iter().filter(|&&m| m).count();
+        if count < need {
+            return Err(VisionError::TooFewInliers {
+                inliers: count,
+                total: n,
+                need,
+            });
+        }
+        let changed = new_mask != *mask;
+        *mask = new_mask;
+        h = fit_subset(x0, x1, mask, jp, opts)?;
+        if !changed {
+            break;
+        }
+    }
+    Ok((h, its))
+}
+
+/// The covariance of the unit-norm homography vector `hv` from the normal matrix
+/// `jtj` (per unit pixel variance): the pseudo-inverse on the tangent space of the
+/// unit sphere (the scale gauge), eigenvalues below 1e-14 of the largest dropped.
+fn gauge_free_cov(hv: &Vector9, jtj: &Matrix9) -> Matrix9 {
+    let p = Matrix9::identity() - hv * hv.transpose();
+    let eig = SymmetricEigen::new(p * jtj * p);
+    let mut cov = Matrix9::zeros();
+    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+    for k in 0..9 {
+        let v = eig.eigenvectors.column(k);
+        if v.dot(hv).abs() > 0.5 {
+            continue; // the gauge direction
+        }
+        let l = eig.eigenvalues[k];
+        if l > 1e-14 * lmax && l > 0.0 {
+            cov += v * v.transpose() / l;
+        }
+    }
+    cov
 }
 
 /// [`estimate`] on calibrated coordinates (`x = A⁻¹ p`, inhomogeneous) with
@@ -872,32 +922,8 @@ pub fn estimate_calibrated(
     let mut mask = vec![true; n];
     let mut ransac_iterations = 0;
     let h = if let Some(r) = &opts.ransac {
-        check_spread(x0, x1)?;
-        let (best, its) = msac(x0, x1, jp, r);
+        let (h, its) = robust_fit(x0, x1, jp, opts, r, need, &mut mask)?;
         ransac_iterations = its;
-        let mut h = best.ok_or(VisionError::TooFewInliers {
-            inliers: 0,
-            total: n,
-            need,
-        })?;
-        let t2 = r.threshold_px * r.threshold_px;
-        for _round in 0..4 {
-            let new_mask: Vec<bool> = sampson_sq(&h, x0, x1, jp).iter().map(|&e| e < t2).collect();
-            let count = new_mask.iter().filter(|&&m| m).count();
-            if count < need {
-                return Err(VisionError::TooFewInliers {
-                    inliers: count,
-                    total: n,
-                    need,
-                });
-            }
-            let changed = new_mask != mask;
-            mask = new_mask;
-            h = fit_subset(x0, x1, &mask, jp, opts)?;
-            if !changed {
-                break;
-            }
-        }
         h
     } else {
         fit_subset(x0, x1, &mask, jp, opts)?
@@ -907,21 +933,7 @@ pub fn estimate_calibrated(
     let mut hv = to_vec9(&h);
     hv /= hv.norm();
     let (jtj, _, cost) = normal_equations(&hv, &s0, &s1, jp);
-    // Pseudo-inverse on the tangent space of the unit sphere (the scale gauge).
-    let p = Matrix9::identity() - hv * hv.transpose();
-    let eig = SymmetricEigen::new(p * jtj * p);
-    let mut cov = Matrix9::zeros();
-    let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
-    for k in 0..9 {
-        let v = eig.eigenvectors.column(k);
-        if v.dot(&hv).abs() > 0.5 {
-            continue; // the gauge direction
-        }
-        let l = eig.eigenvalues[k];
-        if l > 1e-14 * lmax && l > 0.0 {
-            cov += v * v.transpose() / l;
-        }
-    }
+    let cov = gauge_free_cov(&hv, &jtj);
     let hu = from_vec9(&hv);
     let hn = normalize_calibrated(&hu, &s0, &s1)?;
     // hn = c · hu with c = ±1/σ₂; the covariance scales by c².
