@@ -328,18 +328,11 @@ fn solve(path: &Path, index: usize, it: &Item, seed: u64) -> Result<ItemOut> {
     };
     let est = estimate(&it.p0, &it.p1, &it.k, &opts).map_err(fail)?;
     let sols = decompose(&est.h).map_err(fail)?;
-    let kinv = it.k.inverse();
-    let cal = |p: &Vector2<f64>| {
-        let x = kinv * Vector3::new(p.x, p.y, 1.0);
-        Vector2::new(x.x / x.z, x.y / x.z)
+    let inliers = |p: &[Vector2<f64>]| -> Vec<Vector2<f64>> {
+        p.iter().zip(&est.inliers).filter(|(_, &ok)| ok).map(|(p, _)| *p).collect()
     };
-    let (mut x0, mut x1) = (Vec::new(), Vec::new());
-    for i in 0..it.p0.len() {
-        if est.inliers[i] {
-            x0.push(cal(&it.p0[i]));
-            x1.push(cal(&it.p1[i]));
-        }
-    }
+    let x0 = it.k.calibrate_points(&inliers(&it.p0));
+    let x1 = it.k.calibrate_points(&inliers(&it.p1));
     let selected = select_solution(&sols, &x0, &x1, it.normal_hint.as_ref()).map_err(fail)?;
     Ok(ItemOut {
         h: rows(&est.h),
