@@ -749,7 +749,7 @@ impl<'a> Renderer<'a> {
                 }
             }
         }
-        let (z0, (gx, gy)) = crate::sim::flight::fit_plane(&samples);
+        let (z0, (gx, gy)) = crate::terrain::plane::fit_plane(&samples);
         let norm = (1.0 + gx * gx + gy * gy).sqrt();
         let distance_m = (c.z - z0) / norm;
         (distance_m.is_finite() && distance_m > 0.0).then(|| crate::vision::odometry::GroundPlane {

@@ -33,6 +33,7 @@
 //! ±[`MAX_PROJECTED_M`], geographic posts beyond ±90° latitude or ±360° longitude.
 
 pub mod io;
+pub mod plane;
 pub mod render;
 pub mod synth;
 
