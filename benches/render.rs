@@ -1,4 +1,4 @@
-//! Rendering a simulated camera frame (`vtrn::sim::render`): one 640 × 480 frame of
+//! Rendering a simulated camera frame (`vtrn::sim::frames`): one 640 × 480 frame of
 //! the paper-rough flight (2 km above the synthetic rough map, 45° field of view),
 //! ray-cast against the bilinear DEM surface, shaded and textured, with the default
 //! 2 × 2 supersampling (1.2 M rays), sensor noise and 8-bit quantisation; and with 1 × 1

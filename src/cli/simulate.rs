@@ -2,7 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::sim::flight::{self, run_seed};
-use crate::sim::render;
+use crate::sim::frames;
 use crate::sim::scenario::{Scenario, Terrain};
 use crate::terrain::io;
 use crate::vision::camera::{Attitude, CameraPose};
@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 ///
 /// With `--frames DIR` it also renders the camera's frames from the DEM (the
 /// scenario's `[camera]`: size, field of view, `supersample`, `noise_dn`, sun,
-/// `texture_seed`; see `vtrn::sim::render`) as 8-bit grey PNGs `DIR/frame_0000.png`…,
+/// `texture_seed`; see `vtrn::sim::frames`) as 8-bit grey PNGs `DIR/frame_0000.png`…,
 /// one per log row, and writes beside the log `<log>.poses.csv` (frame, t_s, agl_m =
 /// the radar altimeter's reading, roll_deg = 0, pitch_deg = −90, yaw_deg = the heading,
 /// alt_m: the true level nadir camera) and `<log>.camera.toml` (the intrinsics), so
@@ -61,7 +61,7 @@ fn render_frames(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Vec<Vec
     Ok(flight::camera_poses(scn, terrain)?
         .iter()
         .enumerate()
-        .map(|(k, p)| render::encode_png(&r.render(p, noise, k as u64)))
+        .map(|(k, p)| frames::encode_png(&r.render(p, noise, k as u64)))
         .collect())
 }
 

@@ -6,7 +6,7 @@
 //! - **radar altimeter**: `agl_k = alt − h(x_k) + bias + N(0, σ²)` with h the DEM;
 //! - **camera + VO**: with `[camera] model = "points"` (default), the features seen in
 //!   frames k−1 and k with pixel noise; with `model = "render"`, frames k−1 and k
-//!   rendered from the DEM at the true poses ([`crate::sim::render`]) and associated
+//!   rendered from the DEM at the true poses ([`crate::sim::frames`]) and associated
 //!   by the image front end ([`crate::vision::frontend`], at most `max_corners`
 //!   corners, seeded with the previous pair's homography), then MSAC at 2 px and the
 //!   pixel noise estimated from the residuals. Either way the homography VO of
@@ -38,7 +38,7 @@ use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
 use crate::sim::ins;
-use crate::sim::render::{Albedo, AlbedoCache, Renderer};
+use crate::sim::frames::{Albedo, AlbedoCache, Renderer};
 use crate::sim::scenario::FrameModel;
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
 use crate::terrain::plane::fit_plane;

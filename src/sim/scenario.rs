@@ -39,7 +39,7 @@
 //!                          # translation by reprojection; needs source = "ahrs")
 //! model = "points"         # points (default): the VO sees ground features with
 //!                          # pixel_sigma_px Gaussian noise (feature_density_per_km2) |
-//!                          # render: every frame is rendered from the DEM (sim::render)
+//!                          # render: every frame is rendered from the DEM (sim::frames)
 //!                          # and goes through the image front end (vision::frontend)
 //! # With model = "render" (and for `vtrn simulate --frames`); ranges and defaults:
 //! supersample = 2          # rays per pixel along each axis, [1, 4]
@@ -197,7 +197,7 @@ pub enum FrameModel {
     /// `pixel_sigma_px` Gaussian noise, associated by identity (the paper's model).
     #[default]
     Points,
-    /// Frames rendered from the DEM ([`crate::sim::render`]), associated by the image
+    /// Frames rendered from the DEM ([`crate::sim::frames`]), associated by the image
     /// front end ([`crate::vision::frontend`]) and solved with MSAC: the whole chain
     /// from pixels.
     Render,
@@ -205,8 +205,8 @@ pub enum FrameModel {
 
 impl CameraConfig {
     /// The renderer's options of this camera.
-    pub fn render_options(&self) -> crate::sim::render::RenderOptions {
-        crate::sim::render::RenderOptions {
+    pub fn render_options(&self) -> crate::sim::frames::RenderOptions {
+        crate::sim::frames::RenderOptions {
             supersample: self.supersample,
             noise_dn: self.noise_dn,
             sun_azimuth_deg: self.sun_azimuth_deg,
@@ -227,7 +227,7 @@ pub enum VoScale {
     /// [`crate::sim::flight::footprint_plane`]). With rendered frames, whose corners
     /// spread evenly over the image rather than the ground, the plane is fitted to the
     /// ground seen by a 9 × 9 grid of pixels
-    /// ([`crate::sim::render::Renderer::image_ground_plane`]). That position stands in
+    /// ([`crate::sim::frames::Renderer::image_ground_plane`]). That position stands in
     /// for the TRN-aided one a real system would use; it is never the initial fix,
     /// whose error would bias the scale over relief.
     #[default]
@@ -367,8 +367,8 @@ pub struct Terrain {
     pub mean_height_m: f64,
     /// The albedo texels over the flight's corridor, computed on the first rendered
     /// flight and shared by the others (a cache: the texture is a pure function of
-    /// the texture seed, see [`crate::sim::render::AlbedoCache`]).
-    pub albedo: Arc<std::sync::OnceLock<Arc<crate::sim::render::AlbedoCache>>>,
+    /// the texture seed, see [`crate::sim::frames::AlbedoCache`]).
+    pub albedo: Arc<std::sync::OnceLock<Arc<crate::sim::frames::AlbedoCache>>>,
 }
 
 impl Scenario {

@@ -1,5 +1,5 @@
 //! Per-pair accuracy of the visual odometry's input and output, where the truth is
-//! known exactly: rendered frames ([`crate::sim::render`]) through the image front end
+//! known exactly: rendered frames ([`crate::sim::frames`]) through the image front end
 //! beside the point model (feature pixels with `pixel_sigma_px` noise).
 //!
 //! For frame pair `k−1 → k` of a scenario's true track (level nadir camera, poses
@@ -7,7 +7,7 @@
 //! - **correspondence error** (px): for each correspondence `(p0, p1)`, the distance
 //!   between `p1` and the true position of `p0`'s ground point in frame k. Rendered
 //!   frames: the ground point is where `p0`'s ray meets the DEM surface, projected into
-//!   camera k ([`crate::sim::render::Renderer::true_flow`]; points hidden from camera k are skipped). Point
+//!   camera k ([`crate::sim::frames::Renderer::true_flow`]; points hidden from camera k are skipped). Point
 //!   model: `|(p1 − π1(X)) − (p0 − π0(X))|` with X the feature, the error of the
 //!   displacement the pair measures (both pixels carry noise).
 //! - **T error** (m): the horizontal norm of `Δ − Δ_true`, `Δ` the map displacement of
@@ -16,7 +16,7 @@
 //!   for both models) over the ground plane the flights use at the true position: the
 //!   DEM's footprint plane ([`flight::footprint_plane`]) for the point model, the
 //!   plane of an even pixel grid
-//!   ([`crate::sim::render::Renderer::image_ground_plane`]) for rendered frames; and
+//!   ([`crate::sim::frames::Renderer::image_ground_plane`]) for rendered frames; and
 //!   `Δ_true` the true camera
 //!   displacement; also its signed component along `Δ_true` (the scale error). With the
 //!   scenario's `[camera] scale = "depth"` the displacement is
