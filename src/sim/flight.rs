@@ -37,8 +37,8 @@ use crate::pmf::backend::Backend;
 use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
-use crate::sim::ins;
 use crate::sim::frames::{Albedo, AlbedoCache, Renderer};
+use crate::sim::ins;
 use crate::sim::scenario::FrameModel;
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
 use crate::terrain::plane::fit_plane;
@@ -300,8 +300,8 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
     };
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
     let agl = altimeter_readings(scn, &terrain.dem, &truth, alt, &mut rng.altimeter)?;
-    let camera = CameraRun::new(scn, terrain, &truth, alt, &mut rng)?;
-    let (log, vo_track, vo_failures) = camera.fly(&times, &agl, start_err, &mut rng)?;
+    let camera = CameraRun::new(scn, terrain, &truth, &agl, alt, &mut rng)?;
+    let (log, vo_track, vo_failures) = camera.fly(&times, start_err, &mut rng)?;
     let ins_err = ins::position_errors(&scn.ins, &times, &mut rng.ins);
     let ins_track = truth
         .iter()
@@ -478,6 +478,25 @@ pub fn rendered_vo_options(scn: &Scenario, seed: u64) -> VoOptions {
     }
 }
 
+/// The VO options of the point model: the known pixel noise (at least
+/// [`MIN_PIXEL_SIGMA_PX`]), the altimeter's σ and the AHRS's σ.
+pub fn point_vo_options(scn: &Scenario) -> VoOptions {
+    VoOptions {
+        pixel_sigma_px: Some(scn.camera.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
+        altimeter_sigma_m: scn.altimeter.sigma_m,
+        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+        ..VoOptions::default()
+    }
+}
+
+/// An AHRS reading of the camera-to-map rotation `r`: `r` turned by a rotation vector
+/// of three independent `N(0, sigma_rad²)` components, drawn from `rng` in x, y, z order.
+pub fn ahrs_reading(r: &Matrix3<f64>, sigma_rad: f64, rng: &mut ChaCha8Rng) -> Matrix3<f64> {
+    let mut g = || -> f64 { StandardNormal.sample(&mut *rng) };
+    let w = Vector3::new(g(), g(), g()) * sigma_rad;
+    Rotation3::new(w).matrix() * r
+}
+
 /// The AHRS noise (degrees per frame) that goes into the VO's per-step covariance, and
 /// from there into the filter's process noise.
 ///
@@ -543,12 +562,14 @@ impl Eyes<'_> {
     }
 }
 
-/// The camera, the feature world and the VO of one flight.
+/// The camera, the feature world and the altimeter readings of one flight.
 struct CameraRun<'a> {
     scn: &'a Scenario,
     terrain: &'a Terrain,
     dem: &'a Dem,
     truth: &'a [[f64; 2]],
+    /// The radar altimeter's readings, one per frame.
+    agl: &'a [f64],
     yaw: Vec<f64>,
     alt: f64,
     camera: PinholeCamera,
@@ -560,6 +581,7 @@ impl<'a> CameraRun<'a> {
         scn: &'a Scenario,
         terrain: &'a Terrain,
         truth: &'a [[f64; 2]],
+        agl: &'a [f64],
         alt: f64,
         rng: &mut Streams,
     ) -> Result<CameraRun<'a>> {
@@ -576,6 +598,7 @@ impl<'a> CameraRun<'a> {
             terrain,
             dem: &terrain.dem,
             truth,
+            agl,
             yaw: headings(truth),
             alt,
             camera,
@@ -601,15 +624,9 @@ impl<'a> CameraRun<'a> {
     /// (`renderer`) the footprint plane is fitted to the ground seen by an even grid of
     /// pixels ([`Renderer::image_ground_plane`] of the camera at the VO's position), as
     /// the front end's corners spread evenly over the image, not over the ground.
-    fn ground(
-        &self,
-        vo: &VisualOdometry,
-        agl: &[f64],
-        k: usize,
-        renderer: Option<&Renderer>,
-    ) -> Ground<'_> {
+    fn ground(&self, vo: &VisualOdometry, k: usize, renderer: Option<&Renderer>) -> Ground<'_> {
         let cam = &self.scn.camera;
-        let range = Ground::Range(agl[k] - self.scn.altimeter.bias_m);
+        let range = Ground::Range(self.agl[k] - self.scn.altimeter.bias_m);
         match cam.scale {
             VoScale::Altimeter => range,
             VoScale::Depth => Ground::Terrain(crate::vision::terrain_vo::TerrainView {
@@ -650,81 +667,40 @@ impl<'a> CameraRun<'a> {
     fn fly(
         &self,
         times: &[f64],
-        agl: &[f64],
         start_err: [f64; 2],
         rng: &mut Streams,
     ) -> Result<(Vec<LogRow>, Vec<[f64; 2]>, usize)> {
         let scn = self.scn;
-        let cam = &scn.camera;
         let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
-        let mut perturb = |r: &Matrix3<f64>| -> Matrix3<f64> {
-            let mut g = || -> f64 { StandardNormal.sample(&mut rng.ahrs) };
-            let w = Vector3::new(g(), g(), g()) * ahrs_sigma;
-            Rotation3::new(w).matrix() * r
-        };
         let p0 = self.pose(0);
-        let texture = match cam.model {
+        let texture = match scn.camera.model {
             FrameModel::Render => Some(texture(scn, self.terrain)?),
             FrameModel::Points => None,
         };
         let mut eyes = match &texture {
-            Some(t) => {
-                let renderer = renderer(scn, self.terrain, t)?;
-                let frontend = frontend_options(scn);
-                let noise_seed = rng.frames;
-                let prev = Frame::new(renderer.render(&p0, noise_seed, 0), &frontend);
-                Some(Eyes {
-                    renderer,
-                    frontend,
-                    noise_seed,
-                    prev,
-                    prediction: None,
-                })
-            }
+            Some(t) => Some(self.eyes(t, &p0, rng.frames)?),
             None => None,
         };
-        let vo_opts = match cam.model {
-            FrameModel::Render => rendered_vo_options(scn, 0),
-            FrameModel::Points => VoOptions {
-                pixel_sigma_px: Some(cam.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
-                altimeter_sigma_m: scn.altimeter.sigma_m,
-                ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
-                ..VoOptions::default()
-            },
-        };
-        let vo_opts = VoOptions {
-            ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
-            ..vo_opts
-        };
-        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
+        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, self.vo_options());
         let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];
         let truth = self.truth;
         let mut log = Vec::with_capacity(truth.len());
         let mut vo_track = vec![[truth[0][0] + start_err[0], truth[0][1] + start_err[1]]];
         let mut vo_failures = 0;
         let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], failed_cov);
-        let mut ahrs_prev = perturb(&p0.r_map_from_cam);
+        let mut ahrs_prev = ahrs_reading(&p0.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
         for k in 0..truth.len() {
             let (dx, dy, q) = if k == 0 {
                 (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
             } else {
-                let (pa, pb) = (self.pose(k - 1), self.pose(k));
-                let ahrs_next = perturb(&pb.r_map_from_cam);
+                let pb = self.pose(k);
+                let ahrs_next = ahrs_reading(&pb.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
                 let ahrs = match scn.attitude.source {
                     AttitudeSource::Ahrs => Some((ahrs_prev, ahrs_next)),
                     AttitudeSource::Homography => None,
                 };
                 ahrs_prev = ahrs_next;
-                let ground = self.ground(&vo, agl, k - 1, eyes.as_ref().map(|e| &e.renderer));
-                let step = match &mut eyes {
-                    Some(e) => e.step(k, &pb, &mut vo, &ground, ahrs),
-                    None => self
-                        .world
-                        .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
-                        .and_then(|obs| {
-                            ground.step(&mut vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)
-                        }),
-                };
+                let step = self.step_pair(k, &pb, &mut vo, eyes.as_mut(), ahrs, &mut rng.pixels);
                 match step {
                     Ok(d) => {
                         let c = d.cov_map;
@@ -750,12 +726,77 @@ impl<'a> CameraRun<'a> {
                 dx,
                 dy,
                 alt: self.alt,
-                agl: Some(agl[k]),
+                agl: Some(self.agl[k]),
                 truth: Some(truth[k]),
                 q: Some(q),
             });
         }
         Ok((log, vo_track, vo_failures))
+    }
+
+    /// The rendered camera of this flight over `texture`, having seen frame 0 from
+    /// `p0`; `noise_seed` seeds the frames' sensor noise.
+    fn eyes<'t>(
+        &self,
+        texture: &'t AlbedoCache,
+        p0: &CameraPose,
+        noise_seed: u64,
+    ) -> Result<Eyes<'t>>
+    where
+        'a: 't,
+    {
+        let renderer = renderer(self.scn, self.terrain, texture)?;
+        let frontend = frontend_options(self.scn);
+        let prev = Frame::new(renderer.render(p0, noise_seed, 0), &frontend);
+        Ok(Eyes {
+            renderer,
+            frontend,
+            noise_seed,
+            prev,
+            prediction: None,
+        })
+    }
+
+    /// The VO's options for the flight's frame model, with the AHRS noise that enters
+    /// the filter's process noise ([`ahrs_process_sigma_deg`]).
+    fn vo_options(&self) -> VoOptions {
+        let scn = self.scn;
+        let vo_opts = match scn.camera.model {
+            FrameModel::Render => rendered_vo_options(scn, 0),
+            FrameModel::Points => point_vo_options(scn),
+        };
+        VoOptions {
+            ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
+            ..vo_opts
+        }
+    }
+
+    /// Measures the frame pair `k−1 → k` (camera k at `pose`) and steps the VO by it
+    /// over the ground of frame k−1: the rendered frames of `eyes`, or else the feature
+    /// world's pixels with noise from `pixels`.
+    fn step_pair(
+        &self,
+        k: usize,
+        pose: &CameraPose,
+        vo: &mut VisualOdometry,
+        eyes: Option<&mut Eyes>,
+        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
+        pixels: &mut ChaCha8Rng,
+    ) -> std::result::Result<Displacement, VisionError> {
+        let ground = self.ground(vo, k - 1, eyes.as_deref().map(|e| &e.renderer));
+        match eyes {
+            Some(e) => e.step(k, pose, vo, &ground, ahrs),
+            None => self
+                .world
+                .observe_pair(
+                    &self.camera,
+                    &self.pose(k - 1),
+                    pose,
+                    self.scn.camera.pixel_sigma_px,
+                    pixels,
+                )
+                .and_then(|obs| ground.step(vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)),
+        }
     }
 }
 

@@ -1,6 +1,6 @@
-//! Simulation: scenarios, the INS error model, flights and Monte Carlo. A simulated
-//! flight's sensors are written as a [`crate::sensor_log`], the same contract a real
-//! flight's logs follow.
+//! Simulation: scenarios, the INS error model, flights, rendered camera frames, Monte
+//! Carlo and the VO's per-pair accuracy. A simulated flight's sensors are written as a
+//! [`crate::sensor_log`], the same contract a real flight's logs follow.
 //!
 //! - [`scenario`]: the scenario TOML (terrain, trajectory, camera, altimeter, attitude,
 //!   INS, filter, Monte Carlo).
@@ -10,6 +10,8 @@
 //! - [`frames`]: camera frames rendered from the DEM (an albedo texture, ray casting,
 //!   shading, sensor noise, PNG encoding), for `[camera] model = "render"` and
 //!   `vtrn simulate --frames`.
+//! - [`run_camera`]: the rendered camera of one run on its true track (poses, renderer,
+//!   frames), for `vtrn simulate --frames` and [`vo_accuracy`].
 //! - [`vo_accuracy`]: per-pair front-end and VO errors against the exact truth, rendered
 //!   frames beside the point model.
 
@@ -17,5 +19,6 @@ pub mod flight;
 pub mod frames;
 pub mod ins;
 pub mod montecarlo;
+pub mod run_camera;
 pub mod scenario;
 pub mod vo_accuracy;

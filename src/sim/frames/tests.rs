@@ -2,11 +2,11 @@
 //! flow, and reproducible textured frames.
 
 use super::*;
+use crate::terrain::Crs;
 use crate::terrain::Dem;
+use crate::vision::camera::Attitude;
 use crate::vision::camera::{CameraPose, PinholeCamera};
 use nalgebra::{Vector2, Vector3};
-use crate::terrain::Crs;
-use crate::vision::camera::Attitude;
 
 fn planar_dem(slope_x: f64) -> Dem {
     let (rows, cols) = (41, 41);
