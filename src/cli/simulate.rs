@@ -2,8 +2,8 @@
 
 use crate::error::{Error, Result};
 use crate::sim::flight::{self, run_seed};
-use crate::sim::frames;
-use crate::sim::scenario::{Scenario, Terrain};
+use crate::sim::run_camera::RunCamera;
+use crate::sim::scenario::Scenario;
 use crate::terrain::io;
 use crate::vision::camera::{Attitude, CameraPose};
 use clap::Args;
@@ -53,22 +53,10 @@ pub fn frame_name(k: usize) -> String {
     format!("frame_{k:04}.png")
 }
 
-/// The rendered frames of run 0 of `seed` as PNG bytes, in order.
-fn render_frames(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Vec<Vec<u8>>> {
-    let tex = flight::texture(scn, terrain)?;
-    let r = flight::renderer(scn, terrain, &tex)?;
-    let noise = flight::frame_noise_seed(run_seed(seed, 0));
-    Ok(flight::camera_poses(scn, terrain)?
-        .iter()
-        .enumerate()
-        .map(|(k, p)| frames::encode_png(&r.render(p, noise, k as u64)))
-        .collect())
-}
-
 /// POSES.csv of a simulated flight (see [`SimulateArgs`]).
-fn poses_csv(f: &flight::Flight, poses: &[CameraPose]) -> String {
+fn poses_csv(run: &flight::Flight, poses: &[CameraPose]) -> String {
     let mut s = String::from("frame,t_s,agl_m,roll_deg,pitch_deg,yaw_deg,alt_m\n");
-    for (k, (row, pose)) in f.log.iter().zip(poses).enumerate() {
+    for (k, (row, pose)) in run.log.iter().zip(poses).enumerate() {
         let att = Attitude::from_nadir_camera_to_map(&pose.r_map_from_cam);
         let yaw = att.yaw.to_degrees().rem_euclid(360.0);
         s.push_str(&format!(
@@ -123,19 +111,19 @@ fn check_frames_dir(dir: &Path, n: usize) -> Result<()> {
 pub fn execute(a: SimulateArgs) -> Result<()> {
     let scn = Scenario::load(&a.scenario)?;
     let terrain = scn.terrain()?;
-    let f = flight::simulate(&scn, &terrain, run_seed(a.seed, 0))?;
+    let run = flight::simulate(&scn, &terrain, run_seed(a.seed, 0))?;
     let stem = a.out.with_extension("");
     let cfg_path = PathBuf::from(format!("{}.filter.toml", stem.display()));
     let mut cfg = scn.filter.clone();
-    cfg.prior.x = Some(f.prior_mean[0]);
-    cfg.prior.y = Some(f.prior_mean[1]);
+    cfg.prior.x = Some(run.prior_mean[0]);
+    cfg.prior.y = Some(run.prior_mean[1]);
     // The map the flight was simulated on (a file's window, or the synthetic map),
     // so that the replay sees the same terrain support; for a geographic DEM the log
     // is in the scenario's local frame, which the configuration's [frame] names.
-    if let Some(fr) = terrain.dem.frame() {
+    if let Some(local) = terrain.dem.frame() {
         cfg.frame = Some(crate::pmf::config::FrameConfig {
-            origin_lat: fr.lat0_deg,
-            origin_lon: fr.lon0_deg,
+            origin_lat: local.lat0_deg,
+            origin_lon: local.lon0_deg,
         });
     }
     let dem_path = PathBuf::from(format!("{}.dem.tif", stem.display()));
@@ -144,16 +132,18 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
     // Frames: everything rendered and checked before anything is written.
     let frames = match &a.frames {
         Some(dir) => {
-            check_frames_dir(dir, f.log.len())?;
-            let pngs = render_frames(&scn, &terrain, a.seed)?;
-            let poses = flight::camera_poses(&scn, &terrain)?;
-            Some((dir, pngs, poses_csv(&f, &poses), camera_toml(&scn)?))
+            check_frames_dir(dir, run.log.len())?;
+            let texture = flight::texture(&scn, &terrain)?;
+            let camera = RunCamera::new(&scn, &terrain, &texture, run_seed(a.seed, 0))?;
+            let pngs = camera.png_frames();
+            let poses = poses_csv(&run, &camera.poses);
+            Some((dir, pngs, poses, camera_toml(&scn)?))
         }
         None => None,
     };
     crate::fsio::create_parent_dir(&a.out)?;
     io::save(&terrain.dem, &dem_path)?;
-    finish(&a, &f, &cfg_path, &toml, &dem_path)?;
+    finish(&a, &run, &cfg_path, &toml, &dem_path)?;
     if let Some((dir, pngs, poses, camera)) = frames {
         crate::fsio::create_dir(dir)?;
         for (k, png) in pngs.iter().enumerate() {
@@ -192,18 +182,18 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
 
 fn finish(
     a: &SimulateArgs,
-    f: &flight::Flight,
+    run: &flight::Flight,
     cfg_path: &Path,
     toml: &str,
     dem: &Path,
 ) -> Result<()> {
     crate::fsio::write_atomic(cfg_path, toml.as_bytes())?;
-    crate::sensor_log::write(&a.out, &f.log)?;
+    crate::sensor_log::write(&a.out, &run.log)?;
     println!(
         "wrote {} ({} rows, {} VO failures), {} and {}",
         a.out.display(),
-        f.log.len(),
-        f.vo_failures,
+        run.log.len(),
+        run.vo_failures,
         cfg_path.display(),
         dem.display()
     );

@@ -3,7 +3,7 @@
 //! beside the point model (feature pixels with `pixel_sigma_px` noise).
 //!
 //! For frame pair `k−1 → k` of a scenario's true track (level nadir camera, poses
-//! from [`flight::camera_poses`]):
+//! and frames of run 0 from [`RunCamera`]):
 //! - **correspondence error** (px): for each correspondence `(p0, p1)`, the distance
 //!   between `p1` and the true position of `p0`'s ground point in frame k. Rendered
 //!   frames: the ground point is where `p0`'s ray meets the DEM surface, projected into
@@ -25,17 +25,21 @@
 //!   point pairs those of a `model = "points"` flight (all points, the known σ).
 
 use crate::error::Result;
-use crate::sim::flight::{self, footprint_plane, frame_noise_seed, run_seed};
+use crate::report::metrics;
+use crate::sim::flight::{self, ahrs_reading, footprint_plane, run_seed};
+use crate::sim::frames::AlbedoCache;
+use crate::sim::run_camera::RunCamera;
 use crate::sim::scenario::{Scenario, Terrain, VoScale};
-use crate::vision::camera::CameraPose;
+use crate::vision::camera::{CameraPose, Intrinsics, PinholeCamera};
 use crate::vision::features::{FeatureField, World};
-use crate::vision::frontend::{associate, Frame};
-use crate::vision::odometry::{measure_displacement_on_plane, AttitudeInput, VoOptions};
+use crate::vision::frontend::{associate, Frame, FrontendOptions};
+use crate::vision::odometry::{
+    measure_displacement_on_plane, AttitudeInput, GroundPlane, VoOptions,
+};
 use crate::vision::terrain_vo::{measure_displacement_with_terrain, TerrainView};
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 /// One pair's accuracy.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,54 +73,118 @@ pub fn measure(
     frames: &[usize],
     model: Model,
 ) -> Result<Vec<PairAccuracy>> {
-    let poses = flight::camera_poses(scn, terrain)?;
-    let cam = flight::scenario_camera(scn)?;
-    let k_int = cam.intrinsics;
-    let tex = flight::texture(scn, terrain)?;
-    let renderer = flight::renderer(scn, terrain, &tex)?;
-    let fo = flight::frontend_options(scn);
-    let noise = frame_noise_seed(run_seed(seed, 0));
-    let mut master = ChaCha8Rng::seed_from_u64(run_seed(seed, 0) ^ 0x5eed_acc0);
-    let mut ahrs_rng = ChaCha8Rng::seed_from_u64(master.random::<u64>());
-    let mut pixel_rng = ChaCha8Rng::seed_from_u64(master.random::<u64>());
-    let world = World::new(
-        &terrain.dem,
-        FeatureField::new(
-            master.random::<u64>(),
-            scn.camera.feature_density_per_km2 * 1e-6,
-            FeatureField::DEFAULT_TILE_M,
-        )?,
-    )?;
-    let sigma = scn.attitude.ahrs_sigma_deg.to_radians();
-    let mut perturb = |r: &Matrix3<f64>| -> Matrix3<f64> {
-        let mut g = || -> f64 { StandardNormal.sample(&mut ahrs_rng) };
-        let w = Vector3::new(g(), g(), g()) * sigma;
-        Rotation3::new(w).matrix() * r
-    };
-    let (tan_h, tan_v) = (0.5 * cam.width_px / k_int.a, 0.5 * cam.height_px / k_int.b);
+    let texture = flight::texture(scn, terrain)?;
+    let mut measurement = Measurement::new(scn, terrain, &texture, seed)?;
     let mut out = Vec::with_capacity(frames.len());
     for &k in frames {
-        if k == 0 || k >= poses.len() {
+        if k == 0 || k >= measurement.camera.poses.len() {
             continue;
         }
-        let (pa, pb): (&CameraPose, &CameraPose) = (&poses[k - 1], &poses[k]);
-        let att = AttitudeInput::Ahrs {
-            r_map_from_cam1: perturb(&pa.r_map_from_cam),
-            r_map_from_cam2: perturb(&pb.r_map_from_cam),
+        out.push(measurement.pair(k, model)?);
+    }
+    Ok(out)
+}
+
+/// What every pair of a measurement shares: run 0's rendered camera, the feature world
+/// of the point model, and the AHRS and pixel noise streams (seeded from run 0's seed,
+/// the same draws for both models).
+struct Measurement<'a> {
+    scn: &'a Scenario,
+    terrain: &'a Terrain,
+    camera: RunCamera<'a>,
+    pinhole: PinholeCamera,
+    frontend: FrontendOptions,
+    world: World<'a>,
+    ahrs_rng: ChaCha8Rng,
+    pixel_rng: ChaCha8Rng,
+}
+
+impl<'a> Measurement<'a> {
+    fn new(
+        scn: &'a Scenario,
+        terrain: &'a Terrain,
+        texture: &'a AlbedoCache,
+        seed: u64,
+    ) -> Result<Measurement<'a>> {
+        let camera = RunCamera::new(scn, terrain, texture, run_seed(seed, 0))?;
+        let pinhole = flight::scenario_camera(scn)?;
+        let frontend = flight::frontend_options(scn);
+        let mut master = ChaCha8Rng::seed_from_u64(run_seed(seed, 0) ^ 0x5eed_acc0);
+        let ahrs_rng = ChaCha8Rng::seed_from_u64(master.random::<u64>());
+        let pixel_rng = ChaCha8Rng::seed_from_u64(master.random::<u64>());
+        let world = World::new(
+            &terrain.dem,
+            FeatureField::new(
+                master.random::<u64>(),
+                scn.camera.feature_density_per_km2 * 1e-6,
+                FeatureField::DEFAULT_TILE_M,
+            )?,
+        )?;
+        Ok(Measurement {
+            scn,
+            terrain,
+            camera,
+            pinhole,
+            frontend,
+            world,
+            ahrs_rng,
+            pixel_rng,
+        })
+    }
+
+    /// The accuracy of pair `k−1 → k` (`1 ≤ k < poses.len()`) under `model`.
+    fn pair(&mut self, k: usize, model: Model) -> Result<PairAccuracy> {
+        let (before, after) = (self.camera.poses[k - 1], self.camera.poses[k]);
+        let sigma = self.scn.attitude.ahrs_sigma_deg.to_radians();
+        let attitude = AttitudeInput::Ahrs {
+            r_map_from_cam1: ahrs_reading(&before.r_map_from_cam, sigma, &mut self.ahrs_rng),
+            r_map_from_cam2: ahrs_reading(&after.r_map_from_cam, sigma, &mut self.ahrs_rng),
         };
+        let plane = self.ground_plane(&before, &after, model)?;
+        let truth = after.position - before.position;
+        let solve = PairSolve {
+            intrinsics: self.pinhole.intrinsics,
+            plane,
+            view: TerrainView {
+                dem: &self.terrain.dem,
+                camera_map: before.position,
+            },
+            attitude,
+            truth,
+            along: truth.xy().normalize(),
+        };
+        match model {
+            Model::Render => Ok(self.rendered_pair(k, &before, &after, &solve)),
+            Model::Points => self.point_pair(k, &before, &after, &solve),
+        }
+    }
+
+    /// The plane the scenario's VO solves pair `before → after` over: the plane of an
+    /// even pixel grid for rendered frames, the DEM's footprint plane for the point
+    /// model; `None` with per-feature DEM depths (`scale = "depth"`).
+    fn ground_plane(
+        &self,
+        before: &CameraPose,
+        after: &CameraPose,
+        model: Model,
+    ) -> Result<Option<GroundPlane>> {
         let yaw = {
-            let d = pb.position - pa.position;
+            let d = after.position - before.position;
             d.x.atan2(d.y)
         };
-        // The scenario's VO: per-feature DEM depths, or a plane.
-        let depth = scn.camera.scale == VoScale::Depth;
+        let k_int = self.pinhole.intrinsics;
+        let (tan_h, tan_v) = (
+            0.5 * self.pinhole.width_px / k_int.a,
+            0.5 * self.pinhole.height_px / k_int.b,
+        );
+        let depth = self.scn.camera.scale == VoScale::Depth;
         let plane = match model {
             _ if depth => None,
-            Model::Render => renderer.image_ground_plane(pa),
+            Model::Render => self.camera.renderer.image_ground_plane(before),
             Model::Points => footprint_plane(
-                &terrain.dem,
-                [pa.position.x, pa.position.y],
-                pa.position.z,
+                &self.terrain.dem,
+                [before.position.x, before.position.y],
+                before.position.z,
                 yaw,
                 tan_h,
                 tan_v,
@@ -128,102 +196,139 @@ pub fn measure(
                 "no ground plane under the camera",
             ));
         }
-        let view = TerrainView {
-            dem: &terrain.dem,
-            camera_map: pa.position,
-        };
-        let truth = pb.position - pa.position;
-        let along = truth.xy().normalize();
-        let t_err =
-            |p0: &[nalgebra::Vector2<f64>], p1: &[nalgebra::Vector2<f64>], o: &VoOptions| {
-                match &plane {
-                    Some(plane) => measure_displacement_on_plane(p0, p1, &k_int, plane, &att, o),
-                    None => measure_displacement_with_terrain(p0, p1, &k_int, &view, &att, o),
-                }
-                .ok()
-                .map(|d| {
-                    let e = (d.delta_map - truth).xy();
-                    (e.norm(), e.dot(&along))
-                })
-            };
-        match model {
-            Model::Render => {
-                let f0 = Frame::new(renderer.render(pa, noise, (k - 1) as u64), &fo);
-                let f1 = Frame::new(renderer.render(pb, noise, k as u64), &fo);
-                match associate(&f0, &f1, None, &fo) {
-                    Err(fail) => out.push(PairAccuracy {
-                        frame: k - 1,
-                        method: fail.status.name().to_string(),
-                        errors_px: Vec::new(),
-                        t_error_m: None,
-                        along_error_m: None,
-                    }),
-                    Ok(c) => {
-                        let errors_px =
-                            c.p0.iter()
-                                .zip(&c.p1)
-                                .filter_map(|(a, b)| {
-                                    renderer.true_flow(pa, pb, a, 0.5).map(|q| (b - q).norm())
-                                })
-                                .collect();
-                        let o = flight::rendered_vo_options(scn, k as u64);
-                        let e = t_err(&c.p0, &c.p1, &o);
-                        out.push(PairAccuracy {
-                            frame: k - 1,
-                            method: c.method.name().to_string(),
-                            errors_px,
-                            t_error_m: e.map(|e| e.0),
-                            along_error_m: e.map(|e| e.1),
-                        });
-                    }
-                }
-            }
-            Model::Points => {
-                let obs =
-                    world.observe_pair(&cam, pa, pb, scn.camera.pixel_sigma_px, &mut pixel_rng)?;
-                let proj = cam.projector();
-                let errors_px = obs
-                    .points
-                    .iter()
-                    .zip(obs.p0.iter().zip(&obs.p1))
-                    .filter_map(|(x, (a, b))| {
-                        let t0 = proj.project(&pa.to_camera(x))?;
-                        let t1 = proj.project(&pb.to_camera(x))?;
-                        Some(((b - t1) - (a - t0)).norm())
-                    })
-                    .collect();
-                let o = VoOptions {
-                    pixel_sigma_px: Some(scn.camera.pixel_sigma_px.max(flight::MIN_PIXEL_SIGMA_PX)),
-                    altimeter_sigma_m: scn.altimeter.sigma_m,
-                    ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
-                    ..VoOptions::default()
-                };
-                let e = t_err(&obs.p0, &obs.p1, &o);
-                out.push(PairAccuracy {
-                    frame: k - 1,
-                    method: "points".into(),
-                    errors_px,
-                    t_error_m: e.map(|e| e.0),
-                    along_error_m: e.map(|e| e.1),
-                });
+        Ok(plane)
+    }
+
+    /// Pair `k−1 → k` of rendered frames through the image front end, its
+    /// correspondences scored against the true flow.
+    fn rendered_pair(
+        &self,
+        k: usize,
+        before: &CameraPose,
+        after: &CameraPose,
+        solve: &PairSolve,
+    ) -> PairAccuracy {
+        let f0 = Frame::new(self.camera.frame(k - 1), &self.frontend);
+        let f1 = Frame::new(self.camera.frame(k), &self.frontend);
+        match associate(&f0, &f1, None, &self.frontend) {
+            Err(fail) => PairAccuracy {
+                frame: k - 1,
+                method: fail.status.name().to_string(),
+                errors_px: Vec::new(),
+                t_error_m: None,
+                along_error_m: None,
+            },
+            Ok(c) => {
+                let renderer = &self.camera.renderer;
+                let errors_px =
+                    c.p0.iter()
+                        .zip(&c.p1)
+                        .filter_map(|(a, b)| {
+                            renderer
+                                .true_flow(before, after, a, 0.5)
+                                .map(|q| (b - q).norm())
+                        })
+                        .collect();
+                let options = flight::rendered_vo_options(self.scn, k as u64);
+                let error = solve.error(&c.p0, &c.p1, &options);
+                scored(k - 1, c.method.name().to_string(), errors_px, error)
             }
         }
     }
-    Ok(out)
+
+    /// Pair `k−1 → k` of the point model: the features seen from both cameras with the
+    /// scenario's pixel noise, each scored by the error of the displacement it measures.
+    fn point_pair(
+        &mut self,
+        k: usize,
+        before: &CameraPose,
+        after: &CameraPose,
+        solve: &PairSolve,
+    ) -> Result<PairAccuracy> {
+        let observed = self.world.observe_pair(
+            &self.pinhole,
+            before,
+            after,
+            self.scn.camera.pixel_sigma_px,
+            &mut self.pixel_rng,
+        )?;
+        let proj = self.pinhole.projector();
+        let errors_px = observed
+            .points
+            .iter()
+            .zip(observed.p0.iter().zip(&observed.p1))
+            .filter_map(|(x, (a, b))| {
+                let t0 = proj.project(&before.to_camera(x))?;
+                let t1 = proj.project(&after.to_camera(x))?;
+                Some(((b - t1) - (a - t0)).norm())
+            })
+            .collect();
+        let options = flight::point_vo_options(self.scn);
+        let error = solve.error(&observed.p0, &observed.p1, &options);
+        Ok(scored(k - 1, "points".into(), errors_px, error))
+    }
 }
 
-/// The `q`-quantile (0..1, linear between order statistics) of `v`; NaN when empty.
+/// How one pair's displacement is solved (the scenario's VO over `plane`, or with
+/// per-feature DEM depths from `view` when there is none) and scored against the true
+/// camera displacement.
+struct PairSolve<'a> {
+    intrinsics: Intrinsics,
+    plane: Option<GroundPlane>,
+    view: TerrainView<'a>,
+    attitude: AttitudeInput,
+    /// The true camera displacement (map, m).
+    truth: Vector3<f64>,
+    /// The unit horizontal direction of `truth`.
+    along: Vector2<f64>,
+}
+
+impl PairSolve<'_> {
+    /// The horizontal error (m) of the displacement the correspondences `p0 ↔ p1`
+    /// measure with `options`, and its component along the true displacement; `None`
+    /// when the solve fails.
+    fn error(
+        &self,
+        p0: &[Vector2<f64>],
+        p1: &[Vector2<f64>],
+        options: &VoOptions,
+    ) -> Option<(f64, f64)> {
+        let k = &self.intrinsics;
+        match &self.plane {
+            Some(plane) => measure_displacement_on_plane(p0, p1, k, plane, &self.attitude, options),
+            None => {
+                measure_displacement_with_terrain(p0, p1, k, &self.view, &self.attitude, options)
+            }
+        }
+        .ok()
+        .map(|d| {
+            let e = (d.delta_map - self.truth).xy();
+            (e.norm(), e.dot(&self.along))
+        })
+    }
+}
+
+/// A measured pair's accuracy from its correspondence errors and its displacement
+/// error (horizontal, along-track).
+fn scored(
+    frame: usize,
+    method: String,
+    errors_px: Vec<f64>,
+    error: Option<(f64, f64)>,
+) -> PairAccuracy {
+    PairAccuracy {
+        frame,
+        method,
+        errors_px,
+        t_error_m: error.map(|e| e.0),
+        along_error_m: error.map(|e| e.1),
+    }
+}
+
+/// The `q`-quantile (0..1, linear between order statistics) of the finite values of
+/// `v` ([`metrics::quantile`] after dropping NaN and infinite values); NaN when none
+/// is finite.
 pub fn quantile(v: &[f64], q: f64) -> f64 {
-    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if s.is_empty() {
-        return f64::NAN;
-    }
-    s.sort_by(|a, b| a.total_cmp(b));
-    let x = q.clamp(0.0, 1.0) * (s.len() - 1) as f64;
-    let (i, f) = (x.floor() as usize, x - x.floor());
-    if i + 1 < s.len() {
-        s[i] + f * (s[i + 1] - s[i])
-    } else {
-        s[i]
-    }
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    metrics::quantile(&finite, q)
 }
