@@ -133,8 +133,7 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
     let frames = match &a.frames {
         Some(dir) => {
             check_frames_dir(dir, run.log.len())?;
-            let texture = flight::texture(&scn, &terrain)?;
-            let camera = RunCamera::new(&scn, &terrain, &texture, run_seed(a.seed, 0))?;
+            let camera = RunCamera::new(&scn, &terrain, run_seed(a.seed, 0))?;
             let pngs = camera.png_frames();
             let poses = poses_csv(&run, &camera.poses);
             Some((dir, pngs, poses, camera_toml(&scn)?))

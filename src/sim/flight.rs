@@ -435,14 +435,15 @@ pub fn frame_noise_seed(seed: u64) -> u64 {
 }
 
 /// The renderer of a scenario's camera over its terrain with `texture`.
-pub fn renderer<'a>(
-    scn: &Scenario,
-    terrain: &'a Terrain,
-    texture: &'a AlbedoCache,
-) -> Result<Renderer<'a>> {
+pub fn renderer(scn: &Scenario, terrain: &Terrain, texture: &Arc<AlbedoCache>) -> Result<Renderer> {
     let camera = scenario_camera(scn)?;
-    Renderer::new(&terrain.dem, texture, camera, scn.camera.render_options())
-        .ok_or_else(|| Error::invalid("terrain", "no finite height to render"))
+    Renderer::new(
+        &terrain.dem,
+        texture.clone(),
+        camera,
+        scn.camera.render_options(),
+    )
+    .ok_or_else(|| Error::invalid("terrain", "no finite height to render"))
 }
 
 /// The image front end's options for simulated frames: the defaults with at most
@@ -519,15 +520,15 @@ fn ahrs_process_sigma_deg(scn: &Scenario) -> f64 {
 
 /// The rendered camera of a flight while it flies: the previous frame and the
 /// previous pair's homography (the next pair's prediction).
-struct Eyes<'a> {
-    renderer: Renderer<'a>,
+struct Eyes {
+    renderer: Renderer,
     frontend: FrontendOptions,
     noise_seed: u64,
     prev: Frame,
     prediction: Option<Matrix3<f64>>,
 }
 
-impl Eyes<'_> {
+impl Eyes {
     /// Renders frame `k` at `pose`, associates it with the previous frame and steps the
     /// VO; an association failure is a degenerate pair ([`VisionError::TooFewPoints`]).
     fn step(
@@ -673,13 +674,9 @@ impl<'a> CameraRun<'a> {
         let scn = self.scn;
         let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
         let p0 = self.pose(0);
-        let texture = match scn.camera.model {
-            FrameModel::Render => Some(texture(scn, self.terrain)?),
+        let mut eyes = match scn.camera.model {
+            FrameModel::Render => Some(self.eyes(&p0, rng.frames)?),
             FrameModel::Points => None,
-        };
-        let mut eyes = match &texture {
-            Some(t) => Some(self.eyes(t, &p0, rng.frames)?),
-            None => None,
         };
         let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, self.vo_options());
         let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];
@@ -734,18 +731,11 @@ impl<'a> CameraRun<'a> {
         Ok((log, vo_track, vo_failures))
     }
 
-    /// The rendered camera of this flight over `texture`, having seen frame 0 from
-    /// `p0`; `noise_seed` seeds the frames' sensor noise.
-    fn eyes<'t>(
-        &self,
-        texture: &'t AlbedoCache,
-        p0: &CameraPose,
-        noise_seed: u64,
-    ) -> Result<Eyes<'t>>
-    where
-        'a: 't,
-    {
-        let renderer = renderer(self.scn, self.terrain, texture)?;
+    /// The rendered camera of this flight ([`texture`], [`renderer`]), having seen
+    /// frame 0 from `p0`; `noise_seed` seeds the frames' sensor noise.
+    fn eyes(&self, p0: &CameraPose, noise_seed: u64) -> Result<Eyes> {
+        let texture = texture(self.scn, self.terrain)?;
+        let renderer = renderer(self.scn, self.terrain, &texture)?;
         let frontend = frontend_options(self.scn);
         let prev = Frame::new(renderer.render(p0, noise_seed, 0), &frontend);
         Ok(Eyes {

@@ -4,33 +4,30 @@
 
 use crate::error::Result;
 use crate::sim::flight;
-use crate::sim::frames::{encode_png, AlbedoCache, Renderer};
+use crate::sim::frames::{encode_png, Renderer};
 use crate::sim::scenario::{Scenario, Terrain};
 use crate::vision::camera::CameraPose;
 use crate::vision::image::Gray;
 
 /// The rendered camera of one run (see the module docs).
 #[derive(Debug)]
-pub struct RunCamera<'a> {
+pub struct RunCamera {
     /// The true camera pose of every frame ([`flight::camera_poses`]).
     pub poses: Vec<CameraPose>,
-    /// The scenario's camera over its terrain ([`flight::renderer`]).
-    pub renderer: Renderer<'a>,
+    /// The scenario's camera over its terrain with the scenario's albedo texture
+    /// ([`flight::renderer`], [`flight::texture`]).
+    pub renderer: Renderer,
     /// The seed of the frames' sensor noise ([`flight::frame_noise_seed`]).
     pub noise_seed: u64,
 }
 
-impl<'a> RunCamera<'a> {
+impl RunCamera {
     /// The camera of the run seeded `run_seed` (a [`flight::run_seed`]) of `scn` over
-    /// `terrain`, with the albedo `texture` ([`flight::texture`]).
-    pub fn new(
-        scn: &Scenario,
-        terrain: &'a Terrain,
-        texture: &'a AlbedoCache,
-        run_seed: u64,
-    ) -> Result<RunCamera<'a>> {
+    /// `terrain`.
+    pub fn new(scn: &Scenario, terrain: &Terrain, run_seed: u64) -> Result<RunCamera> {
         let poses = flight::camera_poses(scn, terrain)?;
-        let renderer = flight::renderer(scn, terrain, texture)?;
+        let texture = flight::texture(scn, terrain)?;
+        let renderer = flight::renderer(scn, terrain, &texture)?;
         Ok(RunCamera {
             poses,
             renderer,

@@ -27,7 +27,6 @@
 use crate::error::Result;
 use crate::report::metrics;
 use crate::sim::flight::{self, ahrs_reading, footprint_plane, run_seed};
-use crate::sim::frames::AlbedoCache;
 use crate::sim::run_camera::RunCamera;
 use crate::sim::scenario::{Scenario, Terrain, VoScale};
 use crate::vision::camera::{CameraPose, Intrinsics, PinholeCamera};
@@ -73,8 +72,7 @@ pub fn measure(
     frames: &[usize],
     model: Model,
 ) -> Result<Vec<PairAccuracy>> {
-    let texture = flight::texture(scn, terrain)?;
-    let mut measurement = Measurement::new(scn, terrain, &texture, seed)?;
+    let mut measurement = Measurement::new(scn, terrain, seed)?;
     let mut out = Vec::with_capacity(frames.len());
     for &k in frames {
         if k == 0 || k >= measurement.camera.poses.len() {
@@ -91,7 +89,7 @@ pub fn measure(
 struct Measurement<'a> {
     scn: &'a Scenario,
     terrain: &'a Terrain,
-    camera: RunCamera<'a>,
+    camera: RunCamera,
     pinhole: PinholeCamera,
     frontend: FrontendOptions,
     world: World<'a>,
@@ -100,13 +98,8 @@ struct Measurement<'a> {
 }
 
 impl<'a> Measurement<'a> {
-    fn new(
-        scn: &'a Scenario,
-        terrain: &'a Terrain,
-        texture: &'a AlbedoCache,
-        seed: u64,
-    ) -> Result<Measurement<'a>> {
-        let camera = RunCamera::new(scn, terrain, texture, run_seed(seed, 0))?;
+    fn new(scn: &'a Scenario, terrain: &'a Terrain, seed: u64) -> Result<Measurement<'a>> {
+        let camera = RunCamera::new(scn, terrain, run_seed(seed, 0))?;
         let pinhole = flight::scenario_camera(scn)?;
         let frontend = flight::frontend_options(scn);
         let mut master = ChaCha8Rng::seed_from_u64(run_seed(seed, 0) ^ 0x5eed_acc0);

@@ -12,6 +12,7 @@ use crate::vision::camera::{CameraPose, PinholeCamera};
 use crate::vision::image::Gray;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Options of the renderer (the `[camera]` keys of a scenario with `model = "render"`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,25 +46,25 @@ impl Default for RenderOptions {
 
 /// Renders frames of one camera over one DEM (see [`crate::sim::frames`]).
 #[derive(Debug)]
-pub struct Renderer<'a> {
+pub struct Renderer {
     /// The DEM surface the rays meet.
     pub(super) surface: BilinearSurface,
-    texture: &'a AlbedoCache,
+    texture: Arc<AlbedoCache>,
     pub(super) camera: PinholeCamera,
     k_inv: Matrix3<f64>,
     sun: Vector3<f64>,
     options: RenderOptions,
 }
 
-impl<'a> Renderer<'a> {
+impl Renderer {
     /// A renderer of `camera` over `dem` with `texture`; `None` when the DEM has no
     /// finite height.
     pub fn new(
-        dem: &'a Dem,
-        texture: &'a AlbedoCache,
+        dem: &Dem,
+        texture: Arc<AlbedoCache>,
         camera: PinholeCamera,
         options: RenderOptions,
-    ) -> Option<Renderer<'a>> {
+    ) -> Option<Renderer> {
         let surface = BilinearSurface::new(dem)?;
         let (az, el) = (
             options.sun_azimuth_deg.to_radians(),

@@ -7,6 +7,7 @@ use crate::terrain::Dem;
 use crate::vision::camera::Attitude;
 use crate::vision::camera::{CameraPose, PinholeCamera};
 use nalgebra::{Vector2, Vector3};
+use std::sync::Arc;
 
 fn planar_dem(slope_x: f64) -> Dem {
     let (rows, cols) = (41, 41);
@@ -49,7 +50,7 @@ fn cast_hits_planes_exactly() {
         let dem = planar_dem(slope);
         let tex = AlbedoCache::new(Albedo::new(1), 0.0, 1.0, 0.0, 1.0);
         let cam = PinholeCamera::from_fov(64.0, 48.0, 45f64.to_radians()).unwrap();
-        let r = Renderer::new(&dem, &tex, cam, RenderOptions::default()).unwrap();
+        let r = Renderer::new(&dem, Arc::new(tex), cam, RenderOptions::default()).unwrap();
         let o = Vector3::new(1000.0, 1000.0, 2500.0);
         for d in [
             Vector3::new(0.0, 0.0, -1.0),
@@ -75,7 +76,7 @@ fn true_flow_over_a_plane_is_the_analytic_shift() {
     let dem = planar_dem(0.0);
     let tex = AlbedoCache::new(Albedo::new(1), 0.0, 1.0, 0.0, 1.0);
     let cam = PinholeCamera::from_fov(640.0, 480.0, 45f64.to_radians()).unwrap();
-    let r = Renderer::new(&dem, &tex, cam, RenderOptions::default()).unwrap();
+    let r = Renderer::new(&dem, Arc::new(tex), cam, RenderOptions::default()).unwrap();
     let p0 = CameraPose::nadir(Vector3::new(1000.0, 1000.0, 2100.0), &Attitude::default());
     let p1 = CameraPose::nadir(Vector3::new(1030.0, 1000.0, 2100.0), &Attitude::default());
     // A level camera over flat ground: every depth is the height above it.
@@ -101,7 +102,7 @@ fn render_is_deterministic_and_textured() {
     let dem = planar_dem(0.1);
     let tex = AlbedoCache::new(Albedo::new(3), 0.0, 2000.0, 0.0, 2000.0);
     let cam = PinholeCamera::from_fov(80.0, 60.0, 45f64.to_radians()).unwrap();
-    let r = Renderer::new(&dem, &tex, cam, RenderOptions::default()).unwrap();
+    let r = Renderer::new(&dem, Arc::new(tex), cam, RenderOptions::default()).unwrap();
     let pose = CameraPose::nadir(Vector3::new(1000.0, 1000.0, 400.0), &Attitude::default());
     let a = r.render(&pose, 5, 0);
     let b = r.render(&pose, 5, 0);

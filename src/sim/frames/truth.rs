@@ -5,7 +5,7 @@ use super::renderer::Renderer;
 use crate::vision::camera::CameraPose;
 use nalgebra::{Vector2, Vector3};
 
-impl Renderer<'_> {
+impl Renderer {
     /// The ground point seen at pixel `p` (px, continuous) by a camera at `pose`.
     pub fn ground_point(&self, pose: &CameraPose, p: &Vector2<f64>) -> Option<Vector3<f64>> {
         self.cast(&pose.position, &self.ray(pose, p.x, p.y))
