@@ -11,7 +11,7 @@
 
 use std::path::Path;
 use vtrn::pmf::backend::BackendKind;
-use vtrn::sim::montecarlo::run_one;
+use vtrn::sim::montecarlo::{run_one, RunOutput};
 use vtrn::sim::scenario::Scenario;
 
 fn main() -> vtrn::error::Result<()> {
@@ -38,7 +38,11 @@ fn main() -> vtrn::error::Result<()> {
     let bias = scn.filter.noise.altimeter_bias;
     println!("run,terminal_error_m,delta_loglik,readings,mean_sq_innov_true,mean_sq_innov_est");
     for i in 0..runs {
-        let (_, flight, est) = run_one(&scn, &terrain, seed, i, BackendKind::Cpu, None)?;
+        let RunOutput {
+            flight,
+            estimates: est,
+            ..
+        } = run_one(&scn, &terrain, seed, i, BackendKind::Cpu, None)?;
         let last = est.last().expect("steps");
         let t = flight.truth.last().expect("truth");
         let err = (last.moments.mean[0] - t[0]).hypot(last.moments.mean[1] - t[1]);

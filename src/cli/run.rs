@@ -48,7 +48,11 @@ pub fn execute(a: RunArgs) -> Result<()> {
     super::warn_all(&scn.filter.slow_warnings());
     crate::fsio::create_dir(&a.out)?;
     let started = std::time::Instant::now();
-    let (r, f, est) = montecarlo::run_one(
+    let montecarlo::RunOutput {
+        result: r,
+        flight: f,
+        estimates: est,
+    } = montecarlo::run_one(
         &scn,
         &terrain,
         a.seed,

@@ -7,11 +7,23 @@
 use crate::error::{Error, Result};
 use crate::pmf::backend::gpu::{GpuBatch, GpuContext};
 use crate::pmf::backend::{self, Backend, BackendKind, DeviceClass};
+use crate::pmf::Estimate;
 use crate::report::metrics::nees;
 use crate::report::montecarlo::{summarize, Curves, RunProfile, RunResult, Summary};
 use crate::sim::flight::{self, run_seed};
 use crate::sim::scenario::{Scenario, Terrain};
 use rayon::prelude::*;
+
+/// One run's score, the flight it simulated and the filter's estimates along it.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// The run's errors, bounds and profile.
+    pub result: RunResult,
+    /// The simulated flight (truth, sensors, baselines).
+    pub flight: flight::Flight,
+    /// The TRN filter's estimate at every step.
+    pub estimates: Vec<Estimate>,
+}
 
 /// One run: simulate, filter, score.
 pub fn run_one(
@@ -21,7 +33,7 @@ pub fn run_one(
     index: u64,
     kind: BackendKind,
     adapter: Option<&str>,
-) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
+) -> Result<RunOutput> {
     run_one_on(scn, terrain, seed, index, || backend::select(kind, adapter))
 }
 
@@ -34,46 +46,54 @@ pub fn run_one_on<B: Backend>(
     seed: u64,
     index: u64,
     make: impl FnOnce() -> Result<B>,
-) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
+) -> Result<RunOutput> {
     let clock = std::time::Instant::now();
-    let f = flight::simulate(scn, terrain, run_seed(seed, index))?;
+    let flight = flight::simulate(scn, terrain, run_seed(seed, index))?;
     let simulate_s = clock.elapsed().as_secs_f64();
-    let be = make()?;
-    let (est, stages) = flight::filter_timed(scn, terrain, &f, be)?;
-    let err = |a: &[[f64; 2]]| -> Vec<[f64; 2]> {
-        a.iter()
-            .zip(&f.truth)
+    let backend = make()?;
+    let (estimates, stages) = flight::filter_timed(scn, terrain, &flight, backend)?;
+    let errors = |track: &[[f64; 2]]| -> Vec<[f64; 2]> {
+        track
+            .iter()
+            .zip(&flight.truth)
             .map(|(p, t)| [p[0] - t[0], p[1] - t[1]])
             .collect()
     };
-    let trn: Vec<[f64; 2]> = est.iter().map(|e| e.moments.mean).collect();
-    let last = est
+    let trn: Vec<[f64; 2]> = estimates.iter().map(|e| e.moments.mean).collect();
+    let last = estimates
         .last()
         .ok_or_else(|| Error::invalid("flight", "no steps"))?;
-    let t = *f.truth.last().expect("non-empty track");
-    let e = [last.moments.mean[0] - t[0], last.moments.mean[1] - t[1]];
+    let final_truth = *flight.truth.last().expect("non-empty track");
+    let final_error = [
+        last.moments.mean[0] - final_truth[0],
+        last.moments.mean[1] - final_truth[1],
+    ];
     let clock = std::time::Instant::now();
     let (pcrb, pcrb_sensor) = (
-        flight::bound(scn, terrain, &f),
-        flight::sensor_bound(scn, terrain, &f),
+        flight::bound(scn, terrain, &flight),
+        flight::sensor_bound(scn, terrain, &flight),
     );
     let bounds_s = clock.elapsed().as_secs_f64();
-    let r = RunResult {
-        trn: err(&trn),
-        vision_only: err(&f.vo),
-        ins: err(&f.ins),
-        final_nees: nees(e, last.moments.cov),
+    let result = RunResult {
+        trn: errors(&trn),
+        vision_only: errors(&flight.vo),
+        ins: errors(&flight.ins),
+        final_nees: nees(final_error, last.moments.cov),
         pcrb,
         pcrb_sensor,
-        vo_failures: f.vo_failures,
-        flagged_steps: est.iter().filter(|e| e.flags.0 != 0).count(),
+        vo_failures: flight.vo_failures,
+        flagged_steps: estimates.iter().filter(|e| e.flags.0 != 0).count(),
         profile: RunProfile {
             simulate_s,
             stages,
             bounds_s,
         },
     };
-    Ok((r, f, est))
+    Ok(RunOutput {
+        result,
+        flight,
+        estimates,
+    })
 }
 
 /// How a Monte Carlo is run: threads, backend, and (GPU) how many filters are stepped
@@ -167,7 +187,8 @@ pub fn run_many(
             (0..runs as u64)
                 .into_par_iter()
                 .map(|i| {
-                    let r = run_one(scn, &terrain, seed, i, kind, plan.adapter).map(|x| x.0);
+                    let r =
+                        run_one(scn, &terrain, seed, i, kind, plan.adapter).map(|run| run.result);
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                     r
                 })
@@ -220,7 +241,8 @@ fn run_batched(
                 if i >= runs || failed.load(Ordering::Relaxed) {
                     break;
                 }
-                let r = run_one_on(scn, terrain, seed, i as u64, || gb.backend()).map(|x| x.0);
+                let r =
+                    run_one_on(scn, terrain, seed, i as u64, || gb.backend()).map(|run| run.result);
                 if r.is_err() {
                     failed.store(true, Ordering::Relaxed);
                 }

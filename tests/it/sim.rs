@@ -203,7 +203,9 @@ fn simulate_then_replay_reproduces_the_in_process_filter() {
     // The same flight in process.
     let s = Scenario::load(Path::new("paper-rough")).unwrap();
     let t = s.terrain().unwrap();
-    let (_, _, e) = vtrn::sim::montecarlo::run_one(&s, &t, 5, 0, BackendKind::Cpu, None).unwrap();
+    let e = vtrn::sim::montecarlo::run_one(&s, &t, 5, 0, BackendKind::Cpu, None)
+        .unwrap()
+        .estimates;
     let text = std::fs::read_to_string(&est).unwrap();
     let last: Vec<f64> = text
         .lines()
