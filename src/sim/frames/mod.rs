@@ -4,11 +4,11 @@
 //! # The scene
 //!
 //! The ground is the DEM's **bilinear height surface** `z = h(x, y)` (map frame: x east,
-//! y north, z up, metres; [`Dem::bilinear`]). Beyond the map's outer posts the ground
-//! is the horizontal plane at the DEM's mean height ([`Renderer::outside_height_m`]),
-//! so a footprint that leaves the map still renders. A cell next to a void is
-//! transparent: the ray goes on to the cells behind it, and one that meets no cell ends
-//! on that plane.
+//! y north, z up, metres; [`Dem::bilinear`](crate::terrain::Dem::bilinear)). Beyond the
+//! map's outer posts the ground is the horizontal plane at the DEM's mean height
+//! ([`Renderer::outside_height_m`]), so a footprint that leaves the map still renders.
+//! A cell next to a void is transparent: the ray goes on to the cells behind it, and
+//! one that meets no cell ends on that plane.
 //!
 //! Its colour is an **albedo texture** ([`Albedo`]) in `[0.02, 0.98]`, a function of
 //! the map position alone, built so that a 30–90 m DEM seen at ~2.6 m per pixel still
