@@ -7,9 +7,9 @@
 //! - **correspondence error** (px): for each correspondence `(p0, p1)`, the distance
 //!   between `p1` and the true position of `p0`'s ground point in frame k. Rendered
 //!   frames: the ground point is where `p0`'s ray meets the DEM surface, projected into
-//!   camera k ([`crate::sim::frames::Renderer::true_flow`]; points hidden from camera k are skipped). Point
-//!   model: `|(p1 − π1(X)) − (p0 − π0(X))|` with X the feature, the error of the
-//!   displacement the pair measures (both pixels carry noise).
+//!   camera k ([`crate::sim::frames::Renderer::true_flow`]; points hidden from camera k
+//!   are skipped). Point model: `|(p1 − π1(X)) − (p0 − π0(X))|` with X the feature,
+//!   the error of the displacement the pair measures (both pixels carry noise).
 //! - **T error** (m): the horizontal norm of `Δ − Δ_true`, `Δ` the map displacement of
 //!   [`measure_displacement_on_plane`] with the relative attitude of the scenario's
 //!   AHRS (`ahrs_sigma_deg` noise, drawn from a seeded ChaCha8 stream, the same draws
@@ -17,12 +17,12 @@
 //!   DEM's footprint plane ([`flight::footprint_plane`]) for the point model, the
 //!   plane of an even pixel grid
 //!   ([`crate::sim::frames::Renderer::image_ground_plane`]) for rendered frames; and
-//!   `Δ_true` the true camera
-//!   displacement; also its signed component along `Δ_true` (the scale error). With the
-//!   scenario's `[camera] scale = "depth"` the displacement is
-//!   [`measure_displacement_with_terrain`] from the true position instead of a plane. The rendered pairs use the options of a
-//!   `model = "render"` flight ([`flight::rendered_vo_options`], MSAC at 2 px), the
-//!   point pairs those of a `model = "points"` flight (all points, the known σ).
+//!   `Δ_true` the true camera displacement; also its signed component along `Δ_true`
+//!   (the scale error). With the scenario's `[camera] scale = "depth"` the
+//!   displacement is [`measure_displacement_with_terrain`] from the true position
+//!   instead of a plane. The rendered pairs use the options of a `model = "render"`
+//!   flight ([`flight::rendered_vo_options`], MSAC at 2 px), the point pairs those of a
+//!   `model = "points"` flight ([`flight::point_vo_options`]: all points, the known σ).
 
 use crate::error::Result;
 use crate::report::metrics;
