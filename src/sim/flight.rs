@@ -6,7 +6,7 @@
 //! - **radar altimeter**: `agl_k = alt − h(x_k) + bias + N(0, σ²)` with h the DEM;
 //! - **camera + VO**: with `[camera] model = "points"` (default), the features seen in
 //!   frames k−1 and k with pixel noise; with `model = "render"`, frames k−1 and k
-//!   rendered from the DEM at the true poses ([`crate::sim::render`]) and associated
+//!   rendered from the DEM at the true poses ([`crate::sim::frames`]) and associated
 //!   by the image front end ([`crate::vision::frontend`], at most `max_corners`
 //!   corners, seeded with the previous pair's homography), then MSAC at 2 px and the
 //!   pixel noise estimated from the residuals. Either way the homography VO of
@@ -37,10 +37,11 @@ use crate::pmf::backend::Backend;
 use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
+use crate::sim::frames::{Albedo, AlbedoCache, Renderer};
 use crate::sim::ins;
-use crate::sim::render::{Albedo, AlbedoCache, Renderer};
 use crate::sim::scenario::FrameModel;
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
+use crate::terrain::plane::fit_plane;
 use crate::terrain::Dem;
 use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
 use crate::vision::dead_reckoning::VisualOdometry;
@@ -215,37 +216,6 @@ pub fn footprint_plane(
     })
 }
 
-/// Least-squares plane `z = z₀ + g_a·a + g_b·b` through `(a, b, z)` samples: returns
-/// `(z₀, (g_a, g_b))`, solving the 3×3 normal equations (a level plane at the mean
-/// when they are singular; NaN for fewer than 3 samples).
-pub(crate) fn fit_plane(samples: &[(f64, f64, f64)]) -> (f64, (f64, f64)) {
-    if samples.len() < 3 {
-        return (f64::NAN, (0.0, 0.0));
-    }
-    let n = samples.len() as f64;
-    let (sa, sb, sz) = samples
-        .iter()
-        .fold((0.0, 0.0, 0.0), |(a, b, z), p| (a + p.0, b + p.1, z + p.2));
-    let (ma, mb, mz) = (sa / n, sb / n, sz / n);
-    // Centred sums: [saa sab; sab sbb]·g = [saz; sbz], z₀ = mz − g·(ma, mb).
-    let (mut saa, mut sab, mut sbb, mut saz, mut sbz) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for &(a, b, z) in samples {
-        let (a, b, z) = (a - ma, b - mb, z - mz);
-        saa += a * a;
-        sab += a * b;
-        sbb += b * b;
-        saz += a * z;
-        sbz += b * z;
-    }
-    let det = saa * sbb - sab * sab;
-    if det.is_nan() || det <= 1e-12 * (saa * sbb).max(1e-300) {
-        return (mz, (0.0, 0.0));
-    }
-    let ga = (sbb * saz - sab * sbz) / det;
-    let gb = (saa * sbz - sab * saz) / det;
-    (mz - ga * ma - gb * mb, (ga, gb))
-}
-
 /// A run's independent random streams, one per sensor (drawn from the run's master
 /// generator in this order, so adding draws to one stream changes no other).
 struct Streams {
@@ -331,8 +301,8 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
     };
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
     let agl = altimeter_readings(scn, &terrain.dem, &truth, alt, &mut rng.altimeter)?;
-    let camera = CameraRun::new(scn, terrain, &truth, alt, &mut rng)?;
-    let (log, vo_track, vo_failures) = camera.fly(&times, &agl, start_err, &mut rng)?;
+    let camera = CameraRun::new(scn, terrain, &truth, &agl, alt, &mut rng)?;
+    let (log, vo_track, vo_failures) = camera.fly(&times, start_err, &mut rng)?;
     let ins_err = ins::position_errors(&scn.ins, &times, &mut rng.ins);
     let ins_track = truth
         .iter()
@@ -466,14 +436,15 @@ pub fn frame_noise_seed(seed: u64) -> u64 {
 }
 
 /// The renderer of a scenario's camera over its terrain with `texture`.
-pub fn renderer<'a>(
-    scn: &Scenario,
-    terrain: &'a Terrain,
-    texture: &'a AlbedoCache,
-) -> Result<Renderer<'a>> {
+pub fn renderer(scn: &Scenario, terrain: &Terrain, texture: &Arc<AlbedoCache>) -> Result<Renderer> {
     let camera = scenario_camera(scn)?;
-    Renderer::new(&terrain.dem, texture, camera, scn.camera.render_options())
-        .ok_or_else(|| Error::invalid("terrain", "no finite height to render"))
+    Renderer::new(
+        &terrain.dem,
+        texture.clone(),
+        camera,
+        scn.camera.render_options(),
+    )
+    .ok_or_else(|| Error::invalid("terrain", "no finite height to render"))
 }
 
 /// The image front end's options for simulated frames: the defaults with at most
@@ -509,6 +480,25 @@ pub fn rendered_vo_options(scn: &Scenario, seed: u64) -> VoOptions {
     }
 }
 
+/// The VO options of the point model: the known pixel noise (at least
+/// [`MIN_PIXEL_SIGMA_PX`]), the altimeter's σ and the AHRS's σ.
+pub fn point_vo_options(scn: &Scenario) -> VoOptions {
+    VoOptions {
+        pixel_sigma_px: Some(scn.camera.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
+        altimeter_sigma_m: scn.altimeter.sigma_m,
+        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
+        ..VoOptions::default()
+    }
+}
+
+/// An AHRS reading of the camera-to-map rotation `r`: `r` turned by a rotation vector
+/// of three independent `N(0, sigma_rad²)` components, drawn from `rng` in x, y, z order.
+pub fn ahrs_reading(r: &Matrix3<f64>, sigma_rad: f64, rng: &mut ChaCha8Rng) -> Matrix3<f64> {
+    let mut g = || -> f64 { StandardNormal.sample(&mut *rng) };
+    let w = Vector3::new(g(), g(), g()) * sigma_rad;
+    Rotation3::new(w).matrix() * r
+}
+
 /// The AHRS noise (degrees per frame) that goes into the VO's per-step covariance, and
 /// from there into the filter's process noise.
 ///
@@ -531,15 +521,15 @@ fn ahrs_process_sigma_deg(scn: &Scenario) -> f64 {
 
 /// The rendered camera of a flight while it flies: the previous frame and the
 /// previous pair's homography (the next pair's prediction).
-struct Eyes<'a> {
-    renderer: Renderer<'a>,
+struct Eyes {
+    renderer: Renderer,
     frontend: FrontendOptions,
     noise_seed: u64,
     prev: Frame,
     prediction: Option<Matrix3<f64>>,
 }
 
-impl Eyes<'_> {
+impl Eyes {
     /// Renders frame `k` at `pose`, associates it with the previous frame and steps the
     /// VO; an association failure is a degenerate pair ([`VisionError::TooFewPoints`]).
     fn step(
@@ -574,12 +564,14 @@ impl Eyes<'_> {
     }
 }
 
-/// The camera, the feature world and the VO of one flight.
+/// The camera, the feature world and the altimeter readings of one flight.
 struct CameraRun<'a> {
     scn: &'a Scenario,
     terrain: &'a Terrain,
     dem: &'a Dem,
     truth: &'a [[f64; 2]],
+    /// The radar altimeter's readings, one per frame.
+    agl: &'a [f64],
     yaw: Vec<f64>,
     alt: f64,
     camera: PinholeCamera,
@@ -591,6 +583,7 @@ impl<'a> CameraRun<'a> {
         scn: &'a Scenario,
         terrain: &'a Terrain,
         truth: &'a [[f64; 2]],
+        agl: &'a [f64],
         alt: f64,
         rng: &mut Streams,
     ) -> Result<CameraRun<'a>> {
@@ -607,6 +600,7 @@ impl<'a> CameraRun<'a> {
             terrain,
             dem: &terrain.dem,
             truth,
+            agl,
             yaw: headings(truth),
             alt,
             camera,
@@ -632,15 +626,9 @@ impl<'a> CameraRun<'a> {
     /// (`renderer`) the footprint plane is fitted to the ground seen by an even grid of
     /// pixels ([`Renderer::image_ground_plane`] of the camera at the VO's position), as
     /// the front end's corners spread evenly over the image, not over the ground.
-    fn ground(
-        &self,
-        vo: &VisualOdometry,
-        agl: &[f64],
-        k: usize,
-        renderer: Option<&Renderer>,
-    ) -> Ground<'_> {
+    fn ground(&self, vo: &VisualOdometry, k: usize, renderer: Option<&Renderer>) -> Ground<'_> {
         let cam = &self.scn.camera;
-        let range = Ground::Range(agl[k] - self.scn.altimeter.bias_m);
+        let range = Ground::Range(self.agl[k] - self.scn.altimeter.bias_m);
         match cam.scale {
             VoScale::Altimeter => range,
             VoScale::Depth => Ground::Terrain(crate::vision::terrain_vo::TerrainView {
@@ -681,81 +669,36 @@ impl<'a> CameraRun<'a> {
     fn fly(
         &self,
         times: &[f64],
-        agl: &[f64],
         start_err: [f64; 2],
         rng: &mut Streams,
     ) -> Result<(Vec<LogRow>, Vec<[f64; 2]>, usize)> {
         let scn = self.scn;
-        let cam = &scn.camera;
         let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
-        let mut perturb = |r: &Matrix3<f64>| -> Matrix3<f64> {
-            let mut g = || -> f64 { StandardNormal.sample(&mut rng.ahrs) };
-            let w = Vector3::new(g(), g(), g()) * ahrs_sigma;
-            Rotation3::new(w).matrix() * r
-        };
         let p0 = self.pose(0);
-        let texture = match cam.model {
-            FrameModel::Render => Some(texture(scn, self.terrain)?),
+        let mut eyes = match scn.camera.model {
+            FrameModel::Render => Some(self.eyes(&p0, rng.frames)?),
             FrameModel::Points => None,
         };
-        let mut eyes = match &texture {
-            Some(t) => {
-                let renderer = renderer(scn, self.terrain, t)?;
-                let frontend = frontend_options(scn);
-                let noise_seed = rng.frames;
-                let prev = Frame::new(renderer.render(&p0, noise_seed, 0), &frontend);
-                Some(Eyes {
-                    renderer,
-                    frontend,
-                    noise_seed,
-                    prev,
-                    prediction: None,
-                })
-            }
-            None => None,
-        };
-        let vo_opts = match cam.model {
-            FrameModel::Render => rendered_vo_options(scn, 0),
-            FrameModel::Points => VoOptions {
-                pixel_sigma_px: Some(cam.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
-                altimeter_sigma_m: scn.altimeter.sigma_m,
-                ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
-                ..VoOptions::default()
-            },
-        };
-        let vo_opts = VoOptions {
-            ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
-            ..vo_opts
-        };
-        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, vo_opts);
+        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, self.vo_options());
         let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];
         let truth = self.truth;
         let mut log = Vec::with_capacity(truth.len());
         let mut vo_track = vec![[truth[0][0] + start_err[0], truth[0][1] + start_err[1]]];
         let mut vo_failures = 0;
         let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], failed_cov);
-        let mut ahrs_prev = perturb(&p0.r_map_from_cam);
+        let mut ahrs_prev = ahrs_reading(&p0.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
         for k in 0..truth.len() {
             let (dx, dy, q) = if k == 0 {
                 (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
             } else {
-                let (pa, pb) = (self.pose(k - 1), self.pose(k));
-                let ahrs_next = perturb(&pb.r_map_from_cam);
+                let pb = self.pose(k);
+                let ahrs_next = ahrs_reading(&pb.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
                 let ahrs = match scn.attitude.source {
                     AttitudeSource::Ahrs => Some((ahrs_prev, ahrs_next)),
                     AttitudeSource::Homography => None,
                 };
                 ahrs_prev = ahrs_next;
-                let ground = self.ground(&vo, agl, k - 1, eyes.as_ref().map(|e| &e.renderer));
-                let step = match &mut eyes {
-                    Some(e) => e.step(k, &pb, &mut vo, &ground, ahrs),
-                    None => self
-                        .world
-                        .observe_pair(&self.camera, &pa, &pb, cam.pixel_sigma_px, &mut rng.pixels)
-                        .and_then(|obs| {
-                            ground.step(&mut vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)
-                        }),
-                };
+                let step = self.step_pair(k, &pb, &mut vo, eyes.as_mut(), ahrs, &mut rng.pixels);
                 match step {
                     Ok(d) => {
                         let c = d.cov_map;
@@ -781,12 +724,70 @@ impl<'a> CameraRun<'a> {
                 dx,
                 dy,
                 alt: self.alt,
-                agl: Some(agl[k]),
+                agl: Some(self.agl[k]),
                 truth: Some(truth[k]),
                 q: Some(q),
             });
         }
         Ok((log, vo_track, vo_failures))
+    }
+
+    /// The rendered camera of this flight ([`texture`], [`renderer`]), having seen
+    /// frame 0 from `p0`; `noise_seed` seeds the frames' sensor noise.
+    fn eyes(&self, p0: &CameraPose, noise_seed: u64) -> Result<Eyes> {
+        let texture = texture(self.scn, self.terrain)?;
+        let renderer = renderer(self.scn, self.terrain, &texture)?;
+        let frontend = frontend_options(self.scn);
+        let prev = Frame::new(renderer.render(p0, noise_seed, 0), &frontend);
+        Ok(Eyes {
+            renderer,
+            frontend,
+            noise_seed,
+            prev,
+            prediction: None,
+        })
+    }
+
+    /// The VO's options for the flight's frame model, with the AHRS noise that enters
+    /// the filter's process noise ([`ahrs_process_sigma_deg`]).
+    fn vo_options(&self) -> VoOptions {
+        let scn = self.scn;
+        let vo_opts = match scn.camera.model {
+            FrameModel::Render => rendered_vo_options(scn, 0),
+            FrameModel::Points => point_vo_options(scn),
+        };
+        VoOptions {
+            ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
+            ..vo_opts
+        }
+    }
+
+    /// Measures the frame pair `k−1 → k` (camera k at `pose`) and steps the VO by it
+    /// over the ground of frame k−1: the rendered frames of `eyes`, or else the feature
+    /// world's pixels with noise from `pixels`.
+    fn step_pair(
+        &self,
+        k: usize,
+        pose: &CameraPose,
+        vo: &mut VisualOdometry,
+        eyes: Option<&mut Eyes>,
+        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
+        pixels: &mut ChaCha8Rng,
+    ) -> std::result::Result<Displacement, VisionError> {
+        let ground = self.ground(vo, k - 1, eyes.as_deref().map(|e| &e.renderer));
+        match eyes {
+            Some(e) => e.step(k, pose, vo, &ground, ahrs),
+            None => self
+                .world
+                .observe_pair(
+                    &self.camera,
+                    &self.pose(k - 1),
+                    pose,
+                    self.scn.camera.pixel_sigma_px,
+                    pixels,
+                )
+                .and_then(|obs| ground.step(vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)),
+        }
     }
 }
 

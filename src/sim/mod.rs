@@ -1,21 +1,25 @@
-//! Simulation: scenarios, the INS error model, flights and Monte Carlo. A simulated
-//! flight's sensors are written as a [`crate::sensor_log`], the same contract a real
-//! flight's logs follow.
+//! Simulation: scenarios, the INS error model, flights, rendered camera frames, Monte
+//! Carlo and the VO's per-pair accuracy. A simulated flight's sensors are written as a
+//! [`crate::sensor_log`], the same contract a real flight's logs follow.
 //!
 //! - [`scenario`]: the scenario TOML (terrain, trajectory, camera, altimeter, attitude,
 //!   INS, filter, Monte Carlo).
 //! - [`ins`]: the horizontal INS error-state model (the pure-INS baseline).
 //! - [`flight`]: one flight: truth, sensors, INS, vision-only and TRN solutions.
 //! - [`montecarlo`]: many seeded flights in parallel and their statistics.
-//! - [`render`]: camera frames rendered from the DEM (ray casting, shading, an albedo
-//!   texture, sensor noise), for `[camera] model = "render"` and `vtrn simulate --frames`.
+//! - [`frames`]: camera frames rendered from the DEM (an albedo texture, ray casting,
+//!   shading, sensor noise, PNG encoding), for `[camera] model = "render"` and
+//!   `vtrn simulate --frames`.
+//! - [`run_camera`]: the rendered camera of one run on its true track (poses, renderer,
+//!   frames), for `vtrn simulate --frames` and [`vo_accuracy`].
 //! - [`vo_accuracy`]: per-pair front-end and VO errors against the exact truth, rendered
 //!   frames beside the point model.
 
 pub mod flight;
+pub mod frames;
 pub mod ins;
 pub mod montecarlo;
-pub mod render;
+pub mod run_camera;
 pub mod scenario;
 pub mod vo_accuracy;
 pub mod vo_pair;
