@@ -10,7 +10,8 @@
 
 use std::path::Path;
 use vtrn::sim::scenario::Scenario;
-use vtrn::sim::vo_accuracy::{measure, quantile, Model};
+use vtrn::report::metrics::finite_quantile;
+use vtrn::sim::vo_accuracy::{measure, Model};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
@@ -48,10 +49,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 t.len(),
                 r.len(),
                 px.len() as f64 / r.len().max(1) as f64,
-                quantile(&px, 0.5),
-                quantile(&px, 0.95),
-                quantile(&t, 0.5),
-                quantile(&t, 0.95),
+                finite_quantile(&px, 0.5),
+                finite_quantile(&px, 0.95),
+                finite_quantile(&t, 0.5),
+                finite_quantile(&t, 0.95),
                 al_mean,
             );
         }

@@ -90,11 +90,8 @@ fn check_frames_dir(dir: &Path, n: usize) -> Result<()> {
     let ours: std::collections::HashSet<String> = (0..n).map(frame_name).collect();
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        let ext = Path::new(&name)
-            .extension()
-            .map(|x| x.to_string_lossy().to_ascii_lowercase())
-            .unwrap_or_default();
-        if ["png", "jpg", "jpeg", "tif", "tiff"].contains(&ext.as_str()) && !ours.contains(&name) {
+        let ext = crate::fsio::lowercase_extension(Path::new(&name));
+        if crate::fsio::IMAGE_EXTENSIONS.contains(&ext.as_str()) && !ours.contains(&name) {
             return Err(Error::invalid(
                 "--frames",
                 format!(

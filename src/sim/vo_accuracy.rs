@@ -25,7 +25,6 @@
 //!   `model = "points"` flight ([`flight::point_vo_options`]: all points, the known σ).
 
 use crate::error::Result;
-use crate::report::metrics;
 use crate::sim::flight::{self, ahrs_reading, footprint_plane, run_seed};
 use crate::sim::run_camera::RunCamera;
 use crate::sim::scenario::{Scenario, Terrain, VoScale};
@@ -318,10 +317,3 @@ fn scored(
     }
 }
 
-/// The `q`-quantile (0..1, linear between order statistics) of the finite values of
-/// `v` ([`metrics::quantile`] after dropping NaN and infinite values); NaN when none
-/// is finite.
-pub fn quantile(v: &[f64], q: f64) -> f64 {
-    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    metrics::quantile(&finite, q)
-}

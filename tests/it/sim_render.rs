@@ -6,7 +6,8 @@ use crate::common::{read_csv as csv, s, scratch, vtrn, vtrn_replay};
 use std::path::Path;
 use vtrn::sim::montecarlo::{run_many, Plan};
 use vtrn::sim::scenario::{FrameModel, Scenario};
-use vtrn::sim::vo_accuracy::{measure, quantile, Model};
+use vtrn::report::metrics::finite_quantile;
+use vtrn::sim::vo_accuracy::{measure, Model};
 
 fn rendered(name: &str, seconds: f64) -> Scenario {
     let mut s = Scenario::load(Path::new(name)).unwrap();
@@ -63,8 +64,8 @@ fn rendered_front_end_against_the_true_flow() {
             pair.frame,
             pair.errors_px.len()
         );
-        let med = quantile(&pair.errors_px, 0.5);
-        let p95 = quantile(&pair.errors_px, 0.95);
+        let med = finite_quantile(&pair.errors_px, 0.5);
+        let p95 = finite_quantile(&pair.errors_px, 0.95);
         eprintln!(
             "rendered pair {}: {} ({} corr.), error median {med:.3} px, 95 % {p95:.3} px, T error {:?} m",
             pair.frame,
@@ -76,7 +77,7 @@ fn rendered_front_end_against_the_true_flow() {
         assert!(pair.t_error_m.unwrap() < 3.0, "{:?}", pair.t_error_m);
     }
     let all: Vec<f64> = p.iter().flat_map(|q| q.errors_px.iter().copied()).collect();
-    let med = quantile(&all, 0.5);
+    let med = finite_quantile(&all, 0.5);
     assert!((0.7..0.95).contains(&med), "point model median {med}");
     assert!(p.iter().all(|q| q.t_error_m.unwrap() < 5.0), "{p:?}");
 }
