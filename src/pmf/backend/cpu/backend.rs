@@ -1,0 +1,229 @@
+//! [`Backend`] for [`CpuBackend`]: setting the terrain and the density, the prediction
+//! (checks, then the diffusion path for the method and kernel), the moments and the
+//! re-grid; the update is in `update.rs`.
+
+use super::diffusion::STENCIL_MAX_TAPS;
+use super::state::{row_sums, CpuBackend};
+use super::vectorised;
+use crate::error::{Error, Result};
+use crate::pmf::backend::{noise_in_cells, validate_density, MAX_DIRECT_CELLS};
+use crate::pmf::backend::{Backend, DeviceClass, DiffusionMethod, Measurement, Moments};
+use crate::pmf::backend::{UpdateOutcome, AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS};
+use crate::pmf::grid::Grid;
+use crate::pmf::kernel;
+use crate::terrain::Dem;
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+impl Backend for CpuBackend {
+    fn name(&self) -> String {
+        format!("cpu (f64, {} threads)", rayon::current_num_threads())
+    }
+
+    fn kind(&self) -> DeviceClass {
+        DeviceClass::Cpu
+    }
+
+    fn set_terrain(&mut self, dem: Arc<Dem>) -> Result<()> {
+        self.dem = Some(dem);
+        Ok(())
+    }
+
+    fn set_density(&mut self, grid: Grid, density: &[f64]) -> Result<()> {
+        validate_density(&grid, density)?;
+        self.grid = grid;
+        self.density = DMatrix::from_column_slice(grid.nx, grid.ny, density);
+        self.scratch = DMatrix::zeros(grid.nx, grid.ny);
+        let s = self.total();
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(Error::invalid("density", "total mass must be > 0"));
+        }
+        self.scale(1.0 / s);
+        self.mass = 1.0;
+        Ok(())
+    }
+
+    fn grid(&self) -> &Grid {
+        &self.grid
+    }
+    fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
+        self.log_domain_update(m)
+    }
+
+    fn predict(
+        &mut self,
+        shift: [f64; 2],
+        q: [[f64; 2]; 2],
+        method: DiffusionMethod,
+    ) -> Result<f64> {
+        let c = noise_in_cells(&self.grid, shift, q)?;
+        let diagonal = kernel::is_diagonal(c);
+        let (sx, sy) = (c[0][0].sqrt(), c[1][1].sqrt());
+        // Refuse before touching the state, so a failed call changes nothing.
+        if method == DiffusionMethod::Separable && !diagonal {
+            return Err(Error::invalid(
+                "diffusion method `separable`",
+                "the process noise is correlated in grid axes; use `fft` or `auto`",
+            ));
+        }
+        if method == DiffusionMethod::Direct && self.grid.len() > MAX_DIRECT_CELLS {
+            return Err(Error::invalid(
+                "diffusion method `direct`",
+                format!(
+                    "the O(N²) oracle accepts at most {MAX_DIRECT_CELLS} cells, the grid has {}",
+                    self.grid.len()
+                ),
+            ));
+        }
+        self.grid = self.grid.translated(shift);
+        let before = self.mass;
+        if c[0][0] == 0.0 && c[1][1] == 0.0 {
+            return Ok(0.0); // zero noise: the translation alone, exactly
+        }
+        // Taps beyond the grid's extent never land on it (zero padding).
+        let (mrx, mry) = (self.grid.nx - 1, self.grid.ny - 1);
+        let separable = diagonal
+            && kernel::radius(sx).min(mrx) <= AUTO_SEPARABLE_MAX_RADIUS
+            && kernel::radius(sy).min(mry) <= AUTO_SEPARABLE_MAX_RADIUS;
+        if method == DiffusionMethod::Separable || (method == DiffusionMethod::Auto && separable) {
+            self.separable(
+                &kernel::gaussian_1d_within(sx, mrx),
+                &kernel::gaussian_1d_within(sy, mry),
+            );
+        } else if method == DiffusionMethod::Direct {
+            self.direct(&kernel::gaussian_2d_within(c, mrx, mry));
+        } else {
+            let k = kernel::gaussian_2d_within(c, mrx, mry);
+            if method == DiffusionMethod::Auto && k.taps.len() <= STENCIL_MAX_TAPS {
+                self.stencil(&k);
+            } else {
+                self.fft(&k);
+            }
+        }
+        let after = self.total();
+        if !(after > 0.0 && after.is_finite()) {
+            return Err(Error::Numerical {
+                stage: "predict".into(),
+                why: "all probability mass left the grid".into(),
+            });
+        }
+        self.mass = after;
+        self.keep_in_range();
+        Ok(((before - after) / before).max(0.0))
+    }
+
+    fn estimate(&mut self) -> Result<Moments> {
+        let g = self.grid;
+        let (nx, ny) = (g.nx, g.ny);
+        let d = self.density.as_slice();
+        // Per row: [s0, su, sv, suu, suv, svv, border, max, argmax]
+        let rows: Vec<[f64; 9]> = d
+            .par_chunks(nx)
+            .enumerate()
+            .map(|(j, row)| {
+                // The row's offset v is constant: Σp·v = v·Σp and so on, so three lane
+                // sums (Σp, Σp·u, Σp·u²) give the five moments of the row.
+                let (_, v) = g.offset(0, j);
+                let edge_row = j < BORDER_CELLS || j + BORDER_CELLS >= ny;
+                let [s0, su, suu] = vectorised::row_moments(row, ((nx - 1) / 2) as f64, g.dx);
+                let border = if edge_row || nx <= 2 * BORDER_CELLS {
+                    s0
+                } else {
+                    vectorised::sum(&row[..BORDER_CELLS])
+                        + vectorised::sum(&row[nx - BORDER_CELLS..])
+                };
+                // The first cell holding the row's largest value (densities are ≥ 0).
+                let mx = vectorised::max(row);
+                let arg = row.iter().position(|&p| p == mx).unwrap_or(0);
+                [
+                    s0,
+                    su,
+                    v * s0,
+                    suu,
+                    v * su,
+                    v * v * s0,
+                    border,
+                    mx,
+                    arg as f64,
+                ]
+            })
+            .collect();
+        let mut s = [0.0; 7];
+        let (mut best, mut best_k) = (f64::NEG_INFINITY, (0usize, 0usize));
+        for (j, a) in rows.iter().enumerate() {
+            for q in 0..7 {
+                s[q] += a[q];
+            }
+            if a[7] > best {
+                best = a[7];
+                best_k = (a[8] as usize, j);
+            }
+        }
+        let m = s[0];
+        if !(m > 0.0 && m.is_finite()) {
+            return Err(Error::Numerical {
+                stage: "estimate".into(),
+                why: format!("density mass is {m}"),
+            });
+        }
+        let (mu, mv) = (s[1] / m, s[2] / m);
+        let c = [
+            [s[3] / m - mu * mu, s[4] / m - mu * mv],
+            [s[4] / m - mu * mv, s[5] / m - mv * mv],
+        ];
+        Ok(Moments {
+            mean: g.offset_to_map(mu, mv),
+            cov: g.cov_to_map(c),
+            mode: g.cell_to_map(best_k.0, best_k.1),
+            border_mass: s[6] / m,
+            mass: m,
+        })
+    }
+
+    fn regrid(&mut self, grid: Grid) -> Result<()> {
+        let old = self.grid;
+        let src = self.density.as_slice();
+        let (onx, ony) = (old.nx as i64, old.ny as i64);
+        let at = |i: i64, j: i64| -> f64 {
+            if i < 0 || j < 0 || i >= onx || j >= ony {
+                0.0
+            } else {
+                src[(j * onx + i) as usize]
+            }
+        };
+        let mut out = vec![0.0; grid.len()];
+        out.par_chunks_mut(grid.nx)
+            .enumerate()
+            .for_each(|(j, row)| {
+                for (i, o) in row.iter_mut().enumerate() {
+                    let p = grid.cell_to_map(i, j);
+                    let (fi, fj) = old.map_to_cell(p[0], p[1]);
+                    if !(fi > -1.0 && fj > -1.0 && fi < onx as f64 && fj < ony as f64) {
+                        *o = 0.0;
+                        continue;
+                    }
+                    let (i0, j0) = (fi.floor() as i64, fj.floor() as i64);
+                    let (a, b) = (fi - i0 as f64, fj - j0 as f64);
+                    let v = (1.0 - a) * (1.0 - b) * at(i0, j0)
+                        + a * (1.0 - b) * at(i0 + 1, j0)
+                        + (1.0 - a) * b * at(i0, j0 + 1)
+                        + a * b * at(i0 + 1, j0 + 1);
+                    *o = v.max(0.0);
+                }
+            });
+        let total: f64 = row_sums(&out, grid.nx).iter().sum();
+        if !(total > 0.0 && total.is_finite()) {
+            return Err(Error::Numerical {
+                stage: "regrid".into(),
+                why: "the new grid does not overlap the density's support".into(),
+            });
+        }
+        self.set_density(grid, &out)
+    }
+
+    fn read_density(&mut self) -> Result<Vec<f64>> {
+        let m = self.mass;
+        Ok(self.density.as_slice().iter().map(|v| v / m).collect())
+    }
+}
