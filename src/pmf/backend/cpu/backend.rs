@@ -115,68 +115,38 @@ impl Backend for CpuBackend {
 
     fn estimate(&mut self) -> Result<Moments> {
         let g = self.grid;
-        let (nx, ny) = (g.nx, g.ny);
         let d = self.density.as_slice();
-        // Per row: [s0, su, sv, suu, suv, svv, border, max, argmax]
-        let rows: Vec<[f64; 9]> = d
-            .par_chunks(nx)
+        let rows: Vec<RowSums> = d
+            .par_chunks(g.nx)
             .enumerate()
-            .map(|(j, row)| {
-                // The row's offset v is constant: Σp·v = v·Σp and so on, so three lane
-                // sums (Σp, Σp·u, Σp·u²) give the five moments of the row.
-                let (_, v) = g.offset(0, j);
-                let edge_row = j < BORDER_CELLS || j + BORDER_CELLS >= ny;
-                let [s0, su, suu] = vectorised::row_moments(row, ((nx - 1) / 2) as f64, g.dx);
-                let border = if edge_row || nx <= 2 * BORDER_CELLS {
-                    s0
-                } else {
-                    vectorised::sum(&row[..BORDER_CELLS])
-                        + vectorised::sum(&row[nx - BORDER_CELLS..])
-                };
-                // The first cell holding the row's largest value (densities are ≥ 0).
-                let mx = vectorised::max(row);
-                let arg = row.iter().position(|&p| p == mx).unwrap_or(0);
-                [
-                    s0,
-                    su,
-                    v * s0,
-                    suu,
-                    v * su,
-                    v * v * s0,
-                    border,
-                    mx,
-                    arg as f64,
-                ]
-            })
+            .map(|(j, row)| RowSums::of_row(&g, j, row))
             .collect();
-        let mut s = [0.0; 7];
+        let mut s = MomentSums::default();
         let (mut best, mut best_k) = (f64::NEG_INFINITY, (0usize, 0usize));
         for (j, a) in rows.iter().enumerate() {
-            for q in 0..7 {
-                s[q] += a[q];
-            }
-            if a[7] > best {
-                best = a[7];
-                best_k = (a[8] as usize, j);
+            s.add(&a.sums);
+            if a.max > best {
+                best = a.max;
+                best_k = (a.argmax, j);
             }
         }
-        let m = s[0];
+        let m = s.s0;
         if !(m > 0.0 && m.is_finite()) {
             return Err(Error::Numerical {
                 stage: "estimate".into(),
                 why: format!("density mass is {m}"),
             });
         }
-        let (mu, mv) = (s[1] / m, s[2] / m);
+        let (mu, mv) = (s.su / m, s.sv / m);
         let c = [
-            [s[3] / m - mu * mu, s[4] / m - mu * mv],
-            [s[4] / m - mu * mv, s[5] / m - mv * mv],
+            [s.suu / m - mu * mu, s.suv / m - mu * mv],
+            [s.suv / m - mu * mv, s.svv / m - mv * mv],
         ];
         Ok(Moments {
             mean: g.offset_to_map(mu, mv),
             cov: g.cov_to_map(c),
             mode: g.cell_to_map(best_k.0, best_k.1),
-            border_mass: s[6] / m,
+            border_mass: s.border / m,
             mass: m,
         })
     }
@@ -225,5 +195,73 @@ impl Backend for CpuBackend {
     fn read_density(&mut self) -> Result<Vec<f64>> {
         let m = self.mass;
         Ok(self.density.as_slice().iter().map(|v| v / m).collect())
+    }
+}
+
+/// Sums of the density over cells for its moments: `Σp`, `Σp·u`, `Σp·v`, `Σp·u²`,
+/// `Σp·u·v`, `Σp·v²` with `(u, v)` the cell's offset from the grid centre (m, grid
+/// axes), and `Σp` over the border rings ([`BORDER_CELLS`] wide).
+#[derive(Default)]
+struct MomentSums {
+    s0: f64,
+    su: f64,
+    sv: f64,
+    suu: f64,
+    suv: f64,
+    svv: f64,
+    border: f64,
+}
+
+impl MomentSums {
+    fn add(&mut self, o: &MomentSums) {
+        self.s0 += o.s0;
+        self.su += o.su;
+        self.sv += o.sv;
+        self.suu += o.suu;
+        self.suv += o.suv;
+        self.svv += o.svv;
+        self.border += o.border;
+    }
+}
+
+/// One grid row's [`MomentSums`] and its largest cell.
+struct RowSums {
+    sums: MomentSums,
+    /// The row's largest value.
+    max: f64,
+    /// The first cell of the row holding it.
+    argmax: usize,
+}
+
+impl RowSums {
+    /// The sums of row `j` (`row`, its cells) of grid `g`.
+    fn of_row(g: &Grid, j: usize, row: &[f64]) -> RowSums {
+        let (nx, ny) = (g.nx, g.ny);
+        // The row's offset v is constant: Σp·v = v·Σp and so on, so three lane
+        // sums (Σp, Σp·u, Σp·u²) give the five moments of the row.
+        let (_, v) = g.offset(0, j);
+        let edge_row = j < BORDER_CELLS || j + BORDER_CELLS >= ny;
+        let [s0, su, suu] = vectorised::row_moments(row, ((nx - 1) / 2) as f64, g.dx);
+        let border = if edge_row || nx <= 2 * BORDER_CELLS {
+            s0
+        } else {
+            vectorised::sum(&row[..BORDER_CELLS]) + vectorised::sum(&row[nx - BORDER_CELLS..])
+        };
+        // The first cell holding the row's largest value (densities are ≥ 0).
+        let mx = vectorised::max(row);
+        let arg = row.iter().position(|&p| p == mx).unwrap_or(0);
+        RowSums {
+            sums: MomentSums {
+                s0,
+                su,
+                sv: v * s0,
+                suu,
+                suv: v * su,
+                svv: v * v * s0,
+                border,
+            },
+            max: mx,
+            argmax: arg,
+        }
     }
 }

@@ -2,9 +2,9 @@
 //! in one fused pass, redone shifted when the likelihoods are small, and with the exact
 //! shift max(ℓ + ln p) when the weights would underflow.
 
-use super::rows::{row_log_likelihood, ColumnRuns};
+use super::rows::RowLikelihood;
 use super::state::{row_sums, CpuBackend};
-use super::vectorised;
+use super::vectorised::{self, WeightTotals};
 use crate::error::{Error, Result};
 use crate::pmf::backend::{validate_measurement, Measurement, UpdateOutcome};
 use crate::pmf::kernel;
@@ -22,7 +22,15 @@ const UNSHIFTED_MIN_LOG_LIKELIHOOD: f64 = -40.0;
 /// with the exact shift max(ℓ + ln p), which cannot underflow.
 const MIN_RELATIVE_UPDATE_SUM: f64 = 1e-250;
 
+/// Weights in the scratch buffer, `w_k = p_k · exp(ℓ_k − shift)` up to the carried
+/// mass, and their sum.
+struct ShiftedWeights {
+    shift: f64,
+    sum: f64,
+}
+
 impl CpuBackend {
+    /// [`Backend::update`](crate::pmf::Backend::update) on the CPU.
     pub(super) fn log_domain_update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
         let dem = self
             .dem
@@ -34,28 +42,12 @@ impl CpuBackend {
         let inv_2s2 = 0.5 / (m.sigma_m * m.sigma_m);
         let y = m.terrain_height_m;
         let half_log_2pi_s2 = 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
-        // One fused pass with shift `shift`: w_k = p_k · exp(ℓ_k − shift) into the
-        // scratch buffer; per row the sum and the largest ℓ over cells with mass.
-        let plan = ColumnRuns::new(&dem, &aff, nx);
-        let pass = |density: &DMatrix<f64>, scratch: &mut DMatrix<f64>, shift: f64| -> (f64, f64) {
-            let p = density.as_slice();
-            let rows: Vec<(f64, f64)> = scratch
-                .as_mut_slice()
-                .par_chunks_mut(nx)
-                .enumerate()
-                .map_init(Vec::new, |buf, (j, out)| {
-                    let row = &p[j * nx..(j + 1) * nx];
-                    row_log_likelihood(&dem, &aff, plan.as_ref(), j, y, inv_2s2, out, buf);
-                    vectorised::weights(out, row, shift)
-                })
-                .collect();
-            let mx = rows.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
-            (mx, rows.iter().map(|r| r.1).sum())
-        };
+        let rows = RowLikelihood::new(&dem, aff, nx, y, inv_2s2);
         // ℓ ≤ 0, so exp(ℓ) cannot overflow: try without a shift and redo the pass
         // shifted by the maximum only when the likelihoods are small enough to lose
         // precision (see `UNSHIFTED_MIN_LOG_LIKELIHOOD`).
-        let (mx, mut sum) = pass(&self.density, &mut self.scratch, 0.0);
+        let first = weights_pass(&rows, &self.density, &mut self.scratch, nx, 0.0);
+        let (mx, mut sum) = (first.max_log_likelihood, first.sum);
         let not_applied = UpdateOutcome {
             applied: false,
             log_evidence: f64::NEG_INFINITY,
@@ -67,75 +59,114 @@ impl CpuBackend {
         let mut shift = 0.0;
         if mx < UNSHIFTED_MIN_LOG_LIKELIHOOD {
             shift = mx;
-            sum = pass(&self.density, &mut self.scratch, shift).1;
+            sum = weights_pass(&rows, &self.density, &mut self.scratch, nx, shift).sum;
         }
         if sum / self.mass < MIN_RELATIVE_UPDATE_SUM {
             // The most likely cells carry almost no mass: shift exactly by
             // m = max(ln p_k + ℓ_k) so that the sum cannot underflow.
-            let p = self.density.as_slice();
-            let ll: Vec<f64> = (0..self.grid.ny)
-                .into_par_iter()
-                .flat_map_iter(|j| {
-                    let row = &p[j * nx..(j + 1) * nx];
-                    let mut out = vec![0.0; nx];
-                    let mut buf = Vec::new();
-                    row_log_likelihood(
-                        &dem,
-                        &aff,
-                        plan.as_ref(),
-                        j,
-                        y,
-                        inv_2s2,
-                        &mut out,
-                        &mut buf,
-                    );
-                    out.into_iter()
-                        .zip(row)
-                        .map(|(l, &pv)| {
-                            if pv > 0.0 {
-                                l + pv.ln()
-                            } else {
-                                f64::NEG_INFINITY
-                            }
-                        })
-                        .collect::<Vec<_>>()
-                })
-                .collect();
-            let m2 = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            if !m2.is_finite() {
-                return Ok(not_applied);
-            }
-            let s = self.scratch.as_mut_slice();
-            s.par_iter_mut()
-                .zip(&ll)
-                .for_each(|(w, &l)| *w = kernel::exp_nonpositive(l - m2));
-            let sum2: f64 = row_sums(s, nx).iter().sum();
-            if !(sum2 > 0.0 && sum2.is_finite()) {
-                return Ok(not_applied);
-            }
-            // Σ p ℓ-weights = exp(m2)·sum2, relative to the carried mass.
-            std::mem::swap(&mut self.density, &mut self.scratch);
-            let log_evidence = m2 + sum2.ln() - self.mass.ln() - half_log_2pi_s2;
-            self.mass = sum2;
-            self.keep_in_range();
-            return Ok(UpdateOutcome {
-                applied: true,
-                log_evidence,
-                max_log_likelihood: mx,
+            return Ok(match self.exact_shift_weights(&rows) {
+                Some(w) => self.apply_weights(w, half_log_2pi_s2, mx),
+                None => not_applied,
             });
         }
         if !(sum > 0.0 && sum.is_finite()) {
             return Ok(not_applied);
         }
+        Ok(self.apply_weights(ShiftedWeights { shift, sum }, half_log_2pi_s2, mx))
+    }
+
+    /// The weights with the exact shift `m2 = max(ln p_k + ℓ_k)`, `exp(ℓ_k + ln p_k −
+    /// m2)`, into the scratch buffer; `None` when no cell with mass has a finite
+    /// likelihood or the sum is not positive and finite.
+    fn exact_shift_weights(&mut self, rows: &RowLikelihood) -> Option<ShiftedWeights> {
+        let nx = self.nx();
+        let p = self.density.as_slice();
+        let ll: Vec<f64> = (0..self.grid.ny)
+            .into_par_iter()
+            .flat_map_iter(|j| {
+                let row = &p[j * nx..(j + 1) * nx];
+                let mut out = vec![0.0; nx];
+                let mut buf = Vec::new();
+                rows.fill(j, &mut out, &mut buf);
+                out.into_iter()
+                    .zip(row)
+                    .map(|(l, &pv)| {
+                        if pv > 0.0 {
+                            l + pv.ln()
+                        } else {
+                            f64::NEG_INFINITY
+                        }
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let m2 = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !m2.is_finite() {
+            return None;
+        }
+        let s = self.scratch.as_mut_slice();
+        s.par_iter_mut()
+            .zip(&ll)
+            .for_each(|(w, &l)| *w = kernel::exp_nonpositive(l - m2));
+        let sum2: f64 = row_sums(s, nx).iter().sum();
+        if !(sum2 > 0.0 && sum2.is_finite()) {
+            return None;
+        }
+        Some(ShiftedWeights {
+            shift: m2,
+            sum: sum2,
+        })
+    }
+
+    /// Swaps the weights in as the density (it is kept unnormalised, its total
+    /// carried as the mass) and returns the applied update: `Σ_k p_k exp(ℓ_k)` is
+    /// `exp(shift)·sum` relative to the carried mass, so
+    /// log p(y | Y) = ln Σ_k (p_k / mass) · exp(ℓ_k) − ½ ln(2πσ²)
+    /// = shift + ln sum − ln mass − ½ ln(2πσ²).
+    fn apply_weights(
+        &mut self,
+        w: ShiftedWeights,
+        half_log_2pi_s2: f64,
+        max_log_likelihood: f64,
+    ) -> UpdateOutcome {
         std::mem::swap(&mut self.density, &mut self.scratch);
-        // log p(y | Y) = ln Σ_k (p_k / mass) · exp(ℓ_k) − ½ ln(2πσ²).
-        let log_evidence = shift + sum.ln() - self.mass.ln() - half_log_2pi_s2;
-        self.mass = sum;
+        let log_evidence = w.shift + w.sum.ln() - self.mass.ln() - half_log_2pi_s2;
+        self.mass = w.sum;
         self.keep_in_range();
-        Ok(UpdateOutcome {
+        UpdateOutcome {
             applied: true,
             log_evidence,
-            max_log_likelihood: mx,
+            max_log_likelihood,
+        }
+    }
+}
+
+/// One fused pass with shift `shift`: `w_k = p_k · exp(ℓ_k − shift)` into `scratch`;
+/// per row the sum and the largest ℓ over cells with mass, combined in row order.
+fn weights_pass(
+    rows: &RowLikelihood,
+    density: &DMatrix<f64>,
+    scratch: &mut DMatrix<f64>,
+    nx: usize,
+    shift: f64,
+) -> WeightTotals {
+    let p = density.as_slice();
+    let per_row: Vec<WeightTotals> = scratch
+        .as_mut_slice()
+        .par_chunks_mut(nx)
+        .enumerate()
+        .map_init(Vec::new, |buf, (j, out)| {
+            let row = &p[j * nx..(j + 1) * nx];
+            rows.fill(j, out, buf);
+            vectorised::weights(out, row, shift)
         })
+        .collect();
+    let mx = per_row
+        .iter()
+        .map(|r| r.max_log_likelihood)
+        .fold(f64::NEG_INFINITY, f64::max);
+    WeightTotals {
+        max_log_likelihood: mx,
+        sum: per_row.iter().map(|r| r.sum).sum(),
     }
 }

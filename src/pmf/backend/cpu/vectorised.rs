@@ -261,7 +261,7 @@ crate::simd::avx2_dispatch! {
 }
 
 #[inline(always)]
-fn weights_body(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
+fn weights_body(l: &mut [f64], p: &[f64], shift: f64) -> WeightTotals {
     // p ≥ 0 and finite, so p · e is 0 where p is; e ∈ [0, 1].
     let mut acc = [0.0; LANES];
     let mut best = [f64::NEG_INFINITY; LANES];
@@ -293,14 +293,26 @@ fn weights_body(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
         acc[k] += w;
     }
     let mx = best.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    (mx, fold_lanes(acc))
+    WeightTotals {
+        max_log_likelihood: mx,
+        sum: fold_lanes(acc),
+    }
+}
+
+/// What the update's weights pass gives over a row ([`weights`]) or a grid.
+pub struct WeightTotals {
+    /// The largest log-likelihood `ℓ` among cells with mass, before the shift (−∞ if
+    /// none).
+    pub max_log_likelihood: f64,
+    /// The sum of the weights `p · exp(ℓ − shift)`.
+    pub sum: f64,
 }
 
 crate::simd::avx2_dispatch! {
     /// `l[i] ← p[i] · exp(l[i] − shift)` (the update's weights; ℓ = −∞ gives 0);
     /// returns the largest `ℓ` among cells with `p > 0` (before the shift; −∞ if none)
     /// and `Σ` of the weights ([`sum`]'s lane order).
-    pub fn weights(l: &mut [f64], p: &[f64], shift: f64) -> (f64, f64) {
+    pub fn weights(l: &mut [f64], p: &[f64], shift: f64) -> WeightTotals {
         weights_body(l, p, shift)
     }
 }
@@ -413,8 +425,13 @@ mod tests {
             let (a, b) = both(&|| {
                 let mut l = values(n, 21);
                 l.iter_mut().for_each(|v| *v *= -40.0);
-                let (mx, sum) = super::weights(&mut l, &row, -3.0);
-                l.extend([mx, sum, super::sum(&row), super::max(&row)]);
+                let w = super::weights(&mut l, &row, -3.0);
+                l.extend([
+                    w.max_log_likelihood,
+                    w.sum,
+                    super::sum(&row),
+                    super::max(&row),
+                ]);
                 l.extend(super::row_moments(&row, 2.5, 0.7));
                 let mut o = vec![0.0; n];
                 super::run_log_likelihood(&mut o, &row, 100.0, 130.0, 111.0, 0.02);
