@@ -41,7 +41,7 @@
 //! non-finite moment is an error.
 
 use crate::error::{Error, Result};
-use crate::pmf::backend::{Backend, Measurement, Moments, Prediction};
+use crate::pmf::backend::{Backend, Measurement, Moments, Prediction, UpdateOutcome};
 use crate::pmf::config::{FilterConfig, GridConfig, Prior};
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel::normal_cdf;
@@ -336,7 +336,55 @@ impl<B: Backend> Filter<B> {
 
     /// Runs one step of the recursion.
     pub fn step(&mut self, s: &Step) -> Result<Estimate> {
-        let mut flags = Flags::default();
+        let q = self.process_noise(s)?;
+        let pred = self.started.then_some(Prediction {
+            shift: s.shift,
+            q,
+            method: self.cfg.grid.diffusion,
+        });
+        let meas = s.terrain_height_m.map(|y| Measurement {
+            terrain_height_m: y,
+            sigma_m: self.cfg.noise.measurement_sigma(),
+        });
+        let staged = self.run_stages(pred.as_ref(), meas.as_ref())?;
+        let mut st = StepState {
+            flags: Flags::default(),
+            cells: 0,
+            moments: staged.moments,
+        };
+        if staged.lost.is_some_and(|l| l > MASS_LOST_FLAG) {
+            st.flags.insert(Flags::MASS_LOST);
+        }
+        self.started = true;
+        st.cells = self.backend.grid().len();
+        let log_evidence = match (&meas, staged.update) {
+            (Some(meas), Some(out)) => self.after_update(meas, out, &mut st)?,
+            _ => {
+                st.flags.insert(Flags::NO_MEASUREMENT);
+                None
+            }
+        };
+        let m = self.final_moments(st.moments, s.t)?;
+        let mut flags = st.flags;
+        if m.border_mass > self.cfg.grid.regrid_border_mass {
+            flags.insert(Flags::BORDER_MASS);
+        }
+        let t = std::time::Instant::now();
+        let regridded = self.maybe_regrid(&m, q, &mut flags);
+        self.times.regrid_s += t.elapsed().as_secs_f64();
+        regridded?;
+        Ok(Estimate {
+            t: s.t,
+            moments: m,
+            log_evidence,
+            cells: st.cells,
+            flags,
+        })
+    }
+
+    /// The step's process noise: its odometry covariance (zero when it has none) plus
+    /// `noise.odometry_sigma²` on the diagonal; an error for a non-finite odometry.
+    fn process_noise(&self, s: &Step) -> Result<[[f64; 2]; 2]> {
         let sig = self.cfg.noise.odometry_sigma;
         let q0 = s.q.unwrap_or([[0.0; 2]; 2]);
         if !(q0.iter().flatten().all(|v| v.is_finite()) && s.shift.iter().all(|v| v.is_finite())) {
@@ -348,88 +396,103 @@ impl<B: Backend> Filter<B> {
                 ),
             ));
         }
-        let q = [
+        Ok([
             [q0[0][0] + sig * sig, q0[0][1]],
             [q0[1][0], q0[1][1] + sig * sig],
-        ];
-        let pred = self.started.then_some(Prediction {
-            shift: s.shift,
-            q,
-            method: self.cfg.grid.diffusion,
-        });
-        let meas = s.terrain_height_m.map(|y| Measurement {
-            terrain_height_m: y,
-            sigma_m: self.cfg.noise.measurement_sigma(),
-        });
-        // Predict, update and estimate: as one call where the backend runs them as one
-        // submission (the GPU), else stage by stage (timed per stage for --profile).
+        ])
+    }
+
+    /// Predict, update and estimate: as one call where the backend runs them as one
+    /// submission (the GPU), else predict and update stage by stage (timed per stage
+    /// for `--profile`), leaving the estimate to [`Filter::final_moments`].
+    fn run_stages(
+        &mut self,
+        pred: Option<&Prediction>,
+        meas: Option<&Measurement>,
+    ) -> Result<StageResults> {
         let be = &mut self.backend;
-        let (lost, first, mut moments) = if be.prefers_fused_step() {
-            let o = timed(&mut self.times.fused_s, || {
-                be.run_step(pred.as_ref(), meas.as_ref())
-            })?;
-            (o.lost, o.update, Some(o.moments))
-        } else {
-            let lost = match &pred {
-                Some(p) => Some(timed(&mut self.times.predict_s, || {
-                    be.predict(p.shift, p.q, p.method)
-                })?),
-                None => None,
-            };
-            let upd = match &meas {
-                Some(m) => Some(timed(&mut self.times.update_s, || be.update(m))?),
-                None => None,
-            };
-            (lost, upd, None)
+        if be.prefers_fused_step() {
+            let o = timed(&mut self.times.fused_s, || be.run_step(pred, meas))?;
+            return Ok(StageResults {
+                lost: o.lost,
+                update: o.update,
+                moments: Some(o.moments),
+            });
+        }
+        let lost = match pred {
+            Some(p) => Some(timed(&mut self.times.predict_s, || {
+                be.predict(p.shift, p.q, p.method)
+            })?),
+            None => None,
         };
-        if lost.is_some_and(|l| l > MASS_LOST_FLAG) {
-            flags.insert(Flags::MASS_LOST);
-        }
-        self.started = true;
-        let mut log_evidence = None;
-        let mut cells = self.backend.grid().len();
-        match (&meas, first) {
-            (Some(meas), Some(mut out)) => {
-                if out.max_log_likelihood < LARGE_INNOVATION_LOG_LIKELIHOOD {
-                    flags.insert(Flags::LARGE_INNOVATION);
-                    if self.cfg.grid.reacquire && out.applied {
-                        // No cell with mass explains the reading within 5σ: the
-                        // posterior has most likely locked onto a wrong mode. Re-acquire
-                        // around the current estimate with the prior's spread.
-                        let mean = match moments {
-                            Some(m) => m.mean,
-                            None => self.backend.estimate()?.mean,
-                        };
-                        let [px, py] = self.prior.sigma;
-                        let (sx, sy) = (REACQUIRE_SPREAD * px, REACQUIRE_SPREAD * py);
-                        let span = self.cfg.grid.span_sigma;
-                        let spacing = self.cfg.grid.spacing;
-                        let g = sized_grid(
-                            &self.cfg.grid,
-                            mean,
-                            span * sx,
-                            span * sy,
-                            [spacing, spacing],
-                            0.0,
-                            &mut flags,
-                        )?;
-                        self.backend
-                            .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
-                        cells = g.len();
-                        let be = &mut self.backend;
-                        out = timed(&mut self.times.update_s, || be.update(meas))?;
-                        moments = None;
-                        flags.insert(Flags::REACQUIRED);
-                    }
-                }
-                if out.applied {
-                    log_evidence = Some(out.log_evidence);
-                } else {
-                    flags.insert(Flags::UPDATE_SKIPPED);
-                }
+        let update = match meas {
+            Some(m) => Some(timed(&mut self.times.update_s, || be.update(m))?),
+            None => None,
+        };
+        Ok(StageResults {
+            lost,
+            update,
+            moments: None,
+        })
+    }
+
+    /// Flags what the update `out` of `meas` says (a large innovation, a skipped
+    /// update) and re-acquires on a large innovation when `grid.reacquire` is on;
+    /// returns the log-evidence of the update that was applied, if one was.
+    fn after_update(
+        &mut self,
+        meas: &Measurement,
+        mut out: UpdateOutcome,
+        st: &mut StepState,
+    ) -> Result<Option<f64>> {
+        if out.max_log_likelihood < LARGE_INNOVATION_LOG_LIKELIHOOD {
+            st.flags.insert(Flags::LARGE_INNOVATION);
+            if self.cfg.grid.reacquire && out.applied {
+                out = self.reacquire(meas, st)?;
             }
-            _ => flags.insert(Flags::NO_MEASUREMENT),
         }
+        if out.applied {
+            Ok(Some(out.log_evidence))
+        } else {
+            st.flags.insert(Flags::UPDATE_SKIPPED);
+            Ok(None)
+        }
+    }
+
+    /// No cell with mass explains the reading within 5σ: the posterior has most likely
+    /// locked onto a wrong mode. Re-acquires around the current estimate with
+    /// [`REACQUIRE_SPREAD`] times the prior's spread and applies `meas` again.
+    fn reacquire(&mut self, meas: &Measurement, st: &mut StepState) -> Result<UpdateOutcome> {
+        let mean = match st.moments {
+            Some(m) => m.mean,
+            None => self.backend.estimate()?.mean,
+        };
+        let [px, py] = self.prior.sigma;
+        let (sx, sy) = (REACQUIRE_SPREAD * px, REACQUIRE_SPREAD * py);
+        let span = self.cfg.grid.span_sigma;
+        let spacing = self.cfg.grid.spacing;
+        let g = sized_grid(
+            &self.cfg.grid,
+            mean,
+            span * sx,
+            span * sy,
+            [spacing, spacing],
+            0.0,
+            &mut st.flags,
+        )?;
+        self.backend
+            .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
+        st.cells = g.len();
+        let be = &mut self.backend;
+        let out = timed(&mut self.times.update_s, || be.update(meas))?;
+        st.moments = None;
+        st.flags.insert(Flags::REACQUIRED);
+        Ok(out)
+    }
+
+    /// The step's moments: those the stages returned, else estimated now (timed); an
+    /// error when they are not finite.
+    fn final_moments(&mut self, moments: Option<Moments>, t: f64) -> Result<Moments> {
         let be = &mut self.backend;
         let m = match moments {
             Some(m) => m,
@@ -443,29 +506,137 @@ impl<B: Backend> Filter<B> {
         {
             return Err(Error::Numerical {
                 stage: "estimate".into(),
-                why: format!("non-finite moments at t = {} s", s.t),
+                why: format!("non-finite moments at t = {t} s"),
             });
         }
-        if m.border_mass > self.cfg.grid.regrid_border_mass {
-            flags.insert(Flags::BORDER_MASS);
-        }
-        let t = std::time::Instant::now();
-        let regridded = self.maybe_regrid(&m, q, &mut flags);
-        self.times.regrid_s += t.elapsed().as_secs_f64();
-        regridded?;
-        Ok(Estimate {
-            t: s.t,
-            moments: m,
-            log_evidence,
-            cells,
-            flags,
-        })
+        Ok(m)
     }
 
     /// Re-grids from the moments when the policy in the module docs says so.
     fn maybe_regrid(&mut self, m: &Moments, q: [[f64; 2]; 2], flags: &mut Flags) -> Result<()> {
-        let gc = &self.cfg.grid;
         let g = *self.backend.grid();
+        let border = flags.contains(Flags::BORDER_MASS);
+        let Some(mut plan) = RegridPlan::new(&self.cfg.grid, &g, m, q, border) else {
+            return Ok(());
+        };
+        // A shrink that would cut off a weak mode holding more than SHRINK_MAX_CUT of the
+        // mass is refused (the axes keep their span).
+        if plan.want_x < plan.have_x || plan.want_y < plan.have_y {
+            let keep = Grid {
+                center: m.mean,
+                ..plan.probe
+            };
+            if self.shrink_allowed(&keep, plan.want_x, plan.want_y)? {
+                plan.regrow = true;
+            } else {
+                plan.want_x = plan.want_x.max(plan.have_x);
+                plan.want_y = plan.want_y.max(plan.have_y);
+            }
+        }
+        let gc = &self.cfg.grid;
+        let [sx, sy] = plan.spacing;
+        let (sx, sy) = if gc.adaptive {
+            within_budget(
+                sx,
+                sy,
+                plan.want_x,
+                plan.want_y,
+                self.cell_budget,
+                gc.spacing,
+            )
+        } else {
+            (sx, sy)
+        };
+        let new = sized_grid(
+            gc,
+            m.mean,
+            plan.want_x,
+            plan.want_y,
+            [sx, sy],
+            plan.rotation,
+            flags,
+        )?;
+        // Respace only for a change of more than RESPACE_RATIO either way (each re-grid
+        // re-samples the density, which blurs it a little).
+        let ratio = |a: f64, b: f64| (a / b).max(b / a);
+        let respace = gc.adaptive
+            && (ratio(new.dx, g.dx) > RESPACE_RATIO || ratio(new.dy, g.dy) > RESPACE_RATIO);
+        if !(plan.regrow || respace) {
+            return Ok(());
+        }
+        self.backend.regrid(new)?;
+        flags.insert(Flags::REGRIDDED);
+        Ok(())
+    }
+
+    /// Whether a shrink to ±`want_x` × ±`want_y` around `keep`'s centre (in its axes)
+    /// may go ahead: it cuts off at most [`SHRINK_MAX_CUT`] of the mass. Checked at
+    /// most every [`SHRINK_HOLD_STEPS`] steps, as it reads the whole density; a step in
+    /// between, and a refusal, hold the grid.
+    fn shrink_allowed(&mut self, keep: &Grid, want_x: f64, want_y: f64) -> Result<bool> {
+        if self.shrink_hold > 0 {
+            self.shrink_hold -= 1;
+            return Ok(false);
+        }
+        let cut = self.backend.mass_outside(keep, want_x, want_y)?;
+        if cut > SHRINK_MAX_CUT {
+            self.shrink_hold = SHRINK_HOLD_STEPS;
+            return Ok(false);
+        }
+        Ok(true)
+    }
+}
+
+/// What the stages of a step returned ([`Filter::run_stages`]).
+struct StageResults {
+    /// The prediction's lost mass, when one ran.
+    lost: Option<f64>,
+    /// The update's outcome, when there was a measurement.
+    update: Option<UpdateOutcome>,
+    /// The moments, when the stages ran fused (they are then already known).
+    moments: Option<Moments>,
+}
+
+/// What a step has found so far, updated as it goes.
+struct StepState {
+    flags: Flags,
+    /// Cells of the grid the update ran on.
+    cells: usize,
+    /// The current density's moments, when known without another estimate.
+    moments: Option<Moments>,
+}
+
+/// What a re-grid would be (the policy of the module docs), before the shrink check
+/// and the cell budget.
+struct RegridPlan {
+    /// The axes of the new grid (rad).
+    rotation: f64,
+    /// The current grid turned to `rotation`.
+    probe: Grid,
+    /// Spacings (m) along the new grid's x and y axes for the predictive σ.
+    spacing: [f64; 2],
+    /// Half-spans (m, new grid axes) the new grid should cover.
+    want_x: f64,
+    want_y: f64,
+    /// Half-spans (m) of the current grid.
+    have_x: f64,
+    have_y: f64,
+    /// Whether the grid is re-gridded whatever its spacing (border mass, growth,
+    /// rotation, or an accepted shrink).
+    regrow: bool,
+}
+
+impl RegridPlan {
+    /// The plan for grid `g` and the posterior moments `m` with one step of process
+    /// noise `q` (`border`: the border mass was over its threshold); `None` when no
+    /// re-grid is due and the grid is not adaptive.
+    fn new(
+        gc: &GridConfig,
+        g: &Grid,
+        m: &Moments,
+        q: [[f64; 2]; 2],
+        border: bool,
+    ) -> Option<RegridPlan> {
         let rotation = if gc.rotate {
             0.5 * (2.0 * m.cov[0][1]).atan2(m.cov[0][0] - m.cov[1][1])
         } else {
@@ -474,7 +645,7 @@ impl<B: Backend> Filter<B> {
         // Posterior plus one step of process noise, in the axes of the new grid.
         let probe = Grid {
             rotation_rad: rotation,
-            ..g
+            ..*g
         };
         let c = probe.cov_to_grid([
             [m.cov[0][0] + q[0][0], m.cov[0][1] + q[0][1]],
@@ -493,25 +664,14 @@ impl<B: Backend> Filter<B> {
         // shrinking.
         let shrink = |have: f64, want: f64| have > SHRINK_WHEN_OVER * want;
         let grow = |have: f64, want: f64| have < GROW_WHEN_UNDER * want;
-        // Axes are defined modulo π; an almost isotropic posterior has no axes at all.
-        let d = (rotation - g.rotation_rad + std::f64::consts::FRAC_PI_2)
-            .rem_euclid(std::f64::consts::PI)
-            - std::f64::consts::FRAC_PI_2;
-        let (tr, det) = (
-            m.cov[0][0] + m.cov[1][1],
-            m.cov[0][0] * m.cov[1][1] - m.cov[0][1] * m.cov[0][1],
-        );
-        let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
-        let anisotropic = 0.5 * tr + disc > ANISOTROPY_RATIO * (0.5 * tr - disc).max(1e-300);
-        let rotated = gc.rotate && anisotropic && d.abs() > ROTATE_MIN_RAD;
-        let border = flags.contains(Flags::BORDER_MASS);
+        let rotated = gc.rotate && turns_to(g, m, rotation);
         let grows = grow(have_x, want_x) || grow(have_y, want_y);
         let shrinks = shrink(have_x, want_x) || shrink(have_y, want_y);
         // A re-grid for the spans (or the axes) is due; an adaptive grid may also be
-        // due for a new spacing alone, decided below once the spans are known.
+        // due for a new spacing alone, decided once the spans are known.
         let span_due = border || shrinks || grows || rotated;
         if !(span_due || gc.adaptive) {
-            return Ok(());
+            return None;
         }
         // A shrink (at most by half) only when the span itself is due and not on border
         // mass; otherwise the span never falls below what the grid has.
@@ -522,50 +682,34 @@ impl<B: Backend> Filter<B> {
                 want.max(have)
             }
         };
-        let (mut want_x, mut want_y) = (half(have_x, want_x), half(have_y, want_y));
-        let mut regrow = border || grows || rotated;
-        // A shrink that would cut off a weak mode holding more than SHRINK_MAX_CUT of the
-        // mass is refused (the axes keep their span); checked at most every
-        // SHRINK_HOLD_STEPS steps, as it reads the whole density.
-        if want_x < have_x || want_y < have_y {
-            let cut = if self.shrink_hold > 0 {
-                self.shrink_hold -= 1;
-                None
-            } else {
-                let keep = Grid {
-                    center: m.mean,
-                    ..probe
-                };
-                Some(self.backend.mass_outside(&keep, want_x, want_y)?)
-            };
-            if cut.is_none_or(|c| c > SHRINK_MAX_CUT) {
-                if cut.is_some() {
-                    self.shrink_hold = SHRINK_HOLD_STEPS;
-                }
-                want_x = want_x.max(have_x);
-                want_y = want_y.max(have_y);
-            } else {
-                regrow = true;
-            }
-        }
-        let (sx, sy) = if gc.adaptive {
-            within_budget(sx, sy, want_x, want_y, self.cell_budget, gc.spacing)
-        } else {
-            (sx, sy)
-        };
-        let new = sized_grid(gc, m.mean, want_x, want_y, [sx, sy], rotation, flags)?;
-        // Respace only for a change of more than RESPACE_RATIO either way (each re-grid
-        // re-samples the density, which blurs it a little).
-        let ratio = |a: f64, b: f64| (a / b).max(b / a);
-        let respace = gc.adaptive
-            && (ratio(new.dx, g.dx) > RESPACE_RATIO || ratio(new.dy, g.dy) > RESPACE_RATIO);
-        if !(regrow || respace) {
-            return Ok(());
-        }
-        self.backend.regrid(new)?;
-        flags.insert(Flags::REGRIDDED);
-        Ok(())
+        Some(RegridPlan {
+            rotation,
+            probe,
+            spacing: [sx, sy],
+            want_x: half(have_x, want_x),
+            want_y: half(have_y, want_y),
+            have_x,
+            have_y,
+            regrow: border || grows || rotated,
+        })
     }
+}
+
+/// Whether a grid `g` re-gridded to `rotation` (the principal axes of the moments `m`)
+/// turns far enough to be worth a re-sampling: by more than [`ROTATE_MIN_RAD`], with a
+/// posterior anisotropic enough ([`ANISOTROPY_RATIO`]) to have axes at all.
+fn turns_to(g: &Grid, m: &Moments, rotation: f64) -> bool {
+    // Axes are defined modulo π; an almost isotropic posterior has no axes at all.
+    let d = (rotation - g.rotation_rad + std::f64::consts::FRAC_PI_2)
+        .rem_euclid(std::f64::consts::PI)
+        - std::f64::consts::FRAC_PI_2;
+    let (tr, det) = (
+        m.cov[0][0] + m.cov[1][1],
+        m.cov[0][0] * m.cov[1][1] - m.cov[0][1] * m.cov[0][1],
+    );
+    let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
+    let anisotropic = 0.5 * tr + disc > ANISOTROPY_RATIO * (0.5 * tr - disc).max(1e-300);
+    anisotropic && d.abs() > ROTATE_MIN_RAD
 }
 
 /// The spacing an adaptive grid wants along an axis whose predictive σ is `sd` (m):

@@ -157,23 +157,12 @@ pub const MIN_QUADRATURE_SIGMA: f64 = 0.3;
 /// [`gaussian_1d_within`]: a cut kernel is not renormalised). The correlated kernel
 /// integrates the conditional normal of y given x exactly per cell (its CDF) and x by
 /// 8-point Gauss–Legendre per cell (see [`MIN_QUADRATURE_SIGMA`] for narrow kernels).
-#[allow(clippy::excessive_precision)] // Gauss–Legendre nodes to full published precision
 pub fn gaussian_2d_within(c: [[f64; 2]; 2], max_rx: usize, max_ry: usize) -> Kernel2d {
     let (sx, sy) = (c[0][0].max(0.0).sqrt(), c[1][1].max(0.0).sqrt());
     if is_diagonal(c) || sx == 0.0 || sy == 0.0 {
         let kx = gaussian_1d_within(sx, max_rx);
         let ky = gaussian_1d_within(sy, max_ry);
-        let mut taps = Vec::with_capacity(kx.len() * ky.len());
-        for &b in &ky {
-            for &a in &kx {
-                taps.push(a * b);
-            }
-        }
-        return Kernel2d {
-            rx: kx.len() / 2,
-            ry: ky.len() / 2,
-            taps,
-        };
+        return outer_product(&kx, &ky);
     }
     if sx < MIN_QUADRATURE_SIGMA {
         if sy < MIN_QUADRATURE_SIGMA {
@@ -185,16 +174,45 @@ pub fn gaussian_2d_within(c: [[f64; 2]; 2], max_rx: usize, max_ry: usize) -> Ker
         // The quadrature runs along grid x and needs σx of a cell or so: integrate along
         // y instead (the same formula with the axes swapped), then transpose.
         let t = gaussian_2d_within([[c[1][1], c[0][1]], [c[0][1], c[0][0]]], max_ry, max_rx);
-        let (rx, ry) = (t.ry, t.rx);
-        let mut taps = vec![0.0; (2 * rx + 1) * (2 * ry + 1)];
-        for dj in -(ry as i64)..=ry as i64 {
-            for di in -(rx as i64)..=rx as i64 {
-                taps[((dj + ry as i64) as usize) * (2 * rx + 1) + (di + rx as i64) as usize] =
-                    t.at(dj, di);
-            }
-        }
-        return Kernel2d { rx, ry, taps };
+        return transposed(&t);
     }
+    correlated(c, sx, sy, max_rx, max_ry)
+}
+
+/// The 2-D kernel `k(di, dj) = kx[di]·ky[dj]` of two 1-D kernels.
+fn outer_product(kx: &[f64], ky: &[f64]) -> Kernel2d {
+    let mut taps = Vec::with_capacity(kx.len() * ky.len());
+    for &b in ky {
+        for &a in kx {
+            taps.push(a * b);
+        }
+    }
+    Kernel2d {
+        rx: kx.len() / 2,
+        ry: ky.len() / 2,
+        taps,
+    }
+}
+
+/// The kernel with its axes swapped: `k(di, dj) = t(dj, di)`.
+fn transposed(t: &Kernel2d) -> Kernel2d {
+    let (rx, ry) = (t.ry, t.rx);
+    let mut taps = vec![0.0; (2 * rx + 1) * (2 * ry + 1)];
+    for dj in -(ry as i64)..=ry as i64 {
+        for di in -(rx as i64)..=rx as i64 {
+            taps[((dj + ry as i64) as usize) * (2 * rx + 1) + (di + rx as i64) as usize] =
+                t.at(dj, di);
+        }
+    }
+    Kernel2d { rx, ry, taps }
+}
+
+/// The correlated kernel of [`gaussian_2d_within`] for `sx = √c_xx` of at least
+/// [`MIN_QUADRATURE_SIGMA`] cells (`sy = √c_yy`): the conditional normal of y given x
+/// integrated exactly per cell, x by 8-point Gauss–Legendre per cell; renormalised to
+/// sum 1 unless cut to `max_rx` × `max_ry` taps per side.
+#[allow(clippy::excessive_precision)] // Gauss–Legendre nodes to full published precision
+fn correlated(c: [[f64; 2]; 2], sx: f64, sy: f64, max_rx: usize, max_ry: usize) -> Kernel2d {
     let cut = radius(sx) > max_rx || radius(sy) > max_ry;
     let (rx, ry) = (radius(sx).min(max_rx), radius(sy).min(max_ry));
     let beta = c[0][1] / c[0][0];
