@@ -1,7 +1,7 @@
 //! `vtrn bench`: the median time of one filter step on an N×N grid.
 
 use crate::error::Result;
-use crate::pmf::backend::{self, BackendKind, DeviceClass};
+use crate::pmf::backend::{BackendKind, DeviceClass};
 use clap::Args;
 
 /// Arguments of `vtrn bench`.
@@ -50,7 +50,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     if a.batch > 1 {
         return batch(&a);
     }
-    let mut be = backend::select(a.device.kind(BackendKind::Cpu), a.device.adapter.as_deref())?;
+    let mut be = a.device.select_backend(BackendKind::Cpu)?;
     let name = be.name();
     let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
     let kind = match be.kind() {

@@ -15,7 +15,7 @@ pub mod simulate;
 pub mod terrain;
 pub mod vo;
 
-use crate::pmf::backend::BackendKind;
+use crate::pmf::backend::{self, Backend, BackendKind};
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -64,7 +64,7 @@ pub struct BackendArgs {
     /// the GPU when an adapter exists and falls back to the CPU with a warning; `gpu`
     /// fails with an error when there is none.
     #[arg(long, value_enum)]
-    pub backend: Option<BackendKind>,
+    pub backend: Option<BackendChoice>,
     /// GPU adapter to use: its index as `vtrn devices` lists it (identical GPUs share a
     /// name), or a case-insensitive substring of its name. Several Monte Carlo jobs
     /// share the one device. A wait for the GPU longer than `VTRN_GPU_TIMEOUT_S`
@@ -76,12 +76,52 @@ pub struct BackendArgs {
 impl BackendArgs {
     /// The backend asked for, or the command's `default`.
     pub fn kind(&self, default: BackendKind) -> BackendKind {
-        self.backend.unwrap_or(default)
+        self.backend.map_or(default, BackendKind::from)
     }
 
     /// The backend asked for, or `auto`.
     pub fn kind_or_auto(&self) -> BackendKind {
         self.kind(BackendKind::Auto)
+    }
+
+    /// Builds the backend asked for (or the command's `default`), printing the warning
+    /// of an `auto` that fell back to the CPU ([`backend::select`]).
+    pub fn select_backend(&self, default: BackendKind) -> crate::Result<Box<dyn Backend>> {
+        let chosen = backend::select(self.kind(default), self.adapter.as_deref())?;
+        warn_all(chosen.warning.as_slice());
+        Ok(chosen.backend)
+    }
+
+    /// What the backend asked for (or `auto`) comes to here, printing the warning of an
+    /// `auto` that falls back to the CPU ([`backend::resolve`]): for commands that
+    /// build their backends later, one per run.
+    pub fn resolve_backend(&self) -> crate::Result<BackendKind> {
+        let resolved = backend::resolve(self.kind_or_auto(), self.adapter.as_deref())?;
+        warn_all(resolved.warning.as_slice());
+        Ok(resolved.kind)
+    }
+}
+
+/// The values of `--backend`: [`BackendKind`] as the command line spells and explains
+/// it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendChoice {
+    /// A hardware GPU adapter when one exists, else the CPU with one warning line (a
+    /// software adapter such as lavapipe is slower than the CPU backend).
+    Auto,
+    /// The f64 CPU reference backend.
+    Cpu,
+    /// The wgpu backend; an error when no adapter exists.
+    Gpu,
+}
+
+impl From<BackendChoice> for BackendKind {
+    fn from(c: BackendChoice) -> BackendKind {
+        match c {
+            BackendChoice::Auto => BackendKind::Auto,
+            BackendChoice::Cpu => BackendKind::Cpu,
+            BackendChoice::Gpu => BackendKind::Gpu,
+        }
     }
 }
 

@@ -63,7 +63,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let plan = montecarlo::Plan {
         jobs: a.jobs,
-        kind: montecarlo::resolve(a.device.kind_or_auto(), a.device.adapter.as_deref())?,
+        kind: a.device.resolve_backend()?,
         adapter: a.device.adapter.as_deref(),
         batch: a.batch as usize,
     };

@@ -1,7 +1,7 @@
 //! `vtrn replay`: the point-mass filter over a recorded sensor log.
 
 use crate::error::{FormatKind, Location, Result};
-use crate::pmf::backend;
+use crate::pmf::backend::BackendKind;
 use crate::pmf::{replay, FilterFile};
 use crate::report::estimates;
 use crate::sensor_log as log;
@@ -73,7 +73,7 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
             ),
         ));
     }
-    let be = backend::select(a.device.kind_or_auto(), a.device.adapter.as_deref())?;
+    let be = a.device.select_backend(BackendKind::Auto)?;
     let name = be.name();
     let est = replay::run(be, dem.clone(), cfg.tuning(), prior, &rows)?;
     crate::fsio::create_parent_dir(&a.out)?;

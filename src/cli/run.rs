@@ -43,7 +43,7 @@ pub fn load_scenario(p: &Option<PathBuf>) -> Result<Scenario> {
 /// Runs `vtrn run`.
 pub fn execute(a: RunArgs) -> Result<()> {
     let scn = load_scenario(&a.scenario)?;
-    let kind = montecarlo::resolve(a.device.kind_or_auto(), a.device.adapter.as_deref())?;
+    let kind = a.device.resolve_backend()?;
     let terrain = scn.terrain()?;
     super::warn_all(&scn.filter.slow_warnings());
     crate::fsio::create_dir(&a.out)?;

@@ -22,7 +22,9 @@ pub fn run_one(
     kind: BackendKind,
     adapter: Option<&str>,
 ) -> Result<(RunResult, flight::Flight, Vec<crate::pmf::Estimate>)> {
-    run_one_on(scn, terrain, seed, index, || backend::select(kind, adapter))
+    run_one_on(scn, terrain, seed, index, || {
+        backend::select(kind, adapter).map(|chosen| chosen.backend)
+    })
 }
 
 /// [`run_one`] on the backend `make` returns, made after the flight is simulated and
@@ -148,7 +150,7 @@ pub fn run_many(
 ) -> Result<(Summary, Curves, Vec<RunResult>)> {
     let terrain = scn.terrain()?;
     let (times, _) = flight::truth_track(scn, &terrain)?;
-    let kind = resolve(plan.kind, plan.adapter)?;
+    let kind = resolve(plan.kind, plan.adapter)?.kind;
     let done = std::sync::atomic::AtomicUsize::new(0);
     let batch = match kind {
         BackendKind::Gpu => batch_size(scn, runs, plan)?,
@@ -256,14 +258,6 @@ pub fn threads(jobs: usize, runs: usize) -> usize {
     want.min(cores).min(runs.max(1))
 }
 
-/// Resolves `auto` once (printing its one warning line when it falls back to the CPU),
-/// so that the runs do not each print it.
-pub fn resolve(kind: BackendKind, adapter: Option<&str>) -> Result<BackendKind> {
-    if kind != BackendKind::Auto {
-        return Ok(kind);
-    }
-    Ok(match backend::select(BackendKind::Auto, adapter)?.kind() {
-        DeviceClass::Cpu => BackendKind::Cpu,
-        _ => BackendKind::Gpu,
-    })
-}
+/// Resolves `auto` once, so that the runs neither probe the adapters nor warn once
+/// each (the warning is the caller's to show).
+pub use crate::pmf::backend::resolve;

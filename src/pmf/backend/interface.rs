@@ -104,7 +104,7 @@ pub fn mass_outside_of(g: &Grid, d: &[f64], keep: &Grid, half_x: f64, half_y: f6
     }
 }
 
-/// Forwards every [`Backend`] method through one dereference.
+/// Forwards every [`Backend`] method through one dereference (`**self`).
 macro_rules! forward_backend {
     () => {
         fn name(&self) -> String {
@@ -157,6 +157,8 @@ macro_rules! forward_backend {
         }
     };
 }
+
+pub(super) use forward_backend;
 
 /// A backend borrowed mutably is a backend (lets tests keep ownership).
 impl<B: Backend + ?Sized> Backend for &mut B {

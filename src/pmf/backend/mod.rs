@@ -32,7 +32,7 @@ mod stages;
 
 pub use checks::{noise_in_cells, validate_density, validate_measurement};
 pub use interface::{mass_outside_of, Backend};
-pub use select::{select, BackendKind};
+pub use select::{resolve, select, BackendKind, Resolved, Selection};
 pub use stages::{DeviceClass, DiffusionMethod, Measurement, Moments, Prediction};
 pub use stages::{StepOutcome, UpdateOutcome};
 pub use stages::{AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS, MAX_DIRECT_CELLS};
