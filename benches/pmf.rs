@@ -1,10 +1,12 @@
 //! Grid-size scaling of the point-mass filter, per backend and per stage.
 //!
 //! `cargo bench --bench pmf` (add `-- step` etc. to filter). Groups:
-//! - `step/<backend>`: one full filter step (update + normalise + predict + estimate,
-//!   `vtrn::bench::step`) for N×N grids, N = 64 … 4096 (CPU) and, when a GPU adapter
-//!   exists, on the GPU (up to 1024² on a software adapter, which is slower than the
-//!   CPU and meant for correctness);
+//! - `step/<backend>`: one full filter step as its three stage calls (update +
+//!   normalise, predict, estimate: `vtrn::bench::stages`) for N = 64 … 4096 (CPU) and,
+//!   when a GPU adapter exists, on the GPU (up to 1024 on a software adapter, which is
+//!   slower than the CPU and meant for correctness); the grid has
+//!   `vtrn::bench::cells_per_side(N)` = N + 1 points per side, the filter's grids being
+//!   odd, and the throughput counts those cells;
 //! - `update/…`, `predict/…`, `estimate/…`: each stage alone;
 //! - `direct_predict/cpu`: the literal O(N²) double sum of eq. 11 on small grids, next
 //!   to the separable prediction of the same grid, to show why it is only an oracle.
@@ -15,7 +17,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::time::Duration;
-use vtrn::bench::{prepare, terrain, SIGMA_CELLS, SPACING_M};
+use vtrn::bench::{cells_per_side, prediction, prepare, terrain};
 use vtrn::pmf::backend::cpu::CpuBackend;
 use vtrn::pmf::backend::gpu::{self, GpuBackend};
 use vtrn::pmf::backend::DeviceClass;
@@ -37,13 +39,13 @@ fn backends(n: usize) -> Vec<(String, Box<dyn Backend>)> {
 }
 
 fn scaling(c: &mut Criterion) {
-    let q = (SIGMA_CELLS * SPACING_M).powi(2);
-    let q = [[q, 0.0], [0.0, q]];
+    let p = prediction();
     for &n in &SIZES {
         let dem = terrain(n).expect("terrain");
         for (name, mut be) in backends(n) {
             let m = prepare(&mut be, &dem, n).expect("prepare");
-            let cells = (n * n) as u64;
+            let side = cells_per_side(n);
+            let cells = (side * side) as u64;
             let slow = n >= 2048 || name == "gpu";
             for stage in ["step", "update", "predict", "estimate"] {
                 let mut g = c.benchmark_group(format!("{stage}/{name}"));
@@ -54,14 +56,13 @@ fn scaling(c: &mut Criterion) {
                 g.bench_function(BenchmarkId::from_parameter(n), |b| {
                     b.iter(|| match stage {
                         "step" => {
-                            vtrn::bench::step(&mut be, &m).expect("step");
+                            vtrn::bench::stages(&mut be, &m).expect("step");
                         }
                         "update" => {
                             be.update(&m).expect("update");
                         }
                         "predict" => {
-                            be.predict([0.0, 0.0], q, DiffusionMethod::Separable)
-                                .expect("predict");
+                            be.predict(p.shift, p.q, p.method).expect("predict");
                         }
                         _ => {
                             be.estimate().expect("estimate");
@@ -75,8 +76,7 @@ fn scaling(c: &mut Criterion) {
 }
 
 fn direct(c: &mut Criterion) {
-    let q = (SIGMA_CELLS * SPACING_M).powi(2);
-    let q = [[q, 0.0], [0.0, q]];
+    let q = prediction().q;
     let mut g = c.benchmark_group("direct_predict/cpu");
     g.sample_size(10);
     for n in [17usize, 33, 65, 129] {

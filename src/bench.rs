@@ -1,6 +1,7 @@
 //! The benchmark step shared by `vtrn bench` and the criterion benches.
 //!
-//! One filter step on an N×N grid (5 m spacing) over synthetic rough terrain: the
+//! One filter step on an N×N grid (5 m spacing; an even N is timed as N + 1, see
+//! [`cells_per_side`]) over synthetic rough terrain: the
 //! update (bilinear DEM lookup, log-likelihood, max-shift normalisation), the
 //! prediction (separable cell-integrated Gaussian diffusion with σ = 2 cells, no
 //! shift) and the estimate (mean, covariance, MAP, border mass). Inputs are seeded;
@@ -33,11 +34,34 @@ pub fn terrain(n: usize) -> Result<Arc<Dem>> {
     )?))
 }
 
-/// A prepared benchmark: terrain set, a broad Gaussian prior on an N×N grid.
+/// Grid points per side of the benchmark grid asked for with `n`: `n`, or `n + 1` when
+/// `n` is even, since the filter's grids have odd counts (a cell on the centre, which
+/// the moments and the re-grid are taken about).
+pub fn cells_per_side(n: usize) -> usize {
+    if n.is_multiple_of(2) {
+        n + 1
+    } else {
+        n
+    }
+}
+
+/// The benchmark's prediction: no shift, a diffusion of [`SIGMA_CELLS`] cells along
+/// both axes, in separable passes.
+pub fn prediction() -> Prediction {
+    let q = (SIGMA_CELLS * SPACING_M).powi(2);
+    Prediction {
+        shift: [0.0, 0.0],
+        q: [[q, 0.0], [0.0, q]],
+        method: DiffusionMethod::Separable,
+    }
+}
+
+/// A prepared benchmark: terrain set, a broad Gaussian prior on a grid of
+/// [`cells_per_side`]`(n)` points per side.
 pub fn prepare<B: Backend>(backend: &mut B, dem: &Arc<Dem>, n: usize) -> Result<Measurement> {
     let (xa, xb, ya, yb) = dem.map_extent();
     let c = [(xa + xb) / 2.0, (ya + yb) / 2.0];
-    let n = if n.is_multiple_of(2) { n + 1 } else { n };
+    let n = cells_per_side(n);
     let g = Grid::new(n, n, SPACING_M, SPACING_M, c, 0.0)?;
     let s = n as f64 * SPACING_M / 6.0;
     backend.set_terrain(dem.clone())?;
@@ -48,7 +72,7 @@ pub fn prepare<B: Backend>(backend: &mut B, dem: &Arc<Dem>, n: usize) -> Result<
     })
 }
 
-/// Times of one step, milliseconds.
+/// Times of one step, milliseconds ([`step`]).
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct StepTimes {
     pub update: f64,
@@ -61,22 +85,27 @@ pub struct StepTimes {
     pub fused: f64,
 }
 
-/// Runs one timed step: the three stages one by one, then once more as one
-/// [`Backend::run_step`].
+/// One filter step as its three stage calls: update, predict ([`prediction`]),
+/// estimate.
+pub fn stages<B: Backend>(backend: &mut B, m: &Measurement) -> Result<()> {
+    let p = prediction();
+    backend.update(m)?;
+    backend.predict(p.shift, p.q, p.method)?;
+    backend.estimate()?;
+    Ok(())
+}
+
+/// Times two filter steps: one as its three stage calls, timed one by one (what
+/// [`stages`] runs), then one as a single [`Backend::run_step`] (the fused time).
 pub fn step<B: Backend>(backend: &mut B, m: &Measurement) -> Result<StepTimes> {
-    let q = (SIGMA_CELLS * SPACING_M).powi(2);
+    let p = prediction();
     let t0 = Instant::now();
     backend.update(m)?;
     let t1 = Instant::now();
-    backend.predict([0.0, 0.0], [[q, 0.0], [0.0, q]], DiffusionMethod::Separable)?;
+    backend.predict(p.shift, p.q, p.method)?;
     let t2 = Instant::now();
     backend.estimate()?;
     let t3 = Instant::now();
-    let p = Prediction {
-        shift: [0.0, 0.0],
-        q: [[q, 0.0], [0.0, q]],
-        method: DiffusionMethod::Separable,
-    };
     backend.run_step(Some(&p), Some(m))?;
     let t4 = Instant::now();
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
@@ -181,7 +210,7 @@ pub struct BatchTimes {
     pub partial_rounds: u64,
 }
 
-/// `batch` filters on N×N grids (the benchmark's terrain, prior and step, each filter
+/// `batch` filters on grids of [`cells_per_side`]`(n)` points per side (the benchmark's terrain, prior and step, each filter
 /// its own backend of one [`GpuBatch`](crate::pmf::backend::gpu::GpuBatch) on `ctx`,
 /// driven by its own thread): one warm-up step, then the median over `steps` timed
 /// batch steps of the interval between two successive step completions of the first
@@ -198,12 +227,7 @@ pub fn run_batch(
     let gb = GpuBatch::new(ctx, batch, groups)?;
     // Lockstep even when the host schedules the threads slowly.
     gb.set_round_wait(std::time::Duration::from_secs(600))?;
-    let q = (SIGMA_CELLS * SPACING_M).powi(2);
-    let p = Prediction {
-        shift: [0.0, 0.0],
-        q: [[q, 0.0], [0.0, q]],
-        method: DiffusionMethod::Separable,
-    };
+    let p = prediction();
     // Every filter is set up (no round) before any steps.
     let ready = std::sync::Barrier::new(batch);
     let times: Result<Vec<f64>> = std::thread::scope(|s| {

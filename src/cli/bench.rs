@@ -1,4 +1,4 @@
-//! `vtrn bench`: the median time of one filter step on an N×N grid.
+//! `vtrn bench`: the median time of one filter step on an N×N grid (N odd).
 
 use crate::error::Result;
 use crate::pmf::backend::{BackendKind, DeviceClass};
@@ -12,7 +12,8 @@ use clap::Args;
 /// (estimate). Prints the median milliseconds per step and per stage.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Grid points per side, [3, 16385]: the grid is N×N as given.
+    /// Grid points per side, [3, 16385]; an even N is timed and printed as N + 1, since
+    /// the filter's grids have a centre cell.
     #[arg(long, default_value_t = 1024)]
     pub grid: usize,
     /// Timed steps (at least 1; one untimed warm-up step runs first).
@@ -26,8 +27,9 @@ pub struct BenchArgs {
     /// per filter step. [1, 65535]; 1 (the default) times one filter alone.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=65535))]
     pub batch: u32,
-    /// Print JSON: {"grid", "backend", "adapter", "ms_per_step", "ms_per_fused_step", "stages"}
-    /// (with --batch: {"grid", "backend", "adapter", "batch", "ms_per_batch_step",
+    /// Print JSON: {"grid" (N as given), "cells_per_side" (as timed), "backend", "adapter",
+    /// "ms_per_step", "ms_per_fused_step", "stages"} (with --batch: {"grid",
+    /// "cells_per_side", "backend", "adapter", "batch", "ms_per_batch_step",
     /// "ms_per_filter_step", "partial_rounds"}).
     #[arg(long)]
     pub json: bool,
@@ -52,6 +54,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     }
     let mut be = a.device.select_backend(BackendKind::Cpu)?;
     let name = be.name();
+    let side = crate::bench::cells_per_side(a.grid);
     let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
     let kind = match be.kind() {
         DeviceClass::Cpu => "cpu",
@@ -60,6 +63,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     if a.json {
         let j = serde_json::json!({
             "grid": a.grid,
+            "cells_per_side": side,
             "backend": kind,
             "adapter": name,
             "steps": a.steps,
@@ -72,7 +76,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     } else {
         println!(
             "grid {0}×{0} on {name}: median {1:.3} ms per step over {2} steps",
-            a.grid, t.step, a.steps
+            side, t.step, a.steps
         );
         println!(
             "  update {:.3} ms, predict {:.3} ms, estimate {:.3} ms",
@@ -104,10 +108,12 @@ fn batch(a: &BenchArgs) -> Result<()> {
     }
     let ctx = crate::pmf::backend::gpu::GpuContext::shared(a.device.adapter.as_deref())?;
     let name = ctx.adapter_name().to_string();
+    let side = crate::bench::cells_per_side(a.grid);
     let t = crate::bench::run_batch(ctx, a.grid, a.batch as usize, a.steps)?;
     if a.json {
         let j = serde_json::json!({
             "grid": a.grid,
+            "cells_per_side": side,
             "backend": "gpu",
             "adapter": name,
             "steps": a.steps,
@@ -120,7 +126,7 @@ fn batch(a: &BenchArgs) -> Result<()> {
     } else {
         println!(
             "{} filters on {1}×{1} grids on {name}, stepped together: median {2:.3} ms per batch step ({3:.4} ms per filter step) over {4} steps",
-            t.batch, a.grid, t.ms_per_batch_step, t.ms_per_filter_step, a.steps
+            t.batch, side, t.ms_per_batch_step, t.ms_per_filter_step, a.steps
         );
     }
     Ok(())
