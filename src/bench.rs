@@ -210,9 +210,10 @@ pub struct BatchTimes {
     pub partial_rounds: u64,
 }
 
-/// `batch` filters on grids of [`cells_per_side`]`(n)` points per side (the benchmark's terrain, prior and step, each filter
-/// its own backend of one [`GpuBatch`](crate::pmf::backend::gpu::GpuBatch) on `ctx`,
-/// driven by its own thread): one warm-up step, then the median over `steps` timed
+/// `batch` filters on grids of [`cells_per_side`]`(n)` points per side (the benchmark's
+/// terrain, prior and step, each filter its own backend of one
+/// [`GpuBatch`](crate::pmf::backend::gpu::GpuBatch) on `ctx`, driven by its own
+/// thread): one warm-up step, then the median over `steps` timed
 /// batch steps of the interval between two successive step completions of the first
 /// filter (the batch steps in lockstep, so that is one round).
 pub fn run_batch(

@@ -85,7 +85,7 @@ impl BackendArgs {
     }
 
     /// Builds the backend asked for (or the command's `default`), printing the warning
-    /// of an `auto` that fell back to the CPU ([`backend::select`]).
+    /// of an `auto` that fell back to the CPU ([`backend::select()`]).
     pub fn select_backend(&self, default: BackendKind) -> crate::Result<Box<dyn Backend>> {
         let chosen = backend::select(self.kind(default), self.adapter.as_deref())?;
         warn_all(chosen.warning.as_slice());

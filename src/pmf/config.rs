@@ -370,7 +370,7 @@ impl FilterConfig {
 
 /// Rough cost (s) of one FFT prediction of a grid of `cells` with a kernel `r` cells
 /// wide each side: three complex transforms of the padded grid at ~7 ns per point and
-/// log₂ level (the measurement: σ = 1000 m on 4 M cells took 10 s per step).
+/// log₂ level (measured: σ = 1000 m on 4 M cells took 10 s per step).
 fn fft_cost(cells: f64, r: f64) -> f64 {
     let padded = (cells.sqrt() + r).powi(2);
     padded * 3.0 * padded.log2() * 7e-9

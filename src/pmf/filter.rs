@@ -4,12 +4,12 @@
 //! Per step: the first step applies the prior (a Gaussian grid) and the update; every
 //! later step predicts (translate by the odometry `u_t`, diffuse by `Q_t`) and then
 //! updates with the measured terrain height when there is one. After the update the
-//! driver estimates the moments and decides whether to **re-grid** (from the moments, not every step: each resampling
-//! diffuses): when
-//! the border mass exceeds `grid.regrid_border_mass`, or the grid's half-span along an
-//! axis is more than [`SHRINK_WHEN_OVER`] (2.5) or less than [`GROW_WHEN_UNDER`] (½)
-//! times the `span_sigma` standard deviations it
-//! should cover (the posterior σ inflated by one step of process noise). The new grid
+//! driver estimates the moments and decides whether to **re-grid** (from the moments,
+//! not every step: each resampling diffuses): when the border mass exceeds
+//! `grid.regrid_border_mass`, or the grid's half-span along an axis is more than
+//! [`SHRINK_WHEN_OVER`] (2.5) or less than [`GROW_WHEN_UNDER`] (½) times the
+//! `span_sigma` standard deviations it should cover (the posterior σ inflated by one
+//! step of process noise). The new grid
 //! is centred on the mean and spans ±`span_sigma` σ (at least `min_cells` points per
 //! axis), but shrinks by at most half per re-grid, never shrinks on border mass, and
 //! never cuts off more than [`SHRINK_MAX_CUT`] (1e-6) of the mass, so that a weak mode
@@ -808,8 +808,8 @@ fn sized_grid(
 mod tests {
     use super::probe_memory;
 
-    /// Issue 15 item 7: a cap whose grid cannot be allocated is an error naming
-    /// `grid.max_cells` and the memory, not an abort.
+    /// A cap whose grid cannot be allocated is an error naming `grid.max_cells` and the
+    /// memory, not an abort.
     #[test]
     fn unallocatable_max_cells_is_an_error() {
         assert!(probe_memory(4096).is_ok());

@@ -37,8 +37,9 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²
-                                                // min/max rather than clamp, which would pass a NaN through: a NaN input is treated
-                                                // as 0 here (result 1); callers never pass one (ℓ is finite or −∞).
+
+    // min/max rather than clamp, which would pass a NaN through: a NaN input is treated
+    // as 0 here (result 1); callers never pass one (ℓ is finite or −∞).
     #[allow(clippy::manual_clamp)]
     let xc = x.min(0.0).max(-708.0);
     let t = xc * LOG2E + MAGIC;

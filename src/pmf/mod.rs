@@ -4,7 +4,13 @@
 //!
 //! - [`grid`]: grid geometry (centre, spacing, odd counts, rotation).
 //! - [`kernel`]: cell-integrated Gaussian diffusion kernels.
-//! - [`backend`]: the [`backend::Backend`] trait and the f64 CPU reference backend.
+//! - [`backend`]: the [`backend::Backend`] trait (the stage contract), its stage
+//!   values and input checks, and choosing a backend ([`backend::select()`]); with
+//!   - [`backend::cpu`]: the f64 CPU reference backend (rayon, vectorised kernels, FFT);
+//!   - [`backend::gpu`]: the wgpu backend: the stages as f32 WGSL compute shaders, the
+//!     shared device and its buffers, the shaders' line-by-line CPU ports (tests
+//!     without an adapter), and many filters stepped together in one batch (the GPU
+//!     Monte Carlo).
 //! - [`filter`]: the backend-independent recursion, re-gridding and health flags.
 //! - [`config`]: the filter's tuning, the per-flight prior, and the TOML filter file.
 //! - [`replay`]: running the filter over a [`crate::sensor_log`].

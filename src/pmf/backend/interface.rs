@@ -165,7 +165,7 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     forward_backend!();
 }
 
-/// A boxed backend (what [`select`](super::select) holds) is a backend.
+/// A boxed backend (what [`select()`](super::select()) holds) is a backend.
 impl Backend for Box<dyn Backend> {
     forward_backend!();
 }

@@ -22,10 +22,23 @@
 //! - [`Backend::estimate`]: the [`Moments`] of the current density.
 //! - [`Backend::regrid`]: bilinear resampling onto a new grid, zero outside the old one,
 //!   negatives clamped, renormalised.
+//!
+//! # Layout
+//!
+//! - `interface.rs`: the [`Backend`] trait and its forwarding impls (`&mut B`,
+//!   `Box<dyn Backend>`), and [`mass_outside_of`], its default `mass_outside`.
+//! - `stages.rs`: what the stages take and return ([`Measurement`], [`Prediction`],
+//!   [`UpdateOutcome`], [`StepOutcome`], [`Moments`]), [`DiffusionMethod`] and
+//!   [`DeviceClass`].
+//! - `checks.rs`: the input checks every backend runs ([`validate_density`],
+//!   [`validate_measurement`], [`noise_in_cells`]).
+//! - `select.rs`: [`BackendKind`], [`select()`] and [`resolve`], which return the
+//!   warning of an `auto` that falls back to the CPU for the caller to show.
+//! - [`cpu`] and [`gpu`]: the two backends.
 
+mod checks;
 pub mod cpu;
 pub mod gpu;
-mod checks;
 mod interface;
 mod select;
 mod stages;

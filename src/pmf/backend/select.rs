@@ -1,4 +1,4 @@
-//! Choosing a backend: [`BackendKind`] (what a command asks for), [`select`] (the
+//! Choosing a backend: [`BackendKind`] (what a command asks for), [`select()`] (the
 //! backend it gets) and [`resolve`] (what `auto` comes to on this machine), each with
 //! the warning for the user when `auto` falls back to the CPU. Nothing here prints:
 //! the caller shows the warning.
@@ -29,7 +29,7 @@ pub enum BackendKind {
     Gpu,
 }
 
-/// What [`select`] built: the backend, and the warning to show the user about the
+/// What [`select()`] built: the backend, and the warning to show the user about the
 /// choice. A `Selection` is itself a [`Backend`] (every call goes to `backend`), so a
 /// caller with no one to warn can use it as one.
 pub struct Selection {
@@ -122,7 +122,7 @@ pub struct Resolved {
 
 /// What `kind` comes to on this machine, decided once so that many runs (a Monte Carlo)
 /// neither probe the adapters nor warn once each: `Cpu` and `Gpu` as they are, `Auto`
-/// as [`select`] decides it, with its warning.
+/// as [`select()`] decides it, with its warning.
 pub fn resolve(kind: BackendKind, adapter: Option<&str>) -> Result<Resolved> {
     if kind != BackendKind::Auto {
         return Ok(Resolved {

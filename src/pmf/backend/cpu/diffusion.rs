@@ -79,10 +79,10 @@ impl CpuBackend {
     /// same linear convolution the FFT path computes, without its round-off floor).
     /// The rows are zero-padded by `rx` on each side once; each output row then keeps a
     /// block of 16 cells in registers over all taps of one kernel row
-    /// ([`vectorised::stencil_row`]): one load per tap and cell instead of the two loads and a
-    /// store of an `axpy` per tap. Every cell sums its terms in the same order (dj, then
-    /// di ascending), and a padded zero adds `w · 0 = +0`, so the result is bit-identical
-    /// to the tap-by-tap sum. Cost: cells × taps multiply-adds.
+    /// ([`vectorised::stencil_row`]): one load per tap and cell instead of the two loads
+    /// and a store of an `axpy` per tap. Every cell sums its terms in the same order
+    /// (dj, then di ascending), and a padded zero adds `w · 0 = +0`, so the result is
+    /// bit-identical to the tap-by-tap sum. Cost: cells × taps multiply-adds.
     pub(super) fn stencil(&mut self, k: &Kernel2d) {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
         let (rx, ry) = (k.rx, k.ry as i64);
@@ -117,7 +117,8 @@ impl CpuBackend {
         std::mem::swap(&mut self.density, &mut self.scratch);
     }
 
-    /// The literal O(N²) sum (`predict` refuses grids above [`MAX_DIRECT_CELLS`](crate::pmf::backend::MAX_DIRECT_CELLS)).
+    /// The literal O(N²) sum (`predict` refuses grids above
+    /// [`MAX_DIRECT_CELLS`](crate::pmf::backend::MAX_DIRECT_CELLS)).
     pub(super) fn direct(&mut self, k: &Kernel2d) {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
         let src = self.density.as_slice();

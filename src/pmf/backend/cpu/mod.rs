@@ -1,9 +1,10 @@
 //! The CPU reference backend: f64 on nalgebra storage, rayon over grid rows.
 //!
 //! The density is a `DMatrix<f64>` of shape `nx × ny` (column j = grid row j, so the
-//! flat index is `k = j·nx + i` as in [`Grid`](crate::pmf::Grid)). Every reduction is computed per row in
-//! parallel and the per-row partial results are then combined **sequentially in row
-//! order**, so results are bit-identical whatever the number of threads.
+//! flat index is `k = j·nx + i` as in [`Grid`](crate::pmf::Grid)). Every reduction is
+//! computed per row in parallel and the per-row partial results are then combined
+//! **sequentially in row order**, so results are bit-identical whatever the number of
+//! threads.
 //!
 //! The files: `state.rs` holds [`CpuBackend`]'s state and the helpers every stage
 //! uses; `backend.rs` its [`Backend`](crate::pmf::Backend) impl (density, prediction,

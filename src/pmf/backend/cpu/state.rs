@@ -34,7 +34,8 @@ impl Default for CpuBackend {
 }
 
 impl CpuBackend {
-    /// An empty backend; call [`Backend::set_terrain`] and [`Backend::set_density`].
+    /// An empty backend; call [`Backend::set_terrain`](crate::pmf::Backend::set_terrain)
+    /// and [`Backend::set_density`](crate::pmf::Backend::set_density).
     pub fn new() -> Self {
         let grid = Grid::new(3, 3, 1.0, 1.0, [0.0, 0.0], 0.0).expect("valid 3×3 grid");
         CpuBackend {
