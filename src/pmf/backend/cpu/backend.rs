@@ -122,12 +122,13 @@ impl Backend for CpuBackend {
             .map(|(j, row)| RowSums::of_row(&g, j, row))
             .collect();
         let mut s = MomentSums::default();
-        let (mut best, mut best_k) = (f64::NEG_INFINITY, (0usize, 0usize));
+        // The most probable cell (i, j): the first, in row order, of the largest value.
+        let (mut best, mut best_i, mut best_j) = (f64::NEG_INFINITY, 0usize, 0usize);
         for (j, a) in rows.iter().enumerate() {
             s.add(&a.sums);
             if a.max > best {
                 best = a.max;
-                best_k = (a.argmax, j);
+                (best_i, best_j) = (a.argmax, j);
             }
         }
         let m = s.s0;
@@ -145,7 +146,7 @@ impl Backend for CpuBackend {
         Ok(Moments {
             mean: g.offset_to_map(mu, mv),
             cov: g.cov_to_map(c),
-            mode: g.cell_to_map(best_k.0, best_k.1),
+            mode: g.cell_to_map(best_i, best_j),
             border_mass: s.border / m,
             mass: m,
         })
