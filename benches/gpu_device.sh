@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Issue 17's GPU measurements in one go, for a machine with a hardware GPU (and, at
-# small sizes, for checking the script on lavapipe). Writes everything to OUT_DIR:
+# The GPU measurements in one go (tests, single and batched benches, GPU and CPU Monte
+# Carlo), for a machine with a hardware GPU (and, at small sizes, for checking the
+# script on lavapipe). Writes everything to OUT_DIR:
 #   machine.txt                 nvidia-smi (when present) and lscpu
 #   devices.json                `vtrn devices --json`
 #   gpu-tests.txt               the GPU test suite (when VTRN_TEST_BIN is given)

@@ -9,8 +9,8 @@
 //! flight of seed 1).
 
 use std::path::Path;
-use vtrn::sim::scenario::Scenario;
 use vtrn::report::metrics::finite_quantile;
+use vtrn::sim::scenario::Scenario;
 use vtrn::sim::vo_accuracy::{measure, Model};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::pmf::backend::{Backend, DiffusionMethod, Measurement, Prediction};
 use crate::pmf::filter::gaussian_density;
 use crate::pmf::grid::Grid;
+use crate::report::metrics::median;
 use crate::terrain::{synth, Dem};
 use serde::Serialize;
 use std::sync::Arc;
@@ -118,11 +119,6 @@ pub fn step<B: Backend>(backend: &mut B, m: &Measurement) -> Result<StepTimes> {
     })
 }
 
-/// Median of a sample (NaN when empty).
-pub fn median(v: &mut [f64]) -> f64 {
-    crate::report::metrics::quantile(v, 0.5)
-}
-
 /// A `/proc/self/status` field in MiB (Linux; None elsewhere).
 fn proc_status_mib(field: &str) -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -186,7 +182,7 @@ fn timed<B: Backend>(backend: &mut B, m: &Measurement, steps: usize) -> Result<S
     for _ in 0..steps.max(1) {
         all.push(step(backend, m)?);
     }
-    let col = |f: fn(&StepTimes) -> f64| median(&mut all.iter().map(f).collect::<Vec<_>>());
+    let col = |f: fn(&StepTimes) -> f64| median(&all.iter().map(f).collect::<Vec<_>>());
     Ok(StepTimes {
         update: col(|s| s.update),
         predict: col(|s| s.predict),
@@ -266,8 +262,8 @@ pub fn run_batch(
         }
         Ok(first)
     });
-    let mut t = times?;
-    let ms = median(&mut t);
+    let t = times?;
+    let ms = median(&t);
     Ok(BatchTimes {
         batch,
         ms_per_batch_step: ms,

@@ -19,23 +19,28 @@
 //! ## Crate map (dependencies point one way, down this list)
 //!
 //! - [`cli`]: one module per subcommand: arguments → resolved options → one library
-//!   call → report writers. No library module names it.
+//!   call → report writers; it alone parses arguments (clap) and prints. No library
+//!   module names it.
 //! - [`sim`]: scenarios, one flight in [`sim::flight`] (truth, sensors and the three
-//!   navigation solutions together, since they share one seeded stream per run), the
-//!   Monte Carlo. Uses pmf, vision, report and terrain.
-//! - [`report`]: metrics (RMS, CEP, R95, NEES), the PCRB, the Monte Carlo summary and
-//!   the files of `vtrn run` and `vtrn montecarlo`, plots, GeoJSON, the estimate CSV.
-//!   Names pmf's estimates, never sim.
-//! - [`pmf`]: the filter ([`pmf::Backend`] trait, the f64 CPU backend, the wgpu
-//!   backend with its shaders in `shaders/`), its configuration and the replay of a
-//!   sensor log. Names terrain, never sim, vision, report or cli.
+//!   navigation solutions together, since they share one seeded stream per run),
+//!   rendered camera frames ([`sim::frames`]), the VO's per-pair accuracy and the Monte
+//!   Carlo. Uses pmf, vision, report and terrain.
+//! - [`report`]: metrics (RMS, CEP, R95, NEES, quantiles), the PCRB, the Monte Carlo
+//!   summary and the files of `vtrn run` and `vtrn montecarlo`, plots, GeoJSON, the
+//!   estimate CSV. Names pmf's estimates, never sim.
+//! - [`pmf`]: the filter ([`pmf::Backend`] trait, the f64 CPU backend
+//!   [`pmf::backend::cpu`], the wgpu backend [`pmf::backend::gpu`] with its shaders in
+//!   `shaders/`), its configuration and the replay of a sensor log. Names terrain,
+//!   never sim, vision, report or cli.
 //! - [`vision`]: the image front end (frames → correspondences) and the homography VO.
-//!   Names terrain (for simulated features), never pmf or sim.
+//!   Names terrain (for simulated features and DEM depths), never pmf or sim.
 //! - [`terrain`] ([`terrain::Dem`]: the map and its frames; readers, synthesis,
-//!   rendering) and [`geo`] (the local east/north frame of geographic DEMs). Name
-//!   nothing above them.
-//! - Leaves every module may use: [`sensor_log`], [`config`] (TOML parsing and
-//!   range checks), [`fsio`] (whole-file reads, atomic writes), [`error`].
+//!   shaded-relief rendering, plane fits) and [`geo`] (the local east/north frame of
+//!   geographic DEMs). Name nothing above them.
+//! - Leaves every module may use: [`sensor_log`], [`toml_input`] (TOML parsing and
+//!   range checks), [`fsio`] (whole-file reads, atomic writes, file extensions),
+//!   [`simd`] (CPU feature detection), [`error`] (which names only the leaf error
+//!   types [`pmf::backend::gpu::error`] and [`vision::error`]).
 //!
 //! Where to start reading: [`terrain::Dem`], then [`pmf`] and its driver
 //! [`pmf::filter`], the VO in [`vision`], then [`sim`] and [`report`].
@@ -50,7 +55,6 @@
 
 pub mod bench;
 pub mod cli;
-pub mod config;
 pub mod error;
 pub mod fsio;
 pub mod geo;
@@ -60,6 +64,7 @@ pub mod sensor_log;
 pub mod sim;
 pub mod simd;
 pub mod terrain;
+pub mod toml_input;
 pub mod vision;
 
 pub use error::{Error, FormatKind, Location, Result};

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""vtrn's point-mass filter against Stone Soup's on the same sensor logs (issue 13).
+"""vtrn's point-mass filter against Stone Soup's on the same sensor logs.
 
 For each seed, `vtrn simulate benches/stonesoup/santis-200.toml --seed S` writes one
 Säntis flight (200 frames from a 150 m fix; the log, the filter file and the DEM as the

@@ -329,7 +329,11 @@ fn solve(path: &Path, index: usize, it: &Item, seed: u64) -> Result<ItemOut> {
     let est = estimate(&it.p0, &it.p1, &it.k, &opts).map_err(fail)?;
     let sols = decompose(&est.h).map_err(fail)?;
     let inliers = |p: &[Vector2<f64>]| -> Vec<Vector2<f64>> {
-        p.iter().zip(&est.inliers).filter(|(_, &ok)| ok).map(|(p, _)| *p).collect()
+        p.iter()
+            .zip(&est.inliers)
+            .filter(|(_, &ok)| ok)
+            .map(|(p, _)| *p)
+            .collect()
     };
     let x0 = it.k.calibrate_points(&inliers(&it.p0));
     let x1 = it.k.calibrate_points(&inliers(&it.p1));

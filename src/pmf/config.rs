@@ -40,10 +40,10 @@
 //! out of range are errors naming the key (and the line, for syntax errors). Each range
 //! is stated once, as a `Range` constant beside its field.
 
-use crate::config::{parse_toml, prefix_key, Range};
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::pmf::backend::DiffusionMethod;
 use crate::terrain::Dem;
+use crate::toml_input::{parse_toml, prefix_key, Range};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -498,7 +498,7 @@ impl FilterFile {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::parse_toml;
+    use crate::toml_input::parse_toml;
 
     #[test]
     fn defaults_unknown_keys_and_ranges() {

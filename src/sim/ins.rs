@@ -20,8 +20,8 @@
 //! Units of the configuration follow IMU data sheets: velocity random walk in
 //! m/s/√h, bias in milli-g, angle random walk in °/√h, gyro bias in °/h.
 
-use crate::config::Range;
 use crate::error::Result;
+use crate::toml_input::Range;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};

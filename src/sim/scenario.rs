@@ -73,12 +73,12 @@
 //!
 //! Unknown keys are errors; every value is range-checked with an error naming its key.
 
-use crate::config::{parse_toml, Range};
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::geo::LocalFrame;
 use crate::pmf::config::{FilterFile, FrameConfig};
 use crate::sim::ins::ImuSpec;
 use crate::terrain::{io, synth, Dem};
+use crate::toml_input::{parse_toml, Range};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -316,4 +316,3 @@ fn scored(
         along_error_m: error.map(|e| e.1),
     }
 }
-

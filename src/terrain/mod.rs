@@ -1,6 +1,7 @@
 //! The terrain model: a digital elevation model ([`Dem`]) on a regular grid of posts,
-//! its readers and writers ([`io`]), synthetic fractal terrain ([`synth`]) and a
-//! shaded-relief renderer ([`render`]).
+//! its readers and writers ([`io`]), synthetic fractal terrain ([`synth`]), a
+//! shaded-relief renderer ([`render`]) and least-squares plane fits to terrain samples
+//! ([`plane`]).
 //!
 //! # Registration and frames
 //!

@@ -38,8 +38,8 @@
 //! the homography, so every pixel the homography sees is an ideal pinhole pixel.
 
 use super::camera::{Intrinsics, PinholeCamera};
-use crate::config::{parse_toml, Range};
 use crate::error::{Error, FormatKind, Location, Result};
+use crate::toml_input::{parse_toml, Range};
 use nalgebra::Vector2;
 use serde::Deserialize;
 use std::path::Path;

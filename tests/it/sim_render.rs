@@ -4,9 +4,9 @@
 
 use crate::common::{read_csv as csv, s, scratch, vtrn, vtrn_replay};
 use std::path::Path;
+use vtrn::report::metrics::finite_quantile;
 use vtrn::sim::montecarlo::{run_many, Plan};
 use vtrn::sim::scenario::{FrameModel, Scenario};
-use vtrn::report::metrics::finite_quantile;
 use vtrn::sim::vo_accuracy::{measure, Model};
 
 fn rendered(name: &str, seconds: f64) -> Scenario {
