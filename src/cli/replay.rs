@@ -2,12 +2,13 @@
 
 use crate::error::{FormatKind, Location, Result};
 use crate::pmf::backend::BackendKind;
-use crate::pmf::{replay, FilterFile};
+use crate::pmf::{replay, FilterFile, Prior};
+use crate::terrain::Dem;
 use crate::report::estimates;
 use crate::sensor_log as log;
 use crate::terrain::io;
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Arguments of `vtrn replay`.
@@ -43,36 +44,7 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     let cfg = FilterFile::load(&a.config)?;
     let rows = log::read(&a.log)?;
     super::warn_all(&cfg.slow_warnings());
-    let mut dem = io::open(&a.dem)?;
-    if let Some(f) = &cfg.frame {
-        if !dem.is_geographic() {
-            return Err(crate::Error::format(
-                &a.config,
-                Location::Key("frame".into()),
-                FormatKind::BadValue,
-                format!(
-                    "the DEM {} is projected (map coordinates in its own units); [frame] is for geographic DEMs only: remove it",
-                    a.dem.display()
-                ),
-            ));
-        }
-        dem = dem.with_frame(crate::geo::LocalFrame::new(f.origin_lat, f.origin_lon))?;
-    }
-    let dem = Arc::new(dem);
-    let prior = cfg.prior_on(&dem)?;
-    let (xa, xb, ya, yb) = dem.map_extent();
-    let [px, py] = prior.mean;
-    if !(px >= xa && px <= xb && py >= ya && py <= yb) {
-        return Err(crate::Error::format(
-            &a.config,
-            Location::Key("prior".into()),
-            FormatKind::BadValue,
-            format!(
-                "the prior mean ({px:.1}, {py:.1}) lies outside the DEM {} (x {xa:.1}..{xb:.1}, y {ya:.1}..{yb:.1} in its map frame; `vtrn terrain info` prints it)",
-                a.dem.display()
-            ),
-        ));
-    }
+    let (dem, prior) = dem_and_prior(&a.dem, &cfg, &a.config)?;
     let be = a.device.select_backend(BackendKind::Auto)?;
     let name = be.name();
     let est = replay::run(be, dem.clone(), cfg.tuning(), prior, &rows)?;
@@ -104,4 +76,44 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Opens the DEM of a filter file `cfg` (read from `config`) in the file's `[frame]`
+/// (geographic DEMs only), and the prior on it, refusing a prior mean outside the map.
+pub(crate) fn dem_and_prior(
+    dem_path: &Path,
+    cfg: &FilterFile,
+    config: &Path,
+) -> Result<(Arc<Dem>, Prior)> {
+    let mut dem = io::open(dem_path)?;
+    if let Some(f) = &cfg.frame {
+        if !dem.is_geographic() {
+            return Err(crate::Error::format(
+                config,
+                Location::Key("frame".into()),
+                FormatKind::BadValue,
+                format!(
+                    "the DEM {} is projected (map coordinates in its own units); [frame] is for geographic DEMs only: remove it",
+                    dem_path.display()
+                ),
+            ));
+        }
+        dem = dem.with_frame(crate::geo::LocalFrame::new(f.origin_lat, f.origin_lon))?;
+    }
+    let dem = Arc::new(dem);
+    let prior = cfg.prior_on(&dem)?;
+    let (xa, xb, ya, yb) = dem.map_extent();
+    let [px, py] = prior.mean;
+    if !(px >= xa && px <= xb && py >= ya && py <= yb) {
+        return Err(crate::Error::format(
+            config,
+            Location::Key("prior".into()),
+            FormatKind::BadValue,
+            format!(
+                "the prior mean ({px:.1}, {py:.1}) lies outside the DEM {} (x {xa:.1}..{xb:.1}, y {ya:.1}..{yb:.1} in its map frame; `vtrn terrain info` prints it)",
+                dem_path.display()
+            ),
+        ));
+    }
+    Ok((dem, prior))
 }

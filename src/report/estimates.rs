@@ -8,20 +8,54 @@ use crate::terrain::Dem;
 /// then `border_mass`, then `lat,lon` for geographic DEMs, then `err_m` when the log
 /// has truth. An empty `log_evidence` means no update was applied.
 pub fn estimates_csv(est: &[Estimate], rows: &[LogRow], dem: &Dem) -> String {
-    let geo = dem.frame().copied();
-    let truth = rows.iter().all(|r| r.truth.is_some());
-    let mut s =
-        String::from("t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags,border_mass");
-    if geo.is_some() {
-        s.push_str(",lat,lon");
-    }
-    if truth {
-        s.push_str(",err_m");
-    }
+    let columns = EstimateColumns::new(dem, rows.iter().all(|r| r.truth.is_some()));
+    let mut s = columns.header();
     s.push('\n');
     for (e, r) in est.iter().zip(rows) {
+        s.push_str(&columns.fields(e, r.truth));
+        s.push('\n');
+    }
+    s
+}
+
+/// The columns of an estimate row ([`estimates_csv`]), shared by every writer of
+/// filter estimates: which optional columns a file has is fixed by its header.
+#[derive(Debug, Clone, Copy)]
+pub struct EstimateColumns {
+    /// The DEM's local frame, for `lat,lon` (geographic DEMs only).
+    geo: Option<crate::geo::LocalFrame>,
+    /// Whether rows carry the truth (`err_m`).
+    truth: bool,
+}
+
+impl EstimateColumns {
+    /// The columns for estimates over `dem`, with `err_m` when `truth`.
+    pub fn new(dem: &Dem, truth: bool) -> EstimateColumns {
+        EstimateColumns {
+            geo: dem.frame().copied(),
+            truth,
+        }
+    }
+
+    /// The header line (no newline).
+    pub fn header(&self) -> String {
+        let mut s = String::from(
+            "t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags,border_mass",
+        );
+        if self.geo.is_some() {
+            s.push_str(",lat,lon");
+        }
+        if self.truth {
+            s.push_str(",err_m");
+        }
+        s
+    }
+
+    /// One estimate's fields (no newline); `truth` is used only when the columns have
+    /// `err_m` (and must then be given).
+    pub fn fields(&self, e: &Estimate, truth: Option<[f64; 2]>) -> String {
         let m = &e.moments;
-        s.push_str(&format!(
+        let mut s = format!(
             "{},{:.4},{:.4},{:.6},{:.6},{:.6},{:.4},{:.4},{},{},{},{:.3e}",
             e.t,
             m.mean[0],
@@ -37,21 +71,20 @@ pub fn estimates_csv(est: &[Estimate], rows: &[LogRow], dem: &Dem) -> String {
             e.cells,
             e.flags,
             m.border_mass
-        ));
-        if let Some(f) = geo {
+        );
+        if let Some(f) = self.geo {
             let (lat, lon) = f.to_geographic(m.mean[0], m.mean[1]);
             s.push_str(&format!(",{lat:.8},{lon:.8}"));
         }
-        if truth {
-            let t = r.truth.expect("checked");
+        if self.truth {
+            let t = truth.expect("a truth for every row when the columns have err_m");
             s.push_str(&format!(
                 ",{:.4}",
                 (m.mean[0] - t[0]).hypot(m.mean[1] - t[1])
             ));
         }
-        s.push('\n');
+        s
     }
-    s
 }
 
 /// Error statistics of a replay against the log's truth.
