@@ -287,8 +287,8 @@ pub struct Attitude {
     pub yaw: f64,
 }
 
-/// NED → ENU: `v_enu = (v_E, v_N, −v_D)`.
-const NED_TO_ENU: Matrix3<f64> = Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
+/// NED → ENU (map): `v_enu = (v_E, v_N, −v_D)`; its own inverse.
+pub const NED_TO_ENU: Matrix3<f64> = Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
 
 impl Attitude {
     /// An attitude from angles in degrees.

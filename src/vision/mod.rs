@@ -4,6 +4,8 @@
 //!
 //! 1. [`camera`]: the pinhole intrinsics `A` (the paper's eq. 19), projection and
 //!    back-projection, and the nadir mount (vehicle attitude → camera-to-map rotation).
+//!    [`mount`]: the airframe's attitude as autopilots report it (Euler angles or a
+//!    quaternion, NED) and the camera's mount on it, without gimbal lock at nadir.
 //! 2. [`features`]: static 3-D points on the DEM surface, generated lazily per map tile
 //!    from a seed, seen in two frames with Gaussian pixel noise (the simulator's camera).
 //! 3. [`homography`]: the DLT on calibrated, Hartley-normalised coordinates (the
@@ -73,6 +75,7 @@ pub mod homography;
 pub mod image;
 pub mod linalg;
 pub mod measurement;
+pub mod mount;
 pub mod odometry;
 pub mod pair;
 mod plane_ahrs;
@@ -89,4 +92,5 @@ pub use features::{Feature, FeatureField, World};
 pub use homography::{estimate, EstimateOptions, HomographyEstimate, RansacOptions};
 pub use linalg::skew;
 pub use measurement::{AttitudeInput, Displacement, VoOptions};
+pub use mount::{AirframeAttitude, CameraMount};
 pub use odometry::measure_displacement;
