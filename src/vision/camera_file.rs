@@ -1,5 +1,5 @@
-//! The camera file (TOML) of `vtrn vo`: image size, pinhole intrinsics and optional
-//! Brown–Conrady lens distortion.
+//! The camera file (TOML) of `vtrn vo`: image size, pinhole intrinsics, optional
+//! Brown–Conrady lens distortion and the optional mount on the airframe.
 //!
 //! ```toml
 //! [camera]
@@ -15,7 +15,18 @@
 //! k3 = 0.0            # radial: [-10, 10]
 //! p1 = 0.0            # tangential: [-1, 1]
 //! p2 = 0.0            # tangential: [-1, 1]
+//!
+//! # Optional: how the camera sits on the airframe, default 0 (nadir, image top forward)
+//! [mount]
+//! roll_deg = 0.0      # about the body's x (forward), degrees: [-180, 180]
+//! pitch_deg = 0.0     # about the body's y (right): 10 = tilted 10° forward; [-180, 180]
+//! yaw_deg = 0.0       # about the body's z (down): [-180, 180]
 //! ```
+//!
+//! The `[mount]` angles turn the default nadir mount about the airframe's body axes
+//! (z-y-x, after the default mount; [`CameraMount::from_degrees`], conventions in
+//! [`super::mount`]). They matter only where the airframe's attitude is given (as
+//! autopilots report it); a camera attitude of its own (`vtrn vo`'s POSES) ignores them.
 //!
 //! Pixel coordinates follow [`super::camera`] (the top-left image corner is `(0, 0)`;
 //! for a principal point at the image centre write `cx_px = width_px / 2`). Unknown keys
@@ -38,6 +49,7 @@
 //! the homography, so every pixel the homography sees is an ideal pinhole pixel.
 
 use super::camera::{Intrinsics, PinholeCamera};
+use super::mount::CameraMount;
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::toml_input::{parse_toml, Range};
 use nalgebra::Vector2;
@@ -52,11 +64,27 @@ pub const FOCAL_RANGE: Range = Range::above(0.0, 1e6, "px");
 pub const RADIAL_RANGE: Range = Range::closed(-10.0, 10.0, "");
 /// Range of `p1`, `p2`.
 pub const TANGENTIAL_RANGE: Range = Range::closed(-1.0, 1.0, "");
+/// Range of the `[mount]` angles `roll_deg`, `pitch_deg`, `yaw_deg`.
+pub const MOUNT_RANGE: Range = Range::closed(-180.0, 180.0, "°");
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct FileToml {
     camera: CameraToml,
+    #[serde(default)]
+    mount: MountToml,
+}
+
+/// The `[mount]` table (degrees, default 0).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MountToml {
+    #[serde(default)]
+    roll_deg: f64,
+    #[serde(default)]
+    pitch_deg: f64,
+    #[serde(default)]
+    yaw_deg: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -157,14 +185,17 @@ fn from_lens_plane(k: &Intrinsics, x: f64, y: f64) -> Vector2<f64> {
     Vector2::new(k.a * x + k.u0, k.b * y + k.v0)
 }
 
-/// A camera read from a camera file: the pinhole model, its image size and the lens
-/// distortion.
+/// A camera read from a camera file: the pinhole model, its image size, the lens
+/// distortion and the mount on the airframe.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraModel {
     /// Pinhole intrinsics (no skew) and image size.
     pub pinhole: PinholeCamera,
     /// Lens distortion.
     pub distortion: Distortion,
+    /// How the camera sits on the airframe (`[mount]`, default nadir, image top
+    /// forward).
+    pub mount: CameraMount,
 }
 
 impl CameraModel {
@@ -233,6 +264,14 @@ impl CameraModel {
         for (key, v) in [("camera.p1", c.p1), ("camera.p2", c.p2)] {
             TANGENTIAL_RANGE.check(path, key, v)?;
         }
+        let m = f.mount;
+        for (key, v) in [
+            ("mount.roll_deg", m.roll_deg),
+            ("mount.pitch_deg", m.pitch_deg),
+            ("mount.yaw_deg", m.yaw_deg),
+        ] {
+            MOUNT_RANGE.check(path, key, v)?;
+        }
         let intrinsics = Intrinsics::new(
             c.fx_px,
             c.fy_px,
@@ -261,6 +300,7 @@ impl CameraModel {
                 p1: c.p1,
                 p2: c.p2,
             },
+            mount: CameraMount::from_degrees(m.roll_deg, m.pitch_deg, m.yaw_deg),
         })
     }
 }
@@ -285,6 +325,22 @@ mod tests {
         assert!(e.to_string().contains("camera.cx_px"), "{e}");
         let e = CameraModel::parse("[camera]\nwidth_px = 10\n", p).unwrap_err();
         assert!(e.to_string().contains("cam.toml"), "{e}");
+    }
+
+    #[test]
+    fn mount_table() {
+        let p = Path::new("cam.toml");
+        assert_eq!(
+            CameraModel::parse(GOOD, p).unwrap().mount,
+            CameraMount::default()
+        );
+        let c = CameraModel::parse(&format!("{GOOD}[mount]\npitch_deg = 10.0\n"), p).unwrap();
+        assert_eq!(c.mount, CameraMount::from_degrees(0.0, 10.0, 0.0));
+        assert_ne!(c.mount, CameraMount::default());
+        let e = CameraModel::parse(&format!("{GOOD}[mount]\npitch_deg = 190\n"), p).unwrap_err();
+        assert!(e.to_string().contains("mount.pitch_deg"), "{e}");
+        let e = CameraModel::parse(&format!("{GOOD}[mount]\ntilt_deg = 1\n"), p).unwrap_err();
+        assert!(e.to_string().contains("unknown key"), "{e}");
     }
 
     #[test]
