@@ -1,6 +1,7 @@
 //! Small file-I/O helpers every writer and reader uses: whole-file reads whose errors
 //! name the file, atomic writes (nothing half-written on any error), output
-//! directories, and the lower-cased file extensions that pick a format.
+//! directories, the lower-cased file extensions that pick a format, and the image files
+//! of a directory.
 
 use crate::error::{Error, Result};
 use std::path::Path;
@@ -16,6 +17,21 @@ pub fn lowercase_extension(path: &Path) -> String {
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase())
         .unwrap_or_default()
+}
+
+/// The image files ([`IMAGE_EXTENSIONS`], any case) directly in `dir`, in file-name
+/// order; an unreadable directory is an error naming it.
+pub fn image_files(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut out = Vec::new();
+    for e in rd {
+        let p = e.map_err(|e| Error::io(dir, e))?.path();
+        if p.is_file() && IMAGE_EXTENSIONS.contains(&lowercase_extension(&p).as_str()) {
+            out.push(p);
+        }
+    }
+    out.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    Ok(out)
 }
 
 /// Reads a whole file, mapping the I/O error to one that names it.

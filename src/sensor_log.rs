@@ -17,6 +17,7 @@
 //! physical range ([`COLUMN_RANGES`]), or a non-increasing `t` is refused with an error
 //! naming the line, the column and the range.
 
+use crate::csv_input;
 use crate::error::{Error, FormatKind, Location, Result};
 use std::path::Path;
 
@@ -68,20 +69,8 @@ pub fn read(path: &Path) -> Result<Vec<LogRow>> {
 
 /// Parses sensor-log CSV bytes (`path` names the source in errors).
 pub fn parse(bytes: &[u8], path: &Path) -> Result<Vec<LogRow>> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes);
-    let csv_err = |e: csv::Error| {
-        let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
-        let at = if line > 0 {
-            Location::Line(line)
-        } else {
-            Location::Whole
-        };
-        Error::format(path, at, FormatKind::BadValue, e.to_string())
-    };
+    let mut rdr = csv_input::reader(bytes, true);
+    let csv_err = |e: csv::Error| csv_input::error(path, e);
     let headers = rdr.headers().map_err(csv_err)?.clone();
     let cols = Columns::from_header(&headers, path)?;
     let mut rows: Vec<LogRow> = Vec::new();
@@ -146,7 +135,7 @@ impl Columns {
 
     /// Parses one record; `prev_t` is the previous row's time (t must increase).
     fn row(&self, rec: &csv::StringRecord, prev_t: Option<f64>, path: &Path) -> Result<LogRow> {
-        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
+        let line = csv_input::line_of(rec);
         let field =
             |k: usize, name: &str, optional: bool| field(rec, k, name, optional, line, path);
         let at = |name: &str| Location::LineColumn(line, name.into());
@@ -221,8 +210,7 @@ fn field(
     path: &Path,
 ) -> Result<Option<f64>> {
     let at = || Location::LineColumn(line, name.into());
-    let s = rec.get(k).unwrap_or("");
-    if s.is_empty() {
+    let Some(v) = csv_input::number(rec, k, name, line, path)? else {
         if optional {
             return Ok(None);
         }
@@ -232,23 +220,7 @@ fn field(
             FormatKind::Missing,
             "empty field: expected a number",
         ));
-    }
-    let v: f64 = s.parse().map_err(|_| {
-        Error::format(
-            path,
-            at(),
-            FormatKind::NotNumeric,
-            format!("`{}` is not a number", shown(s)),
-        )
-    })?;
-    if !v.is_finite() {
-        return Err(Error::format(
-            path,
-            at(),
-            FormatKind::BadValue,
-            format!("`{s}`: expected a finite number"),
-        ));
-    }
+    };
     if let Some(&(_, lo, hi, unit)) = COLUMN_RANGES.iter().find(|r| r.0 == name) {
         if !(lo..=hi).contains(&v) {
             return Err(Error::format(
@@ -261,23 +233,6 @@ fn field(
     }
     Ok(Some(v))
 }
-
-/// A field as shown in an error: control characters escaped (a quoted field may hold
-/// line breaks, and an error is one line) and at most [`SHOWN_CHARS`] characters.
-fn shown(s: &str) -> String {
-    let mut out: String = s
-        .chars()
-        .take(SHOWN_CHARS)
-        .flat_map(char::escape_debug)
-        .collect();
-    if s.chars().count() > SHOWN_CHARS {
-        out.push('…');
-    }
-    out
-}
-
-/// The most characters of a field an error shows.
-const SHOWN_CHARS: usize = 40;
 
 /// Formats rows as sensor-log CSV (with truth and covariance columns when every row
 /// has them).

@@ -1,6 +1,6 @@
 //! Configuration helpers shared by every TOML reader (filter configuration,
 //! scenarios, camera files): parsing with errors that name the line, and range checks
-//! that name the key.
+//! that name the key (or, [`Range::check_at`], any other place, such as a CSV cell).
 
 use crate::error::{Error, FormatKind, Location, Result};
 use std::path::Path;
@@ -41,6 +41,18 @@ pub fn check_range(
     open_lo: bool,
     unit: &str,
 ) -> Result<()> {
+    let range = (lo, hi, open_lo, unit);
+    check_range_at(path, Location::Key(key.into()), v, range)
+}
+
+/// Checks `v` against `(lo, hi, open_lo, unit)`, naming `at` in the error: the body of
+/// [`check_range`] and [`Range::check_at`].
+fn check_range_at(
+    path: &Path,
+    at: Location,
+    v: f64,
+    (lo, hi, open_lo, unit): (f64, f64, bool, &str),
+) -> Result<()> {
     let ok = v.is_finite() && (if open_lo { v > lo } else { v >= lo }) && v <= hi;
     if ok {
         return Ok(());
@@ -48,7 +60,7 @@ pub fn check_range(
     let lb = if open_lo { "(" } else { "[" };
     Err(Error::format(
         path,
-        Location::Key(key.into()),
+        at,
         FormatKind::BadValue,
         format!("{} is outside {lb}{lo}, {hi}] {unit}", show(v)),
     ))
@@ -114,6 +126,12 @@ impl Range {
     /// Checks `v`, naming `key` of `path` in the error (see [`check_range`]).
     pub fn check(&self, path: &Path, key: &str, v: f64) -> Result<()> {
         check_range(path, key, v, self.lo, self.hi, self.open_lo, self.unit)
+    }
+
+    /// Checks `v`, naming the place `at` of `path` in the error (a CSV line and
+    /// column, say); the message is [`Range::check`]'s.
+    pub fn check_at(&self, path: &Path, at: Location, v: f64) -> Result<()> {
+        check_range_at(path, at, v, (self.lo, self.hi, self.open_lo, self.unit))
     }
 }
 

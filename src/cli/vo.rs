@@ -14,7 +14,7 @@
 mod poses;
 
 use crate::error::{Error, FormatKind, Location, Result};
-use crate::fsio::{self, lowercase_extension, IMAGE_EXTENSIONS};
+use crate::fsio;
 use crate::sensor_log::{self, LogRow};
 use crate::vision::camera_file::CameraModel;
 use crate::vision::detect::DetectOptions;
@@ -125,17 +125,7 @@ pub struct VoArgs {
 
 /// The frames of a directory, in file-name order.
 fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
-    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
-    let mut out = Vec::new();
-    for e in rd {
-        let e = e.map_err(|e| Error::io(dir, e))?;
-        let p = e.path();
-        let ext = lowercase_extension(&p);
-        if p.is_file() && IMAGE_EXTENSIONS.contains(&ext.as_str()) {
-            out.push(p);
-        }
-    }
-    out.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+    let out = fsio::image_files(dir)?;
     if out.len() < 2 {
         return Err(Error::invalid(
             "frames",
