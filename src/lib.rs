@@ -28,6 +28,9 @@
 //! - [`report`]: metrics (RMS, CEP, R95, NEES, quantiles), the PCRB, the Monte Carlo
 //!   summary and the files of `vtrn run` and `vtrn montecarlo`, plots, GeoJSON, the
 //!   estimate CSV. Names pmf's estimates, never sim.
+//! - [`nav`]: the navigator of camera frames from disk or memory and its inputs
+//!   (TELEMETRY.csv, `frames.csv`). Above vision and pmf, below sim and cli: names
+//!   vision, pmf, terrain and the leaves, never sim, report or cli.
 //! - [`pmf`]: the filter ([`pmf::Backend`] trait, the f64 CPU backend
 //!   [`pmf::backend::cpu`], the wgpu backend [`pmf::backend::gpu`] with its shaders in
 //!   `shaders/`), its configuration and the replay of a sensor log. Names terrain,
@@ -38,7 +41,8 @@
 //!   shaded-relief rendering, plane fits) and [`geo`] (the local east/north frame of
 //!   geographic DEMs). Name nothing above them.
 //! - Leaves every module may use: [`sensor_log`], [`toml_input`] (TOML parsing and
-//!   range checks), [`fsio`] (whole-file reads, atomic writes, file extensions),
+//!   range checks), [`csv_input`] (the CSV readers' header, cell and time checks),
+//!   [`fsio`] (whole-file reads, atomic writes, file extensions, image lists),
 //!   [`simd`] (CPU feature detection), [`error`] (which names only the leaf error
 //!   types [`pmf::backend::gpu::error`] and [`vision::error`]).
 //!
@@ -55,9 +59,11 @@
 
 pub mod bench;
 pub mod cli;
+pub mod csv_input;
 pub mod error;
 pub mod fsio;
 pub mod geo;
+pub mod nav;
 pub mod pmf;
 pub mod report;
 pub mod sensor_log;

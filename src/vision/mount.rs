@@ -178,7 +178,10 @@ mod tests {
                 yaw_deg: yaw,
             }
             .camera_to_map();
-            assert!((ours - cam).abs().max() < 1e-12, "yaw {yaw}: {ours} vs {cam}");
+            assert!(
+                (ours - cam).abs().max() < 1e-12,
+                "yaw {yaw}: {ours} vs {cam}"
+            );
             // And the vision module's nadir camera on the same airframe.
             let v = Attitude::from_degrees(0.0, 0.0, yaw).nadir_camera_to_map();
             assert!((ours - v).abs().max() < 1e-12, "yaw {yaw}");
@@ -230,7 +233,9 @@ mod tests {
             (45.0, 80.0, 359.0),
         ] {
             let (e, q) = (euler_deg(r, p, y), quaternion_deg(r, p, y));
-            let d = (e.body_to_ned().matrix() - q.body_to_ned().matrix()).abs().max();
+            let d = (e.body_to_ned().matrix() - q.body_to_ned().matrix())
+                .abs()
+                .max();
             assert!(d < 1e-12, "{r} {p} {y}: {d}");
             let d = (m.camera_to_map(&e) - m.camera_to_map(&q)).abs().max();
             assert!(d < 1e-12, "{r} {p} {y}: {d}");
