@@ -4,6 +4,9 @@
 //! that increase strictly; every error names the file and the line (and the column
 //! where there is one).
 
+// `!(a > b)` is deliberate: it is also true when a value is NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::error::{Error, FormatKind, Location, Result};
 use csv::StringRecord;
 use std::path::Path;
@@ -134,6 +137,16 @@ pub fn check_increasing(
         }
         _ => Ok(()),
     }
+}
+
+/// The error of a file (`what`, e.g. "the log") that has a header but no rows.
+pub fn header_only(path: &Path, what: &str) -> Error {
+    Error::format(
+        path,
+        Location::Whole,
+        FormatKind::Missing,
+        format!("{what} has a header but no rows"),
+    )
 }
 
 /// A field as shown in an error: control characters escaped (a quoted field may hold

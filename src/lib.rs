@@ -24,7 +24,7 @@
 //! - [`sim`]: scenarios, one flight in [`sim::flight`] (truth, sensors and the three
 //!   navigation solutions together, since they share one seeded stream per run),
 //!   rendered camera frames ([`sim::frames`]), the VO's per-pair accuracy and the Monte
-//!   Carlo. Uses pmf, vision, report and terrain.
+//!   Carlo. Uses nav, pmf, vision, report and terrain.
 //! - [`report`]: metrics (RMS, CEP, R95, NEES, quantiles), the PCRB, the Monte Carlo
 //!   summary and the files of `vtrn run` and `vtrn montecarlo`, plots, GeoJSON, the
 //!   estimate CSV. Names pmf's estimates, never sim.

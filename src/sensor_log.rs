@@ -80,12 +80,7 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<Vec<LogRow>> {
         rows.push(row);
     }
     if rows.is_empty() {
-        return Err(Error::format(
-            path,
-            Location::Whole,
-            FormatKind::Missing,
-            "the log has a header but no rows",
-        ));
+        return Err(csv_input::header_only(path, "the log"));
     }
     Ok(rows)
 }

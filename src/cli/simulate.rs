@@ -1,9 +1,12 @@
 //! `vtrn simulate`: one flight's sensor log, replayable with `vtrn replay`.
 
 use crate::error::{Error, Result};
+use crate::nav::frames::{write_frames_csv, FRAMES_CSV};
+use crate::nav::telemetry::Telemetry;
 use crate::sim::flight::{self, run_seed};
 use crate::sim::run_camera::RunCamera;
 use crate::sim::scenario::Scenario;
+use crate::sim::telemetry::{flight_telemetry, frame_list};
 use crate::terrain::io;
 use crate::vision::camera::{Attitude, CameraPose};
 use clap::Args;
@@ -25,6 +28,11 @@ use std::path::{Path, PathBuf};
 /// alt_m: the true level nadir camera) and `<log>.camera.toml` (the intrinsics), so
 /// that `vtrn vo` and `vtrn replay` run on them as on a real flight; it prints those
 /// commands. The frames are the ones a `model = "render"` flight of this seed sees.
+/// For the navigator it also writes `DIR/frames.csv` (frame, t_s) and
+/// `<log>.telemetry.csv` (t_s, agl_m = the log's agl, alt_m, roll_deg, pitch_deg,
+/// yaw_deg of the airframe in NED, truth_x_m, truth_y_m; the attitude is the AHRS's
+/// reading when the scenario's `[attitude]` is a noisy AHRS, else the true level
+/// flight: see `vtrn::sim::telemetry`). Without `--frames` neither is written.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
@@ -35,15 +43,18 @@ pub struct SimulateArgs {
     /// Output sensor log (CSV).
     #[arg(long)]
     pub out: PathBuf,
-    /// Also render the camera frames into this directory (PNG), with POSES and the
-    /// camera file beside the log.
+    /// Also render the camera frames into this directory (PNG), with their times,
+    /// POSES, the telemetry and the camera file.
     ///
     /// DIR/frame_0000.png… (8-bit grey, one per log row, rendered from the DEM with
     /// the scenario's `[camera]` keys: supersample, noise_dn, sun_azimuth_deg,
-    /// sun_elevation_deg, texture_seed), LOG.poses.csv (frame, t_s, agl_m = the
-    /// altimeter reading, roll_deg = 0, pitch_deg = -90, yaw_deg = heading, alt_m) and
-    /// LOG.camera.toml; then `vtrn vo` and `vtrn replay` run on them (the commands
-    /// are printed). A DIR holding other images is refused.
+    /// sun_elevation_deg, texture_seed), DIR/frames.csv (frame, t_s), LOG.poses.csv
+    /// (frame, t_s, agl_m = the altimeter reading, roll_deg = 0, pitch_deg = -90,
+    /// yaw_deg = heading, alt_m), LOG.telemetry.csv (t_s, agl_m, alt_m, roll_deg,
+    /// pitch_deg, yaw_deg = the airframe's attitude in NED, from the AHRS when the
+    /// scenario's attitude is a noisy AHRS, truth_x_m, truth_y_m) and LOG.camera.toml
+    /// (LOG: the --out path without its extension); then `vtrn vo` and `vtrn replay`
+    /// run on them (the commands are printed). A DIR holding other images is refused.
     #[arg(long, value_name = "DIR")]
     pub frames: Option<PathBuf>,
 }
@@ -131,32 +142,24 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
         Some(dir) => {
             check_frames_dir(dir, run.log.len())?;
             let camera = RunCamera::new(&scn, &terrain, run_seed(a.seed, 0))?;
-            let pngs = camera.png_frames();
-            let poses = poses_csv(&run, &camera.poses);
-            Some((dir, pngs, poses, camera_toml(&scn)?))
+            Some(FrameFiles {
+                dir,
+                pngs: camera.png_frames(),
+                poses: poses_csv(&run, &camera.poses),
+                camera: camera_toml(&scn)?,
+                telemetry: flight_telemetry(&scn, &run),
+                times: frame_list(&run, frame_name),
+            })
         }
         None => None,
     };
     crate::fsio::create_parent_dir(&a.out)?;
     io::save(&terrain.dem, &dem_path)?;
     finish(&a, &run, &cfg_path, &toml, &dem_path)?;
-    if let Some((dir, pngs, poses, camera)) = frames {
-        crate::fsio::create_dir(dir)?;
-        for (k, png) in pngs.iter().enumerate() {
-            crate::fsio::write_atomic(&dir.join(frame_name(k)), png)?;
-        }
-        let poses_path = PathBuf::from(format!("{}.poses.csv", stem.display()));
-        let cam_path = PathBuf::from(format!("{}.camera.toml", stem.display()));
-        crate::fsio::write_atomic(&poses_path, poses.as_bytes())?;
-        crate::fsio::write_atomic(&cam_path, camera.as_bytes())?;
+    if let Some(f) = frames {
+        let (poses_path, cam_path) = f.write(&stem)?;
         let vo_log = PathBuf::from(format!("{}.vo-log.csv", stem.display()));
-        println!(
-            "wrote {} frames to {}, {} and {}",
-            pngs.len(),
-            dir.display(),
-            poses_path.display(),
-            cam_path.display()
-        );
+        let dir = f.dir;
         println!(
             "visual odometry on them: vtrn vo --frames {} --camera {} --poses {} --out {}.vo.csv --log {}",
             dir.display(),
@@ -174,6 +177,46 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// What `--frames` writes, rendered and formatted before anything is written.
+struct FrameFiles<'a> {
+    dir: &'a Path,
+    pngs: Vec<Vec<u8>>,
+    poses: String,
+    camera: String,
+    telemetry: Telemetry,
+    times: Vec<(String, f64)>,
+}
+
+impl FrameFiles<'_> {
+    /// Writes the frames and `frames.csv` into the frame directory and, beside the log
+    /// (`stem`: its path without the extension), POSES, the telemetry and the camera
+    /// file; prints what it wrote and returns the paths of POSES and the camera file.
+    fn write(&self, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+        let beside = |suffix: &str| PathBuf::from(format!("{}.{suffix}", stem.display()));
+        crate::fsio::create_dir(self.dir)?;
+        for (k, png) in self.pngs.iter().enumerate() {
+            crate::fsio::write_atomic(&self.dir.join(frame_name(k)), png)?;
+        }
+        let times_path = self.dir.join(FRAMES_CSV);
+        write_frames_csv(&times_path, &self.times)?;
+        let (poses_path, cam_path) = (beside("poses.csv"), beside("camera.toml"));
+        let telemetry_path = beside("telemetry.csv");
+        crate::fsio::write_atomic(&poses_path, self.poses.as_bytes())?;
+        self.telemetry.write(&telemetry_path)?;
+        crate::fsio::write_atomic(&cam_path, self.camera.as_bytes())?;
+        println!(
+            "wrote {} frames and {} to {}, {}, {} and {}",
+            self.pngs.len(),
+            FRAMES_CSV,
+            self.dir.display(),
+            poses_path.display(),
+            telemetry_path.display(),
+            cam_path.display()
+        );
+        Ok((poses_path, cam_path))
+    }
 }
 
 fn finish(

@@ -127,6 +127,9 @@ fn read_frames_csv(csv: &Path, dir: &Path) -> Result<Vec<(PathBuf, f64)>> {
         prev = Some((line, t));
         out.push((dir.join(&name), t));
     }
+    if out.is_empty() {
+        return Err(csv_input::header_only(csv, "the frames.csv"));
+    }
     for image in fsio::image_files(dir)? {
         let name = image.file_name().map(|n| n.to_string_lossy().into_owned());
         if !name.as_ref().is_some_and(|n| lines.contains_key(n)) {

@@ -141,12 +141,7 @@ impl Telemetry {
             rows.push(row);
         }
         if rows.is_empty() {
-            return Err(Error::format(
-                path,
-                Location::Whole,
-                FormatKind::Missing,
-                "the telemetry has a header but no rows",
-            ));
+            return Err(csv_input::header_only(path, "the telemetry"));
         }
         Ok(Telemetry { rows })
     }
@@ -186,6 +181,11 @@ impl Telemetry {
             s.push('\n');
         }
         s
+    }
+
+    /// Writes [`Telemetry::to_csv`] to `path`, atomically.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        crate::fsio::write_atomic(path, self.to_csv().as_bytes())
     }
 
     /// The time of the last row (s), `None` when there are no rows.

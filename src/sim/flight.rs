@@ -141,10 +141,24 @@ pub struct Flight {
     pub vo_failures: usize,
     /// The initial fix drawn for this run, the TRN prior mean (map frame, m).
     pub prior_mean: [f64; 2],
+    /// The AHRS's reading of the camera-to-map rotation `R_map←cam` at each frame
+    /// ([`ahrs_reading`] of the true pose with `[attitude] ahrs_sigma_deg`): drawn
+    /// whatever the attitude source, and what the VO used when it is the AHRS.
+    pub ahrs: Vec<Matrix3<f64>>,
 }
 
-/// Yaw (heading, rad clockwise from north) of the track at each frame.
-fn headings(track: &[[f64; 2]]) -> Vec<f64> {
+/// What [`CameraRun::fly`] measured: the sensor log, the vision-only track, the pairs
+/// the VO could not solve and the AHRS readings of every frame.
+struct Flown {
+    log: Vec<LogRow>,
+    vo_track: Vec<[f64; 2]>,
+    vo_failures: usize,
+    ahrs: Vec<Matrix3<f64>>,
+}
+
+/// Yaw (heading, rad clockwise from north) of the track at each frame: the direction
+/// to the next frame's position (from the previous one at the last frame).
+pub fn headings(track: &[[f64; 2]]) -> Vec<f64> {
     (0..track.len())
         .map(|k| {
             let (a, b) = if k + 1 < track.len() {
@@ -302,7 +316,7 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
     let agl = altimeter_readings(scn, &terrain.dem, &truth, alt, &mut rng.altimeter)?;
     let camera = CameraRun::new(scn, terrain, &truth, &agl, alt, &mut rng)?;
-    let (log, vo_track, vo_failures) = camera.fly(&times, start_err, &mut rng)?;
+    let flown = camera.fly(&times, start_err, &mut rng)?;
     let ins_err = ins::position_errors(&scn.ins, &times, &mut rng.ins);
     let ins_track = truth
         .iter()
@@ -314,9 +328,10 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         times,
         truth,
         ins: ins_track,
-        vo: vo_track,
-        log,
-        vo_failures,
+        vo: flown.vo_track,
+        log: flown.log,
+        vo_failures: flown.vo_failures,
+        ahrs: flown.ahrs,
     })
 }
 
@@ -658,7 +673,8 @@ impl<'a> CameraRun<'a> {
     }
 
     /// Flies the VO over every frame pair: the sensor log, the vision-only track
-    /// (shifted by `start_err`) and the number of pairs it could not solve.
+    /// (shifted by `start_err`), the number of pairs it could not solve and the AHRS
+    /// readings.
     ///
     /// The VO integrates from the true start; the vision-only baseline is this track
     /// shifted by `start_err`. With `scale = "footprint"` the DEM footprint is
@@ -666,12 +682,7 @@ impl<'a> CameraRun<'a> {
     /// TRN-aided position a real system would look it up at (both within metres of the
     /// truth once the TRN has converged; the fix error itself, ~100 m, would bias the
     /// scale over rough relief).
-    fn fly(
-        &self,
-        times: &[f64],
-        start_err: [f64; 2],
-        rng: &mut Streams,
-    ) -> Result<(Vec<LogRow>, Vec<[f64; 2]>, usize)> {
+    fn fly(&self, times: &[f64], start_err: [f64; 2], rng: &mut Streams) -> Result<Flown> {
         let scn = self.scn;
         let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
         let p0 = self.pose(0);
@@ -687,6 +698,7 @@ impl<'a> CameraRun<'a> {
         let mut vo_failures = 0;
         let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], failed_cov);
         let mut ahrs_prev = ahrs_reading(&p0.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
+        let mut ahrs_track = vec![ahrs_prev];
         for k in 0..truth.len() {
             let (dx, dy, q) = if k == 0 {
                 (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
@@ -698,6 +710,7 @@ impl<'a> CameraRun<'a> {
                     AttitudeSource::Homography => None,
                 };
                 ahrs_prev = ahrs_next;
+                ahrs_track.push(ahrs_next);
                 let step = self.step_pair(k, &pb, &mut vo, eyes.as_mut(), ahrs, &mut rng.pixels);
                 match step {
                     Ok(d) => {
@@ -729,7 +742,12 @@ impl<'a> CameraRun<'a> {
                 q: Some(q),
             });
         }
-        Ok((log, vo_track, vo_failures))
+        Ok(Flown {
+            log,
+            vo_track,
+            vo_failures,
+            ahrs: ahrs_track,
+        })
     }
 
     /// The rendered camera of this flight ([`texture`], [`renderer`]), having seen

@@ -12,6 +12,8 @@
 //!   `vtrn simulate --frames`.
 //! - [`run_camera`]: the rendered camera of one run on its true track (poses, renderer,
 //!   frames), for `vtrn simulate --frames` and [`vo_accuracy`].
+//! - [`telemetry`]: a flight's TELEMETRY.csv and `frames.csv` for the navigator
+//!   (`vtrn simulate --frames`).
 //! - [`vo_accuracy`]: per-pair front-end and VO errors against the exact truth, rendered
 //!   frames beside the point model.
 
@@ -21,5 +23,6 @@ pub mod ins;
 pub mod montecarlo;
 pub mod run_camera;
 pub mod scenario;
+pub mod telemetry;
 pub mod vo_accuracy;
 pub mod vo_pair;

@@ -112,57 +112,79 @@ fn euler_and_quaternion_rows_give_the_same_attitude() {
 
 #[test]
 fn bad_telemetry_names_the_line_and_column() {
-    // An unknown column (a typo), named with all the unknown ones.
-    let (m, k) = refused("t_s,agl_m,rol_deg,yawdeg\n0,1,2,3\n");
-    assert!(
-        m.contains("line 1") && m.contains("`rol_deg`, `yawdeg`"),
-        "{m}"
-    );
-    assert_eq!(k, Some(FormatKind::Header));
-    // Two of the three angles: in the header, and on a row.
-    let (m, k) = refused("t_s,roll_deg,pitch_deg\n0,1,2\n");
-    assert!(m.contains("line 1") && m.contains("yaw_deg"), "{m}");
-    assert_eq!(k, Some(FormatKind::Missing));
-    let (m, _) = refused("t_s,roll_deg,pitch_deg,yaw_deg\n0,1,2,3\n1,1,,3\n");
-    assert!(m.contains("line 3, column `pitch_deg`"), "{m}");
-    // Not a number.
-    let (m, k) = refused("t_s,agl_m\n0,1500\n1,15OO\n");
-    assert!(
-        m.contains("line 3, column `agl_m`") && m.contains("15OO"),
-        "{m}"
-    );
-    assert_eq!(k, Some(FormatKind::NotNumeric));
-    // An altimeter reading out of range.
-    let (m, k) = refused("t_s,agl_m\n0,1500\n1,-3\n");
-    assert!(
-        m.contains("line 3, column `agl_m`") && m.contains("-3"),
-        "{m}"
-    );
-    assert_eq!(k, Some(FormatKind::BadValue));
-    let (m, _) = refused("t_s,pitch_deg,roll_deg,yaw_deg\n0,91,0,0\n");
-    assert!(m.contains("line 2, column `pitch_deg`"), "{m}");
-    // A time going backwards, and a repeated one: both times and lines named.
-    let (m, _) = refused("t_s,agl_m\n0,1500\n2,1500\n1.5,1500\n");
-    assert!(
-        m.contains("line 4, column `t_s`") && m.contains("1.5") && m.contains("2 s on line 3"),
-        "{m}"
-    );
-    let (m, _) = refused("t_s,agl_m\n0,1500\n1,1500\n1,1501\n");
-    assert!(
-        m.contains("line 4, column `t_s`") && m.contains("repeats 1 s"),
-        "{m}"
-    );
-    // A row with a missing field, an empty time, no t_s column, no rows.
-    let (m, _) = refused("t_s,agl_m\n0,1500\n1\n");
-    assert!(m.contains("line 3"), "{m}");
-    let (m, _) = refused("t_s,agl_m\n,1500\n");
-    assert!(m.contains("line 2, column `t_s`"), "{m}");
-    let (m, _) = refused("agl_m\n1500\n");
-    assert!(m.contains("t_s"), "{m}");
-    refused("t_s,agl_m\n");
-    // The same attitude twice on a row.
-    let (m, _) = refused("t_s,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz\n0,0,0,0,1,0,0,0\n");
-    assert!(m.contains("line 2") && m.contains("twice"), "{m}");
+    use FormatKind::{BadValue, Header, Missing, NotNumeric};
+    // (file, what the error must say, its kind).
+    let cases: [(&str, &[&str], Option<FormatKind>); 13] = [
+        // An unknown column (a typo), named with all the unknown ones.
+        (
+            "t_s,agl_m,rol_deg,yawdeg\n0,1,2,3\n",
+            &["line 1", "`rol_deg`, `yawdeg`"],
+            Some(Header),
+        ),
+        // Two of the three angles: in the header, and on a row.
+        (
+            "t_s,roll_deg,pitch_deg\n0,1,2\n",
+            &["line 1", "yaw_deg"],
+            Some(Missing),
+        ),
+        (
+            "t_s,roll_deg,pitch_deg,yaw_deg\n0,1,2,3\n1,1,,3\n",
+            &["line 3, column `pitch_deg`"],
+            Some(Missing),
+        ),
+        // Not a number.
+        (
+            "t_s,agl_m\n0,1500\n1,15OO\n",
+            &["line 3, column `agl_m`", "15OO"],
+            Some(NotNumeric),
+        ),
+        // Out of range: the altimeter, the pitch.
+        (
+            "t_s,agl_m\n0,1500\n1,-3\n",
+            &["line 3, column `agl_m`", "-3"],
+            Some(BadValue),
+        ),
+        (
+            "t_s,pitch_deg,roll_deg,yaw_deg\n0,91,0,0\n",
+            &["line 2, column `pitch_deg`"],
+            Some(BadValue),
+        ),
+        // A time going backwards, and a repeated one: both times and lines named.
+        (
+            "t_s,agl_m\n0,1500\n2,1500\n1.5,1500\n",
+            &["line 4, column `t_s`", "1.5", "2 s on line 3"],
+            Some(BadValue),
+        ),
+        (
+            "t_s,agl_m\n0,1500\n1,1500\n1,1501\n",
+            &["line 4, column `t_s`", "repeats 1 s"],
+            Some(BadValue),
+        ),
+        // A row with a missing field, an empty time, no t_s column, no rows.
+        ("t_s,agl_m\n0,1500\n1\n", &["line 3"], None),
+        (
+            "t_s,agl_m\n,1500\n",
+            &["line 2, column `t_s`"],
+            Some(Missing),
+        ),
+        ("agl_m\n1500\n", &["t_s"], Some(Missing)),
+        ("t_s,agl_m\n", &["no rows"], Some(Missing)),
+        // The same attitude twice on a row.
+        (
+            "t_s,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz\n0,0,0,0,1,0,0,0\n",
+            &["line 2", "twice"],
+            Some(BadValue),
+        ),
+    ];
+    for (text, says, kind) in cases {
+        let (m, k) = refused(text);
+        for s in says {
+            assert!(m.contains(s), "{text:?}: `{s}` not in {m}");
+        }
+        if kind.is_some() {
+            assert_eq!(k, kind, "{m}");
+        }
+    }
 }
 
 #[test]

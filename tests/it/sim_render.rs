@@ -82,20 +82,14 @@ fn rendered_front_end_against_the_true_flow() {
     assert!(p.iter().all(|q| q.t_error_m.unwrap() < 5.0), "{p:?}");
 }
 
-/// `vtrn simulate --frames` → `vtrn vo` → `vtrn replay`, as on a real flight: the
-/// frames, POSES and camera file are what `vtrn vo` needs, every pair is solved with
-/// the 30 m step, and the filter fed by the frames' VO ends within 25 m of the truth
-/// (from a 100 m prior). A frame directory holding foreign images is refused before
-/// anything is written.
-#[test]
-fn simulated_frames_run_through_vo_and_replay() {
-    let out = scratch("sim-frames");
+/// Runs `vtrn simulate SCN --seed 2 --out OUT/log.csv --frames OUT/frames` in a fresh
+/// scratch folder OUT named `test`, SCN = OUT/short.toml: the rough preset (seed 7) and
+/// `tables` (TOML); returns OUT and what the run printed, having checked it succeeded.
+fn simulate_frames(test: &str, tables: &str) -> (std::path::PathBuf, std::process::Output) {
+    let out = scratch(test);
     let scn = out.join("short.toml");
-    std::fs::write(
-        &scn,
-        "name = \"short\"\n[terrain]\npreset = \"rough\"\nseed = 7\n[trajectory]\nduration_s = 12.0\n[attitude]\nsource = \"ahrs\"\nahrs_sigma_deg = 0.01\n",
-    )
-    .unwrap();
+    let text = format!("name = \"short\"\n[terrain]\npreset = \"rough\"\nseed = 7\n{tables}");
+    std::fs::write(&scn, text).unwrap();
     let (log, frames) = (out.join("log.csv"), out.join("frames"));
     let o = vtrn(&[
         "simulate",
@@ -108,12 +102,31 @@ fn simulated_frames_run_through_vo_and_replay() {
         s(&frames),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (out, o)
+}
+
+/// `vtrn simulate --frames` → `vtrn vo` → `vtrn replay`, as on a real flight: the
+/// frames, POSES and camera file are what `vtrn vo` needs, every pair is solved with
+/// the 30 m step, and the filter fed by the frames' VO ends within 25 m of the truth
+/// (from a 100 m prior). A frame directory holding foreign images is refused before
+/// anything is written.
+#[test]
+fn simulated_frames_run_through_vo_and_replay() {
+    let (out, o) = simulate_frames(
+        "sim-frames",
+        "[trajectory]\nduration_s = 12.0\n[attitude]\nsource = \"ahrs\"\nahrs_sigma_deg = 0.01\n",
+    );
+    let (scn, log, frames) = (
+        out.join("short.toml"),
+        out.join("log.csv"),
+        out.join("frames"),
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("vtrn vo --frames"), "{stdout}");
     let rows = csv(&log);
     let n = rows.len();
     assert_eq!(n, 13);
-    assert_eq!(std::fs::read_dir(&frames).unwrap().count(), n);
+    assert_eq!(vtrn::fsio::image_files(&frames).unwrap().len(), n);
     let img = image::open(frames.join("frame_0000.png")).unwrap();
     assert_eq!((img.width(), img.height()), (640, 480));
     // The frames are the ones a `model = "render"` flight of this seed sees.
@@ -208,6 +221,72 @@ fn simulated_frames_run_through_vo_and_replay() {
         "{err}"
     );
     assert!(!log2.exists());
+}
+
+/// `vtrn simulate --frames` also writes what the navigator reads: `DIR/frames.csv`
+/// and `LOG.telemetry.csv`, read back with the navigator's own readers, one row per
+/// frame at the log's times, the altimeter, altitude and truth the log's, and the
+/// attitude the AHRS readings the simulator's VO used (the same camera-to-map rotation
+/// through the default mount).
+#[test]
+fn simulated_frames_come_with_frame_times_and_telemetry() {
+    use vtrn::nav::{frame_times, Telemetry};
+    use vtrn::vision::mount::CameraMount;
+    let (out, o) = simulate_frames(
+        "sim-telemetry",
+        "[trajectory]\nduration_s = 3.0\nheading_deg = 30.0\n[camera]\nwidth_px = 160\nheight_px = 120\n[attitude]\nsource = \"ahrs\"\nahrs_sigma_deg = 0.2\n",
+    );
+    let (scn, log, frames) = (
+        out.join("short.toml"),
+        out.join("log.csv"),
+        out.join("frames"),
+    );
+    let tele_path = out.join("log.telemetry.csv");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains(s(&tele_path)) && stdout.contains("frames.csv"),
+        "{stdout}"
+    );
+    let rows = vtrn::sensor_log::read(&log).unwrap();
+    let n = rows.len();
+    assert_eq!(n, 4);
+    // frames.csv: every frame, at the log's times.
+    let times = frame_times(&frames, Some(&frames.join("frames.csv")), None).unwrap();
+    assert_eq!(times.len(), n);
+    for (k, ((p, t), row)) in times.iter().zip(&rows).enumerate() {
+        assert_eq!(p, &frames.join(format!("frame_{k:04}.png")));
+        assert_eq!(*t, row.t);
+    }
+    // The telemetry: the log's numbers, bit for bit.
+    let tele = Telemetry::read(&tele_path).unwrap();
+    assert_eq!(tele.rows.len(), n);
+    for (r, row) in tele.rows.iter().zip(&rows) {
+        assert_eq!(
+            (r.t_s, r.agl_m, r.alt_m, r.truth),
+            (row.t, row.agl, Some(row.alt), row.truth)
+        );
+    }
+    // The attitude: the AHRS's camera-to-map readings of this flight, through the
+    // default mount (to the rounding of the degrees written); noisy, near level.
+    let sc = Scenario::load(&scn).unwrap();
+    let t = sc.terrain().unwrap();
+    let flight = vtrn::sim::flight::simulate(&sc, &t, vtrn::sim::flight::run_seed(2, 0)).unwrap();
+    let agl = |log: &[vtrn::sensor_log::LogRow]| log.iter().map(|r| r.agl).collect::<Vec<_>>();
+    assert_eq!(agl(&flight.log), agl(&rows), "not the CLI's flight");
+    let mut tilts = Vec::new();
+    for (r, ahrs) in tele.rows.iter().zip(&flight.ahrs) {
+        let att = r.attitude.expect("every row has an attitude");
+        let r_map_cam = CameraMount::default().camera_to_map(&att);
+        assert!((r_map_cam - ahrs).abs().max() < 1e-12, "{att:?}");
+        let (roll, pitch, yaw) = att.body_to_ned().euler_angles();
+        assert!(
+            (yaw.to_degrees() - 30.0).abs() < 1.0,
+            "yaw {}",
+            yaw.to_degrees()
+        );
+        tilts.push(roll.to_degrees().hypot(pitch.to_degrees()));
+    }
+    assert!(tilts.iter().all(|&a| a > 1e-4 && a < 1.0), "{tilts:?}");
 }
 
 /// The render keys are range-checked with errors naming them (an unknown model: the
