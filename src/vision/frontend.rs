@@ -129,6 +129,44 @@ impl Default for FrontendOptions {
     }
 }
 
+impl FrontendOptions {
+    /// Checks the ranges documented on the fields of this struct (the detector's,
+    /// tracker's and matcher's own options are clamped where they are used).
+    pub fn validate(&self) -> Result<(), VisionError> {
+        let counts = [
+            ("front-end working size", self.working_px, 64),
+            ("front-end minimum matches", self.min_matches, 8),
+            ("front-end tracking probe", self.lk_probe, 1),
+            ("front-end most tracked corners", self.lk_max_points, 1),
+        ];
+        for (what, v, min) in counts {
+            if v < min {
+                return Err(VisionError::param(what, format!("{v}: must be ≥ {min}")));
+            }
+        }
+        if !(self.lk_min_fraction > 0.0 && self.lk_min_fraction <= 1.0) {
+            return Err(VisionError::param(
+                "front-end tracking fraction",
+                format!("{}: must lie in (0, 1]", self.lk_min_fraction),
+            ));
+        }
+        let px = [
+            ("front-end check threshold", self.check_px),
+            ("front-end vote bin", self.vote_bin_px),
+            ("front-end search gate", self.gate_px),
+        ];
+        for (what, v) in px {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(VisionError::param(
+                    what,
+                    format!("{v} px: must be finite and > 0"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One frame ready for association.
 #[derive(Debug, Clone)]
 pub struct Frame {
@@ -179,6 +217,13 @@ impl Frame {
     /// The working-level image.
     pub fn working(&self) -> &Gray {
         &self.pyramid.levels[self.level]
+    }
+
+    /// Whether the frame has too few corners to associate with any other
+    /// (fewer than `min_matches`, at least 8): [`associate`] fails it as
+    /// [`PairStatus::Featureless`].
+    pub fn is_featureless(&self, opts: &FrontendOptions) -> bool {
+        self.corners.len() < opts.min_matches.max(8)
     }
 }
 
@@ -576,7 +621,7 @@ pub fn associate(
         features,
         matches,
     };
-    if f0.corners.len() < need || f1.corners.len() < need {
+    if f0.is_featureless(opts) || f1.is_featureless(opts) {
         return Err(fail(PairStatus::Featureless, None, 0));
     }
     if f0.level != f1.level {

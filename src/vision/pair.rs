@@ -112,6 +112,22 @@ pub fn rotation_vector_deg(r: &Matrix3<f64>) -> Vector3<f64> {
         .map(|v| v.to_degrees())
 }
 
+/// The correspondences of a pair in ideal (undistorted) pixels of `camera`; a pair
+/// whose either point cannot be undistorted is dropped.
+pub fn undistorted(
+    corr: &Correspondences,
+    camera: &CameraModel,
+) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+    let (mut p0, mut p1) = (Vec::new(), Vec::new());
+    for (a, b) in corr.p0.iter().zip(&corr.p1) {
+        if let (Some(a), Some(b)) = (camera.undistort(a), camera.undistort(b)) {
+            p0.push(a);
+            p1.push(b);
+        }
+    }
+    (p0, p1)
+}
+
 /// Measures a pair's motion (see the module docs). `agl_m`: height above ground at
 /// frame 0 (m), `None` for units of the height; `att`: the two camera attitudes.
 pub fn measure_pair(
@@ -121,13 +137,7 @@ pub fn measure_pair(
     att: Option<(&CameraAttitude, &CameraAttitude)>,
     opts: &PairOptions,
 ) -> VResult<PairMotion> {
-    let (mut p0, mut p1) = (Vec::new(), Vec::new());
-    for (a, b) in corr.p0.iter().zip(&corr.p1) {
-        if let (Some(a), Some(b)) = (camera.undistort(a), camera.undistort(b)) {
-            p0.push(a);
-            p1.push(b);
-        }
-    }
+    let (p0, p1) = undistorted(corr, camera);
     let k = camera.pinhole.intrinsics;
     let (r_mc0, r_mc1) = match att {
         Some((a0, a1)) => (a0.camera_to_map(), a1.camera_to_map()),
