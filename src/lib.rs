@@ -58,6 +58,7 @@ pub mod cli;
 pub mod error;
 pub mod fsio;
 pub mod geo;
+pub mod nav;
 pub mod pmf;
 pub mod report;
 pub mod sensor_log;
