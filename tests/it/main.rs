@@ -7,6 +7,7 @@ mod fuzz;
 mod gpu;
 mod gpu_batch;
 mod hostile;
+mod navigator;
 mod pmf;
 mod sim;
 mod sim_render;
