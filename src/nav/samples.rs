@@ -21,6 +21,9 @@ use crate::error::{Error, Result};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 use std::collections::VecDeque;
 
+/// The samples around a time: the last at or before it, the first at or after it.
+pub type Bracket<T> = (Option<(f64, T)>, Option<(f64, T)>);
+
 /// Samples of one kind in strictly increasing time (see the module docs).
 #[derive(Debug, Clone)]
 pub struct Series<T> {
@@ -76,7 +79,7 @@ impl<T: Copy> Series<T> {
 
     /// The last sample at or before `t_s` and the first at or after it (the same
     /// sample twice when one lies at `t_s`).
-    pub fn around(&self, t_s: f64) -> (Option<(f64, T)>, Option<(f64, T)>) {
+    pub fn around(&self, t_s: f64) -> Bracket<T> {
         let i = self.samples.partition_point(|s| s.0 < t_s);
         let after = self.samples.get(i).copied();
         let before = match after {
@@ -109,7 +112,8 @@ pub fn check_time(kind: &str, t_s: f64, last: Option<f64>) -> Result<()> {
         ));
     }
     match last {
-        Some(l) if !(t_s > l) => Err(Error::invalid(
+        // Both finite here, so `<=` is the negation of `>`.
+        Some(l) if t_s <= l => Err(Error::invalid(
             format!("{kind} time"),
             format!(
                 "t = {t_s} s is not after the previous {kind} at t = {l} s: each kind's samples must come in strictly increasing time"

@@ -288,7 +288,7 @@ pub fn position_term(
     let mut out = Matrix2::zeros();
     for i in 0..2 {
         let sigma = eig.eigenvalues[i].max(0.0).sqrt();
-        if !(sigma > 0.0) {
+        if sigma <= 0.0 {
             continue;
         }
         let s = sigma.max(MIN_POSITION_STEP_M);

@@ -183,8 +183,8 @@ fn rendered_flight_over_relief_converges_with_terrain_depths() {
     let mut nav = offset_navigator(f, NavOptions::default());
     let steps = fly_terrain(&mut nav, f, &f.attitude);
     let end = error_m(steps[FRAMES - 1].estimate.moments.mean, f.truth[FRAMES - 1]);
-    for k in 1..FRAMES {
-        let vo = steps[k].vo.unwrap();
+    for (k, s) in steps.iter().enumerate().skip(1) {
+        let vo = s.vo.unwrap();
         let e = error_m(vo.delta_map, true_step(f, k - 1, k));
         assert!(e < 0.3, "frame {k}: VO error {e} m");
         assert!(vo.inliers > 500, "frame {k}: {vo:?}");
