@@ -40,14 +40,16 @@
 //! non-finite result): the last measured velocity times the frame interval (zero before
 //! the first measured step) with `failed_variance_m2` per axis (method `Repeated`).
 //! A frame too poor in corners to associate ([`Frame::is_featureless`]: blank,
-//! saturated) does not replace frame `k₀`, so the next frame is associated across it
-//! (a longer baseline) and its shift `Δ − s` takes back the repeated guess; any other
-//! failure makes the current frame `k₀`.
+//! saturated) does not replace frame `k₀` (for at most [`MAX_BRIDGED_FRAMES`] in a
+//! row), so the next frame is associated across it (a longer baseline) and its shift
+//! `Δ − s` takes back the repeated guess; any other failure makes the current frame
+//! `k₀`.
 //!
 //! # Status ([`NavStatus`]), first that applies
 //!
 //! `NoAttitude` (no attitude at `t_k` or `t_k₀`: repeated step) · `VoFailed(status)`
-//! (repeated step; the [`PairStatus`](crate::vision::frontend::PairStatus) name, `degenerate` for a non-finite result) ·
+//! (repeated step; the [`PairStatus`](crate::vision::frontend::PairStatus) name,
+//! `degenerate` for a non-finite result) ·
 //! `NoAltimeter` / `NoAltitude` (no reading within the window at `t_k`: the update
 //! is skipped, the estimate's flags say `no_measurement` and its `log_evidence` is
 //! `None`; also `NoAltimeter` when a step has neither camera 1's altitude nor the
@@ -214,11 +216,17 @@ pub struct VoStep {
 /// What went wrong at a frame, if anything (precedence in the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NavStatus {
+    /// A measured step and an update.
     Ok,
-    /// The VO gave no step; the [`PairStatus`](crate::vision::frontend::PairStatus) name.
+    /// The VO gave no step (repeated); the
+    /// [`PairStatus`](crate::vision::frontend::PairStatus) name.
     VoFailed(&'static str),
+    /// No attitude at this frame or at `k₀` (repeated step).
     NoAttitude,
+    /// No altimeter reading within the window (no update), or nothing to scale the
+    /// step (repeated).
     NoAltimeter,
+    /// No altitude within the window (no update).
     NoAltitude,
 }
 
@@ -247,6 +255,11 @@ pub struct NavStep {
     pub status: NavStatus,
 }
 
+/// Most consecutive featureless frames bridged (module docs): beyond them the
+/// featureless frame becomes `k₀`, so that the samples kept since `k₀` stay bounded
+/// (10 frames at 1 Hz and 30 m/s are 300 m, well inside a 2 km-high footprint).
+pub const MAX_BRIDGED_FRAMES: u32 = 10;
+
 /// The previous usable frame `k₀` (module docs) and what the next pair needs of it.
 struct Key {
     frame: Frame,
@@ -257,7 +270,7 @@ struct Key {
     /// Shifts given to the filter since `k₀` (m).
     since: [f64; 2],
     /// Frame intervals since `k₀`.
-    intervals: i32,
+    intervals: u32,
     /// The last solved pair's pixel homography (one interval), the next prediction.
     g_step: Option<Matrix3<f64>>,
 }
@@ -466,7 +479,7 @@ impl<B: Backend> Navigator<B> {
         let (Some(r1), Some(r2)) = (self.attitude(key.t_s), self.attitude(t_s)) else {
             return Ok(self.repeated(t_s, "none", NavStatus::NoAttitude));
         };
-        let prediction = key.g_step.map(|g| g.pow(key.intervals as u32 + 1));
+        let prediction = key.g_step.map(|g| g.pow(key.intervals + 1));
         let corr = match associate(&key.frame, frame, prediction.as_ref(), &self.opts.frontend) {
             Ok(c) => c,
             Err(f) => {
@@ -529,7 +542,12 @@ impl<B: Backend> Navigator<B> {
     /// After the filter step of `frame` at `t_s`: the new key frame (or the old one
     /// kept across a featureless frame), the velocity, the pruned samples.
     fn advance(&mut self, frame: Frame, t_s: f64, est: &Estimate, odo: Option<&Odometry>) {
-        let keep_key = odo.is_some_and(|o| !o.solved) && frame.is_featureless(&self.opts.frontend);
+        let bridge = self
+            .key
+            .as_ref()
+            .is_some_and(|k| k.intervals < MAX_BRIDGED_FRAMES);
+        let keep_key =
+            bridge && odo.is_some_and(|o| !o.solved) && frame.is_featureless(&self.opts.frontend);
         match (self.key.as_mut(), odo) {
             (Some(key), Some(o)) if keep_key => {
                 key.since = [key.since[0] + o.shift[0], key.since[1] + o.shift[1]];
