@@ -8,6 +8,7 @@ mod gpu;
 mod gpu_batch;
 mod hostile;
 mod nav_input;
+mod navigator;
 mod pmf;
 mod sim;
 mod sim_render;
