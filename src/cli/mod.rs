@@ -8,6 +8,7 @@ pub mod bench;
 pub mod devices;
 pub mod homography;
 pub mod montecarlo;
+pub mod nav;
 pub mod progress;
 pub mod replay;
 pub mod run;
@@ -55,6 +56,10 @@ pub enum Command {
     /// Visual odometry over a directory of camera frames (camera file, optional poses).
     #[command(long_about = vo::LONG_HELP)]
     Vo(vo::VoArgs),
+    /// Navigate from camera frames, telemetry (altimeter, altitude, attitude) and a DEM:
+    /// one navigator, positions out.
+    #[command(long_about = nav::LONG_HELP)]
+    Nav(nav::NavArgs),
 }
 
 /// `--backend` and `--adapter`, shared by every command that runs the filter.
@@ -161,6 +166,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),
+        Command::Nav(a) => nav::execute(a),
     }
 }
 

@@ -3,10 +3,10 @@
 use crate::error::{FormatKind, Location, Result};
 use crate::pmf::backend::BackendKind;
 use crate::pmf::{replay, FilterFile, Prior};
-use crate::terrain::Dem;
 use crate::report::estimates;
 use crate::sensor_log as log;
 use crate::terrain::io;
+use crate::terrain::Dem;
 use clap::Args;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

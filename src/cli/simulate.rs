@@ -160,8 +160,19 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
         let (poses_path, cam_path) = f.write(&stem)?;
         let vo_log = PathBuf::from(format!("{}.vo-log.csv", stem.display()));
         let dir = f.dir;
+        let ahrs = scn.attitude.ahrs_sigma_deg;
         println!(
-            "visual odometry on them: vtrn vo --frames {} --camera {} --poses {} --out {}.vo.csv --log {}",
+            "navigate them: vtrn nav --dem {} --camera {} --config {} --frames {} --telemetry {}.telemetry.csv{} --out {}.nav.csv",
+            dem_path.display(),
+            cam_path.display(),
+            cfg_path.display(),
+            dir.display(),
+            stem.display(),
+            if ahrs > 0.0 { format!(" --ahrs-sigma-deg {ahrs}") } else { String::new() },
+            stem.display()
+        );
+        println!(
+            "or visual odometry alone: vtrn vo --frames {} --camera {} --poses {} --out {}.vo.csv --log {}",
             dir.display(),
             cam_path.display(),
             poses_path.display(),

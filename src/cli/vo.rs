@@ -343,7 +343,7 @@ fn validate_inputs(a: &VoArgs) -> Result<Inputs> {
     if let Some(log) = &a.log {
         check_log_poses(a, log, poses.as_deref(), has_attitude, &frames)?;
     }
-    check_frame_sizes(a, &frames, &camera)?;
+    check_frame_sizes(&a.camera, &frames, &camera)?;
     Ok(Inputs {
         frames,
         camera,
@@ -409,7 +409,11 @@ fn check_log_poses(
 }
 
 /// Every frame must have the camera file's size (read from the frame's header).
-fn check_frame_sizes(a: &VoArgs, frames: &[PathBuf], camera: &CameraModel) -> Result<()> {
+pub(crate) fn check_frame_sizes(
+    camera_path: &Path,
+    frames: &[PathBuf],
+    camera: &CameraModel,
+) -> Result<()> {
     for f in frames {
         let (w, h) = image_size(f)?;
         if (w, h) != (camera.width(), camera.height()) {
@@ -419,7 +423,7 @@ fn check_frame_sizes(a: &VoArgs, frames: &[PathBuf], camera: &CameraModel) -> Re
                 FormatKind::WrongSize,
                 format!(
                     "the frame is {w} × {h} px but the camera file {} says {} × {}",
-                    a.camera.display(),
+                    camera_path.display(),
                     camera.width(),
                     camera.height()
                 ),

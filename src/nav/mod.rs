@@ -7,6 +7,8 @@
 //!   buffers: attitude by slerp, altimeter and altitude nearest within a window) and
 //!   [`vo_step`] (the VO step with DEM depths at the filter's estimate, the position's
 //!   uncertainty in its covariance, the plane fallback).
+//! - [`offline`]: a recorded flight (telemetry rows and frames at their own times) fed
+//!   through a navigator in time order.
 //! - [`telemetry`]: TELEMETRY.csv, the altimeter, altitude and airframe attitude
 //!   readings (and the truth, for scoring), each row at its own time;
 //! - [`frames`]: the frames of a directory and their times, from a `frames.csv` or a
@@ -20,6 +22,7 @@
 
 pub mod frames;
 pub mod navigator;
+pub mod offline;
 pub mod samples;
 pub mod telemetry;
 pub mod vo_step;

@@ -6,5 +6,6 @@ pub mod flight;
 pub mod geojson;
 pub mod metrics;
 pub mod montecarlo;
+pub mod nav;
 pub mod pcrb;
 pub mod plots;

@@ -1,0 +1,216 @@
+//! `vtrn nav`: camera frames + telemetry + DEM → positions, through one
+//! [`Navigator`] (front end, VO with DEM depths at the filter's estimate, filter step).
+
+use crate::error::{Error, Result};
+use crate::nav::frames::{default_frames_csv, frame_times};
+use crate::nav::navigator::{NavOptions, NavStep, Navigator};
+use crate::nav::offline::{navigate, truth_at};
+use crate::nav::telemetry::Telemetry;
+use crate::pmf::backend::BackendKind;
+use crate::pmf::FilterFile;
+use crate::report::nav as nav_report;
+use crate::vision::camera_file::CameraModel;
+use crate::vision::image::load_luminance;
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// Long help of `vtrn nav`.
+pub const LONG_HELP: &str = "\
+Navigate a flight from its camera frames, its telemetry and an elevation model: every
+frame goes through one navigator that owns the flight's state (the image front end's
+previous frame, the visual odometry, the point-mass filter). Per frame: features are
+associated with the previous frame, the camera's displacement is solved with each
+feature's depth cast along its ray into the DEM from the filter's current estimate
+(the estimate's uncertainty times the local slope enters the step's covariance; the
+homography plane at the altimeter's range where the DEM cannot serve: outside the map,
+voids), then the filter predicts by that step and updates on the terrain height
+alt − (agl − bias).
+
+TELEMETRY.csv: a header, then one row per reading: t_s and any of agl_m (radar
+altimeter, height above ground), alt_m (altitude above the DEM's datum), the airframe's
+attitude as autopilots report it (roll_deg, pitch_deg, yaw_deg: NED, z-y-x; or qw, qx,
+qy, qz: body → NED), truth_x_m, truth_y_m (map frame, for scoring). An empty cell is no
+reading. The camera's mount on the airframe is the camera file's [mount] (default:
+nadir, image top forward). Rows need not line up with the frames: attitude is
+interpolated (slerp), the altimeter and altitude readings nearest a frame within
+--window are taken, else that frame's update is skipped and its row says why.
+
+Frame times: from DIR/frames.csv (frame,t_s) when present (or --frames-csv), else the
+directory's images in name order at --frame-rate. `vtrn simulate --frames DIR` writes
+both files for a simulated flight.
+
+EST.csv: frame, then the columns of `vtrn replay`'s estimates (t, x, y, covariance,
+MAP, log evidence, cells, flags, border mass, lat/lon on geographic DEMs, err_m with a
+truth), then status (ok, vo_failed:<why>, no_attitude, no_altimeter, no_altitude), the
+VO step it used (vo_method terrain | plane | repeated, vo_frontend, vo_inliers, vo_dx,
+vo_dy and its covariance vo_var_x, vo_cov_xy, vo_var_y). Written once at the end
+(nothing half-written on an error).";
+
+/// Arguments of `vtrn nav`.
+#[derive(Debug, Args)]
+pub struct NavArgs {
+    /// Elevation model (.hgt, .dt0/.dt1/.dt2, .tif, .asc).
+    #[arg(long)]
+    pub dem: PathBuf,
+    /// Camera file TOML (intrinsics, distortion, [mount]; see `vtrn vo --help`).
+    #[arg(long)]
+    pub camera: PathBuf,
+    /// Filter configuration TOML (`[prior]`, `[grid]`, `[noise]`, `[frame]`), as for
+    /// `vtrn replay`.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Directory of the camera frames (PNG, JPEG, TIFF).
+    #[arg(long)]
+    pub frames: PathBuf,
+    /// Frame times CSV (frame,t_s) [default: DIR/frames.csv when it exists].
+    #[arg(long)]
+    pub frames_csv: Option<PathBuf>,
+    /// Frame rate (Hz) when there is no frames.csv: frame k (name order) at k / rate.
+    #[arg(long)]
+    pub frame_rate: Option<f64>,
+    /// Telemetry CSV (t_s, agl_m, alt_m, attitude, truth; see above).
+    #[arg(long)]
+    pub telemetry: PathBuf,
+    /// Output estimate CSV (see above).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the track (and the truth, when given) as GeoJSON (geographic DEMs).
+    #[arg(long)]
+    pub geojson: Option<PathBuf>,
+    /// Altimeter and altitude readings are taken within this many seconds of a frame.
+    #[arg(long, default_value_t = 0.5)]
+    pub window: f64,
+    /// Pixel noise (px, 1σ) for the VO's covariance [default: from the residuals].
+    #[arg(long)]
+    pub pixel_sigma: Option<f64>,
+    /// The AHRS's attitude noise (degrees, 1σ per axis per frame) for the VO's
+    /// covariance.
+    #[arg(long, default_value_t = 0.0)]
+    pub ahrs_sigma_deg: f64,
+    #[command(flatten)]
+    pub device: super::BackendArgs,
+}
+
+/// Runs `vtrn nav`.
+pub fn execute(a: NavArgs) -> Result<()> {
+    // Every input is read and checked before any work or output.
+    let cfg = FilterFile::load(&a.config)?;
+    let camera = CameraModel::load(&a.camera)?;
+    let telemetry = Telemetry::read(&a.telemetry)?;
+    // A given --frame-rate means the names' order; else DIR/frames.csv by default.
+    let frames_csv = match (&a.frames_csv, a.frame_rate) {
+        (Some(p), _) => Some(p.clone()),
+        (None, None) => default_frames_csv(&a.frames),
+        (None, Some(_)) => None,
+    };
+    let frames = frame_times(&a.frames, frames_csv.as_deref(), a.frame_rate)?;
+    let paths: Vec<PathBuf> = frames.iter().map(|(p, _)| p.clone()).collect();
+    super::vo::check_frame_sizes(&a.camera, &paths, &camera)?;
+    super::warn_all(&cfg.slow_warnings());
+    let (dem, prior) = super::replay::dem_and_prior(&a.dem, &cfg, &a.config)?;
+    if a.geojson.is_some() && dem.frame().is_none() {
+        return Err(Error::invalid(
+            "--geojson",
+            "needs a geographic DEM (GeoJSON is longitude/latitude)",
+        ));
+    }
+    let opts = nav_options(&a)?;
+    crate::fsio::create_parent_dir(&a.out)?;
+    let backend = a.device.select_backend(BackendKind::Auto)?;
+    let backend_name = backend.name();
+    let mut nav = Navigator::new(
+        backend,
+        dem.clone(),
+        cfg.tuning(),
+        prior,
+        camera.clone(),
+        opts,
+    )?;
+    let progress = super::progress::Progress::new("nav", "frames", frames.len());
+    let images = frames
+        .iter()
+        .map(|(path, t)| (*t, move || load_luminance(path)));
+    let steps = navigate(&mut nav, &telemetry, &camera.mount, a.window, images, |k| {
+        progress.set(k + 1)
+    })?;
+    progress.finish();
+    let names: Vec<String> = frames
+        .iter()
+        .map(|(p, _)| {
+            p.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        })
+        .collect();
+    let times: Vec<f64> = frames.iter().map(|(_, t)| *t).collect();
+    let truth = truth_at(&telemetry, &times, a.window);
+    let csv = nav_report::nav_csv(&steps, &names, truth.as_deref(), &dem);
+    crate::fsio::write_atomic(&a.out, csv.as_bytes())?;
+    if let (Some(g), Some(frame)) = (&a.geojson, dem.frame()) {
+        let track: Vec<[f64; 2]> = steps.iter().map(|s| s.estimate.moments.mean).collect();
+        let mut tracks = vec![crate::report::geojson::Track {
+            name: "vtrn nav",
+            color: plotters::style::RGBColor(0xd6, 0x27, 0x28),
+            points: &track,
+        }];
+        if let Some(t) = &truth {
+            tracks.push(crate::report::geojson::Track {
+                name: "truth",
+                color: plotters::style::RGBColor(0, 0, 0),
+                points: t,
+            });
+        }
+        let json = crate::report::geojson::tracks(frame, &tracks);
+        crate::fsio::create_parent_dir(g)?;
+        crate::fsio::write_atomic(g, json.to_string().as_bytes())?;
+    }
+    print_summary(&steps, truth.as_deref(), &backend_name, &a.out);
+    Ok(())
+}
+
+/// The navigator's options from the arguments.
+fn nav_options(a: &NavArgs) -> Result<NavOptions> {
+    let opts = NavOptions {
+        pixel_sigma_px: a.pixel_sigma,
+        ahrs_sigma_deg: a.ahrs_sigma_deg,
+        sample_window_s: a.window,
+        ..NavOptions::default()
+    };
+    opts.validate()?;
+    Ok(opts)
+}
+
+/// The summary lines on stdout.
+fn print_summary(steps: &[NavStep], truth: Option<&[[f64; 2]]>, backend: &str, out: &Path) {
+    let last = steps.last().expect("frame_times gives at least two frames");
+    let not_ok = steps.iter().filter(|s| s.status.name() != "ok").count();
+    println!(
+        "navigated {} frames on {backend} → {}",
+        steps.len(),
+        out.display()
+    );
+    let m = &last.estimate.moments;
+    println!(
+        "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {not_ok} frames not ok",
+        m.mean[0],
+        m.mean[1],
+        m.cov[0][0].sqrt(),
+        m.cov[1][1].sqrt()
+    );
+    if let Some(t) = truth {
+        let e: Vec<f64> = steps
+            .iter()
+            .zip(t)
+            .map(|(s, t)| {
+                (s.estimate.moments.mean[0] - t[0]).hypot(s.estimate.moments.mean[1] - t[1])
+            })
+            .collect();
+        let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+        println!(
+            "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
+            e.last().copied().unwrap_or(f64::NAN),
+            rms,
+            e.iter().copied().fold(0.0, f64::max)
+        );
+    }
+}
