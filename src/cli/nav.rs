@@ -8,7 +8,10 @@ use crate::nav::offline::{navigate, truth_at};
 use crate::nav::telemetry::Telemetry;
 use crate::pmf::backend::BackendKind;
 use crate::pmf::FilterFile;
+use crate::report::geojson::{self, Track};
 use crate::report::nav as nav_report;
+use crate::report::plots::{track_map, Series, TRN_COLOR, TRUE_COLOR};
+use crate::terrain::Dem;
 use crate::vision::camera_file::CameraModel;
 use crate::vision::image::load_luminance;
 use clap::Args;
@@ -77,6 +80,9 @@ pub struct NavArgs {
     /// Also write the track (and the truth, when given) as GeoJSON (geographic DEMs).
     #[arg(long)]
     pub geojson: Option<PathBuf>,
+    /// Also draw the track (and the truth, when given) over the shaded terrain (SVG).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
     /// Altimeter and altitude readings are taken within this many seconds of a frame.
     #[arg(long, default_value_t = 0.5)]
     pub window: f64,
@@ -115,17 +121,15 @@ pub fn execute(a: NavArgs) -> Result<()> {
         ));
     }
     let opts = nav_options(&a)?;
-    crate::fsio::create_parent_dir(&a.out)?;
+    for out in [Some(&a.out), a.geojson.as_ref(), a.map.as_ref()]
+        .into_iter()
+        .flatten()
+    {
+        crate::fsio::create_parent_dir(out)?;
+    }
     let backend = a.device.select_backend(BackendKind::Auto)?;
     let backend_name = backend.name();
-    let mut nav = Navigator::new(
-        backend,
-        dem.clone(),
-        cfg.tuning(),
-        prior,
-        camera.clone(),
-        opts,
-    )?;
+    let mut nav = Navigator::new(backend, dem.clone(), cfg.tuning(), prior, camera, opts)?;
     let progress = super::progress::Progress::new("nav", "frames", frames.len());
     let images = frames
         .iter()
@@ -144,27 +148,52 @@ pub fn execute(a: NavArgs) -> Result<()> {
         .collect();
     let times: Vec<f64> = frames.iter().map(|(_, t)| *t).collect();
     let truth = truth_at(&telemetry, &times, a.window);
-    let csv = nav_report::nav_csv(&steps, &names, truth.as_deref(), &dem);
+    write_outputs(&a, &steps, &names, truth.as_deref(), &dem)?;
+    print_summary(&steps, truth.as_deref(), &backend_name, &a.out);
+    Ok(())
+}
+
+/// EST.csv, and the GeoJSON and the map when asked for.
+fn write_outputs(
+    a: &NavArgs,
+    steps: &[NavStep],
+    names: &[String],
+    truth: Option<&[[f64; 2]]>,
+    dem: &Dem,
+) -> Result<()> {
+    let csv = nav_report::nav_csv(steps, names, truth, dem);
     crate::fsio::write_atomic(&a.out, csv.as_bytes())?;
+    let track: Vec<[f64; 2]> = steps.iter().map(|s| s.estimate.moments.mean).collect();
     if let (Some(g), Some(frame)) = (&a.geojson, dem.frame()) {
-        let track: Vec<[f64; 2]> = steps.iter().map(|s| s.estimate.moments.mean).collect();
-        let mut tracks = vec![crate::report::geojson::Track {
+        let mut tracks = vec![Track {
             name: "vtrn nav",
-            color: plotters::style::RGBColor(0xd6, 0x27, 0x28),
+            color: TRN_COLOR,
             points: &track,
         }];
-        if let Some(t) = &truth {
-            tracks.push(crate::report::geojson::Track {
-                name: "truth",
-                color: plotters::style::RGBColor(0, 0, 0),
+        if let Some(t) = truth {
+            tracks.push(Track {
+                name: "true",
+                color: TRUE_COLOR,
                 points: t,
             });
         }
-        let json = crate::report::geojson::tracks(frame, &tracks);
-        crate::fsio::create_parent_dir(g)?;
-        crate::fsio::write_atomic(g, json.to_string().as_bytes())?;
+        crate::fsio::write_atomic(g, geojson::tracks(frame, &tracks).to_string().as_bytes())?;
     }
-    print_summary(&steps, truth.as_deref(), &backend_name, &a.out);
+    if let Some(m) = &a.map {
+        let pts = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
+        let mut series = vec![Series::solid("vtrn nav", TRN_COLOR, pts(&track)).with_width(3)];
+        if let Some(t) = truth {
+            series.push(Series::dashed("true", TRUE_COLOR, pts(t)).with_width(1));
+        }
+        let (xa, xb, ya, yb) = dem.map_extent();
+        track_map(
+            m,
+            "vtrn nav: track over the terrain",
+            dem,
+            [0.5 * (xa + xb), 0.5 * (ya + yb)],
+            &series,
+        )?;
+    }
     Ok(())
 }
 

@@ -32,6 +32,11 @@ Visual odometry over a directory of camera frames (PNG, JPEG or TIFF; 8 or 16 bi
 or colour, converted to luminance), taken in file-name order. Each successive pair gives \
 the camera's displacement from the homography of the ground plane.
 
+`vtrn vo` has no map and no position: over relief the homography's one plane reads the
+terrain's parallax as motion. With a DEM, telemetry and a filter file, `vtrn nav` is the
+better choice: it takes each feature's depth from the DEM at the filter's estimate and
+filters the steps in the same pass (see `vtrn nav --help`).
+
 CAMERA.toml:
   [camera]
   width_px = 4000, height_px = 2250     image size (px), integers in [16, 100000]

@@ -80,13 +80,18 @@ fn nav(dir: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
 /// read back by `vtrn nav`, against the simulator's rendered frames handed to the same
 /// navigator in memory (the PNGs hold the rendered 8-bit values exactly, so the two
 /// agree to the CSV's 4 decimals); every step is a terrain-depth VO step and ok, and
-/// the truth column is there.
+/// the truth column is there; `--map` draws the track over the terrain.
 #[test]
 fn nav_from_disk_equals_the_navigator_in_memory() {
     let (dir, scn_path) = simulated("nav-disk-memory");
-    let out = dir.join("nav.csv");
-    let o = nav(&dir, &out, &[]);
+    let (out, map) = (dir.join("nav.csv"), dir.join("plots/nav-map.svg"));
+    let o = nav(&dir, &out, &["--map", s(&map)]);
     assert!(o.status.success(), "{}", stderr(&o));
+    let svg = std::fs::read_to_string(&map).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("vtrn nav"),
+        "the track map"
+    );
     let disk = read_csv(&out);
     assert_eq!(disk.len(), 7, "one row per frame");
 
@@ -94,7 +99,7 @@ fn nav_from_disk_equals_the_navigator_in_memory() {
     let terrain = scn.terrain().unwrap();
     let camera = RunCamera::new(&scn, &terrain, run_seed(3, 0)).unwrap();
     let cfg = FilterFile::load(&dir.join("log.filter.toml")).unwrap();
-    let dem = std::sync::Arc::new(vtrn::terrain::io::open(&dir.join("log.dem.tif")).unwrap());
+    let dem = std::sync::Arc::new(vtrn::terrain::io::open(dir.join("log.dem.tif")).unwrap());
     let prior = cfg.prior_on(&dem).unwrap();
     let model = CameraModel::load(&dir.join("log.camera.toml")).unwrap();
     let telemetry = Telemetry::read(&dir.join("log.telemetry.csv")).unwrap();
@@ -102,15 +107,8 @@ fn nav_from_disk_equals_the_navigator_in_memory() {
         ahrs_sigma_deg: 0.01,
         ..NavOptions::default()
     };
-    let mut navigator = Navigator::new(
-        CpuBackend::new(),
-        dem,
-        cfg.tuning(),
-        prior,
-        model.clone(),
-        opts,
-    )
-    .unwrap();
+    let mut navigator =
+        Navigator::new(CpuBackend::new(), dem, cfg.tuning(), prior, model, opts).unwrap();
     let camera = &camera;
     let frames = (0..disk.len()).map(|k| (k as f64, move || Ok(camera.frame(k))));
     let memory = navigate(
