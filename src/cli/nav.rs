@@ -55,7 +55,7 @@ pub struct NavArgs {
     /// Elevation model (.hgt, .dt0/.dt1/.dt2, .tif, .asc).
     #[arg(long)]
     pub dem: PathBuf,
-    /// Camera file TOML (intrinsics, distortion, [mount]; see `vtrn vo --help`).
+    /// Camera file TOML (intrinsics, distortion, `[mount]`; see `vtrn vo --help`).
     #[arg(long)]
     pub camera: PathBuf,
     /// Filter configuration TOML (`[prior]`, `[grid]`, `[noise]`, `[frame]`), as for
