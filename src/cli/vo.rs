@@ -44,6 +44,9 @@ CAMERA.toml:
   cx_px = 2000.0, cy_px = 1125.0        principal point (px from the top-left corner)
   k1, k2, k3 (radial, [-10, 10]), p1, p2 (tangential, [-1, 1]): optional Brown-Conrady
   distortion (OpenCV's convention), default 0. Unknown keys are refused.
+  [mount] (optional; used by `vtrn nav`, where the airframe's attitude is given)
+  roll_deg, pitch_deg, yaw_deg          the camera turned about the airframe's body axes
+                                        from nadir with the image top forward, [-180, 180]
 
 POSES.csv (optional), a header and one row per frame (extra rows are ignored):
   frame      the frame's file name
