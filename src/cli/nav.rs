@@ -8,6 +8,7 @@ use crate::nav::offline::{navigate, truth_at};
 use crate::nav::telemetry::Telemetry;
 use crate::pmf::backend::BackendKind;
 use crate::pmf::FilterFile;
+use crate::report::estimates::error_summary_of;
 use crate::report::geojson::{self, Track};
 use crate::report::nav as nav_report;
 use crate::report::plots::{track_map, Series, TRN_COLOR, TRUE_COLOR};
@@ -140,14 +141,10 @@ pub fn execute(a: NavArgs) -> Result<()> {
     progress.finish();
     let names: Vec<String> = frames
         .iter()
-        .map(|(p, _)| {
-            p.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default()
-        })
+        .map(|(p, _)| super::vo::file_name(p))
         .collect();
     let times: Vec<f64> = frames.iter().map(|(_, t)| *t).collect();
-    let truth = truth_at(&telemetry, &times, a.window);
+    let truth = truth_at(&telemetry, &times, a.window)?;
     write_outputs(&a, &steps, &names, truth.as_deref(), &dem)?;
     print_summary(&steps, truth.as_deref(), &backend_name, &a.out);
     Ok(())
@@ -226,20 +223,11 @@ fn print_summary(steps: &[NavStep], truth: Option<&[[f64; 2]]>, backend: &str, o
         m.cov[0][0].sqrt(),
         m.cov[1][1].sqrt()
     );
-    if let Some(t) = truth {
-        let e: Vec<f64> = steps
-            .iter()
-            .zip(t)
-            .map(|(s, t)| {
-                (s.estimate.moments.mean[0] - t[0]).hypot(s.estimate.moments.mean[1] - t[1])
-            })
-            .collect();
-        let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+    let estimates: Vec<_> = steps.iter().map(|s| s.estimate).collect();
+    if let Some(e) = truth.and_then(|t| error_summary_of(&estimates, t)) {
         println!(
             "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
-            e.last().copied().unwrap_or(f64::NAN),
-            rms,
-            e.iter().copied().fold(0.0, f64::max)
+            e.final_m, e.rms_m, e.max_m
         );
     }
 }

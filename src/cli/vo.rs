@@ -147,7 +147,8 @@ fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-fn file_name(p: &Path) -> String {
+/// The file name of `p` (lossy UTF-8), empty when it has none.
+pub(crate) fn file_name(p: &Path) -> String {
     p.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default()

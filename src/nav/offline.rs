@@ -9,6 +9,7 @@
 //! ([`CameraMount::camera_to_map`]).
 
 use super::navigator::{NavStep, Navigator};
+use super::samples::Series;
 use super::telemetry::{Telemetry, TelemetryRow};
 use crate::error::Result;
 use crate::pmf::Backend;
@@ -42,26 +43,20 @@ pub fn navigate<B: Backend, F: FnOnce() -> Result<Gray>>(
 }
 
 /// The telemetry's truth at each time of `times`: the row with a truth nearest in time
-/// within `window_s`; `None` when some time has none.
-pub fn truth_at(telemetry: &Telemetry, times: &[f64], window_s: f64) -> Option<Vec<[f64; 2]>> {
-    let with: Vec<&TelemetryRow> = telemetry
-        .rows
-        .iter()
-        .filter(|r| r.truth.is_some())
-        .collect();
-    times
-        .iter()
-        .map(|t| {
-            let i = with.partition_point(|r| r.t_s < *t);
-            [i.checked_sub(1), Some(i)]
-                .into_iter()
-                .flatten()
-                .filter_map(|j| with.get(j))
-                .filter(|r| (r.t_s - t).abs() <= window_s)
-                .min_by(|a, b| (a.t_s - t).abs().total_cmp(&(b.t_s - t).abs()))
-                .and_then(|r| r.truth)
-        })
-        .collect()
+/// within `window_s` ([`Series::nearest`]); `None` when some time has none. An error
+/// when the rows' times are not increasing (a [`Telemetry`] read from a file always is).
+pub fn truth_at(
+    telemetry: &Telemetry,
+    times: &[f64],
+    window_s: f64,
+) -> Result<Option<Vec<[f64; 2]>>> {
+    let mut truth = Series::new("truth");
+    for r in &telemetry.rows {
+        if let Some(p) = r.truth {
+            truth.push(r.t_s, p)?;
+        }
+    }
+    Ok(times.iter().map(|t| truth.nearest(*t, window_s)).collect())
 }
 
 /// The telemetry rows not yet handed to the navigator.

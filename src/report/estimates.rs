@@ -100,14 +100,18 @@ pub struct ErrorSummary {
 
 /// Radial errors against truth, `None` when the log has none.
 pub fn error_summary(est: &[Estimate], rows: &[LogRow]) -> Option<ErrorSummary> {
+    let truth: Vec<[f64; 2]> = rows.iter().map(|r| r.truth).collect::<Option<_>>()?;
+    error_summary_of(est, &truth)
+}
+
+/// Radial errors of `est` against `truth` (one position per estimate, map frame, m),
+/// `None` when there is none.
+pub fn error_summary_of(est: &[Estimate], truth: &[[f64; 2]]) -> Option<ErrorSummary> {
     let errs: Vec<f64> = est
         .iter()
-        .zip(rows)
-        .map(|(e, r)| {
-            r.truth
-                .map(|t| (e.moments.mean[0] - t[0]).hypot(e.moments.mean[1] - t[1]))
-        })
-        .collect::<Option<Vec<_>>>()?;
+        .zip(truth)
+        .map(|(e, t)| (e.moments.mean[0] - t[0]).hypot(e.moments.mean[1] - t[1]))
+        .collect();
     let n = errs.len() as f64;
     Some(ErrorSummary {
         final_m: *errs.last()?,
