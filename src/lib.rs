@@ -64,6 +64,7 @@ pub mod error;
 pub mod fsio;
 pub mod geo;
 pub mod nav;
+pub mod online;
 pub mod pmf;
 pub mod report;
 pub mod sensor_log;

@@ -12,6 +12,8 @@
 //!     without an adapter), and many filters stepped together in one batch (the GPU
 //!     Monte Carlo).
 //! - [`filter`]: the backend-independent recursion, re-gridding and health flags.
+//! - [`integrity`]: whether a fix may be used (converging, converged, lost,
+//!   re-acquiring) from the filter's own statistics.
 //! - [`config`]: the filter's tuning, the per-flight prior, and the TOML filter file.
 //! - [`replay`]: running the filter over a [`crate::sensor_log`].
 //!
@@ -24,6 +26,7 @@ pub mod backend;
 pub mod config;
 pub mod filter;
 pub mod grid;
+pub mod integrity;
 pub mod kernel;
 pub mod replay;
 
