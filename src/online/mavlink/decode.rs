@@ -251,3 +251,198 @@ fn global_frame(f: mav::MavFrame) -> bool {
             | F::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::LocalFrame;
+    use mav::{MavFrame, MavSensorOrientation};
+
+    fn decoder() -> Decoder {
+        Decoder::new(
+            (1, 197),
+            Some(GeoConvert::local(LocalFrame::new(47.25, 9.34))),
+        )
+    }
+
+    fn gpi(t: u32, alt_mm: i32) -> MavMessage {
+        MavMessage::GLOBAL_POSITION_INT(mav::GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: t,
+            alt: alt_mm,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn altitude_keeps_to_the_best_source_seen() {
+        let (mut d, at) = (decoder(), Instant::now());
+        let hud = |alt| {
+            MavMessage::VFR_HUD(mav::VFR_HUD_DATA {
+                alt,
+                ..Default::default()
+            })
+        };
+        // No boot time yet: VFR_HUD has no time of its own.
+        assert_eq!(d.decode(&hud(900.0), at), Outcome::Ignored);
+        let e = d.decode(&gpi(5000, 1_234_500), at);
+        assert_eq!(
+            e,
+            Outcome::Event(LinkEvent::Altitude {
+                t_s: 5.0,
+                alt_m: 1234.5
+            })
+        );
+        assert_eq!(d.decode(&hud(900.0), at), Outcome::Ignored, "worse source");
+        let alt = MavMessage::ALTITUDE(mav::ALTITUDE_DATA {
+            time_usec: 6_000_000,
+            altitude_amsl: 1240.0,
+            ..Default::default()
+        });
+        let e = d.decode(&alt, at);
+        assert_eq!(
+            e,
+            Outcome::Event(LinkEvent::Altitude {
+                t_s: 6.0,
+                alt_m: 1240.0
+            })
+        );
+        assert_eq!(d.decode(&gpi(7000, 1_234_500), at), Outcome::Ignored);
+        // A UNIX-time ALTITUDE takes the boot clock (5 s at `at`).
+        let unix = MavMessage::ALTITUDE(mav::ALTITUDE_DATA {
+            time_usec: 1_700_000_000_000_000,
+            altitude_amsl: f32::NAN,
+            ..Default::default()
+        });
+        assert_eq!(d.decode(&unix, at), Outcome::OutOfRange, "NaN altitude");
+    }
+
+    #[test]
+    fn ranges_refuse_what_a_sensor_cannot_mean() {
+        let (mut d, at) = (decoder(), Instant::now());
+        let ds = |cur, orientation| {
+            MavMessage::DISTANCE_SENSOR(mav::DISTANCE_SENSOR_DATA {
+                time_boot_ms: 10,
+                min_distance: 20,
+                max_distance: 4000,
+                current_distance: cur,
+                orientation,
+                ..Default::default()
+            })
+        };
+        let down = MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270;
+        assert_eq!(
+            d.decode(&ds(10, down), at),
+            Outcome::OutOfRange,
+            "below min"
+        );
+        assert_eq!(d.decode(&ds(u16::MAX, down), at), Outcome::OutOfRange);
+        assert_eq!(
+            d.decode(&ds(100, MavSensorOrientation::MAV_SENSOR_ROTATION_NONE), at),
+            Outcome::Ignored
+        );
+        let q = |w: f32| {
+            MavMessage::ATTITUDE_QUATERNION(mav::ATTITUDE_QUATERNION_DATA {
+                q1: w,
+                ..Default::default()
+            })
+        };
+        assert_eq!(d.decode(&q(0.99), at), Outcome::OutOfRange, "|q| = 0.99");
+        assert!(matches!(d.decode(&q(1.0005), at), Outcome::Event(_)));
+        let att = |pitch: f32| {
+            MavMessage::ATTITUDE(mav::ATTITUDE_DATA {
+                pitch,
+                ..Default::default()
+            })
+        };
+        assert!(matches!(
+            d.decode(&att(std::f32::consts::FRAC_PI_2), at),
+            Outcome::Event(_)
+        ));
+        assert_eq!(d.decode(&att(1.6), at), Outcome::OutOfRange);
+        assert_eq!(d.decode(&att(f32::NAN), at), Outcome::OutOfRange);
+    }
+
+    fn reset(target: (u8, u8), command: MavCmd, lat: f32, sigma: f32) -> MavMessage {
+        MavMessage::COMMAND_LONG(mav::COMMAND_LONG_DATA {
+            target_system: target.0,
+            target_component: target.1,
+            command,
+            param3: sigma,
+            param5: lat,
+            param6: 9.34,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn reset_commands_and_their_answers() {
+        let (mut d, at) = (decoder(), Instant::now());
+        let ext = MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE;
+        let result = |o: Outcome| match o {
+            Outcome::Command { result, reset, .. } => (result, reset.is_some()),
+            other => panic!("{other:?}"),
+        };
+        let early = d.decode(&reset((1, 197), ext, 47.25, 20.0), at);
+        assert_eq!(
+            result(early),
+            (MavResult::MAV_RESULT_TEMPORARILY_REJECTED, false)
+        );
+        d.decode(&gpi(1000, 0), at);
+        let later = at + std::time::Duration::from_millis(500);
+        let ok = d.decode(&reset((1, 0), ext, 47.25, 20.0), later);
+        let Outcome::Command {
+            reset: Some(LinkEvent::Reset { t_s, xy_m, sigma_m }),
+            ..
+        } = ok
+        else {
+            panic!("{ok:?}");
+        };
+        assert!(
+            (t_s - 1.5).abs() < 1e-9 && sigma_m == 20.0 && xy_m[1].abs() < 1e-9,
+            "{ok:?}"
+        );
+        for (msg, want) in [
+            (
+                reset((1, 197), ext, 47.25, f32::NAN),
+                MavResult::MAV_RESULT_DENIED,
+            ),
+            (
+                reset((1, 197), ext, 47.25, -1.0),
+                MavResult::MAV_RESULT_DENIED,
+            ),
+            (
+                reset((1, 197), ext, 95.0, 20.0),
+                MavResult::MAV_RESULT_DENIED,
+            ),
+            (
+                reset((1, 197), MavCmd::MAV_CMD_USER_1, 47.25, 20.0),
+                MavResult::MAV_RESULT_UNSUPPORTED,
+            ),
+        ] {
+            assert_eq!(result(d.decode(&msg, later)), (want, false));
+        }
+        assert_eq!(
+            d.decode(&reset((2, 197), ext, 47.25, 20.0), later),
+            Outcome::Ignored
+        );
+        assert_eq!(
+            d.decode(&reset((1, 5), ext, 47.25, 20.0), later),
+            Outcome::Ignored
+        );
+        let mut no_geo = Decoder::new((1, 197), None);
+        no_geo.decode(&gpi(1000, 0), at);
+        let r = result(no_geo.decode(&reset((1, 197), ext, 47.25, 20.0), at));
+        assert_eq!(r, (MavResult::MAV_RESULT_FAILED, false));
+        let local = MavMessage::COMMAND_INT(mav::COMMAND_INT_DATA {
+            target_system: 1,
+            command: ext,
+            frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            param3: 20.0,
+            ..Default::default()
+        });
+        assert_eq!(
+            result(d.decode(&local, later)),
+            (MavResult::MAV_RESULT_DENIED, false)
+        );
+    }
+}

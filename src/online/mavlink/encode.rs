@@ -177,3 +177,46 @@ pub fn command_ack(command: mav::MavCmd, result: mav::MavResult, target: (u8, u8
         ..Default::default()
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gps_week_of_the_2019_rollover() {
+        // GPS week 2048 began 2019-04-07 00:00:00 GPS = 2019-04-06 23:59:42 UTC.
+        let unix_s = 1_554_595_200 - GPS_LEAP_SECONDS;
+        assert_eq!(gps_week(unix_s * 1_000_000), (2048, 0));
+        assert_eq!(gps_week((unix_s + 90) * 1_000_000 + 1500), (2048, 90_001));
+    }
+
+    #[test]
+    fn covariance_axes_and_accuracy() {
+        let fix = Fix {
+            t_s: 0.0,
+            xy_m: [1000.0, 2000.0],
+            cov_m2: [[9.0, 2.0], [2.0, 4.0]],
+            lat_lon_deg: None,
+            alt_m: None,
+            integrity: Integrity::Lost,
+            latency_s: 0.0,
+        };
+        let MavMessage::GPS_INPUT(g) = gps_input(&fix, [47.0, 9.0], 0) else {
+            unreachable!()
+        };
+        // λ_max of [[9, 2], [2, 4]] = 6.5 + sqrt(6.25 + 4) = 9.7016
+        assert!((g.horiz_accuracy as f64 - (6.5 + 10.25f64.sqrt()).sqrt()).abs() < 1e-6);
+        assert!((g.hdop as f64 - 13f64.sqrt() / HDOP_UERE_M).abs() < 1e-6);
+        assert_eq!(g.fix_type, mav::GpsFixType::GPS_FIX_TYPE_NO_FIX);
+        assert_eq!((g.lat, g.lon), (470_000_000, 90_000_000));
+        let MavMessage::ODOMETRY(o) = odometry(&fix, [900.0, 1500.0], 0) else {
+            unreachable!()
+        };
+        assert_eq!((o.x, o.y), (500.0, 100.0), "north, east");
+        assert_eq!(
+            &o.pose_covariance[..7],
+            &[4.0, 2.0, 0.0, 0.0, 0.0, 0.0, 9.0]
+        );
+        assert!(o.pose_covariance[11].is_nan() && o.z.is_nan() && o.quality == -1);
+    }
+}

@@ -47,7 +47,7 @@ pub const COMMAND_IDS: [u32; 2] = [75, 76];
 /// What one frame of a datagram turned out to be (module docs).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
-    Accept(MavMessage),
+    Accept(Box<MavMessage>),
     Malformed,
     Version1,
     Unknown,
@@ -132,7 +132,7 @@ impl Receiver {
             }
         }
         match MavMessage::parse(MavlinkVersion::V2, id, raw.payload()) {
-            Ok(m) => Verdict::Accept(m),
+            Ok(m) => Verdict::Accept(Box::new(m)),
             Err(_) => Verdict::Malformed,
         }
     }
@@ -141,9 +141,9 @@ impl Receiver {
 /// The length of the frame at the start of `bytes`, when it is a whole MAVLink 1 or 2
 /// frame with no unknown incompatibility flag (module docs, step 1).
 fn frame_len(bytes: &[u8]) -> Option<usize> {
-    let len = match bytes.first()? {
-        &STX_V1 => 8 + *bytes.get(1)? as usize,
-        &STX_V2 => {
+    let len = match *bytes.first()? {
+        STX_V1 => 8 + *bytes.get(1)? as usize,
+        STX_V2 => {
             let iflags = *bytes.get(2)?;
             if iflags & !IFLAG_SIGNED != 0 {
                 return None;
