@@ -229,3 +229,59 @@ pub fn next_timestamp() -> u64 {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::ATTITUDE_DATA;
+
+    fn attitude(t: u32) -> MavMessage {
+        MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: t,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn frames_flags_and_signatures() {
+        let key = [3u8; 32];
+        let rx = Receiver::new((1, 1), Some(key));
+        let mut tx = Sender::new(1, 1, Some(key), 0);
+        let (a, b) = (tx.encode(&attitude(1)), tx.encode(&attitude(2)));
+        // Two frames in one datagram, then the first again (a replay).
+        let both = [a.clone(), b, a.clone()].concat();
+        let v = rx.datagram(&both);
+        assert!(
+            matches!(&v[..2], [Verdict::Accept(_), Verdict::Accept(_)]),
+            "{v:?}"
+        );
+        assert_eq!(v[2], Verdict::Unauthenticated { command: false });
+        let forged = Sender::new(1, 1, Some([4u8; 32]), 0).encode(&attitude(3));
+        let unsigned = Sender::new(1, 1, None, 0).encode(&attitude(4));
+        for f in [forged, unsigned] {
+            assert_eq!(
+                rx.datagram(&f),
+                [Verdict::Unauthenticated { command: false }]
+            );
+        }
+        // An unknown incompatibility flag, a MAVLink 1 frame, another sender.
+        let mut flagged = Sender::new(1, 1, None, 0).encode(&attitude(5));
+        flagged[2] |= 0x02;
+        assert_eq!(
+            Receiver::new((1, 1), None).datagram(&flagged),
+            [Verdict::Malformed]
+        );
+        let v1 = [STX_V1, 0, 0, 1, 1, 0, 0, 0];
+        assert_eq!(rx.datagram(&v1), [Verdict::Version1]);
+        let other = Sender::new(2, 1, Some(key), 0).encode(&attitude(6));
+        assert_eq!(rx.datagram(&other), [Verdict::WrongSender]);
+    }
+
+    #[test]
+    fn timestamps_only_grow() {
+        let ts: Vec<u64> = (0..1000).map(|_| next_timestamp()).collect();
+        assert!(ts.windows(2).all(|w| w[1] > w[0]));
+        // From the system clock: 1.5e13 ten-microsecond units after 2015 is late 2019.
+        assert!(ts[0] > 15_000_000_000_000, "{}", ts[0]);
+    }
+}
