@@ -562,3 +562,17 @@ fn geo_convert_for_dems_utm_geographic_and_refused() {
     // The series' round trip: about 1 mm.
     assert!(close(back[0], g.origin_xy_m[0], 1e-3) && close(back[1], g.origin_xy_m[1], 1e-3));
 }
+
+#[test]
+fn source_and_sink_can_move_to_another_thread() {
+    fn send<T: Send + 'static>(_: &T) {}
+    let cfg = config(None);
+    let input = MavlinkIn::bind("udpin:127.0.0.1:0", &cfg).unwrap();
+    let out = MavlinkOut::connect("udpout:127.0.0.1:9", &cfg).unwrap();
+    send(&input);
+    send(&out);
+    let port = input.local_addr().unwrap().port();
+    let h = std::thread::spawn(move || input.counters());
+    assert_eq!(h.join().unwrap().accepted, 0);
+    assert_ne!(port, 0);
+}

@@ -90,6 +90,8 @@ fn local_ip(target: &SocketAddr) -> IpAddr {
 
 impl FixSink for MavlinkOut {
     /// STATUSTEXT on a change of integrity, then `GPS_INPUT` and/or `ODOMETRY`.
+    /// The latitude/longitude are the configuration's conversion of `fix.xy_m`
+    /// (`fix.lat_lon_deg` is not read, so the two can never disagree).
     fn fix(&mut self, fix: &Fix) -> Result<()> {
         self.announce(fix.integrity);
         if !encode::finite(fix) {
