@@ -280,37 +280,59 @@ impl Dem {
     /// Bilinear height at fractional grid coordinates (column `c`, row `r`).
     ///
     /// NaN outside `[0, cols−1] × [0, rows−1]` or when one of the four surrounding
-    /// posts is a void. Exact on planar data (up to f32 storage of the posts).
+    /// posts is a void. Exact on planar data (up to f32 storage of the posts). The same
+    /// arithmetic as the height of [`Dem::bilinear_with_gradient`] (bit-identical),
+    /// without the gradient: this is the lookup the VO's depth solve and the simulated
+    /// camera call millions of times per Monte Carlo.
     #[inline]
     pub fn bilinear(&self, c: f64, r: f64) -> f64 {
-        self.bilinear_with_gradient(c, r).0
+        match self.cell(c, r) {
+            Some(([h00, h01, h10, h11], fc, fr)) => {
+                let top = h00 + (h01 - h00) * fc;
+                let bot = h10 + (h11 - h10) * fc;
+                top + (bot - top) * fr
+            }
+            None => f64::NAN,
+        }
     }
 
-    /// Bilinear height and its gradient with respect to (column, row) at a
-    /// fractional grid point: `(h, ∂h/∂c, ∂h/∂r)`, all NaN where [`Dem::bilinear`] is.
-    pub fn bilinear_with_gradient(&self, c: f64, r: f64) -> (f64, f64, f64) {
-        const NAN3: (f64, f64, f64) = (f64::NAN, f64::NAN, f64::NAN);
+    /// The four posts around a fractional grid point, row-major (`h00, h01, h10, h11`:
+    /// the cell's north-west, north-east, south-west and south-east posts), and the
+    /// point's fractions `(fc, fr)` in the cell; `None` outside the grid (beyond
+    /// [`EDGE_SLACK_CELLS`]) or when a post is a void.
+    #[inline(always)]
+    fn cell(&self, c: f64, r: f64) -> Option<([f64; 4], f64, f64)> {
         let cmax = (self.cols - 1) as f64;
         let rmax = (self.rows - 1) as f64;
         // `!(a >= b)` is also true for NaN inputs.
         let e = EDGE_SLACK_CELLS;
         if !(c >= -e && c <= cmax + e && r >= -e && r <= rmax + e) {
-            return NAN3;
+            return None;
         }
         let (c, r) = (c.clamp(0.0, cmax), r.clamp(0.0, rmax));
-        // Non-negative after the clamp, so the truncating cast is the floor (and needs
-        // no libm call on baseline x86_64, which has no rounding instruction).
-        let c0 = (c as usize).min(self.cols - 2);
-        let r0 = (r as usize).min(self.rows - 2);
+        // Non-negative and below 2⁵² after the clamp, so the truncating cast is the
+        // floor (no libm call on baseline x86_64, which has no rounding instruction;
+        // through i64, whose conversion is one instruction there, where u64's is a
+        // branchy sequence).
+        let c0 = (c as i64 as usize).min(self.cols - 2);
+        let r0 = (r as i64 as usize).min(self.rows - 2);
         let fc = c - c0 as f64;
         let fr = r - r0 as f64;
-        let h00 = self.post(r0, c0) as f64;
-        let h01 = self.post(r0, c0 + 1) as f64;
-        let h10 = self.post(r0 + 1, c0) as f64;
-        let h11 = self.post(r0 + 1, c0 + 1) as f64;
-        if h00.is_nan() || h01.is_nan() || h10.is_nan() || h11.is_nan() {
-            return NAN3;
+        let i = r0 * self.cols + c0;
+        let (n, s) = (&self.heights[i..i + 2], &self.heights[i + self.cols..][..2]);
+        let h = [n[0] as f64, n[1] as f64, s[0] as f64, s[1] as f64];
+        if h.iter().any(|v| v.is_nan()) {
+            return None;
         }
+        Some((h, fc, fr))
+    }
+
+    /// Bilinear height and its gradient with respect to (column, row) at a
+    /// fractional grid point: `(h, ∂h/∂c, ∂h/∂r)`, all NaN where [`Dem::bilinear`] is.
+    pub fn bilinear_with_gradient(&self, c: f64, r: f64) -> (f64, f64, f64) {
+        let Some(([h00, h01, h10, h11], fc, fr)) = self.cell(c, r) else {
+            return (f64::NAN, f64::NAN, f64::NAN);
+        };
         let top = h00 + (h01 - h00) * fc;
         let bot = h10 + (h11 - h10) * fc;
         let h = top + (bot - top) * fr;

@@ -75,31 +75,60 @@ const DEPTH_TOLERANCE: f64 = 1e-6;
 /// The depth (camera-1 z, m) at which the ray `c + λ r` (map frame, `r_z < 0`) meets the
 /// DEM surface; `None` when the iteration does not converge or meets a void.
 pub fn ray_depth(dem: &Dem, c: &Vector3<f64>, r: &Vector3<f64>) -> Option<f64> {
-    if !(r.z < 0.0) {
-        return None;
+    DepthSolver::new(dem, c).depth(r)
+}
+
+/// [`ray_depth`] for many rays from one camera centre: the DEM's map grid and the
+/// height below the centre (where every ray's iteration starts) are looked up once.
+struct DepthSolver<'a> {
+    dem: &'a Dem,
+    grid: crate::terrain::MapGrid,
+    c: Vector3<f64>,
+    nadir_h: f64,
+}
+
+impl<'a> DepthSolver<'a> {
+    fn new(dem: &'a Dem, c: &Vector3<f64>) -> Self {
+        let grid = dem.map_grid();
+        let mut s = DepthSolver {
+            dem,
+            grid,
+            c: *c,
+            nadir_h: 0.0,
+        };
+        s.nadir_h = s.height(c.x, c.y);
+        s
     }
-    // `Dem::height_at` with the map grid looked up once per ray (the same arithmetic).
-    let g = dem.map_grid();
-    let height = |x: f64, y: f64| {
-        let (col, row) = g.to_grid(x, y);
-        dem.bilinear(col, row)
-    };
-    let mut lambda = (c.z - height(c.x, c.y)) / -r.z;
-    for _ in 0..DEPTH_ITERATIONS {
-        if !(lambda.is_finite() && lambda > 0.0) {
+
+    /// `Dem::height_at` with the map grid looked up once (the same arithmetic).
+    #[inline]
+    fn height(&self, x: f64, y: f64) -> f64 {
+        let (col, row) = self.grid.to_grid(x, y);
+        self.dem.bilinear(col, row)
+    }
+
+    fn depth(&self, r: &Vector3<f64>) -> Option<f64> {
+        if !(r.z < 0.0) {
             return None;
         }
-        let h = height(c.x + lambda * r.x, c.y + lambda * r.y);
-        let next = (c.z - h) / -r.z;
-        if !next.is_finite() {
-            return None;
+        let c = &self.c;
+        let mut lambda = (c.z - self.nadir_h) / -r.z;
+        for _ in 0..DEPTH_ITERATIONS {
+            if !(lambda.is_finite() && lambda > 0.0) {
+                return None;
+            }
+            let h = self.height(c.x + lambda * r.x, c.y + lambda * r.y);
+            let next = (c.z - h) / -r.z;
+            if !next.is_finite() {
+                return None;
+            }
+            if (next - lambda).abs() <= DEPTH_TOLERANCE * lambda {
+                return (next > 0.0).then_some(next);
+            }
+            lambda = next;
         }
-        if (next - lambda).abs() <= DEPTH_TOLERANCE * lambda {
-            return (next > 0.0).then_some(next);
-        }
-        lambda = next;
+        None
     }
-    None
 }
 
 /// The weighted normal equations of the translation at depths `z2` (one per point):
@@ -175,14 +204,17 @@ fn points_from_depths(
     x0: &[Vector2<f64>],
     x1: &[Vector2<f64>],
 ) -> (Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
-    let c = view.camera_map;
-    x0.iter()
-        .zip(x1)
-        .filter_map(|(a, b)| {
-            let q = Vector3::new(a.x, a.y, 1.0);
-            ray_depth(view.dem, &c, &(r_mc1 * q)).map(|l| (q * l, *b))
-        })
-        .unzip()
+    let solver = DepthSolver::new(view.dem, &view.camera_map);
+    let mut pts = Vec::with_capacity(x0.len());
+    let mut kept = Vec::with_capacity(x0.len());
+    for (a, b) in x0.iter().zip(x1) {
+        let q = Vector3::new(a.x, a.y, 1.0);
+        if let Some(l) = solver.depth(&(r_mc1 * q)) {
+            pts.push(q * l);
+            kept.push(*b);
+        }
+    }
+    (pts, kept)
 }
 
 /// The sum of squared reprojection residuals in pixels (`mi` maps calibrated errors to
