@@ -302,23 +302,25 @@ impl Dem {
     /// [`EDGE_SLACK_CELLS`]) or when a post is a void.
     #[inline(always)]
     fn cell(&self, c: f64, r: f64) -> Option<([f64; 4], f64, f64)> {
-        let cmax = (self.cols - 1) as f64;
-        let rmax = (self.rows - 1) as f64;
+        // Integers between f64 and usize go through i64 (exact below 2⁵³, far above any
+        // post count): one instruction each way on baseline x86_64, where usize's
+        // conversions are branchy sequences.
+        let (cols, rows) = (self.cols as i64, self.rows as i64);
+        let cmax = (cols - 1) as f64;
+        let rmax = (rows - 1) as f64;
         // `!(a >= b)` is also true for NaN inputs.
         let e = EDGE_SLACK_CELLS;
         if !(c >= -e && c <= cmax + e && r >= -e && r <= rmax + e) {
             return None;
         }
         let (c, r) = (c.clamp(0.0, cmax), r.clamp(0.0, rmax));
-        // Non-negative and below 2⁵² after the clamp, so the truncating cast is the
-        // floor (no libm call on baseline x86_64, which has no rounding instruction;
-        // through i64, whose conversion is one instruction there, where u64's is a
-        // branchy sequence).
-        let c0 = (c as i64 as usize).min(self.cols - 2);
-        let r0 = (r as i64 as usize).min(self.rows - 2);
+        // Non-negative after the clamp, so the truncating cast is the floor (no libm
+        // call on baseline x86_64, which has no rounding instruction).
+        let c0 = (c as i64).min(cols - 2);
+        let r0 = (r as i64).min(rows - 2);
         let fc = c - c0 as f64;
         let fr = r - r0 as f64;
-        let i = r0 * self.cols + c0;
+        let i = r0 as usize * self.cols + c0 as usize;
         let (n, s) = (&self.heights[i..i + 2], &self.heights[i + self.cols..][..2]);
         let h = [n[0] as f64, n[1] as f64, s[0] as f64, s[1] as f64];
         if h.iter().any(|v| v.is_nan()) {

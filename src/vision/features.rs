@@ -198,22 +198,25 @@ impl FeatureField {
                 format!("{tiles} tiles of {} m, more than {MAX_TILES}", self.tile_m),
             ));
         }
-        let mut kept = std::collections::HashMap::with_capacity(tiles as usize);
-        let mut out = Vec::new();
+        // The tiles in query order first, so that the output is allocated once.
+        let mut order = Vec::with_capacity(tiles as usize);
         for ix in ix0..=ix1 {
             for iy in iy0..=iy1 {
                 let tile = cache
                     .tiles
                     .remove(&(ix, iy))
                     .unwrap_or_else(|| self.tile_features(dem, ix, iy));
-                out.extend(tile.iter().filter(|f| {
-                    let p = f.position;
-                    p.x >= x_min && p.x <= x_max && p.y >= y_min && p.y <= y_max
-                }));
-                kept.insert((ix, iy), tile);
+                order.push(((ix, iy), tile));
             }
         }
-        cache.tiles = kept;
+        let mut out = Vec::with_capacity(order.iter().map(|(_, t)| t.len()).sum());
+        for (_, tile) in &order {
+            out.extend(tile.iter().filter(|f| {
+                let p = f.position;
+                p.x >= x_min && p.x <= x_max && p.y >= y_min && p.y <= y_max
+            }));
+        }
+        cache.tiles = order.into_iter().collect();
         Ok(out)
     }
 }
@@ -362,13 +365,15 @@ impl<'a> World<'a> {
                 .features_in_cached(self.dem, [x0, x1, y0, y1], &mut cache)?
         };
         let proj = camera.projector();
-        Ok(feats
-            .into_iter()
-            .filter_map(|f| {
-                let p = proj.project(&pose.to_camera(&f.position))?;
-                camera.in_image(&p).then_some((f, p))
-            })
-            .collect())
+        let mut out = Vec::with_capacity(feats.len());
+        for f in feats {
+            if let Some(p) = proj.project(&pose.to_camera(&f.position)) {
+                if camera.in_image(&p) {
+                    out.push((f, p));
+                }
+            }
+        }
+        Ok(out)
     }
 
     /// The features seen by both poses, their pixels with independent Gaussian noise of
@@ -391,7 +396,12 @@ impl<'a> World<'a> {
         }
         let mut out = ObservedPair::default();
         let proj = camera.projector();
-        for (f, p0) in self.visible(camera, pose0)? {
+        let seen = self.visible(camera, pose0)?;
+        out.ids.reserve(seen.len());
+        out.points.reserve(seen.len());
+        out.p0.reserve(seen.len());
+        out.p1.reserve(seen.len());
+        for (f, p0) in seen {
             let Some(p1) = proj.project(&pose1.to_camera(&f.position)) else {
                 continue;
             };

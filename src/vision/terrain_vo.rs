@@ -19,12 +19,15 @@
 //!    threshold of a few pixels is far above the parallax of 3″ relief at 2 km).
 //! 2. **Depths**: for each inlier's frame-1 ray `q = (x, y, 1)` (calibrated), the map
 //!    direction `r = R_map←cam1 q` and the depth `λ` (camera-1 z, m) at which
-//!    `c + λ r` meets the DEM's bilinear surface, `c` the camera's map position; by the
-//!    fixed point `λ ← (c_z − h(c_xy + λ r_xy)) / (−r_z)` from the nadir height, which
-//!    contracts while the terrain slope times the ray's tangent off nadir is below 1
-//!    (at 22.5° half field of view, slopes below ~65°); at most 20 iterations, to
-//!    1e-6 of the depth. A ray that does not converge or meets a void is dropped.
-//!    The frame-1 point is `X = λ q`.
+//!    `c + λ r` meets the DEM's bilinear surface, `c` the camera's map position: the
+//!    fixed point of `g(λ) = (c_z − h(c_xy + λ r_xy)) / (−r_z)` from the nadir height,
+//!    which the iteration `λ ← g(λ)` reaches while the terrain slope times the ray's
+//!    tangent off nadir, `|g′|`, is below 1 (at 22.5° half field of view, slopes below
+//!    ~65°). It is found by Newton's method on `g(λ) − λ` with the bilinear gradient
+//!    (2–3 lookups per ray), accepted where `|g′| < 1`; where Newton fails, by the
+//!    iteration `λ ← g(λ)` itself; each at most 20 iterations, to 1e-6 of the depth.
+//!    A ray that does not converge or meets a void is dropped. The frame-1 point is
+//!    `X = λ q`.
 //! 3. **Translation**: `X2 = R X + T` must project to the frame-2 pixel `x1 = (u, v)`.
 //!    With `Y = R X` and `z2 = Y_z + T_z`, the reprojection error
 //!    `e = (u, v) − (Y_xy + T_xy)/z2` is linear in `T` at fixed `z2`:
@@ -107,12 +110,58 @@ impl<'a> DepthSolver<'a> {
         self.dem.bilinear(col, row)
     }
 
+    /// Height (m) and map gradient (∂h/∂x, ∂h/∂y) of the bilinear surface.
+    #[inline]
+    fn height_and_gradient(&self, x: f64, y: f64) -> (f64, f64, f64) {
+        let (col, row) = self.grid.to_grid(x, y);
+        let (h, dc, dr) = self.dem.bilinear_with_gradient(col, row);
+        (h, dc / self.grid.dx, -dr / self.grid.dy)
+    }
+
+    /// The depth of ray `r` (module docs, step 2): Newton's method on the fixed point,
+    /// then, where that fails (a crease of the bilinear surface that it steps across
+    /// back and forth), the fixed-point iteration itself.
     fn depth(&self, r: &Vector3<f64>) -> Option<f64> {
         if !(r.z < 0.0) {
             return None;
         }
+        let start = (self.c.z - self.nadir_h) / -r.z;
+        self.newton(r, start).or_else(|| self.fixed_point(r, start))
+    }
+
+    /// Newton's method on `λ = g(λ) = (c_z − h(c_xy + λ r_xy)) / (−r_z)`:
+    /// `λ ← λ + (g − λ) / (1 − g′)`, `g′ = (∇h · r_xy) / r_z`, until the step is below
+    /// [`DEPTH_TOLERANCE`] of the depth (quadratic convergence within a cell: 2–3
+    /// lookups where the fixed point takes about 6). The root is accepted only where
+    /// `|g′| < 1`, the condition under which the fixed-point iteration converges to it
+    /// (so the same rays are dropped as by [`Self::fixed_point`]).
+    fn newton(&self, r: &Vector3<f64>, start: f64) -> Option<f64> {
         let c = &self.c;
-        let mut lambda = (c.z - self.nadir_h) / -r.z;
+        let mut lambda = start;
+        for _ in 0..DEPTH_ITERATIONS {
+            if !(lambda.is_finite() && lambda > 0.0) {
+                return None;
+            }
+            let (h, hx, hy) = self.height_and_gradient(c.x + lambda * r.x, c.y + lambda * r.y);
+            let g = (c.z - h) / -r.z;
+            let slope = (hx * r.x + hy * r.y) / r.z;
+            if !(g.is_finite() && slope.abs() < 1.0) {
+                return None;
+            }
+            let next = lambda + (g - lambda) / (1.0 - slope);
+            if (next - lambda).abs() <= DEPTH_TOLERANCE * lambda {
+                return (next > 0.0).then_some(next);
+            }
+            lambda = next;
+        }
+        None
+    }
+
+    /// The fixed-point iteration `λ ← g(λ)` from `start`, at most [`DEPTH_ITERATIONS`]
+    /// lookups, until the change is below [`DEPTH_TOLERANCE`] of the depth.
+    fn fixed_point(&self, r: &Vector3<f64>, start: f64) -> Option<f64> {
+        let c = &self.c;
+        let mut lambda = start;
         for _ in 0..DEPTH_ITERATIONS {
             if !(lambda.is_finite() && lambda > 0.0) {
                 return None;
