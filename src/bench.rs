@@ -8,6 +8,10 @@
 //! setup (terrain, prior, backend) is outside the timed region. Timings of a GPU
 //! backend include the submission and the read-back of the stage's scalars.
 
+pub mod bandwidth;
+pub mod bound;
+pub mod mc;
+
 use crate::error::Result;
 use crate::pmf::backend::{Backend, DiffusionMethod, Measurement, Prediction};
 use crate::pmf::filter::gaussian_density;

@@ -1,5 +1,8 @@
-//! `vtrn bench`: the median time of one filter step on an N×N grid (N odd).
+//! `vtrn bench`: the median time of one filter step on an N×N grid (N odd), beside
+//! this machine's memory bound (CPU backend); or the step as a scenario's Monte Carlo
+//! runs it (`--scenario`).
 
+use crate::bench::{bandwidth, bound};
 use crate::error::Result;
 use crate::pmf::backend::{BackendKind, DeviceClass};
 use clap::Args;
@@ -10,6 +13,16 @@ use clap::Args;
 /// terrain: bilinear DEM lookup + log-likelihood + max-shift normalisation (update),
 /// separable Gaussian diffusion with σ = 2 cells (predict), mean and covariance
 /// (estimate). Prints the median milliseconds per step and per stage.
+///
+/// On the CPU backend, each stage's time is printed beside its memory bound and their
+/// ratio: a STREAM-like probe first measures this machine's bandwidth (copy
+/// `b = a`, scale `b = q·a`, read `Σ a`, over arrays of max(4 × last-level cache,
+/// 64 MiB), the cache size read from /sys, on the threads the step uses, best of 5),
+/// and each stage's bytes are counted per pass as the reads plus writes of the
+/// density and scratch buffers (update 16 B per cell, separable predict 24, estimate
+/// 8; the table is in `src/bench/bound.rs`); bound = read–write bytes / copy-or-scale
+/// bandwidth + read-only bytes / read bandwidth. Grids whose two buffers fit in the
+/// cache can beat this DRAM bound (ratio < 1).
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// Grid points per side, [3, 16385]; an even N is timed and printed as N + 1, since
@@ -27,10 +40,29 @@ pub struct BenchArgs {
     /// per filter step. [1, 65535]; 1 (the default) times one filter alone.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=65535))]
     pub batch: u32,
+    /// The step as the Monte Carlo of this scenario (a file or a built-in name, as for
+    /// `vtrn montecarlo`) runs it, CPU backend: run 0 simulated at --seed and filtered
+    /// with the scenario's filter (adaptive grid, re-grids, the VO's correlated
+    /// kernel), each stage's mean time per step beside its bound at the mean cell
+    /// count (predict counted as the correlated stencil, 40 B per cell; a re-grid 48 B
+    /// per cell, times the share of steps that re-grid). --grid and --steps do not
+    /// apply.
+    #[arg(long)]
+    pub scenario: Option<std::path::PathBuf>,
+    /// With --scenario: the Monte Carlo seed whose run 0 is timed (default: the
+    /// scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Print JSON: {"grid" (N as given), "cells_per_side" (as timed), "backend", "adapter",
-    /// "ms_per_step", "ms_per_fused_step", "stages"} (with --batch: {"grid",
-    /// "cells_per_side", "backend", "adapter", "batch", "ms_per_batch_step",
-    /// "ms_per_filter_step", "partial_rounds"}).
+    /// "steps", "ms_per_step", "ms_per_fused_step", "stages", "memory", "bandwidth",
+    /// "bound"}; "bandwidth" = {"threads", "llc_bytes", "array_bytes", "copy_gbs",
+    /// "scale_gbs", "read_gbs"} and "bound" = {"update", "predict", "estimate",
+    /// "step", "fused"}, each {"ms", "mbytes", "bound_ms", "ratio"} (both null on the
+    /// GPU backend). With --batch: {"grid", "cells_per_side", "backend", "adapter",
+    /// "batch", "ms_per_batch_step", "ms_per_filter_step", "partial_rounds"}. With
+    /// --scenario: {"scenario", "seed", "backend", "steps", "mean_cells", "regrids",
+    /// "bandwidth", "bound"}, "bound" = {"predict", "update", "estimate", "regrid",
+    /// "step"} as above, times in ms per step.
     #[arg(long)]
     pub json: bool,
 }
@@ -49,6 +81,9 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "0: expected at least 1 timed step",
         ));
     }
+    if let Some(path) = &a.scenario {
+        return scenario(&a, path);
+    }
     if a.batch > 1 {
         return batch(&a);
     }
@@ -59,6 +94,14 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     let kind = match be.kind() {
         DeviceClass::Cpu => "cpu",
         _ => "gpu",
+    };
+    // The probe right after the step, in the same process and on the same threads.
+    let (bw, bounds) = if kind == "cpu" {
+        let bw = bandwidth::probe(PROBE_REPEATS, None)?;
+        let cells = (side * side) as f64;
+        (Some(bw), Some(bound::of_bench(&t, cells, &bw)))
+    } else {
+        (None, None)
     };
     if a.json {
         let j = serde_json::json!({
@@ -71,6 +114,8 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "ms_per_fused_step": t.fused,
             "stages": {"update": t.update, "predict": t.predict, "estimate": t.estimate},
             "memory": mem,
+            "bandwidth": bw,
+            "bound": bounds,
         });
         println!("{j}");
     } else {
@@ -94,6 +139,92 @@ pub fn execute(a: BenchArgs) -> Result<()> {
                 m.peak_over_density
             );
         }
+        if let (Some(bw), Some(b)) = (bw, bounds) {
+            print_bandwidth(&bw);
+            for (name, s) in [
+                ("update", b.update),
+                ("predict", b.predict),
+                ("estimate", b.estimate),
+                ("step", b.step),
+                ("fused step", b.fused),
+            ] {
+                print_stage(name, &s);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Repetitions of each bandwidth kernel (the best is kept).
+const PROBE_REPEATS: usize = 5;
+
+fn print_bandwidth(bw: &bandwidth::Bandwidth) {
+    let llc = bw.llc_bytes.map_or("unknown".to_string(), |b| {
+        format!("{:.0} MiB", b as f64 / 1048576.0)
+    });
+    println!(
+        "  memory bandwidth ({} threads, 2 × {:.0} MiB arrays, last-level cache {llc}): copy {:.1}, scale {:.1}, read {:.1} GB/s",
+        bw.threads,
+        bw.array_bytes as f64 / 1048576.0,
+        bw.copy_gbs,
+        bw.scale_gbs,
+        bw.read_gbs
+    );
+}
+
+fn print_stage(name: &str, s: &bound::StageBound) {
+    let ratio = s.ratio.map_or("–".to_string(), |r| format!("{r:.2}×"));
+    println!(
+        "  {name:<11} {:>9.3} ms, {:>8.1} MB moved, memory bound {:>9.3} ms, ratio {ratio}",
+        s.ms, s.mbytes, s.bound_ms
+    );
+}
+
+/// `vtrn bench --scenario S`: the Monte Carlo's step.
+fn scenario(a: &BenchArgs, path: &std::path::Path) -> Result<()> {
+    if a.device.kind(BackendKind::Cpu) != BackendKind::Cpu {
+        return Err(crate::Error::invalid(
+            "--scenario",
+            "the Monte Carlo step is measured on the CPU backend only",
+        ));
+    }
+    let scn = crate::sim::scenario::Scenario::load(path)?;
+    let seed = a.seed.unwrap_or(scn.montecarlo.seed);
+    let run = crate::bench::mc::run(&scn, seed)?;
+    // The probe right after the flight, as for the grid benchmark.
+    let bw = bandwidth::probe(PROBE_REPEATS, None)?;
+    let m = run.bounds(&bw);
+    if a.json {
+        let j = serde_json::json!({
+            "scenario": path.display().to_string(),
+            "seed": seed,
+            "backend": "cpu",
+            "steps": m.steps,
+            "mean_cells": m.mean_cells,
+            "regrids": m.regrids,
+            "bandwidth": bw,
+            "bound": {"predict": m.predict, "update": m.update, "estimate": m.estimate,
+                      "regrid": m.regrid, "step": m.step},
+        });
+        println!("{j}");
+        return Ok(());
+    }
+    println!(
+        "{}, run 0 of seed {seed}: {} steps, {:.0} cells per step on average, {} re-grids; per step:",
+        path.display(),
+        m.steps,
+        m.mean_cells,
+        m.regrids
+    );
+    print_bandwidth(&bw);
+    for (name, s) in [
+        ("predict", m.predict),
+        ("update", m.update),
+        ("estimate", m.estimate),
+        ("re-grid", m.regrid),
+        ("step", m.step),
+    ] {
+        print_stage(name, &s);
     }
     Ok(())
 }

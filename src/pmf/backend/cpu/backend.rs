@@ -153,36 +153,7 @@ impl Backend for CpuBackend {
     }
 
     fn regrid(&mut self, grid: Grid) -> Result<()> {
-        let old = self.grid;
-        let src = self.density.as_slice();
-        let (onx, ony) = (old.nx as i64, old.ny as i64);
-        let at = |i: i64, j: i64| -> f64 {
-            if i < 0 || j < 0 || i >= onx || j >= ony {
-                0.0
-            } else {
-                src[(j * onx + i) as usize]
-            }
-        };
-        let mut out = vec![0.0; grid.len()];
-        out.par_chunks_mut(grid.nx)
-            .enumerate()
-            .for_each(|(j, row)| {
-                for (i, o) in row.iter_mut().enumerate() {
-                    let p = grid.cell_to_map(i, j);
-                    let (fi, fj) = old.map_to_cell(p[0], p[1]);
-                    if !(fi > -1.0 && fj > -1.0 && fi < onx as f64 && fj < ony as f64) {
-                        *o = 0.0;
-                        continue;
-                    }
-                    let (i0, j0) = (fi.floor() as i64, fj.floor() as i64);
-                    let (a, b) = (fi - i0 as f64, fj - j0 as f64);
-                    let v = (1.0 - a) * (1.0 - b) * at(i0, j0)
-                        + a * (1.0 - b) * at(i0 + 1, j0)
-                        + (1.0 - a) * b * at(i0, j0 + 1)
-                        + a * b * at(i0 + 1, j0 + 1);
-                    *o = v.max(0.0);
-                }
-            });
+        let out = super::regrid::resample(&self.grid, self.density.as_slice(), &grid);
         let total: f64 = row_sums(&out, grid.nx).iter().sum();
         if !(total > 0.0 && total.is_finite()) {
             return Err(Error::Numerical {

@@ -10,12 +10,13 @@
 //! uses; `backend.rs` its [`Backend`](crate::pmf::Backend) impl (density, prediction,
 //! moments, re-grid); `update.rs` the log-domain measurement update over the per-row
 //! log-likelihoods of `rows.rs`; `diffusion.rs` the separable, stencil and direct
-//! diffusion passes and `fft.rs` the FFT one; `vectorised.rs` the inner loops they
+//! diffusion passes and `fft.rs` the FFT one; `regrid.rs` the re-grid's resample; `vectorised.rs` the inner loops they
 //! share, each built plain and for AVX2.
 
 mod backend;
 mod diffusion;
 mod fft;
+mod regrid;
 mod rows;
 mod state;
 mod update;
