@@ -1,5 +1,6 @@
 //! Log-log plot of `benches/results/scaling.csv` (written by `benches/scaling.sh`):
-//! milliseconds per filter step against grid cells, per backend and stage.
+//! milliseconds per filter step against grid cells, per backend and stage, and the CPU
+//! step's memory bound (the `step_bound_ms` column) where the CSV has it.
 //!
 //! `cargo run --release --example scaling_plot -- benches/results/scaling.csv out.svg`
 
@@ -15,10 +16,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rdr = csv::Reader::from_path(&input)?;
     // (backend, stage) → [(cells, ms)]
     let mut series: BTreeMap<(String, String), Vec<(f64, f64)>> = BTreeMap::new();
+    // The step's memory bound, where the CSV has it (CPU rows).
+    let bound_col = rdr.headers()?.iter().position(|h| h == "step_bound_ms");
     for rec in rdr.records() {
         let r = rec?;
         let backend = r[0].to_string();
         let cells: f64 = r[3].parse()?;
+        if let Some(b) = bound_col.and_then(|k| r.get(k)).and_then(|v| v.parse::<f64>().ok()) {
+            series
+                .entry((format!("{backend} memory bound"), "step".to_string()))
+                .or_default()
+                .push((cells, b));
+        }
         for (k, stage) in [(4, "step"), (5, "update"), (6, "predict"), (7, "estimate")] {
             let ms: f64 = r[k].parse()?;
             series
