@@ -34,7 +34,7 @@ row = [label, total]
 for p in parts:
     # The function's own line ("[binary]" at its end), not the lines of code inlined into it.
     hits = [int(l.split()[0].replace(",", "")) for l in lines
-            if re.search(re.escape(p) + r" \[", l)]
+            if re.search(re.escape(p) + r"(?:'\d+)? \[", l)]
     row.append(str(max(hits)) if hits else "")
 print(",".join(row))
 PY

@@ -22,7 +22,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let r = rec?;
         let backend = r[0].to_string();
         let cells: f64 = r[3].parse()?;
-        if let Some(b) = bound_col.and_then(|k| r.get(k)).and_then(|v| v.parse::<f64>().ok()) {
+        if let Some(b) = bound_col
+            .and_then(|k| r.get(k))
+            .and_then(|v| v.parse::<f64>().ok())
+        {
             series
                 .entry((format!("{backend} memory bound"), "step".to_string()))
                 .or_default()

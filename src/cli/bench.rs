@@ -119,40 +119,58 @@ pub fn execute(a: BenchArgs) -> Result<()> {
         });
         println!("{j}");
     } else {
-        println!(
-            "grid {0}×{0} on {name}: median {1:.3} ms per step over {2} steps",
-            side, t.step, a.steps
-        );
-        println!(
-            "  update {:.3} ms, predict {:.3} ms, estimate {:.3} ms",
-            t.update, t.predict, t.estimate
-        );
-        println!(
-            "  the same stages as one fused step (Backend::run_step): {:.3} ms",
-            t.fused
-        );
-        if let Some(m) = mem {
-            println!(
-                "  host memory: density buffer {:.1} MiB; backend + step peak {:.1} MiB = {:.2} density buffers",
-                m.density_mib,
-                m.peak_mib - m.before_mib,
-                m.peak_over_density
-            );
-        }
-        if let (Some(bw), Some(b)) = (bw, bounds) {
-            print_bandwidth(&bw);
-            for (name, s) in [
-                ("update", b.update),
-                ("predict", b.predict),
-                ("estimate", b.estimate),
-                ("step", b.step),
-                ("fused step", b.fused),
-            ] {
-                print_stage(name, &s);
-            }
-        }
+        print_grid(side, &name, &t, a.steps, mem, bw.zip(bounds));
     }
     Ok(())
+}
+
+/// The text output of the grid benchmark.
+fn print_grid(
+    side: usize,
+    name: &str,
+    t: &crate::bench::StepTimes,
+    steps: usize,
+    mem: Option<crate::bench::Memory>,
+    bounds: Option<(bandwidth::Bandwidth, bound::BenchBounds)>,
+) {
+    println!(
+        "grid {0}×{0} on {name}: median {1:.3} ms per step over {2} steps",
+        side, t.step, steps
+    );
+    println!(
+        "  update {:.3} ms, predict {:.3} ms, estimate {:.3} ms",
+        t.update, t.predict, t.estimate
+    );
+    println!(
+        "  the same stages as one fused step (Backend::run_step): {:.3} ms",
+        t.fused
+    );
+    if let Some(m) = mem {
+        println!(
+            "  host memory: density buffer {:.1} MiB; backend + step peak {:.1} MiB = {:.2} density buffers",
+            m.density_mib,
+            m.peak_mib - m.before_mib,
+            m.peak_over_density
+        );
+    }
+    if let Some((bw, b)) = bounds {
+        let stages = [
+            ("update", b.update),
+            ("predict", b.predict),
+            ("estimate", b.estimate),
+            ("step", b.step),
+            ("fused step", b.fused),
+        ];
+        print_bounds(&bw, &stages);
+    }
+}
+
+/// The text output's bandwidth line and one line per stage.
+fn print_bounds(bw: &bandwidth::Bandwidth, stages: &[(&str, bound::StageBound)]) {
+    print_bandwidth(bw);
+    for (name, s) in stages {
+        print_stage(name, s);
+    }
 }
 
 /// Repetitions of each bandwidth kernel (the best is kept).
@@ -216,16 +234,14 @@ fn scenario(a: &BenchArgs, path: &std::path::Path) -> Result<()> {
         m.mean_cells,
         m.regrids
     );
-    print_bandwidth(&bw);
-    for (name, s) in [
+    let stages = [
         ("predict", m.predict),
         ("update", m.update),
         ("estimate", m.estimate),
         ("re-grid", m.regrid),
         ("step", m.step),
-    ] {
-        print_stage(name, &s);
-    }
+    ];
+    print_bounds(&bw, &stages);
     Ok(())
 }
 

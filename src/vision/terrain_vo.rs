@@ -61,7 +61,7 @@ use super::measurement::{
 };
 use super::vo_covariance::{rotation_noise_cov, solve_cov};
 use crate::terrain::Dem;
-use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 /// The terrain the camera looks at: the DEM and camera 1's map position (m; x, y the
 /// navigation estimate, z the flight altitude above the DEM's datum).
@@ -189,18 +189,31 @@ fn normal_equations(
     z2: &[f64],
     mtm: &Matrix2<f64>,
 ) -> (Matrix3<f64>, Vector3<f64>) {
-    let mut ata = Matrix3::zeros();
-    let mut atb = Vector3::zeros();
+    // Written out on arrays: the products and sums of nalgebra's `Aᵀ·MᵀM·w`, `·A` and
+    // `·b`, term by term in the same order (bit-identical, the zero and −1 entries of
+    // `A` multiplied as they are), without its generic loops.
+    let m = [[mtm[(0, 0)], mtm[(0, 1)]], [mtm[(1, 0)], mtm[(1, 1)]]];
+    let mut ata = [[0.0f64; 3]; 3];
+    let mut atb = [0.0f64; 3];
     for ((y, b1), &z) in ys.iter().zip(x1).zip(z2) {
         let (u, v) = (b1.x, b1.y);
-        let a = Matrix3x2::new(-1.0, 0.0, 0.0, -1.0, u, v); // Aᵀ
-        let b = Vector2::new(y.x - u * y.z, y.y - v * y.z);
+        let a = [[-1.0, 0.0], [0.0, -1.0], [u, v]]; // Aᵀ, 3 × 2
+        let b = [y.x - u * y.z, y.y - v * y.z];
         let w = 1.0 / (z * z);
-        let amtm = a * mtm * w;
-        ata += amtm * a.transpose();
-        atb += amtm * b;
+        let am: [[f64; 2]; 3] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| (a[i][0] * m[0][j] + a[i][1] * m[1][j]) * w)
+        });
+        for i in 0..3 {
+            for j in 0..3 {
+                ata[i][j] += am[i][0] * a[j][0] + am[i][1] * a[j][1];
+            }
+            atb[i] += am[i][0] * b[0] + am[i][1] * b[1];
+        }
     }
-    (ata, atb)
+    (
+        Matrix3::from_fn(|i, j| ata[i][j]),
+        Vector3::new(atb[0], atb[1], atb[2]),
+    )
 }
 
 /// Reprojection least-squares `T` (see the module docs, step 3) from the rotated
@@ -381,4 +394,88 @@ pub fn measure_displacement_with_terrain(
         rms_px: (cost / m as f64).sqrt(),
         h,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3x2;
+
+    /// The normal equations as nalgebra forms them (what `normal_equations` writes out).
+    fn normal_equations_nalgebra(
+        ys: &[Vector3<f64>],
+        x1: &[Vector2<f64>],
+        z2: &[f64],
+        mtm: &Matrix2<f64>,
+    ) -> (Matrix3<f64>, Vector3<f64>) {
+        let mut ata = Matrix3::zeros();
+        let mut atb = Vector3::zeros();
+        for ((y, b1), &z) in ys.iter().zip(x1).zip(z2) {
+            let (u, v) = (b1.x, b1.y);
+            let a = Matrix3x2::new(-1.0, 0.0, 0.0, -1.0, u, v);
+            let b = Vector2::new(y.x - u * y.z, y.y - v * y.z);
+            let amtm = a * mtm * (1.0 / (z * z));
+            ata += amtm * a.transpose();
+            atb += amtm * b;
+        }
+        (ata, atb)
+    }
+
+    #[test]
+    fn written_out_normal_equations_equal_nalgebras_bit_for_bit() {
+        let ys: Vec<Vector3<f64>> = (0..50)
+            .map(|k| {
+                let t = k as f64 * 0.37;
+                Vector3::new(t.sin() * 300.0, t.cos() * 250.0 - 7.0, 2000.0 + 13.0 * t)
+            })
+            .collect();
+        let x1: Vec<Vector2<f64>> = (0..50)
+            .map(|k| Vector2::new((k as f64 * 0.11).sin() * 0.3, (k as f64 * 0.07).cos() * 0.2))
+            .collect();
+        let z2: Vec<f64> = ys.iter().map(|y| y.z + 3.5).collect();
+        let mtm = Matrix2::new(1.3e6, 2.5e3, 2.5e3, 1.1e6);
+        let (a, b) = normal_equations(&ys, &x1, &z2, &mtm);
+        let (a2, b2) = normal_equations_nalgebra(&ys, &x1, &z2, &mtm);
+        assert!(
+            a.iter()
+                .zip(a2.iter())
+                .all(|(p, q)| p.to_bits() == q.to_bits()),
+            "{a} {a2}"
+        );
+        assert!(
+            b.iter()
+                .zip(b2.iter())
+                .all(|(p, q)| p.to_bits() == q.to_bits()),
+            "{b} {b2}"
+        );
+    }
+
+    #[test]
+    fn newton_depth_meets_the_surface_and_agrees_with_the_fixed_point() {
+        let dem = crate::terrain::synth::generate(
+            crate::terrain::synth::Preset::Rough,
+            3000.0,
+            3000.0,
+            30.0,
+            3,
+        )
+        .unwrap();
+        let (xa, xb, ya, yb) = dem.map_extent();
+        let c = Vector3::new((xa + xb) / 2.0, (ya + yb) / 2.0, 2500.0);
+        let s = DepthSolver::new(&dem, &c);
+        for k in 0..40 {
+            let t = k as f64 * 0.41;
+            let r = Vector3::new(0.35 * t.cos(), 0.35 * t.sin(), -1.0);
+            let start = (c.z - s.nadir_h) / -r.z;
+            let n = s.newton(&r, start).expect("a converging ray");
+            let f = s.fixed_point(&r, start).expect("a contracting ray");
+            // The ray's point lies on the surface, and the fixed point (tolerance 1e-6
+            // of the depth, linear convergence) is within a few tolerances of it.
+            let h = s.height(c.x + n * r.x, c.y + n * r.y);
+            assert!((c.z + n * r.z - h).abs() < 1e-6, "{k}: {n} {h}");
+            assert!((n - f).abs() < 1e-5 * n, "{k}: newton {n}, fixed point {f}");
+            assert_eq!(s.depth(&r), Some(n));
+        }
+        assert_eq!(s.depth(&Vector3::new(0.1, 0.0, 0.5)), None);
+    }
 }
