@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Instruction counts (valgrind's callgrind, repeatable on a loaded machine, unlike wall
-# times) of a small Monte Carlo, `vtrn montecarlo paper-rough --runs 4 --seed 1
+# times) of a small Monte Carlo, `vtrn montecarlo scenarios/paper-rough.toml --runs 4 --seed 1
 # --backend cpu --jobs 1`, for each binary given, total and inclusive per part:
 #   benches/results/instructions.csv           label, total and per-part instructions
 #   benches/results/instructions.machine.txt   the machine (benches/machine.sh)
@@ -22,7 +22,7 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for arg in "$@"; do
   label=${arg%%=*}; bin=${arg#*=}
-  valgrind --tool=callgrind --callgrind-out-file="$tmp/$label.cg" "$bin" montecarlo paper-rough \
+  valgrind --tool=callgrind --callgrind-out-file="$tmp/$label.cg" "$bin" montecarlo scenarios/paper-rough.toml \
     --runs 4 --seed 1 --backend cpu --jobs 1 --out "$tmp/$label" > /dev/null 2>&1
   callgrind_annotate --inclusive=yes --threshold=100 "$tmp/$label.cg" > "$tmp/$label.txt" 2> /dev/null
   python3 - "$label" "$tmp/$label.txt" $parts >> "$csv" <<'PY'
@@ -32,9 +32,10 @@ lines = open(path).read().splitlines()
 total = next(l for l in lines if "PROGRAM TOTALS" in l).split()[0].replace(",", "")
 row = [label, total]
 for p in parts:
-    # The function's own line ("[binary]" at its end), not the lines of code inlined into it.
+    # The largest inclusive count of a line naming the function: its own line, or
+    # where it is inlined into its caller, the caller's lines attributed to it.
     hits = [int(l.split()[0].replace(",", "")) for l in lines
-            if re.search(re.escape(p) + r"(?:'\d+)? \[", l)]
+            if re.search(re.escape(p) + r"(?:'\d+)?(?: \[|$)", l.strip())]
     row.append(str(max(hits)) if hits else "")
 print(",".join(row))
 PY

@@ -7,6 +7,10 @@
 //! shift) and the estimate (mean, covariance, MAP, border mass). Inputs are seeded;
 //! setup (terrain, prior, backend) is outside the timed region. Timings of a GPU
 //! backend include the submission and the read-back of the stage's scalars.
+//!
+//! Beside the times: [`bandwidth`], a STREAM-like probe of this machine's memory
+//! bandwidth; [`bound`], the bytes each stage of the CPU backend moves and the memory
+//! bound and ratio of each stage; [`mc`], the step as a scenario's Monte Carlo runs it.
 
 pub mod bandwidth;
 pub mod bound;
