@@ -77,7 +77,8 @@ impl CpuBackend {
     /// The 2-D convolution with a small (possibly correlated) kernel as a direct
     /// stencil: `out[j][i] = Σ_{dj,di} k(di, dj) · p[j−dj][i−di]` with zero padding (the
     /// same linear convolution the FFT path computes, without its round-off floor).
-    /// The rows are zero-padded by `rx` on each side once; each output row then keeps a
+    /// The rows are zero-padded by `rx` on each side once (into a buffer kept between
+    /// predictions of the same padded shape); each output row then keeps a
     /// block of 16 cells in registers over all taps of one kernel row
     /// ([`vectorised::stencil_row`]): one load per tap and cell instead of the two loads
     /// and a store of an `axpy` per tap. Every cell sums its terms in the same order
@@ -87,13 +88,18 @@ impl CpuBackend {
         let (nx, ny) = (self.grid.nx, self.grid.ny);
         let (rx, ry) = (k.rx, k.ry as i64);
         let pw = nx + 2 * rx;
+        if self.padded_width != pw || self.padded.len() != pw * ny {
+            self.padded = vec![0.0; pw * ny];
+            self.padded_width = pw;
+        }
         let src = self.density.as_slice();
-        let mut padded = vec![0.0; pw * ny];
+        let padded = &mut self.padded;
         padded
             .par_chunks_mut(pw)
             .zip(src.par_chunks(nx))
             .for_each(|(p, row)| p[rx..rx + nx].copy_from_slice(row));
         let taps_per_row = 2 * rx + 1;
+        let padded = &self.padded;
         self.scratch
             .as_mut_slice()
             .par_chunks_mut(nx)

@@ -25,6 +25,12 @@ pub struct CpuBackend {
     /// factor carried instead (saves a full pass per stage); renormalised when it
     /// drifts far from 1.
     pub(super) mass: f64,
+    /// The stencil's zero-padded copy of the density, kept between predictions
+    /// (`padded_width` × rows; its padding stays zero, only the interior is rewritten),
+    /// so that a Monte Carlo's many small stencil steps do not allocate and zero it each
+    /// time. Empty until the first stencil prediction.
+    pub(super) padded: Vec<f64>,
+    pub(super) padded_width: usize,
 }
 
 impl Default for CpuBackend {
@@ -45,6 +51,8 @@ impl CpuBackend {
             dem: None,
             planner: FftPlanner::new(),
             mass: 1.0,
+            padded: Vec::new(),
+            padded_width: 0,
         }
     }
 
