@@ -39,6 +39,15 @@ pub enum Command {
     #[command(subcommand)]
     Terrain(terrain::TerrainCommand),
     /// Time one filter step on an N×N grid (CPU or GPU).
+    ///
+    /// On the CPU backend each stage is printed beside this machine's memory bound: a
+    /// STREAM-like probe (copy, scale and read over arrays of max(4 × last-level cache,
+    /// 64 MiB), the cache size from /sys, on the step's threads, best of 5) measures the
+    /// bandwidth in the same run, and each stage's bytes are the reads plus writes of the
+    /// density and scratch buffers per pass (update 16 B per cell, separable predict 24,
+    /// estimate 8; src/bench/bound.rs); the ratio is the time over the bound. Grids whose
+    /// buffers fit in the cache can beat the DRAM bound (ratio < 1). `--scenario` times the
+    /// step as that scenario's Monte Carlo runs it.
     Bench(bench::BenchArgs),
     /// Run the point-mass filter over a recorded sensor log.
     Replay(replay::ReplayArgs),
