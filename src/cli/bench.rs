@@ -11,6 +11,7 @@ use clap::Args;
 /// separable Gaussian diffusion with σ = 2 cells (predict), mean and covariance
 /// (estimate). Prints the median milliseconds per step and per stage.
 #[derive(Debug, Args)]
+#[command(mut_arg("backend", |a| a.default_value("cpu")))]
 pub struct BenchArgs {
     /// Grid points per side, [3, 16385]; an even N is timed and printed as N + 1, since
     /// the filter's grids have a centre cell.
@@ -28,8 +29,10 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=65535))]
     pub batch: u32,
     /// Print JSON: {"grid" (N as given), "cells_per_side" (as timed), "backend", "adapter",
-    /// "ms_per_step", "ms_per_fused_step", "stages"} (with --batch: {"grid",
-    /// "cells_per_side", "backend", "adapter", "batch", "ms_per_batch_step",
+    /// "steps", "ms_per_step", "ms_per_fused_step", "stages" {"update", "predict",
+    /// "estimate"} (ms), "memory" (null, or {"density_mib", "before_mib", "peak_mib",
+    /// "peak_over_density"}: host memory)} (with --batch: {"grid", "cells_per_side",
+    /// "backend", "adapter", "steps", "batch", "ms_per_batch_step",
     /// "ms_per_filter_step", "partial_rounds"}).
     #[arg(long)]
     pub json: bool,

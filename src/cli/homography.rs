@@ -60,7 +60,11 @@ pub struct HomographyArgs {
     #[arg(long, value_name = "PAIRS.json")]
     pub input: PathBuf,
     /// Output JSON, written atomically.
-    #[arg(long, value_name = "RESULT.json")]
+    #[arg(
+        long,
+        value_name = "RESULT.json",
+        default_value = "out/homography/result.json"
+    )]
     pub out: PathBuf,
     /// Seed of the RANSAC sampler (items with ransac_threshold_px).
     #[arg(long, default_value_t = 0)]

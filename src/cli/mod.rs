@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod devices;
+pub mod help;
 pub mod homography;
 pub mod montecarlo;
 pub mod nav;
@@ -18,6 +19,7 @@ pub mod vo;
 
 use crate::pmf::backend::{self, Backend, BackendKind};
 use clap::{Parser, Subcommand};
+pub use help::parse_count;
 use std::process::ExitCode;
 
 /// Vision-based terrain-referenced navigation for UAVs without GPS.
@@ -26,7 +28,7 @@ use std::process::ExitCode;
 /// and a stored elevation map (DTED, SRTM HGT, GeoTIFF, Esri ASCII) in a grid
 /// point-mass filter that runs on the GPU (wgpu) or the CPU.
 #[derive(Debug, Parser)]
-#[command(name = "vtrn", version, about, long_about = None, propagate_version = true)]
+#[command(name = "vtrn", version, about, long_about = None, propagate_version = true, after_help = help::AFTER_HELP)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -65,10 +67,10 @@ pub enum Command {
 /// `--backend` and `--adapter`, shared by every command that runs the filter.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BackendArgs {
-    /// Compute backend of the filter [default: auto; `vtrn bench`: cpu]. `auto` takes
-    /// the GPU when an adapter exists and falls back to the CPU with a warning; `gpu`
-    /// fails with an error when there is none.
-    #[arg(long, value_enum)]
+    /// Compute backend of the filter. `auto` takes a hardware GPU when one exists and
+    /// otherwise the CPU, with one warning line after the command's output; `gpu`
+    /// fails with an error when there is no adapter.
+    #[arg(long, value_enum, default_value = "auto")]
     pub backend: Option<BackendChoice>,
     /// GPU adapter to use: its index as `vtrn devices` lists it (identical GPUs share a
     /// name), or a case-insensitive substring of its name. Several Monte Carlo jobs
@@ -89,20 +91,20 @@ impl BackendArgs {
         self.kind(BackendKind::Auto)
     }
 
-    /// Builds the backend asked for (or the command's `default`), printing the warning
-    /// of an `auto` that fell back to the CPU ([`backend::select()`]).
+    /// Builds the backend asked for (or the command's `default`), with the warning of an
+    /// `auto` that fell back to the CPU ([`backend::select()`]) [`defer`]red.
     pub fn select_backend(&self, default: BackendKind) -> crate::Result<Box<dyn Backend>> {
         let chosen = backend::select(self.kind(default), self.adapter.as_deref())?;
-        warn_all(chosen.warning.as_slice());
+        defer(chosen.warning.as_slice());
         Ok(chosen.backend)
     }
 
-    /// What the backend asked for (or `auto`) comes to here, printing the warning of an
-    /// `auto` that falls back to the CPU ([`backend::resolve`]): for commands that
-    /// build their backends later, one per run.
+    /// What the backend asked for (or `auto`) comes to here, with the warning of an
+    /// `auto` that falls back to the CPU ([`backend::resolve`]) [`defer`]red: for
+    /// commands that build their backends later, one per run.
     pub fn resolve_backend(&self) -> crate::Result<BackendKind> {
         let resolved = backend::resolve(self.kind_or_auto(), self.adapter.as_deref())?;
-        warn_all(resolved.warning.as_slice());
+        defer(resolved.warning.as_slice());
         Ok(resolved.kind)
     }
 }
@@ -137,16 +139,33 @@ pub fn warn_all(warnings: &[String]) {
     }
 }
 
+/// Warnings held back until the command has succeeded (see [`defer`]).
+static DEFERRED: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+
+/// Holds `warnings` back, to be printed after the command's output when it succeeds
+/// and dropped when it fails: a warning that only matters for a result (`auto` took
+/// the CPU backend) must not turn a one-line error into two lines.
+pub fn defer(warnings: &[String]) {
+    DEFERRED
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .extend_from_slice(warnings);
+}
+
 /// Parses the process arguments, runs the command and maps the result to an exit code:
 /// 0 on success, 1 on an error (printed as one line), 2 on a usage error (from clap).
 /// A closed pipe on stdout (`vtrn terrain sample … | head -1`) ends the process quietly,
 /// as it does any Unix filter, rather than with a panic.
 pub fn main() -> ExitCode {
     quiet_on_closed_pipe();
-    private_runtime_dir();
+    crate::pmf::backend::gpu::adapters::private_runtime_dir();
     let cli = Cli::parse();
     match dispatch(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => {
+            let deferred = std::mem::take(&mut *DEFERRED.lock().unwrap_or_else(|e| e.into_inner()));
+            warn_all(&deferred);
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
@@ -194,32 +213,5 @@ fn quiet_on_closed_pipe() {
     // SIG_DFL installs no handler code.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
-}
-
-/// Mesa's Vulkan drivers print `error: XDG_RUNTIME_DIR is invalid or not set` on every
-/// run where that variable is unset, with the same `error:` prefix as vtrn's own
-/// errors. When it is unset (or not a directory), point it at a private folder
-/// `$TMPDIR/vtrn-runtime-<uid>` (mode 0700), which is what the variable is for.
-fn private_runtime_dir() {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
-        let ok = std::env::var_os("XDG_RUNTIME_DIR")
-            .map(std::path::PathBuf::from)
-            .is_some_and(|p| p.is_dir());
-        if ok {
-            return;
-        }
-        // SAFETY: getuid has no preconditions and cannot fail.
-        let uid = unsafe { libc::getuid() };
-        let dir = std::env::temp_dir().join(format!("vtrn-runtime-{uid}"));
-        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
-        let private = std::fs::metadata(&dir)
-            .is_ok_and(|m| m.is_dir() && m.permissions().mode() & 0o077 == 0);
-        if private {
-            // Called at start-up, before any other thread exists.
-            std::env::set_var("XDG_RUNTIME_DIR", &dir);
-        }
     }
 }

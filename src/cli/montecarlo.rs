@@ -18,10 +18,10 @@ use std::path::PathBuf;
 pub struct MonteCarloArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
     pub scenario: PathBuf,
-    /// Number of runs (default: the scenario's [montecarlo] runs).
-    #[arg(long)]
+    /// Number of runs, at least 1 [default: the scenario's [montecarlo] runs].
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::parse_count)]
     pub runs: Option<usize>,
-    /// Seed (default: the scenario's [montecarlo] seed).
+    /// Seed [default: the scenario's [montecarlo] seed].
     #[arg(long)]
     pub seed: Option<u64>,
     /// Worker threads (0 = all cores). At most the core count and the number of runs
@@ -43,8 +43,9 @@ pub struct MonteCarloArgs {
     /// by f32 rounding (other workgroup counts, within the parity tolerances).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=65535))]
     pub batch: u32,
-    /// Output directory (created if missing).
-    #[arg(long)]
+    /// Output directory (created once the runs are done, so an interrupted study
+    /// leaves none behind).
+    #[arg(long, default_value = "out/montecarlo")]
     pub out: PathBuf,
 }
 
@@ -57,7 +58,9 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     }
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
     super::warn_all(&scn.filter.slow_warnings());
-    crate::fsio::create_dir(&a.out)?;
+    if a.out.exists() && !a.out.is_dir() {
+        crate::fsio::create_dir(&a.out)?; // the error that names it
+    }
     let bar = super::progress::Progress::new("montecarlo", "runs", runs);
     let progress = |n: usize| bar.set(n);
     let started = std::time::Instant::now();
@@ -82,6 +85,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let plan = montecarlo::Plan { batch, ..plan };
     let (summary, curves, results) = montecarlo::run_many(&scn, runs, seed, &plan, &progress)?;
     bar.finish();
+    crate::fsio::create_dir(&a.out)?;
     report::write_outputs(&a.out, &scn.name, &summary, &curves, &results)?;
     let how = if batch > 1 {
         format!("GPU batch of {batch}")

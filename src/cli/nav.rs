@@ -76,7 +76,7 @@ pub struct NavArgs {
     #[arg(long)]
     pub telemetry: PathBuf,
     /// Output estimate CSV (see above).
-    #[arg(long)]
+    #[arg(long, default_value = "out/nav/est.csv")]
     pub out: PathBuf,
     /// Also write the track (and the truth, when given) as GeoJSON (geographic DEMs).
     #[arg(long)]

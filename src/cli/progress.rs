@@ -1,9 +1,10 @@
 //! Progress of long commands: a bar on a terminal, else a plain line now and then.
 //!
-//! On a terminal (stderr) an `indicatif` bar. Otherwise (a log file, `nohup`, CI) one
-//! line per `every` at most, to stderr: `montecarlo: 50/200 runs (25 %), 14 min 5 s
-//! elapsed, about 42 min 15 s left`, so that a long job written to a log shows it is
-//! alive and when it will end; a job shorter than `every` prints none.
+//! On a terminal (stderr) an `indicatif` bar. Otherwise (a log file, `nohup`, CI) a
+//! line to stderr, `montecarlo: 50/200 runs (25 %), 14 min 5 s elapsed, about 42 min
+//! 15 s left`, first after [`FIRST_LINE`] (so that a job of half a minute, a rendered
+//! scenario's, shows it is alive early) and then once per `every` at most; a job
+//! shorter than [`FIRST_LINE`] prints none.
 
 use std::io::{IsTerminal, Write};
 use std::sync::Mutex;
@@ -11,6 +12,10 @@ use std::time::{Duration, Instant};
 
 /// How often a progress line is written when stderr is not a terminal.
 pub const LINE_EVERY: Duration = Duration::from_secs(60);
+
+/// When the first progress line is written when stderr is not a terminal (or after
+/// `every`, if that is sooner).
+pub const FIRST_LINE: Duration = Duration::from_secs(5);
 
 /// A progress report over `len` items (see the module docs).
 pub struct Progress {
@@ -23,13 +28,17 @@ struct Lines {
     unit: String,
     len: usize,
     every: Duration,
+    /// Delay of the first line: [`FIRST_LINE`], or `every` if sooner.
+    first: Duration,
     started: Instant,
-    last: Instant,
+    /// When the last line was written; `None` before the first.
+    last: Option<Instant>,
     out: Box<dyn Write + Send>,
 }
 
 impl Progress {
-    /// A bar on a terminal, else lines every [`LINE_EVERY`] to stderr; `what` names
+    /// A bar on a terminal, else lines to stderr (the first after [`FIRST_LINE`], then
+    /// every [`LINE_EVERY`]); `what` names
     /// the command, `unit` the items (plural).
     pub fn new(what: &str, unit: &str, len: usize) -> Progress {
         if std::io::stderr().is_terminal() {
@@ -48,7 +57,8 @@ impl Progress {
         }
     }
 
-    /// Plain lines to `out`, at most one per `every`.
+    /// Plain lines to `out`: the first after [`FIRST_LINE`] (or `every` if sooner),
+    /// then at most one per `every`.
     pub fn lines(
         what: &str,
         unit: &str,
@@ -64,8 +74,9 @@ impl Progress {
                 unit: unit.into(),
                 len,
                 every,
+                first: every.min(FIRST_LINE),
                 started: now,
-                last: now,
+                last: None,
                 out,
             })),
         }
@@ -79,8 +90,12 @@ impl Progress {
         if let Some(m) = &self.lines {
             let mut l = m.lock().unwrap_or_else(|e| e.into_inner());
             let now = Instant::now();
-            if now.duration_since(l.last) >= l.every && done < l.len {
-                l.last = now;
+            let due = match l.last {
+                None => now.duration_since(l.started) >= l.first,
+                Some(last) => now.duration_since(last) >= l.every,
+            };
+            if due && done < l.len {
+                l.last = Some(now);
                 let elapsed = now.duration_since(l.started);
                 let left = if done > 0 {
                     elapsed.mul_f64((l.len - done) as f64 / done as f64)
@@ -187,6 +202,23 @@ mod tests {
             p.set(k);
         }
         assert!(quiet.0.lock().unwrap().is_empty());
+        // The first line comes early (after `first`), the next only after `every`.
+        let early = Sink::default();
+        let p = Progress::lines(
+            "run",
+            "frames",
+            10,
+            Duration::from_secs(3600),
+            Box::new(early.clone()),
+        );
+        assert_eq!(p.lines.as_ref().unwrap().lock().unwrap().first, FIRST_LINE);
+        p.lines.as_ref().unwrap().lock().unwrap().first = Duration::ZERO;
+        for k in 1..10 {
+            p.set(k);
+        }
+        let text = String::from_utf8(early.0.lock().unwrap().clone()).unwrap();
+        assert_eq!(text.lines().count(), 1, "{text}");
+        assert!(text.starts_with("run: 1/10 frames (10 %)"), "{text}");
         assert_eq!(human(Duration::from_secs(3725)), "1 h 2 min");
         assert_eq!(human(Duration::from_secs(845)), "14 min 5 s");
         assert_eq!(human(Duration::from_secs(42)), "42 s");

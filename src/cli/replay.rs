@@ -2,7 +2,7 @@
 
 use crate::error::{FormatKind, Location, Result};
 use crate::pmf::backend::BackendKind;
-use crate::pmf::{replay, FilterFile, Prior};
+use crate::pmf::{input_check, replay, FilterFile, Prior};
 use crate::report::estimates;
 use crate::sensor_log as log;
 use crate::terrain::io;
@@ -20,6 +20,13 @@ use std::sync::Arc;
 /// ignored. Positions are in the DEM's map frame: projected DEMs use their own
 /// coordinates, geographic DEMs the local east/north frame centred on the DEM (see
 /// `vtrn terrain info`).
+///
+/// The summary counts the altimeter updates that were skipped (no terrain height under
+/// the density) or beyond 5σ of every cell. One `warning:` line each (on stderr, the
+/// file still written) when the inputs look as if they do not belong together: most
+/// updates skipped or beyond 5σ; the log's first 20 readings not fitting the DEM within
+/// 3σ of the prior (and where on the DEM they do fit); a time step that varies by more
+/// than 2× (the filter's noise is per row); no process noise at all.
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// Elevation model (.hgt, .dt0/.dt1/.dt2, .tif, .asc).
@@ -34,7 +41,7 @@ pub struct ReplayArgs {
     #[command(flatten)]
     pub device: super::BackendArgs,
     /// Output estimate CSV: t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags,...
-    #[arg(long)]
+    #[arg(long, default_value = "out/replay/est.csv")]
     pub out: PathBuf,
 }
 
@@ -69,12 +76,18 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
         last.moments.cov[1][1].sqrt(),
         flagged
     );
+    let tally = input_check::UpdateTally::of(&est);
+    println!("{}", tally.summary());
     if let Some(s) = estimates::error_summary(&est, &rows) {
         println!(
             "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
             s.final_m, s.rms_m, s.max_m
         );
     }
+    let fit = input_check::readings_fit(&dem, &rows, cfg.noise.altimeter_bias, &prior);
+    let sigma = cfg.noise.measurement_sigma();
+    super::warn_all(&input_check::warnings(&tally, fit.as_ref(), &prior, sigma));
+    super::warn_all(&input_check::step_checks(&rows, &cfg.noise));
     Ok(())
 }
 

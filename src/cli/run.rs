@@ -47,6 +47,15 @@ pub fn execute(a: RunArgs) -> Result<()> {
     let terrain = scn.terrain()?;
     super::warn_all(&scn.filter.slow_warnings());
     crate::fsio::create_dir(&a.out)?;
+    if scn.camera.model == crate::sim::scenario::FrameModel::Render {
+        // A rendered flight takes tens of seconds before its first output.
+        eprintln!(
+            "vtrn run: rendering {} camera frames of {} × {} px and running them through the image front end…",
+            (scn.trajectory.duration_s * scn.camera.rate_hz).floor() as u64 + 1,
+            scn.camera.width_px,
+            scn.camera.height_px
+        );
+    }
     let started = std::time::Instant::now();
     let montecarlo::RunOutput {
         result: r,

@@ -41,7 +41,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Output sensor log (CSV).
-    #[arg(long)]
+    #[arg(long, default_value = "out/simulate/log.csv")]
     pub out: PathBuf,
     /// Also render the camera frames into this directory (PNG), with their times,
     /// POSES, the telemetry and the camera file.

@@ -11,11 +11,13 @@ use std::path::PathBuf;
 pub enum TerrainCommand {
     /// Print format, size, georeference, spacing, height range, voids and roughness.
     Info(InfoArgs),
-    /// Print the bilinear height at each point, one per line (`nan` outside or at voids).
+    /// Print the bilinear height at each point, one per line (`nan` at voids).
     ///
     /// For geographic DEMs (DTED, HGT, geographic GeoTIFF) each point is
     /// LAT,LON in degrees; for projected DEMs it is X,Y in metres (a GeoTIFF in feet is
-    /// converted to metres on reading, as `terrain info` says).
+    /// converted to metres on reading, as `terrain info` says). A point outside the
+    /// DEM is an error naming the DEM's bounds (and, for a geographic DEM where LON,LAT
+    /// would be inside, the order), with nothing printed.
     Sample(SampleArgs),
     /// Generate deterministic fractal terrain and write it as .asc or .tif.
     Generate(GenerateArgs),
@@ -86,7 +88,7 @@ pub struct GenerateArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub base_m: Option<f64>,
     /// Output file, .asc or .tif.
-    #[arg(long)]
+    #[arg(long, default_value = "out/terrain/terrain.tif")]
     pub out: PathBuf,
 }
 
@@ -96,7 +98,7 @@ pub struct RenderArgs {
     /// DEM file.
     pub file: PathBuf,
     /// Output image, .png or .svg.
-    #[arg(long)]
+    #[arg(long, default_value = "out/terrain/map.png")]
     pub out: PathBuf,
 }
 
@@ -242,6 +244,38 @@ pub fn sample_point(dem: &Dem, a: f64, b: f64) -> f64 {
     }
 }
 
+/// The DEM's native bounds of its posts: (west, east, south, north).
+fn native_bounds(dem: &Dem) -> (f64, f64, f64, f64) {
+    let (x0, y0) = dem.native_of(0.0, 0.0);
+    let (x1, y1) = dem.native_of((dem.cols() - 1) as f64, (dem.rows() - 1) as f64);
+    (x0.min(x1), x0.max(x1), y0.min(y1), y0.max(y1))
+}
+
+/// An error for a CLI point `(a, b)` outside the DEM (see [`SampleArgs`]), or `Ok`.
+fn check_inside(dem: &Dem, file: &std::path::Path, text: &str, a: f64, b: f64) -> Result<()> {
+    let (w, e, s, n) = native_bounds(dem);
+    let inside = |x: f64, y: f64| x >= w && x <= e && y >= s && y <= n;
+    let geo = dem.is_geographic();
+    let (x, y) = if geo { (b, a) } else { (a, b) };
+    if inside(x, y) {
+        return Ok(());
+    }
+    let what = if geo {
+        let swapped = if inside(a, b) {
+            format!("; points are LAT,LON: did you mean {b},{a}?")
+        } else {
+            "; points are LAT,LON".into()
+        };
+        format!("lat {s}..{n}, lon {w}..{e}{swapped}")
+    } else {
+        format!("x {w}..{e}, y {s}..{n}; points are X,Y in its own coordinates")
+    };
+    Err(Error::invalid(
+        "point",
+        format!("`{text}` lies outside {} ({what})", file.display()),
+    ))
+}
+
 fn sample(a: SampleArgs) -> Result<()> {
     // Validate every point before printing anything.
     let pts = a
@@ -250,6 +284,9 @@ fn sample(a: SampleArgs) -> Result<()> {
         .map(|p| parse_pair(p))
         .collect::<Result<Vec<_>>>()?;
     let dem = io::open(&a.file)?;
+    for (text, &(x, y)) in a.points.iter().zip(&pts) {
+        check_inside(&dem, &a.file, text, x, y)?;
+    }
     let mut out = String::new();
     for (x, y) in pts {
         let h = sample_point(&dem, x, y);

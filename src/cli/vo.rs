@@ -96,9 +96,11 @@ pub struct VoArgs {
     #[arg(long, value_name = "POSES.csv")]
     pub poses: Option<PathBuf>,
     /// Output CSV, one row per pair, written atomically.
-    #[arg(long, value_name = "VO.csv")]
+    #[arg(long, value_name = "VO.csv", default_value = "out/vo/vo.csv")]
     pub out: PathBuf,
-    /// Write a PNG per pair with the inlier tracks drawn into this directory.
+    /// Write a PNG per pair into this directory: the inlier tracks drawn on frame 0 (red
+    /// dot: frame-0 position, green line: to the frame-1 position) and a legend strip
+    /// (frames, method, inlier / match / feature counts, status).
     #[arg(long, value_name = "DIR")]
     pub debug: Option<PathBuf>,
     /// Also write the sensor log of `vtrn replay` (see --help).
@@ -233,48 +235,21 @@ fn format_row(r: &Row, attitude: bool) -> String {
     s
 }
 
-/// A PNG of the working-level frame 0 with the inlier tracks drawn (frame-0 point red,
-/// line to the frame-1 point green).
-fn debug_png(img: &Gray, scale: f64, m: Option<&PairMotion>) -> Vec<u8> {
-    let (w, h) = (img.width as u32, img.height as u32);
-    let mut out = image::RgbImage::from_fn(w, h, |x, y| {
-        let v = (img.data[(y * w + x) as usize].clamp(0.0, 1.0) * 255.0) as u8;
-        image::Rgb([v, v, v])
-    });
-    let put = |x: i64, y: i64, c: [u8; 3], out: &mut image::RgbImage| {
-        if x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h {
-            out.put_pixel(x as u32, y as u32, image::Rgb(c));
-        }
+/// A PNG of the working-level frame 0 with the inlier tracks drawn and a legend
+/// ([`crate::report::vo_debug`]).
+fn debug_png(img: &Gray, scale: f64, row: &Row) -> Vec<u8> {
+    let none = Vec::new();
+    let inliers = row.motion.as_ref().map_or(&none, |m| &m.inliers);
+    let legend = crate::report::vo_debug::PairLegend {
+        frame0: &row.frame0,
+        frame1: &row.frame1,
+        method: row.method,
+        features: row.features,
+        matches: row.matches,
+        inliers: row.motion.as_ref().map_or(0, |m| m.n_inliers),
+        status: row.status,
     };
-    if let Some(m) = m {
-        for (a, b) in &m.inliers {
-            let (x0, y0) = (a.x / scale, a.y / scale);
-            let (x1, y1) = (b.x / scale, b.y / scale);
-            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-            for k in 0..=n {
-                let t = k as f64 / n as f64;
-                let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
-                put(x.floor() as i64, y.floor() as i64, [0, 255, 0], &mut out);
-            }
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    put(
-                        x0.floor() as i64 + dx,
-                        y0.floor() as i64 + dy,
-                        [255, 0, 0],
-                        &mut out,
-                    );
-                }
-            }
-        }
-    }
-    let mut bytes = Vec::new();
-    // Encoding an in-memory RGB8 buffer cannot fail except on allocation.
-    let _ = out.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    );
-    bytes
+    crate::report::vo_debug::pair_png(img, scale, inliers, &legend)
 }
 
 /// The inputs of a run, all validated before any frame is processed.
@@ -599,10 +574,7 @@ fn write_debug_png(dir: &Path, k: usize, row: &Row, f0: &Frame) -> Result<()> {
             .unwrap_or_default()
             .to_string_lossy()
     );
-    fsio::write_atomic(
-        &dir.join(name),
-        &debug_png(f0.working(), f0.scale(), row.motion.as_ref()),
-    )
+    fsio::write_atomic(&dir.join(name), &debug_png(f0.working(), f0.scale(), row))
 }
 
 /// The sensor log of `vtrn replay`, one row per frame: the first row has no motion; a

@@ -16,6 +16,7 @@
 //!   re-acquiring) from the filter's own statistics.
 //! - [`config`]: the filter's tuning, the per-flight prior, and the TOML filter file.
 //! - [`replay`]: running the filter over a [`crate::sensor_log`].
+//! - [`input_check`]: whether a log, a DEM and a filter file belong together.
 //!
 //! The model: `x_{t+1} = x_t + u_t + w_t`, `w_t ~ N(0, Q_t)` (horizontal position,
 //! map frame, metres); `y_t = h(x_t) + v_t`, `v_t ~ N(0, σ_alt² + σ_map²)` with h the
@@ -26,6 +27,7 @@ pub mod backend;
 pub mod config;
 pub mod filter;
 pub mod grid;
+pub mod input_check;
 pub mod integrity;
 pub mod kernel;
 pub mod replay;

@@ -21,7 +21,7 @@ pub const OUTPUT_FILES: [&str; 6] = [
     "map.svg",
     "north_error.svg",
     "east_error.svg",
-    "range_error.svg",
+    "horizontal_error.svg",
 ];
 
 /// One flight as the report sees it: per-step times, the true, pure-INS and
@@ -95,7 +95,7 @@ impl FlightRecord<'_> {
 
     /// Writes into the existing directory `out`: flight.csv, log.csv, map.svg (the
     /// tracks over `dem`, centred on `center`, titled with `scenario`),
-    /// north_error.svg, east_error.svg, range_error.svg and, over geographic terrain,
+    /// north_error.svg, east_error.svg, horizontal_error.svg and, over geographic terrain,
     /// tracks.geojson (WGS84). Returns the names written, in order.
     pub fn write_outputs(
         &self,
@@ -160,7 +160,7 @@ impl FlightRecord<'_> {
         )
     }
 
-    /// north_error.svg, east_error.svg and range_error.svg (with the PCRB) in `out`:
+    /// north_error.svg, east_error.svg and horizontal_error.svg (with the PCRB) in `out`:
     /// each method's error against time.
     fn write_error_plots(&self, out: &Path) -> Result<()> {
         let r = self.score;
@@ -208,11 +208,12 @@ impl FlightRecord<'_> {
                 .map(|(&t, &b)| (t, b))
                 .collect(),
         ));
-        plots::lines(
-            &out.join("range_error.svg"),
-            "range error",
+        // The radial (horizontal) error, on a log axis: TRN metres beside INS drift.
+        plots::lines_log(
+            &out.join("horizontal_error.svg"),
+            "horizontal error (radial distance from the truth)",
             "time (s)",
-            "range error (m)",
+            "horizontal error (m)",
             &range,
         )
     }

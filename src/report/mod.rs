@@ -1,5 +1,6 @@
 //! Scoring and output: error metrics (RMS, CEP, R95, NEES, divergence), the posterior
-//! Cramér–Rao bound, SVG plots, GeoJSON tracks, the estimate CSV of a replay.
+//! Cramér–Rao bound, SVG plots, GeoJSON tracks, the estimate CSV of a replay, the
+//! pictures of `vtrn vo --debug`.
 
 pub mod estimates;
 pub mod flight;
@@ -9,3 +10,4 @@ pub mod montecarlo;
 pub mod nav;
 pub mod pcrb;
 pub mod plots;
+pub mod vo_debug;

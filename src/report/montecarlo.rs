@@ -340,7 +340,7 @@ pub const OUTPUT_FILES: [&str; 5] = [
 ];
 
 /// Writes [`OUTPUT_FILES`] into the existing directory `out`: the summary as JSON, the
-/// RMS curves and terminal errors as CSV, the RMS-versus-time plot and the TRN's
+/// RMS curves and terminal errors as CSV, the RMS-versus-time plot (log axis) and the TRN's
 /// terminal scatter (titled with `scenario`). Each file is written atomically.
 pub fn write_outputs(
     out: &Path,
@@ -355,7 +355,7 @@ pub fn write_outputs(
     write_atomic(&out.join("rms.csv"), curves_csv(curves).as_bytes())?;
     write_atomic(&out.join("terminal.csv"), terminal_csv(results).as_bytes())?;
     let col = |y: fn(&StepRms) -> f64| curves.iter().map(|c| (c.t_s, y(c))).collect::<Vec<_>>();
-    plots::lines(
+    plots::lines_log(
         &out.join("rms_vs_time.svg"),
         &format!("{scenario}: radial RMS over {runs} runs"),
         "time (s)",

@@ -2,12 +2,17 @@
 //! needed): the terrain map with tracks, error curves against time, and the terminal
 //! error scatter with its CEP circle — the paper's figures 4–17.
 //!
-//! Every plot is rendered into memory and written atomically.
+//! Every plot is rendered into memory and written atomically. Errors spanning orders of
+//! magnitude (a 3 m TRN beside a 250 m INS drift) go on a log axis ([`lines_log`]),
+//! each decade ticked at 1, 2 and 5; the map's axes are ticked at its edges too; the
+//! scatter's legend sits in a strip under the plot, off the data.
 
 use crate::error::{Error, Result};
 use crate::terrain::render::ramp_rgb;
 use crate::terrain::Dem;
+use plotters::coord::ranged1d::{AsRangedCoord, DefaultFormatting, KeyPointHint, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
+use plotters::coord::CoordTranslate;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -55,9 +60,9 @@ impl<'a> Series<'a> {
     }
 
     /// Draws the series on `chart` with a legend swatch that looks like the line.
-    fn draw<'c, DB: DrawingBackend + 'c>(
+    fn draw<'c, DB: DrawingBackend + 'c, CT: CoordTranslate<From = (f64, f64)>>(
         &self,
-        chart: &mut ChartContext<'c, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+        chart: &mut ChartContext<'c, DB, CT>,
         pts: Vec<(f64, f64)>,
     ) -> Result<()> {
         let style = ShapeStyle::from(&self.color).stroke_width(self.width);
@@ -113,7 +118,7 @@ fn write_svg(path: &Path, svg: String) -> Result<()> {
     crate::fsio::write_atomic(path, svg.as_bytes())
 }
 
-/// Line chart of `series` against time.
+/// Line chart of `series` against time, linear axes.
 pub fn lines(
     path: &Path,
     title: &str,
@@ -121,35 +126,169 @@ pub fn lines(
     y_label: &str,
     series: &[Series],
 ) -> Result<()> {
+    let (x0, x1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let (y0, y1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let y0 = y0.min(0.0);
+    let y_range = y0..y1 + LEGEND_HEADROOM * (y1 - y0);
+    let labels = Labels {
+        x: x_label,
+        y: y_label,
+        log_y: false,
+    };
+    chart_lines(path, title, labels, (x0..x1, y_range), series, |p| {
+        p.1.is_finite()
+    })
+}
+
+/// Line chart of `series` against time with a logarithmic y axis (values ≤ 0 left
+/// out), ticked at 1, 2 and 5 of each decade: for errors that span orders of magnitude,
+/// so that a curve of metres and one of hundreds of metres can both be read.
+pub fn lines_log(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<()> {
+    let (x0, x1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let positive = || {
+        series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .filter(|v| v.is_finite() && *v > 0.0)
+    };
+    let lo = positive().fold(f64::INFINITY, f64::min);
+    let hi = positive().fold(0.0, f64::max);
+    let (lo, hi) = if lo.is_finite() && hi > lo {
+        (lo, hi)
+    } else {
+        (0.1, 10.0)
+    };
+    // Down to the 1-2-5 tick below the data; the legend's headroom as a share of the
+    // decades spanned.
+    let lo = nice_floor(lo);
+    let top = hi * (hi / lo).powf(LEGEND_HEADROOM);
+    let ticks = log_ticks(lo, top);
+    let labels = Labels {
+        x: x_label,
+        y: y_label,
+        log_y: true,
+    };
+    let y_range = Ticked {
+        inner: LogCoord::from((lo..top).log_scale()),
+        ticks,
+    };
+    chart_lines(path, title, labels, (x0..x1, y_range), series, |p| {
+        p.1.is_finite() && p.1 > 0.0
+    })
+}
+
+/// An f64 axis ticked at given points (plotters' own `WithKeyPoints` has no default
+/// formatting, so no label formatter can be set on it).
+struct Ticked<R: Ranged<ValueType = f64>> {
+    inner: R,
+    ticks: Vec<f64>,
+}
+
+impl<R: Ranged<ValueType = f64>> Ranged for Ticked<R> {
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        self.inner.map(v, limit)
+    }
+    fn key_points<H: KeyPointHint>(&self, _hint: H) -> Vec<f64> {
+        self.ticks.clone()
+    }
+    fn range(&self) -> std::ops::Range<f64> {
+        self.inner.range()
+    }
+}
+
+/// Axis descriptions of a line chart, and whether y is logarithmic (its labels then
+/// print as many decimals as a 1-2-5 tick needs).
+struct Labels<'a> {
+    x: &'a str,
+    y: &'a str,
+    log_y: bool,
+}
+
+/// The largest 1, 2 or 5 × 10ᵏ at or below `v` (> 0).
+fn nice_floor(v: f64) -> f64 {
+    let e = 10f64.powf(v.log10().floor());
+    [5.0, 2.0, 1.0]
+        .into_iter()
+        .map(|m| m * e)
+        .find(|&t| t <= v * (1.0 + 1e-12))
+        .unwrap_or(e)
+}
+
+/// The 1-2-5 ticks of each decade within `[lo, hi]`.
+fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut e = 10f64.powf(lo.log10().floor());
+    while e <= hi {
+        for m in [1.0, 2.0, 5.0] {
+            let t = m * e;
+            if t >= lo * (1.0 - 1e-12) && t <= hi {
+                out.push(t);
+            }
+        }
+        e *= 10.0;
+    }
+    out
+}
+
+/// A tick value as text: no decimals from 10 up, else as many as it needs (0.05, 0.2).
+fn tick_text(v: f64) -> String {
+    if v.abs() >= 10.0 || v == 0.0 {
+        format!("{v:.0}")
+    } else {
+        let d = (-v.abs().log10().floor()).max(0.0) as usize;
+        format!("{v:.d$}")
+    }
+}
+
+/// The line chart of [`lines`] and [`lines_log`] on the axes `ranges`, with the
+/// points that `keep` keeps.
+fn chart_lines<Y: AsRangedCoord<Value = f64>>(
+    path: &Path,
+    title: &str,
+    labels: Labels,
+    ranges: (std::ops::Range<f64>, Y),
+    series: &[Series],
+    keep: impl Fn(&(f64, f64)) -> bool,
+) -> Result<()>
+where
+    Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (800, 480)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
-        let (x0, x1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
-        let (y0, y1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(
-                x0..x1,
-                y0.min(0.0)..y1 + LEGEND_HEADROOM * (y1 - y0.min(0.0)),
-            )
+            .build_cartesian_2d(ranges.0, ranges.1)
             .map_err(plot_err)?;
+        let log_y = labels.log_y;
+        let y_fmt = move |v: &f64| {
+            if log_y {
+                tick_text(*v)
+            } else {
+                format!("{v:.1}")
+            }
+        };
         chart
             .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
+            .x_desc(labels.x)
+            .y_desc(labels.y)
+            .y_label_formatter(&y_fmt)
             .draw()
             .map_err(plot_err)?;
         for s in series {
-            let pts: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .copied()
-                .filter(|p| p.1.is_finite())
-                .collect();
+            let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(&keep).collect();
             s.draw(&mut chart, pts)?;
         }
         chart
@@ -186,19 +325,32 @@ pub fn track_map(
         let root = root.titled(title, ("sans-serif", 20)).map_err(plot_err)?;
         let (map_area, bar_area) = root.split_horizontally(W - BAR_AREA);
         let (xa, xb, ya, yb) = dem.map_extent();
+        let (xa, xb) = (km(xa, origin[0]), km(xb, origin[0]));
+        let (ya, yb) = (km(ya, origin[1]), km(yb, origin[1]));
         let mut chart = ChartBuilder::on(&map_area)
             .margin(12)
+            .margin_right(24)
             .x_label_area_size(40)
-            .y_label_area_size(50)
+            .y_label_area_size(56)
             .build_cartesian_2d(
-                km(xa, origin[0])..km(xb, origin[0]),
-                km(ya, origin[1])..km(yb, origin[1]),
+                Ticked {
+                    inner: RangedCoordf64::from(xa..xb),
+                    ticks: edge_ticks(xa, xb),
+                },
+                Ticked {
+                    inner: RangedCoordf64::from(ya..yb),
+                    ticks: edge_ticks(ya, yb),
+                },
             )
             .map_err(plot_err)?;
+        let x_fmt = |v: &f64| edge_tick_text(*v, xa, xb);
+        let y_fmt = |v: &f64| edge_tick_text(*v, ya, yb);
         chart
             .configure_mesh()
             .x_desc("east (km)")
             .y_desc("north (km)")
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&y_fmt)
             .disable_mesh()
             .draw()
             .map_err(plot_err)?;
@@ -233,6 +385,35 @@ pub fn track_map(
         root.present().map_err(plot_err)?;
     }
     write_svg(path, svg)
+}
+
+/// Ticks of a map axis from `a` to `b` (km): both edges, and the multiples of a 1-2-5
+/// step (about 5 to a side) that lie more than 0.4 step inside them, so that the labels
+/// do not overlap.
+fn edge_ticks(a: f64, b: f64) -> Vec<f64> {
+    let step = nice_floor((b - a) / 5.0);
+    let mut out = vec![a];
+    let mut k = (a / step).ceil();
+    while k * step < b {
+        let t = k * step;
+        if t - a > 0.4 * step && b - t > 0.4 * step {
+            out.push(t);
+        }
+        k += 1.0;
+    }
+    out.push(b);
+    out
+}
+
+/// A map tick of [`edge_ticks`] as text: the edges `a`, `b` to 2 decimals, the others
+/// with the decimals their step needs.
+fn edge_tick_text(v: f64, a: f64, b: f64) -> String {
+    if v == a || v == b {
+        return format!("{v:.2}");
+    }
+    let step = nice_floor((b - a) / 5.0);
+    let d = (-step.log10().floor()).max(0.0) as usize;
+    format!("{v:.d$}")
 }
 
 /// Map coordinate `v` (m) relative to `o`, in km.
@@ -310,19 +491,22 @@ fn height_bar<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Terminal error scatter (east, north, m) with the CEP circle centred on the origin.
+/// Terminal error scatter (east, north, m) with the CEP circle centred on the origin;
+/// the legend in a strip below the plot, so that it hides no run.
 pub fn terminal_scatter(path: &Path, title: &str, points: &[[f64; 2]], cep_m: f64) -> Result<()> {
+    const LEGEND_STRIP: u32 = 36;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (640, 640)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (640, 640 + LEGEND_STRIP)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
+        let (plot_area, strip) = root.split_vertically(640);
         let lim = points
             .iter()
             .flat_map(|p| [p[0].abs(), p[1].abs()])
             .filter(|v| v.is_finite())
             .fold(cep_m.max(1.0), f64::max)
             * 1.1;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(&plot_area)
             .caption(title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(40)
@@ -341,9 +525,7 @@ pub fn terminal_scatter(path: &Path, title: &str, points: &[[f64; 2]], cep_m: f6
                     .iter()
                     .map(|p| Circle::new((p[0], p[1]), 2, TRN_COLOR.filled())),
             )
-            .map_err(plot_err)?
-            .label("terminal error")
-            .legend(|(x, y)| Circle::new((x + 10, y), 3, TRN_COLOR.filled()));
+            .map_err(plot_err)?;
         let circle: Vec<(f64, f64)> = (0..=180)
             .map(|k| {
                 let a = k as f64 / 180.0 * std::f64::consts::TAU;
@@ -355,16 +537,44 @@ pub fn terminal_scatter(path: &Path, title: &str, points: &[[f64; 2]], cep_m: f6
                 circle,
                 ShapeStyle::from(&BLACK).stroke_width(2),
             ))
-            .map_err(plot_err)?
-            .label(format!("CEP {cep_m:.1} m"))
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
             .map_err(plot_err)?;
+        scatter_legend(&strip, points.len(), cep_m)?;
         root.present().map_err(plot_err)?;
     }
     write_svg(path, svg)
+}
+
+/// The legend of [`terminal_scatter`] on its own strip: a dot for the runs' terminal
+/// errors, a line for the CEP circle.
+fn scatter_legend<DB: DrawingBackend>(
+    strip: &DrawingArea<DB, plotters::coord::Shift>,
+    runs: usize,
+    cep_m: f64,
+) -> Result<()> {
+    let font = ("sans-serif", 14).into_font();
+    let y = 14;
+    strip
+        .draw(&Circle::new((74, y), 3, TRN_COLOR.filled()))
+        .map_err(plot_err)?;
+    strip
+        .draw(&Text::new(
+            format!("terminal error of each run ({runs})"),
+            (86, y - 8),
+            font.clone(),
+        ))
+        .map_err(plot_err)?;
+    strip
+        .draw(&PathElement::new(
+            vec![(340, y), (364, y)],
+            ShapeStyle::from(&BLACK).stroke_width(2),
+        ))
+        .map_err(plot_err)?;
+    strip
+        .draw(&Text::new(
+            format!("CEP {cep_m:.1} m (half the runs inside)"),
+            (372, y - 8),
+            font,
+        ))
+        .map_err(plot_err)?;
+    Ok(())
 }

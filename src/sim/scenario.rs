@@ -399,9 +399,10 @@ impl Scenario {
             return Err(Error::invalid(
                 "scenario",
                 format!(
-                    "`{}` is neither a file nor a built-in scenario ({})",
+                    "`{}` is neither a file nor a built-in scenario ({}){}",
                     path.display(),
-                    names.join(", ")
+                    names.join(", "),
+                    scenario_files_hint(path)
                 ),
             ));
         }
@@ -452,7 +453,8 @@ impl Scenario {
         MonteCarloConfig::RUNS.check(path, "montecarlo.runs", self.montecarlo.runs as f64)
     }
 
-    /// Resolves a terrain file name: `data:NAME` in `$VTRN_DATA_DIR` when it is set;
+    /// Resolves a terrain file name: `data:NAME` in `$VTRN_DATA_DIR` when it is set and
+    /// not empty;
     /// otherwise in `../shared/data` beside the working directory, then beside the
     /// repository the scenario file sits in (`<scenario dir>/../../shared/data`), the
     /// first that has the file. An absolute path is taken as is, anything else relative
@@ -467,8 +469,8 @@ impl Scenario {
                 self.base_dir.join(p)
             });
         };
-        let tried: Vec<PathBuf> = match std::env::var_os("VTRN_DATA_DIR") {
-            Some(d) => vec![PathBuf::from(d).join(name)],
+        let tried: Vec<PathBuf> = match data_dir_env() {
+            Some(d) => vec![d.join(name)],
             None => vec![
                 PathBuf::from("../shared/data").join(name),
                 self.base_dir.join("../../shared/data").join(name),
@@ -483,7 +485,7 @@ impl Scenario {
             format!(
                 "`{f}`: no such file in {}{}; set VTRN_DATA_DIR to the folder that holds {name}",
                 list.join(" or "),
-                if std::env::var_os("VTRN_DATA_DIR").is_some() {
+                if data_dir_env().is_some() {
                     " (from VTRN_DATA_DIR)"
                 } else {
                     ""
@@ -747,6 +749,37 @@ impl AttitudeConfig {
 impl MonteCarloConfig {
     /// Runs: at least 1, at most a million.
     pub const RUNS: Range = Range::closed(1.0, 1e6, "runs");
+}
+
+/// For a name that is neither a file nor a built-in: `; did you mean
+/// scenarios/NAME.toml?` when that file exists in `./scenarios`, else the scenario files
+/// found there (`; scenarios/ has a.toml, b.toml`), else nothing.
+fn scenario_files_hint(name: &Path) -> String {
+    let dir = Path::new("scenarios");
+    let guess = dir.join(name).with_extension("toml");
+    if guess.is_file() {
+        return format!("; did you mean {}?", guess.display());
+    }
+    let mut files: Vec<String> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".toml"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        String::new()
+    } else {
+        format!("; scenarios/ has {}", files.join(", "))
+    }
+}
+
+/// `$VTRN_DATA_DIR`, when it is set and not empty (an empty value counts as unset).
+pub fn data_dir_env() -> Option<PathBuf> {
+    std::env::var_os("VTRN_DATA_DIR")
+        .filter(|d| !d.is_empty())
+        .map(PathBuf::from)
 }
 
 #[cfg(test)]

@@ -356,7 +356,7 @@ fn outline(img: &mut image::RgbImage, x: u32, y: u32, w: u32, h: u32, c: image::
 
 /// ASCII text in the 8×8 bitmap font at [`TEXT_SCALE`], top-left at (x, y); clipped at
 /// the image's edges.
-fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, c: image::Rgb<u8>) {
+pub(crate) fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, c: image::Rgb<u8>) {
     use font8x8::UnicodeFonts;
     let s = TEXT_SCALE;
     for (k, ch) in text.chars().enumerate() {

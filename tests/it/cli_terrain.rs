@@ -52,7 +52,7 @@ fn sample_on_hgt() {
     let Some(p) = common::data_file("N47E009.hgt") else {
         return;
     };
-    let out = vtrn(&["terrain", "sample", s(&p), "47.25,9.34", "0,0"]);
+    let out = vtrn(&["terrain", "sample", s(&p), "47.25,9.34"]);
     assert!(
         out.status.success(),
         "{}",
@@ -60,13 +60,17 @@ fn sample_on_hgt() {
     );
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 2, "{text}");
+    assert_eq!(lines.len(), 1, "{text}");
     let h: f64 = lines[0].parse().expect("a number");
     assert!(
         h.is_finite() && (1000.0..2600.0).contains(&h),
         "Säntis area: {h}"
     );
-    assert_eq!(lines[1], "nan");
+    // A point off the map is an error (it printed `nan` before), nothing on stdout.
+    let out = vtrn(&["terrain", "sample", s(&p), "47.25,9.34", "0,0"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(out.stdout.is_empty());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`0,0` lies outside"));
 }
 
 #[test]

@@ -23,9 +23,9 @@ pub fn vtrn_bin() -> PathBuf {
 }
 
 /// Directory of the real DEM files: `VTRN_DATA_DIR`, default `../shared/data`
-/// (relative to the crate root).
+/// (relative to the crate root); an empty `VTRN_DATA_DIR` counts as unset, as in vtrn.
 pub fn data_dir() -> PathBuf {
-    match std::env::var_os("VTRN_DATA_DIR") {
+    match std::env::var_os("VTRN_DATA_DIR").filter(|d| !d.is_empty()) {
         Some(d) => {
             let p = PathBuf::from(d);
             if p.is_absolute() {

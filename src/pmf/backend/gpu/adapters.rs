@@ -87,6 +87,7 @@ static REGISTRY: OnceLock<Registry> = OnceLock::new();
 
 fn registry() -> &'static Registry {
     REGISTRY.get_or_init(|| {
+        private_runtime_dir();
         // The primary backends (Vulkan, Metal, DX12) by default: the GL backend has no
         // compute advantage here and its EGL start-up prints loader noise on headless
         // machines. WGPU_BACKEND (read by `with_env`) still overrides.
@@ -100,6 +101,36 @@ fn registry() -> &'static Registry {
             adapters,
         }
     })
+}
+
+/// Mesa's Vulkan drivers print `error: XDG_RUNTIME_DIR is invalid or not set` on every
+/// process where that variable is unset, with the same `error:` prefix as vtrn's own
+/// errors (and a test run's output reads as failing). When it is unset (or not a
+/// directory), point it at a private folder `$TMPDIR/vtrn-runtime-<uid>` (mode 0700),
+/// which is what the variable is for. The CLI calls it at start-up; the instance calls
+/// it before its creation, so that library users and the tests get it too. It sets a
+/// process environment variable, so it runs before the first instance only (once), when
+/// no GPU driver code is running yet.
+pub fn private_runtime_dir() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+        let ok = std::env::var_os("XDG_RUNTIME_DIR")
+            .map(std::path::PathBuf::from)
+            .is_some_and(|p| p.is_dir());
+        if ok {
+            return;
+        }
+        // SAFETY: getuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::getuid() };
+        let dir = std::env::temp_dir().join(format!("vtrn-runtime-{uid}"));
+        let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        let private = std::fs::metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.permissions().mode() & 0o077 == 0);
+        if private {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
 }
 
 /// The adapters of this process's instance, best first (see
