@@ -28,4 +28,4 @@ for f in scenarios/*.toml; do
 done
 "$vtrn" run --backend cpu --out "$tmp/run"
 cp "$tmp/run/map.svg" docs/results/run-map.svg
-cp "$tmp/run/range_error.svg" docs/results/run-range-error.svg
+cp "$tmp/run/horizontal_error.svg" docs/results/run-horizontal-error.svg

@@ -8,7 +8,9 @@ use crate::pmf::filter::Estimate;
 use crate::report::geojson;
 use crate::report::metrics::method_metrics;
 use crate::report::montecarlo::{RunResult, RMS_SKIP_S};
-use crate::report::plots::{self, Series, BOUND_COLOR, INS_COLOR, TRN_COLOR, TRUE_COLOR, VO_COLOR};
+use crate::report::plots::{
+    self, Axes, Series, YScale, BOUND_COLOR, INS_COLOR, TRN_COLOR, TRUE_COLOR, VO_COLOR,
+};
 use crate::sensor_log::{self, LogRow};
 use crate::terrain::Dem;
 use std::path::Path;
@@ -184,18 +186,22 @@ impl FlightRecord<'_> {
             })
             .collect::<Vec<_>>()
         };
+        let axes = |y, y_scale| Axes {
+            x: "time (s)",
+            y,
+            y_scale,
+        };
+        let linear = YScale::Linear;
         plots::lines(
             &out.join("north_error.svg"),
             "north error",
-            "time (s)",
-            "north error (m)",
+            axes("north error (m)", linear),
             &series(&|e| e[1]),
         )?;
         plots::lines(
             &out.join("east_error.svg"),
             "east error",
-            "time (s)",
-            "east error (m)",
+            axes("east error (m)", linear),
             &series(&|e| e[0]),
         )?;
         let mut range = series(&|e| e[0].hypot(e[1]));
@@ -209,11 +215,10 @@ impl FlightRecord<'_> {
                 .collect(),
         ));
         // The radial (horizontal) error, on a log axis: TRN metres beside INS drift.
-        plots::lines_log(
+        plots::lines(
             &out.join("horizontal_error.svg"),
             "horizontal error (radial distance from the truth)",
-            "time (s)",
-            "horizontal error (m)",
+            axes("horizontal error (m)", YScale::Log),
             &range,
         )
     }

@@ -355,11 +355,14 @@ pub fn write_outputs(
     write_atomic(&out.join("rms.csv"), curves_csv(curves).as_bytes())?;
     write_atomic(&out.join("terminal.csv"), terminal_csv(results).as_bytes())?;
     let col = |y: fn(&StepRms) -> f64| curves.iter().map(|c| (c.t_s, y(c))).collect::<Vec<_>>();
-    plots::lines_log(
+    plots::lines(
         &out.join("rms_vs_time.svg"),
         &format!("{scenario}: radial RMS over {runs} runs"),
-        "time (s)",
-        "RMS error (m)",
+        plots::Axes {
+            x: "time (s)",
+            y: "RMS error (m)",
+            y_scale: plots::YScale::Log,
+        },
         &[
             Series::solid("pure INS", INS_COLOR, col(|c| c.ins_rms_m)),
             Series::solid("vision only", VO_COLOR, col(|c| c.vision_only_rms_m)),

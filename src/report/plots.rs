@@ -3,7 +3,7 @@
 //! error scatter with its CEP circle — the paper's figures 4–17.
 //!
 //! Every plot is rendered into memory and written atomically. Errors spanning orders of
-//! magnitude (a 3 m TRN beside a 250 m INS drift) go on a log axis ([`lines_log`]),
+//! magnitude (a 3 m TRN beside a 250 m INS drift) go on a log axis ([`YScale::Log`]),
 //! each decade ticked at 1, 2 and 5; the map's axes are ticked at its edges too; the
 //! scatter's legend sits in a strip under the plot, off the data.
 
@@ -118,39 +118,37 @@ fn write_svg(path: &Path, svg: String) -> Result<()> {
     crate::fsio::write_atomic(path, svg.as_bytes())
 }
 
-/// Line chart of `series` against time, linear axes.
-pub fn lines(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[Series],
-) -> Result<()> {
-    let (x0, x1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
-    let (y0, y1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
-    let y0 = y0.min(0.0);
-    let y_range = y0..y1 + LEGEND_HEADROOM * (y1 - y0);
-    let labels = Labels {
-        x: x_label,
-        y: y_label,
-        log_y: false,
-    };
-    chart_lines(path, title, labels, (x0..x1, y_range), series, |p| {
-        p.1.is_finite()
-    })
+/// How a line chart's y axis is scaled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum YScale {
+    /// Linear, from 0 (or below, for negative values).
+    Linear,
+    /// Logarithmic (values ≤ 0 left out), ticked at 1, 2 and 5 of each decade: for
+    /// errors that span orders of magnitude, so that a curve of metres and one of
+    /// hundreds of metres can both be read.
+    Log,
 }
 
-/// Line chart of `series` against time with a logarithmic y axis (values ≤ 0 left
-/// out), ticked at 1, 2 and 5 of each decade: for errors that span orders of magnitude,
-/// so that a curve of metres and one of hundreds of metres can both be read.
-pub fn lines_log(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[Series],
-) -> Result<()> {
+/// The axes of a line chart: their descriptions and the y axis's scale.
+#[derive(Debug, Clone, Copy)]
+pub struct Axes<'a> {
+    pub x: &'a str,
+    pub y: &'a str,
+    pub y_scale: YScale,
+}
+
+/// Line chart of `series` against time on `axes`, the legend upper right above the
+/// data.
+pub fn lines(path: &Path, title: &str, axes: Axes, series: &[Series]) -> Result<()> {
     let (x0, x1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    if axes.y_scale == YScale::Linear {
+        let (y0, y1) = finite_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+        let y0 = y0.min(0.0);
+        let y_range = y0..y1 + LEGEND_HEADROOM * (y1 - y0);
+        return chart_lines(path, title, axes, (x0..x1, y_range), series, |p| {
+            p.1.is_finite()
+        });
+    }
     let positive = || {
         series
             .iter()
@@ -168,17 +166,11 @@ pub fn lines_log(
     // decades spanned.
     let lo = nice_floor(lo);
     let top = hi * (hi / lo).powf(LEGEND_HEADROOM);
-    let ticks = log_ticks(lo, top);
-    let labels = Labels {
-        x: x_label,
-        y: y_label,
-        log_y: true,
-    };
     let y_range = Ticked {
         inner: LogCoord::from((lo..top).log_scale()),
-        ticks,
+        ticks: log_ticks(lo, top),
     };
-    chart_lines(path, title, labels, (x0..x1, y_range), series, |p| {
+    chart_lines(path, title, axes, (x0..x1, y_range), series, |p| {
         p.1.is_finite() && p.1 > 0.0
     })
 }
@@ -204,14 +196,6 @@ impl<R: Ranged<ValueType = f64>> Ranged for Ticked<R> {
     }
 }
 
-/// Axis descriptions of a line chart, and whether y is logarithmic (its labels then
-/// print as many decimals as a 1-2-5 tick needs).
-struct Labels<'a> {
-    x: &'a str,
-    y: &'a str,
-    log_y: bool,
-}
-
 /// The largest 1, 2 or 5 × 10ᵏ at or below `v` (> 0).
 fn nice_floor(v: f64) -> f64 {
     let e = 10f64.powf(v.log10().floor());
@@ -222,38 +206,48 @@ fn nice_floor(v: f64) -> f64 {
         .unwrap_or(e)
 }
 
-/// The 1-2-5 ticks of each decade within `[lo, hi]`.
+/// The ticks of each decade within `[lo, hi]`: 1, 2 and 5 × 10ᵏ, or, where that gives
+/// fewer than 5 (a span of about a decade), 1, 1.5, 2, 3, 4, 5, 6, 7 and 8 × 10ᵏ.
 fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
-    let mut out = Vec::new();
-    let mut e = 10f64.powf(lo.log10().floor());
-    while e <= hi {
-        for m in [1.0, 2.0, 5.0] {
-            let t = m * e;
-            if t >= lo * (1.0 - 1e-12) && t <= hi {
-                out.push(t);
+    let pick = |mantissas: &[f64]| {
+        let mut out = Vec::new();
+        let mut e = 10f64.powf(lo.log10().floor());
+        while e <= hi {
+            for m in mantissas {
+                let t = m * e;
+                if t >= lo * (1.0 - 1e-12) && t <= hi {
+                    out.push(t);
+                }
             }
+            e *= 10.0;
         }
-        e *= 10.0;
-    }
-    out
-}
-
-/// A tick value as text: no decimals from 10 up, else as many as it needs (0.05, 0.2).
-fn tick_text(v: f64) -> String {
-    if v.abs() >= 10.0 || v == 0.0 {
-        format!("{v:.0}")
+        out
+    };
+    let coarse = pick(&[1.0, 2.0, 5.0]);
+    if coarse.len() >= 5 {
+        coarse
     } else {
-        let d = (-v.abs().log10().floor()).max(0.0) as usize;
-        format!("{v:.d$}")
+        pick(&[1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0])
     }
 }
 
-/// The line chart of [`lines`] and [`lines_log`] on the axes `ranges`, with the
-/// points that `keep` keeps.
+/// A tick value as text with as few decimals as show it exactly (at most 4): `100`,
+/// `1.5`, `0.05`.
+fn tick_text(v: f64) -> String {
+    let d = (0..4)
+        .find(|&d| {
+            let f = 10f64.powi(d as i32);
+            ((v * f).round() - v * f).abs() < 1e-6 * (v * f).abs().max(1.0)
+        })
+        .unwrap_or(4);
+    format!("{v:.d$}")
+}
+
+/// The line chart of [`lines`] on the axes `ranges`, with the points that `keep` keeps.
 fn chart_lines<Y: AsRangedCoord<Value = f64>>(
     path: &Path,
     title: &str,
-    labels: Labels,
+    axes: Axes,
     ranges: (std::ops::Range<f64>, Y),
     series: &[Series],
     keep: impl Fn(&(f64, f64)) -> bool,
@@ -272,7 +266,7 @@ where
             .y_label_area_size(60)
             .build_cartesian_2d(ranges.0, ranges.1)
             .map_err(plot_err)?;
-        let log_y = labels.log_y;
+        let log_y = axes.y_scale == YScale::Log;
         let y_fmt = move |v: &f64| {
             if log_y {
                 tick_text(*v)
@@ -282,8 +276,8 @@ where
         };
         chart
             .configure_mesh()
-            .x_desc(labels.x)
-            .y_desc(labels.y)
+            .x_desc(axes.x)
+            .y_desc(axes.y)
             .y_label_formatter(&y_fmt)
             .draw()
             .map_err(plot_err)?;
@@ -577,4 +571,32 @@ fn scatter_legend<DB: DrawingBackend>(
         ))
         .map_err(plot_err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_cover_the_axes_and_print_exactly() {
+        assert_eq!(nice_floor(0.8), 0.5);
+        assert_eq!(nice_floor(130.0), 100.0);
+        assert_eq!(
+            log_ticks(0.5, 300.0),
+            [0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0]
+        );
+        // About a decade: the finer mantissas.
+        assert_eq!(
+            log_ticks(50.0, 260.0),
+            [50.0, 60.0, 70.0, 80.0, 100.0, 150.0, 200.0]
+        );
+        assert_eq!(tick_text(100.0), "100");
+        assert_eq!(tick_text(1.5), "1.5");
+        assert_eq!(tick_text(0.05), "0.05");
+        // Map axes: both edges, interior ticks at least 0.4 step inside them.
+        let t = edge_ticks(-2.52, 2.52);
+        assert_eq!(t, [-2.52, -2.0, -1.0, 0.0, 1.0, 2.0, 2.52]);
+        assert_eq!(edge_tick_text(-2.52, -2.52, 2.52), "-2.52");
+        assert_eq!(edge_tick_text(1.0, -2.52, 2.52), "1");
+    }
 }

@@ -386,17 +386,10 @@ fn every_writing_command_has_a_default_out_and_help_says_what_is_required() {
         "{r}"
     );
     // With the defaults: montecarlo and simulate write under out/.
-    let o = vtrn_in(
-        &dir,
-        &[
-            "montecarlo",
-            "paper-rough",
-            "--runs",
-            "2",
-            "--backend",
-            "cpu",
-        ],
-    );
+    let args: Vec<&str> = "montecarlo paper-rough --runs 2 --backend cpu"
+        .split(' ')
+        .collect();
+    let o = vtrn_in(&dir, &args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(dir.join("out/montecarlo/summary.json").is_file());
     let o = vtrn_in(&dir, &["simulate", "paper-rough"]);
