@@ -98,7 +98,7 @@ fn draw_legend(out: &mut image::RgbImage, y: u32, l: &PairLegend) {
     swatch(out, 8, DOT, 6, 6);
     draw_text(out, 20, y, "inlier (frame 0)", white);
     swatch(out, 290, LINE, 24, 2);
-    draw_text(out, 322, y, "its motion", white);
+    draw_text(out, 322, y, "motion to frame 1", white);
     let lines = [
         format!("{} -> {}", l.frame0, l.frame1),
         format!(
