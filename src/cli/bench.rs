@@ -24,6 +24,7 @@ use clap::Args;
 /// bandwidth + read-only bytes / read bandwidth. Grids whose two buffers fit in the
 /// cache can beat this DRAM bound (ratio < 1).
 #[derive(Debug, Args)]
+#[command(mut_arg("backend", |a| a.default_value("cpu")))]
 pub struct BenchArgs {
     /// Grid points per side, [3, 16385]; an even N is timed and printed as N + 1, since
     /// the filter's grids have a centre cell.
@@ -54,15 +55,17 @@ pub struct BenchArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Print JSON: {"grid" (N as given), "cells_per_side" (as timed), "backend", "adapter",
-    /// "steps", "ms_per_step", "ms_per_fused_step", "stages", "memory", "bandwidth",
-    /// "bound"}; "bandwidth" = {"threads", "llc_bytes", "array_bytes", "copy_gbs",
-    /// "scale_gbs", "read_gbs"} and "bound" = {"update", "predict", "estimate",
-    /// "step", "fused"}, each {"ms", "mbytes", "bound_ms", "ratio"} (both null on the
-    /// GPU backend). With --batch: {"grid", "cells_per_side", "backend", "adapter",
-    /// "batch", "ms_per_batch_step", "ms_per_filter_step", "partial_rounds"}. With
-    /// --scenario: {"scenario", "seed", "backend", "steps", "mean_cells", "regrids",
-    /// "bandwidth", "bound"}, "bound" = {"predict", "update", "estimate", "regrid",
-    /// "step"} as above, times in ms per step.
+    /// "steps", "ms_per_step", "ms_per_fused_step", "stages" {"update", "predict",
+    /// "estimate"} (ms), "memory" (null, or {"density_mib", "before_mib", "peak_mib",
+    /// "peak_over_density"}: host memory), "bandwidth", "bound"}; "bandwidth" =
+    /// {"threads", "llc_bytes", "array_bytes", "copy_gbs", "scale_gbs", "read_gbs"} and
+    /// "bound" = {"update", "predict", "estimate", "step", "fused"}, each {"ms",
+    /// "mbytes", "bound_ms", "ratio"} (both null on the GPU backend). With --batch:
+    /// {"grid", "cells_per_side", "backend", "adapter", "steps", "batch",
+    /// "ms_per_batch_step", "ms_per_filter_step", "partial_rounds"}. With --scenario:
+    /// {"scenario", "seed", "backend", "steps", "mean_cells", "regrids", "bandwidth",
+    /// "bound"}, "bound" = {"predict", "update", "estimate", "regrid", "step"} as above,
+    /// times in ms per step.
     #[arg(long)]
     pub json: bool,
 }

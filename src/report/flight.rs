@@ -8,7 +8,9 @@ use crate::pmf::filter::Estimate;
 use crate::report::geojson;
 use crate::report::metrics::method_metrics;
 use crate::report::montecarlo::{RunResult, RMS_SKIP_S};
-use crate::report::plots::{self, Series, BOUND_COLOR, INS_COLOR, TRN_COLOR, TRUE_COLOR, VO_COLOR};
+use crate::report::plots::{
+    self, Axes, Series, YScale, BOUND_COLOR, INS_COLOR, TRN_COLOR, TRUE_COLOR, VO_COLOR,
+};
 use crate::sensor_log::{self, LogRow};
 use crate::terrain::Dem;
 use std::path::Path;
@@ -21,7 +23,7 @@ pub const OUTPUT_FILES: [&str; 6] = [
     "map.svg",
     "north_error.svg",
     "east_error.svg",
-    "range_error.svg",
+    "horizontal_error.svg",
 ];
 
 /// One flight as the report sees it: per-step times, the true, pure-INS and
@@ -95,7 +97,7 @@ impl FlightRecord<'_> {
 
     /// Writes into the existing directory `out`: flight.csv, log.csv, map.svg (the
     /// tracks over `dem`, centred on `center`, titled with `scenario`),
-    /// north_error.svg, east_error.svg, range_error.svg and, over geographic terrain,
+    /// north_error.svg, east_error.svg, horizontal_error.svg and, over geographic terrain,
     /// tracks.geojson (WGS84). Returns the names written, in order.
     pub fn write_outputs(
         &self,
@@ -160,7 +162,7 @@ impl FlightRecord<'_> {
         )
     }
 
-    /// north_error.svg, east_error.svg and range_error.svg (with the PCRB) in `out`:
+    /// north_error.svg, east_error.svg and horizontal_error.svg (with the PCRB) in `out`:
     /// each method's error against time.
     fn write_error_plots(&self, out: &Path) -> Result<()> {
         let r = self.score;
@@ -184,18 +186,22 @@ impl FlightRecord<'_> {
             })
             .collect::<Vec<_>>()
         };
+        let axes = |y, y_scale| Axes {
+            x: "time (s)",
+            y,
+            y_scale,
+        };
+        let linear = YScale::Linear;
         plots::lines(
             &out.join("north_error.svg"),
             "north error",
-            "time (s)",
-            "north error (m)",
+            axes("north error (m)", linear),
             &series(&|e| e[1]),
         )?;
         plots::lines(
             &out.join("east_error.svg"),
             "east error",
-            "time (s)",
-            "east error (m)",
+            axes("east error (m)", linear),
             &series(&|e| e[0]),
         )?;
         let mut range = series(&|e| e[0].hypot(e[1]));
@@ -208,11 +214,11 @@ impl FlightRecord<'_> {
                 .map(|(&t, &b)| (t, b))
                 .collect(),
         ));
+        // The radial (horizontal) error, on a log axis: TRN metres beside INS drift.
         plots::lines(
-            &out.join("range_error.svg"),
-            "range error",
-            "time (s)",
-            "range error (m)",
+            &out.join("horizontal_error.svg"),
+            "horizontal error (radial distance from the truth)",
+            axes("horizontal error (m)", YScale::Log),
             &range,
         )
     }

@@ -340,7 +340,7 @@ pub const OUTPUT_FILES: [&str; 5] = [
 ];
 
 /// Writes [`OUTPUT_FILES`] into the existing directory `out`: the summary as JSON, the
-/// RMS curves and terminal errors as CSV, the RMS-versus-time plot and the TRN's
+/// RMS curves and terminal errors as CSV, the RMS-versus-time plot (log axis) and the TRN's
 /// terminal scatter (titled with `scenario`). Each file is written atomically.
 pub fn write_outputs(
     out: &Path,
@@ -358,8 +358,11 @@ pub fn write_outputs(
     plots::lines(
         &out.join("rms_vs_time.svg"),
         &format!("{scenario}: radial RMS over {runs} runs"),
-        "time (s)",
-        "RMS error (m)",
+        plots::Axes {
+            x: "time (s)",
+            y: "RMS error (m)",
+            y_scale: plots::YScale::Log,
+        },
         &[
             Series::solid("pure INS", INS_COLOR, col(|c| c.ins_rms_m)),
             Series::solid("vision only", VO_COLOR, col(|c| c.vision_only_rms_m)),
