@@ -8,7 +8,7 @@
 //! setup (terrain, prior, backend) is outside the timed region. Timings of a GPU
 //! backend include the submission and the read-back of the stage's scalars.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::pmf::backend::{Backend, DiffusionMethod, Measurement, Prediction};
 use crate::pmf::filter::gaussian_density;
 use crate::pmf::grid::Grid;
@@ -23,9 +23,85 @@ pub const SPACING_M: f64 = 5.0;
 /// Diffusion σ of the benchmark, in cells.
 pub const SIGMA_CELLS: f64 = 2.0;
 
+/// Most timed steps (`vtrn bench --steps`): a million, hours of the largest grid.
+pub const MAX_STEPS: usize = 1_000_000;
+/// Host bytes per grid cell at the peak of a benchmark: three f64 buffers (the prior
+/// being copied in, the density and the backend's scratch).
+pub const BYTES_PER_CELL: u64 = 24;
+/// Host bytes per post of the benchmark terrain while it is generated (heights and
+/// the spectral synthesis's complex buffers).
+pub const BYTES_PER_POST: u64 = 48;
+
+/// The host memory (bytes) a benchmark of `batch` filters on
+/// [`cells_per_side`]`(n)`² grids needs at its peak: [`BYTES_PER_CELL`] per cell of
+/// every filter plus [`BYTES_PER_POST`] per post of the terrain.
+pub fn memory_needed(n: usize, batch: usize) -> u64 {
+    let side = cells_per_side(n) as u64;
+    let posts = ((terrain_side_m(n) / 30.0).ceil() as u64 + 1).pow(2);
+    BYTES_PER_CELL * side * side * batch as u64 + BYTES_PER_POST * posts
+}
+
+/// The memory this process may still take (bytes): the smaller of the system's
+/// available memory (`MemAvailable`) and what the address-space limit (`ulimit -v`)
+/// leaves above the current size; `None` when neither is known (not Linux).
+pub fn memory_available() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
+        let l = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
+        l.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb * 1024)
+    });
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct it is given and has no other effect.
+    let ok = unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut lim) } == 0;
+    let vm = proc_status_mib("VmSize:").map(|m| (m * 1048576.0) as u64);
+    let rlimit = (ok && lim.rlim_cur != libc::RLIM_INFINITY)
+        .then(|| (lim.rlim_cur as u64).saturating_sub(vm.unwrap_or(0)));
+    match (meminfo, rlimit) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Checks `vtrn bench`'s sizes before anything is allocated: the grid in [3, 16385],
+/// steps in [1, [`MAX_STEPS`]], and [`memory_needed`] within [`memory_available`]
+/// (the error states both).
+pub fn check_limits(n: usize, steps: usize, batch: usize) -> Result<()> {
+    if !(3..=16385).contains(&n) {
+        return Err(Error::invalid("--grid", format!("{n}: expected 3..=16385")));
+    }
+    if !(1..=MAX_STEPS).contains(&steps) {
+        return Err(Error::invalid(
+            "--steps",
+            format!("{steps}: expected 1..={MAX_STEPS} timed steps"),
+        ));
+    }
+    let need = memory_needed(n, batch);
+    match memory_available() {
+        Some(have) if need > have => Err(Error::invalid(
+            "--grid",
+            format!(
+                "{n}: {batch} filter(s) on {0}×{0} grids need about {1:.2} GiB of memory ({BYTES_PER_CELL} bytes per cell and the terrain), and only {2:.2} GiB is available",
+                cells_per_side(n),
+                need as f64 / GIB,
+                have as f64 / GIB
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+
+/// Side (m) of the terrain of an N×N benchmark grid.
+fn terrain_side_m(n: usize) -> f64 {
+    (n as f64 * SPACING_M).max(1000.0) + 600.0
+}
+
 /// Terrain covering an N×N benchmark grid (rough preset, 30 m posts, seed 1).
 pub fn terrain(n: usize) -> Result<Arc<Dem>> {
-    let side = (n as f64 * SPACING_M).max(1000.0) + 600.0;
+    let side = terrain_side_m(n);
     Ok(Arc::new(synth::generate(
         synth::Preset::Rough,
         side,
@@ -225,43 +301,34 @@ pub fn run_batch(
     // Lockstep even when the host schedules the threads slowly.
     gb.set_round_wait(std::time::Duration::from_secs(600))?;
     let p = prediction();
-    // Every filter is set up (no round) before any steps.
+    // Every filter is set up (no round) before any steps; a thread whose set-up fails
+    // still reaches the barrier, so the others do not wait for it forever.
     let ready = std::sync::Barrier::new(batch);
-    let times: Result<Vec<f64>> = std::thread::scope(|s| {
-        let hs: Vec<_> = (0..batch)
-            .map(|k| {
-                let (gb, dem, ready, p) = (gb.clone(), dem.clone(), &ready, &p);
-                s.spawn(move || -> Result<Vec<f64>> {
-                    let mut b = gb.backend()?;
-                    let m = prepare(&mut b, &dem, n);
-                    ready.wait();
-                    let m = m?;
-                    b.run_step(Some(p), Some(&m))?;
-                    let mut t = Vec::with_capacity(steps);
-                    let mut last = Instant::now();
-                    for _ in 0..steps.max(1) {
-                        b.run_step(Some(p), Some(&m))?;
-                        let now = Instant::now();
-                        if k == 0 {
-                            t.push((now - last).as_secs_f64() * 1e3);
-                        }
-                        last = now;
-                    }
-                    Ok(t)
-                })
-            })
-            .collect();
-        let mut first = Vec::new();
-        for (k, h) in hs.into_iter().enumerate() {
-            let r = h
-                .join()
-                .map_err(|_| crate::Error::invalid("bench", "a batch thread panicked"))??;
-            if k == 0 {
-                first = r;
+    let per_thread = run_threads(
+        batch,
+        |_| None,
+        |k| -> Result<Vec<f64>> {
+            let prepared = gb.backend().and_then(|mut b| {
+                let m = prepare(&mut b, &dem, n)?;
+                Ok((b, m))
+            });
+            ready.wait();
+            let (mut b, m) = prepared?;
+            b.run_step(Some(&p), Some(&m))?;
+            let mut t = Vec::with_capacity(steps);
+            let mut last = Instant::now();
+            for _ in 0..steps.max(1) {
+                b.run_step(Some(&p), Some(&m))?;
+                let now = Instant::now();
+                if k == 0 {
+                    t.push((now - last).as_secs_f64() * 1e3);
+                }
+                last = now;
             }
-        }
-        Ok(first)
-    });
+            Ok(t)
+        },
+    );
+    let times = per_thread.map(|mut v| v.swap_remove(0));
     let t = times?;
     let ms = median(&t);
     Ok(BatchTimes {
@@ -270,4 +337,112 @@ pub fn run_batch(
         ms_per_filter_step: ms / batch as f64,
         partial_rounds: gb.partial_rounds()?,
     })
+}
+
+/// A start gate: threads wait on it until it opens (`true`: every thread of the group
+/// started) or closes (`false`: one could not start, and the others leave at once
+/// instead of waiting for it at a barrier).
+struct Gate {
+    state: std::sync::Mutex<Option<bool>>,
+    cv: std::sync::Condvar,
+}
+
+impl Gate {
+    fn set(&self, open: bool) {
+        *self.state.lock().unwrap_or_else(|e| e.into_inner()) = Some(open);
+        self.cv.notify_all();
+    }
+
+    fn wait(&self) -> bool {
+        let mut g = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        while g.is_none() {
+            g = self.cv.wait(g).unwrap_or_else(|e| e.into_inner());
+        }
+        g.unwrap_or(false)
+    }
+}
+
+/// Runs `body(k)` for k in `0..n` on `n` scoped threads (thread k with a stack of
+/// `stack_of(k)` bytes, or the default) and returns their results in order. The bodies
+/// start only once every thread has started; a thread the system cannot start (too
+/// many threads, no memory for a stack) is an error naming it, never a panic, and the
+/// threads already started leave without running their body. A panicking body is an
+/// error too.
+pub fn run_threads<T: Send>(
+    n: usize,
+    stack_of: impl Fn(usize) -> Option<usize>,
+    body: impl Fn(usize) -> Result<T> + Sync,
+) -> Result<Vec<T>> {
+    let gate = Gate {
+        state: std::sync::Mutex::new(None),
+        cv: std::sync::Condvar::new(),
+    };
+    std::thread::scope(|s| {
+        let mut hs = Vec::with_capacity(n);
+        for k in 0..n {
+            let mut b = std::thread::Builder::new().name(format!("vtrn-bench-{k}"));
+            if let Some(bytes) = stack_of(k) {
+                b = b.stack_size(bytes);
+            }
+            let (gate, body) = (&gate, &body);
+            match b.spawn_scoped(s, move || gate.wait().then(|| body(k))) {
+                Ok(h) => hs.push(h),
+                Err(e) => {
+                    gate.set(false);
+                    return Err(Error::invalid(
+                        "--batch",
+                        format!("{n} threads: thread {k} could not start ({e}); use a smaller batch"),
+                    ));
+                }
+            }
+        }
+        gate.set(true);
+        let mut out = Vec::with_capacity(n);
+        for h in hs {
+            match h.join() {
+                Ok(Some(r)) => out.push(r?),
+                Ok(None) => return Err(Error::invalid("bench", "a batch thread did not run")),
+                Err(_) => return Err(Error::invalid("bench", "a batch thread panicked")),
+            }
+        }
+        Ok(out)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_thread_that_cannot_start_is_an_error_and_the_others_leave() {
+        // Thread 2 asks for an impossible stack: the spawn fails, threads 0 and 1 (on
+        // the gate) leave without running, and nothing hangs or panics.
+        let ran = std::sync::atomic::AtomicUsize::new(0);
+        let e = run_threads(
+            4,
+            |k| (k == 2).then_some(1usize << 60),
+            |_| {
+                ran.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                Ok(())
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("thread 2 could not start"), "{e}");
+        assert_eq!(ran.load(std::sync::atomic::Ordering::SeqCst), 0);
+        let ok = run_threads(3, |_| None, |k| Ok(k * 10)).unwrap();
+        assert_eq!(ok, vec![0, 10, 20]);
+    }
+
+    #[test]
+    fn limits_are_checked_before_allocation() {
+        let e = check_limits(101, MAX_STEPS + 1, 1).unwrap_err().to_string();
+        assert!(e.contains("--steps") && e.contains("1000000"), "{e}");
+        let e = check_limits(16386, 1, 1).unwrap_err().to_string();
+        assert!(e.contains("16385"), "{e}");
+        // 16385² cells × 24 bytes: 6 GiB and more.
+        assert!(memory_needed(16385, 1) > 6 << 30);
+        assert!(memory_needed(101, 1) < 64 << 20);
+        check_limits(101, 5, 1).unwrap();
+    }
 }

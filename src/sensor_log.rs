@@ -63,7 +63,7 @@ const REQUIRED: [&str; 5] = ["t", "dx", "dy", "alt", "agl"];
 
 /// Reads and validates a sensor log.
 pub fn read(path: &Path) -> Result<Vec<LogRow>> {
-    let text = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::fsio::read_bytes(path)?;
     parse(&text, path)
 }
 
@@ -262,7 +262,7 @@ pub fn to_csv(rows: &[LogRow]) -> String {
 
 /// Writes rows as a sensor log, atomically.
 pub fn write(path: &Path, rows: &[LogRow]) -> Result<()> {
-    crate::fsio::write_atomic(path, to_csv(rows).as_bytes())
+    crate::fsio::write_csv(path, &to_csv(rows))
 }
 
 #[cfg(test)]

@@ -16,7 +16,9 @@ pub struct BenchArgs {
     /// the filter's grids have a centre cell.
     #[arg(long, default_value_t = 1024)]
     pub grid: usize,
-    /// Timed steps (at least 1; one untimed warm-up step runs first).
+    /// Timed steps, [1, 1000000] (one untimed warm-up step runs first). The grid's
+    /// memory (24 bytes per cell and filter, and the terrain) is checked against what
+    /// is available (`MemAvailable`, `ulimit -v`) before anything is allocated.
     #[arg(long, default_value_t = 20)]
     pub steps: usize,
     #[command(flatten)]
@@ -37,18 +39,7 @@ pub struct BenchArgs {
 
 /// Runs `vtrn bench`.
 pub fn execute(a: BenchArgs) -> Result<()> {
-    if !(3..=16385).contains(&a.grid) {
-        return Err(crate::Error::invalid(
-            "--grid",
-            format!("{}: expected 3..=16385", a.grid),
-        ));
-    }
-    if a.steps == 0 {
-        return Err(crate::Error::invalid(
-            "--steps",
-            "0: expected at least 1 timed step",
-        ));
-    }
+    crate::bench::check_limits(a.grid, a.steps, a.batch as usize)?;
     if a.batch > 1 {
         return batch(&a);
     }

@@ -357,14 +357,18 @@ fn solve(path: &Path, index: usize, it: &Item, seed: u64) -> Result<ItemOut> {
 /// Runs `vtrn homography`.
 pub fn execute(args: HomographyArgs) -> Result<()> {
     let path = args.input.as_path();
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    crate::fsio::check_outputs(&[("--input", path)], &[("--out", &args.out)])?;
+    let text = crate::fsio::read_text(path)?;
     let (json, n) = compute(path, &text, args.seed)?;
     crate::fsio::create_parent_dir(&args.out)?;
     crate::fsio::write_atomic(&args.out, json.as_bytes())?;
-    println!(
-        "vtrn homography: {n} item{} → {}",
-        if n == 1 { "" } else { "s" },
-        args.out.display()
+    super::say(
+        crate::fsio::is_stdout(&args.out),
+        format!(
+            "vtrn homography: {n} item{} → {}",
+            if n == 1 { "" } else { "s" },
+            args.out.display()
+        ),
     );
     Ok(())
 }
@@ -373,7 +377,9 @@ pub fn execute(args: HomographyArgs) -> Result<()> {
 /// in errors): the output JSON and the number of items. Every item is validated
 /// before any is computed.
 pub fn compute(path: &Path, text: &str, seed: u64) -> Result<(String, usize)> {
-    let value: Value = serde_json::from_str(text).map_err(|e| {
+    let value: Value = serde_json::from_str::<NoDuplicateKeys>(text)
+        .and_then(|_| serde_json::from_str(text))
+        .map_err(|e| {
         Error::format(
             path,
             Location::Line(e.line()),
@@ -411,4 +417,59 @@ pub fn compute(path: &Path, text: &str, seed: u64) -> Result<(String, usize)> {
     }
     .map_err(|e| Error::invalid("output", e.to_string()))?;
     Ok((json, outs.len()))
+}
+
+/// A JSON document walked only to refuse an object that names a key twice (serde_json
+/// keeps the last value silently; which one was meant is unknowable).
+struct NoDuplicateKeys;
+
+impl<'de> serde::Deserialize<'de> for NoDuplicateKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_any(NoDuplicateKeys)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for NoDuplicateKeys {
+    type Value = NoDuplicateKeys;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+
+    fn visit_bool<E>(self, _: bool) -> std::result::Result<Self, E> {
+        Ok(NoDuplicateKeys)
+    }
+    fn visit_i64<E>(self, _: i64) -> std::result::Result<Self, E> {
+        Ok(NoDuplicateKeys)
+    }
+    fn visit_u64<E>(self, _: u64) -> std::result::Result<Self, E> {
+        Ok(NoDuplicateKeys)
+    }
+    fn visit_f64<E>(self, _: f64) -> std::result::Result<Self, E> {
+        Ok(NoDuplicateKeys)
+    }
+    fn visit_str<E>(self, _: &str) -> std::result::Result<Self, E> {
+        Ok(NoDuplicateKeys)
+    }
+    fn visit_unit<E>(self) -> std::result::Result<Self, E> {
+        Ok(NoDuplicateKeys)
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self, A::Error> {
+        while seq.next_element::<NoDuplicateKeys>()?.is_some() {}
+        Ok(NoDuplicateKeys)
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self, A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(k) = map.next_key::<String>()? {
+            if !seen.insert(k.clone()) {
+                return Err(serde::de::Error::custom(format!(
+                    "the key {k:?} appears twice in one object"
+                )));
+            }
+            map.next_value::<NoDuplicateKeys>()?;
+        }
+        Ok(NoDuplicateKeys)
+    }
 }

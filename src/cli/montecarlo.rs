@@ -18,7 +18,7 @@ use std::path::PathBuf;
 pub struct MonteCarloArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
     pub scenario: PathBuf,
-    /// Number of runs (default: the scenario's [montecarlo] runs).
+    /// Number of runs, [1, 1000000] (default: the scenario's [montecarlo] runs).
     #[arg(long)]
     pub runs: Option<usize>,
     /// Seed (default: the scenario's [montecarlo] seed).
@@ -52,12 +52,10 @@ pub struct MonteCarloArgs {
 pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let scn = crate::sim::scenario::Scenario::load(&a.scenario)?;
     let runs = a.runs.unwrap_or(scn.montecarlo.runs);
-    if runs == 0 {
-        return Err(crate::Error::invalid("--runs", "must be at least 1"));
-    }
+    crate::sim::scenario::MonteCarloConfig::check_runs(runs)?;
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
     super::warn_all(&scn.filter.slow_warnings());
-    crate::fsio::create_dir(&a.out)?;
+    crate::fsio::check_output_dir(&a.out)?;
     let bar = super::progress::Progress::new("montecarlo", "runs", runs);
     let progress = |n: usize| bar.set(n);
     let started = std::time::Instant::now();
@@ -82,6 +80,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let plan = montecarlo::Plan { batch, ..plan };
     let (summary, curves, results) = montecarlo::run_many(&scn, runs, seed, &plan, &progress)?;
     bar.finish();
+    crate::fsio::create_dir(&a.out)?;
     report::write_outputs(&a.out, &scn.name, &summary, &curves, &results)?;
     let how = if batch > 1 {
         format!("GPU batch of {batch}")

@@ -112,6 +112,7 @@ pub fn execute(a: NavArgs) -> Result<()> {
     };
     let frames = frame_times(&a.frames, frames_csv.as_deref(), a.frame_rate)?;
     let paths: Vec<PathBuf> = frames.iter().map(|(p, _)| p.clone()).collect();
+    check_paths(&a, frames_csv.as_deref(), &paths)?;
     super::vo::check_frame_sizes(&a.camera, &paths, &camera)?;
     super::warn_all(&cfg.slow_warnings());
     let (dem, prior) = super::replay::dem_and_prior(&a.dem, &cfg, &a.config)?;
@@ -150,6 +151,24 @@ pub fn execute(a: NavArgs) -> Result<()> {
     Ok(())
 }
 
+/// Checks the output paths before any work: EST.csv, the GeoJSON and the map writable
+/// and none of them an input (the DEM, camera, filter and telemetry files, frames.csv,
+/// a frame) or another output ([`crate::fsio::check_outputs`]).
+fn check_paths(a: &NavArgs, frames_csv: Option<&Path>, frames: &[PathBuf]) -> Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = vec![
+        ("--dem", &a.dem),
+        ("--camera", &a.camera),
+        ("--config", &a.config),
+        ("--telemetry", &a.telemetry),
+    ];
+    inputs.extend(frames_csv.map(|p| ("--frames-csv", p)));
+    inputs.extend(frames.iter().map(|f| ("--frames", f.as_path())));
+    let mut outputs: Vec<(&str, &Path)> = vec![("--out", &a.out)];
+    outputs.extend(a.geojson.as_deref().map(|p| ("--geojson", p)));
+    outputs.extend(a.map.as_deref().map(|p| ("--map", p)));
+    crate::fsio::check_outputs(&inputs, &outputs)
+}
+
 /// EST.csv, and the GeoJSON and the map when asked for.
 fn write_outputs(
     a: &NavArgs,
@@ -159,7 +178,7 @@ fn write_outputs(
     dem: &Dem,
 ) -> Result<()> {
     let csv = nav_report::nav_csv(steps, names, truth, dem);
-    crate::fsio::write_atomic(&a.out, csv.as_bytes())?;
+    crate::fsio::write_csv(&a.out, &csv)?;
     let track: Vec<[f64; 2]> = steps.iter().map(|s| s.estimate.moments.mean).collect();
     if let (Some(g), Some(frame)) = (&a.geojson, dem.frame()) {
         let mut tracks = vec![Track {
@@ -208,26 +227,28 @@ fn nav_options(a: &NavArgs) -> Result<NavOptions> {
 
 /// The summary lines on stdout.
 fn print_summary(steps: &[NavStep], truth: Option<&[[f64; 2]]>, backend: &str, out: &Path) {
+    // With `--out -` EST.csv is on stdout: the summary goes to stderr.
+    let to_stderr = crate::fsio::is_stdout(out);
     let last = steps.last().expect("frame_times gives at least two frames");
     let not_ok = steps.iter().filter(|s| s.status.name() != "ok").count();
-    println!(
+    super::say(to_stderr, format!(
         "navigated {} frames on {backend} → {}",
         steps.len(),
         out.display()
-    );
+    ));
     let m = &last.estimate.moments;
-    println!(
+    super::say(to_stderr, format!(
         "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {not_ok} frames not ok",
         m.mean[0],
         m.mean[1],
         m.cov[0][0].sqrt(),
         m.cov[1][1].sqrt()
-    );
+    ));
     let estimates: Vec<_> = steps.iter().map(|s| s.estimate).collect();
     if let Some(e) = truth.and_then(|t| error_summary_of(&estimates, t)) {
-        println!(
+        super::say(to_stderr, format!(
             "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
             e.final_m, e.rms_m, e.max_m
-        );
+        ));
     }
 }

@@ -40,7 +40,11 @@ pub struct ReplayArgs {
 
 /// Runs `vtrn replay`.
 pub fn execute(a: ReplayArgs) -> Result<()> {
-    // Validate every input before any work or output.
+    // Validate every input and output path before any work or output.
+    crate::fsio::check_outputs(
+        &[("--dem", &a.dem), ("--log", &a.log), ("--config", &a.config)],
+        &[("--out", &a.out)],
+    )?;
     let cfg = FilterFile::load(&a.config)?;
     let rows = log::read(&a.log)?;
     super::warn_all(&cfg.slow_warnings());
@@ -49,31 +53,36 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     let name = be.name();
     let est = replay::run(be, dem.clone(), cfg.tuning(), prior, &rows)?;
     crate::fsio::create_parent_dir(&a.out)?;
-    crate::fsio::write_atomic(
-        &a.out,
-        estimates::estimates_csv(&est, &rows, &dem).as_bytes(),
-    )?;
+    crate::fsio::write_csv(&a.out, &estimates::estimates_csv(&est, &rows, &dem))?;
+    // With `--out -` the estimates are on stdout: the summary goes to stderr.
+    let to_stderr = crate::fsio::is_stdout(&a.out);
     let last = est.last().expect("a log has at least one row");
     let flagged = est.iter().filter(|e| e.flags.0 != 0).count();
-    println!(
+    super::say(
+        to_stderr,
+        format!(
         "replayed {} rows on {} → {}",
         est.len(),
         name,
         a.out.display()
-    );
-    println!(
+    ));
+    super::say(
+        to_stderr,
+        format!(
         "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {} rows flagged",
         last.moments.mean[0],
         last.moments.mean[1],
         last.moments.cov[0][0].sqrt(),
         last.moments.cov[1][1].sqrt(),
         flagged
-    );
+    ));
     if let Some(s) = estimates::error_summary(&est, &rows) {
-        println!(
+        super::say(
+        to_stderr,
+        format!(
             "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
             s.final_m, s.rms_m, s.max_m
-        );
+        ));
     }
     Ok(())
 }

@@ -118,6 +118,7 @@ fn check_frames_dir(dir: &Path, n: usize) -> Result<()> {
 /// Runs `vtrn simulate`.
 pub fn execute(a: SimulateArgs) -> Result<()> {
     let scn = Scenario::load(&a.scenario)?;
+    check_paths(&a)?;
     let terrain = scn.terrain()?;
     let run = flight::simulate(&scn, &terrain, run_seed(a.seed, 0))?;
     let stem = a.out.with_extension("");
@@ -256,4 +257,39 @@ fn finish(
         est.display()
     );
     Ok(())
+}
+
+/// Checks every output path before any work (a failed command leaves nothing): the
+/// log and the files beside it (`<log>.filter.toml`, `<log>.dem.tif`, with `--frames`
+/// also `.poses.csv`, `.telemetry.csv`, `.camera.toml`) writable, the frame directory
+/// a directory or nothing, and none of them the scenario file or another output.
+/// `--out -` is refused: the files beside the log are named after it.
+fn check_paths(a: &SimulateArgs) -> Result<()> {
+    if crate::fsio::is_stdout(&a.out) {
+        return Err(Error::invalid(
+            "--out",
+            "`-`: the sensor log needs a file name (the filter file, the map and the frames' files are named after it)",
+        ));
+    }
+    let stem = a.out.with_extension("");
+    let beside = |suffix: &str| PathBuf::from(format!("{}.{suffix}", stem.display()));
+    let mut outputs = vec![
+        ("--out", a.out.clone()),
+        ("--out", beside("filter.toml")),
+        ("--out", beside("dem.tif")),
+    ];
+    if let Some(dir) = &a.frames {
+        crate::fsio::check_output_dir(dir)?;
+        for suffix in ["poses.csv", "telemetry.csv", "camera.toml"] {
+            outputs.push(("--out", beside(suffix)));
+        }
+        outputs.push(("--frames", dir.join(FRAMES_CSV)));
+    }
+    let outs: Vec<(&str, &Path)> = outputs.iter().map(|(n, p)| (*n, p.as_path())).collect();
+    let scenario: &[(&str, &Path)] = if a.scenario.is_file() {
+        &[("scenario", &a.scenario)]
+    } else {
+        &[]
+    };
+    crate::fsio::check_outputs(scenario, &outs)
 }

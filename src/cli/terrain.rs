@@ -107,6 +107,7 @@ pub fn execute(cmd: TerrainCommand) -> Result<()> {
         TerrainCommand::Sample(a) => sample(a),
         TerrainCommand::Generate(a) => generate(a),
         TerrainCommand::Render(a) => {
+            crate::fsio::check_outputs(&[("FILE", &a.file)], &[("--out", &a.out)])?;
             let dem = io::open(&a.file)?;
             crate::fsio::create_parent_dir(&a.out)?;
             render::render(&dem, &a.out)?;
@@ -288,6 +289,7 @@ fn generate(a: GenerateArgs) -> Result<()> {
     let params = preset
         .params()
         .with_overrides(a.hurst, a.rolloff_m, a.std_m, a.base_m);
+    crate::fsio::check_outputs(&[], &[("--out", &a.out)])?;
     let dem = synth::generate_from(preset, &params, w, h, a.cell_m, a.seed)?;
     crate::fsio::create_parent_dir(&a.out)?;
     io::save(&dem, &a.out)?;

@@ -291,6 +291,7 @@ struct Inputs {
 /// Runs `vtrn vo`.
 pub fn execute(a: VoArgs) -> Result<()> {
     let inputs = validate_inputs(&a)?;
+    check_paths(&a, &inputs.frames)?;
     create_output_dirs(&a)?;
     let run = PairRun {
         args: &a,
@@ -307,7 +308,7 @@ pub fn execute(a: VoArgs) -> Result<()> {
     if let (Some(log), Some(p)) = (&a.log, &inputs.poses) {
         sensor_log::write(log, &log_rows(p, &rows))?;
     }
-    fsio::write_atomic(&a.out, csv.as_bytes())?;
+    fsio::write_csv(&a.out, &csv)?;
     let ok = rows.iter().filter(|r| r.motion.is_some()).count();
     let bad = if unreadable > 0 {
         format!(" ({unreadable} frame(s) unreadable)")
@@ -440,6 +441,19 @@ pub(crate) fn check_frame_sizes(
         }
     }
     Ok(())
+}
+
+/// Checks the output paths before any frame is processed: VO.csv and LOG.csv writable
+/// ([`fsio::check_outputs`]) and neither one of the inputs (a frame, the camera file,
+/// POSES.csv) nor the other; `--debug` a directory or nothing.
+fn check_paths(a: &VoArgs, frames: &[PathBuf]) -> Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = vec![("--camera", &a.camera)];
+    inputs.extend(a.poses.as_deref().map(|p| ("--poses", p)));
+    inputs.extend(frames.iter().map(|f| ("--frames", f.as_path())));
+    let mut outputs: Vec<(&str, &Path)> = vec![("--out", &a.out)];
+    outputs.extend(a.log.as_deref().map(|p| ("--log", p)));
+    fsio::check_outputs(&inputs, &outputs)?;
+    a.debug.as_deref().map_or(Ok(()), fsio::check_output_dir)
 }
 
 /// Creates the directories of VO.csv, of LOG.csv and the `--debug` directory.

@@ -185,7 +185,7 @@ impl Telemetry {
 
     /// Writes [`Telemetry::to_csv`] to `path`, atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
-        crate::fsio::write_atomic(path, self.to_csv().as_bytes())
+        crate::fsio::write_csv(path, &self.to_csv())
     }
 
     /// The time of the last row (s), `None` when there are no rows.

@@ -449,7 +449,7 @@ impl PriorConfig {
 impl FilterFile {
     /// Reads and validates a filter file (the prior mean is required).
     pub fn load(path: &Path) -> Result<FilterFile> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::fsio::read_text(path)?;
         let f: FilterFile = parse_toml(&text, path)?;
         f.validate(path)?;
         Ok(f)

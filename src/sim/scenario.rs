@@ -376,6 +376,7 @@ impl Scenario {
     /// for relative terrain paths.
     pub fn parse(text: &str, path: &Path) -> Result<Scenario> {
         let mut s: Scenario = parse_toml(text, path)?;
+        check_shapes(text, path)?;
         s.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         s.validate(path)?;
         Ok(s)
@@ -405,7 +406,7 @@ impl Scenario {
                 ),
             ));
         }
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::fsio::read_text(path)?;
         Scenario::parse(&text, path)
     }
 
@@ -668,6 +669,9 @@ impl TrajectoryConfig {
     pub const ALTITUDE: Range = Range::above(0.0, 20_000.0, "m");
     /// Duration: positive, at most 10 h.
     pub const DURATION: Range = Range::above(0.0, 36_000.0, "s");
+    /// A waypoint's distance from the map's centre along each axis: at most 1000 km
+    /// (the largest synthetic map, [`TerrainConfig::SIZE`]).
+    pub const WAYPOINT_M: Range = Range::closed(0.0, 1e6, "m");
 
     fn validate(&self, path: &Path) -> Result<()> {
         TrajectoryConfig::HEADING.check(path, "trajectory.heading_deg", self.heading_deg)?;
@@ -682,9 +686,84 @@ impl TrajectoryConfig {
                     "need at least 2 waypoints",
                 ));
             }
+            self.validate_waypoints(path, w)?;
         }
         Ok(())
     }
+
+    /// Waypoints within ±[`TrajectoryConfig::WAYPOINT_M`] of the map's centre, and a
+    /// path that takes at most [`TrajectoryConfig::DURATION`]'s 10 h at `speed_mps`
+    /// (checked before the track's samples are allocated).
+    fn validate_waypoints(&self, path: &Path, w: &[[f64; 2]]) -> Result<()> {
+        let key = "trajectory.waypoints_m";
+        for p in w {
+            for v in p {
+                TrajectoryConfig::WAYPOINT_M.check(path, key, v.abs())?;
+            }
+        }
+        let length: f64 = w
+            .windows(2)
+            .map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]))
+            .sum();
+        let secs = length / self.speed_mps;
+        if !TrajectoryConfig::DURATION.contains(secs) && secs > 0.0 {
+            return Err(key_error(
+                path,
+                key,
+                format!(
+                    "the path is {length:.0} m long: {secs:.0} s at speed_mps = {}, more than the 36000 s a flight may last",
+                    self.speed_mps
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The keys of `[trajectory]` that a `waypoints_m` path replaces (they would be
+/// silently ignored beside it).
+const NOT_WITH_WAYPOINTS: [&str; 3] = ["start_m", "heading_deg", "duration_s"];
+
+/// What the typed parse lets through: a pair (`size_m`, `window_m`, `start_m`, each
+/// waypoint) of another length than 2 (serde reads the first two and drops the rest),
+/// and `waypoints_m` beside the keys it replaces.
+fn check_shapes(text: &str, path: &Path) -> Result<()> {
+    let Ok(table) = text.parse::<toml::Table>() else {
+        return Ok(());
+    };
+    let pair = |key: &str, v: &toml::Value| match v.as_array() {
+        Some(a) if a.len() != 2 => Err(key_error(
+            path,
+            key,
+            format!("{} numbers: expected 2 (east, north)", a.len()),
+        )),
+        _ => Ok(()),
+    };
+    for (section, key) in [
+        ("terrain", "size_m"),
+        ("terrain", "window_m"),
+        ("trajectory", "start_m"),
+    ] {
+        if let Some(v) = table.get(section).and_then(|t| t.get(key)) {
+            pair(&format!("{section}.{key}"), v)?;
+        }
+    }
+    let Some(tr) = table.get("trajectory") else {
+        return Ok(());
+    };
+    if let Some(w) = tr.get("waypoints_m").and_then(|w| w.as_array()) {
+        for p in w {
+            pair("trajectory.waypoints_m", p)?;
+        }
+        if let Some(k) = NOT_WITH_WAYPOINTS.iter().find(|k| tr.get(**k).is_some()) {
+            return Err(key_error(
+                path,
+                &format!("trajectory.{k}"),
+                "waypoints_m gives the path (start, direction and length): remove one of them",
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl CameraConfig {
@@ -747,6 +826,18 @@ impl AttitudeConfig {
 impl MonteCarloConfig {
     /// Runs: at least 1, at most a million.
     pub const RUNS: Range = Range::closed(1.0, 1e6, "runs");
+
+    /// Checks a number of runs given elsewhere (`vtrn montecarlo --runs`) against
+    /// [`MonteCarloConfig::RUNS`].
+    pub fn check_runs(runs: usize) -> Result<()> {
+        if (1..=1_000_000).contains(&runs) {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            "--runs",
+            format!("{runs}: expected 1..=1000000 runs"),
+        ))
+    }
 }
 
 #[cfg(test)]

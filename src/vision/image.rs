@@ -13,6 +13,17 @@
 //! decoder would fill the missing rows with grey); other formats' decoders report
 //! truncation themselves.
 //!
+//! # Size limit
+//!
+//! A frame may have at most [`MAX_FRAME_PIXELS`] pixels (8192 × 8192), checked from
+//! the header before anything is decoded ([`image_size`] and [`decode_luminance`]):
+//! a frame holds its `f32` luminance and pyramid (about 6 bytes per pixel), a pair two
+//! of them while the next decodes (up to 16 bytes per pixel for 16-bit colour), so a
+//! pair at the limit takes about 2 GB. A small file that claims or inflates to more
+//! (an "image bomb": a 400 KB PNG of 20000 × 20000 grey) is a one-line error naming the
+//! file and the limit, never an allocation failure; the `image` crate's own limit on
+//! one allocation (512 MiB) stays in force too.
+//!
 //! # Pixel coordinates
 //!
 //! As in [`super::camera`]: pixel `(i, j)` (column, row) has its centre at
@@ -357,6 +368,25 @@ pub fn working_level(width: usize, height: usize, working_px: usize) -> usize {
     l
 }
 
+/// Most pixels a frame may have (8192²; see the module docs).
+pub const MAX_FRAME_PIXELS: u64 = 1 << 26;
+
+/// Refuses a frame of `w × h` px beyond [`MAX_FRAME_PIXELS`], naming `path`.
+fn check_pixels(path: &Path, w: u32, h: u32) -> Result<()> {
+    let n = w as u64 * h as u64;
+    if n <= MAX_FRAME_PIXELS {
+        return Ok(());
+    }
+    Err(Error::format(
+        path,
+        Location::Whole,
+        FormatKind::WrongSize,
+        format!(
+            "the image is {w} × {h} px ({n} pixels), more than the {MAX_FRAME_PIXELS} (8192 × 8192) a frame may have (a pair at the limit takes about 2 GB): downscale the frames"
+        ),
+    ))
+}
+
 fn image_error(path: &Path, e: image::ImageError) -> Error {
     use image::ImageError as E;
     let kind = match &e {
@@ -387,12 +417,14 @@ fn require_format(f: Option<image::ImageFormat>, path: &Path) -> Result<()> {
 
 /// The pixel size `(width, height)` of an image file, read from its header only.
 pub fn image_size(path: &Path) -> Result<(usize, usize)> {
+    crate::fsio::check_regular_input(path)?;
     let r = image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
     require_format(r.format(), path)?;
     let (w, h) = r.into_dimensions().map_err(|e| image_error(path, e))?;
+    check_pixels(path, w, h)?;
     Ok((w as usize, h as usize))
 }
 
@@ -406,10 +438,17 @@ pub fn load_luminance(path: &Path) -> Result<Gray> {
 
 /// [`load_luminance`] of bytes already read (`path` names the source in errors).
 pub fn decode_luminance(bytes: &[u8], path: &Path) -> Result<Gray> {
-    let r = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?;
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| Error::io(path, e))
+    };
+    let r = reader()?;
     require_format(r.format(), path)?;
+    // The header's size first: nothing is decoded beyond the limit.
+    let (w, h) = r.into_dimensions().map_err(|e| image_error(path, e))?;
+    check_pixels(path, w, h)?;
+    let r = reader()?;
     if r.format() == Some(image::ImageFormat::Jpeg) && !jpeg_has_end(bytes) {
         return Err(Error::format(
             path,

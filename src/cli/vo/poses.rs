@@ -22,7 +22,9 @@ pub(super) struct Pose {
 }
 
 /// Reads POSES.csv: the pose of each frame, by file name. A frame named twice, a
-/// missing column, a value that is not a finite number or `agl_m ≤ 0` is an error.
+/// missing column, a value that is not a finite number or is outside its physical
+/// range (TELEMETRY.csv's: `agl_m` (0, 1e5] m, `alt_m` (−1e3, 1e5] m, `t_s` [0, 1e10] s,
+/// angles [−360, 360]°) is an error.
 pub(super) fn parse_poses(path: &Path) -> Result<HashMap<String, Pose>> {
     let bytes = fsio::read_bytes(path)?;
     let mut rdr = csv::ReaderBuilder::new()
@@ -132,29 +134,31 @@ impl Record<'_> {
     /// The record's pose; the values are read (and checked) in the order agl_m, the
     /// attitude angles, t_s, alt_m, so the first bad one in that order is reported.
     fn pose(&self, c: &Columns) -> Result<Pose> {
-        let agl_m = self.number(c.agl_m)?;
-        if !(agl_m > 0.0) {
-            return Err(Error::format(
-                self.path,
-                Location::LineColumn(self.line, "agl_m".into()),
-                FormatKind::BadValue,
-                format!("{agl_m} m: must be > 0"),
-            ));
-        }
+        use crate::nav::telemetry::{AGL_RANGE, ALT_RANGE, ROLL_YAW_RANGE, TIME_RANGE};
+        let agl_m = self.ranged(c.agl_m, AGL_RANGE)?;
         let attitude = match c.attitude {
             Some([r, p, y]) => Some(CameraAttitude {
-                roll_deg: self.number(r)?,
-                pitch_deg: self.number(p)?,
-                yaw_deg: self.number(y)?,
+                roll_deg: self.ranged(r, ROLL_YAW_RANGE)?,
+                pitch_deg: self.ranged(p, ROLL_YAW_RANGE)?,
+                yaw_deg: self.ranged(y, ROLL_YAW_RANGE)?,
             }),
             None => None,
         };
         Ok(Pose {
-            t_s: self.number(c.t_s)?,
+            t_s: self.ranged(c.t_s, TIME_RANGE)?,
             agl_m,
             attitude,
-            alt_m: c.alt_m.map(|k| self.number(k)).transpose()?,
+            alt_m: c.alt_m.map(|k| self.ranged(k, ALT_RANGE)).transpose()?,
         })
+    }
+
+    /// The number in column `c`, checked against its physical range (TELEMETRY.csv's:
+    /// [`crate::nav::telemetry`]).
+    fn ranged(&self, c: usize, range: crate::toml_input::Range) -> Result<f64> {
+        let v = self.number(c)?;
+        let name = self.headers.get(c).unwrap_or("?").to_string();
+        range.check_at(self.path, Location::LineColumn(self.line, name), v)?;
+        Ok(v)
     }
 
     /// The finite number in column `c`.
