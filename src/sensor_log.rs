@@ -229,6 +229,18 @@ fn field(
     Ok(Some(v))
 }
 
+/// The largest per-step odometry σ (m) of a log: the square root of the largest
+/// eigenvalue of any row's `q`; 0 without covariances.
+pub fn largest_step_sigma_m(rows: &[LogRow]) -> f64 {
+    rows.iter()
+        .filter_map(|r| r.q)
+        .map(|[[a, b], [_, c]]| {
+            let m = 0.5 * (a + c);
+            (m + (0.5 * (a - c)).hypot(b)).max(0.0).sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
 /// Formats rows as sensor-log CSV (with truth and covariance columns when every row
 /// has them).
 pub fn to_csv(rows: &[LogRow]) -> String {

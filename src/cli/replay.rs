@@ -48,6 +48,9 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     let cfg = FilterFile::load(&a.config)?;
     let rows = log::read(&a.log)?;
     super::warn_all(&cfg.slow_warnings());
+    let prior_sigma = [cfg.prior.sigma_x, cfg.prior.sigma_y];
+    let step_sigma = log::largest_step_sigma_m(&rows);
+    super::warn_all(&cfg.tuning().step_noise_warnings(prior_sigma, step_sigma));
     let (dem, prior) = dem_and_prior(&a.dem, &cfg, &a.config)?;
     let be = a.device.select_backend(BackendKind::Auto)?;
     let name = be.name();

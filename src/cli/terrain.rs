@@ -201,14 +201,18 @@ fn info(a: InfoArgs) -> Result<()> {
     }
     println!("spacing (m)     {:.2} east × {:.2} north", sx, sy);
     println!("vertical datum  {}", info.vertical_datum);
+    let t = Dem::stat_text;
     println!(
-        "height (m)      min {:.1}  max {:.1}  mean {:.1}",
-        s.min_m, s.max_m, s.mean_m
+        "height (m)      min {}  max {}  mean {}",
+        t(s.min_m, 1),
+        t(s.max_m, 1),
+        t(s.mean_m, 1)
     );
     println!("voids           {:.3} %", s.void_fraction * 100.0);
     println!(
-        "roughness       height std {:.1} m, mean slope {:.2}°",
-        s.std_m, s.mean_slope_deg
+        "roughness       height std {} m, mean slope {}°",
+        t(s.std_m, 1),
+        t(s.mean_slope_deg, 2)
     );
     Ok(())
 }

@@ -40,7 +40,7 @@ filters the steps in the same pass (see `vtrn nav --help`).
 CAMERA.toml:
   [camera]
   width_px = 4000, height_px = 2250     image size (px), integers in [16, 100000]
-  fx_px = 2340.4, fy_px = 2340.4        focal lengths (px), (0, 1e6]
+  fx_px = 2340.4, fy_px = 2340.4        focal lengths (px), [1, 1e6]
   cx_px = 2000.0, cy_px = 1125.0        principal point (px from the top-left corner)
   k1, k2, k3 (radial, [-10, 10]), p1, p2 (tangential, [-1, 1]): optional Brown-Conrady
   distortion (OpenCV's convention), default 0. Unknown keys are refused.
@@ -51,7 +51,7 @@ CAMERA.toml:
 POSES.csv (optional), a header and one row per frame (extra rows are ignored):
   frame      the frame's file name
   t_s        time (s)
-  agl_m      camera height above the ground (m, > 0): scales T/d to metres
+  agl_m      camera height above the ground (m, (0, 1e5]): scales T/d to metres
   roll_deg, pitch_deg, yaw_deg   optional camera attitude (all three or none):
              Euler angles yaw-pitch-roll relative to north-east-down of the camera with
              x = optical axis, y = image right, z = image down. A nadir camera has
@@ -73,7 +73,10 @@ VO.csv, one row per successive pair:
   var_e_m2,cov_en_m2,var_n_m2  its horizontal covariance
   status                       ok, or why the pair failed: featureless, too_few_matches,
                                too_few_inliers, degenerate, near_pure_rotation,
-                               no_valid_solution, unreadable (a frame of the pair does
+                               no_valid_solution, attitude_contradicted (with
+                               --rotation-from-attitude: the frames refute the
+                               attitudes, see vtrn::vision::attitude_check),
+                               unreadable (a frame of the pair does
                                not decode: truncated or corrupt data behind a valid
                                header; a warning line names it) (then the numbers are
                                empty)
@@ -111,8 +114,9 @@ pub struct VoArgs {
     /// Most corners detected per frame on the working level (bucketed over the image,
     /// at least 6 working px apart). More corners give descriptor matching more to
     /// work with on sparse texture (the Brighton survey frames need 3000) and cost
-    /// matching time (README: Camera frames).
-    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u32).range(16..=100000))]
+    /// matching time (README: Camera frames), faster than linearly (10000, 20000 and
+    /// 40000 corners: 2.7, 6 and 20 s per pair), hence the limit of 20000.
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u32).range(16..=20000))]
     pub max_corners: u32,
     /// Most corners tracked by Lucas–Kanade when a pair is tracked (`lk`, small
     /// motion), spread over the image; descriptor matching (wide baselines) uses all

@@ -340,31 +340,63 @@ impl FilterConfig {
                 cost(floor)
             ));
         }
-        // The grid must span the prior and, after each step, the process noise.
         let odo = self.noise.odometry_sigma;
+        w.extend(self.noise_warning(prior_sigma, odo, &format!("noise.odometry_sigma = {odo} m")));
+        w
+    }
+
+    /// The warning of [`FilterConfig::slow_warnings`] for a sensor log whose per-step
+    /// covariances reach `step_sigma_m` (m, the largest axis of its `q_xx, q_xy, q_yy`):
+    /// the filter diffuses by `√(step_sigma² + odometry_sigma²)` and its grid grows with
+    /// it. Empty when that is not slow, or when `noise.odometry_sigma` alone already is
+    /// (then [`FilterConfig::slow_warnings`] says so).
+    pub fn step_noise_warnings(&self, prior_sigma: [f64; 2], step_sigma_m: f64) -> Vec<String> {
+        let odo = self.noise.odometry_sigma;
+        if self.noise_warning(prior_sigma, odo, "").is_some() || !(step_sigma_m > 0.0) {
+            return Vec::new();
+        }
+        let what = format!(
+            "the log's step covariance (σ up to {step_sigma_m:.0} m from q_xx, q_xy, q_yy) and noise.odometry_sigma = {odo} m"
+        );
+        self.noise_warning(prior_sigma, step_sigma_m.hypot(odo), &what)
+            .into_iter()
+            .collect()
+    }
+
+    /// The slow-noise warning for a step noise of `odo` (m, 1σ) that `what` names; `None`
+    /// when not slow, or when the prior alone needs more than `grid.max_cells` (the prior
+    /// grid is then refused with its own error, which a warning would contradict).
+    fn noise_warning(&self, prior_sigma: [f64; 2], odo: f64, what: &str) -> Option<String> {
+        let g = &self.grid;
+        let cost = |cells: f64| cells * STEP_SECONDS_PER_CELL;
+        // The grid must span the prior and, after each step, the process noise.
         let span = |s: f64| 2.0 * g.span_sigma * s.hypot(odo) / g.spacing + 1.0;
+        let prior_only = |s: f64| 2.0 * g.span_sigma * s / g.spacing + 1.0;
+        if prior_only(prior_sigma[0]) * prior_only(prior_sigma[1]) > g.max_cells as f64 {
+            return None;
+        }
         let cells = (span(prior_sigma[0]) * span(prior_sigma[1])).min(g.max_cells as f64);
         let kernel_cells = kernel_cells_per_sigma(odo / g.spacing);
-        if cost(cells) > SLOW_STEP_S || kernel_cells > 1000.0 {
-            w.push(format!(
-                "a prior of {:.0} × {:.0} m with noise.odometry_sigma = {odo} m on a {} m grid needs about {:.1} M cells{}: about {:.1} s per filter step on the CPU (coarser grid.spacing or a smaller grid.max_cells is faster)",
-                prior_sigma[0],
-                prior_sigma[1],
-                g.spacing,
-                cells / 1e6,
-                if kernel_cells > 1000.0 {
-                    format!(" and a diffusion kernel ±{kernel_cells:.0} cells wide")
-                } else {
-                    String::new()
-                },
-                if kernel_cells > 1000.0 {
-                    fft_cost(cells, kernel_cells)
-                } else {
-                    cost(cells)
-                }
-            ));
+        if !(cost(cells) > SLOW_STEP_S || kernel_cells > 1000.0) {
+            return None;
         }
-        w
+        Some(format!(
+            "a prior of {:.0} × {:.0} m with {what} on a {} m grid needs about {:.1} M cells{}: about {:.1} s per filter step on the CPU (coarser grid.spacing or a smaller grid.max_cells is faster)",
+            prior_sigma[0],
+            prior_sigma[1],
+            g.spacing,
+            cells / 1e6,
+            if kernel_cells > 1000.0 {
+                format!(" and a diffusion kernel ±{kernel_cells:.0} cells wide")
+            } else {
+                String::new()
+            },
+            if kernel_cells > 1000.0 {
+                fft_cost(cells, kernel_cells)
+            } else {
+                cost(cells)
+            }
+        ))
     }
 }
 

@@ -383,6 +383,16 @@ impl Dem {
         Ok(out)
     }
 
+    /// A statistic to `decimals` decimals for a caption, or `n/a` when it is not
+    /// finite ([`Dem::stats`] of an all-void DEM has no heights; of one post, no slope).
+    pub fn stat_text(v: f64, decimals: usize) -> String {
+        if v.is_finite() {
+            format!("{v:.decimals$}")
+        } else {
+            "n/a".into()
+        }
+    }
+
     /// Min, max, mean, standard deviation, void fraction and mean slope.
     pub fn stats(&self) -> DemStats {
         let mut n = 0usize;

@@ -460,13 +460,13 @@ fn svg_head(s: &mut String, dem: &Dem, stats: &DemStats, dw: f64, dh: f64) {
     );
     let _ = writeln!(
         s,
-        "<text x=\"{SVG_MARGIN}\" y=\"50\" font-family=\"sans-serif\" font-size=\"13\" fill=\"#444\">{} × {} posts, {:.1} m × {:.1} m spacing, height std {:.1} m, mean slope {:.2}°, voids {:.2} %, sun 315°/45°</text>",
+        "<text x=\"{SVG_MARGIN}\" y=\"50\" font-family=\"sans-serif\" font-size=\"13\" fill=\"#444\">{} × {} posts, {:.1} m × {:.1} m spacing, height std {} m, mean slope {}°, voids {:.2} %, sun 315°/45°</text>",
         dem.cols(),
         dem.rows(),
         dx,
         dy,
-        stats.std_m,
-        stats.mean_slope_deg,
+        Dem::stat_text(stats.std_m, 1),
+        Dem::stat_text(stats.mean_slope_deg, 2),
         stats.void_fraction * 100.0
     );
 }

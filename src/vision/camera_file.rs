@@ -5,8 +5,8 @@
 //! [camera]
 //! width_px = 4000     # image width, px: an integer in [16, 100000]
 //! height_px = 2250    # image height, px: an integer in [16, 100000]
-//! fx_px = 2340.4      # focal length along image x (columns), px: (0, 1e6]
-//! fy_px = 2340.4      # focal length along image y (rows), px: (0, 1e6]
+//! fx_px = 2340.4      # focal length along image x (columns), px: [1, 1e6]
+//! fy_px = 2340.4      # focal length along image y (rows), px: [1, 1e6]
 //! cx_px = 2000.0      # principal point x, px from the left image edge: [0, width_px]
 //! cy_px = 1125.0      # principal point y, px from the top image edge: [0, height_px]
 //! # Optional Brown–Conrady distortion (OpenCV's convention), default 0:
@@ -59,7 +59,7 @@ use std::path::Path;
 /// Range of `width_px` and `height_px`.
 pub const SIZE_RANGE: Range = Range::closed(16.0, 100_000.0, "px");
 /// Range of `fx_px` and `fy_px`.
-pub const FOCAL_RANGE: Range = Range::above(0.0, 1e6, "px");
+pub const FOCAL_RANGE: Range = Range::closed(1.0, 1e6, "px");
 /// Range of `k1`, `k2`, `k3`.
 pub const RADIAL_RANGE: Range = Range::closed(-10.0, 10.0, "");
 /// Range of `p1`, `p2`.

@@ -41,6 +41,10 @@ pub enum VisionError {
     /// A matrix that must be invertible is not.
     #[error("singular matrix: {what}")]
     Singular { what: String },
+    /// The frames refute the attitudes a known-attitude pair was solved with
+    /// ([`super::attitude_check`]).
+    #[error("the frames contradict the attitudes: {why}")]
+    AttitudeContradicted { why: String },
 }
 
 impl VisionError {
@@ -60,6 +64,7 @@ impl VisionError {
                 | VisionError::NoValidSolution { .. }
                 | VisionError::TooFewInliers { .. }
                 | VisionError::Singular { .. }
+                | VisionError::AttitudeContradicted { .. }
         )
     }
 

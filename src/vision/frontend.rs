@@ -261,6 +261,8 @@ pub enum PairStatus {
     NearPureRotation,
     /// No decomposition with positive depth.
     NoValidSolution,
+    /// The frames contradict the known attitudes ([`super::attitude_check`]).
+    AttitudeContradicted,
 }
 
 impl PairStatus {
@@ -273,6 +275,7 @@ impl PairStatus {
             PairStatus::Degenerate => "degenerate",
             PairStatus::NearPureRotation => "near_pure_rotation",
             PairStatus::NoValidSolution => "no_valid_solution",
+            PairStatus::AttitudeContradicted => "attitude_contradicted",
         }
     }
 
@@ -288,6 +291,7 @@ impl PairStatus {
             }
             V::NearPureRotation { .. } => PairStatus::NearPureRotation,
             V::NoValidSolution { .. } => PairStatus::NoValidSolution,
+            V::AttitudeContradicted { .. } => PairStatus::AttitudeContradicted,
             _ => return None,
         })
     }

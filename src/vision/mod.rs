@@ -62,6 +62,7 @@
 // `!(a > b)` is deliberate throughout: it is also true when a value is NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod attitude_check;
 pub mod camera;
 pub mod camera_file;
 pub mod dead_reckoning;

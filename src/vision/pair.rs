@@ -24,7 +24,9 @@
 //! `R` is the homography's (decomposition + selection of the candidate whose normal is
 //! closest to the ground's: the map's down in camera-0 axes with attitude, else the
 //! optical axis), or the attitudes' `R = R_map←cam1ᵀ R_map←cam0` when
-//! [`PairOptions::rotation_from_attitude`] (then only `T/d` is estimated).
+//! [`PairOptions::rotation_from_attitude`] (then only `T/d` is estimated, and a pair
+//! whose frames contradict the attitudes is refused, status `attitude_contradicted`:
+//! [`super::attitude_check`]).
 //! The covariance of `C` is that of [`super::odometry`] (pixel noise estimated from the
 //! residuals, propagated through the decomposition) rotated into camera-0 axes.
 
@@ -177,6 +179,10 @@ pub fn measure_pair(
         ..Default::default()
     };
     let d = measure_displacement(&p0, &p1, &k, agl_m.unwrap_or(1.0), &attitude, &vo)?;
+    if opts.rotation_from_attitude {
+        let bounds = super::attitude_check::AttitudeCheck::new(opts.ransac_px, 0.0);
+        super::attitude_check::check(&p0, &p1, &k, &d, &vo.estimate, &bounds)?;
+    }
     let c = r_mc0.transpose() * d.delta_map;
     let cov_c = r_mc0.transpose() * d.cov_map * r_mc0;
     // Inliers: Sampson distance under the final homography.
