@@ -871,7 +871,15 @@ fn robust_fit(
         }
         let changed = new_mask != *mask;
         *mask = new_mask;
-        h = fit_subset(x0, x1, mask, jp, opts)?;
+        // A degenerate consensus set is what a mostly-outlier input gives: say so.
+        h = fit_subset(x0, x1, mask, jp, opts).map_err(|e| match e {
+            VisionError::Degenerate { why } => VisionError::Degenerate {
+                why: format!(
+                    "{why}; RANSAC's consensus is {count} of {n} correspondences (mostly outliers?)"
+                ),
+            },
+            e => e,
+        })?;
         if !changed {
             break;
         }

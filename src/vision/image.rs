@@ -399,6 +399,8 @@ fn image_error(path: &Path, e: image::ImageError) -> Error {
         E::Decoding(_) => format!("cannot decode the image (truncated or corrupt?): {e}"),
         _ => format!("cannot read the image: {e}"),
     };
+    // Some decoders' messages span lines: an error is one line.
+    let detail = detail.split_whitespace().collect::<Vec<_>>().join(" ");
     Error::format(path, Location::Whole, kind, detail)
 }
 

@@ -1,6 +1,7 @@
 //! A stable-Rust fuzz harness over every reader: byte and token mutations of seed
 //! inputs for the DEM formats (GeoTIFF, DTED, HGT, Esri ASCII), the sensor-log CSV, the
-//! filter and scenario TOML and the homography JSON.
+//! filter and scenario TOML, the homography JSON and camera frames (PNG, JPEG; with
+//! issue 29's image bomb and a waypoint scenario among the seeds).
 //!
 //! Each case mutates one seed (bit flips, interesting bytes, insertions, deletions,
 //! duplicated chunks, truncation, and for text formats numbers replaced by extreme
@@ -123,6 +124,39 @@ fn run_filter(p: &Path, b: &[u8], scratch: &Path) -> Verdict {
         .map(|_| None)
         .map_err(|e| e.to_string())
 }
+/// A camera frame: decoded only within the pixel limit (an image bomb is refused from
+/// its header), luminance finite in [0, 1].
+fn run_image(p: &Path, b: &[u8], _: &Path) -> Verdict {
+    let g = vtrn::vision::image::decode_luminance(b, p).map_err(|e| e.to_string())?;
+    if (g.width * g.height) as u64 > vtrn::vision::image::MAX_FRAME_PIXELS {
+        return Ok(Some(format!("decoded {} × {} px", g.width, g.height)));
+    }
+    if g.data.iter().any(|v| !(0.0..=1.0).contains(v)) {
+        return Ok(Some("luminance outside [0, 1]".into()));
+    }
+    Ok(None)
+}
+
+/// Image seeds: a small grey PNG, a small JPEG, and a JPEG whose header claims
+/// 20000 × 20000 px (issue 29's bomb).
+fn seed_images() -> Vec<Vec<u8>> {
+    let img = image::GrayImage::from_fn(32, 24, |x, y| image::Luma([(x * 7 + y * 5) as u8]));
+    let enc = |f: image::ImageFormat| {
+        let mut out = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut out), f).unwrap();
+        out
+    };
+    let png = enc(image::ImageFormat::Png);
+    let jpg = enc(image::ImageFormat::Jpeg);
+    let mut bomb = jpg.clone();
+    let sof = bomb.windows(2).position(|m| m == [0xFF, 0xC0]).unwrap();
+    bomb[sof + 5..sof + 9].copy_from_slice(&[0x4E, 0x20, 0x4E, 0x20]);
+    vec![png, jpg, bomb]
+}
+
+/// A scenario flown along waypoints (issue 29: waypoints at 1e308 m aborted).
+const WAYPOINT_SCENARIO: &str = "[terrain]\npreset = \"rough\"\nsize_m = [5000.0, 5000.0]\n[trajectory]\nwaypoints_m = [[0, -1800], [300, 0], [0, 1800]]\nspeed_mps = 30\n";
+
 fn run_scenario(p: &Path, b: &[u8], _: &Path) -> Verdict {
     let text = String::from_utf8_lossy(b);
     vtrn::sim::scenario::Scenario::parse(&text, p)
@@ -275,6 +309,8 @@ fn targets(dir: &Path, real: bool) -> Vec<Target> {
                 .collect()
         })
         .unwrap_or_default();
+    let mut scenarios = scenarios;
+    scenarios.push(WAYPOINT_SCENARIO.as_bytes().to_vec());
     vec![
         Target {
             name: "geotiff",
@@ -339,6 +375,14 @@ fn targets(dir: &Path, real: bool) -> Vec<Target> {
             toml: false,
             run: run_homography,
             seeds: vec![seed_homography()],
+        },
+        Target {
+            name: "image",
+            file: "fuzz.png",
+            text: false,
+            toml: false,
+            run: run_image,
+            seeds: seed_images(),
         },
     ]
 }
