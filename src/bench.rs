@@ -47,7 +47,11 @@ pub fn memory_needed(n: usize, batch: usize) -> u64 {
 pub fn memory_available() -> Option<u64> {
     let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
         let l = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
-        l.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb * 1024)
+        l.split_whitespace()
+            .nth(1)?
+            .parse::<u64>()
+            .ok()
+            .map(|kb| kb * 1024)
     });
     let mut lim = libc::rlimit {
         rlim_cur: 0,
@@ -391,7 +395,9 @@ pub fn run_threads<T: Send>(
                     gate.set(false);
                     return Err(Error::invalid(
                         "--batch",
-                        format!("{n} threads: thread {k} could not start ({e}); use a smaller batch"),
+                        format!(
+                            "{n} threads: thread {k} could not start ({e}); use a smaller batch"
+                        ),
                     ));
                 }
             }

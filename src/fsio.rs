@@ -292,7 +292,11 @@ pub fn check_output_dir(dir: &Path) -> Result<()> {
         PathKind::Missing | PathKind::Directory => Ok(()),
         k => Err(Error::invalid(
             "output directory",
-            format!("{} exists and is not a directory ({})", dir.display(), k.name()),
+            format!(
+                "{} exists and is not a directory ({})",
+                dir.display(),
+                k.name()
+            ),
         )),
     }
 }

@@ -380,13 +380,13 @@ pub fn compute(path: &Path, text: &str, seed: u64) -> Result<(String, usize)> {
     let value: Value = serde_json::from_str::<NoDuplicateKeys>(text)
         .and_then(|_| serde_json::from_str(text))
         .map_err(|e| {
-        Error::format(
-            path,
-            Location::Line(e.line()),
-            FormatKind::BadValue,
-            format!("not valid JSON: {e}"),
-        )
-    })?;
+            Error::format(
+                path,
+                Location::Line(e.line()),
+                FormatKind::BadValue,
+                format!("not valid JSON: {e}"),
+            )
+        })?;
     let (values, is_array): (Vec<&Value>, bool) = match &value {
         Value::Array(a) => (a.iter().collect(), true),
         Value::Object(_) => (vec![&value], false),
@@ -455,12 +455,18 @@ impl<'de> serde::de::Visitor<'de> for NoDuplicateKeys {
         Ok(NoDuplicateKeys)
     }
 
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self, A::Error> {
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+        self,
+        mut seq: A,
+    ) -> std::result::Result<Self, A::Error> {
         while seq.next_element::<NoDuplicateKeys>()?.is_some() {}
         Ok(NoDuplicateKeys)
     }
 
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self, A::Error> {
+    fn visit_map<A: serde::de::MapAccess<'de>>(
+        self,
+        mut map: A,
+    ) -> std::result::Result<Self, A::Error> {
         let mut seen = std::collections::HashSet::new();
         while let Some(k) = map.next_key::<String>()? {
             if !seen.insert(k.clone()) {

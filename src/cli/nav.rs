@@ -231,24 +231,33 @@ fn print_summary(steps: &[NavStep], truth: Option<&[[f64; 2]]>, backend: &str, o
     let to_stderr = crate::fsio::is_stdout(out);
     let last = steps.last().expect("frame_times gives at least two frames");
     let not_ok = steps.iter().filter(|s| s.status.name() != "ok").count();
-    super::say(to_stderr, format!(
-        "navigated {} frames on {backend} → {}",
-        steps.len(),
-        out.display()
-    ));
+    super::say(
+        to_stderr,
+        format!(
+            "navigated {} frames on {backend} → {}",
+            steps.len(),
+            out.display()
+        ),
+    );
     let m = &last.estimate.moments;
-    super::say(to_stderr, format!(
-        "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {not_ok} frames not ok",
-        m.mean[0],
-        m.mean[1],
-        m.cov[0][0].sqrt(),
-        m.cov[1][1].sqrt()
-    ));
+    super::say(
+        to_stderr,
+        format!(
+            "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {not_ok} frames not ok",
+            m.mean[0],
+            m.mean[1],
+            m.cov[0][0].sqrt(),
+            m.cov[1][1].sqrt()
+        ),
+    );
     let estimates: Vec<_> = steps.iter().map(|s| s.estimate).collect();
     if let Some(e) = truth.and_then(|t| error_summary_of(&estimates, t)) {
-        super::say(to_stderr, format!(
-            "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
-            e.final_m, e.rms_m, e.max_m
-        ));
+        super::say(
+            to_stderr,
+            format!(
+                "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
+                e.final_m, e.rms_m, e.max_m
+            ),
+        );
     }
 }

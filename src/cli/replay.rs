@@ -42,7 +42,11 @@ pub struct ReplayArgs {
 pub fn execute(a: ReplayArgs) -> Result<()> {
     // Validate every input and output path before any work or output.
     crate::fsio::check_outputs(
-        &[("--dem", &a.dem), ("--log", &a.log), ("--config", &a.config)],
+        &[
+            ("--dem", &a.dem),
+            ("--log", &a.log),
+            ("--config", &a.config),
+        ],
         &[("--out", &a.out)],
     )?;
     let cfg = FilterFile::load(&a.config)?;
@@ -64,28 +68,31 @@ pub fn execute(a: ReplayArgs) -> Result<()> {
     super::say(
         to_stderr,
         format!(
-        "replayed {} rows on {} → {}",
-        est.len(),
-        name,
-        a.out.display()
-    ));
+            "replayed {} rows on {} → {}",
+            est.len(),
+            name,
+            a.out.display()
+        ),
+    );
     super::say(
         to_stderr,
         format!(
-        "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {} rows flagged",
-        last.moments.mean[0],
-        last.moments.mean[1],
-        last.moments.cov[0][0].sqrt(),
-        last.moments.cov[1][1].sqrt(),
-        flagged
-    ));
+            "final estimate x {:.1} m, y {:.1} m, σ {:.1} × {:.1} m; {} rows flagged",
+            last.moments.mean[0],
+            last.moments.mean[1],
+            last.moments.cov[0][0].sqrt(),
+            last.moments.cov[1][1].sqrt(),
+            flagged
+        ),
+    );
     if let Some(s) = estimates::error_summary(&est, &rows) {
         super::say(
-        to_stderr,
-        format!(
-            "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
-            s.final_m, s.rms_m, s.max_m
-        ));
+            to_stderr,
+            format!(
+                "error vs truth: final {:.1} m, RMS {:.1} m, max {:.1} m",
+                s.final_m, s.rms_m, s.max_m
+            ),
+        );
     }
     Ok(())
 }

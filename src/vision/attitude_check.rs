@@ -64,7 +64,10 @@ impl AttitudeCheck {
 
 /// The rotation angle of `r` (degrees), from its trace.
 fn angle_deg(r: &Matrix3<f64>) -> f64 {
-    ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+    ((r.trace() - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 fn refuted(why: String) -> VisionError {
@@ -146,7 +149,10 @@ mod tests {
         ground_ahead(&rays, &Vector3::new(0.0, 0.0, 1.0)).unwrap();
         // Pointing at the sky: the ground behind.
         let e = ground_ahead(&rays, &Vector3::new(0.0, 0.0, -1.0)).unwrap_err();
-        assert!(e.to_string().contains("behind the camera for 9 of 9"), "{e}");
+        assert!(
+            e.to_string().contains("behind the camera for 9 of 9"),
+            "{e}"
+        );
         assert!(matches!(e, VisionError::AttitudeContradicted { .. }));
     }
 

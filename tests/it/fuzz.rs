@@ -143,7 +143,8 @@ fn seed_images() -> Vec<Vec<u8>> {
     let img = image::GrayImage::from_fn(32, 24, |x, y| image::Luma([(x * 7 + y * 5) as u8]));
     let enc = |f: image::ImageFormat| {
         let mut out = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut out), f).unwrap();
+        img.write_to(&mut std::io::Cursor::new(&mut out), f)
+            .unwrap();
         out
     };
     let png = enc(image::ImageFormat::Png);

@@ -135,7 +135,12 @@ use vtrn::fsio;
 fn mkfifo(p: &Path) {
     let c = std::ffi::CString::new(s(p)).unwrap();
     // SAFETY: a valid NUL-terminated path; mkfifo has no other effect.
-    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0, "mkfifo {}", p.display());
+    assert_eq!(
+        unsafe { libc::mkfifo(c.as_ptr(), 0o600) },
+        0,
+        "mkfifo {}",
+        p.display()
+    );
 }
 
 /// The kind of file at `p`, links not followed.
@@ -218,7 +223,10 @@ fn outputs_never_replace_a_character_device() {
     let input = dir.join("pairs.json");
     std::fs::write(&input, item(1.0, "")).unwrap();
     let _ = vtrn(&["homography", "--input", s(&input), "--out", s(&node)]);
-    assert!(file_type(&node).is_char_device(), "the CLI replaced the device");
+    assert!(
+        file_type(&node).is_char_device(),
+        "the CLI replaced the device"
+    );
 }
 
 /// A PNG of `w × h` 8-bit grey pixels, all 0: tiny, since it deflates to almost
@@ -241,8 +249,11 @@ fn zero_png(w: u32, h: u32) -> Vec<u8> {
 fn lying_jpeg(w: u16, h: u16) -> Vec<u8> {
     let img = image::GrayImage::from_fn(16, 16, |x, y| image::Luma([(x * 16 + y) as u8]));
     let mut out = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Jpeg)
-        .unwrap();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut out),
+        image::ImageFormat::Jpeg,
+    )
+    .unwrap();
     let sof = out.windows(2).position(|m| m == [0xFF, 0xC0]).unwrap();
     out[sof + 5..sof + 7].copy_from_slice(&h.to_be_bytes());
     out[sof + 7..sof + 9].copy_from_slice(&w.to_be_bytes());
@@ -264,8 +275,13 @@ fn image_bombs_are_refused_from_the_header() {
     let limit = vtrn::vision::image::MAX_FRAME_PIXELS.to_string();
     for name in ["a.png", "b.jpg"] {
         let p = frames.join(name);
-        let e = vtrn::vision::image::load_luminance(&p).unwrap_err().to_string();
-        assert!(e.contains(name) && e.contains(&limit) && !e.contains('\n'), "{e}");
+        let e = vtrn::vision::image::load_luminance(&p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(name) && e.contains(&limit) && !e.contains('\n'),
+            "{e}"
+        );
         let e = vtrn::vision::image::image_size(&p).unwrap_err().to_string();
         assert!(e.contains(&limit), "{e}");
     }
@@ -276,10 +292,21 @@ fn image_bombs_are_refused_from_the_header() {
     )
     .unwrap();
     let out = dir.join("vo.csv");
-    let o = vtrn(&["vo", "--frames", s(&frames), "--camera", s(&cam), "--out", s(&out)]);
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        s(&frames),
+        "--camera",
+        s(&cam),
+        "--out",
+        s(&out),
+    ]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let e = stderr(&o);
-    assert!(e.contains("a.png") && e.contains(&limit) && e.lines().count() == 1, "{e}");
+    assert!(
+        e.contains("a.png") && e.contains(&limit) && e.lines().count() == 1,
+        "{e}"
+    );
     assert!(!out.exists());
 }
 
@@ -361,7 +388,9 @@ fn attitudes_the_frames_contradict_are_not_good_steps() {
 fn absurd_poses_and_non_finite_outputs_are_refused() {
     let (dir, _) = attitude_pair("hostile_agl", [[0.0, -90.0, 0.0]; 2]);
     let poses = dir.join("poses.csv");
-    let text = std::fs::read_to_string(&poses).unwrap().replace(",100,", ",1e155,");
+    let text = std::fs::read_to_string(&poses)
+        .unwrap()
+        .replace(",100,", ",1e155,");
     std::fs::write(&poses, text).unwrap();
     let out = dir.join("vo2.csv");
     let o = vtrn(&[
@@ -377,11 +406,16 @@ fn absurd_poses_and_non_finite_outputs_are_refused() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
-    assert!(e.contains("line 2, column `agl_m`") && e.contains("100000"), "{e}");
+    assert!(
+        e.contains("line 2, column `agl_m`") && e.contains("100000"),
+        "{e}"
+    );
     assert!(!out.exists());
 
     let csv = dir.join("x.csv");
-    let e = fsio::write_csv(&csv, "a,b\n1,2\n3,NaN\n").unwrap_err().to_string();
+    let e = fsio::write_csv(&csv, "a,b\n1,2\n3,NaN\n")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("line 3, column `b`") && e.contains("NaN"), "{e}");
     let row = vtrn::sensor_log::LogRow {
         line: 2,
@@ -393,7 +427,9 @@ fn absurd_poses_and_non_finite_outputs_are_refused() {
         truth: None,
         q: Some([[f64::INFINITY, 0.0], [0.0, 1.0]]),
     };
-    let e = vtrn::sensor_log::write(&csv, &[row]).unwrap_err().to_string();
+    let e = vtrn::sensor_log::write(&csv, &[row])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("q_xx") && e.contains("inf"), "{e}");
     assert!(!csv.exists());
 }
@@ -458,7 +494,14 @@ fn failed_simulate_leaves_nothing() {
     let file = dir.join("frames");
     std::fs::write(&file, "not a directory").unwrap();
     let log = dir.join("log.csv");
-    let o = vtrn(&["simulate", "paper-rough", "--out", s(&log), "--frames", s(&file)]);
+    let o = vtrn(&[
+        "simulate",
+        "paper-rough",
+        "--out",
+        s(&log),
+        "--frames",
+        s(&file),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("not a directory"), "{}", stderr(&o));
     let out_dir = dir.join("out");
@@ -489,7 +532,14 @@ fn outputs_that_are_inputs_are_refused() {
     std::fs::write(&cfg, "[prior]\nx = 0\ny = 0\n").unwrap();
     let dem = dir.join("dem.asc");
     let o = vtrn(&[
-        "replay", "--dem", s(&dem), "--log", s(&log), "--config", s(&cfg), "--out",
+        "replay",
+        "--dem",
+        s(&dem),
+        "--log",
+        s(&log),
+        "--config",
+        s(&cfg),
+        "--out",
         &format!("{}/./log.csv", s(&dir)),
     ]);
     assert_eq!(o.status.code(), Some(1));
@@ -501,19 +551,36 @@ fn outputs_that_are_inputs_are_refused() {
     std::fs::hard_link(&input, &hard).unwrap();
     let o = vtrn(&["homography", "--input", s(&input), "--out", s(&hard)]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("same file as --input"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("same file as --input"),
+        "{}",
+        stderr(&o)
+    );
     let (vo_dir, _) = attitude_pair("hostile_vo_over_frame", [[0.0, -90.0, 0.0]; 2]);
     let frame = vo_dir.join("frames/a.png");
     let before = std::fs::read(&frame).unwrap();
     let args = |out: &Path, log: &Path| {
         vtrn(&[
-            "vo", "--frames", s(&vo_dir.join("frames")), "--camera", s(&vo_dir.join("cam.toml")),
-            "--poses", s(&vo_dir.join("poses.csv")), "--out", s(out), "--log", s(log),
+            "vo",
+            "--frames",
+            s(&vo_dir.join("frames")),
+            "--camera",
+            s(&vo_dir.join("cam.toml")),
+            "--poses",
+            s(&vo_dir.join("poses.csv")),
+            "--out",
+            s(out),
+            "--log",
+            s(log),
         ])
     };
     let o = args(&frame, &vo_dir.join("l.csv"));
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("same file as --frames"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("same file as --frames"),
+        "{}",
+        stderr(&o)
+    );
     assert_eq!(std::fs::read(&frame).unwrap(), before);
     let same = vo_dir.join("same.csv");
     let o = args(&same, &same);
@@ -551,13 +618,33 @@ fn hanging_inputs_are_refused_and_slow_logs_warned() {
     assert!((sigma - 1000.0).abs() < 1e-9);
     let cfg = vtrn::pmf::config::FilterFile::default().tuning();
     let w = cfg.step_noise_warnings([100.0, 100.0], sigma);
-    assert!(w.len() == 1 && w[0].contains("the log's step covariance"), "{w:?}");
+    assert!(
+        w.len() == 1 && w[0].contains("the log's step covariance"),
+        "{w:?}"
+    );
     assert!(cfg.step_noise_warnings([100.0, 100.0], 1.0).is_empty());
 
-    let o = vtrn(&["vo", "--frames", ".", "--camera", "c", "--out", "o", "--max-corners", "100000"]);
+    let o = vtrn(&[
+        "vo",
+        "--frames",
+        ".",
+        "--camera",
+        "c",
+        "--out",
+        "o",
+        "--max-corners",
+        "100000",
+    ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     for runs in ["1000001", "18446744073709551615"] {
-        let o = vtrn(&["montecarlo", "paper-rough", "--runs", runs, "--out", s(&dir.join("mc"))]);
+        let o = vtrn(&[
+            "montecarlo",
+            "paper-rough",
+            "--runs",
+            runs,
+            "--out",
+            s(&dir.join("mc")),
+        ]);
         assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
         assert!(stderr(&o).contains("1000000"), "{}", stderr(&o));
         assert!(!dir.join("mc").exists());
@@ -573,16 +660,33 @@ fn ambiguous_inputs_are_refused() {
     let p = Path::new("s.toml");
     let t = "[terrain]\npreset = \"smooth\"\n";
     for (text, key) in [
-        ("[terrain]\npreset = \"smooth\"\nsize_m = [5000.0, 5000.0, 1.0]\n".to_string(), "terrain.size_m"),
-        (format!("{t}[trajectory]\nwaypoints_m = [[0, 0, 1], [0, 1000, 1]]\n"), "trajectory.waypoints_m"),
-        (format!("{t}[trajectory]\nheading_deg = 90\nwaypoints_m = [[0, 0], [0, 1000]]\n"), "trajectory.heading_deg"),
-        (format!("{t}[trajectory]\nduration_s = 60\nwaypoints_m = [[0, 0], [0, 1000]]\n"), "trajectory.duration_s"),
+        (
+            "[terrain]\npreset = \"smooth\"\nsize_m = [5000.0, 5000.0, 1.0]\n".to_string(),
+            "terrain.size_m",
+        ),
+        (
+            format!("{t}[trajectory]\nwaypoints_m = [[0, 0, 1], [0, 1000, 1]]\n"),
+            "trajectory.waypoints_m",
+        ),
+        (
+            format!("{t}[trajectory]\nheading_deg = 90\nwaypoints_m = [[0, 0], [0, 1000]]\n"),
+            "trajectory.heading_deg",
+        ),
+        (
+            format!("{t}[trajectory]\nduration_s = 60\nwaypoints_m = [[0, 0], [0, 1000]]\n"),
+            "trajectory.duration_s",
+        ),
     ] {
-        let e = vtrn::sim::scenario::Scenario::parse(&text, p).unwrap_err().to_string();
+        let e = vtrn::sim::scenario::Scenario::parse(&text, p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(key), "{text}: {e}");
     }
-    vtrn::sim::scenario::Scenario::parse(&format!("{t}[trajectory]\nwaypoints_m = [[0, 0], [0, 1000]]\n"), p)
-        .unwrap();
+    vtrn::sim::scenario::Scenario::parse(
+        &format!("{t}[trajectory]\nwaypoints_m = [[0, 0], [0, 1000]]\n"),
+        p,
+    )
+    .unwrap();
     let json = item(1.0, r#", "d": 900"#);
     let e = homography::compute(Path::new("pairs.json"), &json, 0)
         .unwrap_err()
@@ -596,7 +700,9 @@ fn ambiguous_inputs_are_refused() {
         "[camera]\nwidth_px = 640\nheight_px = 480\nfx_px = 1e-300\nfy_px = 500\ncx_px = 320\ncy_px = 240\n",
     )
     .unwrap();
-    let e = vtrn::vision::camera_file::CameraModel::load(&cam).unwrap_err().to_string();
+    let e = vtrn::vision::camera_file::CameraModel::load(&cam)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("camera.fx_px"), "{e}");
     let asc = dir.join("void.asc");
     std::fs::write(
