@@ -28,17 +28,26 @@ pub const MAX_STEPS: usize = 1_000_000;
 /// Host bytes per grid cell at the peak of a benchmark: three f64 buffers (the prior
 /// being copied in, the density and the backend's scratch).
 pub const BYTES_PER_CELL: u64 = 24;
+/// Host bytes per grid cell and filter of a GPU batch (`--batch` ≥ 2): the f64 prior
+/// of each filter while it is uploaded (the density lives on the GPU).
+pub const BYTES_PER_CELL_BATCH: u64 = 8;
 /// Host bytes per post of the benchmark terrain while it is generated (heights and
 /// the spectral synthesis's complex buffers).
 pub const BYTES_PER_POST: u64 = 48;
 
 /// The host memory (bytes) a benchmark of `batch` filters on
-/// [`cells_per_side`]`(n)`² grids needs at its peak: [`BYTES_PER_CELL`] per cell of
-/// every filter plus [`BYTES_PER_POST`] per post of the terrain.
+/// [`cells_per_side`]`(n)`² grids needs at its peak: [`BYTES_PER_CELL`] per cell (one
+/// filter) or [`BYTES_PER_CELL_BATCH`] per cell of every filter (a GPU batch), plus
+/// [`BYTES_PER_POST`] per post of the terrain.
 pub fn memory_needed(n: usize, batch: usize) -> u64 {
     let side = cells_per_side(n) as u64;
     let posts = ((terrain_side_m(n) / 30.0).ceil() as u64 + 1).pow(2);
-    BYTES_PER_CELL * side * side * batch as u64 + BYTES_PER_POST * posts
+    let per_cell = if batch > 1 {
+        BYTES_PER_CELL_BATCH * batch as u64
+    } else {
+        BYTES_PER_CELL
+    };
+    per_cell * side * side + BYTES_PER_POST * posts
 }
 
 /// The memory this process may still take (bytes): the smaller of the system's
@@ -61,7 +70,7 @@ pub fn memory_available() -> Option<u64> {
     let ok = unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut lim) } == 0;
     let vm = proc_status_mib("VmSize:").map(|m| (m * 1048576.0) as u64);
     let rlimit = (ok && lim.rlim_cur != libc::RLIM_INFINITY)
-        .then(|| (lim.rlim_cur as u64).saturating_sub(vm.unwrap_or(0)));
+        .then(|| lim.rlim_cur.saturating_sub(vm.unwrap_or(0)));
     match (meminfo, rlimit) {
         (Some(a), Some(b)) => Some(a.min(b)),
         (a, b) => a.or(b),
@@ -86,7 +95,7 @@ pub fn check_limits(n: usize, steps: usize, batch: usize) -> Result<()> {
         Some(have) if need > have => Err(Error::invalid(
             "--grid",
             format!(
-                "{n}: {batch} filter(s) on {0}×{0} grids need about {1:.2} GiB of memory ({BYTES_PER_CELL} bytes per cell and the terrain), and only {2:.2} GiB is available",
+                "{n}: {batch} filter(s) on {0}×{0} grids need about {1:.2} GiB of memory (the grids and the terrain, see vtrn::bench::memory_needed), and only {2:.2} GiB is available",
                 cells_per_side(n),
                 need as f64 / GIB,
                 have as f64 / GIB

@@ -16,9 +16,10 @@ pub struct BenchArgs {
     /// the filter's grids have a centre cell.
     #[arg(long, default_value_t = 1024)]
     pub grid: usize,
-    /// Timed steps, [1, 1000000] (one untimed warm-up step runs first). The grid's
-    /// memory (24 bytes per cell and filter, and the terrain) is checked against what
-    /// is available (`MemAvailable`, `ulimit -v`) before anything is allocated.
+    /// Timed steps, [1, 1000000] (one untimed warm-up step runs first). The grids'
+    /// memory (24 bytes per cell for one filter, 8 per cell and filter in a GPU batch,
+    /// and the terrain) is checked against what is available (`MemAvailable`,
+    /// `ulimit -v`) before anything is allocated.
     #[arg(long, default_value_t = 20)]
     pub steps: usize,
     #[command(flatten)]

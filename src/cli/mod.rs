@@ -130,15 +130,7 @@ impl From<BackendChoice> for BackendKind {
     }
 }
 
-/// Prints a summary line on stdout, or on stderr when stdout carries an output
-/// (`--out -`).
-pub fn say(to_stderr: bool, line: String) {
-    if to_stderr {
-        eprintln!("{line}");
-    } else {
-        println!("{line}");
-    }
-}
+pub use progress::say;
 
 /// Prints each warning as one `warning: …` line on stderr.
 pub fn warn_all(warnings: &[String]) {

@@ -134,6 +134,16 @@ fn human(d: Duration) -> String {
     }
 }
 
+/// Prints a summary line on stdout, or on stderr when stdout carries an output
+/// (`--out -`).
+pub fn say(to_stderr: bool, line: String) {
+    if to_stderr {
+        eprintln!("{line}");
+    } else {
+        println!("{line}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

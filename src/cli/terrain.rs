@@ -201,6 +201,13 @@ fn info(a: InfoArgs) -> Result<()> {
     }
     println!("spacing (m)     {:.2} east × {:.2} north", sx, sy);
     println!("vertical datum  {}", info.vertical_datum);
+    print_stats(s);
+    Ok(())
+}
+
+/// The height and roughness lines of `vtrn terrain info` (`n/a` for a statistic an
+/// all-void or one-post DEM does not have).
+fn print_stats(s: &crate::terrain::DemStats) {
     let t = Dem::stat_text;
     println!(
         "height (m)      min {}  max {}  mean {}",
@@ -214,7 +221,6 @@ fn info(a: InfoArgs) -> Result<()> {
         t(s.std_m, 1),
         t(s.mean_slope_deg, 2)
     );
-    Ok(())
 }
 
 /// A signed angle as `28.600000 W`: its magnitude to 6 decimals and the hemisphere

@@ -352,7 +352,10 @@ impl FilterConfig {
     /// (then [`FilterConfig::slow_warnings`] says so).
     pub fn step_noise_warnings(&self, prior_sigma: [f64; 2], step_sigma_m: f64) -> Vec<String> {
         let odo = self.noise.odometry_sigma;
-        if self.noise_warning(prior_sigma, odo, "").is_some() || !(step_sigma_m > 0.0) {
+        if self.noise_warning(prior_sigma, odo, "").is_some()
+            || step_sigma_m.is_nan()
+            || step_sigma_m <= 0.0
+        {
             return Vec::new();
         }
         let what = format!(
