@@ -185,6 +185,26 @@ fn outputs_write_through_links_and_fifos() {
     let e = fsio::check_output_file(&dir).unwrap_err().to_string();
     assert!(e.contains("is a directory"), "{e}");
 
+    // Through the CLI: `vtrn terrain generate --out` a symlink writes its target (a
+    // DEM that reads back) and keeps the link.
+    let dem = dir.join("dem.tif");
+    std::os::unix::fs::symlink("real.tif", &dem).unwrap();
+    let o = vtrn(&[
+        "terrain",
+        "generate",
+        "--preset",
+        "smooth",
+        "--size-m",
+        "1000",
+        "--cell-m",
+        "100",
+        "--out",
+        s(&dem),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(file_type(&dem).is_symlink());
+    assert!(vtrn::terrain::io::open(&dir.join("real.tif")).is_ok());
+
     // `-`: the homography JSON on stdout, the summary on stderr.
     let input = dir.join("pairs.json");
     std::fs::write(&input, item(1.0, "")).unwrap();
