@@ -141,6 +141,8 @@ impl From<BackendChoice> for BackendKind {
     }
 }
 
+pub use progress::say;
+
 /// Prints each warning as one `warning: …` line on stderr.
 pub fn warn_all(warnings: &[String]) {
     for w in warnings {

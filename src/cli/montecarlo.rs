@@ -18,7 +18,7 @@ use std::path::PathBuf;
 pub struct MonteCarloArgs {
     /// Scenario TOML, or a built-in name (paper-rough, paper-smooth).
     pub scenario: PathBuf,
-    /// Number of runs, at least 1 [default: the scenario's [montecarlo] runs].
+    /// Number of runs, [1, 1000000] [default: the scenario's [montecarlo] runs].
     #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::parse_count)]
     pub runs: Option<usize>,
     /// Seed [default: the scenario's [montecarlo] seed].
@@ -53,14 +53,10 @@ pub struct MonteCarloArgs {
 pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let scn = crate::sim::scenario::Scenario::load(&a.scenario)?;
     let runs = a.runs.unwrap_or(scn.montecarlo.runs);
-    if runs == 0 {
-        return Err(crate::Error::invalid("--runs", "must be at least 1"));
-    }
+    crate::sim::scenario::MonteCarloConfig::check_runs(runs)?;
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
     super::warn_all(&scn.filter.slow_warnings());
-    if a.out.exists() && !a.out.is_dir() {
-        crate::fsio::create_dir(&a.out)?; // the error that names it
-    }
+    crate::fsio::check_output_dir(&a.out)?;
     let bar = super::progress::Progress::new("montecarlo", "runs", runs);
     let progress = |n: usize| bar.set(n);
     let started = std::time::Instant::now();

@@ -109,6 +109,7 @@ pub fn execute(cmd: TerrainCommand) -> Result<()> {
         TerrainCommand::Sample(a) => sample(a),
         TerrainCommand::Generate(a) => generate(a),
         TerrainCommand::Render(a) => {
+            crate::fsio::check_outputs(&[("FILE", &a.file)], &[("--out", &a.out)])?;
             let dem = io::open(&a.file)?;
             crate::fsio::create_parent_dir(&a.out)?;
             render::render(&dem, &a.out)?;
@@ -202,16 +203,26 @@ fn info(a: InfoArgs) -> Result<()> {
     }
     println!("spacing (m)     {:.2} east × {:.2} north", sx, sy);
     println!("vertical datum  {}", info.vertical_datum);
+    print_stats(s);
+    Ok(())
+}
+
+/// The height and roughness lines of `vtrn terrain info` (`n/a` for a statistic an
+/// all-void or one-post DEM does not have).
+fn print_stats(s: &crate::terrain::DemStats) {
+    let t = Dem::stat_text;
     println!(
-        "height (m)      min {:.1}  max {:.1}  mean {:.1}",
-        s.min_m, s.max_m, s.mean_m
+        "height (m)      min {}  max {}  mean {}",
+        t(s.min_m, 1),
+        t(s.max_m, 1),
+        t(s.mean_m, 1)
     );
     println!("voids           {:.3} %", s.void_fraction * 100.0);
     println!(
-        "roughness       height std {:.1} m, mean slope {:.2}°",
-        s.std_m, s.mean_slope_deg
+        "roughness       height std {} m, mean slope {}°",
+        t(s.std_m, 1),
+        t(s.mean_slope_deg, 2)
     );
-    Ok(())
 }
 
 /// A signed angle as `28.600000 W`: its magnitude to 6 decimals and the hemisphere
@@ -325,6 +336,7 @@ fn generate(a: GenerateArgs) -> Result<()> {
     let params = preset
         .params()
         .with_overrides(a.hurst, a.rolloff_m, a.std_m, a.base_m);
+    crate::fsio::check_outputs(&[], &[("--out", &a.out)])?;
     let dem = synth::generate_from(preset, &params, w, h, a.cell_m, a.seed)?;
     crate::fsio::create_parent_dir(&a.out)?;
     io::save(&dem, &a.out)?;
