@@ -47,7 +47,7 @@ pub enum Command {
     /// Write the sensor log of one simulated flight (replayable with `vtrn replay`).
     Simulate(simulate::SimulateArgs),
     /// Many seeded flights in parallel: RMS, CEP, R95, divergence, NEES, PCRB, plots.
-    Montecarlo(montecarlo::MonteCarloArgs),
+    Montecarlo(montecarlo::MonteCarloCli),
     /// Estimate and decompose homographies of point correspondences (JSON in, JSON out).
     #[command(long_about = homography::LONG_HELP)]
     Homography(homography::HomographyArgs),
@@ -162,7 +162,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Replay(a) => replay::execute(a),
         Command::Run(a) => run::execute(a),
         Command::Simulate(a) => simulate::execute(a),
-        Command::Montecarlo(a) => montecarlo::execute(a),
+        Command::Montecarlo(a) => montecarlo::execute_cli(a),
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),

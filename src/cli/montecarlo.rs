@@ -6,6 +6,74 @@ use crate::sim::montecarlo;
 use clap::Args;
 use std::path::PathBuf;
 
+/// `vtrn montecarlo`: a Monte Carlo (or one shard of it), or `vtrn montecarlo merge`.
+/// (Parsed by hand from [`MonteCarloArgs`] and [`MonteCarloCommand`]: clap's derive
+/// cannot make a flattened group with its own flattened arguments optional.)
+#[derive(Debug)]
+pub struct MonteCarloCli {
+    pub command: Option<MonteCarloCommand>,
+    pub run: Option<MonteCarloArgs>,
+}
+
+impl clap::FromArgMatches for MonteCarloCli {
+    fn from_arg_matches(m: &clap::ArgMatches) -> std::result::Result<Self, clap::Error> {
+        Ok(if m.subcommand_name().is_some() {
+            MonteCarloCli {
+                command: Some(MonteCarloCommand::from_arg_matches(m)?),
+                run: None,
+            }
+        } else {
+            MonteCarloCli {
+                command: None,
+                run: Some(MonteCarloArgs::from_arg_matches(m)?),
+            }
+        })
+    }
+    fn update_from_arg_matches(
+        &mut self,
+        m: &clap::ArgMatches,
+    ) -> std::result::Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+impl Args for MonteCarloCli {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        <MonteCarloCommand as clap::Subcommand>::augment_subcommands(MonteCarloArgs::augment_args(
+            cmd,
+        ))
+        .args_conflicts_with_subcommands(true)
+        .subcommand_negates_reqs(true)
+    }
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+/// Subcommands of `vtrn montecarlo`.
+#[derive(Debug, clap::Subcommand)]
+pub enum MonteCarloCommand {
+    /// Merge the shard directories of one Monte Carlo (written by `vtrn montecarlo …
+    /// --shard K/N --out SHARD_DIR`) into its outputs: summary.json, rms.csv,
+    /// terminal.csv and the plots, byte for byte those of the single-process run.
+    /// Shards may be given in any order; shards of another scenario, seed, run count,
+    /// backend or vtrn build, and shards whose runs overlap or leave runs out, are
+    /// refused with an error naming the shard.
+    Merge(MergeArgs),
+}
+
+/// Arguments of `vtrn montecarlo merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Shard directories.
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
 /// Arguments of `vtrn montecarlo`.
 ///
 /// Runs N flights of the scenario, each from its own seed (derived from --seed and the
@@ -43,13 +111,91 @@ pub struct MonteCarloArgs {
     /// by f32 rounding (other workgroup counts, within the parity tolerances).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=65535))]
     pub batch: u32,
+    /// Run only shard K of N (1 ≤ K ≤ N): the runs ⌊(K−1)·R/N⌋ to ⌊K·R/N⌋ − 1 of the R
+    /// runs. --out is then the shard's directory (shard.json and runs.bin, written
+    /// under a hidden name and renamed into place when complete: a shard killed
+    /// half-way leaves nothing a merge accepts); `vtrn montecarlo merge` combines the
+    /// shards into exactly the outputs of the whole run. Each run's draws depend only on
+    /// the seed and its index, so any N gives the same merged result.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
 }
 
+/// Runs `vtrn montecarlo` or its subcommand.
+pub fn execute_cli(c: MonteCarloCli) -> Result<()> {
+    match (c.command, c.run) {
+        (Some(MonteCarloCommand::Merge(m)), _) => merge(m),
+        (None, Some(a)) => execute(a),
+        (None, None) => Err(crate::Error::invalid(
+            "montecarlo",
+            "give a scenario (vtrn montecarlo SCENARIO --out DIR) or `merge`",
+        )),
+    }
+}
+
+/// Runs `vtrn montecarlo merge`.
+pub fn merge(m: MergeArgs) -> Result<()> {
+    let merged = crate::report::merge::merge_dirs(&m.shards)?;
+    if merged.header.build != crate::sim::shard::build_hash() {
+        super::warn_all(&["the shards were run by another vtrn build than this one".into()]);
+    }
+    crate::fsio::create_dir(&m.out)?;
+    let summary = merged.write_outputs(&m.out)?;
+    println!(
+        "{} — {} runs from {} shards, seed {}",
+        summary.scenario,
+        summary.runs,
+        m.shards.len(),
+        summary.seed
+    );
+    print!("{}", summary.table());
+    println!(
+        "wrote {}/{{{}}}",
+        m.out.display(),
+        report::OUTPUT_FILES.join(", ")
+    );
+    Ok(())
+}
+
+/// Runs shard `spec` (`K/N`) of `vtrn montecarlo` into the shard directory `--out`.
+fn execute_shard(a: &MonteCarloArgs, spec: &str) -> Result<()> {
+    let shard = crate::sim::shard::Shard::parse("--shard", spec)?;
+    let scn = crate::sim::scenario::Scenario::load(&a.scenario)?;
+    let runs = a.runs.unwrap_or(scn.montecarlo.runs);
+    if runs == 0 {
+        return Err(crate::Error::invalid("--runs", "must be at least 1"));
+    }
+    let seed = a.seed.unwrap_or(scn.montecarlo.seed);
+    super::warn_all(&scn.filter.slow_warnings());
+    let plan = montecarlo::Plan {
+        jobs: a.jobs,
+        kind: a.device.resolve_backend()?,
+        adapter: a.device.adapter.as_deref(),
+        batch: a.batch as usize,
+    };
+    let range = shard.range(runs);
+    let bar = super::progress::Progress::new("montecarlo shard", "runs", range.len());
+    let data = crate::sim::shard::run_shard(&scn, runs, seed, shard, &plan, &|n| bar.set(n))?;
+    bar.finish();
+    crate::report::merge::write_shard(&a.out, &data)?;
+    println!(
+        "{} — shard {shard}: runs {}..{} of {runs}, seed {seed}; wrote {}/{{shard.json, runs.bin}}",
+        scn.name,
+        range.start,
+        range.end,
+        a.out.display()
+    );
+    Ok(())
+}
+
 /// Runs `vtrn montecarlo`.
 pub fn execute(a: MonteCarloArgs) -> Result<()> {
+    if let Some(spec) = &a.shard {
+        return execute_shard(&a, spec);
+    }
     let scn = crate::sim::scenario::Scenario::load(&a.scenario)?;
     let runs = a.runs.unwrap_or(scn.montecarlo.runs);
     if runs == 0 {

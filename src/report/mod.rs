@@ -4,6 +4,7 @@
 pub mod estimates;
 pub mod flight;
 pub mod geojson;
+pub mod merge;
 pub mod metrics;
 pub mod montecarlo;
 pub mod nav;

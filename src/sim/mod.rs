@@ -23,6 +23,7 @@ pub mod ins;
 pub mod montecarlo;
 pub mod run_camera;
 pub mod scenario;
+pub mod shard;
 pub mod telemetry;
 pub mod vo_accuracy;
 pub mod vo_pair;

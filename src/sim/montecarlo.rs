@@ -170,33 +170,7 @@ pub fn run_many(
 ) -> Result<(Summary, Curves, Vec<RunResult>)> {
     let terrain = scn.terrain()?;
     let (times, _) = flight::truth_track(scn, &terrain)?;
-    let kind = resolve(plan.kind, plan.adapter)?.kind;
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let batch = match kind {
-        BackendKind::Gpu => batch_size(scn, runs, plan)?,
-        _ => 1,
-    };
-    let results: Vec<RunResult> = if batch > 1 {
-        run_batched(scn, &terrain, runs, seed, plan.adapter, batch, &|| {
-            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1)
-        })?
-    } else {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads(plan.jobs, runs))
-            .build()
-            .map_err(|e| Error::invalid("--jobs", e.to_string()))?;
-        pool.install(|| {
-            (0..runs as u64)
-                .into_par_iter()
-                .map(|i| {
-                    let r =
-                        run_one(scn, &terrain, seed, i, kind, plan.adapter).map(|run| run.result);
-                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
-                    r
-                })
-                .collect::<Result<Vec<_>>>()
-        })?
-    };
+    let (kind, results) = run_range(scn, &terrain, 0..runs, seed, plan, progress)?;
     let (summary, curves) = summarize(
         &scn.name,
         seed,
@@ -207,6 +181,49 @@ pub fn run_many(
     Ok((summary, curves, results))
 }
 
+/// The results of the runs with indices `range` (run i from [`run_seed`]`(seed, i)`, so
+/// a run's result does not depend on which range it is run in), in index order, and
+/// the backend `plan.kind` resolved to; `progress` is called as in [`run_many`]. A
+/// shard of a Monte Carlo ([`crate::sim::shard`]) is one such range.
+pub fn run_range(
+    scn: &Scenario,
+    terrain: &Terrain,
+    range: std::ops::Range<usize>,
+    seed: u64,
+    plan: &Plan,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<(BackendKind, Vec<RunResult>)> {
+    let runs = range.len();
+    let kind = resolve(plan.kind, plan.adapter)?.kind;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let batch = match kind {
+        BackendKind::Gpu => batch_size(scn, runs, plan)?,
+        _ => 1,
+    };
+    let results: Vec<RunResult> = if batch > 1 {
+        run_batched(scn, terrain, range, seed, plan.adapter, batch, &|| {
+            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1)
+        })?
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads(plan.jobs, runs))
+            .build()
+            .map_err(|e| Error::invalid("--jobs", e.to_string()))?;
+        pool.install(|| {
+            (range.start as u64..range.end as u64)
+                .into_par_iter()
+                .map(|i| {
+                    let r =
+                        run_one(scn, terrain, seed, i, kind, plan.adapter).map(|run| run.result);
+                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    r
+                })
+                .collect::<Result<Vec<_>>>()
+        })?
+    };
+    Ok((kind, results))
+}
+
 /// The batch `plan` asks for on the GPU (0: [`auto_batch`]), at most the runs.
 pub fn batch_size(scn: &Scenario, runs: usize, plan: &Plan) -> Result<usize> {
     Ok(match plan.batch {
@@ -215,14 +232,14 @@ pub fn batch_size(scn: &Scenario, runs: usize, plan: &Plan) -> Result<usize> {
     })
 }
 
-/// The runs on `batch` threads sharing one [`GpuBatch`]: each thread takes the next run
-/// index, simulates it, filters it on a batched backend (made just before filtering,
+/// The runs `range` on `batch` threads sharing one [`GpuBatch`]: each thread takes the
+/// next run index, simulates it, filters it on a batched backend (made just before filtering,
 /// dropped just after) and scores it. Stops taking runs after the first error, which
 /// it returns (the lowest failing run index).
 fn run_batched(
     scn: &Scenario,
     terrain: &Terrain,
-    runs: usize,
+    range: std::ops::Range<usize>,
     seed: u64,
     adapter: Option<&str>,
     batch: usize,
@@ -232,6 +249,7 @@ fn run_batched(
     let ctx = GpuContext::shared(adapter)?;
     let groups = GpuBatch::groups_per_filter(&ctx);
     let gb = GpuBatch::new(ctx, batch, groups)?;
+    let (first, runs) = (range.start, range.len());
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
     let slots: Vec<std::sync::Mutex<Option<Result<RunResult>>>> =
@@ -243,8 +261,8 @@ fn run_batched(
                 if i >= runs || failed.load(Ordering::Relaxed) {
                     break;
                 }
-                let r =
-                    run_one_on(scn, terrain, seed, i as u64, || gb.backend()).map(|run| run.result);
+                let r = run_one_on(scn, terrain, seed, (first + i) as u64, || gb.backend())
+                    .map(|run| run.result);
                 if r.is_err() {
                     failed.store(true, Ordering::Relaxed);
                 }
@@ -262,7 +280,7 @@ fn run_batched(
             None => {
                 return Err(Error::invalid(
                     "monte carlo",
-                    format!("run {i} was not run: an earlier run failed"),
+                    format!("run {} was not run: an earlier run failed", first + i),
                 ))
             }
         }
