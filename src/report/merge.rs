@@ -32,7 +32,7 @@ pub const SHARD_FORMAT: &str = "vtrn-montecarlo-shard/1";
 pub const SHARD_FILES: [&str; 2] = ["shard.json", "runs.bin"];
 
 /// `shard.json`: what a shard ran and how to check its data.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ShardHeader {
     /// [`SHARD_FORMAT`].
@@ -63,6 +63,30 @@ pub struct ShardHeader {
     pub data_bytes: usize,
     /// FNV-1a hash (hex) of `runs.bin`.
     pub data_hash: String,
+    /// The sweep cell the shard belongs to (`vtrn sweep`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell: Option<CellInfo>,
+}
+
+/// A sweep cell's place in its study and what its table row needs besides the runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellInfo {
+    /// The study's name and the FNV-1a hash (hex) of its parsed file.
+    pub study: String,
+    pub study_hash: String,
+    /// The cell's index and the study's cell count.
+    pub cell: usize,
+    pub cells: usize,
+    /// The axes' names and this cell's level on each.
+    pub axes: Vec<String>,
+    pub labels: Vec<String>,
+    /// The study's `late_from_s` and `over_m`.
+    pub late_from_s: Option<f64>,
+    pub over_m: Option<f64>,
+    /// The cell's terrain: height standard deviation (m) and mean slope (°).
+    pub terrain_std_m: f64,
+    pub terrain_mean_slope_deg: f64,
 }
 
 /// A shard: its header, the step times and the runs' results in index order.
@@ -326,6 +350,17 @@ pub fn merge(mut shards: Vec<(PathBuf, ShardData)>) -> Result<Merged> {
             .iter()
             .find(|(_, a, b)| a != b)
             .map(|(what, a, b)| format!("{what} {a}, where {} has {b}", first_dir.display()));
+        let cell = |h: &ShardHeader| h.cell.as_ref().map(|c| (c.study_hash.clone(), c.cell));
+        let differs = differs.or_else(|| {
+            (cell(h) != cell(h0)).then(|| {
+                format!(
+                    "(study, cell) {:?}, where {} has {:?}",
+                    cell(h),
+                    first_dir.display(),
+                    cell(h0)
+                )
+            })
+        });
         let differs = differs.or_else(|| {
             let (a, b) = ((h.seed, h.runs, h.steps), (h0.seed, h0.runs, h0.steps));
             (a != b).then(|| {

@@ -24,6 +24,7 @@ pub mod montecarlo;
 pub mod run_camera;
 pub mod scenario;
 pub mod shard;
+pub mod sweep;
 pub mod telemetry;
 pub mod vo_accuracy;
 pub mod vo_pair;

@@ -94,15 +94,27 @@ pub fn run_shard(
     plan: &Plan,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<ShardData> {
-    let terrain = scn.terrain()?;
-    let (times, _) = flight::truth_track(scn, &terrain)?;
+    run_shard_on(scn, &scn.terrain()?, runs, seed, shard, plan, progress)
+}
+
+/// [`run_shard`] over `scn`'s terrain, already built.
+pub fn run_shard_on(
+    scn: &Scenario,
+    terrain: &Terrain,
+    runs: usize,
+    seed: u64,
+    shard: Shard,
+    plan: &Plan,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<ShardData> {
+    let (times, _) = flight::truth_track(scn, terrain)?;
     let range = shard.range(runs);
-    let (kind, results) = run_range(scn, &terrain, range.clone(), seed, plan, progress)?;
+    let (kind, results) = run_range(scn, terrain, range.clone(), seed, plan, progress)?;
     Ok(ShardData {
         header: ShardHeader {
             format: SHARD_FORMAT.into(),
             scenario: scn.name.clone(),
-            scenario_hash: scenario_hash(scn, &terrain),
+            scenario_hash: scenario_hash(scn, terrain),
             seed,
             runs,
             shard: shard.to_string(),
@@ -114,6 +126,7 @@ pub fn run_shard(
             steps: times.len(),
             data_bytes: 0,
             data_hash: String::new(),
+            cell: None,
         },
         times,
         results,

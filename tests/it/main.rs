@@ -11,6 +11,7 @@ mod nav_cli;
 mod nav_input;
 mod navigator;
 mod pmf;
+mod shard;
 mod sim;
 mod sim_render;
 mod terrain_io_dem;
