@@ -13,6 +13,7 @@ pub mod progress;
 pub mod replay;
 pub mod run;
 pub mod simulate;
+pub mod sweep;
 pub mod terrain;
 pub mod vo;
 
@@ -48,6 +49,9 @@ pub enum Command {
     Simulate(simulate::SimulateArgs),
     /// Many seeded flights in parallel: RMS, CEP, R95, divergence, NEES, PCRB, plots.
     Montecarlo(montecarlo::MonteCarloCli),
+    /// Parameter sweeps: a study file's cells (a Monte Carlo each), listed, run whole or
+    /// in shards on any machine, and merged into one table and plots.
+    Sweep(sweep::SweepCli),
     /// Estimate and decompose homographies of point correspondences (JSON in, JSON out).
     #[command(long_about = homography::LONG_HELP)]
     Homography(homography::HomographyArgs),
@@ -163,6 +167,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Run(a) => run::execute(a),
         Command::Simulate(a) => simulate::execute(a),
         Command::Montecarlo(a) => montecarlo::execute_cli(a),
+        Command::Sweep(a) => sweep::execute(a),
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),

@@ -10,3 +10,4 @@ pub mod montecarlo;
 pub mod nav;
 pub mod pcrb;
 pub mod plots;
+pub mod sweep;

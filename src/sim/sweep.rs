@@ -170,6 +170,16 @@ impl Study {
         })
     }
 
+    /// The study with `runs` runs per cell instead of the file's (the hash follows).
+    pub fn with_runs(mut self, runs: usize) -> Result<Study> {
+        if runs == 0 {
+            return Err(Error::invalid("--runs", "must be at least 1"));
+        }
+        self.file.runs = runs;
+        self.hash = fnv1a_hex(&serde_json::to_vec(&self.file).expect("plain data serialises"));
+        Ok(self)
+    }
+
     /// The number of cells: the product of the axes' level counts.
     pub fn cells(&self) -> usize {
         self.axes.iter().map(|a| a.levels.len()).product()
@@ -271,10 +281,23 @@ impl Study {
         }
     }
 
-    /// The command that runs shard `k` of `n` of cell `i` into `out/cell-I/shard-K`.
-    pub fn shard_command(&self, i: usize, k: usize, n: usize, out: &Path) -> String {
+    /// The command that runs shard `k` of `n` of cell `i` into `out/cell-I/shard-K`
+    /// (with `--runs` when the study's runs were overridden: `runs_flag`).
+    pub fn shard_command(
+        &self,
+        i: usize,
+        k: usize,
+        n: usize,
+        out: &Path,
+        runs_flag: bool,
+    ) -> String {
+        let runs = if runs_flag {
+            format!(" --runs {}", self.file.runs)
+        } else {
+            String::new()
+        };
         format!(
-            "vtrn sweep {} --cell {i} --shard {k}/{n} --out {}",
+            "vtrn sweep {}{runs} --cell {i} --shard {k}/{n} --out {}",
             self.path.display(),
             shard_dir(out, i, k).display()
         )
