@@ -219,3 +219,124 @@ fn a_killed_shard_leaves_nothing_a_merge_accepts_and_a_rerun_is_identical() {
     let left: Vec<_> = std::fs::read_dir(dir.join("shards")).unwrap().collect();
     assert_eq!(left.len(), 1, "temporary directories left: {left:?}");
 }
+
+/// The tiny study of the engine test: paper-rough's 20 s flight, 2 × 2 cells of 6 runs,
+/// 3 shards each.
+fn tiny_study(dir: &Path) -> PathBuf {
+    short_scenario(dir, "5.0");
+    let p = dir.join("tiny.toml");
+    let text = "name = \"tiny\"\nscenario = \"short.toml\"\nruns = 6\nseed = 2\nshards = 3\n\
+        late_from_s = 10.0\nover_m = 20.0\n\n[[axis]]\nname = \"altimeter_sigma_m\"\n\
+        keys = [\"altimeter.sigma_m\", \"filter.noise.altimeter_sigma\"]\nvalues = [2.0, 5.0]\n\n\
+        [[axis]]\nname = \"prior_sigma_m\"\nkeys = [\"filter.prior.sigma_x\", \"filter.prior.sigma_y\"]\n\
+        values = [50, 100]\n";
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The files of a merged sweep, relative to its directory, in path order.
+fn sweep_files(d: &Path) -> Vec<PathBuf> {
+    let mut out = vec![PathBuf::from("sweep.csv")];
+    for e in std::fs::read_dir(d).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "svg") {
+            out.push(p.strip_prefix(d).unwrap().to_path_buf());
+        }
+    }
+    for i in 0..4 {
+        out.extend(
+            OUTPUT_FILES
+                .iter()
+                .map(|f| PathBuf::from(format!("cells/cell-{i}/{f}"))),
+        );
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn a_sweep_through_dask_equals_the_single_process_sweep() {
+    let have = std::process::Command::new("python3")
+        .args(["-c", "import dask.distributed"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(
+            std::env::var_os("VTRN_REQUIRE_DASK").is_none(),
+            "VTRN_REQUIRE_DASK is set but python3 cannot import dask.distributed \
+             (pip install dask distributed)"
+        );
+        eprintln!(
+            "skipped: python3 cannot import dask.distributed (pip install dask distributed; \
+             VTRN_REQUIRE_DASK=1 makes this a failure)"
+        );
+        return;
+    }
+    let dir = scratch("shard_dask");
+    let study = tiny_study(&dir);
+    let single = dir.join("single");
+    let o = vtrn(&["sweep", s(&study), "--backend", "cpu", "--out", s(&single)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let started = std::time::Instant::now();
+    let script = crate::common::root().join("scripts/sweep_dask.py");
+    let engine = dir.join("dask");
+    let o = std::process::Command::new("python3")
+        .arg(&script)
+        .args([
+            s(&study),
+            "--out",
+            s(&engine),
+            "--workers",
+            "2",
+            "--fail-first",
+            "1",
+        ])
+        .args([
+            "--vtrn",
+            s(&vtrn_bin()),
+            "--",
+            "--backend",
+            "cpu",
+            "--jobs",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{said}\n{}", stderr(&o));
+    eprintln!(
+        "dask: {said} ({:.1} s with the merge)",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(said.contains("12 shards"), "{said}");
+    // The first shard's first try was killed and retried.
+    assert!(engine.join("shards/.killed-0").exists());
+    let merged = engine.join("merged");
+    let files = sweep_files(&single);
+    assert_eq!(files, sweep_files(&merged));
+    assert!(files.len() >= 1 + 2 + 4 * OUTPUT_FILES.len(), "{files:?}");
+    for f in &files {
+        let (a, b) = (single.join(f), merged.join(f));
+        assert!(
+            std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+            "{} differs",
+            f.display()
+        );
+    }
+    let table = std::fs::read_to_string(single.join("sweep.csv")).unwrap();
+    assert_eq!(table.lines().count(), 5, "{table}");
+    // Without a cell's shards the sweep merge refuses, naming the cell.
+    std::fs::remove_dir_all(engine.join("shards/cell-3")).unwrap();
+    let o = vtrn(&[
+        "sweep",
+        "merge",
+        s(&engine.join("shards")),
+        "--out",
+        s(&dir.join("m2")),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("cells 3 of 4"),
+        "{}",
+        stderr(&o)
+    );
+}
