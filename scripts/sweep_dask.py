@@ -82,9 +82,11 @@ def main():
     except ImportError:
         raise SystemExit("sweep_dask: needs dask and distributed (pip install dask distributed)")
     vtrn = os.path.abspath(a.vtrn)
-    shards_dir = os.path.join(a.out, "shards")
+    # Absolute paths: the tasks may run in another directory (or on another machine).
+    study = os.path.abspath(a.study)
+    shards_dir = os.path.abspath(os.path.join(a.out, "shards"))
     os.makedirs(shards_dir, exist_ok=True)
-    cmds = [c + extra for c in shard_commands(vtrn, a.study, shards_dir, a.shards, a.runs)]
+    cmds = [c + extra for c in shard_commands(vtrn, study, shards_dir, a.shards, a.runs)]
     started = time.monotonic()
     if a.scheduler:
         client = Client(a.scheduler)

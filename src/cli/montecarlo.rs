@@ -7,49 +7,7 @@ use clap::Args;
 use std::path::PathBuf;
 
 /// `vtrn montecarlo`: a Monte Carlo (or one shard of it), or `vtrn montecarlo merge`.
-/// (Parsed by hand from [`MonteCarloArgs`] and [`MonteCarloCommand`]: clap's derive
-/// cannot make a flattened group with its own flattened arguments optional.)
-#[derive(Debug)]
-pub struct MonteCarloCli {
-    pub command: Option<MonteCarloCommand>,
-    pub run: Option<MonteCarloArgs>,
-}
-
-impl clap::FromArgMatches for MonteCarloCli {
-    fn from_arg_matches(m: &clap::ArgMatches) -> std::result::Result<Self, clap::Error> {
-        Ok(if m.subcommand_name().is_some() {
-            MonteCarloCli {
-                command: Some(MonteCarloCommand::from_arg_matches(m)?),
-                run: None,
-            }
-        } else {
-            MonteCarloCli {
-                command: None,
-                run: Some(MonteCarloArgs::from_arg_matches(m)?),
-            }
-        })
-    }
-    fn update_from_arg_matches(
-        &mut self,
-        m: &clap::ArgMatches,
-    ) -> std::result::Result<(), clap::Error> {
-        *self = Self::from_arg_matches(m)?;
-        Ok(())
-    }
-}
-
-impl Args for MonteCarloCli {
-    fn augment_args(cmd: clap::Command) -> clap::Command {
-        <MonteCarloCommand as clap::Subcommand>::augment_subcommands(MonteCarloArgs::augment_args(
-            cmd,
-        ))
-        .args_conflicts_with_subcommands(true)
-        .subcommand_negates_reqs(true)
-    }
-    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
-        Self::augment_args(cmd)
-    }
-}
+pub type MonteCarloCli = super::or_subcommand::OrSubcommand<MonteCarloArgs, MonteCarloCommand>;
 
 /// Subcommands of `vtrn montecarlo`.
 #[derive(Debug, clap::Subcommand)]
@@ -126,13 +84,9 @@ pub struct MonteCarloArgs {
 
 /// Runs `vtrn montecarlo` or its subcommand.
 pub fn execute_cli(c: MonteCarloCli) -> Result<()> {
-    match (c.command, c.run) {
-        (Some(MonteCarloCommand::Merge(m)), _) => merge(m),
-        (None, Some(a)) => execute(a),
-        (None, None) => Err(crate::Error::invalid(
-            "montecarlo",
-            "give a scenario (vtrn montecarlo SCENARIO --out DIR) or `merge`",
-        )),
+    match c {
+        MonteCarloCli::Sub(MonteCarloCommand::Merge(m)) => merge(m),
+        MonteCarloCli::Run(a) => execute(a),
     }
 }
 
@@ -160,9 +114,8 @@ pub fn merge(m: MergeArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs shard `spec` (`K/N`) of `vtrn montecarlo` into the shard directory `--out`.
-fn execute_shard(a: &MonteCarloArgs, spec: &str) -> Result<()> {
-    let shard = crate::sim::shard::Shard::parse("--shard", spec)?;
+/// The scenario, runs and seed `a` asks for (warning of slow filter settings).
+fn load(a: &MonteCarloArgs) -> Result<(crate::sim::scenario::Scenario, usize, u64)> {
     let scn = crate::sim::scenario::Scenario::load(&a.scenario)?;
     let runs = a.runs.unwrap_or(scn.montecarlo.runs);
     if runs == 0 {
@@ -170,6 +123,13 @@ fn execute_shard(a: &MonteCarloArgs, spec: &str) -> Result<()> {
     }
     let seed = a.seed.unwrap_or(scn.montecarlo.seed);
     super::warn_all(&scn.filter.slow_warnings());
+    Ok((scn, runs, seed))
+}
+
+/// Runs shard `spec` (`K/N`) of `vtrn montecarlo` into the shard directory `--out`.
+fn execute_shard(a: &MonteCarloArgs, spec: &str) -> Result<()> {
+    let shard = crate::sim::shard::Shard::parse("--shard", spec)?;
+    let (scn, runs, seed) = load(a)?;
     let plan = montecarlo::Plan {
         jobs: a.jobs,
         kind: a.device.resolve_backend()?,
@@ -178,7 +138,9 @@ fn execute_shard(a: &MonteCarloArgs, spec: &str) -> Result<()> {
     };
     let range = shard.range(runs);
     let bar = super::progress::Progress::new("montecarlo shard", "runs", range.len());
-    let data = crate::sim::shard::run_shard(&scn, runs, seed, shard, &plan, &|n| bar.set(n))?;
+    let terrain = scn.terrain()?;
+    let data =
+        crate::sim::shard::run_shard(&scn, &terrain, runs, seed, shard, &plan, &|n| bar.set(n))?;
     bar.finish();
     crate::report::merge::write_shard(&a.out, &data)?;
     println!(
@@ -196,13 +158,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     if let Some(spec) = &a.shard {
         return execute_shard(&a, spec);
     }
-    let scn = crate::sim::scenario::Scenario::load(&a.scenario)?;
-    let runs = a.runs.unwrap_or(scn.montecarlo.runs);
-    if runs == 0 {
-        return Err(crate::Error::invalid("--runs", "must be at least 1"));
-    }
-    let seed = a.seed.unwrap_or(scn.montecarlo.seed);
-    super::warn_all(&scn.filter.slow_warnings());
+    let (scn, runs, seed) = load(&a)?;
     crate::fsio::create_dir(&a.out)?;
     let bar = super::progress::Progress::new("montecarlo", "runs", runs);
     let progress = |n: usize| bar.set(n);

@@ -8,47 +8,8 @@ use crate::sim::sweep::{run_cell, shard_dir, Study};
 use clap::Args;
 use std::path::PathBuf;
 
-/// `vtrn sweep`, or `vtrn sweep merge` (parsed by hand as `vtrn montecarlo` is: see
-/// [`super::montecarlo::MonteCarloCli`]).
-#[derive(Debug)]
-pub struct SweepCli {
-    pub command: Option<SweepCommand>,
-    pub run: Option<SweepArgs>,
-}
-
-impl clap::FromArgMatches for SweepCli {
-    fn from_arg_matches(m: &clap::ArgMatches) -> std::result::Result<Self, clap::Error> {
-        Ok(if m.subcommand_name().is_some() {
-            SweepCli {
-                command: Some(SweepCommand::from_arg_matches(m)?),
-                run: None,
-            }
-        } else {
-            SweepCli {
-                command: None,
-                run: Some(SweepArgs::from_arg_matches(m)?),
-            }
-        })
-    }
-    fn update_from_arg_matches(
-        &mut self,
-        m: &clap::ArgMatches,
-    ) -> std::result::Result<(), clap::Error> {
-        *self = Self::from_arg_matches(m)?;
-        Ok(())
-    }
-}
-
-impl Args for SweepCli {
-    fn augment_args(cmd: clap::Command) -> clap::Command {
-        <SweepCommand as clap::Subcommand>::augment_subcommands(SweepArgs::augment_args(cmd))
-            .args_conflicts_with_subcommands(true)
-            .subcommand_negates_reqs(true)
-    }
-    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
-        Self::augment_args(cmd)
-    }
-}
+/// `vtrn sweep`, or `vtrn sweep merge`.
+pub type SweepCli = super::or_subcommand::OrSubcommand<SweepArgs, SweepCommand>;
 
 /// Subcommands of `vtrn sweep`.
 #[derive(Debug, clap::Subcommand)]
@@ -117,13 +78,12 @@ pub struct SweepArgs {
 
 /// Runs `vtrn sweep` or `vtrn sweep merge`.
 pub fn execute(c: SweepCli) -> Result<()> {
-    match (c.command, c.run) {
-        (Some(SweepCommand::Merge(m)), _) => {
+    match c {
+        SweepCli::Sub(SweepCommand::Merge(m)) => {
             let cells = report::merge_cells(&m.shards)?;
             finish(&m.out, &cells)
         }
-        (None, Some(a)) => run(a),
-        (None, None) => Err(Error::invalid("sweep", "give a study file or `merge`")),
+        SweepCli::Run(a) => run(a),
     }
 }
 

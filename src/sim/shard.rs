@@ -84,21 +84,10 @@ pub fn build_hash() -> String {
     .clone()
 }
 
-/// Runs `shard` of a Monte Carlo of `runs` runs of `scn` with `seed` as `plan` says;
-/// `progress` is called after each finished run with the number done in the shard.
+/// Runs `shard` of a Monte Carlo of `runs` runs of `scn` (over its `terrain`, already
+/// built) with `seed` as `plan` says; `progress` is called after each finished run with
+/// the number done in the shard.
 pub fn run_shard(
-    scn: &Scenario,
-    runs: usize,
-    seed: u64,
-    shard: Shard,
-    plan: &Plan,
-    progress: &(dyn Fn(usize) + Sync),
-) -> Result<ShardData> {
-    run_shard_on(scn, &scn.terrain()?, runs, seed, shard, plan, progress)
-}
-
-/// [`run_shard`] over `scn`'s terrain, already built.
-pub fn run_shard_on(
     scn: &Scenario,
     terrain: &Terrain,
     runs: usize,

@@ -40,7 +40,7 @@ use crate::error::{Error, Result};
 use crate::report::merge::{fnv1a_hex, CellInfo, ShardData};
 use crate::sim::montecarlo::Plan;
 use crate::sim::scenario::{Scenario, BUILTIN};
-use crate::sim::shard::{run_shard_on, Shard};
+use crate::sim::shard::{run_shard, Shard};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -346,7 +346,7 @@ pub fn run_cell(
     let scn = study.scenario(i)?;
     let terrain = scn.terrain()?;
     let f = &study.file;
-    let mut data = run_shard_on(&scn, &terrain, f.runs, f.seed, shard, plan, progress)?;
+    let mut data = run_shard(&scn, &terrain, f.runs, f.seed, shard, plan, progress)?;
     let stats = terrain.dem.stats();
     data.header.cell = Some(CellInfo {
         study: study.name.clone(),
@@ -361,4 +361,62 @@ pub fn run_cell(
         terrain_mean_slope_deg: stats.mean_slope_deg,
     });
     Ok(data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn study(dir: &Path, text: &str) -> Result<Study> {
+        std::fs::create_dir_all(dir).unwrap();
+        let p = dir.join("s.toml");
+        std::fs::write(&p, text).unwrap();
+        Study::load(&p)
+    }
+
+    #[test]
+    fn cells_are_row_major_and_settings_apply_in_order() {
+        let dir = std::env::temp_dir().join(format!("vtrn-sweep-{}", std::process::id()));
+        let s = study(
+            &dir,
+            "scenario = \"paper-rough\"\nruns = 3\n[set]\n\"altimeter.bias_m\" = 0.5\n\
+             [[axis]]\nkeys = [\"altimeter.sigma_m\", \"filter.noise.altimeter_sigma\"]\n\
+             values = [1.0, 2.0]\n[[axis]]\nname = \"g\"\nlevels = [{ name = \"a\" }, \
+             { name = \"b\", set = { \"filter.grid\" = { spacing = 7.0 } } }, \
+             { name = \"c\", set = { \"altimeter.sigma_m\" = 9.0 } }]\n",
+        )
+        .unwrap();
+        assert_eq!(s.cells(), 6);
+        assert_eq!(s.labels(4), ["2.0", "b"]);
+        assert_eq!(s.levels_of(5), [1, 2]);
+        let c4 = s.scenario(4).unwrap();
+        assert_eq!((c4.altimeter.sigma_m, c4.altimeter.bias_m), (2.0, 0.5));
+        assert_eq!(c4.filter.grid.spacing, 7.0);
+        // A later axis's setting of a key replaces an earlier one's.
+        assert_eq!(s.scenario(5).unwrap().altimeter.sigma_m, 9.0);
+        assert!(s
+            .scenario(6)
+            .unwrap_err()
+            .to_string()
+            .contains("cell 6 of 6"));
+        // An unknown scenario key is an error naming the study and the cell.
+        let bad = study(
+            &dir,
+            "scenario = \"paper-rough\"\nruns = 3\n[[axis]]\nkey = \"altimeter.sigma\"\nvalues = [1.0]\n",
+        )
+        .unwrap();
+        let e = bad.scenario(0).unwrap_err().to_string();
+        assert!(
+            e.contains("s.toml") && e.contains("cell 0") && e.contains("sigma"),
+            "{e}"
+        );
+        let e = study(
+            &dir,
+            "scenario = \"paper-rough\"\nruns = 3\n[[axis]]\nname = \"x\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("axis 1"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

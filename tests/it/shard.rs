@@ -196,7 +196,7 @@ fn a_killed_shard_leaves_nothing_a_merge_accepts_and_a_rerun_is_identical() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!shard.exists(), "a killed shard left {}", shard.display());
-    let o = merge(&[shard.clone()], &dir.join("out"));
+    let o = merge(std::slice::from_ref(&shard), &dir.join("out"));
     assert!(
         !o.status.success() && stderr(&o).contains("shard.json"),
         "{}",
@@ -205,7 +205,9 @@ fn a_killed_shard_leaves_nothing_a_merge_accepts_and_a_rerun_is_identical() {
     // A half-written shard (data, no header) is refused too.
     std::fs::create_dir_all(&shard).unwrap();
     std::fs::write(shard.join("runs.bin"), [0u8; 64]).unwrap();
-    assert!(!merge(&[shard.clone()], &dir.join("out")).status.success());
+    assert!(!merge(std::slice::from_ref(&shard), &dir.join("out"))
+        .status
+        .success());
     // The rerun (over the half-written directory) gives the bytes of a clean run.
     mc(&scn, 8, 1, Some("1/2"), &shard);
     mc(&scn, 8, 1, Some("1/2"), &dir.join("clean"));
