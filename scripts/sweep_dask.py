@@ -12,8 +12,10 @@ atomically, so a failed try leaves nothing the merge accepts, and a rerun writes
 same bytes). When every task has succeeded, `vtrn sweep merge DIR/shards --out
 DIR/merged` writes the table (sweep.csv), the plots and each cell's outputs.
 
-Without --scheduler a LocalCluster of W single-threaded worker processes runs here
-(W defaults to the core count); with it, the tasks go to that running scheduler
+Without --scheduler a LocalCluster of W single-threaded workers runs here (W defaults
+to the core count; threads of one process, or with --processes, processes: each task
+only waits on its shard's own process, so threads start faster and use the cores
+alike); with it, the tasks go to that running scheduler
 (`dask scheduler` + `dask worker` on other machines that share DIR and the vtrn
 binary). --fail-first F is a test aid: the first try of each of the first F shards is
 killed half-way (SIGKILL) and reported as failed, so that the retry path runs.
@@ -74,6 +76,9 @@ def main():
     ap.add_argument("--vtrn", default=os.path.join(os.path.dirname(__file__), "..", "target", "release", "vtrn"))
     ap.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
     ap.add_argument("--fail-first", type=int, default=0)
+    ap.add_argument("--processes", action="store_true",
+                    help="local workers as processes (default: threads of one process; "
+                         "the shards are processes of their own either way)")
     argv = sys.argv[1:]
     extra = argv[argv.index("--") + 1:] if "--" in argv else []
     a = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
@@ -91,8 +96,8 @@ def main():
     if a.scheduler:
         client = Client(a.scheduler)
     else:
-        cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1,
+                               processes=a.processes, dashboard_address=None)
         client = Client(cluster)
     with client:
         futures = [client.submit(run_shard, c, i, a.fail_first, shards_dir, key=f"shard-{i}",

@@ -9,7 +9,6 @@ pub mod devices;
 pub mod homography;
 pub mod montecarlo;
 pub mod nav;
-pub mod or_subcommand;
 pub mod progress;
 pub mod replay;
 pub mod run;

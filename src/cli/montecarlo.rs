@@ -4,10 +4,12 @@ use crate::error::Result;
 use crate::report::montecarlo as report;
 use crate::sim::montecarlo;
 use clap::Args;
+
+pub mod or_subcommand;
 use std::path::PathBuf;
 
 /// `vtrn montecarlo`: a Monte Carlo (or one shard of it), or `vtrn montecarlo merge`.
-pub type MonteCarloCli = super::or_subcommand::OrSubcommand<MonteCarloArgs, MonteCarloCommand>;
+pub type MonteCarloCli = or_subcommand::OrSubcommand<MonteCarloArgs, MonteCarloCommand>;
 
 /// Subcommands of `vtrn montecarlo`.
 #[derive(Debug, clap::Subcommand)]

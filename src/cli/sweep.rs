@@ -9,7 +9,7 @@ use clap::Args;
 use std::path::PathBuf;
 
 /// `vtrn sweep`, or `vtrn sweep merge`.
-pub type SweepCli = super::or_subcommand::OrSubcommand<SweepArgs, SweepCommand>;
+pub type SweepCli = super::montecarlo::or_subcommand::OrSubcommand<SweepArgs, SweepCommand>;
 
 /// Subcommands of `vtrn sweep`.
 #[derive(Debug, clap::Subcommand)]

@@ -55,7 +55,8 @@ pub fn find_shards(roots: &[PathBuf]) -> Result<Vec<PathBuf>> {
 pub fn merge_cells(roots: &[PathBuf]) -> Result<Vec<CellResult>> {
     let dirs = find_shards(roots)?;
     let mut by_cell: BTreeMap<usize, Vec<(PathBuf, ShardData)>> = BTreeMap::new();
-    let mut study: Option<(PathBuf, String, usize)> = None;
+    // The first shard, its study hash, cell count and build: every shard must share them.
+    let mut study: Option<(PathBuf, String, usize, String)> = None;
     for d in dirs {
         let s = read_shard(&d)?;
         let Some(c) = s.header.cell.clone() else {
@@ -67,23 +68,24 @@ pub fn merge_cells(roots: &[PathBuf]) -> Result<Vec<CellResult>> {
                 ),
             ));
         };
+        let b = &s.header.build;
         match &study {
-            Some((d0, h, n)) if (h, *n) != (&c.study_hash, c.cells) => {
+            Some((d0, h, n, b0)) if (h, *n, b0) != (&c.study_hash, c.cells, b) => {
                 return Err(Error::invalid(
                     "sweep merge",
                     format!(
-                        "shard {} is of another study than {}",
+                        "shard {} is of another study or build than {}",
                         d.display(),
                         d0.display()
                     ),
                 ))
             }
-            None => study = Some((d.clone(), c.study_hash.clone(), c.cells)),
+            None => study = Some((d.clone(), c.study_hash.clone(), c.cells, b.clone())),
             _ => {}
         }
         by_cell.entry(c.cell).or_default().push((d, s));
     }
-    let Some((_, _, cells)) = study else {
+    let Some((_, _, cells, _)) = study else {
         return Err(Error::invalid("sweep merge", "no shard directories found"));
     };
     let missing: Vec<String> = (0..cells)

@@ -156,6 +156,15 @@ impl Study {
                     format!("{}: axis {} needs a name", path.display(), i + 1),
                 )
             })?;
+            // Names and levels are cells of the sweep's CSV table.
+            let plain = |s: &str| !s.is_empty() && !s.contains([',', '"', '\n', '\r']);
+            let names = std::iter::once(&name).chain(levels.iter().map(|l| &l.name));
+            if let Some(l) = names.into_iter().find(|s| !plain(s)) {
+                return bad(format!(
+                    "axis {}: `{l}` is not a plain name (no commas, quotes or line breaks)",
+                    i + 1
+                ));
+            }
             axes.push(Axis { name, levels });
         }
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
