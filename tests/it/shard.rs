@@ -342,3 +342,33 @@ fn a_sweep_through_dask_equals_the_single_process_sweep() {
         stderr(&o)
     );
 }
+
+#[test]
+fn gpu_batched_shards_equal_the_whole_batched_run() {
+    // The batched GPU path takes run indices from a shared counter; a shard's runs must
+    // be its own indices (first + i), so its results are the whole run's, bit for bit
+    // (every filter's arithmetic is its own whatever the batch).
+    use ::vtrn::pmf::backend::BackendKind;
+    use ::vtrn::sim::montecarlo::{run_many, run_range, Plan};
+    let Some(_) = crate::common::gpu() else {
+        return;
+    };
+    let dir = scratch("shard_gpu");
+    let scn = ::vtrn::sim::scenario::Scenario::load(&short_scenario(&dir, "5.0")).unwrap();
+    let terrain = scn.terrain().unwrap();
+    let plan = Plan {
+        jobs: 2,
+        kind: BackendKind::Gpu,
+        adapter: None,
+        batch: 3,
+    };
+    let (_, _, whole) = run_many(&scn, 7, 5, &plan, &|_| {}).unwrap();
+    let (kind, part) = run_range(&scn, &terrain, 2..6, 5, &plan, &|_| {}).unwrap();
+    assert_eq!(kind, BackendKind::Gpu);
+    assert_eq!(part.len(), 4);
+    for (i, r) in part.iter().enumerate() {
+        assert_eq!(r.trn, whole[2 + i].trn, "run {}", 2 + i);
+        assert_eq!(r.final_nees.to_bits(), whole[2 + i].final_nees.to_bits());
+    }
+    assert_ne!(part[0].trn, whole[0].trn, "runs differ from one another");
+}
