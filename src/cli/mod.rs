@@ -14,6 +14,7 @@ pub mod progress;
 pub mod replay;
 pub mod run;
 pub mod simulate;
+pub mod sweep;
 pub mod terrain;
 pub mod vo;
 
@@ -58,7 +59,10 @@ pub enum Command {
     /// Write the sensor log of one simulated flight (replayable with `vtrn replay`).
     Simulate(simulate::SimulateArgs),
     /// Many seeded flights in parallel: RMS, CEP, R95, divergence, NEES, PCRB, plots.
-    Montecarlo(montecarlo::MonteCarloArgs),
+    Montecarlo(montecarlo::MonteCarloCli),
+    /// Parameter sweeps: a study file's cells (a Monte Carlo each), listed, run whole or
+    /// in shards on any machine, and merged into one table and plots.
+    Sweep(sweep::SweepCli),
     /// Estimate and decompose homographies of point correspondences (JSON in, JSON out).
     #[command(long_about = homography::LONG_HELP)]
     Homography(homography::HomographyArgs),
@@ -192,7 +196,8 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Replay(a) => replay::execute(a),
         Command::Run(a) => run::execute(a),
         Command::Simulate(a) => simulate::execute(a),
-        Command::Montecarlo(a) => montecarlo::execute(a),
+        Command::Montecarlo(a) => montecarlo::execute_cli(a),
+        Command::Sweep(a) => sweep::execute(a),
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),

@@ -5,9 +5,11 @@
 pub mod estimates;
 pub mod flight;
 pub mod geojson;
+pub mod merge;
 pub mod metrics;
 pub mod montecarlo;
 pub mod nav;
 pub mod pcrb;
 pub mod plots;
 pub mod vo_debug;
+pub mod sweep;
