@@ -352,6 +352,21 @@ impl<B: Backend> Navigator<B> {
         ]
     }
 
+    /// A reset to a new fix: a new filter on `backend` from `prior` (the flight's
+    /// filter configuration), as at the start of a flight; the next frame is a first
+    /// frame (no VO step, the prior and the update). The samples pushed so far and the
+    /// last frame's time are kept (frames and samples still go forward in time); a
+    /// navigator stopped by a filter failure runs again. An error when the filter
+    /// cannot be set up (the navigator is then unchanged).
+    pub fn reset(&mut self, backend: B, prior: Prior) -> Result<()> {
+        let cfg = self.filter.config().clone();
+        self.filter = Filter::new(backend, self.dem.clone(), cfg, prior)?;
+        self.key = None;
+        self.velocity = None;
+        self.stopped = None;
+        Ok(())
+    }
+
     /// An attitude `R_map←cam` at `t_s` (s); an error for a non-rotation or a time
     /// not after the last attitude.
     pub fn push_attitude(&mut self, t_s: f64, r_map_from_cam: Matrix3<f64>) -> Result<()> {

@@ -69,6 +69,12 @@ pub trait TelemetrySource {
     fn finished(&self) -> bool {
         false
     }
+    /// The time (source's clock, s) up to which every event has been delivered, when
+    /// the source knows it (a file played at its times); `None` (the default) when
+    /// only the events themselves tell (the runner then takes the newest event's time).
+    fn horizon_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// One estimate as handed to the autopilot or a log.
