@@ -72,9 +72,10 @@ pub struct NavArgs {
     /// Frame rate (Hz) when there is no frames.csv: frame k (name order) at k / rate.
     #[arg(long)]
     pub frame_rate: Option<f64>,
-    /// Telemetry CSV (t_s, agl_m, alt_m, attitude, truth; see above).
+    /// Telemetry CSV (t_s, agl_m, alt_m, attitude, truth; see above); required offline;
+    /// with --follow played at its times (--play-speed).
     #[arg(long)]
-    pub telemetry: PathBuf,
+    pub telemetry: Option<PathBuf>,
     /// Output estimate CSV (see above).
     #[arg(long)]
     pub out: PathBuf,
@@ -94,16 +95,36 @@ pub struct NavArgs {
     /// covariance.
     #[arg(long, default_value_t = 0.0)]
     pub ahrs_sigma_deg: f64,
+    /// Before a frame at t, the telemetry rows up to t + LEAD (s) are given to the
+    /// navigator [default: --window offline, 0.05 with --follow].
+    #[arg(long, value_name = "LEAD")]
+    pub lead_s: Option<f64>,
     #[command(flatten)]
     pub device: super::BackendArgs,
+    #[command(flatten)]
+    pub online: super::nav_online::OnlineArgs,
 }
 
 /// Runs `vtrn nav`.
 pub fn execute(a: NavArgs) -> Result<()> {
+    if a.online.follow {
+        return super::nav_online::execute(a);
+    }
     // Every input is read and checked before any work or output.
     let cfg = FilterFile::load(&a.config)?;
     let camera = CameraModel::load(&a.camera)?;
-    let telemetry = Telemetry::read(&a.telemetry)?;
+    let telemetry_path = a
+        .telemetry
+        .as_ref()
+        .ok_or_else(|| Error::invalid("vtrn nav", "--telemetry FILE is required (offline)"))?;
+    let telemetry = Telemetry::read(telemetry_path)?;
+    let lead_s = a.lead_s.unwrap_or(a.window);
+    if !(lead_s.is_finite() && (0.0..=3600.0).contains(&lead_s)) {
+        return Err(Error::invalid(
+            "--lead-s",
+            format!("{lead_s} s: must lie in [0, 3600] s"),
+        ));
+    }
     // A given --frame-rate means the names' order; else DIR/frames.csv by default.
     let frames_csv = match (&a.frames_csv, a.frame_rate) {
         (Some(p), _) => Some(p.clone()),
@@ -135,7 +156,7 @@ pub fn execute(a: NavArgs) -> Result<()> {
     let images = frames
         .iter()
         .map(|(path, t)| (*t, move || load_luminance(path)));
-    let steps = navigate(&mut nav, &telemetry, &camera.mount, a.window, images, |k| {
+    let steps = navigate(&mut nav, &telemetry, &camera.mount, lead_s, images, |k| {
         progress.set(k + 1)
     })?;
     progress.finish();

@@ -66,7 +66,12 @@ impl CsvSource {
     fn due_events(&mut self, now: Instant) -> Vec<Arrived> {
         let clock = self.clock_s(now);
         let mut out = Vec::new();
-        while let Some(r) = self.telemetry.rows.get(self.next).filter(|r| r.t_s <= clock) {
+        while let Some(r) = self
+            .telemetry
+            .rows
+            .get(self.next)
+            .filter(|r| r.t_s <= clock)
+        {
             let t_s = r.t_s;
             if let Some(attitude) = r.attitude {
                 out.push(LinkEvent::Attitude { t_s, attitude });
@@ -94,7 +99,9 @@ impl TelemetrySource for CsvSource {
         if !got.is_empty() || self.finished() {
             return Ok(got);
         }
-        let wake = self.due(self.next).map_or(now + timeout, |d| d.min(now + timeout));
+        let wake = self
+            .due(self.next)
+            .map_or(now + timeout, |d| d.min(now + timeout));
         std::thread::sleep(wake.saturating_duration_since(now));
         Ok(self.due_events(Instant::now()))
     }

@@ -12,8 +12,8 @@
 //! with the format's end marker (PNG: the `IEND` chunk; JPEG: the `EOI` marker) or,
 //! without one (TIFF, or a marker not yet written), once its size and modification
 //! time have not changed for [`FollowOptions::settle`]. A ready frame that does not
-//! decode is tried again after a further `settle`, at most [`FollowOptions::retries`]
-//! times, then given up with the status `unreadable` (the decoder's message).
+//! decode is tried again after a further `settle` (at once if it changed), at most
+//! [`FollowOptions::retries`] times without a change, then given up with the status `unreadable` (the decoder's message).
 //!
 //! # Order and what is discarded
 //!
@@ -194,6 +194,9 @@ impl Follower {
             c.mtime = mtime;
             c.stable_since = now;
             c.ended = false;
+            // Changed: worth reading again at once, with a fresh count of tries.
+            c.not_before = now;
+            c.tries = 0;
         }
         if !c.ended {
             c.ended = has_end_marker(&path);
@@ -226,7 +229,8 @@ impl Follower {
                 self.candidates.remove(&name);
                 self.old.insert(name.clone());
                 let old = &mut self.old;
-                self.given_up.retain(|g| *g > name || !old.insert(g.clone()));
+                self.given_up
+                    .retain(|g| *g > name || !old.insert(g.clone()));
                 self.last_taken = Some(name);
                 return Some(frame);
             }

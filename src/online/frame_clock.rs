@@ -137,17 +137,22 @@ impl CsvTail {
         if l.trim().is_empty() {
             return Ok(());
         }
-        let bad = |kind, why: String| {
-            Error::format(&self.path, Location::Line(self.line), kind, why)
-        };
+        let bad =
+            |kind, why: String| Error::format(&self.path, Location::Line(self.line), kind, why);
         if self.line == 1 {
             if l.trim() != "frame,t_s" {
-                return Err(bad(FormatKind::Missing, "the header must be `frame,t_s`".into()));
+                return Err(bad(
+                    FormatKind::Missing,
+                    "the header must be `frame,t_s`".into(),
+                ));
             }
             return Ok(());
         }
         let Some((name, t)) = l.split_once(',') else {
-            return Err(bad(FormatKind::BadValue, format!("`{l}`: expected frame,t_s")));
+            return Err(bad(
+                FormatKind::BadValue,
+                format!("`{l}`: expected frame,t_s"),
+            ));
         };
         let t: f64 = t
             .trim()

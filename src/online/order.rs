@@ -24,8 +24,8 @@
 //! quaternion normalised as the reader normalises it, its components written as given.
 
 use super::link::{Arrived, LinkEvent};
-use crate::nav::telemetry::{AGL_RANGE, ALT_RANGE, PITCH_RANGE, ROLL_YAW_RANGE, TIME_RANGE};
 use crate::nav::telemetry::QUATERNION_NORM_TOLERANCE;
+use crate::nav::telemetry::{AGL_RANGE, ALT_RANGE, PITCH_RANGE, ROLL_YAW_RANGE, TIME_RANGE};
 use crate::vision::mount::AirframeAttitude;
 use nalgebra::UnitQuaternion;
 use std::time::Instant;
@@ -41,8 +41,14 @@ pub struct Reading {
 /// What a reading carries. `Euler` keeps the degrees it is recorded as.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Value {
-    Euler { rad: [f64; 3], deg: [f64; 3] },
-    Quaternion { q: UnitQuaternion<f64>, raw: [f64; 4] },
+    Euler {
+        rad: [f64; 3],
+        deg: [f64; 3],
+    },
+    Quaternion {
+        q: UnitQuaternion<f64>,
+        raw: [f64; 4],
+    },
     Altimeter(f64),
     Altitude(f64),
 }
@@ -134,10 +140,15 @@ impl TelemetryQueue {
                 continue;
             }
             match canonical(&a.event, self.offset_s) {
-                Some((t_s, value)) => self.hold(Reading { t_s, at: a.at, value }),
+                Some((t_s, value)) => self.hold(Reading {
+                    t_s,
+                    at: a.at,
+                    value,
+                }),
                 None => {
                     self.counters.refused += 1;
-                    self.rejected.push((kind_of(&a.event), event_time(&a.event), "refused"));
+                    self.rejected
+                        .push((kind_of(&a.event), event_time(&a.event), "refused"));
                 }
             }
         }
@@ -148,7 +159,10 @@ impl TelemetryQueue {
         let k = r.value.kind();
         let late = self.taken_until.is_some_and(|u| r.t_s <= u)
             || self.last_of_kind[k].is_some_and(|l| r.t_s <= l)
-            || self.held.iter().any(|h| h.value.kind() == k && h.t_s == r.t_s);
+            || self
+                .held
+                .iter()
+                .any(|h| h.value.kind() == k && h.t_s == r.t_s);
         if late {
             self.counters.late += 1;
             self.rejected.push((r.value.kind_name(), r.t_s, "late"));
@@ -197,6 +211,11 @@ impl TelemetryQueue {
     /// The newest reading's time (frames' clock).
     pub fn newest_s(&self) -> Option<f64> {
         self.newest_s
+    }
+
+    /// The latest time of a reading given to a frame so far (frames' clock).
+    pub fn last_given_s(&self) -> Option<f64> {
+        self.last_of_kind.iter().flatten().copied().reduce(f64::max)
     }
 }
 

@@ -42,17 +42,29 @@ impl Recorder {
     /// Creates `dir` (which must be empty or missing) and its files; `start` is the
     /// run's start (arrival times are relative to it).
     pub fn create(dir: &Path, start: Instant) -> Result<Recorder> {
-        if dir.is_dir() && std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_some() {
+        if dir.is_dir()
+            && std::fs::read_dir(dir)
+                .map_err(|e| Error::io(dir, e))?
+                .next()
+                .is_some()
+        {
             return Err(Error::invalid(
                 "--record",
-                format!("{} is not empty: a recording goes into a new directory", dir.display()),
+                format!(
+                    "{} is not empty: a recording goes into a new directory",
+                    dir.display()
+                ),
             ));
         }
         for d in [dir.to_path_buf(), dir.join("frames"), dir.join("discarded")] {
             crate::fsio::create_dir(&d)?;
         }
         let open = |p: PathBuf| -> Result<File> {
-            OpenOptions::new().create(true).append(true).open(&p).map_err(|e| Error::io(&p, e))
+            OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&p)
+                .map_err(|e| Error::io(&p, e))
         };
         let mut r = Recorder {
             dir: dir.to_path_buf(),
@@ -139,11 +151,22 @@ impl Recorder {
     }
 
     /// One line of arrivals.csv.
-    pub fn arrival(&mut self, what: &str, name: &str, t_s: Option<f64>, at: Instant, outcome: &str, detail: &str) {
+    pub fn arrival(
+        &mut self,
+        what: &str,
+        name: &str,
+        t_s: Option<f64>,
+        at: Instant,
+        outcome: &str,
+        detail: &str,
+    ) {
         let t = t_s.map(|t| t.to_string()).unwrap_or_default();
         let arrival = at.saturating_duration_since(self.start).as_secs_f64();
         let detail = detail.replace([',', '\n', '\r', '"'], " ");
-        self.put(Target::Arrivals, &format!("{what},{name},{t},{arrival},{outcome},{detail}\n"));
+        self.put(
+            Target::Arrivals,
+            &format!("{what},{name},{t},{arrival},{outcome},{detail}\n"),
+        );
     }
 
     /// Appends `line` to one of the files.

@@ -31,7 +31,7 @@ use super::stats::{Stats, Summary};
 use crate::error::Result;
 use crate::nav::navigator::{NavStep, Navigator};
 use crate::pmf::backend::Backend;
-use crate::pmf::config::{PriorConfig, Prior};
+use crate::pmf::config::{Prior, PriorConfig};
 use crate::pmf::integrity::{Integrity, IntegrityMonitor};
 use crate::terrain::Dem;
 use crate::vision::mount::CameraMount;
@@ -181,15 +181,6 @@ fn turn<B: Backend>(
         }
     }
     input.follower.scan(now)?;
-    for (name, why) in input.follower.discards() {
-        st.last_input = now;
-        input.clock.skip(&name);
-        let detail = match &why {
-            super::follow::Discard::Unreadable(m) => m.clone(),
-            _ => String::new(),
-        };
-        discard(out, st, &input.follower, &name, why.name(), &detail);
-    }
     if st.hand.is_none() {
         if let Some(frame) = input.follower.take(now) {
             st.last_input = now;
@@ -200,10 +191,22 @@ fn turn<B: Backend>(
             });
         }
     }
+    for (name, why) in input.follower.discards() {
+        st.last_input = now;
+        input.clock.skip(&name);
+        let detail = match &why {
+            super::follow::Discard::Unreadable(m) => m.clone(),
+            _ => String::new(),
+        };
+        discard(out, st, &input.follower, &name, why.name(), &detail);
+    }
     match due(input, st, opts, now)? {
         Due::Wait => {}
         Due::Now(t) => {
-            let h = st.hand.take().expect("due is Now only with a frame in hand");
+            let h = st
+                .hand
+                .take()
+                .expect("due is Now only with a frame in hand");
             navigate(o, input, out, opts, st, h.frame, t);
         }
         Due::Discard(h, why) => {
@@ -235,15 +238,22 @@ fn due(input: &mut Inputs, st: &mut State, opts: &RunOptions, now: Instant) -> R
                 h.since = now;
             }
             FrameTime::Wait => return Ok(Due::Wait),
-            FrameTime::Missing => return Ok(Due::Discard(st.hand.take().expect("in hand"), "no_time")),
+            FrameTime::Missing => {
+                return Ok(Due::Discard(st.hand.take().expect("in hand"), "no_time"))
+            }
         }
     }
     let t = h.t_s.expect("set above");
     if st.last_frame_s.is_some_and(|l| t <= l) {
-        return Ok(Due::Discard(st.hand.take().expect("in hand"), "out_of_order"));
+        return Ok(Due::Discard(
+            st.hand.take().expect("in hand"),
+            "out_of_order",
+        ));
     }
     let reached = input.source.finished()
-        || input.queue.reached(t + opts.lead_s, input.source.horizon_s())
+        || input
+            .queue
+            .reached(t + opts.lead_s, input.source.horizon_s())
         || now.duration_since(h.since) >= opts.telemetry_wait;
     Ok(if reached { Due::Now(t) } else { Due::Wait })
 }
@@ -274,7 +284,12 @@ fn write_row(out: &mut Outputs, st: &mut State, row: &Row) {
     if let Some(log) = out.log.as_mut() {
         if let Err(e) = log.write(row) {
             st.stats.output_errors += 1;
-            warn_once(&mut out.status, &mut st.warned, "log", &format!("estimate log: {e} (rows are lost; navigating on)"));
+            warn_once(
+                &mut out.status,
+                &mut st.warned,
+                "log",
+                &format!("estimate log: {e} (rows are lost; navigating on)"),
+            );
         }
     }
 }
@@ -305,7 +320,10 @@ fn navigate<B: Backend>(
     if let Some(r) = out.record.as_mut() {
         r.readings(&readings);
     }
-    st.stale = !readings.iter().any(|r| r.t_s >= t - opts.stale_s) && !recent(input, t, opts);
+    st.stale = !input
+        .queue
+        .last_given_s()
+        .is_some_and(|l| l >= t - opts.stale_s);
     let ArrivedFrame {
         name,
         bytes,
@@ -347,12 +365,6 @@ fn navigate<B: Backend>(
         }
     }
     record_failure(out, st);
-}
-
-/// Whether readings given to earlier frames cover `[t − stale_s, t]` (the newest
-/// reading the queue has seen is recent enough).
-fn recent(input: &Inputs, t: f64, opts: &RunOptions) -> bool {
-    input.queue.newest_s().is_some_and(|n| n >= t - opts.stale_s)
 }
 
 /// Gives readings to the navigator in time order; one it refuses is dropped (it was
@@ -422,7 +434,12 @@ fn emit<B: Backend>(
     for sink in out.sinks.iter_mut() {
         if let Err(e) = sink.fix(&fix) {
             st.stats.sink_errors += 1;
-            warn_once(&mut out.status, &mut st.warned, "sink", &format!("fix output: {e} (counted; navigating on)"));
+            warn_once(
+                &mut out.status,
+                &mut st.warned,
+                "sink",
+                &format!("fix output: {e} (counted; navigating on)"),
+            );
         }
     }
 }
@@ -437,7 +454,8 @@ fn status_name(step: &NavStep) -> String {
 
 /// Re-initialises the filter at a reset's fix; a reset out of range is refused.
 fn apply_reset<B: Backend>(o: &mut Online<B>, out: &mut Outputs, st: &mut State, r: &ResetCmd) {
-    let ok = r.xy_m.iter().all(|v| PriorConfig::XY.contains(*v)) && PriorConfig::SIGMA.contains(r.sigma_m);
+    let ok = r.xy_m.iter().all(|v| PriorConfig::XY.contains(*v))
+        && PriorConfig::SIGMA.contains(r.sigma_m);
     let done = ok
         && (o.new_backend)()
             .and_then(|b| {
@@ -489,11 +507,19 @@ fn periodic<B: Backend>(
         for sink in out.sinks.iter_mut() {
             if let Err(e) = sink.tick(now, integrity) {
                 st.stats.sink_errors += 1;
-                warn_once(&mut out.status, &mut st.warned, "tick", &format!("fix output: {e} (counted; navigating on)"));
+                warn_once(
+                    &mut out.status,
+                    &mut st.warned,
+                    "tick",
+                    &format!("fix output: {e} (counted; navigating on)"),
+                );
             }
         }
     }
-    if opts.status_every.is_some_and(|e| now.duration_since(st.last_status) >= e) {
+    if opts
+        .status_every
+        .is_some_and(|e| now.duration_since(st.last_status) >= e)
+    {
         st.last_status = now;
         let stale = st.stale || now.duration_since(st.last_input).as_secs_f64() > opts.stale_s;
         let s = summary_of(o, input, out, st);
@@ -508,6 +534,8 @@ fn summary_of<B: Backend>(o: &Online<B>, input: &Inputs, out: &Outputs, st: &Sta
         input.queue.counters,
         input.source.counters(),
         out.sinks.iter().map(|s| s.counters()).collect(),
-        out.record.as_ref().and_then(|r| r.failed().map(str::to_string)),
+        out.record
+            .as_ref()
+            .and_then(|r| r.failed().map(str::to_string)),
     )
 }

@@ -10,6 +10,8 @@ mod hostile;
 mod nav_cli;
 mod nav_input;
 mod navigator;
+mod online;
+mod online_faults;
 mod pmf;
 mod sim;
 mod sim_render;

@@ -9,6 +9,7 @@ mod dem;
 mod device;
 mod dted;
 mod filter;
+pub mod online;
 mod paths;
 mod rng;
 
