@@ -167,6 +167,7 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),
+        Command::Nav(a) if a.online.follow => nav_online::execute(a),
         Command::Nav(a) => nav::execute(a),
     }
 }

@@ -48,7 +48,32 @@ MAP, log evidence, cells, flags, border mass, lat/lon on geographic DEMs, err_m 
 truth), then status (ok, vo_failed:<why>, no_attitude, no_altimeter, no_altitude), the
 VO step it used (vo_method terrain | plane | repeated, vo_frontend, vo_inliers, vo_dx,
 vo_dy and its covariance vo_var_x, vo_cov_xy, vo_var_y). Written once at the end
-(nothing half-written on an error).";
+(nothing half-written on an error). Before a frame at t the navigator is given the
+telemetry rows up to t + --lead-s (default: --window).
+
+Online (--follow): frames are navigated as they appear in --frames, in name order.
+A camera process should write each frame under a temporary name (f0001.png.tmp, or a
+name starting with `.`) and rename it; a frame written in place is read once it ends
+with its format's end marker (PNG IEND, JPEG EOI) or its size and time have not changed
+for --settle-ms, and decodes (else tried again, --retries times). Frame times: the
+frames.csv in DIR (appended by the camera, read as it grows), else --frame-rate in name
+order, else the time since the start at which each frame appeared (the start-up line
+says which). Telemetry: --telemetry played at its times (--play-speed); the frames'
+clock is the telemetry's + --telemetry-offset-s (default 0: vtrn simulate writes both
+on one clock). A frame at t is navigated once the telemetry has reached t + --lead-s
+(default 0.05 s online) or after --telemetry-wait-ms; readings that arrive later for
+times already given are dropped as late, so that `vtrn nav` on a --record recording
+(with its nav-command.txt options) gives the same estimates, bit for bit. When frames
+come faster than they are navigated, the newest is taken and the older ones dropped
+(counted; --keep-all navigates every frame instead). --out is the estimate log: one row
+per frame (navigated, dropped, incomplete, out_of_order, unreadable, no_time), written
+and flushed as it is made (CSV, or NDJSON for .ndjson/.jsonl; `-` for stdout), with the
+latency from the frame's arrival and the integrity (converging, converged, lost,
+reacquiring); `stale` marks a frame with no telemetry within --stale-s before it (no
+fix handed over). A status line on stderr every --status-every-s. The run ends on
+SIGINT or SIGTERM (the frame in hand finished, the outputs flushed, the summary on
+stderr: frames navigated and dropped, latency median / p99 / max, time converged; exit
+status 0) or after --idle-timeout.";
 
 /// Arguments of `vtrn nav`.
 #[derive(Debug, Args)]
@@ -102,14 +127,11 @@ pub struct NavArgs {
     #[command(flatten)]
     pub device: super::BackendArgs,
     #[command(flatten)]
-    pub online: super::nav_online::OnlineArgs,
+    pub online: OnlineArgs,
 }
 
 /// Runs `vtrn nav`.
 pub fn execute(a: NavArgs) -> Result<()> {
-    if a.online.follow {
-        return super::nav_online::execute(a);
-    }
     // Every input is read and checked before any work or output.
     let cfg = FilterFile::load(&a.config)?;
     let camera = CameraModel::load(&a.camera)?;
@@ -251,4 +273,52 @@ fn print_summary(steps: &[NavStep], truth: Option<&[[f64; 2]]>, backend: &str, o
             e.final_m, e.rms_m, e.max_m
         );
     }
+}
+
+/// The online options of `vtrn nav` (with `--follow`).
+#[derive(Debug, Clone, Args)]
+pub struct OnlineArgs {
+    /// Online: navigate the frames as they appear in --frames (see "Online" above);
+    /// --out is then the estimate log (CSV, or NDJSON for .ndjson/.jsonl; `-` for
+    /// stdout), one row per frame written and flushed as it is made.
+    #[arg(long)]
+    pub follow: bool,
+    /// --follow: end after this many seconds without a new frame or reading
+    /// [default: only on SIGINT/SIGTERM].
+    #[arg(long, value_name = "S")]
+    pub idle_timeout: Option<f64>,
+    /// --follow: frames' clock = telemetry clock + this (s).
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub telemetry_offset_s: f64,
+    /// --follow: longest wait (ms) of a ready frame for telemetry up to t + lead.
+    #[arg(long, default_value_t = 200, value_name = "MS")]
+    pub telemetry_wait_ms: u64,
+    /// --follow: play --telemetry at this speed (1 real time, 0 every row at once).
+    #[arg(long, default_value_t = 1.0)]
+    pub play_speed: f64,
+    /// --follow: navigate every frame in order, never drop (for replays: the queue of
+    /// names grows when the navigator is slower than the camera).
+    #[arg(long)]
+    pub keep_all: bool,
+    /// --follow: a frame without an end marker is ready once its size and time have
+    /// not changed for this long (ms); also the wait between decode tries.
+    #[arg(long, default_value_t = 200, value_name = "MS")]
+    pub settle_ms: u64,
+    /// --follow: decode tries before a frame is given up as unreadable.
+    #[arg(long, default_value_t = 5)]
+    pub retries: u32,
+    /// --follow: keep every input as received in DIR (a new directory), replayable
+    /// offline with DIR/nav-command.txt.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// --follow: a status line on stderr this often (s; 0 = never).
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
+    pub status_every_s: f64,
+    /// --follow: the telemetry is stale at a frame with no reading this close before
+    /// it (s): no fix is handed over.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub stale_s: f64,
+    /// --follow: also write the summary as JSON here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
 }

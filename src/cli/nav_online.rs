@@ -14,61 +14,12 @@ use crate::online::record::Recorder;
 use crate::online::runner::{self, Inputs, Online, Outputs, RunOptions};
 use crate::online::signal;
 use crate::online::sinks::{EstimateLog, LogFormat};
+use crate::online::stats::Summary;
 use crate::pmf::backend::BackendKind;
 use crate::pmf::integrity::{IntegrityMonitor, IntegrityOptions};
 use crate::pmf::FilterFile;
 use crate::vision::camera_file::CameraModel;
-use clap::Args;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
-
-/// The online options of `vtrn nav` (with `--follow`).
-#[derive(Debug, Clone, Args)]
-pub struct OnlineArgs {
-    /// Online: navigate the frames as they appear in --frames (see "Online" above);
-    /// --out is then the estimate log (CSV, or NDJSON for .ndjson/.jsonl; `-` for
-    /// stdout), one row per frame written and flushed as it is made.
-    #[arg(long)]
-    pub follow: bool,
-    /// --follow: end after this many seconds without a new frame or reading
-    /// [default: only on SIGINT/SIGTERM].
-    #[arg(long, value_name = "S")]
-    pub idle_timeout: Option<f64>,
-    /// --follow: frames' clock = telemetry clock + this (s).
-    #[arg(long, default_value_t = 0.0, value_name = "S")]
-    pub telemetry_offset_s: f64,
-    /// --follow: longest wait (ms) of a ready frame for telemetry up to t + lead.
-    #[arg(long, default_value_t = 200, value_name = "MS")]
-    pub telemetry_wait_ms: u64,
-    /// --follow: play --telemetry at this speed (1 real time, 0 every row at once).
-    #[arg(long, default_value_t = 1.0)]
-    pub play_speed: f64,
-    /// --follow: navigate every frame in order, never drop (for replays: the queue of
-    /// names grows when the navigator is slower than the camera).
-    #[arg(long)]
-    pub keep_all: bool,
-    /// --follow: a frame without an end marker is ready once its size and time have
-    /// not changed for this long (ms); also the wait between decode tries.
-    #[arg(long, default_value_t = 200, value_name = "MS")]
-    pub settle_ms: u64,
-    /// --follow: decode tries before a frame is given up as unreadable.
-    #[arg(long, default_value_t = 5)]
-    pub retries: u32,
-    /// --follow: keep every input as received in DIR (a new directory), replayable
-    /// offline with DIR/nav-command.txt.
-    #[arg(long, value_name = "DIR")]
-    pub record: Option<PathBuf>,
-    /// --follow: a status line on stderr this often (s; 0 = never).
-    #[arg(long, default_value_t = 5.0, value_name = "S")]
-    pub status_every_s: f64,
-    /// --follow: the telemetry is stale at a frame with no reading this close before
-    /// it (s): no fix is handed over.
-    #[arg(long, default_value_t = 1.0, value_name = "S")]
-    pub stale_s: f64,
-    /// --follow: also write the summary as JSON here.
-    #[arg(long)]
-    pub summary: Option<PathBuf>,
-}
 
 /// The run's timing from the arguments, checked.
 fn run_options(a: &NavArgs) -> Result<RunOptions> {
@@ -117,20 +68,36 @@ fn frame_clock(a: &NavArgs, start: Instant) -> FrameClock {
     }
 }
 
+/// The telemetry source of the arguments.
+fn telemetry_source(a: &NavArgs) -> Result<Box<dyn TelemetrySource>> {
+    match &a.telemetry {
+        Some(p) => Ok(Box::new(CsvSource::new(
+            Telemetry::read(p)?,
+            a.online.play_speed,
+        )?)),
+        None => Err(Error::invalid(
+            "--follow",
+            "needs --telemetry FILE (a TELEMETRY.csv played at its times)",
+        )),
+    }
+}
+
+/// The recorder of `--record`, with its nav-command.txt.
+fn recorder(a: &NavArgs, opts: &RunOptions, start: Instant) -> Result<Option<Recorder>> {
+    let Some(dir) = &a.online.record else {
+        return Ok(None);
+    };
+    let mut r = Recorder::create(dir, start)?;
+    r.command(&replay_options(a, opts));
+    Ok(Some(r))
+}
+
 /// Runs `vtrn nav --follow`.
 pub fn execute(a: NavArgs) -> Result<()> {
     let opts = run_options(&a)?;
     let cfg = FilterFile::load(&a.config)?;
     let camera = CameraModel::load(&a.camera)?;
-    let mut source: Box<dyn TelemetrySource> = match &a.telemetry {
-        Some(p) => Box::new(CsvSource::new(Telemetry::read(p)?, a.online.play_speed)?),
-        None => {
-            return Err(Error::invalid(
-                "--follow",
-                "needs --telemetry FILE (a TELEMETRY.csv played at its times)",
-            ))
-        }
-    };
+    let mut source = telemetry_source(&a)?;
     if let Some(hz) = a.frame_rate {
         if !crate::nav::frames::FRAME_RATE_RANGE.contains(hz) {
             return Err(Error::invalid(
@@ -166,14 +133,7 @@ pub fn execute(a: NavArgs) -> Result<()> {
     };
     let clock = frame_clock(&a, start);
     let log = EstimateLog::create(&a.out, LogFormat::of(&a.out))?;
-    let record = match &a.online.record {
-        Some(dir) => {
-            let mut r = Recorder::create(dir, start)?;
-            r.command(&replay_options(&a, &opts));
-            Some(r)
-        }
-        None => None,
-    };
+    let record = recorder(&a, &opts, start)?;
     eprintln!(
         "vtrn nav --follow: frames from {} (times: {}), telemetry from {} (offset {} s, lead {} s); SIGINT or SIGTERM ends the run",
         a.frames.display(),
@@ -201,11 +161,16 @@ pub fn execute(a: NavArgs) -> Result<()> {
     };
     let stop = signal::install();
     let summary = runner::run(&mut online, &mut inputs, &mut outputs, &opts, stop)?;
+    report(&a, &summary)
+}
+
+/// The summary on stderr, and as JSON with `--summary`.
+fn report(a: &NavArgs, summary: &Summary) -> Result<()> {
     for line in summary.lines() {
         eprintln!("{line}");
     }
     if let Some(p) = &a.online.summary {
-        let json = serde_json::to_string_pretty(&summary)
+        let json = serde_json::to_string_pretty(summary)
             .map_err(|e| Error::invalid("summary", e.to_string()))?;
         crate::fsio::write_atomic(p, json.as_bytes())?;
     }
