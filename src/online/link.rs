@@ -56,6 +56,10 @@ pub struct LinkCounters {
     pub refused_commands: u64,
     /// Sends that failed (peer gone, buffer full).
     pub send_errors: u64,
+    /// From the right sender, authenticated, but a value outside its range (a range
+    /// beyond the sensor's own min/max, a non-finite angle, a quaternion far from unit
+    /// norm): not used.
+    pub out_of_range: u64,
 }
 
 /// A source of telemetry events.

@@ -14,6 +14,7 @@
 //! - [`sinks`]: the estimate log (CSV or NDJSON, flushed per row); [`stats`]: the
 //!   latency histogram, the status line and the summary; [`record`]: `--record DIR`;
 //!   [`signal`]: SIGINT / SIGTERM as a flag.
+//! - [`mavlink`]: MAVLink 2 on UDP, a telemetry source and a fix sink.
 //!
 //! Layering: online names nav, pmf, vision, terrain and the leaves; cli names online.
 
@@ -21,6 +22,7 @@ pub mod csv_source;
 pub mod follow;
 pub mod frame_clock;
 pub mod link;
+pub mod mavlink;
 pub mod order;
 pub mod record;
 pub mod runner;
