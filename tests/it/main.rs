@@ -7,6 +7,7 @@ mod fuzz;
 mod gpu;
 mod gpu_batch;
 mod hostile;
+mod mavlink;
 mod nav_cli;
 mod nav_input;
 mod navigator;
