@@ -364,3 +364,200 @@ fn pymavlink_signed_link_refuses_unsigned_forged_and_replayed_resets() {
     assert!(!report["heartbeats"].as_array().unwrap().is_empty());
     assert_eq!(report["gps"].as_array().unwrap().len(), FIXES);
 }
+
+#[test]
+fn peer_gone_counts_send_errors_and_never_fails() {
+    let gone = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = gone.local_addr().unwrap().port();
+    drop(gone);
+    let mut out = MavlinkOut::connect(&format!("udpout:127.0.0.1:{port}"), &config(None)).unwrap();
+    let t0 = Instant::now();
+    for i in 0..20 {
+        out.fix(&test_fix(i % FIXES).1).unwrap();
+        out.tick(
+            t0 + Duration::from_millis(100 * i as u64),
+            Integrity::Converged,
+        )
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let c = out.counters();
+    // Loopback answers each datagram with an ICMP port-unreachable, which the next
+    // send on the connected socket reports.
+    assert!(c.send_errors >= 10, "{c:?}");
+}
+
+#[test]
+fn listen_address_forms_and_wildcard_refused_unless_allowed() {
+    let cfg = MavlinkConfig::default();
+    let e = MavlinkIn::bind("udpin:0.0.0.0:0", &cfg)
+        .err()
+        .expect("wildcard refused");
+    assert!(e.to_string().contains("every interface"), "{e}");
+    assert!(MavlinkIn::bind("udpin:[::]:0", &cfg).is_err());
+    let allowed = MavlinkConfig {
+        allow_wildcard: true,
+        ..MavlinkConfig::default()
+    };
+    let open = MavlinkIn::bind("udpin:0.0.0.0:0", &allowed).unwrap();
+    assert!(open.local_addr().unwrap().ip().is_unspecified());
+    for bad in [
+        "tcp:127.0.0.1:5760",
+        "udpin:127.0.0.1",
+        "udpout:127.0.0.1:14550",
+        "127.0.0.1:14550",
+    ] {
+        let e = MavlinkIn::bind(bad, &cfg)
+            .err()
+            .unwrap_or_else(|| panic!("{bad} accepted"));
+        assert!(e.to_string().contains(bad), "{e}");
+    }
+    let e = MavlinkOut::connect(
+        "udpout:127.0.0.1:14551",
+        &MavlinkConfig {
+            geo: None,
+            ..config(None)
+        },
+    )
+    .err();
+    assert!(e
+        .expect("GPS_INPUT without a conversion")
+        .to_string()
+        .contains("GPS_INPUT"));
+}
+
+/// Sends `datagrams` to a fresh source (from `sender`'s (system, component) view: the
+/// source accepts only 1/1) and returns its events and counters.
+fn feed(cfg: &MavlinkConfig, datagrams: &[Vec<u8>]) -> (usize, vtrn::online::link::LinkCounters) {
+    let mut input = MavlinkIn::bind("udpin:127.0.0.1:0", cfg).unwrap();
+    let to = input.local_addr().unwrap();
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut events = 0;
+    for chunk in datagrams.chunks(64) {
+        for d in chunk {
+            s.send_to(d, to).unwrap();
+        }
+        events += input.poll(Duration::from_millis(200)).unwrap().len();
+    }
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(300) {
+        events += input.poll(Duration::from_millis(50)).unwrap().len();
+    }
+    (events, input.counters())
+}
+
+#[test]
+fn mutated_and_random_datagrams_never_panic_nor_make_events() {
+    use vtrn::online::mavlink::wire::Sender;
+    let mut rng = common::SplitMix(26);
+    let attitude = |t: u32| {
+        mavlink::dialects::common::MavMessage::ATTITUDE(mavlink::dialects::common::ATTITUDE_DATA {
+            time_boot_ms: t,
+            roll: 0.1,
+            ..Default::default()
+        })
+    };
+    for key in [None, Some(KEY)] {
+        let mut tx = Sender::new(1, 1, key, 0);
+        let mut datagrams = Vec::new();
+        for i in 0..600u32 {
+            let mut d = tx.encode(&attitude(i));
+            match i % 3 {
+                0 => {
+                    let at = rng.below(d.len());
+                    d[at] ^= 1 << rng.below(8); // one flipped bit
+                }
+                1 => d.truncate(rng.below(d.len())), // cut anywhere (maybe empty)
+                _ => d = (0..rng.below(300)).map(|_| rng.next_u64() as u8).collect(),
+            }
+            datagrams.push(d);
+        }
+        let (events, c) = feed(
+            &MavlinkConfig {
+                key,
+                ..MavlinkConfig::default()
+            },
+            &datagrams,
+        );
+        assert_eq!(
+            (events, c.accepted),
+            (0, 0),
+            "key {:?}: {c:?}",
+            key.is_some()
+        );
+        assert!(c.malformed >= 300, "{c:?}");
+        // The same frames intact are all accepted (the mutations made the difference).
+        let mut tx = Sender::new(1, 1, key, 0);
+        let good: Vec<Vec<u8>> = (0..50).map(|i| tx.encode(&attitude(i))).collect();
+        let (events, c) = feed(
+            &MavlinkConfig {
+                key,
+                ..MavlinkConfig::default()
+            },
+            &good,
+        );
+        assert_eq!((events, c.accepted, c.malformed), (50, 50, 0), "{c:?}");
+    }
+}
+
+#[test]
+fn signing_key_file_forms() {
+    let dir = common::scratch("mavlink_key");
+    let raw = dir.join("raw.key");
+    std::fs::write(&raw, KEY).unwrap();
+    assert_eq!(MavlinkConfig::read_key(&raw).unwrap(), KEY);
+    let hex = dir.join("hex.key");
+    let text: String = KEY.iter().map(|b| format!("{b:02X}")).collect();
+    std::fs::write(&hex, format!("{text}\n")).unwrap();
+    assert_eq!(MavlinkConfig::read_key(&hex).unwrap(), KEY);
+    std::fs::write(&hex, &text[..62]).unwrap();
+    let e = MavlinkConfig::read_key(&hex).unwrap_err();
+    assert_eq!(
+        e.format_kind(),
+        Some(vtrn::error::FormatKind::WrongSize),
+        "{e}"
+    );
+    std::fs::write(&hex, format!("{}zz", &text[..62])).unwrap();
+    let e = MavlinkConfig::read_key(&hex).unwrap_err();
+    assert!(
+        e.to_string().contains("at byte 62") && e.to_string().contains("hex.key"),
+        "{e}"
+    );
+}
+
+#[test]
+fn geo_convert_for_dems_utm_geographic_and_refused() {
+    let geo = common::projected_dem(2, 2, vec![0.0; 4], 600_000.0, 1_000_000.0, 30.0, 30.0);
+    let e = GeoConvert::for_dem(&geo).unwrap_err();
+    assert!(e.to_string().contains("`test` (no EPSG code)"), "{e}");
+    let swiss = vtrn::terrain::Dem::new(
+        2,
+        2,
+        vec![0.0; 4],
+        vtrn::terrain::Crs::Projected {
+            epsg: Some(2056),
+            description: "CH1903+ / LV95".into(),
+        },
+        2.7e6,
+        1.2e6,
+        25.0,
+        25.0,
+    )
+    .unwrap();
+    let e = GeoConvert::for_dem(&swiss).unwrap_err();
+    assert!(e.to_string().contains("EPSG:2056 (CH1903+ / LV95)"), "{e}");
+    let Some(path) = common::data_file("olinda_dem_utm25s.tif") else {
+        return;
+    };
+    let dem = vtrn::terrain::io::geotiff::read(&path).unwrap();
+    let g = GeoConvert::for_dem(&dem).unwrap();
+    assert_eq!(g.describe(), "UTM 25S");
+    // Olinda, Pernambuco, Brazil: about 8.0° S, 34.85° W.
+    let [lat, lon] = g.to_wgs84(g.origin_xy_m);
+    assert!(
+        close(lat, -8.0, 0.2) && close(lon, -34.85, 0.2),
+        "{lat}, {lon}"
+    );
+    let back = g.from_wgs84([lat, lon]).unwrap();
+    assert!(close(back[0], g.origin_xy_m[0], 1e-6) && close(back[1], g.origin_xy_m[1], 1e-6));
+}

@@ -4,7 +4,8 @@
 //! - A geographic DEM is navigated in its local east/north frame
 //!   ([`crate::geo::LocalFrame`], the one [`Dem::frame`] holds): converted exactly by
 //!   that frame's own affine map.
-//! - A projected DEM in UTM on WGS84 (EPSG 32601–32660 north, 32701–32760 south) is
+//! - A projected DEM in UTM on WGS84 (EPSG 32601–32660 north, 32701–32760 south, or a
+//!   citation naming the zone on WGS84 or GRS80: [`utm_from_description`]) is
 //!   navigated in its own easting/northing: converted by [`super::utm`] (Krüger's
 //!   series, about 1 mm).
 //! - Any other CRS is an error naming it: vtrn carries no general projection library.
@@ -63,7 +64,10 @@ impl GeoConvert {
             Crs::Projected {
                 epsg: None,
                 description,
-            } => Err(unsupported(&format!("`{description}` (no EPSG code)"))),
+            } => match utm_from_description(description) {
+                Some((zone, north)) => GeoConvert::utm(zone, north),
+                None => Err(unsupported(&format!("`{description}` (no EPSG code)"))),
+            },
             Crs::Geographic => Err(unsupported("geographic without a local frame")),
         }
     }
@@ -133,6 +137,33 @@ impl GeoConvert {
     }
 }
 
+/// The UTM zone and hemisphere a GeoTIFF citation names without an EPSG code —
+/// `UTM Zone 25, Southern Hemisphere` or `UTM zone 32N` — on the WGS84 or GRS80
+/// ellipsoid (named `WGS 84`, `WGS84`, `WGS_1984`, `GRS80`, `GRS 1980`, `GRS_1980`).
+/// GRS80 and WGS84 differ by 0.1 mm in the semi-minor axis; the datums realised on
+/// GRS80 (SIRGAS 2000, ETRS89, NAD83) differ from WGS84 by up to about 2 m, which is
+/// taken as WGS84 here (far below a terrain fix's error).
+pub fn utm_from_description(description: &str) -> Option<(u8, bool)> {
+    let d = description.to_ascii_lowercase().replace('_', " ");
+    let ellipsoids = ["wgs 84", "wgs84", "wgs 1984", "grs80", "grs 1980"];
+    if !ellipsoids.iter().any(|e| d.contains(e)) {
+        return None;
+    }
+    let rest = &d[d.find("utm zone")? + "utm zone".len()..];
+    let rest = rest.trim_start();
+    let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+    let zone: u8 = rest[..digits].parse().ok()?;
+    let after = &rest[digits..];
+    let north = match after.bytes().next() {
+        Some(b'n') => true,
+        Some(b's') => false,
+        _ if after.contains("southern hemisphere") => false,
+        _ if after.contains("northern hemisphere") => true,
+        _ => return None,
+    };
+    (1..=60).contains(&zone).then_some((zone, north))
+}
+
 fn unsupported(crs: &str) -> Error {
     Error::invalid(
         "DEM CRS for latitude/longitude",
@@ -141,4 +172,49 @@ fn unsupported(crs: &str) -> Error {
              (EPSG 32601–32660, 32701–32760) to WGS84"
         ),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utm_zone_from_citations() {
+        let olinda = "UTM Zone 25, Southern Hemisphere; GCS Name = GRS 1980(IUGG, 1980); \
+                      Datum = unknown; Ellipsoid = GRS80; Primem = Greenwich";
+        assert_eq!(utm_from_description(olinda), Some((25, false)));
+        assert_eq!(
+            utm_from_description("WGS 84 / UTM zone 32N"),
+            Some((32, true))
+        );
+        assert_eq!(
+            utm_from_description("WGS_1984_UTM_Zone_33S"),
+            Some((33, false))
+        );
+        // No ellipsoid named, another ellipsoid, a zone out of range, no hemisphere.
+        assert_eq!(utm_from_description("UTM zone 32N"), None);
+        assert_eq!(
+            utm_from_description("ED50 / UTM zone 32N; International 1924"),
+            None
+        );
+        assert_eq!(utm_from_description("WGS 84 / UTM zone 61N"), None);
+        assert_eq!(utm_from_description("WGS 84 / UTM zone 32"), None);
+    }
+
+    #[test]
+    fn local_frame_converts_exactly_and_refuses_bad_input() {
+        let g = GeoConvert::local(LocalFrame::new(47.25, 9.34));
+        let xy = g.from_wgs84([47.26, 9.35]).unwrap();
+        let [lat, lon] = g.to_wgs84(xy);
+        assert!((lat - 47.26).abs() < 1e-12 && (lon - 9.35).abs() < 1e-12);
+        assert!(g.from_wgs84([f64::NAN, 9.0]).is_err());
+        assert!(g.from_wgs84([91.0, 9.0]).is_err());
+        let u = GeoConvert::utm(32, true).unwrap();
+        assert!(u.from_wgs84([47.0, 9.0]).is_ok());
+        assert!(
+            u.from_wgs84([47.0, 30.0]).is_err(),
+            "21° off the central meridian"
+        );
+        assert!(GeoConvert::utm(0, true).is_err());
+    }
 }

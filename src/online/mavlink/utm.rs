@@ -124,3 +124,84 @@ impl UtmZone {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Meridian arc length from the equator to `lat_deg` (m) by Simpson's rule over
+    /// the meridian radius `M(φ) = a(1 − e²)/(1 − e² sin²φ)^{3/2}`: independent of the
+    /// series.
+    fn meridian_arc(lat_deg: f64) -> f64 {
+        let e2 = WGS84_F * (2.0 - WGS84_F);
+        let m = |p: f64| WGS84_A * (1.0 - e2) / (1.0 - e2 * p.sin().powi(2)).powf(1.5);
+        let (n, b) = (2000, lat_deg.to_radians());
+        let h = b / n as f64;
+        let s: f64 = (0..=n)
+            .map(|i| {
+                let w = if i == 0 || i == n {
+                    1.0
+                } else if i % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
+                w * m(i as f64 * h)
+            })
+            .sum();
+        s * h / 3.0
+    }
+
+    #[test]
+    fn central_meridian_northing_is_the_scaled_meridian_arc() {
+        let z = UtmZone {
+            zone: 32,
+            north: true,
+        };
+        for lat in [0.0, 10.0, 47.25, 70.0] {
+            let (e, n) = z.forward(lat, 9.0);
+            assert!((e - E0).abs() < 1e-6, "{e}");
+            assert!((n - K0 * meridian_arc(lat)).abs() < 1e-3, "{lat}: {n}");
+        }
+        let s = UtmZone {
+            zone: 25,
+            north: false,
+        };
+        let (_, n) = s.forward(-8.0, -33.0);
+        assert!((n - (N0_SOUTH - K0 * meridian_arc(8.0))).abs() < 1e-3);
+    }
+
+    #[test]
+    fn round_trip_and_conformal() {
+        let z = UtmZone {
+            zone: 25,
+            north: false,
+        };
+        for lat in [-60.0, -30.0, -8.0, -0.5] {
+            for dl in [-5.0, -3.0, 0.0, 1.5, 3.0] {
+                let lon = z.central_meridian_deg() + dl;
+                let (e, n) = z.forward(lat, lon);
+                let (la, lo) = z.inverse(e, n);
+                // 1e-8° is about 1 mm.
+                let err = (la - lat).abs().max((lo - lon).abs());
+                assert!(err < 1e-8, "{lat} {lon}: {err}°");
+                // Conformal: the scale along the meridian equals that along the parallel.
+                let d = 1e-5;
+                let (en, nn) = z.forward(lat + d, lon);
+                let (ee, ne) = z.forward(lat, lon + d);
+                let e2 = WGS84_F * (2.0 - WGS84_F);
+                let w = (1.0 - e2 * lat.to_radians().sin().powi(2)).sqrt();
+                let m = WGS84_A * (1.0 - e2) / (w * w * w) * d.to_radians();
+                let p = WGS84_A / w * lat.to_radians().cos() * d.to_radians();
+                let k_mer = (en - e).hypot(nn - n) / m;
+                let k_par = (ee - e).hypot(ne - n) / p;
+                assert!((k_mer - k_par).abs() < 1e-6, "{lat} {lon}: {k_mer} {k_par}");
+                // Point scale k₀(1 + q²/2 + …), q = Δλ cos φ: the η² and q⁴ terms are
+                // below 5e-5 within 5° of the central meridian.
+                let q = dl.to_radians() * lat.to_radians().cos();
+                let k = K0 * (1.0 + q * q / 2.0);
+                assert!((k_mer - k).abs() < 5e-5, "{lat} {lon}: {k_mer} vs {k}");
+            }
+        }
+    }
+}
