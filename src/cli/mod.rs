@@ -9,6 +9,7 @@ pub mod devices;
 pub mod homography;
 pub mod montecarlo;
 pub mod nav;
+pub mod nav_mavlink;
 pub mod nav_online;
 pub mod progress;
 pub mod replay;

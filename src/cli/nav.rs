@@ -290,6 +290,10 @@ pub struct OnlineArgs {
     /// --follow: frames' clock = telemetry clock + this (s).
     #[arg(long, default_value_t = 0.0, value_name = "S")]
     pub telemetry_offset_s: f64,
+    /// --follow: the offset from the first reading instead: its arrival (s since the
+    /// start) less its own time (for MAVLink boot times with frames timed by arrival).
+    #[arg(long, conflicts_with = "telemetry_offset_s")]
+    pub telemetry_offset_auto: bool,
     /// --follow: longest wait (ms) of a ready frame for telemetry up to t + lead.
     #[arg(long, default_value_t = 200, value_name = "MS")]
     pub telemetry_wait_ms: u64,
@@ -321,4 +325,6 @@ pub struct OnlineArgs {
     /// --follow: also write the summary as JSON here.
     #[arg(long)]
     pub summary: Option<PathBuf>,
+    #[command(flatten)]
+    pub mavlink: super::nav_mavlink::MavlinkArgs,
 }

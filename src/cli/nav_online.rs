@@ -18,6 +18,7 @@ use crate::online::stats::Summary;
 use crate::pmf::backend::BackendKind;
 use crate::pmf::integrity::{IntegrityMonitor, IntegrityOptions};
 use crate::pmf::FilterFile;
+use crate::terrain::Dem;
 use crate::vision::camera_file::CameraModel;
 use std::time::{Duration, Instant};
 
@@ -68,16 +69,37 @@ fn frame_clock(a: &NavArgs, start: Instant) -> FrameClock {
     }
 }
 
-/// The telemetry source of the arguments.
-fn telemetry_source(a: &NavArgs) -> Result<Box<dyn TelemetrySource>> {
-    match &a.telemetry {
-        Some(p) => Ok(Box::new(CsvSource::new(
-            Telemetry::read(p)?,
-            a.online.play_speed,
-        )?)),
-        None => Err(Error::invalid(
+/// The telemetry source (a TELEMETRY.csv played at its times, or MAVLink), the fix
+/// sinks (MAVLink), and what the source is, for the start-up line.
+type Endpoints = (Box<dyn TelemetrySource>, Vec<Box<dyn FixSink>>, String);
+
+/// The endpoints of the arguments over `dem`.
+fn endpoints(a: &NavArgs, dem: &Dem) -> Result<Endpoints> {
+    let m = &a.online.mavlink;
+    let (input, output) = match m.any() {
+        true => super::nav_mavlink::open(m, &super::nav_mavlink::config(m, dem)?)?,
+        false => (None, None),
+    };
+    let sinks: Vec<Box<dyn FixSink>> = output
+        .into_iter()
+        .map(|o| Box::new(o) as Box<dyn FixSink>)
+        .collect();
+    match (&a.telemetry, input) {
+        (Some(p), None) => {
+            let src = CsvSource::new(Telemetry::read(p)?, a.online.play_speed)?;
+            Ok((Box::new(src), sinks, p.display().to_string()))
+        }
+        (None, Some(i)) => {
+            let name = format!("MAVLink {}", m.mavlink_in.as_deref().unwrap_or(""));
+            Ok((Box::new(i), sinks, name))
+        }
+        (Some(_), Some(_)) => Err(Error::invalid(
             "--follow",
-            "needs --telemetry FILE (a TELEMETRY.csv played at its times)",
+            "give --telemetry or --mavlink-in, not both",
+        )),
+        (None, None) => Err(Error::invalid(
+            "--follow",
+            "needs --telemetry FILE (a TELEMETRY.csv played at its times) or --mavlink-in",
         )),
     }
 }
@@ -97,7 +119,6 @@ pub fn execute(a: NavArgs) -> Result<()> {
     let opts = run_options(&a)?;
     let cfg = FilterFile::load(&a.config)?;
     let camera = CameraModel::load(&a.camera)?;
-    let mut source = telemetry_source(&a)?;
     if let Some(hz) = a.frame_rate {
         if !crate::nav::frames::FRAME_RATE_RANGE.contains(hz) {
             return Err(Error::invalid(
@@ -114,6 +135,7 @@ pub fn execute(a: NavArgs) -> Result<()> {
     let follower = Follower::new(&a.frames, follow)?;
     super::warn_all(&cfg.slow_warnings());
     let (dem, prior) = super::replay::dem_and_prior(&a.dem, &cfg, &a.config)?;
+    let (mut source, mut sinks, from) = endpoints(&a, &dem)?;
     let nav_opts = NavOptions {
         pixel_sigma_px: a.pixel_sigma,
         ahrs_sigma_deg: a.ahrs_sigma_deg,
@@ -135,19 +157,21 @@ pub fn execute(a: NavArgs) -> Result<()> {
     let log = EstimateLog::create(&a.out, LogFormat::of(&a.out))?;
     let record = recorder(&a, &opts, start)?;
     eprintln!(
-        "vtrn nav --follow: frames from {} (times: {}), telemetry from {} (offset {} s, lead {} s); SIGINT or SIGTERM ends the run",
+        "vtrn nav --follow: frames from {} (times: {}), telemetry from {} ({}, lead {} s); SIGINT or SIGTERM ends the run",
         a.frames.display(),
         clock.name(),
-        a.telemetry.as_ref().map_or("-".into(), |p| p.display().to_string()),
-        a.online.telemetry_offset_s,
+        from,
+        offset_name(&a),
         opts.lead_s
     );
-    let mut sinks: Vec<Box<dyn FixSink>> = Vec::new();
     let mut inputs = Inputs {
         follower,
         clock,
         source: source.as_mut(),
-        queue: TelemetryQueue::new(a.online.telemetry_offset_s),
+        queue: match a.online.telemetry_offset_auto {
+            true => TelemetryQueue::auto_offset(start),
+            false => TelemetryQueue::new(a.online.telemetry_offset_s),
+        },
     };
     let mut outputs = Outputs {
         log: Some(log),
@@ -162,6 +186,14 @@ pub fn execute(a: NavArgs) -> Result<()> {
     let stop = signal::install();
     let summary = runner::run(&mut online, &mut inputs, &mut outputs, &opts, stop)?;
     report(&a, &summary)
+}
+
+/// The offset as the start-up line says it.
+fn offset_name(a: &NavArgs) -> String {
+    match a.online.telemetry_offset_auto {
+        true => "offset from the first reading's arrival".into(),
+        false => format!("offset {} s", a.online.telemetry_offset_s),
+    }
 }
 
 /// The summary on stderr, and as JSON with `--summary`.

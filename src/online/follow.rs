@@ -58,6 +58,10 @@ impl Default for FollowOptions {
     }
 }
 
+/// How old the directory's modification time must be before a scan trusts it to
+/// mean "nothing new" ([`Follower::scan`]).
+pub const QUIET: Duration = Duration::from_millis(100);
+
 /// Why a frame was not navigated (module docs).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Discard {
@@ -120,6 +124,8 @@ pub struct Follower {
     old: HashSet<String>,
     /// Unreadable frames after `last_taken` (not candidates again).
     given_up: HashSet<String>,
+    /// The directory's modification time at the last listing.
+    dir_mtime: Option<SystemTime>,
     /// Discards not yet collected by [`Follower::discards`].
     discarded: Vec<(String, Discard)>,
 }
@@ -140,13 +146,25 @@ impl Follower {
             last_taken: None,
             old: HashSet::new(),
             given_up: HashSet::new(),
+            dir_mtime: None,
             discarded: Vec::new(),
         })
     }
 
     /// Looks at the directory: new files become candidates, sizes and times are
     /// compared with the last scan. Returns how many candidates there are.
+    /// The listing is skipped when nothing can have changed: no candidate is waiting
+    /// and the directory's modification time is the last scan's and more than
+    /// [`QUIET`] old (a rename into the directory changes it; the margin covers
+    /// coarse file-system clocks).
     pub fn scan(&mut self, now: Instant) -> Result<usize> {
+        let mtime = std::fs::metadata(&self.dir).and_then(|m| m.modified()).ok();
+        let quiet = mtime
+            .is_some_and(|m| m.elapsed().is_ok_and(|age| age > QUIET) && Some(m) == self.dir_mtime);
+        if quiet && self.candidates.is_empty() {
+            return Ok(0);
+        }
+        self.dir_mtime = mtime;
         let rd = std::fs::read_dir(&self.dir).map_err(|e| Error::io(&self.dir, e))?;
         let mut old = HashSet::with_capacity(self.old.len() + 1);
         for entry in rd {

@@ -106,6 +106,9 @@ pub struct QueueCounters {
 #[derive(Debug, Default)]
 pub struct TelemetryQueue {
     offset_s: f64,
+    /// Set the offset from the first reading (its arrival since this instant less its
+    /// own time), when given.
+    auto_from: Option<Instant>,
     held: Vec<Reading>,
     resets: Vec<ResetCmd>,
     /// The newest time seen (frames' clock), and each kind's last time taken.
@@ -127,9 +130,27 @@ impl TelemetryQueue {
         }
     }
 
+    /// A queue whose offset is set by the first reading: its arrival (s since `start`)
+    /// less its own time (a reading's latency on the link enters the offset).
+    pub fn auto_offset(start: Instant) -> TelemetryQueue {
+        TelemetryQueue {
+            auto_from: Some(start),
+            ..Default::default()
+        }
+    }
+
+    /// The offset in use (s): frames' clock = source's clock + offset.
+    pub fn offset_s(&self) -> f64 {
+        self.offset_s
+    }
+
     /// Takes in what arrived; resets are held apart (see [`TelemetryQueue::resets`]).
     pub fn ingest(&mut self, events: &[Arrived]) {
         for a in events {
+            if let Some(start) = self.auto_from.take() {
+                let since = a.at.saturating_duration_since(start).as_secs_f64();
+                self.offset_s = since - event_time(&a.event);
+            }
             if let LinkEvent::Reset { t_s, xy_m, sigma_m } = a.event {
                 self.resets.push(ResetCmd {
                     t_s: t_s + self.offset_s,

@@ -178,7 +178,7 @@ impl Summary {
         let links: u64 = self.sinks.iter().map(|c| c.send_errors).sum();
         let s = &self.source;
         format!(
-            "vtrn nav: {}{} | frames {} navigated, {} dropped, {} skipped | latency p50 {} p99 {} max {} | telemetry {} given, {} late, {} refused | link in {} ok, {} wrong sender, {} malformed, {} unauthenticated, {} refused commands | send errors {}",
+            "vtrn nav: {}{} | frames {} navigated, {} dropped, {} skipped | latency p50 {} p99 {} max {} | telemetry {} given, {} late, {} refused | link in {} ok, {} wrong sender, {} malformed, {} unauthenticated, {} out of range, {} refused commands | send errors {}",
             self.last_integrity.name(),
             if stale { " (telemetry stale)" } else { "" },
             self.frames_processed,
@@ -194,6 +194,7 @@ impl Summary {
             s.wrong_sender,
             s.malformed,
             s.unauthenticated,
+            s.out_of_range,
             s.refused_commands,
             links + self.sink_errors,
         )

@@ -13,6 +13,7 @@ mod nav_input;
 mod navigator;
 mod online;
 mod online_faults;
+mod online_mavlink;
 mod pmf;
 mod sim;
 mod sim_render;

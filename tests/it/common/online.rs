@@ -26,30 +26,55 @@ use vtrn::vision::image::load_luminance;
 /// The AHRS noise of the flight (degrees per frame), given to every navigator.
 pub const AHRS_SIGMA_DEG: f64 = 0.01;
 
-/// The simulated flight's folder (7 frames at 1 Hz over the rough preset, seed 3):
-/// `frames/` (with frames.csv), `log.telemetry.csv`, `log.dem.tif`,
-/// `log.camera.toml`, `log.filter.toml`.
-fn simulated() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let out = scratch("online-flight");
-        let scn = out.join("short.toml");
-        std::fs::write(
-            &scn,
+/// Simulates the 6 s flight over the rough preset (seed 3; 7 frames at 1 Hz) into
+/// scratch folder `name`, `altitude_m` above the mean terrain: `frames/` (with
+/// frames.csv), `log.telemetry.csv`, `log.dem.tif`, `log.camera.toml`,
+/// `log.filter.toml`.
+fn simulate(name: &str, altitude_m: f64) -> PathBuf {
+    let out = scratch(name);
+    let scn = out.join("short.toml");
+    std::fs::write(
+        &scn,
+        format!(
             "name = \"short\"\n[terrain]\npreset = \"rough\"\nseed = 7\n[trajectory]\nduration_s = 6.0\n\
-             [camera]\nmodel = \"render\"\nscale = \"depth\"\n[attitude]\nsource = \"ahrs\"\nahrs_sigma_deg = 0.01\n",
-        )
-        .unwrap();
-        let (log, frames) = (out.join("log.csv"), out.join("frames"));
-        let o = vtrn(&["simulate", s(&scn), "--seed", "3", "--out", s(&log), "--frames", s(&frames)]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        out
-    })
+             altitude_m = {altitude_m:?}\n[camera]\nmodel = \"render\"\nscale = \"depth\"\n\
+             [attitude]\nsource = \"ahrs\"\nahrs_sigma_deg = 0.01\n"
+        ),
+    )
+    .unwrap();
+    let (log, frames) = (out.join("log.csv"), out.join("frames"));
+    let o = vtrn(&[
+        "simulate",
+        s(&scn),
+        "--seed",
+        "3",
+        "--out",
+        s(&log),
+        "--frames",
+        s(&frames),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
 }
 
-/// A fresh copy of the flight's folder for `test` (frames included).
+/// A fresh copy of the flight (2 km above the terrain's mean) for `test`.
 pub fn flight(test: &str) -> PathBuf {
-    let src = simulated();
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    copy(DIR.get_or_init(|| simulate("online-flight", 2000.0)), test)
+}
+
+/// A fresh copy of the same flight 350 m above the terrain's mean (a height above
+/// ground a MAVLink DISTANCE_SENSOR can carry: at most 655 m) for `test`.
+pub fn low_flight(test: &str) -> PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    copy(
+        DIR.get_or_init(|| simulate("online-low-flight", 350.0)),
+        test,
+    )
+}
+
+/// A copy of the folder `src` (and its frames) in scratch folder `test`.
+fn copy(src: &Path, test: &str) -> PathBuf {
     let dir = scratch(test);
     for sub in ["", "frames"] {
         std::fs::create_dir_all(dir.join(sub)).unwrap();
