@@ -61,7 +61,7 @@ pub enum Command {
     /// Navigate from camera frames, telemetry (altimeter, altitude, attitude) and a DEM:
     /// one navigator, positions out.
     #[command(long_about = nav::LONG_HELP)]
-    Nav(nav::NavArgs),
+    Nav(Box<nav::NavArgs>),
 }
 
 /// `--backend` and `--adapter`, shared by every command that runs the filter.
@@ -168,8 +168,8 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),
-        Command::Nav(a) if a.online.follow => nav_online::execute(a),
-        Command::Nav(a) => nav::execute(a),
+        Command::Nav(a) if a.online.follow => nav_online::execute(*a),
+        Command::Nav(a) => nav::execute(*a),
     }
 }
 

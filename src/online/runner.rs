@@ -89,13 +89,16 @@ pub struct Inputs<'a> {
     pub queue: TelemetryQueue,
 }
 
+/// What sees every navigated frame: its file name and its step.
+pub type OnStep<'a> = Box<dyn FnMut(&str, &NavStep) + 'a>;
+
 /// Where results go. `on_step` sees every navigated frame (tests, tools).
 pub struct Outputs<'a> {
     pub log: Option<EstimateLog>,
     pub sinks: Vec<&'a mut dyn FixSink>,
     pub record: Option<Recorder>,
     pub status: Box<dyn Write + 'a>,
-    pub on_step: Option<Box<dyn FnMut(&str, &NavStep) + 'a>>,
+    pub on_step: Option<OnStep<'a>>,
 }
 
 /// The frame in hand.
