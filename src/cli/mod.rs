@@ -10,6 +10,8 @@ pub mod help;
 pub mod homography;
 pub mod montecarlo;
 pub mod nav;
+pub mod nav_mavlink;
+pub mod nav_online;
 pub mod progress;
 pub mod replay;
 pub mod run;
@@ -74,7 +76,7 @@ pub enum Command {
     /// Navigate from camera frames, telemetry (altimeter, altitude, attitude) and a DEM:
     /// one navigator, positions out.
     #[command(long_about = nav::LONG_HELP)]
-    Nav(nav::NavArgs),
+    Nav(Box<nav::NavArgs>),
 }
 
 /// `--backend` and `--adapter`, shared by every command that runs the filter.
@@ -201,7 +203,8 @@ pub fn dispatch(cli: Cli) -> crate::Result<()> {
         Command::Homography(a) => homography::execute(a),
         Command::Devices(a) => devices::execute(a),
         Command::Vo(a) => vo::execute(a),
-        Command::Nav(a) => nav::execute(a),
+        Command::Nav(a) if a.online.follow => nav_online::execute(*a),
+        Command::Nav(a) => nav::execute(*a),
     }
 }
 
