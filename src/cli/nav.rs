@@ -202,8 +202,8 @@ fn check_paths(a: &NavArgs, frames_csv: Option<&Path>, frames: &[PathBuf]) -> Re
         ("--dem", &a.dem),
         ("--camera", &a.camera),
         ("--config", &a.config),
-        ("--telemetry", &a.telemetry),
     ];
+    inputs.extend(a.telemetry.as_deref().map(|p| ("--telemetry", p)));
     inputs.extend(frames_csv.map(|p| ("--frames-csv", p)));
     inputs.extend(frames.iter().map(|f| ("--frames", f.as_path())));
     let mut outputs: Vec<(&str, &Path)> = vec![("--out", &a.out)];

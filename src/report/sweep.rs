@@ -318,8 +318,11 @@ fn plot_pair(
     plots::lines(
         path,
         &format!("{study}: TRN RMS and sensor PCRB"),
-        &x_label,
-        "RMS error (m)",
+        plots::Axes {
+            x: &x_label,
+            y: "RMS error (m)",
+            y_scale: plots::YScale::Log,
+        },
         &series,
     )
 }
