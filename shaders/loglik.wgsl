@@ -1,5 +1,8 @@
-// loglik: per-cell log-likelihood ℓ_k = −½ (y − h(x_k))² / σ² of one terrain-height
-// measurement, h the bilinear DEM height; NO_LL outside the DEM or next to a void.
+// loglik: per-cell log-likelihood ℓ_k = −½ r² / σ², r = y − h(x_k) − b_k, of one
+// terrain-height measurement, h the bilinear DEM height and b_k the offset plane
+// (b_c + plane_i·di + plane_j·dj, b_c folded into y); with an outlier component
+// (out_range ≠ 0) ℓ_k = ln(exp(ℓ_k) + c) where r lies in its support (see
+// crate::pmf::altimetry); NO_LL outside the DEM or next to a void.
 // Writes ℓ to `ll` and, per workgroup, (max ℓ, max ℓ + ln p) over the cells with mass
 // (p > 0) to `partials` (NO_LL where none). CPU port: port::loglik.
 
@@ -30,10 +33,13 @@ struct LoglikParams {
     y: f32,
     // 1 / (2σ²) (1/m²).
     inv_2s2: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-    _pad3: u32,
+    // The offset plane's step per cell along i and j (m).
+    plane_i: f32,
+    plane_j: f32,
+    // ln c of the outlier component.
+    log_c: f32,
+    // Its support: [0, W] when W > 0, [−|W|, |W|] when W < 0; 0: no outliers.
+    out_range: f32,
 }
 
 struct Item {
@@ -91,8 +97,22 @@ fn cell_loglik(P: LoglikParams, i: u32, j: u32) -> f32 {
     let top = h00 + (h01 - h00) * fc;
     let bot = h10 + (h11 - h10) * fc;
     let h = top + (bot - top) * fr;
-    let r = P.y - h;
-    return max(-(r * r) * P.inv_2s2, LL_FLOOR);
+    let r = P.y - h - (P.plane_i * di + P.plane_j * dj);
+    return max(mixed(P, r, -(r * r) * P.inv_2s2), LL_FLOOR);
+}
+
+// ln(exp(g) + c) where r lies in the outlier component's support, else g.
+fn mixed(P: LoglikParams, r: f32, g: f32) -> f32 {
+    if (P.out_range == 0.0) {
+        return g;
+    }
+    let w = abs(P.out_range);
+    let lo = select(-w, 0.0, P.out_range > 0.0);
+    if (r < lo || r > w) {
+        return g;
+    }
+    let hi = max(g, P.log_c);
+    return hi + log(1.0 + exp(min(g, P.log_c) - hi));
 }
 
 @compute @workgroup_size(WG)

@@ -31,6 +31,15 @@
 //! altimeter_sigma = 5.0  # 1σ of agl (m), [0.001, 1000], default 5
 //! altimeter_bias = 0.7   # known agl bias (m), [−1000, 1000], default 0.7
 //! map_sigma = 0.0        # DEM vertical error, added in quadrature (m), [0, 1000], default 0
+//! [altimeter]            # faults beyond Gaussian noise (crate::pmf::altimetry)
+//! offset_sigma = 50.0    # prior σ of the unknown offset between the altitude and the
+//!                        # DEM datum (m), [0, 1000], default 0 = known (today's filter)
+//! offset_walk = 0.1      # its random walk (m/√s), [0, 100], default 0
+//! outlier_probability = 0.05  # share of readings that are not ground returns, [0, 0.5],
+//!                        # default 0 = none
+//! outlier_range = 60.0   # the broad component's width W (m), [1, 10000], default 60
+//! outlier_one_sided = true  # broad component on [0, W] (short readings: canopy, roofs;
+//!                        # default) or, false, on [−W, W]
 //! [frame]                # optional, geographic DEMs only
 //! origin_lat = 47.25     # origin of the local east/north frame (default: DEM centre)
 //! origin_lon = 9.34
@@ -54,6 +63,10 @@ use std::path::Path;
 pub struct FilterConfig {
     pub grid: GridConfig,
     pub noise: NoiseConfig,
+    /// `[altimeter]`: offset and outliers (left out of serialisations at its default,
+    /// so that every output of a default configuration is unchanged).
+    #[serde(skip_serializing_if = "AltimeterConfig::is_default")]
+    pub altimeter: AltimeterConfig,
 }
 
 /// The Gaussian prior of one flight: mean and per-axis 1σ, map frame (m).
@@ -74,6 +87,9 @@ pub struct FilterFile {
     pub prior: PriorConfig,
     pub grid: GridConfig,
     pub noise: NoiseConfig,
+    /// `[altimeter]` (see [`FilterConfig::altimeter`]).
+    #[serde(skip_serializing_if = "AltimeterConfig::is_default")]
+    pub altimeter: AltimeterConfig,
     /// `[frame]`: the local east/north frame of a geographic DEM (optional).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub frame: Option<FrameConfig>,
@@ -257,8 +273,78 @@ impl Default for NoiseConfig {
     }
 }
 
+/// `[altimeter]`: the altimeter's faults beyond Gaussian noise
+/// ([`crate::pmf::altimetry`]). The defaults are today's filter, byte for byte.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AltimeterConfig {
+    /// Prior σ of the offset between the altitude and the DEM datum (m),
+    /// [`AltimeterConfig::OFFSET_SIGMA`], default 0 (known: no offset state).
+    pub offset_sigma: f64,
+    /// The offset's random walk (m/√s), [`AltimeterConfig::OFFSET_WALK`], default 0;
+    /// only with `offset_sigma > 0`.
+    pub offset_walk: f64,
+    /// Share of readings that are not ground returns, [`AltimeterConfig::OUTLIER`],
+    /// default 0 (Gaussian likelihood).
+    pub outlier_probability: f64,
+    /// Width `W` of the broad component (m), [`AltimeterConfig::OUTLIER_RANGE`],
+    /// default 60.
+    pub outlier_range: f64,
+    /// Broad component on `[0, W]` (short readings only; default true) or `[−W, W]`.
+    pub outlier_one_sided: bool,
+}
+
+impl AltimeterConfig {
+    /// Offset prior σ: none (known) up to 1 km.
+    pub const OFFSET_SIGMA: Range = Range::closed(0.0, 1e3, "m");
+    /// Offset random walk: none up to 100 m/√s.
+    pub const OFFSET_WALK: Range = Range::closed(0.0, 100.0, "m/√s");
+    /// Outlier share: none up to half the readings (beyond, the outliers are the signal).
+    pub const OUTLIER: Range = Range::closed(0.0, 0.5, "");
+    /// Broad component's width: 1 m up to 10 km.
+    pub const OUTLIER_RANGE: Range = Range::closed(1.0, 1e4, "m");
+
+    /// Whether this is the default (today's filter).
+    pub fn is_default(&self) -> bool {
+        *self == AltimeterConfig::default()
+    }
+
+    /// Whether the offset is estimated.
+    pub fn estimates_offset(&self) -> bool {
+        self.offset_sigma > 0.0
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        Self::OFFSET_SIGMA.check(path, "altimeter.offset_sigma", self.offset_sigma)?;
+        Self::OFFSET_WALK.check(path, "altimeter.offset_walk", self.offset_walk)?;
+        Self::OUTLIER.check(path, "altimeter.outlier_probability", self.outlier_probability)?;
+        Self::OUTLIER_RANGE.check(path, "altimeter.outlier_range", self.outlier_range)?;
+        if self.offset_walk > 0.0 && self.offset_sigma == 0.0 {
+            return Err(Error::format(
+                path,
+                Location::Key("altimeter.offset_walk".into()),
+                FormatKind::BadValue,
+                "a random walk needs an estimated offset: give altimeter.offset_sigma > 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for AltimeterConfig {
+    fn default() -> Self {
+        AltimeterConfig {
+            offset_sigma: 0.0,
+            offset_walk: 0.0,
+            outlier_probability: 0.0,
+            outlier_range: 60.0,
+            outlier_one_sided: true,
+        }
+    }
+}
+
 impl FilterConfig {
-    /// Checks every range of `[grid]` and `[noise]`; `path` only names the source in
+    /// Checks every range of `[grid]`, `[noise]` and `[altimeter]`; `path` only names the source in
     /// errors.
     pub fn validate(&self, path: &Path) -> Result<()> {
         let g = &self.grid;
@@ -310,7 +396,7 @@ impl FilterConfig {
         NoiseConfig::ALTIMETER_SIGMA.check(path, "noise.altimeter_sigma", n.altimeter_sigma)?;
         NoiseConfig::ALTIMETER_BIAS.check(path, "noise.altimeter_bias", n.altimeter_bias)?;
         NoiseConfig::MAP_SIGMA.check(path, "noise.map_sigma", n.map_sigma)?;
-        Ok(())
+        self.altimeter.validate(path)
     }
 }
 
@@ -475,11 +561,12 @@ impl FilterFile {
             .map_err(|e| prefix_key(e, prefix))
     }
 
-    /// The tuning part (`[grid]`, `[noise]`).
+    /// The tuning part (`[grid]`, `[noise]`, `[altimeter]`).
     pub fn tuning(&self) -> FilterConfig {
         FilterConfig {
             grid: self.grid.clone(),
             noise: self.noise.clone(),
+            altimeter: self.altimeter.clone(),
         }
     }
 

@@ -42,6 +42,7 @@
 
 use crate::error::{Error, Result};
 use crate::pmf::backend::{Backend, Measurement, Moments, Prediction, UpdateOutcome};
+use crate::pmf::altimeter_state::{AltimeterState, OffsetEstimate};
 use crate::pmf::config::{FilterConfig, GridConfig, Prior};
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel::normal_cdf;
@@ -146,6 +147,9 @@ pub struct Estimate {
     /// Cells of the grid the update ran on.
     pub cells: usize,
     pub flags: Flags,
+    /// The altitude − DEM-datum offset's estimate, when `[altimeter]` estimates it
+    /// (`altimeter.offset_sigma > 0`).
+    pub offset: Option<OffsetEstimate>,
 }
 
 /// Wall-clock time a filter spent in each stage (s), summed over its steps: for
@@ -197,6 +201,10 @@ pub struct Filter<B: Backend> {
     /// Most cells an adaptive re-grid refines to (see [`within_budget`]): the prior
     /// grid's, or the grid that `sigma_cells` and `span_sigma` need if that is larger.
     cell_budget: u64,
+    /// The terrain (for the offset's fit to the posterior).
+    dem: Arc<Dem>,
+    /// `[altimeter]`'s state; `None` at its default (today's filter).
+    alt: Option<AltimeterState>,
 }
 
 /// Mass (share of the total) a shrinking re-grid may cut off: a weaker mode holding
@@ -301,9 +309,12 @@ impl<B: Backend> Filter<B> {
         let cell_budget = (g.len() as u64)
             .max(per_axis * per_axis)
             .min(cfg.grid.max_cells);
-        backend.set_terrain(dem)?;
+        backend.set_terrain(dem.clone())?;
         backend.set_density(g, &d)?;
+        let alt = AltimeterState::new(&cfg.altimeter, cfg.noise.measurement_sigma());
         Ok(Filter {
+            dem,
+            alt,
             times: StageTimes::default(),
             backend,
             cfg,
@@ -342,11 +353,21 @@ impl<B: Backend> Filter<B> {
             q,
             method: self.cfg.grid.diffusion,
         });
-        let meas = s.terrain_height_m.map(|y| Measurement {
-            terrain_height_m: y,
-            sigma_m: self.cfg.noise.measurement_sigma(),
-        });
-        let staged = self.run_stages(pred.as_ref(), meas.as_ref())?;
+        let meas = match &mut self.alt {
+            Some(a) => {
+                a.predict(s.t, s.shift, q);
+                let be = &mut self.backend;
+                s.terrain_height_m.map(|y| a.measurement(y, be)).transpose()?
+            }
+            None => s.terrain_height_m.map(|y| Measurement {
+                terrain_height_m: y,
+                sigma_m: self.cfg.noise.measurement_sigma(),
+            }),
+        };
+        let mut staged = self.run_stages(pred.as_ref(), meas.as_ref())?;
+        if let Some(a) = &self.alt {
+            staged.update = staged.update.map(|o| a.correct(o));
+        }
         let mut st = StepState {
             flags: Flags::default(),
             cells: 0,
@@ -365,6 +386,13 @@ impl<B: Backend> Filter<B> {
             }
         };
         let m = self.final_moments(st.moments, s.t)?;
+        let offset = match &mut self.alt {
+            Some(a) => {
+                let y = log_evidence.and(meas.map(|m| m.terrain_height_m));
+                a.after_step(s.t, &m, y, &self.dem, &mut self.backend)?
+            }
+            None => None,
+        };
         let mut flags = st.flags;
         if m.border_mass > self.cfg.grid.regrid_border_mass {
             flags.insert(Flags::BORDER_MASS);
@@ -379,6 +407,7 @@ impl<B: Backend> Filter<B> {
             log_evidence,
             cells: st.cells,
             flags,
+            offset,
         })
     }
 
@@ -480,11 +509,24 @@ impl<B: Backend> Filter<B> {
             0.0,
             &mut st.flags,
         )?;
+        let meas = match &mut self.alt {
+            Some(a) => {
+                if let Some(m) = st.moments {
+                    a.reacquired(m.mean, m.cov);
+                }
+                a.measurement(meas.terrain_height_m, &mut self.backend)?
+            }
+            None => *meas,
+        };
         self.backend
             .set_density(g, &gaussian_density(&g, mean, sx, sy))?;
         st.cells = g.len();
         let be = &mut self.backend;
-        let out = timed(&mut self.times.update_s, || be.update(meas))?;
+        let out = timed(&mut self.times.update_s, || be.update(&meas))?;
+        let out = match &self.alt {
+            Some(a) => a.correct(out),
+            None => out,
+        };
         st.moments = None;
         st.flags.insert(Flags::REACQUIRED);
         Ok(out)

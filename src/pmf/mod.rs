@@ -22,6 +22,8 @@
 //! DEM's bilinear height and y_t the measured terrain height
 //! `alt − (agl − altimeter_bias)`.
 
+pub mod altimeter_state;
+pub mod altimetry;
 pub mod backend;
 pub mod config;
 pub mod filter;

@@ -4,7 +4,8 @@
 
 use super::stages::{DeviceClass, DiffusionMethod, Measurement, Moments, Prediction};
 use super::stages::{StepOutcome, UpdateOutcome};
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::grid::Grid;
 use crate::terrain::Dem;
 use std::sync::Arc;
@@ -24,6 +25,20 @@ pub trait Backend: Send {
     fn grid(&self) -> &Grid;
     /// Measurement update (log domain, max shift, normalised).
     fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome>;
+    /// Sets what the following updates subtract from each cell's residual (the offset
+    /// plane) and mix into its likelihood (the outlier component), see
+    /// [`crate::pmf::altimetry`]; the default [`LikelihoodTerms`] is the plain update.
+    /// The default method accepts only the plain terms.
+    fn set_likelihood(&mut self, terms: &LikelihoodTerms) -> Result<()> {
+        if terms.is_plain() {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                "altimeter",
+                format!("the {} backend has no offset or outlier terms", self.name()),
+            ))
+        }
+    }
     /// Prediction: translate by `shift` (m, map frame), diffuse by `q` (m², map frame).
     /// Returns the mass lost over the border before renormalisation.
     fn predict(
@@ -124,6 +139,9 @@ macro_rules! forward_backend {
         }
         fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
             (**self).update(m)
+        }
+        fn set_likelihood(&mut self, terms: &LikelihoodTerms) -> Result<()> {
+            (**self).set_likelihood(terms)
         }
         fn predict(
             &mut self,

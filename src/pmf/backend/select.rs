@@ -9,6 +9,7 @@ use super::stages::{
 };
 use super::{cpu, gpu};
 use crate::error::Result;
+use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::grid::Grid;
 use crate::terrain::Dem;
 use serde::Serialize;

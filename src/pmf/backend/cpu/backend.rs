@@ -9,6 +9,7 @@ use crate::error::{Error, Result};
 use crate::pmf::backend::{noise_in_cells, validate_density, MAX_DIRECT_CELLS};
 use crate::pmf::backend::{Backend, DeviceClass, DiffusionMethod, Measurement, Moments};
 use crate::pmf::backend::{UpdateOutcome, AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS};
+use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel;
 use crate::terrain::Dem;
@@ -49,6 +50,11 @@ impl Backend for CpuBackend {
     }
     fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
         self.log_domain_update(m)
+    }
+
+    fn set_likelihood(&mut self, terms: &LikelihoodTerms) -> Result<()> {
+        self.terms = *terms;
+        Ok(())
     }
 
     fn predict(

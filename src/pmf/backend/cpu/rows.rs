@@ -76,6 +76,9 @@ pub(super) struct RowLikelihood<'a> {
     y: f64,
     /// `1 / 2σ²` (1/m²).
     inv_2s2: f64,
+    /// Fill the residuals `y − z` instead of the log-likelihoods (for
+    /// [`CellLikelihood`](super::update::CellLikelihood)'s offset and outlier terms).
+    residual: bool,
 }
 
 impl<'a> RowLikelihood<'a> {
@@ -88,6 +91,24 @@ impl<'a> RowLikelihood<'a> {
             runs,
             y,
             inv_2s2,
+            residual: false,
+        }
+    }
+
+    /// The same lookups filling the residuals `y − z` (−∞ where the DEM has no height).
+    pub(super) fn residuals(mut self) -> Self {
+        self.residual = true;
+        self
+    }
+
+    /// `−(y − z)²/2σ²`, or `y − z` in residual mode.
+    #[inline(always)]
+    fn value(&self, z: f64) -> f64 {
+        let r = self.y - z;
+        if self.residual {
+            r
+        } else {
+            -r * r * self.inv_2s2
         }
     }
 
@@ -175,7 +196,14 @@ impl<'a> RowLikelihood<'a> {
                 o.iter_mut().for_each(|v| *v = f64::NEG_INFINITY);
                 continue;
             }
-            vectorised::run_log_likelihood(o, &runs.fc[a..b], b0, b1, self.y, self.inv_2s2);
+            if self.residual {
+                let d = b1 - b0;
+                for (v, &f) in o.iter_mut().zip(&runs.fc[a..b]) {
+                    *v = self.y - (b0 + d * f);
+                }
+            } else {
+                vectorised::run_log_likelihood(o, &runs.fc[a..b], b0, b1, self.y, self.inv_2s2);
+            }
         }
     }
 
@@ -183,7 +211,7 @@ impl<'a> RowLikelihood<'a> {
     /// blended posts, for a row starting at DEM column `cj`.
     #[inline]
     fn fill_blended(&self, cj: f64, r0: usize, fr: f64, out: &mut [f64], buf: &mut Vec<f64>) {
-        let (aff, y, inv_2s2) = (&self.aff, self.y, self.inv_2s2);
+        let aff = &self.aff;
         let cols = self.dem.cols();
         let cmax = (cols - 1) as f64;
         let c_end = cj + (out.len() - 1) as f64 * aff[1];
@@ -204,7 +232,7 @@ impl<'a> RowLikelihood<'a> {
                 let (b0, b1) = (buf[c0 - lo], buf[c0 + 1 - lo]);
                 let z = b0 + (b1 - b0) * fc;
                 if !z.is_nan() {
-                    l = -(y - z) * (y - z) * inv_2s2;
+                    l = self.value(z);
                 }
             }
             *o = l;
@@ -215,7 +243,7 @@ impl<'a> RowLikelihood<'a> {
     /// row starting at DEM (col, row) `(cj, rj)`.
     #[inline]
     fn fill_cell_by_cell(&self, cj: f64, rj: f64, out: &mut [f64]) {
-        let (aff, y, inv_2s2) = (&self.aff, self.y, self.inv_2s2);
+        let aff = &self.aff;
         let h = self.dem.heights();
         let (cols, rows) = (self.dem.cols(), self.dem.rows());
         let (cmax, rmax) = ((cols - 1) as f64, (rows - 1) as f64);
@@ -237,7 +265,7 @@ impl<'a> RowLikelihood<'a> {
                 let z = top + (bot - top) * fr;
                 // A void among the four posts makes z NaN.
                 if !z.is_nan() {
-                    l = -(y - z) * (y - z) * inv_2s2;
+                    l = self.value(z);
                 }
             }
             *o = l;

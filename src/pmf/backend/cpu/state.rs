@@ -25,6 +25,8 @@ pub struct CpuBackend {
     /// factor carried instead (saves a full pass per stage); renormalised when it
     /// drifts far from 1.
     pub(super) mass: f64,
+    /// The offset plane and outlier component of the updates (default: none).
+    pub(super) terms: crate::pmf::altimetry::LikelihoodTerms,
 }
 
 impl Default for CpuBackend {
@@ -45,6 +47,7 @@ impl CpuBackend {
             dem: None,
             planner: FftPlanner::new(),
             mass: 1.0,
+            terms: Default::default(),
         }
     }
 

@@ -1,12 +1,16 @@
 //! The CPU backend's measurement update in the log domain: the weights p·exp(ℓ − shift)
 //! in one fused pass, redone shifted when the likelihoods are small, and with the exact
-//! shift max(ℓ + ln p) when the weights would underflow.
+//! shift max(ℓ + ln p) when the weights would underflow. With [`LikelihoodTerms`] (an
+//! offset plane, an outlier component) each row's residuals are filled and turned into
+//! log-likelihoods cell by cell ([`CellLikelihood`]); without, the fused row pass.
 
 use super::rows::RowLikelihood;
 use super::state::{row_sums, CpuBackend};
 use super::vectorised::{self, WeightTotals};
 use crate::error::{Error, Result};
+use crate::pmf::altimetry::{LikelihoodTerms, Outlier};
 use crate::pmf::backend::{validate_measurement, Measurement, UpdateOutcome};
+use crate::pmf::grid::Grid;
 use crate::pmf::kernel;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
@@ -21,6 +25,63 @@ const UNSHIFTED_MIN_LOG_LIKELIHOOD: f64 = -40.0;
 /// no mass and the weights are near f64's subnormals (2e-308): the update is redone
 /// with the exact shift max(ℓ + ln p), which cannot underflow.
 const MIN_RELATIVE_UPDATE_SUM: f64 = 1e-250;
+
+/// The log-likelihoods of one update's rows: the plain [`RowLikelihood`], or its
+/// residuals less the offset plane, through the outlier mixture
+/// ([`crate::pmf::altimetry`]).
+pub(super) struct CellLikelihood<'a> {
+    rows: RowLikelihood<'a>,
+    terms: Option<Terms>,
+}
+
+/// [`LikelihoodTerms`] on one grid: the plane `b00 + i·bi + j·bj` (m).
+struct Terms {
+    b00: f64,
+    bi: f64,
+    bj: f64,
+    inv_2s2: f64,
+    outlier: Option<Outlier>,
+}
+
+impl<'a> CellLikelihood<'a> {
+    fn new(rows: RowLikelihood<'a>, t: &LikelihoodTerms, grid: &Grid, inv_2s2: f64) -> Self {
+        if t.is_plain() {
+            return CellLikelihood { rows, terms: None };
+        }
+        let (b00, bi, bj) = t.plane.on_grid(grid);
+        CellLikelihood {
+            rows: rows.residuals(),
+            terms: Some(Terms {
+                b00,
+                bi,
+                bj,
+                inv_2s2,
+                outlier: t.outlier,
+            }),
+        }
+    }
+
+    /// Log-likelihoods of grid row `j` into `out` (−∞ where the DEM has no height).
+    #[inline]
+    fn fill(&self, j: usize, out: &mut [f64], buf: &mut Vec<f64>) {
+        self.rows.fill(j, out, buf);
+        let Some(t) = &self.terms else {
+            return;
+        };
+        let row0 = t.b00 + j as f64 * t.bj;
+        for (i, o) in out.iter_mut().enumerate() {
+            if *o == f64::NEG_INFINITY {
+                continue;
+            }
+            let r = *o - (row0 + i as f64 * t.bi);
+            let g = -r * r * t.inv_2s2;
+            *o = match &t.outlier {
+                Some(x) => x.mix(g, r),
+                None => g,
+            };
+        }
+    }
+}
 
 /// Weights in the scratch buffer, `w_k = p_k · exp(ℓ_k − shift)` up to the carried
 /// mass, and their sum.
@@ -42,7 +103,12 @@ impl CpuBackend {
         let inv_2s2 = 0.5 / (m.sigma_m * m.sigma_m);
         let y = m.terrain_height_m;
         let half_log_2pi_s2 = 0.5 * (2.0 * std::f64::consts::PI * m.sigma_m * m.sigma_m).ln();
-        let rows = RowLikelihood::new(&dem, aff, nx, y, inv_2s2);
+        let rows = CellLikelihood::new(
+            RowLikelihood::new(&dem, aff, nx, y, inv_2s2),
+            &self.terms,
+            &self.grid,
+            inv_2s2,
+        );
         // ℓ ≤ 0, so exp(ℓ) cannot overflow: try without a shift and redo the pass
         // shifted by the maximum only when the likelihoods are small enough to lose
         // precision (see `UNSHIFTED_MIN_LOG_LIKELIHOOD`).
@@ -78,7 +144,7 @@ impl CpuBackend {
     /// The weights with the exact shift `m2 = max(ln p_k + ℓ_k)`, `exp(ℓ_k + ln p_k −
     /// m2)`, into the scratch buffer; `None` when no cell with mass has a finite
     /// likelihood or the sum is not positive and finite.
-    fn exact_shift_weights(&mut self, rows: &RowLikelihood) -> Option<ShiftedWeights> {
+    fn exact_shift_weights(&mut self, rows: &CellLikelihood) -> Option<ShiftedWeights> {
         let nx = self.nx();
         let p = self.density.as_slice();
         let ll: Vec<f64> = (0..self.grid.ny)
@@ -144,7 +210,7 @@ impl CpuBackend {
 /// One fused pass with shift `shift`: `w_k = p_k · exp(ℓ_k − shift)` into `scratch`;
 /// per row the sum and the largest ℓ over cells with mass, combined in row order.
 fn weights_pass(
-    rows: &RowLikelihood,
+    rows: &CellLikelihood,
     density: &DMatrix<f64>,
     scratch: &mut DMatrix<f64>,
     nx: usize,

@@ -125,10 +125,15 @@ pub struct LoglikParams {
     pub rj_lo: f32,
     pub y: f32,
     pub inv_2s2: f32,
-    pub _pad0: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
-    pub _pad3: u32,
+    /// The offset plane's step per cell along i and j (m; its value at the centre cell
+    /// is in `y`); 0 without an offset.
+    pub plane_i: f32,
+    pub plane_j: f32,
+    /// `ln c` of the outlier component ([`crate::pmf::altimetry::Outlier`]).
+    pub log_c: f32,
+    /// The outlier component's support: `[0, W]` when positive, `[−|W|, |W|]` when
+    /// negative; 0 without outliers (the Gaussian alone, today's shader).
+    pub out_range: f32,
 }
 
 /// Mirrors `WeightParams` in `shaders/weight.wgsl` (keep in sync).

@@ -144,8 +144,22 @@ fn cell_loglik(p: &LoglikParams, dem: &[f32], i: u32, j: u32) -> f32 {
     let top = h00 + (h01 - h00) * fc;
     let bot = h10 + (h11 - h10) * fc;
     let h = top + (bot - top) * fr;
-    let r = p.y - h;
-    (-(r * r) * p.inv_2s2).max(LL_FLOOR)
+    let r = p.y - h - (p.plane_i * di + p.plane_j * dj);
+    mixed(p, r, -(r * r) * p.inv_2s2).max(LL_FLOOR)
+}
+
+/// `mixed` of `loglik.wgsl`.
+fn mixed(p: &LoglikParams, r: f32, g: f32) -> f32 {
+    if p.out_range == 0.0 {
+        return g;
+    }
+    let w = p.out_range.abs();
+    let lo = if p.out_range > 0.0 { 0.0 } else { -w };
+    if r < lo || r > w {
+        return g;
+    }
+    let hi = g.max(p.log_c);
+    hi + (1.0 + (g.min(p.log_c) - hi).exp()).ln()
 }
 
 /// Port of `loglik.wgsl`.

@@ -17,6 +17,7 @@ use crate::pmf::backend::{
     Backend, DeviceClass, DiffusionMethod, Measurement, Moments, Prediction, StepOutcome,
     UpdateOutcome, BORDER_CELLS,
 };
+use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel;
 use crate::terrain::Dem;
@@ -46,6 +47,8 @@ pub struct ShaderBackend<E: Engine> {
     /// round trip, and the next prediction takes its mass before the convolution from
     /// `s0` instead of a sum pass. `None` once the density changes otherwise.
     moments: Option<MomentPartial>,
+    /// The updates' offset plane and outlier component (default: none).
+    terms: LikelihoodTerms,
 }
 
 /// A prediction whose ops are queued: what its lost mass needs from the read-back.
@@ -155,6 +158,7 @@ impl<E: Engine> ShaderBackend<E> {
             dem: None,
             dem_ref_m: 0.0,
             moments: None,
+            terms: LikelihoodTerms::default(),
         };
         b.set_density(grid, &[1.0; 9])?;
         Ok(b)
@@ -237,6 +241,7 @@ impl<E: Engine> ShaderBackend<E> {
         let (base_row, frac_row) = split(rc);
         let (ci, cj) = (split_step(aff[1]), split_step(aff[2]));
         let (ri, rj) = (split_step(aff[4]), split_step(aff[5]));
+        let (plane_c, plane_i, plane_j) = self.plane_params();
         LoglikParams {
             nx: g.nx as u32,
             ny: g.ny as u32,
@@ -256,13 +261,24 @@ impl<E: Engine> ShaderBackend<E> {
             ri_lo: ri.1,
             rj_hi: rj.0,
             rj_lo: rj.1,
-            y: (m.terrain_height_m - self.dem_ref_m) as f32,
+            y: (m.terrain_height_m - self.dem_ref_m - plane_c) as f32,
             inv_2s2: (0.5 / (m.sigma_m * m.sigma_m)) as f32,
-            _pad0: 0,
-            _pad1: 0,
-            _pad2: 0,
-            _pad3: 0,
+            plane_i: plane_i as f32,
+            plane_j: plane_j as f32,
+            log_c: self.terms.outlier.map_or(0.0, |o| o.log_c as f32),
+            out_range: self.terms.outlier.map_or(0.0, |o| o.signed_range() as f32),
         }
+    }
+
+    /// The offset plane at the centre cell and its steps per cell along i and j (m);
+    /// zeros without an offset.
+    fn plane_params(&self) -> (f64, f64, f64) {
+        if self.terms.plane == Default::default() {
+            return (0.0, 0.0, 0.0);
+        }
+        let (b00, bi, bj) = self.terms.plane.on_grid(&self.grid);
+        let (hx, hy) = self.grid.half();
+        (b00 + hx as f64 * bi + hy as f64 * bj, bi, bj)
     }
 
     /// The `regrid` parameters from the current grid onto `new`.
@@ -706,6 +722,11 @@ impl<E: Engine> Backend for ShaderBackend<E> {
 
     /// One submission (the update and the posterior's moments) and one read-back; the
     /// rare underflow fallback is chosen on the GPU (see `update_mode`).
+    fn set_likelihood(&mut self, terms: &LikelihoodTerms) -> Result<()> {
+        self.terms = *terms;
+        Ok(())
+    }
+
     fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
         let ops = self.begin_update(m)?;
         let rb = self.engine.run(&ops)?;
