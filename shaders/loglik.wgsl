@@ -101,18 +101,45 @@ fn cell_loglik(P: LoglikParams, i: u32, j: u32) -> f32 {
     return max(mixed(P, r, -(r * r) * P.inv_2s2), LL_FLOOR);
 }
 
-// ln(exp(g) + c) where r lies in the outlier component's support, else g.
+// ln(exp(g) + c·q) − ln(1 + c), q = Φ((r − lo)/√S) − Φ((r − W)/√S) the outlier
+// component's smoothed support (crate::pmf::altimetry::Outlier::mix); g without
+// outliers.
 fn mixed(P: LoglikParams, r: f32, g: f32) -> f32 {
     if (P.out_range == 0.0) {
         return g;
     }
     let w = abs(P.out_range);
     let lo = select(-w, 0.0, P.out_range > 0.0);
-    if (r < lo || r > w) {
-        return g;
+    let isd = sqrt(2.0 * P.inv_2s2);
+    // ln(1 + c): keeps the result ≤ 0, as the Gaussian's (the driver adds it back).
+    let l = log(1.0 + exp(P.log_c));
+    let q = normal_band((r - lo) * isd, (r - w) * isd);
+    if (!(q > 0.0)) {
+        return g - l;
     }
-    let hi = max(g, P.log_c);
-    return hi + log(1.0 + exp(min(g, P.log_c) - hi));
+    let b = P.log_c + log(q);
+    let hi = max(g, b);
+    return hi + log(1.0 + exp(min(g, b) - hi)) - l;
+}
+
+// Upper tail Q(z) = ½ erfc(z/√2), z ≥ 0 (Abramowitz & Stegun 7.1.26, as
+// crate::pmf::altimetry::normal_tail).
+fn normal_tail(z: f32) -> f32 {
+    let x = z * 0.70710678;
+    let t = 1.0 / (1.0 + 0.3275911 * x);
+    let p = t * (0.25482959 + t * (-0.28449674 + t * (1.4214138 + t * (-1.4531521 + t * 1.0614054))));
+    return 0.5 * p * exp(-x * x);
+}
+
+// Φ(a) − Φ(b) for a ≥ b from upper tails only.
+fn normal_band(a: f32, b: f32) -> f32 {
+    if (b >= 0.0) {
+        return normal_tail(b) - normal_tail(a);
+    }
+    if (a <= 0.0) {
+        return normal_tail(-a) - normal_tail(-b);
+    }
+    return 1.0 - normal_tail(a) - normal_tail(-b);
 }
 
 @compute @workgroup_size(WG)

@@ -271,3 +271,50 @@ pub fn run_batch(
         partial_rounds: gb.partial_rounds()?,
     })
 }
+
+/// `vtrn bench --outliers` / `--offset`: [`run`] with the `[altimeter]` additions in
+/// every update — the outlier mixture (ε = 0.05, one-sided, W = 60 m) and/or a tilted
+/// offset plane — and, with `offset`, the median time (ms) of the offset's fit to the
+/// posterior after each update (the density read back, one host pass:
+/// [`crate::pmf::altimetry::offset_moments`] and [`OffsetState::update`]).
+///
+/// [`OffsetState::update`]: crate::pmf::altimetry::OffsetState::update
+pub fn run_altimetry<B: Backend>(
+    backend: &mut B,
+    n: usize,
+    steps: usize,
+    outliers: bool,
+    offset: bool,
+) -> Result<(StepTimes, Option<f64>)> {
+    use crate::pmf::altimetry::{offset_moments, LikelihoodTerms, OffsetState, Outlier, Plane};
+    let dem = terrain(n)?;
+    let m = prepare(backend, &dem, n)?;
+    let s = m.sigma_m * m.sigma_m;
+    let mut state = OffsetState::new(20.0);
+    let c = backend.grid().center;
+    state.plane = Plane {
+        value: 3.0,
+        anchor: c,
+        gradient: [0.01, -0.02],
+    };
+    let outlier = outliers.then(|| Outlier::new(0.05, 60.0, true, s));
+    backend.set_likelihood(&LikelihoodTerms {
+        plane: if offset { state.plane } else { Plane::default() },
+        outlier,
+    })?;
+    let t = timed(backend, &m, steps)?;
+    if !offset {
+        return Ok((t, None));
+    }
+    let mut fit = Vec::with_capacity(steps.max(1));
+    for _ in 0..steps.max(1) {
+        let t0 = Instant::now();
+        let g = *backend.grid();
+        let d = backend.read_density()?;
+        let om = offset_moments(&g, &d, &dem, m.terrain_height_m, s, &state, outlier.as_ref());
+        let mut st = state;
+        st.update(&om, g.center);
+        fit.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok((t, Some(median(&fit))))
+}

@@ -33,6 +33,14 @@ pub struct BenchArgs {
     /// "ms_per_filter_step", "partial_rounds"}).
     #[arg(long)]
     pub json: bool,
+    /// Time the updates with the `[altimeter]` outlier mixture (outlier_probability =
+    /// 0.05, one-sided, 60 m) in every cell.
+    #[arg(long)]
+    pub outliers: bool,
+    /// Time the updates with an offset plane, and report the offset's fit to the
+    /// posterior per step (`offset_fit_ms`: the density read back and one host pass).
+    #[arg(long)]
+    pub offset: bool,
 }
 
 /// Runs `vtrn bench`.
@@ -55,7 +63,14 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     let mut be = a.device.select_backend(BackendKind::Cpu)?;
     let name = be.name();
     let side = crate::bench::cells_per_side(a.grid);
-    let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
+    let (t, mem, fit) = if a.outliers || a.offset {
+        let (t, fit) =
+            crate::bench::run_altimetry(&mut be, a.grid, a.steps, a.outliers, a.offset)?;
+        (t, None, fit)
+    } else {
+        let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
+        (t, mem, None)
+    };
     let kind = match be.kind() {
         DeviceClass::Cpu => "cpu",
         _ => "gpu",
@@ -72,6 +87,12 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "stages": {"update": t.update, "predict": t.predict, "estimate": t.estimate},
             "memory": mem,
         });
+        let mut j = j;
+        if a.outliers || a.offset {
+            j["outliers"] = a.outliers.into();
+            j["offset"] = a.offset.into();
+            j["offset_fit_ms"] = fit.into();
+        }
         println!("{j}");
     } else {
         println!(
@@ -86,6 +107,9 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "  the same stages as one fused step (Backend::run_step): {:.3} ms",
             t.fused
         );
+        if let Some(f) = fit {
+            println!("  the offset's fit to the posterior: {f:.3} ms per step");
+        }
         if let Some(m) = mem {
             println!(
                 "  host memory: density buffer {:.1} MiB; backend + step peak {:.1} MiB = {:.2} density buffers",

@@ -28,7 +28,8 @@ pub struct ReplayArgs {
     /// Sensor log CSV.
     #[arg(long)]
     pub log: PathBuf,
-    /// Filter configuration TOML (`[prior]`, `[grid]`, `[noise]`; see the README).
+    /// Filter configuration TOML (`[prior]`, `[grid]`, `[noise]`, `[altimeter]`; see the
+    /// README).
     #[arg(long)]
     pub config: PathBuf,
     #[command(flatten)]

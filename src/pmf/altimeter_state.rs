@@ -27,6 +27,8 @@ pub struct AltimeterState {
     last: Option<(f64, [[f64; 2]; 2])>,
     /// The measurement σ without the offset (m).
     sigma: f64,
+    /// The outlier component of the step's update (it depends on `S`).
+    outlier: Option<Outlier>,
 }
 
 impl AltimeterState {
@@ -39,6 +41,7 @@ impl AltimeterState {
                 .then(|| OffsetState::new(cfg.offset_sigma)),
             last: None,
             sigma,
+            outlier: None,
         })
     }
 
@@ -60,14 +63,14 @@ impl AltimeterState {
 
     /// The step's measurement of terrain height `y` (σ widened by the offset's `P`),
     /// with its terms set on `backend`.
-    pub fn measurement(&self, y: f64, backend: &mut impl Backend) -> Result<Measurement> {
+    pub fn measurement(&mut self, y: f64, backend: &mut impl Backend) -> Result<Measurement> {
         let s = self.s();
         let eps = self.cfg.outlier_probability;
+        self.outlier = (eps > 0.0)
+            .then(|| Outlier::new(eps, self.cfg.outlier_range, self.cfg.outlier_one_sided, s));
         let terms = LikelihoodTerms {
             plane: self.offset.map(|o| o.plane).unwrap_or_default(),
-            outlier: (eps > 0.0).then(|| {
-                Outlier::new(eps, self.cfg.outlier_range, self.cfg.outlier_one_sided, s)
-            }),
+            outlier: self.outlier,
         };
         backend.set_likelihood(&terms)?;
         Ok(Measurement {
@@ -76,14 +79,12 @@ impl AltimeterState {
         })
     }
 
-    /// `out` with the cell-independent `ln(1 − ε)` added to the evidence and the
-    /// largest log-likelihood.
+    /// `out` with the cell-independent [`Outlier::log_inlier`] added to the evidence
+    /// and the largest log-likelihood.
     pub fn correct(&self, mut out: UpdateOutcome) -> UpdateOutcome {
-        let eps = self.cfg.outlier_probability;
-        if eps > 0.0 {
-            let l = (1.0 - eps).ln();
-            out.log_evidence += l;
-            out.max_log_likelihood += l;
+        if let Some(o) = &self.outlier {
+            out.log_evidence += o.log_inlier;
+            out.max_log_likelihood += o.log_inlier;
         }
         out
     }
@@ -108,13 +109,10 @@ impl AltimeterState {
         backend: &mut impl Backend,
     ) -> Result<Option<OffsetEstimate>> {
         let s = self.s();
-        let eps = self.cfg.outlier_probability;
-        let outlier = (eps > 0.0)
-            .then(|| Outlier::new(eps, self.cfg.outlier_range, self.cfg.outlier_one_sided, s));
         if let (Some(o), Some(y)) = (&mut self.offset, y) {
             let g = *backend.grid();
             let d = backend.read_density()?;
-            let om = offset_moments(&g, &d, dem, y, s, o, outlier.as_ref());
+            let om = offset_moments(&g, &d, dem, y, s, o, self.outlier.as_ref());
             o.update(&om, g.center);
         }
         self.last = Some((t, m.cov));

@@ -9,15 +9,22 @@
 //! conditional variance), the likelihood is the mixture
 //!
 //! ```text
-//! p(r) = (1 − ε) N(r; 0, S) + ε U(r),   U = 1/W on [0, W] (one-sided, the default)
-//!                                            or 1/2W on [−W, W] (two-sided)
+//! p(r) = (1 − ε) N(r; 0, S) + ε (U ∗ N)(r),
+//!     U = 1/W on [0, W] (one-sided, the default) or 1/2W on [−W, W] (two-sided)
 //! ```
 //!
-//! with `ε = outlier_probability` and `W = outlier_range`. The backends compute, in
-//! the log domain and relative to the Gaussian's normalisation,
-//! `ℓ' = ln(exp(−r²/2S) + c·1[r ∈ U's support])` with `c = ε/(1−ε)·√(2πS)·U`
-//! ([`Outlier::mix`]: `max + ln(1 + exp(min − max))`, so neither term underflows); the
-//! cell-independent `ln(1 − ε)` is added by the driver to the evidence and the largest
+//! with `ε = outlier_probability` and `W = outlier_range`: an outlier is a reading
+//! short by a uniform amount, seen through the same Gaussian noise, so the broad
+//! component is the uniform smoothed by `N(0, S)`,
+//! `u·[Φ((r − lo)/√S) − Φ((r − hi)/√S)]` (no step at the support's ends, where the
+//! Gaussian dominates: a step there would make the likelihood jump by `ln(1 + c)`
+//! between neighbouring cells). The backends compute, in the log domain and relative
+//! to the Gaussian's normalisation, `ℓ' = ln(exp(−r²/2S) + c·q(r))` with
+//! `c = ε/(1−ε)·√(2πS)·u` and `q = Φ(a) − Φ(b)` from the same erfc approximation on
+//! both backends ([`normal_band`]), as `max + ln(1 + exp(min − max))` so neither term
+//! underflows, less `L = ln(1 + c)` so that `ℓ' ≤ 0` as the plain `ℓ` is (the update's
+//! unshifted pass relies on it) ([`Outlier::mix`]); the cell-independent
+//! `ln(1 − ε) + L` is added by the driver to the evidence and the largest
 //! log-likelihood ([`Outlier::log_inlier`]). With `ε = 0` the Gaussian path is
 //! untouched.
 //!
@@ -65,7 +72,7 @@ pub struct Outlier {
     /// `W` (m): the support is `[0, W]` when `one_sided`, else `[−W, W]`.
     pub range: f64,
     pub one_sided: bool,
-    /// `ln(1 − ε)`, added by the driver to the evidence and the largest ℓ.
+    /// `ln(1 − ε) + ln(1 + c)`, added by the driver to the evidence and the largest ℓ.
     pub log_inlier: f64,
 }
 
@@ -81,7 +88,7 @@ impl Outlier {
             log_c,
             range: w,
             one_sided,
-            log_inlier: (1.0 - eps).ln(),
+            log_inlier: (1.0 - eps).ln() + log_c.exp().ln_1p(),
         }
     }
 
@@ -94,19 +101,26 @@ impl Outlier {
         }
     }
 
-    /// `ln(e^g + c·1[r in the support])` for the Gaussian part `g = −r²/2S`.
+    /// `ln(e^g + c·q(r)) − ln(1 + c)` (≤ 0) for the Gaussian part `g = −r²/2S`
+    /// (module docs); `isd` is `1/√S`.
     #[inline]
-    pub fn mix(&self, g: f64, r: f64) -> f64 {
-        if r >= self.lower() && r <= self.range {
-            let (hi, lo) = if g > self.log_c {
-                (g, self.log_c)
-            } else {
-                (self.log_c, g)
-            };
-            hi + (lo - hi).exp().ln_1p()
-        } else {
-            g
+    pub fn mix(&self, g: f64, r: f64, isd: f64) -> f64 {
+        let l = self.log_c.exp().ln_1p();
+        let q = normal_band((r - self.lower()) * isd, (r - self.range) * isd);
+        if !(q > MIN_BAND) {
+            return g - l;
         }
+        let b = self.log_c + q.ln();
+        let (hi, lo) = if g > b { (g, b) } else { (b, g) };
+        hi + (lo - hi).exp().ln_1p() - l
+    }
+
+    /// The Gaussian's share of the mixture at `r`: `exp(g − ln(1 + c) − mix)`.
+    #[inline]
+    pub fn responsibility(&self, g: f64, r: f64, isd: f64) -> f64 {
+        (g - self.log_c.exp().ln_1p() - self.mix(g, r, isd))
+            .exp()
+            .min(1.0)
     }
 
     /// The range as the GPU's `out_range` carries it: `W` one-sided, `−W` two-sided.
@@ -116,6 +130,36 @@ impl Outlier {
         } else {
             -self.range
         }
+    }
+}
+
+/// Below this `q` the outlier component is left out (the f32 shader's `exp(−x²)`
+/// underflows there too).
+pub const MIN_BAND: f64 = 1e-37;
+
+/// Upper tail `Q(z) = ½ erfc(z/√2)` of the standard normal for `z ≥ 0`, by Abramowitz
+/// & Stegun 7.1.26 (|error| ≤ 1.5e-7 in erf); `common::normal_tail` in the shaders is
+/// the same formula in f32.
+#[inline]
+pub fn normal_tail(z: f64) -> f64 {
+    let x = z * std::f64::consts::FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let p = t
+        * (0.254_829_592
+            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    0.5 * p * (-x * x).exp()
+}
+
+/// `Φ(a) − Φ(b)` for `a ≥ b`, from upper tails only (no cancellation of values near
+/// 1).
+#[inline]
+pub fn normal_band(a: f64, b: f64) -> f64 {
+    if b >= 0.0 {
+        normal_tail(b) - normal_tail(a)
+    } else if a <= 0.0 {
+        normal_tail(-a) - normal_tail(-b)
+    } else {
+        1.0 - normal_tail(a) - normal_tail(-b)
     }
 }
 
@@ -316,6 +360,7 @@ pub fn offset_moments(
     let aff = dem_affine(grid, dem);
     let (b00, bi, bj) = state.plane.on_grid(grid);
     let (k, p) = (state.var / s, state.var);
+    let isd = 1.0 / s.sqrt();
     let mut m = OffsetMoments::default();
     for (idx, &pi) in density.iter().enumerate() {
         if !(pi > 0.0) {
@@ -328,7 +373,7 @@ pub fn offset_moments(
         }
         let r = y - h - (b00 + i * bi + j * bj);
         let g = -0.5 * r * r / s;
-        let rho = outlier.map_or(1.0, |o| (g - o.mix(g, r)).exp().min(1.0));
+        let rho = outlier.map_or(1.0, |o| o.responsibility(g, r, isd));
         let t = rho * k * r;
         let v = p - rho * k * p + rho * (1.0 - rho) * k * k * r * r;
         let (u, w) = grid.offset(idx % grid.nx, idx / grid.nx);
@@ -356,15 +401,25 @@ mod tests {
     #[test]
     fn mixture_is_log_sum_and_one_sided() {
         let o = Outlier::new(0.05, 60.0, true, 25.0);
-        let g = -0.5 * 30.0 * 30.0 / 25.0;
-        let want = (g.exp() + o.log_c.exp()).ln();
-        assert!((o.mix(g, 30.0) - want).abs() < 1e-12);
-        // A long reading (r < 0) is not excused by the short-reading component.
-        assert_eq!(o.mix(g, -30.0), g);
+        let isd = 0.2;
+        let g: f64 = -0.5 * 30.0 * 30.0 / 25.0;
+        let l = o.log_c.exp().ln_1p();
+        // Mid-support: q ≈ 1.
+        let want = (g.exp() + o.log_c.exp()).ln() - l;
+        assert!((o.mix(g, 30.0, isd) - want).abs() < 1e-6);
+        // A long reading (r < 0, 6σ below the support) is not excused.
+        assert!((o.mix(g, -30.0, isd) - (g - l)).abs() < 1e-3);
+        assert!(o.responsibility(g, -30.0, isd) > 0.999);
+        assert!(o.responsibility(g, 30.0, isd) < 1e-3);
         let two = Outlier::new(0.05, 60.0, false, 25.0);
-        assert!(two.mix(g, -30.0) > g + 5.0);
-        // ℓ' stays ≤ 0 for sensible ranges (the unshifted update pass needs it).
-        assert!(o.mix(0.0, 0.0) < 0.05);
+        assert!(two.mix(g, -30.0, isd) > g + 5.0);
+        // At the support's end the band is one half: smooth, no step.
+        assert!((normal_band(0.0, -12.0) - 0.5).abs() < 1e-6);
+        assert!((normal_band(1.0, -1.0) - 0.682_689_5).abs() < 1e-6);
+        // ℓ' stays ≤ 0 (the unshifted update pass needs it).
+        for r in [-3.0, 0.0, 0.5, 2.0, 10.0] {
+            assert!(o.mix(-0.02 * r * r, r, isd) <= 0.0);
+        }
     }
 
     #[test]

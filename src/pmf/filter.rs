@@ -147,6 +147,10 @@ pub struct Estimate {
     /// Cells of the grid the update ran on.
     pub cells: usize,
     pub flags: Flags,
+    /// The update's smallest normalised residual `−2 ℓ_max` (`r²/S` of the best cell
+    /// with mass; bounded near 9 by an outlier component), `None` without an update: the
+    /// integrity monitor's statistic ([`crate::pmf::integrity`]).
+    pub innovation: Option<f64>,
     /// The altitude − DEM-datum offset's estimate, when `[altimeter]` estimates it
     /// (`altimeter.offset_sigma > 0`).
     pub offset: Option<OffsetEstimate>,
@@ -372,6 +376,7 @@ impl<B: Backend> Filter<B> {
             flags: Flags::default(),
             cells: 0,
             moments: staged.moments,
+            innovation: None,
         };
         if staged.lost.is_some_and(|l| l > MASS_LOST_FLAG) {
             st.flags.insert(Flags::MASS_LOST);
@@ -407,6 +412,7 @@ impl<B: Backend> Filter<B> {
             log_evidence,
             cells: st.cells,
             flags,
+            innovation: st.innovation,
             offset,
         })
     }
@@ -481,6 +487,7 @@ impl<B: Backend> Filter<B> {
             }
         }
         if out.applied {
+            st.innovation = Some(-2.0 * out.max_log_likelihood);
             Ok(Some(out.log_evidence))
         } else {
             st.flags.insert(Flags::UPDATE_SKIPPED);
@@ -646,6 +653,8 @@ struct StepState {
     cells: usize,
     /// The current density's moments, when known without another estimate.
     moments: Option<Moments>,
+    /// `−2 ℓ_max` of the update that was applied.
+    innovation: Option<f64>,
 }
 
 /// What a re-grid would be (the policy of the module docs), before the shrink check

@@ -6,9 +6,12 @@ use crate::terrain::Dem;
 
 /// The estimate CSV: `t,x,y,var_x,cov_xy,var_y,map_x,map_y,log_evidence,cells,flags`,
 /// then `border_mass`, then `lat,lon` for geographic DEMs, then `err_m` when the log
-/// has truth. An empty `log_evidence` means no update was applied.
+/// has truth, then `offset_m,offset_sigma_m` when the filter estimates the altitude −
+/// DEM-datum offset (`[altimeter] offset_sigma > 0`). An empty `log_evidence` means no
+/// update was applied.
 pub fn estimates_csv(est: &[Estimate], rows: &[LogRow], dem: &Dem) -> String {
-    let columns = EstimateColumns::new(dem, rows.iter().all(|r| r.truth.is_some()));
+    let columns = EstimateColumns::new(dem, rows.iter().all(|r| r.truth.is_some()))
+        .with_offset(est.iter().any(|e| e.offset.is_some()));
     let mut s = columns.header();
     s.push('\n');
     for (e, r) in est.iter().zip(rows) {
@@ -26,6 +29,8 @@ pub struct EstimateColumns {
     geo: Option<crate::geo::LocalFrame>,
     /// Whether rows carry the truth (`err_m`).
     truth: bool,
+    /// Whether rows carry the offset estimate (`offset_m,offset_sigma_m`).
+    offset: bool,
 }
 
 impl EstimateColumns {
@@ -34,7 +39,14 @@ impl EstimateColumns {
         EstimateColumns {
             geo: dem.frame().copied(),
             truth,
+            offset: false,
         }
+    }
+
+    /// The same columns, with `offset_m,offset_sigma_m` last when `offset` (an estimate
+    /// without one then leaves them empty).
+    pub fn with_offset(self, offset: bool) -> EstimateColumns {
+        EstimateColumns { offset, ..self }
     }
 
     /// The header line (no newline).
@@ -47,6 +59,9 @@ impl EstimateColumns {
         }
         if self.truth {
             s.push_str(",err_m");
+        }
+        if self.offset {
+            s.push_str(",offset_m,offset_sigma_m");
         }
         s
     }
@@ -82,6 +97,12 @@ impl EstimateColumns {
                 ",{:.4}",
                 (m.mean[0] - t[0]).hypot(m.mean[1] - t[1])
             ));
+        }
+        if self.offset {
+            match e.offset {
+                Some(o) => s.push_str(&format!(",{:.4},{:.4}", o.mean_m, o.sigma_m)),
+                None => s.push_str(",,"),
+            }
         }
         s
     }

@@ -316,7 +316,8 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
     let agl = altimeter_readings(scn, &terrain.dem, &truth, alt, &mut rng.altimeter)?;
     let camera = CameraRun::new(scn, terrain, &truth, &agl, alt, &mut rng)?;
-    let flown = camera.fly(&times, start_err, &mut rng)?;
+    let mut flown = camera.fly(&times, start_err, &mut rng)?;
+    scn.faults.apply(&terrain.dem, &mut flown.log, seed);
     let ins_err = ins::position_errors(&scn.ins, &times, &mut rng.ins);
     let ins_track = truth
         .iter()

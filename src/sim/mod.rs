@@ -17,6 +17,7 @@
 //! - [`vo_accuracy`]: per-pair front-end and VO errors against the exact truth, rendered
 //!   frames beside the point model.
 
+pub mod faults;
 pub mod flight;
 pub mod frames;
 pub mod ins;

@@ -52,6 +52,12 @@
 //! [altimeter]
 //! sigma_m = 5.0 ; bias_m = 0.7
 //!
+//! [faults]                # altimetry faults of the log (sim::faults; default none):
+//! # offset_m = 30.0 ; offset_drift_mps = 0.05      altitude − DEM-datum offset, drift
+//! # outlier_rate = 0.05 ; outlier_short_m = [10.0, 40.0]   short returns (canopy)
+//! # dem_error_sigma_m = 3.0 ; dem_error_corr_m = 500.0 ; dem_error_seed = 1
+//! #                       # a spatially correlated DEM error field
+//!
 //! [attitude]
 //! source = "homography"   # homography (chained, as the paper) | ahrs
 //! ahrs_sigma_deg = 0.1
@@ -76,6 +82,7 @@
 use crate::error::{Error, FormatKind, Location, Result};
 use crate::geo::LocalFrame;
 use crate::pmf::config::{FilterFile, FrameConfig};
+use crate::sim::faults::FaultsConfig;
 use crate::sim::ins::ImuSpec;
 use crate::terrain::{io, synth, Dem};
 use crate::toml_input::{parse_toml, Range};
@@ -98,6 +105,9 @@ pub struct Scenario {
     pub camera: CameraConfig,
     #[serde(default)]
     pub altimeter: AltimeterConfig,
+    /// `[faults]`: altimetry faults (left out of serialisations when there are none).
+    #[serde(default, skip_serializing_if = "FaultsConfig::is_default")]
+    pub faults: FaultsConfig,
     #[serde(default)]
     pub attitude: AttitudeConfig,
     #[serde(default)]
@@ -421,6 +431,7 @@ impl Scenario {
         self.camera.validate(path)?;
         AltimeterConfig::SIGMA.check(path, "altimeter.sigma_m", self.altimeter.sigma_m)?;
         AltimeterConfig::BIAS.check(path, "altimeter.bias_m", self.altimeter.bias_m)?;
+        self.faults.validate(path)?;
         AttitudeConfig::AHRS_SIGMA.check(
             path,
             "attitude.ahrs_sigma_deg",

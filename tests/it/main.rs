@@ -1,5 +1,6 @@
 //! vtrn's integration tests: one binary, one module per concern, shared fixtures in
 //! `common`.
+mod altimetry;
 mod cli_newcomer;
 mod cli_terrain;
 mod common;

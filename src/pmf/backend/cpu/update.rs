@@ -40,6 +40,8 @@ struct Terms {
     bi: f64,
     bj: f64,
     inv_2s2: f64,
+    /// `1/√S` (1/m).
+    isd: f64,
     outlier: Option<Outlier>,
 }
 
@@ -56,6 +58,7 @@ impl<'a> CellLikelihood<'a> {
                 bi,
                 bj,
                 inv_2s2,
+                isd: (2.0 * inv_2s2).sqrt(),
                 outlier: t.outlier,
             }),
         }
@@ -76,7 +79,7 @@ impl<'a> CellLikelihood<'a> {
             let r = *o - (row0 + i as f64 * t.bi);
             let g = -r * r * t.inv_2s2;
             *o = match &t.outlier {
-                Some(x) => x.mix(g, r),
+                Some(x) => x.mix(g, r, t.isd),
                 None => g,
             };
         }

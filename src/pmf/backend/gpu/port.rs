@@ -155,11 +155,35 @@ fn mixed(p: &LoglikParams, r: f32, g: f32) -> f32 {
     }
     let w = p.out_range.abs();
     let lo = if p.out_range > 0.0 { 0.0 } else { -w };
-    if r < lo || r > w {
-        return g;
+    let isd = (2.0 * p.inv_2s2).sqrt();
+    let l = (1.0 + p.log_c.exp()).ln();
+    let q = normal_band((r - lo) * isd, (r - w) * isd);
+    if !(q > 0.0) {
+        return g - l;
     }
-    let hi = g.max(p.log_c);
-    hi + (1.0 + (g.min(p.log_c) - hi).exp()).ln()
+    let b = p.log_c + q.ln();
+    let hi = g.max(b);
+    hi + (1.0 + (g.min(b) - hi).exp()).ln() - l
+}
+
+/// `normal_tail` of `loglik.wgsl`.
+fn normal_tail(z: f32) -> f32 {
+    let x = z * 0.707_106_78;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let p = t
+        * (0.254_829_6 + t * (-0.284_496_74 + t * (1.421_413_8 + t * (-1.453_152_1 + t * 1.061_405_4))));
+    0.5 * p * (-x * x).exp()
+}
+
+/// `normal_band` of `loglik.wgsl`.
+fn normal_band(a: f32, b: f32) -> f32 {
+    if b >= 0.0 {
+        normal_tail(b) - normal_tail(a)
+    } else if a <= 0.0 {
+        normal_tail(-a) - normal_tail(-b)
+    } else {
+        1.0 - normal_tail(a) - normal_tail(-b)
+    }
 }
 
 /// Port of `loglik.wgsl`.
