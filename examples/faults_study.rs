@@ -61,9 +61,16 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 
 fn main() -> vtrn::error::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let get = |k: &str| args.iter().position(|a| a == k).and_then(|i| args.get(i + 1));
+    let get = |k: &str| {
+        args.iter()
+            .position(|a| a == k)
+            .and_then(|i| args.get(i + 1))
+    };
     let has = |k: &str| args.iter().any(|a| a == k);
-    let path = args.first().map(String::as_str).unwrap_or("scenarios/paper-rough-faults.toml");
+    let path = args
+        .first()
+        .map(String::as_str)
+        .unwrap_or("scenarios/paper-rough-faults.toml");
     let runs: u64 = get("--runs").and_then(|v| v.parse().ok()).unwrap_or(100);
     let seed: u64 = get("--seed").and_then(|v| v.parse().ok()).unwrap_or(1);
     let label = get("--label").cloned().unwrap_or_else(|| "run".into());
@@ -131,10 +138,26 @@ fn main() -> vtrn::error::Result<()> {
         sum.off_n += t.off_n;
     }
     let mut fin: Vec<f64> = per_run.iter().map(|p| p.1).collect();
-    let mut ne: Vec<f64> = per_run.iter().map(|p| p.2).filter(|v| v.is_finite()).collect();
+    let mut ne: Vec<f64> = per_run
+        .iter()
+        .map(|p| p.2)
+        .filter(|v| v.is_finite())
+        .collect();
     let nees_mean = ne.iter().sum::<f64>() / ne.len().max(1) as f64;
-    let share = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
-    let off = |v: f64| if sum.off_n == 0 { String::new() } else { format!("{:.3}", v / sum.off_n as f64) };
+    let share = |a: usize, b: usize| {
+        if b == 0 {
+            f64::NAN
+        } else {
+            a as f64 / b as f64
+        }
+    };
+    let off = |v: f64| {
+        if sum.off_n == 0 {
+            String::new()
+        } else {
+            format!("{:.3}", v / sum.off_n as f64)
+        }
+    };
     if has("--header") {
         println!("scenario,variant,runs,seed,rms_m,cep_m,r95_m,nees_mean,nees_median,diverged,availability,integrity_risk,lost_share_far,unconverged_share_far,far_steps,offset_abs_err_m,offset_sigma_m,wall_s");
     }

@@ -299,7 +299,11 @@ pub fn run_altimetry<B: Backend>(
     };
     let outlier = outliers.then(|| Outlier::new(0.05, 60.0, true, s));
     backend.set_likelihood(&LikelihoodTerms {
-        plane: if offset { state.plane } else { Plane::default() },
+        plane: if offset {
+            state.plane
+        } else {
+            Plane::default()
+        },
         outlier,
     })?;
     let t = timed(backend, &m, steps)?;
@@ -311,7 +315,15 @@ pub fn run_altimetry<B: Backend>(
         let t0 = Instant::now();
         let g = *backend.grid();
         let d = backend.read_density()?;
-        let om = offset_moments(&g, &d, &dem, m.terrain_height_m, s, &state, outlier.as_ref());
+        let om = offset_moments(
+            &g,
+            &d,
+            &dem,
+            m.terrain_height_m,
+            s,
+            &state,
+            outlier.as_ref(),
+        );
         let mut st = state;
         st.update(&om, g.center);
         fit.push(t0.elapsed().as_secs_f64() * 1e3);

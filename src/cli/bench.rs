@@ -64,8 +64,7 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     let name = be.name();
     let side = crate::bench::cells_per_side(a.grid);
     let (t, mem, fit) = if a.outliers || a.offset {
-        let (t, fit) =
-            crate::bench::run_altimetry(&mut be, a.grid, a.steps, a.outliers, a.offset)?;
+        let (t, fit) = crate::bench::run_altimetry(&mut be, a.grid, a.steps, a.outliers, a.offset)?;
         (t, None, fit)
     } else {
         let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;

@@ -81,9 +81,8 @@ impl Outlier {
     /// residual variance `s` (m²).
     pub fn new(eps: f64, w: f64, one_sided: bool, s: f64) -> Outlier {
         let width = if one_sided { w } else { 2.0 * w };
-        let log_c = (eps / (1.0 - eps)).ln()
-            + 0.5 * (2.0 * std::f64::consts::PI * s).ln()
-            - width.ln();
+        let log_c =
+            (eps / (1.0 - eps)).ln() + 0.5 * (2.0 * std::f64::consts::PI * s).ln() - width.ln();
         Outlier {
             log_c,
             range: w,
@@ -146,7 +145,8 @@ pub fn normal_tail(z: f64) -> f64 {
     let t = 1.0 / (1.0 + 0.327_591_1 * x);
     let p = t
         * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     0.5 * p * (-x * x).exp()
 }
 
@@ -367,7 +367,10 @@ pub fn offset_moments(
             continue;
         }
         let (i, j) = ((idx % grid.nx) as f64, (idx / grid.nx) as f64);
-        let h = dem.bilinear(aff[0] + i * aff[1] + j * aff[2], aff[3] + i * aff[4] + j * aff[5]);
+        let h = dem.bilinear(
+            aff[0] + i * aff[1] + j * aff[2],
+            aff[3] + i * aff[4] + j * aff[5],
+        );
         if h.is_nan() {
             continue;
         }

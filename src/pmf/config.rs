@@ -317,7 +317,11 @@ impl AltimeterConfig {
     fn validate(&self, path: &Path) -> Result<()> {
         Self::OFFSET_SIGMA.check(path, "altimeter.offset_sigma", self.offset_sigma)?;
         Self::OFFSET_WALK.check(path, "altimeter.offset_walk", self.offset_walk)?;
-        Self::OUTLIER.check(path, "altimeter.outlier_probability", self.outlier_probability)?;
+        Self::OUTLIER.check(
+            path,
+            "altimeter.outlier_probability",
+            self.outlier_probability,
+        )?;
         Self::OUTLIER_RANGE.check(path, "altimeter.outlier_range", self.outlier_range)?;
         if self.offset_walk > 0.0 && self.offset_sigma == 0.0 {
             return Err(Error::format(

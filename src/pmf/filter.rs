@@ -41,8 +41,8 @@
 //! non-finite moment is an error.
 
 use crate::error::{Error, Result};
-use crate::pmf::backend::{Backend, Measurement, Moments, Prediction, UpdateOutcome};
 use crate::pmf::altimeter_state::{AltimeterState, OffsetEstimate};
+use crate::pmf::backend::{Backend, Measurement, Moments, Prediction, UpdateOutcome};
 use crate::pmf::config::{FilterConfig, GridConfig, Prior};
 use crate::pmf::grid::Grid;
 use crate::pmf::kernel::normal_cdf;
@@ -361,7 +361,9 @@ impl<B: Backend> Filter<B> {
             Some(a) => {
                 a.predict(s.t, s.shift, q);
                 let be = &mut self.backend;
-                s.terrain_height_m.map(|y| a.measurement(y, be)).transpose()?
+                s.terrain_height_m
+                    .map(|y| a.measurement(y, be))
+                    .transpose()?
             }
             None => s.terrain_height_m.map(|y| Measurement {
                 terrain_height_m: y,

@@ -156,7 +156,9 @@ impl ErrorField {
         let nx = ((x1 - x0) / step).ceil() as usize + 1 + 2 * pad;
         let ny = ((y1 - y0) / step).ceil() as usize + 1 + 2 * pad;
         let mut rng = ChaCha8Rng::seed_from_u64(f.dem_error_seed);
-        let noise: Vec<f64> = (0..nx * ny).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let noise: Vec<f64> = (0..nx * ny)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
         let ks = l / std::f64::consts::SQRT_2 / step;
         let v = gaussian_filter(&noise, nx, ny, ks, f.dem_error_sigma_m);
         ErrorField {
@@ -222,7 +224,13 @@ fn spectrum(k: &[f64], f: &dyn rustfft::Fft<f64>) -> Vec<Complex<f64>> {
 }
 
 /// In-place 2-D transform: rows with `fx`, then columns with `fy`.
-fn transform_2d(a: &mut [Complex<f64>], nx: usize, ny: usize, fx: &dyn rustfft::Fft<f64>, fy: &dyn rustfft::Fft<f64>) {
+fn transform_2d(
+    a: &mut [Complex<f64>],
+    nx: usize,
+    ny: usize,
+    fx: &dyn rustfft::Fft<f64>,
+    fy: &dyn rustfft::Fft<f64>,
+) {
     for row in a.chunks_mut(nx) {
         fx.process(row);
     }
@@ -246,7 +254,9 @@ mod tests {
     fn field_has_the_stated_sigma_and_correlation() {
         let n = 256;
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let x: Vec<f64> = (0..n * n).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let x: Vec<f64> = (0..n * n)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
         // L = 8 steps: kernel σ = L/√2.
         let l = 8.0;
         let v = gaussian_filter(&x, n, n, l / std::f64::consts::SQRT_2, 2.0);

@@ -46,7 +46,13 @@ fn terms(one_sided: bool, s: f64, centre: [f64; 2]) -> LikelihoodTerms {
 
 /// The update with `t` on `b` and on the CPU from the same density; returns (largest
 /// |Δ| relative to the CPU's largest mass, |Δ log-evidence|).
-fn update_gap(b: &mut dyn Backend, g: Grid, dem: &Arc<Dem>, t: &LikelihoodTerms, y: f64) -> (f64, f64) {
+fn update_gap(
+    b: &mut dyn Backend,
+    g: Grid,
+    dem: &Arc<Dem>,
+    t: &LikelihoodTerms,
+    y: f64,
+) -> (f64, f64) {
     let d0 = bumpy_density(&g);
     let mut c = CpuBackend::new();
     let m = Measurement {
@@ -146,13 +152,24 @@ fn plain_terms_change_nothing_and_the_plane_shifts_the_reading() {
         outlier: None,
     };
     let (a, b) = (run(Some(flat), y + 7.0), run(None, y));
-    let gap = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+    let gap = a
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max);
     assert!(gap < 1e-12, "{gap}");
 }
 
 /// A 1 Hz straight flight's steps over `dem` from `start` at `vel` m/s: the readings
 /// `h + offset(t)` plus `noise(k)` (the test's deterministic altimeter error).
-fn steps(dem: &Dem, start: [f64; 2], vel: [f64; 2], n: usize, offset: impl Fn(f64) -> f64, noise: impl Fn(usize) -> f64) -> (Vec<Step>, Vec<[f64; 2]>) {
+fn steps(
+    dem: &Dem,
+    start: [f64; 2],
+    vel: [f64; 2],
+    n: usize,
+    offset: impl Fn(f64) -> f64,
+    noise: impl Fn(usize) -> f64,
+) -> (Vec<Step>, Vec<[f64; 2]>) {
     let mut out = Vec::new();
     let mut truth = Vec::new();
     for k in 0..n {
@@ -176,7 +193,12 @@ fn pseudo_normal(k: usize) -> f64 {
     (2.0f64).sqrt() * ((x * 1.618).sin() * 0.8 + (x * 2.414).cos() * 0.6)
 }
 
-fn filter_on(dem: &Arc<Dem>, alt: AltimeterConfig, mean: [f64; 2], sigma: f64) -> Filter<CpuBackend> {
+fn filter_on(
+    dem: &Arc<Dem>,
+    alt: AltimeterConfig,
+    mean: [f64; 2],
+    sigma: f64,
+) -> Filter<CpuBackend> {
     let mut cfg = FilterConfig::default();
     cfg.noise.altimeter_bias = 0.0;
     cfg.altimeter = alt;
@@ -192,9 +214,18 @@ fn filter_on(dem: &Arc<Dem>, alt: AltimeterConfig, mean: [f64; 2], sigma: f64) -
 /// 39 (before the bad reading).
 fn after_bad_reading(extra: f64, alts: &[AltimeterConfig]) -> Vec<(f64, f64)> {
     let dem = Arc::new(analytic_dem(rough, 0.0, 0.0, 8000.0, 6000.0, 20.0));
-    let (mut st, truth) = steps(&dem, [2500.0, 2500.0], [30.0, 10.0], 41, |_| 0.0, |k| 5.0 * pseudo_normal(k));
+    let (mut st, truth) = steps(
+        &dem,
+        [2500.0, 2500.0],
+        [30.0, 10.0],
+        41,
+        |_| 0.0,
+        |k| 5.0 * pseudo_normal(k),
+    );
     st[40].terrain_height_m = st[40].terrain_height_m.map(|y| y + extra);
-    let err = |e: &vtrn::pmf::Estimate, k: usize| (e.moments.mean[0] - truth[k][0]).hypot(e.moments.mean[1] - truth[k][1]);
+    let err = |e: &vtrn::pmf::Estimate, k: usize| {
+        (e.moments.mean[0] - truth[k][0]).hypot(e.moments.mean[1] - truth[k][1])
+    };
     alts.iter()
         .map(|alt| {
             let mut f = filter_on(&dem, alt.clone(), [2530.0, 2480.0], 60.0);
@@ -218,10 +249,19 @@ fn one_short_reading_moves_the_robust_filter_less() {
     // filter tilts its posterior towards higher ground (or re-acquires); the mixture
     // explains the reading as a canopy return and keeps its fix.
     let r = after_bad_reading(50.0, &[AltimeterConfig::default(), robust(true)]);
-    eprintln!("ALTIMETRY 50 m short reading: (error before, after) gaussian {:?}, one-sided mixture {:?}", r[0], r[1]);
-    assert!(r[0].0 < 15.0 && r[1].0 < 15.0, "not converged before the outlier: {r:?}");
+    eprintln!(
+        "ALTIMETRY 50 m short reading: (error before, after) gaussian {:?}, one-sided mixture {:?}",
+        r[0], r[1]
+    );
+    assert!(
+        r[0].0 < 15.0 && r[1].0 < 15.0,
+        "not converged before the outlier: {r:?}"
+    );
     assert!(r[1].1 < r[1].0 + 3.0, "the mixture moved: {r:?}");
-    assert!(r[0].1 > r[1].1 + 5.0, "the Gaussian filter was not moved: {r:?}");
+    assert!(
+        r[0].1 > r[1].1 + 5.0,
+        "the Gaussian filter was not moved: {r:?}"
+    );
 }
 
 #[test]
@@ -229,8 +269,14 @@ fn one_sided_component_does_not_excuse_long_readings() {
     // A reading 50 m *long* (r < 0) is no canopy return: the one-sided component does
     // not excuse it (the fix moves as the Gaussian filter's does), the two-sided one
     // does (the fix stays).
-    let r = after_bad_reading(-50.0, &[AltimeterConfig::default(), robust(true), robust(false)]);
-    eprintln!("ALTIMETRY 50 m long reading: gaussian {:?}, one-sided {:?}, two-sided {:?}", r[0], r[1], r[2]);
+    let r = after_bad_reading(
+        -50.0,
+        &[AltimeterConfig::default(), robust(true), robust(false)],
+    );
+    eprintln!(
+        "ALTIMETRY 50 m long reading: gaussian {:?}, one-sided {:?}, two-sided {:?}",
+        r[0], r[1], r[2]
+    );
     assert!(r[2].1 < r[2].0 + 3.0, "two-sided moved: {r:?}");
     assert!(r[0].1 > r[2].1 + 5.0 && r[1].1 > r[2].1 + 5.0, "{r:?}");
 }
@@ -268,7 +314,14 @@ fn offset_recovered_on_a_planar_map_as_the_kalman_filter() {
     // the offset are confounded by each reading (only 0.3x + 0.1y + b is measured): only
     // the Kalman gain's cross terms (the plane's gradient) get the split right.
     let (a, c, d) = (0.3, 0.1, 50.0);
-    let dem = Arc::new(analytic_dem(move |x, y| a * x + c * y + d, 0.0, 0.0, 6000.0, 6000.0, 10.0));
+    let dem = Arc::new(analytic_dem(
+        move |x, y| a * x + c * y + d,
+        0.0,
+        0.0,
+        6000.0,
+        6000.0,
+        10.0,
+    ));
     let (b0, walk, odo, sig, spacing) = (23.0, 0.2, 2.0, 3.0, 2.0);
     let (st, truth) = steps(
         &dem,

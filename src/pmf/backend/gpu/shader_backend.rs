@@ -13,11 +13,11 @@ use super::params::*;
 use super::port::PortEngine;
 use super::wgpu_engine::WgpuEngine;
 use crate::error::{Error, Result};
+use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::backend::{
     Backend, DeviceClass, DiffusionMethod, Measurement, Moments, Prediction, StepOutcome,
     UpdateOutcome, BORDER_CELLS,
 };
-use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::grid::{dem_affine, Grid};
 use crate::pmf::kernel;
 use crate::terrain::Dem;
