@@ -103,6 +103,7 @@ impl Outlier {
     /// `ln(e^g + c·q(r)) − ln(1 + c)` (≤ 0) for the Gaussian part `g = −r²/2S`
     /// (module docs); `isd` is `1/√S`.
     #[inline]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(q > …)`: also true for NaN
     pub fn mix(&self, g: f64, r: f64, isd: f64) -> f64 {
         let l = self.log_c.exp().ln_1p();
         let q = normal_band((r - self.lower()) * isd, (r - self.range) * isd);
@@ -348,6 +349,7 @@ impl OffsetState {
 /// per cell `r = y − h − b(x)`, the Gaussian's responsibility `ρ = exp(g − ℓ')` (1
 /// without outliers), `t = ρ K r`, `v = P − ρ K P + ρ(1−ρ) K² r²` with `K = P/S`.
 /// Cells without mass or without a DEM height are skipped. f64 throughout.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(p > 0)`: also true for NaN
 pub fn offset_moments(
     grid: &Grid,
     density: &[f64],

@@ -185,6 +185,7 @@ impl IntegrityMonitor {
 
 /// Mahalanobis distance of the MAP cell from the mean under the covariance (0 when
 /// the covariance is singular).
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(det > 0)`: also true for NaN
 pub fn mode_distance(est: &Estimate) -> f64 {
     let m = &est.moments;
     let d = [m.mode[0] - m.mean[0], m.mode[1] - m.mean[1]];

@@ -149,6 +149,7 @@ fn cell_loglik(p: &LoglikParams, dem: &[f32], i: u32, j: u32) -> f32 {
 }
 
 /// `mixed` of `loglik.wgsl`.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(q > 0)`: also true for NaN
 fn mixed(p: &LoglikParams, r: f32, g: f32) -> f32 {
     if p.out_range == 0.0 {
         return g;
@@ -168,7 +169,7 @@ fn mixed(p: &LoglikParams, r: f32, g: f32) -> f32 {
 
 /// `normal_tail` of `loglik.wgsl`.
 fn normal_tail(z: f32) -> f32 {
-    let x = z * 0.707_106_78;
+    let x = z * std::f32::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * x);
     let p = t
         * (0.254_829_6
