@@ -71,6 +71,14 @@ pub struct BenchArgs {
     /// times in ms per step.
     #[arg(long)]
     pub json: bool,
+    /// Time the updates with the `[altimeter]` outlier mixture (outlier_probability =
+    /// 0.05, one-sided, 60 m) in every cell.
+    #[arg(long)]
+    pub outliers: bool,
+    /// Time the updates with an offset plane, and report the offset's fit to the
+    /// posterior per step (`offset_fit_ms`: the density read back and one host pass).
+    #[arg(long)]
+    pub offset: bool,
 }
 
 /// Runs `vtrn bench`.
@@ -85,7 +93,13 @@ pub fn execute(a: BenchArgs) -> Result<()> {
     let mut be = a.device.select_backend(BackendKind::Cpu)?;
     let name = be.name();
     let side = crate::bench::cells_per_side(a.grid);
-    let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
+    let (t, mem, fit) = if a.outliers || a.offset {
+        let (t, fit) = crate::bench::run_altimetry(&mut be, a.grid, a.steps, a.outliers, a.offset)?;
+        (t, None, fit)
+    } else {
+        let (t, mem) = crate::bench::run_with_memory(&mut be, a.grid, a.steps)?;
+        (t, mem, None)
+    };
     let kind = match be.kind() {
         DeviceClass::Cpu => "cpu",
         _ => "gpu",
@@ -112,9 +126,15 @@ pub fn execute(a: BenchArgs) -> Result<()> {
             "bandwidth": bw,
             "bound": bounds,
         });
+        let mut j = j;
+        if a.outliers || a.offset {
+            j["outliers"] = a.outliers.into();
+            j["offset"] = a.offset.into();
+            j["offset_fit_ms"] = fit.into();
+        }
         println!("{j}");
     } else {
-        print_grid(side, &name, &t, a.steps, mem, bw.zip(bounds));
+        print_grid(side, &name, &t, a.steps, mem, fit, bw.zip(bounds));
     }
     Ok(())
 }
@@ -126,6 +146,7 @@ fn print_grid(
     t: &crate::bench::StepTimes,
     steps: usize,
     mem: Option<crate::bench::Memory>,
+    fit: Option<f64>,
     bounds: Option<(bandwidth::Bandwidth, bound::BenchBounds)>,
 ) {
     println!(
@@ -140,6 +161,9 @@ fn print_grid(
         "  the same stages as one fused step (Backend::run_step): {:.3} ms",
         t.fused
     );
+    if let Some(f) = fit {
+        println!("  the offset's fit to the posterior: {f:.3} ms per step");
+    }
     if let Some(m) = mem {
         println!(
             "  host memory: density buffer {:.1} MiB; backend + step peak {:.1} MiB = {:.2} density buffers",

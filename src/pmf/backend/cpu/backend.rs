@@ -6,6 +6,7 @@ use super::diffusion::STENCIL_MAX_TAPS;
 use super::state::{row_sums, CpuBackend};
 use super::vectorised;
 use crate::error::{Error, Result};
+use crate::pmf::altimetry::LikelihoodTerms;
 use crate::pmf::backend::{noise_in_cells, validate_density, MAX_DIRECT_CELLS};
 use crate::pmf::backend::{Backend, DeviceClass, DiffusionMethod, Measurement, Moments};
 use crate::pmf::backend::{UpdateOutcome, AUTO_SEPARABLE_MAX_RADIUS, BORDER_CELLS};
@@ -49,6 +50,11 @@ impl Backend for CpuBackend {
     }
     fn update(&mut self, m: &Measurement) -> Result<UpdateOutcome> {
         self.log_domain_update(m)
+    }
+
+    fn set_likelihood(&mut self, terms: &LikelihoodTerms) -> Result<()> {
+        self.terms = *terms;
+        Ok(())
     }
 
     fn predict(

@@ -31,6 +31,8 @@ pub struct CpuBackend {
     /// time. Empty until the first stencil prediction.
     pub(super) padded: Vec<f64>,
     pub(super) padded_width: usize,
+    /// The offset plane and outlier component of the updates (default: none).
+    pub(super) terms: crate::pmf::altimetry::LikelihoodTerms,
 }
 
 impl Default for CpuBackend {
@@ -53,6 +55,7 @@ impl CpuBackend {
             mass: 1.0,
             padded: Vec::new(),
             padded_width: 0,
+            terms: Default::default(),
         }
     }
 

@@ -144,8 +144,48 @@ fn cell_loglik(p: &LoglikParams, dem: &[f32], i: u32, j: u32) -> f32 {
     let top = h00 + (h01 - h00) * fc;
     let bot = h10 + (h11 - h10) * fc;
     let h = top + (bot - top) * fr;
-    let r = p.y - h;
-    (-(r * r) * p.inv_2s2).max(LL_FLOOR)
+    let r = p.y - h - (p.plane_i * di + p.plane_j * dj);
+    mixed(p, r, -(r * r) * p.inv_2s2).max(LL_FLOOR)
+}
+
+/// `mixed` of `loglik.wgsl`.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(q > 0)`: also true for NaN
+fn mixed(p: &LoglikParams, r: f32, g: f32) -> f32 {
+    if p.out_range == 0.0 {
+        return g;
+    }
+    let w = p.out_range.abs();
+    let lo = if p.out_range > 0.0 { 0.0 } else { -w };
+    let isd = (2.0 * p.inv_2s2).sqrt();
+    let l = (1.0 + p.log_c.exp()).ln();
+    let q = normal_band((r - lo) * isd, (r - w) * isd);
+    if !(q > 0.0) {
+        return g - l;
+    }
+    let b = p.log_c + q.ln();
+    let hi = g.max(b);
+    hi + (1.0 + (g.min(b) - hi).exp()).ln() - l
+}
+
+/// `normal_tail` of `loglik.wgsl`.
+fn normal_tail(z: f32) -> f32 {
+    let x = z * std::f32::consts::FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let p = t
+        * (0.254_829_6
+            + t * (-0.284_496_74 + t * (1.421_413_8 + t * (-1.453_152_1 + t * 1.061_405_4))));
+    0.5 * p * (-x * x).exp()
+}
+
+/// `normal_band` of `loglik.wgsl`.
+fn normal_band(a: f32, b: f32) -> f32 {
+    if b >= 0.0 {
+        normal_tail(b) - normal_tail(a)
+    } else if a <= 0.0 {
+        normal_tail(-a) - normal_tail(-b)
+    } else {
+        1.0 - normal_tail(a) - normal_tail(-b)
+    }
 }
 
 /// Port of `loglik.wgsl`.
