@@ -4,15 +4,12 @@
 //! - **truth**: a constant-altitude track (straight line from `start_m` along
 //!   `heading_deg`, or waypoints) at `speed_mps`; level flight, yaw = track direction;
 //! - **radar altimeter**: `agl_k = alt − h(x_k) + bias + N(0, σ²)` with h the DEM;
-//! - **camera + VO**: with `[camera] model = "points"` (default), the features seen in
-//!   frames k−1 and k with pixel noise; with `model = "render"`, frames k−1 and k
-//!   rendered from the DEM at the true poses ([`crate::sim::frames`]) and associated
-//!   by the image front end ([`crate::vision::frontend`], at most `max_corners`
-//!   corners, seeded with the previous pair's homography), then MSAC at 2 px and the
-//!   pixel noise estimated from the residuals. Either way the homography VO of
-//!   [`crate::vision::odometry`] (attitude chained from the
-//!   homographies as in the paper, or from a noisy AHRS), scaled by the altimeter's
-//!   range (bias removed); its map-frame displacement `u_k` and covariance. A frame
+//! - **camera + VO** (`[camera] model = "points"`, the default; a rendered flight,
+//!   `model = "render"`, is flown by the navigator instead: [`crate::sim::nav_flight`]):
+//!   the features seen in frames k−1 and k with pixel noise, through the homography VO
+//!   of [`crate::vision::odometry`] (attitude chained from the homographies as in the
+//!   paper, or from a noisy AHRS), scaled as `[camera] scale` says; its map-frame
+//!   displacement `u_k` and covariance. A frame
 //!   pair the VO cannot solve (too few features, degenerate geometry) repeats the
 //!   previous displacement with a [`VO_FAILED_VARIANCE_M2`] (100 m²) per-axis
 //!   covariance and is counted (any other VO error stops the flight: it is a bug or a
@@ -29,33 +26,36 @@
 //!   x̂_0 and the `[filter.prior]` sigmas (whatever `[baselines] start` says).
 //!
 //! Random draws come from one ChaCha8 generator per run, seeded from the Monte Carlo
-//! seed and the run index ([`run_seed`]); each sensor gets its own sub-stream, so a run
-//! is reproducible on any machine and in any thread order.
+//! seed and the run index ([`run_seed`]); each sensor gets its own sub-stream
+//! ([`Streams`]), so a run is reproducible on any machine and in any thread order.
+//!
+//! What a flight needs of its scenario (track, camera, VO options, renderer) is
+//! resolved once into a [`FlightPlan`] ([`crate::sim::plan`]); [`simulate`] builds one
+//! for a single flight, a Monte Carlo builds one for all its runs.
 
 use crate::error::{Error, Result};
+use crate::pmf::backend::cpu::CpuBackend;
 use crate::pmf::backend::Backend;
 use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
-use crate::sim::frames::{Albedo, AlbedoCache, Renderer};
 use crate::sim::ins;
-use crate::sim::scenario::FrameModel;
+pub use crate::sim::plan::{
+    camera_poses, frontend_options, point_vo_options, rendered_vo_options, renderer,
+    scenario_camera, texture, FlightPlan, Streams,
+};
 use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
 use crate::terrain::plane::fit_plane;
 use crate::terrain::Dem;
-use crate::vision::camera::{Attitude, CameraPose, PinholeCamera};
+use crate::vision::camera::CameraPose;
 use crate::vision::dead_reckoning::VisualOdometry;
-use crate::vision::detect::DetectOptions;
 use crate::vision::features::{FeatureField, World};
-use crate::vision::frontend::{associate, Frame, FrontendOptions};
-use crate::vision::homography::{EstimateOptions, RansacOptions};
-use crate::vision::odometry::{Displacement, GroundPlane, VoOptions};
+use crate::vision::odometry::{Displacement, GroundPlane};
 use crate::vision::VisionError;
 use nalgebra::{Matrix3, Rotation3, Vector3};
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use std::sync::Arc;
 
 /// The seed of run `index` of a Monte Carlo with seed `seed` (SplitMix64 mixing, so
 /// neighbouring runs get unrelated streams).
@@ -230,35 +230,6 @@ pub fn footprint_plane(
     })
 }
 
-/// A run's independent random streams, one per sensor (drawn from the run's master
-/// generator in this order, so adding draws to one stream changes no other).
-struct Streams {
-    features: ChaCha8Rng,
-    pixels: ChaCha8Rng,
-    altimeter: ChaCha8Rng,
-    ins: ChaCha8Rng,
-    prior: ChaCha8Rng,
-    ahrs: ChaCha8Rng,
-    /// Seed of the rendered frames' sensor noise (see [`Renderer::render`]).
-    frames: u64,
-}
-
-impl Streams {
-    fn new(seed: u64) -> Streams {
-        let mut master = ChaCha8Rng::seed_from_u64(seed);
-        let mut sub = || ChaCha8Rng::seed_from_u64(master.random::<u64>());
-        Streams {
-            features: sub(),
-            pixels: sub(),
-            altimeter: sub(),
-            ins: sub(),
-            prior: sub(),
-            ahrs: sub(),
-            frames: sub().random::<u64>(),
-        }
-    }
-}
-
 /// What the VO scales a frame pair's `T/d` with.
 enum Ground<'a> {
     /// Level ground at this vertical range below camera 1 (m).
@@ -297,10 +268,31 @@ pub const VO_FAILED_VARIANCE_M2: f64 = 100.0;
 /// weight in the VO's covariance.
 pub const MIN_PIXEL_SIGMA_PX: f64 = 1e-3;
 
-/// Simulates the sensors of run `seed` (see the module docs).
+/// Simulates the sensors of run `seed` (see the module docs); a rendered flight is
+/// flown by the navigator on the CPU backend ([`crate::sim::nav_flight::fly`]), its
+/// sensor log holding the navigator's VO steps.
 pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> {
-    let (times, truth) = truth_track(scn, terrain)?;
-    let mut rng = Streams::new(seed);
+    let plan = FlightPlan::new(scn, terrain)?;
+    match plan.render {
+        Some(_) => Ok(crate::sim::nav_flight::fly(&plan, seed, CpuBackend::new())?.flight),
+        None => simulate_points(&plan, seed),
+    }
+}
+
+/// Where a run starts: the initial fix, the baselines' offset from the true start,
+/// and the radar altimeter's readings, drawn from the run's streams.
+pub struct Start {
+    /// The initial fix `x̂_0` (map, m), the TRN prior's mean.
+    pub fix: [f64; 2],
+    /// Where the baselines start, as an offset from the true start (m).
+    pub start_err: [f64; 2],
+    /// The radar altimeter's reading at each frame (m).
+    pub agl: Vec<f64>,
+}
+
+/// The start of a run of `plan` ([`Start`]), from the prior and altimeter streams.
+pub fn start(plan: &FlightPlan, rng: &mut Streams) -> Result<Start> {
+    let (scn, truth) = (plan.scn, &plan.truth);
     // The initial fix (its own sub-stream, so drawing it first changes no other draw).
     let p = &scn.filter.prior;
     let (zx, zy): (f64, f64) = (
@@ -308,26 +300,40 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         StandardNormal.sample(&mut rng.prior),
     );
     let fix = [truth[0][0] + p.sigma_x * zx, truth[0][1] + p.sigma_y * zy];
-    // Where the baselines start, as an offset from the true start.
     let start_err = match scn.baselines.start {
         BaselineStart::Fix => [fix[0] - truth[0][0], fix[1] - truth[0][1]],
         BaselineStart::Truth => [0.0, 0.0],
     };
-    let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
-    let agl = altimeter_readings(scn, &terrain.dem, &truth, alt, &mut rng.altimeter)?;
-    let camera = CameraRun::new(scn, terrain, &truth, &agl, alt, &mut rng)?;
-    let flown = camera.fly(&times, start_err, &mut rng)?;
-    let ins_err = ins::position_errors(&scn.ins, &times, &mut rng.ins);
-    let ins_track = truth
+    let agl = altimeter_readings(scn, &plan.terrain.dem, truth, plan.alt, &mut rng.altimeter)?;
+    Ok(Start {
+        fix,
+        start_err,
+        agl,
+    })
+}
+
+/// The pure-INS track of a run: truth + the INS error ([`ins::position_errors`]) +
+/// the baselines' start offset.
+pub fn ins_track(plan: &FlightPlan, start_err: [f64; 2], rng: &mut Streams) -> Vec<[f64; 2]> {
+    let ins_err = ins::position_errors(&plan.scn.ins, &plan.times, &mut rng.ins);
+    plan.truth
         .iter()
         .zip(&ins_err)
         .map(|(t, e)| [t[0] + start_err[0] + e[0], t[1] + start_err[1] + e[1]])
-        .collect();
+        .collect()
+}
+
+/// Simulates run `seed` of a point-model plan (module docs).
+pub fn simulate_points(plan: &FlightPlan, seed: u64) -> Result<Flight> {
+    let mut rng = Streams::new(seed);
+    let s = start(plan, &mut rng)?;
+    let camera = CameraRun::new(plan, &s.agl, &mut rng)?;
+    let flown = camera.fly(s.start_err, &mut rng)?;
     Ok(Flight {
-        prior_mean: fix,
-        times,
-        truth,
-        ins: ins_track,
+        prior_mean: s.fix,
+        times: plan.times.clone(),
+        truth: plan.truth.clone(),
+        ins: ins_track(plan, s.start_err, &mut rng),
         vo: flown.vo_track,
         log: flown.log,
         vo_failures: flown.vo_failures,
@@ -365,145 +371,10 @@ fn altimeter_readings(
     Ok(agl)
 }
 
-/// The scenario's camera: square pixels, principal point at the centre.
-pub fn scenario_camera(scn: &Scenario) -> Result<PinholeCamera> {
-    let cam = &scn.camera;
-    Ok(PinholeCamera::from_fov(
-        cam.width_px as f64,
-        cam.height_px as f64,
-        cam.fov_deg.to_radians(),
-    )?)
-}
-
-/// Lowest finite DEM height (m), NaN when there is none.
-fn lowest_height(dem: &Dem) -> f64 {
-    dem.heights()
-        .iter()
-        .filter(|h| h.is_finite())
-        .fold(f64::INFINITY, |a, &h| a.min(h as f64))
-}
-
-/// The albedo texture of a rendered flight, with its texels cached over the flight's
-/// corridor (the track's bounding box widened by the largest footprint radius,
-/// `(alt − h_min) · tan(half diagonal field of view)` + 100 m). The cache lives in
-/// `terrain` and is computed once for all the runs that share it (a Monte Carlo): the
-/// texture is a pure function of `texture_seed`, so which run computes it does not
-/// matter, and a run with another seed gets its own.
-pub fn texture(scn: &Scenario, terrain: &Terrain) -> Result<Arc<AlbedoCache>> {
-    let albedo = Albedo::new(scn.camera.texture_seed);
-    let build = || -> Result<Arc<AlbedoCache>> {
-        let (_, truth) = truth_track(scn, terrain)?;
-        let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
-        let cam = &scn.camera;
-        let f = scenario_camera(scn)?.intrinsics.a;
-        let tan_diag = 0.5 * (cam.width_px as f64).hypot(cam.height_px as f64) / f;
-        let h_min = lowest_height(&terrain.dem);
-        let r = (alt - h_min).max(0.0) * tan_diag + 100.0;
-        let (mut x0, mut x1, mut y0, mut y1) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for p in &truth {
-            x0 = x0.min(p[0] - r);
-            x1 = x1.max(p[0] + r);
-            y0 = y0.min(p[1] - r);
-            y1 = y1.max(p[1] + r);
-        }
-        Ok(Arc::new(AlbedoCache::new(albedo, x0, x1, y0, y1)))
-    };
-    if let Some(c) = terrain.albedo.get() {
-        if c.albedo == albedo {
-            return Ok(c.clone());
-        }
-        return build();
-    }
-    let c = build()?;
-    Ok(terrain.albedo.get_or_init(|| c).clone())
-}
-
-/// The true camera pose of every frame of a flight (level nadir camera on the true
-/// track at the flight altitude, yaw = the track's heading), as the renderer sees it.
-pub fn camera_poses(scn: &Scenario, terrain: &Terrain) -> Result<Vec<CameraPose>> {
-    let (_, truth) = truth_track(scn, terrain)?;
-    let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
-    Ok(headings(&truth)
-        .iter()
-        .zip(&truth)
-        .map(|(&yaw, p)| {
-            CameraPose::nadir(
-                Vector3::new(p[0], p[1], alt),
-                &Attitude {
-                    roll: 0.0,
-                    pitch: 0.0,
-                    yaw,
-                },
-            )
-        })
-        .collect())
-}
-
 /// The seed of the sensor noise of run `seed`'s rendered frames (frame k is
 /// `renderer.render(&pose_k, frame_noise_seed(seed), k)`).
 pub fn frame_noise_seed(seed: u64) -> u64 {
     Streams::new(seed).frames
-}
-
-/// The renderer of a scenario's camera over its terrain with `texture`.
-pub fn renderer(scn: &Scenario, terrain: &Terrain, texture: &Arc<AlbedoCache>) -> Result<Renderer> {
-    let camera = scenario_camera(scn)?;
-    Renderer::new(
-        &terrain.dem,
-        texture.clone(),
-        camera,
-        scn.camera.render_options(),
-    )
-    .ok_or_else(|| Error::invalid("terrain", "no finite height to render"))
-}
-
-/// The image front end's options for simulated frames: the defaults with at most
-/// `[camera] max_corners` corners, all of them tracked.
-pub fn frontend_options(scn: &Scenario) -> FrontendOptions {
-    FrontendOptions {
-        detect: DetectOptions {
-            max_features: scn.camera.max_corners as usize,
-            ..DetectOptions::default()
-        },
-        lk_max_points: scn.camera.max_corners as usize,
-        ..FrontendOptions::default()
-    }
-}
-
-/// The VO options of rendered frames: MSAC at 2 px (the front end's matches carry
-/// outliers), at least 12 inliers, the pixel noise estimated from the residuals.
-pub fn rendered_vo_options(scn: &Scenario, seed: u64) -> VoOptions {
-    VoOptions {
-        estimate: EstimateOptions {
-            ransac: Some(RansacOptions {
-                threshold_px: 2.0,
-                seed,
-                ..Default::default()
-            }),
-            min_inliers: 12,
-            ..Default::default()
-        },
-        pixel_sigma_px: None,
-        altimeter_sigma_m: scn.altimeter.sigma_m,
-        ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
-        ..VoOptions::default()
-    }
-}
-
-/// The VO options of the point model: the known pixel noise (at least
-/// [`MIN_PIXEL_SIGMA_PX`]), the altimeter's σ and the AHRS's σ.
-pub fn point_vo_options(scn: &Scenario) -> VoOptions {
-    VoOptions {
-        pixel_sigma_px: Some(scn.camera.pixel_sigma_px.max(MIN_PIXEL_SIGMA_PX)),
-        altimeter_sigma_m: scn.altimeter.sigma_m,
-        ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
-        ..VoOptions::default()
-    }
 }
 
 /// An AHRS reading of the camera-to-map rotation `r`: `r` turned by a rotation vector
@@ -514,156 +385,46 @@ pub fn ahrs_reading(r: &Matrix3<f64>, sigma_rad: f64, rng: &mut ChaCha8Rng) -> M
     Rotation3::new(w).matrix() * r
 }
 
-/// The AHRS noise (degrees per frame) that goes into the VO's per-step covariance, and
-/// from there into the filter's process noise.
-///
-/// Frame k's attitude error θ_k enters step k and step k + 1 with opposite signs (each
-/// step sees the relative rotation θ_k − θ_(k−1), about `d·(θ_k − θ_(k−1))` of position
-/// at range `d`), so over n steps it telescopes to `d·(θ_n − θ_0)`: a bounded offset
-/// (`d·σ_θ` per axis, 0.35 m at 2 km and 0.01°), not a random walk. Counting it per
-/// step, as independent steps do, makes the filter's position variance grow by
-/// `2 (d σ_θ)²` a step that the error never accumulates. With per-feature DEM depths
-/// (`scale = "depth"`) nothing else correlates the VO's steps, and the term is left
-/// out (measured, 200 runs of paper-rough: NEES 0.56 with it, 2.09 without). The plane
-/// solves keep it: their parallax bias over relief does accumulate along the track,
-/// and without the term their NEES is 6.7 on paper-rough.
-fn ahrs_process_sigma_deg(scn: &Scenario) -> f64 {
-    match scn.camera.scale {
-        VoScale::Depth => 0.0,
-        VoScale::Footprint | VoScale::Altimeter => scn.attitude.ahrs_sigma_deg,
-    }
-}
-
-/// The rendered camera of a flight while it flies: the previous frame and the
-/// previous pair's homography (the next pair's prediction).
-struct Eyes {
-    renderer: Renderer,
-    frontend: FrontendOptions,
-    noise_seed: u64,
-    prev: Frame,
-    prediction: Option<Matrix3<f64>>,
-}
-
-impl Eyes {
-    /// Renders frame `k` at `pose`, associates it with the previous frame and steps the
-    /// VO; an association failure is a degenerate pair ([`VisionError::TooFewPoints`]).
-    fn step(
-        &mut self,
-        k: usize,
-        pose: &CameraPose,
-        vo: &mut VisualOdometry,
-        ground: &Ground,
-        ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
-    ) -> std::result::Result<Displacement, VisionError> {
-        let img = self.renderer.render(pose, self.noise_seed, k as u64);
-        let frame = Frame::new(img, &self.frontend);
-        let f0 = std::mem::replace(&mut self.prev, frame);
-        let corr = match associate(&f0, &self.prev, self.prediction.as_ref(), &self.frontend) {
-            Ok(c) => c,
-            Err(fail) => {
-                self.prediction = None;
-                return Err(VisionError::TooFewPoints {
-                    got: fail.matches,
-                    need: self.frontend.min_matches,
-                });
-            }
-        };
-        vo.options.estimate.ransac = vo.options.estimate.ransac.map(|r| RansacOptions {
-            seed: k as u64,
-            ..r
-        });
-        let k_int = self.renderer.camera().intrinsics;
-        let d = ground.step(vo, &corr.p0, &corr.p1, &k_int, ahrs);
-        self.prediction = d.is_ok().then_some(corr.g);
-        d
-    }
-}
-
-/// The camera, the feature world and the altimeter readings of one flight.
+/// The camera, the feature world and the altimeter readings of one point-model flight.
 struct CameraRun<'a> {
-    scn: &'a Scenario,
-    terrain: &'a Terrain,
-    dem: &'a Dem,
-    truth: &'a [[f64; 2]],
+    plan: &'a FlightPlan<'a>,
     /// The radar altimeter's readings, one per frame.
     agl: &'a [f64],
-    yaw: Vec<f64>,
-    alt: f64,
-    camera: PinholeCamera,
     world: World<'a>,
 }
 
 impl<'a> CameraRun<'a> {
-    fn new(
-        scn: &'a Scenario,
-        terrain: &'a Terrain,
-        truth: &'a [[f64; 2]],
-        agl: &'a [f64],
-        alt: f64,
-        rng: &mut Streams,
-    ) -> Result<CameraRun<'a>> {
-        let cam = &scn.camera;
-        let camera = scenario_camera(scn)?;
+    fn new(plan: &'a FlightPlan<'a>, agl: &'a [f64], rng: &mut Streams) -> Result<CameraRun<'a>> {
+        let cam = &plan.scn.camera;
         let field = FeatureField::new(
             rng.features.random::<u64>(),
             cam.feature_density_per_km2 * 1e-6,
             FeatureField::DEFAULT_TILE_M,
         )?;
-        let world = World::new(&terrain.dem, field)?;
-        Ok(CameraRun {
-            scn,
-            terrain,
-            dem: &terrain.dem,
-            truth,
-            agl,
-            yaw: headings(truth),
-            alt,
-            camera,
-            world,
-        })
-    }
-
-    /// The level nadir camera pose of frame k on the true track.
-    fn pose(&self, k: usize) -> CameraPose {
-        CameraPose::nadir(
-            Vector3::new(self.truth[k][0], self.truth[k][1], self.alt),
-            &Attitude {
-                roll: 0.0,
-                pitch: 0.0,
-                yaw: self.yaw[k],
-            },
-        )
+        let world = World::new(&plan.terrain.dem, field)?;
+        Ok(CameraRun { plan, agl, world })
     }
 
     /// The ground the VO scales T/d with at frame k (see `VoScale`): the altimeter's
-    /// range below (level ground), or the plane fitted to the DEM over the footprint
-    /// (the altimeter's range when the footprint has no heights). With rendered frames
-    /// (`renderer`) the footprint plane is fitted to the ground seen by an even grid of
-    /// pixels ([`Renderer::image_ground_plane`] of the camera at the VO's position), as
-    /// the front end's corners spread evenly over the image, not over the ground.
-    fn ground(&self, vo: &VisualOdometry, k: usize, renderer: Option<&Renderer>) -> Ground<'_> {
-        let cam = &self.scn.camera;
-        let range = Ground::Range(self.agl[k] - self.scn.altimeter.bias_m);
+    /// range below (level ground), per-feature DEM depths from the VO's position, or
+    /// the plane fitted to the DEM over the footprint (the altimeter's range when the
+    /// footprint has no heights).
+    fn ground(&self, vo: &VisualOdometry, k: usize) -> Ground<'_> {
+        let (plan, cam) = (self.plan, &self.plan.scn.camera);
+        let range = Ground::Range(self.agl[k] - plan.scn.altimeter.bias_m);
         match cam.scale {
             VoScale::Altimeter => range,
             VoScale::Depth => Ground::Terrain(crate::vision::terrain_vo::TerrainView {
-                dem: self.dem,
-                camera_map: Vector3::new(vo.position.x, vo.position.y, self.alt),
+                dem: &plan.terrain.dem,
+                camera_map: Vector3::new(vo.position.x, vo.position.y, plan.alt),
             }),
-            VoScale::Footprint if renderer.is_some() => {
-                let r = renderer.expect("checked");
-                let mut pose = self.pose(k);
-                pose.position.x = vo.position.x;
-                pose.position.y = vo.position.y;
-                r.image_ground_plane(&pose).map_or(range, Ground::Plane)
-            }
             VoScale::Footprint => {
-                let i = &self.camera.intrinsics;
+                let i = &plan.camera.intrinsics;
                 footprint_plane(
-                    self.dem,
+                    &plan.terrain.dem,
                     [vo.position.x, vo.position.y],
-                    self.alt,
-                    self.yaw[k],
+                    plan.alt,
+                    plan.yaw[k],
                     0.5 * cam.width_px as f64 / i.a,
                     0.5 * cam.height_px as f64 / i.b,
                 )
@@ -682,17 +443,14 @@ impl<'a> CameraRun<'a> {
     /// TRN-aided position a real system would look it up at (both within metres of the
     /// truth once the TRN has converged; the fix error itself, ~100 m, would bias the
     /// scale over rough relief).
-    fn fly(&self, times: &[f64], start_err: [f64; 2], rng: &mut Streams) -> Result<Flown> {
-        let scn = self.scn;
+    fn fly(&self, start_err: [f64; 2], rng: &mut Streams) -> Result<Flown> {
+        let plan = self.plan;
+        let scn = plan.scn;
         let ahrs_sigma = scn.attitude.ahrs_sigma_deg.to_radians();
-        let p0 = self.pose(0);
-        let mut eyes = match scn.camera.model {
-            FrameModel::Render => Some(self.eyes(&p0, rng.frames)?),
-            FrameModel::Points => None,
-        };
-        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, self.vo_options());
+        let p0 = plan.pose(0);
+        let mut vo = VisualOdometry::new(p0.position, p0.r_map_from_cam, plan.point_vo);
         let failed_cov = [[VO_FAILED_VARIANCE_M2, 0.0], [0.0, VO_FAILED_VARIANCE_M2]];
-        let truth = self.truth;
+        let truth = &plan.truth;
         let mut log = Vec::with_capacity(truth.len());
         let mut vo_track = vec![[truth[0][0] + start_err[0], truth[0][1] + start_err[1]]];
         let mut vo_failures = 0;
@@ -703,7 +461,7 @@ impl<'a> CameraRun<'a> {
             let (dx, dy, q) = if k == 0 {
                 (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
             } else {
-                let pb = self.pose(k);
+                let pb = plan.pose(k);
                 let ahrs_next = ahrs_reading(&pb.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
                 let ahrs = match scn.attitude.source {
                     AttitudeSource::Ahrs => Some((ahrs_prev, ahrs_next)),
@@ -711,8 +469,7 @@ impl<'a> CameraRun<'a> {
                 };
                 ahrs_prev = ahrs_next;
                 ahrs_track.push(ahrs_next);
-                let step = self.step_pair(k, &pb, &mut vo, eyes.as_mut(), ahrs, &mut rng.pixels);
-                match step {
+                match self.step_pair(k, &pb, &mut vo, ahrs, &mut rng.pixels) {
                     Ok(d) => {
                         let c = d.cov_map;
                         last = (
@@ -733,10 +490,10 @@ impl<'a> CameraRun<'a> {
             };
             log.push(LogRow {
                 line: k + 2,
-                t: times[k],
+                t: plan.times[k],
                 dx,
                 dy,
-                alt: self.alt,
+                alt: plan.alt,
                 agl: Some(self.agl[k]),
                 truth: Some(truth[k]),
                 q: Some(q),
@@ -750,62 +507,28 @@ impl<'a> CameraRun<'a> {
         })
     }
 
-    /// The rendered camera of this flight ([`texture`], [`renderer`]), having seen
-    /// frame 0 from `p0`; `noise_seed` seeds the frames' sensor noise.
-    fn eyes(&self, p0: &CameraPose, noise_seed: u64) -> Result<Eyes> {
-        let texture = texture(self.scn, self.terrain)?;
-        let renderer = renderer(self.scn, self.terrain, &texture)?;
-        let frontend = frontend_options(self.scn);
-        let prev = Frame::new(renderer.render(p0, noise_seed, 0), &frontend);
-        Ok(Eyes {
-            renderer,
-            frontend,
-            noise_seed,
-            prev,
-            prediction: None,
-        })
-    }
-
-    /// The VO's options for the flight's frame model, with the AHRS noise that enters
-    /// the filter's process noise ([`ahrs_process_sigma_deg`]).
-    fn vo_options(&self) -> VoOptions {
-        let scn = self.scn;
-        let vo_opts = match scn.camera.model {
-            FrameModel::Render => rendered_vo_options(scn, 0),
-            FrameModel::Points => point_vo_options(scn),
-        };
-        VoOptions {
-            ahrs_sigma_deg: ahrs_process_sigma_deg(scn),
-            ..vo_opts
-        }
-    }
-
-    /// Measures the frame pair `k−1 → k` (camera k at `pose`) and steps the VO by it
-    /// over the ground of frame k−1: the rendered frames of `eyes`, or else the feature
-    /// world's pixels with noise from `pixels`.
+    /// Measures the frame pair `k−1 → k` (camera k at `pose`) in the feature world,
+    /// with pixel noise from `pixels`, and steps the VO by it over the ground of frame
+    /// k−1.
     fn step_pair(
         &self,
         k: usize,
         pose: &CameraPose,
         vo: &mut VisualOdometry,
-        eyes: Option<&mut Eyes>,
         ahrs: Option<(Matrix3<f64>, Matrix3<f64>)>,
         pixels: &mut ChaCha8Rng,
     ) -> std::result::Result<Displacement, VisionError> {
-        let ground = self.ground(vo, k - 1, eyes.as_deref().map(|e| &e.renderer));
-        match eyes {
-            Some(e) => e.step(k, pose, vo, &ground, ahrs),
-            None => self
-                .world
-                .observe_pair(
-                    &self.camera,
-                    &self.pose(k - 1),
-                    pose,
-                    self.scn.camera.pixel_sigma_px,
-                    pixels,
-                )
-                .and_then(|obs| ground.step(vo, &obs.p0, &obs.p1, &self.camera.intrinsics, ahrs)),
-        }
+        let ground = self.ground(vo, k - 1);
+        let plan = self.plan;
+        self.world
+            .observe_pair(
+                &plan.camera,
+                &plan.pose(k - 1),
+                pose,
+                plan.scn.camera.pixel_sigma_px,
+                pixels,
+            )
+            .and_then(|obs| ground.step(vo, &obs.p0, &obs.p1, &plan.camera.intrinsics, ahrs))
     }
 }
 

@@ -6,6 +6,10 @@
 //!   INS, filter, Monte Carlo).
 //! - [`ins`]: the horizontal INS error-state model (the pure-INS baseline).
 //! - [`flight`]: one flight: truth, sensors, INS, vision-only and TRN solutions.
+//! - [`plan`]: a scenario resolved once into what its flights need (track, camera,
+//!   renderer, VO and navigator options) and each run's seeded streams.
+//! - [`nav_flight`]: a rendered flight (`model = "render"`) flown by the navigator
+//!   ([`crate::nav::Navigator`]), the real-frame path fed from memory.
 //! - [`montecarlo`]: many seeded flights in parallel and their statistics.
 //! - [`frames`]: camera frames rendered from the DEM (an albedo texture, ray casting,
 //!   shading, sensor noise, PNG encoding), for `[camera] model = "render"` and
@@ -21,6 +25,8 @@ pub mod flight;
 pub mod frames;
 pub mod ins;
 pub mod montecarlo;
+pub mod nav_flight;
+pub mod plan;
 pub mod run_camera;
 pub mod scenario;
 pub mod telemetry;

@@ -11,6 +11,8 @@ use crate::pmf::Estimate;
 use crate::report::metrics::nees;
 use crate::report::montecarlo::{summarize, Curves, RunProfile, RunResult, Summary};
 use crate::sim::flight::{self, run_seed};
+use crate::sim::nav_flight;
+use crate::sim::plan::FlightPlan;
 use crate::sim::scenario::{Scenario, Terrain};
 use rayon::prelude::*;
 
@@ -39,9 +41,7 @@ pub fn run_one(
     })
 }
 
-/// [`run_one`] on the backend `make` returns, made after the flight is simulated and
-/// dropped before the bounds are computed (so that a batched GPU backend is held only
-/// while it is stepped).
+/// [`run_one`] on the backend `make` returns (see [`run_planned`]).
 pub fn run_one_on<B: Backend>(
     scn: &Scenario,
     terrain: &Terrain,
@@ -49,11 +49,51 @@ pub fn run_one_on<B: Backend>(
     index: u64,
     make: impl FnOnce() -> Result<B>,
 ) -> Result<RunOutput> {
+    run_planned(&FlightPlan::new(scn, terrain)?, seed, index, make)
+}
+
+/// Run `index` of a Monte Carlo with seed `seed` over a resolved scenario, on the
+/// backend `make` returns. A point-model flight is simulated first, then filtered on
+/// the backend, made after the flight and dropped before the bounds are computed (so
+/// that a batched GPU backend is held only while it is stepped); a rendered flight is
+/// flown by the navigator ([`nav_flight::fly`]), which steps the filter frame by frame
+/// and so holds the backend for the whole flight. `simulate_s` is the flight's time
+/// outside the filter stages.
+pub fn run_planned<B: Backend>(
+    plan: &FlightPlan,
+    seed: u64,
+    index: u64,
+    make: impl FnOnce() -> Result<B>,
+) -> Result<RunOutput> {
+    let (scn, terrain) = (plan.scn, plan.terrain);
     let clock = std::time::Instant::now();
-    let flight = flight::simulate(scn, terrain, run_seed(seed, index))?;
-    let simulate_s = clock.elapsed().as_secs_f64();
-    let backend = make()?;
-    let (estimates, stages) = flight::filter_timed(scn, terrain, &flight, backend)?;
+    let (flight, estimates, stages, simulate_s) = match plan.render {
+        None => {
+            let flight = flight::simulate_points(plan, run_seed(seed, index))?;
+            let simulate_s = clock.elapsed().as_secs_f64();
+            let (estimates, stages) = flight::filter_timed(scn, terrain, &flight, make()?)?;
+            (flight, estimates, stages, simulate_s)
+        }
+        Some(_) => {
+            let n = nav_flight::fly(plan, run_seed(seed, index), make()?)?;
+            let s = &n.stages;
+            let filter_s = s.predict_s + s.update_s + s.estimate_s + s.regrid_s + s.fused_s;
+            let simulate_s = (clock.elapsed().as_secs_f64() - filter_s).max(0.0);
+            (n.flight, n.estimates, n.stages, simulate_s)
+        }
+    };
+    score(plan, flight, estimates, stages, simulate_s)
+}
+
+/// Scores a flown run: the errors of the three solutions, the bounds, the profile.
+fn score(
+    plan: &FlightPlan,
+    flight: flight::Flight,
+    estimates: Vec<Estimate>,
+    stages: crate::pmf::filter::StageTimes,
+    simulate_s: f64,
+) -> Result<RunOutput> {
+    let (scn, terrain) = (plan.scn, plan.terrain);
     let errors = |track: &[[f64; 2]]| -> Vec<[f64; 2]> {
         track
             .iter()
@@ -169,7 +209,7 @@ pub fn run_many(
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<(Summary, Curves, Vec<RunResult>)> {
     let terrain = scn.terrain()?;
-    let (times, _) = flight::truth_track(scn, &terrain)?;
+    let resolved = FlightPlan::new(scn, &terrain)?;
     let kind = resolve(plan.kind, plan.adapter)?.kind;
     let done = std::sync::atomic::AtomicUsize::new(0);
     let batch = match kind {
@@ -177,7 +217,7 @@ pub fn run_many(
         _ => 1,
     };
     let results: Vec<RunResult> = if batch > 1 {
-        run_batched(scn, &terrain, runs, seed, plan.adapter, batch, &|| {
+        run_batched(&resolved, runs, seed, plan.adapter, batch, &|| {
             progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1)
         })?
     } else {
@@ -189,8 +229,8 @@ pub fn run_many(
             (0..runs as u64)
                 .into_par_iter()
                 .map(|i| {
-                    let r =
-                        run_one(scn, &terrain, seed, i, kind, plan.adapter).map(|run| run.result);
+                    let make = || backend::select(kind, plan.adapter).map(|c| c.backend);
+                    let r = run_planned(&resolved, seed, i, make).map(|run| run.result);
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                     r
                 })
@@ -201,7 +241,7 @@ pub fn run_many(
         &scn.name,
         seed,
         &format!("{kind:?}").to_lowercase(),
-        &times,
+        &resolved.times,
         &results,
     );
     Ok((summary, curves, results))
@@ -220,8 +260,7 @@ pub fn batch_size(scn: &Scenario, runs: usize, plan: &Plan) -> Result<usize> {
 /// dropped just after) and scores it. Stops taking runs after the first error, which
 /// it returns (the lowest failing run index).
 fn run_batched(
-    scn: &Scenario,
-    terrain: &Terrain,
+    resolved: &FlightPlan,
     runs: usize,
     seed: u64,
     adapter: Option<&str>,
@@ -244,7 +283,7 @@ fn run_batched(
                     break;
                 }
                 let r =
-                    run_one_on(scn, terrain, seed, i as u64, || gb.backend()).map(|run| run.result);
+                    run_planned(resolved, seed, i as u64, || gb.backend()).map(|run| run.result);
                 if r.is_err() {
                     failed.store(true, Ordering::Relaxed);
                 }
