@@ -2,6 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::nav::frames::{write_frames_csv, FRAMES_CSV};
+use crate::nav::poses::Pose;
 use crate::nav::telemetry::Telemetry;
 use crate::sim::flight::{self, run_seed};
 use crate::sim::run_camera::RunCamera;
@@ -9,6 +10,7 @@ use crate::sim::scenario::Scenario;
 use crate::sim::telemetry::{flight_telemetry, frame_list};
 use crate::terrain::io;
 use crate::vision::camera::{Attitude, CameraPose};
+use crate::vision::pair::CameraAttitude;
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -65,21 +67,28 @@ pub fn frame_name(k: usize) -> String {
 }
 
 /// POSES.csv of a simulated flight (see [`SimulateArgs`]).
-fn poses_csv(run: &flight::Flight, poses: &[CameraPose]) -> String {
-    let mut s = String::from("frame,t_s,agl_m,roll_deg,pitch_deg,yaw_deg,alt_m\n");
-    for (k, (row, pose)) in run.log.iter().zip(poses).enumerate() {
-        let att = Attitude::from_nadir_camera_to_map(&pose.r_map_from_cam);
-        let yaw = att.yaw.to_degrees().rem_euclid(360.0);
-        s.push_str(&format!(
-            "{},{},{},0,-90,{},{}\n",
-            frame_name(k),
-            row.t,
-            row.agl.unwrap_or(f64::NAN),
-            yaw,
-            row.alt
-        ));
-    }
-    s
+fn poses_csv(run: &flight::Flight, poses: &[CameraPose]) -> Result<String> {
+    let rows: Vec<(String, Pose)> = run
+        .log
+        .iter()
+        .zip(poses)
+        .enumerate()
+        .map(|(k, (row, pose))| {
+            let att = Attitude::from_nadir_camera_to_map(&pose.r_map_from_cam);
+            let pose = Pose {
+                t_s: row.t,
+                agl_m: row.agl.unwrap_or(f64::NAN),
+                attitude: Some(CameraAttitude {
+                    roll_deg: 0.0,
+                    pitch_deg: -90.0,
+                    yaw_deg: att.yaw.to_degrees().rem_euclid(360.0),
+                }),
+                alt_m: Some(row.alt),
+            };
+            (frame_name(k), pose)
+        })
+        .collect();
+    crate::nav::poses::poses_csv(&rows)
 }
 
 /// The camera file of a scenario's camera.
@@ -145,7 +154,7 @@ pub fn execute(a: SimulateArgs) -> Result<()> {
             Some(FrameFiles {
                 dir,
                 pngs: camera.png_frames(),
-                poses: poses_csv(&run, &camera.poses),
+                poses: poses_csv(&run, &camera.poses)?,
                 camera: camera_toml(&scn)?,
                 telemetry: flight_telemetry(&scn, &run),
                 times: frame_list(&run, frame_name),

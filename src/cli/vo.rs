@@ -1,29 +1,24 @@
-//! `vtrn vo`: visual odometry over a directory of camera frames.
+//! `vtrn vo`: visual odometry over a directory of camera frames. Arguments → the
+//! run's options → one [`crate::nav::vo_run::run`] → writers.
 //!
-//! Every input is validated before any frame is processed (the frame list, the camera
-//! file, POSES.csv, every frame's size from its header: an unreadable header is a
-//! one-line error naming the file); a frame whose data then fails to decode makes its
-//! pairs `unreadable` rows, with a warning naming it. The outputs are written
-//! atomically at the end, so a failed run leaves no VO.csv or LOG.csv behind. A pair
-//! that gives no displacement is a row with its status, never an abort. `--debug`
-//! PNGs are written one per pair as the run goes (each atomically).
+//! The run validates every input before any frame is processed and never aborts on a
+//! pair ([`crate::nav::vo_run`]); a frame whose data fails to decode gets a warning
+//! naming it. The outputs are written atomically at the end, so a failed run leaves
+//! no VO.csv or LOG.csv behind. `--debug` PNGs are written one per pair as the run
+//! goes (each atomically).
 
-// `!(a > b)` is deliberate: it is also true when a value is NaN.
-#![allow(clippy::neg_cmp_op_on_partial_ord)]
-
-mod poses;
-
-use crate::error::{Error, FormatKind, Location, Result};
+use crate::error::{Error, Result};
 use crate::fsio;
-use crate::sensor_log::{self, LogRow};
-use crate::vision::camera_file::CameraModel;
+pub(crate) use crate::nav::poses::file_name;
+use crate::nav::vo_csv::{vo_csv, VoRow};
+use crate::nav::vo_debug::{debug_png, debug_png_name};
+pub(crate) use crate::nav::vo_run::check_frame_sizes;
+use crate::nav::vo_run::{self, log_rows, VoInputs, VoObserver, VoPaths, VoRunOptions};
+use crate::sensor_log;
 use crate::vision::detect::DetectOptions;
-use crate::vision::frontend::{associate, Frame, FrontendOptions, PairStatus};
-use crate::vision::image::{image_size, load_luminance, Gray};
-use crate::vision::pair::{measure_pair, rotation_vector_deg, PairMotion, PairOptions};
+use crate::vision::frontend::{Frame, FrontendOptions};
+use crate::vision::pair::PairOptions;
 use clap::Args;
-use nalgebra::Matrix3;
-use poses::{parse_poses, Pose};
 use std::path::{Path, PathBuf};
 
 /// The long help of `vtrn vo` (the file formats).
@@ -131,315 +126,76 @@ pub struct VoArgs {
     pub seed: u64,
 }
 
-/// The frames of a directory, in file-name order.
-fn list_frames(dir: &Path) -> Result<Vec<PathBuf>> {
-    let out = fsio::image_files(dir)?;
-    if out.len() < 2 {
-        return Err(Error::invalid(
-            "frames",
-            format!(
-                "{}: {} frame(s) (PNG, JPEG or TIFF), need at least two",
-                dir.display(),
-                out.len()
-            ),
-        ));
-    }
-    Ok(out)
-}
-
-/// The file name of `p` (lossy UTF-8), empty when it has none.
-pub(crate) fn file_name(p: &Path) -> String {
-    p.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
-
-/// The status of a pair with a frame whose data does not decode.
-const UNREADABLE: &str = "unreadable";
-
-/// One VO.csv row.
-struct Row {
-    frame0: String,
-    frame1: String,
-    t: Option<(f64, f64)>,
-    features: usize,
-    matches: usize,
-    method: &'static str,
-    motion: Option<PairMotion>,
-    status: &'static str,
-}
-
-fn header(metric: bool, attitude: bool) -> String {
-    let u = if metric { "m" } else { "h" };
-    let mut s = format!(
-        "frame0,frame1,t0_s,t1_s,features,matches,inliers,method,tx_{u},ty_{u},tz_{u},var_tx_{u}2,cov_txy_{u}2,cov_txz_{u}2,var_ty_{u}2,cov_tyz_{u}2,var_tz_{u}2,rot_x_deg,rot_y_deg,rot_z_deg,rms_px"
-    );
-    if attitude {
-        s.push_str(",east_m,north_m,up_m,var_e_m2,cov_en_m2,var_n_m2");
-    }
-    s.push_str(",status\n");
-    s
-}
-
-fn format_row(r: &Row, attitude: bool) -> String {
-    let mut s = format!("{},{},", r.frame0, r.frame1);
-    match r.t {
-        Some((a, b)) => s.push_str(&format!("{a},{b},")),
-        None => s.push_str(",,"),
-    }
-    let inl = r
-        .motion
-        .as_ref()
-        .map(|m| m.n_inliers.to_string())
-        .unwrap_or_default();
-    s.push_str(&format!(
-        "{},{},{},{},",
-        r.features, r.matches, inl, r.method
-    ));
-    let n_empty = 13 + if attitude { 6 } else { 0 };
-    match &r.motion {
-        Some(m) => {
-            let c = &m.c_cam0;
-            let v = &m.cov_cam0;
-            let rv = rotation_vector_deg(&m.r);
-            let mut f = vec![
-                c.x,
-                c.y,
-                c.z,
-                v[(0, 0)],
-                v[(0, 1)],
-                v[(0, 2)],
-                v[(1, 1)],
-                v[(1, 2)],
-                v[(2, 2)],
-                rv.x,
-                rv.y,
-                rv.z,
-                m.rms_px,
-            ];
-            if attitude {
-                let d = m.delta_map.unwrap_or_default();
-                let q = m.cov_map.unwrap_or_default();
-                f.extend([d.x, d.y, d.z, q[(0, 0)], q[(0, 1)], q[(1, 1)]]);
-            }
-            for x in f {
-                s.push_str(&format!("{x:.6},"));
-            }
-        }
-        None => s.push_str(&",".repeat(n_empty)),
-    }
-    s.push_str(r.status);
-    s.push('\n');
-    s
-}
-
-/// A PNG of the working-level frame 0 with the inlier tracks drawn (frame-0 point red,
-/// line to the frame-1 point green).
-fn debug_png(img: &Gray, scale: f64, m: Option<&PairMotion>) -> Vec<u8> {
-    let (w, h) = (img.width as u32, img.height as u32);
-    let mut out = image::RgbImage::from_fn(w, h, |x, y| {
-        let v = (img.data[(y * w + x) as usize].clamp(0.0, 1.0) * 255.0) as u8;
-        image::Rgb([v, v, v])
-    });
-    let put = |x: i64, y: i64, c: [u8; 3], out: &mut image::RgbImage| {
-        if x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h {
-            out.put_pixel(x as u32, y as u32, image::Rgb(c));
-        }
-    };
-    if let Some(m) = m {
-        for (a, b) in &m.inliers {
-            let (x0, y0) = (a.x / scale, a.y / scale);
-            let (x1, y1) = (b.x / scale, b.y / scale);
-            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-            for k in 0..=n {
-                let t = k as f64 / n as f64;
-                let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
-                put(x.floor() as i64, y.floor() as i64, [0, 255, 0], &mut out);
-            }
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    put(
-                        x0.floor() as i64 + dx,
-                        y0.floor() as i64 + dy,
-                        [255, 0, 0],
-                        &mut out,
-                    );
-                }
-            }
-        }
-    }
-    let mut bytes = Vec::new();
-    // Encoding an in-memory RGB8 buffer cannot fail except on allocation.
-    let _ = out.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    );
-    bytes
-}
-
-/// The inputs of a run, all validated before any frame is processed.
-struct Inputs {
-    /// The frames, in file-name order.
-    frames: Vec<PathBuf>,
-    camera: CameraModel,
-    /// With POSES.csv: the pose of each frame, in frame order.
-    poses: Option<Vec<Pose>>,
-    /// Whether every frame has an attitude (then VO.csv has the map columns).
-    has_attitude: bool,
-}
-
 /// Runs `vtrn vo`.
 pub fn execute(a: VoArgs) -> Result<()> {
-    let inputs = validate_inputs(&a)?;
-    create_output_dirs(&a)?;
-    let run = PairRun {
-        args: &a,
-        inputs: &inputs,
-        fo: frontend_options(&a),
-        po: pair_options(&a),
-    };
-    let (rows, unreadable) = run.run()?;
-    let mut csv = header(inputs.poses.is_some(), inputs.has_attitude);
-    for r in &rows {
-        csv.push_str(&format_row(r, inputs.has_attitude));
-    }
-    // The sensor log first (it can still fail on validation), then VO.csv.
-    if let (Some(log), Some(p)) = (&a.log, &inputs.poses) {
-        sensor_log::write(log, &log_rows(p, &rows))?;
-    }
-    fsio::write_atomic(&a.out, csv.as_bytes())?;
-    let ok = rows.iter().filter(|r| r.motion.is_some()).count();
-    let bad = if unreadable > 0 {
-        format!(" ({unreadable} frame(s) unreadable)")
-    } else {
-        String::new()
-    };
-    eprintln!(
-        "{} pairs, {} with a displacement{bad}; wrote {}",
-        rows.len(),
-        ok,
-        a.out.display()
-    );
-    Ok(())
-}
-
-/// Validates every input, in this order: `--ransac-px`, the frame list, the camera
-/// file, POSES.csv and its row for each frame, what `--rotation-from-attitude` and
-/// `--log` need from it, and every frame's size from its header.
-fn validate_inputs(a: &VoArgs) -> Result<Inputs> {
     if !(a.ransac_px.is_finite() && a.ransac_px > 0.0) {
         return Err(Error::invalid(
             "--ransac-px",
             format!("{}: must be finite and > 0", a.ransac_px),
         ));
     }
-    let frames = list_frames(&a.frames)?;
-    let camera = CameraModel::load(&a.camera)?;
-    let poses = a
-        .poses
-        .as_deref()
-        .map(|p| frame_poses(p, &frames))
-        .transpose()?;
-    let has_attitude = poses
-        .as_ref()
-        .is_some_and(|p| p.iter().all(|q| q.attitude.is_some()));
-    if a.rotation_from_attitude && !has_attitude {
-        return Err(Error::invalid(
-            "--rotation-from-attitude",
-            "needs --poses with roll_deg, pitch_deg, yaw_deg",
-        ));
+    let inputs = VoInputs::load(&VoPaths {
+        frames: &a.frames,
+        camera: &a.camera,
+        poses: a.poses.as_deref(),
+        log: a.log.as_deref(),
+        rotation_from_attitude: a.rotation_from_attitude,
+    })?;
+    create_output_dirs(&a)?;
+    let opts = VoRunOptions {
+        frontend: frontend_options(&a),
+        pair: pair_options(&a),
+    };
+    let mut obs = Observer {
+        bar: super::progress::Progress::new("vo", "frames", inputs.frames.len()),
+        debug: a.debug.as_deref(),
+    };
+    let run = vo_run::run(&inputs, &opts, &mut obs)?;
+    obs.bar.finish();
+    let csv = vo_csv(&run.rows, inputs.poses.is_some(), inputs.has_attitude)?;
+    // The sensor log first (it can still fail on validation), then VO.csv.
+    if let (Some(log), Some(p)) = (&a.log, &inputs.poses) {
+        sensor_log::write(log, &log_rows(p, &run.rows)?)?;
     }
-    if let Some(log) = &a.log {
-        check_log_poses(a, log, poses.as_deref(), has_attitude, &frames)?;
-    }
-    check_frame_sizes(&a.camera, &frames, &camera)?;
-    Ok(Inputs {
-        frames,
-        camera,
-        poses,
-        has_attitude,
-    })
-}
-
-/// The pose of each of `frames` from POSES.csv at `path`; a frame without a row is an
-/// error.
-fn frame_poses(path: &Path, frames: &[PathBuf]) -> Result<Vec<Pose>> {
-    let map = parse_poses(path)?;
-    frames
-        .iter()
-        .map(|f| {
-            map.get(&file_name(f)).copied().ok_or_else(|| {
-                Error::format(
-                    path,
-                    Location::Whole,
-                    FormatKind::Missing,
-                    format!("no row for frame `{}` ({})", file_name(f), f.display()),
-                )
-            })
-        })
-        .collect()
-}
-
-/// What `--log` needs from POSES.csv: an attitude and an altitude for every frame, and
-/// times that increase from frame to frame.
-fn check_log_poses(
-    a: &VoArgs,
-    log: &Path,
-    poses: Option<&[Pose]>,
-    has_attitude: bool,
-    frames: &[PathBuf],
-) -> Result<()> {
-    let ok = has_attitude && poses.is_some_and(|p| p.iter().all(|q| q.alt_m.is_some()));
-    if !ok {
-        return Err(Error::invalid(
-            "--log",
-            format!(
-                "{}: needs --poses with roll_deg, pitch_deg, yaw_deg and alt_m (east/north need the attitude, the sensor log needs the altitude)",
-                log.display()
-            ),
-        ));
-    }
-    let poses_path = a.poses.clone().unwrap_or_default();
-    let p = poses.expect("checked");
-    for w in p.windows(2).zip(&frames[1..]) {
-        if !(w.0[1].t_s > w.0[0].t_s) {
-            return Err(Error::format(
-                &poses_path,
-                Location::Whole,
-                FormatKind::BadValue,
-                format!(
-                    "t_s of frame `{}` is not after the previous frame's (the sensor log needs increasing times)",
-                    file_name(w.1)
-                ),
-            ));
-        }
-    }
+    fsio::write_atomic(&a.out, &csv)?;
+    let ok = run.rows.iter().filter(|r| r.motion.is_some()).count();
+    let bad = if run.unreadable > 0 {
+        format!(" ({} frame(s) unreadable)", run.unreadable)
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "{} pairs, {} with a displacement{bad}; wrote {}",
+        run.rows.len(),
+        ok,
+        a.out.display()
+    );
     Ok(())
 }
 
-/// Every frame must have the camera file's size (read from the frame's header).
-pub(crate) fn check_frame_sizes(
-    camera_path: &Path,
-    frames: &[PathBuf],
-    camera: &CameraModel,
-) -> Result<()> {
-    for f in frames {
-        let (w, h) = image_size(f)?;
-        if (w, h) != (camera.width(), camera.height()) {
-            return Err(Error::format(
-                f,
-                Location::Whole,
-                FormatKind::WrongSize,
-                format!(
-                    "the frame is {w} × {h} px but the camera file {} says {} × {}",
-                    camera_path.display(),
-                    camera.width(),
-                    camera.height()
-                ),
-            ));
-        }
+/// The run's progress bar, warnings and `--debug` PNGs.
+struct Observer<'a> {
+    bar: super::progress::Progress,
+    debug: Option<&'a Path>,
+}
+
+impl VoObserver for Observer<'_> {
+    fn frame_done(&mut self, k: usize) {
+        self.bar.set(k + 1);
     }
-    Ok(())
+
+    fn unreadable(&mut self, e: &Error) {
+        self.bar
+            .suspend(|| eprintln!("warning: {e}; its pairs are `unreadable` rows"));
+    }
+
+    fn pair_done(&mut self, k: usize, row: &VoRow, f0: &Frame) -> Result<()> {
+        let Some(dir) = self.debug else {
+            return Ok(());
+        };
+        let png = debug_png(f0.working(), f0.scale(), row.motion.as_ref());
+        fsio::write_atomic(&dir.join(debug_png_name(k, row)), &png)
+    }
 }
 
 /// Creates the directories of VO.csv, of LOG.csv and the `--debug` directory.
@@ -476,163 +232,4 @@ fn pair_options(a: &VoArgs) -> PairOptions {
         seed: a.seed,
         ..Default::default()
     }
-}
-
-/// The pair loop: the arguments, the validated inputs and the options every pair is
-/// measured with.
-struct PairRun<'a> {
-    args: &'a VoArgs,
-    inputs: &'a Inputs,
-    fo: FrontendOptions,
-    po: PairOptions,
-}
-
-impl PairRun<'_> {
-    /// Measures every successive pair of frames in order, writing the `--debug` PNGs as
-    /// it goes: one VO.csv row per pair, and how many frames did not decode.
-    fn run(&self) -> Result<(Vec<Row>, usize)> {
-        let frames = &self.inputs.frames;
-        let bar = super::progress::Progress::new("vo", "frames", frames.len());
-        // The previous frame; `None` before the first and after an unreadable one.
-        let mut prev: Option<Frame> = None;
-        let mut prediction: Option<Matrix3<f64>> = None;
-        let mut rows = Vec::with_capacity(frames.len() - 1);
-        let mut unreadable = 0usize;
-        for (i, f) in frames.iter().enumerate() {
-            // A frame whose header was valid but whose data does not decode (truncated,
-            // corrupt): its pairs are rows with status `unreadable`, and one warning line
-            // names the file.
-            let frame = match load_luminance(f) {
-                Ok(img) => Some(Frame::new(img, &self.fo)),
-                Err(e) => {
-                    unreadable += 1;
-                    bar.suspend(|| eprintln!("warning: {e}; its pairs are `unreadable` rows"));
-                    None
-                }
-            };
-            bar.set(i + 1);
-            let f0 = std::mem::replace(&mut prev, frame);
-            if i == 0 {
-                continue;
-            }
-            let mut row = Row {
-                frame0: file_name(&frames[i - 1]),
-                frame1: file_name(f),
-                t: self.inputs.poses.as_ref().map(|p| (p[i - 1].t_s, p[i].t_s)),
-                features: f0.as_ref().map_or(0, |f| f.corners.len()),
-                matches: 0,
-                method: "",
-                motion: None,
-                status: "ok",
-            };
-            let (Some(f0), Some(f1)) = (f0, prev.as_ref()) else {
-                row.status = UNREADABLE;
-                prediction = None;
-                rows.push(row);
-                continue;
-            };
-            prediction = self.measure(&mut row, i, &f0, f1, prediction.as_ref())?;
-            if let Some(d) = &self.args.debug {
-                write_debug_png(d, i - 1, &row, &f0)?;
-            }
-            rows.push(row);
-        }
-        bar.finish();
-        Ok((rows, unreadable))
-    }
-
-    /// Associates and measures the pair of frames `i − 1` (`f0`) and `i` (`f1`) into
-    /// `row`, associating with `prediction` when there is one. Returns the prediction
-    /// for the next pair: this pair's homography when it gave a displacement, else
-    /// None. A failed pair is a status in `row`; any other error ends the run.
-    fn measure(
-        &self,
-        row: &mut Row,
-        i: usize,
-        f0: &Frame,
-        f1: &Frame,
-        prediction: Option<&Matrix3<f64>>,
-    ) -> Result<Option<Matrix3<f64>>> {
-        let corr = match associate(f0, f1, prediction, &self.fo) {
-            Err(fail) => {
-                row.features = fail.features;
-                row.matches = fail.matches;
-                row.method = fail.method.map(|m| m.name()).unwrap_or("");
-                row.status = fail.status.name();
-                return Ok(None);
-            }
-            Ok(corr) => corr,
-        };
-        row.matches = corr.matches;
-        row.method = corr.method.name();
-        let poses = self.inputs.poses.as_ref();
-        let agl = poses.map(|p| p[i - 1].agl_m);
-        let att = poses.and_then(|p| Some((p[i - 1].attitude.as_ref()?, p[i].attitude.as_ref()?)));
-        match measure_pair(&corr, &self.inputs.camera, agl, att, &self.po) {
-            Ok(m) => {
-                row.motion = Some(m);
-                Ok(Some(corr.g))
-            }
-            Err(e) => match PairStatus::of_error(&e) {
-                Some(s) => {
-                    row.status = s.name();
-                    Ok(None)
-                }
-                None => Err(e.into()),
-            },
-        }
-    }
-}
-
-/// Writes the `--debug` PNG of pair `k` (`row`, whose first frame is `f0`) into `dir`,
-/// named `kkkk_<frame0 stem>_<frame1 stem>.png`.
-fn write_debug_png(dir: &Path, k: usize, row: &Row, f0: &Frame) -> Result<()> {
-    let name = format!(
-        "{:04}_{}_{}.png",
-        k,
-        Path::new(&row.frame0)
-            .file_stem()
-            .unwrap_or_default()
-            .to_string_lossy(),
-        Path::new(&row.frame1)
-            .file_stem()
-            .unwrap_or_default()
-            .to_string_lossy()
-    );
-    fsio::write_atomic(
-        &dir.join(name),
-        &debug_png(f0.working(), f0.scale(), row.motion.as_ref()),
-    )
-}
-
-/// The sensor log of `vtrn replay`, one row per frame: the first row has no motion; a
-/// pair with a map displacement gives its east/north and covariance, a failed pair
-/// none (dx = dy = 0 with 1e4 m² variances: no information).
-fn log_rows(poses: &[Pose], rows: &[Row]) -> Vec<LogRow> {
-    let mut lr = Vec::with_capacity(poses.len());
-    for (k, pose) in poses.iter().enumerate() {
-        let (dx, dy, q) = if k == 0 {
-            (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
-        } else {
-            match rows[k - 1]
-                .motion
-                .as_ref()
-                .and_then(|m| Some((m.delta_map?, m.cov_map?)))
-            {
-                Some((d, c)) => (d.x, d.y, [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]),
-                None => (0.0, 0.0, [[1e4, 0.0], [0.0, 1e4]]),
-            }
-        };
-        lr.push(LogRow {
-            line: k + 2,
-            t: pose.t_s,
-            dx,
-            dy,
-            alt: pose.alt_m.expect("checked"),
-            agl: Some(pose.agl_m),
-            truth: None,
-            q: Some(q),
-        });
-    }
-    lr
 }

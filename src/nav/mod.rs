@@ -13,6 +13,10 @@
 //!   readings (and the truth, for scoring), each row at its own time;
 //! - [`frames`]: the frames of a directory and their times, from a `frames.csv` or a
 //!   frame rate.
+//! - `vtrn vo`'s VO without a map or filter: [`vo_run`] (the inputs' checks, the pair
+//!   loop, the sensor log and its failed-pair policy), [`poses`] (POSES.csv: parser,
+//!   checks, writer), [`vo_csv`] (VO.csv: row, writer and reader), [`vo_debug`] (a
+//!   pair's debug image).
 //!
 //! The camera's mount on the airframe and the airframe's attitude are
 //! [`crate::vision::mount`]'s; the camera file is [`crate::vision::camera_file`].
@@ -23,8 +27,12 @@
 pub mod frames;
 pub mod navigator;
 pub mod offline;
+pub mod poses;
 pub mod samples;
 pub mod telemetry;
+pub mod vo_csv;
+pub mod vo_debug;
+pub mod vo_run;
 pub mod vo_step;
 
 pub use frames::{default_frames_csv, frame_times, write_frames_csv, FRAMES_CSV};

@@ -33,18 +33,19 @@
 //! resolved once into a [`FlightPlan`] ([`crate::sim::plan`]); [`simulate`] builds one
 //! for a single flight, a Monte Carlo builds one for all its runs.
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::pmf::backend::cpu::CpuBackend;
 use crate::pmf::backend::Backend;
 use crate::pmf::filter::{Estimate, StageTimes};
 use crate::report::pcrb;
 use crate::sensor_log::LogRow;
-use crate::sim::ins;
 pub use crate::sim::plan::{
-    camera_poses, frontend_options, point_vo_options, rendered_vo_options, renderer,
-    scenario_camera, texture, FlightPlan, Streams,
+    camera_poses, frontend_options, headings, point_vo_options, rendered_vo_options, renderer,
+    run_seed, scenario_camera, texture, truth_track, FlightPlan, Streams, MIN_CLEARANCE_M,
+    MIN_PIXEL_SIGMA_PX, VO_FAILED_VARIANCE_M2,
 };
-use crate::sim::scenario::{AttitudeSource, BaselineStart, Scenario, Terrain, VoScale};
+use crate::sim::scenario::{AttitudeSource, Scenario, Terrain, VoScale};
+pub use crate::sim::sensors::{ahrs_reading, frame_noise_seed, ins_track, start, Flight, Start};
 use crate::terrain::plane::fit_plane;
 use crate::terrain::Dem;
 use crate::vision::camera::CameraPose;
@@ -52,100 +53,9 @@ use crate::vision::dead_reckoning::VisualOdometry;
 use crate::vision::features::{FeatureField, World};
 use crate::vision::odometry::{Displacement, GroundPlane};
 use crate::vision::VisionError;
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
-
-/// The seed of run `index` of a Monte Carlo with seed `seed` (SplitMix64 mixing, so
-/// neighbouring runs get unrelated streams).
-pub fn run_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(index.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The true track: camera times and horizontal positions (map frame, m).
-pub fn truth_track(scn: &Scenario, terrain: &Terrain) -> Result<(Vec<f64>, Vec<[f64; 2]>)> {
-    let tr = &scn.trajectory;
-    let rate = scn.camera.rate_hz;
-    let c = terrain.center;
-    let pts: Vec<[f64; 2]> = match &tr.waypoints_m {
-        Some(w) => w.iter().map(|p| [c[0] + p[0], c[1] + p[1]]).collect(),
-        None => {
-            let h = tr.heading_deg.to_radians();
-            let len = tr.speed_mps * tr.duration_s;
-            let s = [c[0] + tr.start_m[0], c[1] + tr.start_m[1]];
-            vec![s, [s[0] + len * h.sin(), s[1] + len * h.cos()]]
-        }
-    };
-    let seg: Vec<f64> = pts
-        .windows(2)
-        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-        .collect();
-    let total: f64 = seg.iter().sum();
-    let duration = total / tr.speed_mps;
-    let n = (duration * rate + 1e-9).floor() as usize;
-    if n < 2 {
-        return Err(Error::invalid(
-            "trajectory",
-            "shorter than two camera frames",
-        ));
-    }
-    let mut times = Vec::with_capacity(n + 1);
-    let mut track = Vec::with_capacity(n + 1);
-    for k in 0..=n {
-        let t = k as f64 / rate;
-        let mut d = (t * tr.speed_mps).min(total);
-        let mut i = 0;
-        while i + 1 < seg.len() && d > seg[i] {
-            d -= seg[i];
-            i += 1;
-        }
-        let f = if seg[i] > 0.0 { d / seg[i] } else { 0.0 };
-        let (a, b) = (pts[i], pts[i + 1]);
-        times.push(t);
-        track.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
-    }
-    let (xa, xb, ya, yb) = terrain.dem.map_extent();
-    if let Some(p) = track
-        .iter()
-        .find(|p| !(p[0] > xa && p[0] < xb && p[1] > ya && p[1] < yb))
-    {
-        return Err(Error::invalid(
-            "trajectory",
-            format!(
-                "the track leaves the map at ({:.0}, {:.0}) m (map spans x {xa:.0}..{xb:.0}, y {ya:.0}..{yb:.0})",
-                p[0], p[1]
-            ),
-        ));
-    }
-    Ok((times, track))
-}
-
-/// A simulated flight before filtering.
-#[derive(Debug, Clone)]
-pub struct Flight {
-    pub times: Vec<f64>,
-    pub truth: Vec<[f64; 2]>,
-    /// Pure-INS positions.
-    pub ins: Vec<[f64; 2]>,
-    /// Vision-only positions.
-    pub vo: Vec<[f64; 2]>,
-    /// The sensor log (dx, dy and q from the VO; agl from the altimeter; truth).
-    pub log: Vec<LogRow>,
-    /// Frame pairs the VO could not solve.
-    pub vo_failures: usize,
-    /// The initial fix drawn for this run, the TRN prior mean (map frame, m).
-    pub prior_mean: [f64; 2],
-    /// The AHRS's reading of the camera-to-map rotation `R_map←cam` at each frame
-    /// ([`ahrs_reading`] of the true pose with `[attitude] ahrs_sigma_deg`): drawn
-    /// whatever the attitude source, and what the VO used when it is the AHRS.
-    pub ahrs: Vec<Matrix3<f64>>,
-}
 
 /// What [`CameraRun::fly`] measured: the sensor log, the vision-only track, the pairs
 /// the VO could not solve and the AHRS readings of every frame.
@@ -154,21 +64,6 @@ struct Flown {
     vo_track: Vec<[f64; 2]>,
     vo_failures: usize,
     ahrs: Vec<Matrix3<f64>>,
-}
-
-/// Yaw (heading, rad clockwise from north) of the track at each frame: the direction
-/// to the next frame's position (from the previous one at the last frame).
-pub fn headings(track: &[[f64; 2]]) -> Vec<f64> {
-    (0..track.len())
-        .map(|k| {
-            let (a, b) = if k + 1 < track.len() {
-                (track[k], track[k + 1])
-            } else {
-                (track[k - 1], track[k])
-            };
-            (b[0] - a[0]).atan2(b[1] - a[1])
-        })
-        .collect()
 }
 
 /// The plane that best fits the DEM over the footprint of a level nadir camera at
@@ -258,16 +153,6 @@ impl Ground<'_> {
     }
 }
 
-/// Closest the flight may come to the terrain (m): below it the nadir camera's
-/// footprint is a few metres wide and the altimeter model (no beam width) is wrong.
-pub const MIN_CLEARANCE_M: f64 = 50.0;
-/// Per-axis variance (m²) given to a frame pair the VO could not solve: its repeated
-/// displacement is a guess worth ±10 m at 1 Hz and 30 m/s.
-pub const VO_FAILED_VARIANCE_M2: f64 = 100.0;
-/// Smallest pixel σ the VO is told (px): a noise-free simulation still needs a finite
-/// weight in the VO's covariance.
-pub const MIN_PIXEL_SIGMA_PX: f64 = 1e-3;
-
 /// Simulates the sensors of run `seed` (see the module docs); a rendered flight is
 /// flown by the navigator on the CPU backend ([`crate::sim::nav_flight::fly`]), its
 /// sensor log holding the navigator's VO steps.
@@ -277,50 +162,6 @@ pub fn simulate(scn: &Scenario, terrain: &Terrain, seed: u64) -> Result<Flight> 
         Some(_) => Ok(crate::sim::nav_flight::fly(&plan, seed, CpuBackend::new())?.flight),
         None => simulate_points(&plan, seed),
     }
-}
-
-/// Where a run starts: the initial fix, the baselines' offset from the true start,
-/// and the radar altimeter's readings, drawn from the run's streams.
-pub struct Start {
-    /// The initial fix `x̂_0` (map, m), the TRN prior's mean.
-    pub fix: [f64; 2],
-    /// Where the baselines start, as an offset from the true start (m).
-    pub start_err: [f64; 2],
-    /// The radar altimeter's reading at each frame (m).
-    pub agl: Vec<f64>,
-}
-
-/// The start of a run of `plan` ([`Start`]), from the prior and altimeter streams.
-pub fn start(plan: &FlightPlan, rng: &mut Streams) -> Result<Start> {
-    let (scn, truth) = (plan.scn, &plan.truth);
-    // The initial fix (its own sub-stream, so drawing it first changes no other draw).
-    let p = &scn.filter.prior;
-    let (zx, zy): (f64, f64) = (
-        StandardNormal.sample(&mut rng.prior),
-        StandardNormal.sample(&mut rng.prior),
-    );
-    let fix = [truth[0][0] + p.sigma_x * zx, truth[0][1] + p.sigma_y * zy];
-    let start_err = match scn.baselines.start {
-        BaselineStart::Fix => [fix[0] - truth[0][0], fix[1] - truth[0][1]],
-        BaselineStart::Truth => [0.0, 0.0],
-    };
-    let agl = altimeter_readings(scn, &plan.terrain.dem, truth, plan.alt, &mut rng.altimeter)?;
-    Ok(Start {
-        fix,
-        start_err,
-        agl,
-    })
-}
-
-/// The pure-INS track of a run: truth + the INS error ([`ins::position_errors`]) +
-/// the baselines' start offset.
-pub fn ins_track(plan: &FlightPlan, start_err: [f64; 2], rng: &mut Streams) -> Vec<[f64; 2]> {
-    let ins_err = ins::position_errors(&plan.scn.ins, &plan.times, &mut rng.ins);
-    plan.truth
-        .iter()
-        .zip(&ins_err)
-        .map(|(t, e)| [t[0] + start_err[0] + e[0], t[1] + start_err[1] + e[1]])
-        .collect()
 }
 
 /// Simulates run `seed` of a point-model plan (module docs).
@@ -339,50 +180,6 @@ pub fn simulate_points(plan: &FlightPlan, seed: u64) -> Result<Flight> {
         vo_failures: flown.vo_failures,
         ahrs: flown.ahrs,
     })
-}
-
-/// The radar altimeter along the true track: `agl_k = alt − h(x_k) + bias + σ·z_k`.
-/// Refuses a track over a void or closer than [`MIN_CLEARANCE_M`] to the terrain.
-fn altimeter_readings(
-    scn: &Scenario,
-    dem: &Dem,
-    truth: &[[f64; 2]],
-    alt: f64,
-    rng: &mut ChaCha8Rng,
-) -> Result<Vec<f64>> {
-    let mut agl = Vec::with_capacity(truth.len());
-    for p in truth {
-        let h = dem.height_at(p[0], p[1]);
-        if !h.is_finite() {
-            return Err(Error::invalid(
-                "trajectory",
-                format!("no terrain height at ({:.0}, {:.0})", p[0], p[1]),
-            ));
-        }
-        if alt - h < MIN_CLEARANCE_M {
-            return Err(Error::invalid(
-                "trajectory",
-                format!("altitude {alt:.0} m is within {MIN_CLEARANCE_M:.0} m of the terrain ({h:.0} m)"),
-            ));
-        }
-        let z: f64 = StandardNormal.sample(rng);
-        agl.push(alt - h + scn.altimeter.bias_m + scn.altimeter.sigma_m * z);
-    }
-    Ok(agl)
-}
-
-/// The seed of the sensor noise of run `seed`'s rendered frames (frame k is
-/// `renderer.render(&pose_k, frame_noise_seed(seed), k)`).
-pub fn frame_noise_seed(seed: u64) -> u64 {
-    Streams::new(seed).frames
-}
-
-/// An AHRS reading of the camera-to-map rotation `r`: `r` turned by a rotation vector
-/// of three independent `N(0, sigma_rad²)` components, drawn from `rng` in x, y, z order.
-pub fn ahrs_reading(r: &Matrix3<f64>, sigma_rad: f64, rng: &mut ChaCha8Rng) -> Matrix3<f64> {
-    let mut g = || -> f64 { StandardNormal.sample(&mut *rng) };
-    let w = Vector3::new(g(), g(), g()) * sigma_rad;
-    Rotation3::new(w).matrix() * r
 }
 
 /// The camera, the feature world and the altimeter readings of one point-model flight.

@@ -5,7 +5,8 @@
 //! - [`scenario`]: the scenario TOML (terrain, trajectory, camera, altimeter, attitude,
 //!   INS, filter, Monte Carlo).
 //! - [`ins`]: the horizontal INS error-state model (the pure-INS baseline).
-//! - [`flight`]: one flight: truth, sensors, INS, vision-only and TRN solutions.
+//! - [`flight`]: one flight: truth, sensors, INS, vision-only and TRN solutions; its
+//!   sensors' draws shared with the rendered flights are [`sensors`]'.
 //! - [`plan`]: a scenario resolved once into what its flights need (track, camera,
 //!   renderer, VO and navigator options) and each run's seeded streams.
 //! - [`nav_flight`]: a rendered flight (`model = "render"`) flown by the navigator
@@ -29,6 +30,7 @@ pub mod nav_flight;
 pub mod plan;
 pub mod run_camera;
 pub mod scenario;
+pub mod sensors;
 pub mod telemetry;
 pub mod vo_accuracy;
 pub mod vo_pair;

@@ -1,8 +1,8 @@
 //! A rendered flight (`[camera] model = "render"`) flown by the navigator: the
 //! real-frame path of `vtrn nav`, fed from memory.
 //!
-//! Run `seed`'s sensors are drawn as for the point model ([`flight::start`]: the fix,
-//! the radar altimeter; [`flight::ahrs_reading`] per frame with
+//! Run `seed`'s sensors are drawn as for the point model ([`sensors::start`]: the fix,
+//! the radar altimeter; [`sensors::ahrs_reading`] per frame with
 //! `[attitude] ahrs_sigma_deg`, the pure-INS track), then written as a real flight
 //! logs them: the telemetry of [`crate::sim::telemetry::flight_telemetry`] (the
 //! altimeter, the altitude, the airframe attitude through the default nadir mount, the
@@ -28,8 +28,8 @@ use crate::nav::{NavStep, Navigator, VoMethod};
 use crate::pmf::backend::Backend;
 use crate::pmf::filter::{Estimate, StageTimes};
 use crate::sensor_log::LogRow;
-use crate::sim::flight::{self, Flight};
 use crate::sim::plan::{FlightPlan, Streams};
+use crate::sim::sensors::{self, Flight};
 use crate::sim::telemetry::flight_telemetry;
 
 /// A rendered flight through the navigator.
@@ -44,7 +44,7 @@ pub struct Navigated {
     pub stages: StageTimes,
 }
 
-/// Flies run `seed` (a [`flight::run_seed`]) of the rendered `plan` through a
+/// Flies run `seed` (a [`crate::sim::plan::run_seed`]) of the rendered `plan` through a
 /// navigator on `backend` (module docs). An error for a plan without a rendered
 /// camera, a track too close to the terrain, or a navigator error (a filter failure).
 pub fn fly<B: Backend>(plan: &FlightPlan, seed: u64, backend: B) -> Result<Navigated> {
@@ -56,18 +56,18 @@ pub fn fly<B: Backend>(plan: &FlightPlan, seed: u64, backend: B) -> Result<Navig
     })?;
     let scn = plan.scn;
     let mut rng = Streams::new(seed);
-    let start = flight::start(plan, &mut rng)?;
+    let start = sensors::start(plan, &mut rng)?;
     let sigma = scn.attitude.ahrs_sigma_deg.to_radians();
     let ahrs = cam
         .poses
         .iter()
-        .map(|p| flight::ahrs_reading(&p.r_map_from_cam, sigma, &mut rng.ahrs))
+        .map(|p| sensors::ahrs_reading(&p.r_map_from_cam, sigma, &mut rng.ahrs))
         .collect();
     let mut f = Flight {
         prior_mean: start.fix,
         times: plan.times.clone(),
         truth: plan.truth.clone(),
-        ins: flight::ins_track(plan, start.start_err, &mut rng),
+        ins: sensors::ins_track(plan, start.start_err, &mut rng),
         vo: Vec::new(),
         log: sensor_rows(plan, &start.agl),
         vo_failures: 0,

@@ -16,7 +16,6 @@
 
 use crate::error::{Error, Result};
 use crate::nav::NavOptions;
-use crate::sim::flight::{self, MIN_PIXEL_SIGMA_PX, VO_FAILED_VARIANCE_M2};
 use crate::sim::frames::{Albedo, AlbedoCache, Renderer};
 use crate::sim::scenario::{AttitudeSource, FrameModel, Scenario, Terrain, VoScale};
 use crate::terrain::Dem;
@@ -35,10 +34,10 @@ use std::sync::Arc;
 pub struct FlightPlan<'a> {
     pub scn: &'a Scenario,
     pub terrain: &'a Terrain,
-    /// Camera times (s) and the true horizontal track (map, m): [`flight::truth_track`].
+    /// Camera times (s) and the true horizontal track (map, m): [`truth_track`].
     pub times: Vec<f64>,
     pub truth: Vec<[f64; 2]>,
-    /// The track's heading at each frame (rad clockwise from north): [`flight::headings`].
+    /// The track's heading at each frame (rad clockwise from north): [`headings`].
     pub yaw: Vec<f64>,
     /// Flight altitude above the DEM's datum (m): the map's mean height + the
     /// trajectory's `altitude_m`.
@@ -70,8 +69,8 @@ impl<'a> FlightPlan<'a> {
     /// a camera that cannot be built, or a rendered scenario the navigator cannot fly
     /// (module docs).
     pub fn new(scn: &'a Scenario, terrain: &'a Terrain) -> Result<FlightPlan<'a>> {
-        let (times, truth) = flight::truth_track(scn, terrain)?;
-        let yaw = flight::headings(&truth);
+        let (times, truth) = truth_track(scn, terrain)?;
+        let yaw = headings(&truth);
         let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
         let camera = scenario_camera(scn)?;
         let render = match scn.camera.model {
@@ -144,7 +143,7 @@ pub struct Streams {
 }
 
 impl Streams {
-    /// The streams of the run seeded `seed` (a [`flight::run_seed`]).
+    /// The streams of the run seeded `seed` (a [`run_seed`]).
     pub fn new(seed: u64) -> Streams {
         let mut master = ChaCha8Rng::seed_from_u64(seed);
         let mut sub = || ChaCha8Rng::seed_from_u64(master.random::<u64>());
@@ -207,7 +206,7 @@ fn lowest_height(dem: &Dem) -> f64 {
 pub fn texture(scn: &Scenario, terrain: &Terrain) -> Result<Arc<AlbedoCache>> {
     let albedo = Albedo::new(scn.camera.texture_seed);
     let build = || -> Result<Arc<AlbedoCache>> {
-        let (_, truth) = flight::truth_track(scn, terrain)?;
+        let (_, truth) = truth_track(scn, terrain)?;
         let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
         let cam = &scn.camera;
         let f = scenario_camera(scn)?.intrinsics.a;
@@ -241,9 +240,9 @@ pub fn texture(scn: &Scenario, terrain: &Terrain) -> Result<Arc<AlbedoCache>> {
 /// The true camera pose of every frame of a flight (level nadir camera on the true
 /// track at the flight altitude, yaw = the track's heading), as the renderer sees it.
 pub fn camera_poses(scn: &Scenario, terrain: &Terrain) -> Result<Vec<CameraPose>> {
-    let (_, truth) = flight::truth_track(scn, terrain)?;
+    let (_, truth) = truth_track(scn, terrain)?;
     let alt = terrain.mean_height_m + scn.trajectory.altitude_m;
-    Ok(poses_of(&truth, &flight::headings(&truth), alt))
+    Ok(poses_of(&truth, &headings(&truth), alt))
 }
 
 /// The renderer of a scenario's camera over its terrain with `texture`.
@@ -339,4 +338,98 @@ pub fn ahrs_process_sigma_deg(scn: &Scenario) -> f64 {
         VoScale::Depth => 0.0,
         VoScale::Footprint | VoScale::Altimeter => scn.attitude.ahrs_sigma_deg,
     }
+}
+
+/// Closest the flight may come to the terrain (m): below it the nadir camera's
+/// footprint is a few metres wide and the altimeter model (no beam width) is wrong.
+pub const MIN_CLEARANCE_M: f64 = 50.0;
+/// Per-axis variance (m²) given to a frame pair the VO could not solve: its repeated
+/// displacement is a guess worth ±10 m at 1 Hz and 30 m/s.
+pub const VO_FAILED_VARIANCE_M2: f64 = 100.0;
+/// Smallest pixel σ the VO is told (px): a noise-free simulation still needs a finite
+/// weight in the VO's covariance.
+pub const MIN_PIXEL_SIGMA_PX: f64 = 1e-3;
+
+/// The seed of run `index` of a Monte Carlo with seed `seed` (SplitMix64 mixing, so
+/// neighbouring runs get unrelated streams).
+pub fn run_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index.wrapping_add(1).wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The true track: camera times and horizontal positions (map frame, m).
+pub fn truth_track(scn: &Scenario, terrain: &Terrain) -> Result<(Vec<f64>, Vec<[f64; 2]>)> {
+    let tr = &scn.trajectory;
+    let rate = scn.camera.rate_hz;
+    let c = terrain.center;
+    let pts: Vec<[f64; 2]> = match &tr.waypoints_m {
+        Some(w) => w.iter().map(|p| [c[0] + p[0], c[1] + p[1]]).collect(),
+        None => {
+            let h = tr.heading_deg.to_radians();
+            let len = tr.speed_mps * tr.duration_s;
+            let s = [c[0] + tr.start_m[0], c[1] + tr.start_m[1]];
+            vec![s, [s[0] + len * h.sin(), s[1] + len * h.cos()]]
+        }
+    };
+    let seg: Vec<f64> = pts
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .collect();
+    let total: f64 = seg.iter().sum();
+    let duration = total / tr.speed_mps;
+    let n = (duration * rate + 1e-9).floor() as usize;
+    if n < 2 {
+        return Err(Error::invalid(
+            "trajectory",
+            "shorter than two camera frames",
+        ));
+    }
+    let mut times = Vec::with_capacity(n + 1);
+    let mut track = Vec::with_capacity(n + 1);
+    for k in 0..=n {
+        let t = k as f64 / rate;
+        let mut d = (t * tr.speed_mps).min(total);
+        let mut i = 0;
+        while i + 1 < seg.len() && d > seg[i] {
+            d -= seg[i];
+            i += 1;
+        }
+        let f = if seg[i] > 0.0 { d / seg[i] } else { 0.0 };
+        let (a, b) = (pts[i], pts[i + 1]);
+        times.push(t);
+        track.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+    }
+    let (xa, xb, ya, yb) = terrain.dem.map_extent();
+    if let Some(p) = track
+        .iter()
+        .find(|p| !(p[0] > xa && p[0] < xb && p[1] > ya && p[1] < yb))
+    {
+        return Err(Error::invalid(
+            "trajectory",
+            format!(
+                "the track leaves the map at ({:.0}, {:.0}) m (map spans x {xa:.0}..{xb:.0}, y {ya:.0}..{yb:.0})",
+                p[0], p[1]
+            ),
+        ));
+    }
+    Ok((times, track))
+}
+
+/// Yaw (heading, rad clockwise from north) of the track at each frame: the direction
+/// to the next frame's position (from the previous one at the last frame).
+pub fn headings(track: &[[f64; 2]]) -> Vec<f64> {
+    (0..track.len())
+        .map(|k| {
+            let (a, b) = if k + 1 < track.len() {
+                (track[k], track[k + 1])
+            } else {
+                (track[k - 1], track[k])
+            };
+            (b[0] - a[0]).atan2(b[1] - a[1])
+        })
+        .collect()
 }

@@ -10,11 +10,12 @@
 //! turned into airframe Euler angles through the default nadir mount
 //! ([`CameraMount::body_to_ned_of`]), so that a navigator reading the file sees the
 //! attitudes the simulator's VO saw; otherwise the true attitude of the level flight:
-//! roll 0, pitch 0, yaw the track's heading ([`flight::headings`]).
+//! roll 0, pitch 0, yaw the track's heading ([`headings`]).
 
 use crate::nav::telemetry::{Telemetry, TelemetryRow};
-use crate::sim::flight::{self, Flight};
+use crate::sim::plan::headings;
 use crate::sim::scenario::{AttitudeSource, Scenario};
+use crate::sim::sensors::Flight;
 use crate::vision::mount::{AirframeAttitude, CameraMount};
 
 /// The telemetry of `flight`, a flight of `scn` (see the module docs).
@@ -22,7 +23,7 @@ pub fn flight_telemetry(scn: &Scenario, flight: &Flight) -> Telemetry {
     let noisy_ahrs =
         scn.attitude.source == AttitudeSource::Ahrs && scn.attitude.ahrs_sigma_deg > 0.0;
     let mount = CameraMount::default();
-    let yaw = flight::headings(&flight.truth);
+    let yaw = headings(&flight.truth);
     let rows = flight
         .log
         .iter()

@@ -1,6 +1,7 @@
-//! The POSES.csv parser of `vtrn vo`: per frame name its time, height above ground,
-//! optional camera attitude and optional altitude, every value checked, an error
-//! naming the line and column.
+//! POSES.csv, the per-frame poses of `vtrn vo`: its parser (per frame name the time,
+//! height above ground, optional camera attitude and optional altitude, every value
+//! checked, an error naming the line and column), the checks a run makes of it
+//! against the frames, and its writer (what `vtrn simulate --frames` writes).
 
 // `!(a > b)` is deliberate: it is also true when a value is NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -10,20 +11,20 @@ use crate::fsio;
 use crate::vision::pair::CameraAttitude;
 use csv::StringRecord;
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// One POSES.csv row.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Pose {
-    pub(super) t_s: f64,
-    pub(super) agl_m: f64,
-    pub(super) attitude: Option<CameraAttitude>,
-    pub(super) alt_m: Option<f64>,
+pub struct Pose {
+    pub t_s: f64,
+    pub agl_m: f64,
+    pub attitude: Option<CameraAttitude>,
+    pub alt_m: Option<f64>,
 }
 
 /// Reads POSES.csv: the pose of each frame, by file name. A frame named twice, a
 /// missing column, a value that is not a finite number or `agl_m ≤ 0` is an error.
-pub(super) fn parse_poses(path: &Path) -> Result<HashMap<String, Pose>> {
+pub fn parse_poses(path: &Path) -> Result<HashMap<String, Pose>> {
     let bytes = fsio::read_bytes(path)?;
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
@@ -179,4 +180,100 @@ impl Record<'_> {
         }
         Ok(v)
     }
+}
+
+/// The pose of each of `frames` from POSES.csv at `path`, in frame order; a frame
+/// without a row is an error naming it.
+pub fn frame_poses(path: &Path, frames: &[PathBuf]) -> Result<Vec<Pose>> {
+    let map = parse_poses(path)?;
+    frames
+        .iter()
+        .map(|f| {
+            let name = file_name(f);
+            map.get(&name).copied().ok_or_else(|| {
+                Error::format(
+                    path,
+                    Location::Whole,
+                    FormatKind::Missing,
+                    format!("no row for frame `{name}` ({})", f.display()),
+                )
+            })
+        })
+        .collect()
+}
+
+/// What a sensor log (`log`, asked for by the option `what`) needs of the poses of
+/// `frames` read from `path`: poses with an attitude and an altitude for every frame,
+/// and times that increase from frame to frame.
+pub fn check_log_poses(
+    what: &str,
+    log: &Path,
+    path: &Path,
+    poses: Option<&[Pose]>,
+    frames: &[PathBuf],
+) -> Result<()> {
+    let complete = |p: &[Pose]| p.iter().all(|q| q.attitude.is_some() && q.alt_m.is_some());
+    let Some(poses) = poses.filter(|p| complete(p)) else {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "{}: needs --poses with roll_deg, pitch_deg, yaw_deg and alt_m (east/north need the attitude, the sensor log needs the altitude)",
+                log.display()
+            ),
+        ));
+    };
+    for (w, f) in poses.windows(2).zip(&frames[1..]) {
+        if !(w[1].t_s > w[0].t_s) {
+            return Err(Error::format(
+                path,
+                Location::Whole,
+                FormatKind::BadValue,
+                format!(
+                    "t_s of frame `{}` is not after the previous frame's (the sensor log needs increasing times)",
+                    file_name(f)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// POSES.csv text of `rows` (frame name, pose; an attitude and an altitude in every
+/// row), through the `csv` writer (a name with a comma, a quote or a line break is
+/// quoted); numbers in Rust's shortest round-trip form.
+pub fn poses_csv(rows: &[(String, Pose)]) -> Result<String> {
+    let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
+    let bad = |e: csv::Error| Error::invalid("POSES.csv", e.to_string());
+    w.write_record([
+        "frame",
+        "t_s",
+        "agl_m",
+        "roll_deg",
+        "pitch_deg",
+        "yaw_deg",
+        "alt_m",
+    ])
+    .map_err(bad)?;
+    for (name, p) in rows {
+        let a = p.attitude.unwrap_or(CameraAttitude {
+            roll_deg: f64::NAN,
+            pitch_deg: f64::NAN,
+            yaw_deg: f64::NAN,
+        });
+        let alt = p.alt_m.unwrap_or(f64::NAN);
+        let nums = [p.t_s, p.agl_m, a.roll_deg, a.pitch_deg, a.yaw_deg, alt];
+        let mut rec = vec![name.clone()];
+        rec.extend(nums.iter().map(|v| v.to_string()));
+        w.write_record(&rec).map_err(bad)?;
+    }
+    let bytes = w.into_inner().map_err(|e| bad(e.into_error().into()))?;
+    String::from_utf8(bytes).map_err(|e| Error::invalid("POSES.csv", e.to_string()))
+}
+
+/// The file name of `p` (lossy UTF-8), empty when it has none: a frame's name in
+/// POSES.csv, VO.csv and EST.csv.
+pub fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
