@@ -10,7 +10,9 @@ use std::path::PathBuf;
 /// Arguments of `vtrn run`.
 ///
 /// Flies one flight of the scenario: truth, radar altimeter, camera frames through the
-/// homography VO, the pure-INS and vision-only baselines and the vision-based TRN;
+/// homography VO (with `[camera] model = "render"`: frames rendered from the DEM and
+/// flown through the navigator of `vtrn nav`, VO with DEM depths and filter in one
+/// pass), the pure-INS and vision-only baselines and the vision-based TRN;
 /// prints their errors and writes CSV files and SVG plots to --out, and the tracks as
 /// GeoJSON (tracks.geojson, WGS84) when the terrain is geographic (DTED, HGT, or a
 /// geographic GeoTIFF).

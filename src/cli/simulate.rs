@@ -20,7 +20,10 @@ use std::path::{Path, PathBuf};
 /// VO covariance q_xx, q_xy, q_yy) and, beside it, the filter configuration
 /// (`<log>.filter.toml`, with the prior drawn for this run and, for geographic DEMs, the
 /// local frame) and the map the flight used (`<log>.dem.tif`: the synthetic map or the
-/// DEM file's window), then prints the `vtrn replay` command that filters it.
+/// DEM file's window), then prints the `vtrn replay` command that filters it. With
+/// `[camera] model = "render"` the flight is flown by the navigator of `vtrn nav` (the
+/// rendered frames in memory) and the log's dx, dy and q are its VO steps, so that the
+/// replay reproduces its estimates.
 ///
 /// With `--frames DIR` it also renders the camera's frames from the DEM (the
 /// scenario's `[camera]`: size, field of view, `supersample`, `noise_dn`, sun,

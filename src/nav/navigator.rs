@@ -98,9 +98,13 @@ pub struct NavOptions {
     /// Pixel noise (px, 1σ per coordinate) of the VO covariance, finite and > 0;
     /// `None` (default): estimated from each solve's residuals.
     pub pixel_sigma_px: Option<f64>,
-    /// Altimeter noise (m, 1σ) in the VO covariance, finite, ≥ 0: the plane solve's
-    /// range error (and, in the terrain solve, the camera altitude's). Default 0.
+    /// Radar-altimeter noise (m, 1σ) of the plane solve's range in its covariance,
+    /// finite, ≥ 0; 0 (default): the filter's `noise.altimeter_sigma` (the same
+    /// sensor's σ the filter's update is told).
     pub altimeter_sigma_m: f64,
+    /// Noise (m, 1σ) of the altitude above the datum, the terrain solve's camera
+    /// height, in its covariance; finite, ≥ 0. Default 0 (an exact altitude).
+    pub altitude_sigma_m: f64,
     /// AHRS noise (degrees per frame and axis, 1σ) in the VO covariance, in [0, 10]
     /// (see [`super::vo_step`] for what reaches the filter). Default 0.
     pub ahrs_sigma_deg: f64,
@@ -121,6 +125,7 @@ impl Default for NavOptions {
             min_inliers: 12,
             pixel_sigma_px: None,
             altimeter_sigma_m: 0.0,
+            altitude_sigma_m: 0.0,
             ahrs_sigma_deg: 0.0,
             sample_window_s: 0.5,
             failed_variance_m2: 100.0,
@@ -154,6 +159,7 @@ impl NavOptions {
         }
         let ranges = [
             ("altimeter_sigma_m", self.altimeter_sigma_m, f64::MAX, "m"),
+            ("altitude_sigma_m", self.altitude_sigma_m, f64::MAX, "m"),
             ("ahrs_sigma_deg", self.ahrs_sigma_deg, 10.0, "degrees"),
             ("sample_window_s", self.sample_window_s, 3600.0, "s"),
         ];
@@ -320,12 +326,16 @@ impl<B: Backend> Navigator<B> {
     ) -> Result<Self> {
         opts.validate()?;
         let bias_m = filter.noise.altimeter_bias;
+        let mut vo_opts = opts.vo_options();
+        if opts.altimeter_sigma_m == 0.0 {
+            vo_opts.altimeter_sigma_m = filter.noise.altimeter_sigma;
+        }
         Ok(Navigator {
             filter: Filter::new(backend, dem.clone(), filter, prior)?,
             dem,
             camera,
             opts,
-            vo_opts: opts.vo_options(),
+            vo_opts,
             bias_m,
             attitudes: Series::new("attitude"),
             altimeter: Series::new("altimeter"),
@@ -497,6 +507,7 @@ impl<B: Backend> Navigator<B> {
             position: key.mean,
             position_cov: key.cov,
             altitude_m: self.altitude.nearest(key.t_s, w),
+            altitude_sigma_m: self.opts.altitude_sigma_m,
             range_m: self
                 .altimeter
                 .nearest(key.t_s, w)

@@ -12,7 +12,8 @@
 //!    `c = (x̂, ŷ, alt)`, `(x̂, ŷ)` the filter's posterior mean at frame 1. It is
 //!    refused (→ 3) when fewer than `min_inliers` rays meet the DEM (outside the map,
 //!    voids), when the solve fails, or when it cannot be repeated at the position's
-//!    spread (below).
+//!    spread (below). Its scale noise is the altitude's ([`PairContext::altitude_sigma_m`]),
+//!    not the radar altimeter's: the depths come from the DEM and the altitude.
 //! 3. **Plane** ([`measure_displacement`], AHRS attitudes, level ground at the
 //!    altimeter's vertical range below camera 1, bias removed), when the range is
 //!    known. Over relief it reads parallax as motion; it is the fallback.
@@ -94,8 +95,11 @@ pub struct PairContext<'a> {
     /// The filter's posterior mean at frame 1 (map, m) and its covariance (m²).
     pub position: [f64; 2],
     pub position_cov: [[f64; 2]; 2],
-    /// Camera 1's altitude above the DEM datum (m), for the terrain solve.
+    /// Camera 1's altitude above the DEM datum (m), for the terrain solve, and its
+    /// noise (m, 1σ), which replaces [`VoOptions::altimeter_sigma_m`] (the plane
+    /// solve's range noise) in the terrain solve's covariance.
     pub altitude_m: Option<f64>,
+    pub altitude_sigma_m: f64,
     /// The altimeter's vertical range below camera 1, bias removed (m, > 0), for the
     /// plane solve.
     pub range_m: Option<f64>,
@@ -157,7 +161,11 @@ pub fn solve(
     };
     let mut status = None;
     if let Some(alt) = ctx.altitude_m {
-        match terrain_step(&p0, &p1, ctx, alt, &att, &fixed)? {
+        let at_altitude = VoOptions {
+            altimeter_sigma_m: ctx.altitude_sigma_m,
+            ..fixed
+        };
+        match terrain_step(&p0, &p1, ctx, alt, &att, &at_altitude)? {
             Ok(s) => return Ok(Ok(s)),
             Err(s) => status = Some(s),
         }

@@ -272,15 +272,17 @@ pub fn frontend_options(scn: &Scenario) -> FrontendOptions {
 
 /// The navigator's options of a rendered flight: the scenario's front end
 /// ([`frontend_options`]), MSAC at 2 px with at least 12 inliers, the pixel noise
-/// estimated from the residuals, the altimeter's and the AHRS's σ, readings within
-/// 0.5 s, [`VO_FAILED_VARIANCE_M2`] for a repeated step.
+/// estimated from the residuals, the plane solve's range noise the filter's
+/// `noise.altimeter_sigma` (as `vtrn nav` takes it), an exact altitude, the AHRS's σ,
+/// readings within 0.5 s, [`VO_FAILED_VARIANCE_M2`] for a repeated step.
 pub fn nav_options(scn: &Scenario) -> NavOptions {
     NavOptions {
         frontend: frontend_options(scn),
         ransac_px: 2.0,
         min_inliers: 12,
         pixel_sigma_px: None,
-        altimeter_sigma_m: scn.altimeter.sigma_m,
+        altimeter_sigma_m: 0.0,
+        altitude_sigma_m: 0.0,
         ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
         sample_window_s: 0.5,
         failed_variance_m2: VO_FAILED_VARIANCE_M2,

@@ -142,6 +142,64 @@ fn nav_from_disk_equals_the_navigator_in_memory() {
     }
 }
 
+/// The simulator's rendered flight (`vtrn run`, `vtrn montecarlo` with
+/// `model = "render"`) is the navigator fed from memory: its steps equal those of a
+/// navigator with the same options fed the files `vtrn simulate --frames` wrote (the
+/// PNG frames, frames.csv, the telemetry, the filter and camera files), to the
+/// rounding of the telemetry's degrees; its sensor log holds the navigator's shifts.
+#[test]
+fn the_simulators_rendered_flight_is_the_navigator_on_its_files() {
+    use vtrn::nav::frame_times;
+    use vtrn::sim::nav_flight;
+    use vtrn::sim::plan::FlightPlan;
+    let (dir, scn_path) = simulated("nav-sim-is-nav");
+    let scn = Scenario::load(&scn_path).unwrap();
+    let terrain = scn.terrain().unwrap();
+    let plan = FlightPlan::new(&scn, &terrain).unwrap();
+    let sim = nav_flight::fly(&plan, run_seed(3, 0), CpuBackend::new()).unwrap();
+    assert_eq!(sim.flight.vo_failures, 0);
+
+    let cfg = FilterFile::load(&dir.join("log.filter.toml")).unwrap();
+    let dem = std::sync::Arc::new(vtrn::terrain::io::open(dir.join("log.dem.tif")).unwrap());
+    let prior = cfg.prior_on(&dem).unwrap();
+    let model = CameraModel::load(&dir.join("log.camera.toml")).unwrap();
+    let telemetry = Telemetry::read(&dir.join("log.telemetry.csv")).unwrap();
+    let opts = plan.render.as_ref().unwrap().nav;
+    let mut navigator =
+        Navigator::new(CpuBackend::new(), dem, cfg.tuning(), prior, model, opts).unwrap();
+    let frames_dir = dir.join("frames");
+    let frames = frame_times(&frames_dir, Some(&frames_dir.join("frames.csv")), None).unwrap();
+    let images = frames
+        .iter()
+        .map(|(p, t)| (*t, move || vtrn::vision::image::load_luminance(p)));
+    let window = opts.sample_window_s;
+    let disk = navigate(
+        &mut navigator,
+        &telemetry,
+        &model.mount,
+        window,
+        images,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(disk.len(), sim.steps.len());
+    for (k, (d, m)) in disk.iter().zip(&sim.steps).enumerate() {
+        let (a, b) = (d.estimate.moments.mean, m.estimate.moments.mean);
+        let gap = (a[0] - b[0]).hypot(a[1] - b[1]);
+        assert!(gap < 1e-6, "frame {k}: disk {a:?} memory {b:?}");
+        assert_eq!(d.status, m.status, "frame {k}");
+        assert_eq!(d.vo.map(|v| v.method), m.vo.map(|v| v.method), "frame {k}");
+        if let Some(vo) = &m.vo {
+            let row = &sim.flight.log[k];
+            assert_eq!([row.dx, row.dy], vo.delta_map, "frame {k}: the log's shift");
+            assert_eq!(row.q, Some(vo.q_map), "frame {k}: the log's process noise");
+        }
+    }
+    // The in-memory estimates are the ones the flight's Monte Carlo scores.
+    let last = sim.estimates.last().unwrap().moments.mean;
+    assert_eq!(last, sim.steps.last().unwrap().estimate.moments.mean);
+}
+
 /// Bad input is a one-line error naming the file (and the line where there is one),
 /// and nothing is written: a frames.csv that omits a frame, telemetry whose time goes
 /// backwards, a frame that does not decode, a camera file of another size. Telemetry
