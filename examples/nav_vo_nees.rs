@@ -9,7 +9,8 @@
 //! against the reported covariance (2 is consistent).
 //!
 //!   cargo run --release --example nav_vo_nees -- SCENARIO [--seeds N] [--frames K]
-//!       [--ahrs-sigma-deg S] [--told-sigma-deg T]
+//!       [--ahrs-sigma-deg S] [--told-sigma-deg T] [--track-floor-px F]
+//!       [--plane-scale-sigma P]   (the covariance floors, default the navigator's)
 
 use nalgebra::{Matrix2, Vector2};
 use rand::SeedableRng;
@@ -36,6 +37,10 @@ fn main() -> vtrn::Result<()> {
     let frames = arg(&args, "--frames").map(|f| f as usize);
     let sigma = arg(&args, "--ahrs-sigma-deg").unwrap_or(0.0);
     let told = arg(&args, "--told-sigma-deg").unwrap_or(sigma);
+    let floor =
+        arg(&args, "--track-floor-px").unwrap_or(vtrn::nav::vo_step::DEFAULT_TRACK_FLOOR_PX);
+    let plane_sigma =
+        arg(&args, "--plane-scale-sigma").unwrap_or(vtrn::nav::vo_step::DEFAULT_PLANE_SCALE_SIGMA);
     let mut scn = Scenario::load(std::path::Path::new(&path))?;
     scn.camera.model = FrameModel::Render;
     if let Some(k) = frames {
@@ -81,6 +86,8 @@ fn main() -> vtrn::Result<()> {
                     position_cov: [[1.0, 0.0], [0.0, 1.0]],
                     altitude_m: with_alt.then_some(a.z),
                     altitude_sigma_m: 0.0,
+                    track_floor_px: floor,
+                    plane_scale_sigma: plane_sigma,
                     range_m: Some(a.z - h),
                 };
                 vo.estimate.ransac.as_mut().expect("MSAC").seed = k as u64;
@@ -100,7 +107,7 @@ fn main() -> vtrn::Result<()> {
         err.sort_by(f64::total_cmp);
         let med = err.get(err.len() / 2).copied().unwrap_or(f64::NAN);
         println!(
-            "{path}: {name} solve, {n} pairs, AHRS {sigma}° (told {told}°): mean VO NEES {:.2}, median step error {med:.3} m",
+            "{path}: {name} solve, {n} pairs, AHRS {sigma}° (told {told}°), floors {floor} px / {plane_sigma}: mean VO NEES {:.2}, median step error {med:.3} m",
             sum / n.max(1) as f64
         );
     }

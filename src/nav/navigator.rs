@@ -108,6 +108,12 @@ pub struct NavOptions {
     /// AHRS noise (degrees per frame and axis, 1σ) in the VO covariance, in [0, 10]
     /// (see [`super::vo_step`] for what reaches the filter). Default 0.
     pub ahrs_sigma_deg: f64,
+    /// The terrain solve's shared tracking offset (px, 1σ, finite, ≥ 0; see
+    /// [`super::vo_step`]). Default [`super::vo_step::DEFAULT_TRACK_FLOOR_PX`].
+    pub track_floor_px: f64,
+    /// The plane solve's relative scale error (1σ, finite, in [0, 1]; see
+    /// [`super::vo_step`]). Default [`super::vo_step::DEFAULT_PLANE_SCALE_SIGMA`].
+    pub plane_scale_sigma: f64,
     /// Altimeter and altitude readings count at a frame within this distance in time
     /// (s); also how far an attitude is held beyond its first or last sample. In
     /// [0, 3600]. Default 0.5.
@@ -126,6 +132,8 @@ impl Default for NavOptions {
             pixel_sigma_px: None,
             altimeter_sigma_m: 0.0,
             altitude_sigma_m: 0.0,
+            track_floor_px: super::vo_step::DEFAULT_TRACK_FLOOR_PX,
+            plane_scale_sigma: super::vo_step::DEFAULT_PLANE_SCALE_SIGMA,
             ahrs_sigma_deg: 0.0,
             sample_window_s: 0.5,
             failed_variance_m2: 100.0,
@@ -160,6 +168,8 @@ impl NavOptions {
         let ranges = [
             ("altimeter_sigma_m", self.altimeter_sigma_m, f64::MAX, "m"),
             ("altitude_sigma_m", self.altitude_sigma_m, f64::MAX, "m"),
+            ("track_floor_px", self.track_floor_px, 100.0, "px"),
+            ("plane_scale_sigma", self.plane_scale_sigma, 1.0, ""),
             ("ahrs_sigma_deg", self.ahrs_sigma_deg, 10.0, "degrees"),
             ("sample_window_s", self.sample_window_s, 3600.0, "s"),
         ];
@@ -508,6 +518,8 @@ impl<B: Backend> Navigator<B> {
             position_cov: key.cov,
             altitude_m: self.altitude.nearest(key.t_s, w),
             altitude_sigma_m: self.opts.altitude_sigma_m,
+            track_floor_px: self.opts.track_floor_px,
+            plane_scale_sigma: self.opts.plane_scale_sigma,
             range_m: self
                 .altimeter
                 .nearest(key.t_s, w)

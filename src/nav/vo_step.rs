@@ -38,6 +38,26 @@
 //! the term therefore widens the prediction by what the position error adds to the
 //! step without modelling that the step's error follows the position's.
 //!
+//! # Floors
+//!
+//! Both solves' own covariances (pixel noise from the residuals, independent per
+//! feature) shrink as 1/√n with the features; two errors do not.
+//! - **Terrain**: a sub-pixel tracking offset shared by every feature of the pair (the
+//!   front end's interpolation, the renderer's or the lens's blur: not independent per
+//!   corner) moves the whole image, as a rotation of `σ/f` rad would; at range `d` it
+//!   is a step error of `d·σ/f` per axis. [`PairContext::track_floor_px`] is that σ
+//!   (default [`DEFAULT_TRACK_FLOOR_PX`]), added to the covariance and the process
+//!   noise as `(d σ/f)²·I` (`d` the mean depth). Measured without it (rendered
+//!   paper-rough-render frames, exact attitudes, 40 pairs, `examples/nav_vo_nees.rs`):
+//!   VO NEES 23.6, median step error 0.024 m at 2 km; the default floor is the one
+//!   that brings the mean to 2 on those pairs.
+//! - **Plane**: over relief the homography's one plane reads the parallax as motion,
+//!   a scale and direction error that grows with the relief in the footprint, which
+//!   the plane solve cannot see. [`PairContext::plane_scale_sigma`] (default
+//!   [`DEFAULT_PLANE_SCALE_SIGMA`]) adds `(s·|Δ|)²·I`. Measured without it (same
+//!   pairs): VO NEES 108.6, median step error 0.75 m of 30 m (2.5 %); the default is
+//!   the scale error that brings the mean to about 2 there.
+//!
 //! # Attitude noise
 //!
 //! [`VoOptions::ahrs_sigma_deg`] enters the step's reported covariance ([`Solved::cov`])
@@ -81,6 +101,14 @@ impl VoMethod {
     }
 }
 
+/// Default shared tracking offset of the terrain solve (px, 1σ; module docs): 0.006 px,
+/// 0.016 m per axis at 2 km with a 772 px focal length; what makes the mean VO NEES 2
+/// on the measured pairs with exact attitudes (module docs).
+pub const DEFAULT_TRACK_FLOOR_PX: f64 = 0.006;
+/// Default relative scale error of the plane solve (1σ; module docs): 2 % of the step,
+/// what makes the mean VO NEES about 2 on the measured pairs over relief.
+pub const DEFAULT_PLANE_SCALE_SIGMA: f64 = 0.02;
+
 /// Smallest perturbation of the position for the Jacobian (m).
 pub const MIN_POSITION_STEP_M: f64 = 1.0;
 
@@ -100,6 +128,11 @@ pub struct PairContext<'a> {
     /// solve's range noise) in the terrain solve's covariance.
     pub altitude_m: Option<f64>,
     pub altitude_sigma_m: f64,
+    /// The terrain solve's floor (px, 1σ): a tracking offset shared by every feature
+    /// of the pair (module docs).
+    pub track_floor_px: f64,
+    /// The plane solve's relative scale error (1σ, a fraction of the step; module docs).
+    pub plane_scale_sigma: f64,
     /// The altimeter's vertical range below camera 1, bias removed (m, > 0), for the
     /// plane solve.
     pub range_m: Option<f64>,
@@ -175,7 +208,8 @@ pub fn solve(
     };
     match measure_displacement(&p0, &p1, k, range, &att, &fixed) {
         Ok(d) => {
-            let cov = horizontal(&d.cov_map);
+            let scale = ctx.plane_scale_sigma * d.delta_map.x.hypot(d.delta_map.y);
+            let cov = add_isotropic(horizontal(&d.cov_map), scale * scale);
             Ok(finite(Solved {
                 method: VoMethod::Plane,
                 delta: [d.delta_map.x, d.delta_map.y],
@@ -209,6 +243,11 @@ fn finite(s: Solved) -> Outcome {
     } else {
         Err(Unsolved::Pair(PairStatus::Degenerate))
     }
+}
+
+/// `c + v·I`.
+fn add_isotropic(c: [[f64; 2]; 2], v: f64) -> [[f64; 2]; 2] {
+    [[c[0][0] + v, c[0][1]], [c[1][0], c[1][1] + v]]
 }
 
 /// The horizontal block of a map covariance.
@@ -261,8 +300,11 @@ fn terrain_step(
     let Some(jpj) = position_term(step, ctx.position, &ctx.position_cov, delta) else {
         return Ok(Err(PairStatus::TooFewMatches));
     };
+    let floor = d.d_m * ctx.track_floor_px / ctx.intrinsics.a;
     let add = |c: [[f64; 2]; 2]| {
-        let m = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]) + jpj;
+        let m = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1])
+            + jpj
+            + Matrix2::identity() * (floor * floor);
         let m = 0.5 * (m + m.transpose());
         [[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]
     };

@@ -254,7 +254,7 @@ impl<'a> CameraRun<'a> {
         let mut last: ([f64; 2], [[f64; 2]; 2]) = ([0.0, 0.0], failed_cov);
         let mut ahrs_prev = ahrs_reading(&p0.r_map_from_cam, ahrs_sigma, &mut rng.ahrs);
         let mut ahrs_track = vec![ahrs_prev];
-        for k in 0..truth.len() {
+        for (k, true_k) in truth.iter().enumerate() {
             let (dx, dy, q) = if k == 0 {
                 (0.0, 0.0, [[0.0, 0.0], [0.0, 0.0]])
             } else {
@@ -292,7 +292,7 @@ impl<'a> CameraRun<'a> {
                 dy,
                 alt: plan.alt,
                 agl: Some(self.agl[k]),
-                truth: Some(truth[k]),
+                truth: Some(*true_k),
                 q: Some(q),
             });
         }

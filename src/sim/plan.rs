@@ -274,6 +274,7 @@ pub fn frontend_options(scn: &Scenario) -> FrontendOptions {
 /// ([`frontend_options`]), MSAC at 2 px with at least 12 inliers, the pixel noise
 /// estimated from the residuals, the plane solve's range noise the filter's
 /// `noise.altimeter_sigma` (as `vtrn nav` takes it), an exact altitude, the AHRS's σ,
+/// the default floors of the VO's covariance ([`crate::nav::vo_step`]),
 /// readings within 0.5 s, [`VO_FAILED_VARIANCE_M2`] for a repeated step.
 pub fn nav_options(scn: &Scenario) -> NavOptions {
     NavOptions {
@@ -286,6 +287,7 @@ pub fn nav_options(scn: &Scenario) -> NavOptions {
         ahrs_sigma_deg: scn.attitude.ahrs_sigma_deg,
         sample_window_s: 0.5,
         failed_variance_m2: VO_FAILED_VARIANCE_M2,
+        ..NavOptions::default()
     }
 }
 

@@ -104,6 +104,116 @@ fn brighton_vo_agrees_with_gps() {
     assert_eq!(lr[3].agl, Some(40.1));
 }
 
+/// The Brighton survey through the navigator (flat ground): a flat DEM at the take-off
+/// height (0 m, 1 m posts around the first GPS fix), the altitude and the altimeter
+/// both `rel_alt_m` (barometric, above take-off: the beach is flat), the camera
+/// attitude from the gimbal angles, the prior at the first fix. Every step is solved
+/// with DEM depths (`terrain`), and again without an altitude by the homography plane
+/// at the altimeter's range (`plane`); both agree with the GPS baseline as
+/// `vtrn vo --rotation-from-attitude` does (|Δ| within 15 % on every pair: that path
+/// measures +12.0 / +1.5 / +4.8 / +4.2 / +2.7 %, README; bearing within 10°), and
+/// with each other within 3 % of the baseline (the reprojection solve on the depths
+/// and the homography's decomposition weigh the same points differently: 2 % apart on
+/// the first pair).
+#[test]
+fn brighton_through_the_navigator_agrees_with_gps() {
+    use vtrn::nav::{NavOptions, Navigator, VoMethod};
+    use vtrn::pmf::backend::cpu::CpuBackend;
+    use vtrn::pmf::config::{FilterConfig, Prior};
+    use vtrn::terrain::{Crs, Dem};
+    use vtrn::vision::camera_file::CameraModel;
+    use vtrn::vision::pair::CameraAttitude;
+    let Some(csv) = data_file("brighton/images.csv") else {
+        return;
+    };
+    let dir = csv.parent().unwrap().to_path_buf();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<Vec<String>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let out = scratch("nav-brighton");
+    let cam_path = out.join("cam.toml");
+    std::fs::write(&cam_path, BRIGHTON_CAMERA).unwrap();
+    let camera = CameraModel::load(&cam_path).unwrap();
+    let n = 401;
+    let crs = Crs::Projected {
+        epsg: None,
+        description: "local tangent plane at the first fix".into(),
+    };
+    let dem = Dem::new(n, n, vec![0.0; n * n], crs, -200.0, 200.0, 1.0, 1.0).unwrap();
+    let dem = std::sync::Arc::new(dem);
+    let mut cfg = FilterConfig::default();
+    cfg.grid.spacing = 0.5;
+    let prior = Prior {
+        mean: [0.0, 0.0],
+        sigma: [3.0, 3.0],
+    };
+    let gps = brighton_gps(&rows);
+    let num = |r: &Vec<String>, i: usize| r[i].parse::<f64>().unwrap();
+    let fly = |with_altitude: bool| {
+        let mut nav = Navigator::new(
+            CpuBackend::new(),
+            dem.clone(),
+            cfg.clone(),
+            prior,
+            camera,
+            NavOptions::default(),
+        )
+        .unwrap();
+        let mut steps = Vec::new();
+        for r in &rows {
+            let t = num(r, 1);
+            let att = CameraAttitude {
+                roll_deg: num(r, 6),
+                pitch_deg: num(r, 7),
+                yaw_deg: num(r, 8),
+            };
+            nav.push_attitude(t, att.camera_to_map()).unwrap();
+            nav.push_altimeter(t, num(r, 5)).unwrap();
+            if with_altitude {
+                nav.push_altitude(t, num(r, 5)).unwrap();
+            }
+            let img = vtrn::vision::image::load_luminance(&dir.join(&r[0])).unwrap();
+            steps.push(nav.push_frame(t, img).unwrap());
+        }
+        steps
+    };
+    let (terrain, plane) = (fly(true), fly(false));
+    for (k, g) in gps.iter().enumerate() {
+        let (a, b) = (terrain[k + 1].vo.unwrap(), plane[k + 1].vo.unwrap());
+        assert_eq!(
+            (a.method, b.method),
+            (VoMethod::Terrain, VoMethod::Plane),
+            "pair {k}"
+        );
+        let len = |d: [f64; 2]| d[0].hypot(d[1]);
+        let (la, lb, lg) = (len(a.delta_map), len(b.delta_map), g.x.hypot(g.y));
+        eprintln!(
+            "pair {k}: terrain {la:.2} m ({:+.1} %), plane {lb:.2} m ({:+.1} %), GPS {lg:.2} m",
+            100.0 * (la - lg) / lg,
+            100.0 * (lb - lg) / lg
+        );
+        for (name, d, l) in [("terrain", a.delta_map, la), ("plane", b.delta_map, lb)] {
+            assert!(
+                (l - lg).abs() <= 0.15 * lg,
+                "pair {k} {name}: {l} m vs GPS {lg} m"
+            );
+            let bearing = d[0].atan2(d[1]).to_degrees();
+            let gb = g.x.atan2(g.y).to_degrees();
+            assert!(
+                (bearing - gb).abs() <= 10.0,
+                "pair {k} {name}: bearing {bearing} vs {gb}"
+            );
+        }
+        assert!(
+            (la - lb).abs() <= 0.03 * lg,
+            "pair {k}: terrain {la} vs plane {lb}"
+        );
+    }
+}
+
 /// Writes a 640 × 480 frame of the texture shifted by `(dx, dy)` px (8-bit grey PNG,
 /// or 16-bit grey TIFF when the name ends in .tif).
 fn write_frame(path: &Path, dx: f64, dy: f64) {
