@@ -16,7 +16,7 @@ RUNS=${1:-200}
 JOBS=${2:-0}
 OUT=${OUT:-out/nav-study-montecarlo}
 VTRN=${VTRN:-target/release/vtrn}
-DOCS=docs/results/nav-study-montecarlo
+DOCS=${DOCS:-docs/results/nav-study-montecarlo}
 mkdir -p "$OUT" "$DOCS"
 for s in paper-rough santis-rough; do
   for model in render points; do
