@@ -43,24 +43,31 @@ fn brighton_gps(rows: &[Vec<String>]) -> Vec<Vector3<f64>> {
         .collect()
 }
 
+/// The Brighton survey's folder, the rows of its images.csv (header skipped) and its
+/// camera file written into the scratch folder `test`; `None` without the data.
+fn brighton(test: &str) -> Option<(PathBuf, Vec<Vec<String>>, PathBuf)> {
+    let csv = data_file("brighton/images.csv")?;
+    let dir = csv.parent().unwrap().to_path_buf();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let cam = scratch(test).join("cam.toml");
+    std::fs::write(&cam, BRIGHTON_CAMERA).unwrap();
+    Some((dir, rows, cam))
+}
+
 /// The Brighton survey (6 frames, 4000 × 2250, worked on at 1000 × 562): |T| within
 /// 10 % of the GPS baseline on every pair and the direction of motion within 10° of
 /// the GPS bearing (through the gimbal yaw); the sensor log for `vtrn replay` parses.
 #[test]
 fn brighton_vo_agrees_with_gps() {
-    let Some(csv) = data_file("brighton/images.csv") else {
+    let Some((dir, rows, cam)) = brighton("vo-brighton") else {
         return;
     };
-    let dir = csv.parent().unwrap().to_path_buf();
-    let text = std::fs::read_to_string(&csv).unwrap();
-    let rows: Vec<Vec<String>> = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    let out = scratch("vo-brighton");
-    let cam = out.join("cam.toml");
-    std::fs::write(&cam, BRIGHTON_CAMERA).unwrap();
+    let out = cam.parent().unwrap().to_path_buf();
     // frame,t_s,lat,lon,gps_alt_m,rel_alt_m,gimbal_roll,gimbal_pitch,gimbal_yaw,...
     let mut poses = String::from("frame,t_s,agl_m,roll_deg,pitch_deg,yaw_deg,alt_m\n");
     for r in &rows {
@@ -123,19 +130,9 @@ fn brighton_through_the_navigator_agrees_with_gps() {
     use vtrn::terrain::{Crs, Dem};
     use vtrn::vision::camera_file::CameraModel;
     use vtrn::vision::pair::CameraAttitude;
-    let Some(csv) = data_file("brighton/images.csv") else {
+    let Some((dir, rows, cam_path)) = brighton("nav-brighton") else {
         return;
     };
-    let dir = csv.parent().unwrap().to_path_buf();
-    let text = std::fs::read_to_string(&csv).unwrap();
-    let rows: Vec<Vec<String>> = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    let out = scratch("nav-brighton");
-    let cam_path = out.join("cam.toml");
-    std::fs::write(&cam_path, BRIGHTON_CAMERA).unwrap();
     let camera = CameraModel::load(&cam_path).unwrap();
     let n = 401;
     let crs = Crs::Projected {
