@@ -11,5 +11,5 @@ pub mod montecarlo;
 pub mod nav;
 pub mod pcrb;
 pub mod plots;
-pub mod vo_debug;
 pub mod sweep;
+pub mod vo_debug;

@@ -170,7 +170,9 @@ pub fn simulate_points(plan: &FlightPlan, seed: u64) -> Result<Flight> {
     let s = start(plan, &mut rng)?;
     let camera = CameraRun::new(plan, &s.agl, &mut rng)?;
     let mut flown = camera.fly(s.start_err, &mut rng)?;
-    plan.scn.faults.apply(&plan.terrain.dem, &mut flown.log, seed);
+    plan.scn
+        .faults
+        .apply(&plan.terrain.dem, &mut flown.log, seed);
     Ok(Flight {
         prior_mean: s.fix,
         times: plan.times.clone(),

@@ -1,7 +1,7 @@
 //! vtrn's integration tests: one binary, one module per concern, shared fixtures in
 //! `common`.
-mod bench_bound;
 mod altimetry;
+mod bench_bound;
 mod cli_newcomer;
 mod cli_terrain;
 mod common;
