@@ -13,7 +13,8 @@
 #
 # Usage: bash benches/online_latency.sh           (the full set; run on a quiet machine)
 #        bash benches/online_latency.sh --tiny    (a few seconds of each, to check it runs)
-# Env: VTRN (the binary, default target/release/vtrn), VTRN_DATA_DIR (for Säntis;
+# Env: LOOP_TO / SPEED (the long replay's length in s and speed-up, default 7200 and 10),
+# VTRN (the binary, default target/release/vtrn), VTRN_DATA_DIR (for Säntis;
 # without it that case is skipped, and said so), BACKEND (default cpu).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -55,7 +56,7 @@ run_case paper-rough-4000x2250-1hz scenarios/paper-rough-render.toml 4000 2250 1
 
 # Memory over a long flight: the 10 Hz flight repeated to 2 hours, at 10× speed.
 long=$WORK/paper-rough-640x480-10hz
-loop_to=7200; speed=10
+loop_to=${LOOP_TO:-7200}; speed=${SPEED:-10}
 (( TINY )) && { loop_to=20; speed=5; }
 python3 benches/online_player.py play "$long" --vtrn "$VTRN" --out "$WORK/long" \
   --speed "$speed" --loop-to "$loop_to" --keep-files 200 \
