@@ -203,7 +203,7 @@ fn outputs_write_through_links_and_fifos() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(file_type(&dem).is_symlink());
-    assert!(vtrn::terrain::io::open(&dir.join("real.tif")).is_ok());
+    assert!(vtrn::terrain::io::open(dir.join("real.tif")).is_ok());
 
     // `-`: the homography JSON on stdout, the summary on stderr.
     let input = dir.join("pairs.json");
