@@ -108,7 +108,7 @@ impl FlightRecord<'_> {
     ) -> Result<Vec<&'static str>> {
         let mut files = OUTPUT_FILES.to_vec();
         // CSV of the flight.
-        write_atomic(&out.join("flight.csv"), self.flight_csv().as_bytes())?;
+        crate::fsio::write_csv(&out.join("flight.csv"), &self.flight_csv())?;
         sensor_log::write(&out.join("log.csv"), self.log)?;
         let trn_pts: Vec<[f64; 2]> = self.estimates.iter().map(|e| e.moments.mean).collect();
         self.write_track_map(&out.join("map.svg"), scenario, dem, center, &trn_pts)?;

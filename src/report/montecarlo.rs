@@ -305,9 +305,15 @@ pub fn curves_csv(c: &Curves) -> String {
     let mut s =
         String::from("t,trn_rms_m,vision_only_rms_m,ins_rms_m,pcrb_rms_m,pcrb_sensor_rms_m\n");
     for r in c {
+        let f = |v: f64| finite_or_empty(v, 4);
         s.push_str(&format!(
-            "{},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
-            r.t_s, r.trn_rms_m, r.vision_only_rms_m, r.ins_rms_m, r.pcrb_rms_m, r.pcrb_sensor_rms_m
+            "{},{},{},{},{},{}\n",
+            r.t_s,
+            f(r.trn_rms_m),
+            f(r.vision_only_rms_m),
+            f(r.ins_rms_m),
+            f(r.pcrb_rms_m),
+            f(r.pcrb_sensor_rms_m)
         ));
     }
     s
@@ -322,12 +328,31 @@ pub fn terminal_csv(results: &[RunResult]) -> String {
     for (i, r) in results.iter().enumerate() {
         let last = |v: &[[f64; 2]]| v.last().copied().unwrap_or_default();
         let (t, v, n) = (last(&r.trn), last(&r.vision_only), last(&r.ins));
+        let f = |v: f64| finite_or_empty(v, 3);
         term.push_str(&format!(
-            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.4},{}\n",
-            t[0], t[1], v[0], v[1], n[0], n[1], r.final_nees, r.vo_failures
+            "{i},{},{},{},{},{},{},{},{}\n",
+            f(t[0]),
+            f(t[1]),
+            f(v[0]),
+            f(v[1]),
+            f(n[0]),
+            f(n[1]),
+            finite_or_empty(r.final_nees, 4),
+            r.vo_failures
         ));
     }
     term
+}
+
+/// `v` with `decimals` decimals, or an empty field ("no value") when it is not finite
+/// (an undefined NEES, a bound without data): the CSVs never hold `NaN` or `inf`
+/// ([`crate::fsio::write_csv`] refuses them).
+fn finite_or_empty(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        String::new()
+    }
 }
 
 /// The files [`write_outputs`] writes, in the order it writes them.
@@ -352,8 +377,8 @@ pub fn write_outputs(
     let runs = results.len();
     let json = serde_json::to_string_pretty(summary).expect("plain data serialises");
     write_atomic(&out.join("summary.json"), json.as_bytes())?;
-    write_atomic(&out.join("rms.csv"), curves_csv(curves).as_bytes())?;
-    write_atomic(&out.join("terminal.csv"), terminal_csv(results).as_bytes())?;
+    crate::fsio::write_csv(&out.join("rms.csv"), &curves_csv(curves))?;
+    crate::fsio::write_csv(&out.join("terminal.csv"), &terminal_csv(results))?;
     let col = |y: fn(&StepRms) -> f64| curves.iter().map(|c| (c.t_s, y(c))).collect::<Vec<_>>();
     plots::lines(
         &out.join("rms_vs_time.svg"),
@@ -421,5 +446,31 @@ impl Summary {
             self.pcrb_rms_m, self.pcrb_terminal_m, self.pcrb_sensor_rms_m, self.pcrb_sensor_terminal_m
         ));
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_undefined_nees_is_an_empty_field_never_nan() {
+        let run = |nees: f64| RunResult {
+            trn: vec![[1.0, -2.0]],
+            vision_only: vec![[3.0, 4.0]],
+            ins: vec![[5.0, 6.0]],
+            final_nees: nees,
+            pcrb: vec![1.0],
+            pcrb_sensor: vec![1.0],
+            vo_failures: 0,
+            flagged_steps: 0,
+            profile: RunProfile::default(),
+        };
+        let csv = terminal_csv(&[run(1.5), run(f64::NAN), run(f64::INFINITY)]);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[1], "0,1.000,-2.000,3.000,4.000,5.000,6.000,1.5000,0");
+        assert_eq!(lines[2], "1,1.000,-2.000,3.000,4.000,5.000,6.000,,0");
+        assert_eq!(lines[3], "2,1.000,-2.000,3.000,4.000,5.000,6.000,,0");
+        crate::fsio::check_csv_finite(std::path::Path::new("terminal.csv"), &csv).unwrap();
     }
 }
