@@ -331,7 +331,7 @@ fn plot_pair(
 /// `out/cells/cell-I/`; returns the plot file names.
 pub fn write_sweep(out: &Path, cells: &[CellResult]) -> Result<Vec<String>> {
     crate::fsio::create_dir(out)?;
-    crate::fsio::write_atomic(&out.join("sweep.csv"), table_csv(cells).as_bytes())?;
+    crate::fsio::write_csv(&out.join("sweep.csv"), &table_csv(cells))?;
     for c in cells {
         let d = out.join("cells").join(format!("cell-{}", c.info.cell));
         crate::fsio::create_dir(&d)?;
