@@ -128,16 +128,26 @@ fn load(a: &MonteCarloArgs) -> Result<(crate::sim::scenario::Scenario, usize, u6
     Ok((scn, runs, seed))
 }
 
+/// The Monte Carlo plan of a command's `--backend`/`--adapter`, `--jobs` and `--batch`
+/// (`auto` resolved once, its warning deferred).
+pub(super) fn plan(
+    device: &super::BackendArgs,
+    jobs: usize,
+    batch: usize,
+) -> Result<montecarlo::Plan<'_>> {
+    Ok(montecarlo::Plan {
+        jobs,
+        kind: device.resolve_backend()?,
+        adapter: device.adapter.as_deref(),
+        batch,
+    })
+}
+
 /// Runs shard `spec` (`K/N`) of `vtrn montecarlo` into the shard directory `--out`.
 fn execute_shard(a: &MonteCarloArgs, spec: &str) -> Result<()> {
     let shard = crate::sim::shard::Shard::parse("--shard", spec)?;
     let (scn, runs, seed) = load(a)?;
-    let plan = montecarlo::Plan {
-        jobs: a.jobs,
-        kind: a.device.resolve_backend()?,
-        adapter: a.device.adapter.as_deref(),
-        batch: a.batch as usize,
-    };
+    let plan = plan(&a.device, a.jobs, a.batch as usize)?;
     let range = shard.range(runs);
     let bar = super::progress::Progress::new("montecarlo shard", "runs", range.len());
     let terrain = scn.terrain()?;
@@ -164,12 +174,7 @@ pub fn execute(a: MonteCarloArgs) -> Result<()> {
     let bar = super::progress::Progress::new("montecarlo", "runs", runs);
     let progress = |n: usize| bar.set(n);
     let started = std::time::Instant::now();
-    let plan = montecarlo::Plan {
-        jobs: a.jobs,
-        kind: a.device.resolve_backend()?,
-        adapter: a.device.adapter.as_deref(),
-        batch: a.batch as usize,
-    };
+    let plan = plan(&a.device, a.jobs, a.batch as usize)?;
     let batch = match plan.kind {
         crate::pmf::backend::BackendKind::Gpu => montecarlo::batch_size(&scn, runs, &plan)?,
         _ => {

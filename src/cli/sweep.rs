@@ -141,12 +141,7 @@ fn run(a: SweepArgs) -> Result<()> {
         .out
         .clone()
         .ok_or_else(|| Error::invalid("--out", "required unless --list"))?;
-    let plan = crate::sim::montecarlo::Plan {
-        jobs: a.jobs,
-        kind: a.device.resolve_backend()?,
-        adapter: a.device.adapter.as_deref(),
-        batch: 0,
-    };
+    let plan = super::montecarlo::plan(&a.device, a.jobs, 0)?;
     if let Some(i) = a.cell {
         let shard = match &a.shard {
             Some(s) => Shard::parse("--shard", s)?,

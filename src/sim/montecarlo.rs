@@ -36,20 +36,9 @@ pub fn run_one(
     kind: BackendKind,
     adapter: Option<&str>,
 ) -> Result<RunOutput> {
-    run_one_on(scn, terrain, seed, index, || {
+    run_planned(&FlightPlan::new(scn, terrain)?, seed, index, || {
         backend::select(kind, adapter).map(|chosen| chosen.backend)
     })
-}
-
-/// [`run_one`] on the backend `make` returns (see [`run_planned`]).
-pub fn run_one_on<B: Backend>(
-    scn: &Scenario,
-    terrain: &Terrain,
-    seed: u64,
-    index: u64,
-    make: impl FnOnce() -> Result<B>,
-) -> Result<RunOutput> {
-    run_planned(&FlightPlan::new(scn, terrain)?, seed, index, make)
 }
 
 /// Run `index` of a Monte Carlo with seed `seed` over a resolved scenario, on the
